@@ -16,6 +16,10 @@ add_library(fima_core
   marker/marker_readback.cpp
   marker/marker_render.cpp
   marker/tag36h10.cpp
+  pose/docking.cpp
+  pose/pattern_points.cpp
+  pose/pose.cpp
+  pose/pose_tracker.cpp
   sim/scene.cpp
 )
 add_library(fima::core ALIAS fima_core)
