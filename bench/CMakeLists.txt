@@ -2,3 +2,8 @@
 add_executable(fima_bench detector_bench.cpp)
 target_include_directories(fima_bench PRIVATE ${PROJECT_SOURCE_DIR})
 target_link_libraries(fima_bench PRIVATE fima::core fima_compile_options ZXing::ZXing PkgConfig::APRILTAG)
+
+# Pose accuracy on rendered frames at known poses (errors, not times).
+add_executable(fima_pose_bench pose_bench.cpp)
+target_include_directories(fima_pose_bench PRIVATE ${PROJECT_SOURCE_DIR})
+target_link_libraries(fima_pose_bench PRIVATE fima::core fima_compile_options opencv_aruco opencv_calib3d)
