@@ -13,6 +13,7 @@
 #include <charconv>
 #include <cmath>
 #include <cstdio>
+#include <exception>
 #include <optional>
 #include <string>
 #include <string_view>
@@ -145,7 +146,7 @@ int parseArg(const char* s, int fallback) {
 
 } // namespace
 
-int main(int argc, char** argv) {
+static int run(int argc, char** argv) {
     const int views = argc > 1 ? parseArg(argv[1], 40) : 40;
     const int sequence_frames = argc > 2 ? parseArg(argv[2], 1000) : 1000;
     marker::MarkerRequest req;
@@ -170,15 +171,14 @@ int main(int argc, char** argv) {
                 // Off-centre by as much as keeps the pattern (and its quiet zone) in the frame.
                 const double half_px = 0.5 * 1.3 * kSizeMm * sc.fx / distance;
                 const double max_offset = std::max(0.0, (sc.height / 2.0 - half_px - 10) * distance / sc.fx);
+                // A random view; where its tilt takes the pattern out of the frame, a centred one.
                 sim::Pose truth_sim = sim::facingPose(
                     distance, rng.uniform(-35.0, 35.0), rng.uniform(-20.0, 20.0), rng.uniform(-180.0, 180.0),
                     {rng.uniform(-max_offset, max_offset), rng.uniform(-max_offset, max_offset)});
-                auto scene = sim::renderScene(m, sc, truth_sim, sceneOptions(seed, occluders));
-                for (int retry = 0; !scene && retry < 20; ++retry) { // a tilt that left the frame: redraw
-                    truth_sim = sim::facingPose(distance, rng.uniform(-35.0, 35.0), rng.uniform(-20.0, 20.0),
-                                                rng.uniform(-180.0, 180.0));
-                    scene = sim::renderScene(m, sc, truth_sim, sceneOptions(seed, occluders));
+                if (!sim::renderScene(m, sc, truth_sim, sceneOptions(seed, 0)).ok()) {
+                    truth_sim.translation = {0, 0, truth_sim.translation[2]};
                 }
+                const auto scene = sim::renderScene(m, sc, truth_sim, sceneOptions(seed, occluders));
                 if (!scene) continue;
                 const pose::RigidTransform truth{truth_sim.rotation, truth_sim.translation};
                 ++r.all.attempts;
@@ -251,4 +251,11 @@ int main(int argc, char** argv) {
                 "lateral: the camera's position along the pattern's x; yaw: rotation about the pattern's vertical;\n"
                 "flips: consecutive frames whose rotations differ by more than 5 degrees.\n");
     return 0;
+}
+
+int main(int argc, char** argv) {
+    try {
+        return run(argc, argv);
+    } catch (const std::exception& e) { std::fprintf(stderr, "fima_pose_bench: %s\n", e.what()); }
+    return 1;
 }
