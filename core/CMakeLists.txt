@@ -18,6 +18,7 @@ add_library(fima_core
   marker/tag36h10.cpp
   pose/docking.cpp
   pose/pattern_points.cpp
+  pose/pose_json.cpp
   pose/pose.cpp
   pose/pose_tracker.cpp
   sim/scene.cpp

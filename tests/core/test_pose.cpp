@@ -11,6 +11,7 @@
 #include "core/pose/docking.hpp"
 #include "core/pose/pattern_points.hpp"
 #include "core/pose/pose.hpp"
+#include "core/pose/pose_json.hpp"
 #include "core/pose/pose_tracker.hpp"
 #include "core/sim/scene.hpp"
 
@@ -333,4 +334,25 @@ TEST(Docking, GeometryJsonRoundTripAndValidation) {
         EXPECT_FALSE(r.ok()) << bad;
         if (!r.ok()) { EXPECT_NE(r.error().message.find("docking"), std::string::npos) << r.error().message; }
     }
+}
+
+TEST(PoseJson, ReportsTheEstimateAndOmitsWhatIsNotThere) {
+    std::mt19937 rng(9);
+    const auto cam = camera900();
+    const RigidTransform truth = fromSim(sim::facingPose(200, 10, 5, 30));
+    const auto est = pose::estimatePose(project(dahObjectPoints(), cam, truth, 0.1, rng), cam);
+    const auto j = pose::poseJson(est);
+    EXPECT_EQ(j.at("status"), "valid");
+    EXPECT_TRUE(j.at("valid").get<bool>());
+    EXPECT_NEAR(j.at("translation_mm").at(2).get<double>(), truth.translation[2], 0.5);
+    EXPECT_NEAR(j.at("euler_deg").at("yaw").get<double>(), est.euler.yaw, 1e-12);
+    EXPECT_EQ(j.at("points"), 16);
+    EXPECT_GT(j.at("translation_sd_mm").at(0).get<double>(), 0);
+    EXPECT_EQ(j.at("seed"), "ippe");
+    const auto none = pose::poseJson(pose::estimatePose({}, cam));
+    EXPECT_EQ(none.at("status"), "too_few_points");
+    EXPECT_FALSE(none.contains("translation_mm"));
+    const auto d = pose::dockingJson(pose::dockingOutput(truth, {}));
+    for (const char* k : {"x_mm", "y_mm", "theta_deg", "z_mm", "tilt_deg"})
+        EXPECT_TRUE(d.contains(k)) << k;
 }
