@@ -1,0 +1,62 @@
+// Where frames come from: a small interface with one backend per kind of source (libcamera's
+// shape): a V4L2 camera, a replay of a video file or image folder, and the simulated IR camera.
+// Tests and demos run without hardware.
+// Thread-safety: thread-bound. One capture thread opens, reads and closes a source; settings
+// changes from other threads go through the owner of that thread.
+#pragma once
+
+#include <chrono>
+#include <optional>
+#include <string>
+
+#include "core/common/expected.hpp"
+#include "server/camera/frame.hpp"
+
+namespace fima::server {
+
+// Controls a source may offer; a field left empty is not changed (or not supported).
+struct CameraSettings {
+    std::optional<int> width;
+    std::optional<int> height;
+    std::optional<double> fps;
+    std::optional<double> exposure_us;
+    std::optional<double> gain; // driver units (V4L2: the device's own range)
+};
+
+enum class GrabStatus {
+    Ok,          // `frame` holds the next frame
+    Timeout,     // nothing arrived within the timeout; try again
+    EndOfStream, // a finite source (replay) has no more frames
+    Lost,        // the device went away or failed: close, then open again to recover
+};
+
+struct GrabResult {
+    GrabStatus status = GrabStatus::Timeout;
+    Frame frame;
+    std::string error; // for Lost: what happened
+};
+
+class FrameSource {
+  public:
+    virtual ~FrameSource() = default;
+    FrameSource() = default;
+    FrameSource(const FrameSource&) = delete;
+    FrameSource& operator=(const FrameSource&) = delete;
+    FrameSource(FrameSource&&) = delete;
+    FrameSource& operator=(FrameSource&&) = delete;
+
+    // A stable name for logs and results (device path, folder, "simulated").
+    [[nodiscard]] virtual std::string id() const = 0;
+    // Starts streaming. Errors say what is missing (no device, no permission, unsupported format).
+    [[nodiscard]] virtual Status open() = 0;
+    virtual void close() = 0;
+    [[nodiscard]] virtual bool isOpen() const = 0;
+    // Waits up to `timeout` for the next frame.
+    [[nodiscard]] virtual GrabResult grab(std::chrono::milliseconds timeout) = 0;
+    // Applies what it supports of `settings`; errors name the first control refused and why.
+    [[nodiscard]] virtual Status apply(const CameraSettings& settings) = 0;
+    // The settings in effect (what the device actually took, which may differ from what was asked).
+    [[nodiscard]] virtual CameraSettings current() const = 0;
+};
+
+} // namespace fima::server
