@@ -1,6 +1,7 @@
 # fima::server: the appliance process's parts. It owns every thread and all mutable state
 # (../shared/ARCHITECTURE.md): camera and light drivers, the frame pipeline, the result bus.
 add_library(fima_server
+  pipeline/frame_pipeline.cpp
   pipeline/rolling_stats.cpp
 )
 add_library(fima::server ALIAS fima_server)

@@ -30,7 +30,10 @@ add_dependencies(fima_cli_tests fima)
 gtest_discover_tests(fima_cli_tests DISCOVERY_TIMEOUT 60)
 
 # Unit tests of server/ (threads, drivers through their seams, the pipeline).
-add_executable(fima_server_tests server/test_rolling_stats.cpp)
+add_executable(fima_server_tests
+  server/test_frame_pipeline.cpp
+  server/test_rolling_stats.cpp
+)
 target_include_directories(fima_server_tests PRIVATE ${PROJECT_SOURCE_DIR})
 target_link_libraries(fima_server_tests PRIVATE fima::server fima_compile_options GTest::gtest_main)
 gtest_discover_tests(fima_server_tests DISCOVERY_TIMEOUT 60)

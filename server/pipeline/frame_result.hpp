@@ -1,0 +1,63 @@
+// What the pipeline makes of one frame: the detections, the pose of each pattern read, the
+// docking output, and the times of each step (the paper's frame-state table, with reasons).
+// Thread-safety: a value type; published as shared_ptr<const FrameResult> and never changed after.
+#pragma once
+
+#include <cstdint>
+#include <optional>
+#include <string>
+#include <string_view>
+#include <vector>
+
+#include "core/detect/detection.hpp"
+#include "core/pose/docking.hpp"
+#include "core/pose/pose.hpp"
+#include "server/camera/frame.hpp"
+
+namespace fima::server {
+
+enum class FrameState {
+    NoRead,    // no pattern read in the frame
+    Read,      // a pattern read, but no valid pose (no calibration set, or the pose was rejected)
+    ValidPose, // a pattern read with a valid pose
+};
+[[nodiscard]] std::string_view frameStateName(FrameState s);
+
+struct PatternPose {
+    std::string payload;
+    pose::PoseEstimate pose;
+    std::optional<pose::DockingOutput> docking; // where a docking geometry is set
+};
+
+struct FrameResult {
+    std::string stream;         // the pipeline stream (one per camera)
+    std::uint64_t sequence = 0; // position in the stream (dropped frames leave gaps)
+    Frame frame;                // the frame itself (pixels shared, read-only)
+    detect::DetectionResult detection;
+    std::vector<PatternPose> poses; // one per pattern in detection.patterns, same order
+    FrameState state = FrameState::NoRead;
+    SteadyClock::time_point detect_start, detect_end, emitted;
+
+    // Capture to emission, and the detection alone, in milliseconds.
+    [[nodiscard]] double latencyMs() const {
+        return std::chrono::duration<double, std::milli>(emitted - frame.capture_time).count();
+    }
+    [[nodiscard]] double detectMs() const {
+        return std::chrono::duration<double, std::milli>(detect_end - detect_start).count();
+    }
+};
+
+// Where results go. Called in frame order per stream, one call at a time per stream (different
+// streams may call concurrently). Must not block: the pipeline waits for it.
+class ResultSink {
+  public:
+    virtual ~ResultSink() = default;
+    ResultSink() = default;
+    ResultSink(const ResultSink&) = delete;
+    ResultSink& operator=(const ResultSink&) = delete;
+    ResultSink(ResultSink&&) = delete;
+    ResultSink& operator=(ResultSink&&) = delete;
+    virtual void onResult(const std::shared_ptr<const FrameResult>& result) = 0;
+};
+
+} // namespace fima::server

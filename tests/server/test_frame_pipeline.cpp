@@ -1,0 +1,258 @@
+// The frame pipeline: parallel detection, ordered emission, bounded queues, pose in order.
+#include <gtest/gtest.h>
+
+#include <atomic>
+#include <mutex>
+#include <random>
+#include <thread>
+
+#include "core/marker/marker.hpp"
+#include "core/sim/scene.hpp"
+#include "server/pipeline/frame_pipeline.hpp"
+
+using namespace fima;
+using namespace fima::server;
+using namespace std::chrono_literals;
+
+namespace {
+
+// Records what reaches it, checking the per-stream order as it goes.
+class RecordingSink : public ResultSink {
+  public:
+    void onResult(const std::shared_ptr<const FrameResult>& r) override {
+        const std::lock_guard lock(mutex_);
+        auto& seqs = sequences_[r->stream];
+        if (!seqs.empty() && r->sequence <= seqs.back()) ++out_of_order_;
+        seqs.push_back(r->sequence);
+        // The detection must be the one of this frame: the fake detector echoes the frame's id.
+        if (r->detection.candidates_aruco != static_cast<int>(r->frame.source_sequence)) ++mismatched_;
+        results_.push_back(r);
+    }
+    std::vector<std::uint64_t> sequences(const std::string& stream) {
+        const std::lock_guard lock(mutex_);
+        return sequences_[stream];
+    }
+    int outOfOrder() {
+        const std::lock_guard lock(mutex_);
+        return out_of_order_;
+    }
+    int mismatched() {
+        const std::lock_guard lock(mutex_);
+        return mismatched_;
+    }
+    std::vector<std::shared_ptr<const FrameResult>> results() {
+        const std::lock_guard lock(mutex_);
+        return results_;
+    }
+
+  private:
+    std::mutex mutex_;
+    std::map<std::string, std::vector<std::uint64_t>> sequences_;
+    std::vector<std::shared_ptr<const FrameResult>> results_;
+    int out_of_order_ = 0;
+    int mismatched_ = 0;
+};
+
+Frame makeFrame(std::uint64_t id) {
+    Frame f;
+    f.source_id = "test";
+    f.source_sequence = id;
+    f.capture_time = SteadyClock::now();
+    f.gray = cv::Mat(8, 8, CV_8UC1, cv::Scalar(id % 256));
+    return f;
+}
+
+// A detector that takes a random time (0-4 ms) and tags its result with the frame's id.
+struct RandomDelayDetector {
+    std::shared_ptr<std::atomic<int>> active = std::make_shared<std::atomic<int>>(0);
+    std::shared_ptr<std::atomic<int>> max_active = std::make_shared<std::atomic<int>>(0);
+    std::chrono::microseconds max_delay{4000};
+    detect::DetectionResult operator()(const cv::Mat& gray, const detect::DetectorOptions&) const {
+        const int now = ++*active;
+        int prev = max_active->load();
+        while (now > prev && !max_active->compare_exchange_weak(prev, now)) {}
+        thread_local std::mt19937 rng(std::hash<std::thread::id>{}(std::this_thread::get_id()));
+        std::this_thread::sleep_for(std::chrono::microseconds(
+            std::uniform_int_distribution<long>(0, static_cast<long>(max_delay.count()))(rng)));
+        detect::DetectionResult r;
+        r.candidates_aruco = gray.at<uchar>(0, 0); // the frame's id (mod 256), see makeFrame
+        --*active;
+        return r;
+    }
+};
+
+} // namespace
+
+TEST(FramePipeline, OrderedUnderRandomDelaysNothingLostWhenTheQueueHasRoom) {
+    RecordingSink sink;
+    RandomDelayDetector det;
+    PipelineOptions o;
+    o.workers = 4;
+    FramePipeline pipeline(o, sink, det);
+    StreamConfig sc;
+    sc.name = "cam0";
+    sc.queue_capacity = 1000;
+    const auto id = pipeline.addStream(sc);
+    for (std::uint64_t i = 0; i < 400; ++i) {
+        ASSERT_EQ(pipeline.submit(id, makeFrame(i % 256)), i);
+    }
+    pipeline.drain();
+    const auto seqs = sink.sequences("cam0");
+    ASSERT_EQ(seqs.size(), 400U);
+    for (std::uint64_t i = 0; i < 400; ++i)
+        EXPECT_EQ(seqs[i], i);
+    EXPECT_EQ(sink.outOfOrder(), 0);
+    EXPECT_EQ(sink.mismatched(), 0);
+    const auto st = pipeline.stats(id);
+    EXPECT_EQ(st.submitted, 400U);
+    EXPECT_EQ(st.emitted, 400U);
+    EXPECT_EQ(st.dropped, 0U);
+    EXPECT_GT(*det.max_active, 1); // frames were detected in parallel
+}
+
+TEST(FramePipeline, AFullQueueDropsTheOldestWaitingFrameAndCountsIt) {
+    RecordingSink sink;
+    RandomDelayDetector det;
+    det.max_delay = std::chrono::microseconds(3000);
+    PipelineOptions o;
+    o.workers = 2;
+    FramePipeline pipeline(o, sink, det);
+    StreamConfig sc;
+    sc.name = "cam0";
+    sc.queue_capacity = 2;
+    const auto id = pipeline.addStream(sc);
+    for (std::uint64_t i = 0; i < 300; ++i) // far faster than 2 workers at ~1.5 ms a frame
+        pipeline.submit(id, makeFrame(i % 256));
+    pipeline.drain();
+    const auto st = pipeline.stats(id);
+    const auto seqs = sink.sequences("cam0");
+    EXPECT_GT(st.dropped, 0U);
+    EXPECT_EQ(st.emitted + st.dropped, 300U);
+    EXPECT_EQ(seqs.size(), st.emitted);
+    EXPECT_EQ(sink.outOfOrder(), 0);
+    EXPECT_EQ(sink.mismatched(), 0);
+    // The newest frame always survives: only older waiting frames are dropped.
+    EXPECT_EQ(seqs.back(), 299U);
+    EXPECT_EQ(st.waiting, 0U);
+    EXPECT_EQ(st.in_flight, 0U);
+}
+
+TEST(FramePipeline, StreamsAreOrderedEachOnTheirOwn) {
+    RecordingSink sink;
+    RandomDelayDetector det;
+    PipelineOptions o;
+    o.workers = 3;
+    FramePipeline pipeline(o, sink, det);
+    StreamConfig a, b;
+    a.name = "left";
+    b.name = "right";
+    a.queue_capacity = b.queue_capacity = 500;
+    const auto ia = pipeline.addStream(a), ib = pipeline.addStream(b);
+    std::thread ta([&] {
+        for (std::uint64_t i = 0; i < 150; ++i)
+            pipeline.submit(ia, makeFrame(i));
+    });
+    std::thread tb([&] {
+        for (std::uint64_t i = 0; i < 150; ++i)
+            pipeline.submit(ib, makeFrame(i));
+    });
+    ta.join();
+    tb.join();
+    pipeline.drain();
+    EXPECT_EQ(sink.sequences("left").size(), 150U);
+    EXPECT_EQ(sink.sequences("right").size(), 150U);
+    EXPECT_EQ(sink.outOfOrder(), 0);
+    EXPECT_EQ(sink.mismatched(), 0);
+}
+
+TEST(FramePipeline, StopFinishesWhatIsBeingDetectedAndDropsWhatWaits) {
+    RecordingSink sink;
+    RandomDelayDetector det;
+    det.max_delay = std::chrono::microseconds(20000);
+    PipelineOptions o;
+    o.workers = 1;
+    FramePipeline pipeline(o, sink, det);
+    StreamConfig sc;
+    sc.name = "cam0";
+    sc.queue_capacity = 50;
+    const auto id = pipeline.addStream(sc);
+    for (std::uint64_t i = 0; i < 20; ++i)
+        pipeline.submit(id, makeFrame(i));
+    pipeline.stop();
+    EXPECT_FALSE(pipeline.submit(id, makeFrame(99)).has_value());
+    const auto st = pipeline.stats(id);
+    EXPECT_EQ(st.emitted + st.dropped, 20U);
+    EXPECT_EQ(sink.outOfOrder(), 0);
+    pipeline.stop(); // idempotent
+}
+
+TEST(FramePipeline, ADetectorFailureIsANoReadAndTheWorkerLivesOn) {
+    RecordingSink sink;
+    std::atomic<int> calls{0};
+    PipelineOptions o;
+    o.workers = 2;
+    FramePipeline pipeline(o, sink, [&](const cv::Mat&, const detect::DetectorOptions&) -> detect::DetectionResult {
+        if (++calls % 2 == 0) throw std::runtime_error("boom");
+        return {};
+    });
+    StreamConfig sc;
+    sc.name = "cam0";
+    sc.queue_capacity = 100;
+    const auto id = pipeline.addStream(sc);
+    for (std::uint64_t i = 0; i < 10; ++i)
+        pipeline.submit(id, makeFrame(0));
+    pipeline.drain();
+    EXPECT_EQ(pipeline.stats(id).emitted, 10U);
+    EXPECT_EQ(pipeline.stats(id).no_reads, 10U);
+}
+
+TEST(FramePipeline, PosesRunInOrderWithTheRealDetector) {
+    marker::MarkerRequest r;
+    r.payload = "DAH-pattern";
+    const auto m = marker::buildMarker(r).value();
+    sim::CameraModel cam;
+    cam.fx = cam.fy = 900;
+    std::vector<cv::Mat> frames;
+    for (int k = 0; k < 6; ++k) {
+        sim::SceneOptions so;
+        so.seed = static_cast<std::uint32_t>(k + 1);
+        so.noise_sigma = 2;
+        so.blur_sigma_px = 0.6;
+        frames.push_back(sim::renderScene(m, cam, sim::facingPose(200 - 10.0 * k, 10, 5, 0), so).value().image);
+    }
+    RecordingSink sink;
+    PipelineOptions o;
+    o.workers = 2;
+    FramePipeline pipeline(o, sink);
+    StreamConfig sc;
+    sc.name = "cam0";
+    sc.queue_capacity = 10;
+    pose::CameraIntrinsics intr;
+    intr.matrix = cam.matrix();
+    sc.pose.camera = intr;
+    sc.pose.docking = pose::DockingGeometry{};
+    const auto id = pipeline.addStream(sc);
+    for (std::size_t k = 0; k < frames.size(); ++k) {
+        Frame f;
+        f.source_id = "sim";
+        f.source_sequence = k;
+        f.capture_time = SteadyClock::now();
+        f.gray = frames[k];
+        pipeline.submit(id, f);
+    }
+    pipeline.drain();
+    const auto results = sink.results();
+    ASSERT_EQ(results.size(), frames.size());
+    for (std::size_t k = 0; k < results.size(); ++k) {
+        const auto& res = *results[k];
+        ASSERT_EQ(res.state, FrameState::ValidPose) << k;
+        ASSERT_EQ(res.poses.size(), 1U);
+        EXPECT_EQ(res.poses[0].payload, "DAH-pattern");
+        EXPECT_NEAR(res.poses[0].pose.camera_from_target.translation[2], 200 - 10.0 * static_cast<double>(k), 1.0);
+        ASSERT_TRUE(res.poses[0].docking.has_value());
+        // After the first frame, the tracker seeds from the previous frame's pose.
+        if (k > 0) { EXPECT_EQ(res.poses[0].pose.seed, pose::PoseSeed::Previous) << k; }
+        EXPECT_GE(res.latencyMs(), res.detectMs());
+    }
+    EXPECT_EQ(pipeline.stats(id).valid_poses, frames.size());
+}
