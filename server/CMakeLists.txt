@@ -2,6 +2,7 @@
 # (../shared/ARCHITECTURE.md): camera and light drivers, the frame pipeline, the result bus.
 add_library(fima_server
   pipeline/frame_pipeline.cpp
+  pipeline/result_bus.cpp
   pipeline/rolling_stats.cpp
 )
 add_library(fima::server ALIAS fima_server)

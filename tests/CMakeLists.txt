@@ -32,6 +32,7 @@ gtest_discover_tests(fima_cli_tests DISCOVERY_TIMEOUT 60)
 # Unit tests of server/ (threads, drivers through their seams, the pipeline).
 add_executable(fima_server_tests
   server/test_frame_pipeline.cpp
+  server/test_result_bus.cpp
   server/test_rolling_stats.cpp
 )
 target_include_directories(fima_server_tests PRIVATE ${PROJECT_SOURCE_DIR})

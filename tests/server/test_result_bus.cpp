@@ -1,0 +1,100 @@
+#include <gtest/gtest.h>
+
+#include <atomic>
+#include <thread>
+
+#include "server/pipeline/result_bus.hpp"
+
+using namespace fima::server;
+using namespace std::chrono_literals;
+
+namespace {
+ResultPtr result(const std::string& stream, std::uint64_t seq) {
+    auto r = std::make_shared<FrameResult>();
+    r->stream = stream;
+    r->sequence = seq;
+    return r;
+}
+} // namespace
+
+TEST(ResultBus, KeepsTheLatestPerStream) {
+    ResultBus bus;
+    EXPECT_EQ(bus.latest("cam0"), nullptr);
+    bus.onResult(result("cam0", 1));
+    bus.onResult(result("cam1", 7));
+    bus.onResult(result("cam0", 2));
+    EXPECT_EQ(bus.latest("cam0")->sequence, 2U);
+    EXPECT_EQ(bus.latest("cam1")->sequence, 7U);
+    EXPECT_EQ(bus.published(), 3U);
+}
+
+TEST(ResultBus, ASlowSubscriberLosesItsOwnOldestOnly) {
+    ResultBus bus;
+    auto slow = bus.subscribe(4);
+    auto fast = bus.subscribe(100);
+    for (std::uint64_t i = 0; i < 50; ++i)
+        bus.onResult(result("cam0", i));
+    EXPECT_EQ(slow->queued(), 4U);
+    EXPECT_EQ(slow->dropped(), 46U);
+    EXPECT_EQ(slow->tryPop()->sequence, 46U); // the newest four survive, in order
+    EXPECT_EQ(fast->queued(), 50U);
+    EXPECT_EQ(fast->dropped(), 0U);
+    for (std::uint64_t i = 0; i < 50; ++i)
+        EXPECT_EQ(fast->tryPop()->sequence, i);
+    EXPECT_EQ(fast->tryPop(), nullptr);
+    EXPECT_EQ(fast->delivered(), 50U);
+}
+
+TEST(ResultBus, ClosedOrReleasedSubscriptionsAreForgotten) {
+    ResultBus bus;
+    auto a = bus.subscribe(8);
+    {
+        auto b = bus.subscribe(8);
+        EXPECT_EQ(bus.subscribers(), 2U);
+    }
+    EXPECT_EQ(bus.subscribers(), 1U);
+    a->close();
+    bus.onResult(result("cam0", 1));
+    EXPECT_EQ(bus.subscribers(), 0U);
+    EXPECT_EQ(a->pop(10ms), nullptr);
+}
+
+TEST(ResultBus, PopWaitsAndNotifyIsCalled) {
+    ResultBus bus;
+    std::atomic<int> notified{0};
+    auto s = bus.subscribe(8, [&] { ++notified; });
+    std::thread publisher([&] {
+        std::this_thread::sleep_for(20ms);
+        bus.onResult(result("cam0", 5));
+    });
+    const auto r = s->pop(5s);
+    publisher.join();
+    ASSERT_NE(r, nullptr);
+    EXPECT_EQ(r->sequence, 5U);
+    EXPECT_EQ(notified.load(), 1);
+}
+
+TEST(ResultBus, ManyPublishersAndConsumers) {
+    ResultBus bus;
+    std::vector<std::shared_ptr<Subscription>> subs;
+    subs.reserve(8);
+    for (int i = 0; i < 8; ++i)
+        subs.push_back(bus.subscribe(10000));
+    std::vector<std::thread> pubs;
+    pubs.reserve(4);
+    for (int p = 0; p < 4; ++p) {
+        pubs.emplace_back([&bus, p] {
+            for (std::uint64_t i = 0; i < 500; ++i)
+                bus.onResult(result("cam" + std::to_string(p), i));
+        });
+    }
+    for (auto& t : pubs)
+        t.join();
+    for (const auto& s : subs) {
+        EXPECT_EQ(s->queued(), 2000U);
+        std::map<std::string, std::uint64_t> next;
+        while (auto r = s->tryPop()) {
+            EXPECT_EQ(r->sequence, next[r->stream]++); // each stream's order is kept
+        }
+    }
+}
