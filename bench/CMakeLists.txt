@@ -7,3 +7,8 @@ target_link_libraries(fima_bench PRIVATE fima::core fima_compile_options ZXing::
 add_executable(fima_pose_bench pose_bench.cpp)
 target_include_directories(fima_pose_bench PRIVATE ${PROJECT_SOURCE_DIR})
 target_link_libraries(fima_pose_bench PRIVATE fima::core fima_compile_options opencv_aruco opencv_calib3d)
+
+# Throughput and latency of the frame pipeline on replayed frames (ratios against 1 worker).
+add_executable(fima_pipeline_bench pipeline_bench.cpp)
+target_include_directories(fima_pipeline_bench PRIVATE ${PROJECT_SOURCE_DIR})
+target_link_libraries(fima_pipeline_bench PRIVATE fima::server fima_compile_options)
