@@ -24,6 +24,7 @@ include(cmake/FimaCompileOptions.cmake)
 include(cmake/FimaDependencies.cmake)
 
 add_subdirectory(core)
+add_subdirectory(protocol)
 add_subdirectory(server)
 add_subdirectory(app)
 

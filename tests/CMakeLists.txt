@@ -38,3 +38,9 @@ add_executable(fima_server_tests
 target_include_directories(fima_server_tests PRIVATE ${PROJECT_SOURCE_DIR})
 target_link_libraries(fima_server_tests PRIVATE fima::server fima_compile_options GTest::gtest_main)
 gtest_discover_tests(fima_server_tests DISCOVERY_TIMEOUT 60)
+
+# Conformance tests of protocol/ (register map, stream frames).
+add_executable(fima_protocol_tests protocol/test_modbus_map.cpp)
+target_include_directories(fima_protocol_tests PRIVATE ${PROJECT_SOURCE_DIR})
+target_link_libraries(fima_protocol_tests PRIVATE fima::protocol fima_compile_options GTest::gtest_main)
+gtest_discover_tests(fima_protocol_tests DISCOVERY_TIMEOUT 60)

@@ -1,0 +1,224 @@
+#include "protocol/modbus_map.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+
+namespace fima::protocol::modbus {
+namespace {
+
+void put32(ResultImage& img, std::uint16_t at, std::uint32_t v) {
+    img[at] = static_cast<std::uint16_t>(v >> 16);
+    img[at + 1] = static_cast<std::uint16_t>(v & 0xFFFFU);
+}
+
+void put64(ResultImage& img, std::uint16_t at, std::uint64_t v) {
+    for (int i = 0; i < 4; ++i)
+        img[at + i] = static_cast<std::uint16_t>((v >> (16 * (3 - i))) & 0xFFFFU);
+}
+
+// Scaled to an integer, rounded, saturated; NaN gives 0.
+std::int32_t scaled32(double v, double scale) {
+    if (!std::isfinite(v))
+        return v > 0 ? std::numeric_limits<std::int32_t>::max()
+                     : (v < 0 ? std::numeric_limits<std::int32_t>::min() : 0);
+    const double s = std::round(v * scale);
+    return static_cast<std::int32_t>(std::clamp(s, static_cast<double>(std::numeric_limits<std::int32_t>::min()),
+                                                static_cast<double>(std::numeric_limits<std::int32_t>::max())));
+}
+
+std::uint16_t scaledU16(double v, double scale) {
+    if (!std::isfinite(v) || v < 0) return v > 0 ? 0xFFFFU : 0;
+    return static_cast<std::uint16_t>(std::min(std::round(v * scale), 65535.0));
+}
+
+std::uint16_t id16(std::int32_t id) {
+    return id < 0 || id > 0xFFFE ? std::uint16_t{0xFFFFU} : static_cast<std::uint16_t>(id);
+}
+
+std::uint32_t get32(std::span<const std::uint16_t, kResultRegisters> r, std::uint16_t at) {
+    return (static_cast<std::uint32_t>(r[at]) << 16) | r[at + 1];
+}
+
+std::uint16_t be16(std::span<const std::uint8_t> b, std::size_t at) {
+    return static_cast<std::uint16_t>((b[at] << 8) | b[at + 1]);
+}
+
+bool within(std::uint32_t address, std::uint32_t count, std::uint32_t begin, std::uint32_t end) {
+    return address >= begin && address + count <= end;
+}
+
+} // namespace
+
+ResultImage encode(const ReaderResult& r, const ReaderCounters& c, const ServerFlags& f) {
+    ResultImage img{};
+    std::uint16_t status = 0;
+    if (f.ready) status |= kReady;
+    if (r.pattern_seen) status |= kPatternSeen;
+    if (r.pose_valid) status |= kPoseValid;
+    if (f.result_available) status |= kResultAvailable;
+    if (f.overrun) status |= kOverrun;
+    if (f.fault) status |= kFault;
+    if (r.docking_valid && r.pose_valid) status |= kDockingValid;
+    if (f.light_on) status |= kLightOn;
+    if (f.triggered_mode) status |= kTriggeredMode;
+    if (r.pattern_seen && r.payload.size() > kPayloadBytes) status |= kPayloadTruncated;
+    if (r.pose_valid && r.pose_ambiguous) status |= kPoseAmbiguous;
+    img[kStatus] = status;
+    img[kMapVersionReg] = kMapVersion;
+    put32(img, kSequence, r.sequence);
+    put64(img, kCaptureTime, r.capture_time_ms);
+    put32(img, kFrameNumber, r.frame_number);
+    if (r.pose_valid) {
+        put32(img, kPoseX, static_cast<std::uint32_t>(scaled32(r.x_mm, 100)));
+        put32(img, kPoseY, static_cast<std::uint32_t>(scaled32(r.y_mm, 100)));
+        put32(img, kPoseZ, static_cast<std::uint32_t>(scaled32(r.z_mm, 100)));
+        put32(img, kRoll, static_cast<std::uint32_t>(scaled32(r.roll_deg, 1000)));
+        put32(img, kPitch, static_cast<std::uint32_t>(scaled32(r.pitch_deg, 1000)));
+        put32(img, kYaw, static_cast<std::uint32_t>(scaled32(r.yaw_deg, 1000)));
+        img[kRms] = scaledU16(r.rms_px, 1000);
+        if (r.docking_valid) {
+            put32(img, kDockX, static_cast<std::uint32_t>(scaled32(r.dock_x_mm, 100)));
+            put32(img, kDockY, static_cast<std::uint32_t>(scaled32(r.dock_y_mm, 100)));
+            put32(img, kDockTheta, static_cast<std::uint32_t>(scaled32(r.dock_theta_deg, 1000)));
+        }
+    }
+    img[kIdTopRight] = 0xFFFFU;
+    img[kIdBottomLeft] = 0xFFFFU;
+    if (r.pattern_seen) {
+        img[kSubmarkerMask] = r.submarker_mask & 0x0FU;
+        img[kIdTopRight] = id16(r.id_top_right);
+        img[kIdBottomLeft] = id16(r.id_bottom_left);
+        img[kReadBy] = static_cast<std::uint16_t>(r.read_by);
+        img[kPayloadLength] = static_cast<std::uint16_t>(std::min<std::size_t>(r.payload.size(), 0xFFFFU));
+        const std::size_t n = std::min<std::size_t>(r.payload.size(), kPayloadBytes);
+        for (std::size_t i = 0; i < n; ++i) {
+            const auto byte = static_cast<std::uint8_t>(r.payload[i]);
+            auto& reg = img[kPayload + i / 2];
+            reg = static_cast<std::uint16_t>(i % 2 == 0 ? (reg | (byte << 8)) : (reg | byte));
+        }
+    }
+    put32(img, kReads, c.reads);
+    put32(img, kNoReads, c.no_reads);
+    put32(img, kDroppedFrames, c.dropped_frames);
+    img[kFps] = scaledU16(c.fps, 10);
+    img[kLatencyP50] = scaledU16(c.latency_ms_p50, 10);
+    img[kLatencyP99] = scaledU16(c.latency_ms_p99, 10);
+    put32(img, kUptime, c.uptime_s);
+    return img;
+}
+
+DecodedResult decode(std::span<const std::uint16_t, kResultRegisters> reg) {
+    DecodedResult d;
+    d.status = reg[kStatus];
+    d.map_version = reg[kMapVersionReg];
+    auto& r = d.result;
+    r.sequence = get32(reg, kSequence);
+    r.capture_time_ms = 0;
+    for (int i = 0; i < 4; ++i)
+        r.capture_time_ms = (r.capture_time_ms << 16) | reg[kCaptureTime + i];
+    r.frame_number = get32(reg, kFrameNumber);
+    r.pattern_seen = (d.status & kPatternSeen) != 0;
+    r.pose_valid = (d.status & kPoseValid) != 0;
+    r.docking_valid = (d.status & kDockingValid) != 0;
+    r.pose_ambiguous = (d.status & kPoseAmbiguous) != 0;
+    auto s32 = [&](std::uint16_t at) { return static_cast<std::int32_t>(get32(reg, at)); };
+    r.x_mm = s32(kPoseX) / 100.0;
+    r.y_mm = s32(kPoseY) / 100.0;
+    r.z_mm = s32(kPoseZ) / 100.0;
+    r.roll_deg = s32(kRoll) / 1000.0;
+    r.pitch_deg = s32(kPitch) / 1000.0;
+    r.yaw_deg = s32(kYaw) / 1000.0;
+    r.dock_x_mm = s32(kDockX) / 100.0;
+    r.dock_y_mm = s32(kDockY) / 100.0;
+    r.dock_theta_deg = s32(kDockTheta) / 1000.0;
+    r.rms_px = reg[kRms] / 1000.0;
+    r.submarker_mask = static_cast<std::uint8_t>(reg[kSubmarkerMask] & 0x0FU);
+    r.id_top_right = reg[kIdTopRight] == 0xFFFFU ? -1 : reg[kIdTopRight];
+    r.id_bottom_left = reg[kIdBottomLeft] == 0xFFFFU ? -1 : reg[kIdBottomLeft];
+    r.read_by = static_cast<ReadBy>(reg[kReadBy]);
+    const std::size_t n = std::min<std::size_t>(reg[kPayloadLength], kPayloadBytes);
+    for (std::size_t i = 0; i < n; ++i) {
+        const std::uint16_t v = reg[kPayload + i / 2];
+        r.payload.push_back(static_cast<char>(i % 2 == 0 ? v >> 8 : v & 0xFFU));
+    }
+    auto& c = d.counters;
+    c.reads = get32(reg, kReads);
+    c.no_reads = get32(reg, kNoReads);
+    c.dropped_frames = get32(reg, kDroppedFrames);
+    c.fps = reg[kFps] / 10.0;
+    c.latency_ms_p50 = reg[kLatencyP50] / 10.0;
+    c.latency_ms_p99 = reg[kLatencyP99] / 10.0;
+    c.uptime_s = get32(reg, kUptime);
+    return d;
+}
+
+std::optional<Exception> checkAccess(Access access, std::uint16_t address, std::uint16_t count) {
+    if (count == 0) return Exception::IllegalDataValue;
+    const bool in_result = within(address, count, 0, kResultRegisters);
+    const bool in_control = within(address, count, kControlStart, kControlEnd);
+    switch (access) {
+    case Access::ReadInput:
+        return in_result ? std::nullopt : std::optional{Exception::IllegalDataAddress};
+    case Access::ReadHolding:
+        return in_result || in_control ? std::nullopt : std::optional{Exception::IllegalDataAddress};
+    case Access::WriteHolding:
+        return in_control ? std::nullopt : std::optional{Exception::IllegalDataAddress};
+    }
+    return Exception::IllegalDataAddress;
+}
+
+std::optional<Exception> checkControlValues(std::uint16_t address, std::span<const std::uint16_t> values) {
+    for (std::size_t i = 0; i < values.size(); ++i) {
+        const auto reg = static_cast<std::uint32_t>(address + i);
+        const std::uint16_t v = values[i];
+        if ((reg == kTrigger || reg == kLight) && v > 1) return Exception::IllegalDataValue;
+        if (reg == kProfile && v > kMaxProfile) return Exception::IllegalDataValue;
+    }
+    return std::nullopt;
+}
+
+std::optional<Exception> checkRequest(std::span<const std::uint8_t> adu) {
+    constexpr std::size_t kHeader = 7; // MBAP: transaction, protocol, length, unit
+    if (adu.size() < kHeader + 1) return Exception::IllegalDataValue;
+    const std::uint8_t function = adu[kHeader];
+    const std::span<const std::uint8_t> pdu = adu.subspan(kHeader);
+    switch (function) {
+    case 0x01:                                // read coils
+    case 0x02:                                // read discrete inputs
+    case 0x05:                                // write single coil
+    case 0x0F:                                // write multiple coils
+        return Exception::IllegalDataAddress; // the map has no bits
+    case 0x03:
+    case 0x04: {
+        if (pdu.size() < 5) return Exception::IllegalDataValue;
+        const std::uint16_t count = be16(pdu, 3);
+        if (count < 1 || count > 125) return Exception::IllegalDataValue;
+        return checkAccess(function == 0x04 ? Access::ReadInput : Access::ReadHolding, be16(pdu, 1), count);
+    }
+    case 0x06: {
+        if (pdu.size() < 5) return Exception::IllegalDataValue;
+        const std::uint16_t address = be16(pdu, 1);
+        if (auto e = checkAccess(Access::WriteHolding, address, 1)) return e;
+        const std::array<std::uint16_t, 1> value{be16(pdu, 3)};
+        return checkControlValues(address, value);
+    }
+    case 0x10: {
+        if (pdu.size() < 6) return Exception::IllegalDataValue;
+        const std::uint16_t address = be16(pdu, 1), count = be16(pdu, 3);
+        const std::uint8_t bytes = pdu[5];
+        if (count < 1 || count > 123 || bytes != 2 * count || pdu.size() < 6U + bytes) {
+            return Exception::IllegalDataValue;
+        }
+        if (auto e = checkAccess(Access::WriteHolding, address, count)) return e;
+        std::array<std::uint16_t, kControlEnd - kControlStart> values{};
+        for (std::uint16_t i = 0; i < count; ++i)
+            values[i] = be16(pdu, 6U + 2U * i);
+        return checkControlValues(address, std::span(values.data(), count));
+    }
+    default:
+        return Exception::IllegalFunction;
+    }
+}
+
+} // namespace fima::protocol::modbus

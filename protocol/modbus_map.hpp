@@ -1,0 +1,136 @@
+// The Modbus TCP register map (docs/modbus.md): a reader result to registers and back, and the
+// rules for what a client may read and write. Pure functions; the libmodbus server in server/
+// serves these images.
+//
+// - Result block, addresses 0..kResultRegisters-1: input registers (FC04), mirrored read-only in
+//   holding registers (FC03) at the same addresses for PLCs that cannot read the input range.
+// - Control block, holding registers kControlStart..kControlEnd-1: the only writable registers
+//   (FC06, FC16), readable too.
+// - 32- and 64-bit values: two's complement, the most significant word at the lower address
+//   ("big-endian word order", ABCD), the usual order of Siemens, Rockwell and CODESYS PLCs.
+// Thread-safety: pure functions; reentrant.
+#pragma once
+
+#include <array>
+#include <cstddef>
+#include <cstdint>
+#include <optional>
+#include <span>
+#include <string>
+
+#include "protocol/reader_result.hpp"
+
+namespace fima::protocol::modbus {
+
+inline constexpr std::uint16_t kMapVersion = 1;
+
+// Result block addresses (0-based PDU addresses; PLC register numbers are these + 30001 for input
+// registers and + 40001 for holding registers).
+enum Register : std::uint16_t {
+    kStatus = 0,         // status bits (below)
+    kMapVersionReg = 1,  // kMapVersion
+    kSequence = 2,       // uint32: result number
+    kCaptureTime = 4,    // uint64: capture time, ms since the Unix epoch (4 registers)
+    kFrameNumber = 8,    // uint32: the camera's frame counter
+    kPoseX = 10,         // int32, 0.01 mm: the pattern in the camera frame
+    kPoseY = 12,         // int32, 0.01 mm
+    kPoseZ = 14,         // int32, 0.01 mm
+    kRoll = 16,          // int32, 0.001 degree
+    kPitch = 18,         // int32, 0.001 degree
+    kYaw = 20,           // int32, 0.001 degree
+    kDockX = 22,         // int32, 0.01 mm: the docking target in the robot base frame
+    kDockY = 24,         // int32, 0.01 mm
+    kDockTheta = 26,     // int32, 0.001 degree
+    kRms = 28,           // uint16, 0.001 px (65535 = 65.535 px or more)
+    kSubmarkerMask = 29, // bits 0-3: TL DM, TR ArUco, BR DM, BL ArUco found
+    kIdTopRight = 30,    // uint16, 65535 = none
+    kIdBottomLeft = 31,  // uint16, 65535 = none
+    kReadBy = 32,        // ReadBy (0 none, 1 DM + ArUco, 2 DM with box, 3 ids + registry, 4 tracked)
+    kPayloadLength = 33, // bytes of the payload (may exceed what the block holds: see kPayloadTruncated)
+    kPayload = 34,       // kPayloadRegisters registers, two bytes each, first byte in the high byte
+    kReads = 66,         // uint32: frames with a pattern read since start
+    kNoReads = 68,       // uint32: frames without
+    kDroppedFrames = 70, // uint32: frames dropped by the pipeline (overload)
+    kFps = 72,           // uint16, 0.1 frame/s: results per second
+    kLatencyP50 = 73,    // uint16, 0.1 ms: capture to result, median of the last results
+    kLatencyP99 = 74,    // uint16, 0.1 ms: 99th percentile
+    kUptime = 75,        // uint32, s
+    kResultRegisters = 77,
+};
+inline constexpr std::uint16_t kPayloadRegisters = 32;
+inline constexpr std::size_t kPayloadBytes = 2 * std::size_t{kPayloadRegisters};
+
+// Control block (holding registers, writable).
+enum ControlRegister : std::uint16_t {
+    kControlStart = 100,
+    kTrigger = 100,     // write 1: read the next frame (triggered mode); reads back 0
+    kAcknowledge = 101, // write the low 16 bits of the result sequence: clears "result available"
+    kLight = 102,       // 0 off, 1 on
+    kProfile = 103,     // 0..kMaxProfile: settings profile to use
+    kControlEnd = 104,
+};
+inline constexpr std::uint16_t kMaxProfile = 15;
+
+enum StatusBit : std::uint16_t {
+    kReady = 1U << 0,           // the reader runs and its camera delivers frames
+    kPatternSeen = 1U << 1,     // the latest result holds a pattern
+    kPoseValid = 1U << 2,       // ... with a valid pose
+    kResultAvailable = 1U << 3, // a result newer than the last acknowledged one
+    kOverrun = 1U << 4,         // a result was replaced before it was acknowledged
+    kFault = 1U << 5,           // camera lost, store unwritable, or another fault (see the log)
+    kDockingValid = 1U << 6,    // the docking registers hold a value (pose valid and geometry set)
+    kLightOn = 1U << 7,
+    kTriggeredMode = 1U << 8,
+    kPayloadTruncated = 1U << 9, // the payload is longer than the block's 64 bytes
+    kPoseAmbiguous = 1U << 10,   // the planar ambiguity was close (docs/pose.md)
+};
+
+// What the server knows beside the result.
+struct ServerFlags {
+    bool ready = false;
+    bool fault = false;
+    bool light_on = false;
+    bool triggered_mode = false;
+    bool result_available = false;
+    bool overrun = false;
+};
+
+using ResultImage = std::array<std::uint16_t, kResultRegisters>;
+using ControlImage = std::array<std::uint16_t, kControlEnd - kControlStart>;
+
+[[nodiscard]] ResultImage encode(const ReaderResult& result, const ReaderCounters& counters, const ServerFlags& flags);
+
+// The result block read back (the inverse of encode, at the registers' resolution).
+struct DecodedResult {
+    std::uint16_t status = 0;
+    std::uint16_t map_version = 0;
+    ReaderResult result;
+    ReaderCounters counters;
+};
+[[nodiscard]] DecodedResult decode(std::span<const std::uint16_t, kResultRegisters> registers);
+
+// Modbus exception codes the map uses.
+enum class Exception : std::uint8_t {
+    IllegalFunction = 0x01,
+    IllegalDataAddress = 0x02,
+    IllegalDataValue = 0x03,
+};
+
+// Which registers a request touches, as the server sees it after decoding the PDU.
+enum class Access : std::uint8_t { ReadInput, ReadHolding, WriteHolding };
+
+// Checks a request for `count` registers from `address`: nothing when the map allows it, else the
+// exception to answer. Reads must lie wholly within one block; writes wholly within the control
+// block.
+[[nodiscard]] std::optional<Exception> checkAccess(Access access, std::uint16_t address, std::uint16_t count);
+
+// Checks the values of a write to the control block (after checkAccess allowed it).
+[[nodiscard]] std::optional<Exception> checkControlValues(std::uint16_t address, std::span<const std::uint16_t> values);
+
+// Checks a whole Modbus TCP request (MBAP header + PDU, as libmodbus receives it): function code,
+// lengths, addresses and written values. Nothing = serve it; else the exception to reply with.
+// Malformed requests (too short, inconsistent byte counts) are IllegalDataValue; unknown
+// functions IllegalFunction.
+[[nodiscard]] std::optional<Exception> checkRequest(std::span<const std::uint8_t> adu);
+
+} // namespace fima::protocol::modbus

@@ -1,0 +1,54 @@
+// One result of the reader as the plant's machines receive it: flat, fixed units, no images.
+// The server builds it from a frame's result; the Modbus register map and the binary stream both
+// carry exactly these fields (docs/modbus.md, docs/protocol.md).
+// Thread-safety: a value type.
+#pragma once
+
+#include <cstdint>
+#include <string>
+
+namespace fima::protocol {
+
+// How the payload was read (the reading paths of docs/detector.md).
+enum class ReadBy : std::uint8_t {
+    None = 0,          // nothing read
+    DataMatrix = 1,    // the paper's rule: a decoded Data Matrix and an ArUco of the pattern
+    DataMatrixBox = 2, // a decoded Data Matrix whose finder box was found, alone
+    IdsRegistry = 3,   // both ArUco ids, matching exactly one registered payload
+    Tracked = 4,       // continued from a track when only some sub-markers are visible
+};
+
+struct ReaderResult {
+    std::uint32_t sequence = 0;        // result number, counts every frame emitted
+    std::uint64_t capture_time_ms = 0; // start of exposure, ms since the Unix epoch (UTC)
+    std::uint32_t frame_number = 0;    // the camera's own frame counter
+    bool pattern_seen = false;
+    bool pose_valid = false;
+    bool docking_valid = false;
+    bool pose_ambiguous = false;
+    ReadBy read_by = ReadBy::None;
+    std::string payload; // UTF-8, empty when nothing read
+    std::int32_t id_top_right = -1;
+    std::int32_t id_bottom_left = -1;
+    std::uint8_t submarker_mask = 0; // bit 0 TL DM, 1 TR ArUco, 2 BR DM, 3 BL ArUco
+    // Pattern in the camera frame (mm, degrees; R = Rz(yaw) Ry(pitch) Rx(roll), docs/pose.md).
+    double x_mm = 0, y_mm = 0, z_mm = 0;
+    double roll_deg = 0, pitch_deg = 0, yaw_deg = 0;
+    // Docking target in the robot base frame (REP-103: x forward, y left, theta CCW).
+    double dock_x_mm = 0, dock_y_mm = 0, dock_theta_deg = 0;
+    double rms_px = 0;     // reprojection error of the pose
+    double latency_ms = 0; // capture to result
+};
+
+// Counters the reader keeps beside its results.
+struct ReaderCounters {
+    std::uint32_t reads = 0;
+    std::uint32_t no_reads = 0;
+    std::uint32_t dropped_frames = 0;
+    double fps = 0;
+    double latency_ms_p50 = 0;
+    double latency_ms_p99 = 0;
+    std::uint32_t uptime_s = 0;
+};
+
+} // namespace fima::protocol

@@ -1,0 +1,174 @@
+// The Modbus register map: encode/decode at the registers' resolution, word order, and the
+// access rules (only the control block is writable; everything else is ILLEGAL DATA ADDRESS).
+#include <gtest/gtest.h>
+
+#include <vector>
+
+#include "protocol/modbus_map.hpp"
+
+using namespace fima::protocol;
+using namespace fima::protocol::modbus;
+
+namespace {
+
+ReaderResult sample() {
+    ReaderResult r;
+    r.sequence = 0x12345678;
+    r.capture_time_ms = 1797206400123ULL; // 2026-12-14
+    r.frame_number = 987654;
+    r.pattern_seen = r.pose_valid = r.docking_valid = true;
+    r.read_by = ReadBy::DataMatrix;
+    r.payload = "DAH-pattern";
+    r.id_top_right = 134;
+    r.id_bottom_left = 479;
+    r.submarker_mask = 0x0B;
+    r.x_mm = -12.345;
+    r.y_mm = 3.21;
+    r.z_mm = 250.006;
+    r.roll_deg = -179.9994;
+    r.pitch_deg = 12.3456;
+    r.yaw_deg = -0.0004;
+    r.dock_x_mm = 1234.56;
+    r.dock_y_mm = -7.89;
+    r.dock_theta_deg = 4.321;
+    r.rms_px = 0.1234;
+    return r;
+}
+
+std::vector<std::uint8_t> adu(const std::vector<std::uint8_t>& pdu) {
+    // MBAP header: transaction 1, protocol 0, length, unit 1.
+    std::vector<std::uint8_t> out;
+    out.reserve(7 + pdu.size());
+    for (const std::uint8_t b : {0x00, 0x01, 0x00, 0x00, 0x00, static_cast<int>(pdu.size() + 1), 0x01})
+        out.push_back(b);
+    for (const std::uint8_t b : pdu)
+        out.push_back(b);
+    return out;
+}
+
+} // namespace
+
+TEST(ModbusMap, RoundTripAtTheRegistersResolution) {
+    ReaderCounters c{1000, 20, 3, 59.94, 7.25, 11.75, 3600};
+    ServerFlags f;
+    f.ready = f.result_available = f.light_on = true;
+    const auto img = encode(sample(), c, f);
+    const auto d = decode(img);
+    EXPECT_EQ(d.map_version, kMapVersion);
+    EXPECT_EQ(d.status, kReady | kPatternSeen | kPoseValid | kResultAvailable | kDockingValid | kLightOn);
+    const auto& r = d.result;
+    EXPECT_EQ(r.sequence, 0x12345678U);
+    EXPECT_EQ(r.capture_time_ms, 1797206400123ULL);
+    EXPECT_EQ(r.frame_number, 987654U);
+    EXPECT_EQ(r.payload, "DAH-pattern");
+    EXPECT_EQ(r.id_top_right, 134);
+    EXPECT_EQ(r.id_bottom_left, 479);
+    EXPECT_EQ(r.submarker_mask, 0x0B);
+    EXPECT_EQ(r.read_by, ReadBy::DataMatrix);
+    EXPECT_DOUBLE_EQ(r.x_mm, -12.35); // 0.01 mm, rounded half away from zero
+    EXPECT_DOUBLE_EQ(r.y_mm, 3.21);
+    EXPECT_DOUBLE_EQ(r.z_mm, 250.01);
+    EXPECT_DOUBLE_EQ(r.roll_deg, -179.999);
+    EXPECT_DOUBLE_EQ(r.pitch_deg, 12.346);
+    EXPECT_DOUBLE_EQ(r.yaw_deg, -0.0);
+    EXPECT_DOUBLE_EQ(r.dock_x_mm, 1234.56);
+    EXPECT_DOUBLE_EQ(r.dock_y_mm, -7.89);
+    EXPECT_DOUBLE_EQ(r.dock_theta_deg, 4.321);
+    EXPECT_DOUBLE_EQ(r.rms_px, 0.123);
+    EXPECT_EQ(d.counters.reads, 1000U);
+    EXPECT_EQ(d.counters.no_reads, 20U);
+    EXPECT_EQ(d.counters.dropped_frames, 3U);
+    EXPECT_DOUBLE_EQ(d.counters.fps, 59.9);
+    EXPECT_DOUBLE_EQ(d.counters.latency_ms_p50, 7.3);
+    EXPECT_DOUBLE_EQ(d.counters.latency_ms_p99, 11.8);
+    EXPECT_EQ(d.counters.uptime_s, 3600U);
+}
+
+TEST(ModbusMap, WordOrderIsHighWordFirstAndTwosComplement) {
+    const auto img = encode(sample(), {}, {});
+    EXPECT_EQ(img[kSequence], 0x1234);
+    EXPECT_EQ(img[kSequence + 1], 0x5678);
+    // x = -12.35 mm = -1235 = 0xFFFFFB2D
+    EXPECT_EQ(img[kPoseX], 0xFFFF);
+    EXPECT_EQ(img[kPoseX + 1], 0xFB2D);
+    // Payload bytes: first byte in the high byte.
+    EXPECT_EQ(img[kPayload], ('D' << 8) | 'A');
+    EXPECT_EQ(img[kPayloadLength], 11);
+}
+
+TEST(ModbusMap, NothingStaleWhenNothingIsRead) {
+    ReaderResult r = sample();
+    r.pattern_seen = r.pose_valid = r.docking_valid = false;
+    const auto img = encode(r, {}, {});
+    EXPECT_EQ(img[kStatus] & (kPatternSeen | kPoseValid | kDockingValid), 0);
+    EXPECT_EQ(img[kPoseX], 0);
+    EXPECT_EQ(img[kPoseZ + 1], 0);
+    EXPECT_EQ(img[kDockX + 1], 0);
+    EXPECT_EQ(img[kPayloadLength], 0);
+    EXPECT_EQ(img[kPayload], 0);
+    EXPECT_EQ(img[kIdTopRight], 0xFFFF);
+    EXPECT_EQ(decode(img).result.id_top_right, -1);
+}
+
+TEST(ModbusMap, LongPayloadsAreTruncatedAndFlagged) {
+    ReaderResult r = sample();
+    r.payload = std::string(100, 'x');
+    const auto img = encode(r, {}, {});
+    EXPECT_NE(img[kStatus] & kPayloadTruncated, 0);
+    EXPECT_EQ(img[kPayloadLength], 100);
+    EXPECT_EQ(decode(img).result.payload, std::string(64, 'x'));
+    EXPECT_EQ(img[kReads], 0); // the payload did not spill into the counters
+}
+
+TEST(ModbusMap, ValuesSaturateInsteadOfWrapping) {
+    ReaderResult r = sample();
+    r.x_mm = 1e9;
+    r.y_mm = -1e9;
+    r.rms_px = 1e6;
+    const auto d = decode(encode(r, {}, {}));
+    EXPECT_DOUBLE_EQ(d.result.x_mm, 2147483647 / 100.0);
+    EXPECT_DOUBLE_EQ(d.result.y_mm, -2147483648 / 100.0);
+    EXPECT_DOUBLE_EQ(d.result.rms_px, 65.535);
+}
+
+TEST(ModbusMap, AccessRules) {
+    EXPECT_FALSE(checkAccess(Access::ReadInput, 0, kResultRegisters));
+    EXPECT_FALSE(checkAccess(Access::ReadHolding, 0, kResultRegisters));
+    EXPECT_FALSE(checkAccess(Access::ReadHolding, kControlStart, 4));
+    EXPECT_EQ(checkAccess(Access::ReadInput, 0, kResultRegisters + 1), Exception::IllegalDataAddress);
+    EXPECT_EQ(checkAccess(Access::ReadInput, kControlStart, 1), Exception::IllegalDataAddress);
+    EXPECT_EQ(checkAccess(Access::ReadHolding, 90, 20), Exception::IllegalDataAddress); // spans a hole
+    EXPECT_EQ(checkAccess(Access::ReadHolding, 60000, 1), Exception::IllegalDataAddress);
+    EXPECT_EQ(checkAccess(Access::ReadHolding, 0xFFFF, 2), Exception::IllegalDataAddress); // no wrap-around
+    EXPECT_EQ(checkAccess(Access::WriteHolding, 0, 1), Exception::IllegalDataAddress);     // results are read-only
+    EXPECT_EQ(checkAccess(Access::WriteHolding, kControlEnd - 1, 2), Exception::IllegalDataAddress);
+    EXPECT_FALSE(checkAccess(Access::WriteHolding, kTrigger, 4));
+    EXPECT_EQ(checkAccess(Access::ReadInput, 0, 0), Exception::IllegalDataValue);
+    const std::vector<std::uint16_t> ok = {1, 0x1234, 0, kMaxProfile};
+    EXPECT_FALSE(checkControlValues(kTrigger, ok));
+    const std::vector<std::uint16_t> light2 = {2};
+    EXPECT_EQ(checkControlValues(kLight, light2), Exception::IllegalDataValue);
+    const std::vector<std::uint16_t> profile = {kMaxProfile + 1};
+    EXPECT_EQ(checkControlValues(kProfile, profile), Exception::IllegalDataValue);
+}
+
+TEST(ModbusMap, WholeRequests) {
+    EXPECT_FALSE(checkRequest(adu({0x04, 0x00, 0x00, 0x00, kResultRegisters})));
+    EXPECT_FALSE(checkRequest(adu({0x03, 0x00, 0x64, 0x00, 0x04})));
+    EXPECT_EQ(checkRequest(adu({0x04, 0x00, 0x64, 0x00, 0x01})), Exception::IllegalDataAddress);
+    EXPECT_EQ(checkRequest(adu({0x04, 0x00, 0x00, 0x00, 0x00})), Exception::IllegalDataValue); // count 0
+    EXPECT_EQ(checkRequest(adu({0x04, 0x00, 0x00, 0x00, 0x7E})), Exception::IllegalDataValue); // count 126
+    EXPECT_FALSE(checkRequest(adu({0x06, 0x00, 0x66, 0x00, 0x01})));                           // light on
+    EXPECT_EQ(checkRequest(adu({0x06, 0x00, 0x66, 0x00, 0x02})), Exception::IllegalDataValue);
+    EXPECT_EQ(checkRequest(adu({0x06, 0x00, 0x00, 0x00, 0x01})), Exception::IllegalDataAddress);
+    EXPECT_FALSE(checkRequest(adu({0x10, 0x00, 0x64, 0x00, 0x02, 0x04, 0x00, 0x01, 0x00, 0x07})));
+    EXPECT_EQ(checkRequest(adu({0x10, 0x00, 0x64, 0x00, 0x02, 0x03, 0x00, 0x01, 0x00})),
+              Exception::IllegalDataValue); // byte count disagrees
+    EXPECT_EQ(checkRequest(adu({0x10, 0x00, 0x64, 0x00, 0x02, 0x04, 0x00, 0x01})),
+              Exception::IllegalDataValue); // truncated
+    EXPECT_EQ(checkRequest(adu({0x10, 0x00, 0x10, 0x00, 0x01, 0x02, 0x00, 0x01})), Exception::IllegalDataAddress);
+    EXPECT_EQ(checkRequest(adu({0x01, 0x00, 0x00, 0x00, 0x01})), Exception::IllegalDataAddress); // no coils
+    EXPECT_EQ(checkRequest(adu({0x2B, 0x0E, 0x01, 0x00})), Exception::IllegalFunction);
+    EXPECT_EQ(checkRequest(adu({0x04})), Exception::IllegalDataValue);
+    EXPECT_EQ(checkRequest(std::vector<std::uint8_t>{0x00, 0x01}), Exception::IllegalDataValue);
+}
