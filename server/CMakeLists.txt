@@ -1,6 +1,7 @@
 # fima::server: the appliance process's parts. It owns every thread and all mutable state
 # (../shared/ARCHITECTURE.md): camera and light drivers, the frame pipeline, the result bus.
 add_library(fima_server
+  net/modbus_server.cpp
   pipeline/frame_pipeline.cpp
   pipeline/result_bus.cpp
   pipeline/rolling_stats.cpp
@@ -9,5 +10,5 @@ add_library(fima::server ALIAS fima_server)
 target_include_directories(fima_server PUBLIC ${PROJECT_SOURCE_DIR})
 find_package(Threads REQUIRED)
 target_link_libraries(fima_server
-  PUBLIC fima::core Threads::Threads nlohmann_json::nlohmann_json
-  PRIVATE fima_compile_options)
+  PUBLIC fima::core fima::protocol Threads::Threads nlohmann_json::nlohmann_json
+  PRIVATE fima_compile_options PkgConfig::MODBUS)

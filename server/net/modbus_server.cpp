@@ -1,0 +1,243 @@
+#include "server/net/modbus_server.hpp"
+
+#include <modbus/modbus.h>
+
+#include <arpa/inet.h>
+#include <cerrno>
+#include <map>
+#include <netinet/in.h>
+#include <poll.h>
+#include <sys/socket.h>
+#include <unistd.h>
+#include <vector>
+
+namespace fima::server {
+namespace mb = protocol::modbus;
+
+namespace {
+
+std::uint16_t be16(const std::uint8_t* p) { return static_cast<std::uint16_t>((p[0] << 8) | p[1]); }
+
+} // namespace
+
+ModbusServer::ModbusServer(ModbusOptions options, ModbusCallbacks callbacks)
+    : options_(std::move(options)), callbacks_(std::move(callbacks)) {
+    image_ = mb::encode(result_, counters_, flags_);
+}
+
+ModbusServer::~ModbusServer() { stop(); }
+
+Status ModbusServer::start() {
+    if (thread_.joinable()) return invalidArgument("the Modbus server is already running");
+    if (options_.port < 0 || options_.port > 65535) {
+        return invalidArgument("Modbus port " + std::to_string(options_.port) + " is not in 0-65535");
+    }
+    if (options_.max_clients < 1) return invalidArgument("Modbus max_clients must be at least 1");
+    in_addr probe{};
+    if (inet_pton(AF_INET, options_.bind_address.c_str(), &probe) != 1) {
+        return invalidArgument("Modbus bind address '" + options_.bind_address + "' is not an IPv4 address");
+    }
+    modbus_t* ctx = modbus_new_tcp(options_.bind_address.c_str(), options_.port);
+    if (ctx == nullptr) return ioError(std::string("cannot create the Modbus context: ") + modbus_strerror(errno));
+    const int listen_socket = modbus_tcp_listen(ctx, options_.max_clients);
+    if (listen_socket < 0) {
+        const std::string why = modbus_strerror(errno);
+        modbus_free(ctx);
+        return ioError("cannot listen for Modbus on " + options_.bind_address + ":" + std::to_string(options_.port) +
+                       ": " + why + (options_.port < 1024 ? " (ports below 1024 need CAP_NET_BIND_SERVICE)" : ""));
+    }
+    sockaddr_in addr{};
+    socklen_t len = sizeof addr;
+    if (getsockname(listen_socket, reinterpret_cast<sockaddr*>(&addr), &len) == 0) bound_port_ = ntohs(addr.sin_port);
+    if (pipe(wake_pipe_) != 0) {
+        close(listen_socket);
+        modbus_free(ctx);
+        return ioError(std::string("cannot create a pipe: ") + modbus_strerror(errno));
+    }
+    stopping_ = false;
+    thread_ = std::thread([this, ctx, listen_socket] {
+        modbus_set_indication_timeout(ctx, 0, 100000);
+        const auto byte_us = static_cast<std::uint32_t>(std::chrono::microseconds(options_.byte_timeout).count());
+        modbus_set_byte_timeout(ctx, byte_us / 1000000, byte_us % 1000000);
+        modbus_set_response_timeout(ctx, byte_us / 1000000, byte_us % 1000000);
+        run(listen_socket, ctx);
+        modbus_free(ctx);
+    });
+    return Done{};
+}
+
+void ModbusServer::stop() {
+    if (!thread_.joinable()) return;
+    stopping_ = true;
+    const char byte = 1;
+    [[maybe_unused]] const auto n = write(wake_pipe_[1], &byte, 1);
+    thread_.join();
+    close(wake_pipe_[0]);
+    close(wake_pipe_[1]);
+    wake_pipe_[0] = wake_pipe_[1] = -1;
+}
+
+void ModbusServer::update(const protocol::ReaderResult& result, const protocol::ReaderCounters& counters) {
+    const std::lock_guard lock(mutex_);
+    // Overrun only means something once the PLC uses the handshake (it acknowledged once).
+    if (flags_.result_available && handshake_used_) flags_.overrun = true;
+    result_ = result;
+    counters_ = counters;
+    flags_.result_available = true;
+    refreshImage();
+}
+
+void ModbusServer::setFlags(bool ready, bool fault, bool light_on, bool triggered_mode) {
+    const std::lock_guard lock(mutex_);
+    flags_.ready = ready;
+    flags_.fault = fault;
+    flags_.light_on = light_on;
+    flags_.triggered_mode = triggered_mode;
+    refreshImage();
+}
+
+ModbusStats ModbusServer::stats() const {
+    const std::lock_guard lock(mutex_);
+    return stats_;
+}
+
+void ModbusServer::refreshImage() { image_ = mb::encode(result_, counters_, flags_); }
+
+void ModbusServer::run(int listen_socket, modbus_t* ctx) {
+    modbus_mapping_t* map = modbus_mapping_new_start_address(0, 0, 0, 0, 0, mb::kControlEnd, 0, mb::kResultRegisters);
+    if (map == nullptr) {
+        close(listen_socket);
+        return;
+    }
+    using Clock = std::chrono::steady_clock;
+    std::map<int, Clock::time_point> clients; // socket -> last request
+    std::vector<std::uint8_t> query(MODBUS_TCP_MAX_ADU_LENGTH);
+    std::vector<pollfd> fds;
+    auto drop = [&](int fd) {
+        close(fd);
+        clients.erase(fd);
+    };
+    while (!stopping_) {
+        fds.clear();
+        fds.push_back({wake_pipe_[0], POLLIN, 0});
+        fds.push_back({listen_socket, POLLIN, 0});
+        for (const auto& [fd, last] : clients)
+            fds.push_back({fd, POLLIN, 0});
+        const int n = poll(fds.data(), fds.size(), 200);
+        if (n < 0 && errno != EINTR) break;
+        if (stopping_ || (fds[0].revents & POLLIN) != 0) break;
+        const auto now = Clock::now();
+        if ((fds[1].revents & POLLIN) != 0) {
+            int s = listen_socket;
+            const int fd = modbus_tcp_accept(ctx, &s);
+            if (fd >= 0) {
+                const std::lock_guard lock(mutex_);
+                if (static_cast<int>(clients.size()) >= options_.max_clients) {
+                    close(fd);
+                    ++stats_.refused_connections;
+                } else {
+                    clients[fd] = now;
+                    ++stats_.connections;
+                }
+            }
+        }
+        for (std::size_t i = 2; i < fds.size(); ++i) {
+            const int fd = fds[i].fd;
+            if ((fds[i].revents & (POLLERR | POLLHUP | POLLNVAL)) != 0 && (fds[i].revents & POLLIN) == 0) {
+                drop(fd);
+                continue;
+            }
+            if ((fds[i].revents & POLLIN) == 0) continue;
+            modbus_set_socket(ctx, fd);
+            const int rc = modbus_receive(ctx, query.data());
+            if (rc == -1) { // closed, timed out mid-request, or malformed framing
+                drop(fd);
+                continue;
+            }
+            if (rc == 0) continue; // not for us (libmodbus filtered it)
+            clients[fd] = now;
+            serve(ctx, map, std::span(query.data(), static_cast<std::size_t>(rc)));
+        }
+        for (auto it = clients.begin(); it != clients.end();) {
+            if (now - it->second > options_.idle_timeout) {
+                close(it->first);
+                it = clients.erase(it);
+            } else {
+                ++it;
+            }
+        }
+        const std::lock_guard lock(mutex_);
+        stats_.clients = static_cast<int>(clients.size());
+    }
+    for (const auto& [fd, last] : clients)
+        close(fd);
+    close(listen_socket);
+    modbus_mapping_free(map);
+}
+
+void ModbusServer::serve(modbus_t* ctx, modbus_mapping_t* map, std::span<const std::uint8_t> query) {
+    const int header = modbus_get_header_length(ctx);
+    const auto problem = mb::checkRequest(query);
+    {
+        const std::lock_guard lock(mutex_);
+        ++stats_.requests;
+        if (problem) ++stats_.exceptions;
+        if (!problem) {
+            // The whole image at once: one read of the result block is one result.
+            for (std::size_t i = 0; i < image_.size(); ++i) {
+                map->tab_input_registers[i] = image_[i];
+                map->tab_registers[i] = image_[i];
+            }
+            for (std::size_t i = 0; i < control_.size(); ++i)
+                map->tab_registers[mb::kControlStart + i] = control_[i];
+        }
+    }
+    if (problem) {
+        modbus_reply_exception(ctx, query.data(), static_cast<unsigned int>(*problem));
+        return;
+    }
+    modbus_reply(ctx, query.data(), static_cast<int>(query.size()), map);
+    const std::uint8_t function = query[static_cast<std::size_t>(header)];
+    if (function != 0x06 && function != 0x10) return;
+    const std::uint16_t address = be16(&query[static_cast<std::size_t>(header) + 1]);
+    const std::uint16_t count = function == 0x06 ? 1 : be16(&query[static_cast<std::size_t>(header) + 3]);
+    for (std::uint16_t k = 0; k < count; ++k) {
+        const auto reg = static_cast<std::uint16_t>(address + k);
+        const std::uint16_t value = map->tab_registers[reg];
+        std::function<void()> call;
+        {
+            const std::lock_guard lock(mutex_);
+            ++stats_.writes;
+            const std::size_t slot = reg - mb::kControlStart;
+            switch (reg) {
+            case mb::kTrigger:
+                control_[slot] = 0; // reads back 0
+                if (value == 1 && callbacks_.trigger) call = callbacks_.trigger;
+                break;
+            case mb::kAcknowledge:
+                control_[slot] = value;
+                if (value == (result_.sequence & 0xFFFFU)) {
+                    handshake_used_ = true;
+                    flags_.result_available = false;
+                    flags_.overrun = false;
+                    refreshImage();
+                    if (callbacks_.acknowledged) call = [cb = callbacks_.acknowledged, s = result_.sequence] { cb(s); };
+                }
+                break;
+            case mb::kLight:
+                control_[slot] = value;
+                if (callbacks_.light) call = [cb = callbacks_.light, on = value == 1] { cb(on); };
+                break;
+            case mb::kProfile:
+                control_[slot] = value;
+                if (callbacks_.profile) call = [cb = callbacks_.profile, p = static_cast<int>(value)] { cb(p); };
+                break;
+            default:
+                break;
+            }
+        }
+        if (call) call(); // outside the lock: a callback may call setFlags()
+    }
+}
+
+} // namespace fima::server

@@ -1,0 +1,104 @@
+// The Modbus TCP listener (docs/modbus.md): serves the latest reader result from the register
+// map of protocol/modbus_map.hpp to PLCs, and takes the control block's writes.
+//
+// libmodbus is blocking, so the listener has its own thread: one select() loop over the
+// listening socket and every client (at least 8 at once, max_clients by default 16). Each request
+// is checked against the map before libmodbus answers it (anything outside the map: ILLEGAL DATA
+// ADDRESS, bad values: ILLEGAL DATA VALUE); the registers answered are copied whole from the
+// latest image under a lock, so one read of the result block is always one result.
+// Clients that stay silent longer than idle_timeout, or send half a request, are disconnected.
+//
+// Threads: start() spawns the Modbus thread, stop() (or the destructor) joins it. update() and
+// setFlags() may be called from any thread. The callbacks run on the Modbus thread and must not
+// block (post the work elsewhere).
+// Thread-safety: thread-safe.
+#pragma once
+
+#include <atomic>
+#include <chrono>
+#include <cstdint>
+#include <functional>
+#include <mutex>
+#include <span>
+#include <string>
+#include <thread>
+
+#include "core/common/expected.hpp"
+#include "protocol/modbus_map.hpp"
+
+// libmodbus's types, kept out of this header.
+using modbus_t = struct _modbus;                   // NOLINT(bugprone-reserved-identifier)
+using modbus_mapping_t = struct _modbus_mapping_t; // NOLINT(bugprone-reserved-identifier)
+
+namespace fima::server {
+
+struct ModbusOptions {
+    std::string bind_address = "127.0.0.1";
+    int port = 1502; // 0: any free port (see ModbusServer::port())
+    int max_clients = 16;
+    std::chrono::milliseconds idle_timeout{60000};
+    std::chrono::milliseconds byte_timeout{200}; // the rest of a request, once it started
+};
+
+struct ModbusCallbacks {
+    std::function<void()> trigger;                   // control register 100 written with 1
+    std::function<void(bool)> light;                 // register 102
+    std::function<void(int)> profile;                // register 103
+    std::function<void(std::uint32_t)> acknowledged; // register 101 matched the result sequence
+};
+
+struct ModbusStats {
+    std::uint64_t requests = 0;
+    std::uint64_t exceptions = 0; // requests answered with a Modbus exception
+    std::uint64_t writes = 0;     // control-block writes accepted
+    std::uint64_t connections = 0;
+    std::uint64_t refused_connections = 0; // beyond max_clients
+    int clients = 0;
+};
+
+class ModbusServer {
+  public:
+    ModbusServer(ModbusOptions options, ModbusCallbacks callbacks);
+    ~ModbusServer();
+    ModbusServer(const ModbusServer&) = delete;
+    ModbusServer& operator=(const ModbusServer&) = delete;
+    ModbusServer(ModbusServer&&) = delete;
+    ModbusServer& operator=(ModbusServer&&) = delete;
+
+    // Binds and starts serving. Errors: the address cannot be bound (in use, no permission for
+    // a port below 1024, bad address), with the reason.
+    [[nodiscard]] Status start();
+    void stop();
+    [[nodiscard]] int port() const { return bound_port_.load(); }
+
+    // A new result: its image replaces the previous one whole.
+    void update(const protocol::ReaderResult& result, const protocol::ReaderCounters& counters);
+    // Server state bits (ready, fault, light on, triggered mode); result-available and overrun are
+    // kept by the server itself from update() and the acknowledge register.
+    void setFlags(bool ready, bool fault, bool light_on, bool triggered_mode);
+
+    [[nodiscard]] ModbusStats stats() const;
+
+  private:
+    void run(int listen_socket, modbus_t* ctx);
+    // Answers one request (checked against the map first) and applies its control writes.
+    void serve(modbus_t* ctx, modbus_mapping_t* map, std::span<const std::uint8_t> query);
+    void refreshImage(); // re-encodes image_ from the stored result; mutex_ held
+
+    ModbusOptions options_;
+    ModbusCallbacks callbacks_;
+    mutable std::mutex mutex_;
+    protocol::ReaderResult result_;
+    protocol::ReaderCounters counters_;
+    protocol::modbus::ServerFlags flags_;
+    protocol::modbus::ResultImage image_{};
+    protocol::modbus::ControlImage control_{};
+    ModbusStats stats_;
+    bool handshake_used_ = false; // the PLC acknowledged a result once
+    std::atomic<bool> stopping_{false};
+    std::atomic<int> bound_port_{0};
+    int wake_pipe_[2] = {-1, -1}; // stop() writes to it to wake select()
+    std::thread thread_;
+};
+
+} // namespace fima::server

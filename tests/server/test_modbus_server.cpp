@@ -1,0 +1,258 @@
+// The Modbus listener against a real Modbus client (libmodbus's own client side), on localhost.
+#include <gtest/gtest.h>
+
+#include <modbus/modbus.h>
+
+#include <arpa/inet.h>
+#include <atomic>
+#include <cerrno>
+#include <cmath>
+#include <netinet/in.h>
+#include <sys/socket.h>
+#include <thread>
+#include <unistd.h>
+
+#include "server/net/modbus_server.hpp"
+
+using namespace fima;
+using namespace fima::server;
+namespace mb = fima::protocol::modbus;
+using namespace std::chrono_literals;
+
+namespace {
+
+struct Client {
+    modbus_t* ctx = nullptr;
+    explicit Client(int port) {
+        ctx = modbus_new_tcp("127.0.0.1", port);
+        modbus_set_response_timeout(ctx, 2, 0);
+        if (modbus_connect(ctx) != 0) {
+            modbus_free(ctx);
+            ctx = nullptr;
+        }
+    }
+    ~Client() {
+        if (ctx != nullptr) {
+            modbus_close(ctx);
+            modbus_free(ctx);
+        }
+    }
+    Client(const Client&) = delete;
+    Client& operator=(const Client&) = delete;
+    Client(Client&&) = delete;
+    Client& operator=(Client&&) = delete;
+};
+
+protocol::ReaderResult result(std::uint32_t seq) {
+    protocol::ReaderResult r;
+    r.sequence = seq;
+    r.capture_time_ms = 1797206400000ULL + seq;
+    r.frame_number = seq * 2;
+    r.pattern_seen = r.pose_valid = true;
+    r.read_by = protocol::ReadBy::DataMatrix;
+    r.payload = "DAH-pattern";
+    r.id_top_right = 134;
+    r.id_bottom_left = 479;
+    r.submarker_mask = 0x0F;
+    r.x_mm = static_cast<double>(seq) / 100; // lets a reader check one read is one result
+    r.z_mm = 200;
+    return r;
+}
+
+ModbusOptions ephemeral() {
+    ModbusOptions o;
+    o.port = 0;
+    return o;
+}
+
+} // namespace
+
+TEST(ModbusServer, ServesTheLatestResultInBothTables) {
+    ModbusServer server(ephemeral(), {});
+    ASSERT_TRUE(server.start().ok());
+    server.setFlags(true, false, true, false);
+    server.update(result(41), {100, 3, 0, 59.9, 7.5, 9.5, 12});
+    Client c(server.port());
+    ASSERT_NE(c.ctx, nullptr);
+    std::array<std::uint16_t, mb::kResultRegisters> in{}, hold{};
+    ASSERT_EQ(modbus_read_input_registers(c.ctx, 0, mb::kResultRegisters, in.data()), mb::kResultRegisters);
+    ASSERT_EQ(modbus_read_registers(c.ctx, 0, mb::kResultRegisters, hold.data()), mb::kResultRegisters);
+    EXPECT_EQ(in, hold);
+    const auto d = mb::decode(in);
+    EXPECT_EQ(d.result.sequence, 41U);
+    EXPECT_EQ(d.result.payload, "DAH-pattern");
+    EXPECT_EQ(d.result.id_bottom_left, 479);
+    EXPECT_DOUBLE_EQ(d.result.z_mm, 200);
+    EXPECT_EQ(d.counters.reads, 100U);
+    EXPECT_NE(d.status & mb::kReady, 0);
+    EXPECT_NE(d.status & mb::kLightOn, 0);
+    EXPECT_NE(d.status & mb::kResultAvailable, 0);
+    server.stop();
+}
+
+TEST(ModbusServer, RefusesWhatTheMapDoesNotHoldAndKeepsServing) {
+    ModbusServer server(ephemeral(), {});
+    ASSERT_TRUE(server.start().ok());
+    Client c(server.port());
+    ASSERT_NE(c.ctx, nullptr);
+    std::array<std::uint16_t, 130> buf{};
+    EXPECT_EQ(modbus_read_input_registers(c.ctx, 0, mb::kResultRegisters + 1, buf.data()), -1);
+    EXPECT_EQ(errno, EMBXILADD);
+    EXPECT_EQ(modbus_read_registers(c.ctx, 80, 4, buf.data()), -1);
+    EXPECT_EQ(errno, EMBXILADD);
+    EXPECT_EQ(modbus_write_register(c.ctx, mb::kPoseX, 5), -1); // results are read-only
+    EXPECT_EQ(errno, EMBXILADD);
+    EXPECT_EQ(modbus_write_register(c.ctx, mb::kLight, 2), -1);
+    EXPECT_EQ(errno, EMBXILVAL);
+    std::array<std::uint8_t, 4> bits{};
+    EXPECT_EQ(modbus_read_bits(c.ctx, 0, 4, bits.data()), -1);
+    EXPECT_EQ(errno, EMBXILADD);
+    // Still serving, on the same connection.
+    EXPECT_EQ(modbus_read_input_registers(c.ctx, 0, 2, buf.data()), 2);
+    EXPECT_EQ(buf[1], mb::kMapVersion);
+    EXPECT_EQ(server.stats().exceptions, 5U);
+}
+
+TEST(ModbusServer, ControlBlockWritesReachTheCallbacks) {
+    std::atomic<int> triggers{0}, light{-1}, profile{-1};
+    std::atomic<std::uint32_t> acked{0};
+    ModbusCallbacks cb;
+    cb.trigger = [&] { ++triggers; };
+    cb.light = [&](bool on) { light = on ? 1 : 0; };
+    cb.profile = [&](int p) { profile = p; };
+    cb.acknowledged = [&](std::uint32_t s) { acked = s; };
+    ModbusServer server(ephemeral(), cb);
+    ASSERT_TRUE(server.start().ok());
+    server.update(result(0x10007), {});
+    Client c(server.port());
+    ASSERT_NE(c.ctx, nullptr);
+    EXPECT_EQ(modbus_write_register(c.ctx, mb::kTrigger, 1), 1);
+    EXPECT_EQ(modbus_write_register(c.ctx, mb::kLight, 1), 1);
+    const std::array<std::uint16_t, 2> two = {0, 7};
+    EXPECT_EQ(modbus_write_registers(c.ctx, mb::kLight, 2, two.data()), 2);
+    std::array<std::uint16_t, 4> ctl{};
+    ASSERT_EQ(modbus_read_registers(c.ctx, mb::kControlStart, 4, ctl.data()), 4);
+    EXPECT_EQ(ctl[0], 0); // the trigger reads back 0
+    EXPECT_EQ(ctl[2], 0);
+    EXPECT_EQ(ctl[3], 7);
+    EXPECT_EQ(triggers.load(), 1);
+    EXPECT_EQ(light.load(), 0);
+    EXPECT_EQ(profile.load(), 7);
+    // Handshake: acknowledging the result's sequence (low word 0x0007) clears "result available";
+    // a new result unacknowledged sets it again, and replacing that one sets "overrun".
+    std::uint16_t status = 0;
+    ASSERT_EQ(modbus_read_input_registers(c.ctx, mb::kStatus, 1, &status), 1);
+    EXPECT_NE(status & mb::kResultAvailable, 0);
+    EXPECT_EQ(modbus_write_register(c.ctx, mb::kAcknowledge, 0x0006), 1); // wrong one: no effect
+    ASSERT_EQ(modbus_read_input_registers(c.ctx, mb::kStatus, 1, &status), 1);
+    EXPECT_NE(status & mb::kResultAvailable, 0);
+    EXPECT_EQ(modbus_write_register(c.ctx, mb::kAcknowledge, 0x0007), 1);
+    ASSERT_EQ(modbus_read_input_registers(c.ctx, mb::kStatus, 1, &status), 1);
+    EXPECT_EQ(status & mb::kResultAvailable, 0);
+    EXPECT_EQ(acked.load(), 0x10007U);
+    server.update(result(0x10008), {});
+    server.update(result(0x10009), {});
+    ASSERT_EQ(modbus_read_input_registers(c.ctx, mb::kStatus, 1, &status), 1);
+    EXPECT_NE(status & mb::kResultAvailable, 0);
+    EXPECT_NE(status & mb::kOverrun, 0);
+}
+
+TEST(ModbusServer, EightClientsAtOnceEachReadOneConsistentResult) {
+    ModbusServer server(ephemeral(), {});
+    ASSERT_TRUE(server.start().ok());
+    std::atomic<bool> run{true};
+    std::thread updater([&] {
+        for (std::uint32_t s = 1; run; ++s)
+            server.update(result(s), {s, 0, 0, 60, 5, 7, 1});
+    });
+    std::atomic<int> reads{0}, inconsistent{0}, failures{0};
+    std::vector<std::thread> clients;
+    clients.reserve(8);
+    for (int k = 0; k < 8; ++k) {
+        clients.emplace_back([&] {
+            Client c(server.port());
+            if (c.ctx == nullptr) {
+                ++failures;
+                return;
+            }
+            std::array<std::uint16_t, mb::kResultRegisters> regs{};
+            for (int i = 0; i < 100; ++i) {
+                if (modbus_read_input_registers(c.ctx, 0, mb::kResultRegisters, regs.data()) != mb::kResultRegisters) {
+                    ++failures;
+                    continue;
+                }
+                const auto d = mb::decode(regs);
+                // Every field of one read comes from the same result.
+                if (d.result.frame_number != d.result.sequence * 2 || d.counters.reads != d.result.sequence ||
+                    std::lround(d.result.x_mm * 100) != d.result.sequence % 2147483647) {
+                    ++inconsistent;
+                }
+                ++reads;
+            }
+        });
+    }
+    for (auto& t : clients)
+        t.join();
+    run = false;
+    updater.join();
+    EXPECT_EQ(failures.load(), 0);
+    EXPECT_EQ(inconsistent.load(), 0);
+    EXPECT_EQ(reads.load(), 800);
+    EXPECT_GE(server.stats().connections, 8U);
+}
+
+TEST(ModbusServer, HalfARequestOrAVanishingClientDoesNotStopIt) {
+    ModbusOptions o = ephemeral();
+    o.byte_timeout = 100ms;
+    ModbusServer server(o, {});
+    ASSERT_TRUE(server.start().ok());
+    for (int k = 0; k < 3; ++k) {
+        const int s = socket(AF_INET, SOCK_STREAM, 0);
+        sockaddr_in a{};
+        a.sin_family = AF_INET;
+        a.sin_port = htons(static_cast<std::uint16_t>(server.port()));
+        a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+        ASSERT_EQ(connect(s, reinterpret_cast<sockaddr*>(&a), sizeof a), 0);
+        const std::uint8_t half[] = {0x00, 0x01, 0x00, 0x00, 0x00, 0x06, 0x01, 0x04}; // header, no body
+        ASSERT_EQ(send(s, half, k == 2 ? 3 : sizeof half, 0), k == 2 ? 3 : static_cast<ssize_t>(sizeof half));
+        if (k == 0) std::this_thread::sleep_for(300ms); // let the byte timeout pass
+        close(s);
+    }
+    Client c(server.port());
+    ASSERT_NE(c.ctx, nullptr);
+    std::uint16_t v = 0;
+    EXPECT_EQ(modbus_read_input_registers(c.ctx, mb::kMapVersionReg, 1, &v), 1);
+    EXPECT_EQ(v, mb::kMapVersion);
+}
+
+TEST(ModbusServer, ConnectionsBeyondTheLimitAreRefused) {
+    ModbusOptions o = ephemeral();
+    o.max_clients = 2;
+    ModbusServer server(o, {});
+    ASSERT_TRUE(server.start().ok());
+    Client a(server.port()), b(server.port());
+    std::uint16_t v = 0;
+    ASSERT_EQ(modbus_read_input_registers(a.ctx, 1, 1, &v), 1);
+    ASSERT_EQ(modbus_read_input_registers(b.ctx, 1, 1, &v), 1);
+    Client c(server.port()); // accepted by the kernel, closed by the server
+    if (c.ctx != nullptr) { EXPECT_EQ(modbus_read_input_registers(c.ctx, 1, 1, &v), -1); }
+    EXPECT_EQ(server.stats().refused_connections, 1U);
+    EXPECT_EQ(modbus_read_input_registers(a.ctx, 1, 1, &v), 1);
+}
+
+TEST(ModbusServer, BadBindingsAreClearErrors) {
+    ModbusServer first(ephemeral(), {});
+    ASSERT_TRUE(first.start().ok());
+    ModbusOptions same;
+    same.port = first.port();
+    ModbusServer second(same, {});
+    const auto s = second.start();
+    ASSERT_FALSE(s.ok());
+    EXPECT_NE(s.error().message.find("cannot listen"), std::string::npos) << s.error().message;
+    ModbusOptions bad;
+    bad.bind_address = "not-an-address";
+    EXPECT_FALSE(ModbusServer(bad, {}).start().ok());
+    bad = ModbusOptions{};
+    bad.port = 70000;
+    EXPECT_FALSE(ModbusServer(bad, {}).start().ok());
+}
