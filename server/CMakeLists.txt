@@ -3,6 +3,8 @@
 add_library(fima_server
   net/modbus_server.cpp
   pipeline/frame_pipeline.cpp
+  pipeline/frame_recorder.cpp
+  pipeline/frame_result_json.cpp
   pipeline/result_bus.cpp
   pipeline/rolling_stats.cpp
 )
@@ -11,4 +13,4 @@ target_include_directories(fima_server PUBLIC ${PROJECT_SOURCE_DIR})
 find_package(Threads REQUIRED)
 target_link_libraries(fima_server
   PUBLIC fima::core fima::protocol Threads::Threads nlohmann_json::nlohmann_json
-  PRIVATE fima_compile_options PkgConfig::MODBUS)
+  PRIVATE fima_compile_options opencv_imgcodecs PkgConfig::MODBUS)

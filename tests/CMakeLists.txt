@@ -32,12 +32,13 @@ gtest_discover_tests(fima_cli_tests DISCOVERY_TIMEOUT 60)
 # Unit tests of server/ (threads, drivers through their seams, the pipeline).
 add_executable(fima_server_tests
   server/test_frame_pipeline.cpp
+  server/test_frame_recorder.cpp
   server/test_modbus_server.cpp
   server/test_result_bus.cpp
   server/test_rolling_stats.cpp
 )
 target_include_directories(fima_server_tests PRIVATE ${PROJECT_SOURCE_DIR})
-target_link_libraries(fima_server_tests PRIVATE fima::server fima_compile_options GTest::gtest_main PkgConfig::MODBUS)
+target_link_libraries(fima_server_tests PRIVATE fima::server fima_compile_options GTest::gtest_main PkgConfig::MODBUS opencv_imgcodecs)
 gtest_discover_tests(fima_server_tests DISCOVERY_TIMEOUT 60)
 
 # Conformance tests of protocol/ (register map, stream frames).
