@@ -2,6 +2,7 @@
 # (../shared/ARCHITECTURE.md): camera and light drivers, the frame pipeline, the result bus.
 add_library(fima_server
   net/modbus_server.cpp
+  net/reader_result_from_frame.cpp
   pipeline/frame_pipeline.cpp
   pipeline/frame_recorder.cpp
   pipeline/frame_result_json.cpp

@@ -34,6 +34,7 @@ add_executable(fima_server_tests
   server/test_frame_pipeline.cpp
   server/test_frame_recorder.cpp
   server/test_modbus_server.cpp
+  server/test_reader_result_from_frame.cpp
   server/test_result_bus.cpp
   server/test_rolling_stats.cpp
 )

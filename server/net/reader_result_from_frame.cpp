@@ -1,0 +1,71 @@
+#include "server/net/reader_result_from_frame.hpp"
+
+#include <cmath>
+
+#include "core/pose/pose.hpp"
+
+namespace fima::server {
+namespace {
+
+bool allFinite(std::initializer_list<double> values) {
+    for (double v : values)
+        if (!std::isfinite(v)) return false;
+    return true;
+}
+
+} // namespace
+
+protocol::ReadBy readByOf(const detect::PatternDetection& pattern) {
+    const bool dm = (pattern.found & (detect::kTopLeftDm | detect::kBottomRightDm)) != 0;
+    const bool aruco = (pattern.found & (detect::kTopRightAruco | detect::kBottomLeftAruco)) != 0;
+    const bool both_arucos =
+        (pattern.found & detect::kTopRightAruco) != 0 && (pattern.found & detect::kBottomLeftAruco) != 0;
+    if (dm && aruco) return protocol::ReadBy::DataMatrix;
+    if (dm) return protocol::ReadBy::DataMatrixBox;
+    if (both_arucos) return protocol::ReadBy::IdsRegistry;
+    return protocol::ReadBy::None;
+}
+
+protocol::ReaderResult readerResultFromFrame(const FrameResult& result) {
+    protocol::ReaderResult r;
+    r.sequence = static_cast<std::uint32_t>(result.sequence);
+    r.frame_number = static_cast<std::uint32_t>(result.frame.source_sequence);
+    if (result.frame.wall_time_ns > 0)
+        r.capture_time_ms = static_cast<std::uint64_t>(result.frame.wall_time_ns / 1'000'000);
+    const double latency = result.latencyMs();
+    if (std::isfinite(latency) && latency > 0) r.latency_ms = latency;
+
+    if (result.detection.patterns.empty()) return r;
+    const detect::PatternDetection& pattern = result.detection.patterns.front();
+    r.pattern_seen = true;
+    r.payload = pattern.payload;
+    r.id_top_right = pattern.id_top_right;
+    r.id_bottom_left = pattern.id_bottom_left;
+    r.submarker_mask = static_cast<std::uint8_t>(pattern.found & 0x0FU);
+    r.read_by = readByOf(pattern);
+
+    if (result.poses.empty()) return r;
+    const PatternPose& pp = result.poses.front();
+    if (std::isfinite(pp.pose.rms_px) && pp.pose.rms_px >= 0) r.rms_px = pp.pose.rms_px;
+    if (!pp.pose.valid()) return r;
+    const cv::Vec3d& t = pp.pose.camera_from_target.translation;
+    const pose::EulerDeg e = pose::eulerFromRotation(pp.pose.camera_from_target.rotation);
+    if (!allFinite({t[0], t[1], t[2], e.roll, e.pitch, e.yaw})) return r;
+    r.pose_valid = true;
+    r.pose_ambiguous = pp.pose.ambiguous;
+    r.x_mm = t[0];
+    r.y_mm = t[1];
+    r.z_mm = t[2];
+    r.roll_deg = e.roll;
+    r.pitch_deg = e.pitch;
+    r.yaw_deg = e.yaw;
+
+    if (!pp.docking || !allFinite({pp.docking->x_mm, pp.docking->y_mm, pp.docking->theta_deg})) return r;
+    r.docking_valid = true;
+    r.dock_x_mm = pp.docking->x_mm;
+    r.dock_y_mm = pp.docking->y_mm;
+    r.dock_theta_deg = pp.docking->theta_deg;
+    return r;
+}
+
+} // namespace fima::server
