@@ -3,10 +3,11 @@
 #   make test   install the Debian packages, build, run every test
 BUILD      ?= build
 ASAN_BUILD ?= build-asan
+TSAN_BUILD ?= build-tsan
 JOBS       ?= $(shell nproc)
 CMAKE_ARGS ?=
 
-.PHONY: all deps build run test test-asan bench format format-check tidy clean
+.PHONY: all deps build run test test-asan test-tsan bench format format-check tidy clean
 
 all: build
 
@@ -24,9 +25,12 @@ run: build
 test: build
 	ctest --test-dir $(BUILD) --output-on-failure -j$(JOBS) --no-tests=error
 
-# The detector against OpenCV, libapriltag and ZXing on the same frames (ratios; see bench/).
+# The detector against OpenCV, libapriltag and ZXing on the same frames (ratios), the pose against
+# a single ArUco, and the pipeline's throughput and latency (see bench/).
 bench: build
 	$(BUILD)/bench/fima_bench
+	$(BUILD)/bench/fima_pose_bench
+	$(BUILD)/bench/fima_pipeline_bench
 
 # Unit tests under AddressSanitizer + UndefinedBehaviorSanitizer.
 test-asan: deps
@@ -35,6 +39,12 @@ test-asan: deps
 	ASAN_OPTIONS=detect_leaks=1:abort_on_error=1 LSAN_OPTIONS=suppressions=$(CURDIR)/tests/lsan.supp:print_suppressions=0 \
 	  UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1 \
 	  ctest --test-dir $(ASAN_BUILD) --output-on-failure -j$(JOBS) --no-tests=error
+
+# The server's tests (threads: pipeline, result bus, listeners, store) under ThreadSanitizer.
+test-tsan: deps
+	cmake -S . -B $(TSAN_BUILD) -DCMAKE_BUILD_TYPE=RelWithDebInfo -DFIMA_TSAN=ON -DFIMA_BUILD_BENCH=OFF $(CMAKE_ARGS)
+	cmake --build $(TSAN_BUILD) -j$(JOBS) --target fima_server_tests
+	TSAN_OPTIONS=halt_on_error=1:second_deadlock_stack=1 $(TSAN_BUILD)/tests/fima_server_tests
 
 SOURCES = $(shell git ls-files '*.cpp' '*.hpp')
 
@@ -48,4 +58,4 @@ tidy: build
 	clang-tidy -p $(BUILD) --quiet $(filter %.cpp,$(SOURCES))
 
 clean:
-	rm -rf $(BUILD) $(ASAN_BUILD)
+	rm -rf $(BUILD) $(ASAN_BUILD) $(TSAN_BUILD)
