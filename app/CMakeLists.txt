@@ -3,6 +3,7 @@ configure_file(version.hpp.in ${CMAKE_CURRENT_BINARY_DIR}/generated/app/version.
 add_executable(fima
   main.cpp
   cli_support.cpp
+  cmd_calibrate.cpp
   cmd_demo.cpp
   cmd_detect.cpp
   cmd_generate.cpp

@@ -5,38 +5,12 @@
 #include <unistd.h>
 
 #include <cerrno>
-#include <charconv>
-#include <cmath>
 #include <iostream>
 #include <system_error>
 
-namespace fima::app {
+#include <opencv2/imgcodecs.hpp>
 
-Expected<double> parseLengthMm(std::string_view text) {
-    const std::string original(text);
-    while (!text.empty() && text.front() == ' ')
-        text.remove_prefix(1);
-    while (!text.empty() && text.back() == ' ')
-        text.remove_suffix(1);
-    double factor = 1.0;
-    for (auto [suffix, f] : {std::pair{"mm", 1.0}, std::pair{"cm", 10.0}, std::pair{"in", 25.4}}) {
-        const std::string_view s(suffix);
-        if (text.size() > s.size() && text.substr(text.size() - s.size()) == s) {
-            text.remove_suffix(s.size());
-            while (!text.empty() && text.back() == ' ')
-                text.remove_suffix(1);
-            factor = f;
-            break;
-        }
-    }
-    double value = 0;
-    const auto [end, ec] = std::from_chars(text.data(), text.data() + text.size(), value);
-    if (text.empty() || ec != std::errc() || end != text.data() + text.size() || !std::isfinite(value)) {
-        return invalidArgument("'" + original + "' is not a length (write e.g. 50mm, 5cm or 2in)");
-    }
-    if (value <= 0) return invalidArgument("length '" + original + "' must be positive");
-    return value * factor;
-}
+namespace fima::app {
 
 Status writeFileAtomic(const std::filesystem::path& path, std::string_view bytes) {
     const std::filesystem::path dir = path.has_parent_path() ? path.parent_path() : std::filesystem::path(".");
@@ -76,6 +50,17 @@ Status writeFileAtomic(const std::filesystem::path& path, std::string_view bytes
 
 Status writeFileAtomic(const std::filesystem::path& path, const std::vector<std::uint8_t>& bytes) {
     return writeFileAtomic(path, std::string_view(reinterpret_cast<const char*>(bytes.data()), bytes.size()));
+}
+
+Expected<cv::Mat> readGrayImage(const std::string& file) {
+    std::error_code ec;
+    if (!std::filesystem::is_regular_file(file, ec)) return ioError(file + ": no such file");
+    cv::Mat img;
+    try {
+        img = cv::imread(file, cv::IMREAD_GRAYSCALE);
+    } catch (const cv::Exception& e) { return ioError(file + ": cannot decode image: " + e.msg); }
+    if (img.empty()) return ioError(file + ": cannot decode image (corrupt, or not a format OpenCV reads)");
+    return img;
 }
 
 void printError(std::string_view message) { std::cerr << "fima: error: " << message << '\n'; }

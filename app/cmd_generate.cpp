@@ -10,6 +10,7 @@
 #include <sstream>
 
 #include "app/cli_support.hpp"
+#include "core/calib/board.hpp"
 #include "core/common/csv.hpp"
 #include "core/marker/marker.hpp"
 #include "core/marker/marker_layout.hpp"
@@ -36,6 +37,8 @@ struct GenerateOptions {
     std::string csv;
     std::string out_dir;
     std::string format = "pdf";
+    bool charuco = false;
+    std::string board;
 };
 
 std::optional<Format> parseFormat(std::string name) {
@@ -45,6 +48,16 @@ std::optional<Format> parseFormat(std::string name) {
     if (name == "png") return Format::Png;
     if (name == "pdf") return Format::Pdf;
     return std::nullopt;
+}
+
+// The format an output file's extension names.
+Expected<Format> formatOfFile(const std::filesystem::path& file) {
+    const auto format = parseFormat(file.extension().string());
+    if (!format) {
+        return invalidArgument("unknown output format '" + file.extension().string() + "' for " + file.string() +
+                               " (use .svg, .png or .pdf)");
+    }
+    return *format;
 }
 
 std::string_view extension(Format f) {
@@ -239,10 +252,9 @@ int runGenerate(const GenerateOptions& opt) {
         outputs = std::move(*all);
     } else {
         const std::filesystem::path out(opt.out);
-        const auto format = parseFormat(out.extension().string());
+        const auto format = formatOfFile(out);
         if (!format) {
-            printError("unknown output format '" + out.extension().string() + "' for " + opt.out +
-                       " (use .svg, .png or .pdf)");
+            printError(format.error().message);
             return kExitUsage;
         }
         auto o = render(*req, *format, opt.dpi, out, opt.layout);
@@ -263,6 +275,53 @@ int runGenerate(const GenerateOptions& opt) {
     return kExitOk;
 }
 
+// fima generate --charuco: a calibration board (docs/calibration.md).
+int runGenerateBoard(const GenerateOptions& opt) {
+    auto spec = calib::parseBoardSpec(opt.board.empty() ? calib::formatBoardSpec(calib::BoardSpec{}) : opt.board);
+    if (!spec) {
+        printError(spec.error().message);
+        return kExitUsage;
+    }
+    const std::filesystem::path out(opt.out);
+    const auto format = formatOfFile(out);
+    if (!format) {
+        printError(format.error().message);
+        return kExitUsage;
+    }
+    constexpr double kMarginMm = 10; // white around the board in SVG and PNG
+    auto rendered = [&]() -> Expected<std::vector<std::uint8_t>> {
+        switch (*format) {
+        case Format::Svg: {
+            auto svg = calib::renderBoardSvg(*spec, kMarginMm);
+            if (!svg) return svg.error();
+            return std::vector<std::uint8_t>(svg->begin(), svg->end());
+        }
+        case Format::Pdf:
+            return calib::renderBoardPdf(*spec);
+        case Format::Png:
+            break;
+        }
+        if (!(opt.dpi >= marker::kMinDpi && opt.dpi <= marker::kMaxDpi)) {
+            return invalidArgument("dpi must be between " + std::to_string(static_cast<int>(marker::kMinDpi)) +
+                                   " and " + std::to_string(static_cast<int>(marker::kMaxDpi)));
+        }
+        auto raster = calib::rasterizeBoard(*spec, opt.dpi / 25.4, kMarginMm);
+        if (!raster) return raster.error();
+        return marker::encodePng(raster->image, opt.dpi);
+    }();
+    if (!rendered) {
+        printError(rendered.error().message);
+        return kExitUsage;
+    }
+    const std::vector<std::uint8_t>& bytes = *rendered;
+    if (auto st = writeFileAtomic(out, bytes); !st) {
+        printError(st.error().message);
+        return kExitUsage;
+    }
+    std::cout << "wrote " << out.string() << ": " << calib::boardCaption(*spec) << '\n';
+    return kExitOk;
+}
+
 } // namespace
 
 void addGenerateCommand(CLI::App& app, int& exit_code) {
@@ -273,6 +332,7 @@ void addGenerateCommand(CLI::App& app, int& exit_code) {
                 "  fima generate --text ST-042 --out st042.png --dpi 1200 --layout st042.json\n"
                 "  fima generate --kind aruco --id 134 --size 50mm --out tag.svg\n"
                 "  fima generate --csv stations.csv --out-dir markers --format pdf\n"
+                "  fima generate --charuco --out board.pdf   (calibration board, docs/calibration.md)\n"
                 "Exit codes: 0 done; 2 bad input (nothing is written).");
     auto* text = cmd->add_option("--text", opt->text, "Payload (UTF-8) of the marker");
     auto* csv =
@@ -293,7 +353,19 @@ void addGenerateCommand(CLI::App& app, int& exit_code) {
         ->excludes(csv);
     cmd->add_option("-K,--id-count", opt->id_count, "Id count K of the id mapping (2..2320)")->capture_default_str();
     cmd->add_option("--min-module", opt->min_module, "Smallest module accepted (mm, cm, in)")->capture_default_str();
+    auto* charuco = cmd->add_flag("--charuco", opt->charuco, "A ChArUco calibration board instead of a marker");
+    cmd->add_option("--board", opt->board,
+                    "Board spec for --charuco (default " + calib::formatBoardSpec(calib::BoardSpec{}) + ")")
+        ->needs(charuco);
+    for (const char* marker_only : {"--layout", "--id", "--kind", "--size"})
+        charuco->excludes(cmd->get_option(marker_only));
+    charuco->excludes(text)->excludes(csv);
     cmd->callback([opt, text, &exit_code] {
+        if (opt->charuco) {
+            if (opt->out.empty()) throw CLI::RequiredError("--out");
+            exit_code = runGenerateBoard(*opt);
+            return;
+        }
         if (opt->csv.empty() && text->count() == 0 && !opt->id) {
             throw CLI::ValidationError("--text", "give --text TEXT (or --csv FILE, or --id for --kind aruco)");
         }

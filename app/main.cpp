@@ -5,6 +5,7 @@
 #include <string>
 
 #include "app/cli_support.hpp"
+#include "app/cmd_calibrate.hpp"
 #include "app/cmd_demo.hpp"
 #include "app/cmd_detect.hpp"
 #include "app/cmd_generate.hpp"
@@ -31,6 +32,7 @@ int run(int argc, char** argv) {
     int exit_code = fima::app::kExitOk;
     fima::app::addGenerateCommand(app, exit_code);
     fima::app::addDetectCommand(app, exit_code);
+    fima::app::addCalibrateCommand(app, exit_code);
     fima::app::addDemoCommand(app, exit_code);
     fima::app::addCapacityCommand(app, exit_code);
     try {

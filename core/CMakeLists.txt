@@ -1,7 +1,10 @@
 # fima::core: value in, value out. The marker spec and generator now; the detector stages,
 # pose and the scene renderer join it (../shared/ARCHITECTURE.md).
 add_library(fima_core
+  calib/board.cpp
+  calib/calibration.cpp
   common/csv.cpp
+  common/length.cpp
   detect/aruco_dictionary.cpp
   detect/candidates.cpp
   detect/decoders.cpp
@@ -15,6 +18,7 @@ add_library(fima_core
   marker/marker_layout.cpp
   marker/marker_readback.cpp
   marker/marker_render.cpp
+  marker/print_page.cpp
   marker/tag36h10.cpp
   pose/docking.cpp
   pose/pattern_points.cpp

@@ -2,6 +2,7 @@ include(GoogleTest)
 
 # Unit tests of core/, mirroring its folders.
 add_executable(fima_unit_tests
+  core/test_calibration.cpp
   core/test_csv.cpp
   core/test_datamatrix_writer.cpp
   core/test_detector_real.cpp

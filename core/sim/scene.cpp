@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 
+#include <opencv2/calib3d.hpp>
 #include <opencv2/imgproc.hpp>
 
 #include "core/marker/marker_render.hpp"
@@ -82,6 +83,136 @@ void drawBackground(cv::Mat& bg, Background kind, double level, int ss, cv::RNG&
     }
 }
 
+// Normalised image coordinates through the lens distortion (OpenCV's model).
+cv::Point2d distortNormalized(const CameraModel& c, double x, double y) {
+    const double r2 = x * x + y * y;
+    const double radial = 1 + r2 * (c.k1 + r2 * (c.k2 + r2 * c.k3));
+    return {x * radial + 2 * c.p1 * x * y + c.p2 * (r2 + 2 * x * x),
+            y * radial + c.p1 * (r2 + 2 * y * y) + 2 * c.p2 * x * y};
+}
+
+// The normalised radius up to which the lens model is trusted: half as far again as the image's
+// farthest corner (validateCamera checks the radial model is monotonic up to it).
+double trustedRadius(const CameraModel& c) {
+    const double dx = std::max(c.cx, c.width - 1 - c.cx) / c.fx;
+    const double dy = std::max(c.cy, c.height - 1 - c.cy) / c.fy;
+    return 1.5 * std::hypot(dx, dy);
+}
+
+// A camera-frame point (z > 0) in image pixels.
+cv::Point2d projectCameraPoint(const CameraModel& camera, const cv::Vec3d& c) {
+    if (!camera.hasDistortion()) return {camera.fx * c[0] / c[2] + camera.cx, camera.fy * c[1] / c[2] + camera.cy};
+    const cv::Point2d d = distortNormalized(camera, c[0] / c[2], c[1] / c[2]);
+    return {camera.fx * d.x + camera.cx, camera.fy * d.y + camera.cy};
+}
+
+// The image region (padded, clipped) that the plane polygon `outline` (plane mm, in front of the
+// camera) covers. Through a lens its edges bow, so they are sampled; a polygon reaching past the
+// trusted radius gets the whole image.
+cv::Rect coveredRoi(const CameraModel& camera, const Pose& pose, const std::vector<cv::Point2d>& outline) {
+    const cv::Rect image(0, 0, camera.width, camera.height);
+    const int steps = camera.hasDistortion() ? 32 : 1;
+    const double limit = trustedRadius(camera);
+    std::vector<cv::Point2f> projected;
+    for (std::size_t k = 0; k < outline.size(); ++k) {
+        const cv::Point2d a = outline[k], b = outline[(k + 1) % outline.size()];
+        for (int s = 0; s < steps; ++s) {
+            const cv::Point2d p = a + (b - a) * (static_cast<double>(s) / steps);
+            const cv::Vec3d c = pose.rotation * cv::Vec3d(p.x, p.y, 0) + pose.translation;
+            if (camera.hasDistortion() && std::hypot(c[0] / c[2], c[1] / c[2]) > limit) return image;
+            projected.emplace_back(projectCameraPoint(camera, c));
+        }
+    }
+    const cv::Rect2d box = cv::boundingRect(projected);
+    return cv::Rect(cvFloor(box.x) - 4, cvFloor(box.y) - 4, cvCeil(box.width) + 9, cvCeil(box.height) + 9) & image;
+}
+
+// Where each pixel of the supersampled `roi` sees the texture, in texture pixels: the inverse of
+// texture -> ideal image (`texture_to_image`) -> lens distortion. The undistortion is OpenCV's
+// iterative one on the 1x pixel grid; its small, smooth displacement is interpolated to the
+// supersampled grid. Rays that meet the plane behind the camera map outside the texture.
+cv::Mat lensTextureMap(const cv::Matx33d& texture_to_image, const CameraModel& camera, const cv::Rect& roi, int ss) {
+    std::vector<cv::Point2f> grid;
+    grid.reserve(static_cast<std::size_t>(roi.area()));
+    for (int y = 0; y < roi.height; ++y) {
+        for (int x = 0; x < roi.width; ++x)
+            grid.emplace_back(static_cast<float>(roi.x + x), static_cast<float>(roi.y + y));
+    }
+    std::vector<cv::Point2f> ideal;
+    cv::undistortPoints(grid, ideal, camera.matrix(), camera.distortion(), cv::noArray(), camera.matrix(),
+                        cv::TermCriteria(cv::TermCriteria::COUNT + cv::TermCriteria::EPS, 20, 1e-9));
+    for (std::size_t i = 0; i < grid.size(); ++i)
+        ideal[i] -= grid[i];
+    // cv::resize by a whole factor puts supersampled pixel j at 1x pixel (j - (ss - 1) / 2) / ss,
+    // exactly the supersampling convention used here.
+    cv::Mat displacement;
+    cv::resize(cv::Mat(ideal).reshape(2, roi.height), displacement, {roi.width * ss, roi.height * ss}, 0, 0,
+               cv::INTER_LINEAR);
+    const cv::Matx33d inv = texture_to_image.inv();
+    const double o = (ss - 1) / 2.0;
+    for (int i = 0; i < displacement.rows; ++i) {
+        auto* row = displacement.ptr<cv::Vec2f>(i);
+        for (int j = 0; j < displacement.cols; ++j) {
+            const double x = roi.x + (j - o) / ss + row[j][0], y = roi.y + (i - o) / ss + row[j][1];
+            const double w = inv(2, 0) * x + inv(2, 1) * y + inv(2, 2);
+            if (w <= 0) {
+                row[j] = cv::Vec2f(-1e6F, -1e6F);
+                continue;
+            }
+            row[j] = cv::Vec2f(static_cast<float>((inv(0, 0) * x + inv(0, 1) * y + inv(0, 2)) / w),
+                               static_cast<float>((inv(1, 0) * x + inv(1, 1) * y + inv(1, 2)) / w));
+        }
+    }
+    return displacement;
+}
+
+// Paints `texture` (CV_32F reflectance) seen through `texture_to_image` (texture px -> ideal
+// image px) and the lens over `background`, the supersampled `roi` of the frame.
+cv::Mat composite(const cv::Mat& background, const cv::Mat& texture, const cv::Matx33d& texture_to_image,
+                  const CameraModel& camera, const cv::Rect& roi, int ss) {
+    const cv::Size super_size(roi.width * ss, roi.height * ss);
+    const cv::Mat ones(texture.size(), CV_32F, cv::Scalar(1));
+    cv::Mat warped, mask;
+    if (camera.hasDistortion()) {
+        const cv::Mat map = lensTextureMap(texture_to_image, camera, roi, ss);
+        cv::remap(texture, warped, map, cv::noArray(), cv::INTER_LINEAR, cv::BORDER_CONSTANT, cv::Scalar(0));
+        cv::remap(ones, mask, map, cv::noArray(), cv::INTER_LINEAR, cv::BORDER_CONSTANT, cv::Scalar(0));
+    } else {
+        const double o = (ss - 1) / 2.0;
+        const cv::Matx33d to_super(ss, 0, o - ss * roi.x, 0, ss, o - ss * roi.y, 0, 0, 1);
+        const cv::Mat h(to_super * texture_to_image);
+        cv::warpPerspective(texture, warped, h, super_size, cv::INTER_LINEAR, cv::BORDER_CONSTANT, cv::Scalar(0));
+        cv::warpPerspective(ones, mask, h, super_size, cv::INTER_LINEAR, cv::BORDER_CONSTANT, cv::Scalar(0));
+    }
+    return background.mul(1.0 - mask) + warped;
+}
+
+// Light (fill-light fall-off and vignetting, uneven slope), defocus and sensor noise on the 1x
+// reflectance frame, then 8-bit grey.
+cv::Mat expose(cv::Mat frame, const CameraModel& camera, const ImagingOptions& opt, cv::RNG& rng) {
+    cv::Mat gain(frame.size(), CV_32F);
+    const double rmax2 = (camera.width / 2.0) * (camera.width / 2.0) + (camera.height / 2.0) * (camera.height / 2.0);
+    for (int y = 0; y < frame.rows; ++y) {
+        auto* row = gain.ptr<float>(y);
+        for (int x = 0; x < frame.cols; ++x) {
+            const double dx = x - camera.width / 2.0, dy = y - camera.height / 2.0;
+            const double radial = 1.0 - opt.falloff * (dx * dx + dy * dy) / rmax2;
+            const double slope = 1.0 + opt.light_gradient * (2.0 * x / camera.width - 1.0);
+            row[x] = static_cast<float>(opt.exposure * radial * slope);
+        }
+    }
+    frame = frame.mul(gain);
+    if (opt.blur_sigma_px > 0) cv::GaussianBlur(frame, frame, {0, 0}, opt.blur_sigma_px);
+    if (opt.noise_sigma > 0) {
+        cv::Mat noise(frame.size(), CV_32F);
+        rng.fill(noise, cv::RNG::NORMAL, 0, opt.noise_sigma);
+        frame += noise;
+    }
+    cv::Mat out;
+    frame.convertTo(out, CV_8U);
+    return out;
+}
+
 } // namespace
 
 const ImageQuad* Scene::quad(const std::string& name) const {
@@ -100,24 +231,45 @@ Pose facingPose(double distance_mm, double yaw_deg, double pitch_deg, double rol
     return p;
 }
 
+Status validateCamera(const CameraModel& c) {
+    constexpr int kMaxSide = 16384;
+    if (c.width < 1 || c.height < 1 || c.width > kMaxSide || c.height > kMaxSide) {
+        return invalidArgument("camera image size " + std::to_string(c.width) + "x" + std::to_string(c.height) +
+                               " is out of range (1.." + std::to_string(kMaxSide) + ")");
+    }
+    for (double v : {c.fx, c.fy, c.cx, c.cy, c.k1, c.k2, c.p1, c.p2, c.k3}) {
+        if (!std::isfinite(v)) return invalidArgument("camera parameters must be finite");
+    }
+    if (c.fx <= 0 || c.fy <= 0) return invalidArgument("camera focal lengths must be positive");
+    // r * (1 + k1 r^2 + k2 r^4 + k3 r^6) must grow with r over the view, or the lens is not invertible.
+    const double limit = trustedRadius(c);
+    for (int i = 1; i <= 200; ++i) {
+        const double r2 = std::pow(limit * i / 200, 2);
+        if (1 + r2 * (3 * c.k1 + r2 * (5 * c.k2 + r2 * 7 * c.k3)) <= 0) {
+            return invalidArgument("lens distortion too strong: its radial model folds over within the view");
+        }
+    }
+    return Done{};
+}
+
 cv::Point2d projectPoint(const CameraModel& camera, const Pose& pose, marker::WorldPoint p) {
-    const cv::Vec3d c = pose.rotation * cv::Vec3d(p.x, p.y, 0) + pose.translation;
-    return {camera.fx * c[0] / c[2] + camera.cx, camera.fy * c[1] / c[2] + camera.cy};
+    return projectCameraPoint(camera, pose.rotation * cv::Vec3d(p.x, p.y, 0) + pose.translation);
 }
 
 Expected<Scene> renderScene(const marker::Marker& marker, const CameraModel& camera, const Pose& pose,
                             const SceneOptions& opt) {
+    if (auto valid = validateCamera(camera); !valid) return valid.error();
     const int ss = std::clamp(opt.supersample, 1, 8);
     const double half_card = marker.pageSideMm() / 2 + opt.card_margin_mm;
     Scene scene;
     // The card's corners must be in front of the camera and the pattern inside the image.
     double max_px_per_mm = 0;
     std::vector<cv::Point2d> card;
-    for (const auto& c : {marker::WorldPoint{-half_card, half_card}, marker::WorldPoint{half_card, half_card},
-                          marker::WorldPoint{half_card, -half_card}, marker::WorldPoint{-half_card, -half_card}}) {
+    for (const auto& c : {cv::Point2d{-half_card, half_card}, cv::Point2d{half_card, half_card},
+                          cv::Point2d{half_card, -half_card}, cv::Point2d{-half_card, -half_card}}) {
         const cv::Vec3d cam = pose.rotation * cv::Vec3d(c.x, c.y, 0) + pose.translation;
         if (cam[2] <= 1.0) return invalidArgument("the marker is behind the camera");
-        card.push_back(projectPoint(camera, pose, c));
+        card.push_back(c);
         max_px_per_mm = std::max(max_px_per_mm, camera.fx / cam[2]);
     }
     for (const auto& q : marker.quads) {
@@ -148,28 +300,19 @@ Expected<Scene> renderScene(const marker::Marker& marker, const CameraModel& cam
     cv::RNG rng(opt.seed);
     cv::Mat frame(camera.height, camera.width, CV_32F);
     drawBackground(frame, opt.background, opt.background_reflectance, 1, rng);
-    cv::Rect2d box_d = cv::boundingRect(std::vector<cv::Point2f>(card.begin(), card.end()));
-    const cv::Rect roi =
-        cv::Rect(cvFloor(box_d.x) - 4, cvFloor(box_d.y) - 4, cvCeil(box_d.width) + 9, cvCeil(box_d.height) + 9) &
-        cv::Rect(0, 0, camera.width, camera.height);
+    const cv::Rect roi = coveredRoi(camera, pose, card);
 
-    // Raster pixel -> page mm -> world mm -> image px -> supersampled ROI px.
+    // Raster pixel -> page mm -> world mm -> image px.
     const double page_origin = marker.pageSideMm() / 2; // world (0,0) in page mm
     const double inv = 1.0 / g.px_per_mm;
     const cv::Matx33d raster_to_page(inv, 0, (0.5 - pad) * inv, 0, inv, (0.5 - pad) * inv, 0, 0, 1);
     const cv::Matx33d page_to_world(1, 0, -page_origin, 0, -1, page_origin, 0, 0, 1);
-    const double o = (ss - 1) / 2.0;
-    const cv::Matx33d to_super(ss, 0, o - ss * roi.x, 0, ss, o - ss * roi.y, 0, 0, 1);
-    const cv::Matx33d h = to_super * planeToImage(camera, pose) * page_to_world * raster_to_page;
-
     const cv::Size super_size(roi.width * ss, roi.height * ss);
     cv::Mat bg;
     cv::resize(frame(roi), bg, super_size, 0, 0, cv::INTER_LINEAR);
-    cv::Mat warped, mask;
-    cv::warpPerspective(print, warped, cv::Mat(h), super_size, cv::INTER_LINEAR, cv::BORDER_CONSTANT, cv::Scalar(0));
-    cv::warpPerspective(cv::Mat(print.size(), CV_32F, cv::Scalar(1)), mask, cv::Mat(h), super_size, cv::INTER_LINEAR,
-                        cv::BORDER_CONSTANT, cv::Scalar(0));
-    cv::Mat view = opt.draw_marker ? cv::Mat(bg.mul(1.0 - mask) + warped) : bg;
+    cv::Mat view = opt.draw_marker ? composite(bg, print, planeToImage(camera, pose) * page_to_world * raster_to_page,
+                                               camera, roi, ss)
+                                   : bg;
 
     // Occluders: circles whose centres fall inside the pattern.
     if (opt.occluding_circles > 0 && opt.draw_marker) {
@@ -195,28 +338,58 @@ Expected<Scene> renderScene(const marker::Marker& marker, const CameraModel& cam
     cv::Mat small;
     cv::resize(view, small, roi.size(), 0, 0, cv::INTER_AREA);
     small.copyTo(frame(roi));
-
-    // Light: fill-light fall-off and vignetting (radial), and an uneven left-right slope.
-    cv::Mat gain(frame.size(), CV_32F);
-    const double rmax2 = (camera.width / 2.0) * (camera.width / 2.0) + (camera.height / 2.0) * (camera.height / 2.0);
-    for (int y = 0; y < frame.rows; ++y) {
-        auto* row = gain.ptr<float>(y);
-        for (int x = 0; x < frame.cols; ++x) {
-            const double dx = x - camera.width / 2.0, dy = y - camera.height / 2.0;
-            const double radial = 1.0 - opt.falloff * (dx * dx + dy * dy) / rmax2;
-            const double slope = 1.0 + opt.light_gradient * (2.0 * x / camera.width - 1.0);
-            row[x] = static_cast<float>(opt.exposure * radial * slope);
-        }
-    }
-    frame = frame.mul(gain);
-    if (opt.blur_sigma_px > 0) cv::GaussianBlur(frame, frame, {0, 0}, opt.blur_sigma_px);
-    if (opt.noise_sigma > 0) {
-        cv::Mat noise(frame.size(), CV_32F);
-        rng.fill(noise, cv::RNG::NORMAL, 0, opt.noise_sigma);
-        frame += noise;
-    }
-    frame.convertTo(scene.image, CV_8U);
+    scene.image = expose(std::move(frame), camera, opt, rng);
     return scene;
+}
+
+Expected<cv::Mat> renderPlanar(const PlanarTexture& texture, const CameraModel& camera, const Pose& pose,
+                               const ImagingOptions& opt) {
+    if (auto valid = validateCamera(camera); !valid) return valid.error();
+    if (texture.image.empty() || texture.image.type() != CV_8UC1) {
+        return invalidArgument("the texture must be a non-empty 8-bit grey image");
+    }
+    if (!(std::isfinite(texture.px_per_mm) && texture.px_per_mm > 0)) {
+        return invalidArgument("the texture's scale must be positive");
+    }
+    const int ss = std::clamp(opt.supersample, 1, 8);
+    const double w_mm = texture.image.cols / texture.px_per_mm, h_mm = texture.image.rows / texture.px_per_mm;
+    const cv::Point2d o = texture.origin_mm;
+    const std::vector<cv::Point2d> outline{o, o + cv::Point2d(w_mm, 0), o + cv::Point2d(w_mm, h_mm),
+                                           o + cv::Point2d(0, h_mm)};
+    double max_px_per_mm = 0;
+    for (const auto& p : outline) {
+        const cv::Vec3d cam = pose.rotation * cv::Vec3d(p.x, p.y, 0) + pose.translation;
+        if (cam[2] <= 1.0) return invalidArgument("a corner of the texture is behind the camera");
+        max_px_per_mm = std::max(max_px_per_mm, std::max(camera.fx, camera.fy) / cam[2]);
+    }
+    // A texture much finer than the supersampled view would alias: average it down first.
+    cv::Mat tex = texture.image;
+    double scale_x = texture.px_per_mm, scale_y = texture.px_per_mm; // texture px per mm, each axis
+    const double target = max_px_per_mm * ss;
+    if (texture.px_per_mm > 1.5 * target) {
+        const cv::Size reduced(std::max(1, static_cast<int>(std::lround(tex.cols * target / texture.px_per_mm))),
+                               std::max(1, static_cast<int>(std::lround(tex.rows * target / texture.px_per_mm))));
+        cv::resize(texture.image, tex, reduced, 0, 0, cv::INTER_AREA);
+        scale_x = reduced.width / w_mm;
+        scale_y = reduced.height / h_mm;
+    }
+    tex.convertTo(tex, CV_32F, (opt.paper_reflectance - opt.ink_reflectance) / 255.0, opt.ink_reflectance);
+    const cv::Matx33d texture_to_plane(1 / scale_x, 0, o.x + 0.5 / scale_x, 0, 1 / scale_y, o.y + 0.5 / scale_y, 0, 0,
+                                       1);
+
+    cv::RNG rng(opt.seed);
+    cv::Mat frame(camera.height, camera.width, CV_32F);
+    drawBackground(frame, opt.background, opt.background_reflectance, 1, rng);
+    const cv::Rect roi = coveredRoi(camera, pose, outline);
+    if (roi.area() > 0) {
+        cv::Mat bg;
+        cv::resize(frame(roi), bg, {roi.width * ss, roi.height * ss}, 0, 0, cv::INTER_LINEAR);
+        const cv::Mat view = composite(bg, tex, planeToImage(camera, pose) * texture_to_plane, camera, roi, ss);
+        cv::Mat small;
+        cv::resize(view, small, roi.size(), 0, 0, cv::INTER_AREA);
+        small.copyTo(frame(roi));
+    }
+    return expose(std::move(frame), camera, opt, rng);
 }
 
 } // namespace fima::sim

@@ -1,5 +1,6 @@
-// Synthetic camera frames of a printed marker: a pinhole camera looking at the marker plane, with
-// the infrared imaging effects the detector must survive (fall-off of a fill light near the
+// Synthetic camera frames of a printed marker (or of any flat print, such as a calibration board):
+// a pinhole camera with optional lens distortion looking at the print's plane, with the infrared
+// imaging effects the detector must survive (fall-off of a fill light near the
 // camera, vignetting, defocus blur, sensor noise, low contrast, occluders, cluttered backgrounds).
 // Every frame carries its ground truth: each corner of the marker's layout in image pixels.
 // Used by the tests, the benchmarks and the evaluation; deterministic for a given seed.
@@ -25,8 +26,21 @@ struct CameraModel {
     double fy = 600;
     double cx = 639.5; // principal point, OpenCV pixel convention
     double cy = 359.5;
+    // Lens distortion in OpenCV's model (radial k1, k2, k3; tangential p1, p2); all 0: a pinhole.
+    double k1 = 0;
+    double k2 = 0;
+    double p1 = 0;
+    double p2 = 0;
+    double k3 = 0;
     [[nodiscard]] cv::Matx33d matrix() const { return {fx, 0, cx, 0, fy, cy, 0, 0, 1}; }
+    // OpenCV's order: k1, k2, p1, p2, k3.
+    [[nodiscard]] std::vector<double> distortion() const { return {k1, k2, p1, p2, k3}; }
+    [[nodiscard]] bool hasDistortion() const { return k1 != 0 || k2 != 0 || p1 != 0 || p2 != 0 || k3 != 0; }
 };
+
+// Errors: a non-positive image size or focal length, a value that is not finite, or a lens
+// distortion so strong that its radial model folds over within the view (not invertible).
+[[nodiscard]] Status validateCamera(const CameraModel& camera);
 
 // The marker's pose in the camera frame: camera point = R * marker point + t (millimetres).
 // The marker frame is the layout's world frame (x right, y up, z out of the printed face).
@@ -53,7 +67,8 @@ struct Occluder {
     double level = 0;   // grey level 0..255
 };
 
-struct SceneOptions {
+// How the camera sees whatever is printed: light, optics and sensor.
+struct ImagingOptions {
     Background background = Background::Plain;
     double paper_reflectance = 0.85; // white of the print (0..1)
     double ink_reflectance = 0.06;   // black of the print; raise it for low contrast
@@ -63,6 +78,11 @@ struct SceneOptions {
     double light_gradient = 0.0; // extra left-to-right gain slope (uneven light), -0.5..0.5
     double blur_sigma_px = 0.0;  // Gaussian defocus
     double noise_sigma = 0.0;    // additive Gaussian sensor noise, grey levels
+    int supersample = 3;         // rendering oversampling (anti-aliasing)
+    std::uint32_t seed = 1;
+};
+
+struct SceneOptions : ImagingOptions {
     double card_margin_mm = 8.0; // white card around the quiet zone
     // The paper's occlusion test: random circles centred inside the pattern, of random grey,
     // radius uniform in [min, max] x the pattern's side (2-6%: up to one ArUco module).
@@ -70,8 +90,6 @@ struct SceneOptions {
     double occluder_min_radius = 0.02;
     double occluder_max_radius = 0.06;
     bool draw_marker = true; // false: the same frame without the print (a negative)
-    int supersample = 3;     // rendering oversampling (anti-aliasing)
-    std::uint32_t seed = 1;
 };
 
 // One named quad of the layout (e.g. "aruco_top_right") in image pixels (OpenCV convention).
@@ -87,12 +105,30 @@ struct Scene {
     [[nodiscard]] const ImageQuad* quad(const std::string& name) const;
 };
 
-// Renders `marker` seen by `camera` at `pose`. Errors: the marker is behind the camera or not
-// wholly inside the image.
+// Renders `marker` seen by `camera` at `pose`. Errors: validateCamera()'s, the marker is behind
+// the camera or not wholly inside the image.
 [[nodiscard]] Expected<Scene> renderScene(const marker::Marker& marker, const CameraModel& camera, const Pose& pose,
                                           const SceneOptions& options = {});
 
-// Projects a point of the marker's world frame (mm) into the image.
+// Projects a point of the marker's world frame (mm) into the image, through the lens distortion.
 [[nodiscard]] cv::Point2d projectPoint(const CameraModel& camera, const Pose& pose, marker::WorldPoint p);
+
+// Any flat print, e.g. a calibration board: a grey texture (255 paper, 0 ink) at a known scale.
+// Its plane has x right and y down across the texture, z into it; the texture's top-left outer
+// corner is the plane point `origin_mm`, so pixel (u, v)'s centre is at
+// origin_mm + ((u + 0.5) / px_per_mm, (v + 0.5) / px_per_mm).
+struct PlanarTexture {
+    cv::Mat image; // CV_8UC1
+    double px_per_mm = 0;
+    cv::Point2d origin_mm{0, 0};
+};
+
+// Renders `texture` seen by `camera` at `pose` (camera point = R * plane point + t, mm) in front
+// of the background, with the lens distortion, light, blur and noise of `options`. The texture
+// may leave the view. Project plane points with projectPoint() for the truth. A texture finer than
+// the supersampled view is first reduced to it (area average). Errors: validateCamera()'s, an
+// empty or non-8-bit texture, a scale that is not positive, or a texture corner behind the camera.
+[[nodiscard]] Expected<cv::Mat> renderPlanar(const PlanarTexture& texture, const CameraModel& camera, const Pose& pose,
+                                             const ImagingOptions& options = {});
 
 } // namespace fima::sim

@@ -10,7 +10,10 @@
 #include <sstream>
 
 #include <nlohmann/json.hpp>
+#include <opencv2/aruco.hpp>
+#include <opencv2/calib3d.hpp>
 #include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
 
 #include "tests/support/peers.hpp"
 
@@ -288,4 +291,125 @@ TEST_F(Cli, DetectRefusesBadOptions) {
     expectRefused({"detect", "--dict", "DICT_9X9", "x.png"}, "unknown dictionary 'DICT_9X9'");
     expectRefused({"detect", "-K", "1", "x.png"}, "between 2 and 2320");
     expectRefused({"detect"}, "images");
+}
+
+// --- calibration boards and fima calibrate (docs/calibration.md) ---
+
+namespace {
+
+constexpr const char* kDefaultBoard = "charuco:9x6,square=25mm,marker=18mm,dict=DICT_5X5_100";
+
+// Photographs a printed board (a PNG written by `fima generate --charuco` at `dpi`, 10 mm margin)
+// with a pinhole camera (fx = fy = 800, centre (640, 360)) from `n` poses: a perspective warp of the
+// print, slightly blurred, over a grey wall.
+std::vector<std::string> photographBoard(const std::string& board_png, double dpi, int n, const fs::path& dir) {
+    const cv::Mat print = cv::imread(board_png, cv::IMREAD_GRAYSCALE);
+    const double s = dpi / 25.4, w = 225, h = 150;
+    const cv::Matx33d k(800, 0, 640, 0, 800, 360, 0, 0, 1);
+    const cv::Matx33d png_to_board(1 / s, 0, 0.5 / s - 10, 0, 1 / s, 0.5 / s - 10, 0, 0, 1);
+    std::vector<std::string> files;
+    for (int i = 0; i < n; ++i) {
+        const double yaw = (i % 3 - 1) * 30.0, pitch = ((i / 3) % 3 - 1) * 25.0, z = 480 + 20.0 * (i % 4);
+        cv::Matx33d r;
+        cv::Rodrigues(cv::Vec3d(pitch, yaw, 5.0 * (i % 2)) * (CV_PI / 180), r);
+        const cv::Vec3d centre((i % 3 - 1) * 80.0, ((i / 3) % 3 - 1) * 50.0, z);
+        const cv::Vec3d t = centre - r * cv::Vec3d(w / 2, h / 2, 0);
+        const cv::Matx33d plane(r(0, 0), r(0, 1), t[0], r(1, 0), r(1, 1), t[1], r(2, 0), r(2, 1), t[2]);
+        cv::Mat view;
+        cv::warpPerspective(print, view, cv::Mat(k * plane * png_to_board), {1280, 720}, cv::INTER_LINEAR,
+                            cv::BORDER_CONSTANT, cv::Scalar(110));
+        cv::GaussianBlur(view, view, {0, 0}, 0.7);
+        files.push_back((dir / ("view" + std::to_string(i) + ".png")).string());
+        cv::imwrite(files.back(), view);
+    }
+    return files;
+}
+
+} // namespace
+
+// The board prints at exact size: poppler's raster of the PDF at 150 dpi holds all 27 markers
+// with 18 mm sides.
+TEST_F(Cli, GeneratesChArUcoBoards) {
+    CliRun r = fima({"generate", "--charuco", "--out", path("board.pdf")});
+    ASSERT_EQ(r.exit_code, 0) << r.err;
+    EXPECT_NE(r.out.find(kDefaultBoard), std::string::npos) << r.out;
+    const std::string cmd =
+        "pdftoppm -r 150 -gray -png -singlefile " + quote(path("board.pdf")) + " " + quote(path("page"));
+    ASSERT_EQ(std::system(cmd.c_str()), 0); // NOLINT(concurrency-mt-unsafe)
+    const cv::Mat page = cv::imread(path("page.png"), cv::IMREAD_GRAYSCALE);
+    EXPECT_NEAR(page.cols, 297 / 25.4 * 150, 2); // A4 landscape
+    std::vector<std::vector<cv::Point2f>> corners;
+    std::vector<int> ids;
+    cv::aruco::detectMarkers(page, cv::aruco::getPredefinedDictionary(cv::aruco::DICT_5X5_100), corners, ids);
+    EXPECT_EQ(ids.size(), 27u);
+    for (const auto& c : corners)
+        EXPECT_NEAR(cv::norm(c[0] - c[1]) / (150 / 25.4), 18.0, 0.25);
+    for (const char* name : {"b.png", "b.svg"}) {
+        r = fima({"generate", "--charuco", "--board", "charuco:5x4,square=20mm,marker=15mm", "--dpi", "100", "--out",
+                  path(name)});
+        EXPECT_EQ(r.exit_code, 0) << r.err;
+    }
+    EXPECT_EQ(slurp(path("b.svg")).rfind("<?xml", 0), 0u);
+    EXPECT_EQ(cv::imread(path("b.png"), cv::IMREAD_GRAYSCALE).cols, static_cast<int>(std::lround(120 / 25.4 * 100)));
+    expectRefused({"generate", "--charuco", "--board", "charuco:2x2", "--out", path("x.pdf")}, "between 3 and 40");
+    expectRefused({"generate", "--charuco", "--board", "grid:9x6", "--out", path("x.pdf")}, "must start with");
+    expectRefused({"generate", "--charuco", "--out", path("x.gif")}, "unknown output format '.gif'");
+    expectRefused({"generate", "--charuco", "--text", "x", "--out", path("x.pdf")}, "excludes");
+    expectRefused({"generate", "--board", kDefaultBoard, "--text", "x", "--out", path("x.pdf")}, "--charuco");
+    expectRefused({"generate", "--charuco"}, "--out");
+}
+
+TEST_F(Cli, CalibrateReportsAndWritesTheFile) {
+    ASSERT_EQ(fima({"generate", "--charuco", "--dpi", "60", "--out", path("board.png")}).exit_code, 0);
+    fs::create_directories(dir_ / "views");
+    const auto views = photographBoard(path("board.png"), 60, 12, dir_ / "views");
+    std::vector<std::string> args{"calibrate", "--board", kDefaultBoard, "-o", path("calib.json")};
+    args.insert(args.end(), views.begin(), views.end());
+    CliRun r = fima(args);
+    ASSERT_EQ(r.exit_code, 0) << r.err;
+    for (const char* part : {"calibration from 12 of 12 views", "RMS reprojection error", "fx ", "cy ", "distortion k1",
+                             "view11.png", "coverage: corners reach", "wrote "}) {
+        EXPECT_NE(r.out.find(part), std::string::npos) << part << "\n" << r.out;
+    }
+    const auto j = nlohmann::json::parse(slurp(path("calib.json")));
+    EXPECT_EQ(j["format"], "fima-calibration/1");
+    EXPECT_EQ(j["image_size"]["width"], 1280);
+    EXPECT_NEAR(j["camera_matrix"][0][0].get<double>(), 800, 16);
+    EXPECT_NEAR(j["camera_matrix"][1][2].get<double>(), 360, 10);
+    EXPECT_EQ(j["views"].size(), 12u);
+    EXPECT_EQ(j["board"], kDefaultBoard);
+
+    args = {"calibrate", "--json", "--board", kDefaultBoard};
+    args.insert(args.end(), views.begin(), views.end());
+    r = fima(args);
+    ASSERT_EQ(r.exit_code, 0) << r.err;
+    EXPECT_EQ(nlohmann::json::parse(r.out)["camera_matrix"], j["camera_matrix"]);
+}
+
+TEST_F(Cli, CalibrateRefusesBadInput) {
+    ASSERT_EQ(fima({"generate", "--charuco", "--dpi", "60", "--out", path("board.png")}).exit_code, 0);
+    const auto views = photographBoard(path("board.png"), 60, 2, dir_);
+    cv::imwrite(path("blank.png"), cv::Mat(720, 1280, CV_8UC1, cv::Scalar(128)));
+    cv::imwrite(path("small.png"), cv::Mat(480, 640, CV_8UC1, cv::Scalar(128)));
+    std::ofstream(path("corrupt.png")) << "not an image";
+    expectRefused({"calibrate", "--board", "charuco:9x6,dict=DICT_9X9", views[0]}, "unknown dictionary");
+    expectRefused({"calibrate", views[0]}, "--board");
+    expectRefused({"calibrate", "--board", kDefaultBoard}, "images");
+    expectRefused({"calibrate", "--board", kDefaultBoard, "--min-views", "0", views[0]}, "--min-views");
+    // The images do not allow a calibration: exit code 1, one line, no file.
+    const auto failed = [&](const std::vector<std::string>& images, const std::string& fragment) {
+        std::vector<std::string> args{"calibrate", "--board", kDefaultBoard, "-o", path("calib.json")};
+        args.insert(args.end(), images.begin(), images.end());
+        const CliRun r = fima(args);
+        EXPECT_EQ(r.exit_code, 1) << r.err;
+        EXPECT_EQ(r.err.rfind("fima: error: ", 0), 0u) << r.err;
+        EXPECT_NE(r.err.find(fragment), std::string::npos) << r.err;
+        EXPECT_EQ(std::count(r.err.begin(), r.err.end(), '\n'), 1) << r.err;
+        EXPECT_FALSE(fs::exists(path("calib.json")));
+    };
+    failed({views[0], views[1]}, "only 2 of 2 views show enough of the board (need 5)");
+    failed({path("blank.png"), path("blank.png")}, "no ChArUco board found in any of the 2 views");
+    failed({views[0], path("small.png")}, "small.png is 640x480 but");
+    failed({views[0], path("missing.png")}, "missing.png: no such file");
+    failed({views[0], path("corrupt.png")}, "corrupt.png: cannot decode image");
 }
