@@ -7,11 +7,13 @@ add_library(fima_core
   common/length.cpp
   detect/aruco_dictionary.cpp
   detect/candidates.cpp
+  detect/contours.cpp
   detect/decoders.cpp
   detect/detection_json.cpp
   detect/detector.cpp
   detect/guided_search.cpp
   detect/pattern_combiner.cpp
+  detect/polygon.cpp
   marker/datamatrix_writer.cpp
   marker/marker.cpp
   marker/marker_ids.cpp

@@ -7,6 +7,7 @@ add_executable(fima_unit_tests
   core/test_datamatrix_writer.cpp
   core/test_detector_real.cpp
   core/test_detector_scenes.cpp
+  core/test_detector_stages.cpp
   core/test_marker_geometry.cpp
   core/test_marker_ids.cpp
   core/test_marker_render.cpp
@@ -29,6 +30,12 @@ target_link_libraries(fima_cli_tests PRIVATE fima_compile_options GTest::gtest_m
   opencv_core opencv_imgcodecs opencv_aruco ZXing::ZXing PkgConfig::APRILTAG)
 add_dependencies(fima_cli_tests fima)
 gtest_discover_tests(fima_cli_tests DISCOVERY_TIMEOUT 60)
+
+# Heap allocations per frame in steady state (a replaced, counting allocator: its own executable).
+add_executable(fima_alloc_tests core/test_detector_alloc.cpp support/alloc_counter.cpp)
+target_include_directories(fima_alloc_tests PRIVATE ${PROJECT_SOURCE_DIR})
+target_link_libraries(fima_alloc_tests PRIVATE fima::core fima_compile_options GTest::gtest_main)
+gtest_discover_tests(fima_alloc_tests DISCOVERY_TIMEOUT 60)
 
 # Unit tests of server/ (threads, drivers through their seams, the pipeline).
 add_executable(fima_server_tests

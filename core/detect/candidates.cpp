@@ -4,8 +4,13 @@
 
 #include <algorithm>
 #include <cmath>
+#include <span>
 
 #include <opencv2/imgproc.hpp>
+
+#include "core/detect/contours.hpp"
+#include "core/detect/polygon.hpp"
+#include "core/detect/workspace.hpp"
 
 namespace fima::detect {
 namespace {
@@ -30,6 +35,11 @@ bool inside(const Quad& q, cv::Point2f p) {
         if (e.x * v.y - e.y * v.x < 0) return false; // right of a clockwise edge
     }
     return true;
+}
+
+// A non-owning view of points for OpenCV's shape functions (a Mat header: no allocation).
+cv::Mat pointsMat(std::span<const cv::Point> pts) {
+    return {static_cast<int>(pts.size()), 1, CV_32SC2, const_cast<cv::Point*>(pts.data())}; // NOLINT: read only
 }
 
 // The largest quadrilateral with its corners among the vertices of a convex polygon.
@@ -59,9 +69,10 @@ bool largestInscribedQuad(const std::vector<cv::Point>& hull, std::array<cv::Poi
 // The quad whose sides run along the four longest edges of a convex polygon: it restores a
 // corner the polygon cuts off (a Data Matrix's top-right module is white; an occluder may hide a
 // marker's corner).
-bool quadFromLongestEdges(const std::vector<cv::Point>& poly, std::array<cv::Point, 4>& out) {
+bool quadFromLongestEdges(const std::vector<cv::Point>& poly, std::array<cv::Point, 4>& out,
+                          std::vector<std::pair<double, std::size_t>>& edges) {
     const std::size_t n = poly.size();
-    std::vector<std::pair<double, std::size_t>> edges;
+    edges.clear();
     for (std::size_t i = 0; i < n; ++i)
         edges.emplace_back(cv::norm(poly[(i + 1) % n] - poly[i]), i);
     std::sort(edges.begin(), edges.end(), std::greater<>());
@@ -77,44 +88,46 @@ bool quadFromLongestEdges(const std::vector<cv::Point>& poly, std::array<cv::Poi
         const cv::Point2d p = a0 + da * t;
         out[(k + 1) % 4] = cv::Point(cvRound(p.x), cvRound(p.y));
     }
-    return cv::isContourConvex(std::vector<cv::Point>(out.begin(), out.end()));
+    return cv::isContourConvex(pointsMat(out));
 }
 
 // The contour as a convex quad in full-resolution coordinates, or nothing. A contour that is not
 // a clean quad (an occluder bites into it or leans on it) is replaced by the largest quad on its
 // convex hull, if that quad covers nearly all of the hull.
-bool toQuad(const std::vector<cv::Point>& contour, int level, double min_side, Quad& out) {
+bool toQuad(std::span<const cv::Point> contour, int level, double min_side, Quad& out, QuadScratch& ws) {
     if (contour.size() < 4) return false;
-    const double perimeter = cv::arcLength(contour, true);
+    const cv::Mat contour_mat = pointsMat(contour);
+    const double perimeter = cv::arcLength(contour_mat, true);
     if (perimeter < 4 * min_side) return false;
-    std::vector<cv::Point> poly;
-    cv::approxPolyDP(contour, poly, 0.05 * perimeter, true);
+    auto& poly = ws.poly;
+    auto& hull = ws.hull;
+    auto& reduced = ws.reduced;
+    approxClosedPolygon(contour, 0.05 * perimeter, poly, ws.stack);
     std::array<cv::Point, 4> corners;
-    if (poly.size() == 4 && cv::isContourConvex(poly)) {
+    if (poly.size() == 4 && cv::isContourConvex(pointsMat(poly))) {
         std::copy(poly.begin(), poly.end(), corners.begin());
         // A side of alternating modules (a Data Matrix's clock track) pulls the approximation
         // inward; the convex hull's largest quad then holds the symbol's true corners.
-        std::vector<cv::Point> hull, reduced;
-        cv::convexHull(contour, hull);
-        cv::approxPolyDP(hull, reduced, 0.01 * perimeter, true);
+        convexHullOf(contour, hull, ws.hull_scratch);
+        approxClosedPolygon(hull, 0.01 * perimeter, reduced, ws.stack);
         std::array<cv::Point, 4> on_hull;
-        if (reduced.size() > 4 && reduced.size() <= 8 && quadFromLongestEdges(reduced, on_hull)) {
-            const std::vector<cv::Point> a(corners.begin(), corners.end()), b(on_hull.begin(), on_hull.end());
-            const double hull_area = cv::contourArea(hull), area = cv::contourArea(b);
-            if (area > 1.03 * cv::contourArea(a) && area >= 0.98 * hull_area && area <= 1.12 * hull_area) {
+        if (reduced.size() > 4 && reduced.size() <= 8 && quadFromLongestEdges(reduced, on_hull, ws.edges)) {
+            const double hull_area = cv::contourArea(pointsMat(hull)), area = cv::contourArea(pointsMat(on_hull));
+            if (area > 1.03 * cv::contourArea(pointsMat(corners)) && area >= 0.98 * hull_area &&
+                area <= 1.12 * hull_area) {
                 corners = on_hull;
             }
         }
     } else {
         if (poly.size() < 4 || poly.size() > 12) return false;
-        std::vector<cv::Point> hull, reduced;
-        cv::convexHull(contour, hull);
-        cv::approxPolyDP(hull, reduced, 0.015 * perimeter, true);
-        if (reduced.size() > 14) cv::approxPolyDP(hull, reduced, 0.03 * perimeter, true);
+        convexHullOf(contour, hull, ws.hull_scratch);
+        approxClosedPolygon(hull, 0.015 * perimeter, reduced, ws.stack);
+        if (reduced.size() > 14) approxClosedPolygon(hull, 0.03 * perimeter, reduced, ws.stack);
         if (!largestInscribedQuad(reduced, corners)) return false;
-        const double hull_area = cv::contourArea(hull);
-        const std::vector<cv::Point> q(corners.begin(), corners.end());
-        if (cv::contourArea(q) < 0.85 * hull_area || cv::contourArea(contour) < 0.6 * hull_area) return false;
+        const double hull_area = cv::contourArea(pointsMat(hull));
+        if (cv::contourArea(pointsMat(corners)) < 0.85 * hull_area || cv::contourArea(contour_mat) < 0.6 * hull_area) {
+            return false;
+        }
     }
     const double s = static_cast<double>(1 << level);
     for (std::size_t i = 0; i < 4; ++i) {
@@ -126,14 +139,6 @@ bool toQuad(const std::vector<cv::Point>& contour, int level, double min_side, Q
     if (quadArea(out) < 0) std::reverse(out.begin(), out.end());
     return true;
 }
-
-struct LevelQuad {
-    Quad quad;
-    int level = 0;
-    bool ink = false; // outer boundary of a dark region (not a hole)
-    int contour = 0;
-    int parent = -1;
-};
 
 bool sameQuad(const Quad& a, const Quad& b) {
     const double sa = quadMeanSide(a), sb = quadMeanSide(b);
@@ -148,75 +153,123 @@ bool nearBorder(const Quad& q, cv::Size frame, double margin) {
 
 } // namespace
 
-ImagePyramid buildPyramid(const cv::Mat& gray, int levels) {
-    CV_Assert(gray.type() == CV_8UC1);
-    ImagePyramid p;
-    p.levels.push_back(gray);
-    for (int k = 1; k < std::max(1, levels); ++k) {
-        const cv::Mat& prev = p.levels.back();
-        if (prev.cols < 16 || prev.rows < 16) break;
-        cv::Mat next;
-        cv::resize(prev, next, {prev.cols / 2, prev.rows / 2}, 0, 0, cv::INTER_AREA);
-        p.levels.push_back(next);
+namespace {
+
+// The 2x2 mean, rounded: what cv::resize(INTER_AREA) computes for an exact half.
+void halve(const cv::Mat& src, cv::Mat& dst) {
+    dst.create(src.rows / 2, src.cols / 2, CV_8UC1);
+    if (src.cols != 2 * dst.cols || src.rows != 2 * dst.rows) {
+        cv::resize(src, dst, dst.size(), 0, 0, cv::INTER_AREA);
+        return;
     }
-    return p;
+    for (int y = 0; y < dst.rows; ++y) {
+        const uchar* a = src.ptr<uchar>(2 * y);
+        const uchar* b = src.ptr<uchar>(2 * y + 1);
+        uchar* d = dst.ptr<uchar>(y);
+        for (int x = 0; x < dst.cols; ++x) {
+            const auto i = static_cast<std::size_t>(2 * x);
+            d[x] = static_cast<uchar>((a[i] + a[i + 1] + b[i] + b[i + 1] + 2) >> 2);
+        }
+    }
 }
 
-std::vector<int> candidateLevels(const DetectorOptions& options, cv::Size frame) {
+} // namespace
+
+void buildPyramid(const cv::Mat& gray, int levels, ImagePyramid& pyramid) {
+    CV_Assert(gray.type() == CV_8UC1);
+    int count = 1;
+    for (int w = gray.cols, h = gray.rows; count < std::max(1, levels) && w >= 16 && h >= 16; ++count) {
+        w /= 2;
+        h /= 2;
+    }
+    pyramid.levels.resize(static_cast<std::size_t>(count));
+    pyramid.levels[0] = gray;
+    for (std::size_t k = 1; k < pyramid.levels.size(); ++k)
+        halve(pyramid.levels[k - 1], pyramid.levels[k]);
+}
+
+void candidateLevels(const DetectorOptions& options, cv::Size frame, std::vector<int>& levels) {
     int level = 0;
     while (options.min_marker_side_px / std::pow(2.0, level + 1) >= options.min_side_at_level &&
            (frame.width >> (level + 1)) >= 64) {
         ++level;
     }
-    std::vector<int> levels{level};
+    levels.clear();
+    levels.push_back(level);
     for (int k = 1; k <= options.extra_levels && (frame.width >> (level + k)) >= 64; ++k)
         levels.push_back(level + k);
-    return levels;
 }
 
-cv::Mat binarize(const cv::Mat& level_image, const DetectorOptions& options) {
-    cv::Mat binary;
-    const int window = std::max(3, options.threshold_window | 1);
-    cv::adaptiveThreshold(level_image, binary, 255, cv::ADAPTIVE_THRESH_MEAN_C, cv::THRESH_BINARY_INV, window,
-                          options.threshold_offset);
-    return binary;
+void binarize(const cv::Mat& level_image, const DetectorOptions& options, cv::Mat& binary, ThresholdScratch& scratch) {
+    CV_Assert(level_image.type() == CV_8UC1);
+    const int w = level_image.cols, h = level_image.rows;
+    binary.create(h, w, CV_8UC1);
+    const int window = std::max(3, options.threshold_window | 1), r = window / 2;
+    // cv::adaptiveThreshold (THRESH_BINARY_INV): ink where src - mean <= -floor(C), with the mean
+    // rounded to an integer. mean >= t <=> 2 * sum >= area * (2t - 1) (an odd area never rounds
+    // a half), so no division.
+    const int area = window * window;
+    const int offset = static_cast<int>(std::floor(options.threshold_offset));
+    auto& cols = scratch.column_sums;
+    auto& prefix = scratch.row_prefix;
+    cols.assign(static_cast<std::size_t>(w), 0);
+    prefix.resize(static_cast<std::size_t>(w + 2 * r + 1));
+    auto row = [&](int y) { return level_image.ptr<uchar>(std::clamp(y, 0, h - 1)); };
+    for (int k = -r; k <= r; ++k) {
+        const uchar* src = row(k);
+        for (int x = 0; x < w; ++x)
+            cols[static_cast<std::size_t>(x)] += src[x];
+    }
+    for (int y = 0; y < h; ++y) {
+        // Box sums along the row over the column sums, replicated at both ends.
+        prefix[0] = 0;
+        for (int i = 0; i < w + 2 * r; ++i) {
+            prefix[static_cast<std::size_t>(i + 1)] =
+                prefix[static_cast<std::size_t>(i)] + cols[static_cast<std::size_t>(std::clamp(i - r, 0, w - 1))];
+        }
+        const uchar* src = level_image.ptr<uchar>(y);
+        uchar* dst = binary.ptr<uchar>(y);
+        for (int x = 0; x < w; ++x) {
+            const int sum = prefix[static_cast<std::size_t>(x + 2 * r + 1)] - prefix[static_cast<std::size_t>(x)];
+            dst[x] = 2 * sum >= area * (2 * (src[x] + offset) - 1) ? 255 : 0;
+        }
+        if (y + 1 < h) {
+            const uchar* add = row(y + 1 + r);
+            const uchar* sub = row(y - r);
+            for (int x = 0; x < w; ++x)
+                cols[static_cast<std::size_t>(x)] += add[x] - sub[x];
+        }
+    }
 }
 
-ContourSet findContourSet(const cv::Mat& binary, int level) {
-    ContourSet set;
-    set.level = level;
-    cv::findContours(binary, set.contours, set.hierarchy, cv::RETR_TREE, cv::CHAIN_APPROX_SIMPLE);
-    return set;
-}
-
-Candidates filterContours(const std::vector<ContourSet>& sets, cv::Size frame, const DetectorOptions& options) {
+void filterContours(const std::vector<ContourTree>& trees, const std::vector<int>& levels, cv::Size frame,
+                    const DetectorOptions& options, FilterScratch& scratch, Candidates& out) {
     // Traversal 1: every contour that has children and is a convex quad.
-    std::vector<LevelQuad> quads;
-    for (const auto& set : sets) {
+    auto& quads = scratch.quads;
+    quads.clear();
+    for (std::size_t t = 0; t < trees.size() && t < levels.size(); ++t) {
+        const ContourTree& tree = trees[t];
+        const int level = levels[t];
         const double min_side = options.min_side_at_level * 0.6;
-        for (std::size_t i = 0; i < set.contours.size(); ++i) {
-            const cv::Vec4i& h = set.hierarchy[i];
+        for (int i = 0; i < tree.size(); ++i) {
+            const cv::Vec4i& h = tree.hierarchy[static_cast<std::size_t>(i)];
             if (h[2] < 0) continue; // no children: noise, or a solid blob
             LevelQuad lq;
-            if (!toQuad(set.contours[i], set.level, min_side, lq.quad)) continue;
+            if (!toQuad(tree.contour(i), level, min_side, lq.quad, scratch.quad)) continue;
             int depth = 0;
-            for (int p = h[3]; p >= 0; p = set.hierarchy[static_cast<std::size_t>(p)][3])
+            for (int p = h[3]; p >= 0; p = tree.hierarchy[static_cast<std::size_t>(p)][3])
                 ++depth;
             lq.ink = depth % 2 == 0;
-            lq.level = set.level;
-            lq.contour = static_cast<int>(i);
+            lq.level = level;
+            lq.contour = i;
             lq.parent = h[3];
             quads.push_back(lq);
         }
     }
 
     // Traversal 2: an ink quad with a concentric hole quad of the box's proportions is a DM region.
-    struct Classified {
-        Quad quad;
-        int level;
-        bool dm;
-    };
-    std::vector<Classified> found;
+    auto& found = scratch.found;
+    found.clear();
     for (const auto& q : quads) {
         if (!q.ink || nearBorder(q.quad, frame, options.border_margin_px)) continue;
         bool dm = false;
@@ -244,7 +297,8 @@ Candidates filterContours(const std::vector<ContourSet>& sets, cv::Size frame, c
     // Of two concentric quads of similar size, drop the smaller: a DM symbol inside its box, a
     // centred block of an ArUco's data. (Two sub-markers merged on a coarse level, or a card
     // around the whole pattern, are not concentric with what they hold, which stays.)
-    Candidates out;
+    out.dm_regions.clear();
+    out.arucos.clear();
     for (std::size_t i = 0; i < found.size(); ++i) {
         const cv::Point2f c = quadCentre(found[i].quad);
         const double a = quadArea(found[i].quad);
@@ -262,6 +316,14 @@ Candidates filterContours(const std::vector<ContourSet>& sets, cv::Size frame, c
         }
     }
 
+    // Room for more candidates than this frame had (the next frame's fit without reallocation).
+    for (auto* v : {&scratch.quads}) {
+        if (v->capacity() < v->size() + v->size() / 2 + 8) v->reserve(2 * v->size() + 16);
+    }
+    if (found.capacity() < found.size() + found.size() / 2 + 8) found.reserve(2 * found.size() + 16);
+    if (out.arucos.capacity() < out.arucos.size() + 8) out.arucos.reserve(2 * out.arucos.size() + 16);
+    if (out.dm_regions.capacity() < out.dm_regions.size() + 8) out.dm_regions.reserve(2 * out.dm_regions.size() + 16);
+
     // Friends: two DM regions of one pattern, diagonal cells: 9a*sqrt(2) / 8a = 1.59 sides apart.
     for (std::size_t i = 0; i < out.dm_regions.size(); ++i) {
         for (std::size_t j = i + 1; j < out.dm_regions.size(); ++j) {
@@ -275,10 +337,9 @@ Candidates filterContours(const std::vector<ContourSet>& sets, cv::Size frame, c
             }
         }
     }
-    return out;
 }
 
-Quad refineQuad(const cv::Mat& gray, const Quad& quad, double search_px) {
+Quad refineQuad(const cv::Mat& gray, const Quad& quad, double search_px, RefineScratch& scratch) {
     std::array<cv::Vec4f, 4> lines;
     for (std::size_t i = 0; i < 4; ++i) {
         const cv::Point2f a = quad[i], b = quad[(i + 1) % 4];
@@ -292,9 +353,10 @@ Quad refineQuad(const cv::Mat& gray, const Quad& quad, double search_px) {
         // (the edge is located between samples by interpolation either way).
         const float step = std::max(0.5F, static_cast<float>(search_px) / 12.0F);
         const int half = std::max(2, static_cast<int>(std::ceil(search_px / step)));
-        std::vector<cv::Point2f> points;
-        points.reserve(static_cast<std::size_t>(samples));
-        std::vector<float> profile(static_cast<std::size_t>(2 * half + 1));
+        auto& points = scratch.points;
+        auto& profile = scratch.profile;
+        points.clear();
+        profile.resize(static_cast<std::size_t>(2 * half + 1));
         for (int s = 0; s < samples; ++s) {
             const float t = 0.1F + 0.8F * static_cast<float>(s) / static_cast<float>(samples - 1);
             const cv::Point2f base = a + d * t;

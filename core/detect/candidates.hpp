@@ -1,7 +1,8 @@
 // Stages 1 and 2 of the detector (paper §3.1.2, and the ArUco 3 idea of searching a reduced
 // pyramid level): preprocessing, contours with hierarchy, and the contour filter that sorts
 // quads into Data Matrix regions (nested quads around one centroid) and ArUco candidates.
-// Thread-safety: pure functions; reentrant.
+// Each stage writes into caller-owned buffers (see workspace.hpp), reusing their capacity.
+// Thread-safety: pure functions of their arguments; reentrant.
 #pragma once
 
 #include <array>
@@ -23,12 +24,6 @@ struct ImagePyramid {
 // A quadrilateral in full-resolution px, clockwise as seen in the image, from an arbitrary corner.
 using Quad = std::array<cv::Point2f, 4>;
 
-struct ContourSet {
-    int level = 0;
-    std::vector<std::vector<cv::Point>> contours;
-    std::vector<cv::Vec4i> hierarchy; // OpenCV's RETR_TREE: next, previous, first child, parent
-};
-
 struct DmRegion {
     Quad box;              // outer edge of the finder box
     int friend_index = -1; // the other DM region of the same pattern, if one is found
@@ -45,29 +40,36 @@ struct Candidates {
     std::vector<ArucoCandidate> arucos;
 };
 
-// Builds `levels` levels (at least 1).
-[[nodiscard]] ImagePyramid buildPyramid(const cv::Mat& gray, int levels);
+struct ContourTree;
+struct ThresholdScratch;
+struct FilterScratch;
+struct RefineScratch;
+
+// Builds `levels` levels (at least 1) into `pyramid`: level k+1 is the 2x2 mean of level k
+// (what cv::resize's INTER_AREA gives for an exact half; cv::resize itself, which allocates,
+// where a side is odd). Level 0 is a header on `gray`.
+void buildPyramid(const cv::Mat& gray, int levels, ImagePyramid& pyramid);
 
 // The pyramid levels searched for candidates: the coarsest one where `min_marker_side_px` still
 // spans `min_side_at_level`, then up to `extra_levels` coarser octaves.
-[[nodiscard]] std::vector<int> candidateLevels(const DetectorOptions& options, cv::Size frame);
+void candidateLevels(const DetectorOptions& options, cv::Size frame, std::vector<int>& levels);
 
-// Adaptive threshold of one level: ink (dark) = 255.
-[[nodiscard]] cv::Mat binarize(const cv::Mat& level_image, const DetectorOptions& options);
+// Adaptive threshold of one level: ink (dark) = 255. The same as cv::adaptiveThreshold(MEAN_C,
+// THRESH_BINARY_INV, threshold_window, threshold_offset) (box mean with replicated borders),
+// from running sums kept in `scratch`.
+void binarize(const cv::Mat& level_image, const DetectorOptions& options, cv::Mat& binary, ThresholdScratch& scratch);
 
-// Contours with their hierarchy.
-[[nodiscard]] ContourSet findContourSet(const cv::Mat& binary, int level);
-
-// The contour filter (two traversals): contours without children are dropped; convex quads
-// of ink whose hole is a concentric quad of the finder box's proportions are DM regions; other
-// convex quads are ArUco candidates. Quads touching the border margin, and the smaller of two
-// overlapping quads, are dropped; friend DM regions (centroids 1.3-2.1 sides apart) are marked.
-[[nodiscard]] Candidates filterContours(const std::vector<ContourSet>& sets, cv::Size frame,
-                                        const DetectorOptions& options);
+// The contour filter (two traversals) over the contour trees of `levels` (one tree a level):
+// contours without children are dropped; convex quads of ink whose hole is a concentric quad of
+// the finder box's proportions are DM regions; other convex quads are ArUco candidates. Quads
+// touching the border margin, and the smaller of two overlapping quads, are dropped; friend DM
+// regions (centroids 1.3-2.1 sides apart) are marked.
+void filterContours(const std::vector<ContourTree>& trees, const std::vector<int>& levels, cv::Size frame,
+                    const DetectorOptions& options, FilterScratch& scratch, Candidates& out);
 
 // Refines a quad's corners on the full-resolution image: sub-pixel edge points along each side
 // (dark inside, light outside), a robust line fit per side, corners where lines meet. Returns
 // `quad` unchanged where an edge cannot be measured.
-[[nodiscard]] Quad refineQuad(const cv::Mat& gray, const Quad& quad, double search_px);
+[[nodiscard]] Quad refineQuad(const cv::Mat& gray, const Quad& quad, double search_px, RefineScratch& scratch);
 
 } // namespace fima::detect

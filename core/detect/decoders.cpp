@@ -3,6 +3,7 @@
 #include <ZXing/ReadBarcode.h>
 
 #include <algorithm>
+#include <climits>
 #include <cmath>
 #include <numeric>
 
@@ -15,10 +16,11 @@
 namespace fima::detect {
 namespace {
 
-double median(std::vector<float> v) {
-    if (v.empty()) return 0;
-    const auto mid = v.begin() + static_cast<std::ptrdiff_t>(v.size() / 2);
-    std::nth_element(v.begin(), mid, v.end());
+// The median of [first, last) (reorders it).
+double median(float* first, float* last) {
+    if (first == last) return 0;
+    float* mid = first + (last - first) / 2;
+    std::nth_element(first, mid, last);
     return *mid;
 }
 
@@ -34,7 +36,7 @@ struct Plane {
     double a = 0, b = 0, c = 0;
     [[nodiscard]] double at(double x, double y) const { return a + b * x + c * y; }
 };
-Plane fitPlane(const std::vector<cv::Point3d>& samples) {
+Plane fitPlane(const std::vector<cv::Point3d>& samples, DecodeScratch& ws) {
     auto solve = [](const std::vector<cv::Point3d>& s) {
         cv::Matx33d ata = cv::Matx33d::zeros();
         cv::Vec3d atb(0, 0, 0);
@@ -53,14 +55,16 @@ Plane fitPlane(const std::vector<cv::Point3d>& samples) {
         return Plane{x[0], x[1], x[2]};
     };
     Plane p = solve(samples);
-    std::vector<double> res;
-    res.reserve(samples.size());
+    auto& res = ws.residuals;
+    res.clear();
     for (const auto& s : samples)
         res.push_back(std::abs(s.z - p.at(s.x, s.y)));
-    std::vector<double> sorted = res;
+    auto& sorted = ws.sorted;
+    sorted.assign(res.begin(), res.end());
     std::sort(sorted.begin(), sorted.end());
     const double cut = sorted[sorted.size() * 3 / 4] * 1.5 + 1.0;
-    std::vector<cv::Point3d> kept;
+    auto& kept = ws.kept;
+    kept.clear();
     for (std::size_t i = 0; i < samples.size(); ++i) {
         if (res[i] <= cut) kept.push_back(samples[i]);
     }
@@ -98,8 +102,72 @@ Corners orient(const Quad& q, int shift) {
 
 } // namespace
 
-CanonicalView warpToCanonical(const ImagePyramid& pyramid, const Quad& quad, int side, double inset,
-                              double min_px_per_side) {
+cv::Matx33d perspectiveTransform(const std::array<cv::Point2f, 4>& from, const std::array<cv::Point2f, 4>& to) {
+    // u = (h0 x + h1 y + h2) / (h6 x + h7 y + 1), v likewise with h3..h5: eight linear equations.
+    cv::Matx<double, 8, 8> a = cv::Matx<double, 8, 8>::zeros();
+    cv::Matx<double, 8, 1> b;
+    for (int i = 0; i < 4; ++i) {
+        const cv::Point2f p = from[static_cast<std::size_t>(i)], q = to[static_cast<std::size_t>(i)];
+        a(i, 0) = a(i + 4, 3) = p.x;
+        a(i, 1) = a(i + 4, 4) = p.y;
+        a(i, 2) = a(i + 4, 5) = 1;
+        a(i, 6) = -p.x * q.x; // products in float, as cv::getPerspectiveTransform forms them
+        a(i, 7) = -p.y * q.x;
+        a(i + 4, 6) = -p.x * q.y;
+        a(i + 4, 7) = -p.y * q.y;
+        b(i) = q.x;
+        b(i + 4) = q.y;
+    }
+    cv::Matx<double, 8, 1> h;
+    cv::solve(a, b, h, cv::DECOMP_LU);
+    return {h(0), h(1), h(2), h(3), h(4), h(5), h(6), h(7), 1.0};
+}
+
+void warpPerspectiveLinear(const cv::Mat& src, cv::Mat& dst, const cv::Matx33d& to_src, cv::Size size) {
+    CV_Assert(src.type() == CV_8UC1 && !src.empty());
+    dst.create(size, CV_8UC1);
+    constexpr int kBits = 5, kTab = 1 << kBits; // INTER_BITS: 1/32 px
+    constexpr int kBlock = 32;
+    const double* m = to_src.val;
+    const int w = src.cols, h = src.rows;
+    // OpenCV's blocks: their origin enters the floating-point sums.
+    int bh = std::min(kBlock / 2, size.height);
+    const int bw = std::min(kBlock * kBlock / bh, size.width);
+    bh = std::min(kBlock * kBlock / bw, size.height);
+    for (int y = 0; y < size.height; y += bh) {
+        for (int x = 0; x < size.width; x += bw) {
+            const int rows = std::min(bh, size.height - y), cols = std::min(bw, size.width - x);
+            for (int y1 = 0; y1 < rows; ++y1) {
+                uchar* out = dst.ptr<uchar>(y + y1) + x;
+                const double x0 = m[0] * x + m[1] * (y + y1) + m[2];
+                const double yy0 = m[3] * x + m[4] * (y + y1) + m[5];
+                const double w0 = m[6] * x + m[7] * (y + y1) + m[8];
+                for (int x1 = 0; x1 < cols; ++x1) {
+                    double wd = w0 + m[6] * x1;
+                    wd = wd != 0 ? kTab / wd : 0;
+                    const double fx = std::max(static_cast<double>(INT_MIN),
+                                               std::min(static_cast<double>(INT_MAX), (x0 + m[0] * x1) * wd));
+                    const double fy = std::max(static_cast<double>(INT_MIN),
+                                               std::min(static_cast<double>(INT_MAX), (yy0 + m[3] * x1) * wd));
+                    const int ix = cvRound(fx), iy = cvRound(fy);
+                    const int sx = cv::saturate_cast<short>(ix >> kBits), sy = cv::saturate_cast<short>(iy >> kBits);
+                    const int ax = ix & (kTab - 1), ay = iy & (kTab - 1);
+                    // Bilinear weights (32 - a) * (32 - b) * 32 etc.: exact in 15 bits, summing to 2^15.
+                    const int w00 = (kTab - ax) * (kTab - ay) * kTab, w01 = ax * (kTab - ay) * kTab;
+                    const int w10 = (kTab - ax) * ay * kTab, w11 = ax * ay * kTab;
+                    const int cx0 = std::clamp(sx, 0, w - 1), cx1 = std::clamp(sx + 1, 0, w - 1);
+                    const uchar* r0 = src.ptr<uchar>(std::clamp(sy, 0, h - 1));
+                    const uchar* r1 = src.ptr<uchar>(std::clamp(sy + 1, 0, h - 1));
+                    const int v = r0[cx0] * w00 + r0[cx1] * w01 + r1[cx0] * w10 + r1[cx1] * w11;
+                    out[x1] = cv::saturate_cast<uchar>((v + (1 << 14)) >> 15);
+                }
+            }
+        }
+    }
+}
+
+void warpToCanonical(const ImagePyramid& pyramid, const Quad& quad, int side, double inset, double min_px_per_side,
+                     CanonicalView& view) {
     const double quad_side = quadMeanSide(quad);
     int level = 0;
     while (level + 1 < static_cast<int>(pyramid.levels.size()) &&
@@ -114,42 +182,42 @@ CanonicalView warpToCanonical(const ImagePyramid& pyramid, const Quad& quad, int
         src[i] = cv::Point2f(static_cast<float>((quad[i].x + 0.5) / s - 0.5),
                              static_cast<float>((quad[i].y + 0.5) / s - 0.5));
     }
-    const cv::Mat h = cv::getPerspectiveTransform(dst.data(), src.data());
-    CanonicalView view;
+    const cv::Matx33d h = perspectiveTransform(dst, src);
     view.level = level;
     view.inset = inset;
-    cv::warpPerspective(pyramid.levels[static_cast<std::size_t>(level)], view.image, h, {side, side},
-                        cv::INTER_LINEAR | cv::WARP_INVERSE_MAP, cv::BORDER_REPLICATE);
-    return view;
+    warpPerspectiveLinear(pyramid.levels[static_cast<std::size_t>(level)], view.image, h, {side, side});
 }
 
-std::optional<ArucoDetection> decodeAruco(const ImagePyramid& pyramid, const Quad& quad,
-                                          const DetectorOptions& options) {
+std::optional<ArucoDetection> decodeAruco(const ImagePyramid& pyramid, const Quad& quad, const DetectorOptions& options,
+                                          DecodeScratch& scratch) {
     const ArucoDictionary& dict = *options.dictionary;
     const int bits = dict.bits(), cells = bits + 2, px = 8;
     // One white ring cell around the marker.
-    const CanonicalView view = warpToCanonical(pyramid, quad, (cells + 2) * px, px, cells * 4.0);
-    std::vector<float> border, ring;
-    std::array<float, 64> data{};
+    CanonicalView& view = scratch.view;
+    warpToCanonical(pyramid, quad, (cells + 2) * px, px, cells * 4.0, view);
+    std::array<float, 64> border{}, ring{}, data{};
+    std::size_t n_border = 0, n_ring = 0;
     for (int r = 0; r < cells + 2; ++r) {
         for (int c = 0; c < cells + 2; ++c) {
             const float v = cellMean(view.image, r, c, px);
             const bool is_ring = r == 0 || c == 0 || r == cells + 1 || c == cells + 1;
             const bool is_border = !is_ring && (r == 1 || c == 1 || r == cells || c == cells);
             if (is_ring) {
-                ring.push_back(v);
+                ring[n_ring++] = v;
             } else if (is_border) {
-                border.push_back(v);
+                border[n_border++] = v;
             } else {
                 data[static_cast<std::size_t>((r - 2) * bits + (c - 2))] = v;
             }
         }
     }
-    const double black = median(border), white = median(ring);
+    const double black = median(border.data(), border.data() + n_border);
+    const double white = median(ring.data(), ring.data() + n_ring);
     const double contrast = white - black;
     if (contrast < options.min_contrast) return std::nullopt;
     const double threshold = (black + white) / 2;
-    const auto border_errors = std::count_if(border.begin(), border.end(), [&](float v) { return v > threshold; });
+    const auto border_errors =
+        std::count_if(border.data(), border.data() + n_border, [&](float v) { return v > threshold; });
     if (border_errors > options.max_border_errors) return std::nullopt;
     std::uint64_t word = 0;
     double margin = 0.5;
@@ -172,13 +240,14 @@ std::optional<ArucoDetection> decodeAruco(const ImagePyramid& pyramid, const Qua
     return det;
 }
 
-std::vector<SampledSymbol> sampleBoxedSymbol(const ImagePyramid& pyramid, const Quad& box,
-                                             const DetectorOptions& options) {
+void sampleBoxedSymbol(const ImagePyramid& pyramid, const Quad& box, const DetectorOptions& options,
+                       DecodeScratch& ws) {
+    ws.symbol_count = 0;
     // The canonical frame is the box's unit square (u, v in [0, 1], v down as printed); modules
     // are sampled straight through its homography from full resolution (DM modules are small).
     const cv::Mat& img = pyramid.levels.front();
     const std::array<cv::Point2f, 4> unit{cv::Point2f(0, 0), cv::Point2f(1, 0), cv::Point2f(1, 1), cv::Point2f(0, 1)};
-    const cv::Matx33d h(cv::getPerspectiveTransform(unit.data(), box.data()));
+    const cv::Matx33d h = perspectiveTransform(unit, box);
     auto at = [&](double u, double v) {
         const double w = h(2, 0) * u + h(2, 1) * v + h(2, 2);
         return bilinearAt(img, (h(0, 0) * u + h(0, 1) * v + h(0, 2)) / w, (h(1, 0) * u + h(1, 1) * v + h(1, 2)) / w);
@@ -190,19 +259,21 @@ std::vector<SampledSymbol> sampleBoxedSymbol(const ImagePyramid& pyramid, const 
     constexpr int quiet = marker::dah::kDmQuietModules;
     auto moduleOf = [&](int n) { return inner / (n + 2 * quiet); };
     // Sizes whose modules span at least 1.6 px.
-    std::vector<int> sizes;
+    auto& sizes = ws.sizes;
+    sizes.clear();
     for (int n : marker::squareDataMatrixSizes()) {
         if (moduleOf(n) * side < 1.6) break;
         sizes.push_back(n);
     }
-    if (sizes.empty()) return {};
+    if (sizes.empty()) return;
 
     // Reference levels, one fit for all sizes: black in the middle of the box band, white one
     // module (of the largest size) inside it, in the quiet zone of every size.
     const double white_at = band + moduleOf(sizes.back());
-    std::vector<cv::Point3d> blacks, whites;
-    blacks.reserve(96);
-    whites.reserve(96);
+    auto& blacks = ws.blacks;
+    auto& whites = ws.whites;
+    blacks.clear();
+    whites.clear();
     for (int k = 0; k < 24; ++k) {
         const double t = (k + 0.5) / 24;
         for (const auto& [u, v] :
@@ -214,9 +285,9 @@ std::vector<SampledSymbol> sampleBoxedSymbol(const ImagePyramid& pyramid, const 
             whites.emplace_back(u, v, at(u, v));
         }
     }
-    const Plane pb = fitPlane(blacks), pw = fitPlane(whites);
+    const Plane pb = fitPlane(blacks, ws), pw = fitPlane(whites, ws);
     const double contrast = pw.at(0.5, 0.5) - pb.at(0.5, 0.5);
-    if (contrast < options.min_contrast) return {};
+    if (contrast < options.min_contrast) return;
     auto threshold = [&](double u, double v) { return (pb.at(u, v) + pw.at(u, v)) / 2; };
     auto isBlack = [&](double u, double v) { return at(u, v) < threshold(u, v); };
     // A finder box has a dark band and a light ring inside it nearly all the way round (an
@@ -226,19 +297,16 @@ std::vector<SampledSymbol> sampleBoxedSymbol(const ImagePyramid& pyramid, const 
     const auto light_ring =
         std::count_if(whites.begin(), whites.end(), [&](const cv::Point3d& p) { return p.z > threshold(p.x, p.y); });
     if (dark_band < 0.7 * static_cast<double>(blacks.size()) || light_ring < 0.7 * static_cast<double>(whites.size()))
-        return {};
+        return;
 
     // Score the perimeter (L finder and clock track) of every size in every orientation first;
     // sample the whole grid only for the best candidates.
-    struct Score {
-        int n;
-        int rot;
-        double score;
-    };
-    std::vector<Score> scores;
+    auto& scores = ws.scores;
+    scores.clear();
+    auto& grid = ws.grid;
     for (int n : sizes) {
         const double m = moduleOf(n), origin = band + quiet * m;
-        std::vector<std::uint8_t> grid(static_cast<std::size_t>(n * n), 2); // 2: not sampled
+        grid.assign(static_cast<std::size_t>(n * n), 2); // 2: not sampled
         auto sampled = [&](int r, int c) {
             auto& g = grid[static_cast<std::size_t>(r * n + c)];
             if (g == 2) g = isBlack(origin + (c + 0.5) * m, origin + (r + 0.5) * m) ? 1 : 0;
@@ -258,21 +326,22 @@ std::vector<SampledSymbol> sampleBoxedSymbol(const ImagePyramid& pyramid, const 
             scores.push_back({n, rot, static_cast<double>(hits) / total});
         }
     }
-    std::sort(scores.begin(), scores.end(), [](const Score& a, const Score& b) { return a.score > b.score; });
+    std::sort(scores.begin(), scores.end(),
+              [](const DecodeScratch::Score& a, const DecodeScratch::Score& b) { return a.score > b.score; });
 
-    std::vector<SampledSymbol> out;
     for (const auto& sc : scores) {
-        if (sc.score < options.min_finder_score || out.size() >= 2) break;
+        if (sc.score < options.min_finder_score || ws.symbol_count >= 2) break;
         const int n = sc.n;
         const double m = moduleOf(n), origin = band + quiet * m;
-        std::vector<std::uint8_t> grid(static_cast<std::size_t>(n * n));
+        grid.resize(static_cast<std::size_t>(n * n));
         for (int r = 0; r < n; ++r) {
             for (int c = 0; c < n; ++c) {
                 grid[static_cast<std::size_t>(r * n + c)] =
                     isBlack(origin + (c + 0.5) * m, origin + (r + 0.5) * m) ? 1 : 0;
             }
         }
-        SampledSymbol sym;
+        if (ws.symbols.size() <= ws.symbol_count) ws.symbols.emplace_back();
+        SampledSymbol& sym = ws.symbols[ws.symbol_count++];
         sym.size = n;
         sym.rotation = sc.rot;
         sym.finder_score = sc.score;
@@ -283,15 +352,44 @@ std::vector<SampledSymbol> sampleBoxedSymbol(const ImagePyramid& pyramid, const 
                 sym.modules[static_cast<std::size_t>(r * n + c)] = grid[sampledIndex(r, c, n, sc.rot)];
             }
         }
-        out.push_back(std::move(sym));
     }
-    return out;
 }
 
-std::string decodeModules(const SampledSymbol& symbol) {
+const std::string* DmDecodeCache::find(const SampledSymbol& symbol) {
+    for (auto& e : entries_) {
+        if (e.size == symbol.size && e.modules == symbol.modules) {
+            e.used = ++clock_;
+            ++hits_;
+            return &e.text;
+        }
+    }
+    ++misses_;
+    return nullptr;
+}
+
+const std::string& DmDecodeCache::insert(const SampledSymbol& symbol, const std::string& text) {
+    Entry* slot = nullptr;
+    if (entries_.size() < kCapacity) {
+        slot = &entries_.emplace_back();
+    } else {
+        slot = &*std::min_element(entries_.begin(), entries_.end(),
+                                  [](const Entry& a, const Entry& b) { return a.used < b.used; });
+    }
+    slot->size = symbol.size;
+    slot->modules.assign(symbol.modules.begin(), symbol.modules.end());
+    slot->text.assign(text);
+    slot->used = ++clock_;
+    return slot->text;
+}
+
+const std::string& decodeModules(const SampledSymbol& symbol, DecodeScratch& ws) {
+    if (const std::string* known = ws.cache.find(symbol)) return *known;
     const int n = symbol.size, px = 3, quiet = 2;
     const int side = (n + 2 * quiet) * px;
-    cv::Mat img(side, side, CV_8UC1, cv::Scalar(255));
+    // A view of a buffer that only grows (symbol sizes differ from candidate to candidate).
+    if (ws.zxing_image.rows < side) ws.zxing_image.create(side, side, CV_8UC1);
+    cv::Mat img = ws.zxing_image(cv::Rect(0, 0, side, side));
+    img.setTo(cv::Scalar(255));
     for (int r = 0; r < n; ++r) {
         for (int c = 0; c < n; ++c) {
             if (symbol.modules[static_cast<std::size_t>(r * n + c)] != 0) {
@@ -303,28 +401,30 @@ std::string decodeModules(const SampledSymbol& symbol) {
     hints.setFormats(ZXing::BarcodeFormat::DataMatrix);
     hints.setIsPure(true);
     hints.setTryRotate(false);
-    const auto result = ZXing::ReadBarcode({img.data, img.cols, img.rows, ZXing::ImageFormat::Lum}, hints);
-    return result.isValid() ? result.text() : std::string();
+    const auto result =
+        ZXing::ReadBarcode({img.data, img.cols, img.rows, ZXing::ImageFormat::Lum, static_cast<int>(img.step)}, hints);
+    return ws.cache.insert(symbol, result.isValid() ? result.text() : std::string());
 }
 
-std::optional<DataMatrixDetection> decodeBoxedDataMatrix(const ImagePyramid& pyramid, const Quad& box,
-                                                         const DetectorOptions& options) {
-    const auto symbols = sampleBoxedSymbol(pyramid, box, options);
-    for (std::size_t i = 0; i < symbols.size() && i < 2; ++i) {
-        std::string text = decodeModules(symbols[i]);
+bool decodeBoxedDataMatrix(const ImagePyramid& pyramid, const Quad& box, const DetectorOptions& options,
+                           DecodeScratch& ws, DataMatrixDetection& out) {
+    sampleBoxedSymbol(pyramid, box, options, ws);
+    for (std::size_t i = 0; i < ws.symbol_count && i < 2; ++i) {
+        const SampledSymbol& sym = ws.symbols[i];
+        const std::string& text = decodeModules(sym, ws);
         if (text.empty()) continue;
-        DataMatrixDetection det;
-        det.text = std::move(text);
-        det.symbol_size = symbols[i].size;
-        det.finder_score = symbols[i].finder_score;
-        det.contrast = symbols[i].contrast;
-        det.has_box = true;
+        out.text.assign(text);
+        out.bytes.clear();
+        out.symbol_size = sym.size;
+        out.finder_score = sym.finder_score;
+        out.contrast = sym.contrast;
+        out.has_box = true;
         // Turning the sampled grid `rotation` times clockwise makes it upright: the upright
         // top-left corner is the quad's corner (4 - rotation) mod 4.
-        det.box = orient(box, (4 - symbols[i].rotation) % 4);
-        return det;
+        out.box = orient(box, (4 - sym.rotation) % 4);
+        return true;
     }
-    return std::nullopt;
+    return false;
 }
 
 namespace {

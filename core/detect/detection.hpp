@@ -70,6 +70,9 @@ struct DetectionResult {
     StageTimes times;
     int candidates_aruco = 0;
     int candidates_dm = 0;
+    // Data Matrix module grids handed to ZXing (not found in the detector's cache of grids seen
+    // lately). Where this is 0, a Detector's frame allocated nothing in dah and dmbox mode.
+    int zxing_grid_reads = 0;
 };
 
 } // namespace fima::detect

@@ -5,10 +5,12 @@
 #include <opencv2/imgproc.hpp>
 
 #include "core/detect/candidates.hpp"
+#include "core/detect/contours.hpp"
 #include "core/detect/decoders.hpp"
 #include "core/detect/guided_search.hpp"
 #include "core/detect/pattern_combiner.hpp"
 #include "core/detect/quad_geometry.hpp"
+#include "core/detect/workspace.hpp"
 
 namespace fima::detect {
 namespace {
@@ -32,29 +34,66 @@ void drawQuad(cv::Mat& img, const std::array<cv::Point2f, 4>& q, const cv::Scala
 
 } // namespace
 
+void appendDataMatrix(std::vector<DataMatrixDetection>& list, std::vector<DataMatrixDetection>& pool,
+                      const DataMatrixDetection& dm) {
+    if (pool.empty()) {
+        list.push_back(dm);
+        return;
+    }
+    list.push_back(std::move(pool.back()));
+    pool.pop_back();
+    list.back() = dm; // copy-assigned: the strings keep their capacity
+}
+
+Detector::Detector(DetectorOptions options)
+    : options_(std::move(options)), ws_(std::make_unique<DetectorWorkspace>()) {}
+Detector::~Detector() = default;
+Detector::Detector(Detector&&) noexcept = default;
+Detector& Detector::operator=(Detector&&) noexcept = default;
+
 DetectionResult detect(const cv::Mat& gray, const DetectorOptions& options, DebugImages* debug) {
     DetectionResult result;
-    if (gray.empty() || gray.type() != CV_8UC1 || !options.dictionary) return result;
+    Detector(options).detect(gray, result, debug);
+    return result;
+}
+
+void Detector::detect(const cv::Mat& gray, DetectionResult& result, DebugImages* debug) {
+    DetectorWorkspace& ws = *ws_;
+    const DetectorOptions& options = options_;
+    // Last frame's records go back to the pools (their strings keep their capacity).
+    for (auto& d : result.data_matrices)
+        ws.dm_pool.push_back(std::move(d));
+    result.data_matrices.clear();
+    for (auto& p : result.patterns)
+        ws.combiner.pool.push_back(std::move(p));
+    result.patterns.clear();
+    result.arucos.clear();
+    result.times = {};
+    result.candidates_aruco = result.candidates_dm = result.zxing_grid_reads = 0;
+    const std::uint64_t misses_before = ws.decode.cache.misses();
+    if (gray.empty() || gray.type() != CV_8UC1 || !options.dictionary) return;
     const auto t_start = Clock::now();
 
     // 1. Preprocess: pyramid, adaptive threshold on the candidate levels.
     auto t = Clock::now();
-    const std::vector<int> levels = candidateLevels(options, gray.size());
-    const ImagePyramid pyramid = buildPyramid(gray, levels.back() + 2);
-    std::vector<cv::Mat> binaries;
-    for (int level : levels) {
-        if (level < static_cast<int>(pyramid.levels.size())) {
-            binaries.push_back(binarize(pyramid.levels[static_cast<std::size_t>(level)], options));
-        }
-    }
+    auto& levels = ws.levels;
+    candidateLevels(options, gray.size(), levels);
+    ImagePyramid& pyramid = ws.pyramid;
+    buildPyramid(gray, levels.back() + 2, pyramid);
+    while (!levels.empty() && levels.back() >= static_cast<int>(pyramid.levels.size()))
+        levels.pop_back();
+    ws.binaries.resize(levels.size());
+    for (std::size_t i = 0; i < levels.size(); ++i)
+        binarize(pyramid.levels[static_cast<std::size_t>(levels[i])], options, ws.binaries[i], ws.threshold);
     result.times.preprocess_ms = msSince(t);
 
     // 2. Contours with hierarchy, and the filter.
     t = Clock::now();
-    std::vector<ContourSet> sets;
-    for (std::size_t i = 0; i < binaries.size(); ++i)
-        sets.push_back(findContourSet(binaries[i], levels[i]));
-    Candidates candidates = filterContours(sets, gray.size(), options);
+    ws.trees.resize(levels.size());
+    for (std::size_t i = 0; i < levels.size(); ++i)
+        findContourTree(ws.binaries[i], ws.trees[i]);
+    Candidates& candidates = ws.candidates;
+    filterContours(ws.trees, levels, gray.size(), options, ws.filter, candidates);
     result.candidates_aruco = static_cast<int>(candidates.arucos.size());
     result.candidates_dm = static_cast<int>(candidates.dm_regions.size());
     result.times.contours_ms = msSince(t);
@@ -64,9 +103,9 @@ DetectionResult detect(const cv::Mat& gray, const DetectorOptions& options, Debu
     // (Not in dm mode: a bare symbol's clock-track sides are not edges to fit lines to.)
     if (options.refine_corners && options.mode != DetectMode::DataMatrix) {
         for (auto& c : candidates.arucos)
-            c.quad = refineQuad(gray, c.quad, searchPx(c.quad, c.level));
+            c.quad = refineQuad(gray, c.quad, searchPx(c.quad, c.level), ws.refine);
         for (auto& r : candidates.dm_regions)
-            r.box = refineQuad(gray, r.box, searchPx(r.box, r.level));
+            r.box = refineQuad(gray, r.box, searchPx(r.box, r.level), ws.refine);
     }
     result.times.refine_ms = msSince(t);
 
@@ -82,57 +121,64 @@ DetectionResult detect(const cv::Mat& gray, const DetectorOptions& options, Debu
         result.arucos.push_back(*a);
     };
     // A Data Matrix may be reached twice (as a DM region, and as a quad that is not an ArUco).
-    auto addDm = [&](std::optional<DataMatrixDetection> d) {
-        if (!d) return false;
-        const cv::Point2f c = (d->box[0] + d->box[2]) * 0.5F;
+    auto addDm = [&](const DataMatrixDetection& d) {
+        const cv::Point2f c = (d.box[0] + d.box[2]) * 0.5F;
         for (const auto& e : result.data_matrices) {
-            if (e.text == d->text && cv::norm((e.box[0] + e.box[2]) * 0.5F - c) < 0.3 * cv::norm(e.box[0] - e.box[1])) {
-                return true;
+            if (e.text == d.text && cv::norm((e.box[0] + e.box[2]) * 0.5F - c) < 0.3 * cv::norm(e.box[0] - e.box[1])) {
+                return;
             }
         }
-        result.data_matrices.push_back(std::move(*d));
+        appendDataMatrix(result.data_matrices, ws.dm_pool, d);
+    };
+    auto addBoxedDm = [&](const Quad& box) {
+        if (!decodeBoxedDataMatrix(pyramid, box, options, ws.decode, ws.dm)) return false;
+        addDm(ws.dm);
         return true;
     };
+    auto addOptionalDm = [&](const std::optional<DataMatrixDetection>& d) {
+        if (d) addDm(*d);
+    };
     for (const auto& region : candidates.dm_regions) {
-        if (want_dm && addDm(decodeBoxedDataMatrix(pyramid, region.box, options))) continue;
+        if (want_dm && addBoxedDm(region.box)) continue;
         // A large ArUco can look like a box to the threshold (a hollowed border): try it as one.
-        if (want_aruco) addAruco(decodeAruco(pyramid, region.box, options));
+        if (want_aruco) addAruco(decodeAruco(pyramid, region.box, options, ws.decode));
     }
     for (const auto& c : candidates.arucos) {
         if (want_aruco) {
-            auto a = decodeAruco(pyramid, c.quad, options);
+            auto a = decodeAruco(pyramid, c.quad, options, ws.decode);
             if (a) {
                 addAruco(a);
                 continue;
             }
         }
         // A finder box whose hole an occluder broke is not recognised as one by its contours.
-        if (want_dm) addDm(decodeBoxedDataMatrix(pyramid, c.quad, options));
+        if (want_dm) addBoxedDm(c.quad);
     }
     if (options.mode == DetectMode::DataMatrix) {
         // Bare symbols: every quad of ink is a candidate outline (DM regions included).
         for (const auto& c : candidates.arucos)
-            addDm(decodeBareDataMatrix(pyramid, c.quad));
+            addOptionalDm(decodeBareDataMatrix(pyramid, c.quad));
         for (const auto& r : candidates.dm_regions)
-            addDm(decodeBareDataMatrix(pyramid, r.box));
-        if (result.data_matrices.empty()) addDm(decodeWholeFrameDataMatrix(gray));
+            addOptionalDm(decodeBareDataMatrix(pyramid, r.box));
+        if (result.data_matrices.empty()) addOptionalDm(decodeWholeFrameDataMatrix(gray));
     }
     if (options.mode == DetectMode::Dah && options.guided_search) {
-        searchPredictedCells(pyramid, options, result.data_matrices, result.arucos);
+        searchPredictedCells(pyramid, options, ws, result.data_matrices, result.arucos);
     }
     result.times.decode_ms = msSince(t);
+    result.zxing_grid_reads = static_cast<int>(ws.decode.cache.misses() - misses_before);
 
     // 5. Combine into patterns.
     t = Clock::now();
     if (options.mode == DetectMode::Dah) {
-        result.patterns = combinePatterns(result.data_matrices, result.arucos, options.id_count);
+        combinePatterns(result.data_matrices, result.arucos, options.id_count, ws.combiner, result.patterns);
     }
     result.times.combine_ms = msSince(t);
     result.times.total_ms = msSince(t_start);
 
     if (debug) {
-        for (std::size_t i = 0; i < binaries.size(); ++i) {
-            debug->images.emplace_back("1-threshold-level" + std::to_string(levels[i]), binaries[i]);
+        for (std::size_t i = 0; i < ws.binaries.size(); ++i) {
+            debug->images.emplace_back("1-threshold-level" + std::to_string(levels[i]), ws.binaries[i].clone());
         }
         cv::Mat cand;
         cv::cvtColor(gray, cand, cv::COLOR_GRAY2BGR);
@@ -155,7 +201,7 @@ DetectionResult detect(const cv::Mat& gray, const DetectorOptions& options, Debu
             drawQuad(found, p.outer, {0, 0, 255});
         debug->images.emplace_back("3-detections", found);
     }
-    return result;
+    pyramid.levels.front().release(); // the caller's frame is not kept
 }
 
 } // namespace fima::detect

@@ -1,10 +1,13 @@
 #include "core/detect/guided_search.hpp"
 
+#include <string_view>
+
 #include <opencv2/imgproc.hpp>
 
 #include "core/detect/dah_layout.hpp"
 #include "core/detect/decoders.hpp"
 #include "core/detect/quad_geometry.hpp"
+#include "core/detect/workspace.hpp"
 #include "core/marker/marker_ids.hpp"
 
 namespace fima::detect {
@@ -12,8 +15,7 @@ namespace {
 
 // The image quad of `cell` when `anchor` (image corners) is `anchor_cell`.
 Quad predict(DahCell anchor_cell, const Corners& anchor, DahCell cell) {
-    const auto from = dahCellCorners(anchor_cell);
-    const cv::Matx33d h(cv::getPerspectiveTransform(from.data(), anchor.data()));
+    const cv::Matx33d h = perspectiveTransform(dahCellCorners(anchor_cell), anchor);
     Quad q;
     const auto to = dahCellCorners(cell);
     for (std::size_t i = 0; i < 4; ++i) {
@@ -41,7 +43,7 @@ bool alreadyRead(const std::vector<Found>& found, const Quad& q, const Corners& 
 const Corners& dmCorners(const DataMatrixDetection& d) { return d.box; }
 const Corners& arucoCorners(const ArucoDetection& a) { return a.corners; }
 
-bool mapsTo(const std::string& dm_text, int id, DahCell aruco_cell, int id_count) {
+bool mapsTo(std::string_view dm_text, int id, DahCell aruco_cell, int id_count) {
     if (dm_text.size() < 2) return false;
     const auto ids = marker::markerIds(dm_text.substr(1), id_count);
     if (!ids) return false;
@@ -50,35 +52,44 @@ bool mapsTo(const std::string& dm_text, int id, DahCell aruco_cell, int id_count
 
 } // namespace
 
-void searchPredictedCells(const ImagePyramid& pyramid, const DetectorOptions& options,
+void searchPredictedCells(const ImagePyramid& pyramid, const DetectorOptions& options, DetectorWorkspace& ws,
                           std::vector<DataMatrixDetection>& dms, std::vector<ArucoDetection>& arucos) {
     const cv::Mat& gray = pyramid.levels.front();
-    auto refined = [&](const Quad& q) { return refineQuad(gray, q, std::clamp(0.06 * quadMeanSide(q), 2.0, 8.0)); };
-    auto tryDm = [&](const Quad& q) -> std::optional<DataMatrixDetection> {
-        if (!inFrame(q, gray) || alreadyRead(dms, q, dmCorners)) return std::nullopt;
-        return decodeBoxedDataMatrix(pyramid, refined(q), options);
+    auto refined = [&](const Quad& q) {
+        return refineQuad(gray, q, std::clamp(0.06 * quadMeanSide(q), 2.0, 8.0), ws.refine);
+    };
+    // The decoded Data Matrix is left in ws.dm.
+    auto tryDm = [&](const Quad& q) {
+        if (!inFrame(q, gray) || alreadyRead(dms, q, dmCorners)) return false;
+        return decodeBoxedDataMatrix(pyramid, refined(q), options, ws.decode, ws.dm);
     };
     auto tryAruco = [&](const Quad& q) -> std::optional<ArucoDetection> {
         if (!inFrame(q, gray) || alreadyRead(arucos, q, arucoCorners)) return std::nullopt;
-        return decodeAruco(pyramid, refined(q), options);
+        return decodeAruco(pyramid, refined(q), options, ws.decode);
     };
-
-    // From each Data Matrix: its pattern's orientation is known.
-    for (std::size_t i = 0; i < dms.size(); ++i) {
-        const DataMatrixDetection anchor = dms[i];
-        if (!anchor.has_box || anchor.text.empty()) continue;
-        DahCell cell;
-        if (anchor.text[0] == marker::dah::kTopLeftPrefix) {
+    // A Data Matrix's cell from its prefix, if it is a DAH region.
+    auto cellOf = [](const DataMatrixDetection& d, DahCell& cell) {
+        if (!d.has_box || d.text.empty()) return false;
+        if (d.text[0] == marker::dah::kTopLeftPrefix) {
             cell = DahCell::TopLeft;
-        } else if (anchor.text[0] == marker::dah::kBottomRightPrefix) {
+        } else if (d.text[0] == marker::dah::kBottomRightPrefix) {
             cell = DahCell::BottomRight;
         } else {
-            continue;
+            return false;
         }
+        return true;
+    };
+
+    // From each Data Matrix: its pattern's orientation is known. (`dms` grows while it is
+    // walked: the anchor's corners are copied first.)
+    for (std::size_t i = 0; i < dms.size(); ++i) {
+        DahCell cell;
+        if (!cellOf(dms[i], cell)) continue;
+        const Corners box = dms[i].box;
         const DahCell friend_cell = cell == DahCell::TopLeft ? DahCell::BottomRight : DahCell::TopLeft;
-        if (auto dm = tryDm(predict(cell, anchor.box, friend_cell))) dms.push_back(std::move(*dm));
+        if (tryDm(predict(cell, box, friend_cell))) appendDataMatrix(dms, ws.dm_pool, ws.dm);
         for (DahCell a : {DahCell::TopRight, DahCell::BottomLeft}) {
-            if (auto found = tryAruco(predict(cell, anchor.box, a))) arucos.push_back(*found);
+            if (auto found = tryAruco(predict(cell, box, a))) arucos.push_back(*found);
         }
     }
     // From each ArUco: either corner cell; a Data Matrix found must map to the ArUco's id there.
@@ -88,8 +99,10 @@ void searchPredictedCells(const ImagePyramid& pyramid, const DetectorOptions& op
         const ArucoDetection anchor = arucos[k];
         for (DahCell as : {DahCell::TopRight, DahCell::BottomLeft}) {
             for (DahCell dm_cell : {DahCell::TopLeft, DahCell::BottomRight}) {
-                auto dm = tryDm(predict(as, anchor.corners, dm_cell));
-                if (dm && mapsTo(dm->text, anchor.id, as, options.id_count)) dms.push_back(std::move(*dm));
+                if (tryDm(predict(as, anchor.corners, dm_cell)) &&
+                    mapsTo(ws.dm.text, anchor.id, as, options.id_count)) {
+                    appendDataMatrix(dms, ws.dm_pool, ws.dm);
+                }
             }
             const DahCell other = as == DahCell::TopRight ? DahCell::BottomLeft : DahCell::TopRight;
             if (auto found = tryAruco(predict(as, anchor.corners, other))) arucos.push_back(*found);
@@ -97,11 +110,12 @@ void searchPredictedCells(const ImagePyramid& pyramid, const DetectorOptions& op
     }
     // Data Matrix regions found from an ArUco predict their friend and the other ArUco in turn.
     for (std::size_t i = 0; i < dms.size(); ++i) {
-        const DataMatrixDetection anchor = dms[i];
-        if (!anchor.has_box || anchor.text.empty()) continue;
-        const DahCell cell = anchor.text[0] == marker::dah::kTopLeftPrefix ? DahCell::TopLeft : DahCell::BottomRight;
+        const DataMatrixDetection& d = dms[i];
+        if (!d.has_box || d.text.empty()) continue;
+        const DahCell cell = d.text[0] == marker::dah::kTopLeftPrefix ? DahCell::TopLeft : DahCell::BottomRight;
+        const Corners box = d.box;
         for (DahCell a : {DahCell::TopRight, DahCell::BottomLeft}) {
-            if (auto found = tryAruco(predict(cell, anchor.box, a))) arucos.push_back(*found);
+            if (auto found = tryAruco(predict(cell, box, a))) arucos.push_back(*found);
         }
     }
 }

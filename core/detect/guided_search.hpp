@@ -4,7 +4,7 @@
 // A decoded Data Matrix knows its pattern's orientation; a decoded ArUco may be either the
 // top-right or the bottom-left marker, so both hypotheses are tried, and a Data Matrix found on
 // one is kept only if its payload maps to that ArUco's id there.
-// Thread-safety: pure function; reentrant.
+// Thread-safety: thread-bound through the workspace it writes to.
 #pragma once
 
 #include <vector>
@@ -15,8 +15,10 @@
 
 namespace fima::detect {
 
-// Adds what it decodes to `dms` and `arucos`.
-void searchPredictedCells(const ImagePyramid& pyramid, const DetectorOptions& options,
+struct DetectorWorkspace;
+
+// Adds what it decodes to `dms` and `arucos` (through the workspace's scratch and record pool).
+void searchPredictedCells(const ImagePyramid& pyramid, const DetectorOptions& options, DetectorWorkspace& ws,
                           std::vector<DataMatrixDetection>& dms, std::vector<ArucoDetection>& arucos);
 
 } // namespace fima::detect

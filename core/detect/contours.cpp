@@ -1,0 +1,184 @@
+#include "core/detect/contours.hpp"
+
+#include <array>
+#include <cstdlib>
+
+namespace fima::detect {
+namespace {
+
+// Freeman directions, counter-clockwise on screen (y down): E, NE, N, NW, W, SW, S, SE.
+constexpr std::array<int, 8> kDx{1, 1, 0, -1, -1, -1, 0, 1};
+constexpr std::array<int, 8> kDy{0, -1, -1, -1, 0, 1, 1, 1};
+
+// Label image values: 0 background, 1 foreground not yet on a border, +-(id + 2) the border `id`
+// passes here (negative where its east neighbour was examined as background: Suzuki's -NBD).
+constexpr int labelOf(int id) { return id + 2; }
+
+// vector::assign with headroom: a count a little above the last frame's does not reallocate
+// (assign alone would allocate exactly `n` every time the count reaches a new high).
+void assignGrowing(std::vector<int>& v, std::size_t n, int value) {
+    if (v.capacity() < n) v.reserve(n + n / 2 + 64);
+    v.assign(n, value);
+}
+
+// Room for half as much again as this frame needed: the next frame's counts (noise moves them
+// by a few percent) fit without reallocation.
+template <typename Vector>
+void keepHeadroom(Vector& v) {
+    if (v.capacity() < v.size() + v.size() / 2) v.reserve(2 * v.size() + 64);
+}
+
+// Follows the border starting at `start` (Suzuki's steps 3.1-3.5) and appends its points, kept
+// where the chain changes direction (CHAIN_APPROX_SIMPLE), in unpadded image coordinates.
+void followBorder(std::vector<int>& lab, int stride, int start, bool hole, int label, std::vector<cv::Point>& out) {
+    std::array<int, 8> delta{};
+    for (std::size_t d = 0; d < 8; ++d)
+        delta[d] = kDy[d] * stride + kDx[d];
+    cv::Point pt(start % stride - 1, start / stride - 1);
+
+    // 3.1: clockwise from the background neighbour that started the border, the first foreground.
+    const int from = hole ? 0 : 4;
+    int s = from;
+    int i1 = start;
+    do {
+        s = (s + 7) & 7;
+        i1 = start + delta[static_cast<std::size_t>(s)];
+    } while (lab[static_cast<std::size_t>(i1)] == 0 && s != from);
+    if (s == from) { // an isolated pixel
+        lab[static_cast<std::size_t>(start)] = -label;
+        out.push_back(pt);
+        return;
+    }
+    int i3 = start;
+    int prev_s = s ^ 4;
+    for (;;) {
+        // 3.3: counter-clockwise from the previous pixel, the next foreground neighbour.
+        const int back = s;
+        int i4 = i3;
+        int k = back + 1;
+        for (; k <= back + 8; ++k) {
+            i4 = i3 + delta[static_cast<std::size_t>(k & 7)];
+            if (lab[static_cast<std::size_t>(i4)] != 0) break;
+        }
+        s = k & 7;
+        // 3.4: the east neighbour was examined as background on the way (k passed 8).
+        int& here = lab[static_cast<std::size_t>(i3)];
+        if (k > 8) {
+            here = -label;
+        } else if (here == 1) {
+            here = label;
+        }
+        if (s != prev_s) {
+            out.push_back(pt);
+            prev_s = s;
+        }
+        pt.x += kDx[static_cast<std::size_t>(s)];
+        pt.y += kDy[static_cast<std::size_t>(s)];
+        // 3.5: back at the start, about to leave it the way the border began.
+        if (i4 == start && i3 == i1) break;
+        i3 = i4;
+        s = (s + 4) & 7;
+    }
+}
+
+} // namespace
+
+void findContourTree(const cv::Mat& binary, ContourTree& tree) {
+    CV_Assert(binary.type() == CV_8UC1);
+    const int w = binary.cols, h = binary.rows, stride = w + 2;
+    auto& lab = tree.labels;
+    lab.assign(static_cast<std::size_t>(stride) * static_cast<std::size_t>(h + 2), 0);
+    for (int y = 0; y < h; ++y) {
+        const uchar* src = binary.ptr<uchar>(y);
+        int* dst = lab.data() + static_cast<std::size_t>(y + 1) * static_cast<std::size_t>(stride) + 1;
+        for (int x = 0; x < w; ++x)
+            dst[x] = src[x] != 0 ? 1 : 0;
+    }
+    tree.points.clear();
+    tree.parent.clear();
+    tree.is_hole.clear();
+    tree.traced_first.clear();
+    tree.traced_count.clear();
+
+    // Raster scan (Suzuki's step 1); `lnbd` is where the last border met on this row lies.
+    for (int y = 1; y <= h; ++y) {
+        const int row = y * stride;
+        int lnbd = row; // column 0: the frame
+        int prev = 0;
+        for (int x = 1; x <= w; ++x) {
+            const int at = row + x;
+            const int p = lab[static_cast<std::size_t>(at)];
+            if (p == prev) continue;
+            const bool outer = prev == 0 && p == 1;
+            const bool hole = !outer && p == 0 && prev >= 1;
+            if (!outer && !hole) {
+                prev = p;
+                if (p != 0 && p != 1) lnbd = at;
+                continue;
+            }
+            const int start = hole ? at - 1 : at;
+            if (hole && prev >= 2) lnbd = start;
+            // Step 2: the parent from the border last met (Suzuki's Table 1; the frame is a hole).
+            int parent = -1;
+            if (lnbd % stride != 0) {
+                const int last = std::abs(lab[static_cast<std::size_t>(lnbd)]) - 2;
+                const bool last_hole = tree.is_hole[static_cast<std::size_t>(last)] != 0;
+                parent = last_hole == hole ? tree.parent[static_cast<std::size_t>(last)] : last;
+            }
+            const int id = static_cast<int>(tree.parent.size());
+            tree.parent.push_back(parent);
+            tree.is_hole.push_back(hole ? 1 : 0);
+            tree.traced_first.push_back(static_cast<int>(tree.points.size()));
+            followBorder(lab, stride, start, hole, labelOf(id), tree.points);
+            tree.traced_count.push_back(static_cast<int>(tree.points.size()) - tree.traced_first.back());
+            lnbd = start;
+            prev = lab[static_cast<std::size_t>(at)];
+        }
+    }
+
+    // OpenCV's order: each border becomes the first child of its parent (so siblings run newest
+    // first), and the tree is listed depth first, parents before children.
+    const std::size_t n = tree.parent.size();
+    assignGrowing(tree.first_child, n, -1);
+    assignGrowing(tree.next_sibling, n, -1);
+    assignGrowing(tree.prev_sibling, n, -1);
+    int roots = -1;
+    for (std::size_t c = 0; c < n; ++c) {
+        const int p = tree.parent[c];
+        int& head = p < 0 ? roots : tree.first_child[static_cast<std::size_t>(p)];
+        tree.next_sibling[c] = head;
+        if (head >= 0) tree.prev_sibling[static_cast<std::size_t>(head)] = static_cast<int>(c);
+        head = static_cast<int>(c);
+    }
+    tree.order.clear();
+    assignGrowing(tree.rank, n, -1);
+    for (int c = roots; c >= 0;) {
+        tree.rank[static_cast<std::size_t>(c)] = static_cast<int>(tree.order.size());
+        tree.order.push_back(c);
+        if (tree.first_child[static_cast<std::size_t>(c)] >= 0) {
+            c = tree.first_child[static_cast<std::size_t>(c)];
+            continue;
+        }
+        while (c >= 0 && tree.next_sibling[static_cast<std::size_t>(c)] < 0)
+            c = tree.parent[static_cast<std::size_t>(c)];
+        if (c >= 0) c = tree.next_sibling[static_cast<std::size_t>(c)];
+    }
+    auto rankOf = [&](int c) { return c < 0 ? -1 : tree.rank[static_cast<std::size_t>(c)]; };
+    tree.first.resize(n);
+    tree.count.resize(n);
+    tree.hierarchy.resize(n);
+    for (std::size_t i = 0; i < n; ++i) {
+        const auto c = static_cast<std::size_t>(tree.order[i]);
+        tree.first[i] = tree.traced_first[c];
+        tree.count[i] = tree.traced_count[c];
+        tree.hierarchy[i] = cv::Vec4i(rankOf(tree.next_sibling[c]), rankOf(tree.prev_sibling[c]),
+                                      rankOf(tree.first_child[c]), rankOf(tree.parent[c]));
+    }
+    keepHeadroom(tree.points);
+    for (auto* v : {&tree.first, &tree.count, &tree.parent, &tree.order, &tree.traced_first, &tree.traced_count})
+        keepHeadroom(*v);
+    keepHeadroom(tree.is_hole);
+    keepHeadroom(tree.hierarchy);
+}
+
+} // namespace fima::detect
