@@ -1,17 +1,27 @@
 #include "app/cmd_detect.hpp"
 
+#include <cmath>
 #include <cstdio>
+#include <cstdlib>
 #include <filesystem>
+#include <fstream>
 #include <iostream>
+#include <iterator>
 #include <memory>
+#include <optional>
 
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
 #include "app/cli_support.hpp"
+#include "core/calib/calibration.hpp"
 #include "core/detect/detection_json.hpp"
 #include "core/detect/detector.hpp"
 #include "core/marker/marker_ids.hpp"
+#include "core/pose/docking.hpp"
+#include "core/pose/pattern_points.hpp"
+#include "core/pose/pose_json.hpp"
+#include "core/pose/pose_tracker.hpp"
 
 namespace fima::app {
 namespace {
@@ -24,7 +34,57 @@ struct DetectOptions {
     std::string debug_dir;
     int id_count = marker::kDefaultIdCount;
     int max_hamming = -1;
+    // Pose (DAH patterns): intrinsics from a calibration file or given directly.
+    std::string calib;
+    std::string intrinsics; // "fx,fy,cx,cy"
+    std::string size = "50mm";
+    std::string docking; // docking geometry JSON file
+    bool sequence = false;
 };
+
+// "fx,fy,cx,cy" -> a camera matrix. Errors name the expected form.
+Expected<pose::CameraIntrinsics> parseIntrinsics(const std::string& text) {
+    std::vector<double> v;
+    std::size_t start = 0;
+    while (start <= text.size()) {
+        const std::size_t end = std::min(text.find(',', start), text.size());
+        const std::string part = text.substr(start, end - start);
+        char* stop = nullptr;
+        const double x = std::strtod(part.c_str(), &stop);
+        if (part.empty() || stop != part.c_str() + part.size() || !std::isfinite(x)) {
+            return invalidArgument("--intrinsics '" + text + "': expected fx,fy,cx,cy in pixels");
+        }
+        v.push_back(x);
+        start = end + 1;
+    }
+    if (v.size() != 4) return invalidArgument("--intrinsics '" + text + "': expected four numbers fx,fy,cx,cy");
+    if (v[0] <= 0 || v[1] <= 0) return invalidArgument("--intrinsics: the focal lengths must be positive");
+    pose::CameraIntrinsics c;
+    c.matrix = {v[0], 0, v[2], 0, v[1], v[3], 0, 0, 1};
+    return c;
+}
+
+// The camera for poses, if any was asked for; an error if what was given is unusable.
+Expected<std::optional<pose::CameraIntrinsics>> cameraFor(const DetectOptions& opt) {
+    if (!opt.calib.empty() && !opt.intrinsics.empty()) {
+        return invalidArgument("give --calib or --intrinsics, not both");
+    }
+    if (!opt.intrinsics.empty()) {
+        auto c = parseIntrinsics(opt.intrinsics);
+        if (!c) return c.error();
+        return std::optional<pose::CameraIntrinsics>(*c);
+    }
+    if (opt.calib.empty()) return std::optional<pose::CameraIntrinsics>{};
+    std::ifstream in(opt.calib, std::ios::binary);
+    if (!in) return ioError("cannot read the calibration " + opt.calib);
+    const std::string text((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+    auto cal = calib::parseCalibration(text);
+    if (!cal) return invalidArgument(opt.calib + ": " + cal.error().message);
+    pose::CameraIntrinsics c;
+    c.matrix = cal->camera_matrix;
+    c.distortion = cal->distortion;
+    return std::optional<pose::CameraIntrinsics>(c);
+}
 
 // Reads an image as 8-bit grey, whatever its depth and channels; empty on failure.
 cv::Mat readGray(const std::string& file, std::string& why) {
@@ -106,6 +166,30 @@ int runDetect(const DetectOptions& opt) {
             return kExitUsage;
         }
     }
+    auto camera = cameraFor(opt);
+    if (!camera) {
+        printError(camera.error().message);
+        return kExitUsage;
+    }
+    auto size_mm = parseLengthMm(opt.size);
+    if (!size_mm) {
+        printError("--size: " + size_mm.error().message);
+        return kExitUsage;
+    }
+    std::optional<pose::DockingGeometry> docking;
+    if (!opt.docking.empty()) {
+        std::ifstream in(opt.docking);
+        const auto j = nlohmann::json::parse(in, nullptr, false);
+        auto g = j.is_discarded() ? Expected<pose::DockingGeometry>(invalidArgument("not JSON"))
+                                  : pose::dockingGeometryFromJson(j);
+        if (!g) {
+            printError(opt.docking + ": " + g.error().message);
+            return kExitUsage;
+        }
+        docking = *g;
+    }
+    pose::PoseTracker tracker;
+    std::int64_t frame_index = 0;
     int failures = 0;
     for (const auto& file : opt.images) {
         std::string why;
@@ -121,16 +205,46 @@ int runDetect(const DetectOptions& opt) {
         }
         detect::DebugImages debug;
         const auto result = detect::detect(gray, options, opt.debug_dir.empty() ? nullptr : &debug);
+        // Poses of the DAH patterns, in the order of the detections (tracked over --sequence).
+        std::vector<pose::PoseEstimate> poses;
+        if (*camera && options.mode == detect::DetectMode::Dah) {
+            for (const auto& p : result.patterns) {
+                const auto pts = pose::patternCorrespondences(p, *size_mm);
+                poses.push_back(opt.sequence ? tracker.update(p.payload, frame_index, pts, **camera)
+                                             : pose::estimatePose(pts, **camera));
+            }
+        }
+        ++frame_index;
         if (opt.json) {
+            nlohmann::json detections = detect::detectionsJson(result, options.mode);
+            std::size_t k = 0;
+            for (auto& d : detections) {
+                if (d.value("type", "") != "dah" || k >= poses.size()) continue;
+                d["pose"] = pose::poseJson(poses[k]);
+                if (docking && poses[k].valid()) {
+                    d["docking"] = pose::dockingJson(pose::dockingOutput(poses[k].camera_from_target, *docking));
+                }
+                ++k;
+            }
             nlohmann::json j{{"file", file},
                              {"width", gray.cols},
                              {"height", gray.rows},
                              {"time_ms", result.times.total_ms},
                              {"stage_ms", detect::timesJson(result.times)},
-                             {"detections", detect::detectionsJson(result, options.mode)}};
+                             {"detections", std::move(detections)}};
             std::cout << j.dump() << '\n';
         } else {
             printHuman(file, result, options.mode);
+            for (const auto& e : poses) {
+                if (!e.valid()) {
+                    std::printf("  pose: %s\n", std::string(pose::statusName(e.status)).c_str());
+                    continue;
+                }
+                const auto& t = e.camera_from_target.translation;
+                std::printf("  pose: x %.2f y %.2f z %.2f mm, roll %.2f pitch %.2f yaw %.2f deg, rms %.2f px%s\n", t[0],
+                            t[1], t[2], e.euler.roll, e.euler.pitch, e.euler.yaw, e.rms_px,
+                            e.ambiguous ? " (ambiguous)" : "");
+            }
         }
         const std::string stem = std::filesystem::path(file).stem().string();
         for (const auto& [name, img] : debug.images) {
@@ -158,6 +272,11 @@ void addDetectCommand(CLI::App& app, int& exit_code) {
     cmd->add_option("--debug-dir", opt->debug_dir, "Write one image per detector stage here");
     cmd->add_option("-K,--id-count", opt->id_count, "Id count K of the DAH id mapping")->capture_default_str();
     cmd->add_option("--max-hamming", opt->max_hamming, "Most ArUco bits corrected (default 4)");
+    cmd->add_option("--calib", opt->calib, "Camera calibration JSON (fima calibrate): adds each pattern's pose");
+    cmd->add_option("--intrinsics", opt->intrinsics, "fx,fy,cx,cy in pixels (no distortion): adds each pattern's pose");
+    cmd->add_option("--size", opt->size, "Printed side of the DAH pattern, for pose")->capture_default_str();
+    cmd->add_option("--docking", opt->docking, "Docking geometry JSON (docs/pose.md): adds the docking output");
+    cmd->add_flag("--sequence", opt->sequence, "The images are consecutive frames: track poses across them");
     cmd->callback([opt, &exit_code] { exit_code = runDetect(*opt); });
 }
 

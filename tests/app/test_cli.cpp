@@ -15,6 +15,8 @@
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include "core/marker/marker.hpp"
+#include "core/sim/scene.hpp"
 #include "tests/support/peers.hpp"
 
 namespace fs = std::filesystem;
@@ -412,4 +414,56 @@ TEST_F(Cli, CalibrateRefusesBadInput) {
     failed({views[0], path("small.png")}, "small.png is 640x480 but");
     failed({views[0], path("missing.png")}, "missing.png: no such file");
     failed({views[0], path("corrupt.png")}, "corrupt.png: cannot decode image");
+}
+
+// fima detect adds each pattern's pose when told the camera; bad camera options are refused.
+TEST_F(Cli, DetectReportsThePoseOfARenderedPattern) {
+    fima::marker::MarkerRequest r;
+    r.payload = "DAH-pattern";
+    const auto m = fima::marker::buildMarker(r).value();
+    fima::sim::CameraModel cam;
+    cam.fx = cam.fy = 900;
+    fima::sim::SceneOptions so;
+    so.noise_sigma = 2;
+    so.blur_sigma_px = 0.6;
+    const auto truth = fima::sim::facingPose(180, 12, -5, 20, {4, -3});
+    const auto scene = fima::sim::renderScene(m, cam, truth, so);
+    ASSERT_TRUE(scene.ok());
+    const fs::path image = dir_ / "scene.png";
+    ASSERT_TRUE(cv::imwrite(image.string(), scene->image));
+    const fs::path docking = dir_ / "docking.json";
+    std::ofstream(docking) << R"({"target": {"offset_mm": [0, 0, 100]}})";
+
+    const auto run = fima({"detect", image.string(), "--json", "--intrinsics", "900,900,639.5,359.5", "--size", "5cm",
+                           "--docking", docking.string()});
+    ASSERT_EQ(run.exit_code, 0) << run.err;
+    const auto j = nlohmann::json::parse(run.out);
+    const auto& d = j.at("detections").at(0);
+    ASSERT_EQ(d.at("type"), "dah");
+    const auto& p = d.at("pose");
+    EXPECT_EQ(p.at("status"), "valid");
+    for (int i = 0; i < 3; ++i)
+        EXPECT_NEAR(p.at("translation_mm").at(i).get<double>(), truth.translation[i], 0.3) << i;
+    EXPECT_LT(p.at("rms_px").get<double>(), 0.5);
+    EXPECT_EQ(p.at("points"), 16);
+    ASSERT_TRUE(d.contains("docking"));
+    // Without a camera, no pose is claimed.
+    const auto plain = fima({"detect", image.string(), "--json"});
+    ASSERT_EQ(plain.exit_code, 0);
+    EXPECT_FALSE(nlohmann::json::parse(plain.out).at("detections").at(0).contains("pose"));
+    // Bad camera options: exit code 2 and one line.
+    for (const std::vector<std::string>& bad : {std::vector<std::string>{"--intrinsics", "900,900,639.5"},
+                                                {"--intrinsics", "0,900,639.5,359.5"},
+                                                {"--intrinsics", "a,b,c,d"},
+                                                {"--calib", (dir_ / "missing.json").string()},
+                                                {"--calib", docking.string()},
+                                                {"--intrinsics", "900,900,1,1", "--calib", docking.string()},
+                                                {"--intrinsics", "900,900,1,1", "--size", "-3mm"},
+                                                {"--docking", image.string()}}) {
+        std::vector<std::string> args = {"detect", image.string()};
+        args.insert(args.end(), bad.begin(), bad.end());
+        const auto e = fima(args);
+        EXPECT_EQ(e.exit_code, 2) << bad.front() << " " << bad.back();
+        EXPECT_NE(e.err.find("fima: error:"), std::string::npos) << e.err;
+    }
 }
