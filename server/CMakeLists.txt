@@ -1,6 +1,15 @@
 # fima::server: the appliance process's parts. It owns every thread and all mutable state
 # (../shared/ARCHITECTURE.md): camera and light drivers, the frame pipeline, the result bus.
 add_library(fima_server
+  camera/pixel_format.cpp
+  camera/replay_source.cpp
+  camera/simulated_camera.cpp
+  camera/v4l2_camera.cpp
+  camera/v4l2_device.cpp
+  light/exposure_controller.cpp
+  light/gpio_light.cpp
+  light/pwm_light.cpp
+  light/simulated_light.cpp
   net/modbus_server.cpp
   net/reader_result_from_frame.cpp
   pipeline/frame_pipeline.cpp
@@ -14,4 +23,4 @@ target_include_directories(fima_server PUBLIC ${PROJECT_SOURCE_DIR})
 find_package(Threads REQUIRED)
 target_link_libraries(fima_server
   PUBLIC fima::core fima::protocol Threads::Threads nlohmann_json::nlohmann_json
-  PRIVATE fima_compile_options opencv_imgcodecs PkgConfig::MODBUS)
+  PRIVATE fima_compile_options opencv_imgcodecs opencv_videoio PkgConfig::GPIOD PkgConfig::MODBUS)

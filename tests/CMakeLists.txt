@@ -39,6 +39,12 @@ gtest_discover_tests(fima_alloc_tests DISCOVERY_TIMEOUT 60)
 
 # Unit tests of server/ (threads, drivers through their seams, the pipeline).
 add_executable(fima_server_tests
+  server/test_exposure_controller.cpp
+  server/test_lights.cpp
+  server/test_pixel_format.cpp
+  server/test_replay_source.cpp
+  server/test_simulated_camera.cpp
+  server/test_v4l2_camera.cpp
   server/test_frame_pipeline.cpp
   server/test_frame_recorder.cpp
   server/test_modbus_server.cpp

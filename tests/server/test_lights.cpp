@@ -1,0 +1,200 @@
+#include <gtest/gtest.h>
+
+#include <condition_variable>
+#include <filesystem>
+#include <fstream>
+#include <mutex>
+#include <random>
+
+#include "server/light/gpio_light.hpp"
+#include "server/light/pwm_light.hpp"
+#include "server/light/simulated_light.hpp"
+
+using namespace fima::server;
+using namespace std::chrono_literals;
+namespace fs = std::filesystem;
+
+TEST(SimulatedLight, IlluminationFollowsTheState) {
+    SimulatedLight light;
+    EXPECT_EQ(light.illumination(1000us), 0.0); // off by default: a dark frame
+    ASSERT_TRUE(light.apply({true, 0.4, false, 0us}).ok());
+    EXPECT_DOUBLE_EQ(light.illumination(1000us), 0.4);
+    ASSERT_TRUE(light.apply({true, 1.0, true, 250us}).ok());
+    EXPECT_DOUBLE_EQ(light.illumination(1000us), 0.25); // a quarter of the exposure lit
+    EXPECT_DOUBLE_EQ(light.illumination(100us), 1.0);   // the exposure ends the pulse
+    light.onExposureStart();
+    EXPECT_EQ(light.pulses(), 1U);
+    // Refused states leave the light as it was.
+    EXPECT_FALSE(light.apply({true, 1.5, false, 0us}).ok());
+    EXPECT_FALSE(light.apply({true, std::nan(""), false, 0us}).ok());
+    EXPECT_FALSE(light.apply({true, 1.0, true, 0us}).ok());
+    EXPECT_TRUE(light.state().strobe);
+}
+
+namespace {
+
+// A GPIO line in memory that records its levels.
+struct LineLog {
+    std::mutex mutex;
+    std::condition_variable changed;
+    std::vector<bool> levels;
+    bool fail = false;
+    bool waitFor(std::size_t n) {
+        std::unique_lock lock(mutex);
+        return changed.wait_for(lock, 5s, [&] { return levels.size() >= n; });
+    }
+};
+
+class FakeLine final : public GpioLine {
+  public:
+    explicit FakeLine(std::shared_ptr<LineLog> log) : log_(std::move(log)) {}
+    [[nodiscard]] std::string name() const override { return "fake line 3"; }
+    [[nodiscard]] fima::Status set(bool on) override {
+        const std::lock_guard lock(log_->mutex);
+        if (log_->fail) return fima::ioError("line refused");
+        log_->levels.push_back(on);
+        log_->changed.notify_all();
+        return fima::Done{};
+    }
+
+  private:
+    std::shared_ptr<LineLog> log_;
+};
+
+} // namespace
+
+TEST(GpioLight, SteadyOnAndOff) {
+    auto log = std::make_shared<LineLog>();
+    {
+        GpioLight light(std::make_unique<FakeLine>(log));
+        EXPECT_EQ(light.id(), "gpio:fake line 3");
+        ASSERT_TRUE(light.apply({true, 1.0, false, 0us}).ok());
+        ASSERT_TRUE(light.apply({false, 1.0, false, 0us}).ok());
+        auto dim = light.apply({true, 0.5, false, 0us});
+        ASSERT_FALSE(dim.ok());
+        EXPECT_NE(dim.error().message.find("PWM"), std::string::npos);
+        EXPECT_FALSE(light.state().enabled);
+        light.onExposureStart(); // not strobing: nothing
+        log->fail = true;
+        EXPECT_FALSE(light.apply({true, 1.0, false, 0us}).ok());
+        EXPECT_EQ(light.lineErrors(), 1U);
+        log->fail = false;
+    }
+    const std::vector<bool> expected{true, false, false}; // on, off, and off when destroyed
+    EXPECT_EQ(log->levels, expected);
+}
+
+TEST(GpioLight, StrobePulsesAtEachExposureStart) {
+    auto log = std::make_shared<LineLog>();
+    GpioLight light(std::make_unique<FakeLine>(log));
+    ASSERT_TRUE(light.apply({true, 1.0, true, 300us}).ok()); // strobe: low between pulses
+    light.onExposureStart();
+    ASSERT_TRUE(log->waitFor(3)); // low, high, low again after the pulse
+    light.onExposureStart();
+    ASSERT_TRUE(log->waitFor(5));
+    const std::lock_guard lock(log->mutex);
+    const std::vector<bool> expected{false, true, false, true, false};
+    EXPECT_EQ(log->levels, expected);
+    EXPECT_EQ(light.pulses(), 2U);
+}
+
+TEST(GpioLight, AMissingChipIsAClearError) {
+    GpioLineOptions o;
+    o.chip = "fima-no-such-gpiochip";
+    auto line = openGpioLine(o);
+    ASSERT_FALSE(line.ok());
+    EXPECT_NE(line.error().message.find("fima-no-such-gpiochip"), std::string::npos) << line.error().message;
+    o.chip = "";
+    EXPECT_FALSE(openGpioLine(o).ok());
+}
+
+namespace {
+
+// A sysfs PWM tree in a temporary folder: pwmchip0 with `npwm` channels, `exported` already there.
+struct PwmTree {
+    fs::path root;
+    explicit PwmTree(const std::string& npwm, std::initializer_list<int> exported) {
+        root = fs::temp_directory_path() / ("fima-pwm-" + std::to_string(std::random_device{}()));
+        fs::create_directories(root / "pwmchip0");
+        put("pwmchip0/npwm", npwm);
+        put("pwmchip0/export", "");
+        for (int ch : exported) {
+            const std::string d = "pwmchip0/pwm" + std::to_string(ch);
+            fs::create_directories(root / d);
+            put(d + "/period", "0");
+            put(d + "/duty_cycle", "0");
+            put(d + "/enable", "0");
+        }
+    }
+    ~PwmTree() { fs::remove_all(root); }
+    PwmTree(const PwmTree&) = delete;
+    PwmTree& operator=(const PwmTree&) = delete;
+    PwmTree(PwmTree&&) = delete;
+    PwmTree& operator=(PwmTree&&) = delete;
+    void put(const std::string& rel, const std::string& text) const { std::ofstream(root / rel) << text; }
+    [[nodiscard]] std::string get(const std::string& rel) const {
+        std::ifstream in(root / rel);
+        std::string s;
+        std::getline(in, s);
+        return s;
+    }
+};
+
+} // namespace
+
+TEST(PwmLight, WritesPeriodDutyAndEnable) {
+    PwmTree tree("2\n", {1});
+    PwmOptions o;
+    o.root = tree.root;
+    o.channel = 1;
+    o.period = 40000ns;
+    auto light = PwmLight::open(o);
+    ASSERT_TRUE(light.ok()) << light.error().message;
+    EXPECT_EQ(tree.get("pwmchip0/pwm1/period"), "40000");
+    EXPECT_EQ(tree.get("pwmchip0/pwm1/enable"), "0");
+    ASSERT_TRUE((*light)->apply({true, 0.25, false, 0us}).ok());
+    EXPECT_EQ(tree.get("pwmchip0/pwm1/duty_cycle"), "10000");
+    EXPECT_EQ(tree.get("pwmchip0/pwm1/enable"), "1");
+    ASSERT_TRUE((*light)->apply({false, 0.25, false, 0us}).ok());
+    EXPECT_EQ(tree.get("pwmchip0/pwm1/enable"), "0");
+    auto strobe = (*light)->apply({true, 1.0, true, 100us});
+    ASSERT_FALSE(strobe.ok());
+    EXPECT_NE(strobe.error().message.find("GPIO"), std::string::npos);
+    EXPECT_FALSE((*light)->apply({true, -0.1, false, 0us}).ok());
+    EXPECT_EQ(tree.get("pwmchip0/pwm1/enable"), "0");
+    ASSERT_TRUE((*light)->apply({true, 1.0, false, 0us}).ok());
+    light->reset(); // switched off when closed
+    EXPECT_EQ(tree.get("pwmchip0/pwm1/enable"), "0");
+}
+
+TEST(PwmLight, ExportsAChannelAndReportsWhatIsMissing) {
+    PwmTree tree("2\n", {});
+    PwmOptions o;
+    o.root = tree.root;
+    o.channel = 1;
+    o.export_wait = 0ms;
+    auto light = PwmLight::open(o); // no kernel here: the channel never appears
+    ASSERT_FALSE(light.ok());
+    EXPECT_EQ(tree.get("pwmchip0/export"), "1");
+    EXPECT_NE(light.error().message.find("did not appear"), std::string::npos);
+
+    o.channel = 2;
+    auto past = PwmLight::open(o);
+    ASSERT_FALSE(past.ok());
+    EXPECT_NE(past.error().message.find("has 2"), std::string::npos) << past.error().message;
+    o.chip = 5;
+    auto nochip = PwmLight::open(o);
+    ASSERT_FALSE(nochip.ok());
+    EXPECT_NE(nochip.error().message.find("pwmchip5"), std::string::npos);
+    o.chip = 0;
+    o.channel = 0;
+    o.period = 0ns;
+    EXPECT_FALSE(PwmLight::open(o).ok());
+
+    PwmTree garbage("two\n", {0});
+    PwmOptions g;
+    g.root = garbage.root;
+    auto bad = PwmLight::open(g);
+    ASSERT_FALSE(bad.ok());
+    EXPECT_NE(bad.error().message.find("not a non-negative integer"), std::string::npos);
+}

@@ -1,0 +1,185 @@
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <fstream>
+#include <random>
+
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/videoio.hpp>
+
+#include "server/camera/replay_source.hpp"
+
+using namespace fima::server;
+using namespace std::chrono_literals;
+namespace fs = std::filesystem;
+
+namespace {
+
+struct TempDir {
+    fs::path path = fs::temp_directory_path() / ("fima-replay-" + std::to_string(std::random_device{}()));
+    TempDir() { fs::create_directories(path); }
+    ~TempDir() { fs::remove_all(path); }
+    TempDir(const TempDir&) = delete;
+    TempDir& operator=(const TempDir&) = delete;
+    TempDir(TempDir&&) = delete;
+    TempDir& operator=(TempDir&&) = delete;
+    void write(const std::string& name, const std::string& text) const { std::ofstream(path / name) << text; }
+};
+
+// A clock that only moves when told to, and remembers every wait.
+struct FakeClock {
+    SteadyClock::time_point now = SteadyClock::time_point(100s);
+    std::vector<SteadyClock::time_point> sleeps;
+    PacingClock pacing() {
+        return {[this] { return now; },
+                [this](SteadyClock::time_point t) {
+                    sleeps.push_back(t);
+                    now = std::max(now, t);
+                }};
+    }
+};
+
+void writeFrames(const TempDir& dir, int n) {
+    for (int i = 0; i < n; ++i) {
+        char name[32];
+        std::snprintf(name, sizeof name, "frame-%06d.png", i);
+        cv::imwrite((dir.path / name).string(), cv::Mat(24, 32, CV_8UC1, cv::Scalar(10 * (i + 1))));
+    }
+}
+
+} // namespace
+
+TEST(ReplaySource, FolderInNameOrderSkippingCorruptFiles) {
+    TempDir dir;
+    writeFrames(dir, 4);
+    dir.write("frame-000001.png", "this is not a PNG"); // overwrite one with garbage
+    dir.write("notes.txt", "ignored");
+    cv::imwrite((dir.path / "frame-000004.png").string(), cv::Mat(24, 32, CV_16UC1, cv::Scalar(257 * 50)));
+    ReplaySource replay({dir.path, false, 30, false});
+    ASSERT_TRUE(replay.open().ok());
+    EXPECT_EQ(replay.frameCount(), 5U);
+    std::vector<int> levels;
+    std::string errors;
+    for (;;) {
+        auto r = replay.grab(100ms);
+        errors += r.error;
+        if (r.status == GrabStatus::EndOfStream) break;
+        ASSERT_EQ(r.status, GrabStatus::Ok);
+        ASSERT_EQ(r.frame.gray.type(), CV_8UC1);
+        levels.push_back(r.frame.gray.at<std::uint8_t>(0, 0));
+        EXPECT_EQ(r.frame.source_sequence, levels.size() - 1);
+    }
+    EXPECT_EQ(levels, (std::vector<int>{10, 30, 40, 50}));
+    EXPECT_NE(errors.find("frame-000001.png"), std::string::npos) << errors;
+    EXPECT_EQ(replay.counters().skipped, 1U);
+    EXPECT_EQ(replay.counters().frames, 4U);
+}
+
+TEST(ReplaySource, MetadataAndRealTimePacing) {
+    TempDir dir;
+    writeFrames(dir, 3);
+    dir.write(kReplayMetadataFile, "{\"file\": \"frame-000000.png\", \"time_ms\": 1000, \"distance_mm\": 300}\n"
+                                   "\n"
+                                   "{\"file\": \"frame-000001.png\", \"time_ms\": 1050}\n");
+    FakeClock clock;
+    ReplaySource replay({dir.path, true, 10, false}, clock.pacing());
+    ASSERT_TRUE(replay.open().ok());
+    const auto t0 = clock.now;
+    auto a = replay.grab(1s);
+    ASSERT_EQ(a.status, GrabStatus::Ok);
+    EXPECT_EQ(a.frame.metadata["distance_mm"], 300);
+    EXPECT_EQ(a.frame.metadata["file"], "frame-000000.png");
+    EXPECT_EQ(a.frame.capture_time, t0);
+    // The second is due 50 ms on; with a 20 ms timeout it is not there yet.
+    EXPECT_EQ(replay.grab(20ms).status, GrabStatus::Timeout);
+    auto b = replay.grab(1s);
+    ASSERT_EQ(b.status, GrabStatus::Ok);
+    EXPECT_EQ(b.frame.capture_time, t0 + 50ms);
+    EXPECT_EQ(b.frame.metadata["time_ms"], 1050);
+    // The third has no time: one frame period (10 fps) after the one before.
+    auto c = replay.grab(1s);
+    ASSERT_EQ(c.status, GrabStatus::Ok);
+    EXPECT_EQ(c.frame.capture_time, t0 + 150ms);
+    EXPECT_EQ(clock.sleeps.back(), t0 + 150ms);
+}
+
+TEST(ReplaySource, BadMetadataIsRefusedWithItsLine) {
+    TempDir dir;
+    writeFrames(dir, 2);
+    const std::vector<std::pair<std::string, std::string>> cases{
+        {"{\"file\": \"frame-000000.png\"}\nnot json\n", "line 2: not JSON"},
+        {"[1, 2]\n", "line 1: not a JSON object"},
+        {"{\"time_ms\": 3}\n", "needs \"file\""},
+        {"{\"file\": \"missing.png\"}\n", "no image 'missing.png'"},
+        {"{\"file\": \"frame-000000.png\"}\n{\"file\": \"frame-000000.png\"}\n", "described twice"},
+        {"{\"file\": \"frame-000000.png\", \"time_ms\": \"soon\"}\n", "time_ms must be a number"},
+        {"{\"file\": \"frame-000000.png\", \"time_ms\": 50}\n{\"file\": \"frame-000001.png\", \"time_ms\": 10}\n",
+         "before the frame it follows"},
+    };
+    for (const auto& [text, expected] : cases) {
+        dir.write(kReplayMetadataFile, text);
+        ReplaySource replay({dir.path, false, 30, false});
+        auto s = replay.open();
+        ASSERT_FALSE(s.ok()) << text;
+        EXPECT_NE(s.error().message.find(expected), std::string::npos) << s.error().message;
+    }
+}
+
+TEST(ReplaySource, MissingAndEmptyPaths) {
+    TempDir dir;
+    ReplaySource empty({dir.path, false, 30, false});
+    auto s = empty.open();
+    ASSERT_FALSE(s.ok());
+    EXPECT_NE(s.error().message.find("no images"), std::string::npos);
+    ReplaySource missing({dir.path / "nope", false, 30, false});
+    EXPECT_FALSE(missing.open().ok());
+    dir.write("clip.avi", "not a video at all");
+    ReplaySource notvideo({dir.path / "clip.avi", false, 30, false});
+    EXPECT_FALSE(notvideo.open().ok());
+    EXPECT_FALSE(validate(ReplayOptions{dir.path, false, 0, false}).ok());
+    EXPECT_EQ(notvideo.grab(1ms).status, GrabStatus::Lost);
+}
+
+TEST(ReplaySource, LoopsAndRefusesCameraControls) {
+    TempDir dir;
+    writeFrames(dir, 2);
+    ReplaySource replay({dir.path, false, 30, true});
+    ASSERT_TRUE(replay.open().ok());
+    for (int i = 0; i < 5; ++i)
+        ASSERT_EQ(replay.grab(10ms).status, GrabStatus::Ok);
+    EXPECT_EQ(replay.counters().loops, 2U);
+    CameraSettings s;
+    s.exposure_us = 100;
+    EXPECT_FALSE(replay.apply(s).ok());
+    s = {};
+    s.fps = 5;
+    EXPECT_TRUE(replay.apply(s).ok());
+    EXPECT_EQ(replay.current().fps, 5.0);
+}
+
+TEST(ReplaySource, VideoFileAtItsOwnRate) {
+    TempDir dir;
+    const fs::path file = dir.path / "clip.avi";
+    {
+        cv::VideoWriter w(file.string(), cv::VideoWriter::fourcc('M', 'J', 'P', 'G'), 25, {64, 48}, true);
+        ASSERT_TRUE(w.isOpened());
+        for (int i = 0; i < 6; ++i)
+            w.write(cv::Mat(48, 64, CV_8UC3, cv::Scalar(40 * i, 40 * i, 40 * i)));
+    }
+    FakeClock clock;
+    ReplaySource replay({file, true, 10, false}, clock.pacing());
+    ASSERT_TRUE(replay.open().ok());
+    EXPECT_EQ(replay.current().fps, 25.0);
+    const auto t0 = clock.now;
+    int n = 0;
+    for (;;) {
+        auto r = replay.grab(1s);
+        if (r.status == GrabStatus::EndOfStream) break;
+        ASSERT_EQ(r.status, GrabStatus::Ok) << r.error;
+        EXPECT_EQ(r.frame.gray.type(), CV_8UC1);
+        EXPECT_NEAR(r.frame.gray.at<std::uint8_t>(20, 20), 40 * n, 6);
+        EXPECT_EQ(r.frame.capture_time, t0 + n * 40ms);
+        ++n;
+    }
+    EXPECT_EQ(n, 6);
+}

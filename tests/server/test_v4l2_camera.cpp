@@ -1,0 +1,304 @@
+#include <gtest/gtest.h>
+
+#include <algorithm>
+
+#include "server/camera/v4l2_camera.hpp"
+#include "server/light/simulated_light.hpp"
+#include "tests/server/fake_v4l2_device.hpp"
+
+using namespace fima::server;
+using fima::server::testing::FakeV4l2Device;
+using fima::server::testing::FakeV4l2State;
+using namespace std::chrono_literals;
+
+namespace {
+
+struct Rig {
+    std::shared_ptr<FakeV4l2State> state = std::make_shared<FakeV4l2State>();
+    std::unique_ptr<V4l2Camera> camera;
+    explicit Rig(V4l2Options o = {}) { camera = make(std::move(o)); }
+    std::unique_ptr<V4l2Camera> make(V4l2Options o) {
+        return std::make_unique<V4l2Camera>(std::move(o), std::make_unique<FakeV4l2Device>(state));
+    }
+    [[nodiscard]] int count(const std::string& call) const {
+        return static_cast<int>(std::count(state->calls.begin(), state->calls.end(), call));
+    }
+    [[nodiscard]] bool called(const std::string& prefix) const {
+        return std::any_of(state->calls.begin(), state->calls.end(),
+                           [&](const std::string& c) { return c.rfind(prefix, 0) == 0; });
+    }
+};
+
+V4l2Options small() {
+    V4l2Options o;
+    o.width = 64;
+    o.height = 48;
+    o.fps = 30;
+    return o;
+}
+
+std::string ctrl(std::uint32_t id, int value) {
+    return "S_CTRL " + std::to_string(id - V4L2_CID_BASE) + "=" + std::to_string(value);
+}
+
+} // namespace
+
+TEST(V4l2Camera, OpensInTheDocumentedOrderAndStreams) {
+    Rig rig(small());
+    rig.state->line_padding = 16;
+    ASSERT_TRUE(rig.camera->open().ok());
+    const std::vector<std::string> expected{"open", "QUERYCAP", "S_FMT", "S_PARM", "REQBUFS 4", "STREAMON"};
+    std::vector<std::string> seen;
+    for (const auto& c : rig.state->calls) {
+        if (std::find(expected.begin(), expected.end(), c) != expected.end()) seen.push_back(c);
+    }
+    EXPECT_EQ(seen, expected);
+    // GREY is preferred over the YUYV the device lists first.
+    EXPECT_EQ(rig.state->pixelformat, V4L2_PIX_FMT_GREY);
+    EXPECT_EQ(rig.camera->layout().bytes_per_line, 64U + 16U);
+    EXPECT_EQ(rig.state->mapped, 4U);
+
+    rig.state->pending_frames = 2;
+    auto a = rig.camera->grab(100ms);
+    ASSERT_EQ(a.status, GrabStatus::Ok) << a.error;
+    EXPECT_EQ(a.frame.gray.size(), cv::Size(64, 48));
+    EXPECT_EQ(a.frame.gray.at<std::uint8_t>(5, 7), 12); // the fake's ramp x + y + sequence
+    auto b = rig.camera->grab(100ms);
+    ASSERT_EQ(b.status, GrabStatus::Ok);
+    EXPECT_EQ(b.frame.gray.at<std::uint8_t>(5, 7), 13);
+    EXPECT_EQ(b.frame.source_sequence, 1U);
+    EXPECT_EQ(b.frame.metadata["pixel_format"], "GREY");
+    EXPECT_EQ(rig.camera->grab(10ms).status, GrabStatus::Timeout);
+
+    rig.camera->close();
+    EXPECT_EQ(rig.state->mapped, 0U);
+    EXPECT_EQ(rig.state->open_fds, 0);
+    EXPECT_TRUE(rig.called("REQBUFS 0"));
+}
+
+TEST(V4l2Camera, TakesWhatTheDeviceGivesAndSaysSo) {
+    V4l2Options o;
+    o.width = 1920;
+    o.height = 1080;
+    o.fps = 60;
+    o.formats = {PixelFormat::Yuyv};
+    Rig rig(o);
+    ASSERT_TRUE(rig.camera->open().ok());
+    const CameraSettings s = rig.camera->current();
+    EXPECT_EQ(s.width, 1280);
+    EXPECT_EQ(s.height, 720);
+    EXPECT_EQ(s.fps, 30.0);
+    rig.state->pending_frames = 1;
+    auto f = rig.camera->grab(100ms);
+    ASSERT_EQ(f.status, GrabStatus::Ok);
+    EXPECT_EQ(f.frame.gray.size(), cv::Size(1280, 720));
+}
+
+TEST(V4l2Camera, ClearErrorsForWhatTheDeviceCannotDo) {
+    {
+        V4l2Options o = small();
+        o.formats = {PixelFormat::Y10};
+        Rig rig(o);
+        auto s = rig.camera->open();
+        ASSERT_FALSE(s.ok());
+        EXPECT_NE(s.error().message.find("YUYV, GREY"), std::string::npos) << s.error().message;
+        EXPECT_FALSE(rig.camera->isOpen());
+        EXPECT_EQ(rig.state->open_fds, 0);
+    }
+    {
+        Rig rig(small());
+        rig.state->capabilities = V4L2_CAP_STREAMING; // a metadata node
+        auto s = rig.camera->open();
+        ASSERT_FALSE(s.ok());
+        EXPECT_NE(s.error().message.find("cannot capture"), std::string::npos);
+    }
+    {
+        V4l2Options o = small();
+        o.exposure_us = 900000; // the fake allows 100 µs .. 500 ms
+        Rig rig(o);
+        auto s = rig.camera->open();
+        ASSERT_FALSE(s.ok());
+        EXPECT_NE(s.error().message.find("outside the camera's range"), std::string::npos) << s.error().message;
+        EXPECT_EQ(rig.state->open_fds, 0);
+    }
+    {
+        V4l2Options o = small();
+        o.device = "/dev/video7";
+        Rig rig(o);
+        auto s = rig.camera->open();
+        ASSERT_FALSE(s.ok());
+        EXPECT_NE(s.error().message.find("no camera at /dev/video7"), std::string::npos);
+    }
+    V4l2Options bad = small();
+    bad.fps = 0;
+    EXPECT_FALSE(validate(bad).ok());
+    bad = small();
+    bad.device = "v4l/by-path/x";
+    EXPECT_FALSE(validate(bad).ok());
+    bad = small();
+    bad.gain = -1;
+    EXPECT_FALSE(validate(bad).ok());
+}
+
+TEST(V4l2Camera, ByPathNamesResolveUnderDevV4l) {
+    EXPECT_EQ(resolveDevicePath("pci-0000:00:14.0-usb-0:1:1.0-video-index0"),
+              "/dev/v4l/by-path/pci-0000:00:14.0-usb-0:1:1.0-video-index0");
+    EXPECT_EQ(resolveDevicePath("/dev/video2"), "/dev/video2");
+    V4l2Options o = small();
+    o.device = "platform-usb-video-index0";
+    Rig rig(o);
+    rig.state->path = "/dev/v4l/by-path/platform-usb-video-index0";
+    EXPECT_TRUE(rig.camera->open().ok());
+}
+
+TEST(V4l2Camera, ManualExposureAndGainAtOpenAndWhileStreaming) {
+    V4l2Options o = small();
+    o.exposure_us = 2000;
+    o.gain = 30;
+    Rig rig(o);
+    ASSERT_TRUE(rig.camera->open().ok());
+    EXPECT_TRUE(rig.called(ctrl(V4L2_CID_EXPOSURE_AUTO, V4L2_EXPOSURE_MANUAL)));
+    EXPECT_EQ(rig.state->controls[V4L2_CID_EXPOSURE_ABSOLUTE].value, 20); // 100 µs units
+    EXPECT_EQ(rig.state->controls[V4L2_CID_GAIN].value, 30);
+    EXPECT_EQ(rig.camera->current().exposure_us, 2000.0);
+
+    CameraSettings s;
+    s.exposure_us = 5040; // rounded to the device's 100 µs steps
+    ASSERT_TRUE(rig.camera->apply(s).ok());
+    EXPECT_EQ(rig.state->controls[V4L2_CID_EXPOSURE_ABSOLUTE].value, 50);
+    EXPECT_EQ(rig.camera->current().exposure_us, 5000.0);
+    EXPECT_EQ(rig.count("STREAMON"), 1); // no restart for a control
+    s = {};
+    s.gain = 1000;
+    auto refused = rig.camera->apply(s);
+    ASSERT_FALSE(refused.ok());
+    EXPECT_NE(refused.error().message.find("gain"), std::string::npos);
+    EXPECT_EQ(rig.state->controls[V4L2_CID_GAIN].value, 30);
+
+    rig.state->pending_frames = 1;
+    auto f = rig.camera->grab(100ms);
+    ASSERT_EQ(f.status, GrabStatus::Ok);
+    EXPECT_EQ(f.frame.metadata["exposure_us"], 5000.0);
+    EXPECT_EQ(f.frame.metadata["gain"], 30.0);
+
+    s = {};
+    s.width = 32;
+    s.height = 24;
+    ASSERT_TRUE(rig.camera->apply(s).ok()); // a new size restarts the stream
+    EXPECT_EQ(rig.count("STREAMON"), 2);
+    EXPECT_EQ(rig.camera->current().width, 32);
+}
+
+TEST(V4l2Camera, BufferTimestampsAreTheCaptureTime) {
+    V4l2Options o = small();
+    o.exposure_us = 2000;
+    Rig rig(o);
+    ASSERT_TRUE(rig.camera->open().ok());
+    rig.state->pending_frames = 3;
+    auto soe = rig.camera->grab(100ms);
+    ASSERT_EQ(soe.status, GrabStatus::Ok);
+    EXPECT_EQ(soe.frame.capture_time, rig.state->timestamps.back());
+    EXPECT_EQ(soe.frame.metadata["timestamp_source"], "start_of_exposure");
+
+    rig.state->timestamp_flags = V4L2_BUF_FLAG_TIMESTAMP_MONOTONIC | V4L2_BUF_FLAG_TSTAMP_SRC_EOF;
+    auto eof = rig.camera->grab(100ms);
+    ASSERT_EQ(eof.status, GrabStatus::Ok);
+    EXPECT_EQ(eof.frame.capture_time, rig.state->timestamps.back() - 2000us);
+    EXPECT_EQ(eof.frame.metadata["timestamp_source"], "end_of_frame_minus_exposure");
+
+    rig.state->timestamp_flags = V4L2_BUF_FLAG_TIMESTAMP_UNKNOWN;
+    const auto before = SteadyClock::now();
+    auto unknown = rig.camera->grab(100ms);
+    const auto after = SteadyClock::now();
+    ASSERT_EQ(unknown.status, GrabStatus::Ok);
+    EXPECT_GE(unknown.frame.capture_time, before);
+    EXPECT_LE(unknown.frame.capture_time, after);
+    EXPECT_EQ(unknown.frame.metadata["timestamp_source"], "arrival");
+}
+
+TEST(V4l2Camera, CorruptBuffersAreSkippedAndSequenceGapsCounted) {
+    Rig rig(small());
+    ASSERT_TRUE(rig.camera->open().ok());
+    rig.state->pending_frames = 3;
+    rig.state->corrupt_next = 2;
+    auto f = rig.camera->grab(100ms);
+    ASSERT_EQ(f.status, GrabStatus::Ok);
+    EXPECT_NE(f.error.find("skipped frame 0"), std::string::npos) << f.error;
+    EXPECT_NE(f.error.find("skipped frame 1"), std::string::npos);
+    EXPECT_EQ(rig.camera->counters().corrupt, 2U);
+    EXPECT_EQ(f.frame.source_sequence, 0U);
+
+    rig.state->sequence_step = 3; // the driver lost two frames between each
+    rig.state->pending_frames = 2;
+    ASSERT_EQ(rig.camera->grab(100ms).status, GrabStatus::Ok);
+    ASSERT_EQ(rig.camera->grab(100ms).status, GrabStatus::Ok);
+    EXPECT_EQ(rig.camera->counters().dropped, 2U);
+
+    // A JPEG stream whose frame is garbage: skipped, not a crash.
+    V4l2Options o = small();
+    o.formats = {PixelFormat::Mjpeg};
+    Rig mj(o);
+    mj.state->formats = {V4L2_PIX_FMT_MJPEG};
+    mj.state->fill = [](std::uint8_t* p, std::size_t n, std::uint32_t) {
+        std::fill(p, p + n, std::uint8_t{0xAB});
+        p[0] = 0xFF;
+        p[1] = 0xD8;
+        return n / 2;
+    };
+    ASSERT_TRUE(mj.camera->open().ok());
+    mj.state->pending_frames = 1;
+    auto g = mj.camera->grab(50ms);
+    EXPECT_EQ(g.status, GrabStatus::Timeout);
+    EXPECT_NE(g.error.find("skipped frame 0"), std::string::npos) << g.error;
+    EXPECT_EQ(mj.camera->counters().corrupt, 1U);
+}
+
+TEST(V4l2Camera, RecoversFromUnplugAndReplug) {
+    V4l2Options o = small();
+    o.exposure_us = 3000;
+    Rig rig(o);
+    ASSERT_TRUE(rig.camera->open().ok());
+    rig.state->pending_frames = 1;
+    ASSERT_EQ(rig.camera->grab(100ms).status, GrabStatus::Ok);
+
+    rig.state->present = false; // unplugged
+    auto lost = rig.camera->grab(100ms);
+    ASSERT_EQ(lost.status, GrabStatus::Lost);
+    EXPECT_FALSE(lost.error.empty());
+    EXPECT_EQ(rig.camera->counters().lost, 1U);
+    rig.camera->close();
+    EXPECT_EQ(rig.state->mapped, 0U);
+    EXPECT_EQ(rig.state->open_fds, 0);
+    auto absent = rig.camera->open();
+    ASSERT_FALSE(absent.ok());
+    EXPECT_NE(absent.error().message.find("no camera"), std::string::npos);
+
+    rig.state->present = true; // plugged back in; the driver forgot our settings
+    rig.state->controls[V4L2_CID_EXPOSURE_ABSOLUTE].value = 100;
+    ASSERT_TRUE(rig.camera->open().ok());
+    EXPECT_EQ(rig.state->controls[V4L2_CID_EXPOSURE_ABSOLUTE].value, 30);
+    rig.state->pending_frames = 1;
+    auto back = rig.camera->grab(100ms);
+    ASSERT_EQ(back.status, GrabStatus::Ok);
+    EXPECT_EQ(back.frame.source_sequence, 1U); // our count goes on
+    EXPECT_EQ(rig.state->opens, 2);
+}
+
+TEST(V4l2Camera, FrameSyncEventsStrobeTheLight) {
+    SimulatedLight light;
+    ASSERT_TRUE(light.apply({true, 1.0, true, 500us}).ok());
+    V4l2Options o = small();
+    o.frame_sync_light = &light;
+    Rig rig(o);
+    rig.state->frame_sync_events = true;
+    ASSERT_TRUE(rig.camera->open().ok());
+    EXPECT_TRUE(rig.camera->frameSyncEvents());
+    rig.state->pending_events = 2;
+    rig.state->pending_frames = 1;
+    ASSERT_EQ(rig.camera->grab(100ms).status, GrabStatus::Ok);
+    EXPECT_EQ(light.pulses(), 2U);
+
+    Rig plain(o); // a driver without the event (UVC): opens all the same
+    ASSERT_TRUE(plain.camera->open().ok());
+    EXPECT_FALSE(plain.camera->frameSyncEvents());
+}
