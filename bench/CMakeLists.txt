@@ -1,5 +1,5 @@
 # Benchmarks: each prints ratios against peers measured in the same run (never a timed test).
-add_executable(fima_bench detector_bench.cpp)
+add_executable(fima_bench detector_bench.cpp ${PROJECT_SOURCE_DIR}/tests/support/alloc_counter.cpp)
 target_include_directories(fima_bench PRIVATE ${PROJECT_SOURCE_DIR})
 target_link_libraries(fima_bench PRIVATE fima::core fima_compile_options ZXing::ZXing PkgConfig::APRILTAG)
 

@@ -2,6 +2,8 @@
 // Prints the median time per frame of each reader and its ratio to OpenCV's ArUco detector, for
 // synthetic IR frames at 640x480, 1280x720 and 1920x1080, with one DAH pattern and with none.
 // Times are medians over repeated runs on a shared machine: read the ratios, not the absolutes.
+// Heap allocations and bytes per frame are counted by the replaced allocator
+// (tests/support/alloc_counter.hpp) on the same runs, after a warm-up run on the frame.
 #include <ZXing/ReadBarcode.h>
 #include <apriltag/apriltag.h>
 #include <apriltag/tag36h10.h>
@@ -9,6 +11,7 @@
 #include <algorithm>
 #include <charconv>
 #include <chrono>
+#include <cstdint>
 #include <cstdio>
 #include <functional>
 #include <string>
@@ -21,21 +24,40 @@
 #include "core/detect/detector.hpp"
 #include "core/marker/marker.hpp"
 #include "core/sim/scene.hpp"
+#include "tests/support/alloc_counter.hpp"
 
 using namespace fima;
 
 namespace {
 
-double medianMs(const std::function<void()>& fn, int repeats) {
+template <typename T>
+T medianOf(std::vector<T> v) {
+    std::nth_element(v.begin(), v.begin() + static_cast<std::ptrdiff_t>(v.size() / 2), v.end());
+    return v[v.size() / 2];
+}
+
+// Median time and heap use of one run of `fn`, after a warm-up run (lazy tables, caches).
+struct Measure {
+    double ms = 0;
+    std::uint64_t allocations = 0, bytes = 0;
+};
+Measure measure(const std::function<void()>& fn, int repeats) {
     std::vector<double> t;
-    fn(); // warm-up: lazy tables, caches
+    std::vector<std::uint64_t> allocations, bytes;
+    fn();
     for (int i = 0; i < repeats; ++i) {
         const auto t0 = std::chrono::steady_clock::now();
-        fn();
+        test::AllocCounts counts;
+        {
+            const test::AllocScope scope;
+            fn();
+            counts = scope.counts();
+        }
         t.push_back(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
+        allocations.push_back(counts.allocations);
+        bytes.push_back(counts.bytes);
     }
-    std::nth_element(t.begin(), t.begin() + static_cast<std::ptrdiff_t>(t.size() / 2), t.end());
-    return t[t.size() / 2];
+    return {medianOf(t), medianOf(allocations), medianOf(bytes)};
 }
 
 struct Frame {
@@ -96,10 +118,16 @@ int main(int argc, char** argv) {
     detect::DetectorOptions dah, aruco, dm;
     aruco.mode = detect::DetectMode::Aruco;
     dm.mode = detect::DetectMode::DataMatrix;
+    // One Detector per mode and one result, reused across frames as a camera loop would.
+    detect::Detector dah_detector(dah), aruco_detector(aruco), dm_detector(dm);
+    detect::DetectionResult result;
 
-    std::printf("fima-bench: median ms per frame, one thread, %d runs per frame; ratio = time / OpenCV ArUco\n",
-                repeats);
-    std::printf("%-10s %-8s %-24s %9s %7s %s\n", "frame", "scene", "reader", "median ms", "ratio", "found");
+    std::printf("fima-bench: median ms per frame, one thread, %d runs per frame; ratio = time / OpenCV ArUco;\n"
+                "allocs, bytes: heap allocations and bytes per frame (median over the frames' medians, after a "
+                "warm-up run)%s\n",
+                repeats, test::allocCounterAvailable() ? "" : " [not counted: sanitizer build]");
+    std::printf("%-10s %-8s %-24s %9s %7s %8s %10s %s\n", "frame", "scene", "reader", "median ms", "ratio", "allocs",
+                "bytes", "found");
     for (const cv::Size size : {cv::Size(640, 480), cv::Size(1280, 720), cv::Size(1920, 1080)}) {
         for (const bool with_pattern : {true, false}) {
             const auto frames = makeFrames(size, with_pattern, 8);
@@ -117,13 +145,24 @@ int main(int argc, char** argv) {
                  }},
                 {"fima dah",
                  [&](const cv::Mat& g) {
+                     dah_detector.detect(g, result);
+                     return result.patterns.empty() ? 0 : __builtin_popcount(result.patterns[0].found);
+                 }},
+                {"fima aruco",
+                 [&](const cv::Mat& g) {
+                     aruco_detector.detect(g, result);
+                     return static_cast<int>(result.arucos.size());
+                 }},
+                {"fima dm",
+                 [&](const cv::Mat& g) {
+                     dm_detector.detect(g, result);
+                     return static_cast<int>(result.data_matrices.size());
+                 }},
+                {"fima dah, detect()",
+                 [&](const cv::Mat& g) {
                      const auto r = detect::detect(g, dah);
                      return r.patterns.empty() ? 0 : __builtin_popcount(r.patterns[0].found);
                  }},
-                {"fima aruco",
-                 [&](const cv::Mat& g) { return static_cast<int>(detect::detect(g, aruco).arucos.size()); }},
-                {"fima dm",
-                 [&](const cv::Mat& g) { return static_cast<int>(detect::detect(g, dm).data_matrices.size()); }},
                 {"libapriltag 3 (dec. 2)",
                  [&](const cv::Mat& g) {
                      image_u8_t im{g.cols, g.rows, static_cast<int32_t>(g.step), g.data};
@@ -144,20 +183,23 @@ int main(int argc, char** argv) {
             double reference = 0;
             for (const auto& row : rows) {
                 std::vector<double> per_frame;
+                std::vector<std::uint64_t> allocations, bytes;
                 int found = 0;
                 for (const auto& f : frames) {
-                    per_frame.push_back(medianMs([&] { (void)row.run(f.gray); }, repeats));
+                    const Measure m = measure([&] { (void)row.run(f.gray); }, repeats);
+                    per_frame.push_back(m.ms);
+                    allocations.push_back(m.allocations);
+                    bytes.push_back(m.bytes);
                     found += row.run(f.gray);
                 }
-                std::nth_element(per_frame.begin(),
-                                 per_frame.begin() + static_cast<std::ptrdiff_t>(per_frame.size() / 2),
-                                 per_frame.end());
-                const double ms = per_frame[per_frame.size() / 2];
+                const double ms = medianOf(per_frame);
                 if (reference == 0) reference = ms;
                 char res[16];
                 std::snprintf(res, sizeof res, "%dx%d", size.width, size.height);
-                std::printf("%-10s %-8s %-24s %9.3f %6.2fx %d in %zu frames\n", res, with_pattern ? "DAH" : "none",
-                            row.name, ms, ms / reference, found, frames.size());
+                std::printf("%-10s %-8s %-24s %9.3f %6.2fx %8llu %10llu %d in %zu frames\n", res,
+                            with_pattern ? "DAH" : "none", row.name, ms, ms / reference,
+                            static_cast<unsigned long long>(medianOf(allocations)),
+                            static_cast<unsigned long long>(medianOf(bytes)), found, frames.size());
             }
         }
     }
