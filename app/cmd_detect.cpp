@@ -86,24 +86,6 @@ Expected<std::optional<pose::CameraIntrinsics>> cameraFor(const DetectOptions& o
     return std::optional<pose::CameraIntrinsics>(c);
 }
 
-// Reads an image as 8-bit grey, whatever its depth and channels; empty on failure.
-cv::Mat readGray(const std::string& file, std::string& why) {
-    std::error_code ec;
-    if (!std::filesystem::is_regular_file(file, ec)) {
-        why = "no such file";
-        return {};
-    }
-    cv::Mat img;
-    try {
-        img = cv::imread(file, cv::IMREAD_GRAYSCALE);
-    } catch (const cv::Exception& e) {
-        why = "cannot decode image: " + e.msg;
-        return {};
-    }
-    if (img.empty()) why = "cannot decode image (corrupt, or not a format OpenCV reads)";
-    return img;
-}
-
 void printHuman(const std::string& file, const detect::DetectionResult& r, detect::DetectMode mode) {
     std::printf("%s: %.2f ms\n", file.c_str(), r.times.total_ms);
     if (mode == detect::DetectMode::Dah) {
@@ -192,9 +174,11 @@ int runDetect(const DetectOptions& opt) {
     std::int64_t frame_index = 0;
     int failures = 0;
     for (const auto& file : opt.images) {
-        std::string why;
-        const cv::Mat gray = readGray(file, why);
-        if (gray.empty()) {
+        auto image = readGrayImage(file);
+        if (!image) {
+            // The error without the file's name, which the output carries beside it.
+            std::string why = image.error().message;
+            if (why.rfind(file + ": ", 0) == 0) why.erase(0, file.size() + 2);
             ++failures;
             if (opt.json) {
                 std::cout << nlohmann::json{{"file", file}, {"error", why}}.dump() << '\n';
@@ -203,6 +187,7 @@ int runDetect(const DetectOptions& opt) {
             }
             continue;
         }
+        const cv::Mat& gray = *image;
         detect::DebugImages debug;
         const auto result = detect::detect(gray, options, opt.debug_dir.empty() ? nullptr : &debug);
         // Poses of the DAH patterns, in the order of the detections (tracked over --sequence).
