@@ -125,17 +125,18 @@ inline std::size_t FakeV4l2Device::defaultFill(std::uint8_t* p, std::size_t leng
         std::uint8_t* line = p + static_cast<std::size_t>(y) * s_->bytesperline;
         for (std::uint32_t x = 0; x < s_->width; ++x) {
             const auto v = static_cast<std::uint8_t>((x + y + seq) & 0xFFU);
+            const std::size_t i = static_cast<std::size_t>(x) * 2;
             switch (s_->pixelformat) {
             case V4L2_PIX_FMT_GREY:
                 line[x] = v;
                 break;
             case V4L2_PIX_FMT_YUYV:
-                line[2 * x] = v;
-                line[2 * x + 1] = 128;
+                line[i] = v;
+                line[i + 1] = 128;
                 break;
             default: // Y16: the 8-bit value in the top byte
-                line[2 * x] = 0;
-                line[2 * x + 1] = v;
+                line[i] = 0;
+                line[i + 1] = v;
                 break;
             }
         }
