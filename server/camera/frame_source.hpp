@@ -33,7 +33,7 @@ enum class GrabStatus {
 struct GrabResult {
     GrabStatus status = GrabStatus::Timeout;
     Frame frame;
-    std::string error; // for Lost: what happened
+    std::string error; // for Lost: what happened; otherwise frames skipped on the way (corrupt), if any
 };
 
 class FrameSource {
