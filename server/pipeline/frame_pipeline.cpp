@@ -21,9 +21,6 @@ std::string_view frameStateName(FrameState s) {
 
 FramePipeline::FramePipeline(PipelineOptions options, ResultSink& sink, DetectFn detect)
     : options_(std::move(options)), sink_(sink), detect_(std::move(detect)) {
-    if (!detect_) {
-        detect_ = [](const cv::Mat& gray, const detect::DetectorOptions& o) { return detect::detect(gray, o); };
-    }
     int n = options_.workers;
     if (n <= 0) n = static_cast<int>(std::max(1U, std::thread::hardware_concurrency()));
     workers_.reserve(static_cast<std::size_t>(n));
@@ -71,6 +68,9 @@ std::optional<std::uint64_t> FramePipeline::submit(StreamId stream, Frame frame)
 }
 
 void FramePipeline::workerLoop() {
+    // Each worker keeps its own detector: its buffers are reused from frame to frame.
+    std::optional<detect::Detector> own;
+    if (!detect_) own.emplace(options_.detector);
     std::unique_lock lock(mutex_);
     while (true) {
         // The stream whose oldest waiting frame was captured first goes next.
@@ -96,7 +96,11 @@ void FramePipeline::workerLoop() {
         result->sequence = job.sequence;
         result->detect_start = SteadyClock::now();
         try {
-            result->detection = detect_(job.frame.gray, detector);
+            if (own) {
+                own->detect(job.frame.gray, result->detection);
+            } else {
+                result->detection = detect_(job.frame.gray, detector);
+            }
         } catch (...) {
             result->detection = {}; // a detector failure is a no-read, never a dead worker
         }

@@ -75,7 +75,8 @@ struct StreamStats {
 class FramePipeline {
   public:
     using StreamId = std::size_t;
-    // The detection step; the default runs the DAH detector. Tests inject delays through it.
+    // The detection step; by default each worker runs its own detect::Detector (buffers kept
+    // from frame to frame). Tests inject delays through it.
     using DetectFn = std::function<detect::DetectionResult(const cv::Mat&, const detect::DetectorOptions&)>;
 
     FramePipeline(PipelineOptions options, ResultSink& sink, DetectFn detect = {});
