@@ -2,9 +2,14 @@
 #include <gtest/gtest.h>
 
 #include <fstream>
+#include <functional>
 
 #include <opencv2/imgcodecs.hpp>
 
+#include "core/marker/marker.hpp"
+#include "core/sim/scene.hpp"
+#include "server/camera/replay_source.hpp"
+#include "server/pipeline/frame_pipeline.hpp"
 #include "server/pipeline/frame_recorder.hpp"
 #include "server/pipeline/frame_result_json.hpp"
 
@@ -155,4 +160,93 @@ TEST(FrameResultJson, DeterministicPartLeavesTimesOut) {
     EXPECT_FALSE(d.contains("latency_ms"));
     EXPECT_FALSE(d.contains("stage_ms"));
     EXPECT_TRUE(d.contains("detections"));
+}
+
+// A recording replays through the same pipeline and gives the same detections and poses.
+TEST(FrameRecorder, RecordThenReplayGivesIdenticalResults) {
+    marker::MarkerRequest req;
+    req.payload = "DAH-pattern";
+    const auto m = marker::buildMarker(req).value();
+    sim::CameraModel cam;
+    cam.fx = cam.fy = 900;
+    pose::CameraIntrinsics intr;
+    intr.matrix = cam.matrix();
+    auto runPipeline = [&](const std::function<bool(Frame&)>& next, ResultBus& bus) {
+        PipelineOptions po;
+        po.workers = 2;
+        FramePipeline pipeline(po, bus);
+        StreamConfig sc;
+        sc.name = "cam0";
+        sc.queue_capacity = 64;
+        sc.pose.camera = intr;
+        const auto id = pipeline.addStream(sc);
+        Frame f;
+        while (next(f))
+            pipeline.submit(id, f);
+        pipeline.drain();
+    };
+
+    TempDir dir;
+    ResultBus bus;
+    RecorderOptions ro;
+    ro.directory = dir.path;
+    ro.capacity = 16;
+    auto rec = FrameRecorder::create(ro, bus);
+    ASSERT_TRUE(rec.ok());
+    auto first = bus.subscribe(64);
+    int k = 0;
+    runPipeline(
+        [&](Frame& f) {
+            if (k == 8) return false;
+            sim::SceneOptions so;
+            so.seed = static_cast<std::uint32_t>(k + 1);
+            so.noise_sigma = 2;
+            so.blur_sigma_px = 0.7;
+            so.occluding_circles = k % 3 == 2 ? 10 : 0; // some frames hard, some unreadable
+            f = Frame{};
+            f.source_id = "sim";
+            f.source_sequence = static_cast<std::uint64_t>(k);
+            f.capture_time = SteadyClock::now();
+            f.gray =
+                sim::renderScene(m, cam, sim::facingPose(220 - 12.0 * k, 15 - 2.0 * k, 4, 3.0 * k), so).value().image;
+            ++k;
+            return true;
+        },
+        bus);
+    (*rec)->sync();
+    const auto saved = (*rec)->save("replay-test");
+    ASSERT_TRUE(saved.ok()) << saved.error().message;
+    std::vector<nlohmann::json> original;
+    while (auto r = first->tryPop())
+        original.push_back(deterministicPart(frameResultJson(*r)));
+    ASSERT_EQ(original.size(), 8U);
+
+    ReplayOptions rp;
+    rp.path = *saved;
+    rp.real_time = false;
+    ReplaySource replay(rp);
+    ASSERT_TRUE(replay.open().ok());
+    ResultBus bus2;
+    auto second = bus2.subscribe(64);
+    std::vector<nlohmann::json> recorded;
+    runPipeline(
+        [&](Frame& f) {
+            auto g = replay.grab(std::chrono::milliseconds(1000));
+            if (g.status != GrabStatus::Ok) return false;
+            recorded.push_back(deterministicPart(g.frame.metadata.at("result")));
+            f = std::move(g.frame);
+            return true;
+        },
+        bus2);
+    std::vector<nlohmann::json> replayed;
+    while (auto r = second->tryPop())
+        replayed.push_back(deterministicPart(frameResultJson(*r)));
+    ASSERT_EQ(replayed.size(), original.size());
+    int read = 0;
+    for (std::size_t i = 0; i < original.size(); ++i) {
+        EXPECT_EQ(replayed[i], original[i]) << "frame " << i;
+        EXPECT_EQ(recorded[i], original[i]) << "frame " << i; // what the recording says it saw
+        read += original[i].at("state") != "no_read" ? 1 : 0;
+    }
+    EXPECT_GE(read, 5); // the comparison covers frames with poses, not only empty ones
 }
