@@ -17,6 +17,16 @@ add_library(fima_server
   pipeline/frame_result_json.cpp
   pipeline/result_bus.cpp
   pipeline/rolling_stats.cpp
+  store/calibration_json.cpp
+  store/marker_index.cpp
+  store/schema.cpp
+  store/settings.cpp
+  store/sqlite.cpp
+  store/store.cpp
+  store/store_backup.cpp
+  store/store_events.cpp
+  store/store_internal.cpp
+  store/store_registry.cpp
 )
 add_library(fima::server ALIAS fima_server)
 target_include_directories(fima_server PUBLIC ${PROJECT_SOURCE_DIR})
@@ -24,3 +34,6 @@ find_package(Threads REQUIRED)
 target_link_libraries(fima_server
   PUBLIC fima::core fima::protocol Threads::Threads nlohmann_json::nlohmann_json
   PRIVATE fima_compile_options opencv_imgcodecs opencv_videoio PkgConfig::GPIOD PkgConfig::MODBUS)
+# The SQLite store (store/): Debian's libsqlite3-dev, with its built-in JSON functions.
+find_package(SQLite3 REQUIRED)
+target_link_libraries(fima_server PRIVATE SQLite::SQLite3)

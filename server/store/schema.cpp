@@ -1,0 +1,105 @@
+#include "server/store/schema.hpp"
+
+#include <array>
+#include <string>
+
+namespace fima::server {
+namespace {
+
+// v1: the first layout. Values are JSON text (json_valid is SQLite's built-in JSON1); times are
+// milliseconds since the Unix epoch (UTC).
+constexpr const char* kV1 = R"sql(
+CREATE TABLE settings (
+  key        TEXT PRIMARY KEY NOT NULL,
+  value      TEXT NOT NULL CHECK (json_valid(value)),
+  updated_ms INTEGER NOT NULL
+) WITHOUT ROWID;
+CREATE TABLE calibrations (
+  id          INTEGER PRIMARY KEY,
+  name        TEXT NOT NULL UNIQUE,
+  calibration TEXT NOT NULL CHECK (json_valid(calibration)),
+  active      INTEGER NOT NULL DEFAULT 0 CHECK (active IN (0, 1)),
+  created_ms  INTEGER NOT NULL
+);
+CREATE TABLE markers (
+  payload    TEXT PRIMARY KEY NOT NULL,
+  name       TEXT NOT NULL DEFAULT '',
+  note       TEXT NOT NULL DEFAULT '',
+  created_ms INTEGER NOT NULL
+) WITHOUT ROWID;
+CREATE TABLE events (
+  id      INTEGER PRIMARY KEY,
+  time_ms INTEGER NOT NULL,
+  level   INTEGER NOT NULL CHECK (level BETWEEN 0 AND 3),
+  source  TEXT NOT NULL,
+  message TEXT NOT NULL
+);
+CREATE INDEX events_by_time ON events (time_ms);
+)sql";
+
+// v2: what the reader server's later parts need: structured event data and a source index for
+// the UI's filter, persisted counters, markers' last change, and at most one active calibration
+// enforced by the schema (v1 left it to the code: keep the newest active one).
+constexpr const char* kV2 = R"sql(
+ALTER TABLE events ADD COLUMN data TEXT CHECK (data IS NULL OR json_valid(data));
+CREATE INDEX events_by_source_time ON events (source, time_ms);
+CREATE TABLE counters (
+  name       TEXT PRIMARY KEY NOT NULL,
+  value      INTEGER NOT NULL CHECK (value >= 0),
+  updated_ms INTEGER NOT NULL
+) WITHOUT ROWID;
+ALTER TABLE markers ADD COLUMN updated_ms INTEGER NOT NULL DEFAULT 0;
+UPDATE markers SET updated_ms = created_ms;
+UPDATE calibrations SET active = 0
+  WHERE active = 1 AND id <> (SELECT max(id) FROM calibrations WHERE active = 1);
+CREATE UNIQUE INDEX calibrations_one_active ON calibrations (active) WHERE active = 1;
+)sql";
+
+constexpr std::array kMigrations{
+    Migration{1, "settings, calibrations, marker registry, event log", kV1},
+    Migration{2, "event data and source index, counters, markers.updated_ms, one active calibration", kV2},
+};
+static_assert(kMigrations.size() == kSchemaVersion);
+
+} // namespace
+
+std::span<const Migration> migrations() { return kMigrations; }
+
+Expected<MigrationReport> migrateSchema(SqliteDatabase& db, bool read_only) {
+    auto version = db.queryInt("PRAGMA user_version");
+    if (!version) return version.error();
+    MigrationReport report{static_cast<int>(*version), static_cast<int>(*version)};
+    if (*version > kSchemaVersion) {
+        return db.failure("the store has schema version " + std::to_string(*version) + ", newer than this build of " +
+                          "FiMa-Reader knows (" + std::to_string(kSchemaVersion) +
+                          "): run the FiMa-Reader that wrote it, or restore a configuration backup into a new store");
+    }
+    if (*version < 0) return db.failure("the store has an invalid schema version " + std::to_string(*version));
+    if (*version == 0) {
+        auto tables = db.queryInt("SELECT count(*) FROM sqlite_schema");
+        if (!tables) return tables.error();
+        if (*tables > 0) {
+            return db.failure("the file is an SQLite database but not a FiMa store (it has tables and no schema "
+                              "version): point the reader at another file");
+        }
+    }
+    if (*version == kSchemaVersion) return report;
+    if (read_only) {
+        return db.failure("the store has schema version " + std::to_string(*version) + " and needs migrating to " +
+                          std::to_string(kSchemaVersion) + ", which a read-only store cannot do: open it read-write");
+    }
+    for (const Migration& m : kMigrations) {
+        if (m.to_version <= *version) continue;
+        auto tx = SqliteTransaction::begin(db);
+        if (!tx) return tx.error();
+        const std::string step = "migration to schema v" + std::to_string(m.to_version) + " (" + m.description + ")";
+        if (auto s = db.exec(m.sql); !s) return Error{s.error().code, step + " failed: " + s.error().message};
+        // PRAGMA takes no parameters; the version is this build's own constant, not outside input.
+        if (auto s = db.exec("PRAGMA user_version = " + std::to_string(m.to_version)); !s) return s.error();
+        if (auto s = tx->commit(); !s) return Error{s.error().code, step + " failed: " + s.error().message};
+        report.to_version = m.to_version;
+    }
+    return report;
+}
+
+} // namespace fima::server

@@ -1,0 +1,293 @@
+#include "server/store/settings.hpp"
+
+#include <arpa/inet.h>
+
+#include <algorithm>
+#include <cmath>
+
+#include "core/marker/marker_ids.hpp"
+#include "core/pose/docking.hpp"
+#include "server/store/store_internal.hpp"
+
+namespace fima::server {
+namespace {
+
+using nlohmann::json;
+
+Expected<json> checkCameraDevice(const json& value) {
+    const auto& s = value.get_ref<const std::string&>();
+    if (s == "sim") return value;
+    if (s.rfind("replay:", 0) == 0 && s.size() > 7) return value;
+    if (s.rfind("/dev/", 0) == 0 && s.size() > 5) return value;
+    return invalidArgument("'" + s + "' is not a camera");
+}
+
+Expected<json> checkBindAddress(const json& value) {
+    const auto& s = value.get_ref<const std::string&>();
+    unsigned char buffer[16];
+    if (inet_pton(AF_INET, s.c_str(), buffer) == 1 || inet_pton(AF_INET6, s.c_str(), buffer) == 1) return value;
+    return invalidArgument("'" + s + "' is not an IP address");
+}
+
+Expected<json> checkDockingGeometry(const json& value) {
+    auto geometry = pose::dockingGeometryFromJson(value);
+    if (!geometry) return geometry.error();
+    return pose::toJson(*geometry); // normalised: every field present
+}
+
+SettingSpec intSetting(std::string key, std::int64_t def, double min, double max, std::string unit,
+                       std::string description) {
+    SettingSpec s;
+    s.key = std::move(key);
+    s.type = SettingType::Int;
+    s.default_value = def;
+    s.min = min;
+    s.max = max;
+    s.unit = std::move(unit);
+    s.description = std::move(description);
+    return s;
+}
+
+SettingSpec doubleSetting(std::string key, double def, double min, double max, std::string unit,
+                          std::string description) {
+    SettingSpec s = intSetting(std::move(key), 0, min, max, std::move(unit), std::move(description));
+    s.type = SettingType::Double;
+    s.default_value = def;
+    return s;
+}
+
+SettingSpec enumSetting(std::string key, std::string def, std::vector<std::string> allowed, std::string description) {
+    SettingSpec s;
+    s.key = std::move(key);
+    s.type = SettingType::Enum;
+    s.default_value = std::move(def);
+    s.allowed = std::move(allowed);
+    s.description = std::move(description);
+    return s;
+}
+
+SettingSpec boolSetting(std::string key, bool def, std::string description) {
+    SettingSpec s;
+    s.key = std::move(key);
+    s.type = SettingType::Bool;
+    s.default_value = def;
+    s.description = std::move(description);
+    return s;
+}
+
+SettingSpec stringSetting(std::string key, std::string def, Expected<json> (*check)(const json&), std::string rule,
+                          std::string description) {
+    SettingSpec s;
+    s.key = std::move(key);
+    s.type = SettingType::String;
+    s.default_value = std::move(def);
+    s.check = check;
+    s.rule = std::move(rule);
+    s.description = std::move(description);
+    return s;
+}
+
+std::vector<SettingSpec> makeSpecs() {
+    const char* kIp = "an IPv4 or IPv6 address (0.0.0.0 or :: for every interface)";
+    std::vector<SettingSpec> v;
+    v.push_back(stringSetting("camera.device", "sim", checkCameraDevice,
+                              "sim, replay:<folder or file>, or a V4L2 device /dev/...",
+                              "frame source: the simulated IR camera, replayed images, or a V4L2 camera"));
+    v.push_back(intSetting("camera.width", 1280, 160, 4096, "px", "capture width"));
+    v.push_back(intSetting("camera.height", 720, 120, 3072, "px", "capture height"));
+    v.push_back(intSetting("camera.fps", 60, 1, 240, "1/s", "frame rate asked of the camera"));
+    v.push_back(intSetting("camera.exposure_us", 2000, 10, 100000, "us", "exposure time (manual exposure)"));
+    v.push_back(doubleSetting("camera.gain_db", 0, 0, 48, "dB", "analogue gain"));
+    v.push_back(enumSetting("light.mode", "strobe", {"off", "on", "strobe"},
+                            "940 nm fill light: off, always on, or strobed with each exposure"));
+    v.push_back(intSetting("light.brightness_percent", 80, 0, 100, "%", "fill-light brightness (PWM duty)"));
+    v.push_back(intSetting("light.strobe_us", 2000, 10, 100000, "us", "strobe pulse length"));
+    v.push_back(enumSetting("detector.mode", "dah", {"dah", "aruco", "dm", "dmbox"},
+                            "what the detector reads: DAH patterns, single ArUco markers, bare or boxed Data Matrix"));
+    v.push_back(intSetting("detector.id_count", marker::kDefaultIdCount, 2, marker::kTag36h10Size, "",
+                           "id count K of the DAH id mapping (docs/dah-pattern.md)"));
+    v.push_back(intSetting("detector.max_hamming", 4, 0, 4, "bits",
+                           "ArUco bits corrected at most; each extra bit makes false ids ~10x likelier"));
+    v.push_back(doubleSetting("detector.min_marker_side_px", 24, 4, 1000, "px",
+                              "smallest sub-marker side searched for; smaller finds farther markers, slower"));
+    v.push_back(boolSetting("detector.identify_by_aruco_pair", true,
+                            "when no Data Matrix decodes, two ArUco ids that map to exactly one registered payload "
+                            "identify the station (flagged as such)"));
+    v.push_back(doubleSetting("pattern.size_mm", 50, 5, 2000, "mm", "printed side of the DAH pattern, for pose"));
+    v.push_back(stringSetting("web.bind", "127.0.0.1", checkBindAddress, kIp, "address of the web UI and HTTP API"));
+    v.push_back(intSetting("web.port", 8080, 1, 65535, "", "TCP port of the web UI and HTTP API"));
+    v.push_back(stringSetting("modbus.bind", "127.0.0.1", checkBindAddress, kIp, "address of the Modbus TCP server"));
+    v.push_back(intSetting("modbus.port", 1502, 1, 65535, "", "TCP port of the Modbus TCP server"));
+    v.push_back(
+        stringSetting("stream.bind", "127.0.0.1", checkBindAddress, kIp, "address of the binary result stream"));
+    v.push_back(intSetting("stream.port", 5020, 1, 65535, "", "TCP port of the binary result stream"));
+    {
+        SettingSpec s;
+        s.key = "docking.geometry";
+        s.type = SettingType::Json;
+        s.default_value = pose::toJson(pose::DockingGeometry{});
+        s.check = checkDockingGeometry;
+        s.rule = "a docking geometry object (docs/pose.md): finite numbers, |angles| <= 180, positions within 100 m";
+        s.description = "camera mounting on the robot and the docking target relative to the pattern";
+        v.push_back(std::move(s));
+    }
+    v.push_back(enumSetting("log.level", "info", {"debug", "info", "warning", "error"},
+                            "least level of the events kept in the event log"));
+    v.push_back(intSetting("log.retention_days", 30, 1, 3650, "days", "events older than this are deleted"));
+    v.push_back(
+        intSetting("log.max_rows", 100000, 1000, 10000000, "rows", "the oldest events beyond this are deleted"));
+    v.push_back(intSetting("counters.flush_interval_s", 10, 1, 3600, "s",
+                           "how often the counters are written to the store (a crash loses at most this much)"));
+    return v;
+}
+
+const std::vector<SettingSpec>& specs() {
+    static const std::vector<SettingSpec> kSpecs = makeSpecs();
+    return kSpecs;
+}
+
+std::string number(double v) {
+    if (v == std::floor(v) && std::abs(v) < 1e15) return std::to_string(static_cast<std::int64_t>(v));
+    json j = v;
+    return j.dump();
+}
+
+std::string shown(const json& value) {
+    std::string s = value.dump();
+    if (s.size() > 60) s = s.substr(0, 57) + "...";
+    return s;
+}
+
+} // namespace
+
+const char* settingTypeName(SettingType type) {
+    switch (type) {
+    case SettingType::Int:
+        return "int";
+    case SettingType::Double:
+        return "double";
+    case SettingType::Bool:
+        return "bool";
+    case SettingType::String:
+        return "string";
+    case SettingType::Enum:
+        return "enum";
+    case SettingType::Json:
+        return "json";
+    }
+    return "?";
+}
+
+std::span<const SettingSpec> settingSpecs() { return specs(); }
+
+const SettingSpec* findSetting(std::string_view key) {
+    for (const auto& s : specs()) {
+        if (s.key == key) return &s;
+    }
+    return nullptr;
+}
+
+std::string describeRule(const SettingSpec& spec) {
+    switch (spec.type) {
+    case SettingType::Int:
+        return "an integer from " + number(spec.min) + " to " + number(spec.max);
+    case SettingType::Double:
+        return "a number from " + number(spec.min) + " to " + number(spec.max);
+    case SettingType::Bool:
+        return "true or false";
+    case SettingType::String:
+        return spec.rule.empty() ? "a string of at most " + std::to_string(spec.max_length) + " bytes" : spec.rule;
+    case SettingType::Enum: {
+        std::string s = "one of";
+        for (std::size_t i = 0; i < spec.allowed.size(); ++i)
+            s += (i == 0 ? " " : ", ") + spec.allowed[i];
+        return s;
+    }
+    case SettingType::Json:
+        return spec.rule;
+    }
+    return {};
+}
+
+Expected<json> validateSetting(const SettingSpec& spec, const json& value) {
+    auto refuse = [&](const std::string& why) -> Error {
+        return invalidArgument(spec.key + ": " + shown(value) + " is not allowed" +
+                               (why.empty() ? "" : " (" + why + ")") + ": " + describeRule(spec));
+    };
+    switch (spec.type) {
+    case SettingType::Int: {
+        if (!value.is_number_integer()) return refuse("not an integer");
+        // Compare as integers: a huge unsigned value must not wrap into range.
+        if (value.is_number_unsigned() && value.get<std::uint64_t>() > static_cast<std::uint64_t>(spec.max)) {
+            return refuse("out of range");
+        }
+        const auto v = value.get<std::int64_t>();
+        if (static_cast<double>(v) < spec.min || static_cast<double>(v) > spec.max) return refuse("out of range");
+        return json(v);
+    }
+    case SettingType::Double: {
+        if (!value.is_number()) return refuse("not a number");
+        const auto v = value.get<double>();
+        if (!std::isfinite(v)) return refuse("not finite");
+        if (v < spec.min || v > spec.max) return refuse("out of range");
+        return json(v);
+    }
+    case SettingType::Bool:
+        if (!value.is_boolean()) return refuse("not true or false");
+        return value;
+    case SettingType::String: {
+        if (!value.is_string()) return refuse("not a string");
+        const auto& s = value.get_ref<const std::string&>();
+        if (auto problem = store_detail::textProblem(s, spec.max_length)) return refuse(*problem);
+        if (spec.check != nullptr) {
+            auto checked = spec.check(value);
+            if (!checked) return refuse(checked.error().message);
+            return checked;
+        }
+        return value;
+    }
+    case SettingType::Enum:
+        if (!value.is_string()) return refuse("not a string");
+        if (std::find(spec.allowed.begin(), spec.allowed.end(), value.get<std::string>()) == spec.allowed.end()) {
+            return refuse("");
+        }
+        return value;
+    case SettingType::Json: {
+        auto checked = spec.check(value);
+        if (!checked) return invalidArgument(spec.key + ": " + checked.error().message + "; expected " + spec.rule);
+        return checked;
+    }
+    }
+    return refuse("unknown type");
+}
+
+Expected<json> validateSetting(std::string_view key, const json& value) {
+    const SettingSpec* spec = findSetting(key);
+    if (spec == nullptr)
+        return invalidArgument("unknown setting '" + std::string(key) + "' (docs/store.md lists them)");
+    return validateSetting(*spec, value);
+}
+
+Status validateSettings(const SettingMap& effective) {
+    std::map<std::int64_t, std::string> ports;
+    for (const char* key : {"web.port", "modbus.port", "stream.port"}) {
+        const auto it = effective.find(key);
+        if (it == effective.end() || !it->second.is_number_integer()) continue;
+        const auto port = it->second.get<std::int64_t>();
+        const auto [other, fresh] = ports.emplace(port, key);
+        if (!fresh) {
+            return invalidArgument(std::string(key) + " and " + other->second + " are both " + std::to_string(port) +
+                                   ": the web, Modbus and stream listeners need different ports");
+        }
+    }
+    return Done{};
+}
+
+SettingMap defaultSettings() {
+    SettingMap m;
+    for (const auto& s : specs())
+        m.emplace(s.key, s.default_value);
+    return m;
+}
+
+} // namespace fima::server

@@ -1,0 +1,254 @@
+// The reader's one database file (SQLite, docs/store.md): settings, camera calibrations, the
+// marker registry, the event log and counters.
+//
+// Durability: WAL journal, synchronous=FULL (each COMMIT is on the disk before it returns, so a
+// change the UI reported as saved survives a power cut as well as a `kill -9`; NORMAL would only
+// survive the process dying), foreign keys on, every change in one transaction. Opening runs
+// PRAGMA quick_check and migrates an older schema.
+//
+// Errors are values (Error::Code::Io for the database, InvalidArgument for refused input), each
+// naming the file and, for what an operator can fix (corrupt, read-only, disk full), what to do.
+// A failed write changes nothing and leaves the Store usable: the service goes on with what it
+// has. A store opened read-only serves every read and refuses every write.
+//
+// Thread-safety: thread-safe. One connection, guarded by a mutex that every public method takes
+// for its whole call; calls are short (one transaction). Hot paths must not call it per frame:
+// the pipeline counts in a CounterBatch and looks station ids up in a MarkerIdIndex it rebuilds
+// when the registry changes (registryGeneration()).
+#pragma once
+
+#include <atomic>
+#include <cstdint>
+#include <map>
+#include <memory>
+#include <mutex>
+#include <optional>
+#include <string>
+#include <string_view>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "core/common/expected.hpp"
+#include "server/store/marker_index.hpp"
+#include "server/store/settings.hpp"
+#include "server/store/sqlite.hpp"
+
+namespace fima::server {
+
+struct StoreOptions {
+    bool read_only = false; // open SQLITE_OPEN_READONLY: reads work, every write is refused
+    int busy_timeout_ms = 2000;
+    // Largest file size in pages of 4 KiB (PRAGMA max_page_count); 0 = no limit but the disk's.
+    // A full store behaves as a full disk does: writes fail clearly, reads go on.
+    std::int64_t max_pages = 0;
+};
+
+// One setting as the UI lists it.
+struct SettingState {
+    const SettingSpec* spec = nullptr;
+    nlohmann::json value;   // the stored value, or the default
+    bool is_default = true; // nothing stored for this key
+    std::int64_t updated_ms = 0;
+    std::string problem; // a stored value that no longer passes its rule (the default is used)
+};
+
+struct CalibrationRecord {
+    std::int64_t id = 0;
+    std::string name;
+    nlohmann::json calibration; // "fima-calibration/1"
+    bool active = false;
+    std::int64_t created_ms = 0;
+};
+
+struct MarkerEntry {
+    std::string payload; // DAH payload (marker::validatePayload)
+    std::string name;    // station name for people, e.g. "Press line 3, bay 2"
+    std::string note;
+    std::int64_t created_ms = 0; // set by the store
+    std::int64_t updated_ms = 0; // set by the store
+};
+
+struct MarkerImportReport {
+    int added = 0;
+    int updated = 0;
+};
+
+enum class EventLevel { Debug = 0, Info = 1, Warning = 2, Error = 3 };
+[[nodiscard]] const char* eventLevelName(EventLevel level);
+[[nodiscard]] std::optional<EventLevel> parseEventLevel(std::string_view name);
+
+struct LogEvent {
+    std::int64_t id = 0; // set by the store
+    std::int64_t time_ms = 0;
+    EventLevel level = EventLevel::Info;
+    std::string source; // e.g. "camera", "modbus", "store"
+    std::string message;
+    std::optional<nlohmann::json> data; // structured detail
+};
+
+struct EventFilter {
+    std::optional<std::int64_t> from_ms; // inclusive
+    std::optional<std::int64_t> to_ms;   // inclusive
+    EventLevel min_level = EventLevel::Debug;
+    std::string source; // empty: every source
+    int limit = 1000;   // 1..1000000
+    bool oldest_first = false;
+};
+
+enum class EventExportFormat { JsonLines, Csv };
+
+struct RetentionReport {
+    std::int64_t deleted_by_age = 0;
+    std::int64_t deleted_by_count = 0;
+};
+
+class Store {
+  public:
+    // Opens (or creates) the store at `path`. Errors, each naming the path and what to do: the
+    // folder missing or not writable; the file read-only (opened read-write); not a database, or
+    // damaged (quick_check); a schema newer than this build; a migration failing.
+    [[nodiscard]] static Expected<std::unique_ptr<Store>> open(const std::string& path,
+                                                               const StoreOptions& options = {});
+
+    Store(const Store&) = delete;
+    Store& operator=(const Store&) = delete;
+    ~Store() = default;
+
+    [[nodiscard]] const std::string& path() const { return path_; }
+    [[nodiscard]] bool readOnly() const { return read_only_; }
+    [[nodiscard]] int schemaVersionOpened() const { return opened_version_; } // before migrating
+    // PRAGMA integrity_check over the whole file (slower than the quick_check run at open: reads
+    // every page and index). Errors: the problems SQLite found, or the check failing.
+    Status integrityCheck() const;
+
+    // ---- settings ----
+    // The effective value of `key` (stored, or the default). Errors: an unknown key.
+    [[nodiscard]] Expected<nlohmann::json> setting(std::string_view key) const;
+    [[nodiscard]] Expected<std::int64_t> settingInt(std::string_view key) const;
+    [[nodiscard]] Expected<double> settingDouble(std::string_view key) const;
+    [[nodiscard]] Expected<bool> settingBool(std::string_view key) const;
+    [[nodiscard]] Expected<std::string> settingString(std::string_view key) const; // String and Enum
+    // Every key's effective value.
+    [[nodiscard]] Expected<SettingMap> settings() const;
+    // Every key, in registry order, with its spec, value and whether it is the default.
+    [[nodiscard]] Expected<std::vector<SettingState>> listSettings() const;
+    // Validates and stores one value. Errors: unknown key, a value breaking its rule or a rule
+    // across keys (the error names the key and the rule), the database refusing the write.
+    Status setSetting(std::string_view key, const nlohmann::json& value);
+    // All or nothing: every value is validated, then the rules across keys over the result, then
+    // one transaction stores them all. The first failure is returned and nothing is changed.
+    Status setSettings(const SettingMap& values);
+    // Forgets the stored value of `key` (the default applies again).
+    Status resetSetting(std::string_view key);
+
+    // ---- camera calibrations ----
+    [[nodiscard]] Expected<std::vector<CalibrationRecord>> calibrations() const;
+    [[nodiscard]] Expected<CalibrationRecord> calibration(std::int64_t id) const;
+    [[nodiscard]] Expected<std::optional<CalibrationRecord>> activeCalibration() const;
+    // Validates (validateCalibrationJson) and stores a calibration under a unique name (1..100
+    // printable bytes); returns its id. It becomes active when `activate`.
+    [[nodiscard]] Expected<std::int64_t> addCalibration(std::string_view name, const nlohmann::json& calibration,
+                                                        bool activate = false);
+    // The same from a calibration file's text. Errors: not JSON, as above.
+    [[nodiscard]] Expected<std::int64_t> addCalibrationText(std::string_view name, std::string_view text,
+                                                            bool activate = false);
+    // Makes `id` the one active calibration. Errors: no such id.
+    Status activateCalibration(std::int64_t id);
+    // Deletes `id`. Errors: no such id, or it is the active one (activate another first).
+    Status deleteCalibration(std::int64_t id);
+
+    // ---- marker registry ----
+    [[nodiscard]] Expected<std::vector<MarkerEntry>> markers() const; // by payload
+    [[nodiscard]] Expected<std::optional<MarkerEntry>> marker(std::string_view payload) const;
+    // Adds a station. Errors: an invalid payload (marker::validatePayload, at most 255 bytes), a
+    // name or note too long or not printable, the payload already registered.
+    Status addMarker(const MarkerEntry& entry);
+    // Changes a station's name and note. Errors: not registered, as addMarker.
+    Status updateMarker(const MarkerEntry& entry);
+    Status deleteMarker(std::string_view payload);
+    // Imports CSV rows `payload[,name[,note]]` (an optional header `payload,name,note`), all or
+    // nothing: every row is checked first, and the first bad one is reported by its line number
+    // ("line 7: ..."): invalid payload, too many fields, a payload twice in the file, or (unless
+    // `update_existing`) a payload already registered.
+    [[nodiscard]] Expected<MarkerImportReport> importMarkersCsv(std::string_view csv, bool update_existing = false);
+    // The registry indexed by ArUco id pair for id count K.
+    [[nodiscard]] Expected<MarkerIdIndex> markerIdIndex(int id_count) const;
+    // Every registered payload whose ids for K are `ids` (several: ambiguous, refuse).
+    [[nodiscard]] Expected<std::vector<std::string>> payloadsForIds(IdPair ids, int id_count) const;
+    // Every id pair that two or more registered payloads share for K.
+    [[nodiscard]] Expected<std::vector<IdPairCollision>> idCollisions(int id_count) const;
+    // Grows by one with every committed change of the registry (for caches such as MarkerIdIndex).
+    [[nodiscard]] std::uint64_t registryGeneration() const { return registry_generation_.load(); }
+
+    // ---- event log ----
+    // Appends events in one transaction. Errors: an empty source or message, data not JSON-able,
+    // the database refusing the write.
+    Status appendEvent(const LogEvent& event);
+    Status appendEvents(const std::vector<LogEvent>& events);
+    // Newest first (or oldest first), at most filter.limit.
+    [[nodiscard]] Expected<std::vector<LogEvent>> events(const EventFilter& filter) const;
+    // Deletes events older than `retention_days` before `now_ms`, then the oldest beyond
+    // `max_rows`, in one transaction.
+    [[nodiscard]] Expected<RetentionReport> pruneEvents(std::int64_t now_ms, int retention_days, std::int64_t max_rows);
+    // The same with log.retention_days and log.max_rows from the settings.
+    [[nodiscard]] Expected<RetentionReport> pruneEvents(std::int64_t now_ms);
+    // The filtered events as JSON lines (one object a line) or CSV with a header
+    // (id,time_ms,time_utc,level,source,message,data).
+    [[nodiscard]] Expected<std::string> exportEvents(const EventFilter& filter, EventExportFormat format) const;
+
+    // ---- counters ----
+    // Adds every delta to its counter in one transaction (names: 1..64 of [a-z0-9_.]).
+    Status addToCounters(const std::map<std::string, std::uint64_t>& deltas);
+    [[nodiscard]] Expected<std::map<std::string, std::uint64_t>> counters() const;
+
+    // ---- backup and restore ----
+    // Settings (the stored ones), calibrations and the marker registry as one JSON document:
+    // {"format": "fima-config/1", "schema_version", "exported_ms", "settings": {...},
+    //  "calibrations": [{name, active, created_ms, calibration}], "markers": [{payload, name, note,
+    //  created_ms}]}. The event log and counters are not part of it.
+    [[nodiscard]] Expected<nlohmann::json> exportConfiguration() const;
+    // Replaces settings, calibrations and the registry by `document`'s, in one transaction, after
+    // validating all of it. On any error nothing changes. Errors name the part: "markers[3]: ...".
+    Status importConfiguration(const nlohmann::json& document);
+    // A consistent copy of the whole database file at `destination` (SQLite's online backup; the
+    // store stays usable), written beside it and renamed into place.
+    Status backupDatabase(const std::string& destination) const;
+
+  private:
+    Store() = default;
+    Status refuseIfReadOnly(std::string_view what) const;
+    [[nodiscard]] Expected<nlohmann::json> settingLocked(const SettingSpec& spec) const;
+    [[nodiscard]] Expected<SettingMap> settingsLocked() const;
+    Status writeSettingsLocked(const SettingMap& values);
+    [[nodiscard]] Expected<std::vector<MarkerEntry>> markersLocked() const;
+    [[nodiscard]] Expected<std::vector<CalibrationRecord>> calibrationsLocked(std::optional<std::int64_t> id) const;
+    [[nodiscard]] Expected<std::vector<LogEvent>> eventsLocked(const EventFilter& filter) const;
+    [[nodiscard]] Expected<RetentionReport> pruneLocked(std::int64_t now_ms, int retention_days, std::int64_t max_rows);
+
+    mutable std::mutex mutex_;
+    mutable SqliteDatabase db_; // statements need a non-const connection; guarded by mutex_
+    std::string path_;
+    bool read_only_ = false;
+    int opened_version_ = 0;
+    std::atomic<std::uint64_t> registry_generation_{0};
+};
+
+// Counts in memory (thread-safe, cheap: for the pipeline's per-frame counts) and writes the
+// deltas to the store in one transaction per flush. A failed flush keeps the deltas for the next
+// one, so counters stay monotonic and nothing counted is lost while the process lives; a crash
+// loses at most what was counted since the last flush (counters.flush_interval_s).
+// Thread-safety: thread-safe.
+class CounterBatch {
+  public:
+    void add(const std::string& name, std::uint64_t n = 1);
+    // Writes the pending deltas; on error they stay pending.
+    Status flush(Store& store);
+    [[nodiscard]] std::map<std::string, std::uint64_t> pending() const;
+
+  private:
+    mutable std::mutex mutex_;
+    std::map<std::string, std::uint64_t> pending_;
+};
+
+} // namespace fima::server

@@ -1,0 +1,176 @@
+// The store's event log: append, filter, retention, export.
+#include <ctime>
+
+#include "server/store/store.hpp"
+#include "server/store/store_internal.hpp"
+
+namespace fima::server {
+namespace {
+
+using nlohmann::json;
+using store_detail::checkText;
+
+constexpr std::int64_t kMsPerDay = 86'400'000;
+
+std::string utcTime(std::int64_t ms) {
+    const auto seconds = static_cast<std::time_t>(ms / 1000);
+    std::tm tm{};
+    gmtime_r(&seconds, &tm);
+    char buffer[40];
+    const auto n = std::strftime(buffer, sizeof buffer, "%Y-%m-%dT%H:%M:%S", &tm);
+    char millis[8];
+    std::snprintf(millis, sizeof millis, ".%03dZ", static_cast<int>(((ms % 1000) + 1000) % 1000));
+    return std::string(buffer, n) + millis;
+}
+
+// RFC 4180: quoted when it holds a comma, a quote or a line break; quotes doubled.
+std::string csvField(const std::string& s) {
+    if (s.find_first_of(",\"\r\n") == std::string::npos) return s;
+    std::string out = "\"";
+    for (const char c : s) {
+        out += c;
+        if (c == '"') out += '"';
+    }
+    return out + "\"";
+}
+
+} // namespace
+
+const char* eventLevelName(EventLevel level) {
+    switch (level) {
+    case EventLevel::Debug:
+        return "debug";
+    case EventLevel::Info:
+        return "info";
+    case EventLevel::Warning:
+        return "warning";
+    case EventLevel::Error:
+        return "error";
+    }
+    return "?";
+}
+
+std::optional<EventLevel> parseEventLevel(std::string_view name) {
+    for (const EventLevel l : {EventLevel::Debug, EventLevel::Info, EventLevel::Warning, EventLevel::Error}) {
+        if (name == eventLevelName(l)) return l;
+    }
+    return std::nullopt;
+}
+
+Status Store::appendEvent(const LogEvent& event) { return appendEvents({event}); }
+
+Status Store::appendEvents(const std::vector<LogEvent>& events) {
+    if (auto s = refuseIfReadOnly("writing to the event log"); !s) return s;
+    for (const LogEvent& e : events) {
+        if (e.source.empty() || e.message.empty()) return invalidArgument("event: empty source or message");
+        if (auto s = checkText("event source", e.source, 64); !s) return s;
+        if (auto s = checkText("event message", e.message, 4000, true); !s) return s;
+        if (static_cast<int>(e.level) < 0 || static_cast<int>(e.level) > 3) return invalidArgument("event: bad level");
+    }
+    const std::lock_guard lock(mutex_);
+    auto tx = SqliteTransaction::begin(db_);
+    if (!tx) return tx.error();
+    auto st = db_.prepare("INSERT INTO events (time_ms, level, source, message, data) VALUES (?, ?, ?, ?, ?)");
+    if (!st) return st.error();
+    for (const LogEvent& e : events) {
+        std::optional<std::string> data;
+        if (e.data) data = e.data->dump(-1, ' ', false, json::error_handler_t::replace);
+        st->reset();
+        if (auto s = st->bindAll(e.time_ms, static_cast<int>(e.level), e.source, e.message, data); !s) return s;
+        if (auto s = st->run(); !s) return s;
+    }
+    return tx->commit();
+}
+
+Expected<std::vector<LogEvent>> Store::eventsLocked(const EventFilter& f) const {
+    if (f.limit < 1 || f.limit > 1'000'000) return invalidArgument("event filter: limit must be 1 to 1000000");
+    const char* sql_newest = "SELECT id, time_ms, level, source, message, data FROM events "
+                             "WHERE (?1 IS NULL OR time_ms >= ?1) AND (?2 IS NULL OR time_ms <= ?2) AND level >= ?3 "
+                             "AND (?4 = '' OR source = ?4) ORDER BY time_ms DESC, id DESC LIMIT ?5";
+    const char* sql_oldest = "SELECT id, time_ms, level, source, message, data FROM events "
+                             "WHERE (?1 IS NULL OR time_ms >= ?1) AND (?2 IS NULL OR time_ms <= ?2) AND level >= ?3 "
+                             "AND (?4 = '' OR source = ?4) ORDER BY time_ms ASC, id ASC LIMIT ?5";
+    auto st = db_.prepare(f.oldest_first ? sql_oldest : sql_newest, f.from_ms, f.to_ms, static_cast<int>(f.min_level),
+                          f.source, f.limit);
+    if (!st) return st.error();
+    std::vector<LogEvent> out;
+    auto rows = st->forEachRow([&](const SqliteStatement& row) {
+        LogEvent e;
+        e.id = row.columnInt(0);
+        e.time_ms = row.columnInt(1);
+        e.level = static_cast<EventLevel>(row.columnInt(2));
+        e.source = row.columnText(3);
+        e.message = row.columnText(4);
+        if (auto data = row.columnOptionalText(5)) e.data = json::parse(*data, nullptr, false);
+        out.push_back(std::move(e));
+    });
+    if (!rows) return rows.error();
+    return out;
+}
+
+Expected<std::vector<LogEvent>> Store::events(const EventFilter& filter) const {
+    const std::lock_guard lock(mutex_);
+    return eventsLocked(filter);
+}
+
+Expected<RetentionReport> Store::pruneLocked(std::int64_t now_ms, int retention_days, std::int64_t max_rows) {
+    if (retention_days < 1 || max_rows < 1) return invalidArgument("event retention: days and rows must be >= 1");
+    auto tx = SqliteTransaction::begin(db_);
+    if (!tx) return tx.error();
+    RetentionReport report;
+    if (auto s = db_.run("DELETE FROM events WHERE time_ms < ?", now_ms - retention_days * kMsPerDay); !s) {
+        return s.error();
+    }
+    report.deleted_by_age = db_.changes();
+    // The newest max_rows stay: delete what lies beyond them in (time, id) order.
+    if (auto s = db_.run("DELETE FROM events WHERE id IN (SELECT id FROM events ORDER BY time_ms DESC, id DESC "
+                         "LIMIT -1 OFFSET ?)",
+                         max_rows);
+        !s) {
+        return s.error();
+    }
+    report.deleted_by_count = db_.changes();
+    if (auto s = tx->commit(); !s) return s.error();
+    return report;
+}
+
+Expected<RetentionReport> Store::pruneEvents(std::int64_t now_ms, int retention_days, std::int64_t max_rows) {
+    if (auto s = refuseIfReadOnly("pruning the event log"); !s) return s.error();
+    const std::lock_guard lock(mutex_);
+    return pruneLocked(now_ms, retention_days, max_rows);
+}
+
+Expected<RetentionReport> Store::pruneEvents(std::int64_t now_ms) {
+    if (auto s = refuseIfReadOnly("pruning the event log"); !s) return s.error();
+    const std::lock_guard lock(mutex_);
+    auto values = settingsLocked();
+    if (!values) return values.error();
+    return pruneLocked(now_ms, (*values)["log.retention_days"].get<int>(),
+                       (*values)["log.max_rows"].get<std::int64_t>());
+}
+
+Expected<std::string> Store::exportEvents(const EventFilter& filter, EventExportFormat format) const {
+    auto list = events(filter);
+    if (!list) return list.error();
+    std::string out;
+    if (format == EventExportFormat::Csv) out = "id,time_ms,time_utc,level,source,message,data\r\n";
+    for (const LogEvent& e : *list) {
+        if (format == EventExportFormat::JsonLines) {
+            json j{{"id", e.id},
+                   {"time_ms", e.time_ms},
+                   {"time_utc", utcTime(e.time_ms)},
+                   {"level", eventLevelName(e.level)},
+                   {"source", e.source},
+                   {"message", e.message}};
+            if (e.data) j["data"] = *e.data;
+            out += j.dump(-1, ' ', false, json::error_handler_t::replace) + "\n";
+        } else {
+            out += std::to_string(e.id) + "," + std::to_string(e.time_ms) + "," + utcTime(e.time_ms) + "," +
+                   eventLevelName(e.level) + "," + csvField(e.source) + "," + csvField(e.message) + "," +
+                   csvField(e.data ? e.data->dump(-1, ' ', false, json::error_handler_t::replace) : "") + "\r\n";
+        }
+    }
+    return out;
+}
+
+} // namespace fima::server
