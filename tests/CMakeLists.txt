@@ -51,6 +51,10 @@ add_executable(fima_server_tests
   server/test_reader_result_from_frame.cpp
   server/test_result_bus.cpp
   server/test_rolling_stats.cpp
+  server/test_store_crash.cpp
+  server/test_store_data.cpp
+  server/test_store_open.cpp
+  server/test_store_settings.cpp
 )
 target_include_directories(fima_server_tests PRIVATE ${PROJECT_SOURCE_DIR})
 target_link_libraries(fima_server_tests PRIVATE fima::server fima_compile_options GTest::gtest_main PkgConfig::MODBUS opencv_imgcodecs)

@@ -1,0 +1,358 @@
+// Calibrations, marker registry, event log, counters, backup and restore.
+#include <gtest/gtest.h>
+
+#include <map>
+
+#include "core/common/csv.hpp"
+#include "core/marker/marker_ids.hpp"
+#include "server/store/store.hpp"
+#include "tests/server/store_test_support.hpp"
+
+using fima::server::CounterBatch;
+using fima::server::EventExportFormat;
+using fima::server::EventFilter;
+using fima::server::EventLevel;
+using fima::server::IdPair;
+using fima::server::LogEvent;
+using fima::server::Store;
+using fima::server::testing::sampleCalibration;
+using fima::server::testing::TempDir;
+using nlohmann::json;
+
+namespace {
+
+bool contains(const std::string& text, const std::string& part) { return text.find(part) != std::string::npos; }
+
+class StoreData : public ::testing::Test {
+  protected:
+    void SetUp() override {
+        auto opened = Store::open(dir_.file("fima.db"));
+        ASSERT_TRUE(opened) << opened.error().message;
+        store_ = std::move(*opened);
+    }
+    TempDir dir_;
+    std::unique_ptr<Store> store_;
+};
+
+constexpr int kK = fima::marker::kDefaultIdCount;
+
+EventFilter oldestFirst() {
+    EventFilter f;
+    f.oldest_first = true;
+    return f;
+}
+
+IdPair idsOf(const std::string& payload) {
+    auto ids = fima::marker::markerIds(payload, kK);
+    return {ids->top_right, ids->bottom_left};
+}
+
+// Two payloads "ST-nnnn" whose id pairs for K collide, found by search (birthday bound: ~2000 of
+// the 2023 * 2022 pairs), and one whose pair is unique among them.
+struct Collision {
+    std::string a, b, unique;
+};
+Collision findCollision() {
+    std::map<IdPair, std::string> seen;
+    for (int i = 0; i < 100000; ++i) {
+        const std::string p = "ST-" + std::to_string(i);
+        const auto [it, fresh] = seen.emplace(idsOf(p), p);
+        if (!fresh) {
+            std::string unique = "UNIQUE-STATION";
+            return {it->second, p, unique};
+        }
+    }
+    return {};
+}
+
+} // namespace
+
+TEST_F(StoreData, CalibrationsAddActivateDelete) {
+    auto first = store_->addCalibration("lens A", sampleCalibration(1000));
+    ASSERT_TRUE(first) << first.error().message;
+    auto second = store_->addCalibrationText("lens B", sampleCalibration(1100).dump(), true);
+    ASSERT_TRUE(second) << second.error().message;
+    EXPECT_EQ((*store_->activeCalibration())->id, *second);
+    EXPECT_EQ(store_->calibration(*first)->calibration, sampleCalibration(1000));
+
+    ASSERT_TRUE(store_->activateCalibration(*first));
+    auto list = store_->calibrations();
+    ASSERT_TRUE(list);
+    ASSERT_EQ(list->size(), 2U);
+    EXPECT_TRUE((*list)[0].active);
+    EXPECT_FALSE((*list)[1].active);
+
+    auto refused = store_->deleteCalibration(*first);
+    ASSERT_FALSE(refused.ok());
+    EXPECT_TRUE(contains(refused.error().message, "is the active one")) << refused.error().message;
+    ASSERT_TRUE(store_->deleteCalibration(*second));
+    EXPECT_FALSE(store_->deleteCalibration(*second).ok()); // gone
+    EXPECT_FALSE(store_->activateCalibration(999).ok());
+    EXPECT_TRUE(store_->activeCalibration()->has_value()); // the failed activation changed nothing
+
+    // Validation: the name and every field the pose code relies on.
+    EXPECT_TRUE(contains(store_->addCalibration("lens A", sampleCalibration()).error().message, "is taken"));
+    EXPECT_FALSE(store_->addCalibration("", sampleCalibration()).ok());
+    EXPECT_TRUE(contains(store_->addCalibrationText("x", "{not json").error().message, "not JSON"));
+    auto bad = sampleCalibration();
+    bad["format"] = "fima-calibration/2";
+    EXPECT_TRUE(contains(store_->addCalibration("x", bad).error().message, "format"));
+    bad = sampleCalibration();
+    bad["camera_matrix"][0][0] = -5;
+    EXPECT_TRUE(contains(store_->addCalibration("x", bad).error().message, "focal lengths"));
+    bad = sampleCalibration();
+    bad["distortion"] = {0.1, 0.2, 0.3};
+    EXPECT_TRUE(contains(store_->addCalibration("x", bad).error().message, "4, 5, 8, 12 or 14"));
+    bad = sampleCalibration();
+    bad["camera_matrix"][1][2] = 5000;
+    EXPECT_TRUE(contains(store_->addCalibration("x", bad).error().message, "principal point"));
+    bad = sampleCalibration();
+    bad.erase("rms_px");
+    EXPECT_TRUE(contains(store_->addCalibration("x", bad).error().message, "rms_px"));
+    EXPECT_EQ(store_->calibrations()->size(), 1U);
+}
+
+TEST_F(StoreData, MarkerRegistryCrud) {
+    ASSERT_TRUE(store_->addMarker({"ST-042", "Press 4", "north side"}));
+    EXPECT_TRUE(contains(store_->addMarker({"ST-042", "again", ""}).error().message, "already registered"));
+    EXPECT_FALSE(store_->addMarker({"", "empty", ""}).ok());
+    EXPECT_FALSE(store_->addMarker({std::string("a\xff"), "bad utf-8", ""}).ok());
+    EXPECT_FALSE(store_->addMarker({std::string(256, 'p'), "too long", ""}).ok());
+    const auto generation = store_->registryGeneration();
+    ASSERT_TRUE(store_->updateMarker({"ST-042", "Press 4 (moved)", ""}));
+    EXPECT_GT(store_->registryGeneration(), generation);
+    EXPECT_EQ((*store_->marker("ST-042"))->name, "Press 4 (moved)");
+    EXPECT_FALSE(store_->updateMarker({"ST-999", "x", ""}).ok());
+    ASSERT_TRUE(store_->deleteMarker("ST-042"));
+    EXPECT_FALSE(store_->marker("ST-042")->has_value());
+    EXPECT_FALSE(store_->deleteMarker("ST-042").ok());
+}
+
+TEST_F(StoreData, CsvImportIsAllOrNothingWithLineNumbers) {
+    ASSERT_TRUE(store_->addMarker({"ST-001", "existing", ""}));
+    struct Case {
+        std::string csv;
+        std::string expect;
+    };
+    const Case cases[] = {
+        {"payload,name,note\nST-010,Bay 10,\nST-011,Bay 11,\n,Bay 12,\n", "line 4: payload: "},
+        {"ST-010,a\nST-011,b,c,d\n", "line 2: 4 fields"},
+        {"ST-010,a\n\nST-011,b\nST-010,c\n", "line 4: payload 'ST-010' appears twice"},
+        {"ST-010,a\nST-001,b\n", "line 2: payload 'ST-001' is already registered"},
+        {"ST-010,a,\"multi\nline note\"\nST-011,\"a\x01\"\n", "line 3: name: holds a control character"},
+        {"ST-010,\"unterminated\n", "CSV: "},
+    };
+    for (const auto& c : cases) {
+        auto r = store_->importMarkersCsv(c.csv);
+        ASSERT_FALSE(r.ok()) << c.csv;
+        EXPECT_TRUE(contains(r.error().message, c.expect)) << r.error().message << " | expected " << c.expect;
+        EXPECT_EQ(store_->markers()->size(), 1U) << "a failed import left rows behind: " << c.csv;
+    }
+    auto ok = store_->importMarkersCsv("payload,name,note\nST-010,Bay 10,\"quoted, with comma\"\nST-011\n");
+    ASSERT_TRUE(ok) << ok.error().message;
+    EXPECT_EQ(ok->added, 2);
+    EXPECT_EQ((*store_->marker("ST-010"))->note, "quoted, with comma");
+    auto updated = store_->importMarkersCsv("ST-001,renamed\nST-012,new\n", true);
+    ASSERT_TRUE(updated) << updated.error().message;
+    EXPECT_EQ(updated->updated, 1);
+    EXPECT_EQ(updated->added, 1);
+    EXPECT_EQ((*store_->marker("ST-001"))->name, "renamed");
+}
+
+TEST_F(StoreData, IdPairLookupFindsEveryMatchAndReportsCollisions) {
+    const Collision c = findCollision();
+    ASSERT_FALSE(c.a.empty()) << "no colliding payloads found";
+    ASSERT_NE(idsOf(c.unique), idsOf(c.a));
+    for (const auto& p : {c.a, c.b, c.unique})
+        ASSERT_TRUE(store_->addMarker({p, "station " + p, ""}));
+
+    auto ambiguous = store_->payloadsForIds(idsOf(c.a), kK);
+    ASSERT_TRUE(ambiguous);
+    EXPECT_EQ(*ambiguous, (std::vector<std::string>{std::min(c.a, c.b), std::max(c.a, c.b)}));
+    auto one = store_->payloadsForIds(idsOf(c.unique), kK);
+    ASSERT_TRUE(one);
+    EXPECT_EQ(*one, std::vector<std::string>{c.unique});
+    const IdPair swapped{idsOf(c.unique).bottom_left, idsOf(c.unique).top_right}; // the pair is ordered
+    if (swapped != idsOf(c.unique) && swapped != idsOf(c.a)) {
+        EXPECT_TRUE(store_->payloadsForIds(swapped, kK)->empty());
+    }
+
+    auto collisions = store_->idCollisions(kK);
+    ASSERT_TRUE(collisions);
+    ASSERT_EQ(collisions->size(), 1U);
+    EXPECT_EQ((*collisions)[0].ids, idsOf(c.a));
+    EXPECT_EQ((*collisions)[0].payloads.size(), 2U);
+    EXPECT_FALSE(store_->idCollisions(1).ok()); // a bad K
+    ASSERT_TRUE(store_->deleteMarker(c.b));
+    EXPECT_TRUE(store_->idCollisions(kK)->empty());
+    EXPECT_EQ(*store_->payloadsForIds(idsOf(c.a), kK), std::vector<std::string>{c.a});
+}
+
+TEST_F(StoreData, EventLogFilterRetentionAndExport) {
+    constexpr std::int64_t kDay = 86'400'000;
+    const std::int64_t now = 100 * kDay;
+    std::vector<LogEvent> events;
+    events.reserve(50);
+    for (int i = 0; i < 50; ++i) { // one event every 12 hours, the newest at `now`
+        events.push_back({0, now - (49 - i) * kDay / 2, i % 5 == 0 ? EventLevel::Error : EventLevel::Info,
+                          i % 2 == 0 ? "camera" : "modbus", "event " + std::to_string(i),
+                          i == 49 ? std::optional<json>(json{{"k", "v,\"q\""}}) : std::nullopt});
+    }
+    ASSERT_TRUE(store_->appendEvents(events));
+    EXPECT_FALSE(store_->appendEvent({0, now, EventLevel::Info, "", "no source", {}}).ok());
+
+    auto errors = store_->events([] {
+        EventFilter f;
+        f.min_level = EventLevel::Error;
+        return f;
+    }());
+    ASSERT_TRUE(errors);
+    EXPECT_EQ(errors->size(), 10U);
+    auto camera = store_->events([&] {
+        EventFilter f;
+        f.from_ms = now - 5 * kDay;
+        f.source = "camera";
+        f.limit = 3;
+        return f;
+    }());
+    ASSERT_TRUE(camera);
+    ASSERT_EQ(camera->size(), 3U);
+    EXPECT_EQ((*camera)[0].message, "event 48"); // newest first
+    EXPECT_EQ((*camera)[2].message, "event 44");
+    EXPECT_FALSE(store_
+                     ->events([] {
+                         EventFilter f;
+                         f.limit = 0;
+                         return f;
+                     }())
+                     .ok());
+
+    // Retention: 10 days keeps the last 21 events (days 90..100 at 12 h steps), 15 rows keeps 15.
+    auto pruned = store_->pruneEvents(now, 10, 15);
+    ASSERT_TRUE(pruned) << pruned.error().message;
+    EXPECT_EQ(pruned->deleted_by_age, 29);
+    EXPECT_EQ(pruned->deleted_by_count, 6);
+    auto left = store_->events(oldestFirst());
+    ASSERT_EQ(left->size(), 15U);
+    EXPECT_EQ(left->front().message, "event 35");
+    EXPECT_EQ(left->back().message, "event 49");
+    // With the settings: log.retention_days (30) and log.max_rows (100000) delete nothing more.
+    EXPECT_EQ(store_->pruneEvents(now)->deleted_by_age, 0);
+    ASSERT_TRUE(store_->setSetting("log.retention_days", 1));
+    EXPECT_EQ(store_->pruneEvents(now)->deleted_by_age, 12); // 3 left: now - 1 day .. now
+
+    auto jsonl = store_->exportEvents(oldestFirst(), EventExportFormat::JsonLines);
+    ASSERT_TRUE(jsonl);
+    std::vector<json> lines;
+    std::size_t start = 0;
+    for (std::size_t end; (end = jsonl->find('\n', start)) != std::string::npos; start = end + 1)
+        lines.push_back(json::parse(jsonl->substr(start, end - start)));
+    ASSERT_EQ(lines.size(), 3U);
+    EXPECT_EQ(lines[2]["message"], "event 49");
+    EXPECT_EQ(lines[2]["level"], "info");
+    EXPECT_EQ(lines[2]["data"]["k"], "v,\"q\"");
+    EXPECT_EQ(lines[2]["time_utc"], "1970-04-11T00:00:00.000Z");
+
+    auto csv = store_->exportEvents(oldestFirst(), EventExportFormat::Csv);
+    ASSERT_TRUE(csv);
+    auto rows = fima::parseCsv(*csv);
+    ASSERT_TRUE(rows);
+    ASSERT_EQ(rows->size(), 4U);
+    EXPECT_EQ((*rows)[0].fields[0], "id");
+    EXPECT_EQ((*rows)[3].fields[5], "event 49");
+    EXPECT_EQ(json::parse((*rows)[3].fields[6])["k"], "v,\"q\"");
+}
+
+TEST_F(StoreData, CountersAddInBatches) {
+    CounterBatch batch;
+    for (int i = 0; i < 1000; ++i)
+        batch.add(i % 10 == 0 ? "no_reads" : "reads");
+    batch.add("uptime_s", 10);
+    ASSERT_TRUE(batch.flush(*store_));
+    EXPECT_TRUE(batch.pending().empty());
+    batch.add("reads", 5);
+    ASSERT_TRUE(batch.flush(*store_));
+    auto counters = store_->counters();
+    ASSERT_TRUE(counters);
+    EXPECT_EQ(counters->at("reads"), 905U);
+    EXPECT_EQ(counters->at("no_reads"), 100U);
+    EXPECT_EQ(counters->at("uptime_s"), 10U);
+    // A refused flush keeps its deltas for the next one.
+    batch.add("Bad Name");
+    EXPECT_FALSE(batch.flush(*store_).ok());
+    EXPECT_EQ(batch.pending().at("Bad Name"), 1U);
+    EXPECT_EQ(store_->counters()->at("reads"), 905U);
+}
+
+TEST_F(StoreData, BackupRestoreRoundTripAndAFailedRestoreChangesNothing) {
+    ASSERT_TRUE(store_->setSettings({{"camera.fps", 30}, {"light.mode", "on"}}));
+    ASSERT_TRUE(store_->addCalibration("lens A", sampleCalibration(1000), true));
+    ASSERT_TRUE(store_->addCalibration("lens B", sampleCalibration(1200)));
+    ASSERT_TRUE(store_->importMarkersCsv("ST-1,Bay 1,n1\nST-2,Bay 2,\nST-3,,\n"));
+    auto exported = store_->exportConfiguration();
+    ASSERT_TRUE(exported) << exported.error().message;
+    EXPECT_EQ((*exported)["format"], "fima-config/1");
+
+    // Into a second store, through text (as a download and upload would go).
+    TempDir other_dir;
+    auto other = Store::open(other_dir.file("fima.db"));
+    ASSERT_TRUE(other);
+    ASSERT_TRUE((*other)->setSetting("camera.width", 640)); // replaced by the restore
+    ASSERT_TRUE((*other)->addMarker({"OLD", "", ""}));
+    auto restored = (*other)->importConfiguration(json::parse(exported->dump()));
+    ASSERT_TRUE(restored) << restored.error().message;
+    auto again = (*other)->exportConfiguration();
+    ASSERT_TRUE(again);
+    (*exported).erase("exported_ms");
+    (*again).erase("exported_ms");
+    EXPECT_EQ(*again, *exported);
+    EXPECT_EQ(*(*other)->settingInt("camera.width"), 1280);
+    EXPECT_EQ((*(*other)->activeCalibration())->name, "lens A");
+
+    // Failed restores: one bad part anywhere, and the previous state stays whole.
+    const auto before = *store_->exportConfiguration();
+    auto expectRefused = [&](const json& doc, const std::string& expect) {
+        auto s = store_->importConfiguration(doc);
+        ASSERT_FALSE(s.ok()) << expect;
+        EXPECT_TRUE(contains(s.error().message, expect)) << s.error().message;
+        auto after = *store_->exportConfiguration();
+        after.erase("exported_ms");
+        auto b = before;
+        b.erase("exported_ms");
+        EXPECT_EQ(after, b) << "state changed by a failed restore: " << expect;
+    };
+    json doc = before;
+    doc["markers"].push_back({{"payload", ""}});
+    expectRefused(doc, "markers[3].payload");
+    doc = before;
+    doc["settings"]["camera.fps"] = 1000;
+    expectRefused(doc, "settings: camera.fps");
+    doc = before;
+    doc["calibrations"][1]["active"] = true;
+    expectRefused(doc, "2 are active");
+    doc = before;
+    doc["format"] = "something-else";
+    expectRefused(doc, "format");
+    // Valid part by part, refused by the database half-way (a repeated calibration name): the
+    // transaction had already deleted and re-inserted rows, and rolls all of it back.
+    doc = before;
+    doc["calibrations"][1]["name"] = "lens A";
+    expectRefused(doc, "restore failed, nothing changed: ");
+}
+
+TEST_F(StoreData, OnlineBackupCopiesTheWholeFile) {
+    ASSERT_TRUE(store_->setSetting("camera.fps", 42));
+    ASSERT_TRUE(store_->addMarker({"ST-7", "Bay 7", ""}));
+    ASSERT_TRUE(store_->appendEvent({0, 1, EventLevel::Info, "test", "before backup", {}}));
+    const auto copy = dir_.file("backup.db");
+    ASSERT_TRUE(store_->backupDatabase(copy));
+    EXPECT_FALSE(store_->backupDatabase(store_->path()).ok());
+    ASSERT_TRUE(store_->setSetting("camera.fps", 43)); // the store goes on; the copy keeps 42
+    auto opened = Store::open(copy);
+    ASSERT_TRUE(opened) << opened.error().message;
+    EXPECT_EQ(*(*opened)->settingInt("camera.fps"), 42);
+    EXPECT_TRUE((*opened)->marker("ST-7")->has_value());
+    EXPECT_EQ((*opened)->events({})->size(), 1U);
+    EXPECT_TRUE((*opened)->integrityCheck());
+    EXPECT_FALSE(std::filesystem::exists(copy + ".partial"));
+}
