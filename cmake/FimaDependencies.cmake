@@ -2,6 +2,7 @@
 find_package(OpenCV 4.6 REQUIRED COMPONENTS core imgproc imgcodecs videoio calib3d aruco)
 find_package(ZXing REQUIRED)
 find_package(ZLIB REQUIRED)
+find_package(Boost 1.81 REQUIRED) # header-only Asio: the stream listener and client
 find_package(nlohmann_json 3 REQUIRED)
 find_package(CLI11 REQUIRED)
 find_package(PkgConfig REQUIRED)

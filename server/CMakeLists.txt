@@ -12,6 +12,7 @@ add_library(fima_server
   light/simulated_light.cpp
   net/modbus_server.cpp
   net/reader_result_from_frame.cpp
+  net/stream_server.cpp
   pipeline/frame_pipeline.cpp
   pipeline/frame_recorder.cpp
   pipeline/frame_result_json.cpp
@@ -32,7 +33,7 @@ add_library(fima::server ALIAS fima_server)
 target_include_directories(fima_server PUBLIC ${PROJECT_SOURCE_DIR})
 find_package(Threads REQUIRED)
 target_link_libraries(fima_server
-  PUBLIC fima::core fima::protocol Threads::Threads nlohmann_json::nlohmann_json
+  PUBLIC fima::core fima::protocol Threads::Threads nlohmann_json::nlohmann_json Boost::headers
   PRIVATE fima_compile_options opencv_imgcodecs opencv_videoio PkgConfig::GPIOD PkgConfig::MODBUS)
 # The SQLite store (store/): Debian's libsqlite3-dev, with its built-in JSON functions.
 find_package(SQLite3 REQUIRED)

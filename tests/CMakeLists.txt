@@ -51,17 +51,20 @@ add_executable(fima_server_tests
   server/test_reader_result_from_frame.cpp
   server/test_result_bus.cpp
   server/test_rolling_stats.cpp
+  server/test_stream_server.cpp
   server/test_store_crash.cpp
   server/test_store_data.cpp
   server/test_store_open.cpp
   server/test_store_settings.cpp
 )
 target_include_directories(fima_server_tests PRIVATE ${PROJECT_SOURCE_DIR})
-target_link_libraries(fima_server_tests PRIVATE fima::server fima_compile_options GTest::gtest_main PkgConfig::MODBUS opencv_imgcodecs)
+target_link_libraries(fima_server_tests PRIVATE fima::server fima::stream_client fima_compile_options GTest::gtest_main PkgConfig::MODBUS opencv_imgcodecs)
 gtest_discover_tests(fima_server_tests DISCOVERY_TIMEOUT 60)
 
 # Conformance tests of protocol/ (register map, stream frames).
-add_executable(fima_protocol_tests protocol/test_modbus_map.cpp)
+add_executable(fima_protocol_tests protocol/test_modbus_map.cpp protocol/test_stream_frame.cpp
+  protocol/test_stream_golden.cpp)
 target_include_directories(fima_protocol_tests PRIVATE ${PROJECT_SOURCE_DIR})
+target_compile_definitions(fima_protocol_tests PRIVATE FIMA_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 target_link_libraries(fima_protocol_tests PRIVATE fima::protocol fima_compile_options GTest::gtest_main)
 gtest_discover_tests(fima_protocol_tests DISCOVERY_TIMEOUT 60)

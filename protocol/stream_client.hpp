@@ -1,0 +1,81 @@
+// A client of the reader's binary stream (docs/protocol.md) for AMR controllers: connects, does the
+// HELLO exchange, subscribes, and hands out RESULTs and HEARTBEATs one call at a time. Blocking,
+// every wait bounded by a timeout; HEARTBEATs to the server are sent from receive() as the
+// server's idle timeout needs them. Boost.Asio stays inside the .cpp.
+//
+//   fima::protocol::stream::StreamClient client;
+//   if (auto e = client.connect("192.168.10.20", 5020)) return fail(e->message);
+//   if (auto e = client.subscribe({.min_interval_ms = 0, .groups = kAllGroups})) return fail(e->message);
+//   for (;;) {
+//       auto event = client.receive();
+//       if (auto* r = std::get_if<ResultMessage>(&event)) use(r->result);
+//       else if (auto* e = std::get_if<ClientError>(&event)) return fail(e->message);
+//   }
+//
+// Thread-safety: thread-bound (one thread uses a client at a time); distinct clients are independent.
+#pragma once
+
+#include <chrono>
+#include <cstdint>
+#include <memory>
+#include <optional>
+#include <string>
+#include <variant>
+
+#include "protocol/stream_messages.hpp"
+
+namespace fima::protocol::stream {
+
+struct StreamClientOptions {
+    std::chrono::milliseconds connect_timeout{5000}; // name lookup, TCP connect and HELLO exchange
+    std::chrono::milliseconds receive_timeout{5000}; // receive(): nothing from the server this long
+    std::string name = "fima-stream-client";         // sent in HELLO (the server logs it)
+};
+
+enum class ClientFailure : std::uint8_t {
+    Connect,  // name lookup or TCP connect failed (refused, unreachable)
+    Timeout,  // the server sent nothing within the timeout
+    Closed,   // the connection ended (by the server, or the network)
+    Protocol, // the server sent something this client cannot accept (it was told with ERROR)
+    Server,   // the server sent ERROR (`code` is its ErrorCode)
+    Usage,    // a call out of order (receive before connect, ...)
+};
+
+struct ClientError {
+    ClientFailure failure = ClientFailure::Closed;
+    std::uint16_t code = 0; // Server: the server's ErrorCode; Protocol: the code this client sent
+    std::string message;    // one line a person can act on
+};
+
+class StreamClient {
+  public:
+    explicit StreamClient(StreamClientOptions options = {});
+    ~StreamClient();
+    StreamClient(const StreamClient&) = delete;
+    StreamClient& operator=(const StreamClient&) = delete;
+    StreamClient(StreamClient&&) noexcept;
+    StreamClient& operator=(StreamClient&&) noexcept;
+
+    // Connects and exchanges HELLOs. Nothing on success.
+    [[nodiscard]] std::optional<ClientError> connect(const std::string& host, std::uint16_t port);
+    // Starts (or changes) the subscription. RESULTs follow.
+    [[nodiscard]] std::optional<ClientError> subscribe(const Subscribe& subscription);
+
+    using Event = std::variant<ResultMessage, Heartbeat, ClientError>;
+    // The next RESULT or HEARTBEAT (extension frames are skipped), or the error that closed the
+    // connection. After an error the client is closed; connect() may be called again.
+    [[nodiscard]] Event receive();
+
+    void close();
+    [[nodiscard]] bool connected() const;
+    [[nodiscard]] const Hello& serverHello() const; // valid after connect()
+    [[nodiscard]] std::uint8_t version() const;     // the session's version, after connect()
+    [[nodiscard]] std::uint64_t resultsReceived() const;
+    [[nodiscard]] std::uint64_t droppedTotal() const; // sum of RESULT.dropped since connect()
+
+  private:
+    struct Impl;
+    std::unique_ptr<Impl> impl_;
+};
+
+} // namespace fima::protocol::stream

@@ -1,0 +1,137 @@
+// The binary stream's messages (docs/protocol.md §3-§5): their payloads encoded and decoded.
+// Decoding validates every field (lengths, ranges, finite numbers) and reads only the fields this
+// version defines: bytes after them are a newer version's fields and are ignored.
+// Thread-safety: value types and pure functions; reentrant.
+#pragma once
+
+#include <cstdint>
+#include <optional>
+#include <span>
+#include <string>
+#include <string_view>
+#include <variant>
+#include <vector>
+
+#include "core/common/expected.hpp"
+#include "protocol/reader_result.hpp"
+#include "protocol/stream_frame.hpp"
+
+namespace fima::protocol::stream {
+
+inline constexpr std::size_t kMaxNameLength = 64;             // HELLO's software name, bytes
+inline constexpr std::size_t kMaxResultPayload = 1024;        // RESULT's marker payload, bytes
+inline constexpr std::size_t kMaxErrorMessage = 1024;         // ERROR's text, bytes
+inline constexpr std::uint32_t kMaxMinIntervalMs = 3'600'000; // SUBSCRIBE: at most one result an hour
+
+// HELLO capability bits (the server's; a client sends 0). Unknown bits are ignored.
+enum Capability : std::uint32_t {
+    kCapResults = 1U << 0,   // serves RESULT after SUBSCRIBE
+    kCapCounters = 1U << 1,  // RESULT can carry the reader counters (group kGroupCounters)
+    kCapRateLimit = 1U << 2, // SUBSCRIBE's min_interval_ms is honoured
+};
+
+// RESULT's optional groups, in the order they follow the fixed part; SUBSCRIBE asks for them.
+enum Group : std::uint8_t {
+    kGroupIdentity = 1U << 0, // sub-marker mask, ids, payload
+    kGroupPose = 1U << 1,     // x y z roll pitch yaw
+    kGroupDocking = 1U << 2,  // docking x y theta
+    kGroupQuality = 1U << 3,  // RMS, latency
+    kGroupCounters = 1U << 4, // the reader's counters
+};
+inline constexpr std::uint8_t kAllGroups = 0x1F; // every group version 1 defines
+
+// RESULT's validity flags.
+enum ResultFlag : std::uint16_t {
+    kPatternSeen = 1U << 0,
+    kPoseValid = 1U << 1,
+    kDockingValid = 1U << 2,
+    kPoseAmbiguous = 1U << 3,
+};
+
+struct Hello {
+    std::uint8_t min_version = kMinVersion;
+    std::uint8_t max_version = kVersion;
+    std::uint32_t capabilities = 0;
+    std::uint32_t idle_timeout_ms = 0;       // the sender closes a connection silent this long (0: never)
+    std::uint32_t heartbeat_interval_ms = 0; // the sender sends HEARTBEAT after this long without sending (0: never)
+    std::string name;                        // software and version, UTF-8, at most kMaxNameLength bytes
+    bool operator==(const Hello&) const = default;
+};
+
+struct Subscribe {
+    std::uint32_t min_interval_ms = 0; // at most one RESULT per this interval (0: every result)
+    std::uint32_t groups = kAllGroups; // Group bits wanted (bits this version does not define: ignored)
+    bool operator==(const Subscribe&) const = default;
+};
+
+struct ResultMessage {
+    ReaderResult result;                    // fields of groups not present keep their defaults
+    std::optional<ReaderCounters> counters; // present with kGroupCounters
+    std::uint8_t groups = 0;                // which groups this RESULT carries
+    std::uint32_t dropped = 0; // results this subscriber lost (its queue was full) since the previous RESULT
+    std::uint32_t skipped = 0; // results not sent because of min_interval_ms since the previous RESULT
+};
+
+struct Heartbeat {
+    std::uint64_t time_ms = 0;       // the sender's clock, ms since the Unix epoch (information only)
+    std::uint64_t dropped_total = 0; // server: results this subscriber lost in all; client: 0
+    bool operator==(const Heartbeat&) const = default;
+};
+
+// ERROR codes (docs/protocol.md §6). Receivers show codes they do not know as numbers.
+enum class ErrorCode : std::uint16_t {
+    MalformedFrame = 1, // bad magic, version 0, non-zero flags, or a payload that does not parse
+    BadCrc = 2,
+    FrameTooLarge = 3,
+    UnknownMessageType = 4, // a core type this version does not define
+    UnsupportedVersion = 5, // no common version, or a frame of another version than the session's
+    UnexpectedMessage = 6,  // a valid message at the wrong time or in the wrong direction
+    SequenceError = 7,
+    InvalidRequest = 8, // SUBSCRIBE values out of range
+    Timeout = 9,        // nothing received for the idle timeout
+    TooManyConnections = 10,
+    ShuttingDown = 11,
+};
+[[nodiscard]] std::string_view errorCodeName(std::uint16_t code);
+[[nodiscard]] ErrorCode errorCodeFor(DecodeError e);
+
+struct ErrorMessage {
+    std::uint16_t code = 0; // an ErrorCode (or a newer one)
+    std::string message;    // UTF-8, at most kMaxErrorMessage bytes
+    bool operator==(const ErrorMessage&) const = default;
+};
+
+// Payload encoders. Strings go through sanitizeUtf8 with their limit;
+// non-finite numbers are sent as 0 with their validity flag cleared.
+[[nodiscard]] std::vector<std::uint8_t> encodePayload(const Hello& m);
+[[nodiscard]] std::vector<std::uint8_t> encodePayload(const Subscribe& m);
+[[nodiscard]] std::vector<std::uint8_t> encodePayload(const ResultMessage& m);
+[[nodiscard]] std::vector<std::uint8_t> encodePayload(const Heartbeat& m);
+[[nodiscard]] std::vector<std::uint8_t> encodePayload(const ErrorMessage& m);
+
+// Payload decoders: the message, or an error saying which field is wrong (answer it with ERROR
+// MalformedFrame, or InvalidRequest for SUBSCRIBE's values).
+[[nodiscard]] Expected<Hello> decodeHello(std::span<const std::uint8_t> payload);
+[[nodiscard]] Expected<Subscribe> decodeSubscribe(std::span<const std::uint8_t> payload);
+[[nodiscard]] Expected<ResultMessage> decodeResult(std::span<const std::uint8_t> payload);
+[[nodiscard]] Expected<Heartbeat> decodeHeartbeat(std::span<const std::uint8_t> payload);
+[[nodiscard]] Expected<ErrorMessage> decodeError(std::span<const std::uint8_t> payload);
+
+// An extension frame (type 0x80-0xFF): skipped by this version.
+struct Extension {
+    std::uint8_t type = 0;
+};
+using Message = std::variant<Hello, Subscribe, ResultMessage, Heartbeat, ErrorMessage, Extension>;
+
+// The message of a frame from FrameDecoder (its type is a core or extension type).
+[[nodiscard]] Expected<Message> decodeMessage(const Frame& frame);
+
+// The version two HELLOs agree on: the highest both speak, or nothing when their ranges do not meet.
+[[nodiscard]] std::optional<std::uint8_t> negotiateVersion(const Hello& a, const Hello& b);
+
+// `s` as valid UTF-8 of at most `max` bytes: invalid bytes become '?', a character that would
+// cross `max` is left out whole.
+[[nodiscard]] std::string sanitizeUtf8(std::string_view s, std::size_t max);
+[[nodiscard]] bool isValidUtf8(std::string_view s);
+
+} // namespace fima::protocol::stream

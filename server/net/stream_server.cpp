@@ -1,0 +1,584 @@
+#include "server/net/stream_server.hpp"
+
+#include <algorithm>
+#include <array>
+#include <atomic>
+#include <deque>
+#include <limits>
+#include <mutex>
+
+#include <boost/asio.hpp>
+
+#include "protocol/stream_frame.hpp"
+#include "protocol/stream_messages.hpp"
+#include "server/net/reader_result_from_frame.hpp"
+
+namespace fima::server {
+
+namespace asio = boost::asio;
+using tcp = asio::ip::tcp;
+using Clock = std::chrono::steady_clock;
+namespace ps = protocol::stream;
+
+namespace detail {
+
+class StreamSession;
+
+struct StreamServerState : std::enable_shared_from_this<StreamServerState> {
+    StreamServerState(asio::io_context& io_context, ResultBus& result_bus, tcp::endpoint where, StreamServerOptions o)
+        : io(io_context), bus(result_bus), endpoint(std::move(where)), options(std::move(o)),
+          strand(asio::make_strand(io_context)), acceptor(strand), retry_timer(strand) {}
+
+    void accept();
+    void onAccept(const boost::system::error_code& ec, tcp::socket socket);
+    void stopOnStrand();
+
+    asio::io_context& io;
+    ResultBus& bus;
+    tcp::endpoint endpoint;
+    const StreamServerOptions options;
+    asio::strand<asio::io_context::executor_type> strand; // the acceptor's
+    tcp::acceptor acceptor;
+    asio::steady_timer retry_timer;
+    std::atomic<bool> stopped{false};
+
+    mutable std::mutex mutex; // guards the fields below
+    std::vector<std::weak_ptr<StreamSession>> sessions;
+    tcp::endpoint local;
+    bool started = false;
+
+    std::atomic<std::uint64_t> accepted{0}, refused{0}, protocol_errors{0}, timeouts{0};
+    std::atomic<std::uint64_t> results_sent{0}, results_dropped{0};
+    std::atomic<std::size_t> active{0};
+};
+
+// The bus's notify hook for one session: posts one wake-up at a time to the session's strand,
+// and never after the session closed it (so the bus never posts to a finished session).
+struct NotifyGate {
+    std::mutex mutex;
+    bool open = true;
+    std::atomic<bool> pending{false};
+    std::weak_ptr<StreamSession> session;
+    asio::any_io_executor executor;
+};
+
+class StreamSession : public std::enable_shared_from_this<StreamSession> {
+  public:
+    StreamSession(tcp::socket socket, std::shared_ptr<StreamServerState> state, bool refuse)
+        : socket_(std::move(socket)), state_(std::move(state)), refuse_(refuse), read_deadline_(socket_.get_executor()),
+          write_deadline_(socket_.get_executor()), heartbeat_timer_(socket_.get_executor()) {
+        boost::system::error_code ec;
+        const tcp::endpoint peer = socket_.remote_endpoint(ec);
+        if (!ec) peer_ = peer.address().to_string() + ":" + std::to_string(peer.port());
+    }
+    ~StreamSession() { closeGate(); }
+    StreamSession(const StreamSession&) = delete;
+    StreamSession& operator=(const StreamSession&) = delete;
+    StreamSession(StreamSession&&) = delete;
+    StreamSession& operator=(StreamSession&&) = delete;
+
+    // Called on the acceptor's strand: everything the session does happens on its own.
+    void start() {
+        asio::dispatch(socket_.get_executor(), [self = shared_from_this()] { self->run(); });
+    }
+
+  private:
+    void run() {
+        boost::system::error_code ec;
+        socket_.set_option(tcp::no_delay(true), ec);
+        if (state_->options.send_buffer_bytes > 0)
+            socket_.set_option(asio::socket_base::send_buffer_size(state_->options.send_buffer_bytes), ec);
+        // Expiries first: a timer's default expiry has passed already.
+        read_deadline_.expires_at(refuse_ ? Clock::time_point::max() : Clock::now() + state_->options.hello_timeout);
+        write_deadline_.expires_at(Clock::time_point::max());
+        watch(read_deadline_, &StreamSession::onReadDeadline);
+        watch(write_deadline_, &StreamSession::onWriteDeadline);
+        if (refuse_) {
+            sendErrorAndClose(ps::ErrorCode::TooManyConnections,
+                              "the reader serves " + std::to_string(state_->options.max_connections) +
+                                  " stream connections at most",
+                              false);
+            return;
+        }
+        doRead();
+    }
+
+  public:
+    // From any thread: the server is stopping.
+    void shutdown() {
+        asio::post(socket_.get_executor(), [self = shared_from_this()] {
+            self->sendErrorAndClose(ps::ErrorCode::ShuttingDown, "the reader is shutting down", false);
+        });
+    }
+
+    void onQueued() {
+        if (auto g = gate_) g->pending.store(false);
+        doWrite();
+    }
+
+    [[nodiscard]] StreamSessionInfo info() const {
+        StreamSessionInfo i;
+        {
+            const std::lock_guard lock(info_mutex_);
+            i.client_name = client_name_;
+            if (info_subscription_) i.results_dropped = info_subscription_->dropped();
+        }
+        i.peer = peer_;
+        i.subscribed = subscribed_.load();
+        i.results_sent = sent_.load();
+        i.results_skipped = skipped_.load();
+        return i;
+    }
+
+  private:
+    enum class Phase : std::uint8_t { AwaitHello, Ready, Streaming, Closing, Closed };
+
+    using TimerHandler = void (StreamSession::*)();
+    void watch(asio::steady_timer& timer, TimerHandler handler) {
+        timer.async_wait(
+            [self = shared_from_this(), handler](const boost::system::error_code&) { ((*self).*handler)(); });
+    }
+
+    // The deadline pattern: the wait ends whenever the expiry changes; only a past expiry counts.
+    void onReadDeadline() {
+        if (phase_ == Phase::Closed) return;
+        if (read_deadline_.expiry() <= Clock::now()) {
+            if (phase_ == Phase::Closing) return close(); // the linger after ERROR is over
+            ++state_->timeouts;
+            const bool hello = phase_ == Phase::AwaitHello;
+            const auto ms = (hello ? state_->options.hello_timeout : state_->options.idle_timeout).count();
+            sendErrorAndClose(ps::ErrorCode::Timeout,
+                              (hello ? "no HELLO within " : "nothing received for ") + std::to_string(ms) + " ms",
+                              false);
+        }
+        watch(read_deadline_, &StreamSession::onReadDeadline);
+    }
+
+    void onWriteDeadline() {
+        if (phase_ == Phase::Closed) return;
+        if (write_deadline_.expiry() <= Clock::now()) {
+            ++state_->timeouts; // the client stopped reading: nothing more can reach it
+            close();
+            return;
+        }
+        watch(write_deadline_, &StreamSession::onWriteDeadline);
+    }
+
+    void onHeartbeatTimer(const boost::system::error_code& ec) {
+        if (ec || phase_ >= Phase::Closing) return;
+        const auto interval = state_->options.heartbeat_interval;
+        if (!writing_ && control_.empty() && Clock::now() - last_sent_ >= interval) {
+            const std::uint64_t lost = subscription_ ? subscription_->dropped() : 0;
+            control_.push_back(encoder_.encode(ps::MessageType::Heartbeat,
+                                               ps::encodePayload(ps::Heartbeat{wallMs(), lost}), version_));
+            doWrite();
+        }
+        armHeartbeat();
+    }
+
+    void armHeartbeat() {
+        if (state_->options.heartbeat_interval.count() <= 0) return;
+        heartbeat_timer_.expires_after(state_->options.heartbeat_interval);
+        heartbeat_timer_.async_wait(
+            [self = shared_from_this()](const boost::system::error_code& ec) { self->onHeartbeatTimer(ec); });
+    }
+
+    void doRead() {
+        reading_ = true;
+        socket_.async_read_some(
+            asio::buffer(read_buffer_),
+            [self = shared_from_this()](const boost::system::error_code& ec, std::size_t n) { self->onRead(ec, n); });
+    }
+
+    void onRead(const boost::system::error_code& ec, std::size_t n) {
+        reading_ = false;
+        if (phase_ == Phase::Closed) return;
+        if (ec) { // the client left (perhaps in the middle of a frame): nothing to answer
+            close();
+            return;
+        }
+        if (phase_ == Phase::Closing) { // after ERROR: what the client still sends is read and dropped
+            doRead();
+            return;
+        }
+        std::span<const std::uint8_t> input(read_buffer_.data(), n);
+        while (!input.empty() && phase_ < Phase::Closing) {
+            const auto status = decoder_.next(input);
+            if (status == ps::FrameDecoder::Status::Error) {
+                protocolError(ps::errorCodeFor(decoder_.error()), std::string(ps::decodeErrorName(decoder_.error())));
+                return;
+            }
+            if (status == ps::FrameDecoder::Status::Frame) handleFrame(decoder_.frame());
+        }
+        doRead(); // in Closing too: drains until the client closes or the linger ends
+    }
+
+    void handleFrame(const ps::Frame& f) {
+        // Only whole frames count as life: a client trickling bytes still times out.
+        read_deadline_.expires_after(state_->options.idle_timeout);
+        const std::string type_name(ps::messageTypeName(f.type));
+        if (phase_ == Phase::AwaitHello) {
+            if (f.type == static_cast<std::uint8_t>(ps::MessageType::Error)) return close();
+            if (f.type != static_cast<std::uint8_t>(ps::MessageType::Hello))
+                return protocolError(ps::ErrorCode::UnexpectedMessage,
+                                     "the first frame must be HELLO, not " + type_name);
+            onHello(f);
+            return;
+        }
+        if (f.version != version_)
+            return protocolError(ps::ErrorCode::UnsupportedVersion, "frame of version " + std::to_string(f.version) +
+                                                                        " in a version " + std::to_string(version_) +
+                                                                        " session");
+        switch (static_cast<ps::MessageType>(f.type)) {
+        case ps::MessageType::Subscribe:
+            return onSubscribe(f);
+        case ps::MessageType::Heartbeat: {
+            auto h = ps::decodeHeartbeat(f.payload);
+            if (!h) protocolError(ps::ErrorCode::MalformedFrame, h.error().message);
+            return;
+        }
+        case ps::MessageType::Error:
+            return close(); // the client gives up; it expects no answer
+        case ps::MessageType::Hello:
+            return protocolError(ps::ErrorCode::UnexpectedMessage, "HELLO sent twice");
+        case ps::MessageType::Result:
+            return protocolError(ps::ErrorCode::UnexpectedMessage, "RESULT is sent by the server only");
+        }
+        // An extension type (the decoder let nothing else through): skipped.
+    }
+
+    void onHello(const ps::Frame& f) {
+        auto hello = ps::decodeHello(f.payload);
+        if (!hello) return protocolError(ps::ErrorCode::MalformedFrame, hello.error().message);
+        {
+            const std::lock_guard lock(info_mutex_);
+            client_name_ = hello->name;
+        }
+        ps::Hello ours;
+        ours.capabilities = ps::kCapResults | ps::kCapRateLimit | (state_->options.counters ? ps::kCapCounters : 0U);
+        ours.idle_timeout_ms = clampMs(state_->options.idle_timeout);
+        ours.heartbeat_interval_ms = clampMs(state_->options.heartbeat_interval);
+        ours.name = state_->options.name;
+        const auto version = ps::negotiateVersion(*hello, ours);
+        if (!version)
+            return protocolError(ps::ErrorCode::UnsupportedVersion,
+                                 "client speaks versions " + std::to_string(hello->min_version) + "-" +
+                                     std::to_string(hello->max_version) + ", the reader " +
+                                     std::to_string(ps::kMinVersion) + "-" + std::to_string(ps::kVersion));
+        version_ = *version;
+        phase_ = Phase::Ready;
+        control_.push_back(encoder_.encode(ps::MessageType::Hello, ps::encodePayload(ours), version_));
+        doWrite();
+        armHeartbeat();
+    }
+
+    void onSubscribe(const ps::Frame& f) {
+        auto sub = ps::decodeSubscribe(f.payload);
+        if (!sub)
+            return protocolError(f.payload.size() < 8 ? ps::ErrorCode::MalformedFrame : ps::ErrorCode::InvalidRequest,
+                                 sub.error().message);
+        min_interval_ = std::chrono::milliseconds(sub->min_interval_ms);
+        groups_ = static_cast<std::uint8_t>(sub->groups & ps::kAllGroups);
+        if (!subscription_) {
+            gate_ = std::make_shared<NotifyGate>();
+            gate_->session = weak_from_this();
+            gate_->executor = socket_.get_executor();
+            subscription_ = state_->bus.subscribe(state_->options.queue_capacity, [gate = gate_] {
+                const std::lock_guard lock(gate->mutex);
+                if (!gate->open || gate->pending.exchange(true)) return;
+                asio::post(gate->executor, [weak = gate->session] {
+                    if (auto s = weak.lock()) s->onQueued();
+                });
+            });
+        }
+        {
+            const std::lock_guard lock(info_mutex_);
+            info_subscription_ = subscription_;
+        }
+        phase_ = Phase::Streaming;
+        subscribed_ = true;
+        doWrite();
+    }
+
+    // The next RESULT frame from the subscription, or nothing when none is queued.
+    std::vector<std::uint8_t> nextResultFrame() {
+        for (;;) {
+            // Read before the pop: every drop counted here was of a result older than the one popped.
+            const std::uint64_t dropped_now = subscription_->dropped();
+            const ResultPtr r = subscription_->tryPop();
+            if (!r) return {};
+            const auto now = Clock::now();
+            if (min_interval_.count() > 0 && any_result_sent_ && now - last_result_sent_ < min_interval_) {
+                ++skipped_since_last_;
+                ++skipped_;
+                continue;
+            }
+            ps::ResultMessage m;
+            m.result = readerResultFromFrame(*r);
+            m.groups = groups_;
+            if ((groups_ & ps::kGroupCounters) != 0 && state_->options.counters)
+                m.counters = state_->options.counters();
+            const std::uint64_t newly = dropped_now - dropped_reported_;
+            m.dropped =
+                static_cast<std::uint32_t>(std::min<std::uint64_t>(newly, std::numeric_limits<std::uint32_t>::max()));
+            dropped_reported_ = dropped_now;
+            state_->results_dropped += newly;
+            m.skipped = skipped_since_last_;
+            skipped_since_last_ = 0;
+            last_result_sent_ = now;
+            any_result_sent_ = true;
+            ++sent_;
+            ++state_->results_sent;
+            return encoder_.encode(ps::MessageType::Result, ps::encodePayload(m), version_);
+        }
+    }
+
+    void doWrite() {
+        if (writing_ || phase_ == Phase::Closed) return;
+        if (!control_.empty()) {
+            out_ = std::move(control_.front());
+            control_.pop_front();
+        } else if (phase_ == Phase::Streaming) {
+            out_ = nextResultFrame();
+            if (out_.empty()) return;
+        } else {
+            return;
+        }
+        writing_ = true;
+        write_deadline_.expires_after(state_->options.write_timeout);
+        asio::async_write(
+            socket_, asio::buffer(out_),
+            [self = shared_from_this()](const boost::system::error_code& ec, std::size_t) { self->onWrite(ec); });
+    }
+
+    void onWrite(const boost::system::error_code& ec) {
+        writing_ = false;
+        if (phase_ == Phase::Closed) return;
+        write_deadline_.expires_at(Clock::time_point::max());
+        if (ec) return close();
+        last_sent_ = Clock::now();
+        if (phase_ == Phase::Closing && control_.empty()) return lingerAfterError();
+        doWrite();
+    }
+
+    // The ERROR is out: half-close, then read and drop what the client still sends until it closes
+    // (or kLinger passes). Closing with unread bytes would send a reset that can destroy the ERROR
+    // before the client reads it.
+    void lingerAfterError() {
+        boost::system::error_code ignored;
+        socket_.shutdown(tcp::socket::shutdown_send, ignored);
+        read_deadline_.expires_after(kLinger);
+        if (!reading_) doRead();
+    }
+
+    void protocolError(ps::ErrorCode code, const std::string& message) { sendErrorAndClose(code, message, true); }
+
+    // ERROR is the last frame: nothing is read or sent after it, and the connection closes once
+    // it is out (or write_timeout passed).
+    void sendErrorAndClose(ps::ErrorCode code, const std::string& message, bool client_fault) {
+        if (phase_ >= Phase::Closing) return;
+        if (client_fault) ++state_->protocol_errors;
+        phase_ = Phase::Closing;
+        closeGate();
+        control_.clear();
+        const std::uint8_t version = version_ == 0 ? ps::kVersion : version_;
+        control_.push_back(
+            encoder_.encode(ps::MessageType::Error,
+                            ps::encodePayload(ps::ErrorMessage{static_cast<std::uint16_t>(code), message}), version));
+        read_deadline_.expires_at(Clock::time_point::max()); // write_timeout bounds the ERROR's way out
+        heartbeat_timer_.cancel();
+        doWrite();
+    }
+
+    void close() {
+        if (phase_ == Phase::Closed) return;
+        phase_ = Phase::Closed;
+        closeGate();
+        if (subscription_) {
+            const std::uint64_t dropped_now = subscription_->dropped();
+            state_->results_dropped += dropped_now - dropped_reported_;
+            dropped_reported_ = dropped_now;
+        }
+        boost::system::error_code ignored;
+        read_deadline_.cancel();
+        write_deadline_.cancel();
+        heartbeat_timer_.cancel();
+        socket_.shutdown(tcp::socket::shutdown_both, ignored);
+        socket_.close(ignored);
+        if (!refuse_) --state_->active;
+    }
+
+    void closeGate() {
+        if (gate_) {
+            const std::lock_guard lock(gate_->mutex);
+            gate_->open = false;
+        }
+        if (subscription_) subscription_->close();
+    }
+
+    static std::uint32_t clampMs(std::chrono::milliseconds d) {
+        return static_cast<std::uint32_t>(
+            std::clamp<std::int64_t>(d.count(), 0, std::numeric_limits<std::uint32_t>::max()));
+    }
+    static std::uint64_t wallMs() {
+        return static_cast<std::uint64_t>(
+            std::chrono::duration_cast<std::chrono::milliseconds>(std::chrono::system_clock::now().time_since_epoch())
+                .count());
+    }
+
+    tcp::socket socket_;
+    std::shared_ptr<StreamServerState> state_;
+    const bool refuse_;
+    asio::steady_timer read_deadline_, write_deadline_, heartbeat_timer_;
+    std::array<std::uint8_t, 4096> read_buffer_{};
+    ps::FrameDecoder decoder_;
+    ps::FrameEncoder encoder_;
+    Phase phase_ = Phase::AwaitHello;
+    std::uint8_t version_ = 0;
+    std::deque<std::vector<std::uint8_t>> control_; // HELLO, HEARTBEAT, ERROR: a few at most
+    std::vector<std::uint8_t> out_;                 // the frame being written
+    bool writing_ = false;
+    bool reading_ = false;
+    static constexpr std::chrono::milliseconds kLinger{1000};
+    Clock::time_point last_sent_ = Clock::now();
+    std::shared_ptr<Subscription> subscription_;
+    std::shared_ptr<NotifyGate> gate_;
+    std::chrono::milliseconds min_interval_{0};
+    std::uint8_t groups_ = ps::kAllGroups;
+    Clock::time_point last_result_sent_;
+    bool any_result_sent_ = false;
+    std::uint64_t dropped_reported_ = 0;
+    std::uint32_t skipped_since_last_ = 0;
+
+    std::string peer_;
+    mutable std::mutex info_mutex_; // guards client_name_ and info_subscription_
+    std::string client_name_;
+    std::shared_ptr<Subscription> info_subscription_;
+    std::atomic<bool> subscribed_{false};
+    std::atomic<std::uint64_t> sent_{0}, skipped_{0};
+};
+
+void StreamServerState::accept() {
+    acceptor.async_accept(asio::make_strand(io),
+                          [this, keep = shared_from_this()](const boost::system::error_code& ec, tcp::socket socket) {
+                              onAccept(ec, std::move(socket));
+                          });
+}
+
+void StreamServerState::onAccept(const boost::system::error_code& ec, tcp::socket socket) {
+    if (stopped || !acceptor.is_open()) return;
+    if (ec) {
+        // Out of descriptors or a connection reset before accept: try again shortly, without spinning.
+        retry_timer.expires_after(std::chrono::milliseconds(100));
+        retry_timer.async_wait([this, keep = shared_from_this()](const boost::system::error_code& e) {
+            if (!e && !stopped) accept();
+        });
+        return;
+    }
+    ++accepted;
+    const bool refuse = active.load() >= options.max_connections;
+    if (refuse)
+        ++refused;
+    else
+        ++active;
+    auto session = std::make_shared<StreamSession>(std::move(socket), shared_from_this(), refuse);
+    {
+        const std::lock_guard lock(mutex);
+        std::erase_if(sessions, [](const std::weak_ptr<StreamSession>& w) { return w.expired(); });
+        if (!refuse) sessions.push_back(session);
+    }
+    session->start();
+    accept();
+}
+
+void StreamServerState::stopOnStrand() {
+    boost::system::error_code ignored;
+    acceptor.close(ignored);
+    retry_timer.cancel();
+}
+
+} // namespace detail
+
+StreamServer::StreamServer(asio::io_context& io, ResultBus& bus, tcp::endpoint endpoint, StreamServerOptions options)
+    : state_(std::make_shared<detail::StreamServerState>(io, bus, std::move(endpoint), std::move(options))) {}
+
+StreamServer::~StreamServer() {
+    try {
+        stop();
+    } catch (...) { // NOLINT(bugprone-empty-catch): only allocation can fail here, and a destructor must not throw
+    }
+}
+
+Status StreamServer::start() {
+    detail::StreamServerState& s = *state_;
+    const std::lock_guard lock(s.mutex);
+    if (s.started) return invalidArgument("the stream server was already started");
+    if (s.options.max_connections == 0 || s.options.queue_capacity == 0)
+        return invalidArgument("stream server: max_connections and queue_capacity must be at least 1");
+    boost::system::error_code ec;
+    const std::string where = s.endpoint.address().to_string() + ":" + std::to_string(s.endpoint.port());
+    s.acceptor.open(s.endpoint.protocol(), ec);
+    if (!ec) s.acceptor.set_option(tcp::acceptor::reuse_address(true), ec);
+    if (!ec) s.acceptor.bind(s.endpoint, ec);
+    if (!ec) s.acceptor.listen(asio::socket_base::max_listen_connections, ec);
+    if (ec) {
+        boost::system::error_code ignored;
+        s.acceptor.close(ignored);
+        return ioError("cannot listen for the stream on " + where + ": " + ec.message() +
+                       (s.endpoint.port() != 0 && s.endpoint.port() < 1024
+                            ? " (ports below 1024 need CAP_NET_BIND_SERVICE)"
+                            : ""));
+    }
+    s.local = s.acceptor.local_endpoint(ec);
+    s.started = true;
+    asio::post(s.strand, [state = state_] { state->accept(); });
+    return Done{};
+}
+
+void StreamServer::stop() {
+    detail::StreamServerState& s = *state_;
+    if (s.stopped.exchange(true)) return;
+    asio::post(s.strand, [state = state_] { state->stopOnStrand(); });
+    std::vector<std::shared_ptr<detail::StreamSession>> live;
+    {
+        const std::lock_guard lock(s.mutex);
+        for (const auto& w : s.sessions)
+            if (auto session = w.lock()) live.push_back(std::move(session));
+    }
+    for (const auto& session : live)
+        session->shutdown();
+}
+
+tcp::endpoint StreamServer::localEndpoint() const {
+    const std::lock_guard lock(state_->mutex);
+    return state_->local;
+}
+
+StreamServerStats StreamServer::stats() const {
+    const detail::StreamServerState& s = *state_;
+    StreamServerStats out;
+    out.accepted = s.accepted;
+    out.refused = s.refused;
+    out.protocol_errors = s.protocol_errors;
+    out.timeouts = s.timeouts;
+    out.results_sent = s.results_sent;
+    out.results_dropped = s.results_dropped;
+    out.active = s.active;
+    return out;
+}
+
+std::vector<StreamSessionInfo> StreamServer::sessions() const {
+    std::vector<std::shared_ptr<detail::StreamSession>> live;
+    {
+        const std::lock_guard lock(state_->mutex);
+        for (const auto& w : state_->sessions)
+            if (auto session = w.lock()) live.push_back(std::move(session));
+    }
+    std::vector<StreamSessionInfo> out;
+    out.reserve(live.size());
+    for (const auto& session : live)
+        out.push_back(session->info());
+    return out;
+}
+
+} // namespace fima::server

@@ -1,0 +1,96 @@
+// The binary stream listener (docs/protocol.md): AMR controllers connect over TCP, say HELLO,
+// SUBSCRIBE, and receive a RESULT per reader result, HEARTBEATs when there is nothing to send.
+//
+// One session per connection, each on its own strand of the given io_context (which any number of
+// threads may run), alive as long as an asynchronous operation holds it (shared_from_this). Each
+// subscriber has its own bounded queue on the ResultBus: a slow client loses its own oldest
+// results (counted, and told in the next RESULT's `dropped`), never slows the pipeline or another
+// client. Every read has a deadline (HELLO within hello_timeout, then a frame at least every
+// idle_timeout), every write too (write_timeout: a client that stops reading is closed). A frame
+// that does not decode, or a message out of turn, is answered with ERROR and the connection
+// closed; the server keeps serving. Beyond max_connections a new connection gets ERROR
+// TooManyConnections and is closed.
+//
+// Lifetimes: the server and the sessions share their state (shared_ptr), so the server may be
+// destroyed before the last session ends. Call stop() before the io_context is destroyed, and do
+// not destroy the io_context while the ResultBus may still publish to a session that was not
+// stopped (the bus's notify hook posts to the session's strand).
+// Thread-safety: thread-safe (start, stop, stats and sessions may be called from any thread).
+#pragma once
+
+#include <chrono>
+#include <cstdint>
+#include <functional>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include <boost/asio/io_context.hpp>
+#include <boost/asio/ip/tcp.hpp>
+
+#include "core/common/expected.hpp"
+#include "protocol/reader_result.hpp"
+#include "server/pipeline/result_bus.hpp"
+
+namespace fima::server {
+
+struct StreamServerOptions {
+    std::size_t max_connections = 32;
+    std::size_t queue_capacity = 64;                    // results queued per subscriber before its oldest drop
+    std::chrono::milliseconds hello_timeout{5000};      // from accept to the client's HELLO
+    std::chrono::milliseconds idle_timeout{15000};      // longest silence from a client after HELLO
+    std::chrono::milliseconds heartbeat_interval{1000}; // HEARTBEAT after this long without sending
+    std::chrono::milliseconds write_timeout{10000};     // longest a frame may take to leave
+    std::string name = "fima-reader";                   // sent in HELLO
+    std::function<protocol::ReaderCounters()> counters; // optional: RESULT's counters group (thread-safe, quick)
+    int send_buffer_bytes = 0;                          // SO_SNDBUF per connection (0: the system's)
+};
+
+struct StreamServerStats {
+    std::uint64_t accepted = 0;        // connections accepted (refused ones included)
+    std::uint64_t refused = 0;         // beyond max_connections
+    std::uint64_t protocol_errors = 0; // sessions closed with an ERROR for what the client sent
+    std::uint64_t timeouts = 0;        // sessions closed for silence or a stuck write
+    std::uint64_t results_sent = 0;
+    std::uint64_t results_dropped = 0; // lost in subscribers' queues
+    std::size_t active = 0;
+};
+
+struct StreamSessionInfo {
+    std::string peer;        // address:port
+    std::string client_name; // from its HELLO
+    bool subscribed = false;
+    std::uint64_t results_sent = 0;
+    std::uint64_t results_dropped = 0;
+    std::uint64_t results_skipped = 0; // by the subscription's min_interval_ms
+};
+
+namespace detail {
+struct StreamServerState;
+}
+
+class StreamServer {
+  public:
+    StreamServer(boost::asio::io_context& io, ResultBus& bus, boost::asio::ip::tcp::endpoint endpoint,
+                 StreamServerOptions options = {});
+    ~StreamServer(); // stop()
+    StreamServer(const StreamServer&) = delete;
+    StreamServer& operator=(const StreamServer&) = delete;
+    StreamServer(StreamServer&&) = delete;
+    StreamServer& operator=(StreamServer&&) = delete;
+
+    // Binds and listens (port 0: any free port, see localEndpoint()), then accepts on the
+    // io_context. Errors: the address cannot be bound, or start was called twice.
+    [[nodiscard]] Status start();
+    // Stops accepting and ends every session (ERROR ShuttingDown, best effort). Idempotent.
+    void stop();
+
+    [[nodiscard]] boost::asio::ip::tcp::endpoint localEndpoint() const;
+    [[nodiscard]] StreamServerStats stats() const;
+    [[nodiscard]] std::vector<StreamSessionInfo> sessions() const;
+
+  private:
+    std::shared_ptr<detail::StreamServerState> state_;
+};
+
+} // namespace fima::server

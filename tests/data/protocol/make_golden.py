@@ -1,0 +1,111 @@
+#!/usr/bin/env python3
+"""Writes the golden frames (every single-frame file has sequence 0: it is a connection's first)
+of docs/protocol.md: a second, independent encoder of the format (the
+C++ one is protocol/stream_*.cpp). The files are checked in; tests/protocol/test_stream_golden.cpp
+encodes the same messages in C++ and compares byte for byte, and decodes each file.
+Run from anywhere: python3 tests/data/protocol/make_golden.py"""
+import os
+import struct
+import zlib
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+HELLO, SUBSCRIBE, RESULT, HEARTBEAT, ERROR = 1, 2, 3, 4, 5
+
+
+def frame(mtype, seq, payload, version=1, flags=0, length=None, magic=b"FIMA", crc=None):
+    header = magic + struct.pack("<BBHII", version, mtype, flags, len(payload) if length is None else length, seq)
+    body = header + payload
+    return body + struct.pack("<I", zlib.crc32(body) if crc is None else crc)
+
+
+def s8(text):
+    b = text.encode("utf-8")
+    return struct.pack("<B", len(b)) + b
+
+
+def s16(text):
+    b = text.encode("utf-8")
+    return struct.pack("<H", len(b)) + b
+
+
+def hello(min_v, max_v, caps, idle_ms, hb_ms, name):
+    return struct.pack("<BBIII", min_v, max_v, caps, idle_ms, hb_ms) + s8(name)
+
+
+def result(seq, t_ms, frame_no, flags, read_by, groups, dropped, skipped, identity=None, pose=None, docking=None,
+           quality=None, counters=None):
+    p = struct.pack("<IQIHBBII", seq, t_ms, frame_no, flags, read_by, groups, dropped, skipped)
+    if identity is not None:
+        mask, id_tr, id_bl, text = identity
+        p += struct.pack("<Bii", mask, id_tr, id_bl) + s16(text)
+    if pose is not None:
+        p += struct.pack("<6d", *pose)
+    if docking is not None:
+        p += struct.pack("<3d", *docking)
+    if quality is not None:
+        p += struct.pack("<2d", *quality)
+    if counters is not None:
+        reads, no_reads, dropped_frames, uptime, fps, p50, p99 = counters
+        p += struct.pack("<IIIIddd", reads, no_reads, dropped_frames, uptime, fps, p50, p99)
+    return p
+
+
+FULL_RESULT = result(41, 1_700_000_000_123, 1234, 0x0F, 1, 0x1F, 3, 0,
+                     identity=(0x0B, 134, 479, "ST-042"),
+                     pose=(12.5, -3.25, 250.0, 10.0, -20.0, 30.0),
+                     docking=(400.0, -15.0, 2.5),
+                     quality=(0.42, 12.5),
+                     counters=(1000, 20, 2, 3600, 59.5, 14.25, 22.75))
+
+GOLDEN = {
+    # valid frames
+    "hello_client_v1.bin": frame(HELLO, 0, hello(1, 1, 0, 5000, 0, "fima-stream-client")),
+    "hello_server_v1.bin": frame(HELLO, 0, hello(1, 1, 0x07, 15000, 1000, "fima-reader")),
+    "hello_client_v3_trailing_fields.bin": frame(HELLO, 0, hello(1, 3, 0x100, 5000, 0, "future") + b"\x01\x02\x03\x04",
+                                                  version=3),
+    "subscribe_all_groups_10hz.bin": frame(SUBSCRIBE, 0, struct.pack("<II", 100, 0x1F)),
+    "subscribe_unknown_group_bits.bin": frame(SUBSCRIBE, 0, struct.pack("<II", 0, 0xFFFFFF03)),
+    "result_all_groups.bin": frame(RESULT, 0, FULL_RESULT),
+    "result_no_pattern_quality_only.bin": frame(RESULT, 0, result(42, 1_700_000_000_140, 1235, 0, 0, 0x08, 0, 5,
+                                                                  quality=(0.0, 9.75))),
+    "result_identity_utf8_payload.bin": frame(RESULT, 0, result(43, 1_700_000_000_157, 1236, 0x01, 2, 0x01, 0, 0,
+                                                                identity=(0x05, -1, -1, "Dock ü-7 ✓"))),
+    "result_newer_group_and_trailing_bytes.bin": frame(RESULT, 0, result(44, 1, 2, 0x01, 1, 0x21, 0, 0,
+                                                                         identity=(0x03, 7, 8, "X")) + b"\xAA" * 12),
+    "heartbeat.bin": frame(HEARTBEAT, 0, struct.pack("<QQ", 1_700_000_001_000, 17)),
+    "error_malformed_frame.bin": frame(ERROR, 0, struct.pack("<H", 1) + s16("bad magic (not a FIMA frame)")),
+    "extension_type_0x80_skipped.bin": frame(0x80, 0, b"vendor data"),
+    "empty_payload_extension_0xff.bin": frame(0xFF, 0, b""),
+    # a whole session from the server's side: HELLO, RESULT, HEARTBEAT, in sequence
+    "stream_server_session.bin": frame(HELLO, 0, hello(1, 1, 0x07, 15000, 1000, "fima-reader"))
+    + frame(RESULT, 1, FULL_RESULT) + frame(HEARTBEAT, 2, struct.pack("<QQ", 1_700_000_001_000, 17)),
+    # malformed frames: the decoder refuses each (the expected error is in the test's table)
+    "malformed_bad_magic.bin": frame(HEARTBEAT, 0, struct.pack("<QQ", 0, 0), magic=b"FIMB"),
+    "malformed_bad_crc.bin": frame(HEARTBEAT, 0, struct.pack("<QQ", 0, 0), crc=0xDEADBEEF),
+    "malformed_huge_length.bin": frame(RESULT, 0, b"", length=0xFFFFFFF0)[:16],
+    "malformed_unknown_core_type.bin": frame(0x06, 0, b""),
+    "malformed_type_zero.bin": frame(0x00, 0, b""),
+    "malformed_version_zero.bin": frame(HEARTBEAT, 0, struct.pack("<QQ", 0, 0), version=0),
+    "malformed_nonzero_flags.bin": frame(HEARTBEAT, 0, struct.pack("<QQ", 0, 0), flags=1),
+    "malformed_sequence_gap.bin": frame(HEARTBEAT, 0, struct.pack("<QQ", 0, 0))
+    + frame(HEARTBEAT, 2, struct.pack("<QQ", 0, 0)),
+    "malformed_first_sequence_not_zero.bin": frame(HEARTBEAT, 5, struct.pack("<QQ", 0, 0)),
+    "truncated_header.bin": frame(HEARTBEAT, 0, struct.pack("<QQ", 0, 0))[:10],
+    "truncated_payload.bin": frame(HEARTBEAT, 0, struct.pack("<QQ", 0, 0))[:25],
+    # frames that decode but whose payload does not
+    "bad_payload_result_too_short.bin": frame(RESULT, 0, FULL_RESULT[:20]),
+    "bad_payload_result_nan_pose.bin": frame(RESULT, 0, result(1, 1, 1, 0x03, 1, 0x02, 0, 0,
+                                                               pose=(float("nan"), 0, 0, 0, 0, 0))),
+    "bad_payload_result_payload_overruns.bin": frame(RESULT, 0, result(1, 1, 1, 0x01, 1, 0x01, 0, 0)
+                                                     + struct.pack("<BiiH", 0, 1, 2, 200) + b"short"),
+    "bad_payload_result_invalid_utf8.bin": frame(RESULT, 0, result(1, 1, 1, 0x01, 1, 0x01, 0, 0)
+                                                 + struct.pack("<BiiH", 0, 1, 2, 2) + b"\xC3\x28"),
+    "bad_payload_hello_version_range.bin": frame(HELLO, 0, hello(2, 1, 0, 0, 0, "x")),
+    "bad_payload_subscribe_interval.bin": frame(SUBSCRIBE, 0, struct.pack("<II", 3_600_001, 0x1F)),
+}
+
+if __name__ == "__main__":
+    for name, data in GOLDEN.items():
+        with open(os.path.join(HERE, name), "wb") as f:
+            f.write(data)
+    print(f"wrote {len(GOLDEN)} files to {HERE}")

@@ -1,0 +1,425 @@
+// End to end: the stream server on an ephemeral localhost port, fed by a ResultBus, against the
+// client library and against raw sockets that misbehave. No timed assertions: waits are bounded
+// only so that a bug fails the test instead of hanging it.
+#include <gtest/gtest.h>
+
+#include <sys/socket.h>
+#include <sys/time.h>
+
+#include <atomic>
+#include <chrono>
+#include <thread>
+
+#include <boost/asio.hpp>
+
+#include "protocol/stream_client.hpp"
+#include "server/net/stream_server.hpp"
+
+using namespace fima;
+using namespace fima::server;
+using namespace fima::protocol::stream;
+using namespace std::chrono_literals;
+namespace asio = boost::asio;
+using tcp = asio::ip::tcp;
+
+namespace {
+
+// Polls `done` until it holds or `limit` passes; false then.
+template <typename F>
+bool waitFor(F done, std::chrono::milliseconds limit = 10s) {
+    const auto until = std::chrono::steady_clock::now() + limit;
+    while (!done()) {
+        if (std::chrono::steady_clock::now() > until) return false;
+        std::this_thread::sleep_for(2ms);
+    }
+    return true;
+}
+
+ResultPtr makeResult(std::uint64_t sequence) {
+    auto r = std::make_shared<FrameResult>();
+    r->stream = "cam0";
+    r->sequence = sequence;
+    r->frame.source_sequence = sequence + 100;
+    r->frame.wall_time_ns = 1'700'000'000'000'000'000 + static_cast<std::int64_t>(sequence) * 16'000'000;
+    detect::PatternDetection p;
+    p.payload = "ST-042";
+    p.id_top_right = 134;
+    p.id_bottom_left = 479;
+    p.found = detect::kTopLeftDm | detect::kTopRightAruco;
+    r->detection.patterns.push_back(p);
+    r->state = FrameState::Read;
+    return r;
+}
+
+class StreamServerTest : public ::testing::Test {
+  protected:
+    void startServer(StreamServerOptions options) {
+        server_ = std::make_unique<StreamServer>(io_, bus_, tcp::endpoint(asio::ip::make_address("127.0.0.1"), 0),
+                                                 std::move(options));
+        const auto started = server_->start();
+        ASSERT_TRUE(started.ok()) << started.error().message;
+        port_ = server_->localEndpoint().port();
+        ASSERT_NE(port_, 0);
+        for (int i = 0; i < 2; ++i)
+            threads_.emplace_back([this] { io_.run(); });
+    }
+    void TearDown() override {
+        if (server_) server_->stop();
+        work_.reset();
+        for (auto& t : threads_)
+            t.join();
+    }
+    std::size_t subscribedSessions() const {
+        std::size_t n = 0;
+        for (const auto& s : server_->sessions())
+            n += s.subscribed ? 1U : 0U;
+        return n;
+    }
+
+    asio::io_context io_;
+    asio::executor_work_guard<asio::io_context::executor_type> work_ = asio::make_work_guard(io_);
+    ResultBus bus_;
+    std::unique_ptr<StreamServer> server_;
+    std::vector<std::thread> threads_;
+    std::uint16_t port_ = 0;
+};
+
+// A socket that speaks raw bytes: to send what the client library never would.
+class RawClient {
+  public:
+    explicit RawClient(std::uint16_t port, int receive_buffer = 0) {
+        socket_.open(tcp::v4());
+        if (receive_buffer > 0) socket_.set_option(asio::socket_base::receive_buffer_size(receive_buffer));
+        timeval tv{5, 0}; // every blocking read ends within 5 s
+        setsockopt(socket_.native_handle(), SOL_SOCKET, SO_RCVTIMEO, &tv, sizeof tv);
+        socket_.connect(tcp::endpoint(asio::ip::make_address("127.0.0.1"), port));
+    }
+    void send(const std::vector<std::uint8_t>& bytes) { asio::write(socket_, asio::buffer(bytes)); }
+    void sendHelloAndSubscribe(const std::string& name) {
+        Hello h;
+        h.name = name;
+        send(encoder_.encode(MessageType::Hello, encodePayload(h)));
+        send(encoder_.encode(MessageType::Subscribe, encodePayload(Subscribe{})));
+    }
+    FrameEncoder& encoder() { return encoder_; }
+    // The next frame; nothing at the end of the stream (or on a read timeout).
+    std::optional<protocol::stream::Frame> next() {
+        for (;;) {
+            const auto s = decoder_.next(unread_);
+            if (s == FrameDecoder::Status::Frame) return decoder_.frame();
+            if (s == FrameDecoder::Status::Error) {
+                ADD_FAILURE() << "the server sent a bad frame: " << decodeErrorName(decoder_.error());
+                return std::nullopt;
+            }
+            boost::system::error_code ec;
+            const std::size_t n = socket_.read_some(asio::buffer(buffer_), ec);
+            if (ec) {
+                closed_ = ec == asio::error::eof;
+                return std::nullopt;
+            }
+            unread_ = std::span<const std::uint8_t>(buffer_.data(), n);
+        }
+    }
+    // Reads to the end of the stream: the ERROR it ended with (failing the test if there was none).
+    ErrorMessage expectErrorThenClose() {
+        std::optional<ErrorMessage> error;
+        while (auto f = next()) {
+            EXPECT_FALSE(error.has_value()) << "a frame after ERROR";
+            if (f->type == static_cast<std::uint8_t>(MessageType::Error)) error = decodeError(f->payload).value();
+        }
+        EXPECT_TRUE(closed_) << "the server did not close the connection";
+        EXPECT_TRUE(error.has_value()) << "no ERROR before the close";
+        return error.value_or(ErrorMessage{});
+    }
+    void close() { socket_.close(); }
+
+  private:
+    asio::io_context io_;
+    tcp::socket socket_{io_};
+    FrameEncoder encoder_;
+    FrameDecoder decoder_;
+    std::array<std::uint8_t, 4096> buffer_{};
+    std::span<const std::uint8_t> unread_;
+    bool closed_ = false;
+};
+
+StreamClientOptions clientOptions(const std::string& name) {
+    StreamClientOptions o;
+    o.name = name;
+    return o;
+}
+
+} // namespace
+
+TEST_F(StreamServerTest, SixteenSubscribersGetEveryResultWhileOneThatNeverReadsLosesItsOwn) {
+    StreamServerOptions options;
+    options.queue_capacity = 64;
+    options.send_buffer_bytes = 4096; // so that the silent client's socket fills quickly
+    options.heartbeat_interval = 0ms;
+    startServer(options);
+
+    constexpr int kClients = 16;
+    constexpr std::uint32_t kResults = 2000;
+    constexpr std::uint32_t kBatch = 32; // below the queue capacity: the readers never fall behind by more
+    std::array<std::atomic<std::uint32_t>, kClients> received{};
+    std::array<std::atomic<bool>, kClients> in_order{};
+    std::array<std::atomic<std::uint64_t>, kClients> dropped{};
+    std::atomic<int> ready{0};
+    std::vector<std::thread> readers;
+    readers.reserve(kClients);
+    for (int c = 0; c < kClients; ++c) {
+        readers.emplace_back([&, c] {
+            StreamClient client(clientOptions("reader-" + std::to_string(c)));
+            if (auto e = client.connect("127.0.0.1", port_)) return ADD_FAILURE() << e->message;
+            if (auto e = client.subscribe(Subscribe{})) return ADD_FAILURE() << e->message;
+            ++ready;
+            in_order[c] = true;
+            while (received[c] < kResults) {
+                auto event = client.receive();
+                if (auto* e = std::get_if<ClientError>(&event)) return ADD_FAILURE() << e->message;
+                if (auto* r = std::get_if<ResultMessage>(&event)) {
+                    if (r->result.sequence != received[c] || r->result.payload != "ST-042") in_order[c] = false;
+                    ++received[c];
+                }
+            }
+            dropped[c] = client.droppedTotal();
+        });
+    }
+    RawClient silent(port_, 4096);
+    silent.sendHelloAndSubscribe("never-reads");
+    ASSERT_TRUE(waitFor([&] { return ready == kClients && subscribedSessions() == kClients + 1; }));
+
+    bool paced = true;
+    for (std::uint32_t i = 0; i < kResults && paced; ++i) {
+        bus_.onResult(makeResult(i));
+        if ((i + 1) % kBatch == 0 || i + 1 == kResults) {
+            paced = waitFor([&] {
+                for (const auto& r : received)
+                    if (r < i + 1) return false;
+                return true;
+            });
+        }
+    }
+    for (auto& t : readers)
+        t.join();
+    ASSERT_TRUE(paced) << "the readers stopped receiving";
+    for (int c = 0; c < kClients; ++c) {
+        EXPECT_EQ(received[c], kResults) << c;
+        EXPECT_TRUE(in_order[c]) << c;
+        EXPECT_EQ(dropped[c], 0U) << c;
+    }
+    std::uint64_t silent_dropped = 0;
+    for (const auto& s : server_->sessions()) {
+        if (s.client_name == "never-reads") {
+            silent_dropped = s.results_dropped;
+        } else if (s.subscribed) {
+            EXPECT_EQ(s.results_dropped, 0U) << s.client_name;
+        }
+    }
+    EXPECT_GT(silent_dropped, 0U);
+
+    // The silent client now reads: what it missed is told in the RESULTs it gets.
+    std::uint64_t got = 0;
+    std::uint64_t told_dropped = 0;
+    std::uint32_t last = 0;
+    bool increasing = true;
+    while (last + 1 < kResults) {
+        auto f = silent.next();
+        ASSERT_TRUE(f.has_value()) << "the silent client's stream ended after " << got << " results";
+        if (f->type != static_cast<std::uint8_t>(MessageType::Result)) continue;
+        const auto r = decodeResult(f->payload);
+        ASSERT_TRUE(r.ok());
+        if (got > 0 && r->result.sequence <= last) increasing = false;
+        last = r->result.sequence;
+        ++got;
+        told_dropped += r->dropped;
+    }
+    EXPECT_TRUE(increasing);
+    EXPECT_EQ(got + told_dropped, kResults);
+    EXPECT_GE(told_dropped, silent_dropped);
+    EXPECT_EQ(server_->stats().protocol_errors, 0U);
+}
+
+TEST_F(StreamServerTest, BadFirstFramesGetTheirErrorAndTheServerKeepsServing) {
+    startServer({});
+    auto hello = [](std::uint8_t low, std::uint8_t high) {
+        Hello h;
+        h.min_version = low;
+        h.max_version = high;
+        return encodeFrame(static_cast<std::uint8_t>(MessageType::Hello), 0, encodePayload(h));
+    };
+    const std::string http = "GET / HTTP/1.1\r\nHost: reader\r\n\r\n";
+    auto bad_crc = hello(1, 1);
+    bad_crc.back() ^= 0xFF;
+    auto huge = hello(1, 1);
+    huge[11] = 0x7F; // length ~2 GB
+    const std::vector<std::pair<std::vector<std::uint8_t>, ErrorCode>> cases = {
+        {std::vector<std::uint8_t>(http.begin(), http.end()), ErrorCode::MalformedFrame},
+        {bad_crc, ErrorCode::BadCrc},
+        {std::vector<std::uint8_t>(huge.begin(), huge.begin() + 16), ErrorCode::FrameTooLarge},
+        {encodeFrame(0x42, 0, {}), ErrorCode::UnknownMessageType},
+        {encodeFrame(static_cast<std::uint8_t>(MessageType::Subscribe), 0, encodePayload(Subscribe{})),
+         ErrorCode::UnexpectedMessage},
+        {hello(2, 3), ErrorCode::UnsupportedVersion},
+        {encodeFrame(static_cast<std::uint8_t>(MessageType::Hello), 0, std::vector<std::uint8_t>{1}),
+         ErrorCode::MalformedFrame},
+    };
+    for (const auto& [bytes, code] : cases) {
+        RawClient raw(port_);
+        raw.send(bytes);
+        const ErrorMessage e = raw.expectErrorThenClose();
+        EXPECT_EQ(e.code, static_cast<std::uint16_t>(code)) << e.message;
+        EXPECT_FALSE(e.message.empty());
+    }
+    EXPECT_EQ(server_->stats().protocol_errors, cases.size());
+
+    StreamClient client;
+    ASSERT_FALSE(client.connect("127.0.0.1", port_).has_value());
+    ASSERT_FALSE(client.subscribe(Subscribe{}).has_value());
+    ASSERT_TRUE(waitFor([&] { return subscribedSessions() == 1; }));
+    bus_.onResult(makeResult(7));
+    auto event = client.receive();
+    ASSERT_TRUE(std::holds_alternative<ResultMessage>(event));
+    EXPECT_EQ(std::get<ResultMessage>(event).result.sequence, 7U);
+}
+
+TEST_F(StreamServerTest, MessagesOutOfTurnAfterHelloAreRefused) {
+    startServer({});
+    {
+        RawClient raw(port_);
+        raw.sendHelloAndSubscribe("twice");
+        raw.send(raw.encoder().encode(MessageType::Hello, encodePayload(Hello{})));
+        EXPECT_EQ(raw.expectErrorThenClose().code, static_cast<std::uint16_t>(ErrorCode::UnexpectedMessage));
+    }
+    {
+        RawClient raw(port_);
+        raw.sendHelloAndSubscribe("skips-a-sequence");
+        raw.send(encodeFrame(static_cast<std::uint8_t>(MessageType::Heartbeat), 7, encodePayload(Heartbeat{})));
+        EXPECT_EQ(raw.expectErrorThenClose().code, static_cast<std::uint16_t>(ErrorCode::SequenceError));
+    }
+    {
+        RawClient raw(port_);
+        raw.sendHelloAndSubscribe("bad-interval");
+        raw.send(raw.encoder().encode(MessageType::Subscribe, encodePayload(Subscribe{kMaxMinIntervalMs + 1, 0})));
+        EXPECT_EQ(raw.expectErrorThenClose().code, static_cast<std::uint16_t>(ErrorCode::InvalidRequest));
+    }
+}
+
+TEST_F(StreamServerTest, HalfAFrameThenDisconnectOrSilence) {
+    StreamServerOptions options;
+    options.hello_timeout = 300ms;
+    startServer(options);
+    const auto hello = encodeFrame(static_cast<std::uint8_t>(MessageType::Hello), 0, encodePayload(Hello{}));
+    const std::vector<std::uint8_t> half(hello.begin(), hello.begin() + static_cast<std::ptrdiff_t>(hello.size() / 2));
+    {
+        RawClient gone(port_);
+        gone.send(half);
+        gone.close();
+    }
+    {
+        RawClient stalls(port_); // half a HELLO, then nothing: the HELLO timeout ends it
+        stalls.send(half);
+        EXPECT_EQ(stalls.expectErrorThenClose().code, static_cast<std::uint16_t>(ErrorCode::Timeout));
+    }
+    ASSERT_TRUE(waitFor([&] { return server_->stats().active == 0; }));
+    EXPECT_GE(server_->stats().timeouts, 1U);
+    StreamClient client;
+    EXPECT_FALSE(client.connect("127.0.0.1", port_).has_value());
+}
+
+TEST_F(StreamServerTest, HeartbeatsBothWaysKeepAnIdleSessionOpen) {
+    StreamServerOptions options;
+    options.heartbeat_interval = 50ms;
+    options.idle_timeout = 300ms; // the client must send HEARTBEATs (every 100 ms) to stay
+    startServer(options);
+    StreamClient client;
+    ASSERT_FALSE(client.connect("127.0.0.1", port_).has_value());
+    EXPECT_EQ(client.serverHello().idle_timeout_ms, 300U);
+    EXPECT_EQ(client.serverHello().name, "fima-reader");
+    EXPECT_NE(client.serverHello().capabilities & kCapResults, 0U);
+    EXPECT_EQ(client.serverHello().capabilities & kCapCounters, 0U); // no counters source given
+    ASSERT_FALSE(client.subscribe(Subscribe{}).has_value());
+    int heartbeats = 0;
+    while (heartbeats < 20) { // about a second: beyond the idle timeout several times
+        auto event = client.receive();
+        ASSERT_FALSE(std::holds_alternative<ClientError>(event)) << std::get<ClientError>(event).message;
+        if (std::holds_alternative<Heartbeat>(event)) ++heartbeats;
+    }
+    EXPECT_EQ(server_->stats().timeouts, 0U);
+}
+
+TEST_F(StreamServerTest, SubscriptionRateAndGroupsAreHonoured) {
+    StreamServerOptions options;
+    options.counters = [] { return protocol::ReaderCounters{5, 6, 7, 30.0, 10.0, 20.0, 99}; };
+    startServer(options);
+    StreamClient client;
+    ASSERT_FALSE(client.connect("127.0.0.1", port_).has_value());
+    EXPECT_NE(client.serverHello().capabilities & kCapCounters, 0U);
+    ASSERT_FALSE(client.subscribe(Subscribe{kMaxMinIntervalMs, kGroupIdentity | kGroupCounters}).has_value());
+    ASSERT_TRUE(waitFor([&] { return subscribedSessions() == 1; }));
+    for (std::uint64_t i = 0; i < 5; ++i)
+        bus_.onResult(makeResult(i));
+    auto event = client.receive();
+    ASSERT_TRUE(std::holds_alternative<ResultMessage>(event));
+    const auto& r = std::get<ResultMessage>(event);
+    EXPECT_EQ(r.result.sequence, 0U);
+    EXPECT_EQ(r.groups, kGroupIdentity | kGroupCounters);
+    EXPECT_EQ(r.result.payload, "ST-042");
+    EXPECT_EQ(r.result.read_by, protocol::ReadBy::DataMatrix);
+    EXPECT_EQ(r.result.frame_number, 100U);
+    EXPECT_EQ(r.result.capture_time_ms, 1'700'000'000'000U);
+    ASSERT_TRUE(r.counters.has_value());
+    EXPECT_EQ(r.counters->uptime_s, 99U);
+    // The other four fall within the hour: skipped, and counted.
+    ASSERT_TRUE(waitFor([&] {
+        const auto s = server_->sessions();
+        return !s.empty() && s[0].results_skipped == 4;
+    }));
+}
+
+TEST_F(StreamServerTest, ConnectionsBeyondTheCapAreRefusedWithTheProtocolsError) {
+    StreamServerOptions options;
+    options.max_connections = 2;
+    startServer(options);
+    StreamClient a, b, c;
+    ASSERT_FALSE(a.connect("127.0.0.1", port_).has_value());
+    ASSERT_FALSE(b.connect("127.0.0.1", port_).has_value());
+    const auto refused = c.connect("127.0.0.1", port_);
+    ASSERT_TRUE(refused.has_value());
+    EXPECT_EQ(refused->failure, ClientFailure::Server);
+    EXPECT_EQ(refused->code, static_cast<std::uint16_t>(ErrorCode::TooManyConnections));
+    EXPECT_EQ(server_->stats().refused, 1U);
+    a.close();
+    ASSERT_TRUE(waitFor([&] { return server_->stats().active == 1; }));
+    EXPECT_FALSE(c.connect("127.0.0.1", port_).has_value());
+}
+
+TEST_F(StreamServerTest, StopEndsSessionsWithShuttingDown) {
+    startServer({});
+    StreamClient client;
+    ASSERT_FALSE(client.connect("127.0.0.1", port_).has_value());
+    ASSERT_TRUE(waitFor([&] { return server_->stats().active == 1; }));
+    server_->stop();
+    auto event = client.receive();
+    while (std::holds_alternative<Heartbeat>(event))
+        event = client.receive();
+    ASSERT_TRUE(std::holds_alternative<ClientError>(event));
+    EXPECT_EQ(std::get<ClientError>(event).code, static_cast<std::uint16_t>(ErrorCode::ShuttingDown));
+    StreamClient late;
+    const auto e = late.connect("127.0.0.1", port_);
+    ASSERT_TRUE(e.has_value());
+    EXPECT_EQ(e->failure, ClientFailure::Connect);
+}
+
+TEST(StreamClient, AClosedPortIsAConnectFailure) {
+    asio::io_context io;
+    tcp::acceptor probe(io, tcp::endpoint(asio::ip::make_address("127.0.0.1"), 0));
+    const auto port = probe.local_endpoint().port();
+    probe.close(); // nothing listens there now
+    StreamClient client;
+    const auto e = client.connect("127.0.0.1", port);
+    ASSERT_TRUE(e.has_value());
+    EXPECT_EQ(e->failure, ClientFailure::Connect);
+    EXPECT_NE(e->message.find("refused"), std::string::npos) << e->message;
+    EXPECT_TRUE(std::holds_alternative<ClientError>(client.receive()));
+}
