@@ -4,10 +4,12 @@ add_executable(fima
   main.cpp
   cli_support.cpp
   cmd_calibrate.cpp
+  cmd_client.cpp
   cmd_demo.cpp
   cmd_detect.cpp
   cmd_generate.cpp
 )
 target_include_directories(fima PRIVATE ${CMAKE_CURRENT_BINARY_DIR}/generated)
+target_link_libraries(fima PRIVATE fima::stream_client nlohmann_json::nlohmann_json) # fima client
 target_link_libraries(fima PRIVATE fima::core fima_compile_options CLI11::CLI11 opencv_imgcodecs)
 install(TARGETS fima RUNTIME DESTINATION bin)

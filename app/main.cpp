@@ -6,6 +6,7 @@
 
 #include "app/cli_support.hpp"
 #include "app/cmd_calibrate.hpp"
+#include "app/cmd_client.hpp"
 #include "app/cmd_demo.hpp"
 #include "app/cmd_detect.hpp"
 #include "app/cmd_generate.hpp"
@@ -35,6 +36,7 @@ int run(int argc, char** argv) {
     fima::app::addCalibrateCommand(app, exit_code);
     fima::app::addDemoCommand(app, exit_code);
     fima::app::addCapacityCommand(app, exit_code);
+    fima::app::addClientCommand(app, exit_code);
     try {
         app.parse(argc, argv);
     } catch (const CLI::ParseError& e) { return reportParseError(app, e); }

@@ -61,6 +61,14 @@ target_include_directories(fima_server_tests PRIVATE ${PROJECT_SOURCE_DIR})
 target_link_libraries(fima_server_tests PRIVATE fima::server fima::stream_client fima_compile_options GTest::gtest_main PkgConfig::MODBUS opencv_imgcodecs)
 gtest_discover_tests(fima_server_tests DISCOVERY_TIMEOUT 60)
 
+# Black-box tests of `fima client` against a stream server in the test process.
+add_executable(fima_stream_cli_tests app/test_cli_client.cpp)
+target_include_directories(fima_stream_cli_tests PRIVATE ${PROJECT_SOURCE_DIR})
+target_compile_definitions(fima_stream_cli_tests PRIVATE FIMA_BINARY="$<TARGET_FILE:fima>")
+target_link_libraries(fima_stream_cli_tests PRIVATE fima::server fima_compile_options GTest::gtest_main)
+add_dependencies(fima_stream_cli_tests fima)
+gtest_discover_tests(fima_stream_cli_tests DISCOVERY_TIMEOUT 60)
+
 # Conformance tests of protocol/ (register map, stream frames).
 add_executable(fima_protocol_tests protocol/test_modbus_map.cpp protocol/test_stream_frame.cpp
   protocol/test_stream_golden.cpp)

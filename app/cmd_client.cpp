@@ -1,0 +1,232 @@
+#include "app/cmd_client.hpp"
+
+#include <charconv>
+#include <cmath>
+#include <cstdio>
+#include <iostream>
+#include <memory>
+
+#include <nlohmann/json.hpp>
+
+#include "app/cli_support.hpp"
+#include "protocol/stream_client.hpp"
+
+namespace fima::app {
+namespace {
+
+namespace ps = protocol::stream;
+
+struct ClientOptions {
+    std::string address;
+    bool json = false;
+    long long count = 0;  // 0: until interrupted
+    double timeout_s = 5; // connect, and the longest wait for a frame
+    bool heartbeats = false;
+};
+
+std::string_view readByName(protocol::ReadBy r) {
+    switch (r) {
+    case protocol::ReadBy::None:
+        return "none";
+    case protocol::ReadBy::DataMatrix:
+        return "dm+aruco";
+    case protocol::ReadBy::DataMatrixBox:
+        return "dmbox";
+    case protocol::ReadBy::IdsRegistry:
+        return "ids";
+    case protocol::ReadBy::Tracked:
+        return "tracked";
+    }
+    return "unknown";
+}
+
+std::string fixed(double v, int decimals) {
+    char buf[64];
+    std::snprintf(buf, sizeof buf, "%.*f", decimals, v);
+    return buf;
+}
+
+std::string resultLine(const ps::ResultMessage& m) {
+    const protocol::ReaderResult& r = m.result;
+    std::string line = "#" + std::to_string(r.sequence) + " frame " + std::to_string(r.frame_number) + " t " +
+                       std::to_string(r.capture_time_ms);
+    if (!r.pattern_seen) {
+        line += " no pattern";
+    } else {
+        line += " '" + r.payload + "' ids " + std::to_string(r.id_top_right) + "/" + std::to_string(r.id_bottom_left) +
+                " " + std::string(readByName(r.read_by));
+    }
+    if (r.pose_valid) {
+        line += " pose " + fixed(r.x_mm, 1) + " " + fixed(r.y_mm, 1) + " " + fixed(r.z_mm, 1) + " mm rpy " +
+                fixed(r.roll_deg, 2) + " " + fixed(r.pitch_deg, 2) + " " + fixed(r.yaw_deg, 2) + " deg";
+        if (r.pose_ambiguous) line += " (ambiguous)";
+    }
+    if (r.docking_valid)
+        line += " dock " + fixed(r.dock_x_mm, 1) + " " + fixed(r.dock_y_mm, 1) + " mm " + fixed(r.dock_theta_deg, 2) +
+                " deg";
+    if ((m.groups & ps::kGroupQuality) != 0) {
+        if (r.pose_valid) line += " rms " + fixed(r.rms_px, 3) + " px";
+        line += " latency " + fixed(r.latency_ms, 1) + " ms";
+    }
+    if (m.dropped > 0) line += " [" + std::to_string(m.dropped) + " dropped before]";
+    if (m.skipped > 0) line += " [" + std::to_string(m.skipped) + " skipped]";
+    return line;
+}
+
+nlohmann::json resultJson(const ps::ResultMessage& m) {
+    const protocol::ReaderResult& r = m.result;
+    nlohmann::json j = {
+        {"type", "result"},
+        {"sequence", r.sequence},
+        {"capture_time_ms", r.capture_time_ms},
+        {"frame_number", r.frame_number},
+        {"pattern_seen", r.pattern_seen},
+        {"pose_valid", r.pose_valid},
+        {"docking_valid", r.docking_valid},
+        {"pose_ambiguous", r.pose_ambiguous},
+        {"read_by", readByName(r.read_by)},
+        {"dropped", m.dropped},
+        {"skipped", m.skipped},
+    };
+    if ((m.groups & ps::kGroupIdentity) != 0) {
+        j["payload"] = r.payload;
+        j["id_top_right"] = r.id_top_right;
+        j["id_bottom_left"] = r.id_bottom_left;
+        j["submarker_mask"] = r.submarker_mask;
+    }
+    if ((m.groups & ps::kGroupPose) != 0 && r.pose_valid) {
+        j["pose"] = {{"x_mm", r.x_mm},         {"y_mm", r.y_mm},           {"z_mm", r.z_mm},
+                     {"roll_deg", r.roll_deg}, {"pitch_deg", r.pitch_deg}, {"yaw_deg", r.yaw_deg}};
+    }
+    if ((m.groups & ps::kGroupDocking) != 0 && r.docking_valid)
+        j["docking"] = {{"x_mm", r.dock_x_mm}, {"y_mm", r.dock_y_mm}, {"theta_deg", r.dock_theta_deg}};
+    if ((m.groups & ps::kGroupQuality) != 0) {
+        j["rms_px"] = r.rms_px;
+        j["latency_ms"] = r.latency_ms;
+    }
+    if (m.counters) {
+        const auto& c = *m.counters;
+        j["counters"] = {{"reads", c.reads},
+                         {"no_reads", c.no_reads},
+                         {"dropped_frames", c.dropped_frames},
+                         {"fps", c.fps},
+                         {"latency_ms_p50", c.latency_ms_p50},
+                         {"latency_ms_p99", c.latency_ms_p99},
+                         {"uptime_s", c.uptime_s}};
+    }
+    return j;
+}
+
+int runClient(const ClientOptions& opt) {
+    const auto where = parseHostPort(opt.address, ps::kDefaultPort);
+    if (!where) {
+        printError(where.error().message);
+        return kExitUsage;
+    }
+    if (!std::isfinite(opt.timeout_s) || opt.timeout_s <= 0 || opt.timeout_s > 3600) {
+        printError("--timeout must be a number of seconds above 0 and at most 3600");
+        return kExitUsage;
+    }
+    if (opt.count < 0) {
+        printError("--count must be 0 (no limit) or more");
+        return kExitUsage;
+    }
+    ps::StreamClientOptions options;
+    options.connect_timeout = std::chrono::milliseconds(static_cast<long long>(std::ceil(opt.timeout_s * 1000)));
+    options.receive_timeout = options.connect_timeout;
+    options.name = "fima client";
+    ps::StreamClient client(options);
+    if (auto e = client.connect(where->host, where->port)) {
+        printError(e->message);
+        return kExitFailure;
+    }
+    if (auto e = client.subscribe(ps::Subscribe{0, ps::kAllGroups})) {
+        printError(e->message);
+        return kExitFailure;
+    }
+    if (!opt.json) {
+        std::cout << "connected to " << where->host << ":" << where->port << " (" << client.serverHello().name
+                  << ", protocol version " << int{client.version()} << ")" << std::endl;
+    }
+    long long results = 0;
+    while (opt.count == 0 || results < opt.count) {
+        auto event = client.receive();
+        if (auto* e = std::get_if<ps::ClientError>(&event)) {
+            printError(e->message);
+            return kExitFailure;
+        }
+        if (auto* h = std::get_if<ps::Heartbeat>(&event)) {
+            if (opt.heartbeats) {
+                if (opt.json)
+                    std::cout << nlohmann::json{{"type", "heartbeat"},
+                                                {"time_ms", h->time_ms},
+                                                {"dropped_total", h->dropped_total}}
+                                     .dump()
+                              << std::endl;
+                else
+                    std::cout << "heartbeat t " << h->time_ms << " dropped " << h->dropped_total << std::endl;
+            }
+            continue;
+        }
+        const auto& m = std::get<ps::ResultMessage>(event);
+        std::cout << (opt.json ? resultJson(m).dump() : resultLine(m)) << std::endl;
+        ++results;
+    }
+    client.close();
+    return kExitOk;
+}
+
+} // namespace
+
+Expected<HostPort> parseHostPort(const std::string& text, std::uint16_t default_port) {
+    HostPort out;
+    std::string port_text;
+    if (!text.empty() && text.front() == '[') {
+        const auto close = text.find(']');
+        if (close == std::string::npos) return invalidArgument("'" + text + "': missing ']' after an IPv6 address");
+        out.host = text.substr(1, close - 1);
+        const std::string rest = text.substr(close + 1);
+        if (!rest.empty()) {
+            if (rest.front() != ':') return invalidArgument("'" + text + "': expected ':PORT' after ']'");
+            port_text = rest.substr(1);
+            if (port_text.empty()) return invalidArgument("'" + text + "': empty port");
+        }
+    } else {
+        const auto colon = text.rfind(':');
+        if (colon != std::string::npos && text.find(':') != colon)
+            return invalidArgument("'" + text + "': an IPv6 address goes in brackets, e.g. [::1]:5020");
+        out.host = text.substr(0, colon);
+        if (colon != std::string::npos) {
+            port_text = text.substr(colon + 1);
+            if (port_text.empty()) return invalidArgument("'" + text + "': empty port");
+        }
+    }
+    if (out.host.empty()) return invalidArgument("'" + text + "': no host (expected HOST[:PORT])");
+    out.port = default_port;
+    if (!port_text.empty()) {
+        unsigned value = 0;
+        const auto [end, ec] = std::from_chars(port_text.data(), port_text.data() + port_text.size(), value);
+        if (ec != std::errc() || end != port_text.data() + port_text.size() || value < 1 || value > 65535)
+            return invalidArgument("'" + text + "': port '" + port_text + "' is not a number from 1 to 65535");
+        out.port = static_cast<std::uint16_t>(value);
+    }
+    return out;
+}
+
+void addClientCommand(CLI::App& app, int& exit_code) {
+    auto opt = std::make_shared<ClientOptions>();
+    auto* cmd = app.add_subcommand("client", "Connect to a reader's binary stream and print its results");
+    cmd->footer("One line per result (or one JSON object per line with --json). Exit codes: 0 --count results "
+                "received; 1 connection refused, timed out, closed, or a protocol error; 2 bad options.");
+    cmd->add_option("address", opt->address, "HOST[:PORT] of the reader (port 5020 by default; [::1]:5020 for IPv6)")
+        ->required();
+    cmd->add_flag("--json", opt->json, "One JSON object per result per line");
+    cmd->add_option("--count", opt->count, "Stop after this many results (0: until interrupted)")
+        ->capture_default_str();
+    cmd->add_option("--timeout", opt->timeout_s, "Seconds to wait for the connection, and for each frame")
+        ->capture_default_str();
+    cmd->add_flag("--heartbeats", opt->heartbeats, "Print the server's HEARTBEATs too");
+    cmd->callback([opt, &exit_code] { exit_code = runClient(*opt); });
+}
+
+} // namespace fima::app
