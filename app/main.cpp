@@ -10,6 +10,7 @@
 #include "app/cmd_demo.hpp"
 #include "app/cmd_detect.hpp"
 #include "app/cmd_generate.hpp"
+#include "app/cmd_serve.hpp"
 #include "app/version.hpp"
 
 namespace {
@@ -36,6 +37,7 @@ int run(int argc, char** argv) {
     fima::app::addCalibrateCommand(app, exit_code);
     fima::app::addDemoCommand(app, exit_code);
     fima::app::addCapacityCommand(app, exit_code);
+    fima::app::addServeCommand(app, exit_code);
     fima::app::addClientCommand(app, exit_code);
     try {
         app.parse(argc, argv);

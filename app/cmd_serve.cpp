@@ -1,0 +1,79 @@
+#include "app/cmd_serve.hpp"
+
+#include <spdlog/spdlog.h>
+
+#include <boost/asio/io_context.hpp>
+#include <boost/asio/signal_set.hpp>
+#include <memory>
+
+#include "app/cli_support.hpp"
+#include "app/reader_service.hpp"
+
+namespace fima::app {
+namespace {
+
+struct ServeArgs {
+    ServeOptions options;
+    std::string camera, bind, recordings;
+    int web_port = 0, modbus_port = 0, stream_port = 0;
+    double run_for = 0;
+    int status_s = 5;
+    bool fast = false;
+};
+
+int runServe(ServeArgs& a) {
+    ServeOptions& o = a.options;
+    if (!a.camera.empty()) o.camera = a.camera;
+    if (!a.bind.empty()) o.bind = a.bind;
+    if (a.web_port > 0) o.web_port = a.web_port;
+    if (a.modbus_port > 0) o.modbus_port = a.modbus_port;
+    if (a.stream_port > 0) o.stream_port = a.stream_port;
+    if (!a.recordings.empty()) o.recordings = a.recordings;
+    if (a.run_for > 0) o.run_for_s = a.run_for;
+    o.status_interval = std::chrono::seconds(a.status_s);
+    o.replay_real_time = !a.fast;
+
+    boost::asio::io_context io;
+    ReaderService service(io, o);
+    if (auto s = service.start(); !s) {
+        printError(s.error().message);
+        service.stop();
+        return kExitFailure;
+    }
+    // SIGINT and SIGTERM stop it cleanly: camera, pipeline, listeners, store, in that order.
+    boost::asio::signal_set signals(io, SIGINT, SIGTERM);
+    signals.async_wait([&](const boost::system::error_code& e, int signal) {
+        if (!e) spdlog::info("service: signal {}, stopping", signal);
+        io.stop();
+    });
+    io.run();
+    service.stop();
+    return kExitOk;
+}
+
+} // namespace
+
+void addServeCommand(CLI::App& app, int& exit_code) {
+    auto a = std::make_shared<ServeArgs>();
+    auto* cmd = app.add_subcommand("serve", "Run the reader appliance: camera, pipeline, Modbus TCP, result stream");
+    cmd->footer("Without options: the simulated IR camera, store ./fima.db, Modbus 127.0.0.1:1502, stream :5020.\n"
+                "Options override the stored settings for this run only. Exit codes: 0 stopped by a signal or "
+                "--run-for; 1 could not start (store, port, address).");
+    cmd->add_option("--db", a->options.db, "SQLite store (created if missing)")->capture_default_str();
+    cmd->add_option("--camera", a->camera,
+                    "sim, a V4L2 device (/dev/video0, /dev/v4l/by-path/...), or a replay "
+                    "folder or video file");
+    cmd->add_option("--bind", a->bind, "address of every listener (e.g. 0.0.0.0)");
+    cmd->add_option("--web-port", a->web_port, "web UI port")->check(CLI::Range(1, 65535));
+    cmd->add_option("--modbus-port", a->modbus_port, "Modbus TCP port")->check(CLI::Range(1, 65535));
+    cmd->add_option("--stream-port", a->stream_port, "result stream port")->check(CLI::Range(1, 65535));
+    cmd->add_option("--workers", a->options.workers, "detection workers (0: one per core)")->check(CLI::Range(0, 64));
+    cmd->add_option("--record-dir", a->recordings, "keep the last frames and save them here when reading stops");
+    cmd->add_option("--run-for", a->run_for, "stop after this many seconds")->check(CLI::Range(0.0, 1e7));
+    cmd->add_option("--status-interval", a->status_s, "seconds between status lines")->check(CLI::Range(1, 3600));
+    cmd->add_flag("--as-fast-as-possible", a->fast, "replay without real-time pacing");
+    cmd->add_flag("--exit-at-end", a->options.exit_at_end, "stop when a replay ends");
+    cmd->callback([a, &exit_code] { exit_code = runServe(*a); });
+}
+
+} // namespace fima::app

@@ -1,0 +1,313 @@
+#include "app/reader_service.hpp"
+
+#include <spdlog/spdlog.h>
+
+#include <boost/asio/post.hpp>
+#include <filesystem>
+
+#include "core/calib/calibration.hpp"
+#include "core/pose/docking.hpp"
+#include "server/camera/replay_source.hpp"
+#include "server/camera/simulated_camera.hpp"
+#include "server/camera/v4l2_camera.hpp"
+#include "server/light/simulated_light.hpp"
+#include "server/net/reader_result_from_frame.hpp"
+
+namespace fima::app {
+namespace {
+
+std::int64_t nowMs() {
+    return std::chrono::duration_cast<std::chrono::milliseconds>(std::chrono::system_clock::now().time_since_epoch())
+        .count();
+}
+
+template <typename T>
+T settingOr(const server::Store& store, std::string_view key, T fallback) {
+    if constexpr (std::is_same_v<T, int>) {
+        const auto v = store.settingInt(key);
+        return v ? static_cast<int>(*v) : fallback;
+    } else if constexpr (std::is_same_v<T, double>) {
+        const auto v = store.settingDouble(key);
+        return v ? *v : fallback;
+    } else {
+        const auto v = store.settingString(key);
+        return v ? *v : fallback;
+    }
+}
+
+} // namespace
+
+ReaderService::ReaderService(boost::asio::io_context& io, ServeOptions options)
+    : io_(io), options_(std::move(options)), status_timer_(io) {}
+
+ReaderService::~ReaderService() {
+    try {
+        stop();
+    } catch (...) { // NOLINT(bugprone-empty-catch): a destructor must not throw; stop() logs what it can
+    }
+}
+
+void ReaderService::logEvent(server::EventLevel level, const std::string& source, const std::string& message) {
+    switch (level) {
+    case server::EventLevel::Error:
+        spdlog::error("{}: {}", source, message);
+        break;
+    case server::EventLevel::Warning:
+        spdlog::warn("{}: {}", source, message);
+        break;
+    default:
+        spdlog::info("{}: {}", source, message);
+        break;
+    }
+    if (store_ && !store_->readOnly()) {
+        server::LogEvent e;
+        e.time_ms = nowMs();
+        e.level = level;
+        e.source = source;
+        e.message = message;
+        if (auto s = store_->appendEvent(e); !s) spdlog::warn("store: cannot log an event: {}", s.error().message);
+    }
+}
+
+Status ReaderService::start() {
+    started_ = std::chrono::steady_clock::now();
+    auto store = server::Store::open(options_.db);
+    if (!store) return store.error();
+    store_ = std::move(*store);
+    logEvent(server::EventLevel::Info, "service", "starting, store " + options_.db);
+
+    // Settings: the command line wins over the store for this run.
+    const std::string bind_web = options_.bind.value_or(settingOr<std::string>(*store_, "web.bind", "127.0.0.1"));
+    const std::string bind_modbus = options_.bind.value_or(settingOr<std::string>(*store_, "modbus.bind", "127.0.0.1"));
+    static_cast<void>(bind_web); // the web UI joins with its issue
+    const int modbus_port = options_.modbus_port.value_or(settingOr(*store_, "modbus.port", 1502));
+
+    if (auto s = openCamera(); !s) return s.error();
+
+    server::PipelineOptions po;
+    po.workers = options_.workers;
+    po.detector.id_count = settingOr(*store_, "detector.id_count", po.detector.id_count);
+    po.detector.max_hamming = settingOr(*store_, "detector.max_hamming", po.detector.max_hamming);
+    po.detector.min_marker_side_px = settingOr(*store_, "detector.min_marker_side_px", po.detector.min_marker_side_px);
+    pipeline_ = std::make_unique<server::FramePipeline>(po, bus_);
+    server::StreamConfig sc;
+    sc.name = source_->id();
+    sc.pose.pattern_size_mm = settingOr(*store_, "pattern.size_mm", 50.0);
+    // Intrinsics: the active stored calibration; else, for the simulated camera, its own model.
+    if (auto active = store_->activeCalibration(); active && *active) {
+        auto cal = calib::parseCalibration((*active)->calibration.dump());
+        if (cal) {
+            pose::CameraIntrinsics intr;
+            intr.matrix = cal->camera_matrix;
+            intr.distortion = cal->distortion;
+            sc.pose.camera = intr;
+        } else {
+            logEvent(server::EventLevel::Warning, "calibration",
+                     "the active calibration is unusable: " + cal.error().message + "; no pose");
+        }
+    } else if (sim_camera_) {
+        pose::CameraIntrinsics intr;
+        intr.matrix = sim_camera_->matrix();
+        sc.pose.camera = intr;
+    } else {
+        logEvent(server::EventLevel::Warning, "calibration", "no active calibration: patterns are read without pose");
+    }
+    if (auto geometry = store_->setting("docking.geometry"); geometry) {
+        if (auto g = pose::dockingGeometryFromJson(*geometry)) sc.pose.docking = *g;
+    }
+    stream_ = pipeline_->addStream(sc);
+
+    server::ModbusOptions mo;
+    mo.bind_address = bind_modbus;
+    mo.port = modbus_port;
+    server::ModbusCallbacks cb;
+    cb.light = [this](bool on) {
+        light_on_ = on;
+        spdlog::info("modbus: light {}", on ? "on" : "off");
+    };
+    modbus_ = std::make_unique<server::ModbusServer>(mo, cb);
+    if (auto s = modbus_->start(); !s) return s.error();
+    modbus_feed_ = bus_.subscribe(4, [this] { boost::asio::post(io_, [this] { feedModbus(); }); });
+
+    if (options_.recordings && !options_.recordings->empty()) {
+        server::RecorderOptions ro;
+        ro.directory = *options_.recordings;
+        ro.save_on_no_read = true;
+        auto rec = server::FrameRecorder::create(ro, bus_);
+        if (!rec) return rec.error();
+        recorder_ = std::move(*rec);
+    }
+
+    control_feed_ = bus_.subscribe(2);
+    capture_ = std::thread([this] { captureLoop(); });
+    scheduleStatus();
+    if (options_.run_for_s) {
+        end_timer_.emplace(io_, std::chrono::milliseconds(static_cast<long>(*options_.run_for_s * 1000)));
+        end_timer_->async_wait([this](const boost::system::error_code& e) {
+            if (!e) io_.stop();
+        });
+    }
+    logEvent(server::EventLevel::Info, "service",
+             "serving: camera " + source_->id() + ", Modbus " + bind_modbus + ":" + std::to_string(modbus_->port()));
+    return Done{};
+}
+
+Status ReaderService::openCamera() {
+    const std::string camera = options_.camera.value_or(settingOr<std::string>(*store_, "camera.device", "sim"));
+    std::error_code ec;
+    if (camera == "sim" || camera.empty()) {
+        auto light = std::make_unique<server::SimulatedLight>();
+        server::LightState ls;
+        ls.enabled = true;
+        ls.brightness = settingOr(*store_, "light.brightness_percent", 80) / 100.0;
+        if (auto s = light->apply(ls); !s) return s.error();
+        server::SimulatedCameraOptions o;
+        o.fps = settingOr(*store_, "camera.fps", 60);
+        o.exposure_us = settingOr(*store_, "camera.exposure_us", 2000);
+        exposure_ = {o.exposure_us, ls.brightness};
+        sim_camera_ = o.camera;
+        auto cam = std::make_unique<server::SimulatedCamera>(o, light.get());
+        light_ = std::move(light);
+        source_ = std::move(cam);
+    } else if (std::filesystem::is_directory(camera, ec) ||
+               (std::filesystem::is_regular_file(camera, ec) && camera.rfind("/dev/", 0) != 0)) {
+        server::ReplayOptions o;
+        o.path = camera;
+        o.real_time = options_.replay_real_time;
+        if (auto s = server::validate(o); !s) return s.error();
+        source_ = std::make_unique<server::ReplaySource>(o);
+    } else {
+        server::V4l2Options o;
+        o.device = camera;
+        o.width = settingOr(*store_, "camera.width", 1280);
+        o.height = settingOr(*store_, "camera.height", 720);
+        o.fps = settingOr(*store_, "camera.fps", 60);
+        o.exposure_us = settingOr(*store_, "camera.exposure_us", 2000);
+        source_ = std::make_unique<server::V4l2Camera>(o);
+    }
+    if (auto s = source_->open(); !s) {
+        // Not fatal: the capture thread retries, the fault bit tells the PLC.
+        logEvent(server::EventLevel::Error, "camera", source_->id() + ": " + s.error().message);
+    } else {
+        camera_ok_ = true;
+    }
+    return Done{};
+}
+
+void ReaderService::captureLoop() {
+    auto last_retry = std::chrono::steady_clock::now();
+    while (!stopping_) {
+        if (!source_->isOpen()) {
+            camera_ok_ = false;
+            if (std::chrono::steady_clock::now() - last_retry < std::chrono::seconds(1)) {
+                std::this_thread::sleep_for(std::chrono::milliseconds(100));
+                continue;
+            }
+            last_retry = std::chrono::steady_clock::now();
+            if (auto s = source_->open(); s) {
+                camera_ok_ = true;
+                logEvent(server::EventLevel::Info, "camera", source_->id() + " is back");
+            }
+            continue;
+        }
+        server::GrabResult g = source_->grab(std::chrono::milliseconds(200));
+        switch (g.status) {
+        case server::GrabStatus::Ok:
+            camera_ok_ = true;
+            pipeline_->submit(stream_, std::move(g.frame));
+            break;
+        case server::GrabStatus::Timeout:
+            break;
+        case server::GrabStatus::EndOfStream:
+            logEvent(server::EventLevel::Info, "camera", source_->id() + ": end of the replay");
+            source_->close();
+            if (options_.exit_at_end) {
+                pipeline_->drain();
+                boost::asio::post(io_, [this] { io_.stop(); });
+                return;
+            }
+            stopping_ = true;
+            return;
+        case server::GrabStatus::Lost:
+            logEvent(server::EventLevel::Error, "camera", source_->id() + " lost: " + g.error);
+            source_->close();
+            camera_ok_ = false;
+            break;
+        }
+        // The exposure loop, on the newest result (it never waits for one).
+        if (auto r = control_feed_->tryPop(); r && light_) {
+            const auto measured = server::measureExposure(r->frame.gray, r->detection);
+            const auto decision = server::nextExposure(exposure_options_, exposure_, measured);
+            if (decision.changed) {
+                server::CameraSettings cs;
+                cs.exposure_us = decision.settings.exposure_us;
+                server::LightState ls = light_->state();
+                ls.enabled = light_on_;
+                ls.brightness = decision.settings.brightness;
+                if (source_->apply(cs) && light_->apply(ls)) exposure_ = decision.settings;
+            }
+        }
+        if (light_ && light_->state().enabled != light_on_.load()) {
+            server::LightState ls = light_->state();
+            ls.enabled = light_on_;
+            static_cast<void>(light_->apply(ls));
+        }
+    }
+}
+
+protocol::ReaderCounters ReaderService::counters() const {
+    protocol::ReaderCounters c;
+    if (!pipeline_) return c;
+    const auto st = pipeline_->stats(stream_);
+    c.reads = static_cast<std::uint32_t>(st.reads);
+    c.no_reads = static_cast<std::uint32_t>(st.no_reads);
+    c.dropped_frames = static_cast<std::uint32_t>(st.dropped);
+    c.fps = st.output_fps;
+    c.latency_ms_p50 = st.latency_ms_p50;
+    c.latency_ms_p99 = st.latency_ms_p99;
+    c.uptime_s = static_cast<std::uint32_t>(
+        std::chrono::duration_cast<std::chrono::seconds>(std::chrono::steady_clock::now() - started_).count());
+    return c;
+}
+
+void ReaderService::feedModbus() {
+    server::ResultPtr latest;
+    while (auto r = modbus_feed_->tryPop())
+        latest = std::move(r);
+    if (!latest || !modbus_) return;
+    modbus_->update(server::readerResultFromFrame(*latest), counters());
+    modbus_->setFlags(camera_ok_, !camera_ok_, light_on_, false);
+}
+
+void ReaderService::scheduleStatus() {
+    status_timer_.expires_after(options_.status_interval);
+    status_timer_.async_wait([this](const boost::system::error_code& e) {
+        if (e || stopped_) return;
+        const auto st = pipeline_->stats(stream_);
+        const auto mb = modbus_->stats();
+        spdlog::info("status: {:.1f} fps, latency p50 {:.1f} ms p99 {:.1f} ms, reads {} no-reads {} dropped {}, "
+                     "Modbus clients {}",
+                     st.output_fps, st.latency_ms_p50, st.latency_ms_p99, st.reads, st.no_reads, st.dropped,
+                     mb.clients);
+        scheduleStatus();
+    });
+}
+
+void ReaderService::stop() {
+    if (stopped_) return;
+    stopped_ = true;
+    stopping_ = true;
+    status_timer_.cancel();
+    if (end_timer_) end_timer_->cancel();
+    if (capture_.joinable()) capture_.join();
+    if (source_) source_->close();
+    if (pipeline_) pipeline_->stop();
+    if (modbus_) modbus_->stop();
+    recorder_.reset();
+    if (store_) logEvent(server::EventLevel::Info, "service", "stopped");
+    store_.reset();
+}
+
+int ReaderService::modbusPort() const { return modbus_ ? modbus_->port() : 0; }
+
+} // namespace fima::app

@@ -1,0 +1,102 @@
+// The reader appliance's wiring (`fima serve`): the one place that knows every server part.
+//
+//   FrameSource --capture thread--> FramePipeline --> ResultBus --+--> Modbus image (ModbusServer)
+//   (sim | replay | V4L2)            (workers)                    |   (the binary stream joins here)
+//   FillLight <-- exposure control (capture thread) <-------------+--> FrameRecorder (its thread)
+//   Store: settings, calibration, events, counters
+//
+// Threads: the caller's thread runs the io_context (stream sessions, timers, signals); the
+// capture thread reads the camera, submits frames and runs the exposure loop; the pipeline, the
+// Modbus listener and the recorder own theirs. stop() joins them all in order: the camera first
+// (no new frames), then the pipeline (in-flight frames finish), then the listeners, then the store.
+// Thread-safety: thread-bound to the thread that runs the io_context (start/stop from it).
+#pragma once
+
+#include <atomic>
+#include <chrono>
+#include <filesystem>
+#include <memory>
+#include <optional>
+#include <string>
+#include <thread>
+
+#include <boost/asio/io_context.hpp>
+#include <boost/asio/steady_timer.hpp>
+
+#include "core/common/expected.hpp"
+#include "core/sim/scene.hpp"
+#include "server/camera/frame_source.hpp"
+#include "server/light/exposure_controller.hpp"
+#include "server/light/fill_light.hpp"
+#include "server/net/modbus_server.hpp"
+#include "server/pipeline/frame_pipeline.hpp"
+#include "server/pipeline/frame_recorder.hpp"
+#include "server/pipeline/result_bus.hpp"
+#include "server/store/store.hpp"
+
+namespace fima::app {
+
+// What the command line may say; each empty field falls back to the stored setting.
+struct ServeOptions {
+    std::string db = "fima.db";
+    std::optional<std::string> camera; // "sim", a V4L2 device, or a replay folder / video file
+    std::optional<std::string> bind;   // every listener's address
+    std::optional<int> web_port, modbus_port, stream_port;
+    int workers = 0;                         // 0: one per core
+    std::optional<std::string> recordings;   // folder; empty: no recorder
+    std::chrono::seconds status_interval{5}; // the status line in the log
+    std::optional<double> run_for_s;         // stop after this long (tests, demos)
+    bool replay_real_time = true;
+    bool exit_at_end = false; // a finite replay ends the service
+};
+
+class ReaderService {
+  public:
+    ReaderService(boost::asio::io_context& io, ServeOptions options);
+    ~ReaderService();
+    ReaderService(const ReaderService&) = delete;
+    ReaderService& operator=(const ReaderService&) = delete;
+    ReaderService(ReaderService&&) = delete;
+    ReaderService& operator=(ReaderService&&) = delete;
+
+    // Opens the store, the camera and every listener. Errors name what failed and why (a store
+    // that cannot be opened, a port in use, a camera that cannot be opened is not an error: the
+    // service starts and keeps retrying it, with the fault bit set).
+    [[nodiscard]] Status start();
+    void stop();
+
+    [[nodiscard]] int modbusPort() const;
+
+  private:
+    Status openCamera();
+    void captureLoop();
+    void feedModbus();
+    void scheduleStatus();
+    void logEvent(server::EventLevel level, const std::string& source, const std::string& message);
+    [[nodiscard]] protocol::ReaderCounters counters() const;
+
+    boost::asio::io_context& io_;
+    ServeOptions options_;
+    std::unique_ptr<server::Store> store_;
+    std::unique_ptr<server::FillLight> light_;
+    std::unique_ptr<server::FrameSource> source_;
+    std::optional<sim::CameraModel> sim_camera_; // the simulated camera's model: its exact intrinsics
+    server::ResultBus bus_;
+    std::unique_ptr<server::FramePipeline> pipeline_;
+    server::FramePipeline::StreamId stream_ = 0;
+    std::unique_ptr<server::ModbusServer> modbus_;
+    std::unique_ptr<server::FrameRecorder> recorder_;
+    std::shared_ptr<server::Subscription> modbus_feed_, control_feed_;
+    server::ExposureControlOptions exposure_options_;
+    server::ExposureSettings exposure_;
+    std::atomic<bool> stopping_{false};
+    std::atomic<bool> camera_ok_{false};
+    std::atomic<bool> light_on_{true};
+    std::thread capture_;
+    boost::asio::steady_timer status_timer_;
+    std::optional<boost::asio::steady_timer> end_timer_;
+    std::chrono::steady_clock::time_point started_;
+    bool stopped_ = false;
+};
+
+} // namespace fima::app
