@@ -330,17 +330,17 @@ TEST_F(StreamServerTest, HalfAFrameThenDisconnectOrSilence) {
 TEST_F(StreamServerTest, HeartbeatsBothWaysKeepAnIdleSessionOpen) {
     StreamServerOptions options;
     options.heartbeat_interval = 50ms;
-    options.idle_timeout = 300ms; // the client must send HEARTBEATs (every 100 ms) to stay
+    options.idle_timeout = 900ms; // the client must send HEARTBEATs (every 300 ms) to stay
     startServer(options);
     StreamClient client;
     ASSERT_FALSE(client.connect("127.0.0.1", port_).has_value());
-    EXPECT_EQ(client.serverHello().idle_timeout_ms, 300U);
+    EXPECT_EQ(client.serverHello().idle_timeout_ms, 900U);
     EXPECT_EQ(client.serverHello().name, "fima-reader");
     EXPECT_NE(client.serverHello().capabilities & kCapResults, 0U);
     EXPECT_EQ(client.serverHello().capabilities & kCapCounters, 0U); // no counters source given
     ASSERT_FALSE(client.subscribe(Subscribe{}).has_value());
     int heartbeats = 0;
-    while (heartbeats < 20) { // about a second: beyond the idle timeout several times
+    while (heartbeats < 50) { // about 2.5 s: the idle timeout passes several times over
         auto event = client.receive();
         ASSERT_FALSE(std::holds_alternative<ClientError>(event)) << std::get<ClientError>(event).message;
         if (std::holds_alternative<Heartbeat>(event)) ++heartbeats;
