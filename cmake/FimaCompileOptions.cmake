@@ -15,5 +15,10 @@ if(FIMA_SANITIZE)
 endif()
 if(FIMA_TSAN)
   target_compile_options(fima_compile_options INTERFACE -fsanitize=thread -fno-omit-frame-pointer)
+  # GCC warns that TSan does not model the std::atomic_thread_fence in Boost.Asio's handler
+  # invocation (-Wtsan); Asio hands handlers over under its scheduler's mutex, which TSan does see.
+  if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU")
+    target_compile_options(fima_compile_options INTERFACE -Wno-tsan)
+  endif()
   target_link_options(fima_compile_options INTERFACE -fsanitize=thread)
 endif()
