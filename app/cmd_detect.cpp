@@ -161,6 +161,10 @@ int runDetect(const DetectOptions& opt) {
     std::optional<pose::DockingGeometry> docking;
     if (!opt.docking.empty()) {
         std::ifstream in(opt.docking);
+        if (!in) {
+            printError("cannot read the docking geometry " + opt.docking);
+            return kExitUsage;
+        }
         const auto j = nlohmann::json::parse(in, nullptr, false);
         auto g = j.is_discarded() ? Expected<pose::DockingGeometry>(invalidArgument("not JSON"))
                                   : pose::dockingGeometryFromJson(j);

@@ -459,7 +459,8 @@ TEST_F(Cli, DetectReportsThePoseOfARenderedPattern) {
                                                 {"--calib", docking.string()},
                                                 {"--intrinsics", "900,900,1,1", "--calib", docking.string()},
                                                 {"--intrinsics", "900,900,1,1", "--size", "-3mm"},
-                                                {"--docking", image.string()}}) {
+                                                {"--docking", image.string()},
+                                                {"--docking", (dir_ / "missing.json").string()}}) {
         std::vector<std::string> args = {"detect", image.string()};
         args.insert(args.end(), bad.begin(), bad.end());
         const auto e = fima(args);
