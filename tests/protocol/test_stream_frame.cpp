@@ -6,6 +6,7 @@
 #include <limits>
 #include <random>
 #include <string>
+#include <string_view>
 #include <vector>
 
 #include "protocol/stream_frame.hpp"
@@ -16,7 +17,8 @@ using namespace fima::protocol::stream;
 
 namespace {
 
-std::span<const std::uint8_t> bytesOf(const std::string& s) {
+// A view, never a copy: a literal's bytes live for the whole program, a string's as long as it does.
+std::span<const std::uint8_t> bytesOf(std::string_view s) {
     return {reinterpret_cast<const std::uint8_t*>(s.data()), s.size()};
 }
 
