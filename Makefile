@@ -18,19 +18,23 @@ build: deps
 	cmake -S . -B $(BUILD) -DCMAKE_BUILD_TYPE=RelWithDebInfo $(CMAKE_ARGS)
 	cmake --build $(BUILD) -j$(JOBS)
 
-# The embedded default: until the server exists, generate a DAH pattern and read it back.
+# The embedded default: the reader appliance on its simulated IR camera (a DAH docking approach at
+# 60 fps), Modbus TCP on 127.0.0.1:1502, the result stream on 127.0.0.1:5020; Ctrl-C stops it.
+# Watch it with `build/app/fima client 127.0.0.1` or `mbpoll -t 3 -0 -r 0 -c 40 -p 1502 127.0.0.1`.
 run: build
-	$(BUILD)/app/fima demo --out-dir $(BUILD)/demo
+	$(BUILD)/app/fima serve --db $(BUILD)/fima.db
 
 test: build
 	ctest --test-dir $(BUILD) --output-on-failure -j$(JOBS) --no-tests=error
 
 # The detector against OpenCV, libapriltag and ZXing on the same frames (ratios), the pose against
-# a single ArUco, and the pipeline's throughput and latency (see bench/).
+# a single ArUco, the pipeline's throughput and latency, and the service's capture-to-client latency
+# (see bench/).
 bench: build
 	$(BUILD)/bench/fima_bench
 	$(BUILD)/bench/fima_pose_bench
 	$(BUILD)/bench/fima_pipeline_bench
+	$(BUILD)/bench/fima_server_bench
 
 # Unit tests under AddressSanitizer + UndefinedBehaviorSanitizer.
 test-asan: deps

@@ -1,5 +1,12 @@
-# The fima program: main, its subcommands, and (later) the wiring of server and web.
+# The fima program: main, its subcommands, and the wiring of the appliance (fima::service, also
+# linked by the server benchmark and tests).
 configure_file(version.hpp.in ${CMAKE_CURRENT_BINARY_DIR}/generated/app/version.hpp @ONLY)
+find_package(spdlog REQUIRED)
+add_library(fima_service STATIC reader_service.cpp)
+add_library(fima::service ALIAS fima_service)
+target_include_directories(fima_service PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(fima_service PUBLIC fima::server spdlog::spdlog PRIVATE fima::core fima_compile_options)
+
 add_executable(fima
   main.cpp
   cli_support.cpp
@@ -9,11 +16,10 @@ add_executable(fima
   cmd_detect.cpp
   cmd_generate.cpp
   cmd_serve.cpp
-  reader_service.cpp
+  cmd_simulate.cpp
 )
 target_include_directories(fima PRIVATE ${CMAKE_CURRENT_BINARY_DIR}/generated)
 target_link_libraries(fima PRIVATE fima::stream_client nlohmann_json::nlohmann_json) # fima client
 target_link_libraries(fima PRIVATE fima::core fima_compile_options CLI11::CLI11 opencv_imgcodecs)
-find_package(spdlog REQUIRED)
-target_link_libraries(fima PRIVATE fima::server spdlog::spdlog) # fima serve
+target_link_libraries(fima PRIVATE fima::service) # fima serve
 install(TARGETS fima RUNTIME DESTINATION bin)

@@ -48,6 +48,9 @@ int runServe(ServeArgs& a) {
     });
     io.run();
     service.stop();
+    // Let the stream sessions say goodbye (ERROR ShuttingDown) and close their sockets.
+    io.restart();
+    io.run_for(std::chrono::milliseconds(300));
     return kExitOk;
 }
 
@@ -56,7 +59,8 @@ int runServe(ServeArgs& a) {
 void addServeCommand(CLI::App& app, int& exit_code) {
     auto a = std::make_shared<ServeArgs>();
     auto* cmd = app.add_subcommand("serve", "Run the reader appliance: camera, pipeline, Modbus TCP, result stream");
-    cmd->footer("Without options: the simulated IR camera, store ./fima.db, Modbus 127.0.0.1:1502, stream :5020.\n"
+    cmd->footer("Without options: the simulated IR camera, store ./fima.db, Modbus 127.0.0.1:1502, stream "
+                "127.0.0.1:5020.\n"
                 "Options override the stored settings for this run only. Exit codes: 0 stopped by a signal or "
                 "--run-for; 1 could not start (store, port, address).");
     cmd->add_option("--db", a->options.db, "SQLite store (created if missing)")->capture_default_str();
@@ -73,6 +77,7 @@ void addServeCommand(CLI::App& app, int& exit_code) {
     cmd->add_option("--status-interval", a->status_s, "seconds between status lines")->check(CLI::Range(1, 3600));
     cmd->add_flag("--as-fast-as-possible", a->fast, "replay without real-time pacing");
     cmd->add_flag("--exit-at-end", a->options.exit_at_end, "stop when a replay ends");
+    cmd->add_flag("--loop", a->options.replay_loop, "start a replay again at its end");
     cmd->callback([a, &exit_code] { exit_code = runServe(*a); });
 }
 

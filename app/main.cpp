@@ -11,6 +11,7 @@
 #include "app/cmd_detect.hpp"
 #include "app/cmd_generate.hpp"
 #include "app/cmd_serve.hpp"
+#include "app/cmd_simulate.hpp"
 #include "app/version.hpp"
 
 namespace {
@@ -38,6 +39,7 @@ int run(int argc, char** argv) {
     fima::app::addDemoCommand(app, exit_code);
     fima::app::addCapacityCommand(app, exit_code);
     fima::app::addServeCommand(app, exit_code);
+    fima::app::addSimulateCommand(app, exit_code);
     fima::app::addClientCommand(app, exit_code);
     try {
         app.parse(argc, argv);

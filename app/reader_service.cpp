@@ -2,8 +2,12 @@
 
 #include <spdlog/spdlog.h>
 
+#include <boost/asio/ip/address.hpp>
 #include <boost/asio/post.hpp>
 #include <filesystem>
+#include <fstream>
+#include <map>
+#include <sstream>
 
 #include "core/calib/calibration.hpp"
 #include "core/pose/docking.hpp"
@@ -38,7 +42,7 @@ T settingOr(const server::Store& store, std::string_view key, T fallback) {
 } // namespace
 
 ReaderService::ReaderService(boost::asio::io_context& io, ServeOptions options)
-    : io_(io), options_(std::move(options)), status_timer_(io) {}
+    : io_(io), options_(std::move(options)), status_timer_(io), housekeeping_timer_(io) {}
 
 ReaderService::~ReaderService() {
     try {
@@ -59,7 +63,7 @@ void ReaderService::logEvent(server::EventLevel level, const std::string& source
         spdlog::info("{}: {}", source, message);
         break;
     }
-    if (store_ && !store_->readOnly()) {
+    if (store_ && !store_->readOnly() && level >= min_log_level_) {
         server::LogEvent e;
         e.time_ms = nowMs();
         e.level = level;
@@ -74,13 +78,24 @@ Status ReaderService::start() {
     auto store = server::Store::open(options_.db);
     if (!store) return store.error();
     store_ = std::move(*store);
+    if (auto level = server::parseEventLevel(settingOr<std::string>(*store_, "log.level", "info")))
+        min_log_level_ = *level;
+    flush_interval_ = std::chrono::seconds(settingOr(*store_, "counters.flush_interval_s", 10));
     logEvent(server::EventLevel::Info, "service", "starting, store " + options_.db);
+    if (store_->readOnly())
+        logEvent(server::EventLevel::Warning, "store",
+                 options_.db + " is read-only: settings cannot change and events are not kept");
+    if (const auto mode = settingOr<std::string>(*store_, "detector.mode", "dah"); mode != "dah")
+        logEvent(server::EventLevel::Warning, "detector",
+                 "detector.mode '" + mode + "' is for `fima detect`; the service reads DAH patterns");
 
     // Settings: the command line wins over the store for this run.
     const std::string bind_web = options_.bind.value_or(settingOr<std::string>(*store_, "web.bind", "127.0.0.1"));
     const std::string bind_modbus = options_.bind.value_or(settingOr<std::string>(*store_, "modbus.bind", "127.0.0.1"));
     static_cast<void>(bind_web); // the web UI joins with its issue
     const int modbus_port = options_.modbus_port.value_or(settingOr(*store_, "modbus.port", 1502));
+    const std::string bind_stream = options_.bind.value_or(settingOr<std::string>(*store_, "stream.bind", "127.0.0.1"));
+    const int stream_port = options_.stream_port.value_or(settingOr(*store_, "stream.port", 5020));
 
     if (auto s = openCamera(); !s) return s.error();
 
@@ -93,8 +108,17 @@ Status ReaderService::start() {
     server::StreamConfig sc;
     sc.name = source_->id();
     sc.pose.pattern_size_mm = settingOr(*store_, "pattern.size_mm", 50.0);
-    // Intrinsics: the active stored calibration; else, for the simulated camera, its own model.
-    if (auto active = store_->activeCalibration(); active && *active) {
+    // Intrinsics: a replay folder's own calibration.json (the camera that took those frames); else
+    // the active stored calibration; else, for the simulated camera, its own model.
+    if (replay_calibration_) {
+        auto cal = calib::calibrationFromJson(*replay_calibration_);
+        if (!cal) return invalidArgument("replay: calibration.json: " + cal.error().message);
+        pose::CameraIntrinsics intr;
+        intr.matrix = cal->camera_matrix;
+        intr.distortion = cal->distortion;
+        sc.pose.camera = intr;
+        logEvent(server::EventLevel::Info, "calibration", "using the replay's own calibration.json");
+    } else if (auto active = store_->activeCalibration(); active && *active) {
         auto cal = calib::parseCalibration((*active)->calibration.dump());
         if (cal) {
             pose::CameraIntrinsics intr;
@@ -128,6 +152,7 @@ Status ReaderService::start() {
     modbus_ = std::make_unique<server::ModbusServer>(mo, cb);
     if (auto s = modbus_->start(); !s) return s.error();
     modbus_feed_ = bus_.subscribe(4, [this] { boost::asio::post(io_, [this] { feedModbus(); }); });
+    if (auto s = startStream(bind_stream, stream_port); !s) return s.error();
 
     if (options_.recordings && !options_.recordings->empty()) {
         server::RecorderOptions ro;
@@ -141,6 +166,7 @@ Status ReaderService::start() {
     control_feed_ = bus_.subscribe(2);
     capture_ = std::thread([this] { captureLoop(); });
     scheduleStatus();
+    scheduleHousekeeping();
     if (options_.run_for_s) {
         end_timer_.emplace(io_, std::chrono::milliseconds(static_cast<long>(*options_.run_for_s * 1000)));
         end_timer_->async_wait([this](const boost::system::error_code& e) {
@@ -148,8 +174,34 @@ Status ReaderService::start() {
         });
     }
     logEvent(server::EventLevel::Info, "service",
-             "serving: camera " + source_->id() + ", Modbus " + bind_modbus + ":" + std::to_string(modbus_->port()));
+             "serving: camera " + source_->id() + ", Modbus " + bind_modbus + ":" + std::to_string(modbus_->port()) +
+                 ", stream " + bind_stream + ":" + std::to_string(streamPort()));
     return Done{};
+}
+
+Status ReaderService::readReplayCalibration(const std::filesystem::path& folder) {
+    const std::filesystem::path file = folder / "calibration.json";
+    std::error_code ec;
+    if (!std::filesystem::is_regular_file(file, ec)) return Done{};
+    std::ifstream in(file);
+    std::stringstream text;
+    text << in.rdbuf();
+    if (!in) return ioError("replay: cannot read " + file.string());
+    auto json = nlohmann::json::parse(text.str(), nullptr, false);
+    if (json.is_discarded()) return invalidArgument("replay: " + file.string() + " is not JSON");
+    replay_calibration_ = std::move(json);
+    return Done{};
+}
+
+Status ReaderService::startStream(const std::string& bind, int port) {
+    boost::system::error_code ec;
+    const auto address = boost::asio::ip::make_address(bind, ec);
+    if (ec) return invalidArgument("stream: '" + bind + "' is not an IP address");
+    server::StreamServerOptions so;
+    so.counters = [this] { return counters(); };
+    stream_server_ = std::make_unique<server::StreamServer>(
+        io_, bus_, boost::asio::ip::tcp::endpoint(address, static_cast<unsigned short>(port)), so);
+    return stream_server_->start();
 }
 
 Status ReaderService::openCamera() {
@@ -174,7 +226,9 @@ Status ReaderService::openCamera() {
         server::ReplayOptions o;
         o.path = camera;
         o.real_time = options_.replay_real_time;
+        o.loop = options_.replay_loop;
         if (auto s = server::validate(o); !s) return s.error();
+        if (auto s = readReplayCalibration(camera); !s) return s.error();
         source_ = std::make_unique<server::ReplaySource>(o);
     } else {
         server::V4l2Options o;
@@ -256,7 +310,11 @@ void ReaderService::captureLoop() {
 }
 
 protocol::ReaderCounters ReaderService::counters() const {
-    protocol::ReaderCounters c;
+    const auto now = std::chrono::steady_clock::now();
+    const std::lock_guard lock(counters_mutex_);
+    if (now - counters_at_ < std::chrono::milliseconds(100)) return counters_cache_;
+    counters_at_ = now;
+    protocol::ReaderCounters& c = counters_cache_;
     if (!pipeline_) return c;
     const auto st = pipeline_->stats(stream_);
     c.reads = static_cast<std::uint32_t>(st.reads);
@@ -265,8 +323,7 @@ protocol::ReaderCounters ReaderService::counters() const {
     c.fps = st.output_fps;
     c.latency_ms_p50 = st.latency_ms_p50;
     c.latency_ms_p99 = st.latency_ms_p99;
-    c.uptime_s = static_cast<std::uint32_t>(
-        std::chrono::duration_cast<std::chrono::seconds>(std::chrono::steady_clock::now() - started_).count());
+    c.uptime_s = static_cast<std::uint32_t>(std::chrono::duration_cast<std::chrono::seconds>(now - started_).count());
     return c;
 }
 
@@ -285,12 +342,43 @@ void ReaderService::scheduleStatus() {
         if (e || stopped_) return;
         const auto st = pipeline_->stats(stream_);
         const auto mb = modbus_->stats();
+        const auto ss = stream_server_->stats();
         spdlog::info("status: {:.1f} fps, latency p50 {:.1f} ms p99 {:.1f} ms, reads {} no-reads {} dropped {}, "
-                     "Modbus clients {}",
-                     st.output_fps, st.latency_ms_p50, st.latency_ms_p99, st.reads, st.no_reads, st.dropped,
-                     mb.clients);
+                     "Modbus clients {}, stream clients {} (results sent {}, dropped {})",
+                     st.output_fps, st.latency_ms_p50, st.latency_ms_p99, st.reads, st.no_reads, st.dropped, mb.clients,
+                     ss.active, ss.results_sent, ss.results_dropped);
         scheduleStatus();
     });
+}
+
+void ReaderService::scheduleHousekeeping() {
+    if (store_ && !store_->readOnly() && std::chrono::steady_clock::now() - last_prune_ >= std::chrono::hours(1)) {
+        last_prune_ = std::chrono::steady_clock::now();
+        if (auto r = store_->pruneEvents(nowMs()); !r)
+            spdlog::warn("store: event retention failed: {}", r.error().message);
+    }
+    housekeeping_timer_.expires_after(flush_interval_);
+    housekeeping_timer_.async_wait([this](const boost::system::error_code& e) {
+        if (e || stopped_) return;
+        flushCounters();
+        scheduleHousekeeping();
+    });
+}
+
+void ReaderService::flushCounters() {
+    if (!store_ || store_->readOnly() || !pipeline_) return;
+    const server::StreamStats st = pipeline_->stats(stream_);
+    const std::map<std::string, std::uint64_t> deltas{{"frames", st.emitted - flushed_.emitted},
+                                                      {"reads", st.reads - flushed_.reads},
+                                                      {"no_reads", st.no_reads - flushed_.no_reads},
+                                                      {"valid_poses", st.valid_poses - flushed_.valid_poses},
+                                                      {"dropped_frames", st.dropped - flushed_.dropped}};
+    // On failure the counts stay unflushed and go with the next attempt.
+    if (auto s = store_->addToCounters(deltas); !s) {
+        spdlog::warn("store: cannot write the counters: {}", s.error().message);
+        return;
+    }
+    flushed_ = st;
 }
 
 void ReaderService::stop() {
@@ -298,16 +386,21 @@ void ReaderService::stop() {
     stopped_ = true;
     stopping_ = true;
     status_timer_.cancel();
+    housekeeping_timer_.cancel();
     if (end_timer_) end_timer_->cancel();
     if (capture_.joinable()) capture_.join();
     if (source_) source_->close();
     if (pipeline_) pipeline_->stop();
+    flushCounters(); // the last counts, before the store closes
     if (modbus_) modbus_->stop();
+    if (stream_server_) stream_server_->stop();
     recorder_.reset();
     if (store_) logEvent(server::EventLevel::Info, "service", "stopped");
     store_.reset();
 }
 
 int ReaderService::modbusPort() const { return modbus_ ? modbus_->port() : 0; }
+
+int ReaderService::streamPort() const { return stream_server_ ? stream_server_->localEndpoint().port() : 0; }
 
 } // namespace fima::app

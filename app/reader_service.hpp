@@ -1,14 +1,15 @@
 // The reader appliance's wiring (`fima serve`): the one place that knows every server part.
 //
 //   FrameSource --capture thread--> FramePipeline --> ResultBus --+--> Modbus image (ModbusServer)
-//   (sim | replay | V4L2)            (workers)                    |   (the binary stream joins here)
+//   (sim | replay | V4L2)            (workers)                    +--> StreamServer sessions
 //   FillLight <-- exposure control (capture thread) <-------------+--> FrameRecorder (its thread)
 //   Store: settings, calibration, events, counters
 //
-// Threads: the caller's thread runs the io_context (stream sessions, timers, signals); the
-// capture thread reads the camera, submits frames and runs the exposure loop; the pipeline, the
-// Modbus listener and the recorder own theirs. stop() joins them all in order: the camera first
-// (no new frames), then the pipeline (in-flight frames finish), then the listeners, then the store.
+// Threads: the caller's thread runs the io_context (stream sessions, the Modbus image's updates,
+// timers, signals); the capture thread reads the camera, submits frames and runs the exposure
+// loop; the pipeline, the Modbus listener and the recorder own theirs. stop() joins them all in
+// order: the camera first (no new frames), then the pipeline (in-flight frames finish), then the
+// listeners, then the store.
 // Thread-safety: thread-bound to the thread that runs the io_context (start/stop from it).
 #pragma once
 
@@ -16,12 +17,14 @@
 #include <chrono>
 #include <filesystem>
 #include <memory>
+#include <mutex>
 #include <optional>
 #include <string>
 #include <thread>
 
 #include <boost/asio/io_context.hpp>
 #include <boost/asio/steady_timer.hpp>
+#include <nlohmann/json.hpp>
 
 #include "core/common/expected.hpp"
 #include "core/sim/scene.hpp"
@@ -29,6 +32,7 @@
 #include "server/light/exposure_controller.hpp"
 #include "server/light/fill_light.hpp"
 #include "server/net/modbus_server.hpp"
+#include "server/net/stream_server.hpp"
 #include "server/pipeline/frame_pipeline.hpp"
 #include "server/pipeline/frame_recorder.hpp"
 #include "server/pipeline/result_bus.hpp"
@@ -48,6 +52,7 @@ struct ServeOptions {
     std::optional<double> run_for_s;         // stop after this long (tests, demos)
     bool replay_real_time = true;
     bool exit_at_end = false; // a finite replay ends the service
+    bool replay_loop = false; // a replay starts again at its end
 };
 
 class ReaderService {
@@ -65,14 +70,27 @@ class ReaderService {
     [[nodiscard]] Status start();
     void stop();
 
-    [[nodiscard]] int modbusPort() const;
+    [[nodiscard]] int modbusPort() const; // the bound ports (a port option of 0: any free one)
+    [[nodiscard]] int streamPort() const;
+    // Every result of the pipeline, for in-process consumers (the web UI's live view, benchmarks):
+    // subscribe with a bounded queue; thread-safe.
+    [[nodiscard]] server::ResultBus& results() { return bus_; }
 
   private:
     Status openCamera();
     void captureLoop();
     void feedModbus();
     void scheduleStatus();
+    // Every counters.flush_interval_s: the pipeline's counts since the last flush into the store's
+    // counters; every hour (and at start): the event log's retention.
+    void scheduleHousekeeping();
+    void flushCounters();
     void logEvent(server::EventLevel level, const std::string& source, const std::string& message);
+    Status startStream(const std::string& bind, int port);
+    // A replay folder's calibration.json, if it holds one (validated in start()).
+    Status readReplayCalibration(const std::filesystem::path& folder);
+    // The counters of results and registers, computed at most every 100 ms (percentiles cost a
+    // sort; the stream asks once per result and subscriber). Thread-safe.
     [[nodiscard]] protocol::ReaderCounters counters() const;
 
     boost::asio::io_context& io_;
@@ -81,10 +99,12 @@ class ReaderService {
     std::unique_ptr<server::FillLight> light_;
     std::unique_ptr<server::FrameSource> source_;
     std::optional<sim::CameraModel> sim_camera_; // the simulated camera's model: its exact intrinsics
+    std::optional<nlohmann::json> replay_calibration_;
     server::ResultBus bus_;
     std::unique_ptr<server::FramePipeline> pipeline_;
     server::FramePipeline::StreamId stream_ = 0;
     std::unique_ptr<server::ModbusServer> modbus_;
+    std::unique_ptr<server::StreamServer> stream_server_;
     std::unique_ptr<server::FrameRecorder> recorder_;
     std::shared_ptr<server::Subscription> modbus_feed_, control_feed_;
     server::ExposureControlOptions exposure_options_;
@@ -94,8 +114,16 @@ class ReaderService {
     std::atomic<bool> light_on_{true};
     std::thread capture_;
     boost::asio::steady_timer status_timer_;
+    boost::asio::steady_timer housekeeping_timer_;
+    std::chrono::seconds flush_interval_{10};
+    std::chrono::steady_clock::time_point last_prune_{};
+    server::StreamStats flushed_{}; // the pipeline's counts already in the store's counters
+    server::EventLevel min_log_level_ = server::EventLevel::Info;
     std::optional<boost::asio::steady_timer> end_timer_;
     std::chrono::steady_clock::time_point started_;
+    mutable std::mutex counters_mutex_;
+    mutable protocol::ReaderCounters counters_cache_;
+    mutable std::chrono::steady_clock::time_point counters_at_{};
     bool stopped_ = false;
 };
 

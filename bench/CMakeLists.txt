@@ -12,3 +12,8 @@ target_link_libraries(fima_pose_bench PRIVATE fima::core fima_compile_options op
 add_executable(fima_pipeline_bench pipeline_bench.cpp)
 target_include_directories(fima_pipeline_bench PRIVATE ${PROJECT_SOURCE_DIR})
 target_link_libraries(fima_pipeline_bench PRIVATE fima::server fima_compile_options)
+
+# Capture-to-client latency of the running service (Modbus poller, 1 and 16 stream subscribers).
+add_executable(fima_server_bench server_bench.cpp)
+target_include_directories(fima_server_bench PRIVATE ${PROJECT_SOURCE_DIR})
+target_link_libraries(fima_server_bench PRIVATE fima::service fima::stream_client fima_compile_options PkgConfig::MODBUS)

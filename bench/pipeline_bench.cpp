@@ -18,6 +18,7 @@
 #include <unistd.h>
 #include <vector>
 
+#include "bench/bench_support.hpp"
 #include "core/marker/marker.hpp"
 #include "core/sim/scene.hpp"
 #include "server/pipeline/frame_pipeline.hpp"
@@ -25,6 +26,7 @@
 
 using namespace fima;
 using namespace fima::server;
+using fima::bench::residentMb;
 
 namespace {
 
@@ -47,13 +49,6 @@ std::vector<cv::Mat> approachFrames(int count) {
         if (scene) frames.push_back(scene->image);
     }
     return frames;
-}
-
-double residentMb() {
-    std::ifstream statm("/proc/self/statm");
-    long pages = 0, resident = 0;
-    statm >> pages >> resident;
-    return static_cast<double>(resident) * static_cast<double>(sysconf(_SC_PAGESIZE)) / (1024.0 * 1024.0);
 }
 
 struct Run {

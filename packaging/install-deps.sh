@@ -25,6 +25,9 @@ PACKAGES=(
   libbenchmark-dev
   poppler-utils           # pdftoppm: tests rasterise the generated PDFs
   fonts-dejavu-core       # the PDF captions' font
+  # real clients of the end-to-end tests (tests/e2e), run by Debian's /usr/bin/python3;
+  # pymodbus 3.0 imports serial_asyncio even for TCP (only a Recommends of its package)
+  python3 mbpoll python3-pymodbus python3-serial-asyncio
   # peers measured against in tests and benchmarks
   libapriltag-dev
   libdmtx-dev

@@ -76,3 +76,13 @@ target_include_directories(fima_protocol_tests PRIVATE ${PROJECT_SOURCE_DIR})
 target_compile_definitions(fima_protocol_tests PRIVATE FIMA_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 target_link_libraries(fima_protocol_tests PRIVATE fima::protocol fima_compile_options GTest::gtest_main)
 gtest_discover_tests(fima_protocol_tests DISCOVERY_TIMEOUT 60)
+
+# End-to-end: the real `fima serve` on a replay, read by Debian's mbpoll and python3-pymodbus and by
+# `fima client`, every value compared with `fima detect` on the same frame (tests/e2e). Debian's own
+# Python (its pymodbus lives there), not whatever python3 comes first on PATH.
+find_program(FIMA_SYSTEM_PYTHON3 python3 PATHS /usr/bin NO_DEFAULT_PATH REQUIRED)
+foreach(suite Modbus Stream ServeCommand)
+  add_test(NAME e2e.${suite}
+    COMMAND ${FIMA_SYSTEM_PYTHON3} ${CMAKE_CURRENT_SOURCE_DIR}/e2e/serve_e2e.py --fima $<TARGET_FILE:fima> ${suite})
+  set_tests_properties(e2e.${suite} PROPERTIES TIMEOUT 600)
+endforeach()

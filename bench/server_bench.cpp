@@ -1,0 +1,293 @@
+// fima-server-bench: capture-to-client latency of the running reader service (`fima serve`'s own
+// wiring: ReaderService with the simulated IR camera at 60 fps, 1280x720) for a Modbus poller and
+// for stream subscribers, with 1 and with 16 stream clients, against the single-frame detection
+// time measured in the same run; and the resident memory of the process.
+//
+// Times come from the service's result bus (the frame's steady-clock capture time, the start and end
+// of its detection, keyed by the result sequence); clients record the steady time at which each
+// result reaches them:
+//   - a stream subscriber (fima::stream_client, one thread each) when its RESULT is decoded;
+//   - a Modbus poller (libmodbus, FC04 of the whole result block every 0.25 ms) when it first
+//     sees a new sequence number (a PLC's own polling period adds to this; see docs/modbus.md).
+// Per frame and client: capture -> client (the simulated camera's capture time is the start of its
+// rendering, ~3 ms, where a real camera's exposure and readout would be), detection start ->
+// client (what the reader adds once it has the frame), and detection end -> client (delivery:
+// pose, ordering, bus, encoding, TCP). Each configuration runs in a child process of its own, so
+// that resident memory is that configuration's alone (clients included: they are threads of it).
+// Usage: fima_server_bench [--seconds S] (each configuration; default 20)
+#include <algorithm>
+#include <atomic>
+#include <charconv>
+#include <chrono>
+#include <cstdio>
+#include <exception>
+#include <filesystem>
+#include <fstream>
+#include <map>
+#include <mutex>
+#include <optional>
+#include <string>
+#include <string_view>
+#include <sys/wait.h>
+#include <thread>
+#include <unistd.h>
+#include <vector>
+
+#include <modbus.h>
+#include <spdlog/spdlog.h>
+
+#include <boost/asio/io_context.hpp>
+
+#include "app/reader_service.hpp"
+#include "bench/bench_support.hpp"
+#include "protocol/stream_client.hpp"
+
+using namespace fima;
+using Clock = std::chrono::steady_clock;
+using bench::percentile;
+using bench::residentMb;
+
+namespace {
+
+// Arrival times of results at one client, by result sequence.
+struct Arrivals {
+    std::mutex mutex;
+    std::vector<std::pair<std::uint32_t, Clock::time_point>> seen;
+    void add(std::uint32_t sequence) {
+        const auto now = Clock::now();
+        const std::lock_guard lock(mutex);
+        seen.emplace_back(sequence, now);
+    }
+};
+
+struct Latency { // ms, p50 and p99 from three points of each frame to its arrival at a client
+    double capture_p50 = 0, capture_p99 = 0;
+    double start_p50 = 0, start_p99 = 0; // detection start
+    double end_p50 = 0, end_p99 = 0;     // detection end
+};
+
+struct Figures { // trivially copyable: it crosses a pipe from the child that measured it
+    int stream_clients = 0;
+    std::size_t frames = 0;
+    double detect_p50 = 0, detect_p99 = 0;
+    Latency stream, modbus;
+    std::uint64_t stream_results = 0, stream_dropped = 0;
+    double rss_mb = 0;
+};
+
+Figures runOnce(int stream_clients, double seconds);
+
+// Runs one configuration in a child process and returns its figures (nothing if it failed).
+std::optional<Figures> runInChild(int stream_clients, double seconds) {
+    int fds[2];
+    if (pipe(fds) != 0) return std::nullopt;
+    std::fflush(stdout);
+    const pid_t pid = fork();
+    if (pid < 0) return std::nullopt;
+    if (pid == 0) {
+        close(fds[0]);
+        const Figures f = runOnce(stream_clients, seconds);
+        const bool written = write(fds[1], &f, sizeof f) == static_cast<ssize_t>(sizeof f);
+        _exit(written ? 0 : 1);
+    }
+    close(fds[1]);
+    Figures f;
+    const bool got = read(fds[0], &f, sizeof f) == static_cast<ssize_t>(sizeof f);
+    close(fds[0]);
+    int status = 0;
+    waitpid(pid, &status, 0);
+    if (!got || !WIFEXITED(status) || WEXITSTATUS(status) != 0) return std::nullopt;
+    return f;
+}
+
+Figures runOnce(int stream_clients, double seconds) {
+    const auto dir = std::filesystem::temp_directory_path() / ("fima-server-bench-" + std::to_string(getpid()));
+    std::filesystem::create_directories(dir);
+    app::ServeOptions o;
+    o.db = (dir / "fima.db").string();
+    o.camera = "sim";
+    o.modbus_port = 0;
+    o.stream_port = 0;
+    o.status_interval = std::chrono::seconds(3600);
+
+    boost::asio::io_context io;
+    app::ReaderService service(io, o);
+    if (auto s = service.start(); !s) {
+        std::fprintf(stderr, "fima_server_bench: cannot start the service: %s\n", s.error().message.c_str());
+        return {}; // no frames: the caller reports the failure
+    }
+
+    // Capture time and detection time of every result, from the service's own bus.
+    struct Truth {
+        Clock::time_point capture, detect_start, detect_end;
+    };
+    std::mutex truth_mutex;
+    std::map<std::uint32_t, Truth> truth;
+    std::atomic<bool> measuring{false};
+    const std::shared_ptr<server::Subscription> tap = service.results().subscribe(256);
+    std::atomic<bool> stop{false};
+    std::thread tap_thread([&] {
+        while (!stop) {
+            const server::ResultPtr r = tap->pop(std::chrono::milliseconds(50));
+            if (!r || !measuring) continue;
+            const std::lock_guard lock(truth_mutex);
+            truth[static_cast<std::uint32_t>(r->sequence)] = {r->frame.capture_time, r->detect_start, r->detect_end};
+        }
+    });
+
+    std::thread io_thread([&] { io.run(); });
+    std::vector<std::unique_ptr<Arrivals>> stream_arrivals;
+    std::vector<std::thread> threads;
+    std::atomic<std::uint64_t> stream_results{0}, stream_dropped{0};
+    for (int k = 0; k < stream_clients; ++k) {
+        stream_arrivals.push_back(std::make_unique<Arrivals>());
+        threads.emplace_back([&, a = stream_arrivals.back().get()] {
+            protocol::stream::StreamClient c;
+            if (auto e = c.connect("127.0.0.1", static_cast<std::uint16_t>(service.streamPort()))) {
+                std::fprintf(stderr, "stream client: %s\n", e->message.c_str());
+                return;
+            }
+            if (auto e = c.subscribe({})) return;
+            while (!stop) {
+                auto ev = c.receive();
+                if (const auto* m = std::get_if<protocol::stream::ResultMessage>(&ev)) {
+                    if (measuring) {
+                        a->add(m->result.sequence);
+                        ++stream_results;
+                        stream_dropped += m->dropped;
+                    }
+                } else if (std::holds_alternative<protocol::stream::ClientError>(ev)) {
+                    return;
+                }
+            }
+        });
+    }
+    Arrivals modbus_arrivals;
+    threads.emplace_back([&] {
+        modbus_t* ctx = modbus_new_tcp("127.0.0.1", service.modbusPort());
+        if (ctx == nullptr || modbus_connect(ctx) != 0) {
+            std::fprintf(stderr, "modbus poller: cannot connect\n");
+            if (ctx != nullptr) modbus_free(ctx);
+            return;
+        }
+        std::uint16_t regs[77];
+        std::uint32_t last = 0;
+        while (!stop) {
+            if (modbus_read_input_registers(ctx, 0, 77, regs) == 77) {
+                const std::uint32_t seq = (std::uint32_t{regs[2]} << 16) | regs[3];
+                if (seq != last && measuring) modbus_arrivals.add(seq);
+                last = seq;
+            }
+            std::this_thread::sleep_for(std::chrono::microseconds(250));
+        }
+        modbus_close(ctx);
+        modbus_free(ctx);
+    });
+
+    std::this_thread::sleep_for(std::chrono::seconds(2)); // warm-up: connections, tracking lock
+    measuring = true;
+    std::this_thread::sleep_for(std::chrono::duration<double>(seconds));
+    measuring = false;
+    std::this_thread::sleep_for(std::chrono::milliseconds(200)); // the last results arrive
+    Figures f;
+    f.rss_mb = residentMb();
+    stop = true;
+    io.stop();
+    for (auto& t : threads)
+        t.join();
+    tap_thread.join();
+    io_thread.join();
+    service.stop();
+    std::filesystem::remove_all(dir);
+
+    const std::lock_guard lock(truth_mutex);
+    using Ms = std::chrono::duration<double, std::milli>;
+    // One client's latencies from `from` (a point of each frame's Truth) to the result's arrival.
+    auto latencies = [&](const Arrivals& a, Clock::time_point Truth::*from, std::vector<double>& out) {
+        for (const auto& [seq, at] : a.seen)
+            if (auto it = truth.find(seq); it != truth.end()) out.push_back(Ms(at - it->second.*from).count());
+    };
+    std::vector<double> detect;
+    detect.reserve(truth.size());
+    for (const auto& [seq, t] : truth)
+        detect.push_back(Ms(t.detect_end - t.detect_start).count());
+    f.stream_clients = stream_clients;
+    f.frames = truth.size();
+    f.detect_p50 = percentile(detect, 0.5);
+    f.detect_p99 = percentile(detect, 0.99);
+    auto fill = [&](const std::vector<const Arrivals*>& clients, Latency& l) {
+        std::vector<double> capture, start, end;
+        for (const Arrivals* a : clients) {
+            latencies(*a, &Truth::capture, capture);
+            latencies(*a, &Truth::detect_start, start);
+            latencies(*a, &Truth::detect_end, end);
+        }
+        l = {percentile(capture, 0.5), percentile(capture, 0.99), percentile(start, 0.5),
+             percentile(start, 0.99),  percentile(end, 0.5),      percentile(end, 0.99)};
+    };
+    std::vector<const Arrivals*> streams;
+    streams.reserve(stream_arrivals.size());
+    for (const auto& a : stream_arrivals)
+        streams.push_back(a.get());
+    fill(streams, f.stream);
+    fill({&modbus_arrivals}, f.modbus);
+    f.stream_results = stream_results;
+    f.stream_dropped = stream_dropped;
+    return f;
+}
+
+int run(int argc, char** argv) {
+    double seconds = 20;
+    for (int i = 1; i < argc; ++i) {
+        const std::string_view a = argv[i];
+        if (a == "--seconds" && i + 1 < argc) {
+            const std::string_view v = argv[++i];
+            const auto r = std::from_chars(v.data(), v.data() + v.size(), seconds);
+            if (r.ec != std::errc{} || seconds <= 0 || seconds > 86400) {
+                std::fprintf(stderr, "fima_server_bench: --seconds wants a number in (0, 86400]\n");
+                return 2;
+            }
+        } else {
+            std::fprintf(stderr, "usage: fima_server_bench [--seconds S]\n");
+            return 2;
+        }
+    }
+    spdlog::set_level(spdlog::level::warn);
+    std::printf("fima server bench: simulated IR camera 1280x720 at 60 fps, %.0f s per configuration, %u cores\n\n",
+                seconds, std::thread::hardware_concurrency());
+    std::printf(
+        "| stream clients | frames | detect p50 / p99 | client | capture -> client p50 / p99 | detection start "
+        "-> client p50 / p99 | detection end -> client p50 / p99 | RSS MB |\n|---|---|---|---|---|---|---|---|\n");
+    bool ok = true;
+    for (const int clients : {1, 16}) {
+        const auto f = runInChild(clients, seconds);
+        if (!f || f->frames == 0) {
+            std::fprintf(stderr, "fima_server_bench: the run with %d stream clients failed\n", clients);
+            ok = false;
+            continue;
+        }
+        for (const auto& [name, l] : {std::pair<const char*, const Latency&>{"stream", f->stream},
+                                      std::pair<const char*, const Latency&>{"Modbus", f->modbus}}) {
+            std::printf("| %d | %zu | %.2f / %.2f | %s | %.2f / %.2f | %.2f / %.2f | %.2f / %.2f | %.0f |\n",
+                        f->stream_clients, f->frames, f->detect_p50, f->detect_p99, name, l.capture_p50, l.capture_p99,
+                        l.start_p50, l.start_p99, l.end_p50, l.end_p99, f->rss_mb);
+        }
+        const double budget = f->detect_p50 + 2.0;
+        std::printf("    %d stream clients: %llu results delivered, %llu dropped; detection start -> client p99 <= "
+                    "detect p50 + 2 ms = %.2f ms: stream %s, Modbus %s; RSS < 150 MB: %s\n",
+                    clients, static_cast<unsigned long long>(f->stream_results),
+                    static_cast<unsigned long long>(f->stream_dropped), budget,
+                    f->stream.start_p99 <= budget ? "met" : "MISSED", f->modbus.start_p99 <= budget ? "met" : "MISSED",
+                    f->rss_mb < 150 ? "met" : "MISSED");
+    }
+    return ok ? 0 : 1;
+}
+
+} // namespace
+
+int main(int argc, char** argv) {
+    try {
+        return run(argc, argv);
+    } catch (const std::exception& e) { std::fprintf(stderr, "fima_server_bench: %s\n", e.what()); }
+    return 1;
+}

@@ -1,0 +1,436 @@
+#!/usr/bin/python3
+"""End-to-end tests of `fima serve` with the clients a plant uses.
+
+A replay folder written by `fima simulate` (a docking approach of the simulated IR camera, with its
+exact calibration.json) is served in a loop by the real `fima serve` process. Debian's `mbpoll`
+and `python3-pymodbus` read the Modbus registers, `fima client` subscribes to the binary stream,
+and every value read is compared with what `fima detect` reports for the same frame (the frame
+number in the registers names the file). Also: illegal addresses and values, 8 concurrent Modbus
+clients, the service's exit codes (a store it cannot open, a port in use, SIGTERM, --run-for).
+
+Usage: serve_e2e.py --fima PATH [unittest arguments, e.g. a test class name]
+Exits non-zero when a test fails, when a client program is missing, or when no test ran.
+"""
+
+import argparse
+import json
+import os
+import signal
+import socket
+import struct
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+import unittest
+
+FIMA = None  # set in main()
+PAYLOAD = "DAH-e2e-station-07"
+FRAMES = 12
+RESULT_REGISTERS = 77
+
+# docs/modbus.md: status bits
+READY, PATTERN_SEEN, POSE_VALID, FAULT, LIGHT_ON = 1 << 0, 1 << 1, 1 << 2, 1 << 5, 1 << 7
+
+
+def free_port():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def wait_for_port(port, proc, timeout=30.0):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if proc.poll() is not None:
+            raise AssertionError(f"fima serve exited early with {proc.returncode}")
+        try:
+            with socket.create_connection(("127.0.0.1", port), timeout=0.5):
+                return
+        except OSError:
+            time.sleep(0.1)
+    raise AssertionError(f"nothing listens on port {port} after {timeout} s")
+
+
+def u32(regs, at):
+    return (regs[at] << 16) | regs[at + 1]
+
+
+def i32(regs, at):
+    v = u32(regs, at)
+    return v - (1 << 32) if v & 0x80000000 else v
+
+
+def decode_block(regs):
+    """The result block (docs/modbus.md), high word first."""
+    assert len(regs) == RESULT_REGISTERS, len(regs)
+    length = regs[33]
+    raw = b"".join(struct.pack(">H", r) for r in regs[34:66])[:length]
+    return {
+        "status": regs[0],
+        "map_version": regs[1],
+        "sequence": u32(regs, 2),
+        "capture_time_ms": (u32(regs, 4) << 32) | u32(regs, 6),
+        "frame_number": u32(regs, 8),
+        "x_mm": i32(regs, 10) / 100.0,
+        "y_mm": i32(regs, 12) / 100.0,
+        "z_mm": i32(regs, 14) / 100.0,
+        "roll_deg": i32(regs, 16) / 1000.0,
+        "pitch_deg": i32(regs, 18) / 1000.0,
+        "yaw_deg": i32(regs, 20) / 1000.0,
+        "rms_px": regs[28] / 1000.0,
+        "mask": regs[29],
+        "id_top_right": regs[30],
+        "id_bottom_left": regs[31],
+        "read_by": regs[32],
+        "payload": raw.decode("utf-8"),
+        "reads": u32(regs, 66),
+        "fps": regs[72] / 10.0,
+    }
+
+
+class Fixture:
+    """One replay folder, the detector's own reading of each of its frames, and one server."""
+
+    def __init__(self):
+        self.tmp = tempfile.TemporaryDirectory(prefix="fima-e2e-")
+        self.dir = self.tmp.name
+        self.replay = os.path.join(self.dir, "replay")
+        subprocess.run([FIMA, "simulate", "--out-dir", self.replay, "--frames", str(FRAMES), "--start", "3.5",
+                        "--payload", PAYLOAD], check=True, capture_output=True, text=True)
+        files = sorted(f for f in os.listdir(self.replay) if f.endswith(".png"))
+        assert len(files) == FRAMES, files
+        self.expected = []
+        for f in files:
+            out = subprocess.run([FIMA, "detect", "--json", "--calib", os.path.join(self.replay, "calibration.json"),
+                                  "--size", "50mm", os.path.join(self.replay, f)],
+                                 check=True, capture_output=True, text=True).stdout
+            self.expected.append(json.loads(out))
+        self.modbus_port, self.stream_port = free_port(), free_port()
+        self.log = open(os.path.join(self.dir, "serve.log"), "w+")
+        self.proc = subprocess.Popen(
+            [FIMA, "serve", "--db", os.path.join(self.dir, "fima.db"), "--camera", self.replay, "--loop",
+             "--modbus-port", str(self.modbus_port), "--stream-port", str(self.stream_port),
+             "--status-interval", "1"], stdout=self.log, stderr=subprocess.STDOUT)
+        wait_for_port(self.modbus_port, self.proc)
+        wait_for_port(self.stream_port, self.proc)
+
+    def pattern(self, frame_number):
+        """What `fima detect` read in the frame the server numbered `frame_number`."""
+        detections = self.expected[frame_number % FRAMES]["detections"]
+        dah = [d for d in detections if d.get("type") == "dah"]
+        assert len(dah) == 1, detections
+        return dah[0]
+
+    def server_log(self):
+        self.log.flush()
+        self.log.seek(0)
+        return self.log.read()
+
+    def close(self):
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+            try:
+                self.proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+        code = self.proc.returncode
+        log = self.server_log()
+        self.log.close()
+        self.tmp.cleanup()
+        return code, log
+
+
+class ServedReplay(unittest.TestCase):
+    """Base: one server for the class; a client sees the same values as the detector."""
+
+    fx = None
+
+    @classmethod
+    def setUpClass(cls):
+        cls.fx = Fixture()
+
+    @classmethod
+    def tearDownClass(cls):
+        code, log = cls.fx.close()
+        if code != 0:
+            raise AssertionError(f"fima serve exited with {code} after SIGTERM:\n{log}")
+
+    def wait_for_read(self, read_block, timeout=20.0):
+        deadline = time.monotonic() + timeout
+        block = None
+        while time.monotonic() < deadline:
+            block = read_block()
+            if block["status"] & POSE_VALID:
+                return block
+            time.sleep(0.05)
+        self.fail(f"no valid pose in the registers after {timeout} s: {block}\n{self.fx.server_log()}")
+
+    def assert_matches_detector(self, got, frame_number):
+        want = self.fx.pattern(frame_number)
+        self.assertEqual(got["payload"], want["payload"])
+        self.assertEqual(got["id_top_right"], want["ids"]["top_right"])
+        self.assertEqual(got["id_bottom_left"], want["ids"]["bottom_left"])
+        pose = want["pose"]
+        # The registers hold 0.01 mm and 0.001 deg; the server's pose is seeded by the previous
+        # frame's, the detector's by IPPE: both converge to the same minimum.
+        for k, axis in enumerate(("x_mm", "y_mm", "z_mm")):
+            self.assertAlmostEqual(got[axis], pose["translation_mm"][k], delta=0.02, msg=axis)
+        for axis in ("roll", "pitch", "yaw"):
+            diff = (got[axis + "_deg"] - pose["euler_deg"][axis] + 180.0) % 360.0 - 180.0  # roll is near +-180
+            self.assertLessEqual(abs(diff), 0.005, msg=f"{axis}: {got[axis + '_deg']} vs {pose['euler_deg'][axis]}")
+
+
+class Modbus(ServedReplay):
+    def client(self):
+        from pymodbus.client import ModbusTcpClient
+        c = ModbusTcpClient("127.0.0.1", port=self.fx.modbus_port, timeout=3)
+        self.assertTrue(c.connect(), "pymodbus cannot connect")
+        self.addCleanup(c.close)
+        return c
+
+    def read_block(self, client, holding=False):
+        fn = client.read_holding_registers if holding else client.read_input_registers
+        rr = fn(0, RESULT_REGISTERS, slave=1)
+        self.assertFalse(rr.isError(), rr)
+        return decode_block(rr.registers)
+
+    def test_input_registers_match_the_detector(self):
+        c = self.client()
+        block = self.wait_for_read(lambda: self.read_block(c))
+        self.assertEqual(block["map_version"], 1)
+        for bit in (READY, PATTERN_SEEN, POSE_VALID, LIGHT_ON):
+            self.assertTrue(block["status"] & bit, hex(block["status"]))
+        self.assertFalse(block["status"] & FAULT, hex(block["status"]))
+        self.assertEqual(block["mask"], 0x0F)
+        self.assertEqual(block["read_by"], 1)
+        self.assert_matches_detector(block, block["frame_number"])
+        # Results move on: a later read is of a later frame, and still matches.
+        time.sleep(0.3)
+        later = self.read_block(c)
+        self.assertGreater(later["sequence"], block["sequence"])
+        self.assert_matches_detector(later, later["frame_number"])
+        self.assertGreater(later["reads"], 0)
+
+    def test_holding_registers_mirror_the_input_registers(self):
+        c = self.client()
+        self.wait_for_read(lambda: self.read_block(c))
+        block = self.read_block(c, holding=True)
+        self.assertTrue(block["status"] & POSE_VALID)
+        self.assert_matches_detector(block, block["frame_number"])
+
+    def test_mbpoll_reads_the_same_block(self):
+        c = self.client()
+        self.wait_for_read(lambda: self.read_block(c))
+        out = subprocess.run(["mbpoll", "-m", "tcp", "-p", str(self.fx.modbus_port), "-a", "1", "-t", "3", "-0",
+                              "-r", "0", "-c", str(RESULT_REGISTERS), "-1", "127.0.0.1"],
+                             capture_output=True, text=True, timeout=20)
+        self.assertEqual(out.returncode, 0, out.stdout + out.stderr)
+        regs = {}
+        for line in out.stdout.splitlines():
+            line = line.strip()
+            if line.startswith("[") and "]:" in line:
+                ref, value = line[1:].split("]:", 1)
+                regs[int(ref)] = int(value.split()[0]) & 0xFFFF
+        self.assertEqual(sorted(regs), list(range(RESULT_REGISTERS)), out.stdout)
+        block = decode_block([regs[k] for k in range(RESULT_REGISTERS)])
+        self.assertTrue(block["status"] & POSE_VALID)
+        self.assert_matches_detector(block, block["frame_number"])
+
+    def test_illegal_addresses_and_values_get_modbus_exceptions(self):
+        c = self.client()
+        for rr in (c.read_input_registers(RESULT_REGISTERS, 1, slave=1),  # just past the block
+                   c.read_input_registers(60, 20, slave=1),  # straddles its end
+                   c.read_holding_registers(90, 4, slave=1),  # between the blocks
+                   c.read_input_registers(100, 1, slave=1),  # the control block is holding only
+                   c.write_register(0, 1, slave=1),  # the result block is read-only
+                   c.write_registers(103, [0, 0], slave=1)):  # runs past the control block
+            self.assertTrue(rr.isError(), rr)
+            self.assertEqual(rr.exception_code, 2, rr)
+        rr = c.write_register(102, 7, slave=1)  # light: 0 or 1
+        self.assertTrue(rr.isError(), rr)
+        self.assertEqual(rr.exception_code, 3, rr)
+        out = subprocess.run(["mbpoll", "-m", "tcp", "-p", str(self.fx.modbus_port), "-t", "3", "-0", "-r", "200",
+                              "-c", "2", "-1", "127.0.0.1"], capture_output=True, text=True, timeout=20)
+        self.assertNotEqual(out.returncode, 0)
+        self.assertIn("Illegal data address", out.stdout + out.stderr)
+        # The server keeps serving.
+        self.assertTrue(self.read_block(c)["status"] & READY)
+
+    def test_light_control_register_switches_the_light(self):
+        c = self.client()
+        self.wait_for_read(lambda: self.read_block(c))
+        try:
+            self.assertFalse(c.write_register(102, 0, slave=1).isError())
+            self.assertEqual(c.read_holding_registers(102, 1, slave=1).registers, [0])
+            deadline = time.monotonic() + 5
+            while self.read_block(c)["status"] & LIGHT_ON and time.monotonic() < deadline:
+                time.sleep(0.05)
+            self.assertFalse(self.read_block(c)["status"] & LIGHT_ON)
+        finally:
+            c.write_register(102, 1, slave=1)
+
+    def test_eight_concurrent_clients(self):
+        self.wait_for_read(lambda: self.read_block(self.client()))
+        errors, counts = [], [0] * 8
+
+        def poll(k):
+            from pymodbus.client import ModbusTcpClient
+            c = ModbusTcpClient("127.0.0.1", port=self.fx.modbus_port, timeout=5)
+            try:
+                if not c.connect():
+                    errors.append(f"client {k}: cannot connect")
+                    return
+                last = -1
+                for _ in range(40):
+                    rr = c.read_input_registers(0, RESULT_REGISTERS, slave=1)
+                    if rr.isError():
+                        errors.append(f"client {k}: {rr}")
+                        return
+                    b = decode_block(rr.registers)
+                    if b["payload"] != PAYLOAD or b["sequence"] < last:
+                        errors.append(f"client {k}: {b}")
+                        return
+                    last = b["sequence"]
+                    counts[k] += 1
+            finally:
+                c.close()
+
+        threads = [threading.Thread(target=poll, args=(k,)) for k in range(8)]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join(60)
+        self.assertEqual(errors, [])
+        self.assertEqual(counts, [40] * 8)
+
+
+class Stream(ServedReplay):
+    def test_fima_client_receives_results_that_match_the_detector(self):
+        out = subprocess.run([FIMA, "client", f"127.0.0.1:{self.fx.stream_port}", "--json", "--count", "20",
+                              "--timeout", "10"], capture_output=True, text=True, timeout=60)
+        self.assertEqual(out.returncode, 0, out.stdout + out.stderr)
+        results = [json.loads(line) for line in out.stdout.splitlines() if line.strip()]
+        results = [r for r in results if r.get("type") == "result"]
+        self.assertEqual(len(results), 20, out.stdout)
+        frames = [r["frame_number"] for r in results]
+        self.assertEqual(frames, sorted(frames), "results leave in frame order")
+        for r in results:
+            self.assertTrue(r["pose_valid"], r)
+            got = dict(payload=r["payload"], id_top_right=r["id_top_right"], id_bottom_left=r["id_bottom_left"],
+                       **{k: r["pose"][k] for k in ("x_mm", "y_mm", "z_mm", "roll_deg", "pitch_deg", "yaw_deg")})
+            self.assert_matches_detector(got, r["frame_number"])
+
+    def test_sixteen_subscribers_at_once(self):
+        procs = [subprocess.Popen([FIMA, "client", f"127.0.0.1:{self.fx.stream_port}", "--json", "--count", "30",
+                                   "--timeout", "10"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                 for _ in range(16)]
+        for p in procs:
+            stdout, stderr = p.communicate(timeout=90)
+            self.assertEqual(p.returncode, 0, stderr)
+            lines = [json.loads(line) for line in stdout.splitlines() if line.strip()]
+            self.assertEqual(sum(1 for r in lines if r.get("type") == "result"), 30)
+            self.assertTrue(all(r["payload"] == PAYLOAD for r in lines if r.get("type") == "result"))
+
+
+class ServeCommand(unittest.TestCase):
+    """The service's exit codes and its clean stop."""
+
+    def setUp(self):
+        self.tmp = tempfile.TemporaryDirectory(prefix="fima-e2e-cli-")
+        self.addCleanup(self.tmp.cleanup)
+
+    def serve(self, *args, timeout=60):
+        return subprocess.run([FIMA, "serve", "--status-interval", "1", *args], capture_output=True, text=True,
+                              timeout=timeout)
+
+    def ports(self):
+        return ["--modbus-port", str(free_port()), "--stream-port", str(free_port())]
+
+    def test_run_for_ends_cleanly_with_exit_0(self):
+        db = os.path.join(self.tmp.name, "fima.db")
+        out = self.serve("--db", db, "--run-for", "2", *self.ports())
+        self.assertEqual(out.returncode, 0, out.stderr)
+        self.assertIn("status:", out.stdout + out.stderr)
+        self.assertTrue(os.path.exists(db))
+
+    def test_a_store_in_a_missing_folder_is_exit_1(self):
+        out = self.serve("--db", os.path.join(self.tmp.name, "no", "such", "fima.db"), "--run-for", "1",
+                         *self.ports())
+        self.assertEqual(out.returncode, 1, out.stdout + out.stderr)
+        self.assertIn("fima.db", out.stderr)
+
+    def test_a_corrupt_store_is_exit_1_and_left_alone(self):
+        db = os.path.join(self.tmp.name, "fima.db")
+        with open(db, "wb") as f:
+            f.write(b"this is not a database" * 100)
+        out = self.serve("--db", db, "--run-for", "1", *self.ports())
+        self.assertEqual(out.returncode, 1, out.stdout + out.stderr)
+        with open(db, "rb") as f:
+            self.assertTrue(f.read().startswith(b"this is not a database"))
+
+    def test_a_port_in_use_is_exit_1(self):
+        with socket.socket() as s:
+            s.bind(("127.0.0.1", 0))
+            s.listen()
+            busy = s.getsockname()[1]
+            out = self.serve("--db", os.path.join(self.tmp.name, "fima.db"), "--run-for", "1", "--modbus-port",
+                             str(busy), "--stream-port", str(free_port()))
+            self.assertEqual(out.returncode, 1, out.stdout + out.stderr)
+            self.assertIn(str(busy), out.stderr)
+            out = self.serve("--db", os.path.join(self.tmp.name, "fima.db"), "--run-for", "1", "--modbus-port",
+                             str(free_port()), "--stream-port", str(busy))
+            self.assertEqual(out.returncode, 1, out.stdout + out.stderr)
+
+    def test_a_bad_bind_address_is_exit_1(self):
+        out = self.serve("--db", os.path.join(self.tmp.name, "fima.db"), "--run-for", "1", "--bind", "not-an-ip",
+                         *self.ports())
+        self.assertEqual(out.returncode, 1, out.stdout + out.stderr)
+        self.assertIn("not-an-ip", out.stderr)
+
+    def test_sigterm_stops_it_with_exit_0(self):
+        modbus = free_port()
+        proc = subprocess.Popen([FIMA, "serve", "--db", os.path.join(self.tmp.name, "fima.db"), "--modbus-port",
+                                 str(modbus), "--stream-port", str(free_port())],
+                                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        try:
+            wait_for_port(modbus, proc)
+            time.sleep(1)
+            proc.send_signal(signal.SIGTERM)
+            out, _ = proc.communicate(timeout=15)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+        self.assertEqual(proc.returncode, 0, out)
+        self.assertIn("stopping", out)
+
+
+def main():
+    global FIMA
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--fima", required=True, help="the fima program under test")
+    args, rest = parser.parse_known_args()
+    FIMA = os.path.abspath(args.fima)
+    for tool in ("mbpoll",):
+        if subprocess.run(["which", tool], capture_output=True).returncode != 0:
+            print(f"serve_e2e: {tool} is missing (packaging/install-deps.sh installs it)", file=sys.stderr)
+            return 1
+    try:
+        import pymodbus  # noqa: F401
+        from pymodbus.client import ModbusTcpClient  # noqa: F401
+    except ImportError as e:
+        print(f"serve_e2e: python3-pymodbus is missing or broken ({e}); packaging/install-deps.sh installs it",
+              file=sys.stderr)
+        return 1
+    program = unittest.main(argv=[sys.argv[0], "-v", *rest], exit=False)
+    result = program.result
+    if result.testsRun == 0:
+        print("serve_e2e: no test ran", file=sys.stderr)
+        return 1
+    return 0 if result.wasSuccessful() else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
