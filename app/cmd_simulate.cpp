@@ -35,16 +35,6 @@ std::string frameName(int k) {
     return "frame-" + std::string(digits.size() < 6 ? 6 - digits.size() : 0, '0') + digits + ".png";
 }
 
-// The simulated camera's exact intrinsics as a calibration file, so that a replay of these frames
-// gives poses in `fima serve` (import it into the store) and `fima detect --calib`.
-nlohmann::json simulatedCalibration(const sim::CameraModel& camera) {
-    calib::CameraCalibration c;
-    c.image_size = {camera.width, camera.height};
-    c.camera_matrix = camera.matrix();
-    c.distortion = camera.distortion();
-    return calib::calibrationJson(c);
-}
-
 nlohmann::json poseJson(const sim::Pose& p) {
     nlohmann::json r = nlohmann::json::array();
     for (int i = 0; i < 3; ++i)
@@ -115,7 +105,9 @@ int runSimulate(const SimulateArgs& a) {
         lines += line.dump() + "\n";
     }
     Status st = writeFileAtomic(dir / server::kReplayMetadataFile, lines);
-    if (st) st = writeFileAtomic(dir / "calibration.json", simulatedCalibration(o.camera).dump(2) + "\n");
+    if (st)
+        st = writeFileAtomic(dir / "calibration.json",
+                             calib::calibrationJson(calib::calibrationOfModel(o.camera)).dump(2) + "\n");
     if (!st) {
         printError(st.error().message);
         return kExitFailure;

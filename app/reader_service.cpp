@@ -117,6 +117,7 @@ Status ReaderService::start() {
         intr.matrix = cal->camera_matrix;
         intr.distortion = cal->distortion;
         sc.pose.camera = intr;
+        calibration_file_ = replay_calibration_;
         logEvent(server::EventLevel::Info, "calibration", "using the replay's own calibration.json");
     } else if (auto active = store_->activeCalibration(); active && *active) {
         auto cal = calib::parseCalibration((*active)->calibration.dump());
@@ -125,6 +126,7 @@ Status ReaderService::start() {
             intr.matrix = cal->camera_matrix;
             intr.distortion = cal->distortion;
             sc.pose.camera = intr;
+            calibration_file_ = (*active)->calibration;
         } else {
             logEvent(server::EventLevel::Warning, "calibration",
                      "the active calibration is unusable: " + cal.error().message + "; no pose");
@@ -133,6 +135,7 @@ Status ReaderService::start() {
         pose::CameraIntrinsics intr;
         intr.matrix = sim_camera_->matrix();
         sc.pose.camera = intr;
+        calibration_file_ = calib::calibrationJson(calib::calibrationOfModel(*sim_camera_));
     } else {
         logEvent(server::EventLevel::Warning, "calibration", "no active calibration: patterns are read without pose");
     }
@@ -158,6 +161,7 @@ Status ReaderService::start() {
         server::RecorderOptions ro;
         ro.directory = *options_.recordings;
         ro.save_on_no_read = true;
+        ro.calibration = calibration_file_; // a replay of a recording gives the same poses
         auto rec = server::FrameRecorder::create(ro, bus_);
         if (!rec) return rec.error();
         recorder_ = std::move(*rec);

@@ -100,6 +100,7 @@ class ReaderService {
     std::unique_ptr<server::FrameSource> source_;
     std::optional<sim::CameraModel> sim_camera_; // the simulated camera's model: its exact intrinsics
     std::optional<nlohmann::json> replay_calibration_;
+    std::optional<nlohmann::json> calibration_file_; // the intrinsics in use, as a calibration file
     server::ResultBus bus_;
     std::unique_ptr<server::FramePipeline> pipeline_;
     server::FramePipeline::StreamId stream_ = 0;

@@ -479,4 +479,12 @@ Expected<CameraCalibration> parseCalibration(std::string_view text) {
     return calibrationFromJson(j);
 }
 
+CameraCalibration calibrationOfModel(const sim::CameraModel& camera) {
+    CameraCalibration c;
+    c.image_size = {camera.width, camera.height};
+    c.camera_matrix = camera.matrix();
+    c.distortion = camera.distortion();
+    return c;
+}
+
 } // namespace fima::calib

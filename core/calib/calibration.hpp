@@ -16,6 +16,7 @@
 
 #include "core/calib/board.hpp"
 #include "core/common/expected.hpp"
+#include "core/sim/scene.hpp"
 
 namespace fima::calib {
 
@@ -106,5 +107,9 @@ struct BoardDetection {
 // (focal lengths must be positive, the principal point inside the image, no skew).
 [[nodiscard]] Expected<CameraCalibration> calibrationFromJson(const nlohmann::json& json);
 [[nodiscard]] Expected<CameraCalibration> parseCalibration(std::string_view text);
+
+// The exact calibration of a simulated camera (core/sim): its model's intrinsics and distortion,
+// no views. What `fima simulate` writes beside its frames and the service records with replays.
+[[nodiscard]] CameraCalibration calibrationOfModel(const sim::CameraModel& camera);
 
 } // namespace fima::calib

@@ -148,6 +148,12 @@ Expected<fs::path> FrameRecorder::write(const std::vector<ResultPtr>& frames, co
          << '\n';
     info.close();
     if (!info) return fail("cannot write " + (tmp_dir / "recording.json").string());
+    if (options_.calibration) {
+        std::ofstream cal(tmp_dir / "calibration.json");
+        cal << options_.calibration->dump(2) << '\n';
+        cal.close();
+        if (!cal) return fail("cannot write " + (tmp_dir / "calibration.json").string());
+    }
     fs::rename(tmp_dir, final_dir, ec);
     if (ec) return fail("cannot rename " + tmp_dir.string() + ": " + ec.message());
     {

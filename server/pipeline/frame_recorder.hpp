@@ -20,9 +20,12 @@
 #include <map>
 #include <memory>
 #include <mutex>
+#include <optional>
 #include <string>
 #include <thread>
 #include <vector>
+
+#include <nlohmann/json.hpp>
 
 #include "core/common/expected.hpp"
 #include "server/pipeline/result_bus.hpp"
@@ -35,6 +38,9 @@ struct RecorderOptions {
     bool save_on_no_read = false;               // save when a stream goes from reading to not reading
     std::chrono::seconds min_auto_interval{30}; // at most one automatic save per interval
     std::size_t max_recordings = 20;            // older ones are deleted
+    // The camera's calibration file (fima-calibration/1), written as calibration.json into each
+    // recording: a replay of it then gives the same poses (docs/server.md).
+    std::optional<nlohmann::json> calibration;
 };
 
 struct RecorderStats {

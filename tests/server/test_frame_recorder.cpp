@@ -3,9 +3,11 @@
 
 #include <fstream>
 #include <functional>
+#include <iterator>
 
 #include <opencv2/imgcodecs.hpp>
 
+#include "core/calib/calibration.hpp"
 #include "core/marker/marker.hpp"
 #include "core/sim/scene.hpp"
 #include "server/camera/replay_source.hpp"
@@ -162,16 +164,16 @@ TEST(FrameResultJson, DeterministicPartLeavesTimesOut) {
     EXPECT_TRUE(d.contains("detections"));
 }
 
-// A recording replays through the same pipeline and gives the same detections and poses.
+// A recording replays through the same pipeline and gives the same detections and poses, with the
+// intrinsics it carries in its calibration.json.
 TEST(FrameRecorder, RecordThenReplayGivesIdenticalResults) {
     marker::MarkerRequest req;
     req.payload = "DAH-pattern";
     const auto m = marker::buildMarker(req).value();
     sim::CameraModel cam;
     cam.fx = cam.fy = 900;
-    pose::CameraIntrinsics intr;
-    intr.matrix = cam.matrix();
-    auto runPipeline = [&](const std::function<bool(Frame&)>& next, ResultBus& bus) {
+    auto runPipeline = [&](const std::function<bool(Frame&)>& next, ResultBus& bus,
+                           const pose::CameraIntrinsics& intr) {
         PipelineOptions po;
         po.workers = 2;
         FramePipeline pipeline(po, bus);
@@ -191,6 +193,7 @@ TEST(FrameRecorder, RecordThenReplayGivesIdenticalResults) {
     RecorderOptions ro;
     ro.directory = dir.path;
     ro.capacity = 16;
+    ro.calibration = calib::calibrationJson(calib::calibrationOfModel(cam));
     auto rec = FrameRecorder::create(ro, bus);
     ASSERT_TRUE(rec.ok());
     auto first = bus.subscribe(64);
@@ -212,7 +215,7 @@ TEST(FrameRecorder, RecordThenReplayGivesIdenticalResults) {
             ++k;
             return true;
         },
-        bus);
+        bus, pose::CameraIntrinsics{cam.matrix(), {}});
     (*rec)->sync();
     const auto saved = (*rec)->save("replay-test");
     ASSERT_TRUE(saved.ok()) << saved.error().message;
@@ -220,6 +223,13 @@ TEST(FrameRecorder, RecordThenReplayGivesIdenticalResults) {
     while (auto r = first->tryPop())
         original.push_back(deterministicPart(frameResultJson(*r)));
     ASSERT_EQ(original.size(), 8U);
+
+    std::ifstream cal_file(std::filesystem::path(*saved) / "calibration.json");
+    ASSERT_TRUE(cal_file.good()) << "the recording carries its calibration";
+    const std::string cal_text((std::istreambuf_iterator<char>(cal_file)), std::istreambuf_iterator<char>());
+    const auto cal = calib::parseCalibration(cal_text);
+    ASSERT_TRUE(cal.ok()) << cal.error().message;
+    const pose::CameraIntrinsics recorded_intr{cal->camera_matrix, cal->distortion};
 
     ReplayOptions rp;
     rp.path = *saved;
@@ -237,7 +247,7 @@ TEST(FrameRecorder, RecordThenReplayGivesIdenticalResults) {
             f = std::move(g.frame);
             return true;
         },
-        bus2);
+        bus2, recorded_intr);
     std::vector<nlohmann::json> replayed;
     while (auto r = second->tryPop())
         replayed.push_back(deterministicPart(frameResultJson(*r)));
