@@ -23,7 +23,7 @@ target_link_libraries(fima_unit_tests PRIVATE fima::core fima_compile_options GT
 gtest_discover_tests(fima_unit_tests DISCOVERY_TIMEOUT 60)
 
 # Black-box tests of the fima program.
-add_executable(fima_cli_tests app/test_cli.cpp support/peers.cpp)
+add_executable(fima_cli_tests app/test_cli.cpp support/cli_runner.cpp support/peers.cpp)
 target_include_directories(fima_cli_tests PRIVATE ${PROJECT_SOURCE_DIR})
 target_compile_definitions(fima_cli_tests PRIVATE FIMA_BINARY="$<TARGET_FILE:fima>")
 target_link_libraries(fima_cli_tests PRIVATE fima::core fima_compile_options GTest::gtest_main nlohmann_json::nlohmann_json

@@ -2,8 +2,6 @@
 // (exit code 2, one clear line on stderr, nothing written).
 #include <gtest/gtest.h>
 
-#include <sys/wait.h>
-
 #include <cmath>
 #include <cstdio>
 #include <fstream>
@@ -17,80 +15,15 @@
 
 #include "core/marker/marker.hpp"
 #include "core/sim/scene.hpp"
+#include "tests/support/cli_runner.hpp"
 #include "tests/support/peers.hpp"
 
 namespace fs = std::filesystem;
 
-namespace {
-
-struct CliRun {
-    int exit_code = -1;
-    std::string out;
-    std::string err;
-};
-
-std::string slurp(const fs::path& p) {
-    std::ifstream in(p, std::ios::binary);
-    std::stringstream s;
-    s << in.rdbuf();
-    return s.str();
-}
-
-// Single-quotes an argument for /bin/sh.
-std::string quote(const std::string& arg) {
-    std::string q = "'";
-    for (char c : arg)
-        q += c == '\'' ? std::string("'\\''") : std::string(1, c);
-    return q + "'";
-}
-
-class Cli : public ::testing::Test {
-  protected:
-    void SetUp() override {
-        dir_ = fs::temp_directory_path() / ("fima-cli-" + std::to_string(::getpid()) + "-" +
-                                            ::testing::UnitTest::GetInstance()->current_test_info()->name());
-        fs::remove_all(dir_);
-        fs::create_directories(dir_);
-    }
-    void TearDown() override { fs::remove_all(dir_); }
-
-    CliRun fima(const std::vector<std::string>& args) const {
-        std::string cmd = quote(FIMA_BINARY);
-        for (const auto& a : args)
-            cmd += " " + quote(a);
-        cmd += " >" + quote((dir_ / ".out").string()) + " 2>" + quote((dir_ / ".err").string());
-        const int status = std::system(cmd.c_str()); // NOLINT(concurrency-mt-unsafe): one test thread
-        CliRun r;
-        r.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
-        r.out = slurp(dir_ / ".out");
-        r.err = slurp(dir_ / ".err");
-        fs::remove(dir_ / ".out");
-        fs::remove(dir_ / ".err");
-        return r;
-    }
-    std::string path(const std::string& name) const { return (dir_ / name).string(); }
-    std::vector<std::string> files() const {
-        std::vector<std::string> names;
-        for (const auto& e : fs::recursive_directory_iterator(dir_))
-            names.push_back(e.path().filename().string());
-        std::sort(names.begin(), names.end());
-        return names;
-    }
-    // Bad input: exit code 2, one line on stderr holding `fragment`, and no file written.
-    void expectRefused(const std::vector<std::string>& args, const std::string& fragment) const {
-        const auto before = files();
-        const CliRun r = fima(args);
-        EXPECT_EQ(r.exit_code, 2) << r.err;
-        EXPECT_NE(r.err.find(fragment), std::string::npos) << "stderr: " << r.err;
-        EXPECT_EQ(std::count(r.err.begin(), r.err.end(), '\n'), 1) << "stderr: " << r.err;
-        EXPECT_EQ(r.err.rfind("fima: error: ", 0), 0u) << r.err;
-        EXPECT_EQ(files(), before) << "a refused command left a file behind";
-    }
-
-    fs::path dir_;
-};
-
-} // namespace
+using fima::test::Cli;
+using fima::test::CliRun;
+using fima::test::quote;
+using fima::test::slurp;
 
 TEST_F(Cli, HelpAndVersion) {
     CliRun r = fima({"--help"});

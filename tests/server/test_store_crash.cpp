@@ -12,7 +12,7 @@
 #include <thread>
 
 #include "server/store/store.hpp"
-#include "tests/server/store_test_support.hpp"
+#include "tests/support/store_test_support.hpp"
 
 using fima::server::EventLevel;
 using fima::server::SettingMap;

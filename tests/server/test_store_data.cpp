@@ -6,7 +6,7 @@
 #include "core/common/csv.hpp"
 #include "core/marker/marker_ids.hpp"
 #include "server/store/store.hpp"
-#include "tests/server/store_test_support.hpp"
+#include "tests/support/store_test_support.hpp"
 
 using fima::server::CounterBatch;
 using fima::server::EventExportFormat;

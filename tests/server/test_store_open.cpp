@@ -7,7 +7,7 @@
 
 #include "server/store/schema.hpp"
 #include "server/store/store.hpp"
-#include "tests/server/store_test_support.hpp"
+#include "tests/support/store_test_support.hpp"
 
 using fima::server::EventFilter;
 using fima::server::EventLevel;

@@ -4,7 +4,7 @@
 
 #include "core/pose/docking.hpp"
 #include "server/store/store.hpp"
-#include "tests/server/store_test_support.hpp"
+#include "tests/support/store_test_support.hpp"
 
 using fima::server::SettingMap;
 using fima::server::SettingType;
