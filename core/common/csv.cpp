@@ -61,4 +61,14 @@ Expected<std::vector<CsvRow>> parseCsv(std::string_view text) {
     return rows;
 }
 
+std::string csvField(std::string_view field) {
+    if (field.find_first_of(",\"\r\n") == std::string_view::npos) return std::string(field);
+    std::string out = "\"";
+    for (const char c : field) {
+        out += c;
+        if (c == '"') out += '"';
+    }
+    return out + "\"";
+}
+
 } // namespace fima

@@ -1,5 +1,5 @@
 // RFC 4180 CSV: comma-separated fields, double-quoted fields may hold commas, quotes ("") and
-// line breaks. Used for station lists (fima generate --csv) and registry imports.
+// line breaks. Used for station lists (fima generate --csv), registry imports and exports.
 // Thread-safety: pure function; reentrant.
 #pragma once
 
@@ -19,5 +19,9 @@ struct CsvRow {
 // Splits `text` into rows; blank lines are skipped, a UTF-8 byte-order mark is ignored.
 // Errors: an unterminated quoted field, or text after a closing quote.
 [[nodiscard]] Expected<std::vector<CsvRow>> parseCsv(std::string_view text);
+
+// One field as a CSV writer puts it: double-quoted when it holds a comma, a quote or a line
+// break, its quotes doubled; as it is otherwise. parseCsv reads it back.
+[[nodiscard]] std::string csvField(std::string_view field);
 
 } // namespace fima

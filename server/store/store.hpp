@@ -77,6 +77,9 @@ struct MarkerImportReport {
 enum class EventLevel { Debug = 0, Info = 1, Warning = 2, Error = 3 };
 [[nodiscard]] const char* eventLevelName(EventLevel level);
 [[nodiscard]] std::optional<EventLevel> parseEventLevel(std::string_view name);
+// A time in ms since 1970 as UTC ISO 8601 with milliseconds, "2024-05-01T12:00:00.000Z" (the
+// event export's time_utc).
+[[nodiscard]] std::string utcTime(std::int64_t ms);
 
 struct LogEvent {
     std::int64_t id = 0; // set by the store

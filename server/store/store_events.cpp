@@ -1,6 +1,7 @@
 // The store's event log: append, filter, retention, export.
 #include <ctime>
 
+#include "core/common/csv.hpp"
 #include "server/store/store.hpp"
 #include "server/store/store_internal.hpp"
 
@@ -12,6 +13,8 @@ using store_detail::checkText;
 
 constexpr std::int64_t kMsPerDay = 86'400'000;
 
+} // namespace
+
 std::string utcTime(std::int64_t ms) {
     const auto seconds = static_cast<std::time_t>(ms / 1000);
     std::tm tm{};
@@ -22,19 +25,6 @@ std::string utcTime(std::int64_t ms) {
     std::snprintf(millis, sizeof millis, ".%03dZ", static_cast<int>(((ms % 1000) + 1000) % 1000));
     return std::string(buffer, n) + millis;
 }
-
-// RFC 4180: quoted when it holds a comma, a quote or a line break; quotes doubled.
-std::string csvField(const std::string& s) {
-    if (s.find_first_of(",\"\r\n") == std::string::npos) return s;
-    std::string out = "\"";
-    for (const char c : s) {
-        out += c;
-        if (c == '"') out += '"';
-    }
-    return out + "\"";
-}
-
-} // namespace
 
 const char* eventLevelName(EventLevel level) {
     switch (level) {

@@ -2,6 +2,7 @@
 
 #include "core/common/csv.hpp"
 
+using fima::csvField;
 using fima::parseCsv;
 
 TEST(Csv, SplitsRowsAndFields) {
@@ -33,4 +34,18 @@ TEST(Csv, RejectsBrokenQuoting) {
     auto r = parseCsv("ok\n\"a\"b\n");
     ASSERT_FALSE(r.ok());
     EXPECT_NE(r.error().message.find("line 2"), std::string::npos);
+}
+
+TEST(Csv, WrittenFieldsReadBack) {
+    EXPECT_EQ(csvField("ST-001"), "ST-001");
+    EXPECT_EQ(csvField("a,b"), "\"a,b\"");
+    EXPECT_EQ(csvField("say \"hi\""), "\"say \"\"hi\"\"\"");
+    const std::vector<std::string> fields{"plain", "a,b", "say \"hi\"", "two\nlines", "cr\rlf", ""};
+    std::string line;
+    for (const auto& f : fields)
+        line += (line.empty() ? "" : ",") + csvField(f);
+    auto rows = parseCsv(line + "\n");
+    ASSERT_TRUE(rows.ok());
+    ASSERT_EQ(rows->size(), 1u);
+    EXPECT_EQ((*rows)[0].fields, fields);
 }
