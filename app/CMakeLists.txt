@@ -5,6 +5,7 @@ add_executable(fima
   cli_support.cpp
   cmd_calibrate.cpp
   cmd_client.cpp
+  cmd_config.cpp
   cmd_demo.cpp
   cmd_detect.cpp
   cmd_generate.cpp
@@ -15,5 +16,5 @@ target_include_directories(fima PRIVATE ${CMAKE_CURRENT_BINARY_DIR}/generated)
 target_link_libraries(fima PRIVATE fima::stream_client nlohmann_json::nlohmann_json) # fima client
 target_link_libraries(fima PRIVATE fima::core fima_compile_options CLI11::CLI11 opencv_imgcodecs)
 find_package(spdlog REQUIRED)
-target_link_libraries(fima PRIVATE fima::server spdlog::spdlog) # fima serve
+target_link_libraries(fima PRIVATE fima::server spdlog::spdlog) # fima serve, fima config
 install(TARGETS fima RUNTIME DESTINATION bin)

@@ -5,7 +5,9 @@
 #include <unistd.h>
 
 #include <cerrno>
+#include <fstream>
 #include <iostream>
+#include <iterator>
 #include <system_error>
 
 #include <opencv2/imgcodecs.hpp>
@@ -63,6 +65,19 @@ Expected<cv::Mat> readGrayImage(const std::string& file) {
     return img;
 }
 
+Expected<std::string> readTextFile(const std::string& file) {
+    std::error_code ec;
+    if (!std::filesystem::exists(file, ec)) return ioError(file + ": no such file");
+    if (std::filesystem::is_directory(file, ec)) return ioError(file + ": a folder, not a file");
+    std::ifstream in(file, std::ios::binary);
+    if (!in) return ioError(file + ": cannot read: " + std::generic_category().message(errno));
+    std::string text((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+    if (in.bad()) return ioError(file + ": cannot read: " + std::generic_category().message(errno));
+    return text;
+}
+
 void printError(std::string_view message) { std::cerr << "fima: error: " << message << '\n'; }
+
+void printWarning(std::string_view message) { std::cerr << "fima: warning: " << message << '\n'; }
 
 } // namespace fima::app

@@ -32,7 +32,13 @@ using fima::parseLengthMm;
 // file", "<file>: cannot decode image ...".
 [[nodiscard]] Expected<cv::Mat> readGrayImage(const std::string& file);
 
+// The whole file as bytes. Errors (Io), each naming the file: "<file>: no such file", "<file>:
+// a folder, not a file", "<file>: cannot read: <reason>".
+[[nodiscard]] Expected<std::string> readTextFile(const std::string& file);
+
 // Prints "fima: error: <message>" on stderr.
 void printError(std::string_view message);
+// Prints "fima: warning: <message>" on stderr.
+void printWarning(std::string_view message);
 
 } // namespace fima::app

@@ -7,6 +7,7 @@
 #include "app/cli_support.hpp"
 #include "app/cmd_calibrate.hpp"
 #include "app/cmd_client.hpp"
+#include "app/cmd_config.hpp"
 #include "app/cmd_demo.hpp"
 #include "app/cmd_detect.hpp"
 #include "app/cmd_generate.hpp"
@@ -39,6 +40,7 @@ int run(int argc, char** argv) {
     fima::app::addCapacityCommand(app, exit_code);
     fima::app::addServeCommand(app, exit_code);
     fima::app::addClientCommand(app, exit_code);
+    fima::app::addConfigCommand(app, exit_code);
     try {
         app.parse(argc, argv);
     } catch (const CLI::ParseError& e) { return reportParseError(app, e); }

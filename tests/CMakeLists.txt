@@ -23,11 +23,12 @@ target_link_libraries(fima_unit_tests PRIVATE fima::core fima_compile_options GT
 gtest_discover_tests(fima_unit_tests DISCOVERY_TIMEOUT 60)
 
 # Black-box tests of the fima program.
-add_executable(fima_cli_tests app/test_cli.cpp support/cli_runner.cpp support/peers.cpp)
+# fima config's tests arrange and check stores through fima::server.
+add_executable(fima_cli_tests app/test_cli.cpp app/test_cli_config.cpp support/cli_runner.cpp support/peers.cpp)
 target_include_directories(fima_cli_tests PRIVATE ${PROJECT_SOURCE_DIR})
 target_compile_definitions(fima_cli_tests PRIVATE FIMA_BINARY="$<TARGET_FILE:fima>")
-target_link_libraries(fima_cli_tests PRIVATE fima::core fima_compile_options GTest::gtest_main nlohmann_json::nlohmann_json
-  opencv_core opencv_imgcodecs opencv_aruco ZXing::ZXing PkgConfig::APRILTAG)
+target_link_libraries(fima_cli_tests PRIVATE fima::core fima::server fima_compile_options GTest::gtest_main
+  nlohmann_json::nlohmann_json opencv_core opencv_imgcodecs opencv_aruco ZXing::ZXing PkgConfig::APRILTAG)
 add_dependencies(fima_cli_tests fima)
 gtest_discover_tests(fima_cli_tests DISCOVERY_TIMEOUT 60)
 

@@ -1,5 +1,5 @@
-// Shared by the store's tests: a temporary folder, a valid calibration, and running a check as an
-// unprivileged user (permissions mean nothing to root, and CI runs as root).
+// Shared by the store's tests and fima config's: a temporary folder, a valid calibration, and
+// running a check as an unprivileged user (permissions mean nothing to root, and CI runs as root).
 #pragma once
 
 #include <fcntl.h>

@@ -1,0 +1,800 @@
+#include "app/cmd_config.hpp"
+
+#include <algorithm>
+#include <charconv>
+#include <chrono>
+#include <cstdio>
+#include <filesystem>
+#include <iostream>
+#include <memory>
+#include <numeric>
+#include <string>
+#include <string_view>
+#include <utility>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "app/cli_support.hpp"
+#include "core/calib/calibration.hpp"
+#include "core/common/csv.hpp"
+#include "core/marker/marker_ids.hpp"
+#include "server/store/settings.hpp"
+#include "server/store/store.hpp"
+
+namespace fima::app {
+namespace {
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+using server::Store;
+
+constexpr const char* kAppliesAtStart = "a running fima serve applies it at its next start";
+
+struct ConfigArgs {
+    std::string db = "fima.db";
+    bool json = false;
+    bool csv = false;
+    std::string key;
+    std::string value;
+    std::string file; // calibration add, markers import, import, backup
+    std::string name;
+    std::string note;
+    std::string payload;
+    std::int64_t id = 0;
+    bool activate = false;
+    bool update = false;
+    bool force = false;
+    std::string level = "debug";
+    std::string since;
+    std::string source;
+    std::string format = "text";
+    int limit = 100;
+    bool oldest_first = false;
+};
+
+// ---- errors and opening the store ----
+
+// Prints the error and returns its exit code: 2 for input refused (by the store's rules or this
+// command's: nothing was changed), 1 for a file or database that could not be read or written.
+int fail(const Error& e) {
+    printError(e.message);
+    return e.code == Error::Code::InvalidArgument ? kExitUsage : kExitFailure;
+}
+
+Error withContext(const std::string& context, const Error& e) { return {e.code, context + ": " + e.message}; }
+
+enum class Access {
+    Read,   // read-only; a store that does not exist is an error, and none is created
+    Change, // read-write; the store must exist (there is nothing to change in one that does not)
+    Create, // read-write; created when missing, as fima serve does, and removed again if the change is refused
+};
+
+std::string folderOf(const std::string& path) {
+    const fs::path p(path);
+    return p.has_parent_path() ? p.parent_path().string() : std::string(".");
+}
+
+Expected<std::unique_ptr<Store>> openStore(const std::string& path, Access access) {
+    std::error_code ec;
+    if (fs::is_directory(path, ec)) return ioError(path + ": a folder, not a store file");
+    if (access != Access::Create && !fs::exists(path, ec)) {
+        if (!fs::is_directory(folderOf(path), ec)) {
+            return ioError("no store at " + path + ": the folder " + folderOf(path) + " does not exist");
+        }
+        return ioError("no store at " + path + " (fima serve creates it, and so do fima config set and import)");
+    }
+    server::StoreOptions options;
+    options.read_only = access == Access::Read;
+    return Store::open(path, options);
+}
+
+// Runs `body` on the store at a.db; returns its exit code. A store this call created is removed
+// again when `body` fails, so that a refused change leaves nothing behind.
+template <typename Body>
+int withStore(const ConfigArgs& a, Access access, Body&& body) {
+    std::error_code ec;
+    const bool existed = fs::exists(a.db, ec);
+    auto store = openStore(a.db, access);
+    if (!store) return fail(store.error());
+    const int code = std::forward<Body>(body)(**store);
+    if (code != kExitOk && !existed) {
+        store->reset(); // closes the database before its files go
+        for (const char* suffix : {"", "-wal", "-shm", "-journal"})
+            fs::remove(a.db + suffix, ec);
+    }
+    return code;
+}
+
+// ---- text output ----
+
+std::size_t displayWidth(std::string_view s) {
+    return static_cast<std::size_t>(
+        std::count_if(s.begin(), s.end(), [](char c) { return (static_cast<unsigned char>(c) & 0xC0) != 0x80; }));
+}
+
+// Rows printed as columns two spaces apart, each as wide as its widest cell; the first row is the
+// header. Nothing but the header when there are no rows, so print `empty` instead.
+void printTable(const std::vector<std::vector<std::string>>& rows, std::string_view empty) {
+    if (rows.size() <= 1) {
+        std::cout << empty << '\n';
+        return;
+    }
+    std::vector<std::size_t> widths;
+    for (const auto& row : rows) {
+        widths.resize(std::max(widths.size(), row.size()), 0);
+        for (std::size_t i = 0; i < row.size(); ++i)
+            widths[i] = std::max(widths[i], displayWidth(row[i]));
+    }
+    for (const auto& row : rows) {
+        std::string line;
+        for (std::size_t i = 0; i < row.size(); ++i) {
+            line += row[i];
+            if (i + 1 < row.size()) line.append(widths[i] - displayWidth(row[i]) + 2, ' ');
+        }
+        while (!line.empty() && line.back() == ' ')
+            line.pop_back();
+        std::cout << line << '\n';
+    }
+}
+
+// One table cell: on one line, at most `max_bytes` (cut at a character boundary, with "...").
+std::string cell(std::string s, std::size_t max_bytes = 60) {
+    std::replace_if(
+        s.begin(), s.end(), [](char c) { return c == '\n' || c == '\r' || c == '\t'; }, ' ');
+    if (s.size() <= max_bytes) return s;
+    s.resize(max_bytes - 3);
+    while (!s.empty() && (static_cast<unsigned char>(s.back()) & 0xC0) == 0x80)
+        s.pop_back();
+    if (!s.empty() && static_cast<unsigned char>(s.back()) >= 0xC0) s.pop_back();
+    return s + "...";
+}
+
+// A setting's value as a person reads it: strings bare, anything else as JSON.
+std::string shown(const json& v) { return v.is_string() ? v.get<std::string>() : v.dump(); }
+
+std::string fixed(double v, int decimals) {
+    char buffer[64];
+    std::snprintf(buffer, sizeof buffer, "%.*f", decimals, v);
+    return buffer;
+}
+
+void printJson(const json& j) { std::cout << j.dump(2, ' ', false, json::error_handler_t::replace) << '\n'; }
+
+std::string joined(const std::vector<std::string>& parts, std::string_view separator) {
+    std::string out;
+    for (const auto& p : parts)
+        out += (out.empty() ? "" : std::string(separator)) + p;
+    return out;
+}
+
+// `items` as a JSON array of toJson(item) (as_json), or as a table: `header`, then toRow(item)
+// for each item, or `empty` when there are none.
+template <typename Item, typename ToJson, typename ToRow>
+void printItems(bool as_json, const std::vector<Item>& items, std::vector<std::string> header, ToJson&& toJson,
+                ToRow&& toRow, std::string_view empty) {
+    if (as_json) {
+        json out = json::array();
+        for (const Item& item : items)
+            out.push_back(toJson(item));
+        printJson(out);
+        return;
+    }
+    std::vector<std::vector<std::string>> rows{std::move(header)};
+    for (const Item& item : items)
+        rows.push_back(toRow(item));
+    printTable(rows, empty);
+}
+
+// ---- settings ----
+
+std::size_t editDistance(std::string_view a, std::string_view b) {
+    std::vector<std::size_t> row(b.size() + 1);
+    std::iota(row.begin(), row.end(), std::size_t{0});
+    for (std::size_t i = 1; i <= a.size(); ++i) {
+        std::size_t diagonal = row[0];
+        row[0] = i;
+        for (std::size_t j = 1; j <= b.size(); ++j) {
+            const std::size_t above = row[j];
+            row[j] = std::min({row[j] + 1, row[j - 1] + 1, diagonal + (a[i - 1] == b[j - 1] ? 0 : 1)});
+            diagonal = above;
+        }
+    }
+    return row[b.size()];
+}
+
+// The spec of `key`. An unknown key is refused with the store's message, and the keys that may
+// have been meant: a few letters off, or holding what was typed.
+Expected<const server::SettingSpec*> knownSetting(const std::string& key) {
+    if (const server::SettingSpec* spec = server::findSetting(key)) return spec;
+    std::vector<std::string> close;
+    for (const auto& spec : server::settingSpecs()) {
+        const bool holds = key.size() >= 3 && spec.key.find(key) != std::string::npos;
+        if (holds || editDistance(key, spec.key) <= 2 + key.size() / 8) close.push_back(spec.key);
+    }
+    std::string message = server::validateSetting(key, json()).error().message;
+    if (!close.empty()) {
+        if (close.size() > 5) close.resize(5);
+        const std::string last = close.back();
+        close.pop_back();
+        message += "; did you mean " + (close.empty() ? last : joined(close, ", ") + " or " + last) + "?";
+    }
+    return invalidArgument(message);
+}
+
+// VALUE as the setting's type: text for strings and enums; JSON for numbers, true/false and JSON
+// settings. Text that is not JSON goes to the store as a string, so that its rule refuses it in
+// its own words ("not an integer").
+json settingValue(const server::SettingSpec& spec, const std::string& text) {
+    if (spec.type == server::SettingType::String || spec.type == server::SettingType::Enum) return text;
+    json parsed = json::parse(text, nullptr, false);
+    if (parsed.is_discarded()) return text;
+    return parsed;
+}
+
+int runList(const ConfigArgs& a) {
+    return withStore(a, Access::Read, [&](const Store& store) {
+        auto list = store.listSettings();
+        if (!list) return fail(list.error());
+        const auto toJson = [](const server::SettingState& s) {
+            json o{{"key", s.spec->key},
+                   {"type", server::settingTypeName(s.spec->type)},
+                   {"value", s.value},
+                   {"default", s.spec->default_value},
+                   {"set", !s.is_default},
+                   {"unit", s.spec->unit},
+                   {"rule", server::describeRule(*s.spec)},
+                   {"description", s.spec->description}};
+            if (!s.is_default) o["updated_utc"] = server::utcTime(s.updated_ms);
+            if (!s.problem.empty()) o["problem"] = s.problem;
+            return o;
+        };
+        const auto toRow = [](const server::SettingState& s) {
+            const char* set = !s.problem.empty() ? "invalid" : s.is_default ? "-" : "yes";
+            return std::vector<std::string>{
+                s.spec->key,  cell(shown(s.value), 24), cell(shown(s.spec->default_value), 24), set,
+                s.spec->unit, s.spec->description};
+        };
+        printItems(a.json, *list, {"KEY", "VALUE", "DEFAULT", "SET", "UNIT", "DESCRIPTION"}, toJson, toRow, "");
+        if (!a.json) {
+            for (const auto& s : *list) {
+                if (!s.problem.empty()) printWarning(s.spec->key + ": " + s.problem);
+            }
+        }
+        return kExitOk;
+    });
+}
+
+int runGet(const ConfigArgs& a) {
+    auto spec = knownSetting(a.key);
+    if (!spec) return fail(spec.error());
+    return withStore(a, Access::Read, [&](const Store& store) {
+        auto value = store.setting(a.key);
+        if (!value) return fail(value.error());
+        std::cout << (a.json ? value->dump() : shown(*value)) << '\n';
+        return kExitOk;
+    });
+}
+
+int runSet(const ConfigArgs& a) {
+    auto spec = knownSetting(a.key);
+    if (!spec) return fail(spec.error());
+    const json value = settingValue(**spec, a.value);
+    return withStore(a, Access::Create, [&](Store& store) {
+        auto before = store.setting(a.key);
+        if (!before) return fail(before.error());
+        if (auto s = store.setSetting(a.key, value); !s) return fail(s.error());
+        auto after = store.setting(a.key);
+        if (!after) return fail(after.error());
+        std::cout << a.key << " = " << shown(*after) << " (was " << shown(*before) << "); " << kAppliesAtStart << '\n';
+        return kExitOk;
+    });
+}
+
+int runReset(const ConfigArgs& a) {
+    auto spec = knownSetting(a.key);
+    if (!spec) return fail(spec.error());
+    return withStore(a, Access::Change, [&](Store& store) {
+        auto before = store.setting(a.key);
+        if (!before) return fail(before.error());
+        if (auto s = store.resetSetting(a.key); !s) return fail(s.error());
+        std::cout << a.key << " = " << shown((*spec)->default_value) << ", the default (was " << shown(*before) << "); "
+                  << kAppliesAtStart << '\n';
+        return kExitOk;
+    });
+}
+
+// ---- calibrations ----
+
+// "1280x720 px, fx 1000.0, rms 0.210 px", or why the stored calibration cannot be used.
+std::string calibrationSummary(const json& calibration) {
+    auto c = calib::calibrationFromJson(calibration);
+    if (!c) return "unusable: " + c.error().message;
+    return std::to_string(c->image_size.width) + "x" + std::to_string(c->image_size.height) + " px, fx " +
+           fixed(c->fx(), 1) + ", rms " + fixed(c->rms_px, 3) + " px";
+}
+
+int runCalibrationList(const ConfigArgs& a) {
+    return withStore(a, Access::Read, [&](const Store& store) {
+        auto list = store.calibrations();
+        if (!list) return fail(list.error());
+        const auto toJson = [](const server::CalibrationRecord& c) {
+            return json{{"id", c.id},
+                        {"name", c.name},
+                        {"active", c.active},
+                        {"created_utc", server::utcTime(c.created_ms)},
+                        {"summary", calibrationSummary(c.calibration)}};
+        };
+        const auto toRow = [](const server::CalibrationRecord& c) {
+            return std::vector<std::string>{std::to_string(c.id), c.active ? "*" : "", c.name,
+                                            server::utcTime(c.created_ms), calibrationSummary(c.calibration)};
+        };
+        printItems(a.json, *list, {"ID", "ACTIVE", "NAME", "ADDED", "CALIBRATION"}, toJson, toRow,
+                   "no calibrations in " + a.db + " (fima config calibration add FILE)");
+        return kExitOk;
+    });
+}
+
+int runCalibrationAdd(const ConfigArgs& a) {
+    auto text = readTextFile(a.file);
+    if (!text) return fail(text.error());
+    // The same reader as fima serve's: a file stored here is one the reader can use.
+    if (auto parsed = calib::parseCalibration(*text); !parsed) {
+        return fail(withContext(a.file, invalidArgument(parsed.error().message)));
+    }
+    const std::string name = a.name.empty() ? fs::path(a.file).stem().string() : a.name;
+    return withStore(a, Access::Create, [&](Store& store) {
+        auto id = store.addCalibrationText(name, *text, a.activate);
+        if (!id) return fail(id.error());
+        auto record = store.calibration(*id);
+        if (!record) return fail(record.error());
+        std::cout << "added calibration " << *id << " '" << name << "': " << calibrationSummary(record->calibration)
+                  << '\n';
+        if (a.activate) {
+            std::cout << "calibration " << *id << " is the active one; " << kAppliesAtStart << '\n';
+        } else {
+            std::cout << "make it the active one with: fima config calibration activate " << *id << '\n';
+        }
+        return kExitOk;
+    });
+}
+
+int runCalibrationActivate(const ConfigArgs& a) {
+    return withStore(a, Access::Change, [&](Store& store) {
+        if (auto s = store.activateCalibration(a.id); !s) return fail(s.error());
+        auto record = store.calibration(a.id);
+        if (!record) return fail(record.error());
+        std::cout << "calibration " << a.id << " '" << record->name << "' is the active one; " << kAppliesAtStart
+                  << '\n';
+        return kExitOk;
+    });
+}
+
+int runCalibrationRemove(const ConfigArgs& a) {
+    return withStore(a, Access::Change, [&](Store& store) {
+        auto record = store.calibration(a.id);
+        if (!record) return fail(record.error());
+        if (auto s = store.deleteCalibration(a.id); !s) return fail(s.error());
+        std::cout << "removed calibration " << a.id << " '" << record->name << "'\n";
+        return kExitOk;
+    });
+}
+
+void printCalibration(const server::CalibrationRecord& r) {
+    std::cout << "calibration " << r.id << " '" << r.name << "'" << (r.active ? " (active)" : "") << ", added "
+              << server::utcTime(r.created_ms) << '\n';
+    auto c = calib::calibrationFromJson(r.calibration);
+    if (!c) {
+        std::cout << "  unusable: " << c.error().message << '\n';
+        return;
+    }
+    std::cout << "  image " << c->image_size.width << "x" << c->image_size.height << " px, RMS reprojection error "
+              << fixed(c->rms_px, 3) << " px\n";
+    std::cout << "  fx " << fixed(c->fx(), 2) << " px, fy " << fixed(c->fy(), 2) << " px, cx " << fixed(c->cx(), 2)
+              << " px, cy " << fixed(c->cy(), 2) << " px\n";
+    static constexpr const char* kNames[] = {"k1", "k2", "p1", "p2", "k3"};
+    std::cout << "  distortion";
+    for (std::size_t i = 0; i < c->distortion.size(); ++i)
+        std::cout << ' ' << (i < 5 ? std::string(kNames[i]) + " " : "") << fixed(c->distortion[i], 5);
+    std::cout << '\n';
+    if (!c->board.empty()) std::cout << "  board " << c->board << '\n';
+}
+
+int runCalibrationShow(const ConfigArgs& a) {
+    return withStore(a, Access::Read, [&](const Store& store) {
+        auto record = store.calibration(a.id);
+        if (!record) return fail(record.error());
+        if (a.json) {
+            printJson(record->calibration);
+        } else {
+            printCalibration(*record);
+        }
+        return kExitOk;
+    });
+}
+
+// ---- marker registry ----
+
+struct Collisions {
+    int id_count = 0;
+    std::vector<server::IdPairCollision> pairs;
+};
+
+Expected<Collisions> collisionsOf(const Store& store) {
+    auto k = store.settingInt("detector.id_count");
+    if (!k) return k.error();
+    Collisions c;
+    c.id_count = static_cast<int>(*k);
+    auto pairs = store.idCollisions(c.id_count);
+    if (!pairs) return pairs.error();
+    c.pairs = std::move(*pairs);
+    return c;
+}
+
+std::string idsText(const server::IdPair& ids) {
+    return std::to_string(ids.top_right) + "/" + std::to_string(ids.bottom_left);
+}
+
+// Warns on stderr about every id pair that registered stations share.
+void warnAboutCollisions(const Store& store) {
+    auto found = collisionsOf(store);
+    if (!found) {
+        printWarning("cannot check the registry for id collisions: " + found.error().message);
+        return;
+    }
+    for (const auto& c : found->pairs) {
+        printWarning("stations " + joined(c.payloads, ", ") + " share the ArUco ids " + idsText(c.ids) +
+                     " (K = " + std::to_string(found->id_count) +
+                     "): they cannot be told apart by their ids alone (fima config markers collisions)");
+    }
+}
+
+int runMarkersList(const ConfigArgs& a) {
+    if (a.csv && a.json) return fail(invalidArgument("give --csv or --json, not both"));
+    return withStore(a, Access::Read, [&](const Store& store) {
+        auto list = store.markers();
+        if (!list) return fail(list.error());
+        auto k = store.settingInt("detector.id_count");
+        if (!k) return fail(k.error());
+        if (a.csv) {
+            std::cout << "payload,name,note\n";
+            for (const auto& m : *list)
+                std::cout << csvField(m.payload) << ',' << csvField(m.name) << ',' << csvField(m.note) << '\n';
+            return kExitOk;
+        }
+        const auto idsOf = [&](const server::MarkerEntry& m) {
+            const auto ids = marker::markerIds(m.payload, static_cast<int>(*k));
+            return server::IdPair{ids ? ids->top_right : -1, ids ? ids->bottom_left : -1};
+        };
+        const auto toJson = [&](const server::MarkerEntry& m) {
+            const server::IdPair ids = idsOf(m);
+            return json{{"payload", m.payload},
+                        {"name", m.name},
+                        {"note", m.note},
+                        {"ids", {{"top_right", ids.top_right}, {"bottom_left", ids.bottom_left}}},
+                        {"updated_utc", server::utcTime(m.updated_ms)}};
+        };
+        const auto toRow = [&](const server::MarkerEntry& m) {
+            return std::vector<std::string>{cell(m.payload), idsText(idsOf(m)), cell(m.name), cell(m.note)};
+        };
+        printItems(a.json, *list, {"PAYLOAD", "IDS", "NAME", "NOTE"}, toJson, toRow,
+                   "no stations registered in " + a.db + " (fima config markers add or import)");
+        return kExitOk;
+    });
+}
+
+int runMarkersAdd(const ConfigArgs& a) {
+    return withStore(a, Access::Create, [&](Store& store) {
+        server::MarkerEntry entry;
+        entry.payload = a.payload;
+        entry.name = a.name;
+        entry.note = a.note;
+        if (auto s = store.addMarker(entry); !s) return fail(s.error());
+        std::cout << "registered '" << a.payload << "'\n";
+        warnAboutCollisions(store);
+        return kExitOk;
+    });
+}
+
+int runMarkersRemove(const ConfigArgs& a) {
+    return withStore(a, Access::Change, [&](Store& store) {
+        if (auto s = store.deleteMarker(a.payload); !s) return fail(s.error());
+        std::cout << "removed '" << a.payload << "'\n";
+        return kExitOk;
+    });
+}
+
+int runMarkersImport(const ConfigArgs& a) {
+    auto text = readTextFile(a.file);
+    if (!text) return fail(text.error());
+    return withStore(a, Access::Create, [&](Store& store) {
+        auto report = store.importMarkersCsv(*text, a.update);
+        if (!report)
+            return fail(withContext(a.file, {report.error().code, report.error().message + ": nothing imported"}));
+        std::cout << "imported " << a.file << ": " << report->added << " added, " << report->updated
+                  << " updated, 0 refused\n";
+        warnAboutCollisions(store);
+        return kExitOk;
+    });
+}
+
+int runMarkersCollisions(const ConfigArgs& a) {
+    return withStore(a, Access::Read, [&](const Store& store) {
+        auto found = collisionsOf(store);
+        if (!found) return fail(found.error());
+        if (a.json) {
+            json pairs = json::array();
+            for (const auto& c : found->pairs) {
+                pairs.push_back({{"ids", {{"top_right", c.ids.top_right}, {"bottom_left", c.ids.bottom_left}}},
+                                 {"payloads", c.payloads}});
+            }
+            printJson({{"id_count", found->id_count}, {"collisions", pairs}});
+        } else if (found->pairs.empty()) {
+            std::cout << "no id collisions (K = " << found->id_count
+                      << "): every registered station has ArUco ids of its own\n";
+        } else {
+            std::cout << found->pairs.size() << " id pair" << (found->pairs.size() == 1 ? " is" : "s are")
+                      << " shared (K = " << found->id_count
+                      << "): these stations cannot be told apart by their ArUco ids alone\n";
+            std::vector<std::vector<std::string>> rows{{"IDS", "PAYLOADS"}};
+            for (const auto& c : found->pairs)
+                rows.push_back({idsText(c.ids), joined(c.payloads, ", ")});
+            printTable(rows, "");
+        }
+        return found->pairs.empty() ? kExitOk : kExitFailure;
+    });
+}
+
+// ---- event log ----
+
+// `n` decimal digits at `text[pos]`, or -1.
+int digitsAt(std::string_view text, std::size_t pos, std::size_t n) {
+    if (pos + n > text.size()) return -1;
+    int value = 0;
+    const auto [end, ec] = std::from_chars(text.data() + pos, text.data() + pos + n, value);
+    return ec == std::errc() && end == text.data() + pos + n ? value : -1;
+}
+
+// Milliseconds since 1970, or an ISO 8601 time: 2024-05-01, 2024-05-01T12:00, 2024-05-01T12:00:00,
+// seconds with a fraction, a space for the T, and Z or an offset (+02:00); without one, UTC.
+Expected<std::int64_t> parseTime(std::string_view text) {
+    const auto bad = [&] {
+        return invalidArgument("'" + std::string(text) +
+                               "' is not a time: give milliseconds since 1970 or ISO 8601 such as "
+                               "2024-05-01T12:00:00Z");
+    };
+    if (!text.empty() && text.find_first_not_of("0123456789") == std::string_view::npos) {
+        std::int64_t ms = 0;
+        const auto [end, ec] = std::from_chars(text.data(), text.data() + text.size(), ms);
+        if (ec != std::errc() || end != text.data() + text.size()) return bad();
+        return ms;
+    }
+    const int year = digitsAt(text, 0, 4), month = digitsAt(text, 5, 2), day = digitsAt(text, 8, 2);
+    if (year < 0 || month < 0 || day < 0 || text[4] != '-' || text[7] != '-') return bad();
+    const std::chrono::year_month_day date{std::chrono::year(year), std::chrono::month(static_cast<unsigned>(month)),
+                                           std::chrono::day(static_cast<unsigned>(day))};
+    if (!date.ok()) return bad();
+    std::int64_t ms =
+        std::chrono::duration_cast<std::chrono::milliseconds>(std::chrono::sys_days(date).time_since_epoch()).count();
+    std::size_t i = 10;
+    if (i < text.size() && (text[i] == 'T' || text[i] == ' ')) {
+        const int hour = digitsAt(text, i + 1, 2), minute = digitsAt(text, i + 4, 2);
+        if (hour < 0 || hour > 23 || minute < 0 || minute > 59 || text[i + 3] != ':') return bad();
+        ms += (hour * 3600LL + minute * 60LL) * 1000;
+        i += 6;
+        if (i < text.size() && text[i] == ':') {
+            const int second = digitsAt(text, i + 1, 2);
+            if (second < 0 || second > 59) return bad();
+            ms += second * 1000LL;
+            i += 3;
+            if (i < text.size() && (text[i] == '.' || text[i] == ',')) {
+                std::int64_t scale = 100;
+                for (++i; i < text.size() && text[i] >= '0' && text[i] <= '9'; ++i, scale /= 10)
+                    ms += (text[i] - '0') * scale;
+            }
+        }
+    }
+    if (i < text.size()) {
+        if (text[i] == 'Z' && i + 1 == text.size()) return ms;
+        const int hours = digitsAt(text, i + 1, 2), minutes = digitsAt(text, i + 4, 2);
+        if ((text[i] != '+' && text[i] != '-') || hours < 0 || hours > 23 || minutes < 0 || minutes > 59 ||
+            text[i + 3] != ':' || i + 6 != text.size()) {
+            return bad();
+        }
+        const std::int64_t offset = (hours * 60LL + minutes) * 60'000;
+        ms += text[i] == '+' ? -offset : offset; // 12:00+02:00 is 10:00 UTC
+    }
+    return ms;
+}
+
+int runEvents(const ConfigArgs& a) {
+    server::EventFilter filter;
+    filter.limit = a.limit;
+    filter.source = a.source;
+    filter.oldest_first = a.oldest_first;
+    if (auto level = server::parseEventLevel(a.level)) filter.min_level = *level;
+    if (!a.since.empty()) {
+        auto since = parseTime(a.since);
+        if (!since) return fail(withContext("--since", since.error()));
+        filter.from_ms = *since;
+    }
+    return withStore(a, Access::Read, [&](const Store& store) {
+        auto list = store.events(filter);
+        if (!list) return fail(list.error());
+        if (a.format == "text") {
+            std::vector<std::vector<std::string>> rows{{"TIME (UTC)", "LEVEL", "SOURCE", "MESSAGE"}};
+            for (const auto& e : *list) {
+                std::string message = e.message;
+                if (e.data) message += " " + e.data->dump(-1, ' ', false, json::error_handler_t::replace);
+                rows.push_back(
+                    {server::utcTime(e.time_ms), server::eventLevelName(e.level), e.source, cell(message, 400)});
+            }
+            printTable(rows, "no events");
+        } else {
+            auto text = store.exportEvents(filter, a.format == "csv" ? server::EventExportFormat::Csv
+                                                                     : server::EventExportFormat::JsonLines);
+            if (!text) return fail(text.error());
+            std::cout << *text;
+        }
+        if (static_cast<int>(list->size()) == a.limit) {
+            printWarning("showing " + std::string(a.oldest_first ? "the oldest " : "the newest ") +
+                         std::to_string(a.limit) + " events only: --limit N for more");
+        }
+        return kExitOk;
+    });
+}
+
+// ---- configuration export and import, backups ----
+
+int runExport(const ConfigArgs& a) {
+    return withStore(a, Access::Read, [&](const Store& store) {
+        auto doc = store.exportConfiguration();
+        if (!doc) return fail(doc.error());
+        printJson(*doc);
+        return kExitOk;
+    });
+}
+
+int runImport(const ConfigArgs& a) {
+    auto text = readTextFile(a.file);
+    if (!text) return fail(text.error());
+    json doc;
+    try {
+        doc = json::parse(*text);
+    } catch (const json::parse_error& e) { return fail(invalidArgument(a.file + ": not JSON (" + e.what() + ")")); }
+    return withStore(a, Access::Create, [&](Store& store) {
+        if (auto s = store.importConfiguration(doc); !s) return fail(withContext(a.file, s.error()));
+        const auto count = [&](const char* part) { return std::to_string(doc[part].size()); };
+        std::cout << "restored " << a.file << " into " << a.db << ": " << count("settings") << " settings, "
+                  << count("calibrations") << " calibrations, " << count("markers")
+                  << " stations (replacing what it held); " << kAppliesAtStart << '\n';
+        return kExitOk;
+    });
+}
+
+int runBackup(const ConfigArgs& a) {
+    std::error_code ec;
+    if (!fs::is_directory(folderOf(a.file), ec)) {
+        return fail(ioError(a.file + ": cannot write the backup: the folder " + folderOf(a.file) + " does not exist"));
+    }
+    if (fs::exists(a.file, ec) && !a.force) {
+        return fail(invalidArgument(a.file + " exists: choose another name, or --force to replace it"));
+    }
+    return withStore(a, Access::Read, [&](const Store& store) {
+        if (auto s = store.backupDatabase(a.file); !s) return fail(s.error());
+        std::cout << "backed up " << a.db << " to " << a.file << " (" << fs::file_size(a.file, ec) << " bytes)\n";
+        return kExitOk;
+    });
+}
+
+} // namespace
+
+void addConfigCommand(CLI::App& app, int& exit_code) {
+    auto a = std::make_shared<ConfigArgs>();
+    auto* config = app.add_subcommand("config", "Administer the store: settings, calibrations, marker registry, "
+                                                "event log, configuration export/import, backups");
+    config->require_subcommand(1);
+    config->footer("Every subcommand takes --db FILE (default fima.db, as fima serve). Reads never create a store; "
+                   "changes create it when missing.\n"
+                   "A running fima serve reads its settings and the active calibration at start: changes apply at "
+                   "its next start.\n"
+                   "Exit codes: 0 done; 1 a file or the store could not be read or written (missing, damaged, "
+                   "read-only, no such folder), or `markers collisions` found some; 2 input refused (unknown key, "
+                   "bad value, bad file or option): nothing was changed.\n"
+                   "docs/store.md, \"Command line: fima config\", has examples.");
+    // A subcommand of `parent` that runs `run` on the shared arguments.
+    const auto command = [&](CLI::App* parent, const char* name, const char* what, int (*run)(const ConfigArgs&)) {
+        auto* cmd = parent->add_subcommand(name, what);
+        cmd->add_option("--db", a->db, "The store (SQLite file)")->capture_default_str();
+        cmd->callback([a, run, &exit_code] { exit_code = run(*a); });
+        return cmd;
+    };
+    const auto group = [&](const char* name, const char* what) {
+        auto* cmd = config->add_subcommand(name, what);
+        cmd->require_subcommand(1);
+        return cmd;
+    };
+
+    command(config, "list", "Every setting: key, value, default, whether set, unit, description", runList)
+        ->add_flag("--json", a->json, "As JSON (an array of objects)");
+    auto* get = command(config, "get", "Print one setting's value (the default when it is not set)", runGet);
+    get->add_option("key", a->key, "Setting key (fima config list shows them)")->required();
+    get->add_flag("--json", a->json, "As JSON (strings quoted)");
+    auto* set = command(config, "set", "Validate and store one setting", runSet);
+    set->add_option("key", a->key, "Setting key")->required();
+    set->add_option("value", a->value, "Value as the setting's type: 30, 2.5, true/false, text; JSON for JSON settings")
+        ->required();
+    set->footer("A value the setting's rule refuses is not stored (exit code 2). A running fima serve reads its "
+                "settings at start: the change applies at its next start.");
+    auto* reset = command(config, "reset", "Forget one setting's stored value: its default applies again", runReset);
+    reset->add_option("key", a->key, "Setting key")->required();
+    reset->footer("A running fima serve reads its settings at start: the change applies at its next start.");
+
+    auto* calibration = group("calibration", "Camera calibrations (fima-calibration/1 files from fima calibrate)");
+    command(calibration, "list", "Every stored calibration; * marks the active one", runCalibrationList)
+        ->add_flag("--json", a->json, "As JSON");
+    auto* add = command(calibration, "add", "Store a calibration file written by fima calibrate", runCalibrationAdd);
+    add->add_option("file", a->file, "Calibration file (JSON, fima-calibration/1)")->required();
+    add->add_option("--name", a->name, "Name to store it under (default: the file name without .json)");
+    add->add_flag("--activate", a->activate, "Make it the active calibration");
+    auto* activate =
+        command(calibration, "activate", "Make a calibration the active one (pose uses it)", runCalibrationActivate);
+    activate->add_option("id", a->id, "Calibration id (calibration list shows them)")->required();
+    activate->footer("A running fima serve reads the active calibration at start: the change applies at its next "
+                     "start.");
+    command(calibration, "remove", "Delete a calibration (not the active one)", runCalibrationRemove)
+        ->add_option("id", a->id, "Calibration id")
+        ->required();
+    auto* show = command(calibration, "show", "Print a calibration: intrinsics, distortion, RMS", runCalibrationShow);
+    show->add_option("id", a->id, "Calibration id")->required();
+    show->add_flag("--json", a->json, "The stored file itself (fima detect --calib reads it)");
+
+    auto* markers = group("markers", "The marker registry: the plant's stations");
+    auto* mlist = command(markers, "list", "Every registered station with its ArUco ids", runMarkersList);
+    mlist->add_flag("--csv", a->csv, "As CSV payload,name,note (markers import reads it back)");
+    mlist->add_flag("--json", a->json, "As JSON");
+    auto* madd = command(markers, "add", "Register one station", runMarkersAdd);
+    madd->add_option("payload", a->payload, "The station's DAH payload")->required();
+    madd->add_option("--name", a->name, "The station's name for people");
+    madd->add_option("--note", a->note, "Free text");
+    command(markers, "remove", "Remove one station from the registry", runMarkersRemove)
+        ->add_option("payload", a->payload, "The station's DAH payload")
+        ->required();
+    auto* import_csv = command(markers, "import", "Import stations from CSV rows payload[,name[,note]], all or nothing",
+                               runMarkersImport);
+    import_csv->add_option("csv", a->file, "CSV file (an optional header payload,name,note)")->required();
+    import_csv->add_flag("--update", a->update, "Change the name and note of stations already registered");
+    import_csv->footer("The first bad row is reported by its line and nothing is imported (exit code 2). Stations "
+                       "that share ArUco ids are warned about after the import.");
+    auto* collisions =
+        command(markers, "collisions", "Stations whose two ArUco ids collide: they cannot be told apart by ids alone",
+                runMarkersCollisions);
+    collisions->add_flag("--json", a->json, "As JSON");
+    collisions->footer("Uses the id count K of the setting detector.id_count. Exit codes: 0 none; 1 some.");
+
+    auto* events = command(config, "events", "The event log, newest first", runEvents);
+    events->add_option("--level", a->level, "Least level shown")
+        ->check(CLI::IsMember({"debug", "info", "warning", "error"}))
+        ->capture_default_str();
+    events->add_option("--since", a->since,
+                       "From this time: ISO 8601 (2024-05-01T12:00:00Z; UTC unless an offset "
+                       "is given) or milliseconds since 1970");
+    events->add_option("--source", a->source, "Only this source (camera, modbus, service, ...)");
+    events->add_option("--limit", a->limit, "At most this many events")
+        ->check(CLI::Range(1, 1000000))
+        ->capture_default_str();
+    events->add_flag("--oldest-first", a->oldest_first, "The oldest events first (and the oldest N with --limit)");
+    events->add_option("--format", a->format, "text, csv or jsonl (one JSON object a line)")
+        ->check(CLI::IsMember({"text", "csv", "jsonl"}))
+        ->capture_default_str();
+
+    command(config, "export", "Print the configuration (settings, calibrations, registry) as JSON", runExport);
+    command(config, "import", "Replace the configuration by an exported one (all or nothing)", runImport)
+        ->add_option("file", a->file, "A configuration file written by fima config export (fima-config/1)")
+        ->required();
+    auto* backup = command(config, "backup", "Copy the whole store file (events and counters too)", runBackup);
+    backup->add_option("dest", a->file, "Where to write the copy")->required();
+    backup->add_flag("--force", a->force, "Replace DEST if it exists");
+}
+
+} // namespace fima::app
