@@ -607,6 +607,8 @@ Expected<std::int64_t> parseTime(std::string_view text) {
     return ms;
 }
 
+constexpr int kMaxEventLimit = 1000000; // EventFilter::limit
+
 int runEvents(const ConfigArgs& a) {
     server::EventFilter filter;
     filter.limit = a.limit;
@@ -619,8 +621,13 @@ int runEvents(const ConfigArgs& a) {
         filter.from_ms = *since;
     }
     return withStore(a, Access::Read, [&](const Store& store) {
-        auto list = store.events(filter);
+        // One event more than asked tells whether the limit cut the list.
+        server::EventFilter probe = filter;
+        probe.limit = std::min(a.limit + 1, kMaxEventLimit);
+        auto list = store.events(probe);
         if (!list) return fail(list.error());
+        const bool cut = static_cast<int>(list->size()) > a.limit;
+        if (cut) list->resize(static_cast<std::size_t>(a.limit));
         if (a.format == "text") {
             std::vector<std::vector<std::string>> rows{{"TIME (UTC)", "LEVEL", "SOURCE", "MESSAGE"}};
             for (const auto& e : *list) {
@@ -636,7 +643,7 @@ int runEvents(const ConfigArgs& a) {
             if (!text) return fail(text.error());
             std::cout << *text;
         }
-        if (static_cast<int>(list->size()) == a.limit) {
+        if (cut) {
             printWarning("showing " + std::string(a.oldest_first ? "the oldest " : "the newest ") +
                          std::to_string(a.limit) + " events only: --limit N for more");
         }
@@ -781,7 +788,7 @@ void addConfigCommand(CLI::App& app, int& exit_code) {
                        "is given) or milliseconds since 1970");
     events->add_option("--source", a->source, "Only this source (camera, modbus, service, ...)");
     events->add_option("--limit", a->limit, "At most this many events")
-        ->check(CLI::Range(1, 1000000))
+        ->check(CLI::Range(1, kMaxEventLimit))
         ->capture_default_str();
     events->add_flag("--oldest-first", a->oldest_first, "The oldest events first (and the oldest N with --limit)");
     events->add_option("--format", a->format, "text, csv or jsonl (one JSON object a line)")

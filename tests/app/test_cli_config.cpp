@@ -497,6 +497,9 @@ TEST_F(CliConfig, EventsAreFilteredAndExported) {
     EXPECT_EQ(limited.exit_code, 0);
     EXPECT_EQ(jsonLines(limited.out).size(), 1u);
     EXPECT_TRUE(contains(limited.err, "the newest 1 events only")) << limited.err;
+    const CliRun all = config({"events", "--limit", "3"});
+    EXPECT_EQ(all.exit_code, 0);
+    EXPECT_EQ(all.err, "") << "three events, a limit of three: nothing was left out";
     EXPECT_TRUE(contains(ok({"events", "--since", "2030-01-01"}), "no events"));
 
     expectConfigRefused({"events", "--since", "yesterday"}, "--since: 'yesterday' is not a time");
