@@ -92,10 +92,12 @@ TEST(GpioLight, StrobePulsesAtEachExposureStart) {
     ASSERT_TRUE(log->waitFor(3)); // low, high, low again after the pulse
     light.onExposureStart();
     ASSERT_TRUE(log->waitFor(5));
+    // The light's lock before the log's, never the other way round: the light holds its own
+    // lock while it drives the line (which takes the log's).
+    EXPECT_EQ(light.pulses(), 2U);
     const std::lock_guard lock(log->mutex);
     const std::vector<bool> expected{false, true, false, true, false};
     EXPECT_EQ(log->levels, expected);
-    EXPECT_EQ(light.pulses(), 2U);
 }
 
 TEST(GpioLight, AMissingChipIsAClearError) {
