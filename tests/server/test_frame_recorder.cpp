@@ -14,6 +14,7 @@
 #include "server/pipeline/frame_pipeline.hpp"
 #include "server/pipeline/frame_recorder.hpp"
 #include "server/pipeline/frame_result_json.hpp"
+#include "tests/support/temp_dir.hpp"
 
 using namespace fima;
 using namespace fima::server;
@@ -21,22 +22,7 @@ namespace fs = std::filesystem;
 
 namespace {
 
-struct TempDir {
-    fs::path path;
-    TempDir() {
-        path = fs::temp_directory_path() / ("fima-rec-" + std::to_string(::getpid()) + "-" +
-                                            std::to_string(SteadyClock::now().time_since_epoch().count()));
-        fs::create_directories(path);
-    }
-    ~TempDir() {
-        std::error_code ec;
-        fs::remove_all(path, ec);
-    }
-    TempDir(const TempDir&) = delete;
-    TempDir& operator=(const TempDir&) = delete;
-    TempDir(TempDir&&) = delete;
-    TempDir& operator=(TempDir&&) = delete;
-};
+using fima::testing::TempDir;
 
 ResultPtr result(std::uint64_t seq, FrameState state, std::uint8_t level = 0) {
     auto r = std::make_shared<FrameResult>();
@@ -65,7 +51,7 @@ TEST(FrameRecorder, SavesTheLastFramesAsAReplayFolder) {
     TempDir dir;
     ResultBus bus;
     RecorderOptions o;
-    o.directory = dir.path;
+    o.directory = dir.folder();
     o.capacity = 5;
     auto rec = FrameRecorder::create(o, bus);
     ASSERT_TRUE(rec.ok()) << rec.error().message;
@@ -96,7 +82,7 @@ TEST(FrameRecorder, SavesWhenReadingStopsAtMostOncePerInterval) {
     TempDir dir;
     ResultBus bus;
     RecorderOptions o;
-    o.directory = dir.path;
+    o.directory = dir.folder();
     o.capacity = 10;
     o.save_on_no_read = true;
     o.min_auto_interval = std::chrono::seconds(3600);
@@ -125,7 +111,7 @@ TEST(FrameRecorder, KeepsAtMostMaxRecordings) {
     TempDir dir;
     ResultBus bus;
     RecorderOptions o;
-    o.directory = dir.path;
+    o.directory = dir.folder();
     o.max_recordings = 2;
     auto rec = FrameRecorder::create(o, bus);
     ASSERT_TRUE(rec.ok());
@@ -134,17 +120,17 @@ TEST(FrameRecorder, KeepsAtMostMaxRecordings) {
     for (int i = 0; i < 4; ++i)
         ASSERT_TRUE((*rec)->save("n" + std::to_string(i)).ok());
     int folders = 0;
-    for (const auto& e : fs::directory_iterator(dir.path))
+    for (const auto& e : fs::directory_iterator(dir.folder()))
         folders += e.is_directory() ? 1 : 0;
     EXPECT_EQ(folders, 2);
 }
 
 TEST(FrameRecorder, ABadDirectoryIsAClearError) {
     TempDir dir;
-    std::ofstream(dir.path / "file") << "x";
+    std::ofstream(dir.folder() / "file") << "x";
     ResultBus bus;
     RecorderOptions o;
-    o.directory = dir.path / "file" / "sub";
+    o.directory = dir.folder() / "file" / "sub";
     const auto rec = FrameRecorder::create(o, bus);
     ASSERT_FALSE(rec.ok());
     EXPECT_NE(rec.error().message.find("cannot create"), std::string::npos);
@@ -191,7 +177,7 @@ TEST(FrameRecorder, RecordThenReplayGivesIdenticalResults) {
     TempDir dir;
     ResultBus bus;
     RecorderOptions ro;
-    ro.directory = dir.path;
+    ro.directory = dir.folder();
     ro.capacity = 16;
     ro.calibration = calib::calibrationJson(calib::calibrationOfModel(cam));
     auto rec = FrameRecorder::create(ro, bus);

@@ -8,6 +8,7 @@
 #include <opencv2/videoio.hpp>
 
 #include "server/camera/replay_source.hpp"
+#include "tests/support/temp_dir.hpp"
 
 using namespace fima::server;
 using namespace std::chrono_literals;
@@ -15,16 +16,7 @@ namespace fs = std::filesystem;
 
 namespace {
 
-struct TempDir {
-    fs::path path = fs::temp_directory_path() / ("fima-replay-" + std::to_string(std::random_device{}()));
-    TempDir() { fs::create_directories(path); }
-    ~TempDir() { fs::remove_all(path); }
-    TempDir(const TempDir&) = delete;
-    TempDir& operator=(const TempDir&) = delete;
-    TempDir(TempDir&&) = delete;
-    TempDir& operator=(TempDir&&) = delete;
-    void write(const std::string& name, const std::string& text) const { std::ofstream(path / name) << text; }
-};
+using fima::testing::TempDir;
 
 // A clock that only moves when told to, and remembers every wait.
 struct FakeClock {
@@ -43,7 +35,7 @@ void writeFrames(const TempDir& dir, int n) {
     for (int i = 0; i < n; ++i) {
         char name[32];
         std::snprintf(name, sizeof name, "frame-%06d.png", i);
-        cv::imwrite((dir.path / name).string(), cv::Mat(24, 32, CV_8UC1, cv::Scalar(10 * (i + 1))));
+        cv::imwrite((dir.folder() / name).string(), cv::Mat(24, 32, CV_8UC1, cv::Scalar(10 * (i + 1))));
     }
 }
 
@@ -54,8 +46,8 @@ TEST(ReplaySource, FolderInNameOrderSkippingCorruptFiles) {
     writeFrames(dir, 4);
     dir.write("frame-000001.png", "this is not a PNG"); // overwrite one with garbage
     dir.write("notes.txt", "ignored");
-    cv::imwrite((dir.path / "frame-000004.png").string(), cv::Mat(24, 32, CV_16UC1, cv::Scalar(257 * 50)));
-    ReplaySource replay({dir.path, false, 30, false});
+    cv::imwrite((dir.folder() / "frame-000004.png").string(), cv::Mat(24, 32, CV_16UC1, cv::Scalar(257 * 50)));
+    ReplaySource replay({dir.folder(), false, 30, false});
     ASSERT_TRUE(replay.open().ok());
     EXPECT_EQ(replay.frameCount(), 5U);
     std::vector<int> levels;
@@ -82,7 +74,7 @@ TEST(ReplaySource, MetadataAndRealTimePacing) {
                                    "\n"
                                    "{\"file\": \"frame-000001.png\", \"time_ms\": 1050}\n");
     FakeClock clock;
-    ReplaySource replay({dir.path, true, 10, false}, clock.pacing());
+    ReplaySource replay({dir.folder(), true, 10, false}, clock.pacing());
     ASSERT_TRUE(replay.open().ok());
     const auto t0 = clock.now;
     auto a = replay.grab(1s);
@@ -118,7 +110,7 @@ TEST(ReplaySource, BadMetadataIsRefusedWithItsLine) {
     };
     for (const auto& [text, expected] : cases) {
         dir.write(kReplayMetadataFile, text);
-        ReplaySource replay({dir.path, false, 30, false});
+        ReplaySource replay({dir.folder(), false, 30, false});
         auto s = replay.open();
         ASSERT_FALSE(s.ok()) << text;
         EXPECT_NE(s.error().message.find(expected), std::string::npos) << s.error().message;
@@ -127,23 +119,23 @@ TEST(ReplaySource, BadMetadataIsRefusedWithItsLine) {
 
 TEST(ReplaySource, MissingAndEmptyPaths) {
     TempDir dir;
-    ReplaySource empty({dir.path, false, 30, false});
+    ReplaySource empty({dir.folder(), false, 30, false});
     auto s = empty.open();
     ASSERT_FALSE(s.ok());
     EXPECT_NE(s.error().message.find("no images"), std::string::npos);
-    ReplaySource missing({dir.path / "nope", false, 30, false});
+    ReplaySource missing({dir.folder() / "nope", false, 30, false});
     EXPECT_FALSE(missing.open().ok());
     dir.write("clip.avi", "not a video at all");
-    ReplaySource notvideo({dir.path / "clip.avi", false, 30, false});
+    ReplaySource notvideo({dir.folder() / "clip.avi", false, 30, false});
     EXPECT_FALSE(notvideo.open().ok());
-    EXPECT_FALSE(validate(ReplayOptions{dir.path, false, 0, false}).ok());
+    EXPECT_FALSE(validate(ReplayOptions{dir.folder(), false, 0, false}).ok());
     EXPECT_EQ(notvideo.grab(1ms).status, GrabStatus::Lost);
 }
 
 TEST(ReplaySource, LoopsAndRefusesCameraControls) {
     TempDir dir;
     writeFrames(dir, 2);
-    ReplaySource replay({dir.path, false, 30, true});
+    ReplaySource replay({dir.folder(), false, 30, true});
     ASSERT_TRUE(replay.open().ok());
     for (int i = 0; i < 5; ++i)
         ASSERT_EQ(replay.grab(10ms).status, GrabStatus::Ok);
@@ -159,7 +151,7 @@ TEST(ReplaySource, LoopsAndRefusesCameraControls) {
 
 TEST(ReplaySource, VideoFileAtItsOwnRate) {
     TempDir dir;
-    const fs::path file = dir.path / "clip.avi";
+    const fs::path file = dir.folder() / "clip.avi";
     {
         cv::VideoWriter w(file.string(), cv::VideoWriter::fourcc('M', 'J', 'P', 'G'), 25, {64, 48}, true);
         ASSERT_TRUE(w.isOpened());

@@ -1,4 +1,4 @@
-// Shared by the store's tests and fima config's: a temporary folder, a valid calibration, and
+// Shared by the store's tests and fima config's: a temporary folder (temp_dir.hpp), a valid calibration, and
 // running a check as an unprivileged user (permissions mean nothing to root, and CI runs as root).
 #pragma once
 
@@ -14,27 +14,11 @@
 
 #include <nlohmann/json.hpp>
 
+#include "tests/support/temp_dir.hpp"
+
 namespace fima::server::testing {
 
-class TempDir {
-  public:
-    TempDir() {
-        std::string pattern = (std::filesystem::temp_directory_path() / "fima-store-XXXXXX").string();
-        path_ = ::mkdtemp(pattern.data()) != nullptr ? pattern : std::string();
-    }
-    TempDir(const TempDir&) = delete;
-    TempDir& operator=(const TempDir&) = delete;
-    ~TempDir() {
-        std::error_code ec;
-        std::filesystem::permissions(path_, std::filesystem::perms::owner_all, std::filesystem::perm_options::add, ec);
-        std::filesystem::remove_all(path_, ec);
-    }
-    [[nodiscard]] const std::string& path() const { return path_; }
-    [[nodiscard]] std::string file(const std::string& name) const { return path_ + "/" + name; }
-
-  private:
-    std::string path_;
-};
+using fima::testing::TempDir;
 
 inline nlohmann::json sampleCalibration(double fx = 1000) {
     return {{"format", "fima-calibration/1"},
