@@ -390,6 +390,20 @@ class ServeCommand(unittest.TestCase):
         self.assertEqual(out.returncode, 1, out.stdout + out.stderr)
         self.assertIn("not-an-ip", out.stderr)
 
+    def test_simulate_refuses_bad_input(self):
+        out_dir = os.path.join(self.tmp.name, "replay")
+        ok = subprocess.run([FIMA, "simulate", "--out-dir", out_dir, "--frames", "2"], capture_output=True, text=True)
+        self.assertEqual(ok.returncode, 0, ok.stderr)
+        for args, says in ((["--out-dir", out_dir, "--frames", "2"], "--force"),  # a replay is already there
+                           (["--out-dir", out_dir + "2", "--frames", "0"], "frames"),
+                           (["--out-dir", out_dir + "3", "--payload", ""], "payload"),
+                           (["--out-dir", out_dir + "4", "--size", "3mm"], "")):
+            out = subprocess.run([FIMA, "simulate", *args], capture_output=True, text=True)
+            self.assertEqual(out.returncode, 2, f"{args}: {out.stdout}{out.stderr}")
+            self.assertIn("fima: error:", out.stderr)
+            self.assertIn(says, out.stderr)
+        self.assertEqual(len([f for f in os.listdir(out_dir) if f.endswith(".png")]), 2)  # left whole
+
     def test_sigterm_stops_it_with_exit_0(self):
         modbus = free_port()
         proc = subprocess.Popen([FIMA, "serve", "--db", os.path.join(self.tmp.name, "fima.db"), "--modbus-port",
