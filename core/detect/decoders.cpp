@@ -5,6 +5,7 @@
 #include <algorithm>
 #include <climits>
 #include <cmath>
+#include <exception>
 #include <numeric>
 
 #include <opencv2/imgproc.hpp>
@@ -15,6 +16,16 @@
 
 namespace fima::detect {
 namespace {
+
+// ZXing on an 8-bit grey image. ZXing 1.4's Data Matrix detector throws std::out_of_range on some
+// sampled grids (an index past its BitMatrix in Deflate, seen on a far, noisy frame): that is no
+// symbol, not a failure of the frame.
+ZXing::Result readBarcode(const cv::Mat& img, const ZXing::DecodeHints& hints) {
+    try {
+        return ZXing::ReadBarcode({img.data, img.cols, img.rows, ZXing::ImageFormat::Lum, static_cast<int>(img.step)},
+                                  hints);
+    } catch (const std::exception&) { return {}; }
+}
 
 // The median of [first, last) (reorders it).
 double median(float* first, float* last) {
@@ -401,8 +412,7 @@ const std::string& decodeModules(const SampledSymbol& symbol, DecodeScratch& ws)
     hints.setFormats(ZXing::BarcodeFormat::DataMatrix);
     hints.setIsPure(true);
     hints.setTryRotate(false);
-    const auto result =
-        ZXing::ReadBarcode({img.data, img.cols, img.rows, ZXing::ImageFormat::Lum, static_cast<int>(img.step)}, hints);
+    const auto result = readBarcode(img, hints);
     return ws.cache.insert(symbol, result.isValid() ? result.text() : std::string());
 }
 
@@ -435,8 +445,7 @@ std::optional<DataMatrixDetection> zxingOn(const cv::Mat& img, const cv::Matx33d
     hints.setFormats(ZXing::BarcodeFormat::DataMatrix);
     hints.setTryHarder(true);
     hints.setTryRotate(true);
-    const auto r =
-        ZXing::ReadBarcode({img.data, img.cols, img.rows, ZXing::ImageFormat::Lum, static_cast<int>(img.step)}, hints);
+    const auto r = readBarcode(img, hints);
     if (!r.isValid()) return std::nullopt;
     DataMatrixDetection det;
     det.text = r.text();
@@ -569,7 +578,7 @@ std::string decodeByClockTracks(const cv::Mat& crop, int margin) {
     ZXing::DecodeHints hints;
     hints.setFormats(ZXing::BarcodeFormat::DataMatrix);
     hints.setIsPure(true);
-    const auto result = ZXing::ReadBarcode({img.data, img.cols, img.rows, ZXing::ImageFormat::Lum}, hints);
+    const auto result = readBarcode(img, hints);
     return result.isValid() ? result.text() : std::string();
 }
 
