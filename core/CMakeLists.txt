@@ -12,6 +12,7 @@ add_library(fima_core
   detect/detection_json.cpp
   detect/detector.cpp
   detect/guided_search.cpp
+  detect/marker_registry.cpp
   detect/pattern_combiner.cpp
   detect/polygon.cpp
   marker/datamatrix_writer.cpp

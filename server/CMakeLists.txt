@@ -19,7 +19,6 @@ add_library(fima_server
   pipeline/result_bus.cpp
   pipeline/rolling_stats.cpp
   store/calibration_json.cpp
-  store/marker_index.cpp
   store/schema.cpp
   store/settings.cpp
   store/sqlite.cpp

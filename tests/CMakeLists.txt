@@ -10,6 +10,7 @@ add_executable(fima_unit_tests
   core/test_detector_stages.cpp
   core/test_marker_geometry.cpp
   core/test_marker_ids.cpp
+  core/test_marker_registry.cpp
   core/test_marker_render.cpp
   core/test_marker_roundtrip.cpp
   core/test_pose.cpp

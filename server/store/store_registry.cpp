@@ -1,5 +1,6 @@
 // The store's camera calibrations and marker registry.
 #include <set>
+#include <utility>
 
 #include "core/common/csv.hpp"
 #include "core/marker/marker_ids.hpp"
@@ -253,7 +254,7 @@ Expected<MarkerIdIndex> Store::markerIdIndex(int id_count) const {
     payloads.reserve(list->size());
     for (auto& e : *list)
         payloads.push_back(std::move(e.payload));
-    return MarkerIdIndex::build(payloads, id_count);
+    return MarkerIdIndex::build(std::move(payloads), id_count);
 }
 
 Expected<std::vector<std::string>> Store::payloadsForIds(IdPair ids, int id_count) const {

@@ -1,11 +1,10 @@
 // Calibrations, marker registry, event log, counters, backup and restore.
 #include <gtest/gtest.h>
 
-#include <map>
-
 #include "core/common/csv.hpp"
 #include "core/marker/marker_ids.hpp"
 #include "server/store/store.hpp"
+#include "tests/support/id_collisions.hpp"
 #include "tests/support/store_test_support.hpp"
 
 using fima::server::CounterBatch;
@@ -47,22 +46,14 @@ IdPair idsOf(const std::string& payload) {
     return {ids->top_right, ids->bottom_left};
 }
 
-// Two payloads "ST-nnnn" whose id pairs for K collide, found by search (birthday bound: ~2000 of
-// the 2023 * 2022 pairs), and one whose pair is unique among them.
+// Two payloads whose id pairs for K collide, and one whose pair differs from theirs.
 struct Collision {
     std::string a, b, unique;
 };
 Collision findCollision() {
-    std::map<IdPair, std::string> seen;
-    for (int i = 0; i < 100000; ++i) {
-        const std::string p = "ST-" + std::to_string(i);
-        const auto [it, fresh] = seen.emplace(idsOf(p), p);
-        if (!fresh) {
-            std::string unique = "UNIQUE-STATION";
-            return {it->second, p, unique};
-        }
-    }
-    return {};
+    const auto c = fima::test::findIdCollision("ST-", kK);
+    if (!c) return {};
+    return {c->first, c->second, "UNIQUE-STATION"};
 }
 
 } // namespace

@@ -1,0 +1,79 @@
+// The plant's marker registry as the detector uses it: which registered payload a pair of ArUco
+// ids points to. A DAH pattern's two ArUco ids derive from its payload (top right = CRC-32 mod K,
+// bottom left = CRC-32 mod (K-1); docs/dah-pattern.md §5), so where no Data Matrix of a pattern
+// decodes (long range, occlusion), its two ids still name the station, provided exactly one
+// registered payload maps to them: the ids+registry read (docs/detector.md). The pair is ordered:
+// the detector knows which marker is top right from the pattern's geometry.
+//
+// With K = 2023 there are 2023 x 2022 = 4,090,506 pairs; n payloads share one with a probability
+// of about n^2 / 8.2 million (1% at 290 payloads, 39% at 2000). Payloads that share a pair are
+// never identified by ids alone (find() says Ambiguous); collisions() lists them so that a plant
+// can see which stations need their Data Matrix to be read.
+// Thread-safety: immutable after build(); const methods are reentrant. Share one through a
+// std::shared_ptr<const MarkerRegistry> (DetectorOptions::registry).
+#pragma once
+
+#include <cstdint>
+#include <string>
+#include <string_view>
+#include <utility>
+#include <vector>
+
+#include "core/common/expected.hpp"
+
+namespace fima::detect {
+
+struct IdPair {
+    int top_right = 0;
+    int bottom_left = 0;
+    bool operator==(const IdPair&) const = default;
+    bool operator<(const IdPair& o) const {
+        return top_right != o.top_right ? top_right < o.top_right : bottom_left < o.bottom_left;
+    }
+};
+
+// Payloads of the registry that share one id pair: none of them can be identified by ids alone.
+struct IdPairCollision {
+    IdPair ids;
+    std::vector<std::string> payloads; // sorted
+};
+
+class MarkerRegistry {
+  public:
+    // Indexes `payloads` for id count K. A payload given twice is registered once (it is the same
+    // station). Errors: a bad K (2..2320).
+    [[nodiscard]] static Expected<MarkerRegistry> build(std::vector<std::string> payloads, int id_count);
+
+    enum class Match { None, One, Ambiguous };
+    struct Found {
+        Match match = Match::None;
+        const std::string* payload = nullptr; // the one payload (Match::One only); owned by the registry
+    };
+    // The payload `ids` names. Allocates nothing.
+    [[nodiscard]] Found find(IdPair ids) const;
+
+    // Every registered payload mapping to `ids` (sorted): one is an identification, more are
+    // ambiguous and must be refused, none is an unknown station.
+    [[nodiscard]] std::vector<std::string> lookup(IdPair ids) const;
+    // Every pair that two or more payloads share, by pair.
+    [[nodiscard]] std::vector<IdPairCollision> collisions() const;
+    [[nodiscard]] bool contains(std::string_view payload) const;
+
+    [[nodiscard]] int idCount() const { return id_count_; }
+    [[nodiscard]] std::size_t size() const { return payloads_.size(); }
+    [[nodiscard]] const std::vector<std::string>& payloads() const { return payloads_; } // sorted
+
+  private:
+    struct Entry {
+        std::uint32_t key = 0;   // top_right << 16 | bottom_left
+        std::uint32_t index = 0; // into payloads_
+    };
+    // The entries of `ids` (an empty range for ids no pattern can have).
+    [[nodiscard]] std::pair<const Entry*, const Entry*> entriesOf(IdPair ids) const;
+
+    std::vector<std::string> payloads_; // sorted, unique
+    std::vector<Entry> by_ids_;         // sorted by key, then payload
+    int id_count_ = 0;
+};
+
+} // namespace fima::detect

@@ -1,0 +1,33 @@
+// Payloads whose DAH id pairs collide (docs/dah-pattern.md §5), found by search: with K = 2023
+// about one in 4 million pairs, so "<prefix><n>" for n = 0, 1, ... meets a collision after ~2500
+// payloads (the birthday bound). Shared by the registry, read-path, store and CLI tests.
+#pragma once
+
+#include <map>
+#include <optional>
+#include <string>
+#include <utility>
+
+#include "core/marker/marker_ids.hpp"
+
+namespace fima::test {
+
+struct IdCollision {
+    std::string first, second; // first < second in the search order, same (top right, bottom left)
+};
+
+// The first two payloads "<prefix><n>" with the same id pair for K, if any below `limit`.
+inline std::optional<IdCollision> findIdCollision(const std::string& prefix = "ST-",
+                                                  int id_count = marker::kDefaultIdCount, int limit = 200000) {
+    std::map<std::pair<int, int>, std::string> seen;
+    for (int i = 0; i < limit; ++i) {
+        std::string p = prefix + std::to_string(i);
+        const auto ids = marker::markerIds(p, id_count);
+        if (!ids) return std::nullopt;
+        const auto [it, fresh] = seen.emplace(std::make_pair(ids->top_right, ids->bottom_left), p);
+        if (!fresh) return IdCollision{it->second, std::move(p)};
+    }
+    return std::nullopt;
+}
+
+} // namespace fima::test
