@@ -335,6 +335,23 @@ Expected<Scene> renderScene(const marker::Marker& marker, const CameraModel& cam
             scene.occluders.push_back(occ);
         }
     }
+    if (opt.draw_marker) {
+        for (const auto& name : opt.covered_quads) {
+            const marker::NamedQuad* q = marker.quad(name);
+            if (!q) continue;
+            const double cx = (q->corners[0].x + q->corners[2].x) / 2, cy = (q->corners[0].y + q->corners[2].y) / 2;
+            const double grow = 1 + 2 * opt.cover_margin;
+            std::array<cv::Point, 4> poly;
+            constexpr int kShift = 4; // sub-pixel vertices, 1/16 px
+            for (std::size_t k = 0; k < 4; ++k) {
+                const marker::WorldPoint wp{cx + (q->corners[k].x - cx) * grow, cy + (q->corners[k].y - cy) * grow};
+                const cv::Point2d px = projectPoint(camera, pose, wp);
+                poly[k] = {cvRound((ss * (px.x - roi.x + 0.5) - 0.5) * (1 << kShift)),
+                           cvRound((ss * (px.y - roi.y + 0.5) - 0.5) * (1 << kShift))};
+            }
+            cv::fillConvexPoly(view, poly.data(), 4, cv::Scalar(opt.cover_reflectance), cv::LINE_AA, kShift);
+        }
+    }
     cv::Mat small;
     cv::resize(view, small, roi.size(), 0, 0, cv::INTER_AREA);
     small.copyTo(frame(roi));

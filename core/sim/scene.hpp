@@ -90,6 +90,13 @@ struct SceneOptions : ImagingOptions {
     double occluder_min_radius = 0.02;
     double occluder_max_radius = 0.06;
     bool draw_marker = true; // false: the same frame without the print (a negative)
+    // Flat patches laid over named quads of the marker's layout (e.g. "box_top_left",
+    // "aruco_bottom_left"; Marker::quads): a label or a hand over a sub-marker. Each covers its
+    // quad grown by `cover_margin` of the quad's side on every side, of uniform reflectance
+    // `cover_reflectance`, under the same light, blur and noise. An unknown name is ignored.
+    std::vector<std::string> covered_quads;
+    double cover_margin = 0.02;
+    double cover_reflectance = 0.5;
 };
 
 // One named quad of the layout (e.g. "aruco_top_right") in image pixels (OpenCV convention).
