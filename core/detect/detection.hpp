@@ -6,6 +6,7 @@
 #include <cstdint>
 #include <optional>
 #include <string>
+#include <string_view>
 #include <vector>
 
 #include <opencv2/core.hpp>
@@ -43,8 +44,34 @@ enum SubMarker : std::uint8_t {
     kBottomLeftAruco = 1 << 3,
 };
 
+// How a pattern's payload was established: the read paths of docs/detector.md, each optional in
+// DetectorOptions. The values are those of protocol::ReadBy (5 and up for paths to come).
+enum class ReadBy : std::uint8_t {
+    None = 0,          // not a read (a record never filled by the detector)
+    DataMatrix = 1,    // the paper's rule: a decoded Data Matrix and an ArUco of its pattern
+    DataMatrixBox = 2, // a decoded Data Matrix whose finder box was found, no ArUco bound to it
+    IdsRegistry = 3,   // no Data Matrix: both ArUco ids, in one pattern's geometry, name one registered payload
+    // 4 is kept for Tracked (continued from earlier frames of a sequence), which comes later.
+};
+
+// "none", "dm+aruco", "dmbox", "ids+registry" (fima detect --json).
+[[nodiscard]] constexpr std::string_view readByName(ReadBy r) {
+    switch (r) {
+    case ReadBy::None:
+        return "none";
+    case ReadBy::DataMatrix:
+        return "dm+aruco";
+    case ReadBy::DataMatrixBox:
+        return "dmbox";
+    case ReadBy::IdsRegistry:
+        return "ids+registry";
+    }
+    return "unknown";
+}
+
 struct PatternDetection {
     std::string payload;
+    ReadBy read_by = ReadBy::None;
     int id_top_right = -1; // expected (from the payload) and, where found, seen
     int id_bottom_left = -1;
     std::uint8_t found = 0; // SubMarker bits

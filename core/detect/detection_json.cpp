@@ -47,6 +47,7 @@ nlohmann::json detectionsJson(const DetectionResult& result, DetectMode mode) {
             add("aruco_bottom_left", p.aruco_bottom_left, arucoJson);
             out.push_back({{"type", "dah"},
                            {"payload", p.payload},
+                           {"read_by", readByName(p.read_by)},
                            {"ids", {{"top_right", p.id_top_right}, {"bottom_left", p.id_bottom_left}}},
                            {"found", found},
                            {"corners", cornersJson(p.outer)},

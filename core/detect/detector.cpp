@@ -171,7 +171,7 @@ void Detector::detect(const cv::Mat& gray, DetectionResult& result, DebugImages*
     // 5. Combine into patterns.
     t = Clock::now();
     if (options.mode == DetectMode::Dah) {
-        combinePatterns(result.data_matrices, result.arucos, options.id_count, ws.combiner, result.patterns);
+        combinePatterns(result.data_matrices, result.arucos, options, ws.combiner, result.patterns);
     }
     result.times.combine_ms = msSince(t);
     result.times.total_ms = msSince(t_start);

@@ -5,6 +5,7 @@
 #include <memory>
 
 #include "core/detect/aruco_dictionary.hpp"
+#include "core/detect/marker_registry.hpp"
 #include "core/marker/marker_ids.hpp"
 
 namespace fima::detect {
@@ -59,6 +60,29 @@ struct DetectorOptions {
     // found nothing (sub-markers whose outline an occluder broke). Costs one decode attempt per
     // missing cell of a pattern in view; never binds a cell that disagrees with the CRC mapping.
     bool guided_search = true;
+
+    // Read paths beyond the paper's rule (one Data Matrix and one ArUco of the pattern; docs/detector.md
+    // "Read paths"). Each pattern says which path read it (PatternDetection::read_by); the paper's
+    // rule always comes first.
+    //
+    // dmbox: a decoded DAH Data Matrix (`%` or `&` prefix) whose finder box was found is a pattern
+    // by itself when no ArUco binds to it; the outer corners (and the pose) come from the box's
+    // corners alone (and its friend's, if found). Buys reads where both ArUco markers are hidden
+    // or broken. Risks: a pose from one 8a square is less exact than from the pattern (a lever of
+    // 17/8 to the outer corners; docs/pose.md has the measured figures); any boxed Data Matrix
+    // whose text starts with `%` or `&` reads as a DAH pattern. Refused where an ArUco decoded in
+    // the pattern's ArUco cells carries an id the payload does not map to (a wrong `id_count`).
+    bool read_dm_box_alone = true;
+
+    // ids+registry: where no Data Matrix of a pattern decodes (long range, occlusion), its two ArUco
+    // markers in the top-right and bottom-left cells of one layout name the payload, if exactly one
+    // payload of this registry maps to their ordered id pair. Null: off. Used only when its
+    // idCount() equals `id_count`. Buys reads beyond the Data Matrix's range. Risks: a print whose
+    // payload is not in the registry but shares a registered payload's id pair reads as that
+    // payload (about size / 4.1 million per unregistered print at K = 2023): the registry must
+    // hold every payload printed in the plant. Payloads sharing a pair never read by ids.
+    // Shared and read-only: a copy of the options costs a reference count.
+    std::shared_ptr<const MarkerRegistry> registry;
 
     // Refine corners on the full-resolution image by fitting lines to the edges (sub-pixel,
     // robust to a hidden corner). Costs ~20 us per quad.

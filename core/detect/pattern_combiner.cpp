@@ -3,10 +3,12 @@
 #include <algorithm>
 #include <array>
 #include <cmath>
+#include <optional>
 #include <string_view>
 
 #include "core/detect/dah_layout.hpp"
 #include "core/detect/decoders.hpp"
+#include "core/detect/marker_registry.hpp"
 #include "core/detect/quad_geometry.hpp"
 #include "core/detect/workspace.hpp"
 #include "core/marker/marker.hpp"
@@ -34,15 +36,6 @@ cv::Matx33d normalising(const cv::Point2f* p, int n) {
         d += std::hypot(p[i].x - cx, p[i].y - cy);
     const double s = d > 0 ? std::sqrt(2.0) * n / d : 1.0;
     return {s, 0, -s * cx, 0, s, -s * cy, 0, 0, 1};
-}
-
-template <typename Optional, typename Value>
-void assignOptional(Optional& o, const Value& v) {
-    if (o) {
-        *o = v; // reuses the strings' capacity
-    } else {
-        o.emplace(v);
-    }
 }
 
 } // namespace
@@ -99,180 +92,339 @@ cv::Matx33d fitHomography(const cv::Point2f* world, const cv::Point2f* image, in
     return out;
 }
 
-void combinePatterns(const std::vector<DataMatrixDetection>& dms, const std::vector<ArucoDetection>& arucos,
-                     int id_count, CombinerScratch& scratch, std::vector<PatternDetection>& patterns,
-                     double tolerance) {
-    for (auto& p : patterns)
-        scratch.pool.push_back(std::move(p));
-    patterns.clear();
-    auto& dm_used = scratch.dm_used;
-    auto& aruco_used = scratch.aruco_used;
-    dm_used.resize(dms.size()); // (resize grows geometrically; assign would allocate exactly)
-    aruco_used.resize(arucos.size());
-    std::fill(dm_used.begin(), dm_used.end(), 0);
-    std::fill(aruco_used.begin(), aruco_used.end(), 0);
-    const auto tl_cell = dahCellCorners(DahCell::TopLeft), tr_cell = dahCellCorners(DahCell::TopRight),
-               br_cell = dahCellCorners(DahCell::BottomRight), bl_cell = dahCellCorners(DahCell::BottomLeft);
-    for (std::size_t i = 0; i < dms.size(); ++i) {
-        const auto& anchor = dms[i];
-        if (dm_used[i] != 0 || !anchor.has_box || anchor.text.size() < 2) continue;
-        const char prefix = anchor.text[0];
-        if (prefix != marker::dah::kTopLeftPrefix && prefix != marker::dah::kBottomRightPrefix) continue;
-        const std::string_view payload = std::string_view(anchor.text).substr(1);
-        const auto ids = marker::markerIds(payload, id_count);
-        if (!ids) continue;
-        const bool anchor_is_tl = prefix == marker::dah::kTopLeftPrefix;
-        const auto& anchor_cell = anchor_is_tl ? tl_cell : br_cell;
+namespace {
 
-        const cv::Matx33d h = perspectiveTransform(anchor_cell, anchor.box);
-        const double cell_px = quadMeanSide(anchor.box);
-        auto near = [&](const Corners& found, const std::array<cv::Point2f, 4>& cell) {
-            const cv::Point2f want = project(h, (cell[0] + cell[2]) * 0.5F);
-            return cv::norm(quadCentre(found) - want) < tolerance * cell_px;
-        };
+using CellQuad = std::array<cv::Point2f, 4>;
 
-        // A record of an earlier frame where there is one (its strings keep their capacity).
-        if (scratch.pool.empty()) scratch.pool.emplace_back();
-        PatternDetection& p = scratch.pool.back();
-        p.payload.assign(payload);
-        p.id_top_right = ids->top_right;
-        p.id_bottom_left = ids->bottom_left;
+// One sub-marker of a pattern: where the layout puts it (grid units) and where it was seen.
+struct Part {
+    bool present = false;
+    CellQuad cell;
+    Corners corners;
+};
+using Parts = std::array<Part, 4>; // in SubMarker bit order: TL DM, TR ArUco, BR DM, BL ArUco
+
+struct Points {
+    std::array<cv::Point2f, 16> world, image;
+    int n = 0;
+};
+
+// The corners of every present part but `skip`.
+Points pointsWithout(const Parts& parts, int skip) {
+    Points pts;
+    for (int k = 0; k < 4; ++k) {
+        const Part& part = parts[static_cast<std::size_t>(k)];
+        if (k == skip || !part.present) continue;
+        for (std::size_t c = 0; c < 4; ++c) {
+            pts.world[static_cast<std::size_t>(pts.n)] = part.cell[c];
+            pts.image[static_cast<std::size_t>(pts.n)] = part.corners[c];
+            ++pts.n;
+        }
+    }
+    return pts;
+}
+
+double rmsOf(const cv::Matx33d& h, const Part& part) {
+    double sq = 0;
+    for (std::size_t c = 0; c < 4; ++c) {
+        const cv::Point2f d = project(h, part.cell[c]) - part.corners[c];
+        sq += d.dot(d);
+    }
+    return std::sqrt(sq / 4);
+}
+
+// The layout homography fitted to every present part: the pattern's outer corners and the RMS of
+// the fit into `p`.
+void fitLayout(const Parts& parts, PatternDetection& p) {
+    const Points pts = pointsWithout(parts, -1);
+    const cv::Matx33d fit = fitHomography(pts.world.data(), pts.image.data(), pts.n);
+    double sq = 0;
+    for (int c = 0; c < pts.n; ++c) {
+        const cv::Point2f d =
+            project(fit, pts.world[static_cast<std::size_t>(c)]) - pts.image[static_cast<std::size_t>(c)];
+        sq += d.dot(d);
+    }
+    p.layout_rms_px = std::sqrt(sq / static_cast<double>(pts.n));
+    const auto outer = dahOuterCorners();
+    for (std::size_t c = 0; c < 4; ++c)
+        p.outer[c] = project(fit, outer[c]);
+}
+
+// The layout as one seen sub-marker places it: where the other cells' centres must lie.
+struct Anchor {
+    cv::Matx33d h; // grid units -> image
+    double cell_px = 0;
+    double tolerance = 0.3; // cell sides
+
+    [[nodiscard]] bool near(const Corners& found, const CellQuad& cell) const {
+        const cv::Point2f want = project(h, (cell[0] + cell[2]) * 0.5F);
+        return cv::norm(quadCentre(found) - want) < tolerance * cell_px;
+    }
+};
+Anchor anchorOn(const CellQuad& cell, const Corners& seen, double tolerance) {
+    return {perspectiveTransform(cell, seen), quadMeanSide(seen), tolerance};
+}
+
+// A DAH region's cell from its prefix: true top left, false bottom right, nullopt not a DAH region.
+std::optional<bool> topLeftByPrefix(const DataMatrixDetection& d) {
+    if (!d.has_box || d.text.size() < 2) return std::nullopt;
+    if (d.text[0] == marker::dah::kTopLeftPrefix) return true;
+    if (d.text[0] == marker::dah::kBottomRightPrefix) return false;
+    return std::nullopt;
+}
+
+// The three read paths over one frame's decoded sub-markers. Each detection joins one pattern at most.
+class Combiner {
+  public:
+    Combiner(const std::vector<DataMatrixDetection>& dms, const std::vector<ArucoDetection>& arucos,
+             const DetectorOptions& options, double tolerance, CombinerScratch& scratch,
+             std::vector<PatternDetection>& patterns)
+        : dms_(dms), arucos_(arucos), options_(options), tolerance_(tolerance), scratch_(scratch), patterns_(patterns) {
+        scratch_.dm_used.resize(dms.size()); // (resize grows geometrically; assign would allocate exactly)
+        scratch_.aruco_used.resize(arucos.size());
+        std::fill(scratch_.dm_used.begin(), scratch_.dm_used.end(), 0);
+        std::fill(scratch_.aruco_used.begin(), scratch_.aruco_used.end(), 0);
+    }
+
+    // The paper's Algorithm 1 anchored on dms[i]: its friend and the ArUco markers whose ids the
+    // payload maps to, where the anchor's homography puts them. Without an ArUco, a pattern only
+    // where `alone` allows it (the dmbox read).
+    void fromDataMatrix(std::size_t i, bool alone);
+
+    // The ids+registry read anchored on arucos[k] as the top-right marker.
+    void fromIds(std::size_t k, const MarkerRegistry& registry);
+
+  private:
+    // A record of an earlier frame where there is one (its strings keep their capacity), its ArUco
+    // markers cleared; its Data Matrix records are set or released with setDm().
+    PatternDetection& freshRecord() {
+        if (scratch_.pool.empty()) scratch_.pool.emplace_back();
+        PatternDetection& p = scratch_.pool.back();
         p.found = 0;
         p.aruco_top_right.reset();
         p.aruco_bottom_left.reset();
         p.layout_rms_px = 0;
-        bool has_tl = anchor_is_tl, has_br = !anchor_is_tl;
-        const DataMatrixDetection* friend_dm = nullptr;
-        p.found |= anchor_is_tl ? kTopLeftDm : kBottomRightDm;
-        std::array<std::size_t, 2> bound_arucos{};
-        std::size_t n_bound = 0;
-        for (std::size_t k = 0; k < arucos.size() && n_bound < 2; ++k) {
-            if (aruco_used[k] != 0) continue;
-            const auto& a = arucos[k];
-            if (!p.aruco_top_right && a.id == ids->top_right && near(a.corners, tr_cell)) {
-                p.aruco_top_right = a;
-                p.found |= kTopRightAruco;
-                bound_arucos[n_bound++] = k;
-            } else if (!p.aruco_bottom_left && a.id == ids->bottom_left && near(a.corners, bl_cell)) {
-                p.aruco_bottom_left = a;
-                p.found |= kBottomLeftAruco;
-                bound_arucos[n_bound++] = k;
+        return p;
+    }
+    // `dm` into `slot`, or (null) the slot released, its record kept for its strings' capacity.
+    void setDm(std::optional<DataMatrixDetection>& slot, const DataMatrixDetection* dm) {
+        auto& spare = scratch_.spare_dms;
+        if (!dm) {
+            if (slot) spare.push_back(std::move(*slot));
+            slot.reset();
+            return;
+        }
+        if (!slot) {
+            if (spare.empty()) {
+                slot.emplace();
+            } else {
+                slot.emplace(std::move(spare.back()));
+                spare.pop_back();
             }
         }
-        if (n_bound == 0) continue; // the paper's rule: one DM and one ArUco at least
-        const char friend_prefix = anchor_is_tl ? marker::dah::kBottomRightPrefix : marker::dah::kTopLeftPrefix;
-        for (std::size_t j = 0; j < dms.size(); ++j) {
-            const std::string& t = dms[j].text;
-            if (j == i || dm_used[j] != 0 || !dms[j].has_box || t.size() != payload.size() + 1 ||
-                t[0] != friend_prefix || std::string_view(t).substr(1) != payload) {
-                continue;
-            }
-            if (!near(dms[j].box, anchor_is_tl ? br_cell : tl_cell)) continue;
-            friend_dm = &dms[j];
-            (anchor_is_tl ? has_br : has_tl) = true;
-            p.found |= anchor_is_tl ? kBottomRightDm : kTopLeftDm;
-            dm_used[j] = 1;
-            break;
-        }
-        dm_used[i] = 1;
-        for (std::size_t k = 0; k < n_bound; ++k)
-            aruco_used[bound_arucos[k]] = 1;
-        const DataMatrixDetection* tl_dm = anchor_is_tl ? &anchor : friend_dm;
-        const DataMatrixDetection* br_dm = anchor_is_tl ? friend_dm : &anchor;
+        *slot = *dm; // copy-assigned: the strings keep their capacity
+    }
+    // Moves the record freshRecord() gave out to the output.
+    void publish() {
+        patterns_.push_back(std::move(scratch_.pool.back()));
+        scratch_.pool.pop_back();
+    }
+    // Is an ArUco decoded where `view` puts one of the pattern's ArUco cells, with an id the
+    // payload does not map to there? (A wrong K, or a Data Matrix that is not this print's.)
+    [[nodiscard]] bool arucoDisagrees(const Anchor& view, const marker::MarkerIds& ids) const;
+    // Is a DAH Data Matrix decoded where `view` puts a Data Matrix cell, other than `payload`'s own?
+    [[nodiscard]] bool dataMatrixDisagrees(const Anchor& view, std::string_view payload) const;
 
-        // A sub-marker whose corners disagree with the others' (an occluder pulled an edge) is
-        // dropped when three or more are found; the outer corners come from the rest.
-        struct Part {
-            bool present;
-            std::array<cv::Point2f, 4> cell;
-            Corners corners;
-        };
-        auto parts = [&] {
-            return std::array<Part, 4>{Part{has_tl, tl_cell, has_tl ? tl_dm->box : Corners{}},
-                                       Part{p.aruco_top_right.has_value(), tr_cell,
-                                            p.aruco_top_right ? p.aruco_top_right->corners : Corners{}},
-                                       Part{has_br, br_cell, has_br ? br_dm->box : Corners{}},
-                                       Part{p.aruco_bottom_left.has_value(), bl_cell,
-                                            p.aruco_bottom_left ? p.aruco_bottom_left->corners : Corners{}}};
-        };
-        struct Points {
-            std::array<cv::Point2f, 16> world, image;
-            int n = 0;
-        };
-        auto pointsWithout = [&](const std::array<Part, 4>& all, int skip) {
-            Points pts;
-            for (int k = 0; k < 4; ++k) {
-                if (k == skip || !all[static_cast<std::size_t>(k)].present) continue;
-                for (std::size_t c = 0; c < 4; ++c) {
-                    pts.world[static_cast<std::size_t>(pts.n)] = all[static_cast<std::size_t>(k)].cell[c];
-                    pts.image[static_cast<std::size_t>(pts.n)] = all[static_cast<std::size_t>(k)].corners[c];
-                    ++pts.n;
-                }
-            }
-            return pts;
-        };
-        auto rmsOf = [&](const cv::Matx33d& fit_h, const Part& part) {
-            double sq = 0;
-            for (std::size_t c = 0; c < 4; ++c) {
-                const cv::Point2f d = project(fit_h, part.cell[c]) - part.corners[c];
-                sq += d.dot(d);
-            }
-            return std::sqrt(sq / 4);
-        };
-        auto all = parts();
-        const int present =
-            static_cast<int>(std::count_if(all.begin(), all.end(), [](const Part& x) { return x.present; }));
-        if (present >= 3) {
-            int worst = -1;
-            double worst_rms = std::max(1.5, 0.03 * cell_px);
-            for (int k = 0; k < 4; ++k) {
-                if (!all[static_cast<std::size_t>(k)].present) continue;
-                const Points pts = pointsWithout(all, k);
-                const double r =
-                    rmsOf(fitHomography(pts.world.data(), pts.image.data(), pts.n), all[static_cast<std::size_t>(k)]);
-                if (r > worst_rms) {
-                    worst_rms = r;
-                    worst = k;
-                }
-            }
-            // Never drop the anchor, and keep one DM and one ArUco.
-            const bool is_anchor = (worst == 0 && anchor_is_tl) || (worst == 2 && !anchor_is_tl);
-            const int dms_left = (has_tl ? 1 : 0) + (has_br ? 1 : 0) - (worst == 0 || worst == 2 ? 1 : 0);
-            const int arucos_left =
-                (p.aruco_top_right ? 1 : 0) + (p.aruco_bottom_left ? 1 : 0) - (worst == 1 || worst == 3 ? 1 : 0);
-            if (worst >= 0 && !is_anchor && dms_left >= 1 && arucos_left >= 1) {
-                if (worst == 0) has_tl = false;
-                if (worst == 1) p.aruco_top_right.reset();
-                if (worst == 2) has_br = false;
-                if (worst == 3) p.aruco_bottom_left.reset();
-                p.found &= static_cast<std::uint8_t>(~(1U << static_cast<unsigned>(worst)));
-                all = parts();
+    const std::vector<DataMatrixDetection>& dms_;
+    const std::vector<ArucoDetection>& arucos_;
+    const DetectorOptions& options_;
+    double tolerance_;
+    CombinerScratch& scratch_;
+    std::vector<PatternDetection>& patterns_;
+    const CellQuad tl_cell_ = dahCellCorners(DahCell::TopLeft), tr_cell_ = dahCellCorners(DahCell::TopRight),
+                   br_cell_ = dahCellCorners(DahCell::BottomRight), bl_cell_ = dahCellCorners(DahCell::BottomLeft);
+};
+
+bool Combiner::arucoDisagrees(const Anchor& view, const marker::MarkerIds& ids) const {
+    return std::any_of(arucos_.begin(), arucos_.end(), [&](const ArucoDetection& a) {
+        return (a.id != ids.top_right && view.near(a.corners, tr_cell_)) ||
+               (a.id != ids.bottom_left && view.near(a.corners, bl_cell_));
+    });
+}
+
+bool Combiner::dataMatrixDisagrees(const Anchor& view, std::string_view payload) const {
+    return std::any_of(dms_.begin(), dms_.end(), [&](const DataMatrixDetection& d) {
+        const auto top_left = topLeftByPrefix(d);
+        if (!top_left) return false;
+        const bool at_tl = view.near(d.box, tl_cell_), at_br = view.near(d.box, br_cell_);
+        if (!at_tl && !at_br) return false;
+        return at_tl != *top_left || std::string_view(d.text).substr(1) != payload;
+    });
+}
+
+void Combiner::fromDataMatrix(std::size_t i, bool alone) {
+    auto& dm_used = scratch_.dm_used;
+    auto& aruco_used = scratch_.aruco_used;
+    const auto& anchor = dms_[i];
+    const auto anchor_is_tl = topLeftByPrefix(anchor);
+    if (dm_used[i] != 0 || !anchor_is_tl) return;
+    const std::string_view payload = std::string_view(anchor.text).substr(1);
+    const auto ids = marker::markerIds(payload, options_.id_count);
+    if (!ids) return;
+    const Anchor view = anchorOn(*anchor_is_tl ? tl_cell_ : br_cell_, anchor.box, tolerance_);
+
+    constexpr std::size_t kNone = static_cast<std::size_t>(-1);
+    std::size_t tr = kNone, bl = kNone;
+    for (std::size_t k = 0; k < arucos_.size() && (tr == kNone || bl == kNone); ++k) {
+        if (aruco_used[k] != 0) continue;
+        const auto& a = arucos_[k];
+        if (tr == kNone && a.id == ids->top_right && view.near(a.corners, tr_cell_)) {
+            tr = k;
+        } else if (bl == kNone && a.id == ids->bottom_left && view.near(a.corners, bl_cell_)) {
+            bl = k;
+        }
+    }
+    const bool with_aruco = tr != kNone || bl != kNone;
+    if (!with_aruco) {
+        // The dmbox read: the payload is the Data Matrix's own (Reed-Solomon checked); refused
+        // where it is no payload a generator can print, or an ArUco of the layout says otherwise.
+        if (!alone || !marker::validatePayload(payload) || arucoDisagrees(view, *ids)) return;
+    }
+
+    PatternDetection& p = freshRecord();
+    p.payload.assign(payload);
+    p.read_by = with_aruco ? ReadBy::DataMatrix : ReadBy::DataMatrixBox;
+    p.id_top_right = ids->top_right;
+    p.id_bottom_left = ids->bottom_left;
+    if (tr != kNone) p.aruco_top_right = arucos_[tr];
+    if (bl != kNone) p.aruco_bottom_left = arucos_[bl];
+    bool has_tl = *anchor_is_tl, has_br = !*anchor_is_tl;
+    const DataMatrixDetection* friend_dm = nullptr;
+    for (std::size_t j = 0; j < dms_.size(); ++j) {
+        const auto friend_is_tl = topLeftByPrefix(dms_[j]);
+        if (j == i || dm_used[j] != 0 || !friend_is_tl || *friend_is_tl == *anchor_is_tl ||
+            std::string_view(dms_[j].text).substr(1) != payload ||
+            !view.near(dms_[j].box, *friend_is_tl ? tl_cell_ : br_cell_)) {
+            continue;
+        }
+        friend_dm = &dms_[j];
+        (*anchor_is_tl ? has_br : has_tl) = true;
+        dm_used[j] = 1;
+        break;
+    }
+    dm_used[i] = 1;
+    if (tr != kNone) aruco_used[tr] = 1;
+    if (bl != kNone) aruco_used[bl] = 1;
+    const DataMatrixDetection* tl_dm = *anchor_is_tl ? &anchor : friend_dm;
+    const DataMatrixDetection* br_dm = *anchor_is_tl ? friend_dm : &anchor;
+
+    // A sub-marker whose corners disagree with the others' (an occluder pulled an edge) is
+    // dropped when three or more are found; the outer corners come from the rest.
+    auto parts = [&] {
+        return Parts{
+            Part{has_tl, tl_cell_, has_tl ? tl_dm->box : Corners{}},
+            Part{p.aruco_top_right.has_value(), tr_cell_, p.aruco_top_right ? p.aruco_top_right->corners : Corners{}},
+            Part{has_br, br_cell_, has_br ? br_dm->box : Corners{}},
+            Part{p.aruco_bottom_left.has_value(), bl_cell_,
+                 p.aruco_bottom_left ? p.aruco_bottom_left->corners : Corners{}}};
+    };
+    auto all = parts();
+    const int present =
+        static_cast<int>(std::count_if(all.begin(), all.end(), [](const Part& x) { return x.present; }));
+    if (present >= 3) {
+        int worst = -1;
+        double worst_rms = std::max(1.5, 0.03 * view.cell_px);
+        for (int k = 0; k < 4; ++k) {
+            if (!all[static_cast<std::size_t>(k)].present) continue;
+            const Points pts = pointsWithout(all, k);
+            const double r =
+                rmsOf(fitHomography(pts.world.data(), pts.image.data(), pts.n), all[static_cast<std::size_t>(k)]);
+            if (r > worst_rms) {
+                worst_rms = r;
+                worst = k;
             }
         }
-        if (has_tl) {
-            assignOptional(p.dm_top_left, *tl_dm);
-        } else {
-            p.dm_top_left.reset();
+        // Never drop the anchor, and keep one DM and (in a paper's read) one ArUco.
+        const bool is_anchor = (worst == 0 && *anchor_is_tl) || (worst == 2 && !*anchor_is_tl);
+        const int dms_left = (has_tl ? 1 : 0) + (has_br ? 1 : 0) - (worst == 0 || worst == 2 ? 1 : 0);
+        const int arucos_left =
+            (p.aruco_top_right ? 1 : 0) + (p.aruco_bottom_left ? 1 : 0) - (worst == 1 || worst == 3 ? 1 : 0);
+        if (worst >= 0 && !is_anchor && dms_left >= 1 && arucos_left >= 1) {
+            if (worst == 0) has_tl = false;
+            if (worst == 1) p.aruco_top_right.reset();
+            if (worst == 2) has_br = false;
+            if (worst == 3) p.aruco_bottom_left.reset();
+            all = parts();
         }
-        if (has_br) {
-            assignOptional(p.dm_bottom_right, *br_dm);
-        } else {
-            p.dm_bottom_right.reset();
-        }
-        const Points pts = pointsWithout(all, -1);
-        const cv::Matx33d fit = fitHomography(pts.world.data(), pts.image.data(), pts.n);
-        double sq = 0;
-        for (int c = 0; c < pts.n; ++c) {
-            const cv::Point2f d =
-                project(fit, pts.world[static_cast<std::size_t>(c)]) - pts.image[static_cast<std::size_t>(c)];
-            sq += d.dot(d);
-        }
-        p.layout_rms_px = std::sqrt(sq / static_cast<double>(pts.n));
-        const auto outer = dahOuterCorners();
-        for (std::size_t c = 0; c < 4; ++c)
-            p.outer[c] = project(fit, outer[c]);
-        patterns.push_back(std::move(p));
-        scratch.pool.pop_back();
+    }
+    setDm(p.dm_top_left, has_tl ? tl_dm : nullptr);
+    setDm(p.dm_bottom_right, has_br ? br_dm : nullptr);
+    p.found = static_cast<std::uint8_t>((has_tl ? kTopLeftDm : 0) | (p.aruco_top_right ? kTopRightAruco : 0) |
+                                        (has_br ? kBottomRightDm : 0) | (p.aruco_bottom_left ? kBottomLeftAruco : 0));
+    fitLayout(all, p);
+    publish();
+}
+
+void Combiner::fromIds(std::size_t k, const MarkerRegistry& registry) {
+    auto& aruco_used = scratch_.aruco_used;
+    if (aruco_used[k] != 0) return;
+    const ArucoDetection& a = arucos_[k];
+    const Anchor as_tr = anchorOn(tr_cell_, a.corners, tolerance_);
+    // Exactly one unbound ArUco where the layout puts the bottom-left marker, and from which the
+    // layout puts this one where it is.
+    std::size_t partner = 0;
+    int partners = 0;
+    for (std::size_t j = 0; j < arucos_.size(); ++j) {
+        if (j == k || aruco_used[j] != 0 || !as_tr.near(arucos_[j].corners, bl_cell_)) continue;
+        if (!anchorOn(bl_cell_, arucos_[j].corners, tolerance_).near(a.corners, tr_cell_)) continue;
+        partner = j;
+        ++partners;
+    }
+    if (partners != 1) return;
+    const ArucoDetection& b = arucos_[partner];
+    const auto found = registry.find({a.id, b.id});
+    if (found.match != MarkerRegistry::Match::One) return; // unknown, or two stations share the ids
+    if (dataMatrixDisagrees(as_tr, *found.payload)) return;
+
+    const Parts parts{Part{false, tl_cell_, {}}, Part{true, tr_cell_, a.corners}, Part{false, br_cell_, {}},
+                      Part{true, bl_cell_, b.corners}};
+    PatternDetection& p = freshRecord();
+    fitLayout(parts, p);
+    // The two squares must be one print: their eight corners fit one layout homography.
+    if (p.layout_rms_px > std::max(1.5, 0.03 * as_tr.cell_px)) return; // (the record stays in the pool)
+    p.payload.assign(*found.payload);
+    p.read_by = ReadBy::IdsRegistry;
+    p.id_top_right = a.id;
+    p.id_bottom_left = b.id;
+    p.aruco_top_right = a;
+    p.aruco_bottom_left = b;
+    setDm(p.dm_top_left, nullptr);
+    setDm(p.dm_bottom_right, nullptr);
+    p.found = kTopRightAruco | kBottomLeftAruco;
+    aruco_used[k] = aruco_used[partner] = 1;
+    publish();
+}
+
+} // namespace
+
+void combinePatterns(const std::vector<DataMatrixDetection>& dms, const std::vector<ArucoDetection>& arucos,
+                     const DetectorOptions& options, CombinerScratch& scratch, std::vector<PatternDetection>& patterns,
+                     double tolerance) {
+    for (auto& p : patterns)
+        scratch.pool.push_back(std::move(p));
+    patterns.clear();
+    Combiner combiner(dms, arucos, options, tolerance, scratch, patterns);
+    // The paper's rule first: a Data Matrix that reads with an ArUco never reads alone.
+    for (std::size_t i = 0; i < dms.size(); ++i)
+        combiner.fromDataMatrix(i, false);
+    if (options.read_dm_box_alone) {
+        for (std::size_t i = 0; i < dms.size(); ++i)
+            combiner.fromDataMatrix(i, true);
+    }
+    // Only ArUco markers no Data Matrix claimed; only with a registry of the detector's K.
+    if (options.registry && options.registry->idCount() == options.id_count) {
+        for (std::size_t k = 0; k < arucos.size(); ++k)
+            combiner.fromIds(k, *options.registry);
     }
 }
 

@@ -59,6 +59,7 @@ struct RefineScratch {
 struct CombinerScratch {
     std::vector<char> dm_used, aruco_used;
     std::vector<PatternDetection> pool;
+    std::vector<DataMatrixDetection> spare_dms; // taken from patterns that no longer hold them
 };
 
 struct DetectorWorkspace {

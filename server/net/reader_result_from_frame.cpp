@@ -16,13 +16,16 @@ bool allFinite(std::initializer_list<double> values) {
 } // namespace
 
 protocol::ReadBy readByOf(const detect::PatternDetection& pattern) {
-    const bool dm = (pattern.found & (detect::kTopLeftDm | detect::kBottomRightDm)) != 0;
-    const bool aruco = (pattern.found & (detect::kTopRightAruco | detect::kBottomLeftAruco)) != 0;
-    const bool both_arucos =
-        (pattern.found & detect::kTopRightAruco) != 0 && (pattern.found & detect::kBottomLeftAruco) != 0;
-    if (dm && aruco) return protocol::ReadBy::DataMatrix;
-    if (dm) return protocol::ReadBy::DataMatrixBox;
-    if (both_arucos) return protocol::ReadBy::IdsRegistry;
+    switch (pattern.read_by) {
+    case detect::ReadBy::None:
+        return protocol::ReadBy::None;
+    case detect::ReadBy::DataMatrix:
+        return protocol::ReadBy::DataMatrix;
+    case detect::ReadBy::DataMatrixBox:
+        return protocol::ReadBy::DataMatrixBox;
+    case detect::ReadBy::IdsRegistry:
+        return protocol::ReadBy::IdsRegistry;
+    }
     return protocol::ReadBy::None;
 }
 

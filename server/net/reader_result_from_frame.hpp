@@ -14,9 +14,9 @@
 
 namespace fima::server {
 
-// How a pattern's payload was established, from the sub-markers found: a Data Matrix with an
-// ArUco beside it (the paper's rule), a boxed Data Matrix alone, or both ArUco ids alone (only a
-// registry can name the payload then). None when nothing was found.
+// How a pattern's payload was established: the detector's own account (PatternDetection::read_by:
+// the paper's rule, a boxed Data Matrix alone, or both ArUco ids and the registry), not a guess
+// from the sub-markers found. None for a record the detector did not fill.
 [[nodiscard]] protocol::ReadBy readByOf(const detect::PatternDetection& pattern);
 
 // The flat result of `result`. sequence and frame_number are the low 32 bits of the stream's and

@@ -87,6 +87,7 @@ TEST_F(FimaClientTest, PrintsResultsAsJsonLines) {
         fima::detect::PatternDetection p;
         p.payload = "ST-042";
         p.found = fima::detect::kTopLeftDm | fima::detect::kTopRightAruco;
+        p.read_by = fima::detect::ReadBy::DataMatrix;
         r->detection.patterns.push_back(p);
         bus_.onResult(r);
     }

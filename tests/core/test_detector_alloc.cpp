@@ -9,8 +9,12 @@
 
 #include <cstdio>
 #include <functional>
+#include <memory>
+#include <string>
+#include <vector>
 
 #include "core/detect/detector.hpp"
+#include "core/detect/marker_registry.hpp"
 #include "core/marker/marker.hpp"
 #include "core/sim/scene.hpp"
 #include "tests/support/alloc_counter.hpp"
@@ -21,7 +25,9 @@ namespace {
 
 // Frames of one pattern about `distance_mm` away with new noise in every frame and, with
 // `motion`, small motion (0.3 mm and 0.3 degree steps: a few tenths of a px to ~1 px).
-std::vector<cv::Mat> steadyFrames(const std::string& payload, int count, double distance_mm, bool motion = true) {
+// `covered` names layout quads hidden under patches (sim::SceneOptions::covered_quads).
+std::vector<cv::Mat> steadyFrames(const std::string& payload, int count, double distance_mm, bool motion = true,
+                                  const std::vector<std::string>& covered = {}) {
     marker::MarkerRequest r;
     r.payload = payload;
     const marker::Marker m = marker::buildMarker(r).value();
@@ -34,6 +40,7 @@ std::vector<cv::Mat> steadyFrames(const std::string& payload, int count, double 
         o.blur_sigma_px = 0.6;
         o.noise_sigma = 2.5;
         o.falloff = 0.2;
+        o.covered_quads = covered;
         const double jitter = motion ? 0.3 * ((i * 7) % 5 - 2) : 0.0; // mm and degrees
         auto scene = sim::renderScene(m, cam, sim::facingPose(distance_mm + jitter, 12 + jitter, -8, 17 + jitter), o);
         if (scene) frames.push_back(scene->image);
@@ -106,7 +113,11 @@ TEST(DetectorAllocations, DahSteadyStateAllocatesNothing) {
             // the sequence's high-water marks and fills the grid cache; a second pass over the same
             // frames must allocate nothing at all, and every frame must be read in full.
             const auto frames = steadyFrames(payload, 24, 200, motion);
-            detect::Detector detector;
+            // Every read path on; only the paper's rule fires on these frames.
+            detect::DetectorOptions options;
+            options.registry = std::make_shared<const detect::MarkerRegistry>(
+                detect::MarkerRegistry::build({payload, "OTHER-1", "OTHER-2"}, options.id_count).value());
+            detect::Detector detector(options);
             detect::DetectionResult result; // the same one every frame, as the API asks
             const Steady first = readSteadily(detector, result, frames, 6, fullRead);
             EXPECT_EQ(first.read, first.frames) << payload;
@@ -122,6 +133,42 @@ TEST(DetectorAllocations, DahSteadyStateAllocatesNothing) {
             EXPECT_EQ(again.allocations, 0U) << payload << ": " << again.bytes << " bytes over " << again.frames;
         }
     }
+}
+
+// The read paths past the paper's rule, where they fire: a pattern whose ArUco markers are covered
+// (read as dmbox) and one whose finder boxes are covered (read by ids and registry), in turn in
+// one sequence, so that the records change roles from frame to frame.
+TEST(DetectorAllocations, DmBoxAndIdsReadsAllocateNothingInSteadyState) {
+    if (!test::allocCounterAvailable()) GTEST_SKIP() << "allocation counting is off under ASan/TSan";
+    const std::string payload = "STATION-0042-DOCK-B";
+    const auto dm_only = steadyFrames(payload, 12, 200, true, {"aruco_top_right", "aruco_bottom_left"});
+    const auto ids_only = steadyFrames(payload, 12, 200, true, {"box_top_left", "box_bottom_right"});
+    std::vector<cv::Mat> frames;
+    for (std::size_t i = 0; i < dm_only.size(); ++i) {
+        frames.push_back(dm_only[i]);
+        frames.push_back(ids_only[i]);
+    }
+    detect::DetectorOptions options;
+    options.registry = std::make_shared<const detect::MarkerRegistry>(
+        detect::MarkerRegistry::build({payload, "OTHER-1"}, options.id_count).value());
+    detect::Detector detector(options);
+    detect::DetectionResult result;
+    int by_dm_box = 0, by_ids = 0;
+    auto read = [&](const detect::DetectionResult& r) {
+        if (r.patterns.size() != 1 || r.patterns[0].payload != payload) return false;
+        by_dm_box += r.patterns[0].read_by == detect::ReadBy::DataMatrixBox ? 1 : 0;
+        by_ids += r.patterns[0].read_by == detect::ReadBy::IdsRegistry ? 1 : 0;
+        return true;
+    };
+    const Steady first = readSteadily(detector, result, frames, 6, read);
+    EXPECT_EQ(first.read, first.frames);
+    by_dm_box = by_ids = 0;
+    const Steady again = readSteadily(detector, result, frames, 0, read);
+    EXPECT_EQ(again.read, again.frames);
+    EXPECT_EQ(by_dm_box, 12);
+    EXPECT_EQ(by_ids, 12);
+    EXPECT_EQ(again.zxing_frames, 0);
+    EXPECT_EQ(again.allocations, 0U) << again.bytes << " bytes over " << again.frames << " frames";
 }
 
 TEST(DetectorAllocations, ArucoSteadyStateAllocatesNothing) {

@@ -13,16 +13,11 @@
 #include "core/detect/detector.hpp"
 #include "core/marker/marker.hpp"
 #include "core/sim/scene.hpp"
+#include "tests/support/random_views.hpp"
 
 using namespace fima;
 
 namespace {
-
-struct SceneCase {
-    sim::Pose pose;
-    sim::SceneOptions options;
-    double side_px = 0;
-};
 
 marker::Marker dahMarker(const std::string& payload) {
     marker::MarkerRequest r;
@@ -31,36 +26,9 @@ marker::Marker dahMarker(const std::string& payload) {
 }
 
 // How hard the random views are.
-struct Difficulty {
-    double min_side_px = 120; // pattern side when facing the camera
-    double max_tilt_deg = 45; // about one axis; up to half of it about the other
-    double max_blur_px = 1.0;
-};
+using Difficulty = test::ViewRange;
 constexpr Difficulty kModerate{};
-constexpr Difficulty kHarsh{100, 60, 1.4};
-
-// A random view: distance for a pattern side of min-400 px, tilt up to max in one axis and half
-// of it in the other, any roll, and the imaging effects drawn from realistic ranges.
-SceneCase randomCase(std::mt19937& rng, const sim::CameraModel& cam, int occluders, const Difficulty& d) {
-    std::uniform_real_distribution<double> u(0, 1);
-    SceneCase c;
-    c.side_px = d.min_side_px + (400 - d.min_side_px) * u(rng);
-    const double distance = cam.fx * 50 / c.side_px;
-    const double tilt = d.max_tilt_deg * u(rng), other = d.max_tilt_deg / 2 * (u(rng) - 0.5) * 2;
-    const bool yaw_first = u(rng) < 0.5;
-    c.pose = sim::facingPose(distance, yaw_first ? tilt : other, yaw_first ? other : tilt, 360 * u(rng),
-                             {(u(rng) - 0.5) * 0.5 * distance, (u(rng) - 0.5) * 0.3 * distance});
-    c.options.seed = static_cast<std::uint32_t>(rng());
-    c.options.blur_sigma_px = 0.3 + (d.max_blur_px - 0.3) * u(rng);
-    c.options.noise_sigma = 1.5 + 3.5 * u(rng);
-    c.options.falloff = 0.6 * u(rng);
-    c.options.light_gradient = 0.6 * (u(rng) - 0.5);
-    c.options.ink_reflectance = u(rng) < 0.25 ? 0.35 : 0.06; // a quarter in low contrast
-    c.options.exposure = 140 + 110 * u(rng);
-    c.options.background = static_cast<sim::Background>(rng() % 4);
-    c.options.occluding_circles = occluders;
-    return c;
-}
+constexpr Difficulty kHarsh{100, 400, 60, 1.4};
 
 struct Tally {
     int frames = 0, read = 0, wrong = 0, corners = 0, corners_bad = 0;
@@ -74,7 +42,7 @@ Tally run(const std::string& payload, int frames, int occluders, std::uint32_t s
     std::mt19937 rng(seed);
     Tally t;
     while (t.frames < frames) {
-        const SceneCase c = randomCase(rng, cam, occluders, d);
+        const test::RandomView c = test::randomView(rng, cam, occluders, d);
         auto scene = sim::renderScene(m, cam, c.pose, c.options);
         if (!scene) continue; // out of view: draw another
         ++t.frames;

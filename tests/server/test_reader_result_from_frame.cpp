@@ -23,6 +23,7 @@ FrameResult frameWithPattern(std::uint8_t found) {
     p.id_top_right = 134;
     p.id_bottom_left = 479;
     p.found = found;
+    p.read_by = detect::ReadBy::DataMatrix;
     f.detection.patterns.push_back(p);
     return f;
 }
@@ -129,17 +130,27 @@ TEST(ReaderResultFromFrame, NonFiniteValuesAreNotReportedAsValid) {
     EXPECT_EQ(r.dock_theta_deg, 0);
 }
 
-TEST(ReaderResultFromFrame, ReadByFollowsTheSubMarkersFound) {
+TEST(ReaderResultFromFrame, ReadByIsTheDetectorsOwnAccount) {
     detect::PatternDetection p;
     EXPECT_EQ(readByOf(p), protocol::ReadBy::None);
-    p.found = detect::kBottomRightDm | detect::kBottomLeftAruco;
-    EXPECT_EQ(readByOf(p), protocol::ReadBy::DataMatrix);
+    // The found mask does not decide it: a DM-only pattern may be a paper read whose ArUco was
+    // dropped as an outlier, and both ArUcos alone are a read only through a registry.
     p.found = detect::kTopLeftDm | detect::kBottomRightDm;
+    p.read_by = detect::ReadBy::DataMatrix;
+    EXPECT_EQ(readByOf(p), protocol::ReadBy::DataMatrix);
+    p.read_by = detect::ReadBy::DataMatrixBox;
     EXPECT_EQ(readByOf(p), protocol::ReadBy::DataMatrixBox);
     p.found = detect::kTopRightAruco | detect::kBottomLeftAruco;
+    p.read_by = detect::ReadBy::IdsRegistry;
     EXPECT_EQ(readByOf(p), protocol::ReadBy::IdsRegistry);
-    p.found = detect::kTopRightAruco;
+    p.read_by = detect::ReadBy::None;
     EXPECT_EQ(readByOf(p), protocol::ReadBy::None);
+    // The two enums keep the same numbers (the wire carries protocol's).
+    for (auto r : {detect::ReadBy::None, detect::ReadBy::DataMatrix, detect::ReadBy::DataMatrixBox,
+                   detect::ReadBy::IdsRegistry}) {
+        p.read_by = r;
+        EXPECT_EQ(static_cast<int>(readByOf(p)), static_cast<int>(r));
+    }
 }
 
 TEST(ReaderResultFromFrame, UnknownTimesReadZero) {

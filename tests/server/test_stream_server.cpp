@@ -46,6 +46,7 @@ ResultPtr makeResult(std::uint64_t sequence) {
     p.id_top_right = 134;
     p.id_bottom_left = 479;
     p.found = detect::kTopLeftDm | detect::kTopRightAruco;
+    p.read_by = detect::ReadBy::DataMatrix;
     r->detection.patterns.push_back(p);
     r->state = FrameState::Read;
     return r;
