@@ -1,5 +1,7 @@
 #include "app/cmd_detect.hpp"
 
+#include <algorithm>
+#include <cctype>
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
@@ -9,12 +11,14 @@
 #include <iterator>
 #include <memory>
 #include <optional>
+#include <string_view>
 
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
 #include "app/cli_support.hpp"
 #include "core/calib/calibration.hpp"
+#include "core/common/csv.hpp"
 #include "core/detect/detection_json.hpp"
 #include "core/detect/detector.hpp"
 #include "core/marker/marker_ids.hpp"
@@ -40,7 +44,62 @@ struct DetectOptions {
     std::string size = "50mm";
     std::string docking; // docking geometry JSON file
     bool sequence = false;
+    std::string registry; // the plant's payloads, for ids+registry reads
+    bool no_dm_box_alone = false;
 };
+
+// The payloads of a registry file: a station list CSV (`fima generate --csv`'s, by its .csv
+// extension) or one payload per line (CR LF or LF; blank lines skipped). Errors name FILE:line.
+Expected<std::vector<std::string>> registryPayloads(const std::string& file) {
+    std::ifstream in(file, std::ios::binary);
+    if (!in) return ioError("cannot read the registry " + file);
+    const std::string text((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+    std::vector<PayloadRow> rows;
+    std::string ext = std::filesystem::path(file).extension().string();
+    std::transform(ext.begin(), ext.end(), ext.begin(), [](unsigned char c) { return std::tolower(c); });
+    if (ext == ".csv") {
+        auto csv = parsePayloadCsv(text);
+        if (!csv) return invalidArgument(file + ": " + csv.error().message);
+        rows = std::move(*csv);
+    } else {
+        std::string_view rest(text);
+        if (rest.substr(0, 3) == "\xEF\xBB\xBF") rest.remove_prefix(3);
+        for (int line = 1; !rest.empty(); ++line) {
+            const std::size_t end = std::min(rest.find('\n'), rest.size());
+            std::string_view row = rest.substr(0, end);
+            rest.remove_prefix(std::min(end + 1, rest.size()));
+            if (!row.empty() && row.back() == '\r') row.remove_suffix(1);
+            if (!row.empty()) rows.push_back({line, std::string(row), {}});
+        }
+    }
+    std::vector<std::string> payloads;
+    payloads.reserve(rows.size());
+    for (auto& row : rows) {
+        if (auto valid = marker::validatePayload(row.payload); !valid) {
+            return invalidArgument(file + ":" + std::to_string(row.line) + ": " + valid.error().message);
+        }
+        payloads.push_back(std::move(row.payload));
+    }
+    if (payloads.empty()) return invalidArgument(file + ": no payloads in it");
+    return payloads;
+}
+
+// The registry of `file` for K, its id-pair collisions reported on stderr.
+Expected<std::shared_ptr<const detect::MarkerRegistry>> loadRegistry(const std::string& file, int id_count) {
+    auto payloads = registryPayloads(file);
+    if (!payloads) return payloads.error();
+    auto registry = detect::MarkerRegistry::build(std::move(*payloads), id_count);
+    if (!registry) return registry.error();
+    for (const auto& c : registry->collisions()) {
+        std::string names;
+        for (const auto& p : c.payloads)
+            names += (names.empty() ? "'" : ", '") + p + "'";
+        std::cerr << "fima: warning: " << file << ": " << names << " share the ids (" << c.ids.top_right << ", "
+                  << c.ids.bottom_left << "): none of them is read by ids and registry\n";
+    }
+    return std::shared_ptr<const detect::MarkerRegistry>(
+        std::make_shared<const detect::MarkerRegistry>(std::move(*registry)));
+}
 
 // "fx,fy,cx,cy" -> a camera matrix. Errors name the expected form.
 Expected<pose::CameraIntrinsics> parseIntrinsics(const std::string& text) {
@@ -90,8 +149,9 @@ void printHuman(const std::string& file, const detect::DetectionResult& r, detec
     std::printf("%s: %.2f ms\n", file.c_str(), r.times.total_ms);
     if (mode == detect::DetectMode::Dah) {
         for (const auto& p : r.patterns) {
-            std::printf("  DAH '%s' ids %d/%d, found %s%s%s%s, layout rms %.2f px\n", p.payload.c_str(), p.id_top_right,
-                        p.id_bottom_left, (p.found & detect::kTopLeftDm) ? "TL-DM " : "",
+            std::printf("  DAH '%s' by %s, ids %d/%d, found %s%s%s%s, layout rms %.2f px\n", p.payload.c_str(),
+                        std::string(detect::readByName(p.read_by)).c_str(), p.id_top_right, p.id_bottom_left,
+                        (p.found & detect::kTopLeftDm) ? "TL-DM " : "",
                         (p.found & detect::kTopRightAruco) ? "TR-ArUco " : "",
                         (p.found & detect::kBottomRightDm) ? "BR-DM " : "",
                         (p.found & detect::kBottomLeftAruco) ? "BL-ArUco" : "", p.layout_rms_px);
@@ -140,6 +200,15 @@ int runDetect(const DetectOptions& opt) {
     }
     options.id_count = opt.id_count;
     if (opt.max_hamming >= 0) options.max_hamming = opt.max_hamming;
+    options.read_dm_box_alone = !opt.no_dm_box_alone;
+    if (!opt.registry.empty()) {
+        auto registry = loadRegistry(opt.registry, opt.id_count);
+        if (!registry) {
+            printError(registry.error().message);
+            return kExitUsage;
+        }
+        options.registry = std::move(*registry);
+    }
     if (!opt.debug_dir.empty()) {
         std::error_code ec;
         std::filesystem::create_directories(opt.debug_dir, ec);
@@ -266,6 +335,11 @@ void addDetectCommand(CLI::App& app, int& exit_code) {
     cmd->add_option("--size", opt->size, "Printed side of the DAH pattern, for pose")->capture_default_str();
     cmd->add_option("--docking", opt->docking, "Docking geometry JSON (docs/pose.md): adds the docking output");
     cmd->add_flag("--sequence", opt->sequence, "The images are consecutive frames: track poses across them");
+    cmd->add_option("--registry", opt->registry,
+                    "The plant's payloads (one a line, or the CSV of generate --csv): two ArUco ids of one pattern "
+                    "read as the one registered payload they map to, where no Data Matrix decodes");
+    cmd->add_flag("--no-dm-box-alone", opt->no_dm_box_alone,
+                  "Do not read a boxed DAH Data Matrix without an ArUco (the paper's rule and ids+registry only)");
     cmd->callback([opt, &exit_code] { exit_code = runDetect(*opt); });
 }
 

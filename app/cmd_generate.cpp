@@ -170,39 +170,22 @@ Expected<std::vector<Output>> renderCsv(const GenerateOptions& opt, const Marker
     if (!in) return ioError("cannot read " + opt.csv);
     std::stringstream buffer;
     buffer << in.rdbuf();
-    auto rows = parseCsv(buffer.str());
+    auto rows = parsePayloadCsv(buffer.str());
     if (!rows) return invalidArgument(opt.csv + ": " + rows.error().message);
-    std::size_t first = 0;
-    int file_column = -1;
-    if (!rows->empty()) {
-        auto lower = [](std::string s) {
-            std::transform(s.begin(), s.end(), s.begin(), [](unsigned char c) { return std::tolower(c); });
-            return s;
-        };
-        const auto& head = (*rows)[0].fields;
-        if (lower(head[0]) == "payload") {
-            first = 1;
-            for (std::size_t c = 1; c < head.size(); ++c) {
-                if (lower(head[c]) == "file") file_column = static_cast<int>(c);
-            }
-        }
-    }
-    if (rows->size() <= first) return invalidArgument(opt.csv + ": no payloads in it");
+    if (rows->empty()) return invalidArgument(opt.csv + ": no payloads in it");
 
     std::vector<Output> outputs;
     std::set<std::string> payloads, stems;
     std::map<std::pair<int, int>, std::string> by_ids;
-    for (std::size_t r = first; r < rows->size(); ++r) {
-        const CsvRow& row = (*rows)[r];
+    for (const PayloadRow& row : *rows) {
         const std::string where = opt.csv + ":" + std::to_string(row.line) + ": ";
         MarkerRequest req = base;
-        req.payload = row.fields[0];
+        req.payload = row.payload;
         if (!payloads.insert(req.payload).second)
             return invalidArgument(where + "payload '" + req.payload + "' repeats");
         std::string stem = safeFileStem(req.payload);
-        if (file_column >= 0 && static_cast<std::size_t>(file_column) < row.fields.size() &&
-            !row.fields[static_cast<std::size_t>(file_column)].empty()) {
-            stem = row.fields[static_cast<std::size_t>(file_column)];
+        if (!row.file.empty()) {
+            stem = row.file;
             if (stem.find('/') != std::string::npos || stem == "." || stem == "..") {
                 return invalidArgument(where + "file name '" + stem + "' must not name a folder");
             }
@@ -215,9 +198,10 @@ Expected<std::vector<Output>> renderCsv(const GenerateOptions& opt, const Marker
         if (o->marker.ids && base.kind == marker::MarkerKind::Dah) {
             const auto key = std::make_pair(o->marker.ids->top_right, o->marker.ids->bottom_left);
             if (auto [it, fresh] = by_ids.emplace(key, req.payload); !fresh) {
-                std::cerr << "fima: warning: " << where << "'" << req.payload << "' has the same ids (" << key.first
-                          << ", " << key.second << ") as '" << it->second
-                          << "': the two can only be told apart by their Data Matrix\n";
+                std::cerr
+                    << "fima: warning: " << where << "'" << req.payload << "' has the same ids (" << key.first << ", "
+                    << key.second << ") as '" << it->second
+                    << "': the two can only be told apart by their Data Matrix (neither reads by ids and registry)\n";
             }
         }
         outputs.push_back(std::move(*o));

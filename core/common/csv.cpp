@@ -1,5 +1,8 @@
 #include "core/common/csv.hpp"
 
+#include <algorithm>
+#include <cctype>
+
 namespace fima {
 
 Expected<std::vector<CsvRow>> parseCsv(std::string_view text) {
@@ -69,6 +72,33 @@ std::string csvField(std::string_view field) {
         if (c == '"') out += '"';
     }
     return out + "\"";
+}
+
+Expected<std::vector<PayloadRow>> parsePayloadCsv(std::string_view text) {
+    auto rows = parseCsv(text);
+    if (!rows) return rows.error();
+    auto lower = [](std::string s) {
+        std::transform(s.begin(), s.end(), s.begin(), [](unsigned char c) { return std::tolower(c); });
+        return s;
+    };
+    std::size_t first = 0;
+    std::size_t file_column = 0; // 0: none (column 0 is the payload)
+    if (!rows->empty() && lower((*rows)[0].fields[0]) == "payload") {
+        first = 1;
+        const auto& head = (*rows)[0].fields;
+        for (std::size_t c = 1; c < head.size(); ++c) {
+            if (lower(head[c]) == "file") file_column = c;
+        }
+    }
+    std::vector<PayloadRow> out;
+    out.reserve(rows->size() - first);
+    for (std::size_t r = first; r < rows->size(); ++r) {
+        CsvRow& row = (*rows)[r];
+        PayloadRow p{row.line, std::move(row.fields[0]), {}};
+        if (file_column > 0 && file_column < row.fields.size()) p.file = std::move(row.fields[file_column]);
+        out.push_back(std::move(p));
+    }
+    return out;
 }
 
 } // namespace fima

@@ -24,4 +24,17 @@ struct CsvRow {
 // break, its quotes doubled; as it is otherwise. parseCsv reads it back.
 [[nodiscard]] std::string csvField(std::string_view field);
 
+// One row of a plant's list of payloads (the CSV of `fima generate --csv`, docs/dah-pattern.md
+// §10.5; `fima detect --registry`).
+struct PayloadRow {
+    int line = 0;
+    std::string payload; // the row's first field, as written (not validated)
+    std::string file;    // the "file" column's value where the header names one, else empty
+};
+
+// The payload rows of a station list: if the first field of the first row is "payload" (any
+// case), that row is a header, and a column of it named "file" gives each row's `file`; otherwise
+// every row is a payload row. Errors: parseCsv()'s.
+[[nodiscard]] Expected<std::vector<PayloadRow>> parsePayloadCsv(std::string_view text);
+
 } // namespace fima

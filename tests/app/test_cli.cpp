@@ -16,6 +16,7 @@
 #include "core/marker/marker.hpp"
 #include "core/sim/scene.hpp"
 #include "tests/support/cli_runner.hpp"
+#include "tests/support/id_collisions.hpp"
 #include "tests/support/peers.hpp"
 
 namespace fs = std::filesystem;
@@ -400,4 +401,100 @@ TEST_F(Cli, DetectReportsThePoseOfARenderedPattern) {
         EXPECT_EQ(e.exit_code, 2) << bad.front() << " " << bad.back();
         EXPECT_NE(e.err.find("fima: error:"), std::string::npos) << e.err;
     }
+}
+
+// --- read paths: dmbox, ids+registry (docs/detector.md "Read paths") ---
+
+namespace {
+
+// A rendered 50 mm pattern with some of its sub-markers covered by grey patches.
+void renderCovered(const std::string& payload, const std::vector<std::string>& covered, const fs::path& file) {
+    fima::marker::MarkerRequest r;
+    r.payload = payload;
+    const auto m = fima::marker::buildMarker(r).value();
+    fima::sim::SceneOptions so;
+    so.noise_sigma = 2;
+    so.blur_sigma_px = 0.6;
+    so.covered_quads = covered;
+    const auto scene = fima::sim::renderScene(m, fima::sim::CameraModel{}, fima::sim::facingPose(220, 15, -5, 20), so);
+    ASSERT_TRUE(scene.ok());
+    ASSERT_TRUE(cv::imwrite(file.string(), scene->image));
+}
+
+std::vector<nlohmann::json> detectionsOf(const std::string& out) {
+    const auto j = nlohmann::json::parse(out);
+    return j.at("detections").get<std::vector<nlohmann::json>>();
+}
+
+} // namespace
+
+TEST_F(Cli, DetectReadsByIdsWithARegistryAndSaysHow) {
+    const fs::path ids_only = dir_ / "ids-only.png", full = dir_ / "full.png";
+    renderCovered("ST-042", {"box_top_left", "box_bottom_right"}, ids_only);
+    renderCovered("ST-042", {}, full);
+    const auto paper = fima({"detect", "--json", full.string()});
+    ASSERT_EQ(paper.exit_code, 0) << paper.err;
+    ASSERT_EQ(detectionsOf(paper.out).size(), 1u);
+    EXPECT_EQ(detectionsOf(paper.out)[0].at("read_by"), "dm+aruco");
+
+    EXPECT_TRUE(detectionsOf(fima({"detect", "--json", ids_only.string()}).out).empty()) << "no registry";
+    std::ofstream(path("plant.txt")) << "ST-001\r\nST-042\r\n\r\nST-777\r\n";
+    std::ofstream(path("plant.csv")) << "payload,file\nST-001,a\n\"ST-042\",b\n";
+    for (const char* registry : {"plant.txt", "plant.csv"}) {
+        const auto r = fima({"detect", "--json", ids_only.string(), "--registry", path(registry)});
+        ASSERT_EQ(r.exit_code, 0) << r.err;
+        EXPECT_TRUE(r.err.empty()) << r.err;
+        const auto d = detectionsOf(r.out);
+        ASSERT_EQ(d.size(), 1u) << registry;
+        EXPECT_EQ(d[0].at("payload"), "ST-042");
+        EXPECT_EQ(d[0].at("read_by"), "ids+registry");
+        EXPECT_EQ(d[0].at("found"), nlohmann::json({"aruco_top_right", "aruco_bottom_left"}));
+    }
+    // A registry of another K names nothing for these ids.
+    const auto other_k = fima({"detect", "--json", ids_only.string(), "--registry", path("plant.txt"), "-K", "1000"});
+    EXPECT_TRUE(detectionsOf(other_k.out).empty());
+
+    // Payloads that share an id pair: warned about, and never read by their ids.
+    const auto c = fima::test::findIdCollision("ST-");
+    ASSERT_TRUE(c);
+    const fs::path collided = dir_ / "collided.png";
+    renderCovered(c->first, {"box_top_left", "box_bottom_right"}, collided);
+    std::ofstream(path("collide.txt")) << c->first << "\n" << c->second << "\n";
+    const auto refused = fima({"detect", "--json", collided.string(), "--registry", path("collide.txt")});
+    EXPECT_EQ(refused.exit_code, 0);
+    EXPECT_NE(refused.err.find("share the ids"), std::string::npos) << refused.err;
+    EXPECT_TRUE(detectionsOf(refused.out).empty());
+
+    std::ofstream(path("bad.txt")) << "ST-001\n\xff\xfe\n";
+    expectRefused({"detect", ids_only.string(), "--registry", path("bad.txt")}, "bad.txt:2:");
+    std::ofstream(path("empty.txt")) << "\n\n";
+    expectRefused({"detect", ids_only.string(), "--registry", path("empty.txt")}, "no payloads");
+    expectRefused({"detect", ids_only.string(), "--registry", path("missing.txt")}, "cannot read the registry");
+}
+
+TEST_F(Cli, DetectReadsABoxedDataMatrixAloneUnlessTold) {
+    const fs::path dm_only = dir_ / "dm-only.png";
+    renderCovered("ST-042", {"aruco_top_right", "aruco_bottom_left"}, dm_only);
+    const auto r = fima({"detect", "--json", dm_only.string()});
+    ASSERT_EQ(r.exit_code, 0) << r.err;
+    const auto d = detectionsOf(r.out);
+    ASSERT_EQ(d.size(), 1u);
+    EXPECT_EQ(d[0].at("payload"), "ST-042");
+    EXPECT_EQ(d[0].at("read_by"), "dmbox");
+    const auto human = fima({"detect", dm_only.string()});
+    EXPECT_NE(human.out.find("'ST-042' by dmbox"), std::string::npos) << human.out;
+    EXPECT_TRUE(detectionsOf(fima({"detect", "--json", "--no-dm-box-alone", dm_only.string()}).out).empty());
+}
+
+TEST_F(Cli, CsvWarnsWhenTwoPayloadsShareTheirIds) {
+    const auto c = fima::test::findIdCollision("ST-");
+    ASSERT_TRUE(c);
+    std::ofstream(path("stations.csv")) << "payload\n" << c->first << "\nST-UNIQUE\n" << c->second << "\n";
+    const CliRun r = fima({"generate", "--csv", path("stations.csv"), "--out-dir", path("out"), "--format", "svg"});
+    ASSERT_EQ(r.exit_code, 0) << r.err;
+    EXPECT_NE(r.err.find("warning: " + path("stations.csv") + ":4: '" + c->second + "' has the same ids"),
+              std::string::npos)
+        << r.err;
+    EXPECT_NE(r.err.find("'" + c->first + "'"), std::string::npos) << r.err;
+    EXPECT_EQ(std::count(r.err.begin(), r.err.end(), '\n'), 1) << r.err;
 }

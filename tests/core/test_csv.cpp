@@ -49,3 +49,22 @@ TEST(Csv, WrittenFieldsReadBack) {
     ASSERT_EQ(rows->size(), 1u);
     EXPECT_EQ((*rows)[0].fields, fields);
 }
+
+TEST(Csv, PayloadRowsWithAndWithoutAHeader) {
+    auto rows = fima::parsePayloadCsv("Payload,name,FILE\nST-001,Dock A,dock-a\n\"ST,002\",Gate\n");
+    ASSERT_TRUE(rows.ok());
+    ASSERT_EQ(rows->size(), 2u);
+    EXPECT_EQ((*rows)[0].payload, "ST-001");
+    EXPECT_EQ((*rows)[0].file, "dock-a");
+    EXPECT_EQ((*rows)[0].line, 2);
+    EXPECT_EQ((*rows)[1].payload, "ST,002");
+    EXPECT_EQ((*rows)[1].file, ""); // the row has no file field
+    // Without a header every row is a payload; only the first field counts.
+    rows = fima::parsePayloadCsv("ST-001,dock-a\nST-002\n");
+    ASSERT_TRUE(rows.ok());
+    ASSERT_EQ(rows->size(), 2u);
+    EXPECT_EQ((*rows)[0].payload, "ST-001");
+    EXPECT_EQ((*rows)[0].file, "");
+    EXPECT_TRUE(fima::parsePayloadCsv("payload\n")->empty());
+    EXPECT_FALSE(fima::parsePayloadCsv("\"open\n").ok());
+}
