@@ -28,13 +28,14 @@ test: build
 	ctest --test-dir $(BUILD) --output-on-failure -j$(JOBS) --no-tests=error
 
 # The detector against OpenCV, libapriltag and ZXing on the same frames (ratios), the pose against
-# a single ArUco, the pipeline's throughput and latency, and the service's capture-to-client latency
-# (see bench/).
+# a single ArUco, the pipeline's throughput and latency, the service's capture-to-client latency,
+# and the read paths' detection rates (see bench/).
 bench: build
 	$(BUILD)/bench/fima_bench
 	$(BUILD)/bench/fima_pose_bench
 	$(BUILD)/bench/fima_pipeline_bench
 	$(BUILD)/bench/fima_server_bench
+	$(BUILD)/bench/fima_read_paths_eval
 
 # Unit tests under AddressSanitizer + UndefinedBehaviorSanitizer.
 test-asan: deps

@@ -17,3 +17,9 @@ target_link_libraries(fima_pipeline_bench PRIVATE fima::server fima_compile_opti
 add_executable(fima_server_bench server_bench.cpp)
 target_include_directories(fima_server_bench PRIVATE ${PROJECT_SOURCE_DIR})
 target_link_libraries(fima_server_bench PRIVATE fima::service fima::stream_client fima_compile_options PkgConfig::MODBUS)
+
+# Detection rate per read path (the paper's rule, dmbox, ids+registry) on rendered frames: rates
+# and wrong reads, not times.
+add_executable(fima_read_paths_eval read_paths_eval.cpp)
+target_include_directories(fima_read_paths_eval PRIVATE ${PROJECT_SOURCE_DIR})
+target_link_libraries(fima_read_paths_eval PRIVATE fima::core fima_compile_options)

@@ -7,7 +7,9 @@
 // For each: median and 95th-percentile errors of translation, lateral position and yaw, and the
 // flip count, for DAH with every found corner (tracked on the sequence), DAH with the four outer
 // corners only (the paper's choice), and a single ArUco (the pattern's top-right one) found by
-// OpenCV's detectMarkers with subpixel refinement and posed by solvePnP IPPE_SQUARE.
+// OpenCV's detectMarkers with subpixel refinement and posed by solvePnP IPPE_SQUARE; on the static
+// views also the same detections cut down to what the dmbox read (one finder box) and the
+// ids+registry read (the two ArUco markers) pose from.
 // Usage: fima_pose_bench [VIEWS_PER_DISTANCE [SEQUENCE_FRAMES]]   (defaults 40 and 1000)
 #include <algorithm>
 #include <charconv>
@@ -17,6 +19,7 @@
 #include <optional>
 #include <string>
 #include <string_view>
+#include <utility>
 #include <vector>
 
 #include <opencv2/aruco.hpp>
@@ -106,8 +109,27 @@ class ArucoBaseline {
 };
 
 struct Methods {
-    Errors all, outer, aruco;
+    Errors all, outer, aruco, box, ids;
 };
+
+// The pattern as a read path that saw less of it would report it: one finder box (dmbox, the
+// top-left one where found), or the two ArUco markers alone (ids+registry). Nullopt where the
+// detection lacks those sub-markers.
+std::optional<detect::PatternDetection> onlyBox(const detect::PatternDetection& p) {
+    if (!p.dm_top_left && !p.dm_bottom_right) return std::nullopt;
+    detect::PatternDetection q = p;
+    q.aruco_top_right.reset();
+    q.aruco_bottom_left.reset();
+    if (q.dm_top_left) q.dm_bottom_right.reset();
+    return q;
+}
+std::optional<detect::PatternDetection> onlyArucos(const detect::PatternDetection& p) {
+    if (!p.aruco_top_right || !p.aruco_bottom_left) return std::nullopt;
+    detect::PatternDetection q = p;
+    q.dm_top_left.reset();
+    q.dm_bottom_right.reset();
+    return q;
+}
 
 void printRow(const char* set, const char* method, const Errors& e) {
     std::printf("| %-22s | %-26s | %4d/%-4d | %6.3f %6.3f | %6.3f %6.3f | %6.3f %6.3f | %6.3f %6.3f | %5d |\n", set,
@@ -184,11 +206,18 @@ static int run(int argc, char** argv) {
                 ++r.all.attempts;
                 ++r.outer.attempts;
                 ++r.aruco.attempts;
+                ++r.box.attempts;
+                ++r.ids.attempts;
                 const auto det = detect::detect(scene->image);
                 if (!det.patterns.empty()) {
                     const auto& p = det.patterns.front();
                     const auto a = pose::estimatePose(pose::patternCorrespondences(p, kSizeMm), cam);
                     if (a.valid()) record(r.all, a.camera_from_target, truth);
+                    for (auto [part, errors] : {std::pair{onlyBox(p), &r.box}, std::pair{onlyArucos(p), &r.ids}}) {
+                        if (!part) continue;
+                        const auto e = pose::estimatePose(pose::patternCorrespondences(*part, kSizeMm), cam);
+                        if (e.valid()) record(*errors, e.camera_from_target, truth);
+                    }
                     const auto o =
                         pose::estimatePose(pose::patternCorrespondences(p, kSizeMm, pose::CornerSet::OuterOnly), cam);
                     if (o.valid()) record(r.outer, o.camera_from_target, truth);
@@ -200,6 +229,8 @@ static int run(int argc, char** argv) {
             printRow(set, "DAH all corners", r.all);
             printRow(set, "DAH 4 outer corners", r.outer);
             printRow(set, "single ArUco IPPE_SQUARE", r.aruco);
+            printRow(set, "DAH one box (dmbox)", r.box);
+            printRow(set, "DAH two ArUcos (ids)", r.ids);
         }
     }
 

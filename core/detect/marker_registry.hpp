@@ -5,8 +5,9 @@
 // registered payload maps to them: the ids+registry read (docs/detector.md). The pair is ordered:
 // the detector knows which marker is top right from the pattern's geometry.
 //
-// With K = 2023 there are 2023 x 2022 = 4,090,506 pairs; n payloads share one with a probability
-// of about n^2 / 8.2 million (1% at 290 payloads, 39% at 2000). Payloads that share a pair are
+// With K = 2023 there are 2023 x 2022 = 4,090,506 pairs; among n payloads n^2 / 8.2 million pairs
+// are shared on average, so some two share one with a probability of 1 - exp(-n^2 / 8.2 million)
+// (1% at 290 payloads, 39% at 2000). Payloads that share a pair are
 // never identified by ids alone (find() says Ambiguous); collisions() lists them so that a plant
 // can see which stations need their Data Matrix to be read.
 // Thread-safety: immutable after build(); const methods are reentrant. Share one through a

@@ -391,7 +391,7 @@ void Combiner::fromIds(std::size_t k, const MarkerRegistry& registry) {
     PatternDetection& p = freshRecord();
     fitLayout(parts, p);
     // The two squares must be one print: their eight corners fit one layout homography.
-    if (p.layout_rms_px > std::max(1.5, 0.03 * as_tr.cell_px)) return; // (the record stays in the pool)
+    if (p.layout_rms_px > idsLayoutLimitPx(as_tr.cell_px)) return; // (the record stays in the pool)
     p.payload.assign(*found.payload);
     p.read_by = ReadBy::IdsRegistry;
     p.id_top_right = a.id;

@@ -15,6 +15,7 @@
 // Thread-safety: a function of its arguments; the scratch is thread-bound.
 #pragma once
 
+#include <algorithm>
 #include <vector>
 
 #include <opencv2/core.hpp>
@@ -32,6 +33,10 @@ struct CombinerScratch;
 void combinePatterns(const std::vector<DataMatrixDetection>& dms, const std::vector<ArucoDetection>& arucos,
                      const DetectorOptions& options, CombinerScratch& scratch, std::vector<PatternDetection>& out,
                      double tolerance = 0.3);
+
+// The largest RMS, px, of an ids+registry read's eight corners against their layout homography,
+// for ArUco markers of side `cell_px`: max(1.5 px, 3% of a cell).
+[[nodiscard]] inline double idsLayoutLimitPx(double cell_px) { return std::max(1.5, 0.03 * cell_px); }
 
 // The least-squares homography (reprojection error in `image`) taking `world` to `image`, n >= 4
 // point pairs: exact for four (cv::getPerspectiveTransform), otherwise a normalised linear fit

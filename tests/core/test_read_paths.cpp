@@ -208,13 +208,16 @@ TEST(ReadPaths, AWrongIdCountVetoesTheDmBoxRead) {
 
 TEST(ReadPaths, BothIdsOfARegisteredPayloadReadWithTheDataMatricesHidden) {
     const marker::Marker m = dah("ST-042/DOCK");
-    const auto registry = registryWith({"ST-042/DOCK"});
+    const auto registry = registryWith({"ST-042/DOCK"}), others = registryWith({});
+    ASSERT_EQ(others->find(idsOf("ST-042/DOCK")).match, detect::MarkerRegistry::Match::None);
     int read = 0;
     for (std::uint32_t i = 0; i < 10; ++i) {
         const cv::Mat img = render(m, sim::facingPose(220, -20, 10, 36.0 * i), plainScene(i, kBothBoxes));
         EXPECT_TRUE(detect::detect(img, withPaths(true, nullptr)).patterns.empty()) << "without a registry";
         auto wrong_k = withPaths(true, registryWith({"ST-042/DOCK"}, 1000));
         EXPECT_TRUE(detect::detect(img, wrong_k).patterns.empty()) << "a registry of another K is not used";
+        EXPECT_TRUE(detect::detect(img, withPaths(true, others)).patterns.empty())
+            << "a print the registry does not hold (its 2000 others do not share its ids)";
         const auto r = detect::detect(img, withPaths(true, registry));
         ASSERT_LE(r.patterns.size(), 1U);
         if (r.patterns.empty()) continue;

@@ -6,6 +6,7 @@
 // Thread-safety: none needed (one thread).
 #pragma once
 
+#include <algorithm>
 #include <array>
 #include <cmath>
 #include <cstdint>
@@ -16,6 +17,8 @@
 
 #include "core/detect/detector.hpp"
 #include "core/detect/marker_registry.hpp"
+#include "core/detect/pattern_combiner.hpp"
+#include "core/detect/quad_geometry.hpp"
 #include "core/marker/marker.hpp"
 #include "core/sim/scene.hpp"
 #include "tests/support/random_views.hpp"
@@ -28,10 +31,11 @@ inline constexpr std::array<const char*, kPathSets> kPathSetNames{"paper's rule"
 
 struct PathTally {
     int frames = 0;
-    int read = 0;                // frames where the pattern's own payload was read
-    int wrong = 0;               // patterns with another payload (must stay 0)
-    std::array<int, 4> by{};     // reads by detect::ReadBy (index = its value)
-    double worst_ids_rms_px = 0; // largest layout RMS of an ids+registry read
+    int read = 0;                   // frames where the pattern's own payload was read
+    int wrong = 0;                  // patterns with another payload (must stay 0)
+    std::array<int, 4> by{};        // reads by detect::ReadBy (index = its value)
+    double worst_ids_rms_px = 0;    // largest layout RMS of an ids+registry read
+    double worst_ids_rms_limit = 0; // the largest as a share of its acceptance limit (< 1)
 };
 
 // A set of random views (tests/support/random_views.hpp, as tests/core/test_detector_scenes.cpp
@@ -101,8 +105,10 @@ inline ReadPathEval evaluateReadPaths(const ViewSet& set) {
                 }
                 if (!read[k]) ++t.by[static_cast<std::size_t>(p.read_by)];
                 read[k] = true;
-                if (p.read_by == detect::ReadBy::IdsRegistry) {
+                if (p.read_by == detect::ReadBy::IdsRegistry && p.aruco_top_right) {
+                    const double limit = detect::idsLayoutLimitPx(detect::quadMeanSide(p.aruco_top_right->corners));
                     t.worst_ids_rms_px = std::max(t.worst_ids_rms_px, p.layout_rms_px);
+                    t.worst_ids_rms_limit = std::max(t.worst_ids_rms_limit, p.layout_rms_px / limit);
                 }
             }
             t.read += read[k] ? 1 : 0;
