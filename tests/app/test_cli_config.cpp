@@ -19,6 +19,7 @@
 #include "core/marker/marker_ids.hpp"
 #include "server/store/store.hpp"
 #include "tests/support/cli_runner.hpp"
+#include "tests/support/id_collisions.hpp"
 #include "tests/support/store_test_support.hpp"
 
 namespace fs = std::filesystem;
@@ -101,14 +102,9 @@ std::vector<json> jsonLines(const std::string& text) {
 // Two payloads "ST-nnnnn" whose ArUco id pairs are the same for K (found by search: about 2,500
 // payloads give a collision among 4 million pairs).
 std::pair<std::string, std::string> collidingPayloads(int id_count) {
-    std::map<std::pair<int, int>, std::string> seen;
-    for (int i = 0; i < 100000; ++i) {
-        const std::string payload = "ST-" + std::to_string(10000 + i);
-        const auto ids = fima::marker::markerIds(payload, id_count).value();
-        const auto [it, fresh] = seen.emplace(std::pair{ids.top_right, ids.bottom_left}, payload);
-        if (!fresh) return {it->second, payload};
-    }
-    return {};
+    const auto c = fima::test::findIdCollision("ST-", id_count, 100000, 10000);
+    if (!c) return {};
+    return {c->first, c->second};
 }
 
 } // namespace

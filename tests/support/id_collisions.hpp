@@ -16,11 +16,13 @@ struct IdCollision {
     std::string first, second; // first < second in the search order, same (top right, bottom left)
 };
 
-// The first two payloads "<prefix><n>" with the same id pair for K, if any below `limit`.
+// The first two payloads "<prefix><n>", n = first, first + 1, ... (`limit` of them), with the same
+// id pair for K.
 inline std::optional<IdCollision> findIdCollision(const std::string& prefix = "ST-",
-                                                  int id_count = marker::kDefaultIdCount, int limit = 200000) {
+                                                  int id_count = marker::kDefaultIdCount, int limit = 200000,
+                                                  int first = 0) {
     std::map<std::pair<int, int>, std::string> seen;
-    for (int i = 0; i < limit; ++i) {
+    for (int i = first; i < first + limit; ++i) {
         std::string p = prefix + std::to_string(i);
         const auto ids = marker::markerIds(p, id_count);
         if (!ids) return std::nullopt;
