@@ -10,7 +10,10 @@ target_compile_definitions(fima_compile_options INTERFACE ZX_USE_UTF8)
 
 if(FIMA_SANITIZE)
   set(_fima_san -fsanitize=address,undefined -fno-sanitize-recover=undefined -fno-omit-frame-pointer)
-  target_compile_options(fima_compile_options INTERFACE ${_fima_san})
+  # -O1, as the sanitizers' own documentation recommends: stack traces stay exact (no inlining
+  # across frames, frame pointers kept), and the suite runs several times faster than at -O0,
+  # which CI's time budget needs. It comes after CMAKE_CXX_FLAGS_<CONFIG> on the command line.
+  target_compile_options(fima_compile_options INTERFACE ${_fima_san} -O1 -fno-optimize-sibling-calls)
   target_link_options(fima_compile_options INTERFACE ${_fima_san})
 endif()
 if(FIMA_TSAN)
