@@ -15,6 +15,7 @@ add_executable(fima_unit_tests
   core/test_marker_registry.cpp
   core/test_marker_render.cpp
   core/test_marker_roundtrip.cpp
+  core/test_occluded_corners.cpp
   core/test_pattern_tracks.cpp
   core/test_pose.cpp
   core/test_projection.cpp

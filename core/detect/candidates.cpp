@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <optional>
 #include <span>
 
 #include <opencv2/imgproc.hpp>
@@ -339,13 +340,17 @@ void filterContours(const std::vector<ContourTree>& trees, const std::vector<int
     }
 }
 
-Quad refineQuad(const cv::Mat& gray, const Quad& quad, double search_px, RefineScratch& scratch) {
+namespace {
+
+// One pass of refineQuad: each side's edge searched within `search_px` of where `quad` puts it.
+// Nothing where a side has too few edge points or two sides do not cross near a corner.
+std::optional<Quad> refinePass(const cv::Mat& gray, const Quad& quad, double search_px, RefineScratch& scratch) {
     std::array<cv::Vec4f, 4> lines;
     for (std::size_t i = 0; i < 4; ++i) {
         const cv::Point2f a = quad[i], b = quad[(i + 1) % 4];
         const cv::Point2f d = b - a;
         const float len = static_cast<float>(cv::norm(d));
-        if (len < 4) return quad;
+        if (len < 4) return std::nullopt;
         const cv::Point2f dir = d * (1.0F / len);
         const cv::Point2f out(dir.y, -dir.x); // outward normal of a clockwise quad (y down)
         const int samples = std::clamp(static_cast<int>(len / 4), 6, 24);
@@ -391,8 +396,26 @@ Quad refineQuad(const cv::Mat& gray, const Quad& quad, double search_px, RefineS
             const float crossing = static_cast<float>(k) + (mid - p0) / (p1 - p0);
             points.push_back(base + out * ((crossing - static_cast<float>(half)) * step));
         }
-        if (points.size() < 4) return quad;
+        if (points.size() < 4) return std::nullopt;
         cv::fitLine(points, lines[i], cv::DIST_HUBER, 0, 0.01, 0.01);
+        // Edge points an occluder displaced (a disc across the edge moves the step by up to its
+        // size) still pull a Huber fit, the more the nearer the corner: points farther than 1 px
+        // and 3 times the median distance from the line are dropped and the line fitted again.
+        auto& dist = scratch.profile;
+        dist.clear();
+        const cv::Vec4f l = lines[i];
+        auto distanceOf = [&](const cv::Point2f& p) { return std::abs((p.x - l[2]) * l[1] - (p.y - l[3]) * l[0]); };
+        for (const auto& p : points)
+            dist.push_back(distanceOf(p));
+        const auto mid = dist.begin() + static_cast<std::ptrdiff_t>(dist.size() / 2);
+        std::nth_element(dist.begin(), mid, dist.end());
+        const float cut = std::max(1.0F, 3.0F * *mid);
+        const auto kept =
+            std::remove_if(points.begin(), points.end(), [&](const cv::Point2f& p) { return distanceOf(p) > cut; });
+        if (kept != points.end() && kept - points.begin() >= 4) {
+            points.erase(kept, points.end());
+            cv::fitLine(points, lines[i], cv::DIST_HUBER, 0, 0.01, 0.01);
+        }
     }
     Quad refined;
     for (std::size_t i = 0; i < 4; ++i) {
@@ -400,13 +423,36 @@ Quad refineQuad(const cv::Mat& gray, const Quad& quad, double search_px, RefineS
         const cv::Vec4f& l1 = lines[(i + 3) % 4];
         const cv::Vec4f& l2 = lines[i];
         const double det = static_cast<double>(l1[0]) * l2[1] - static_cast<double>(l1[1]) * l2[0];
-        if (std::abs(det) < 1e-6) return quad;
+        if (std::abs(det) < 1e-6) return std::nullopt;
         const double dx = l2[2] - l1[2], dy = l2[3] - l1[3];
         const double t = (dx * l2[1] - dy * l2[0]) / det;
         refined[i] = cv::Point2f(static_cast<float>(l1[2] + t * l1[0]), static_cast<float>(l1[3] + t * l1[1]));
-        if (cv::norm(refined[i] - quad[i]) > 3 * search_px + 2) return quad;
+        if (cv::norm(refined[i] - quad[i]) > 3 * search_px + 2) return std::nullopt;
     }
     return refined;
+}
+
+} // namespace
+
+Quad refineQuad(const cv::Mat& gray, const Quad& quad, double search_px, RefineScratch& scratch) {
+    // A corner far off (an occluder cut it, or the contour's hull missed it) tilts the search
+    // band of both its sides, so that the edge near it lies outside the band: one pass moves it
+    // part of the way. Passes are repeated while a corner still moves by more than 1 px (at most
+    // three), and the result stays within the first pass's reach of `quad`.
+    Quad current = quad;
+    for (int pass = 0; pass < 3; ++pass) {
+        const auto refined = refinePass(gray, current, search_px, scratch);
+        if (!refined) break;
+        double moved = 0, drift = 0;
+        for (std::size_t i = 0; i < 4; ++i) {
+            moved = std::max(moved, cv::norm((*refined)[i] - current[i]));
+            drift = std::max(drift, cv::norm((*refined)[i] - quad[i]));
+        }
+        if (drift > 3 * search_px + 2) break;
+        current = *refined;
+        if (moved <= 1.0) break;
+    }
+    return current;
 }
 
 } // namespace fima::detect

@@ -68,8 +68,10 @@ void filterContours(const std::vector<ContourTree>& trees, const std::vector<int
                     const DetectorOptions& options, FilterScratch& scratch, Candidates& out);
 
 // Refines a quad's corners on the full-resolution image: sub-pixel edge points along each side
-// (dark inside, light outside), a robust line fit per side, corners where lines meet. Returns
-// `quad` unchanged where an edge cannot be measured.
+// (dark inside, light outside) within `search_px` of each side, a robust line fit per side,
+// corners where lines meet; repeated (at most three passes) while a corner moves by more than
+// 1 px, so that a corner an occluder threw off by more than the search reaches the print.
+// Returns `quad` unchanged where an edge cannot be measured.
 [[nodiscard]] Quad refineQuad(const cv::Mat& gray, const Quad& quad, double search_px, RefineScratch& scratch);
 
 } // namespace fima::detect

@@ -60,6 +60,13 @@ struct DetectorOptions {
     // found nothing (sub-markers whose outline an occluder broke). Costs one decode attempt per
     // missing cell of a pattern in view; never binds a cell that disagrees with the CRC mapping.
     bool guided_search = true;
+    // Guided search from an ArUco marker whose predicted cells hold nothing: try again with each
+    // of its corners in turn put where the other three make the square a parallelogram (an
+    // occluder that pulled one corner of a marker whose bits still decode throws every
+    // prediction off). Costs up to four times the decode attempts of that marker's cells, only
+    // where nothing was found; binds nothing the first search would not (a Data Matrix must map
+    // to the marker's id).
+    bool guided_corner_repair = true;
 
     // Read paths beyond the paper's rule (one Data Matrix and one ArUco of the pattern; docs/detector.md
     // "Read paths"). Each pattern says which path read it (PatternDetection::read_by); the paper's

@@ -94,18 +94,37 @@ void searchPredictedCells(const ImagePyramid& pyramid, const DetectorOptions& op
     }
     // From each ArUco: either corner cell; a Data Matrix found must map to the ArUco's id there.
     // The diagonal ArUco is decoded too; the combiner binds it only if the payload maps to it.
-    const std::size_t n_arucos = arucos.size();
-    for (std::size_t k = 0; k < n_arucos; ++k) {
-        const ArucoDetection anchor = arucos[k];
+    // Returns whether anything was found from `corners`.
+    auto fromAruco = [&](const ArucoDetection& anchor, const Corners& corners) {
+        bool any = false;
         for (DahCell as : {DahCell::TopRight, DahCell::BottomLeft}) {
             for (DahCell dm_cell : {DahCell::TopLeft, DahCell::BottomRight}) {
-                if (tryDm(predict(as, anchor.corners, dm_cell)) &&
-                    mapsTo(ws.dm.text, anchor.id, as, options.id_count)) {
+                if (tryDm(predict(as, corners, dm_cell)) && mapsTo(ws.dm.text, anchor.id, as, options.id_count)) {
                     appendDataMatrix(dms, ws.dm_pool, ws.dm);
+                    any = true;
                 }
             }
             const DahCell other = as == DahCell::TopRight ? DahCell::BottomLeft : DahCell::TopRight;
-            if (auto found = tryAruco(predict(as, anchor.corners, other))) arucos.push_back(*found);
+            if (auto found = tryAruco(predict(as, corners, other))) {
+                arucos.push_back(*found);
+                any = true;
+            }
+        }
+        return any;
+    };
+    const std::size_t n_arucos = arucos.size();
+    for (std::size_t k = 0; k < n_arucos; ++k) {
+        const ArucoDetection anchor = arucos[k];
+        if (fromAruco(anchor, anchor.corners) || !options.guided_corner_repair) continue;
+        // Nothing where this ArUco predicts its pattern's cells: an occluder may have pulled one
+        // of its corners (its bits still decode), which throws every prediction off. Each corner
+        // in turn is put where the other three make it a parallelogram, and the cells predicted
+        // again; what is found there is bound as above (a Data Matrix only where its payload
+        // maps to this ArUco's id), so a wrong guess costs decode attempts, never a wrong read.
+        for (std::size_t c = 0; c < 4; ++c) {
+            Corners repaired = anchor.corners;
+            repaired[c] = anchor.corners[(c + 1) % 4] + anchor.corners[(c + 3) % 4] - anchor.corners[(c + 2) % 4];
+            if (fromAruco(anchor, repaired)) break;
         }
     }
     // Data Matrix regions found from an ArUco predict their friend and the other ArUco in turn.
