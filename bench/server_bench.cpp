@@ -18,6 +18,7 @@
 // child process of its own, so that resident memory is that configuration's alone (clients included:
 // they are threads of it). Goal (issue 7), read strictly: what the service adds to a frame's own
 // detection time within 2 ms at p99, and arrival -> client p99 within the median detection + 2 ms.
+// Last, the time one session takes to encode a RESULT, for the cost of many subscribers.
 // Usage: fima_server_bench [--seconds S] [--modbus-poll-us U] (S: each configuration, default 20;
 // U: the Modbus poller's period, default 250 us)
 #include <algorithm>
@@ -45,7 +46,11 @@
 
 #include "app/reader_service.hpp"
 #include "bench/bench_support.hpp"
+#include "core/pose/pose.hpp"
 #include "protocol/stream_client.hpp"
+#include "protocol/stream_frame.hpp"
+#include "protocol/stream_messages.hpp"
+#include "server/net/reader_result_from_frame.hpp"
 
 using namespace fima;
 using Clock = std::chrono::steady_clock;
@@ -259,6 +264,44 @@ Figures runOnce(int stream_clients, double seconds, int modbus_poll_us) {
     return f;
 }
 
+// Microseconds to encode one RESULT frame as a session does (the flat result of a frame with a
+// pattern and a pose, every field group): the median of 21 batches of 20,000.
+double resultEncodeMicros() {
+    server::FrameResult f;
+    f.sequence = 41;
+    f.frame.wall_time_ns = 1'700'000'000'123'456'789;
+    detect::PatternDetection p;
+    p.payload = "DAH-pattern";
+    p.id_top_right = 134;
+    p.id_bottom_left = 479;
+    p.found = 15;
+    p.read_by = detect::ReadBy::DataMatrix;
+    f.detection.patterns.push_back(p);
+    server::PatternPose pp;
+    pp.payload = p.payload;
+    pp.pose.status = pose::PoseStatus::Valid;
+    pp.pose.camera_from_target.rotation = pose::rotationFromEuler({10, -20, 30});
+    pp.pose.camera_from_target.translation = {12.5, -3.25, 250};
+    f.poses.push_back(pp);
+    namespace ps = protocol::stream;
+    ps::FrameEncoder encoder;
+    std::vector<double> batches;
+    std::size_t bytes = 0;
+    constexpr int kPerBatch = 20000;
+    for (int b = 0; b < 21; ++b) {
+        const auto t0 = Clock::now();
+        for (int i = 0; i < kPerBatch; ++i) {
+            ps::ResultMessage m;
+            m.result = server::readerResultFromFrame(f);
+            m.groups = 0xFF;
+            bytes += encoder.encode(ps::MessageType::Result, ps::encodePayload(m)).size();
+        }
+        batches.push_back(std::chrono::duration<double, std::micro>(Clock::now() - t0).count() / kPerBatch);
+    }
+    if (bytes == 0) std::printf("(nothing encoded)\n");
+    return percentile(batches, 0.5);
+}
+
 int run(int argc, char** argv) {
     double seconds = 20;
     int modbus_poll_us = 250;
@@ -332,6 +375,10 @@ int run(int argc, char** argv) {
                     verdict(f.modbus.added.p99 <= 2.0), budget, verdict(f.stream.arrival.p99 <= budget),
                     verdict(f.modbus.arrival.p99 <= budget), verdict(f.rss_mb < 150));
     }
+    const double encode_us = resultEncodeMicros();
+    std::printf("RESULT encoding (every session encodes its own frame): %.2f us per subscriber and frame, %.1f us "
+                "for 16\n",
+                encode_us, 16 * encode_us);
     return ok ? 0 : 1;
 }
 
