@@ -9,6 +9,9 @@
 
 #include <boost/asio.hpp>
 
+#include <linux/sockios.h>
+#include <sys/ioctl.h>
+
 #include "protocol/stream_frame.hpp"
 #include "protocol/stream_messages.hpp"
 #include "server/net/reader_result_from_frame.hpp"
@@ -154,9 +157,25 @@ class StreamSession : public std::enable_shared_from_this<StreamSession> {
         watch(read_deadline_, &StreamSession::onReadDeadline);
     }
 
+    // Bytes in the socket's send queue that the client has not acknowledged yet (-1: unknown).
+    int unacknowledged() {
+        int n = 0;
+        return ::ioctl(socket_.native_handle(), SIOCOUTQ, &n) == 0 ? n : -1;
+    }
+
     void onWriteDeadline() {
         if (phase_ == Phase::Closed) return;
         if (write_deadline_.expiry() <= Clock::now()) {
+            // A client that reads slowly empties the send queue slowly, and the kernel takes a new
+            // frame only once a third of it has left: that may take longer than write_timeout.
+            // It still reads (its queue shrank): give it another write_timeout.
+            const int queued = unacknowledged();
+            if (queued >= 0 && queued < queued_at_write_) {
+                queued_at_write_ = queued;
+                write_deadline_.expires_after(state_->options.write_timeout);
+                watch(write_deadline_, &StreamSession::onWriteDeadline);
+                return;
+            }
             ++state_->timeouts; // the client stopped reading: nothing more can reach it
             close();
             return;
@@ -345,6 +364,7 @@ class StreamSession : public std::enable_shared_from_this<StreamSession> {
             return;
         }
         writing_ = true;
+        queued_at_write_ = unacknowledged();
         write_deadline_.expires_after(state_->options.write_timeout);
         asio::async_write(
             socket_, asio::buffer(out_),
@@ -437,6 +457,7 @@ class StreamSession : public std::enable_shared_from_this<StreamSession> {
     std::uint8_t version_ = 0;
     std::deque<std::vector<std::uint8_t>> control_; // HELLO, HEARTBEAT, ERROR: a few at most
     std::vector<std::uint8_t> out_;                 // the frame being written
+    int queued_at_write_ = -1;                      // unacknowledged() when its write began or last moved
     bool writing_ = false;
     bool reading_ = false;
     static constexpr std::chrono::milliseconds kLinger{1000};

@@ -43,7 +43,10 @@ struct StreamServerOptions {
     std::chrono::milliseconds write_timeout{10000};     // longest a frame may take to leave
     std::string name = "fima-reader";                   // sent in HELLO
     std::function<protocol::ReaderCounters()> counters; // optional: RESULT's counters group (thread-safe, quick)
-    int send_buffer_bytes = 0;                          // SO_SNDBUF per connection (0: the system's)
+    // SO_SNDBUF per connection (0: the system's, which Linux grows to megabytes for a reader that
+    // reads slowly but steadily: its results would then arrive minutes late instead of being
+    // dropped). 16 KiB (the kernel doubles it) holds about a second of results at 60 Hz.
+    int send_buffer_bytes = 16384;
 };
 
 struct StreamServerStats {

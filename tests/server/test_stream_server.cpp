@@ -152,6 +152,82 @@ StreamClientOptions clientOptions(const std::string& name) {
 
 } // namespace
 
+// A reader that reads steadily but too slowly gets the newest results with gaps (counted), not
+// results that fall further and further behind in the kernel's send buffer: with the default
+// options its lag stays bounded by its queue and a small socket buffer. Without a bound on the
+// send buffer, Linux grows it with every acknowledged read and the lag reaches thousands.
+TEST_F(StreamServerTest, ASlowReaderStaysABoundedNumberOfResultsBehind) {
+    StreamServerOptions options; // the defaults, but for the heartbeats
+    options.heartbeat_interval = 0ms;
+    startServer(options);
+    RawClient slow(port_, 4096);
+    slow.sendHelloAndSubscribe("slow");
+    ASSERT_TRUE(waitFor([&] { return subscribedSessions() == 1; }));
+
+    constexpr std::uint32_t kReads = 3000;
+    constexpr std::uint32_t kPerRead = 20; // published for each frame read: far faster than it reads
+    std::uint32_t published = 0;
+    std::uint32_t worst_lag = 0;
+    std::uint32_t got = 0;
+    std::uint64_t told_dropped = 0;
+    while (got < kReads) {
+        for (std::uint32_t k = 0; k < kPerRead; ++k)
+            bus_.onResult(makeResult(published++));
+        auto f = slow.next();
+        ASSERT_TRUE(f.has_value()) << "the slow reader's stream ended after " << got << " results";
+        if (f->type != static_cast<std::uint8_t>(MessageType::Result)) continue;
+        const auto m = decodeResult(f->payload);
+        ASSERT_TRUE(m.has_value());
+        worst_lag = std::max(worst_lag, published - 1 - m->result.sequence);
+        told_dropped += m->dropped;
+        ++got;
+    }
+    EXPECT_GT(told_dropped, 0U);
+    // The queue (64) plus what 32 KiB of socket buffers hold of these ~100-byte frames.
+    EXPECT_LT(worst_lag, 1000U) << "results dropped " << told_dropped;
+}
+
+// A reader slower than the results (a few hundred bytes a second) but reading: the kernel takes a
+// new frame only once a third of the send buffer has gone, which takes it longer than
+// write_timeout; it is kept (losing results, counted) because its send queue keeps shrinking. One
+// that stops reading altogether is closed at write_timeout.
+TEST_F(StreamServerTest, AReaderThatReadsSlowlyIsKeptOneThatStopsIsClosed) {
+    StreamServerOptions options;
+    options.heartbeat_interval = 0ms;
+    options.idle_timeout = 60s; // the readers send nothing
+    options.write_timeout = 300ms;
+    startServer(options);
+    RawClient slow(port_, 2048);
+    slow.sendHelloAndSubscribe("slow");
+    RawClient stops(port_, 2048);
+    stops.sendHelloAndSubscribe("stops");
+    ASSERT_TRUE(waitFor([&] { return subscribedSessions() == 2; }));
+    std::atomic<bool> publishing{true};
+    std::thread publisher([&] {
+        for (std::uint64_t i = 0; publishing; ++i) {
+            bus_.onResult(makeResult(i));
+            std::this_thread::sleep_for(1ms);
+        }
+    });
+    // About 4 s of reading a frame every 20 ms, while more than ten times as many are published.
+    std::uint64_t told_dropped = 0;
+    int got = 0;
+    for (; got < 200; ++got) {
+        auto f = slow.next();
+        if (!f) break;
+        if (f->type == static_cast<std::uint8_t>(MessageType::Result))
+            told_dropped += decodeResult(f->payload)->dropped;
+        std::this_thread::sleep_for(20ms);
+    }
+    const bool stops_closed = waitFor([&] { return subscribedSessions() == 1; }, 30s);
+    publishing = false;
+    publisher.join();
+    EXPECT_EQ(got, 200) << "the slow reader was closed";
+    EXPECT_GT(told_dropped, 0U);
+    EXPECT_TRUE(stops_closed) << "the client that stopped reading is still served";
+    EXPECT_GE(server_->stats().timeouts, 1U);
+}
+
 TEST_F(StreamServerTest, SixteenSubscribersGetEveryResultWhileOneThatNeverReadsLosesItsOwn) {
     StreamServerOptions options;
     options.queue_capacity = 64;
