@@ -8,6 +8,7 @@
 #include <netinet/in.h>
 #include <poll.h>
 #include <sys/socket.h>
+#include <sys/time.h>
 #include <unistd.h>
 #include <vector>
 
@@ -136,6 +137,10 @@ void ModbusServer::run(int listen_socket, modbus_t* ctx) {
                     close(fd);
                     ++stats_.refused_connections;
                 } else {
+                    const auto us =
+                        std::chrono::duration_cast<std::chrono::microseconds>(options_.send_timeout).count();
+                    const timeval tv{static_cast<time_t>(us / 1000000), static_cast<suseconds_t>(us % 1000000)};
+                    setsockopt(fd, SOL_SOCKET, SO_SNDTIMEO, &tv, sizeof tv);
                     clients[fd] = now;
                     ++stats_.connections;
                 }
@@ -156,7 +161,7 @@ void ModbusServer::run(int listen_socket, modbus_t* ctx) {
             }
             if (rc == 0) continue; // not for us (libmodbus filtered it)
             clients[fd] = now;
-            serve(ctx, map, std::span(query.data(), static_cast<std::size_t>(rc)));
+            if (!serve(ctx, map, std::span(query.data(), static_cast<std::size_t>(rc)))) drop(fd);
         }
         for (auto it = clients.begin(); it != clients.end();) {
             if (now - it->second > options_.idle_timeout) {
@@ -175,7 +180,7 @@ void ModbusServer::run(int listen_socket, modbus_t* ctx) {
     modbus_mapping_free(map);
 }
 
-void ModbusServer::serve(modbus_t* ctx, modbus_mapping_t* map, std::span<const std::uint8_t> query) {
+bool ModbusServer::serve(modbus_t* ctx, modbus_mapping_t* map, std::span<const std::uint8_t> query) {
     const int header = modbus_get_header_length(ctx);
     const auto problem = mb::checkRequest(query);
     {
@@ -192,13 +197,10 @@ void ModbusServer::serve(modbus_t* ctx, modbus_mapping_t* map, std::span<const s
                 map->tab_registers[mb::kControlStart + i] = control_[i];
         }
     }
-    if (problem) {
-        modbus_reply_exception(ctx, query.data(), static_cast<unsigned int>(*problem));
-        return;
-    }
-    modbus_reply(ctx, query.data(), static_cast<int>(query.size()), map);
+    if (problem) return modbus_reply_exception(ctx, query.data(), static_cast<unsigned int>(*problem)) != -1;
+    if (modbus_reply(ctx, query.data(), static_cast<int>(query.size()), map) == -1) return false;
     const std::uint8_t function = query[static_cast<std::size_t>(header)];
-    if (function != 0x06 && function != 0x10) return;
+    if (function != 0x06 && function != 0x10) return true;
     const std::uint16_t address = be16(&query[static_cast<std::size_t>(header) + 1]);
     const std::uint16_t count = function == 0x06 ? 1 : be16(&query[static_cast<std::size_t>(header) + 3]);
     for (std::uint16_t k = 0; k < count; ++k) {
@@ -238,6 +240,7 @@ void ModbusServer::serve(modbus_t* ctx, modbus_mapping_t* map, std::span<const s
         }
         if (call) call(); // outside the lock: a callback may call setFlags()
     }
+    return true;
 }
 
 } // namespace fima::server

@@ -38,6 +38,10 @@ struct ModbusOptions {
     int max_clients = 16;
     std::chrono::milliseconds idle_timeout{60000};
     std::chrono::milliseconds byte_timeout{200}; // the rest of a request, once it started
+    // The longest an answer may take to leave (SO_SNDTIMEO): a client that sends requests and
+    // never reads the answers fills its socket, and is then disconnected instead of blocking the
+    // listener thread (and every other client) for ever.
+    std::chrono::milliseconds send_timeout{1000};
 };
 
 struct ModbusCallbacks {
@@ -82,7 +86,8 @@ class ModbusServer {
   private:
     void run(int listen_socket, modbus_t* ctx);
     // Answers one request (checked against the map first) and applies its control writes.
-    void serve(modbus_t* ctx, modbus_mapping_t* map, std::span<const std::uint8_t> query);
+    // False when the answer could not be sent (the client is then dropped).
+    bool serve(modbus_t* ctx, modbus_mapping_t* map, std::span<const std::uint8_t> query);
     void refreshImage(); // re-encodes image_ from the stored result; mutex_ held
 
     ModbusOptions options_;

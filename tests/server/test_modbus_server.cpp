@@ -7,10 +7,13 @@
 #include <atomic>
 #include <cerrno>
 #include <cmath>
+#include <cstring>
 #include <netinet/in.h>
 #include <sys/socket.h>
+#include <sys/time.h>
 #include <thread>
 #include <unistd.h>
+#include <vector>
 
 #include "server/net/modbus_server.hpp"
 
@@ -223,6 +226,65 @@ TEST(ModbusServer, HalfARequestOrAVanishingClientDoesNotStopIt) {
     std::uint16_t v = 0;
     EXPECT_EQ(modbus_read_input_registers(c.ctx, mb::kMapVersionReg, 1, &v), 1);
     EXPECT_EQ(v, mb::kMapVersion);
+}
+
+// A client that sends requests and never reads the answers: once its socket is full the
+// listener gives up on it after send_timeout, and the other clients are served meanwhile and after.
+TEST(ModbusServer, AClientThatNeverReadsItsAnswersIsDroppedNotWaitedFor) {
+    ModbusOptions o = ephemeral();
+    o.send_timeout = 200ms;
+    ModbusServer server(o, {});
+    ASSERT_TRUE(server.start().ok());
+    server.update(result(7), {});
+    const int s = socket(AF_INET, SOCK_STREAM, 0);
+    const int small = 4096;
+    setsockopt(s, SOL_SOCKET, SO_RCVBUF, &small, sizeof small);
+    const timeval tv{0, 200000}; // our own sends give up too, once the server stops reading
+    setsockopt(s, SOL_SOCKET, SO_SNDTIMEO, &tv, sizeof tv);
+    sockaddr_in a{};
+    a.sin_family = AF_INET;
+    a.sin_port = htons(static_cast<std::uint16_t>(server.port()));
+    a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+    ASSERT_EQ(connect(s, reinterpret_cast<sockaddr*>(&a), sizeof a), 0);
+    // FC04 of the whole result block: 12 bytes asked, 163 answered.
+    std::vector<std::uint8_t> requests;
+    for (int k = 0; k < 4000; ++k) {
+        const std::uint8_t r[] = {static_cast<std::uint8_t>(k >> 8),
+                                  static_cast<std::uint8_t>(k),
+                                  0,
+                                  0,
+                                  0,
+                                  6,
+                                  1,
+                                  4,
+                                  0,
+                                  0,
+                                  0,
+                                  static_cast<std::uint8_t>(mb::kResultRegisters)};
+        requests.insert(requests.end(), std::begin(r), std::end(r));
+    }
+    std::size_t sent = 0;
+    while (sent < requests.size()) {
+        const ssize_t n = send(s, requests.data() + sent, requests.size() - sent, MSG_NOSIGNAL);
+        if (n <= 0) break; // the server stopped reading (blocked) or dropped us
+        sent += static_cast<std::size_t>(n);
+    }
+    // Another client is served, within its own response timeout (2 s).
+    for (int k = 0; k < 3; ++k) {
+        Client c(server.port());
+        ASSERT_NE(c.ctx, nullptr);
+        std::uint16_t v = 0;
+        EXPECT_EQ(modbus_read_input_registers(c.ctx, mb::kMapVersionReg, 1, &v), 1) << modbus_strerror(errno);
+    }
+    // The silent reader's connection was closed by the server: reading it ends.
+    const timeval rtv{10, 0};
+    setsockopt(s, SOL_SOCKET, SO_RCVTIMEO, &rtv, sizeof rtv);
+    std::array<std::uint8_t, 65536> sink{};
+    ssize_t n = 0;
+    while ((n = recv(s, sink.data(), sink.size(), 0)) > 0) {}
+    // The end of the stream, or a reset (our unread requests were still queued at the server).
+    EXPECT_TRUE(n == 0 || errno == ECONNRESET) << "the connection is still open: " << std::strerror(errno);
+    close(s);
 }
 
 TEST(ModbusServer, ConnectionsBeyondTheLimitAreRefused) {
