@@ -91,8 +91,12 @@ class WebSocketSession : public LiveViewer, public Closable, public std::enable_
 
     void run(const Request& request) {
         state_->viewers += 1;
-        // The server's suggested timeouts: a handshake deadline, and an idle peer pinged then closed.
-        ws_.set_option(websocket::stream_base::timeout::suggested(beast::role_type::server));
+        // The server's suggested timeouts (a handshake deadline, keep-alive pings), but an idle peer
+        // (one that stopped reading: it cannot answer a ping) is closed after our idle timeout, not
+        // Beast's five minutes.
+        auto timeouts = websocket::stream_base::timeout::suggested(beast::role_type::server);
+        timeouts.idle_timeout = state_->options.websocket_idle_timeout;
+        ws_.set_option(timeouts);
         ws_.read_message_max(4096); // viewers send nothing that matters; a flood is cut short
         ws_.binary(true);
         ws_.set_option(websocket::stream_base::decorator(

@@ -87,6 +87,7 @@ class WebApiTest : public ::testing::Test {
         web::HttpServerOptions so;
         so.read_timeout = std::chrono::milliseconds(500);
         so.viewer_queue = 2;
+        so.websocket_idle_timeout = websocket_idle_timeout_;
         server_ = std::make_unique<web::HttpServer>(
             io_, *router_, live_.get(), boost::asio::ip::tcp::endpoint(boost::asio::ip::make_address("127.0.0.1"), 0),
             so);
@@ -105,6 +106,8 @@ class WebApiTest : public ::testing::Test {
     }
 
     WebClient client() const { return WebClient(server_->localEndpoint().port()); }
+
+    std::chrono::milliseconds websocket_idle_timeout_{60'000}; // a derived fixture sets it before SetUp
 
     // A client logged in as the first admin (set up on first use).
     WebClient admin() {
@@ -768,6 +771,42 @@ TEST_F(WebApiTest, ASlowViewerSkipsFramesAndNeverSlowsThePublisherOrOtherViewers
     EXPECT_GT(server_->stats().frames_dropped, 0U);
     EXPECT_LT(longest_publish_us_.load(), 50'000); // the bus never waited for a viewer
     EXPECT_EQ(server_->stats().viewers, 2U);
+}
+
+class WebApiShortIdleTest : public WebApiTest {
+  protected:
+    WebApiShortIdleTest() { websocket_idle_timeout_ = std::chrono::milliseconds(1000); }
+};
+
+// A viewer that connects and then never reads (nor answers the server's ping) is closed at the
+// WebSocket idle timeout; one that reads stays.
+TEST_F(WebApiShortIdleTest, AViewerThatNeverReadsIsClosedAtTheIdleTimeout) {
+    WebClient v = viewer();
+    namespace asio = boost::asio;
+    asio::io_context io;
+    auto connect = [&](websocket::stream<asio::ip::tcp::socket>& ws) {
+        ws.next_layer().connect({asio::ip::make_address("127.0.0.1"), v.port()});
+        ws.set_option(websocket::stream_base::decorator([&](websocket::request_type& req) {
+            req.set(boost::beast::http::field::cookie, "fima_session=" + v.cookie("fima_session"));
+        }));
+        ws.handshake("127.0.0.1", "/api/live");
+    };
+    websocket::stream<asio::ip::tcp::socket> silent(io);
+    websocket::stream<asio::ip::tcp::socket> reader(io);
+    connect(silent);
+    connect(reader);
+    startPublishing(cv::Mat(360, 640, CV_8UC1, cv::Scalar(90)), std::chrono::milliseconds(50));
+    // The reader reads (and so answers pings) until the silent one is gone.
+    boost::beast::flat_buffer buffer;
+    const auto until = std::chrono::steady_clock::now() + std::chrono::seconds(30);
+    while (server_->stats().viewers > 1 && std::chrono::steady_clock::now() < until) {
+        reader.read(buffer);
+        buffer.consume(buffer.size());
+    }
+    EXPECT_EQ(server_->stats().viewers, 1U);
+    reader.read(buffer); // the reader is still served
+    EXPECT_GT(buffer.size(), 4U);
+    stopPublishing();
 }
 
 TEST_F(WebApiTest, CalibrationWizardOnSyntheticBoardViews) {
