@@ -165,10 +165,12 @@ Status ReaderService::start() {
     server::ModbusCallbacks cb;
     cb.light = [this](bool on) {
         light_on_ = on;
+        publishFlags();
         spdlog::info("modbus: light {}", on ? "on" : "off");
     };
     modbus_ = std::make_unique<server::ModbusServer>(mo, cb);
     if (auto s = modbus_->start(); !s) return s.error();
+    publishFlags(); // before the first result: a camera that did not open is a fault at once
     modbus_feed_ = bus_.subscribe(4, [this] { boost::asio::post(io_, [this] { feedModbus(); }); });
     if (auto s = startStream(bind_stream, stream_port); !s) return s.error();
     const int web_port = options_.web_port.value_or(settingOr(*store_, "web.port", 8080));
@@ -402,14 +404,14 @@ void ReaderService::captureLoop() {
     while (!stopping_) {
         capture_heartbeat_ns_ = std::chrono::steady_clock::now().time_since_epoch().count();
         if (!source_->isOpen()) {
-            camera_ok_ = false;
+            setCameraOk(false);
             if (std::chrono::steady_clock::now() - last_retry < std::chrono::seconds(1)) {
                 std::this_thread::sleep_for(std::chrono::milliseconds(100));
                 continue;
             }
             last_retry = std::chrono::steady_clock::now();
             if (auto s = source_->open(); s) {
-                camera_ok_ = true;
+                setCameraOk(true);
                 logEvent(server::EventLevel::Info, "camera", source_->id() + " is back");
             }
             continue;
@@ -419,7 +421,7 @@ void ReaderService::captureLoop() {
         server::GrabResult g = source_->grab(std::chrono::milliseconds(200));
         switch (g.status) {
         case server::GrabStatus::Ok:
-            camera_ok_ = true;
+            setCameraOk(true);
             pipeline_->submit(stream_, std::move(g.frame));
             break;
         case server::GrabStatus::Timeout:
@@ -438,7 +440,7 @@ void ReaderService::captureLoop() {
         case server::GrabStatus::Lost:
             logEvent(server::EventLevel::Error, "camera", source_->id() + " lost: " + g.error);
             source_->close();
-            camera_ok_ = false;
+            setCameraOk(false);
             break;
         }
         // The exposure loop, on the newest result (it never waits for one); in manual mode it
@@ -474,7 +476,15 @@ void ReaderService::feedModbus() {
         latest = std::move(r);
     if (!latest || !modbus_) return;
     modbus_->update(server::readerResultFromFrame(*latest), counters());
-    modbus_->setFlags(camera_ok_, !camera_ok_, light_on_, false);
+    publishFlags();
+}
+
+void ReaderService::publishFlags() {
+    if (modbus_) modbus_->setFlags(camera_ok_, !camera_ok_ || store_fault_, light_on_, false);
+}
+
+void ReaderService::setCameraOk(bool ok) {
+    if (camera_ok_.exchange(ok) != ok) publishFlags();
 }
 
 void ReaderService::scheduleStatus() {
@@ -556,9 +566,14 @@ void ReaderService::flushCounters() {
     // On failure the counts stay unflushed and go with the next attempt.
     if (auto s = store_->addToCounters(deltas); !s) {
         spdlog::warn("store: cannot write the counters: {}", s.error().message);
+        if (!store_fault_.exchange(true)) publishFlags(); // the fault bit: "settings store unwritable"
         return;
     }
     flushed_ = st;
+    if (store_fault_.exchange(false)) {
+        publishFlags();
+        logEvent(server::EventLevel::Info, "store", "the store is writable again");
+    }
 }
 
 void ReaderService::stop() {

@@ -86,6 +86,11 @@ class ReaderService {
     Status openCamera();
     void captureLoop();
     void feedModbus();
+    // The Modbus status word's ready and fault bits and the light, from camera_ok_ and
+    // store_fault_ (any thread: the image has its own mutex); on every change of either, not only
+    // with the next result (a lost camera sends none).
+    void publishFlags();
+    void setCameraOk(bool ok);
     void scheduleStatus();
     // Under systemd (docs/deploy.md): READY=1 once serving, then every tick a WATCHDOG=1 ping
     // while the LivenessMonitor says the capture loop and the pipeline make progress.
@@ -136,6 +141,7 @@ class ReaderService {
     std::unique_ptr<server::CaptureControl> control_;
     std::atomic<bool> stopping_{false};
     std::atomic<bool> camera_ok_{false};
+    std::atomic<bool> store_fault_{false}; // the last write of the counters failed (main thread sets it)
     std::atomic<bool> light_on_{true};
     // The watchdog's view of the capture loop: its last round (steady clock, ns), and whether it
     // ended on purpose (a replay's end).

@@ -206,13 +206,21 @@ std::optional<cv::Mat> ReplaySource::nextImage(std::string& errors, nlohmann::js
 }
 
 GrabResult ReplaySource::grab(std::chrono::milliseconds timeout) {
-    if (!open_) {
+    const auto lost = [](std::string why) {
         GrabResult r;
         r.status = GrabStatus::Lost;
-        r.error = "replay is not open";
+        r.error = std::move(why);
         return r;
-    }
+    };
+    if (!open_) return lost("replay is not open");
+    // A folder that went away (removed, renamed, its disk unmounted) is a lost camera, not the end
+    // of the replay: the service retries it and reads again when it is back.
+    const auto folder_gone = [this] {
+        std::error_code ec;
+        return !video_ && !fs::is_directory(options_.path, ec);
+    };
     if (!pending_) {
+        if (folder_gone()) return lost("the folder " + options_.path.string() + " is gone");
         std::string errors;
         nlohmann::json metadata;
         std::optional<double> time_ms;
@@ -226,6 +234,7 @@ GrabResult ReplaySource::grab(std::chrono::milliseconds timeout) {
             pass_start_ = last_due_ = clock_.now();
             image = nextImage(errors, metadata, time_ms);
         }
+        if (!image && folder_gone()) return lost("the folder " + options_.path.string() + " is gone");
         if (!image || image->empty()) {
             GrabResult r;
             r.status = image ? GrabStatus::Timeout : GrabStatus::EndOfStream; // an unusable video frame: next one

@@ -149,6 +149,31 @@ TEST(ReplaySource, LoopsAndRefusesCameraControls) {
     EXPECT_EQ(replay.current().fps, 5.0);
 }
 
+// The folder renamed away while serving (a disk unmounted, a folder moved): the source reports a
+// lost camera, not the end of the replay, and opens again once the folder is back.
+TEST(ReplaySource, AFolderThatGoesAwayIsLostAndOpensAgainWhenBack) {
+    TempDir dir;
+    writeFrames(dir, 3);
+    const fs::path folder = dir.folder() / "replay";
+    fs::create_directory(folder);
+    for (const auto& e : fs::directory_iterator(dir.folder()))
+        if (e.path().extension() == ".png") fs::rename(e.path(), folder / e.path().filename());
+    ReplaySource replay({folder, false, 30, true});
+    ASSERT_TRUE(replay.open().ok());
+    ASSERT_EQ(replay.grab(10ms).status, GrabStatus::Ok);
+    const fs::path aside = dir.folder() / "replay.moved";
+    fs::rename(folder, aside);
+    const GrabResult gone = replay.grab(10ms);
+    EXPECT_EQ(gone.status, GrabStatus::Lost);
+    EXPECT_NE(gone.error.find("is gone"), std::string::npos) << gone.error;
+    replay.close();
+    EXPECT_FALSE(replay.open().ok());
+    fs::rename(aside, folder);
+    ASSERT_TRUE(replay.open().ok());
+    for (int i = 0; i < 4; ++i)
+        EXPECT_EQ(replay.grab(10ms).status, GrabStatus::Ok) << i;
+}
+
 TEST(ReplaySource, VideoFileAtItsOwnRate) {
     TempDir dir;
     const fs::path file = dir.folder() / "clip.avi";
