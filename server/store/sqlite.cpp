@@ -21,6 +21,9 @@ const char* remedy(SqliteFailure failure) {
         return "; another process holds the store's lock (is a second reader running on the same file?)";
     case SqliteFailure::CantOpen:
         return "; check that the folder exists and that the service user may read and write it";
+    case SqliteFailure::Io:
+        return "; the system refused to read or write the store's files (a failing disk, or a file system that "
+               "went read-only): check the disk and the system log; nothing of this change was saved";
     case SqliteFailure::Other:
     case SqliteFailure::Constraint:
         break;
@@ -47,6 +50,8 @@ SqliteFailure sqliteFailure(int result_code) {
         return SqliteFailure::CantOpen;
     case SQLITE_CONSTRAINT:
         return SqliteFailure::Constraint;
+    case SQLITE_IOERR:
+        return SqliteFailure::Io;
     default:
         return SqliteFailure::Other;
     }

@@ -33,6 +33,7 @@ enum class SqliteFailure {
     Corrupt,    // SQLITE_CORRUPT / SQLITE_NOTADB: not a database, or a damaged one
     CantOpen,   // SQLITE_CANTOPEN: the file or its folder cannot be opened or created
     Constraint, // SQLITE_CONSTRAINT: a UNIQUE, CHECK or FOREIGN KEY rule refused the change
+    Io,         // SQLITE_IOERR: the system refused a read or write (a failing disk, a file system gone read-only)
 };
 [[nodiscard]] SqliteFailure sqliteFailure(int result_code);
 

@@ -5,7 +5,10 @@
 
 #include <filesystem>
 
+#include <sqlite3.h>
+
 #include "server/store/schema.hpp"
+#include "server/store/sqlite.hpp"
 #include "server/store/store.hpp"
 #include "tests/support/store_test_support.hpp"
 
@@ -14,6 +17,8 @@ using fima::server::EventLevel;
 using fima::server::kSchemaVersion;
 using fima::server::LogEvent;
 using fima::server::SqliteDatabase;
+using fima::server::SqliteFailure;
+using fima::server::sqliteFailure;
 using fima::server::Store;
 using fima::server::StoreOptions;
 using fima::server::testing::runUnprivileged;
@@ -310,4 +315,13 @@ TEST(StoreOpen, AFullDiskRefusesChangesAndTheServiceGoesOn) {
     ASSERT_TRUE(pruned) << pruned.error().message;
     EXPECT_TRUE(store.importMarkersCsv(csv));
     EXPECT_EQ(store.markers()->size(), 400U);
+}
+
+// A write the system refuses (EIO, EPERM of an immutable file, EROFS of a file system remounted
+// read-only mid-run: SQLite's IOERR family) is told with what to check, like a full disk.
+TEST(StoreOpen, AnIoErrorIsAFailureOfItsOwn) {
+    EXPECT_EQ(sqliteFailure(SQLITE_IOERR_WRITE), SqliteFailure::Io);
+    EXPECT_EQ(sqliteFailure(SQLITE_IOERR_FSYNC), SqliteFailure::Io);
+    EXPECT_EQ(sqliteFailure(SQLITE_IOERR), SqliteFailure::Io);
+    EXPECT_EQ(sqliteFailure(SQLITE_FULL), SqliteFailure::Full);
 }
