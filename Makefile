@@ -7,7 +7,7 @@ TSAN_BUILD ?= build-tsan
 JOBS       ?= $(shell nproc)
 CMAKE_ARGS ?=
 
-.PHONY: all deps build run test test-asan test-tsan bench eval package package-arm64 format format-check tidy clean
+.PHONY: all deps build run test test-asan test-tsan soak bench eval package package-arm64 format format-check tidy clean
 
 all: build
 
@@ -26,6 +26,14 @@ run: build
 
 test: build
 	ctest --test-dir $(BUILD) --output-on-failure -j$(JOBS) --no-tests=error
+
+# Soak (docs/reliability.md): `fima serve` on the simulated camera at 60 fps for SOAK_DURATION under
+# 16 stream subscribers, a slow one, 8 Modbus pollers and 4 chromium live views; memory, file
+# descriptors, drops, the log and a clean SIGTERM checked; the report table in $(BUILD)/soak-report.md.
+SOAK_DURATION ?= 10m
+soak: build
+	tests/soak/run --duration $(SOAK_DURATION) --fima $(BUILD)/app/fima --node-dir $(BUILD)/tests/web-e2e \
+	  --report $(BUILD)/soak-report.md
 
 # The Debian package (docs/deploy.md): $(BUILD)/packages/fima-reader_<version>_<arch>.deb.
 package: build

@@ -122,6 +122,16 @@ foreach(suite ${FIMA_E2E_SUITES})
   set_tests_properties(e2e.${suite} PROPERTIES TIMEOUT 600)
 endforeach()
 
+# Faults survived by `fima serve` (tests/e2e/faults_e2e.py, docs/reliability.md "Faults"): the camera
+# gone and back, a full disk and a read-only store (a tmpfs mount and the immutable attribute: as
+# root, else skipped saying why), kill -9 during settings writes, misbehaving clients on every port,
+# SIGTERM under the soak's load. Each waits on conditions only, so they run under the sanitizers too.
+foreach(suite CameraVanishes StoreUnwritable KillDuringWrites HostileClients SigtermUnderLoad)
+  add_test(NAME e2e.Faults.${suite}
+    COMMAND ${FIMA_SYSTEM_PYTHON3} ${CMAKE_CURRENT_SOURCE_DIR}/e2e/faults_e2e.py --fima $<TARGET_FILE:fima> ${suite})
+  set_tests_properties(e2e.Faults.${suite} PROPERTIES TIMEOUT 600 LABELS "e2e;faults")
+endforeach()
+
 # End-to-end in a real browser: Debian's chromium driven by playwright-core (npm ci from the
 # committed package-lock.json into the build tree) against `fima serve` on the simulated camera
 # (tests/e2e/web). Screenshots stay in the build tree (web-e2e-artifacts/). Without node, npm or

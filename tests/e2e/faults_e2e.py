@@ -1,0 +1,492 @@
+#!/usr/bin/python3
+"""Faults survived by the real `fima serve` (docs/reliability.md, "Faults").
+
+- CameraVanishes: the replay folder renamed away while serving, then back: the service says so
+  (status, log, Modbus fault bit), keeps its listeners and clients, and reads again.
+- StoreUnwritable: the store's disk full (a small tmpfs, when this process may mount one) and the
+  store read-only (the immutable attribute): settings changes are refused with a clear error,
+  poses go on, the Modbus fault bit says it, nothing acknowledged is lost; writable again, changes
+  work again.
+- KillDuringWrites: kill -9 while settings and markers are written over HTTP; after a restart
+  every acknowledged write is there.
+- HostileClients: connections that never send, never read, send half a frame or go away in the
+  middle of one, on the stream, Modbus and HTTP/WebSocket ports: the others are served meanwhile,
+  and the idle ones are closed at their timeouts.
+- SigtermUnderLoad: the soak's load (tests/soak/soakload.py, browsers replaced by WebSocket
+  clients) and SIGTERM: exit 0 within a bound, the store intact.
+
+Every wait is on a condition with a generous limit (the suite runs under ASan too).
+Usage: faults_e2e.py --fima PATH [unittest arguments, e.g. a test class name]
+"""
+
+import argparse
+import os
+import signal
+import socket
+import sqlite3
+import struct
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+import unittest
+
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "soak"))
+import soakload as sl  # noqa: E402
+
+FIMA = None  # set in main()
+READY, POSE_VALID, FAULT = 1 << 0, 1 << 2, 1 << 5
+LIMIT = 60.0  # seconds for any condition to come true (ASan is slow)
+
+
+def modbus_client(port):
+    from pymodbus.client import ModbusTcpClient
+    c = ModbusTcpClient("127.0.0.1", port=port, timeout=5)
+    if not c.connect():
+        raise AssertionError("pymodbus cannot connect")
+    return c
+
+
+def status_word(c):
+    rr = c.read_input_registers(0, 3, slave=1)
+    if rr.isError():
+        raise AssertionError(f"Modbus read: {rr}")
+    return rr.registers[0]
+
+
+def modbus_sequence(c):
+    rr = c.read_input_registers(0, 4, slave=1)
+    if rr.isError():
+        raise AssertionError(f"Modbus read: {rr}")
+    return (rr.registers[2] << 16) | rr.registers[3]
+
+
+class ServerCase(unittest.TestCase):
+    """A folder, a server in it (started by the test), stopped with SIGTERM at the end."""
+
+    def setUp(self):
+        self.tmp = tempfile.TemporaryDirectory(prefix="fima-faults-")
+        self.addCleanup(self.tmp.cleanup)
+        self.dir = self.tmp.name
+        self.servers = []
+
+    def start(self, *args, db=None, camera=None, log_name="serve.log"):
+        s = sl.Server(FIMA, self.dir, "--status-interval", "1", *args, db=db, camera=camera, log_name=log_name)
+        self.servers.append(s)
+        self.addCleanup(s.close)
+        s.wait_ready(LIMIT)
+        return s
+
+    def stop(self, s):
+        code, took = s.stop(signal.SIGTERM, timeout=LIMIT)
+        self.assertEqual(code, 0, f"exit code after SIGTERM (after {took:.1f} s):\n{s.log_text()[-3000:]}")
+        return took
+
+    def config_set(self, db, key, value):
+        out = subprocess.run([FIMA, "config", "set", key, str(value), "--db", db], capture_output=True, text=True)
+        self.assertEqual(out.returncode, 0, out.stdout + out.stderr)
+
+    def wait(self, condition, what, timeout=LIMIT):
+        return sl.wait_until(condition, timeout, what, poll=0.1)
+
+
+class CameraVanishes(ServerCase):
+    def test_the_replay_folder_goes_and_comes_back(self):
+        replay = os.path.join(self.dir, "replay")
+        subprocess.run([FIMA, "simulate", "--out-dir", replay, "--frames", "12"], check=True, capture_output=True)
+        s = self.start("--loop", camera=replay)
+        api = sl.Api(s.ports["web"]).setup_admin()
+        mb = modbus_client(s.ports["modbus"])
+        self.addCleanup(mb.close)
+        client = sl.FimaClient(FIMA, s.ports["stream"], "stream")
+        self.addCleanup(client.stop)
+        client.wait_results(5, LIMIT)
+        self.wait(lambda: status_word(mb) & READY and not status_word(mb) & FAULT, "Modbus: ready, no fault")
+        self.assertTrue(api.get("/api/status")[1]["service"]["camera_ok"])
+
+        away = replay + ".away"
+        os.rename(replay, away)
+        self.wait(lambda: not api.get("/api/status")[1]["service"]["camera_ok"], "status: camera_ok false")
+        self.wait(lambda: status_word(mb) & FAULT and not status_word(mb) & READY, "Modbus: fault bit, not ready")
+        self.wait(lambda: "is gone" in s.log_text(), "the log says the camera is lost")
+        # The listeners stay: the subscriber is still connected (heartbeats), new connections of
+        # every kind are served.
+        time.sleep(0)  # nothing to wait for: the checks below are immediate
+        self.assertIsNone(client.proc.poll(), f"the subscriber ended: {client.stderr}")
+        held = client.snapshot()["results"]
+        mb2 = modbus_client(s.ports["modbus"])
+        self.assertTrue(status_word(mb2) & FAULT)
+        mb2.close()
+        self.assertEqual(sl.Api(s.ports["web"]).get("/api/auth/state")[0], 200)
+        probe = sl.StreamConnection(s.ports["stream"])
+        probe.hello()
+        self.assertEqual(probe.receive()[0], sl.wire.HELLO)
+        probe.close()
+
+        os.rename(away, replay)
+        self.wait(lambda: api.get("/api/status")[1]["service"]["camera_ok"], "status: camera_ok again")
+        self.wait(lambda: status_word(mb) & READY and not status_word(mb) & FAULT, "Modbus: ready, fault cleared")
+        client.wait_results(held + 10, LIMIT)  # the same subscriber gets results again
+        self.wait(lambda: status_word(mb) & POSE_VALID, "Modbus: poses again")
+        self.assertIn("is back", s.log_text())
+        self.assertIsNone(client.proc.poll())
+        self.assertEqual(client.snapshot()["dropped"], 0)
+        self.stop(s)
+
+
+def try_mount_tmpfs(folder, size):
+    os.makedirs(folder, exist_ok=True)
+    out = subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", folder], capture_output=True,
+                         text=True)
+    return out.returncode == 0, out.stderr.strip()
+
+
+def chattr(flag, *paths):
+    out = subprocess.run(["chattr", flag, *paths], capture_output=True, text=True)
+    return out.returncode == 0, out.stderr.strip()
+
+
+class StoreUnwritable(ServerCase):
+    """Settings changes while the store cannot take them."""
+
+    KEY = "web.jpeg_quality"  # live, 10..95, touched by nothing else
+
+    def serving_poses(self, s, mb, client):
+        before = client.snapshot()["results"]
+        client.wait_results(before + 10, LIMIT)
+        self.wait(lambda: status_word(mb) & POSE_VALID, "Modbus: a valid pose")
+
+    def check_refused(self, s, api, value):
+        try:
+            status, body = api.put("/api/settings", {self.KEY: value})
+        except OSError as e:
+            raise AssertionError(f"PUT /api/settings: {e}; the server's log:\n{s.log_text()[-3000:]}") from e
+        self.assertEqual(status, 500, body)
+        self.assertIsInstance(body, dict)
+        self.assertIn("nothing of this change was saved", body.get("error", ""), body)
+        return body["error"]
+
+    def run_fault(self, s, make_fault, clear_fault, says):
+        api = sl.Api(s.ports["web"]).setup_admin()
+        mb = modbus_client(s.ports["modbus"])
+        self.addCleanup(mb.close)
+        client = sl.FimaClient(FIMA, s.ports["stream"], "stream")
+        self.addCleanup(client.stop)
+        client.wait_results(5, LIMIT)
+        acknowledged = {}
+        status, body = api.put("/api/settings", {self.KEY: 40})
+        self.assertEqual(status, 200, body)
+        acknowledged[self.KEY] = 40
+
+        make_fault()
+        try:
+            message = self.check_refused(s, api, 41)
+            self.assertIn(says, message)
+            # The service reads on, says the fault on Modbus, and takes a light command (the
+            # control block is not stored: it needs no store).
+            self.serving_poses(s, mb, client)
+            self.wait(lambda: status_word(mb) & FAULT, "Modbus: the fault bit (the store cannot be written)")
+            self.assertFalse(mb.write_register(102, 0, slave=1).isError())
+            self.assertFalse(mb.write_register(102, 1, slave=1).isError())
+            # A refused change leaves the stored value as it was.
+            got = {x["key"]: x["value"] for x in api.get("/api/settings")[1]["settings"]}
+            self.assertEqual(got[self.KEY], 40)
+        finally:
+            clear_fault()
+        status, body = api.put("/api/settings", {self.KEY: 42})
+        self.assertEqual(status, 200, body)
+        acknowledged[self.KEY] = 42
+        self.wait(lambda: not status_word(mb) & FAULT, "Modbus: the fault bit cleared")
+        self.serving_poses(s, mb, client)
+        self.assertEqual(client.snapshot()["dropped"], 0)
+        self.stop(s)
+        # Nothing acknowledged is lost: the store after the stop.
+        with sqlite3.connect(f"file:{s.db}?mode=ro", uri=True) as db:
+            self.assertEqual(db.execute("PRAGMA integrity_check").fetchone()[0], "ok")
+            stored = dict(db.execute("SELECT key, value FROM settings"))
+        for k, v in acknowledged.items():
+            self.assertEqual(stored.get(k), str(v), k)
+        return s
+
+    def test_a_full_disk(self):
+        disk = os.path.join(self.dir, "disk")
+        ok, why = try_mount_tmpfs(disk, "8m")
+        if not ok:
+            self.skipTest(f"cannot mount a tmpfs ({why}): needs root (CI runs as root)")
+        self.addCleanup(lambda: subprocess.run(["umount", "-l", disk], capture_output=True))
+        db = os.path.join(disk, "fima.db")
+        s = self.start(db=db)
+        filler = os.path.join(disk, "filler")
+
+        def fill():
+            fd = os.open(filler, os.O_WRONLY | os.O_CREAT, 0o600)
+            try:
+                for size in (1 << 16, 512, 1):  # to the last byte
+                    try:
+                        while os.write(fd, b"\0" * size) > 0:
+                            pass
+                    except OSError:
+                        pass
+            finally:
+                os.close(fd)
+
+        def free():
+            os.remove(filler)
+
+        self.run_fault(s, fill, free, "full")
+
+    def test_a_read_only_store(self):
+        db = os.path.join(self.dir, "fima.db")
+        s = self.start(db=db)
+        # Not the -shm file: SQLite maps it into memory, and a store whose mapped index cannot be
+        # written stops the process with SIGBUS (any SQLite program; docs/reliability.md).
+        files = [db, db + "-wal"]
+        ok, why = chattr("+i", self.dir)
+        if not ok:
+            self.skipTest(f"cannot set the immutable attribute ({why}): needs CAP_LINUX_IMMUTABLE (root)")
+        chattr("-i", self.dir)
+
+        def protect():
+            for f in files:
+                self.assertTrue(chattr("+i", f)[0], f)
+            self.assertTrue(chattr("+i", self.dir)[0])
+
+        def unprotect():
+            chattr("-i", self.dir)
+            for f in files:
+                chattr("-i", f)
+
+        self.addCleanup(unprotect)
+        self.run_fault(s, protect, unprotect, "refused to read or write")
+
+
+class KillDuringWrites(ServerCase):
+    def test_every_acknowledged_write_survives_kill_9(self):
+        db = os.path.join(self.dir, "fima.db")
+        s = self.start(db=db)
+        sl.Api(s.ports["web"]).setup_admin()
+        acked_markers, acked_quality, sent_quality = [], [], []
+        stop = threading.Event()
+        errors = []
+
+        def writer(kind):
+            api = sl.Api(s.ports["web"], timeout=10).setup_admin()
+            k = 0
+            while not stop.is_set():
+                k += 1
+                try:
+                    if kind == "markers":
+                        payload = f"KILL-{k:05d}"
+                        status, body = api.post("/api/markers", {"payload": payload, "name": f"n{k}", "note": ""})
+                        if status == 201:
+                            acked_markers.append(payload)
+                        else:
+                            errors.append((status, body))
+                            return
+                    else:
+                        q = 10 + k % 86
+                        sent_quality.append(q)
+                        status, body = api.put("/api/settings", {"web.jpeg_quality": q})
+                        if status == 200:
+                            acked_quality.append(q)
+                        else:
+                            errors.append((status, body))
+                            return
+                except OSError:
+                    return  # the server is gone
+
+        threads = [threading.Thread(target=writer, args=(k,), daemon=True) for k in ("markers", "settings")]
+        for t in threads:
+            t.start()
+        self.wait(lambda: len(acked_markers) >= 40 and len(acked_quality) >= 40 or errors, "writes acknowledged")
+        os.kill(s.pid, signal.SIGKILL)
+        s.proc.wait(LIMIT)
+        stop.set()
+        for t in threads:
+            t.join(LIMIT)
+        self.assertEqual(errors, [])
+        markers, quality = list(acked_markers), list(acked_quality)
+
+        s2 = self.start(db=db, log_name="restart.log")
+        api = sl.Api(s2.ports["web"]).setup_admin()
+        status, body = api.get("/api/markers")
+        self.assertEqual(status, 200, body)
+        stored = {m["payload"] for m in body["markers"]}
+        self.assertEqual([m for m in markers if m not in stored], [], "acknowledged markers lost")
+        got = {x["key"]: x["value"] for x in api.get("/api/settings")[1]["settings"]}["web.jpeg_quality"]
+        # The last acknowledged value, or one sent after it whose answer the kill cut off.
+        last = len(quality) - 1
+        self.assertIn(got, sent_quality[last:], f"stored {got}, last acknowledged {quality[-1]}")
+        self.assertTrue(api.put("/api/settings", {"web.jpeg_quality": 77})[0] == 200)
+        self.stop(s2)
+        with sqlite3.connect(f"file:{db}?mode=ro", uri=True) as c:
+            self.assertEqual(c.execute("PRAGMA integrity_check").fetchone()[0], "ok")
+
+
+def read_until_closed(sock, timeout):
+    """Reads (and drops) everything until the peer closes; the bytes read, or None if still open."""
+    sock.settimeout(timeout)
+    total = 0
+    try:
+        while True:
+            data = sock.recv(65536)
+            if not data:
+                return total
+            total += len(data)
+    except ConnectionResetError:
+        return total
+    except socket.timeout:
+        return None
+
+
+class HostileClients(ServerCase):
+    """Misbehaving connections on every port while well-behaved clients watch."""
+
+    def test_misbehaving_connections_are_closed_and_the_others_served(self):
+        s = self.start()
+        api = sl.Api(s.ports["web"]).setup_admin()
+        good_stream = sl.FimaClient(FIMA, s.ports["stream"], "good")
+        self.addCleanup(good_stream.stop)
+        good_stream.wait_results(5, LIMIT)
+        poller = sl.ModbusPoller(s.ports["modbus"], "good-poller")
+        self.addCleanup(poller.stop)
+        viewer = sl.WsViewer(s.ports["web"], api.cookies)
+        self.addCleanup(viewer.stop)
+        viewer.wait_messages(2, LIMIT)
+        port = s.ports
+
+        def raw(p, rcvbuf=None):
+            c = socket.socket()
+            if rcvbuf:
+                c.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, rcvbuf)
+            c.connect(("127.0.0.1", p))
+            self.addCleanup(c.close)
+            return c
+
+        hello = sl.wire.frame(sl.wire.HELLO, 0, sl.wire.hello(1, 1, 0, 0, 0, "hostile"))
+        subscribe = sl.wire.frame(sl.wire.SUBSCRIBE, 1, struct.pack("<II", 0, 0x1F))
+        # Stream: silent (no HELLO), never reads, half a frame, gone mid-frame.
+        stream_silent = raw(port["stream"])
+        stream_no_read = raw(port["stream"], rcvbuf=2048)
+        stream_no_read.sendall(hello + subscribe)
+        stream_half = sl.StreamConnection(port["stream"])
+        self.addCleanup(stream_half.close)
+        stream_half.hello()
+        self.assertEqual(stream_half.receive()[0], sl.wire.HELLO)
+        stream_half.sock.sendall(sl.wire.frame(sl.wire.HEARTBEAT, 1, struct.pack("<QQ", 1, 0))[:10])
+        raw(port["stream"]).sendall(hello[:9])  # and closed at cleanup: gone mid-frame
+        gone = raw(port["stream"])
+        gone.sendall(hello[:9])
+        gone.close()
+        # Modbus: silent, half a request, gone mid-request, never reads its answers.
+        mb_silent = raw(port["modbus"])
+        mb_half = raw(port["modbus"])
+        mb_half.sendall(bytes([0, 1, 0, 0, 0, 6, 1]))
+        g = raw(port["modbus"])
+        g.sendall(bytes([0, 1, 0, 0]))
+        g.close()
+        mb_no_read = raw(port["modbus"], rcvbuf=2048)
+        mb_no_read.settimeout(1.0)
+        request = bytes([0, 1, 0, 0, 0, 6, 1, 4, 0, 0, 0, sl.RESULT_REGISTERS])
+        try:
+            for _ in range(3000):
+                mb_no_read.sendall(request)
+        except OSError:
+            pass  # the server stopped reading it, or closed it
+        # HTTP: silent, half a request, gone mid-request, a big answer never read; WebSocket
+        # viewer that never reads.
+        http_silent = raw(port["web"])
+        http_half = raw(port["web"])
+        http_half.sendall(b"GET /api/auth/state HTTP/1.1\r\nHost: 127.0.0.1\r\n")
+        g = raw(port["web"])
+        g.sendall(b"POST /api/auth/login HTTP/1.1\r\nContent-Length: 100\r\n\r\n{\"us")
+        g.close()
+        http_no_read = raw(port["web"], rcvbuf=2048)
+        http_no_read.sendall(b"GET /app.js HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\n" * 50)
+        ws_no_read = sl.WsViewer(s.ports["web"], api.cookies, read=False, rcvbuf=2048)
+        self.addCleanup(ws_no_read.stop)
+
+        # Meanwhile the well-behaved clients are served.
+        for _ in range(3):
+            r0, p0, v0 = good_stream.snapshot()["results"], poller.snapshot()["reads"], viewer.snapshot()["messages"]
+            good_stream.wait_results(r0 + 20, LIMIT)
+            self.wait(lambda: poller.snapshot()["reads"] >= p0 + 10, "the good poller reads on")
+            viewer.wait_messages(v0 + 2, LIMIT)
+            self.assertEqual(api.get("/api/status")[0], 200)
+
+        # Each misbehaving connection is closed by the server at its timeout: stream HELLO 5 s,
+        # idle 15 s, write 10 s; Modbus idle 60 s, half a request 0.2 s, a stuck answer 1 s;
+        # HTTP 15 s; WebSocket idle 20 s. Reading drains what was sent, then sees the end.
+        limit = 120.0
+        for name, sock in (("stream: silent", stream_silent), ("stream: never reads", stream_no_read),
+                           ("stream: half a frame", stream_half.sock), ("Modbus: half a request", mb_half),
+                           ("Modbus: never reads", mb_no_read), ("Modbus: silent", mb_silent),
+                           ("HTTP: silent", http_silent), ("HTTP: half a request", http_half),
+                           ("HTTP: never reads", http_no_read), ("WebSocket: never reads", ws_no_read.sock)):
+            self.assertIsNotNone(read_until_closed(sock, limit), f"{name}: still open after {limit} s")
+        self.assertEqual(good_stream.snapshot()["dropped"], 0)
+        self.assertIsNone(good_stream.proc.poll(), good_stream.stderr)
+        self.assertEqual(poller.snapshot()["n_errors"], 0, poller.snapshot()["errors"])
+        v0 = viewer.snapshot()["messages"]
+        viewer.wait_messages(v0 + 2, LIMIT)
+        self.assertIsNone(viewer.snapshot()["error"])
+        poller.stop()
+        viewer.stop()
+        good_stream.stop()
+        self.stop(s)
+
+
+class SigtermUnderLoad(ServerCase):
+    def test_exit_0_within_a_bound_and_the_store_intact(self):
+        db = os.path.join(self.dir, "fima.db")
+        s = self.start(db=db)
+        api = sl.Api(s.ports["web"]).setup_admin()
+        load = sl.Load(FIMA, s, subscribers=16, pollers=8, viewers=0)
+        self.addCleanup(load.stop)
+        viewers = [sl.WsViewer(s.ports["web"], api.cookies) for _ in range(4)]
+        for v in viewers:
+            self.addCleanup(v.stop)
+        load.wait_flowing(LIMIT)
+        for v in viewers:
+            v.wait_messages(3, LIMIT)
+        # A few seconds of load, then the signal with every client attached.
+        r0 = load.clients[0].snapshot()["results"]
+        load.clients[0].wait_results(r0 + 120, LIMIT)
+        processed = api.get("/api/status")[1]["service"]
+        took = self.stop(s)
+        self.assertLess(took, 30.0)  # about 1 s normally (docs/reliability.md); ASan is slower
+        for c in load.clients:
+            c.stop()
+            self.assertIn("shutting down", c.stderr.lower(), c.stderr)
+            self.assertEqual(c.snapshot()["dropped"], 0)
+        load.stop()
+        with sqlite3.connect(f"file:{db}?mode=ro", uri=True) as c:
+            self.assertEqual(c.execute("PRAGMA integrity_check").fetchone()[0], "ok")
+            counters = dict(c.execute("SELECT name, value FROM counters"))
+        self.assertGreaterEqual(counters.get("frames", 0), processed["reads"] + processed["no_reads"])
+        self.assertEqual(sl.problem_lines(s.log_text()), [])
+
+
+def main():
+    global FIMA
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--fima", required=True, help="the fima program under test")
+    args, rest = parser.parse_known_args()
+    FIMA = os.path.abspath(args.fima)
+    try:
+        from pymodbus.client import ModbusTcpClient  # noqa: F401
+    except ImportError as e:
+        print(f"faults_e2e: python3-pymodbus is missing or broken ({e}); packaging/install-deps.sh installs it",
+              file=sys.stderr)
+        return 1
+    program = unittest.main(argv=[sys.argv[0], "-v", *rest], exit=False)
+    result = program.result
+    if result.testsRun == 0:
+        print("faults_e2e: no test ran", file=sys.stderr)
+        return 1
+    return 0 if result.wasSuccessful() else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
