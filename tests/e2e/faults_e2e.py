@@ -389,9 +389,8 @@ class HostileClients(ServerCase):
         mb_no_read = raw(port["modbus"], rcvbuf=2048)
         mb_no_read.settimeout(1.0)
         request = bytes([0, 1, 0, 0, 0, 6, 1, 4, 0, 0, 0, sl.RESULT_REGISTERS])
-        try:
-            for _ in range(3000):
-                mb_no_read.sendall(request)
+        try:  # 5 MB of answers: more than the kernel buffers on both sides hold
+            mb_no_read.sendall(request * 30000)
         except OSError:
             pass  # the server stopped reading it, or closed it
         # HTTP: silent, half a request, gone mid-request, a big answer never read; WebSocket

@@ -248,7 +248,7 @@ TEST(ModbusServer, AClientThatNeverReadsItsAnswersIsDroppedNotWaitedFor) {
     ASSERT_EQ(connect(s, reinterpret_cast<sockaddr*>(&a), sizeof a), 0);
     // FC04 of the whole result block: 12 bytes asked, 163 answered.
     std::vector<std::uint8_t> requests;
-    for (int k = 0; k < 4000; ++k) {
+    for (int k = 0; k < 40000; ++k) { // 6.5 MB of answers: more than the kernel buffers on either side
         const std::uint8_t r[] = {static_cast<std::uint8_t>(k >> 8),
                                   static_cast<std::uint8_t>(k),
                                   0,

@@ -177,7 +177,7 @@ TEST_F(StreamServerTest, ASlowReaderStaysABoundedNumberOfResultsBehind) {
         ASSERT_TRUE(f.has_value()) << "the slow reader's stream ended after " << got << " results";
         if (f->type != static_cast<std::uint8_t>(MessageType::Result)) continue;
         const auto m = decodeResult(f->payload);
-        ASSERT_TRUE(m.has_value());
+        ASSERT_TRUE(m.ok()) << m.error().message;
         worst_lag = std::max(worst_lag, published - 1 - m->result.sequence);
         told_dropped += m->dropped;
         ++got;

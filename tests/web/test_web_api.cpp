@@ -109,6 +109,15 @@ class WebApiTest : public ::testing::Test {
 
     std::chrono::milliseconds websocket_idle_timeout_{60'000}; // a derived fixture sets it before SetUp
 
+    // The live view's WebSocket with viewer v's session.
+    static void connectLive(websocket::stream<boost::asio::ip::tcp::socket>& ws, WebClient& v) {
+        ws.next_layer().connect({boost::asio::ip::make_address("127.0.0.1"), v.port()});
+        const std::string cookie = "fima_session=" + v.cookie("fima_session");
+        ws.set_option(websocket::stream_base::decorator(
+            [cookie](websocket::request_type& req) { req.set(boost::beast::http::field::cookie, cookie); }));
+        ws.handshake("127.0.0.1", "/api/live");
+    }
+
     // A client logged in as the first admin (set up on first use).
     WebClient admin() {
         WebClient c = client();
@@ -749,13 +758,7 @@ TEST_F(WebApiTest, ASlowViewerSkipsFramesAndNeverSlowsThePublisherOrOtherViewers
     cv::randu(noise, 0, 255); // hardly compresses: about 1 MB a frame
     namespace asio = boost::asio;
     asio::io_context io;
-    auto connect = [&](websocket::stream<asio::ip::tcp::socket>& ws) {
-        ws.next_layer().connect({asio::ip::make_address("127.0.0.1"), v.port()});
-        ws.set_option(websocket::stream_base::decorator([&](websocket::request_type& req) {
-            req.set(boost::beast::http::field::cookie, "fima_session=" + v.cookie("fima_session"));
-        }));
-        ws.handshake("127.0.0.1", "/api/live");
-    };
+    auto connect = [&](websocket::stream<asio::ip::tcp::socket>& ws) { connectLive(ws, v); };
     websocket::stream<asio::ip::tcp::socket> slow(io);
     websocket::stream<asio::ip::tcp::socket> fast(io);
     connect(slow);
@@ -784,13 +787,7 @@ TEST_F(WebApiShortIdleTest, AViewerThatNeverReadsIsClosedAtTheIdleTimeout) {
     WebClient v = viewer();
     namespace asio = boost::asio;
     asio::io_context io;
-    auto connect = [&](websocket::stream<asio::ip::tcp::socket>& ws) {
-        ws.next_layer().connect({asio::ip::make_address("127.0.0.1"), v.port()});
-        ws.set_option(websocket::stream_base::decorator([&](websocket::request_type& req) {
-            req.set(boost::beast::http::field::cookie, "fima_session=" + v.cookie("fima_session"));
-        }));
-        ws.handshake("127.0.0.1", "/api/live");
-    };
+    auto connect = [&](websocket::stream<asio::ip::tcp::socket>& ws) { connectLive(ws, v); };
     websocket::stream<asio::ip::tcp::socket> silent(io);
     websocket::stream<asio::ip::tcp::socket> reader(io);
     connect(silent);
