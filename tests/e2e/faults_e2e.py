@@ -112,7 +112,6 @@ class CameraVanishes(ServerCase):
         self.wait(lambda: "is gone" in s.log_text(), "the log says the camera is lost")
         # The listeners stay: the subscriber is still connected (heartbeats), new connections of
         # every kind are served.
-        time.sleep(0)  # nothing to wait for: the checks below are immediate
         self.assertIsNone(client.proc.poll(), f"the subscriber ended: {client.stderr}")
         held = client.snapshot()["results"]
         mb2 = modbus_client(s.ports["modbus"])
