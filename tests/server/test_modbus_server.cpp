@@ -264,12 +264,18 @@ TEST(ModbusServer, AClientThatNeverReadsItsAnswersIsDroppedNotWaitedFor) {
         requests.insert(requests.end(), std::begin(r), std::end(r));
     }
     std::size_t sent = 0;
-    while (sent < requests.size()) {
+    while (sent < requests.size()) { // until the server stops reading (it is stuck answering) or drops us
         const ssize_t n = send(s, requests.data() + sent, requests.size() - sent, MSG_NOSIGNAL);
         if (n <= 0) break; // the server stopped reading (blocked) or dropped us
         sent += static_cast<std::size_t>(n);
     }
-    // Another client is served, within its own response timeout (2 s).
+    // The server gives up on it once an answer cannot leave for send_timeout (it holds about
+    // 4 MB of answers first, on loopback): then it serves no one else's connection but ours.
+    const auto until = std::chrono::steady_clock::now() + 60s;
+    while (server.stats().clients > 0 && std::chrono::steady_clock::now() < until)
+        std::this_thread::sleep_for(10ms);
+    EXPECT_EQ(server.stats().clients, 0) << "the listener still holds (or is stuck on) the silent reader";
+    // Other clients are served, within their own response timeout (2 s).
     for (int k = 0; k < 3; ++k) {
         Client c(server.port());
         ASSERT_NE(c.ctx, nullptr);
@@ -283,7 +289,8 @@ TEST(ModbusServer, AClientThatNeverReadsItsAnswersIsDroppedNotWaitedFor) {
     ssize_t n = 0;
     while ((n = recv(s, sink.data(), sink.size(), 0)) > 0) {}
     // The end of the stream, or a reset (our unread requests were still queued at the server).
-    EXPECT_TRUE(n == 0 || errno == ECONNRESET) << "the connection is still open: " << std::strerror(errno);
+    EXPECT_TRUE(n == 0 || errno == ECONNRESET)
+        << "the connection is still open: " << std::strerror(errno) << " after sending " << sent << " bytes";
     close(s);
 }
 

@@ -178,13 +178,15 @@ TEST_F(StreamServerTest, ASlowReaderStaysABoundedNumberOfResultsBehind) {
         if (f->type != static_cast<std::uint8_t>(MessageType::Result)) continue;
         const auto m = decodeResult(f->payload);
         ASSERT_TRUE(m.ok()) << m.error().message;
-        worst_lag = std::max(worst_lag, published - 1 - m->result.sequence);
+        // Frames read since this one was published: one is read per kPerRead published, so this
+        // counts what stood before it in the queue and the socket buffers.
+        worst_lag = std::max(worst_lag, got - m->result.sequence / kPerRead);
         told_dropped += m->dropped;
         ++got;
     }
     EXPECT_GT(told_dropped, 0U);
-    // The queue (64) plus what 32 KiB of socket buffers hold of these ~100-byte frames.
-    EXPECT_LT(worst_lag, 1000U) << "results dropped " << told_dropped;
+    // The queue (64) plus what about 40 KiB of socket buffers hold of these ~150-byte frames.
+    EXPECT_LT(worst_lag, 600U) << "results dropped " << told_dropped;
 }
 
 // A reader slower than the results (a few hundred bytes a second) but reading: the kernel takes a
