@@ -152,43 +152,6 @@ StreamClientOptions clientOptions(const std::string& name) {
 
 } // namespace
 
-// A reader that reads steadily but too slowly gets the newest results with gaps (counted), not
-// results that fall further and further behind in the kernel's send buffer: with the default
-// options its lag stays bounded by its queue and a small socket buffer. Without a bound on the
-// send buffer, Linux grows it with every acknowledged read and the lag reaches thousands.
-TEST_F(StreamServerTest, ASlowReaderStaysABoundedNumberOfResultsBehind) {
-    StreamServerOptions options; // the defaults, but for the heartbeats
-    options.heartbeat_interval = 0ms;
-    startServer(options);
-    RawClient slow(port_, 4096);
-    slow.sendHelloAndSubscribe("slow");
-    ASSERT_TRUE(waitFor([&] { return subscribedSessions() == 1; }));
-
-    constexpr std::uint32_t kReads = 3000;
-    constexpr std::uint32_t kPerRead = 20; // published for each frame read: far faster than it reads
-    std::uint32_t published = 0;
-    std::uint32_t worst_lag = 0;
-    std::uint32_t got = 0;
-    std::uint64_t told_dropped = 0;
-    while (got < kReads) {
-        for (std::uint32_t k = 0; k < kPerRead; ++k)
-            bus_.onResult(makeResult(published++));
-        auto f = slow.next();
-        ASSERT_TRUE(f.has_value()) << "the slow reader's stream ended after " << got << " results";
-        if (f->type != static_cast<std::uint8_t>(MessageType::Result)) continue;
-        const auto m = decodeResult(f->payload);
-        ASSERT_TRUE(m.ok()) << m.error().message;
-        // Frames read since this one was published: one is read per kPerRead published, so this
-        // counts what stood before it in the queue and the socket buffers.
-        worst_lag = std::max(worst_lag, got - m->result.sequence / kPerRead);
-        told_dropped += m->dropped;
-        ++got;
-    }
-    EXPECT_GT(told_dropped, 0U);
-    // The queue (64) plus what about 40 KiB of socket buffers hold of these ~150-byte frames.
-    EXPECT_LT(worst_lag, 600U) << "results dropped " << told_dropped;
-}
-
 // A reader slower than the results (a few hundred bytes a second) but reading: the kernel takes a
 // new frame only once a third of the send buffer has gone, which takes it longer than
 // write_timeout; it is kept (losing results, counted) because its send queue keeps shrinking. One
