@@ -272,7 +272,8 @@ TEST(ModbusServer, AClientThatNeverReadsItsAnswersIsDroppedNotWaitedFor) {
     // The server gives up on it once an answer cannot leave for send_timeout (it holds about
     // 4 MB of answers first, on loopback): then it serves no one else's connection but ours.
     const auto until = std::chrono::steady_clock::now() + 60s;
-    while (server.stats().clients > 0 && std::chrono::steady_clock::now() < until)
+    // (Accepted first: the kernel takes a connection and its bytes before the listener does.)
+    while ((server.stats().connections == 0 || server.stats().clients > 0) && std::chrono::steady_clock::now() < until)
         std::this_thread::sleep_for(10ms);
     EXPECT_EQ(server.stats().clients, 0) << "the listener still holds (or is stuck on) the silent reader";
     // Other clients are served, within their own response timeout (2 s).
