@@ -7,10 +7,10 @@
 #include <atomic>
 #include <cerrno>
 #include <cmath>
-#include <cstring>
 #include <netinet/in.h>
 #include <sys/socket.h>
 #include <sys/time.h>
+#include <system_error>
 #include <thread>
 #include <unistd.h>
 #include <vector>
@@ -291,7 +291,8 @@ TEST(ModbusServer, AClientThatNeverReadsItsAnswersIsDroppedNotWaitedFor) {
     while ((n = recv(s, sink.data(), sink.size(), 0)) > 0) {}
     // The end of the stream, or a reset (our unread requests were still queued at the server).
     EXPECT_TRUE(n == 0 || errno == ECONNRESET)
-        << "the connection is still open: " << std::strerror(errno) << " after sending " << sent << " bytes";
+        << "the connection is still open: " << std::error_code(errno, std::generic_category()).message()
+        << " after sending " << sent << " bytes";
     close(s);
 }
 
