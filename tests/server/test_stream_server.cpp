@@ -152,6 +152,47 @@ StreamClientOptions clientOptions(const std::string& name) {
 
 } // namespace
 
+// A reader slower than the results (a few hundred bytes a second) but reading: the kernel takes a
+// new frame only once a third of the send buffer has gone, which takes it longer than
+// write_timeout; it is kept (losing results, counted) because its send queue keeps shrinking. One
+// that stops reading altogether is closed at write_timeout.
+TEST_F(StreamServerTest, AReaderThatReadsSlowlyIsKeptOneThatStopsIsClosed) {
+    StreamServerOptions options;
+    options.heartbeat_interval = 0ms;
+    options.idle_timeout = 60s; // the readers send nothing
+    options.write_timeout = 300ms;
+    startServer(options);
+    RawClient slow(port_, 2048);
+    slow.sendHelloAndSubscribe("slow");
+    RawClient stops(port_, 2048);
+    stops.sendHelloAndSubscribe("stops");
+    ASSERT_TRUE(waitFor([&] { return subscribedSessions() == 2; }));
+    std::atomic<bool> publishing{true};
+    std::thread publisher([&] {
+        for (std::uint64_t i = 0; publishing; ++i) {
+            bus_.onResult(makeResult(i));
+            std::this_thread::sleep_for(1ms);
+        }
+    });
+    // About 4 s of reading a frame every 20 ms, while more than ten times as many are published.
+    std::uint64_t told_dropped = 0;
+    int got = 0;
+    for (; got < 200; ++got) {
+        auto f = slow.next();
+        if (!f) break;
+        if (f->type == static_cast<std::uint8_t>(MessageType::Result))
+            told_dropped += decodeResult(f->payload)->dropped;
+        std::this_thread::sleep_for(20ms);
+    }
+    const bool stops_closed = waitFor([&] { return subscribedSessions() == 1; }, 30s);
+    publishing = false;
+    publisher.join();
+    EXPECT_EQ(got, 200) << "the slow reader was closed";
+    EXPECT_GT(told_dropped, 0U);
+    EXPECT_TRUE(stops_closed) << "the client that stopped reading is still served";
+    EXPECT_GE(server_->stats().timeouts, 1U);
+}
+
 TEST_F(StreamServerTest, SixteenSubscribersGetEveryResultWhileOneThatNeverReadsLosesItsOwn) {
     StreamServerOptions options;
     options.queue_capacity = 64;
