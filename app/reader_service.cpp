@@ -171,7 +171,8 @@ Status ReaderService::start() {
     modbus_ = std::make_unique<server::ModbusServer>(mo, cb);
     if (auto s = modbus_->start(); !s) return s.error();
     publishFlags(); // before the first result: a camera that did not open is a fault at once
-    modbus_feed_ = bus_.subscribe(4, [this] { boost::asio::post(io_, [this] { feedModbus(); }); });
+    modbus_feed_ = bus_.subscribe(
+        4, [this] { boost::asio::post(io_, [this] { feedModbus(); }); }, server::Pixels::Drop);
     if (auto s = startStream(bind_stream, stream_port); !s) return s.error();
     const int web_port = options_.web_port.value_or(settingOr(*store_, "web.port", 8080));
     if (auto s = startWeb(bind_web, web_port); !s) return s.error();

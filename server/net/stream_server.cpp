@@ -302,13 +302,17 @@ class StreamSession : public std::enable_shared_from_this<StreamSession> {
             gate_ = std::make_shared<NotifyGate>();
             gate_->session = weak_from_this();
             gate_->executor = socket_.get_executor();
-            subscription_ = state_->bus.subscribe(state_->options.queue_capacity, [gate = gate_] {
-                const std::lock_guard lock(gate->mutex);
-                if (!gate->open || gate->pending.exchange(true)) return;
-                asio::post(gate->executor, [weak = gate->session] {
-                    if (auto s = weak.lock()) s->onQueued();
-                });
-            });
+            // Without the pixels: a slow subscriber's full queue must not hold camera images.
+            subscription_ = state_->bus.subscribe(
+                state_->options.queue_capacity,
+                [gate = gate_] {
+                    const std::lock_guard lock(gate->mutex);
+                    if (!gate->open || gate->pending.exchange(true)) return;
+                    asio::post(gate->executor, [weak = gate->session] {
+                        if (auto s = weak.lock()) s->onQueued();
+                    });
+                },
+                Pixels::Drop);
         }
         {
             const std::lock_guard lock(info_mutex_);

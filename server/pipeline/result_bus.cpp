@@ -4,8 +4,8 @@
 
 namespace fima::server {
 
-Subscription::Subscription(std::size_t capacity, std::function<void()> notify)
-    : capacity_(std::max<std::size_t>(capacity, 1)), notify_(std::move(notify)) {}
+Subscription::Subscription(std::size_t capacity, std::function<void()> notify, Pixels pixels)
+    : capacity_(std::max<std::size_t>(capacity, 1)), notify_(std::move(notify)), pixels_(pixels) {}
 
 void Subscription::push(const ResultPtr& r) {
     {
@@ -83,12 +83,23 @@ void ResultBus::onResult(const ResultPtr& result) {
         });
     }
     // Outside the bus lock: a consumer's notify may call back into the bus.
-    for (const auto& s : targets)
-        s->push(result);
+    ResultPtr without_pixels;
+    for (const auto& s : targets) {
+        if (s->pixels_ == Pixels::Keep || result->frame.gray.empty()) {
+            s->push(result);
+            continue;
+        }
+        if (!without_pixels) {
+            auto copy = std::make_shared<FrameResult>(*result);
+            copy->frame.gray.release();
+            without_pixels = std::move(copy);
+        }
+        s->push(without_pixels);
+    }
 }
 
-std::shared_ptr<Subscription> ResultBus::subscribe(std::size_t capacity, std::function<void()> notify) {
-    auto s = std::make_shared<Subscription>(capacity, std::move(notify));
+std::shared_ptr<Subscription> ResultBus::subscribe(std::size_t capacity, std::function<void()> notify, Pixels pixels) {
+    auto s = std::make_shared<Subscription>(capacity, std::move(notify), pixels);
     const std::lock_guard lock(mutex_);
     subscribers_.push_back(s);
     return s;

@@ -1,7 +1,10 @@
 // The result bus: where the pipeline's results meet their consumers (Modbus, the binary stream,
 // the web UI's live view, the recorder). It keeps the latest result of each stream, and gives
 // each consumer its own bounded queue: a slow consumer loses its own oldest results (counted),
-// never anyone else's, and never slows the pipeline.
+// never anyone else's, and never slows the pipeline. Consumers that never look at the pixels
+// (Modbus, the binary stream) get the results without them, so that a full queue of theirs holds
+// no camera images (a 1280x720 frame is 0.9 MB; 64 queued for each of 16 subscribers would be
+// about 900 MB).
 // Thread-safety: thread-safe (ResultBus and Subscription both).
 #pragma once
 
@@ -21,10 +24,13 @@ namespace fima::server {
 
 using ResultPtr = std::shared_ptr<const FrameResult>;
 
+// Whether a subscriber's results carry the frame's pixels (FrameResult::frame.gray).
+enum class Pixels { Keep, Drop };
+
 class Subscription {
   public:
     // Not for direct use: ResultBus::subscribe makes them.
-    Subscription(std::size_t capacity, std::function<void()> notify);
+    Subscription(std::size_t capacity, std::function<void()> notify, Pixels pixels = Pixels::Keep);
 
     // The oldest queued result, or null when none.
     [[nodiscard]] ResultPtr tryPop();
@@ -49,6 +55,7 @@ class Subscription {
     std::uint64_t dropped_ = 0;
     std::uint64_t delivered_ = 0;
     bool closed_ = false;
+    Pixels pixels_;
 };
 
 class ResultBus final : public ResultSink {
@@ -57,7 +64,10 @@ class ResultBus final : public ResultSink {
 
     // A new consumer with a queue of `capacity` results. `notify`, if given, is called after each
     // push (from the publishing thread: it must be quick and must not block, e.g. an asio::post).
-    [[nodiscard]] std::shared_ptr<Subscription> subscribe(std::size_t capacity, std::function<void()> notify = {});
+    // With Pixels::Drop its results are a copy without the frame's pixels (one copy per result,
+    // shared by every such subscriber).
+    [[nodiscard]] std::shared_ptr<Subscription> subscribe(std::size_t capacity, std::function<void()> notify = {},
+                                                          Pixels pixels = Pixels::Keep);
 
     // The latest result of `stream` (null before the first).
     [[nodiscard]] ResultPtr latest(const std::string& stream) const;

@@ -45,6 +45,37 @@ TEST(ResultBus, ASlowSubscriberLosesItsOwnOldestOnly) {
     EXPECT_EQ(fast->delivered(), 50U);
 }
 
+TEST(ResultBus, SubscribersThatDropPixelsQueueNoImage) {
+    ResultBus bus;
+    auto viewer = bus.subscribe(8);
+    auto plc = bus.subscribe(8, {}, Pixels::Drop);
+    auto amr = bus.subscribe(8, {}, Pixels::Drop);
+    auto r = std::make_shared<FrameResult>();
+    r->stream = "cam0";
+    r->sequence = 5;
+    r->frame.source_sequence = 9;
+    r->frame.gray = cv::Mat(720, 1280, CV_8UC1, cv::Scalar(7));
+    r->detection.patterns.emplace_back().payload = "ST-042";
+    const cv::Mat pixels = r->frame.gray;
+    bus.onResult(r);
+    r.reset();
+    const ResultPtr seen_by_viewer = viewer->tryPop();
+    const ResultPtr seen_by_plc = plc->tryPop();
+    const ResultPtr seen_by_amr = amr->tryPop();
+    // The viewer sees the frame's own pixels; the others a copy without them, one for both, with
+    // everything else of the result.
+    EXPECT_EQ(seen_by_viewer->frame.gray.data, pixels.data);
+    EXPECT_TRUE(seen_by_plc->frame.gray.empty());
+    EXPECT_EQ(seen_by_plc, seen_by_amr);
+    EXPECT_EQ(seen_by_plc->sequence, 5U);
+    EXPECT_EQ(seen_by_plc->frame.source_sequence, 9U);
+    ASSERT_EQ(seen_by_plc->detection.patterns.size(), 1U);
+    EXPECT_EQ(seen_by_plc->detection.patterns[0].payload, "ST-042");
+    // The queued copy holds no reference to the image: only `pixels` and the original result (the
+    // viewer's, which is also the bus's latest) do.
+    EXPECT_EQ(pixels.u->refcount, 2);
+}
+
 TEST(ResultBus, ClosedOrReleasedSubscriptionsAreForgotten) {
     ResultBus bus;
     auto a = bus.subscribe(8);
