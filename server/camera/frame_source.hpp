@@ -7,6 +7,7 @@
 
 #include <chrono>
 #include <optional>
+#include <sstream>
 #include <string>
 
 #include "core/common/expected.hpp"
@@ -23,6 +24,13 @@ struct CameraSettings {
     std::optional<double> gain;    // driver units (V4L2: the device's own range)
     std::optional<double> gain_db; // analogue gain in dB (amplitude x 10^(dB/20)); setting camera.gain_db
 };
+
+// "640x480 at 30 fps" (the rate as short as it is exact: 29.97, 30), for messages.
+[[nodiscard]] inline std::string describeFormat(int width, int height, double fps) {
+    std::ostringstream out;
+    out << width << "x" << height << " at " << fps << " fps";
+    return out.str();
+}
 
 enum class GrabStatus {
     Ok,          // `frame` holds the next frame

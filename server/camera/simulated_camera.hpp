@@ -99,6 +99,8 @@ class SimulatedCamera final : public FrameSource {
     [[nodiscard]] CameraSettings current() const override;
 
     [[nodiscard]] const Counters& counters() const { return counters_; }
+    // The camera model in use (scaled by apply() with a new size): its exact intrinsics.
+    [[nodiscard]] const sim::CameraModel& model() const { return options_.camera; }
     // The frame at simulated time `t_s` of the approach, unpaced and not counted (tests, bench).
     [[nodiscard]] Expected<Frame> renderAt(double t_s);
     // The pose at simulated time `t_s` and its distance.

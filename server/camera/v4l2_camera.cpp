@@ -299,9 +299,8 @@ Status V4l2Camera::mapBuffers() {
     return Done{};
 }
 
-void V4l2Camera::close() {
-    if (fd_ < 0) return;
-    // On an unplugged device these fail with ENODEV; the memory and descriptor are released anyway.
+void V4l2Camera::stopStreaming() {
+    // On an unplugged device these fail with ENODEV; the memory is released anyway.
     int type = V4L2_BUF_TYPE_VIDEO_CAPTURE;
     (void)device_->ioctl(fd_, VIDIOC_STREAMOFF, &type);
     for (const Buffer& b : buffers_)
@@ -311,6 +310,36 @@ void V4l2Camera::close() {
     req.type = V4L2_BUF_TYPE_VIDEO_CAPTURE;
     req.memory = V4L2_MEMORY_MMAP;
     (void)device_->ioctl(fd_, VIDIOC_REQBUFS, &req);
+}
+
+// STREAMOFF, buffers freed -> S_FMT -> S_PARM -> REQBUFS, mmap, QBUF -> STREAMON, on the open
+// descriptor (the controls and the event subscription stay as they are).
+Status V4l2Camera::restartStreaming(bool check_size, bool check_fps) {
+    const std::string path = resolveDevicePath(options_.device);
+    stopStreaming();
+    if (auto s = negotiateFormat(path); !s) return s;
+    if (check_size && (layout_.width != options_.width || layout_.height != options_.height)) {
+        return invalidArgument(path + " cannot capture " + std::to_string(options_.width) + "x" +
+                               std::to_string(options_.height) + " (it answered " + std::to_string(layout_.width) +
+                               "x" + std::to_string(layout_.height) + ")");
+    }
+    if (auto s = setFrameRate(); !s) return Error{s.error().code, path + ": " + s.error().message};
+    if (check_fps && actual_fps_ > 0 && std::abs(actual_fps_ - options_.fps) > std::max(0.5, 0.02 * options_.fps)) {
+        return invalidArgument(path + " cannot capture " + describeFormat(layout_.width, layout_.height, options_.fps) +
+                               " (it answered " + describeFormat(layout_.width, layout_.height, actual_fps_) + ")");
+    }
+    if (auto s = mapBuffers(); !s) return Error{s.error().code, path + ": " + s.error().message};
+    int type = V4L2_BUF_TYPE_VIDEO_CAPTURE;
+    if (const int r = device_->ioctl(fd_, VIDIOC_STREAMON, &type); r < 0) {
+        return ioError(path + ": VIDIOC_STREAMON: " + errnoText(r));
+    }
+    last_sequence_.reset();
+    return Done{};
+}
+
+void V4l2Camera::close() {
+    if (fd_ < 0) return;
+    stopStreaming();
     device_->close(fd_);
     fd_ = -1;
     frame_sync_ = false;
@@ -442,13 +471,22 @@ Status V4l2Camera::apply(const CameraSettings& s) {
     if (s.gain) next.gain = *s.gain;
     if (s.gain_db) next.gain_db = *s.gain_db;
     if (auto valid = validate(next); !valid) return valid.error();
-    const bool restart = next.width != options_.width || next.height != options_.height || next.fps != options_.fps;
+    const bool resize = next.width != options_.width || next.height != options_.height;
+    const bool rate = next.fps != options_.fps;
     const V4l2Options previous = options_;
     options_ = next;
     if (!isOpen()) return Done{};
-    if (restart) {
-        close();
-        return open();
+    if (resize || rate) {
+        // A format the device does not take exactly is refused: the previous one streams again.
+        if (auto st = restartStreaming(resize, rate); !st) {
+            options_ = previous;
+            if (auto back = restartStreaming(false, false); !back) {
+                close(); // the owner opens it again, as after an unplug
+                return Error{st.error().code, st.error().message + "; the previous format did not restart either (" +
+                                                  back.error().message + "): the camera is reopened"};
+            }
+            return st;
+        }
     }
     if (auto st = setControls(); !st) {
         options_.exposure_us = previous.exposure_us;

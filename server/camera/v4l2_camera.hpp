@@ -77,8 +77,11 @@ class V4l2Camera final : public FrameSource {
     void close() override;
     [[nodiscard]] bool isOpen() const override { return fd_ >= 0; }
     [[nodiscard]] GrabResult grab(std::chrono::milliseconds timeout) override;
-    // Exposure and gain are set at once while streaming; a new size, rate or format restarts the
-    // stream (close + open). While closed, the settings are kept for the next open().
+    // Exposure and gain are set at once while streaming. A new size or rate restarts streaming on
+    // the open device (STREAMOFF, buffers freed, S_FMT, S_PARM, new buffers, STREAMON); a size the
+    // device answers differently, or a rate off by more than 2 %, is refused with a message and
+    // the previous format streams again (if even that fails, the camera is closed: grab() says
+    // Lost and the owner reopens it). While closed, the settings are kept for the next open().
     [[nodiscard]] Status apply(const CameraSettings& settings) override;
     [[nodiscard]] CameraSettings current() const override;
 
@@ -102,6 +105,8 @@ class V4l2Camera final : public FrameSource {
     Status setControl(std::uint32_t id, const char* name, double value, double unit, double& actual);
     Status mapBuffers();
     void drainEvents();
+    void stopStreaming();
+    Status restartStreaming(bool check_size, bool check_fps);
     GrabResult lose(std::string what);
 
     V4l2Options options_;

@@ -1,6 +1,7 @@
 #include "server/light/capture_control.hpp"
 
 #include <cmath>
+#include <tuple>
 
 namespace fima::server {
 namespace {
@@ -55,6 +56,23 @@ Expected<CaptureSettings> captureSettingsFrom(const SettingMap& values, CaptureS
         if (!v) return v.error();
         s.strobe_width = std::chrono::microseconds(std::llround(*v));
     }
+    // The store's ranges (server/store/settings.cpp).
+    for (auto [key, field, lo, hi] :
+         {std::tuple{"camera.width", &s.width, 160, 4096}, std::tuple{"camera.height", &s.height, 120, 3072}}) {
+        if (auto it = values.find(key); it != values.end()) {
+            if (!it->second.is_number_integer() || it->second.get<std::int64_t>() < lo ||
+                it->second.get<std::int64_t>() > hi) {
+                return invalidArgument(std::string(key) + " must be an integer in " + std::to_string(lo) + ".." +
+                                       std::to_string(hi));
+            }
+            *field = it->second.get<int>();
+        }
+    }
+    if (auto it = values.find("camera.fps"); it != values.end()) {
+        auto v = numberIn(it->second, it->first, 1, 240);
+        if (!v) return v.error();
+        s.fps = *v;
+    }
     return s;
 }
 
@@ -94,6 +112,22 @@ std::vector<std::string> CaptureControl::start(const CaptureSettings& settings) 
     return problems;
 }
 
+Status CaptureControl::applyFormat(int width, int height, double fps) {
+    CameraSettings cs;
+    cs.width = width;
+    cs.height = height;
+    cs.fps = fps;
+    if (auto s = camera_.apply(cs); !s) {
+        // V4L2's messages name the device already.
+        const bool named = s.error().message.rfind(camera_.id(), 0) == 0;
+        return named ? s.error() : Error{s.error().code, "camera " + camera_.id() + ": " + s.error().message};
+    }
+    settings_.width = width;
+    settings_.height = height;
+    settings_.fps = fps;
+    return Done{};
+}
+
 std::vector<std::string> CaptureControl::apply(const SettingMap& changed) {
     std::vector<std::string> problems;
     auto next = captureSettingsFrom(changed, settings_);
@@ -103,6 +137,12 @@ std::vector<std::string> CaptureControl::apply(const SettingMap& changed) {
     }
     const CaptureSettings before = settings_;
     settings_ = *next;
+    settings_.width = before.width; // applyFormat's to change
+    settings_.height = before.height;
+    settings_.fps = before.fps;
+    if (next->width != before.width || next->height != before.height || next->fps != before.fps) {
+        if (auto s = applyFormat(next->width, next->height, next->fps); !s) problems.push_back(s.error().message);
+    }
     // Manual mode keeps the exposure and brightness stored; switching to it goes back to them.
     const bool to_manual = before.auto_exposure && !settings_.auto_exposure;
     if (changed.contains("camera.exposure_us") || to_manual) {

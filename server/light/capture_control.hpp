@@ -1,6 +1,7 @@
 // What the capture thread does to the camera and the fill light besides grabbing frames: the
-// stored settings that apply live (camera.exposure_us, camera.gain_db, camera.exposure_mode,
-// light.mode, light.brightness_percent, light.strobe_us; docs/store.md), the Modbus light switch,
+// stored settings that apply live (camera.width, camera.height, camera.fps, camera.exposure_us,
+// camera.gain_db, camera.exposure_mode, light.mode, light.brightness_percent, light.strobe_us;
+// docs/store.md), the Modbus light switch,
 // and the automatic exposure loop (exposure_controller.hpp), which in manual mode leaves the
 // exposure and the light's brightness as they were set.
 // Thread-safety: thread-bound to the capture thread (it owns the camera and the light).
@@ -29,6 +30,10 @@ struct CaptureSettings {
     LightMode light_mode = LightMode::Strobe;
     double brightness = 0.8; // 0..1
     std::chrono::microseconds strobe_width{2000};
+    // The format asked of the camera (camera.width, camera.height, camera.fps).
+    int width = 1280;
+    int height = 720;
+    double fps = 60;
 };
 
 // The settings of `values` (a store's settings, as Store::settings() gives them; missing keys
@@ -42,11 +47,16 @@ class CaptureControl {
     CaptureControl(FrameSource& camera, FillLight* light, ExposureControlOptions loop);
 
     // Sets the camera (exposure, gain) and the light (mode, brightness, strobe) to `settings`.
-    // Every part is tried; the messages say which were refused and why (empty: all taken).
+    // Every part is tried; the messages say which were refused and why (empty: all taken). The
+    // format is taken as the one the camera was opened with (it is not applied again).
     [[nodiscard]] std::vector<std::string> start(const CaptureSettings& settings);
     // The settings among `changed` that apply live, applied; messages as start()'s. A camera
-    // refusing the gain (a V4L2 device without a gain control) still takes the exposure.
+    // refusing the gain (a V4L2 device without a gain control) still takes the exposure. A format
+    // already applied (applyFormat) is not applied again.
     [[nodiscard]] std::vector<std::string> apply(const SettingMap& changed);
+    // A new format: the camera restarts streaming with it (V4l2Camera::apply, SimulatedCamera::apply).
+    // Errors: the camera refuses it; it keeps the previous format, and so does settings().
+    [[nodiscard]] Status applyFormat(int width, int height, double fps);
     // The Modbus light switch: off wins over light.mode.
     void setLightOn(bool on);
     // One step of the exposure loop on the measure of a frame taken with the settings in use. In

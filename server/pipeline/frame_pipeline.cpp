@@ -161,21 +161,23 @@ void FramePipeline::complete(Stream& s, std::uint64_t sequence, Done done, std::
 
 void FramePipeline::finishInOrder(Stream& s, FrameResult& r, const PoseConfig& pose) {
     r.ordered = SteadyClock::now();
-    r.camera = pose.camera;
+    // Intrinsics of another image size would give a wrong pose: none rather than that.
+    const bool size_fits = !pose.image_size || *pose.image_size == r.frame.gray.size();
+    if (size_fits) r.camera = pose.camera;
     r.pattern_size_mm = pose.pattern_size_mm;
     const auto frame = static_cast<std::int64_t>(r.sequence);
     const std::size_t read_here = r.detection.patterns.size(); // patterns before: the detector's own reads
-    if (pose.camera) {
-        for (auto& p : s.tracks.continueTracks(frame, r.detection, *pose.camera, pose.pattern_size_mm))
+    if (r.camera) {
+        for (auto& p : s.tracks.continueTracks(frame, r.detection, *r.camera, pose.pattern_size_mm))
             r.detection.patterns.push_back(std::move(p));
     }
     for (std::size_t i = 0; i < r.detection.patterns.size();) {
         const auto& p = r.detection.patterns[i];
         PatternPose pp;
         pp.payload = p.payload;
-        if (pose.camera) {
+        if (r.camera) {
             pp.pose =
-                s.tracker.update(p.payload, frame, pose::patternCorrespondences(p, pose.pattern_size_mm), *pose.camera);
+                s.tracker.update(p.payload, frame, pose::patternCorrespondences(p, pose.pattern_size_mm), *r.camera);
             if (pp.pose.valid()) {
                 s.tracks.update(frame, p, pp.pose.camera_from_target);
                 if (pose.docking) pp.docking = pose::dockingOutput(pp.pose.camera_from_target, *pose.docking);

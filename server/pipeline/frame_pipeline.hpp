@@ -41,6 +41,10 @@ namespace fima::server {
 // How a stream turns detections into poses; may change while running (a new calibration).
 struct PoseConfig {
     std::optional<pose::CameraIntrinsics> camera; // no pose without it
+    // The image size `camera` was made for (a calibration's image_size); empty: any. A frame of
+    // another size is posed without intrinsics (no pose, no tracked read): after a live change of
+    // the camera's resolution, frames of the new size never get a pose from the old calibration.
+    std::optional<cv::Size> image_size;
     double pattern_size_mm = 50;
     pose::TrackerOptions tracker;
     // The tracked read (core/pose/pattern_tracks.hpp); needs `camera`. Set at addStream (its

@@ -69,6 +69,9 @@ void FrameRecorder::run() {
             std::unique_lock lock(mutex_);
             if (r) {
                 ++stats_.frames_seen;
+                std::erase_if(ring_, [&](const ResultPtr& old) {
+                    return old->stream == r->stream && old->frame.gray.size() != r->frame.gray.size();
+                });
                 ring_.push_back(r);
                 while (ring_.size() > options_.capacity)
                     ring_.pop_front();
@@ -90,6 +93,11 @@ void FrameRecorder::run() {
             static_cast<void>(written);
         }
     }
+}
+
+void FrameRecorder::setCalibration(std::optional<nlohmann::json> calibration) {
+    const std::lock_guard lock(mutex_);
+    options_.calibration = std::move(calibration);
 }
 
 void FrameRecorder::sync() {
@@ -148,9 +156,14 @@ Expected<fs::path> FrameRecorder::write(const std::vector<ResultPtr>& frames, co
          << '\n';
     info.close();
     if (!info) return fail("cannot write " + (tmp_dir / "recording.json").string());
-    if (options_.calibration) {
+    std::optional<nlohmann::json> calibration;
+    {
+        const std::lock_guard lock(mutex_);
+        calibration = options_.calibration;
+    }
+    if (calibration) {
         std::ofstream cal(tmp_dir / "calibration.json");
-        cal << options_.calibration->dump(2) << '\n';
+        cal << calibration->dump(2) << '\n';
         cal.close();
         if (!cal) return fail("cannot write " + (tmp_dir / "calibration.json").string());
     }

@@ -6,6 +6,8 @@
 //   recording.json        why and when it was saved, how many frames
 // A folder is written under a temporary name and renamed when complete, so a crash never leaves a
 // half recording that looks whole; the oldest recordings beyond max_recordings are deleted.
+// A recording holds frames of one size per stream: when a stream's frames change size (a live
+// change of the camera's resolution), its frames of the old size leave the ring.
 //
 // Threads: the recorder owns one thread that consumes its Subscription of the result bus and
 // writes recordings (PNG encoding never runs on the pipeline's threads).
@@ -63,6 +65,9 @@ class FrameRecorder {
 
     // Writes the frames held now (of every stream) and returns the folder. Blocks until written.
     [[nodiscard]] Expected<std::filesystem::path> save(const std::string& reason);
+    // The calibration written into recordings from now on (the camera's new format, or a new
+    // calibration activated while running).
+    void setCalibration(std::optional<nlohmann::json> calibration);
     // Waits until every result published so far has been taken into the ring (tests).
     void sync();
     [[nodiscard]] RecorderStats stats() const;

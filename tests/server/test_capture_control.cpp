@@ -3,14 +3,17 @@
 // exposure loop, which moves the exposure in auto mode and leaves it alone in manual mode.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <chrono>
 
 #include <opencv2/core.hpp>
 
 #include "server/camera/simulated_camera.hpp"
+#include "server/camera/v4l2_camera.hpp"
 #include "server/light/capture_control.hpp"
 #include "server/light/gpio_light.hpp"
 #include "tests/server/fake_gpio_line.hpp"
+#include "tests/server/fake_v4l2_device.hpp"
 
 using namespace fima::server;
 using namespace std::chrono_literals;
@@ -168,4 +171,56 @@ TEST(CaptureControl, AGpioLightStrobedPulsesOnlyDuringExposures) {
     const std::lock_guard lock(log->mutex);
     const std::vector<bool> expected{true, false, true, false}; // steady on; strobe: low, a pulse, low
     EXPECT_EQ(log->levels, expected);
+}
+
+// camera.width, camera.height and camera.fps apply live: the next frames have the new size; the
+// same format again changes nothing; a bad value is refused by name.
+TEST(CaptureControl, ANewFormatAppliesLiveToTheSimulatedCamera) {
+    Rig rig;
+    ASSERT_TRUE(rig.camera.open().ok());
+    ASSERT_TRUE(rig.control.start(dim(false)).empty());
+    ASSERT_TRUE(rig.control.apply({{"camera.width", 640}, {"camera.height", 360}, {"camera.fps", 30}}).empty());
+    auto g = rig.camera.grab(1s);
+    ASSERT_EQ(g.status, GrabStatus::Ok);
+    EXPECT_EQ(g.frame.gray.size(), cv::Size(640, 360));
+    EXPECT_EQ(rig.control.settings().width, 640);
+    EXPECT_EQ(rig.control.settings().fps, 30.0);
+    EXPECT_EQ(*rig.camera.current().fps, 30.0);
+    // The simulated camera's model is scaled: its intrinsics fit the new size.
+    EXPECT_NEAR(rig.camera.model().cx, 319.5, 1e-9);
+    const auto problems = rig.control.apply({{"camera.width", 100}});
+    ASSERT_EQ(problems.size(), 1U);
+    EXPECT_NE(problems[0].find("camera.width"), std::string::npos) << problems[0];
+    EXPECT_EQ(rig.control.settings().width, 640);
+}
+
+// A V4L2 camera that refuses the format: a message, the previous format streams on, and
+// settings() keeps it (so that the same request later is tried again).
+TEST(CaptureControl, AFormatTheCameraRefusesKeepsThePreviousOne) {
+    auto state = std::make_shared<fima::server::testing::FakeV4l2State>();
+    V4l2Options o;
+    o.width = 640;
+    o.height = 480;
+    o.fps = 30;
+    V4l2Camera camera(o, std::make_unique<fima::server::testing::FakeV4l2Device>(state));
+    ASSERT_TRUE(camera.open().ok());
+    CaptureControl control(camera, nullptr, ExposureControlOptions{});
+    CaptureSettings s;
+    s.width = 640;
+    s.height = 480;
+    s.fps = 30;
+    static_cast<void>(control.start(s));
+    auto refused = control.applyFormat(1920, 1080, 30);
+    ASSERT_FALSE(refused.ok());
+    EXPECT_NE(refused.error().message.find("cannot capture 1920x1080"), std::string::npos) << refused.error().message;
+    EXPECT_EQ(control.settings().width, 640);
+    EXPECT_EQ(state->width, 640U);
+    EXPECT_TRUE(state->streaming);
+    ASSERT_TRUE(control.applyFormat(320, 240, 15).ok());
+    EXPECT_EQ(state->width, 320U);
+    EXPECT_EQ(state->fps, 15U);
+    // Through apply(): the format already in use is not applied again.
+    state->calls.clear();
+    EXPECT_TRUE(control.apply({{"camera.width", 320}, {"camera.height", 240}, {"camera.fps", 15}}).empty());
+    EXPECT_TRUE(std::find(state->calls.begin(), state->calls.end(), "STREAMOFF") == state->calls.end());
 }

@@ -286,6 +286,30 @@ TEST(FramePipeline, PosesRunInOrderWithTheRealDetector) {
     }
 }
 
+// Intrinsics made for one image size never pose a frame of another (a live resolution change
+// with the old calibration still active): such frames are read, without a pose or a camera.
+TEST(FramePipeline, AFrameOfAnotherSizeThanTheCalibrationsGetsNoPose) {
+    marker::MarkerRequest r;
+    r.payload = "DAH-pattern";
+    const auto m = marker::buildMarker(r).value();
+    sim::CameraModel cam;
+    cam.fx = cam.fy = 900;
+    sim::SceneOptions so;
+    so.noise_sigma = 2;
+    const cv::Mat full = sim::renderScene(m, cam, sim::facingPose(200, 10, 5, 0), so).value().image;
+    cv::Mat cropped = full(cv::Rect(0, 0, full.cols - 64, full.rows)).clone(); // the pattern is left of the cut
+    StreamConfig sc = simStream(10);
+    sc.pose.camera->matrix = cam.matrix();
+    sc.pose.image_size = full.size();
+    const auto results = runThrough(sc, {full, cropped, full});
+    ASSERT_EQ(results.size(), 3U);
+    EXPECT_EQ(results[0]->state, FrameState::ValidPose);
+    EXPECT_TRUE(results[0]->camera.has_value());
+    EXPECT_EQ(results[1]->state, FrameState::Read) << "posed with intrinsics of another size";
+    EXPECT_FALSE(results[1]->camera.has_value());
+    EXPECT_EQ(results[2]->state, FrameState::ValidPose);
+}
+
 // The ids+registry read follows the registry handed to the running pipeline: a pattern whose two
 // Data Matrix regions are covered reads only once its payload is registered, and no longer once
 // the registry is taken away.

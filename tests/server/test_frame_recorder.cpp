@@ -78,6 +78,36 @@ TEST(FrameRecorder, SavesTheLastFramesAsAReplayFolder) {
     EXPECT_EQ((*rec)->stats().recordings, 1U);
 }
 
+// A live change of the camera's resolution: the frames of the old size leave the ring (a
+// recording, and so its replay, holds one size), and the calibration set since is the one written.
+TEST(FrameRecorder, ANewFrameSizeStartsTheRingAfreshWithTheNewCalibration) {
+    TempDir dir;
+    ResultBus bus;
+    RecorderOptions o;
+    o.directory = dir.folder();
+    o.capacity = 10;
+    o.calibration = nlohmann::json{{"image_size", {16, 12}}};
+    auto rec = FrameRecorder::create(o, bus);
+    ASSERT_TRUE(rec.ok()) << rec.error().message;
+    for (std::uint64_t i = 0; i < 4; ++i)
+        bus.onResult(result(i, FrameState::Read));
+    (*rec)->sync();
+    (*rec)->setCalibration(nlohmann::json{{"image_size", {32, 24}}});
+    for (std::uint64_t i = 4; i < 6; ++i) {
+        auto r = std::make_shared<FrameResult>(*result(i, FrameState::Read));
+        r->frame.gray = cv::Mat(24, 32, CV_8UC1, cv::Scalar(1));
+        bus.onResult(r);
+    }
+    (*rec)->sync();
+    const auto saved = (*rec)->save("resized");
+    ASSERT_TRUE(saved.ok()) << saved.error().message;
+    const auto lines = readLines(*saved / "frames.jsonl");
+    ASSERT_EQ(lines.size(), 2U);
+    EXPECT_EQ(lines[0].at("result").at("sequence"), 4);
+    const auto cal = nlohmann::json::parse(std::ifstream(*saved / "calibration.json"));
+    EXPECT_EQ(cal.at("image_size"), nlohmann::json({32, 24}));
+}
+
 TEST(FrameRecorder, SavesWhenReadingStopsAtMostOncePerInterval) {
     TempDir dir;
     ResultBus bus;

@@ -351,3 +351,92 @@ TEST(V4l2Camera, ADeviceWithoutAGainControlOpensAndRefusesTheGainClearly) {
     s.exposure_us = 1000; // the rest still applies
     EXPECT_TRUE(rig.camera->apply(s).ok());
 }
+
+// A new size or rate while streaming: on the open descriptor, STREAMOFF and the buffers freed
+// before S_FMT (a driver refuses S_FMT while streaming), then S_PARM, new buffers, STREAMON;
+// frames of the new size follow.
+TEST(V4l2Camera, ANewSizeAndRateRestartStreamingOnTheOpenDevice) {
+    Rig rig(small());
+    ASSERT_TRUE(rig.camera->open().ok());
+    rig.state->calls.clear();
+    CameraSettings s;
+    s.width = 640;
+    s.height = 480;
+    s.fps = 15;
+    ASSERT_TRUE(rig.camera->apply(s).ok());
+    const std::vector<std::string> expected{"STREAMOFF", "REQBUFS 0", "S_FMT", "S_PARM", "REQBUFS 4", "STREAMON"};
+    std::vector<std::string> seen;
+    for (const auto& c : rig.state->calls) {
+        if (std::find(expected.begin(), expected.end(), c) != expected.end()) seen.push_back(c);
+    }
+    EXPECT_EQ(seen, expected);
+    EXPECT_EQ(rig.count("open"), 0) << "the device was reopened";
+    EXPECT_EQ(rig.count("close"), 0);
+    EXPECT_EQ(rig.state->mapped, 4U);
+    EXPECT_EQ(rig.state->fps, 15U);
+    EXPECT_EQ(rig.camera->current().width, 640);
+    EXPECT_EQ(rig.camera->current().fps, 15.0);
+    rig.state->pending_frames = 1;
+    auto f = rig.camera->grab(100ms);
+    ASSERT_EQ(f.status, GrabStatus::Ok) << f.error;
+    EXPECT_EQ(f.frame.gray.size(), cv::Size(640, 480));
+}
+
+// A size or rate the device does not take is refused with a message naming both, and the
+// previous format streams again; settings the device did take are not blamed on it.
+TEST(V4l2Camera, ASizeOrRateTheDeviceRefusesKeepsThePreviousFormat) {
+    Rig rig(small());
+    ASSERT_TRUE(rig.camera->open().ok());
+    CameraSettings s;
+    s.width = 1920; // the fake's largest is 1280x720
+    s.height = 1080;
+    auto refused = rig.camera->apply(s);
+    ASSERT_FALSE(refused.ok());
+    EXPECT_NE(refused.error().message.find("cannot capture 1920x1080"), std::string::npos) << refused.error().message;
+    EXPECT_NE(refused.error().message.find("1280x720"), std::string::npos) << refused.error().message;
+    EXPECT_TRUE(rig.camera->isOpen());
+    EXPECT_EQ(rig.camera->current().width, 64);
+    EXPECT_EQ(rig.state->width, 64U);
+    EXPECT_TRUE(rig.state->streaming);
+    rig.state->pending_frames = 1;
+    auto f = rig.camera->grab(100ms);
+    ASSERT_EQ(f.status, GrabStatus::Ok) << f.error;
+    EXPECT_EQ(f.frame.gray.size(), cv::Size(64, 48));
+
+    s = {};
+    s.fps = 60; // the fake's fastest is 30
+    refused = rig.camera->apply(s);
+    ASSERT_FALSE(refused.ok());
+    EXPECT_NE(refused.error().message.find("cannot capture 64x48 at 60 fps"), std::string::npos)
+        << refused.error().message;
+    EXPECT_EQ(rig.state->fps, 30U);
+    EXPECT_EQ(rig.camera->current().fps, 30.0);
+    EXPECT_TRUE(rig.state->streaming);
+
+    // The same size again restarts nothing; a width alone is checked, not the rate it kept.
+    rig.state->calls.clear();
+    s = {};
+    s.width = 64;
+    ASSERT_TRUE(rig.camera->apply(s).ok());
+    EXPECT_EQ(rig.count("STREAMOFF"), 0);
+    s.width = 32;
+    ASSERT_TRUE(rig.camera->apply(s).ok());
+    EXPECT_EQ(rig.camera->current().width, 32);
+}
+
+// When even the previous format cannot stream again, the camera is closed: the owner's loop
+// reopens it as after an unplug.
+TEST(V4l2Camera, AFailedRestartClosesTheCameraForTheOwnerToReopen) {
+    Rig rig(small());
+    ASSERT_TRUE(rig.camera->open().ok());
+    rig.state->formats = {V4L2_PIX_FMT_RGB24}; // the device now offers nothing asked for
+    CameraSettings s;
+    s.width = 32;
+    s.height = 24;
+    auto refused = rig.camera->apply(s);
+    ASSERT_FALSE(refused.ok());
+    EXPECT_NE(refused.error().message.find("the camera is reopened"), std::string::npos) << refused.error().message;
+    EXPECT_FALSE(rig.camera->isOpen());
+    EXPECT_EQ(rig.state->open_fds, 0);
+    EXPECT_EQ(rig.state->mapped, 0U);
+}
