@@ -9,6 +9,7 @@ add_library(fima_server
   light/capture_control.cpp
   light/exposure_controller.cpp
   light/gpio_light.cpp
+  light/light_driver.cpp
   light/pwm_light.cpp
   light/simulated_light.cpp
   net/modbus_server.cpp

@@ -22,6 +22,16 @@ Expected<json> checkCameraDevice(const json& value) {
     return invalidArgument("'" + s + "' is not a camera");
 }
 
+// A GPIO chip as libgpiod names it: gpiochipN, /dev/gpiochipN, a number or a label.
+Expected<json> checkGpioChip(const json& value) {
+    const auto& s = value.get_ref<const std::string&>();
+    const bool printable = std::all_of(s.begin(), s.end(), [](unsigned char c) { return c > ' ' && c < 0x7f; });
+    if (s.empty() || s.size() > 64 || !printable)
+        return invalidArgument("'" + s + "' is not a GPIO chip name (1-64 printable characters, no spaces)");
+    if (s.front() == '/' && s.rfind("/dev/", 0) != 0) return invalidArgument("'" + s + "' is not under /dev/");
+    return value;
+}
+
 Expected<json> checkBindAddress(const json& value) {
     const auto& s = value.get_ref<const std::string&>();
     unsigned char buffer[16];
@@ -93,9 +103,12 @@ std::vector<SettingSpec> makeSpecs() {
     v.push_back(stringSetting("camera.device", "sim", checkCameraDevice,
                               "sim, replay:<folder or file>, or a V4L2 device /dev/...",
                               "frame source: the simulated IR camera, replayed images, or a V4L2 camera"));
-    v.push_back(intSetting("camera.width", 1280, 160, 4096, "px", "capture width"));
-    v.push_back(intSetting("camera.height", 720, 120, 3072, "px", "capture height"));
-    v.push_back(intSetting("camera.fps", 60, 1, 240, "1/s", "frame rate asked of the camera"));
+    v.push_back(intSetting("camera.width", 1280, 160, 4096, "px",
+                           "capture width; applied live (the camera restarts streaming; a size it cannot take is "
+                           "refused and the old one kept)"));
+    v.push_back(intSetting("camera.height", 720, 120, 3072, "px", "capture height; applied live, as camera.width"));
+    v.push_back(
+        intSetting("camera.fps", 60, 1, 240, "1/s", "frame rate asked of the camera; applied live, as camera.width"));
     v.push_back(intSetting("camera.exposure_us", 2000, 10, 100000, "us",
                            "exposure time: kept in manual mode, the starting point of the automatic loop"));
     v.push_back(enumSetting("camera.exposure_mode", "auto", {"auto", "manual"},
@@ -107,6 +120,21 @@ std::vector<SettingSpec> makeSpecs() {
                             "940 nm fill light: off, always on, or strobed with each exposure"));
     v.push_back(intSetting("light.brightness_percent", 80, 0, 100, "%", "fill-light brightness (PWM duty)"));
     v.push_back(intSetting("light.strobe_us", 2000, 10, 100000, "us", "strobe pulse length"));
+    v.push_back(enumSetting("light.driver", "auto", {"auto", "none", "simulated", "gpio", "pwm"},
+                            "how the fill light is driven (at the next start): auto = the simulated light with the "
+                            "simulated camera, none otherwise; gpio = one GPIO line (on/off, strobe); pwm = a sysfs "
+                            "PWM channel (brightness)"));
+    v.push_back(stringSetting("light.gpio_chip", "gpiochip0", checkGpioChip,
+                              "gpiochipN, /dev/gpiochipN, a chip number or label",
+                              "GPIO chip of the light's line (light.driver gpio; at the next start)"));
+    v.push_back(intSetting("light.gpio_line", 0, 0, 1023, "",
+                           "offset of the light's line on light.gpio_chip (light.driver gpio; at the next start)"));
+    v.push_back(boolSetting("light.gpio_active_low", false,
+                            "the LED driver lights on a low level (light.driver gpio; at the next start)"));
+    v.push_back(intSetting("light.pwm_chip", 0, 0, 63, "",
+                           "PWM chip N of /sys/class/pwm/pwmchipN (light.driver pwm; at the next start)"));
+    v.push_back(intSetting("light.pwm_channel", 0, 0, 63, "",
+                           "channel of light.pwm_chip (light.driver pwm; at the next start)"));
     v.push_back(enumSetting("detector.mode", "dah", {"dah", "aruco", "dm", "dmbox"},
                             "what the detector reads: DAH patterns, single ArUco markers, bare or boxed Data Matrix"));
     v.push_back(intSetting("detector.id_count", marker::kDefaultIdCount, 2, marker::kTag36h10Size, "",

@@ -7,6 +7,7 @@
 #include <random>
 
 #include "server/light/gpio_light.hpp"
+#include "server/light/light_driver.hpp"
 #include "server/light/pwm_light.hpp"
 #include "server/light/simulated_light.hpp"
 #include "tests/server/fake_gpio_line.hpp"
@@ -171,4 +172,68 @@ TEST(PwmLight, ExportsAChannelAndReportsWhatIsMissing) {
     auto bad = PwmLight::open(g);
     ASSERT_FALSE(bad.ok());
     EXPECT_NE(bad.error().message.find("not a non-negative integer"), std::string::npos);
+}
+
+// light.driver and its device settings: parsed and checked by key; gpio and pwm open the light
+// they name; a device that cannot be opened is an error naming the driver, device and reason.
+TEST(LightDriver, SettingsChooseAndOpenTheLight) {
+    auto d = lightDriverFrom({});
+    ASSERT_TRUE(d.ok());
+    EXPECT_EQ(d->driver, LightDriver::Auto);
+    d = lightDriverFrom({{"light.driver", "gpio"},
+                         {"light.gpio_chip", "gpiochip2"},
+                         {"light.gpio_line", 17},
+                         {"light.gpio_active_low", true}});
+    ASSERT_TRUE(d.ok()) << d.error().message;
+    EXPECT_EQ(d->driver, LightDriver::Gpio);
+    EXPECT_EQ(d->gpio.chip, "gpiochip2");
+    EXPECT_EQ(d->gpio.offset, 17U);
+    EXPECT_TRUE(d->gpio.active_low);
+    for (const auto& [key, value] : std::vector<std::pair<std::string, nlohmann::json>>{{"light.driver", "laser"},
+                                                                                        {"light.gpio_line", -1},
+                                                                                        {"light.pwm_channel", 64},
+                                                                                        {"light.gpio_active_low", 1}}) {
+        auto bad = lightDriverFrom({{key, value}});
+        ASSERT_FALSE(bad.ok()) << key;
+        EXPECT_NE(bad.error().message.find(key), std::string::npos) << bad.error().message;
+    }
+
+    // GPIO through the seam: the line asked for is the one configured.
+    auto log = std::make_shared<fima::server::testing::LineLog>();
+    GpioLineOptions asked;
+    auto light = openHardwareLight(*d, [&](const GpioLineOptions& o) -> fima::Expected<std::unique_ptr<GpioLine>> {
+        asked = o;
+        return std::unique_ptr<GpioLine>(std::make_unique<fima::server::testing::FakeLine>(log));
+    });
+    ASSERT_TRUE(light.ok()) << light.error().message;
+    EXPECT_EQ(asked.chip, "gpiochip2");
+    EXPECT_EQ(asked.offset, 17U);
+    ASSERT_TRUE((*light)->apply({true, 1.0, false, {}}).ok());
+    ASSERT_TRUE(log->waitFor(1));
+
+    // A chip that is not there: the real libgpiod's error, with the driver and the line named.
+    d->gpio.chip = "fima-no-such-gpiochip";
+    auto missing = openHardwareLight(*d);
+    ASSERT_FALSE(missing.ok());
+    EXPECT_NE(missing.error().message.find("light.driver gpio: fima-no-such-gpiochip line 17"), std::string::npos)
+        << missing.error().message;
+
+    // PWM on a sysfs tree of its own; a channel past npwm is refused by name.
+    PwmTree tree("2", {1});
+    LightDriverOptions pwm;
+    pwm.driver = LightDriver::Pwm;
+    pwm.pwm.root = tree.root;
+    pwm.pwm.channel = 1;
+    auto dimmed = openHardwareLight(pwm);
+    ASSERT_TRUE(dimmed.ok()) << dimmed.error().message;
+    ASSERT_TRUE((*dimmed)->apply({true, 0.5, false, {}}).ok());
+    EXPECT_EQ(tree.get("pwmchip0/pwm1/enable"), "1");
+    pwm.pwm.channel = 5;
+    auto past = openHardwareLight(pwm);
+    ASSERT_FALSE(past.ok());
+    EXPECT_NE(past.error().message.find("light.driver pwm: pwmchip0 channel 5"), std::string::npos)
+        << past.error().message;
+    LightDriverOptions simulated;
+    simulated.driver = LightDriver::Simulated;
+    EXPECT_FALSE(openHardwareLight(simulated).ok());
 }
