@@ -9,6 +9,7 @@
 #include <boost/asio/post.hpp>
 #include <filesystem>
 #include <fstream>
+#include <future>
 #include <map>
 #include <sstream>
 
@@ -18,6 +19,7 @@
 #include "server/camera/replay_source.hpp"
 #include "server/camera/simulated_camera.hpp"
 #include "server/camera/v4l2_camera.hpp"
+#include "server/light/light_driver.hpp"
 #include "server/light/simulated_light.hpp"
 #include "server/net/reader_result_from_frame.hpp"
 
@@ -118,43 +120,19 @@ Status ReaderService::start() {
     server::StreamConfig sc;
     sc.name = source_->id();
     sc.pose.pattern_size_mm = settingOr(*store_, "pattern.size_mm", 50.0);
-    // Intrinsics: a replay folder's own calibration.json (the camera that took those frames); else
-    // the active stored calibration; else, for the simulated camera, its own model.
     if (replay_calibration_) {
-        auto cal = calib::calibrationFromJson(*replay_calibration_);
-        if (!cal) return invalidArgument("replay: calibration.json: " + cal.error().message);
-        pose::CameraIntrinsics intr;
-        intr.matrix = cal->camera_matrix;
-        intr.distortion = cal->distortion;
-        sc.pose.camera = intr;
-        calibration_file_ = replay_calibration_;
+        if (auto cal = calib::calibrationFromJson(*replay_calibration_); !cal)
+            return invalidArgument("replay: calibration.json: " + cal.error().message);
         logEvent(server::EventLevel::Info, "calibration", "using the replay's own calibration.json");
-    } else if (auto active = store_->activeCalibration(); active && *active) {
-        auto cal = calib::parseCalibration((*active)->calibration.dump());
-        if (cal) {
-            pose::CameraIntrinsics intr;
-            intr.matrix = cal->camera_matrix;
-            intr.distortion = cal->distortion;
-            sc.pose.camera = intr;
-            calibration_file_ = (*active)->calibration;
-        } else {
-            logEvent(server::EventLevel::Warning, "calibration",
-                     "the active calibration is unusable: " + cal.error().message + "; no pose");
-        }
-    } else if (sim_camera_) {
-        pose::CameraIntrinsics intr;
-        intr.matrix = sim_camera_->matrix();
-        sc.pose.camera = intr;
-        calibration_file_ = calib::calibrationJson(calib::calibrationOfModel(*sim_camera_));
-    } else {
-        logEvent(server::EventLevel::Warning, "calibration", "no active calibration: patterns are read without pose");
     }
     if (auto geometry = store_->setting("docking.geometry"); geometry) {
         if (auto g = pose::dockingGeometryFromJson(*geometry)) sc.pose.docking = *g;
     }
     sc.pose.tracks.enabled = settingOr(*store_, "detector.tracked_reads", true);
     sc.pose.tracks.max_frames = settingOr(*store_, "detector.track_max_frames", sc.pose.tracks.max_frames);
+    pose_base_ = sc.pose;
     stream_ = pipeline_->addStream(sc);
+    updatePose(); // the intrinsics, for the camera's format
     identify_by_ids_ = settingOr(*store_, "detector.identify_by_aruco_pair", true);
     id_count_ = po.detector.id_count;
     loadRegistry();
@@ -286,6 +264,10 @@ Status ReaderService::startWeb(const std::string& bind, int port) {
     o.stream = source_->id();
     o.status = [this] { return webStatus(); };
     o.apply_settings = [this](const server::SettingMap& changed) { queueLiveSettings(changed); };
+    o.change_camera_format = [this](int width, int height, double fps) {
+        return changeCameraFormat(width, height, fps);
+    };
+    o.calibration_changed = [this] { calibration_dirty_ = true; };
     o.log_event = [this](server::EventLevel level, const std::string& source, const std::string& message) {
         logEvent(level, source, message);
     };
@@ -295,17 +277,31 @@ Status ReaderService::startWeb(const std::string& bind, int port) {
 
 nlohmann::json ReaderService::webStatus() const {
     const protocol::ReaderCounters c = counters();
-    nlohmann::json j{{"camera", source_ ? source_->id() : ""},
-                     {"camera_ok", camera_ok_.load()},
-                     {"light_on", light_on_.load()},
-                     {"fps", c.fps},
-                     {"latency_ms_p50", c.latency_ms_p50},
-                     {"latency_ms_p99", c.latency_ms_p99},
-                     {"reads", c.reads},
-                     {"no_reads", c.no_reads},
-                     {"dropped_frames", c.dropped_frames},
-                     {"uptime_s", c.uptime_s},
-                     {"exposure_us", exposure_us_.load()}};
+    nlohmann::json j{
+        {"camera", source_ ? source_->id() : ""},
+        {"camera_ok", camera_ok_.load()},
+        {"light_on", light_on_.load()},
+        {"fps", c.fps},
+        {"latency_ms_p50", c.latency_ms_p50},
+        {"latency_ms_p99", c.latency_ms_p99},
+        {"reads", c.reads},
+        {"no_reads", c.no_reads},
+        {"dropped_frames", c.dropped_frames},
+        {"uptime_s", c.uptime_s},
+        {"exposure_us", exposure_us_.load()},
+        {"camera_format",
+         {{"width", format_width_.load()}, {"height", format_height_.load()}, {"fps", format_fps_.load()}}},
+        {"frame_size", {{"width", frame_width_.load()}, {"height", frame_height_.load()}}}};
+    j["calibration_mismatch"] = calibration_mismatch_.load();
+    {
+        const std::lock_guard lock(pose_mutex_);
+        j["pose_ok"] = pose_problem_.empty();
+        j["pose_problem"] = pose_problem_.empty() ? nlohmann::json() : nlohmann::json(pose_problem_);
+        j["light"] = {{"driver", light_driver_},
+                      {"id", light_id_},
+                      {"ok", light_problem_.empty()},
+                      {"problem", light_problem_.empty() ? nlohmann::json() : nlohmann::json(light_problem_)}};
+    }
     if (modbus_) j["modbus_clients"] = modbus_->stats().clients;
     if (stream_server_) j["stream_clients"] = stream_server_->stats().active;
     if (web_) {
@@ -333,23 +329,191 @@ void ReaderService::applyLiveSettings() {
     }
     if (changed.empty()) return;
     if (control_) {
+        const server::CaptureSettings before = control_->settings();
         for (const auto& problem : control_->apply(changed))
             logEvent(server::EventLevel::Warning, "camera", "a setting is not applied: " + problem);
+        const server::CaptureSettings& after = control_->settings();
+        if (after.width != before.width || after.height != before.height || after.fps != before.fps) formatChanged();
     }
     logEvent(server::EventLevel::Info, "web", "settings applied live: " + nlohmann::json(changed).dump());
 }
 
+Expected<std::string> ReaderService::changeCameraFormat(int width, int height, double fps) {
+    if (replay_) {
+        return "the camera is a replay (" + source_id_ +
+               "): it keeps its recorded frame size and rate; the format is stored for a live camera";
+    }
+    auto request = std::make_shared<FormatRequest>();
+    request->width = width;
+    request->height = height;
+    request->fps = fps;
+    auto answer = request->done.get_future();
+    {
+        const std::lock_guard lock(live_settings_mutex_);
+        if (capture_done_) return std::string("the capture has ended: the format applies at the next start");
+        format_requests_.push_back(request);
+    }
+    // A V4L2 restart takes well under a second; the capture thread looks between two grabs.
+    if (answer.wait_for(std::chrono::seconds(20)) != std::future_status::ready) {
+        request->abandoned = true;
+        return ioError("the camera did not answer within 20 s: the format is not changed");
+    }
+    if (auto s = answer.get(); !s) return s.error();
+    return std::string();
+}
+
+// On the capture thread: the formats asked for through the web UI, in order, each answered.
+void ReaderService::serveFormatRequests() {
+    std::deque<std::shared_ptr<FormatRequest>> requests;
+    {
+        const std::lock_guard lock(live_settings_mutex_);
+        requests.swap(format_requests_);
+    }
+    for (const auto& r : requests) {
+        if (r->abandoned) continue;
+        const std::string format = server::describeFormat(r->width, r->height, r->fps);
+        Status s = control_ ? control_->applyFormat(r->width, r->height, r->fps) : Status(Done{});
+        if (s) {
+            logEvent(server::EventLevel::Info, "camera", "format now " + format);
+            formatChanged();
+        } else {
+            logEvent(server::EventLevel::Warning, "camera",
+                     "format " + format + " refused, the previous one is kept: " + s.error().message);
+        }
+        r->done.set_value(std::move(s));
+    }
+}
+
+// On the capture thread, as it ends: requests not served are answered, later ones refused.
+void ReaderService::endFormatRequests() {
+    std::deque<std::shared_ptr<FormatRequest>> requests;
+    {
+        const std::lock_guard lock(live_settings_mutex_);
+        capture_done_ = true;
+        requests.swap(format_requests_);
+    }
+    for (const auto& r : requests)
+        r->done.set_value(ioError("the capture has ended: the format is not changed"));
+}
+
+void ReaderService::formatChanged() {
+    const server::CameraSettings now = source_->current();
+    format_width_ = now.width.value_or(control_ ? control_->settings().width : 0);
+    format_height_ = now.height.value_or(control_ ? control_->settings().height : 0);
+    format_fps_ = now.fps.value_or(control_ ? control_->settings().fps : 0);
+    updatePose();
+}
+
+// The pose's intrinsics for the camera's format now (at start, after a format change, a reopen or
+// a calibration activated): a replay's own calibration.json; else the active calibration, if it
+// was made for this image size (otherwise no pose, and the reason in the status, the event log
+// and the Modbus fault bit); else, for the simulated camera, its own model at this size.
+void ReaderService::updatePose() {
+    server::PoseConfig pc = pose_base_;
+    const server::CameraSettings now = source_->current();
+    std::optional<cv::Size> size;
+    if (now.width && now.height) {
+        size = cv::Size(*now.width, *now.height);
+    } else if (control_) {
+        size = cv::Size(control_->settings().width, control_->settings().height);
+    }
+    std::string problem;
+    bool mismatch = false;
+    std::optional<nlohmann::json> file;
+    const auto use = [&](const calib::CameraCalibration& cal, const nlohmann::json& json) {
+        pose::CameraIntrinsics intr;
+        intr.matrix = cal.camera_matrix;
+        intr.distortion = cal.distortion;
+        pc.camera = intr;
+        if (cal.image_size.area() > 0) pc.image_size = cal.image_size;
+        file = json;
+    };
+    const auto sizeText = [](cv::Size z) { return std::to_string(z.width) + "x" + std::to_string(z.height); };
+    if (replay_calibration_) {
+        if (auto cal = calib::calibrationFromJson(*replay_calibration_)) use(*cal, *replay_calibration_);
+    } else if (auto active = store_->activeCalibration(); active && *active) {
+        const server::CalibrationRecord& record = **active;
+        auto cal = calib::parseCalibration(record.calibration.dump());
+        if (!cal) {
+            problem = "the active calibration '" + record.name + "' is unusable: " + cal.error().message;
+        } else if (size && cal->image_size.area() > 0 && cal->image_size != *size) {
+            mismatch = true;
+            problem = "the active calibration '" + record.name + "' was made for " + sizeText(cal->image_size) +
+                      ", the camera delivers " + sizeText(*size) + ": no pose until a calibration for " +
+                      sizeText(*size) + " is activated";
+        } else {
+            use(*cal, record.calibration);
+        }
+    } else if (sim_ != nullptr) {
+        const sim::CameraModel& model = sim_->model();
+        pose::CameraIntrinsics intr;
+        intr.matrix = model.matrix();
+        pc.camera = intr;
+        pc.image_size = cv::Size(model.width, model.height);
+        file = calib::calibrationJson(calib::calibrationOfModel(model));
+    } else {
+        problem = "no active calibration: patterns are read without pose";
+    }
+    pipeline_->setPoseConfig(stream_, pc);
+    calibration_file_ = file;
+    if (recorder_) recorder_->setCalibration(file);
+    calibration_mismatch_ = mismatch;
+    bool changed = false;
+    {
+        const std::lock_guard lock(pose_mutex_);
+        changed = problem != pose_problem_;
+        pose_problem_ = problem;
+    }
+    if (changed && !problem.empty()) logEvent(server::EventLevel::Warning, "calibration", problem);
+    if (changed && problem.empty()) logEvent(server::EventLevel::Info, "calibration", "poses are computed again");
+}
+
 Status ReaderService::openCamera() {
     const std::string camera = options_.camera.value_or(settingOr<std::string>(*store_, "camera.device", "sim"));
+    const bool simulated = camera == "sim" || camera.empty();
+    // The fill light (light.driver, read at start): a GPIO or PWM light that cannot be opened is
+    // no reason to stop: the service runs without one and says so (status, event log, fault bit).
+    auto stored_settings = store_->settings();
+    auto driver = stored_settings ? server::lightDriverFrom(*stored_settings)
+                                  : Expected<server::LightDriverOptions>(stored_settings.error());
+    if (!driver) {
+        logEvent(server::EventLevel::Warning, "light", "stored light settings unusable: " + driver.error().message);
+        driver = server::LightDriverOptions{};
+    }
+    light_driver_ = std::string(server::lightDriverName(driver->driver));
+    const bool simulated_light =
+        driver->driver == server::LightDriver::Simulated || (driver->driver == server::LightDriver::Auto && simulated);
+    if (driver->driver == server::LightDriver::Gpio || driver->driver == server::LightDriver::Pwm) {
+        if (auto light = server::openHardwareLight(*driver); light) {
+            light_ = std::move(*light);
+            logEvent(server::EventLevel::Info, "light", "fill light " + light_->id());
+        } else {
+            {
+                const std::lock_guard lock(pose_mutex_);
+                light_problem_ = light.error().message + ": the reader runs without a fill light";
+            }
+            light_fault_ = true;
+            logEvent(server::EventLevel::Error, "light",
+                     light.error().message + ": the reader runs without a fill light");
+        }
+    } else if (driver->driver == server::LightDriver::Simulated && !simulated) {
+        logEvent(server::EventLevel::Warning, "light",
+                 "light.driver simulated: only the simulated camera sees a simulated light");
+    }
     std::error_code ec;
-    if (camera == "sim" || camera.empty()) {
-        auto light = std::make_unique<server::SimulatedLight>();
+    if (simulated) {
+        auto light = simulated_light ? std::make_unique<server::SimulatedLight>() : nullptr;
         server::SimulatedCameraOptions o;
         o.fps = settingOr(*store_, "camera.fps", 60);
         o.exposure_us = settingOr(*store_, "camera.exposure_us", 2000);
-        sim_camera_ = o.camera;
         auto cam = std::make_unique<server::SimulatedCamera>(o, light.get());
-        light_ = std::move(light);
+        server::CameraSettings size; // its model scaled to the stored size, before anything is rendered
+        size.width = settingOr(*store_, "camera.width", 1280);
+        size.height = settingOr(*store_, "camera.height", 720);
+        if (auto s = cam->apply(size); !s)
+            logEvent(server::EventLevel::Warning, "camera", "the stored size is not applied: " + s.error().message);
+        sim_ = cam.get();
+        if (light) light_ = std::move(light);
         source_ = std::move(cam);
     } else if (std::filesystem::is_directory(camera, ec) ||
                (std::filesystem::is_regular_file(camera, ec) && camera.rfind("/dev/", 0) != 0)) {
@@ -360,6 +524,7 @@ Status ReaderService::openCamera() {
         if (auto s = server::validate(o); !s) return s.error();
         if (auto s = readReplayCalibration(camera); !s) return s.error();
         source_ = std::make_unique<server::ReplaySource>(o);
+        replay_ = true;
     } else {
         server::V4l2Options o;
         o.device = camera;
@@ -368,6 +533,8 @@ Status ReaderService::openCamera() {
         o.fps = settingOr(*store_, "camera.fps", 60);
         o.exposure_us = settingOr(*store_, "camera.exposure_us", 2000);
         o.gain_db = settingOr(*store_, "camera.gain_db", 0.0);
+        // A GPIO light strobes at each exposure start where the driver sends frame-sync events.
+        if (driver->driver == server::LightDriver::Gpio) o.frame_sync_light = light_.get();
         source_ = std::make_unique<server::V4l2Camera>(o);
     }
     if (auto s = source_->open(); !s) {
@@ -376,8 +543,9 @@ Status ReaderService::openCamera() {
     } else {
         camera_ok_ = true;
     }
-    const bool replay = dynamic_cast<server::ReplaySource*>(source_.get()) != nullptr;
-    if (!replay) {
+    source_id_ = source_->id();
+    if (light_) light_id_ = light_->id();
+    if (!replay_) {
         // The stored camera and light settings (docs/store.md); a part refused is logged, the rest applies.
         auto stored = store_->settings();
         auto settings =
@@ -392,15 +560,26 @@ Status ReaderService::openCamera() {
             logEvent(server::EventLevel::Warning, "camera", "a stored setting is not applied: " + problem);
         exposure_us_ = control_->exposure().exposure_us;
     }
+    const server::CameraSettings now = source_->current();
+    format_width_ = now.width.value_or(control_ ? control_->settings().width : 0);
+    format_height_ = now.height.value_or(control_ ? control_->settings().height : 0);
+    format_fps_ = now.fps.value_or(control_ ? control_->settings().fps : 0);
     return Done{};
 }
 
 void ReaderService::captureLoop() {
     // Named for `top -H`, gdb and the watchdog's test (which freezes this thread alone).
     ::pthread_setname_np(::pthread_self(), "fima-capture");
+    runCapture();
+    endFormatRequests();
+}
+
+void ReaderService::runCapture() {
     auto last_retry = std::chrono::steady_clock::now();
     while (!stopping_) {
         capture_heartbeat_ns_ = std::chrono::steady_clock::now().time_since_epoch().count();
+        serveFormatRequests();
+        if (calibration_dirty_.exchange(false)) updatePose();
         if (!source_->isOpen()) {
             camera_ok_ = false;
             if (std::chrono::steady_clock::now() - last_retry < std::chrono::seconds(1)) {
@@ -411,6 +590,7 @@ void ReaderService::captureLoop() {
             if (auto s = source_->open(); s) {
                 camera_ok_ = true;
                 logEvent(server::EventLevel::Info, "camera", source_->id() + " is back");
+                formatChanged(); // the device may answer another size than before
             }
             continue;
         }
@@ -420,6 +600,8 @@ void ReaderService::captureLoop() {
         switch (g.status) {
         case server::GrabStatus::Ok:
             camera_ok_ = true;
+            frame_width_ = g.frame.gray.cols;
+            frame_height_ = g.frame.gray.rows;
             pipeline_->submit(stream_, std::move(g.frame));
             break;
         case server::GrabStatus::Timeout:
@@ -474,7 +656,8 @@ void ReaderService::feedModbus() {
         latest = std::move(r);
     if (!latest || !modbus_) return;
     modbus_->update(server::readerResultFromFrame(*latest), counters());
-    modbus_->setFlags(camera_ok_, !camera_ok_, light_on_, false);
+    // fault: the camera is lost, or the active calibration does not fit its image size (docs/modbus.md).
+    modbus_->setFlags(camera_ok_, !camera_ok_ || calibration_mismatch_ || light_fault_, light_on_, false);
 }
 
 void ReaderService::scheduleStatus() {

@@ -15,7 +15,9 @@
 
 #include <atomic>
 #include <chrono>
+#include <deque>
 #include <filesystem>
+#include <future>
 #include <memory>
 #include <mutex>
 #include <optional>
@@ -29,6 +31,7 @@
 #include "core/common/expected.hpp"
 #include "core/sim/scene.hpp"
 #include "server/camera/frame_source.hpp"
+#include "server/camera/simulated_camera.hpp"
 #include "server/light/capture_control.hpp"
 #include "server/light/fill_light.hpp"
 #include "server/net/modbus_server.hpp"
@@ -105,6 +108,18 @@ class ReaderService {
     [[nodiscard]] nlohmann::json webStatus() const;
     void queueLiveSettings(const server::SettingMap& changed);
     void applyLiveSettings();
+    // A new camera format from the web UI (camera.width, camera.height, camera.fps), applied on
+    // the capture thread while the caller waits: the running camera restarts streaming with it
+    // (server::CaptureControl::applyFormat), or refuses it and keeps the old one. Returns a note
+    // (a replay keeps its recorded size). Thread-safe; blocks up to 20 s.
+    [[nodiscard]] Expected<std::string> changeCameraFormat(int width, int height, double fps);
+    void serveFormatRequests(); // capture thread
+    void endFormatRequests();   // capture thread, as it ends
+    void formatChanged();       // capture thread: the format atomics, then updatePose()
+    // The pose's intrinsics for the camera's image size now (capture thread, or start() before
+    // it runs); a calibration made for another size gives no pose (pose_problem_, the fault bit).
+    void updatePose();
+    void runCapture();
     void logEvent(server::EventLevel level, const std::string& source, const std::string& message);
     Status startStream(const std::string& bind, int port);
     // A replay folder's calibration.json, if it holds one (validated in start()).
@@ -118,7 +133,9 @@ class ReaderService {
     std::unique_ptr<server::Store> store_;
     std::unique_ptr<server::FillLight> light_;
     std::unique_ptr<server::FrameSource> source_;
-    std::optional<sim::CameraModel> sim_camera_; // the simulated camera's model: its exact intrinsics
+    server::SimulatedCamera* sim_ = nullptr; // source_, when simulated: its model's exact intrinsics
+    bool replay_ = false;                    // source_ is a replay
+    std::string source_id_;                  // source_->id(), for other threads
     std::optional<nlohmann::json> replay_calibration_;
     std::optional<nlohmann::json> calibration_file_; // the intrinsics in use, as a calibration file
     server::ResultBus bus_;
@@ -128,8 +145,31 @@ class ReaderService {
     std::unique_ptr<server::StreamServer> stream_server_;
     std::unique_ptr<server::FrameRecorder> recorder_;
     std::unique_ptr<WebUi> web_;
-    std::mutex live_settings_mutex_; // guards live_settings_ (web workers -> capture thread)
+    // A format asked for by a web worker, answered by the capture thread.
+    struct FormatRequest {
+        int width = 0;
+        int height = 0;
+        double fps = 0;
+        std::promise<Status> done;
+        std::atomic<bool> abandoned{false}; // the asker stopped waiting: not applied
+    };
+    // Guards live_settings_, format_requests_, capture_done_ (web workers -> capture thread).
+    std::mutex live_settings_mutex_;
     server::SettingMap live_settings_;
+    std::deque<std::shared_ptr<FormatRequest>> format_requests_;
+    bool capture_done_ = false;
+    std::atomic<bool> calibration_dirty_{false}; // a calibration activated: updatePose() on the capture thread
+    server::PoseConfig pose_base_;               // the stream's pose settings without intrinsics
+    // The camera's format (set by the capture thread) and the last frame's size, for the status.
+    std::atomic<int> format_width_{0}, format_height_{0}, frame_width_{0}, frame_height_{0};
+    std::atomic<double> format_fps_{0};
+    mutable std::mutex pose_mutex_; // guards pose_problem_, light_problem_
+    std::string pose_problem_;      // why frames get no pose (empty: they do)
+    std::string light_problem_;     // why the configured light is not driven (empty: it is)
+    std::string light_driver_;      // light.driver at start; set before any other thread runs
+    std::string light_id_;          // light_->id(), likewise
+    std::atomic<bool> light_fault_{false};
+    std::atomic<bool> calibration_mismatch_{false};
     std::shared_ptr<server::Subscription> modbus_feed_, control_feed_;
     // The camera's and light's live settings and the exposure loop (a camera that takes them:
     // simulated or V4L2, not a replay); used on the capture thread only, once started.

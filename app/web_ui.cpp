@@ -28,6 +28,8 @@ WebUi::WebUi(boost::asio::io_context& io, server::Store& store, server::ResultBu
     backend.version = kVersion;
     backend.status = options_.status;
     backend.apply_settings = options_.apply_settings;
+    backend.change_camera_format = options_.change_camera_format;
+    backend.calibration_changed = options_.calibration_changed;
     backend.log_event = options_.log_event;
     api_ = std::make_unique<web::WebApi>(std::move(backend), auth_);
     api_->addRoutes(router_);

@@ -26,10 +26,12 @@ namespace fima::app {
 
 struct WebUiOptions {
     std::string bind = "127.0.0.1";
-    int port = 8080;                                               // 0: any free port
-    std::string stream;                                            // the camera's pipeline stream
-    std::function<nlohmann::json()> status;                        // thread-safe
-    std::function<void(const server::SettingMap&)> apply_settings; // thread-safe
+    int port = 8080;                                                             // 0: any free port
+    std::string stream;                                                          // the camera's pipeline stream
+    std::function<nlohmann::json()> status;                                      // thread-safe
+    std::function<void(const server::SettingMap&)> apply_settings;               // thread-safe
+    std::function<Expected<std::string>(int, int, double)> change_camera_format; // web::WebBackend's
+    std::function<void()> calibration_changed;                                   // thread-safe
     std::function<void(server::EventLevel, const std::string&, const std::string&)> log_event; // thread-safe
 };
 

@@ -143,7 +143,7 @@ if(FIMA_NODE AND FIMA_NPM AND FIMA_CHROMIUM)
     COMMAND ${FIMA_NODE} ${FIMA_WEB_E2E_DIR}/web_e2e.mjs --fima $<TARGET_FILE:fima>
             --board-views $<TARGET_FILE:fima_board_views> --chromium ${FIMA_CHROMIUM}
             --artifacts ${CMAKE_BINARY_DIR}/web-e2e-artifacts)
-  set_tests_properties(e2e.WebBrowser PROPERTIES FIXTURES_REQUIRED fima_web_npm LABELS "e2e;browser" TIMEOUT 180)
+  set_tests_properties(e2e.WebBrowser PROPERTIES FIXTURES_REQUIRED fima_web_npm LABELS "e2e;browser" TIMEOUT 300)
 else()
   add_test(NAME e2e.WebBrowser COMMAND sh -c
     "echo 'e2e.WebBrowser: node, npm or chromium is missing (found: node=${FIMA_NODE} npm=${FIMA_NPM} chromium=${FIMA_CHROMIUM}): run packaging/install-deps.sh' >&2; exit 1")

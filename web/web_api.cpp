@@ -10,6 +10,7 @@
 #include "core/marker/marker.hpp"
 #include "core/marker/marker_ids.hpp"
 #include "core/marker/marker_render.hpp"
+#include "server/camera/frame_source.hpp"
 #include "server/pipeline/frame_result_json.hpp"
 #include "server/store/settings.hpp"
 #include "web/static_assets.hpp"
@@ -147,9 +148,18 @@ std::string fileStem(std::string_view payload) {
 } // namespace
 
 bool appliesLive(std::string_view key) {
-    static constexpr std::array kLive{"camera.exposure_us", "camera.exposure_mode",     "camera.gain_db",
-                                      "light.mode",         "light.brightness_percent", "light.strobe_us",
-                                      "web.stream_fps",     "web.stream_width",         "web.jpeg_quality",
+    static constexpr std::array kLive{"camera.width",
+                                      "camera.height",
+                                      "camera.fps",
+                                      "camera.exposure_us",
+                                      "camera.exposure_mode",
+                                      "camera.gain_db",
+                                      "light.mode",
+                                      "light.brightness_percent",
+                                      "light.strobe_us",
+                                      "web.stream_fps",
+                                      "web.stream_width",
+                                      "web.jpeg_quality",
                                       "log.level"};
     return std::find(kLive.begin(), kLive.end(), key) != kLive.end();
 }
@@ -391,6 +401,56 @@ void WebApi::notifySettings(const SettingMap& changed) const {
     if (backend_.apply_settings) backend_.apply_settings(changed);
 }
 
+namespace {
+bool isFormatKey(std::string_view key) {
+    return key == "camera.width" || key == "camera.height" || key == "camera.fps";
+}
+} // namespace
+
+Expected<std::optional<WebApi::CameraFormat>> WebApi::formatChange(const SettingMap& changed) const {
+    if (!backend_.change_camera_format ||
+        std::none_of(changed.begin(), changed.end(), [](const auto& kv) { return isFormatKey(kv.first); })) {
+        return std::optional<CameraFormat>();
+    }
+    // A store that cannot keep the change must not change the camera either.
+    if (backend_.store->readOnly()) return backend_.store->setSettings(changed).error();
+    auto stored = backend_.store->settings();
+    if (!stored) return stored.error();
+    SettingMap effective = *stored;
+    for (const auto& [key, value] : changed) {
+        auto valid = server::validateSetting(key, value);
+        if (!valid) return valid.error();
+        effective[key] = *valid;
+    }
+    if (auto s = server::validateSettings(effective); !s) return s.error();
+    const auto format = [](const SettingMap& m) {
+        return CameraFormat{m.at("camera.width").get<int>(), m.at("camera.height").get<int>(),
+                            m.at("camera.fps").get<double>()};
+    };
+    const CameraFormat next = format(effective);
+    const CameraFormat now = format(*stored);
+    if (next.width == now.width && next.height == now.height && next.fps == now.fps)
+        return std::optional<CameraFormat>();
+    return std::optional<CameraFormat>(next);
+}
+
+std::optional<Response> WebApi::applyFormatFirst(const SettingMap& changed, const std::string& user,
+                                                 std::string& note) const {
+    auto format = formatChange(changed);
+    if (!format) return fromError(format.error());
+    if (!*format) return std::nullopt;
+    const CameraFormat& f = **format;
+    auto taken = backend_.change_camera_format(f.width, f.height, f.fps);
+    if (!taken) {
+        audit(server::EventLevel::Warning, "'" + user + "' asked for camera format " +
+                                               server::describeFormat(f.width, f.height, f.fps) +
+                                               ", refused: " + taken.error().message);
+        return errorResponse(http::status::unprocessable_entity, taken.error().message);
+    }
+    note = *taken;
+    return std::nullopt;
+}
+
 Response WebApi::putSettings(RequestContext& ctx) {
     auto body = ctx.json();
     if (!body) return fromError(body.error());
@@ -399,6 +459,9 @@ Response WebApi::putSettings(RequestContext& ctx) {
     SettingMap values;
     for (const auto& [key, value] : body->items())
         values.emplace(key, value);
+    // A new camera format first: a camera refusing it leaves the store as it was.
+    std::string note;
+    if (auto refused = applyFormatFirst(values, ctx.principal->user, note)) return *refused;
     if (auto s = backend_.store->setSettings(values); !s) return fromError(s.error());
     std::string keys;
     for (const auto& [key, value] : values)
@@ -408,16 +471,27 @@ Response WebApi::putSettings(RequestContext& ctx) {
     json applied = json::object();
     for (const auto& [key, value] : values)
         applied[key] = appliesLive(key) ? "live" : "restart";
-    return jsonResponse({{"ok", true}, {"applies", applied}});
+    json out{{"ok", true}, {"applies", applied}};
+    if (!note.empty()) out["note"] = note;
+    return jsonResponse(out);
 }
 
 Response WebApi::resetSetting(RequestContext& ctx) {
     const std::string& key = ctx.param("key");
-    if (server::findSetting(key) == nullptr) return errorResponse(http::status::not_found, "no setting '" + key + "'");
+    const server::SettingSpec* spec = server::findSetting(key);
+    if (spec == nullptr) return errorResponse(http::status::not_found, "no setting '" + key + "'");
+    std::string note;
+    if (auto refused = applyFormatFirst({{key, spec->default_value}}, ctx.principal->user, note)) return *refused;
     if (auto s = backend_.store->resetSetting(key); !s) return fromError(s.error());
     auto value = backend_.store->setting(key);
     if (value) notifySettings({{key, *value}});
-    return ok();
+    json out{{"ok", true}};
+    if (!note.empty()) out["note"] = note;
+    return jsonResponse(out);
+}
+
+void WebApi::notifyCalibration() const {
+    if (backend_.calibration_changed) backend_.calibration_changed();
 }
 
 // ---- calibrations ----
@@ -440,6 +514,7 @@ Response WebApi::uploadCalibration(RequestContext& ctx) {
     const bool activate = body->value("activate", false);
     auto id = backend_.store->addCalibration(*name, (*body)["calibration"], activate);
     if (!id) return fromError(id.error());
+    if (activate) notifyCalibration();
     return jsonResponse({{"id", *id}, {"name", *name}, {"active", activate}}, http::status::created);
 }
 
@@ -463,13 +538,15 @@ Response WebApi::activateCalibration(RequestContext& ctx) {
     const auto id = idParam(ctx);
     if (!id) return errorResponse(http::status::not_found, "no calibration '" + ctx.param("id") + "'");
     if (auto s = backend_.store->activateCalibration(*id); !s) return fromError(s.error());
-    return jsonResponse({{"ok", true}, {"applies", "restart"}});
+    notifyCalibration();
+    return jsonResponse({{"ok", true}, {"applies", "live"}});
 }
 
 Response WebApi::deleteCalibration(RequestContext& ctx) {
     const auto id = idParam(ctx);
     if (!id) return errorResponse(http::status::not_found, "no calibration '" + ctx.param("id") + "'");
     if (auto s = backend_.store->deleteCalibration(*id); !s) return fromError(s.error());
+    notifyCalibration();
     return ok();
 }
 
@@ -672,6 +749,7 @@ Response WebApi::restore(RequestContext& ctx) {
     audit(server::EventLevel::Warning, "'" + ctx.principal->user + "' restored a configuration backup");
     auto settings = backend_.store->settings();
     if (settings) notifySettings(*settings);
+    notifyCalibration();
     return jsonResponse({{"ok", true}, {"applies", "restart"}});
 }
 
@@ -816,9 +894,11 @@ Response WebApi::wizardAccept(RequestContext& ctx) {
         if (!wizard_result_) return errorResponse(http::status::conflict, "compute a calibration first");
         file = calib::calibrationJson(*wizard_result_);
     }
-    auto id = backend_.store->addCalibration(*name, file, body->value("activate", true));
+    const bool activate = body->value("activate", true);
+    auto id = backend_.store->addCalibration(*name, file, activate);
     if (!id) return fromError(id.error());
-    return jsonResponse({{"id", *id}, {"name", *name}, {"applies", "restart"}}, http::status::created);
+    if (activate) notifyCalibration();
+    return jsonResponse({{"id", *id}, {"name", *name}, {"applies", "live"}}, http::status::created);
 }
 
 Response WebApi::wizardResult(RequestContext& /*ctx*/) {

@@ -42,6 +42,16 @@ struct WebBackend {
     // Called after settings were stored, with the changed keys and their new values, so that those
     // that apply live do (exposure, gain, light). Thread-safe and quick; may be empty.
     std::function<void(const server::SettingMap& changed)> apply_settings;
+    // Called before settings that change the camera's format (camera.width, camera.height,
+    // camera.fps) are stored, with the format they make: the running camera restarts streaming
+    // with it, or refuses it (PUT /api/settings answers 422 with the message and nothing is
+    // stored). Returns a note for the answer ("a replay keeps its recorded size"), or empty.
+    // Thread-safe; blocks until the camera answers (seconds at most). Empty: the format is only
+    // stored, and applies at the next start.
+    std::function<Expected<std::string>(int width, int height, double fps)> change_camera_format;
+    // Called after the active calibration may have changed (activated, accepted from the wizard,
+    // uploaded active, deleted, restored), so that the pose takes it up. Thread-safe and quick.
+    std::function<void()> calibration_changed;
     // The service's log (a log line and a stored event); thread-safe. Empty: events go to the
     // store alone.
     std::function<void(server::EventLevel, const std::string& source, const std::string& message)> log_event;
@@ -126,6 +136,19 @@ class WebApi {
     // Grants a login: the cookies and the body.
     [[nodiscard]] Response granted(const LoginGrant& grant, http::status status) const;
     void notifySettings(const server::SettingMap& changed) const;
+    struct CameraFormat {
+        int width = 0;
+        int height = 0;
+        double fps = 0;
+    };
+    // The camera's format that `changed` makes over the stored settings, if it differs from the
+    // stored one (and the service takes formats live). Errors: a value the store would refuse.
+    [[nodiscard]] Expected<std::optional<CameraFormat>> formatChange(const server::SettingMap& changed) const;
+    // That format, handed to the camera before anything is stored: the error response (400 for a
+    // bad value, 422 for a format the camera refuses), or nothing (`note`: the service's note).
+    [[nodiscard]] std::optional<Response> applyFormatFirst(const server::SettingMap& changed, const std::string& user,
+                                                           std::string& note) const;
+    void notifyCalibration() const;
 
     WebBackend backend_;
     Authenticator& auth_;

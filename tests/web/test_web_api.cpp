@@ -9,6 +9,7 @@
 #include <mutex>
 #include <set>
 #include <thread>
+#include <tuple>
 
 #include <spdlog/sinks/ringbuffer_sink.h>
 #include <spdlog/spdlog.h>
@@ -20,8 +21,10 @@
 #include <opencv2/imgproc.hpp>
 
 #include "server/camera/simulated_camera.hpp"
+#include "server/camera/v4l2_camera.hpp"
 #include "server/light/capture_control.hpp"
 #include "server/store/store.hpp"
+#include "tests/server/fake_v4l2_device.hpp"
 #include "tests/support/board_views.hpp"
 #include "tests/support/store_test_support.hpp"
 #include "tests/web/web_test_client.hpp"
@@ -81,6 +84,13 @@ class WebApiTest : public ::testing::Test {
                 applied_[k] = v;
             if (control_ != nullptr) problems_ = control_->apply(changed);
         };
+        b.change_camera_format = [this](int width, int height, double fps) -> fima::Expected<std::string> {
+            const std::lock_guard lock(applied_mutex_);
+            ++format_calls_;
+            if (!format_hook_) return std::string();
+            return format_hook_(width, height, fps);
+        };
+        b.calibration_changed = [this] { ++calibration_changes_; };
         api_ = std::make_unique<web::WebApi>(std::move(b), *auth_);
         router_ = std::make_unique<web::Router>(*auth_);
         api_->addRoutes(*router_);
@@ -181,6 +191,11 @@ class WebApiTest : public ::testing::Test {
     SettingMap applied_;
     fima::server::CaptureControl* control_ = nullptr; // guarded by applied_mutex_: settings go on to it
     std::vector<std::string> problems_;
+    // The service's camera format hook (guarded by applied_mutex_), how often it was called, and
+    // how often the calibration hook was.
+    std::function<fima::Expected<std::string>(int, int, double)> format_hook_;
+    int format_calls_ = 0;
+    std::atomic<int> calibration_changes_{0};
 };
 
 bool contains(const std::string& text, const std::string& part) { return text.find(part) != std::string::npos; }
@@ -426,6 +441,93 @@ TEST_F(WebApiTest, CameraAndLightSettingsReachTheCameraAndTheLight) {
     control_ = nullptr;
 }
 
+// camera.width, camera.height and camera.fps reach the running camera before they are stored
+// (here a V4L2 camera on the fake device, as the service's capture thread applies them): taken,
+// they are stored and said to apply live; refused by the camera, the answer is 422 with the
+// camera's message and nothing is stored; a bad value is 400 and never reaches the camera.
+TEST_F(WebApiTest, ACameraFormatAppliesLiveOrIsRefusedWithNothingStored) {
+    using namespace fima::server;
+    auto device = std::make_shared<fima::server::testing::FakeV4l2State>();
+    V4l2Options vo;
+    vo.width = 1280;
+    vo.height = 720;
+    vo.fps = 30;
+    V4l2Camera camera(vo, std::make_unique<fima::server::testing::FakeV4l2Device>(device));
+    ASSERT_TRUE(camera.open());
+    CaptureControl control(camera, nullptr, ExposureControlOptions{});
+    CaptureSettings cs;
+    cs.fps = 30;
+    static_cast<void>(control.start(cs));
+    {
+        const std::lock_guard lock(applied_mutex_);
+        format_hook_ = [&](int w, int h, double fps) -> fima::Expected<std::string> {
+            if (auto s = control.applyFormat(w, h, fps); !s) return s.error();
+            return std::string();
+        };
+    }
+    // The device as the hook left it (the hook runs under applied_mutex_ on a web worker).
+    const auto seen = [&] {
+        const std::lock_guard lock(applied_mutex_);
+        return std::tuple{device->width, device->height, device->streaming};
+    };
+    WebClient a = admin();
+    ASSERT_EQ(a.put("/api/settings", {{"camera.fps", 30}}).status, 200);
+    auto taken = a.put("/api/settings", {{"camera.width", 640}, {"camera.height", 480}});
+    ASSERT_EQ(taken.status, 200) << taken.body;
+    EXPECT_EQ(taken.json()["applies"]["camera.width"], "live");
+    EXPECT_EQ(seen(), std::tuple(640U, 480U, true));
+    EXPECT_EQ(*store_->settingInt("camera.width"), 640);
+
+    auto refused = a.put("/api/settings", {{"camera.width", 1920}, {"camera.height", 1080}, {"camera.gain_db", 3}});
+    EXPECT_EQ(refused.status, 422) << refused.body;
+    EXPECT_TRUE(contains(refused.error(), "cannot capture 1920x1080")) << refused.body;
+    EXPECT_EQ(*store_->settingInt("camera.width"), 640);
+    EXPECT_EQ(*store_->settingInt("camera.height"), 480);
+    EXPECT_DOUBLE_EQ(*store_->settingDouble("camera.gain_db"), 0.0); // all or nothing
+    EXPECT_EQ(seen(), std::tuple(640U, 480U, true));
+    refused = a.put("/api/settings", {{"camera.fps", 60}}); // the fake's fastest is 30
+    EXPECT_EQ(refused.status, 422) << refused.body;
+    EXPECT_TRUE(contains(refused.error(), "60 fps")) << refused.body;
+    EXPECT_EQ(*store_->settingInt("camera.fps"), 30);
+
+    // A value out of the setting's range: 400, and the camera is not asked.
+    int calls = 0;
+    {
+        const std::lock_guard lock(applied_mutex_);
+        calls = format_calls_;
+    }
+    EXPECT_EQ(a.put("/api/settings", {{"camera.width", 100}}).status, 400);
+    EXPECT_EQ(a.put("/api/settings", {{"camera.width", 800}, {"web.port", 5020}}).status, 400); // ports collide
+    {
+        const std::lock_guard lock(applied_mutex_);
+        EXPECT_EQ(format_calls_, calls);
+    }
+    // Back to the default width through DELETE: through the camera too.
+    ASSERT_EQ(a.del("/api/settings/camera.width").status, 200);
+    EXPECT_EQ(std::get<0>(seen()), 1280U);
+    EXPECT_EQ(*store_->settingInt("camera.width"), 1280);
+
+    // A replay keeps its size: the change is stored and the answer says so.
+    {
+        const std::lock_guard lock(applied_mutex_);
+        format_hook_ = [](int, int, double) -> fima::Expected<std::string> {
+            return std::string("the camera is a replay: it keeps its recorded frame size");
+        };
+    }
+    auto noted = a.put("/api/settings", {{"camera.width", 800}});
+    ASSERT_EQ(noted.status, 200) << noted.body;
+    EXPECT_TRUE(contains(noted.json()["note"].get<std::string>(), "replay")) << noted.body;
+    // The same format again does not ask the camera.
+    {
+        const std::lock_guard lock(applied_mutex_);
+        calls = format_calls_;
+    }
+    ASSERT_EQ(a.put("/api/settings", {{"camera.width", 800}}).status, 200);
+    const std::lock_guard lock(applied_mutex_);
+    EXPECT_EQ(format_calls_, calls);
+    format_hook_ = nullptr;
+}
+
 TEST(WebLiveView, EachFrameCarriesTheIntrinsicsItWasPosedWithAndTheProjectedAxes) {
     FrameResult r;
     r.frame.gray = cv::Mat(720, 1280, CV_8UC1, cv::Scalar(60));
@@ -571,7 +673,11 @@ TEST_F(WebApiTest, CalibrationsUploadListDownloadActivateDelete) {
     EXPECT_EQ(a.get("/api/calibrations/999").status, 404);
     EXPECT_EQ(a.get("/api/calibrations/abc").status, 404);
 
-    ASSERT_EQ(a.post("/api/calibrations/" + std::to_string(id) + "/activate", json::object()).status, 200);
+    EXPECT_EQ(calibration_changes_, 0); // stored, not active: the pose has nothing new
+    auto activated = a.post("/api/calibrations/" + std::to_string(id) + "/activate", json::object());
+    ASSERT_EQ(activated.status, 200);
+    EXPECT_EQ(activated.json()["applies"], "live");
+    EXPECT_EQ(calibration_changes_, 1); // the service takes the new intrinsics up
     EXPECT_TRUE((*store_->activeCalibration()).has_value());
     EXPECT_EQ(a.del("/api/calibrations/" + std::to_string(id)).status, 400); // active
     auto second =

@@ -3,7 +3,7 @@
 'use strict';
 
 const session = { user: '', role: '', csrf: '' };
-const pages = ['setup', 'login', 'live', 'camera', 'calibration', 'markers', 'logs', 'backup'];
+const pages = ['setup', 'login', 'live', 'camera', 'calibration', 'markers', 'logs', 'backup', 'users'];
 const $ = (id) => document.getElementById(id);
 
 // ---- talking to the API ----
@@ -266,10 +266,20 @@ async function onLiveMessage(ev) {
   for (const [id, key] of [['plot-x', 'x'], ['plot-y', 'y'], ['plot-z', 'z'], ['plot-yaw', 'yaw']]) drawPlot(id, key);
 }
 
+// Why frames get no pose (a calibration made for another image size, none at all), as the
+// service says in /api/status; shown on the live view and the camera page.
+function showPoseProblem(element, v) {
+  const problem = v.pose_problem || '';
+  element.hidden = !problem;
+  element.textContent = problem ? `No pose: ${problem}` : '';
+}
+
 async function pollStatus() {
   try {
     const s = await api('GET', '/api/status');
     const v = s.service || {};
+    showPoseProblem($('live-pose-problem'), v);
+    if (v.frame_size) $('live-image-size').textContent = `${v.frame_size.width} x ${v.frame_size.height}`;
     $('live-reader-fps').textContent = fixed(v.fps, 1);
     if (typeof v.latency_ms_p50 === 'number') $('live-latency').title = `p50 ${fixed(v.latency_ms_p50, 1)} ms, p99 ${fixed(v.latency_ms_p99, 1)} ms`;
   } catch (e) { /* shown by the next page load */ }
@@ -314,7 +324,20 @@ function readInput(s) {
   return s.type === 'int' ? Number.parseInt(v, 10) : Number.parseFloat(v);
 }
 
+async function loadCameraState() {
+  const v = (await api('GET', '/api/status')).service || {};
+  $('camera-id').textContent = v.camera || '-';
+  const f = v.camera_format;
+  $('camera-format').textContent = f ? `${f.width} x ${f.height} at ${fixed(f.fps, 1)} fps` : '-';
+  const z = v.frame_size;
+  $('camera-frame-size').textContent = z ? `${z.width} x ${z.height}` : '-';
+  const pose = $('camera-pose');
+  pose.textContent = v.pose_ok ? 'computed' : `none: ${v.pose_problem || ''}`;
+  pose.className = v.pose_ok ? '' : 'problem';
+}
+
 async function loadSettings() {
+  attempt(loadCameraState);
   const { settings } = await api('GET', '/api/settings');
   const form = $('camera-form');
   form.replaceChildren();
@@ -332,9 +355,10 @@ async function loadSettings() {
     const r = await attempt(() => api('PUT', '/api/settings', change), (res) => {
       const liveKeys = Object.entries(res.applies).filter(([, a]) => a === 'live').map(([k]) => k);
       const later = Object.entries(res.applies).filter(([, a]) => a !== 'live').map(([k]) => k);
-      return `Stored. ${liveKeys.length ? 'Applied now: ' + liveKeys.join(', ') + '. ' : ''}${later.length ? 'At the next start: ' + later.join(', ') + '.' : ''}`;
+      return `Stored. ${liveKeys.length ? 'Applied now: ' + liveKeys.join(', ') + '. ' : ''}${later.length ? 'At the next start: ' + later.join(', ') + '.' : ''}${res.note ? ' Note: ' + res.note + '.' : ''}`;
     });
     if (r) loadSettings();
+    else attempt(loadCameraState);
   };
   const body = $('settings-table').tBodies[0];
   body.replaceChildren();
@@ -396,7 +420,7 @@ async function loadCalibrations() {
       el('td', { class: 'num' }, fixed(c.rms_px, 3)), el('td', {}, c.active ? 'active' : ''),
       el('td', {}, el('a', { href: `/api/calibrations/${c.id}` }, 'Download'), ' ',
         el('button', { type: 'button', 'data-admin': '', onclick: async () => {
-          if (await attempt(() => api('POST', `/api/calibrations/${c.id}/activate`, {}), `${c.name} is active from the next start`)) loadCalibrations();
+          if (await attempt(() => api('POST', `/api/calibrations/${c.id}/activate`, {}), `${c.name} is active`)) loadCalibrations();
         } }, 'Activate'), ' ',
         el('button', { type: 'button', 'data-admin': '', onclick: async () => {
           if (await attempt(() => api('DELETE', `/api/calibrations/${c.id}`), `${c.name} deleted`)) loadCalibrations();
@@ -435,7 +459,7 @@ $('wizard-compute').addEventListener('click', async () => {
   if (w) wizardShow(w);
 });
 $('wizard-accept').addEventListener('click', async () => {
-  if (await attempt(() => api('POST', '/api/calibration/wizard/accept', { name: $('wizard-name').value, activate: true }), 'stored and active from the next start')) loadCalibrations();
+  if (await attempt(() => api('POST', '/api/calibration/wizard/accept', { name: $('wizard-name').value, activate: true }), 'stored and active')) loadCalibrations();
 });
 $('calibration-file').addEventListener('change', async (ev) => {
   const file = ev.target.files[0];
@@ -552,5 +576,48 @@ $('restore-file').addEventListener('change', async (ev) => {
   await attempt(() => api('POST', '/api/config/restore', doc), 'configuration restored: it applies at the next start');
   ev.target.value = '';
 });
+
+// ---- users (admin) ----
+
+async function loadUsers() {
+  const { users } = await api('GET', '/api/users');
+  const body = $('users-table').tBodies[0];
+  body.replaceChildren();
+  const admins = users.filter((u) => u.role === 'admin').length;
+  for (const u of users) {
+    const password = el('input', { type: 'password', autocomplete: 'new-password', minlength: '8', id: `user-password-${u.user}`, placeholder: 'at least 8 characters' });
+    const change = el('button', { type: 'button', id: `user-password-set-${u.user}`, onclick: async () => {
+      if (password.value.length < 8) return say('a password has at least 8 characters', true);
+      if (await attempt(() => api('PUT', `/api/users/${encodeURIComponent(u.user)}/password`, { password: password.value }), `password of ${u.user} changed`)) {
+        if (u.user === session.user) return start(); // our own sessions ended with it
+        loadUsers();
+      }
+    } }, 'Change password');
+    const lastAdmin = u.role === 'admin' && admins <= 1;
+    const remove = el('button', { type: 'button', id: `user-delete-${u.user}`, onclick: async () => {
+      if (!window.confirm(`Delete the user ${u.user}?`)) return;
+      if (await attempt(() => api('DELETE', `/api/users/${encodeURIComponent(u.user)}`), `${u.user} deleted`)) loadUsers();
+    } }, 'Delete');
+    if (lastAdmin) { remove.disabled = true; remove.title = 'the last admin cannot be deleted'; }
+    body.append(el('tr', { 'data-user': u.user }, el('td', {}, u.user), el('td', {}, u.role),
+      el('td', {}, new Date(u.created_ms).toISOString().replace('T', ' ').slice(0, 19)), el('td', {}, password, ' ', change), el('td', {}, remove)));
+  }
+}
+
+$('user-add-form').addEventListener('submit', async (ev) => {
+  ev.preventDefault();
+  const user = $('user-add-name').value, role = $('user-add-role').value;
+  if (await attempt(() => api('POST', '/api/users', { user, password: $('user-add-password').value, role }), `${role} ${user} added`)) {
+    $('user-add-form').reset();
+    loadUsers();
+  }
+});
+loaders.users = () => {
+  if (session.role !== 'admin') {
+    $('users-table').tBodies[0].replaceChildren();
+    return say('only an admin manages users', true);
+  }
+  return attempt(loadUsers);
+};
 
 start().catch((e) => say(e.message, true));

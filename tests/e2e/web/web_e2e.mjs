@@ -1,8 +1,10 @@
 // FiMa-Reader's web UI in a real browser: Debian's chromium, driven by playwright-core, against
 // `fima serve` on the simulated camera. Each step is one check a person would make:
 // first-run password, login, the live view showing frames and the simulated pattern's payload,
-// an exposure change that survives a restart, the calibration wizard on simulated board views,
-// and the event log's filter. Screenshots go to --artifacts. Exit code 0 only when every step
+// an exposure change that survives a restart, a resolution change applied live (frames of the new
+// size, the status, a restart), the calibration wizard on simulated board views (and a calibration
+// of another size than the camera's: no pose, said so), the event log's filter, and user
+// management (a viewer added sees but cannot change settings). Screenshots go to --artifacts. Exit code 0 only when every step
 // passed; the closing line says "N passed, N failed".
 import { spawn, spawnSync } from 'node:child_process';
 import fs from 'node:fs';
@@ -40,7 +42,7 @@ let serverLog = '';
 
 async function startServer() {
   server = spawn(args.fima, ['serve', '--db', db, '--web-port', String(ports.web), '--modbus-port', String(ports.modbus),
-    '--stream-port', String(ports.stream), '--run-for', '120'], { stdio: ['ignore', 'pipe', 'pipe'] });
+    '--stream-port', String(ports.stream), '--run-for', '150'], { stdio: ['ignore', 'pipe', 'pipe'] });
   server.stdout.on('data', (d) => { serverLog += d; });
   server.stderr.on('data', (d) => { serverLog += d; });
   const until = Date.now() + 15000;
@@ -202,6 +204,60 @@ try {
     await shot(page, '04-after-restart');
   });
 
+  const status = async () => (await page.evaluate(async () => (await fetch('/api/status')).json())).service;
+  // The live view's frames until one of `width` x `height` arrives (the size the server says it
+  // encoded them from: the camera's frame).
+  const liveFrameOfSize = async (width, height) => {
+    await page.goto(base + '/#live');
+    await page.waitForFunction(([w, h]) => live.meta && live.meta.image.width === w && live.meta.image.height === h,
+      [width, height], { timeout: 15000 });
+    return page.evaluate(() => live.meta.image);
+  };
+  const login = async (user, password) => {
+    await page.waitForSelector('#page-login:not([hidden])', { timeout: 5000 });
+    await page.fill('#login-user', user);
+    await page.fill('#login-password', password);
+    await page.click('#login-submit');
+    await page.waitForSelector('#nav:not([hidden])', { timeout: 5000 });
+  };
+
+  await step('a resolution set on the camera page applies live, is reported and survives a restart', async () => {
+    // The live view's JPEGs at full size (web.stream_width is their widest), so that the picture
+    // itself changes size with the camera's frames.
+    const wide = await page.evaluate(async () => (await fetch('/api/settings', { method: 'PUT', headers: { 'Content-Type': 'application/json', 'X-CSRF-Token': session.csrf }, body: JSON.stringify({ 'web.stream_width': 1280 }) })).status);
+    expect(wide === 200, `PUT web.stream_width: ${wide}`);
+    await page.goto(base + '/#live');
+    await page.waitForFunction(() => live.meta && live.meta.image.jpeg_width === 1280, null, { timeout: 15000 });
+    const before = await liveFrameOfSize(1280, 720);
+    expect(before.jpeg_height === 720, `the live JPEG of a 1280x720 frame: ${JSON.stringify(before)}`);
+    await page.goto(base + '/#camera');
+    await page.waitForSelector('#set-camera-width');
+    await page.waitForFunction(() => document.getElementById('camera-format').textContent.startsWith('1280 x 720'), null, { timeout: 5000 });
+    await page.fill('#set-camera-width', '640');
+    await page.fill('#set-camera-height', '360');
+    await page.click('#camera-save');
+    await page.waitForFunction(() => /Applied now: .*camera\.height.*camera\.width/.test(document.getElementById('message').textContent), null, { timeout: 10000 });
+    await page.waitForFunction(() => document.getElementById('camera-format').textContent.startsWith('640 x 360'), null, { timeout: 5000 });
+    await shot(page, '04b-camera-resolution');
+    const after = await liveFrameOfSize(640, 360);
+    expect(after.jpeg_width === 640 && after.jpeg_height === 360, `the live JPEG of a 640x360 frame: ${JSON.stringify(after)}`);
+    const canvas = await page.evaluate(() => [document.getElementById('live-canvas').width, document.getElementById('live-canvas').height]);
+    expect(canvas[0] === 640 && canvas[1] === 360, `the live canvas is ${canvas}`);
+    // The simulated camera derives its intrinsics for the new size: the pose goes on.
+    await page.waitForFunction(() => document.getElementById('live-xyz').textContent.includes('mm'), null, { timeout: 10000 });
+    let s = await status();
+    expect(s.camera_format.width === 640 && s.camera_format.height === 360, `status camera_format ${JSON.stringify(s.camera_format)}`);
+    expect(s.frame_size.width === 640 && s.frame_size.height === 360, `status frame_size ${JSON.stringify(s.frame_size)}`);
+    expect(s.pose_ok === true, `status pose ${s.pose_ok} ${s.pose_problem}`);
+    await stopServer();
+    await startServer();
+    await page.goto(base + '/#camera');
+    await login('admin', PASSWORD);
+    await liveFrameOfSize(640, 360);
+    s = await status();
+    expect(s.camera_format.width === 640 && s.frame_size.height === 360, `after the restart: ${JSON.stringify(s)}`);
+  });
+
   await step('the calibration wizard calibrates from simulated board views', async () => {
     const views = path.join(work, 'views');
     fs.mkdirSync(views);
@@ -224,6 +280,29 @@ try {
     await shot(page, '05-calibration-wizard');
     await page.click('#wizard-accept');
     await page.waitForFunction(() => [...document.querySelectorAll('#calibrations tbody td')].some((td) => td.textContent === 'active'), null, { timeout: 5000 });
+  });
+
+  await step('a calibration made for another size than the camera\'s gives no pose, and says why', async () => {
+    // The wizard's views are 1280x720; the camera delivers 640x360 since the step before.
+    await page.goto(base + '/#camera');
+    await page.waitForFunction(() => document.getElementById('camera-pose').textContent.includes('was made for 1280x720'), null, { timeout: 10000 });
+    const s = await status();
+    expect(s.pose_ok === false && s.calibration_mismatch === true && /640x360/.test(s.pose_problem), `status: ${JSON.stringify(s)}`);
+    await page.goto(base + '/#live');
+    await page.waitForFunction(() => !document.getElementById('live-pose-problem').hidden && document.getElementById('live-pose-problem').textContent.includes('1280x720'), null, { timeout: 10000 });
+    await page.waitForFunction(() => live.meta && live.meta.state !== 'valid_pose' && document.getElementById('live-xyz').textContent === '-', null, { timeout: 10000 });
+    await shot(page, '05b-calibration-mismatch');
+    // Back to the calibration's size: poses again.
+    await page.goto(base + '/#camera');
+    await page.waitForSelector('#set-camera-width');
+    await page.fill('#set-camera-width', '1280');
+    await page.fill('#set-camera-height', '720');
+    await page.click('#camera-save');
+    await page.waitForFunction(() => document.getElementById('camera-pose').textContent === 'computed', null, { timeout: 10000 });
+    await liveFrameOfSize(1280, 720);
+    await page.waitForFunction(() => document.getElementById('live-pose-problem').hidden, null, { timeout: 10000 });
+    const again = await status();
+    expect(again.pose_ok === true && again.calibration_mismatch === false, `status: ${JSON.stringify(again)}`);
   });
 
   await step('the event log filters by level and text', async () => {
@@ -256,6 +335,57 @@ try {
     await page.click('#marker-register');
     await page.waitForFunction(() => document.querySelector('#marker-table tbody').textContent.includes('ST-042'), null, { timeout: 5000 });
     await shot(page, '07-markers');
+  });
+
+  await step('users: an admin adds a viewer and changes a password; the viewer cannot change settings', async () => {
+    page.on('dialog', (d) => d.accept());
+    await page.goto(base + '/#users');
+    await page.waitForSelector('#users-table tbody tr[data-user="admin"]', { timeout: 5000 });
+    expect(await page.isDisabled('#user-delete-admin'), 'the last admin can be deleted');
+    await page.fill('#user-add-name', 'operator');
+    await page.fill('#user-add-password', 'viewer-pass-1');
+    await page.selectOption('#user-add-role', 'viewer');
+    await page.click('#user-add-submit');
+    await page.waitForSelector('#users-table tbody tr[data-user="operator"]', { timeout: 5000 });
+    const role = await page.textContent('#users-table tbody tr[data-user="operator"] td:nth-child(2)');
+    expect(role === 'viewer', `operator's role is ${role}`);
+    await page.fill('#user-password-operator', 'viewer-pass-2');
+    await page.click('#user-password-set-operator');
+    await page.waitForFunction(() => document.getElementById('message').textContent.includes('password of operator changed'), null, { timeout: 5000 });
+    await shot(page, '08-users');
+
+    const viewerContext = await browser.newContext({ viewport: { width: 1280, height: 900 } });
+    const v = await viewerContext.newPage();
+    await v.goto(base + '/#camera');
+    await v.waitForSelector('#page-login:not([hidden])', { timeout: 5000 });
+    await v.fill('#login-user', 'operator');
+    await v.fill('#login-password', 'viewer-pass-1'); // the old one: refused
+    await v.click('#login-submit');
+    await v.waitForFunction(() => document.getElementById('message').textContent.includes('wrong user name or password'), null, { timeout: 5000 });
+    await v.fill('#login-password', 'viewer-pass-2');
+    await v.click('#login-submit');
+    await v.waitForSelector('#set-camera-width', { timeout: 5000 });
+    expect(await v.isVisible('#camera-viewer-hint'), 'the viewer is not told that only an admin changes settings');
+    expect(!(await v.isVisible('#camera-save')), 'the viewer sees the store button');
+    expect(!(await v.isVisible('nav a[data-page="users"]')), 'the viewer sees the users page link');
+    const refused = await v.evaluate(async () => {
+      const r = await fetch('/api/settings', { method: 'PUT', headers: { 'Content-Type': 'application/json', 'X-CSRF-Token': session.csrf }, body: JSON.stringify({ 'camera.exposure_us': 999 }) });
+      return [r.status, (await r.json()).error];
+    });
+    expect(refused[0] === 403, `a viewer's PUT /api/settings: ${refused}`);
+    const users = await v.evaluate(async () => (await fetch('/api/users')).status);
+    expect(users === 403, `a viewer's GET /api/users: ${users}`);
+    await shot(v, '09-viewer-camera');
+    await viewerContext.close();
+
+    // The last admin stays; the viewer goes.
+    const last = await page.evaluate(async () => {
+      const r = await fetch('/api/users/admin', { method: 'DELETE', headers: { 'X-CSRF-Token': session.csrf } });
+      return r.status;
+    });
+    expect(last === 400, `deleting the last admin: ${last}`);
+    await page.click('#user-delete-operator');
+    await page.waitForFunction(() => !document.querySelector('#users-table tbody tr[data-user="operator"]'), null, { timeout: 5000 });
   });
 } catch (e) {
   results.push(['setup', false]);
