@@ -213,13 +213,7 @@ try {
       [width, height], { timeout: 15000 });
     return page.evaluate(() => live.meta.image);
   };
-  const login = async (user, password) => {
-    await page.waitForSelector('#page-login:not([hidden])', { timeout: 5000 });
-    await page.fill('#login-user', user);
-    await page.fill('#login-password', password);
-    await page.click('#login-submit');
-    await page.waitForSelector('#nav:not([hidden])', { timeout: 5000 });
-  };
+
 
   await step('a resolution set on the camera page applies live, is reported and survives a restart', async () => {
     // The live view's JPEGs at full size (web.stream_width is their widest), so that the picture
@@ -251,8 +245,9 @@ try {
     expect(s.pose_ok === true, `status pose ${s.pose_ok} ${s.pose_problem}`);
     await stopServer();
     await startServer();
+    // The session is kept in the store: the browser stays logged in across the restart.
     await page.goto(base + '/#camera');
-    await login('admin', PASSWORD);
+    await page.waitForFunction(() => document.getElementById('camera-format').textContent.startsWith('640 x 360'), null, { timeout: 10000 });
     await liveFrameOfSize(640, 360);
     s = await status();
     expect(s.camera_format.width === 640 && s.frame_size.height === 360, `after the restart: ${JSON.stringify(s)}`);
