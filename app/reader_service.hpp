@@ -63,7 +63,7 @@ struct ServeOptions {
     bool replay_loop = false; // a replay starts again at its end
 };
 
-class ReaderService {
+class ReaderService { // NOLINT(clang-analyzer-optin.performance.Padding): grouped by role, one instance per process
   public:
     ReaderService(boost::asio::io_context& io, ServeOptions options);
     ~ReaderService();
