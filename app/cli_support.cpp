@@ -12,6 +12,8 @@
 
 #include <opencv2/imgcodecs.hpp>
 
+#include "core/common/image_decode.hpp"
+
 namespace fima::app {
 
 Status writeFileAtomic(const std::filesystem::path& path, std::string_view bytes) {
@@ -57,11 +59,9 @@ Status writeFileAtomic(const std::filesystem::path& path, const std::vector<std:
 Expected<cv::Mat> readGrayImage(const std::string& file) {
     std::error_code ec;
     if (!std::filesystem::is_regular_file(file, ec)) return ioError(file + ": no such file");
-    cv::Mat img;
-    try {
-        img = cv::imread(file, cv::IMREAD_GRAYSCALE);
-    } catch (const cv::Exception& e) { return ioError(file + ": cannot decode image: " + e.msg); }
-    if (img.empty()) return ioError(file + ": cannot decode image (corrupt, or not a format OpenCV reads)");
+    // The header's size checked before OpenCV allocates (core/common/image_decode.hpp).
+    auto img = readImageFile(file, cv::IMREAD_GRAYSCALE);
+    if (!img) return ioError("cannot decode image: " + img.error().message);
     return img;
 }
 

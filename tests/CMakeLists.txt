@@ -9,6 +9,7 @@ add_executable(fima_unit_tests
   core/test_detector_real.cpp
   core/test_detector_scenes.cpp
   core/test_detector_stages.cpp
+  core/test_image_decode.cpp
   core/test_dm_joint.cpp
   core/test_marker_geometry.cpp
   core/test_marker_ids.cpp

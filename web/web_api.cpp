@@ -7,6 +7,7 @@
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include "core/common/image_decode.hpp"
 #include "core/marker/marker.hpp"
 #include "core/marker/marker_ids.hpp"
 #include "core/marker/marker_render.hpp"
@@ -764,12 +765,13 @@ Response WebApi::wizardCapture(RequestContext& /*ctx*/) {
 Response WebApi::wizardUpload(RequestContext& ctx) {
     const auto& body = ctx.request.body();
     if (body.empty()) return errorResponse(http::status::bad_request, "the body must be a PNG or JPEG image");
-    const std::vector<uchar> bytes(body.begin(), body.end());
-    cv::Mat gray;
-    try {
-        gray = cv::imdecode(bytes, cv::IMREAD_GRAYSCALE);
-    } catch (const cv::Exception&) { gray.release(); }
-    if (gray.empty()) return errorResponse(http::status::bad_request, "the body is not an image OpenCV can read");
+    // The header's size checked before OpenCV allocates (core/common/image_decode.hpp).
+    auto image =
+        decodeImage(std::span(reinterpret_cast<const std::uint8_t*>(body.data()), body.size()), cv::IMREAD_GRAYSCALE);
+    if (!image)
+        return errorResponse(http::status::bad_request,
+                             "the body is not an image this reader takes: " + image.error().message);
+    cv::Mat gray = std::move(*image);
     const std::string name = ctx.queryValue("name") ? ctx.queryValue("name")->substr(0, 100) : "upload";
     const std::lock_guard lock(wizard_mutex_);
     return addWizardViewLocked(std::move(gray), name);

@@ -7,6 +7,8 @@
 #include <linux/videodev2.h>
 #include <opencv2/imgcodecs.hpp>
 
+#include "core/common/image_decode.hpp"
+
 namespace fima::server {
 namespace {
 
@@ -127,14 +129,13 @@ Expected<cv::Mat> toGray(const FrameLayout& l, std::span<const std::uint8_t> dat
     }
     case PixelFormat::Mjpeg: {
         if (data.size() < 4 || data[0] != 0xFF || data[1] != 0xD8) return invalidArgument("frame is not a JPEG");
-        cv::Mat decoded;
-        try {
-            const cv::Mat bytes(1, static_cast<int>(data.size()), CV_8UC1, const_cast<std::uint8_t*>(data.data()));
-            decoded = cv::imdecode(bytes, cv::IMREAD_GRAYSCALE);
-        } catch (const cv::Exception& e) {
-            return invalidArgument(std::string("JPEG frame does not decode: ") + e.what());
-        }
-        if (decoded.empty()) return invalidArgument("JPEG frame does not decode");
+        // At most the size the device said (a corrupt header must not allocate more).
+        ImageLimits limits;
+        limits.max_side = std::max(l.width, l.height);
+        limits.max_pixels = static_cast<std::int64_t>(l.width) * l.height;
+        auto image = decodeImage(data, cv::IMREAD_GRAYSCALE, limits);
+        if (!image) return invalidArgument("JPEG frame does not decode: " + image.error().message);
+        cv::Mat decoded = std::move(*image);
         if (decoded.cols != l.width || decoded.rows != l.height) {
             return invalidArgument("JPEG frame is " + std::to_string(decoded.cols) + "x" +
                                    std::to_string(decoded.rows) + ", the device said " + std::to_string(l.width) + "x" +

@@ -11,6 +11,8 @@
 #include <opencv2/imgproc.hpp>
 #include <opencv2/videoio.hpp>
 
+#include "core/common/image_decode.hpp"
+
 namespace fima::server {
 namespace fs = std::filesystem;
 namespace {
@@ -187,11 +189,12 @@ std::optional<cv::Mat> ReplaySource::nextImage(std::string& errors, nlohmann::js
     }
     while (next_ < entries_.size()) {
         const Entry& e = entries_[next_++];
-        cv::Mat image;
-        try {
-            image = cv::imread(e.file.string(), cv::IMREAD_UNCHANGED);
-        } catch (const cv::Exception&) { image.release(); }
-        cv::Mat gray = image.empty() ? image : toGray8(image);
+        auto image = readImageFile(e.file.string(), cv::IMREAD_UNCHANGED);
+        if (!image) {
+            note("skipped " + e.file.filename().string() + ": " + image.error().message);
+            continue;
+        }
+        cv::Mat gray = toGray8(*image);
         if (gray.empty()) {
             note("skipped " + e.file.filename().string() + ": not a readable 8- or 16-bit image");
             continue;

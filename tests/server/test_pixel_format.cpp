@@ -4,6 +4,7 @@
 #include <opencv2/imgcodecs.hpp>
 
 #include "server/camera/pixel_format.hpp"
+#include "tests/support/image_bytes.hpp"
 
 using namespace fima::server;
 
@@ -71,6 +72,18 @@ TEST(PixelFormat, MjpegDecodesAndRefusesGarbage) {
     EXPECT_FALSE(toGray(l, std::span(jpeg).first(jpeg.size() / 3)).ok());
     const std::vector<std::uint8_t> junk(500, 0x5A);
     EXPECT_FALSE(toGray(l, junk).ok());
+}
+
+TEST(PixelFormat, AnMjpegFrameDeclaringMoreThanTheDeviceSaidIsRefusedBeforeDecoding) {
+    // A few hundred bytes that would make OpenCV allocate and fill 1 GB: refused by its header.
+    const auto huge = fima::testing::declaredJpeg(32000, 32000);
+    const auto g = toGray({PixelFormat::Mjpeg, 640, 480, 0}, huge);
+    ASSERT_FALSE(g.ok());
+    EXPECT_NE(g.error().message.find("32000 x 32000"), std::string::npos) << g.error().message;
+    // The same bytes at the size the device said decode.
+    const auto fits = toGray({PixelFormat::Mjpeg, 64, 48, 0}, fima::testing::declaredJpeg(64, 48));
+    ASSERT_TRUE(fits.ok()) << fits.error().message;
+    EXPECT_EQ(fits->size(), cv::Size(64, 48));
 }
 
 TEST(PixelFormat, LayoutsAreChecked) {

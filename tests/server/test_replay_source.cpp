@@ -8,6 +8,7 @@
 #include <opencv2/videoio.hpp>
 
 #include "server/camera/replay_source.hpp"
+#include "tests/support/image_bytes.hpp"
 #include "tests/support/temp_dir.hpp"
 
 using namespace fima::server;
@@ -65,6 +66,28 @@ TEST(ReplaySource, FolderInNameOrderSkippingCorruptFiles) {
     EXPECT_NE(errors.find("frame-000001.png"), std::string::npos) << errors;
     EXPECT_EQ(replay.counters().skipped, 1U);
     EXPECT_EQ(replay.counters().frames, 4U);
+}
+
+TEST(ReplaySource, AnImageDeclaringAHugeSizeIsSkippedBeforeDecoding) {
+    TempDir dir;
+    writeFrames(dir, 2);
+    const auto huge = fima::testing::declaredJpeg(32000, 32000); // 1 GB to OpenCV, 236 bytes here
+    dir.write("frame-000000.jpg", std::string(huge.begin(), huge.end()));
+    ReplaySource replay({dir.folder(), false, 30, false});
+    ASSERT_TRUE(replay.open().ok());
+    std::string errors;
+    int frames = 0;
+    for (;;) {
+        auto r = replay.grab(100ms);
+        errors += r.error;
+        if (r.status == GrabStatus::EndOfStream) break;
+        ASSERT_EQ(r.status, GrabStatus::Ok);
+        ++frames;
+    }
+    EXPECT_EQ(frames, 2);
+    EXPECT_EQ(replay.counters().skipped, 1U);
+    EXPECT_NE(errors.find("frame-000000.jpg"), std::string::npos) << errors;
+    EXPECT_NE(errors.find("32000 x 32000"), std::string::npos) << errors;
 }
 
 TEST(ReplaySource, MetadataAndRealTimePacing) {

@@ -1,0 +1,239 @@
+#include "core/common/image_decode.hpp"
+
+#include <array>
+#include <cctype>
+#include <fstream>
+#include <string_view>
+#include <vector>
+
+#include <opencv2/imgcodecs.hpp>
+
+namespace fima {
+namespace {
+
+using Bytes = std::span<const std::uint8_t>;
+
+std::uint32_t be(Bytes b, std::size_t at, std::size_t n) {
+    std::uint32_t v = 0;
+    for (std::size_t i = 0; i < n; ++i)
+        v = (v << 8) | b[at + i];
+    return v;
+}
+
+std::uint32_t le(Bytes b, std::size_t at, std::size_t n) {
+    std::uint32_t v = 0;
+    for (std::size_t i = n; i-- > 0;)
+        v = (v << 8) | b[at + i];
+    return v;
+}
+
+bool startsWith(Bytes b, std::string_view prefix) {
+    return b.size() >= prefix.size() && std::equal(prefix.begin(), prefix.end(), b.begin(), [](char c, std::uint8_t x) {
+               return static_cast<std::uint8_t>(c) == x;
+           });
+}
+
+Error cutShort(const char* format) { return invalidArgument(std::string(format) + " image: the header is cut short"); }
+
+Expected<ImageHeader> sized(const char* format, std::uint64_t width, std::uint64_t height) {
+    if (width == 0 || height == 0) return invalidArgument(std::string(format) + " image: it declares a size of 0");
+    // Clamped so that any declared size fits an int; the limits refuse it anyway.
+    constexpr std::uint64_t kCap = 1U << 30;
+    return ImageHeader{format, static_cast<int>(std::min(width, kCap)), static_cast<int>(std::min(height, kCap))};
+}
+
+Expected<ImageHeader> png(Bytes b) {
+    // Signature, then the IHDR chunk first: length, "IHDR", width, height (big-endian).
+    if (b.size() < 24) return cutShort("PNG");
+    if (!startsWith(b.subspan(12), "IHDR")) return invalidArgument("PNG image: IHDR is not the first chunk");
+    return sized("PNG", be(b, 16, 4), be(b, 20, 4));
+}
+
+Expected<ImageHeader> jpeg(Bytes b) {
+    // The markers in order up to the first frame header (SOF0..SOF15 but DHT, JPG and DAC).
+    std::size_t at = 2;
+    while (true) {
+        while (at < b.size() && b[at] != 0xFF)
+            ++at; // libjpeg skips garbage between markers too
+        while (at < b.size() && b[at] == 0xFF)
+            ++at; // fill bytes
+        if (at >= b.size()) return cutShort("JPEG");
+        const std::uint8_t marker = b[at++];
+        if (marker == 0x01 || (marker >= 0xD0 && marker <= 0xD8)) continue; // no length
+        if (marker == 0xD9 || marker == 0xDA) return invalidArgument("JPEG image: no frame header before the scan");
+        if (at + 2 > b.size()) return cutShort("JPEG");
+        const std::size_t length = be(b, at, 2);
+        if (length < 2) return invalidArgument("JPEG image: a marker segment is shorter than its length field");
+        const bool frame = marker >= 0xC0 && marker <= 0xCF && marker != 0xC4 && marker != 0xC8 && marker != 0xCC;
+        if (frame) {
+            if (length < 7 || at + 7 > b.size()) return cutShort("JPEG");
+            return sized("JPEG", be(b, at + 5, 2), be(b, at + 3, 2)); // precision, height, width
+        }
+        at += length;
+    }
+}
+
+Expected<ImageHeader> bmp(Bytes b) {
+    if (b.size() < 18) return cutShort("BMP");
+    const std::uint32_t dib = le(b, 14, 4);
+    if (dib == 12) { // OS/2 core header: 16-bit sizes
+        if (b.size() < 22) return cutShort("BMP");
+        return sized("BMP", le(b, 18, 2), le(b, 20, 2));
+    }
+    if (b.size() < 26) return cutShort("BMP");
+    const auto width = static_cast<std::int32_t>(le(b, 18, 4));
+    const auto height = static_cast<std::int32_t>(le(b, 22, 4)); // negative: top-down rows
+    const auto magnitude = [](std::int32_t v) {
+        return v < 0 ? -static_cast<std::uint64_t>(v) : static_cast<std::uint64_t>(v);
+    };
+    return sized("BMP", magnitude(width), magnitude(height));
+}
+
+// PBM/PGM/PPM (P1..P6): whitespace- and comment-separated width and height after the magic;
+// PAM (P7): "WIDTH n" and "HEIGHT n" lines before ENDHDR.
+Expected<ImageHeader> pnm(Bytes b) {
+    constexpr std::size_t kScan = 4096; // OpenCV's own header reads stop long before this
+    std::size_t at = 2;
+    const std::size_t end = std::min(b.size(), kScan);
+    const auto token = [&]() -> std::string {
+        while (at < end) {
+            if (b[at] == '#') {
+                while (at < end && b[at] != '\n' && b[at] != '\r')
+                    ++at;
+            } else if (std::isspace(b[at]) != 0) {
+                ++at;
+            } else {
+                break;
+            }
+        }
+        std::string t;
+        while (at < end && std::isspace(b[at]) == 0 && b[at] != '#' && t.size() < 32)
+            t.push_back(static_cast<char>(b[at++]));
+        return t;
+    };
+    const auto number = [](const std::string& t) -> std::optional<std::uint64_t> {
+        if (t.empty() || t.size() > 12) return std::nullopt;
+        std::uint64_t v = 0;
+        for (const char c : t) {
+            if (c < '0' || c > '9') return std::nullopt;
+            v = v * 10 + static_cast<std::uint64_t>(c - '0');
+        }
+        return v;
+    };
+    if (b[1] != '7') {
+        const auto w = number(token());
+        const auto h = number(token());
+        if (!w || !h) return invalidArgument("PNM image: the header has no width and height");
+        return sized("PNM", *w, *h);
+    }
+    std::optional<std::uint64_t> w, h;
+    for (std::string t = token(); !t.empty() && t != "ENDHDR"; t = token()) {
+        if (t == "WIDTH") w = number(token());
+        if (t == "HEIGHT") h = number(token());
+    }
+    if (!w || !h) return invalidArgument("PAM image: the header has no WIDTH and HEIGHT");
+    return sized("PAM", *w, *h);
+}
+
+Expected<ImageHeader> tiff(Bytes b) {
+    // The first image file directory's ImageWidth (256) and ImageLength (257) tags.
+    const bool little = b[0] == 'I';
+    const auto read = [&](std::size_t at, std::size_t n) { return little ? le(b, at, n) : be(b, at, n); };
+    if (b.size() < 8) return cutShort("TIFF");
+    const std::size_t ifd = read(4, 4);
+    if (ifd > b.size() || b.size() - ifd < 2) return cutShort("TIFF");
+    const std::size_t entries = read(ifd, 2);
+    std::optional<std::uint64_t> w, h;
+    for (std::size_t i = 0; i < entries; ++i) {
+        const std::size_t e = ifd + 2 + 12 * i;
+        if (e + 12 > b.size()) break;
+        const std::uint32_t tag = read(e, 2), type = read(e + 2, 2);
+        if (tag != 256 && tag != 257) continue;
+        std::uint64_t v = 0;
+        if (type == 3) {
+            v = read(e + 8, 2); // SHORT
+        } else if (type == 4) {
+            v = read(e + 8, 4); // LONG
+        } else {
+            return invalidArgument("TIFF image: its size is neither a SHORT nor a LONG");
+        }
+        (tag == 256 ? w : h) = v;
+    }
+    if (!w || !h) return invalidArgument("TIFF image: the first directory has no width and height");
+    return sized("TIFF", *w, *h);
+}
+
+Expected<ImageHeader> webp(Bytes b) {
+    if (b.size() < 30) return cutShort("WebP");
+    const Bytes chunk = b.subspan(12, 4), data = b.subspan(20);
+    if (startsWith(chunk, "VP8 ")) { // lossy: a key frame's 14-bit sizes after its start code
+        if (data[3] != 0x9D || data[4] != 0x01 || data[5] != 0x2A)
+            return invalidArgument("WebP image: no VP8 start code");
+        return sized("WebP", le(data, 6, 2) & 0x3FFFU, le(data, 8, 2) & 0x3FFFU);
+    }
+    if (startsWith(chunk, "VP8L")) { // lossless: 14 bits each of width - 1 and height - 1
+        if (data[0] != 0x2F) return invalidArgument("WebP image: no VP8L signature");
+        const std::uint32_t bits = le(data, 1, 4);
+        return sized("WebP", (bits & 0x3FFFU) + 1, ((bits >> 14) & 0x3FFFU) + 1);
+    }
+    if (startsWith(chunk, "VP8X")) // extended: the canvas, 24 bits each of width - 1 and height - 1
+        return sized("WebP", le(data, 4, 3) + 1ULL, le(data, 7, 3) + 1ULL);
+    return invalidArgument("WebP image: an unknown first chunk");
+}
+
+} // namespace
+
+Expected<ImageHeader> readImageHeader(Bytes bytes) {
+    if (bytes.empty()) return invalidArgument("empty: not an image");
+    if (startsWith(bytes, "\x89PNG\r\n\x1a\n")) return png(bytes);
+    if (startsWith(bytes, "\xFF\xD8\xFF")) return jpeg(bytes);
+    if (startsWith(bytes, "BM")) return bmp(bytes);
+    if (bytes.size() >= 3 && bytes[0] == 'P' && bytes[1] >= '1' && bytes[1] <= '7' && std::isspace(bytes[2]) != 0)
+        return pnm(bytes);
+    if (startsWith(bytes, std::string_view("II*\0", 4)) || startsWith(bytes, std::string_view("MM\0*", 4)))
+        return tiff(bytes);
+    if (startsWith(bytes, "RIFF") && bytes.size() >= 12 && startsWith(bytes.subspan(8), "WEBP")) return webp(bytes);
+    return invalidArgument("not a PNG, JPEG, BMP, PNM, TIFF or WebP image");
+}
+
+Expected<cv::Mat> decodeImage(Bytes bytes, int flags, const ImageLimits& limits) {
+    auto header = readImageHeader(bytes);
+    if (!header) return header.error();
+    const auto size = std::to_string(header->width) + " x " + std::to_string(header->height);
+    if (header->width > limits.max_side || header->height > limits.max_side ||
+        static_cast<std::int64_t>(header->width) * header->height > limits.max_pixels) {
+        return invalidArgument(std::string(header->format) + " image of " + size + " pixels: larger than the " +
+                               std::to_string(limits.max_pixels) + " pixels (" + std::to_string(limits.max_side) +
+                               " a side) taken");
+    }
+    cv::Mat image;
+    try {
+        // imdecode takes a Mat header over the bytes; it only reads them.
+        const cv::Mat view(1, static_cast<int>(bytes.size()), CV_8UC1, const_cast<std::uint8_t*>(bytes.data()));
+        image = cv::imdecode(view, flags);
+    } catch (const cv::Exception& e) {
+        return invalidArgument(std::string(header->format) + " image does not decode: " + e.msg);
+    }
+    if (image.empty()) return invalidArgument(std::string(header->format) + " image does not decode (corrupt)");
+    return image;
+}
+
+Expected<cv::Mat> readImageFile(const std::string& path, int flags, const ImageLimits& limits,
+                                std::size_t max_file_bytes) {
+    std::ifstream in(path, std::ios::binary | std::ios::ate);
+    if (!in) return ioError(path + ": cannot open");
+    const auto length = static_cast<std::streamoff>(in.tellg());
+    if (length < 0) return ioError(path + ": cannot read");
+    if (static_cast<std::size_t>(length) > max_file_bytes) {
+        return invalidArgument(path + ": " + std::to_string(length) + " bytes, larger than the " +
+                               std::to_string(max_file_bytes) + " an image may have");
+    }
+    std::vector<std::uint8_t> bytes(static_cast<std::size_t>(length));
+    in.seekg(0);
+    if (!in.read(reinterpret_cast<char*>(bytes.data()), length)) return ioError(path + ": cannot read");
+    auto image = decodeImage(bytes, flags, limits);
+    if (!image) return Error{image.error().code, path + ": " + image.error().message};
+    return image;
+}
+
+} // namespace fima
