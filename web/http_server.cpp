@@ -78,6 +78,55 @@ void secure(Response& res) {
             "connect-src 'self'; frame-ancestors 'none'");
 }
 
+// The 413 for a request whose declared body is longer than its route takes; null when it fits.
+std::optional<Response> refuseBodyLength(const boost::optional<std::uint64_t>& length, std::size_t limit) {
+    if (!length || *length <= limit) return std::nullopt;
+    return errorResponse(http::status::payload_too_large,
+                         "the body is larger than this endpoint takes (" + std::to_string(limit) + " bytes)");
+}
+
+Response bodyTooLarge() {
+    return errorResponse(http::status::payload_too_large, "the body is larger than this endpoint takes");
+}
+
+// A request that does not parse gets one line of why (400, or 431 past the header limit); null
+// for a read that ended the connection instead (the client went away, or a deadline).
+std::optional<Response> malformedRequest(const beast::error_code& ec) {
+    if (ec.category() != beast::error_code(http::error::bad_target).category() || ec == http::error::end_of_stream ||
+        ec == http::error::partial_message) {
+        return std::nullopt;
+    }
+    const auto status =
+        ec == http::error::header_limit ? http::status::request_header_fields_too_large : http::status::bad_request;
+    return errorResponse(status, "malformed HTTP request: " + ec.message());
+}
+
+// The router's response to `req` as the session sends it: keep-alive as asked, HEAD without its body.
+struct Answer {
+    Response response;
+    bool close = false;
+    bool prepare = true; // prepare_payload() before sending (not for HEAD: its length is the GET's)
+};
+Answer answerRequest(const Router& router, const Request& req, const std::string& client) {
+    Answer a{router.handle(req, client)};
+    const bool keep = req.keep_alive();
+    a.response.keep_alive(keep);
+    a.close = !keep;
+    if (req.method() == http::verb::head) {
+        a.response.content_length(a.response.body().size());
+        a.response.body().clear();
+        a.prepare = false;
+    }
+    return a;
+}
+
+// Every response, just before it is written.
+void finishResponse(Response& res, bool close, bool prepare) {
+    secure(res);
+    if (close) res.keep_alive(false);
+    if (prepare) res.prepare_payload();
+}
+
 // One WebSocket viewer of the live view, on the strand of the HTTP session it came from.
 class WebSocketSession : public LiveViewer, public Closable, public std::enable_shared_from_this<WebSocketSession> {
   public:
@@ -242,13 +291,10 @@ class HttpSession : public Closable, public std::enable_shared_from_this<HttpSes
         if (ec) return fail(ec);
         const auto& req = parser_->get();
         const std::size_t limit = state_->router.bodyLimit(req.method(), req.target());
-        const auto length = parser_->content_length();
-        if (length && *length > limit) {
+        if (auto refusal = refuseBodyLength(parser_->content_length(), limit)) {
             // Refused before reading it: the connection closes, the rest of the body unread.
             state_->too_large += 1;
-            return send(errorResponse(http::status::payload_too_large, "the body is larger than this endpoint takes (" +
-                                                                           std::to_string(limit) + " bytes)"),
-                        true);
+            return send(std::move(*refusal), true);
         }
         parser_->body_limit(limit);
         http::async_read(stream_, buffer_, *parser_,
@@ -258,27 +304,16 @@ class HttpSession : public Closable, public std::enable_shared_from_this<HttpSes
     void onRead(beast::error_code ec, std::size_t) {
         if (ec == http::error::body_limit) {
             state_->too_large += 1;
-            return send(errorResponse(http::status::payload_too_large, "the body is larger than this endpoint takes"),
-                        true);
+            return send(bodyTooLarge(), true);
         }
         if (ec) return fail(ec);
         Request req = parser_->release();
         if (websocket::is_upgrade(req)) return upgrade(req);
         // The handler runs on the worker pool; its response comes back to this strand.
         asio::post(state_->pool, [self = shared_from_this(), req = std::move(req)]() mutable {
-            Response res = self->state_->router.handle(req, self->client_);
-            const bool keep = req.keep_alive();
-            const bool head = req.method() == http::verb::head;
-            asio::post(self->stream_.get_executor(), [self, res = std::move(res), keep, head]() mutable {
-                res.keep_alive(keep);
-                if (head) {
-                    res.content_length(res.body().size());
-                    res.body().clear();
-                    self->send(std::move(res), !keep, false);
-                } else {
-                    self->send(std::move(res), !keep);
-                }
-            });
+            Answer a = answerRequest(self->state_->router, req, self->client_);
+            asio::post(self->stream_.get_executor(),
+                       [self, a = std::move(a)]() mutable { self->send(std::move(a.response), a.close, a.prepare); });
         });
     }
 
@@ -294,9 +329,7 @@ class HttpSession : public Closable, public std::enable_shared_from_this<HttpSes
 
     void send(Response res, bool close, bool prepare = true) {
         state_->requests += 1;
-        secure(res);
-        if (close) res.keep_alive(false);
-        if (prepare) res.prepare_payload();
+        finishResponse(res, close, prepare);
         response_ = std::make_shared<Response>(std::move(res));
         stream_.expires_after(state_->options.write_timeout);
         http::async_write(stream_, *response_, [self = shared_from_this(), close](beast::error_code ec, std::size_t) {
@@ -310,12 +343,9 @@ class HttpSession : public Closable, public std::enable_shared_from_this<HttpSes
     void fail(beast::error_code ec) {
         if (ec == beast::error::timeout) state_->timeouts += 1;
         // A request that does not parse gets one line of why, when the socket still takes it.
-        if (ec.category() == beast::error_code(http::error::bad_target).category() &&
-            ec != http::error::end_of_stream && ec != http::error::partial_message) {
-            const auto status = ec == http::error::header_limit ? http::status::request_header_fields_too_large
-                                                                : http::status::bad_request;
-            if (status == http::status::request_header_fields_too_large) state_->too_large += 1;
-            return send(errorResponse(status, "malformed HTTP request: " + ec.message()), true);
+        if (auto refusal = malformedRequest(ec)) {
+            if (refusal->result() == http::status::request_header_fields_too_large) state_->too_large += 1;
+            return send(std::move(*refusal), true);
         }
         shutdown();
     }
@@ -354,6 +384,76 @@ void HttpServerState::accept() {
 }
 
 } // namespace detail
+
+namespace {
+
+// The parser fed from `rest` as a socket that has sent `rest` and then closed would feed it (what
+// http::read_header and http::read do), until its header (or whole message) is done.
+beast::error_code feed(http::request_parser<http::string_body>& parser, std::string_view& rest, bool header_only) {
+    beast::error_code ec;
+    while (!(header_only ? parser.is_header_done() : parser.is_done())) {
+        if (!rest.empty()) {
+            const std::size_t used = parser.put(asio::buffer(rest.data(), rest.size()), ec);
+            rest.remove_prefix(used);
+            if (ec && ec != http::error::need_more) return ec;
+            ec = {};
+            if (used > 0) continue; // the parser took a part; give it the rest
+        }
+        // The bytes end here: the socket's end of stream.
+        if (!parser.got_some()) return http::error::end_of_stream;
+        parser.put_eof(ec);
+        if (ec) return ec;
+    }
+    return ec;
+}
+
+} // namespace
+
+std::vector<HttpExchange> answerBytes(const Router& router, std::string_view bytes, const HttpServerOptions& options,
+                                      bool live) {
+    std::vector<HttpExchange> out;
+    const auto send = [&](Response res, bool close, bool prepare, bool head) {
+        detail::finishResponse(res, close, prepare);
+        out.push_back({std::move(res), head});
+    };
+    while (true) {
+        http::request_parser<http::string_body> parser;
+        parser.header_limit(static_cast<std::uint32_t>(options.header_limit));
+        if (auto ec = feed(parser, bytes, true)) {
+            if (auto refusal = detail::malformedRequest(ec)) send(std::move(*refusal), true, true, false);
+            return out;
+        }
+        const auto& header = parser.get();
+        const std::size_t limit = router.bodyLimit(header.method(), header.target());
+        if (auto refusal = detail::refuseBodyLength(parser.content_length(), limit)) {
+            send(std::move(*refusal), true, true, false);
+            return out;
+        }
+        parser.body_limit(limit);
+        if (auto ec = feed(parser, bytes, false)) {
+            if (ec == http::error::body_limit) {
+                send(detail::bodyTooLarge(), true, true, false);
+            } else if (auto refusal = detail::malformedRequest(ec)) {
+                send(std::move(*refusal), true, true, false);
+            }
+            return out;
+        }
+        Request req = parser.release();
+        if (websocket::is_upgrade(req)) {
+            if (!live) {
+                send(errorResponse(http::status::not_found, "no live view here"), true, true, false);
+                return out;
+            }
+            auto decision = router.authorizeUpgrade(req);
+            if (auto* refusal = std::get_if<Response>(&decision)) send(std::move(*refusal), true, true, false);
+            return out; // refused, or a viewer from here on
+        }
+        auto a = detail::answerRequest(router, req, "127.0.0.1");
+        const bool close = a.close;
+        send(std::move(a.response), a.close, a.prepare, req.method() == http::verb::head);
+        if (close) return out;
+    }
+}
 
 HttpServer::HttpServer(asio::io_context& io, const Router& router, LiveView* live, tcp::endpoint endpoint,
                        HttpServerOptions options)

@@ -22,6 +22,8 @@
 #include <chrono>
 #include <cstdint>
 #include <memory>
+#include <string_view>
+#include <vector>
 
 #include <boost/asio/io_context.hpp>
 #include <boost/asio/ip/tcp.hpp>
@@ -56,6 +58,23 @@ struct HttpServerStats {
 namespace detail {
 struct HttpServerState;
 }
+
+// One response of answerBytes, as the server writes it; `head`: it answers a HEAD (so no body
+// follows its header, whatever its Content-Length says).
+struct HttpExchange {
+    Response response;
+    bool head = false;
+};
+
+// What the server answers a connection that sends `bytes` and then closes its side, with the
+// session's steps as functions of bytes: each request parsed with options.header_limit and its
+// route's body limit, refused (400, 413, 431) or answered by the router (inline, client
+// 127.0.0.1), until a response closes the connection, the bytes end, or a WebSocket upgrade is
+// granted (`live`: there is a live view) or refused. No response for a request cut short (the
+// session closes then too). For the unit tests and the fuzzer (tests/fuzz/fuzz_http_request.cpp);
+// HttpServer runs the same steps asynchronously.
+[[nodiscard]] std::vector<HttpExchange> answerBytes(const Router& router, std::string_view bytes,
+                                                    const HttpServerOptions& options = {}, bool live = true);
 
 class HttpServer {
   public:
