@@ -6,6 +6,7 @@
 #include <cerrno>
 #include <map>
 #include <netinet/in.h>
+#include <new>
 #include <poll.h>
 #include <sys/socket.h>
 #include <unistd.h>
@@ -21,11 +22,16 @@ std::uint16_t be16(const std::uint8_t* p) { return static_cast<std::uint16_t>((p
 } // namespace
 
 ModbusServer::ModbusServer(ModbusOptions options, ModbusCallbacks callbacks)
-    : options_(std::move(options)), callbacks_(std::move(callbacks)) {
+    : options_(std::move(options)), callbacks_(std::move(callbacks)),
+      map_(modbus_mapping_new_start_address(0, 0, 0, 0, 0, mb::kControlEnd, 0, mb::kResultRegisters)) {
+    if (map_ == nullptr) throw std::bad_alloc();
     image_ = mb::encode(result_, counters_, flags_);
 }
 
-ModbusServer::~ModbusServer() { stop(); }
+ModbusServer::~ModbusServer() {
+    stop();
+    modbus_mapping_free(map_);
+}
 
 Status ModbusServer::start() {
     if (thread_.joinable()) return invalidArgument("the Modbus server is already running");
@@ -104,11 +110,6 @@ ModbusStats ModbusServer::stats() const {
 void ModbusServer::refreshImage() { image_ = mb::encode(result_, counters_, flags_); }
 
 void ModbusServer::run(int listen_socket, modbus_t* ctx) {
-    modbus_mapping_t* map = modbus_mapping_new_start_address(0, 0, 0, 0, 0, mb::kControlEnd, 0, mb::kResultRegisters);
-    if (map == nullptr) {
-        close(listen_socket);
-        return;
-    }
     using Clock = std::chrono::steady_clock;
     std::map<int, Clock::time_point> clients; // socket -> last request
     std::vector<std::uint8_t> query(MODBUS_TCP_MAX_ADU_LENGTH);
@@ -156,7 +157,7 @@ void ModbusServer::run(int listen_socket, modbus_t* ctx) {
             }
             if (rc == 0) continue; // not for us (libmodbus filtered it)
             clients[fd] = now;
-            serve(ctx, map, std::span(query.data(), static_cast<std::size_t>(rc)));
+            answer(ctx, std::span(query.data(), static_cast<std::size_t>(rc)));
         }
         for (auto it = clients.begin(); it != clients.end();) {
             if (now - it->second > options_.idle_timeout) {
@@ -172,11 +173,14 @@ void ModbusServer::run(int listen_socket, modbus_t* ctx) {
     for (const auto& [fd, last] : clients)
         close(fd);
     close(listen_socket);
-    modbus_mapping_free(map);
 }
 
-void ModbusServer::serve(modbus_t* ctx, modbus_mapping_t* map, std::span<const std::uint8_t> query) {
+void ModbusServer::answer(modbus_t* ctx, std::span<const std::uint8_t> query) {
+    modbus_mapping_t* map = map_;
     const int header = modbus_get_header_length(ctx);
+    // Shorter than the MBAP header and a function code: modbus_receive never gives one; there is
+    // nothing to answer (an exception reply echoes the header).
+    if (query.size() < static_cast<std::size_t>(header) + 1) return;
     const auto problem = mb::checkRequest(query);
     {
         const std::lock_guard lock(mutex_);

@@ -79,10 +79,15 @@ class ModbusServer {
 
     [[nodiscard]] ModbusStats stats() const;
 
+    // Answers one request ADU as modbus_receive gives it (MBAP header and PDU) on ctx's socket,
+    // as the Modbus thread answers each: checked against the map first (breaking it: an exception
+    // reply), else libmodbus's reply from the latest image, then its control writes applied.
+    // The Modbus thread is its only caller in the service; the unit tests and the fuzzer
+    // (tests/fuzz/fuzz_modbus_request.cpp) call it over a socketpair, with the server not started.
+    void answer(modbus_t* ctx, std::span<const std::uint8_t> adu);
+
   private:
     void run(int listen_socket, modbus_t* ctx);
-    // Answers one request (checked against the map first) and applies its control writes.
-    void serve(modbus_t* ctx, modbus_mapping_t* map, std::span<const std::uint8_t> query);
     void refreshImage(); // re-encodes image_ from the stored result; mutex_ held
 
     ModbusOptions options_;
@@ -97,7 +102,8 @@ class ModbusServer {
     bool handshake_used_ = false; // the PLC acknowledged a result once
     std::atomic<bool> stopping_{false};
     std::atomic<int> bound_port_{0};
-    int wake_pipe_[2] = {-1, -1}; // stop() writes to it to wake select()
+    int wake_pipe_[2] = {-1, -1};     // stop() writes to it to wake select()
+    modbus_mapping_t* map_ = nullptr; // libmodbus's register tables; answer()'s caller's alone
     std::thread thread_;
 };
 
