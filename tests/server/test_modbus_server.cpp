@@ -11,6 +11,7 @@
 #include <sys/socket.h>
 #include <thread>
 #include <unistd.h>
+#include <vector>
 
 #include "server/net/modbus_server.hpp"
 
@@ -255,4 +256,85 @@ TEST(ModbusServer, BadBindingsAreClearErrors) {
     bad = ModbusOptions{};
     bad.port = 70000;
     EXPECT_FALSE(ModbusServer(bad, {}).start().ok());
+}
+
+namespace {
+
+// ModbusServer::answer over a socketpair, as the fuzzer drives it: the request's bytes in, the
+// response's bytes out.
+struct Pair {
+    Pair() {
+        EXPECT_EQ(socketpair(AF_UNIX, SOCK_STREAM, 0, fds), 0);
+        ctx = modbus_new_tcp("127.0.0.1", 1502);
+        modbus_set_socket(ctx, fds[0]);
+    }
+    ~Pair() {
+        modbus_free(ctx);
+        close(fds[0]);
+        close(fds[1]);
+    }
+    Pair(const Pair&) = delete;
+    Pair& operator=(const Pair&) = delete;
+    Pair(Pair&&) = delete;
+    Pair& operator=(Pair&&) = delete;
+
+    std::vector<std::uint8_t> exchange(ModbusServer& server, const std::vector<std::uint8_t>& adu) const {
+        server.answer(ctx, adu);
+        std::vector<std::uint8_t> out(300);
+        const ssize_t n = recv(fds[1], out.data(), out.size(), MSG_DONTWAIT);
+        out.resize(n > 0 ? static_cast<std::size_t>(n) : 0);
+        return out;
+    }
+
+    int fds[2] = {-1, -1};
+    modbus_t* ctx = nullptr;
+};
+
+} // namespace
+
+TEST(ModbusServer, AnswerTakesOneRequestWithoutAListener) {
+    std::atomic<int> light{-1};
+    ModbusCallbacks cb;
+    cb.light = [&](bool on) { light = on ? 1 : 0; };
+    ModbusServer server(ephemeral(), cb);
+    Pair p;
+    // Write single register 102 (light) = 1: echoed, and the callback told.
+    const std::vector<std::uint8_t> write{0x00, 0x07, 0x00, 0x00, 0x00, 0x06, 0x01, 0x06, 0x00, 0x66, 0x00, 0x01};
+    EXPECT_EQ(p.exchange(server, write), write);
+    EXPECT_EQ(light.load(), 1);
+    // Write multiple with a byte count that does not match its count: ILLEGAL DATA VALUE.
+    const std::vector<std::uint8_t> mismatch{0x00, 0x08, 0x00, 0x00, 0x00, 0x09, 0x01, 0x10,
+                                             0x00, 0x66, 0x00, 0x02, 0x02, 0x00, 0x01};
+    EXPECT_EQ(p.exchange(server, mismatch),
+              (std::vector<std::uint8_t>{0x00, 0x08, 0x00, 0x00, 0x00, 0x03, 0x01, 0x90, 0x03}));
+    // Shorter than a header and a function code: nothing to answer, nothing read past it.
+    EXPECT_TRUE(p.exchange(server, {0x00, 0x09, 0x00, 0x00, 0x00, 0x01, 0x01}).empty());
+    EXPECT_EQ(server.stats().requests, 2U);
+    EXPECT_EQ(server.stats().exceptions, 1U);
+}
+
+TEST(ModbusServer, AnOversizedRequestClosesThatConnectionOnly) {
+    ModbusServer server(ephemeral(), {});
+    ASSERT_TRUE(server.start().ok());
+    const int s = socket(AF_INET, SOCK_STREAM, 0);
+    sockaddr_in a{};
+    a.sin_family = AF_INET;
+    a.sin_port = htons(static_cast<std::uint16_t>(server.port()));
+    a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+    ASSERT_EQ(connect(s, reinterpret_cast<sockaddr*>(&a), sizeof a), 0);
+    // A write of 147 registers with a byte count of 255: past the 260 bytes a Modbus TCP ADU may
+    // have. There is no exception for a frame that cannot be one: the server closes the connection.
+    std::vector<std::uint8_t> big{0x00, 0x01, 0x00, 0x00, 0x01, 0x2C, 0x01, 0x10, 0x00, 0x64, 0x00, 0x93, 0xFF};
+    big.resize(6 + 300, 0);
+    ASSERT_EQ(send(s, big.data(), big.size(), MSG_NOSIGNAL), static_cast<ssize_t>(big.size()));
+    timeval tv{5, 0};
+    setsockopt(s, SOL_SOCKET, SO_RCVTIMEO, &tv, sizeof tv);
+    std::uint8_t byte = 0;
+    EXPECT_LE(recv(s, &byte, 1, 0), 0); // closed (0) or reset (-1), never an answer
+    close(s);
+    Client c(server.port());
+    ASSERT_NE(c.ctx, nullptr);
+    std::uint16_t v = 0;
+    EXPECT_EQ(modbus_read_input_registers(c.ctx, mb::kMapVersionReg, 1, &v), 1);
+    EXPECT_EQ(v, mb::kMapVersion);
 }

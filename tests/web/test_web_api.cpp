@@ -23,6 +23,7 @@
 #include "server/light/capture_control.hpp"
 #include "server/store/store.hpp"
 #include "tests/support/board_views.hpp"
+#include "tests/support/image_bytes.hpp"
 #include "tests/support/store_test_support.hpp"
 #include "tests/web/web_test_client.hpp"
 #include "web/authenticator.hpp"
@@ -519,6 +520,59 @@ TEST_F(WebApiTest, UnknownPathsAndDotDotAre404StaticPagesAreServed) {
     EXPECT_EQ(c.get("/api/auth/state").status, 200);
 }
 
+TEST_F(WebApiTest, MalformedRequestsAre400WithAMessageAndHugeHeaders431) {
+    WebClient c = client();
+    for (const std::string& bytes :
+         {std::string("\x16\x03\x01\x02\x00\x01\x00\x01\xfc\x03\x03\r\n\r\n", 15),
+          std::string("GET / HTTP/9.9\r\n\r\n"), std::string("GET / HTTP/1.1\r\nHost x\r\n\r\n"),
+          std::string("PUT /api/settings HTTP/1.1\r\nContent-Length: 1\r\nContent-Length: 2\r\n\r\n")}) {
+        const std::string reply = c.raw(bytes);
+        EXPECT_TRUE(contains(reply, "HTTP/1.1 400 Bad Request")) << bytes << "\n" << reply;
+        EXPECT_TRUE(contains(reply, "{\"error\":\"malformed HTTP request: ")) << reply;
+    }
+    const std::string reply = c.raw("GET / HTTP/1.1\r\nX: " + std::string(17000, 'a') + "\r\n\r\n");
+    EXPECT_TRUE(contains(reply, "HTTP/1.1 431 Request Header Fields Too Large")) << reply.substr(0, 200);
+    EXPECT_TRUE(contains(reply, "malformed HTTP request")) << reply.substr(0, 200);
+    EXPECT_EQ(c.get("/api/auth/state").status, 200);
+}
+
+// web::answerBytes (the fuzzer's way in) answers as the running server does.
+TEST_F(WebApiTest, AnswerBytesAnswersAsTheServerDoes) {
+    WebClient c = client();
+    const std::vector<std::string> inputs{
+        "GET /api/auth/state HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n",
+        "HEAD / HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n",
+        "GET /api/settings HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n",
+        "PUT /api/settings HTTP/1.1\r\nHost: x\r\nContent-Length: 99999999\r\n\r\n",
+        "HELLO\r\n\r\n",
+        "GET / HTTP/1.1\r\nX: " + std::string(17000, 'a') + "\r\n\r\n",
+        // Two pipelined, the second closing.
+        "GET /api/auth/state HTTP/1.1\r\nHost: x\r\n\r\nGET /nothing HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n",
+    };
+    for (const auto& bytes : inputs) {
+        const auto exchanges = web::answerBytes(*router_, bytes);
+        const std::string reply = c.raw(bytes);
+        std::string expected;
+        for (const auto& x : exchanges)
+            expected += "HTTP/1.1 " + std::to_string(x.response.result_int()) + " ";
+        std::string got;
+        for (std::size_t at = reply.find("HTTP/1.1 "); at != std::string::npos; at = reply.find("HTTP/1.1 ", at + 1))
+            got += reply.substr(at, 13);
+        EXPECT_EQ(got, expected) << bytes.substr(0, 80);
+        ASSERT_FALSE(exchanges.empty());
+        EXPECT_EQ(exchanges.back().response.keep_alive(), false) << bytes.substr(0, 80);
+    }
+    // HEAD: the GET's length, no body.
+    const auto head = web::answerBytes(*router_, inputs[1]);
+    ASSERT_EQ(head.size(), 1U);
+    EXPECT_TRUE(head[0].head);
+    EXPECT_TRUE(head[0].response.body().empty());
+    EXPECT_NE(head[0].response[boost::beast::http::field::content_length], "0");
+    // Cut short: no answer (the client went away).
+    EXPECT_TRUE(web::answerBytes(*router_, "GET / HTTP/1.1\r\nHost:").empty());
+    EXPECT_TRUE(web::answerBytes(*router_, "").empty());
+}
+
 TEST_F(WebApiTest, ASlowSenderIsClosedAtTheReadTimeout) {
     WebClient c = client();
     const auto t0 = std::chrono::steady_clock::now();
@@ -789,6 +843,13 @@ TEST_F(WebApiTest, CalibrationWizardOnSyntheticBoardViews) {
     EXPECT_EQ(
         a.request(boost::beast::http::verb::post, "/api/calibration/wizard/upload", "not an image", "image/png").status,
         400);
+    // A few hundred bytes declaring 32000 x 32000 pixels: refused by the header, before OpenCV
+    // would take 1 GB and half a minute for it.
+    const auto huge = fima::testing::declaredJpeg(32000, 32000);
+    auto refused = a.request(boost::beast::http::verb::post, "/api/calibration/wizard/upload",
+                             std::string(huge.begin(), huge.end()), "image/jpeg");
+    EXPECT_EQ(refused.status, 400);
+    EXPECT_TRUE(contains(refused.error(), "32000 x 32000")) << refused.body;
     auto state = a.get("/api/calibration/wizard").json();
     ASSERT_EQ(state["views"].size(), 8U);
     EXPECT_GT(state["views"][0]["corners"], 8);
