@@ -4,10 +4,12 @@
 BUILD      ?= build
 ASAN_BUILD ?= build-asan
 TSAN_BUILD ?= build-tsan
+FUZZ_BUILD ?= build-fuzz
+FUZZ_SECONDS ?= 30
 JOBS       ?= $(shell nproc)
 CMAKE_ARGS ?=
 
-.PHONY: all deps build run test test-asan test-tsan bench eval package package-arm64 format format-check tidy clean
+.PHONY: all deps build run test test-asan test-tsan fuzz bench eval package package-arm64 format format-check tidy clean
 
 all: build
 
@@ -73,6 +75,16 @@ test-tsan: deps
 	cmake --build $(TSAN_BUILD) -j$(JOBS) --target fima_server_tests
 	TSAN_OPTIONS=halt_on_error=1:second_deadlock_stack=1:suppressions=$(CURDIR)/tests/tsan.supp $(TSAN_BUILD)/tests/fima_server_tests
 
+# The libFuzzer targets of tests/fuzz (clang, ASan+UBSan; tests/fuzz/README.md): built alone in
+# $(FUZZ_BUILD), each run FUZZ_SECONDS from a scratch copy of its checked-in corpus; fails on any
+# crash, leak, timeout or memory blow-up, and prints each target's executions and coverage.
+fuzz: deps
+	cmake -S . -B $(FUZZ_BUILD) -DCMAKE_C_COMPILER=clang -DCMAKE_CXX_COMPILER=clang++ -DCMAKE_BUILD_TYPE=None \
+	  "-DCMAKE_CXX_FLAGS=-O1 -gline-tables-only" -DFIMA_BUILD_FUZZ=ON -DFIMA_BUILD_TESTS=OFF -DFIMA_BUILD_BENCH=OFF \
+	  -DFIMA_FUZZ_SECONDS=$(FUZZ_SECONDS) $(CMAKE_ARGS)
+	cmake --build $(FUZZ_BUILD) -j$(JOBS) --target fuzz-targets
+	cmake --build $(FUZZ_BUILD) --target fuzz-run
+
 SOURCES = $(shell git ls-files '*.cpp' '*.hpp')
 
 format:
@@ -86,4 +98,4 @@ tidy: build
 	printf '%s\n' $(filter %.cpp,$(SOURCES)) | xargs -P $(JOBS) -n 4 clang-tidy -p $(BUILD) --quiet
 
 clean:
-	rm -rf $(BUILD) $(ASAN_BUILD) $(TSAN_BUILD)
+	rm -rf $(BUILD) $(ASAN_BUILD) $(TSAN_BUILD) $(FUZZ_BUILD)

@@ -25,6 +25,7 @@ PACKAGES=(
   libsystemd-dev          # sd_notify: the service's readiness and watchdog pings (server/supervision)
   # tests and benchmarks
   googletest libgtest-dev libgmock-dev
+  clang libclang-rt-14-dev  # make fuzz: clang's libFuzzer and its sanitizer runtimes (tests/fuzz)
   libbenchmark-dev
   poppler-utils           # pdftoppm: tests rasterise the generated PDFs
   fonts-dejavu-core       # the PDF captions' font

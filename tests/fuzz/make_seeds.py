@@ -1,0 +1,128 @@
+#!/usr/bin/env python3
+"""Writes the hand-made seeds of the Modbus, HTTP and settings fuzz targets into OUT/<target>/.
+
+The checked-in corpus (tests/fuzz/corpus/) is these seeds plus what the fuzzer found, minimised with
+libFuzzer's -merge=1 (tests/fuzz/README.md). The stream decoder's seeds are tests/data/protocol's
+golden frames, the image decoder's small images of each format OpenCV reads here.
+Usage: tests/fuzz/make_seeds.py OUT
+"""
+import json
+import os
+import struct
+import sys
+
+out = sys.argv[1]
+
+
+def write(target, name, data):
+    os.makedirs(os.path.join(out, target), exist_ok=True)
+    if isinstance(data, str):
+        data = data.encode()
+    with open(os.path.join(out, target, name), "wb") as f:
+        f.write(data)
+
+
+# ---- Modbus TCP ADUs: MBAP (transaction, protocol 0, length, unit) + PDU
+def adu(tid, pdu, unit=1):
+    return struct.pack(">HHHB", tid, 0, len(pdu) + 1, unit) + pdu
+
+
+mb = {
+    "read_input_result": adu(1, struct.pack(">BHH", 4, 0, 77)),
+    "read_holding_control": adu(2, struct.pack(">BHH", 3, 100, 4)),
+    "write_light_on": adu(3, struct.pack(">BHH", 6, 102, 1)),
+    "write_trigger": adu(4, struct.pack(">BHH", 6, 100, 1)),
+    "write_ack": adu(5, struct.pack(">BHH", 6, 101, 1)),
+    "write_multiple_control": adu(6, struct.pack(">BHHB", 0x10, 100, 4, 8) + struct.pack(">HHHH", 1, 1, 0, 2)),
+    "write_bad_value": adu(7, struct.pack(">BHH", 6, 102, 7)),
+    "read_outside_map": adu(8, struct.pack(">BHH", 4, 200, 10)),
+    "read_too_many": adu(9, struct.pack(">BHH", 3, 0, 126)),
+    "unknown_function": adu(10, struct.pack(">B", 0x2B) + b"\x0e\x01\x00"),
+    "read_coils": adu(11, struct.pack(">BHH", 1, 0, 8)),
+    "rw_multiple": adu(12, struct.pack(">BHHHHB", 0x17, 0, 2, 100, 1, 2) + b"\x00\x01"),
+    "write_multiple_count_mismatch": adu(13, struct.pack(">BHHB", 0x10, 100, 2, 2) + b"\x00\x01"),
+    "half_request": adu(14, struct.pack(">BHH", 4, 0, 10))[:9],
+    "huge_length": struct.pack(">HHHB", 15, 0, 0xFFFF, 1) + b"\x04\x00\x00",
+}
+mb["pipelined"] = mb["read_input_result"] + mb["write_light_on"] + mb["read_holding_control"]
+for name, data in mb.items():
+    write("fuzz_modbus_request", name, data)
+
+# ---- HTTP: the first byte picks the store (even: a first start; odd: an admin whose session
+# cookie and CSRF token "@S" and "@C" stand for)
+FRESH, ADMIN = b"\x00", b"\x01"
+AUTH = "Cookie: fima_session=@S; fima_csrf=@C\r\nX-CSRF-Token: @C\r\n"
+
+
+def req(method, target, body=b"", headers="", ctype="application/json"):
+    if isinstance(body, str):
+        body = body.encode()
+    head = f"{method} {target} HTTP/1.1\r\nHost: reader\r\n{headers}"
+    if body or method in ("POST", "PUT"):
+        head += f"Content-Type: {ctype}\r\nContent-Length: {len(body)}\r\n"
+    return head.encode() + b"\r\n" + body
+
+
+cal = {"format": "fima-calibration/1", "image_size": {"width": 1280, "height": 720},
+       "camera_matrix": [[1000, 0, 640], [0, 1000, 360], [0, 0, 1]], "distortion": [-0.1, 0.05, 0, 0, 0],
+       "rms_px": 0.21}
+config = {"format": "fima-config/1", "settings": {"camera.fps": 30},
+          "calibrations": [{"name": "bench", "active": True, "calibration": cal}],
+          "markers": [{"payload": "DOCK-1", "name": "dock"}]}
+http = {
+    "get_root": FRESH + req("GET", "/"),
+    "auth_state": FRESH + req("GET", "/api/auth/state"),
+    "setup": FRESH + req("POST", "/api/auth/setup", json.dumps({"user": "admin", "password": "correct horse"})),
+    "login_wrong": FRESH + req("POST", "/api/auth/login", json.dumps({"user": "admin", "password": "nope nope"})),
+    "login": ADMIN + req("POST", "/api/auth/login", json.dumps({"user": "admin", "password": "correct horse"})),
+    "head_status": ADMIN + req("HEAD", "/api/status", headers=AUTH),
+    "settings_get": ADMIN + req("GET", "/api/settings", headers=AUTH),
+    "settings_put": ADMIN + req("PUT", "/api/settings", json.dumps({"camera.fps": 30, "light.mode": "on"}), AUTH),
+    "settings_put_bad": ADMIN + req("PUT", "/api/settings", '{"camera.fps": 1e400}', AUTH),
+    "settings_reset": ADMIN + req("DELETE", "/api/settings/camera.fps", headers=AUTH),
+    "settings_no_session": ADMIN + req("PUT", "/api/settings", json.dumps({"camera.fps": 30})),
+    "users_add": ADMIN + req("POST", "/api/users", json.dumps({"user": "op", "password": "viewer-pass",
+                                                               "role": "viewer"}), AUTH),
+    "password": ADMIN + req("PUT", "/api/users/admin/password", json.dumps({"password": "new password"}), AUTH),
+    "calibration_upload": ADMIN + req("POST", "/api/calibrations?name=bench", json.dumps(cal), AUTH),
+    "markers_add": ADMIN + req("POST", "/api/markers", json.dumps({"payload": "DOCK-2", "name": "two"}), AUTH),
+    "markers_import": ADMIN + req("POST", "/api/markers/import", "DOCK-3,three\nDOCK-4,four,\"a, note\"\n", AUTH,
+                                  "text/csv"),
+    "marker_svg": ADMIN + req("GET", "/api/generate/marker?payload=DOCK-1&size_mm=20&format=svg", headers=AUTH),
+    "restore": ADMIN + req("POST", "/api/config/restore", json.dumps(config), AUTH),
+    "backup": ADMIN + req("GET", "/api/config/backup", headers=AUTH),
+    "events": ADMIN + req("GET", "/api/events?level=info&limit=5", headers=AUTH),
+    "wizard_start": ADMIN + req("POST", "/api/calibration/wizard/start", json.dumps({"board": "charuco:5x4"}), AUTH),
+    "wizard_upload_png": ADMIN + req("POST", "/api/calibration/wizard/upload?name=v",
+                                     open(sys.argv[2], "rb").read() if len(sys.argv) > 2 else b"\x89PNG", AUTH,
+                                     "image/png"),
+    "pipelined": ADMIN + req("GET", "/api/auth/state") + req("GET", "/api/markers", headers=AUTH)
+    + req("GET", "/api/settings", headers=AUTH + "Connection: close\r\n"),
+    "chunked": ADMIN + (f"PUT /api/settings HTTP/1.1\r\nHost: reader\r\n{AUTH}Content-Type: application/json\r\n"
+                        "Transfer-Encoding: chunked\r\n\r\n5\r\n{\"cam\r\n0\r\n\r\n").encode(),
+    "too_large": ADMIN + req("PUT", "/api/settings", headers=AUTH + "Content-Length: 99999999\r\n"),
+    "upgrade": ADMIN + req("GET", "/api/live", headers=AUTH + "Connection: Upgrade\r\nUpgrade: websocket\r\n"
+                           "Sec-WebSocket-Version: 13\r\nSec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\n"),
+    "dotdot": FRESH + req("GET", "/%2e%2e/etc/passwd"),
+    "garbage": FRESH + b"\x16\x03\x01\x02\x00\x01\x00\x01\xfc\x03\x03",
+    "bad_version": FRESH + b"GET / HTTP/9.9\r\n\r\n",
+    "long_header": FRESH + b"GET / HTTP/1.1\r\nX: " + b"a" * 17000 + b"\r\n\r\n",
+}
+for name, data in http.items():
+    write("fuzz_http_request", name, data)
+
+# ---- settings and configuration JSON
+settings = {
+    "settings_map": {"camera.fps": 30, "camera.exposure_us": 2000, "light.mode": "strobe", "web.port": 8080},
+    "ports_clash": {"web.port": 1502, "modbus.port": 1502},
+    "wrong_types": {"camera.fps": 30.0, "light.mode": 3, "log.level": None},
+    "unknown_key": {"camera.fpz": 30},
+    "calibration": cal,
+    "config": config,
+    "config_two_active": dict(config, calibrations=[{"name": "a", "active": True, "calibration": cal},
+                                                    {"name": "b", "active": True, "calibration": cal}]),
+    "config_duplicate_marker": dict(config, markers=[{"payload": "A-1"}, {"payload": "A-1"}]),
+}
+for name, doc in settings.items():
+    write("fuzz_settings_json", name, json.dumps(doc))
+write("fuzz_settings_json", "deep_nesting", "[" * 2000 + "]" * 2000)
