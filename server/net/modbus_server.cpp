@@ -3,6 +3,7 @@
 #include <modbus/modbus.h>
 
 #include <arpa/inet.h>
+#include <array>
 #include <cerrno>
 #include <map>
 #include <netinet/in.h>
@@ -197,6 +198,16 @@ void ModbusServer::answer(modbus_t* ctx, std::span<const std::uint8_t> query) {
         }
     }
     if (problem) {
+        const std::uint8_t code = query[static_cast<std::size_t>(header)];
+        if (code >= 0x80) {
+            // Codes 0x80-0xFF are exception responses, never requests: ILLEGAL FUNCTION under the
+            // same code. libmodbus would answer with code + 0x80 wrapped to a byte, another
+            // function (0xC5 -> 0x45), so the reply is made here (the MBAP header echoed).
+            const std::array<std::uint8_t, 9> reply{
+                query[0], query[1], 0, 0, 0, 3, query[6], code, static_cast<std::uint8_t>(*problem)};
+            [[maybe_unused]] const auto n = send(modbus_get_socket(ctx), reply.data(), reply.size(), MSG_NOSIGNAL);
+            return;
+        }
         modbus_reply_exception(ctx, query.data(), static_cast<unsigned int>(*problem));
         return;
     }

@@ -307,10 +307,14 @@ TEST(ModbusServer, AnswerTakesOneRequestWithoutAListener) {
                                              0x00, 0x66, 0x00, 0x02, 0x02, 0x00, 0x01};
     EXPECT_EQ(p.exchange(server, mismatch),
               (std::vector<std::uint8_t>{0x00, 0x08, 0x00, 0x00, 0x00, 0x03, 0x01, 0x90, 0x03}));
+    // A function code of 0x80 or more (an exception response's, never a request's): ILLEGAL
+    // FUNCTION under the same code (libmodbus alone answered 0xC5 with 0x45, another function).
+    EXPECT_EQ(p.exchange(server, {0x00, 0x0B, 0x00, 0x00, 0x00, 0x06, 0x01, 0xC5, 0x01, 0x00, 0x00, 0x00, 0x08}),
+              (std::vector<std::uint8_t>{0x00, 0x0B, 0x00, 0x00, 0x00, 0x03, 0x01, 0xC5, 0x01}));
     // Shorter than a header and a function code: nothing to answer, nothing read past it.
     EXPECT_TRUE(p.exchange(server, {0x00, 0x09, 0x00, 0x00, 0x00, 0x01, 0x01}).empty());
-    EXPECT_EQ(server.stats().requests, 2U);
-    EXPECT_EQ(server.stats().exceptions, 1U);
+    EXPECT_EQ(server.stats().requests, 3U);
+    EXPECT_EQ(server.stats().exceptions, 2U);
 }
 
 TEST(ModbusServer, AnOversizedRequestClosesThatConnectionOnly) {
