@@ -121,7 +121,7 @@ TEST(ImageDecode, WhatIsNotAnImageOrIsCutShortIsRefusedWithAMessage) {
             const Bytes prefix(whole.begin(), whole.begin() + static_cast<std::ptrdiff_t>(n));
             (void)fima::readImageHeader(prefix);
             const auto image = fima::decodeImage(prefix, cv::IMREAD_GRAYSCALE);
-            if (image) EXPECT_EQ(image->size(), cv::Size(16, 12)) << ext << " " << n;
+            if (image) { EXPECT_EQ(image->size(), cv::Size(16, 12)) << ext << " " << n; }
         }
     }
     // A size of 0 declared.
