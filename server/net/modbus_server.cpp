@@ -3,9 +3,11 @@
 #include <modbus/modbus.h>
 
 #include <arpa/inet.h>
+#include <array>
 #include <cerrno>
 #include <map>
 #include <netinet/in.h>
+#include <new>
 #include <poll.h>
 #include <sys/socket.h>
 #include <sys/time.h>
@@ -22,11 +24,16 @@ std::uint16_t be16(const std::uint8_t* p) { return static_cast<std::uint16_t>((p
 } // namespace
 
 ModbusServer::ModbusServer(ModbusOptions options, ModbusCallbacks callbacks)
-    : options_(std::move(options)), callbacks_(std::move(callbacks)) {
+    : options_(std::move(options)), callbacks_(std::move(callbacks)),
+      map_(modbus_mapping_new_start_address(0, 0, 0, 0, 0, mb::kControlEnd, 0, mb::kResultRegisters)) {
+    if (map_ == nullptr) throw std::bad_alloc();
     image_ = mb::encode(result_, counters_, flags_);
 }
 
-ModbusServer::~ModbusServer() { stop(); }
+ModbusServer::~ModbusServer() {
+    stop();
+    modbus_mapping_free(map_);
+}
 
 Status ModbusServer::start() {
     if (thread_.joinable()) return invalidArgument("the Modbus server is already running");
@@ -105,11 +112,6 @@ ModbusStats ModbusServer::stats() const {
 void ModbusServer::refreshImage() { image_ = mb::encode(result_, counters_, flags_); }
 
 void ModbusServer::run(int listen_socket, modbus_t* ctx) {
-    modbus_mapping_t* map = modbus_mapping_new_start_address(0, 0, 0, 0, 0, mb::kControlEnd, 0, mb::kResultRegisters);
-    if (map == nullptr) {
-        close(listen_socket);
-        return;
-    }
     using Clock = std::chrono::steady_clock;
     std::map<int, Clock::time_point> clients; // socket -> last request
     std::vector<std::uint8_t> query(MODBUS_TCP_MAX_ADU_LENGTH);
@@ -161,7 +163,7 @@ void ModbusServer::run(int listen_socket, modbus_t* ctx) {
             }
             if (rc == 0) continue; // not for us (libmodbus filtered it)
             clients[fd] = now;
-            if (!serve(ctx, map, std::span(query.data(), static_cast<std::size_t>(rc)))) drop(fd);
+            if (!answer(ctx, std::span(query.data(), static_cast<std::size_t>(rc)))) drop(fd);
         }
         for (auto it = clients.begin(); it != clients.end();) {
             if (now - it->second > options_.idle_timeout) {
@@ -177,11 +179,14 @@ void ModbusServer::run(int listen_socket, modbus_t* ctx) {
     for (const auto& [fd, last] : clients)
         close(fd);
     close(listen_socket);
-    modbus_mapping_free(map);
 }
 
-bool ModbusServer::serve(modbus_t* ctx, modbus_mapping_t* map, std::span<const std::uint8_t> query) {
+bool ModbusServer::answer(modbus_t* ctx, std::span<const std::uint8_t> query) {
+    modbus_mapping_t* map = map_;
     const int header = modbus_get_header_length(ctx);
+    // Shorter than the MBAP header and a function code: modbus_receive never gives one; there is
+    // nothing to answer (an exception reply echoes the header).
+    if (query.size() < static_cast<std::size_t>(header) + 1) return true;
     const auto problem = mb::checkRequest(query);
     {
         const std::lock_guard lock(mutex_);
@@ -197,7 +202,19 @@ bool ModbusServer::serve(modbus_t* ctx, modbus_mapping_t* map, std::span<const s
                 map->tab_registers[mb::kControlStart + i] = control_[i];
         }
     }
-    if (problem) return modbus_reply_exception(ctx, query.data(), static_cast<unsigned int>(*problem)) != -1;
+    if (problem) {
+        const std::uint8_t code = query[static_cast<std::size_t>(header)];
+        if (code >= 0x80) {
+            // Codes 0x80-0xFF are exception responses, never requests: ILLEGAL FUNCTION under the
+            // same code. libmodbus would answer with code + 0x80 wrapped to a byte, another
+            // function (0xC5 -> 0x45), so the reply is made here (the MBAP header echoed).
+            const std::array<std::uint8_t, 9> reply{
+                query[0], query[1], 0, 0, 0, 3, query[6], code, static_cast<std::uint8_t>(*problem)};
+            return send(modbus_get_socket(ctx), reply.data(), reply.size(), MSG_NOSIGNAL) ==
+                   static_cast<ssize_t>(reply.size());
+        }
+        return modbus_reply_exception(ctx, query.data(), static_cast<unsigned int>(*problem)) != -1;
+    }
     if (modbus_reply(ctx, query.data(), static_cast<int>(query.size()), map) == -1) return false;
     const std::uint8_t function = query[static_cast<std::size_t>(header)];
     if (function != 0x06 && function != 0x10) return true;
