@@ -347,7 +347,7 @@ TEST_F(Cli, CalibrateRefusesBadInput) {
     failed({path("blank.png"), path("blank.png")}, "no ChArUco board found in any of the 2 views");
     failed({views[0], path("small.png")}, "small.png is 640x480 but");
     failed({views[0], path("missing.png")}, "missing.png: no such file");
-    failed({views[0], path("corrupt.png")}, "corrupt.png: cannot decode image");
+    failed({views[0], path("corrupt.png")}, "corrupt.png: not a PNG, JPEG, BMP, PNM, TIFF or WebP image");
 }
 
 // fima detect adds each pattern's pose when told the camera; bad camera options are refused.
