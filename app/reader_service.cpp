@@ -666,8 +666,8 @@ void ReaderService::feedModbus() {
 // camera's image size, or the configured light could not be opened (docs/modbus.md).
 void ReaderService::publishFlags() {
     if (modbus_)
-        modbus_->setFlags(camera_ok_, !camera_ok_ || store_fault_ || calibration_mismatch_ || light_fault_,
-                          light_on_, false);
+        modbus_->setFlags(camera_ok_, !camera_ok_ || store_fault_ || calibration_mismatch_ || light_fault_, light_on_,
+                          false);
 }
 
 void ReaderService::setCameraOk(bool ok) {
