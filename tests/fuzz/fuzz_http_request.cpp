@@ -69,6 +69,7 @@ void checkResponse(const web::HttpExchange& x) {
     const std::string text = wire.str();
     http::response_parser<http::string_body> parser;
     parser.skip(x.head);
+    parser.eager(true); // the body in the same put() as the header (else put() stops after it)
     parser.body_limit(std::size_t{256} << 20);
     boost::beast::error_code ec;
     const std::size_t used = parser.put(boost::asio::buffer(text), ec);

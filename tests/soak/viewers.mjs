@@ -14,7 +14,7 @@ const args = Object.fromEntries(process.argv.slice(2).reduce((acc, a, i, all) =>
 for (const required of ['base', 'count', 'user', 'password', 'chromium', 'modules']) {
   if (!args[required]) { console.error(`viewers.mjs: --${required} is missing`); process.exit(2); }
 }
-const { chromium } = createRequire(path.join(args.modules, '..', 'package.json'))('playwright-core');
+const { chromium } = createRequire(path.resolve(args.modules, '..', 'package.json'))('playwright-core');
 const say = (o) => process.stdout.write(JSON.stringify(o) + '\n');
 
 const browser = await chromium.launch({ executablePath: args.chromium, headless: true, args: ['--no-sandbox'] });

@@ -22,7 +22,9 @@ namespace http = beast::http;
 namespace asio = boost::asio;
 using tcp = asio::ip::tcp;
 
-struct Reply {
+// Beast's header fields may allocate when moved between allocators (never here: one allocator), so
+// their move assignment is not noexcept and clang-tidy says Reply's could throw.
+struct Reply {  // NOLINT(bugprone-exception-escape)
     int status = 0;
     std::string body;
     http::response<http::string_body> message;
