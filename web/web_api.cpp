@@ -25,6 +25,7 @@ using server::SettingMap;
 constexpr std::size_t kUploadLimit = std::size_t{16} * 1024 * 1024; // images, calibration files
 constexpr std::size_t kRestoreLimit = std::size_t{8} * 1024 * 1024; // a configuration backup
 constexpr std::size_t kCsvLimit = std::size_t{2} * 1024 * 1024;     // a marker registry CSV
+constexpr int kMaxWebRasterSide = 8192;                             // a marker PNG: 64 MB of gray pixels at most
 
 // 400 for what the caller can fix, 500 for the store failing.
 Response fromError(const Error& e) {
@@ -664,6 +665,13 @@ Response WebApi::renderMarker(RequestContext& ctx) {
         return fileResponse(bytesToString(*pdf), "application/pdf", stem + ".pdf");
     }
     if (format == "png") {
+        // Any viewer may ask: the raster is bounded so that no request takes more than 64 MB.
+        const double side_px = built->pageSideMm() / 25.4 * dpi;
+        if (side_px > kMaxWebRasterSide)
+            return errorResponse(http::status::bad_request,
+                                 "png: " + std::to_string(static_cast<long>(side_px)) + " px a side is more than " +
+                                     std::to_string(kMaxWebRasterSide) +
+                                     ": lower dpi or size_mm, or take the SVG or PDF (vector, any size)");
         auto gray = marker::rasterize(*built, dpi);
         if (!gray) return errorResponse(http::status::bad_request, gray.error().message);
         auto png = marker::encodePng(*gray, dpi);

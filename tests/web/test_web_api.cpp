@@ -807,6 +807,13 @@ TEST_F(WebApiTest, MarkerAndBoardGeneration) {
     EXPECT_EQ(v.get("/api/generate/marker?payload=ST-042&size_mm=abc").status, 400);
     const std::string too_long(400, 'A');
     EXPECT_EQ(v.get("/api/generate/marker?payload=" + too_long + "&size_mm=10").status, 400);
+    // A raster past 8192 px a side is refused before it is drawn (a viewer's request: 700 mm at
+    // 300 dpi would be over 8300 px, 70 MB); the same marker as SVG is fine.
+    auto huge = v.get("/api/generate/marker?payload=ST-042&size_mm=700&format=png&dpi=300");
+    EXPECT_EQ(huge.status, 400);
+    EXPECT_TRUE(contains(huge.error(), "px a side")) << huge.error();
+    EXPECT_EQ(v.get("/api/generate/marker?payload=ST-042&size_mm=700&format=svg").status, 200);
+    EXPECT_EQ(v.get("/api/generate/marker?payload=ST-042&size_mm=400&format=png&dpi=300").status, 200);
     auto board = v.get("/api/generate/board?format=pdf");
     ASSERT_EQ(board.status, 200);
     EXPECT_EQ(board.body.rfind("%PDF", 0), 0U);
