@@ -157,18 +157,17 @@ StreamClientOptions clientOptions(const std::string& name) {
 // write_timeout; it is kept (losing results, counted) because its send queue keeps shrinking. One
 // that stops reading altogether is closed at write_timeout.
 TEST_F(StreamServerTest, AReaderThatReadsSlowlyIsKeptOneThatStopsIsClosed) {
-#if defined(__SANITIZE_ADDRESS__) || defined(__SANITIZE_THREAD__)
-    // Under ASan (and TSan) the server writes so much slower that the premise (results published
-    // ten times faster than the slow reader takes them) does not hold: the slow reader was closed
-    // after 153 of its 200 reads, no drop was reported, and the reader that stopped was still
-    // served after 30 s. Not understood yet (docs/reliability.md, issue 10): skipped there, run in
-    // the normal build.
-    GTEST_SKIP() << "timing premise does not hold under a sanitizer's slowdown";
-#endif
+    // The kernel takes a new frame into a full send buffer only once a third of it has left (with
+    // 64 KiB asked, it keeps 128 KiB: some 43 KiB, 2.7 s of this reader's pace), longer than the
+    // write timeout; the send queue itself moves whenever the reader's window opens again, which
+    // with a 2 KiB receive buffer is every 15 or so frames (about 0.15 s here, measured up to 0.5 s
+    // for a slower reader). So a write timeout of 1 s closes this reader unless the server counts
+    // the queue's progress, and closes the reader that stopped either way.
     StreamServerOptions options;
     options.heartbeat_interval = 0ms;
     options.idle_timeout = 60s; // the readers send nothing
-    options.write_timeout = 300ms;
+    options.write_timeout = 1s;
+    options.send_buffer_bytes = 64 * 1024;
     startServer(options);
     RawClient slow(port_, 2048);
     slow.sendHelloAndSubscribe("slow");
@@ -182,22 +181,28 @@ TEST_F(StreamServerTest, AReaderThatReadsSlowlyIsKeptOneThatStopsIsClosed) {
             std::this_thread::sleep_for(1ms);
         }
     });
-    // About 4 s of reading a frame every 20 ms, while more than ten times as many are published.
+    // A frame every 10 ms while ten times as many are published, until a RESULT tells of a drop:
+    // the buffers' 130 KiB of old results (some 9 s) come first.
     std::uint64_t told_dropped = 0;
     int got = 0;
-    for (; got < 200; ++got) {
+    bool open = true;
+    for (; got < 2500 && told_dropped == 0; ++got) {
         auto f = slow.next();
-        if (!f) break;
+        if (!f) {
+            open = false;
+            break;
+        }
         if (f->type == static_cast<std::uint8_t>(MessageType::Result))
             told_dropped += decodeResult(f->payload)->dropped;
-        std::this_thread::sleep_for(20ms);
+        std::this_thread::sleep_for(10ms);
     }
-    const bool stops_closed = waitFor([&] { return subscribedSessions() == 1; }, 30s);
+    const bool stops_closed = waitFor([&] { return subscribedSessions() == 1; }, 30s); // the slow one stays
     publishing = false;
     publisher.join();
-    EXPECT_EQ(got, 200) << "the slow reader was closed";
-    EXPECT_GT(told_dropped, 0U);
-    EXPECT_TRUE(stops_closed) << "the client that stopped reading is still served";
+    EXPECT_TRUE(open) << "the slow reader was closed after " << got << " frames";
+    EXPECT_GT(told_dropped, 0U) << got << " frames read";
+    EXPECT_TRUE(stops_closed) << "sessions: " << subscribedSessions()
+                              << " (the slow reader's and not the stopped one's)";
     EXPECT_GE(server_->stats().timeouts, 1U);
 }
 
