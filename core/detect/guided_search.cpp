@@ -32,13 +32,18 @@ bool inFrame(const Quad& q, const cv::Mat& img) {
     return true;
 }
 
+// The detection already read at `q` (its centre within 0.3 of a side of q's), if any.
 template <typename Found>
-bool alreadyRead(const std::vector<Found>& found, const Quad& q, const Corners& (*corners)(const Found&)) {
+const Found* readAt(const std::vector<Found>& found, const Quad& q, const Corners& (*corners)(const Found&)) {
     const double s = quadMeanSide(q);
     for (const auto& f : found) {
-        if (cv::norm(quadCentre(corners(f)) - quadCentre(q)) < 0.3 * s) return true;
+        if (cv::norm(quadCentre(corners(f)) - quadCentre(q)) < 0.3 * s) return &f;
     }
-    return false;
+    return nullptr;
+}
+template <typename Found>
+bool alreadyRead(const std::vector<Found>& found, const Quad& q, const Corners& (*corners)(const Found&)) {
+    return readAt(found, q, corners) != nullptr;
 }
 const Corners& dmCorners(const DataMatrixDetection& d) { return d.box; }
 const Corners& arucoCorners(const ArucoDetection& a) { return a.corners; }
@@ -94,22 +99,45 @@ void searchPredictedCells(const ImagePyramid& pyramid, const DetectorOptions& op
     }
     // From each ArUco: either corner cell; a Data Matrix found must map to the ArUco's id there.
     // The diagonal ArUco is decoded too; the combiner binds it only if the payload maps to it.
-    // Returns whether anything was found from `corners`.
-    auto fromAruco = [&](const ArucoDetection& anchor, const Corners& corners) {
+    // Is the ArUco's pattern already read around it, when the ArUco is in cell `as`? A predicted
+    // cell holds a Data Matrix whose payload maps to the ArUco's id there, or an ArUco.
+    auto readAround = [&](const ArucoDetection& anchor, const Corners& corners, DahCell as) {
+        for (DahCell dm_cell : {DahCell::TopLeft, DahCell::BottomRight}) {
+            const auto* known = readAt(dms, predict(as, corners, dm_cell), dmCorners);
+            if (known && mapsTo(known->text, anchor.id, as, options.id_count)) return true;
+        }
+        const DahCell other = as == DahCell::TopRight ? DahCell::BottomLeft : DahCell::TopRight;
+        return alreadyRead(arucos, predict(as, corners, other), arucoCorners);
+    };
+    // Decodes the cells the ArUco in `as` predicts; whether anything was found.
+    auto decodeAround = [&](const ArucoDetection& anchor, const Corners& corners, DahCell as) {
         bool any = false;
-        for (DahCell as : {DahCell::TopRight, DahCell::BottomLeft}) {
-            for (DahCell dm_cell : {DahCell::TopLeft, DahCell::BottomRight}) {
-                if (tryDm(predict(as, corners, dm_cell)) && mapsTo(ws.dm.text, anchor.id, as, options.id_count)) {
-                    appendDataMatrix(dms, ws.dm_pool, ws.dm);
-                    any = true;
-                }
-            }
-            const DahCell other = as == DahCell::TopRight ? DahCell::BottomLeft : DahCell::TopRight;
-            if (auto found = tryAruco(predict(as, corners, other))) {
-                arucos.push_back(*found);
+        for (DahCell dm_cell : {DahCell::TopLeft, DahCell::BottomRight}) {
+            if (tryDm(predict(as, corners, dm_cell)) && mapsTo(ws.dm.text, anchor.id, as, options.id_count)) {
+                appendDataMatrix(dms, ws.dm_pool, ws.dm);
                 any = true;
             }
         }
+        const DahCell other = as == DahCell::TopRight ? DahCell::BottomLeft : DahCell::TopRight;
+        if (auto found = tryAruco(predict(as, corners, other))) {
+            arucos.push_back(*found);
+            any = true;
+        }
+        return any;
+    };
+    // Whether anything was found from `corners`, or the pattern was read around them. In the
+    // second case the corners are right and the ArUco's cell is known (a marker is in one
+    // pattern): only that cell's predictions are decoded, and no corner repair is tried.
+    auto fromAruco = [&](const ArucoDetection& anchor, const Corners& corners) {
+        for (DahCell as : {DahCell::TopRight, DahCell::BottomLeft}) {
+            if (readAround(anchor, corners, as)) {
+                decodeAround(anchor, corners, as);
+                return true;
+            }
+        }
+        bool any = false;
+        for (DahCell as : {DahCell::TopRight, DahCell::BottomLeft})
+            any = decodeAround(anchor, corners, as) || any;
         return any;
     };
     const std::size_t n_arucos = arucos.size();
