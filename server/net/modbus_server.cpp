@@ -187,6 +187,14 @@ bool ModbusServer::answer(modbus_t* ctx, std::span<const std::uint8_t> query) {
     // Shorter than the MBAP header and a function code: modbus_receive never gives one; there is
     // nothing to answer (an exception reply echoes the header).
     if (query.size() < static_cast<std::size_t>(header) + 1) return true;
+    // A protocol identifier other than 0 says the frame is not Modbus (MBAP header, Modbus
+    // Messaging on TCP/IP): nothing is done and nothing answered. (libmodbus would act on it: a
+    // control write with identifier 0x40 switched the light; found by fuzz_modbus_request.)
+    if (query[2] != 0 || query[3] != 0) {
+        const std::lock_guard lock(mutex_);
+        ++stats_.not_modbus;
+        return true;
+    }
     const auto problem = mb::checkRequest(query);
     {
         const std::lock_guard lock(mutex_);

@@ -55,6 +55,7 @@ struct ModbusStats {
     std::uint64_t requests = 0;
     std::uint64_t exceptions = 0; // requests answered with a Modbus exception
     std::uint64_t writes = 0;     // control-block writes accepted
+    std::uint64_t not_modbus = 0; // frames with a protocol identifier other than 0: not answered
     std::uint64_t connections = 0;
     std::uint64_t refused_connections = 0; // beyond max_clients
     int clients = 0;

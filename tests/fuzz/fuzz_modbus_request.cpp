@@ -115,21 +115,27 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
 
     const auto before = server.stats();
     std::vector<std::uint8_t> query(MODBUS_TCP_MAX_ADU_LENGTH);
-    std::uint64_t answered = 0, exceptions = 0;
+    std::uint64_t answered = 0, exceptions = 0, not_modbus = 0;
     while (true) {
         const int rc = modbus_receive(session.ctx, query.data());
         if (rc <= 0) break; // the rest does not frame, or the input ended
         check(static_cast<std::size_t>(rc) <= MODBUS_TCP_MAX_ADU_LENGTH);
         const std::span<const std::uint8_t> request(query.data(), static_cast<std::size_t>(rc));
         server.answer(session.ctx, request);
-        ++answered;
         const auto reply = session.responses();
         std::span<const std::uint8_t> in(reply);
+        if (be16(&request[2]) != 0) { // not Modbus (the MBAP's protocol identifier): no answer
+            ++not_modbus;
+            check(in.empty());
+            continue;
+        }
+        ++answered;
         if (checkResponse(request, in)) ++exceptions;
         check(in.empty()); // one response per request
     }
     const auto after = server.stats();
     check(after.requests - before.requests == answered);
     check(after.exceptions - before.exceptions == exceptions);
+    check(after.not_modbus - before.not_modbus == not_modbus);
     return 0;
 }

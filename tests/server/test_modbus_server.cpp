@@ -383,8 +383,12 @@ TEST(ModbusServer, AnswerTakesOneRequestWithoutAListener) {
               (std::vector<std::uint8_t>{0x00, 0x0B, 0x00, 0x00, 0x00, 0x03, 0x01, 0xC5, 0x01}));
     // Shorter than a header and a function code: nothing to answer, nothing read past it.
     EXPECT_TRUE(p.exchange(server, {0x00, 0x09, 0x00, 0x00, 0x00, 0x01, 0x01}).empty());
+    // A protocol identifier other than 0 is not Modbus: the light write is not done nor answered.
+    EXPECT_TRUE(p.exchange(server, {0x00, 0x0C, 0x00, 0x40, 0x00, 0x06, 0x01, 0x06, 0x00, 0x66, 0x00, 0x00}).empty());
+    EXPECT_EQ(light.load(), 1);
     EXPECT_EQ(server.stats().requests, 3U);
     EXPECT_EQ(server.stats().exceptions, 2U);
+    EXPECT_EQ(server.stats().not_modbus, 1U);
 }
 
 TEST(ModbusServer, AnOversizedRequestClosesThatConnectionOnly) {
