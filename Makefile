@@ -9,7 +9,7 @@ FUZZ_SECONDS ?= 30
 JOBS       ?= $(shell nproc)
 CMAKE_ARGS ?=
 
-.PHONY: all deps build run test test-asan test-tsan soak fuzz bench eval package package-arm64 format format-check tidy clean
+.PHONY: all deps build run test test-asan test-tsan soak fuzz bench eval package package-arm64 format format-check tidy tidy-ci clean
 
 all: build
 
@@ -102,8 +102,15 @@ format-check:
 	clang-format --dry-run --Werror $(SOURCES)
 
 # Every .cpp file, $(JOBS) clang-tidy processes at a time (xargs exits non-zero if any reports an error).
+# tidy-ci, CI's step: the program's sources, the fuzz targets and the test support, without the
+# test cases themselves (a third of the files and more of the time; `make tidy` covers them).
+TIDY_ALL = $(filter %.cpp,$(SOURCES))
+TIDY_CI = $(filter-out tests/%,$(TIDY_ALL)) $(filter tests/fuzz/% tests/support/%,$(TIDY_ALL))
 tidy: build
-	printf '%s\n' $(filter %.cpp,$(SOURCES)) | xargs -P $(JOBS) -n 4 clang-tidy -p $(BUILD) --quiet
+	printf '%s\n' $(TIDY_ALL) | xargs -P $(JOBS) -n 4 clang-tidy -p $(BUILD) --quiet
+
+tidy-ci: build
+	printf '%s\n' $(TIDY_CI) | xargs -P $(JOBS) -n 4 clang-tidy -p $(BUILD) --quiet
 
 clean:
 	rm -rf $(BUILD) $(ASAN_BUILD) $(TSAN_BUILD) $(FUZZ_BUILD)

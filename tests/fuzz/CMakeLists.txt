@@ -10,9 +10,8 @@ endforeach()
 
 # The targets and what each links; the seed corpus of each is tests/fuzz/corpus/<target>/.
 set(FIMA_FUZZ_TARGETS fuzz_stream_decoder fuzz_modbus_request fuzz_http_request fuzz_settings_json fuzz_image_decode)
-# What the fuzz target runs: fuzz_http_request is built but left out until its response check,
-# which stops on one of its first inputs, is settled (docs/reliability.md "Hostile input").
-set(FIMA_FUZZ_RUN fuzz_stream_decoder fuzz_modbus_request fuzz_settings_json fuzz_image_decode)
+# What the fuzz-run target runs: every target.
+set(FIMA_FUZZ_RUN ${FIMA_FUZZ_TARGETS})
 add_executable(fuzz_stream_decoder fuzz_stream_decoder.cpp)
 target_link_libraries(fuzz_stream_decoder PRIVATE fima::protocol)
 add_executable(fuzz_modbus_request fuzz_modbus_request.cpp)
