@@ -108,6 +108,9 @@ struct DetectionResult {
     // Data Matrix module grids handed to ZXing (not found in the detector's cache of grids seen
     // lately). Where this is 0, a Detector's frame allocated nothing in dah and dmbox mode.
     int zxing_grid_reads = 0;
+    // Decodes the guided search tried at predicted cells not read yet (dah mode): 0 for a frame
+    // whose patterns were all read whole before it.
+    int guided_decodes = 0;
 };
 
 } // namespace fima::detect

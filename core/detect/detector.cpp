@@ -69,7 +69,7 @@ void Detector::detect(const cv::Mat& gray, DetectionResult& result, DebugImages*
     result.patterns.clear();
     result.arucos.clear();
     result.times = {};
-    result.candidates_aruco = result.candidates_dm = result.zxing_grid_reads = 0;
+    result.candidates_aruco = result.candidates_dm = result.zxing_grid_reads = result.guided_decodes = 0;
     const std::uint64_t misses_before = ws.decode.cache.misses();
     if (gray.empty() || gray.type() != CV_8UC1 || !options.dictionary) return;
     const auto t_start = Clock::now();
@@ -187,7 +187,7 @@ void Detector::detect(const cv::Mat& gray, DetectionResult& result, DebugImages*
             addDm(d);
     }
     if (options.mode == DetectMode::Dah && options.guided_search) {
-        searchPredictedCells(pyramid, options, ws, result.data_matrices, result.arucos);
+        result.guided_decodes = searchPredictedCells(pyramid, options, ws, result.data_matrices, result.arucos);
     }
     result.times.decode_ms = msSince(t);
     result.zxing_grid_reads = static_cast<int>(ws.decode.cache.misses() - misses_before);

@@ -57,8 +57,9 @@ bool mapsTo(std::string_view dm_text, int id, DahCell aruco_cell, int id_count) 
 
 } // namespace
 
-void searchPredictedCells(const ImagePyramid& pyramid, const DetectorOptions& options, DetectorWorkspace& ws,
-                          std::vector<DataMatrixDetection>& dms, std::vector<ArucoDetection>& arucos) {
+int searchPredictedCells(const ImagePyramid& pyramid, const DetectorOptions& options, DetectorWorkspace& ws,
+                         std::vector<DataMatrixDetection>& dms, std::vector<ArucoDetection>& arucos) {
+    int tried = 0;
     const cv::Mat& gray = pyramid.levels.front();
     auto refined = [&](const Quad& q) {
         return refineQuad(gray, q, std::clamp(0.06 * quadMeanSide(q), 2.0, 8.0), ws.refine);
@@ -66,10 +67,12 @@ void searchPredictedCells(const ImagePyramid& pyramid, const DetectorOptions& op
     // The decoded Data Matrix is left in ws.dm.
     auto tryDm = [&](const Quad& q) {
         if (!inFrame(q, gray) || alreadyRead(dms, q, dmCorners)) return false;
+        ++tried;
         return decodeBoxedDataMatrix(pyramid, refined(q), options, ws.decode, ws.dm);
     };
     auto tryAruco = [&](const Quad& q) -> std::optional<ArucoDetection> {
         if (!inFrame(q, gray) || alreadyRead(arucos, q, arucoCorners)) return std::nullopt;
+        ++tried;
         return decodeAruco(pyramid, refined(q), options, ws.decode);
     };
     // A Data Matrix's cell from its prefix, if it is a DAH region.
@@ -165,6 +168,7 @@ void searchPredictedCells(const ImagePyramid& pyramid, const DetectorOptions& op
             if (auto found = tryAruco(predict(cell, box, a))) arucos.push_back(*found);
         }
     }
+    return tried;
 }
 
 } // namespace fima::detect

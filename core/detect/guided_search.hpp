@@ -18,7 +18,8 @@ namespace fima::detect {
 struct DetectorWorkspace;
 
 // Adds what it decodes to `dms` and `arucos` (through the workspace's scratch and record pool).
-void searchPredictedCells(const ImagePyramid& pyramid, const DetectorOptions& options, DetectorWorkspace& ws,
-                          std::vector<DataMatrixDetection>& dms, std::vector<ArucoDetection>& arucos);
+// Returns the decodes it tried (predicted cells not read yet).
+int searchPredictedCells(const ImagePyramid& pyramid, const DetectorOptions& options, DetectorWorkspace& ws,
+                         std::vector<DataMatrixDetection>& dms, std::vector<ArucoDetection>& arucos);
 
 } // namespace fima::detect

@@ -7,6 +7,7 @@
 #include <string_view>
 
 #include "core/detect/candidates.hpp"
+#include "core/detect/detector.hpp"
 #include "core/detect/guided_search.hpp"
 #include "core/detect/workspace.hpp"
 #include "core/marker/marker.hpp"
@@ -106,4 +107,30 @@ TEST(OccludedCorners, APulledCornerOfTheOnlyArucoIsRepairedByTheGuidedSearch) {
     const auto [dms_off, arucos_off] = search(false);
     EXPECT_TRUE(dms_off.empty());
     EXPECT_EQ(arucos_off.size(), 1U);
+}
+
+TEST(OccludedCorners, ACompletePatternCostsTheGuidedSearchNoDecode) {
+    // Every sub-marker read before the search: its predictions all land on what was read, so it
+    // decodes nothing, neither the ArUcos' other orientation nor corner repairs (which it did for
+    // every ArUco of a complete pattern, 4x the frame's time, before the pattern read around an
+    // ArUco counted as explaining it).
+    const std::string payload = "ST-042";
+    const View v = dahView(payload, 160);
+    detect::Detector detector{detect::DetectorOptions{}};
+    detect::DetectionResult result;
+    detector.detect(v.scene.image, result);
+    ASSERT_EQ(result.patterns.size(), 1U);
+    ASSERT_EQ(result.patterns[0].found, 0xFU) << "the view must show the whole pattern";
+    EXPECT_EQ(result.guided_decodes, 0);
+    // A pattern missing its bottom-left ArUco: the search does decode where it is predicted.
+    const auto ids = marker::markerIds(payload, marker::kDefaultIdCount).value();
+    detect::DetectorWorkspace ws;
+    detect::buildPyramid(v.scene.image, 3, ws.pyramid);
+    std::vector<detect::DataMatrixDetection> dms = result.data_matrices;
+    std::vector<detect::ArucoDetection> arucos;
+    for (const auto& a : result.arucos)
+        if (a.id != ids.bottom_left) arucos.push_back(a);
+    EXPECT_GT(detect::searchPredictedCells(ws.pyramid, detect::DetectorOptions{}, ws, dms, arucos), 0);
+    EXPECT_TRUE(std::any_of(arucos.begin(), arucos.end(),
+                            [&](const detect::ArucoDetection& a) { return a.id == ids.bottom_left; }));
 }
