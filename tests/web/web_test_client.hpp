@@ -24,7 +24,7 @@ using tcp = asio::ip::tcp;
 
 // Beast's header fields may allocate when moved between allocators (never here: one allocator), so
 // their move assignment is not noexcept and clang-tidy says Reply's could throw.
-struct Reply {  // NOLINT(bugprone-exception-escape)
+struct Reply { // NOLINT(bugprone-exception-escape)
     int status = 0;
     std::string body;
     http::response<http::string_body> message;
