@@ -666,13 +666,7 @@ Response WebApi::renderMarker(RequestContext& ctx) {
     }
     if (format == "png") {
         // Any viewer may ask: the raster is bounded so that no request takes more than 64 MB.
-        const double side_px = built->pageSideMm() / 25.4 * dpi;
-        if (side_px > kMaxWebRasterSide)
-            return errorResponse(http::status::bad_request,
-                                 "png: " + std::to_string(static_cast<long>(side_px)) + " px a side is more than " +
-                                     std::to_string(kMaxWebRasterSide) +
-                                     ": lower dpi or size_mm, or take the SVG or PDF (vector, any size)");
-        auto gray = marker::rasterize(*built, dpi);
+        auto gray = marker::rasterize(*built, dpi, kMaxWebRasterSide);
         if (!gray) return errorResponse(http::status::bad_request, gray.error().message);
         auto png = marker::encodePng(*gray, dpi);
         if (!png) return fromError(png.error());

@@ -1,5 +1,6 @@
 #include "core/detect/guided_search.hpp"
 
+#include <array>
 #include <string_view>
 
 #include <opencv2/imgproc.hpp>
@@ -102,27 +103,35 @@ int searchPredictedCells(const ImagePyramid& pyramid, const DetectorOptions& opt
     }
     // From each ArUco: either corner cell; a Data Matrix found must map to the ArUco's id there.
     // The diagonal ArUco is decoded too; the combiner binds it only if the payload maps to it.
-    // Is the ArUco's pattern already read around it, when the ArUco is in cell `as`? A predicted
-    // cell holds a Data Matrix whose payload maps to the ArUco's id there, or an ArUco.
-    auto readAround = [&](const ArucoDetection& anchor, const Corners& corners, DahCell as) {
-        for (DahCell dm_cell : {DahCell::TopLeft, DahCell::BottomRight}) {
-            const auto* known = readAt(dms, predict(as, corners, dm_cell), dmCorners);
+    // The cells an ArUco in cell `as` predicts: both Data Matrix regions and the other ArUco.
+    struct Around {
+        std::array<Quad, 2> dm; // top-left, bottom-right
+        Quad other;
+    };
+    auto around = [&](const Corners& corners, DahCell as) {
+        const DahCell other = as == DahCell::TopRight ? DahCell::BottomLeft : DahCell::TopRight;
+        return Around{{predict(as, corners, DahCell::TopLeft), predict(as, corners, DahCell::BottomRight)},
+                      predict(as, corners, other)};
+    };
+    // Is the ArUco's pattern already read there? A predicted cell holds a Data Matrix whose
+    // payload maps to the ArUco's id in `as`, or an ArUco.
+    auto readAround = [&](const ArucoDetection& anchor, const Around& cells, DahCell as) {
+        for (const Quad& q : cells.dm) {
+            const auto* known = readAt(dms, q, dmCorners);
             if (known && mapsTo(known->text, anchor.id, as, options.id_count)) return true;
         }
-        const DahCell other = as == DahCell::TopRight ? DahCell::BottomLeft : DahCell::TopRight;
-        return alreadyRead(arucos, predict(as, corners, other), arucoCorners);
+        return alreadyRead(arucos, cells.other, arucoCorners);
     };
-    // Decodes the cells the ArUco in `as` predicts; whether anything was found.
-    auto decodeAround = [&](const ArucoDetection& anchor, const Corners& corners, DahCell as) {
+    // Decodes the predicted cells; whether anything was found.
+    auto decodeAround = [&](const ArucoDetection& anchor, const Around& cells, DahCell as) {
         bool any = false;
-        for (DahCell dm_cell : {DahCell::TopLeft, DahCell::BottomRight}) {
-            if (tryDm(predict(as, corners, dm_cell)) && mapsTo(ws.dm.text, anchor.id, as, options.id_count)) {
+        for (const Quad& q : cells.dm) {
+            if (tryDm(q) && mapsTo(ws.dm.text, anchor.id, as, options.id_count)) {
                 appendDataMatrix(dms, ws.dm_pool, ws.dm);
                 any = true;
             }
         }
-        const DahCell other = as == DahCell::TopRight ? DahCell::BottomLeft : DahCell::TopRight;
-        if (auto found = tryAruco(predict(as, corners, other))) {
+        if (auto found = tryAruco(cells.other)) {
             arucos.push_back(*found);
             any = true;
         }
@@ -132,15 +141,17 @@ int searchPredictedCells(const ImagePyramid& pyramid, const DetectorOptions& opt
     // second case the corners are right and the ArUco's cell is known (a marker is in one
     // pattern): only that cell's predictions are decoded, and no corner repair is tried.
     auto fromAruco = [&](const ArucoDetection& anchor, const Corners& corners) {
-        for (DahCell as : {DahCell::TopRight, DahCell::BottomLeft}) {
-            if (readAround(anchor, corners, as)) {
-                decodeAround(anchor, corners, as);
+        const std::array<DahCell, 2> cells_of_aruco{DahCell::TopRight, DahCell::BottomLeft};
+        const std::array<Around, 2> predicted{around(corners, cells_of_aruco[0]), around(corners, cells_of_aruco[1])};
+        for (std::size_t h = 0; h < 2; ++h) {
+            if (readAround(anchor, predicted[h], cells_of_aruco[h])) {
+                decodeAround(anchor, predicted[h], cells_of_aruco[h]);
                 return true;
             }
         }
         bool any = false;
-        for (DahCell as : {DahCell::TopRight, DahCell::BottomLeft})
-            any = decodeAround(anchor, corners, as) || any;
+        for (std::size_t h = 0; h < 2; ++h)
+            any = decodeAround(anchor, predicted[h], cells_of_aruco[h]) || any;
         return any;
     };
     const std::size_t n_arucos = arucos.size();

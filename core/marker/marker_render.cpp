@@ -2,6 +2,7 @@
 
 #include <zlib.h>
 
+#include <algorithm>
 #include <cmath>
 
 #include <opencv2/imgcodecs.hpp>
@@ -35,15 +36,16 @@ cv::Point2d worldToPixel(const Marker& marker, const RasterGeometry& geometry, W
     return {page.x * geometry.px_per_mm - 0.5, page.y * geometry.px_per_mm - 0.5};
 }
 
-Expected<cv::Mat> rasterize(const Marker& marker, double dpi) {
+Expected<cv::Mat> rasterize(const Marker& marker, double dpi, int max_side) {
     if (!(dpi >= kMinDpi && dpi <= kMaxDpi)) {
         return invalidArgument("dpi must be between " + fmt("%.0f", kMinDpi) + " and " + fmt("%.0f", kMaxDpi) +
                                " (got " + fmt("%g", dpi) + ")");
     }
     const RasterGeometry g = rasterGeometry(marker, dpi);
-    if (g.width > kMaxRasterSide) {
+    const int limit = std::min(max_side, kMaxRasterSide);
+    if (g.width > limit) {
         return invalidArgument("a raster of " + std::to_string(g.width) + " px per side is too large (at most " +
-                               std::to_string(kMaxRasterSide) + "): lower --dpi");
+                               std::to_string(limit) + "): lower the dpi or the size, or take the SVG or PDF");
     }
     for (double module : {marker.dm_module_mm, marker.aruco_module_mm}) {
         if (module > 0 && module * g.px_per_mm < kMinRasterModulePx) {

@@ -35,9 +35,9 @@ struct RasterGeometry {
 // (0,0) is (0,0), so pixel (i,j) covers [i-0.5, i+0.5) x [j-0.5, j+0.5).
 [[nodiscard]] cv::Point2d worldToPixel(const Marker& marker, const RasterGeometry& geometry, WorldPoint p);
 
-// A grayscale raster (CV_8UC1, white 255, ink 0). Errors: dpi out of range, a raster too large,
-// or a module smaller than kMinRasterModulePx.
-[[nodiscard]] Expected<cv::Mat> rasterize(const Marker& marker, double dpi);
+// A grayscale raster (CV_8UC1, white 255, ink 0). Errors: dpi out of range, a raster of more
+// than `max_side` px a side (at most kMaxRasterSide), or a module smaller than kMinRasterModulePx.
+[[nodiscard]] Expected<cv::Mat> rasterize(const Marker& marker, double dpi, int max_side = kMaxRasterSide);
 
 // A PNG of `gray` carrying its resolution (pHYs), so that it prints at the right size.
 [[nodiscard]] Expected<std::vector<std::uint8_t>> encodePng(const cv::Mat& gray, double dpi);

@@ -811,7 +811,7 @@ TEST_F(WebApiTest, MarkerAndBoardGeneration) {
     // 300 dpi would be over 8300 px, 70 MB); the same marker as SVG is fine.
     auto huge = v.get("/api/generate/marker?payload=ST-042&size_mm=700&format=png&dpi=300");
     EXPECT_EQ(huge.status, 400);
-    EXPECT_TRUE(contains(huge.error(), "px a side")) << huge.error();
+    EXPECT_TRUE(contains(huge.error(), "px per side is too large (at most 8192)")) << huge.error();
     EXPECT_EQ(v.get("/api/generate/marker?payload=ST-042&size_mm=700&format=svg").status, 200);
     EXPECT_EQ(v.get("/api/generate/marker?payload=ST-042&size_mm=400&format=png&dpi=300").status, 200);
     auto board = v.get("/api/generate/board?format=pdf");
