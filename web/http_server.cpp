@@ -153,7 +153,8 @@ class WebSocketSession : public LiveViewer, public Closable, public std::enable_
         ws_.async_accept(request, beast::bind_front_handler(&WebSocketSession::onAccept, shared_from_this()));
     }
 
-    // From the live view's thread: queue (dropping the oldest when full) and wake the writer.
+    // From the live view's thread: queue (dropping the oldest when full) and wake the writer, unless
+    // the viewer has a window's worth of frames it has not acknowledged yet.
     void deliver(std::shared_ptr<const std::string> message) override {
         {
             const std::lock_guard lock(mutex_);
@@ -163,8 +164,7 @@ class WebSocketSession : public LiveViewer, public Closable, public std::enable_
                 state_->frames_dropped += 1;
             }
             queue_.push_back(std::move(message));
-            if (writing_ || !open_) return;
-            writing_ = true;
+            if (!startWritingLocked()) return;
         }
         asio::post(ws_.get_executor(), beast::bind_front_handler(&WebSocketSession::writeNext, shared_from_this()));
     }
@@ -182,8 +182,7 @@ class WebSocketSession : public LiveViewer, public Closable, public std::enable_
         {
             const std::lock_guard lock(mutex_);
             open_ = true;
-            if (!queue_.empty() && !writing_) {
-                writing_ = true;
+            if (startWritingLocked()) {
                 asio::post(ws_.get_executor(),
                            beast::bind_front_handler(&WebSocketSession::writeNext, shared_from_this()));
             }
@@ -202,20 +201,38 @@ class WebSocketSession : public LiveViewer, public Closable, public std::enable_
             queue_.clear();
             return;
         }
-        buffer_.consume(buffer_.size()); // messages from the viewer are ignored
+        // Each message from the viewer acknowledges one frame (what it says is not looked at).
+        buffer_.consume(buffer_.size());
+        bool write = false;
+        {
+            const std::lock_guard lock(mutex_);
+            if (unacknowledged_ > 0) unacknowledged_ -= 1;
+            write = startWritingLocked();
+        }
+        if (write) writeNext();
         read();
+    }
+
+    // Whether a write is to start now (and then marks it started): a frame waits, none is being
+    // written, and the viewer's window has room. Under mutex_.
+    bool startWritingLocked() {
+        if (writing_ || !open_ || closed_ || queue_.empty() || unacknowledged_ >= state_->options.viewer_window)
+            return false;
+        writing_ = true;
+        return true;
     }
 
     void writeNext() {
         std::shared_ptr<const std::string> next;
         {
             const std::lock_guard lock(mutex_);
-            if (queue_.empty() || closed_) {
+            if (queue_.empty() || closed_ || unacknowledged_ >= state_->options.viewer_window) {
                 writing_ = false;
                 return;
             }
             next = std::move(queue_.front());
             queue_.pop_front();
+            unacknowledged_ += 1;
         }
         current_ = std::move(next);
         ws_.async_write(asio::buffer(*current_),
@@ -241,6 +258,7 @@ class WebSocketSession : public LiveViewer, public Closable, public std::enable_
     std::shared_ptr<const std::string> current_; // being written (strand only)
     std::mutex mutex_;                           // guards the fields below (deliver runs off the strand)
     std::deque<std::shared_ptr<const std::string>> queue_;
+    std::size_t unacknowledged_ = 0; // frames written that the viewer has not acknowledged
     bool writing_ = false;
     bool open_ = false;
     bool closed_ = false;

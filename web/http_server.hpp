@@ -40,6 +40,10 @@ struct HttpServerOptions {
     std::size_t header_limit = std::size_t{16} * 1024; // bytes of request line and headers (431 past it)
     std::size_t max_connections = 64;
     std::size_t viewer_queue = 2; // live-view messages queued per viewer before its oldest drops
+    // Live-view messages written to a viewer that it has not acknowledged yet (each message a viewer
+    // sends acknowledges one): past it, frames wait in the queue above, so a viewer that draws
+    // slowly gets fewer, newer frames instead of a backlog in the sockets' buffers.
+    std::size_t viewer_window = 2;
     // A live-view WebSocket from which nothing (not even the answer to a ping, which browsers send
     // by themselves) came for this long is closed; it is pinged at half of it.
     std::chrono::milliseconds websocket_idle_timeout{20'000};

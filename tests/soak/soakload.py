@@ -564,7 +564,8 @@ class Load:
 class WsViewer:
     """A live view client without a browser: the WebSocket of GET /api/live with the session's
     cookie (RFC 6455: the client masks what it sends; the server's frames are not masked). With
-    read=True a thread reads every message and answers pings; with read=False it never reads."""
+    read=True a thread reads every message, acknowledges each frame and answers pings; with
+    read=False it never reads."""
 
     def __init__(self, port, cookies, read=True, rcvbuf=None, timeout=10.0):
         import base64
@@ -630,6 +631,7 @@ class WsViewer:
                 elif b0 & 0x80 and opcode in (0x0, 0x2):
                     with self.lock:
                         self.messages += 1
+                    self._send(0x1, b"ack")  # acknowledges the frame (docs/http-api.md), as the page does
         except (OSError, EOFError) as e:
             if not self.stopping.is_set():
                 self.error = f"{type(e).__name__}: {e}"

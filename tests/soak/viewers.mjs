@@ -2,7 +2,8 @@
 // (Debian's, driven by playwright-core as tests/e2e/web does), each logged in through the login
 // page. Prints one JSON line a second: {"frames": [frames each page drew], "ready": true once all
 // pages are on the live view}; {"error": "..."} for a page error or a live view WebSocket that
-// closed. Ends (exit 0) when its stdin closes.
+// closed (when, in seconds since it started, and the close's code and reason). Ends (exit 0) when
+// its stdin closes.
 //   node viewers.mjs --base URL --count N --user U --password P --chromium PATH --modules DIR
 import { createRequire } from 'node:module';
 import path from 'node:path';
@@ -17,6 +18,7 @@ for (const required of ['base', 'count', 'user', 'password', 'chromium', 'module
 const { chromium } = createRequire(path.resolve(args.modules, '..', 'package.json'))('playwright-core');
 const say = (o) => process.stdout.write(JSON.stringify(o) + '\n');
 
+const t0 = Date.now();
 const browser = await chromium.launch({ executablePath: args.chromium, headless: true, args: ['--no-sandbox'] });
 const pages = [];
 let stopping = false;
@@ -32,7 +34,15 @@ try {
     let newest = null;
     page.on('websocket', (ws) => {
       newest = ws;
-      ws.on('close', () => { if (armed && ws === newest && !stopping) say({ error: `page ${k + 1}: the live view WebSocket closed` }); });
+      ws.on('close', () => {
+        if (!armed || ws !== newest || stopping) return;
+        const at = ((Date.now() - t0) / 1000).toFixed(1);
+        // The page's own record of the close (app.js: its code and reason), once it has run.
+        setTimeout(async () => {
+          const why = await page.evaluate(() => document.body.dataset.liveLastClose || '').catch(() => '?');
+          say({ error: `page ${k + 1}: the live view WebSocket closed at ${at} s (code and reason: ${why || 'none yet'})` });
+        }, 200);
+      });
     });
     await page.goto(args.base + '/');
     await page.waitForSelector('#login-form', { state: 'visible', timeout: 30000 });

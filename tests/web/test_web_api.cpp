@@ -52,6 +52,20 @@ namespace {
 
 constexpr const char* kPassword = "correct horse";
 
+// A live-view message: 4 bytes big-endian length N, N bytes of JSON, the JPEG. N, and the JSON.
+std::size_t liveMetaSize(const std::string& message) {
+    if (message.size() < 4) return 0;
+    return (std::size_t{static_cast<unsigned char>(message[0])} << 24) |
+           (std::size_t{static_cast<unsigned char>(message[1])} << 16) |
+           (std::size_t{static_cast<unsigned char>(message[2])} << 8) |
+           std::size_t{static_cast<unsigned char>(message[3])};
+}
+json liveMeta(const std::string& message) {
+    const std::size_t n = liveMetaSize(message);
+    if (n == 0 || 4 + n > message.size()) return json();
+    return json::parse(message.substr(4, n));
+}
+
 class WebApiTest : public ::testing::Test {
   protected:
     void SetUp() override {
@@ -127,6 +141,16 @@ class WebApiTest : public ::testing::Test {
         ws.set_option(websocket::stream_base::decorator(
             [cookie](websocket::request_type& req) { req.set(boost::beast::http::field::cookie, cookie); }));
         ws.handshake("127.0.0.1", "/api/live");
+    }
+
+    // Reads one live-view message and, with `ack`, acknowledges it as the page does; its frame's
+    // sequence number.
+    static std::uint64_t readLive(websocket::stream<boost::asio::ip::tcp::socket>& ws, bool ack) {
+        boost::beast::flat_buffer buffer;
+        ws.read(buffer);
+        const json meta = liveMeta(boost::beast::buffers_to_string(buffer.data()));
+        if (ack) ws.write(boost::asio::buffer(std::string_view("ack")));
+        return meta.value("sequence", std::uint64_t{0});
     }
 
     // A client logged in as the first admin (set up on first use).
@@ -561,13 +585,7 @@ TEST(WebLiveView, EachFrameCarriesTheIntrinsicsItWasPosedWithAndTheProjectedAxes
     fima::server::PatternPose invalid;
     invalid.payload = "Q";
     r.poses.push_back(invalid);
-    const auto metaOf = [](const std::string& message) {
-        std::uint32_t n = 0;
-        for (int i = 0; i < 4; ++i)
-            n = (n << 8) | static_cast<unsigned char>(message[static_cast<std::size_t>(i)]);
-        return json::parse(message.substr(4, n));
-    };
-    const json meta = metaOf(web::LiveView::encode(r, web::LiveViewOptions{}));
+    const json meta = liveMeta(web::LiveView::encode(r, web::LiveViewOptions{}));
     ASSERT_TRUE(meta["camera"].is_object()) << meta["camera"].dump();
     EXPECT_EQ(meta["camera"]["camera_matrix"][1][1], 905.0);
     EXPECT_EQ(meta["camera"]["distortion"].size(), 5U);
@@ -587,7 +605,7 @@ TEST(WebLiveView, EachFrameCarriesTheIntrinsicsItWasPosedWithAndTheProjectedAxes
 
     // A frame posed without intrinsics says so.
     r.camera.reset();
-    const json bare_meta = metaOf(web::LiveView::encode(r, web::LiveViewOptions{}));
+    const json bare_meta = liveMeta(web::LiveView::encode(r, web::LiveViewOptions{}));
     EXPECT_TRUE(bare_meta["camera"].is_null());
     EXPECT_FALSE(bare_meta["poses"][0].contains("axes_px"));
 }
@@ -892,12 +910,9 @@ TEST_F(WebApiTest, LiveViewSendsJpegFramesWithTheResultToLoggedInViewersOnly) {
     EXPECT_TRUE(ws.got_binary());
     const std::string message = boost::beast::buffers_to_string(buffer.data());
     ASSERT_GT(message.size(), 4U);
-    const auto n = (static_cast<std::uint32_t>(static_cast<unsigned char>(message[0])) << 24) |
-                   (static_cast<std::uint32_t>(static_cast<unsigned char>(message[1])) << 16) |
-                   (static_cast<std::uint32_t>(static_cast<unsigned char>(message[2])) << 8) |
-                   static_cast<std::uint32_t>(static_cast<unsigned char>(message[3]));
+    const std::size_t n = liveMetaSize(message);
     ASSERT_LT(4 + n, message.size());
-    const json meta = json::parse(message.substr(4, n));
+    const json meta = liveMeta(message);
     EXPECT_EQ(meta["stream"], "sim");
     EXPECT_EQ(meta["image"]["width"], 640);
     EXPECT_EQ(meta["image"]["jpeg_width"], 320); // the stream's width, apart from the camera's
@@ -933,14 +948,50 @@ TEST_F(WebApiTest, ASlowViewerSkipsFramesAndNeverSlowsThePublisherOrOtherViewers
     startPublishing(noise, std::chrono::milliseconds(16));
     // The fast viewer reads 25 frames while the slow one reads none.
     boost::beast::flat_buffer buffer;
-    for (int i = 0; i < 25; ++i) {
-        fast.read(buffer);
-        buffer.consume(buffer.size());
-    }
+    for (int i = 0; i < 25; ++i)
+        readLive(fast, true);
     stopPublishing();
     EXPECT_GT(server_->stats().frames_dropped, 0U);
     EXPECT_LT(longest_publish_us_.load(), 50'000); // the bus never waited for a viewer
     EXPECT_EQ(server_->stats().viewers, 2U);
+}
+
+// A viewer gets at most two frames it has not acknowledged: past them frames wait in its queue of
+// two (the oldest dropping), so after a pause it is sent the newest frames, not a backlog (which a
+// browser that draws slowly would otherwise pile up in the sockets' buffers).
+TEST_F(WebApiTest, AViewerGetsAtMostTwoUnacknowledgedFramesAndThenTheNewest) {
+    WebClient v = viewer();
+    namespace asio = boost::asio;
+    asio::io_context io;
+    websocket::stream<asio::ip::tcp::socket> ws(io);
+    connectLive(ws, v);
+    startPublishing(cv::Mat(360, 640, CV_8UC1, cv::Scalar(90)), std::chrono::milliseconds(10));
+    const std::uint64_t first = readLive(ws, false);
+    const std::uint64_t second = readLive(ws, false);
+    EXPECT_GT(second, first);
+    std::this_thread::sleep_for(std::chrono::milliseconds(200)); // the second write's completion counted
+    const auto sent = server_->stats().frames_sent;
+    const auto dropped = server_->stats().frames_dropped;
+    std::this_thread::sleep_for(std::chrono::milliseconds(600)); // the stream makes frames meanwhile
+    EXPECT_EQ(ws.next_layer().available(), 0U);                  // nothing was written past the window
+    EXPECT_EQ(server_->stats().frames_sent, sent);
+    EXPECT_GT(server_->stats().frames_dropped, dropped); // the queue of two kept the newest
+    // One acknowledgement: one frame more, a newer one than the third would have been.
+    ws.write(asio::buffer(std::string_view("ack")));
+    const std::uint64_t after = readLive(ws, false);
+    EXPECT_GT(after, second + (second - first));
+    std::this_thread::sleep_for(std::chrono::milliseconds(400));
+    EXPECT_EQ(ws.next_layer().available(), 0U);
+    // Acknowledging as it reads, the viewer gets a steady stream.
+    ws.write(asio::buffer(std::string_view("ack")));
+    ws.write(asio::buffer(std::string_view("ack")));
+    std::uint64_t last = after;
+    for (int i = 0; i < 5; ++i) {
+        const std::uint64_t next = readLive(ws, true);
+        EXPECT_GT(next, last);
+        last = next;
+    }
+    stopPublishing();
 }
 
 class WebApiShortIdleTest : public WebApiTest {
@@ -960,16 +1011,12 @@ TEST_F(WebApiShortIdleTest, AViewerThatNeverReadsIsClosedAtTheIdleTimeout) {
     connect(silent);
     connect(reader);
     startPublishing(cv::Mat(360, 640, CV_8UC1, cv::Scalar(90)), std::chrono::milliseconds(50));
-    // The reader reads (and so answers pings) until the silent one is gone.
-    boost::beast::flat_buffer buffer;
+    // The reader reads and acknowledges (and so answers pings) until the silent one is gone.
     const auto until = std::chrono::steady_clock::now() + std::chrono::seconds(30);
-    while (server_->stats().viewers > 1 && std::chrono::steady_clock::now() < until) {
-        reader.read(buffer);
-        buffer.consume(buffer.size());
-    }
+    while (server_->stats().viewers > 1 && std::chrono::steady_clock::now() < until)
+        readLive(reader, true);
     EXPECT_EQ(server_->stats().viewers, 1U);
-    reader.read(buffer); // the reader is still served
-    EXPECT_GT(buffer.size(), 4U);
+    EXPECT_GT(readLive(reader, true), 0U); // the reader is still served
     stopPublishing();
 }
 

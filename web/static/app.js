@@ -285,13 +285,35 @@ async function pollStatus() {
   } catch (e) { /* shown by the next page load */ }
 }
 
-loaders.live = () => {
+// The live view's WebSocket. Each frame, once drawn, is acknowledged (docs/http-api.md): the server
+// sends at most two unacknowledged frames, so a page that draws slowly gets fewer, newer frames
+// rather than a backlog. One that closes while the page is on the live view is opened again a
+// second later (the status timer goes on as it is); body data-live-closes counts the closes and
+// data-live-last-close says the last one's code and reason.
+function openLiveSocket() {
   const proto = location.protocol === 'https:' ? 'wss:' : 'ws:';
-  live.ws = new WebSocket(`${proto}//${location.host}/api/live`);
-  live.ws.binaryType = 'arraybuffer';
-  live.ws.onmessage = onLiveMessage;
-  live.ws.onclose = () => { if (current === 'live') setTimeout(() => { if (current === 'live' && live.ws && live.ws.readyState === WebSocket.CLOSED) loaders.live(); }, 1000); };
+  const ws = new WebSocket(`${proto}//${location.host}/api/live`);
+  ws.binaryType = 'arraybuffer';
+  let drawing = Promise.resolve();
+  ws.onmessage = (ev) => {
+    // One frame drawn at a time, in the order they came; a frame that fails to draw is the page's
+    // error (reportError) and is acknowledged all the same.
+    drawing = drawing.then(() => onLiveMessage(ev)).catch((e) => reportError(e)).then(() => {
+      if (ws.readyState === WebSocket.OPEN) ws.send('ack');
+    });
+  };
+  ws.onclose = (ev) => {
+    document.body.dataset.liveCloses = String(Number(document.body.dataset.liveCloses || 0) + 1);
+    document.body.dataset.liveLastClose = `${ev.code} ${ev.reason}`.trim();
+    setTimeout(() => { if (current === 'live' && live.ws === ws) openLiveSocket(); }, 1000);
+  };
+  live.ws = ws;
+}
+
+loaders.live = () => {
+  openLiveSocket();
   pollStatus();
+  clearInterval(live.statusTimer);
   live.statusTimer = setInterval(pollStatus, 2000);
 };
 leavers.live = () => {
