@@ -69,13 +69,17 @@ eval: build
 	$(BUILD)/app/fima eval table1 --dataset $(BUILD)/eval-dataset --out-dir $(BUILD)/eval-results $(EVAL_TABLE1_ARGS)
 	$(BUILD)/app/fima eval docking --out-dir $(BUILD)/eval-results $(EVAL_DOCKING_ARGS)
 
-# Unit tests under AddressSanitizer + UndefinedBehaviorSanitizer.
+# Unit tests under AddressSanitizer + UndefinedBehaviorSanitizer, but for the detector's statistical
+# sweeps (120 rendered scenes each, 4 minutes of the run under ASan): the same code paths run
+# under ASan in the detector's own tests, the occlusion and read-path tests and the fuzzed image
+# path; `make test` runs the sweeps. ASAN_EXCLUDE= runs everything.
+ASAN_EXCLUDE ?= ^DetectorScenes[.](CleanFrames|HarshFrames|OccludedFrames|BoxedAndBare|SingleAruco)
 test-asan: deps
 	cmake -S . -B $(ASAN_BUILD) -DCMAKE_BUILD_TYPE=Debug -DFIMA_SANITIZE=ON -DFIMA_BUILD_BENCH=OFF $(CMAKE_ARGS)
 	cmake --build $(ASAN_BUILD) -j$(JOBS)
 	ASAN_OPTIONS=detect_leaks=1:abort_on_error=1 LSAN_OPTIONS=suppressions=$(CURDIR)/tests/lsan.supp:print_suppressions=0 \
 	  UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1 \
-	  ctest --test-dir $(ASAN_BUILD) --output-on-failure -j$(JOBS) --no-tests=error
+	  ctest --test-dir $(ASAN_BUILD) --output-on-failure -j$(JOBS) --no-tests=error $(if $(ASAN_EXCLUDE),-E '$(ASAN_EXCLUDE)')
 
 # The server's tests (threads: pipeline, result bus, listeners, store, web) under ThreadSanitizer.
 test-tsan: deps
