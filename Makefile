@@ -105,16 +105,17 @@ format:
 format-check:
 	clang-format --dry-run --Werror $(SOURCES)
 
-# Every .cpp file, $(JOBS) clang-tidy processes at a time (xargs exits non-zero if any reports an error).
+# Every .cpp file, $(JOBS) clang-tidy processes at a time, a file each (so the last files spread over
+# every core; xargs exits non-zero if any reports an error).
 # tidy-ci, CI's step: the program's sources, the fuzz targets and the test support, without the
 # test cases themselves (a third of the files and more of the time; `make tidy` covers them).
 TIDY_ALL = $(filter %.cpp,$(SOURCES))
 TIDY_CI = $(filter-out tests/%,$(TIDY_ALL)) $(filter tests/fuzz/% tests/support/%,$(TIDY_ALL))
 tidy: build
-	printf '%s\n' $(TIDY_ALL) | xargs -P $(JOBS) -n 4 clang-tidy -p $(BUILD) --quiet
+	printf '%s\n' $(TIDY_ALL) | xargs -P $(JOBS) -n 1 clang-tidy -p $(BUILD) --quiet
 
 tidy-ci: build
-	printf '%s\n' $(TIDY_CI) | xargs -P $(JOBS) -n 4 clang-tidy -p $(BUILD) --quiet
+	printf '%s\n' $(TIDY_CI) | xargs -P $(JOBS) -n 1 clang-tidy -p $(BUILD) --quiet
 
 clean:
 	rm -rf $(BUILD) $(ASAN_BUILD) $(TSAN_BUILD) $(FUZZ_BUILD)
