@@ -1,5 +1,6 @@
 #include "web/http_server.hpp"
 
+#include <algorithm>
 #include <atomic>
 #include <deque>
 #include <mutex>
@@ -213,11 +214,17 @@ class WebSocketSession : public LiveViewer, public Closable, public std::enable_
         read();
     }
 
-    // Whether a write is to start now (and then marks it started): a frame waits, none is being
-    // written, and the viewer's window has room. Under mutex_.
+    // Whether a frame can be written now: the socket is open, a frame waits, and the viewer's window
+    // (at least 1) has room. Under mutex_.
+    bool canWriteLocked() const {
+        return open_ && !closed_ && !queue_.empty() &&
+               unacknowledged_ < std::max<std::size_t>(1, state_->options.viewer_window);
+    }
+
+    // Whether a write is to start now (and then marks it started): one can, and none is running.
+    // Under mutex_.
     bool startWritingLocked() {
-        if (writing_ || !open_ || closed_ || queue_.empty() || unacknowledged_ >= state_->options.viewer_window)
-            return false;
+        if (writing_ || !canWriteLocked()) return false;
         writing_ = true;
         return true;
     }
@@ -226,7 +233,7 @@ class WebSocketSession : public LiveViewer, public Closable, public std::enable_
         std::shared_ptr<const std::string> next;
         {
             const std::lock_guard lock(mutex_);
-            if (queue_.empty() || closed_ || unacknowledged_ >= state_->options.viewer_window) {
+            if (!canWriteLocked()) {
                 writing_ = false;
                 return;
             }

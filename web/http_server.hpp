@@ -10,7 +10,10 @@
 // Beast's advanced server example. Every read has a deadline (read_timeout: a client that sends
 // a header or body slower than that is closed); every write too. A WebSocket viewer keeps at most
 // viewer_queue messages: when a new one arrives with the queue full, the oldest goes (counted in
-// stats().frames_dropped): a slow viewer skips frames, it never slows the pipeline or others.
+// stats().frames_dropped): a slow viewer skips frames, it never slows the pipeline or others. It is
+// written at most viewer_window messages it has not acknowledged (each message it sends
+// acknowledges one; one that comes with nothing unacknowledged counts for nothing, so a viewer
+// cannot bank them).
 // Beyond max_connections a new connection is answered 503 and closed.
 //
 // Threads: the given io_context (any number of threads may run it) and the server's own worker
@@ -42,7 +45,7 @@ struct HttpServerOptions {
     std::size_t viewer_queue = 2; // live-view messages queued per viewer before its oldest drops
     // Live-view messages written to a viewer that it has not acknowledged yet (each message a viewer
     // sends acknowledges one): past it, frames wait in the queue above, so a viewer that draws
-    // slowly gets fewer, newer frames instead of a backlog in the sockets' buffers.
+    // slowly gets fewer, newer frames instead of a backlog in the sockets' buffers. At least 1.
     std::size_t viewer_window = 2;
     // A live-view WebSocket from which nothing (not even the answer to a ping, which browsers send
     // by themselves) came for this long is closed; it is pinged at half of it.

@@ -947,7 +947,6 @@ TEST_F(WebApiTest, ASlowViewerSkipsFramesAndNeverSlowsThePublisherOrOtherViewers
     connect(fast);
     startPublishing(noise, std::chrono::milliseconds(16));
     // The fast viewer reads 25 frames while the slow one reads none.
-    boost::beast::flat_buffer buffer;
     for (int i = 0; i < 25; ++i)
         readLive(fast, true);
     stopPublishing();
@@ -991,6 +990,18 @@ TEST_F(WebApiTest, AViewerGetsAtMostTwoUnacknowledgedFramesAndThenTheNewest) {
         EXPECT_GT(next, last);
         last = next;
     }
+    // Ten acknowledgements at once let at most ten frames more through, one each, and once they
+    // are spent the window is shut again.
+    std::this_thread::sleep_for(std::chrono::milliseconds(300));
+    const auto full = server_->stats().frames_sent;
+    for (int i = 0; i < 10; ++i)
+        ws.write(asio::buffer(std::string_view("ack")));
+    std::this_thread::sleep_for(std::chrono::milliseconds(400));
+    const auto spent = server_->stats().frames_sent;
+    EXPECT_GT(spent, full);
+    EXPECT_LE(spent, full + 10);
+    std::this_thread::sleep_for(std::chrono::milliseconds(400));
+    EXPECT_EQ(server_->stats().frames_sent, spent);
     stopPublishing();
 }
 

@@ -288,8 +288,8 @@ async function pollStatus() {
 // The live view's WebSocket. Each frame, once drawn, is acknowledged (docs/http-api.md): the server
 // sends at most two unacknowledged frames, so a page that draws slowly gets fewer, newer frames
 // rather than a backlog. One that closes while the page is on the live view is opened again a
-// second later (the status timer goes on as it is); body data-live-closes counts the closes and
-// data-live-last-close says the last one's code and reason.
+// second later (the status timer goes on as it is); body data-live-last-close says the last
+// close's code and reason.
 function openLiveSocket() {
   const proto = location.protocol === 'https:' ? 'wss:' : 'ws:';
   const ws = new WebSocket(`${proto}//${location.host}/api/live`);
@@ -303,7 +303,6 @@ function openLiveSocket() {
     });
   };
   ws.onclose = (ev) => {
-    document.body.dataset.liveCloses = String(Number(document.body.dataset.liveCloses || 0) + 1);
     document.body.dataset.liveLastClose = `${ev.code} ${ev.reason}`.trim();
     setTimeout(() => { if (current === 'live' && live.ws === ws) openLiveSocket(); }, 1000);
   };
