@@ -180,6 +180,7 @@ struct DockingArgs {
     std::vector<double> rates{15, 30, 60};
     std::vector<std::string> lights{"on", "off"};
     std::uint32_t seed = 2023;
+    int jobs = 0;
     bool visible_camera = false;
     bool quiet = false;
 };
@@ -198,6 +199,7 @@ int runDockingCmd(const DockingArgs& a) {
     eval::DockingSpec spec;
     spec.trials = a.trials;
     spec.seed = a.seed;
+    spec.workers = a.jobs;
     spec.camera.visible = a.visible_camera;
     if (auto st = eval::validate(spec); !st) {
         printError(st.error().message);
@@ -308,6 +310,9 @@ void addDocking(CLI::App& eval, int& exit_code) {
     cmd->add_option("--rates", a->rates, "camera rates, Hz")->check(CLI::Range(1.0, 1000.0))->delimiter(',');
     cmd->add_option("--lights", a->lights, "room light cases: on, off")->delimiter(',');
     cmd->add_option("--seed", a->seed, "the trials' seed")->capture_default_str();
+    cmd->add_option("--jobs", a->jobs, "threads running trials (0: one per core; the results do not depend on it)")
+        ->check(CLI::Range(0, 256))
+        ->capture_default_str();
     cmd->add_flag("--visible-camera", a->visible_camera, "a visible-light camera instead of the infrared one");
     cmd->add_flag("--quiet", a->quiet, "no progress bar");
     cmd->callback([a, &exit_code] { exit_code = runDockingCmd(*a); });

@@ -1,8 +1,11 @@
 #include "eval/docking.hpp"
 
 #include <algorithm>
+#include <atomic>
 #include <cmath>
+#include <mutex>
 #include <random>
+#include <thread>
 
 #include "core/calib/calibration.hpp"
 #include "core/detect/detector.hpp"
@@ -70,6 +73,7 @@ Planar composePose(const Planar& p, const Planar& d) { return compose(p, d); }
 
 Status validate(const DockingSpec& s) {
     if (s.trials < 1 || s.trials > 1000000) return invalidArgument("trials must be 1..1000000");
+    if (s.workers < 0 || s.workers > 256) return invalidArgument("workers must be 0..256");
     if (!(s.marker_size_mm >= 10 && s.marker_size_mm <= 1000))
         return invalidArgument("marker size must be 10..1000 mm");
     if (!(s.dock_distance_mm >= 30 && s.dock_distance_mm <= 2000)) {
@@ -88,6 +92,135 @@ Status validate(const DockingSpec& s) {
     return sim::validateCamera(s.camera.geometry);
 }
 
+namespace {
+
+// What every trial of a case shares (read-only).
+struct CaseContext {
+    const DockingSpec& spec;
+    const marker::Marker& marker;
+    const sim::CameraModel& cam;
+    pose::CameraIntrinsics intrinsics;
+    pose::DockingGeometry geometry;
+    Planar docked;
+    Planar predock;
+    CameraSetup setup;
+    double frame_period = 0;
+};
+
+// Trial `n` of a case: its random draws come from the spec's seed and n alone, so a trial's result
+// does not depend on which thread runs it or on the trials before it.
+DockingTrial runTrial(const CaseContext& ctx, int n, detect::Detector& detector, detect::DetectionResult& result) {
+    const DockingSpec& spec = ctx.spec;
+    const sim::CameraModel& cam = ctx.cam;
+    const Planar& docked = ctx.docked;
+    const double frame_period = ctx.frame_period;
+    constexpr double kDt = 0.005; // control period, s
+    std::mt19937 rng(spec.seed * 7919U + static_cast<std::uint32_t>(n));
+    std::normal_distribution<double> g(0, 1);
+    std::uniform_real_distribution<double> u(-1, 1);
+    DockingTrial trial;
+    // Navigation stops where the robot believes the goal is, within its tolerance; it is
+    // really off by its localisation error.
+    const auto navigateTo = [&](const Planar& goal) {
+        const Planar stop = compose(
+            goal, {spec.nav_tolerance_mm * u(rng), spec.nav_tolerance_mm * u(rng), spec.nav_tolerance_deg * u(rng)});
+        return compose(stop, {spec.loc_sd_mm * g(rng), spec.loc_sd_mm * g(rng), spec.loc_sd_deg * g(rng)});
+    };
+    trial.nav_error = relative(docked, navigateTo(docked));
+
+    // Docking: from the pre-dock pose, steered by the detector's poses.
+    Planar truth = navigateTo(ctx.predock);
+    Planar odom{0, 0, 0}; // the robot's odometry (its own frame, drifting)
+    sim::SceneOptions imaging = drawImaging(ctx.setup, spec.dock_distance_mm + spec.predock_back_mm, rng);
+    imaging.motion_blur_px = 0;
+    pose::PoseTracker tracker;
+    bool have_target = false;
+    Planar target_odom; // the docked pose in odometry coordinates, from the last frame read
+    struct Pending {
+        double due = 0;
+        Planar odom_at_capture;
+        Planar target_in_base;
+        bool valid = false;
+    };
+    std::vector<Pending> pending;
+    double v = 0, w = 0, next_frame = 0, t = 0;
+    std::int64_t frame_index = 0;
+    const auto steps = static_cast<long>(std::ceil(spec.timeout_s / kDt));
+    for (long step_index = 0; step_index < steps; ++step_index) {
+        t = static_cast<double>(step_index) * kDt;
+        if (t + 1e-9 >= next_frame) { // a frame is exposed now, read one period later
+            next_frame += frame_period;
+            const pose::RigidTransform camera_from_pattern = cameraFromPattern(spec, truth);
+            sim::Pose p{camera_from_pattern.rotation, camera_from_pattern.translation};
+            imaging.seed = static_cast<std::uint32_t>(rng());
+            const double dist = cv::norm(p.translation);
+            if (imaging.fill_reference_mm > 0) { // the exposure loop follows the pattern
+                imaging.fill_reference_mm = dist;
+                imaging.background_range_mm = 3 * dist;
+            }
+            imaging.motion_blur_px = spec.exposure_ms / 1000 * (std::abs(v) * 0.2 + std::abs(w) * dist) * cam.fx / dist;
+            imaging.motion_blur_deg = 0;
+            Pending obs{t + frame_period, odom, {}, false};
+            ++trial.frames;
+            if (auto scene = sim::renderScene(ctx.marker, cam, p, imaging)) {
+                detector.detect(scene->image, result);
+                for (const auto& pat : result.patterns) {
+                    if (pat.payload != spec.payload) continue;
+                    const auto est =
+                        tracker.update(pat.payload, frame_index, pose::patternCorrespondences(pat, spec.marker_size_mm),
+                                       ctx.intrinsics);
+                    if (!est.valid()) break;
+                    const pose::DockingOutput d = pose::dockingOutput(est.camera_from_target, ctx.geometry);
+                    obs.target_in_base = {d.x_mm, d.y_mm, d.theta_deg};
+                    obs.valid = true;
+                    ++trial.read;
+                    break;
+                }
+            }
+            ++frame_index;
+            pending.push_back(obs);
+        }
+        for (auto it = pending.begin(); it != pending.end();) {
+            if (it->due > t + 1e-9) {
+                ++it;
+                continue;
+            }
+            if (it->valid) {
+                target_odom = compose(it->odom_at_capture, it->target_in_base);
+                have_target = true;
+            }
+            it = pending.erase(it);
+        }
+        if (!have_target) continue; // waits for its first reading
+        // Path following onto the docked axis (a differential drive cannot move sideways): forward
+        // along it, steering the lateral error and the heading down over a length of kSettleMm
+        // (critically damped in distance travelled); at the dock line, turn onto the heading.
+        const Planar r = relative(target_odom, odom); // the robot in the docked frame, as estimated
+        const double heading = r.theta_deg / kDeg, max_w = spec.max_turn_deg_s / kDeg;
+        if (r.x > -spec.stop_mm) {
+            if (std::abs(r.theta_deg) < spec.stop_deg) {
+                trial.docked = true;
+                break;
+            }
+            v = 0;
+            w = std::clamp(-3.0 * heading, -max_w, max_w);
+        } else {
+            constexpr double kSettleMm = 25;
+            v = std::clamp(1.5 * -r.x, 3.0, spec.max_speed_mm_s);
+            w = std::clamp(-v * (r.y / (kSettleMm * kSettleMm) + 2.0 / kSettleMm * std::sin(heading)), -max_w, max_w);
+        }
+        const Planar step{v * kDt, 0, w * kDt * kDeg};
+        truth = compose(truth, step);
+        odom = compose(
+            odom, {step.x * (1 + spec.odom_scale_sd * g(rng)), 0, step.theta_deg * (1 + spec.odom_turn_sd * g(rng))});
+    }
+    trial.time_s = t;
+    trial.dock_error = relative(docked, truth);
+    return trial;
+}
+
+} // namespace
+
 Expected<std::vector<DockingTrial>> runDocking(const DockingSpec& spec, const DockingCase& c,
                                                const std::function<void(std::size_t, std::size_t)>& progress) {
     if (auto st = validate(spec); !st) return st.error();
@@ -99,127 +232,44 @@ Expected<std::vector<DockingTrial>> runDocking(const DockingSpec& spec, const Do
     if (!m) return m.error();
     auto registry = plantRegistry({spec.payload}, 2000);
     if (!registry) return registry.error();
-    detect::Detector detector(readerOptions(Reader::DahFima, *registry));
-    detect::DetectionResult result;
-    const sim::CameraModel& cam = spec.camera.geometry;
-    const calib::CameraCalibration cal = calib::calibrationOfModel(cam);
-    const pose::CameraIntrinsics intrinsics{cal.camera_matrix, cal.distortion};
-    const pose::DockingGeometry geometry = dockingGeometry(spec);
-    const Planar docked = dockedPose(spec);
-    const Planar predock = compose(docked, {-spec.predock_back_mm, 0, 0});
-    CameraSetup setup = spec.camera;
-    setup.room_light = c.room_light;
+    const detect::DetectorOptions options = readerOptions(Reader::DahFima, *registry);
+    const calib::CameraCalibration cal = calib::calibrationOfModel(spec.camera.geometry);
+    CaseContext ctx{spec,
+                    *m,
+                    spec.camera.geometry,
+                    {cal.camera_matrix, cal.distortion},
+                    dockingGeometry(spec),
+                    dockedPose(spec),
+                    {},
+                    spec.camera,
+                    1.0 / c.rate_hz};
+    ctx.predock = compose(ctx.docked, {-spec.predock_back_mm, 0, 0});
+    ctx.setup.room_light = c.room_light;
 
-    constexpr double kDt = 0.005; // control period, s
-    const double frame_period = 1.0 / c.rate_hz;
-    std::vector<DockingTrial> trials;
-    for (int n = 0; n < spec.trials; ++n) {
-        std::mt19937 rng(spec.seed * 7919U + static_cast<std::uint32_t>(n));
-        std::normal_distribution<double> g(0, 1);
-        std::uniform_real_distribution<double> u(-1, 1);
-        DockingTrial trial;
-        // Navigation stops where the robot believes the goal is, within its tolerance; it is
-        // really off by its localisation error.
-        const auto navigateTo = [&](const Planar& goal) {
-            const Planar stop = compose(goal, {spec.nav_tolerance_mm * u(rng), spec.nav_tolerance_mm * u(rng),
-                                               spec.nav_tolerance_deg * u(rng)});
-            return compose(stop, {spec.loc_sd_mm * g(rng), spec.loc_sd_mm * g(rng), spec.loc_sd_deg * g(rng)});
-        };
-        trial.nav_error = relative(docked, navigateTo(docked));
-
-        // Docking: from the pre-dock pose, steered by the detector's poses.
-        Planar truth = navigateTo(predock);
-        Planar odom{0, 0, 0}; // the robot's odometry (its own frame, drifting)
-        sim::SceneOptions imaging = drawImaging(setup, spec.dock_distance_mm + spec.predock_back_mm, rng);
-        imaging.motion_blur_px = 0;
-        pose::PoseTracker tracker;
-        bool have_target = false;
-        Planar target_odom; // the docked pose in odometry coordinates, from the last frame read
-        struct Pending {
-            double due = 0;
-            Planar odom_at_capture;
-            Planar target_in_base;
-            bool valid = false;
-        };
-        std::vector<Pending> pending;
-        double v = 0, w = 0, next_frame = 0, t = 0;
-        std::int64_t frame_index = 0;
-        const auto steps = static_cast<long>(std::ceil(spec.timeout_s / kDt));
-        for (long step_index = 0; step_index < steps; ++step_index) {
-            t = static_cast<double>(step_index) * kDt;
-            if (t + 1e-9 >= next_frame) { // a frame is exposed now, read one period later
-                next_frame += frame_period;
-                const pose::RigidTransform camera_from_pattern = cameraFromPattern(spec, truth);
-                sim::Pose p{camera_from_pattern.rotation, camera_from_pattern.translation};
-                imaging.seed = static_cast<std::uint32_t>(rng());
-                const double dist = cv::norm(p.translation);
-                if (imaging.fill_reference_mm > 0) { // the exposure loop follows the pattern
-                    imaging.fill_reference_mm = dist;
-                    imaging.background_range_mm = 3 * dist;
-                }
-                imaging.motion_blur_px =
-                    spec.exposure_ms / 1000 * (std::abs(v) * 0.2 + std::abs(w) * dist) * cam.fx / dist;
-                imaging.motion_blur_deg = 0;
-                Pending obs{t + frame_period, odom, {}, false};
-                ++trial.frames;
-                if (auto scene = sim::renderScene(*m, cam, p, imaging)) {
-                    detector.detect(scene->image, result);
-                    for (const auto& pat : result.patterns) {
-                        if (pat.payload != spec.payload) continue;
-                        const auto est =
-                            tracker.update(pat.payload, frame_index,
-                                           pose::patternCorrespondences(pat, spec.marker_size_mm), intrinsics);
-                        if (!est.valid()) break;
-                        const pose::DockingOutput d = pose::dockingOutput(est.camera_from_target, geometry);
-                        obs.target_in_base = {d.x_mm, d.y_mm, d.theta_deg};
-                        obs.valid = true;
-                        ++trial.read;
-                        break;
-                    }
-                }
-                ++frame_index;
-                pending.push_back(obs);
-            }
-            for (auto it = pending.begin(); it != pending.end();) {
-                if (it->due > t + 1e-9) {
-                    ++it;
-                    continue;
-                }
-                if (it->valid) {
-                    target_odom = compose(it->odom_at_capture, it->target_in_base);
-                    have_target = true;
-                }
-                it = pending.erase(it);
-            }
-            if (!have_target) continue; // waits for its first reading
-            // Path following onto the docked axis (a differential drive cannot move sideways): forward
-            // along it, steering the lateral error and the heading down over a length of kSettleMm
-            // (critically damped in distance travelled); at the dock line, turn onto the heading.
-            const Planar r = relative(target_odom, odom); // the robot in the docked frame, as estimated
-            const double heading = r.theta_deg / kDeg, max_w = spec.max_turn_deg_s / kDeg;
-            if (r.x > -spec.stop_mm) {
-                if (std::abs(r.theta_deg) < spec.stop_deg) {
-                    trial.docked = true;
-                    break;
-                }
-                v = 0;
-                w = std::clamp(-3.0 * heading, -max_w, max_w);
-            } else {
-                constexpr double kSettleMm = 25;
-                v = std::clamp(1.5 * -r.x, 3.0, spec.max_speed_mm_s);
-                w = std::clamp(-v * (r.y / (kSettleMm * kSettleMm) + 2.0 / kSettleMm * std::sin(heading)), -max_w,
-                               max_w);
-            }
-            const Planar step{v * kDt, 0, w * kDt * kDeg};
-            truth = compose(truth, step);
-            odom = compose(odom, {step.x * (1 + spec.odom_scale_sd * g(rng)), 0,
-                                  step.theta_deg * (1 + spec.odom_turn_sd * g(rng))});
+    // Trials are independent: `workers` threads take the next one in turn, each with its own detector.
+    const auto total = static_cast<std::size_t>(spec.trials);
+    const unsigned cores = std::max(1U, std::thread::hardware_concurrency());
+    const std::size_t workers = std::min<std::size_t>(total, spec.workers > 0 ? spec.workers : cores);
+    std::vector<DockingTrial> trials(total);
+    std::atomic<std::size_t> next{0};
+    std::mutex progress_mutex;
+    std::size_t done = 0;
+    const auto work = [&] {
+        detect::Detector detector(options);
+        detect::DetectionResult result;
+        for (std::size_t n = next++; n < total; n = next++) {
+            trials[n] = runTrial(ctx, static_cast<int>(n), detector, result);
+            const std::lock_guard lock(progress_mutex);
+            ++done;
+            if (progress) progress(done, total);
         }
-        trial.time_s = t;
-        trial.dock_error = relative(docked, truth);
-        trials.push_back(trial);
-        if (progress) progress(trials.size(), static_cast<std::size_t>(spec.trials));
-    }
+    };
+    std::vector<std::thread> threads;
+    for (std::size_t i = 1; i < workers; ++i)
+        threads.emplace_back(work);
+    work();
+    for (auto& t : threads)
+        t.join();
     return trials;
 }
 

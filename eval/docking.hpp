@@ -24,6 +24,9 @@ namespace fima::eval {
 struct DockingSpec {
     std::uint32_t seed = 2023;
     int trials = 500;
+    // Threads running trials, each with its own detector (0: one per core). The trials and their
+    // results do not depend on it: each trial draws from the seed and its own number alone.
+    int workers = 0;
     double marker_size_mm = 50;
     std::string payload = "DAH-pattern";
     double camera_forward_mm = 250; // the camera's optical centre ahead of the base origin

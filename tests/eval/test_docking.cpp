@@ -77,5 +77,44 @@ TEST(EvalDocking, ShortRunDocksOnTheDetectorsPoses) {
     EXPECT_FALSE(runDocking(spec, {0, true}));
 }
 
+// Trials run on several threads give what one thread gives, trial for trial (each draws from the
+// seed and its own number alone).
+TEST(EvalDocking, TrialsDoNotDependOnTheWorkerCount) {
+    DockingSpec spec;
+    spec.trials = 3;
+    spec.predock_back_mm = 40;
+    spec.timeout_s = 2;
+    spec.camera.geometry = {640, 360, 300, 300, 319.5, 179.5};
+    spec.dock_distance_mm = 100;
+    spec.workers = 1;
+    const auto one = runDocking(spec, {10, true});
+    spec.workers = 3;
+    std::vector<std::size_t> progress;
+    const auto three = runDocking(spec, {10, true}, [&](std::size_t done, std::size_t total) {
+        EXPECT_EQ(total, 3U);
+        progress.push_back(done);
+    });
+    ASSERT_TRUE(one) << one.error().message;
+    ASSERT_TRUE(three) << three.error().message;
+    ASSERT_EQ(one->size(), 3U);
+    ASSERT_EQ(three->size(), 3U);
+    EXPECT_EQ(progress, (std::vector<std::size_t>{1, 2, 3}));
+    for (std::size_t i = 0; i < 3; ++i) {
+        SCOPED_TRACE(i);
+        const DockingTrial &a = (*one)[i], &b = (*three)[i];
+        EXPECT_EQ(a.frames, b.frames);
+        EXPECT_EQ(a.read, b.read);
+        EXPECT_EQ(a.docked, b.docked);
+        EXPECT_DOUBLE_EQ(a.nav_error.x, b.nav_error.x);
+        EXPECT_DOUBLE_EQ(a.dock_error.x, b.dock_error.x);
+        EXPECT_DOUBLE_EQ(a.dock_error.y, b.dock_error.y);
+        EXPECT_DOUBLE_EQ(a.dock_error.theta_deg, b.dock_error.theta_deg);
+    }
+    // The trials differ from one another (each has its own draws).
+    EXPECT_NE((*one)[0].nav_error.x, (*one)[1].nav_error.x);
+    spec.workers = -1;
+    EXPECT_FALSE(runDocking(spec, {10, true}));
+}
+
 } // namespace
 } // namespace fima::eval
