@@ -25,10 +25,10 @@ struct ClientOptions {
     bool heartbeats = false;
 };
 
-// The detector's names ("dm+aruco", "dmbox", "ids+registry", "tracked", "dm-joint"): the two enums keep the
-// same numbers (tests/server/test_reader_result_from_frame.cpp).
+// The detector's names ("dm+aruco", "dmbox", "ids+registry", "tracked", "dm-joint", "dm+registry"): the two
+// enums keep the same numbers (tests/server/test_reader_result_from_frame.cpp).
 std::string_view readByName(protocol::ReadBy r) {
-    if (static_cast<int>(r) > static_cast<int>(detect::ReadBy::JointDataMatrix)) return "unknown";
+    if (static_cast<int>(r) > static_cast<int>(detect::ReadBy::RegistrySymbol)) return "unknown";
     return detect::readByName(static_cast<detect::ReadBy>(r));
 }
 

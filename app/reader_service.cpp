@@ -720,7 +720,10 @@ void ReaderService::loadRegistry() {
     }
     const auto collisions = index->collisions();
     const std::size_t size = index->size();
-    pipeline_->setRegistry(std::make_shared<const detect::MarkerRegistry>(std::move(*index)));
+    auto registry = std::make_shared<const detect::MarkerRegistry>(std::move(*index));
+    if (registry_warmup_.joinable()) registry_warmup_.join();
+    registry_warmup_ = std::thread([registry] { registry->prepareSymbols(); });
+    pipeline_->setRegistry(std::move(registry));
     std::string message = "ids+registry read with " + std::to_string(size) + " registered payloads";
     if (!collisions.empty()) {
         std::size_t refused = 0;
@@ -775,6 +778,7 @@ void ReaderService::stop() {
     if (end_timer_) end_timer_->cancel();
     if (web_) web_->stop(); // before the store: its handlers use it
     if (capture_.joinable()) capture_.join();
+    if (registry_warmup_.joinable()) registry_warmup_.join();
     if (source_) source_->close();
     if (pipeline_) pipeline_->stop();
     flushCounters(); // the last counts, before the store closes

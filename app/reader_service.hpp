@@ -7,7 +7,8 @@
 //
 // Threads: the caller's thread runs the io_context (stream sessions, the Modbus image's updates,
 // timers, signals); the capture thread reads the camera, submits frames and runs the exposure
-// loop; the pipeline, the Modbus listener and the recorder own theirs. stop() joins them all in
+// loop; the pipeline, the Modbus listener and the recorder own theirs; a short-lived thread computes
+// each newly loaded registry's Data Matrix symbols (registry_warmup_). stop() joins them all in
 // order: the camera first (no new frames), then the pipeline (in-flight frames finish), then the
 // listeners, then the store.
 // Thread-safety: thread-bound to the thread that runs the io_context (start/stop from it).
@@ -195,6 +196,9 @@ class ReaderService { // NOLINT(clang-analyzer-optin.performance.Padding): group
     boost::asio::steady_timer housekeeping_timer_;
     boost::asio::steady_timer registry_timer_;
     std::uint64_t registry_generation_ = 0;
+    // Computes a newly loaded registry's Data Matrix symbols (for the dm+registry read; ~0.2 ms a
+    // payload) off the io thread, before a frame needs them; joined before the next and at stop.
+    std::thread registry_warmup_;
     bool identify_by_ids_ = true;
     bool alive_ = true;        // the watchdog's last verdict, to log each change once
     bool ping_failed_ = false; // the last watchdog ping could not be sent

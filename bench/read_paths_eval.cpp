@@ -23,17 +23,18 @@ double pct(int n, int of) { return of > 0 ? 100.0 * n / of : 0; }
 
 void printRow(const test::ViewSet& set, const test::ReadPathEval& e) {
     const auto& t = e.tally;
-    const auto& all = t[test::kWithIdsRegistry];
+    const auto& all = t[test::kWithRegistrySymbol];
     int wrong = 0;
     for (const auto& x : t)
         wrong += x.wrong;
-    std::printf("| %-26s | %5d | %6.1f%% | %6.1f%% | %6.1f%% | %6.1f%% | %4d / %4d / %4d / %4d | %5d |\n",
-                set.name.c_str(), all.frames, pct(t[test::kPaperOnly].read, all.frames),
-                pct(t[test::kWithDmBox].read, all.frames), pct(t[test::kWithJoint].read, all.frames),
-                pct(all.read, all.frames), all.by[static_cast<std::size_t>(detect::ReadBy::DataMatrix)],
-                all.by[static_cast<std::size_t>(detect::ReadBy::DataMatrixBox)],
-                all.by[static_cast<std::size_t>(detect::ReadBy::JointDataMatrix)],
-                all.by[static_cast<std::size_t>(detect::ReadBy::IdsRegistry)], wrong);
+    const auto by = [&all](detect::ReadBy r) { return all.by[static_cast<std::size_t>(r)]; };
+    std::printf(
+        "| %-26s | %5d | %6.1f%% | %6.1f%% | %6.1f%% | %6.1f%% | %6.1f%% | %4d / %4d / %4d / %4d / %4d | %5d |\n",
+        set.name.c_str(), all.frames, pct(t[test::kPaperOnly].read, all.frames),
+        pct(t[test::kWithDmBox].read, all.frames), pct(t[test::kWithJoint].read, all.frames),
+        pct(t[test::kWithIdsRegistry].read, all.frames), pct(all.read, all.frames), by(detect::ReadBy::DataMatrix),
+        by(detect::ReadBy::DataMatrixBox), by(detect::ReadBy::JointDataMatrix), by(detect::ReadBy::IdsRegistry),
+        by(detect::ReadBy::RegistrySymbol), wrong);
     std::fflush(stdout);
 }
 
@@ -47,11 +48,11 @@ static int run(int argc, char** argv) {
         std::printf(" '%s'", p.c_str());
     std::printf("; registry of %zu payloads (%zu id-pair collisions)\n\n", test::evalRegistry()->size(),
                 test::evalRegistry()->collisions().size());
-    std::printf("| %-26s | %5s | %7s | %7s | %7s | %7s | %25s | %5s |\n", "frames", "n", "paper", "+dmbox", "+joint",
-                "+ids", "dm+aruco/dmbox/joint/ids", "wrong");
+    std::printf("| %-26s | %5s | %7s | %7s | %7s | %7s | %7s | %32s | %5s |\n", "frames", "n", "paper", "+dmbox",
+                "+joint", "+ids", "+dm+reg", "dm+aruco/dmbox/joint/ids/dm+reg", "wrong");
     std::printf(
-        "|----------------------------|-------|---------|---------|---------|---------|---------------------------"
-        "|-------|\n");
+        "|----------------------------|-------|---------|---------|---------|---------|---------|----------------"
+        "------------------|-------|\n");
     double worst_ids_rms = 0, worst_ids_share = 0;
     int violations = 0;
     auto report = [&](const test::ViewSet& set) {

@@ -3,7 +3,7 @@
 // 10 occluding circles in every frame (a new random set each frame). Each approach is rendered
 // once (1280x720, f = 600 px, 50 mm DAH, one of the four backgrounds) and replayed through a
 // FramePipeline (2 workers, frames in order, no frame dropped) three times: the paper's rule
-// with dmbox and the joint Data Matrix read; + ids+registry (a registry of ~2000 payloads);
+// with dmbox and the joint Data Matrix read; + ids+registry and dm+registry (a registry of ~2000 payloads);
 // + tracked. A pattern read with another payload than the approach's is counted as wrong.
 // "After lock": from the first frame with a valid pose to the last frame of the approach.
 // Usage: fima_sequence_eval [APPROACHES [FRAMES_PER_APPROACH]]   (defaults 8 and 240)
@@ -36,7 +36,7 @@ class Collect : public server::ResultSink {
 };
 
 enum Paths : std::size_t { kDmBox, kIds, kTracked, kPaths };
-constexpr std::array<const char*, kPaths> kPathNames{"paper + dmbox + dm-joint", "+ ids+registry", "+ tracked"};
+constexpr std::array<const char*, kPaths> kPathNames{"paper + dmbox + dm-joint", "+ ids, dm+registry", "+ tracked"};
 
 struct Tally {
     int after_lock = 0, valid_after_lock = 0, wrong = 0, tracked = 0, never_locked = 0, longest_gap = 0;

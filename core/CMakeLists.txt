@@ -15,6 +15,7 @@ add_library(fima_core
   detect/detector.cpp
   detect/dm_codewords.cpp
   detect/dm_joint.cpp
+  detect/dm_registry.cpp
   detect/guided_search.cpp
   detect/marker_registry.cpp
   detect/pattern_combiner.cpp

@@ -17,6 +17,7 @@ enum class ReadBy : std::uint8_t {
     IdsRegistry = 3,     // both ArUco ids, matching exactly one registered payload
     Tracked = 4,         // continued from a track when only some sub-markers are visible
     JointDataMatrix = 5, // the two Data Matrix symbols read together (neither readable alone)
+    RegistrySymbol = 6,  // a Data Matrix symbol matched with a registered payload's (none decodable)
 };
 
 struct ReaderResult {

@@ -11,6 +11,8 @@ add_executable(fima_unit_tests
   core/test_detector_stages.cpp
   core/test_image_decode.cpp
   core/test_dm_joint.cpp
+  core/test_dm_registry.cpp
+  core/test_merged_outlines.cpp
   core/test_marker_geometry.cpp
   core/test_marker_ids.cpp
   core/test_marker_registry.cpp

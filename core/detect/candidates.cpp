@@ -300,6 +300,7 @@ void filterContours(const std::vector<ContourTree>& trees, const std::vector<int
     // around the whole pattern, are not concentric with what they hold, which stays.)
     out.dm_regions.clear();
     out.arucos.clear();
+    out.nested.clear();
     for (std::size_t i = 0; i < found.size(); ++i) {
         const cv::Point2f c = quadCentre(found[i].quad);
         const double a = quadArea(found[i].quad);
@@ -309,7 +310,10 @@ void filterContours(const std::vector<ContourTree>& trees, const std::vector<int
             contained = j != i && aj > 1.3 * a && aj < 2.8 * a && inside(found[j].quad, c) &&
                         cv::norm(quadCentre(found[j].quad) - c) < 0.15 * quadMeanSide(found[j].quad);
         }
-        if (contained) continue;
+        if (contained) {
+            if (!found[i].dm) out.nested.push_back({found[i].quad, found[i].level});
+            continue;
+        }
         if (found[i].dm) {
             out.dm_regions.push_back({found[i].quad, -1, found[i].level});
         } else {
@@ -323,6 +327,7 @@ void filterContours(const std::vector<ContourTree>& trees, const std::vector<int
     }
     if (found.capacity() < found.size() + found.size() / 2 + 8) found.reserve(2 * found.size() + 16);
     if (out.arucos.capacity() < out.arucos.size() + 8) out.arucos.reserve(2 * out.arucos.size() + 16);
+    if (out.nested.capacity() < out.nested.size() + 8) out.nested.reserve(2 * out.nested.size() + 16);
     if (out.dm_regions.capacity() < out.dm_regions.size() + 8) out.dm_regions.reserve(2 * out.dm_regions.size() + 16);
 
     // Friends: two DM regions of one pattern, diagonal cells: 9a*sqrt(2) / 8a = 1.59 sides apart.

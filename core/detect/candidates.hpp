@@ -38,6 +38,9 @@ struct ArucoCandidate {
 struct Candidates {
     std::vector<DmRegion> dm_regions;
     std::vector<ArucoCandidate> arucos;
+    // Quads dropped as concentric with a larger one (a symbol in its box, a card around a pattern
+    // whose cells merged): only the merged-outline search looks at them.
+    std::vector<ArucoCandidate> nested;
 };
 
 struct ContourTree;

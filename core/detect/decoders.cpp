@@ -422,6 +422,16 @@ Corners orientedBox(const Quad& box, const SampledSymbol& symbol) {
     return orient(box, (4 - symbol.rotation) % 4);
 }
 
+void describeBoxedSymbol(const Quad& box, const SampledSymbol& symbol, DataMatrixDetection& out) {
+    out.bytes.clear();
+    out.symbol_size = symbol.size;
+    out.box = orientedBox(box, symbol);
+    out.has_box = true;
+    out.finder_score = symbol.finder_score;
+    out.contrast = symbol.contrast;
+    out.joint = out.registry = false;
+}
+
 bool decodeBoxedDataMatrix(const ImagePyramid& pyramid, const Quad& box, const DetectorOptions& options,
                            DecodeScratch& ws, DataMatrixDetection& out) {
     sampleBoxedSymbol(pyramid, box, options, ws);
@@ -430,12 +440,7 @@ bool decodeBoxedDataMatrix(const ImagePyramid& pyramid, const Quad& box, const D
         const std::string& text = decodeModules(sym, ws);
         if (text.empty()) continue;
         out.text.assign(text);
-        out.bytes.clear();
-        out.symbol_size = sym.size;
-        out.finder_score = sym.finder_score;
-        out.contrast = sym.contrast;
-        out.has_box = true;
-        out.box = orientedBox(box, sym);
+        describeBoxedSymbol(box, sym, out);
         return true;
     }
     return false;

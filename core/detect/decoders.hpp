@@ -55,6 +55,10 @@ struct SampledSymbol {
 // The box's corners in the symbol's upright order (top-left first, L finder at left and bottom).
 [[nodiscard]] Corners orientedBox(const Quad& box, const SampledSymbol& symbol);
 
+// A boxed Data Matrix record of `symbol` sampled in `box`: everything but its text (bytes empty,
+// not joint, not by registry).
+void describeBoxedSymbol(const Quad& box, const SampledSymbol& symbol, DataMatrixDetection& out);
+
 // What ZXing made of module grids seen lately: the same bits give the same text, so a grid
 // seen again is not handed to ZXing (which allocates on every call). Least recently used
 // entries make room; an entry's buffers are reused.
@@ -91,7 +95,8 @@ struct DecodeScratch {
     };
     std::vector<Score> scores;
     std::vector<std::uint8_t> grid;
-    std::vector<SampledSymbol> symbols; // the first `symbol_count` are this candidate's
+    std::vector<std::uint8_t> codewords; // a sampled symbol's, for the registry symbol match
+    std::vector<SampledSymbol> symbols;  // the first `symbol_count` are this candidate's
     std::size_t symbol_count = 0;
     cv::Mat zxing_image;
     std::string text;

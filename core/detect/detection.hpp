@@ -34,7 +34,8 @@ struct DataMatrixDetection {
     bool has_box = false;    // false for a bare Data Matrix (dm mode): `box` is then the symbol's outline
     double finder_score = 0; // share of L-finder and clock-track modules sampled as expected (0..1)
     double contrast = 0;
-    bool joint = false; // read together with its pattern's other symbol (DetectorOptions::read_dm_jointly)
+    bool joint = false;    // read together with its pattern's other symbol (DetectorOptions::read_dm_jointly)
+    bool registry = false; // not decoded: matched with a registered payload's symbol (read_dm_by_registry)
 };
 
 // Which sub-markers of a DAH pattern were found.
@@ -56,9 +57,11 @@ enum class ReadBy : std::uint8_t {
                          // the pipeline's ordered stage, never by the detector of one frame
     JointDataMatrix = 5, // its two Data Matrix symbols, neither readable alone, read together (with or
                          // without an ArUco of the pattern)
+    RegistrySymbol = 6,  // a Data Matrix symbol no decoder could read, matched codeword by codeword with the
+                         // symbol a registered payload prints there (core/detect/dm_registry.hpp)
 };
 
-// "none", "dm+aruco", "dmbox", "ids+registry", "tracked", "dm-joint" (fima detect --json).
+// "none", "dm+aruco", "dmbox", "ids+registry", "tracked", "dm-joint", "dm+registry" (fima detect --json).
 [[nodiscard]] constexpr std::string_view readByName(ReadBy r) {
     switch (r) {
     case ReadBy::None:
@@ -73,6 +76,8 @@ enum class ReadBy : std::uint8_t {
         return "tracked";
     case ReadBy::JointDataMatrix:
         return "dm-joint";
+    case ReadBy::RegistrySymbol:
+        return "dm+registry";
     }
     return "unknown";
 }
@@ -111,6 +116,8 @@ struct DetectionResult {
     // Decodes the guided search tried at predicted cells not read yet (dah mode): 0 for a frame
     // whose patterns were all read whole before it.
     int guided_decodes = 0;
+    // Decodes the merged-outline search tried (dah mode, frames that read nothing otherwise).
+    int outline_decodes = 0;
 };
 
 } // namespace fima::detect

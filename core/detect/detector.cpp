@@ -7,6 +7,7 @@
 #include "core/detect/candidates.hpp"
 #include "core/detect/contours.hpp"
 #include "core/detect/decoders.hpp"
+#include "core/detect/dm_registry.hpp"
 #include "core/detect/guided_search.hpp"
 #include "core/detect/pattern_combiner.hpp"
 #include "core/detect/quad_geometry.hpp"
@@ -70,6 +71,7 @@ void Detector::detect(const cv::Mat& gray, DetectionResult& result, DebugImages*
     result.arucos.clear();
     result.times = {};
     result.candidates_aruco = result.candidates_dm = result.zxing_grid_reads = result.guided_decodes = 0;
+    result.outline_decodes = 0;
     const std::uint64_t misses_before = ws.decode.cache.misses();
     if (gray.empty() || gray.type() != CV_8UC1 || !options.dictionary) return;
     const auto t_start = Clock::now();
@@ -133,7 +135,7 @@ void Detector::detect(const cv::Mat& gray, DetectionResult& result, DebugImages*
     ws.failed_count = 0;
     const bool joint = options.mode == DetectMode::Dah && options.read_dm_jointly;
     auto addBoxedDm = [&](const Quad& box) {
-        if (decodeBoxedDataMatrix(pyramid, box, options, ws.decode, ws.dm)) {
+        if (readBoxedDataMatrix(pyramid, box, options, ws.decode, ws.dm)) {
             addDm(ws.dm);
             return true;
         }
@@ -190,7 +192,6 @@ void Detector::detect(const cv::Mat& gray, DetectionResult& result, DebugImages*
         result.guided_decodes = searchPredictedCells(pyramid, options, ws, result.data_matrices, result.arucos);
     }
     result.times.decode_ms = msSince(t);
-    result.zxing_grid_reads = static_cast<int>(ws.decode.cache.misses() - misses_before);
 
     // 5. Combine into patterns.
     t = Clock::now();
@@ -198,6 +199,22 @@ void Detector::detect(const cv::Mat& gray, DetectionResult& result, DebugImages*
         combinePatterns(result.data_matrices, result.arucos, options, ws.combiner, result.patterns);
     }
     result.times.combine_ms = msSince(t);
+    // Nothing read: occluders may have merged cells' outlines (decode the cells of those, then again).
+    if (options.mode == DetectMode::Dah && options.merged_outline_search && result.patterns.empty()) {
+        t = Clock::now();
+        const std::size_t had = result.data_matrices.size() + result.arucos.size();
+        result.outline_decodes =
+            searchMergedOutlines(pyramid, candidates, options, ws, result.data_matrices, result.arucos);
+        if (result.data_matrices.size() + result.arucos.size() > had) {
+            if (options.guided_search) {
+                result.guided_decodes +=
+                    searchPredictedCells(pyramid, options, ws, result.data_matrices, result.arucos);
+            }
+            combinePatterns(result.data_matrices, result.arucos, options, ws.combiner, result.patterns);
+        }
+        result.times.decode_ms += msSince(t);
+    }
+    result.zxing_grid_reads = static_cast<int>(ws.decode.cache.misses() - misses_before);
     result.times.total_ms = msSince(t_start);
 
     if (debug) {

@@ -67,6 +67,14 @@ struct DetectorOptions {
     // where nothing was found; binds nothing the first search would not (a Data Matrix must map
     // to the marker's id).
     bool guided_corner_repair = true;
+    // Where a frame reads no pattern: candidate quads no decoded sub-marker explains are tried as
+    // merged outlines (guided_search.hpp: a whole pattern, or two neighbouring cells, whose borders
+    // an occluder on the white gaps joined into one contour), their cells decoded, and the guided
+    // search and the combiner run again. Buys patterns whose every cell an occluder bridged to a
+    // neighbour. Costs up to eight decode attempts per unexplained quad, only in frames that read
+    // nothing otherwise (no cost in a docking approach that reads). Risks: none beyond the
+    // decoders' own (more quads decoded; every bind rule holds).
+    bool merged_outline_search = true;
 
     // Read paths beyond the paper's rule (one Data Matrix and one ArUco of the pattern; docs/detector.md
     // "Read paths"). Each pattern says which path read it (PatternDetection::read_by); the paper's
@@ -99,6 +107,19 @@ struct DetectorOptions {
     // hold every payload printed in the plant. Payloads sharing a pair never read by ids.
     // Shared and read-only: a copy of the options costs a reference count.
     std::shared_ptr<const MarkerRegistry> registry;
+
+    // dm+registry (dm_registry.hpp): a finder box whose symbol neither ZXing nor the joint read can
+    // read is matched, codeword by codeword, with the symbol each payload of `registry` prints in
+    // that cell: enough of its error-correction codewords must agree exactly that a chance
+    // agreement with any registered symbol has odds of 1e-12 (8 of 14 with 2000 payloads), and
+    // no other registered symbol half as many. What it matches binds like a decoded Data Matrix; the
+    // pattern says ReadBy::RegistrySymbol where none of its symbols decoded. Needs `registry`.
+    // Buys patterns whose symbols each lost too many codewords to decode (heavy occlusion).
+    // Risks: another print's symbol (or texture) agreeing by chance: at most 1e-12 per failed box
+    // whatever the registry's size; an unregistered payload is never
+    // read as a registered one (Reed-Solomon gives every payload its own error-correction
+    // codewords). Costs ~30 us per failed box with 2000 payloads.
+    bool read_dm_by_registry = true;
 
     // ids+registry under occlusion: where the eight corners of the two ArUco markers do not fit
     // one layout, seven of them may (the corner an occluder pulled off a square whose bits still

@@ -187,6 +187,15 @@ bool readDmCodewords(std::span<const std::uint8_t> modules, int size, std::vecto
     return true;
 }
 
+bool readDmCodewords(const marker::ModuleGrid& symbol, std::vector<std::uint8_t>& out) {
+    const int n = symbol.size();
+    std::vector<std::uint8_t> modules(static_cast<std::size_t>(n) * static_cast<std::size_t>(n));
+    for (int r = 0; r < n; ++r)
+        for (int c = 0; c < n; ++c)
+            modules[static_cast<std::size_t>(r * n + c)] = symbol.black(r, c) ? 1 : 0;
+    return readDmCodewords(modules, n, out);
+}
+
 bool writeDmCodewords(std::span<const std::uint8_t> codewords, int size, std::vector<std::uint8_t>& out) {
     const Placement* p = placementOf(size);
     if (p == nullptr || codewords.size() != p->bits.size()) return false;

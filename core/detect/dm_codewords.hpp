@@ -12,6 +12,8 @@
 #include <span>
 #include <vector>
 
+#include "core/marker/module_grid.hpp"
+
 namespace fima::detect {
 
 struct DmSquareLayout {
@@ -30,6 +32,8 @@ struct DmSquareLayout {
 // (row-major, row 0 at the top, 1 = black, L finder at left and bottom) hold, into `out`.
 // False for a size that is not a square ECC200 size or a module count that is not n x n.
 bool readDmCodewords(std::span<const std::uint8_t> modules, int size, std::vector<std::uint8_t>& out);
+// The same for a symbol as the generator makes it (marker::encodeDataMatrix).
+bool readDmCodewords(const marker::ModuleGrid& symbol, std::vector<std::uint8_t>& out);
 
 // The modules of the upright n x n symbol holding `codewords` (finder patterns included), into
 // `out`; the inverse of readDmCodewords. False for a bad size or codeword count.

@@ -18,12 +18,8 @@ constexpr int kSpare = 2;
 bool otherAgrees(const std::string& text, int size, int data_codewords, const std::vector<std::uint8_t>& sampled) {
     auto expected = marker::encodeDataMatrix(text, size);
     if (!expected || expected->modules.size() != size) return false;
-    std::vector<std::uint8_t> modules(static_cast<std::size_t>(size * size));
-    for (int r = 0; r < size; ++r)
-        for (int c = 0; c < size; ++c)
-            modules[static_cast<std::size_t>(r * size + c)] = expected->modules.black(r, c) ? 1 : 0;
     std::vector<std::uint8_t> cw;
-    if (!readDmCodewords(modules, size, cw) || cw.size() != sampled.size()) return false;
+    if (!readDmCodewords(expected->modules, cw) || cw.size() != sampled.size()) return false;
     std::size_t same = 0;
     for (auto i = static_cast<std::size_t>(data_codewords); i < cw.size(); ++i)
         same += cw[i] == sampled[i] ? 1 : 0;
@@ -95,11 +91,7 @@ void appendJoint(std::vector<DataMatrixDetection>& out, const SampledSymbol& sym
                  const std::string& payload) {
     DataMatrixDetection d;
     d.text = std::string(1, prefix) + payload;
-    d.symbol_size = sym.size;
-    d.box = orientedBox(box, sym);
-    d.has_box = true;
-    d.finder_score = sym.finder_score;
-    d.contrast = sym.contrast;
+    describeBoxedSymbol(box, sym, d);
     d.joint = true;
     out.push_back(std::move(d));
 }

@@ -7,24 +7,13 @@
 
 #include "core/detect/dah_layout.hpp"
 #include "core/detect/decoders.hpp"
+#include "core/detect/dm_registry.hpp"
 #include "core/detect/quad_geometry.hpp"
 #include "core/detect/workspace.hpp"
 #include "core/marker/marker_ids.hpp"
 
 namespace fima::detect {
 namespace {
-
-// The image quad of `cell` when `anchor` (image corners) is `anchor_cell`.
-Quad predict(DahCell anchor_cell, const Corners& anchor, DahCell cell) {
-    const cv::Matx33d h = perspectiveTransform(dahCellCorners(anchor_cell), anchor);
-    Quad q;
-    const auto to = dahCellCorners(cell);
-    for (std::size_t i = 0; i < 4; ++i) {
-        const cv::Vec3d v = h * cv::Vec3d(to[i].x, to[i].y, 1);
-        q[i] = cv::Point2f(static_cast<float>(v[0] / v[2]), static_cast<float>(v[1] / v[2]));
-    }
-    return q;
-}
 
 bool inFrame(const Quad& q, const cv::Mat& img) {
     for (const auto& p : q) {
@@ -56,26 +45,116 @@ bool mapsTo(std::string_view dm_text, int id, DahCell aruco_cell, int id_count) 
     return id == (aruco_cell == DahCell::TopRight ? ids->top_right : ids->bottom_left);
 }
 
+// Decodes predicted cells not read yet (their corners refined first), counting the attempts.
+struct CellDecoder {
+    const ImagePyramid& pyramid;
+    const DetectorOptions& options;
+    DetectorWorkspace& ws;
+    std::vector<DataMatrixDetection>& dms;
+    std::vector<ArucoDetection>& arucos;
+    int tried = 0;
+
+    [[nodiscard]] Quad refined(const Quad& q) const {
+        return refineQuad(pyramid.levels.front(), q, std::clamp(0.06 * quadMeanSide(q), 2.0, 8.0), ws.refine);
+    }
+    // The decoded Data Matrix is left in ws.dm.
+    bool tryDm(const Quad& q) {
+        if (!inFrame(q, pyramid.levels.front()) || alreadyRead(dms, q, dmCorners)) return false;
+        ++tried;
+        return readBoxedDataMatrix(pyramid, refined(q), options, ws.decode, ws.dm);
+    }
+    std::optional<ArucoDetection> tryAruco(const Quad& q) {
+        if (!inFrame(q, pyramid.levels.front()) || alreadyRead(arucos, q, arucoCorners)) return std::nullopt;
+        ++tried;
+        return decodeAruco(pyramid, refined(q), options, ws.decode);
+    }
+    // Both decoders on a cell whose kind is not known; whether either read something (appended).
+    bool tryEither(const Quad& q) {
+        if (tryDm(q)) {
+            appendDataMatrix(dms, ws.dm_pool, ws.dm);
+            return true;
+        }
+        if (auto a = tryAruco(q)) {
+            arucos.push_back(*a);
+            return true;
+        }
+        return false;
+    }
+};
+
+// The image quad of grid point set `to` through the homography taking `from` to `quad`.
+Quad mapThrough(const std::array<cv::Point2f, 4>& from, const Quad& quad, const std::array<cv::Point2f, 4>& to) {
+    const cv::Matx33d h = perspectiveTransform(from, quad);
+    Quad q;
+    for (std::size_t i = 0; i < 4; ++i) {
+        const cv::Vec3d v = h * cv::Vec3d(to[i].x, to[i].y, 1);
+        q[i] = cv::Point2f(static_cast<float>(v[0] / v[2]), static_cast<float>(v[1] / v[2]));
+    }
+    return q;
+}
+
+// The image quad of `cell` when `anchor` (image corners) is `anchor_cell`.
+Quad predict(DahCell anchor_cell, const Corners& anchor, DahCell cell) {
+    return mapThrough(dahCellCorners(anchor_cell), anchor, dahCellCorners(cell));
+}
+
 } // namespace
+
+int searchMergedOutlines(const ImagePyramid& pyramid, const Candidates& candidates, const DetectorOptions& options,
+                         DetectorWorkspace& ws, std::vector<DataMatrixDetection>& dms,
+                         std::vector<ArucoDetection>& arucos) {
+    CellDecoder cells{pyramid, options, ws, dms, arucos};
+    using marker::dah::kCellUnits;
+    using marker::dah::kGapUnits;
+    constexpr auto c = static_cast<float>(kCellUnits);
+    constexpr auto g = static_cast<float>(kGapUnits);
+    constexpr float w = 2 * c + g; // the pattern's side, and a pair of cells' long side
+    const double min_cell = options.min_marker_side_px;
+    const auto outline = [&](const Quad& q) {
+        if (alreadyRead(arucos, q, arucoCorners) || alreadyRead(dms, q, dmCorners)) return;
+        const double a = cv::norm(q[1] - q[0]) + cv::norm(q[3] - q[2]); // two opposite sides
+        const double b = cv::norm(q[2] - q[1]) + cv::norm(q[0] - q[3]); // the other two
+        const double ratio = std::max(a, b) / std::max(1e-9, std::min(a, b));
+        if (ratio < 1.35) {
+            // The whole pattern: its four cells' borders merged into one outline.
+            if (quadMeanSide(q) * c / w < min_cell) return;
+            const std::array<cv::Point2f, 4> outer{cv::Point2f(0, 0), cv::Point2f(w, 0), cv::Point2f(w, w),
+                                                   cv::Point2f(0, w)};
+            for (const float x : {0.0F, c + g})
+                for (const float y : {0.0F, c + g})
+                    cells.tryEither(mapThrough(
+                        outer, q,
+                        {cv::Point2f(x, y), cv::Point2f(x + c, y), cv::Point2f(x + c, y + c), cv::Point2f(x, y + c)}));
+        } else if (ratio > 1.6 && ratio < 2.8) {
+            // Two neighbouring cells merged: the long sides are 0-1 and 3-2 (or 1-2 and 0-3).
+            if (std::min(a, b) / 2 < min_cell) return;
+            const std::array<cv::Point2f, 4> pair =
+                a > b ? std::array<cv::Point2f, 4>{cv::Point2f(0, 0), cv::Point2f(w, 0), cv::Point2f(w, c),
+                                                   cv::Point2f(0, c)}
+                      : std::array<cv::Point2f, 4>{cv::Point2f(0, 0), cv::Point2f(c, 0), cv::Point2f(c, w),
+                                                   cv::Point2f(0, w)};
+            for (const float s : {0.0F, c + g}) {
+                const std::array<cv::Point2f, 4> cell =
+                    a > b ? std::array<cv::Point2f, 4>{cv::Point2f(s, 0), cv::Point2f(s + c, 0), cv::Point2f(s + c, c),
+                                                       cv::Point2f(s, c)}
+                          : std::array<cv::Point2f, 4>{cv::Point2f(0, s), cv::Point2f(c, s), cv::Point2f(c, s + c),
+                                                       cv::Point2f(0, s + c)};
+                cells.tryEither(mapThrough(pair, q, cell));
+            }
+        }
+    };
+    for (const auto& candidate : candidates.arucos)
+        outline(candidate.quad);
+    for (const auto& candidate : candidates.nested)
+        outline(candidate.quad);
+    return cells.tried;
+}
 
 int searchPredictedCells(const ImagePyramid& pyramid, const DetectorOptions& options, DetectorWorkspace& ws,
                          std::vector<DataMatrixDetection>& dms, std::vector<ArucoDetection>& arucos) {
-    int tried = 0;
-    const cv::Mat& gray = pyramid.levels.front();
-    auto refined = [&](const Quad& q) {
-        return refineQuad(gray, q, std::clamp(0.06 * quadMeanSide(q), 2.0, 8.0), ws.refine);
-    };
-    // The decoded Data Matrix is left in ws.dm.
-    auto tryDm = [&](const Quad& q) {
-        if (!inFrame(q, gray) || alreadyRead(dms, q, dmCorners)) return false;
-        ++tried;
-        return decodeBoxedDataMatrix(pyramid, refined(q), options, ws.decode, ws.dm);
-    };
-    auto tryAruco = [&](const Quad& q) -> std::optional<ArucoDetection> {
-        if (!inFrame(q, gray) || alreadyRead(arucos, q, arucoCorners)) return std::nullopt;
-        ++tried;
-        return decodeAruco(pyramid, refined(q), options, ws.decode);
-    };
+    CellDecoder decoder{pyramid, options, ws, dms, arucos};
+    auto tryDm = [&decoder](const Quad& q) { return decoder.tryDm(q); };
+    auto tryAruco = [&decoder](const Quad& q) { return decoder.tryAruco(q); };
     // A Data Matrix's cell from its prefix, if it is a DAH region.
     auto cellOf = [](const DataMatrixDetection& d, DahCell& cell) {
         if (!d.has_box || d.text.empty()) return false;
@@ -179,7 +258,7 @@ int searchPredictedCells(const ImagePyramid& pyramid, const DetectorOptions& opt
             if (auto found = tryAruco(predict(cell, box, a))) arucos.push_back(*found);
         }
     }
-    return tried;
+    return decoder.tried;
 }
 
 } // namespace fima::detect

@@ -22,4 +22,15 @@ struct DetectorWorkspace;
 int searchPredictedCells(const ImagePyramid& pyramid, const DetectorOptions& options, DetectorWorkspace& ws,
                          std::vector<DataMatrixDetection>& dms, std::vector<ArucoDetection>& arucos);
 
+// Merged outlines (DetectorOptions::merged_outline_search): an occluder on the white gap between
+// two cells joins their black borders into one contour, so neither is a quad of its own. Each
+// candidate quad (the nested ones too) that no decoded sub-marker explains is taken as (a) a whole pattern whose four
+// cells merged (its sides about equal): its four corner cells are decoded, as a Data Matrix or an
+// ArUco; (b) two neighbouring cells merged (one pair of sides 1.6-2.8 times the other): the two
+// cells at its ends are. What it decodes seeds searchPredictedCells and binds like anything else.
+// Returns the decodes it tried.
+int searchMergedOutlines(const ImagePyramid& pyramid, const Candidates& candidates, const DetectorOptions& options,
+                         DetectorWorkspace& ws, std::vector<DataMatrixDetection>& dms,
+                         std::vector<ArucoDetection>& arucos);
+
 } // namespace fima::detect

@@ -2,6 +2,8 @@
 
 #include <algorithm>
 
+#include "core/detect/dm_codewords.hpp"
+#include "core/marker/marker.hpp"
 #include "core/marker/marker_ids.hpp"
 
 namespace fima::detect {
@@ -12,6 +14,18 @@ std::uint32_t keyOf(IdPair ids) {
     return (static_cast<std::uint32_t>(ids.top_right) << 16U) | static_cast<std::uint32_t>(ids.bottom_left);
 }
 IdPair pairOf(std::uint32_t key) { return {static_cast<int>(key >> 16U), static_cast<int>(key & 0xFFFFU)}; }
+
+MarkerRegistry::SymbolCodewords symbolCodewords(const std::string& payload) {
+    MarkerRegistry::SymbolCodewords out;
+    const auto symbols = marker::dahDataMatrixSymbols(payload);
+    if (!symbols) return out;
+    for (std::size_t k = 0; k < 2; ++k) {
+        if (!readDmCodewords((*symbols)[k].modules, out.codewords[k])) return {};
+    }
+    out.size = (*symbols)[0].modules.size();
+    out.data_codewords = (*symbols)[0].data_codewords;
+    return out;
+}
 
 } // namespace
 
@@ -30,6 +44,19 @@ Expected<MarkerRegistry> MarkerRegistry::build(std::vector<std::string> payloads
     // Payloads are sorted, so equal keys keep their payloads in order.
     std::stable_sort(r.by_ids_.begin(), r.by_ids_.end(), [](const Entry& a, const Entry& b) { return a.key < b.key; });
     return r;
+}
+
+void MarkerRegistry::prepareSymbols() const {
+    std::call_once(symbols_->once, [this] {
+        symbols_->by_payload.reserve(payloads_.size());
+        for (const auto& p : payloads_)
+            symbols_->by_payload.push_back(symbolCodewords(p));
+    });
+}
+
+const MarkerRegistry::SymbolCodewords& MarkerRegistry::symbolsOf(std::size_t index) const {
+    prepareSymbols();
+    return symbols_->by_payload[index];
 }
 
 std::pair<const MarkerRegistry::Entry*, const MarkerRegistry::Entry*> MarkerRegistry::entriesOf(IdPair ids) const {

@@ -14,7 +14,10 @@
 // std::shared_ptr<const MarkerRegistry> (DetectorOptions::registry).
 #pragma once
 
+#include <array>
 #include <cstdint>
+#include <memory>
+#include <mutex>
 #include <string>
 #include <string_view>
 #include <utility>
@@ -60,6 +63,20 @@ class MarkerRegistry {
     [[nodiscard]] std::vector<IdPairCollision> collisions() const;
     [[nodiscard]] bool contains(std::string_view payload) const;
 
+    // The codewords of the two Data Matrix symbols a DAH of payloads()[index] carries, as the
+    // generator prints them (marker::dahDataMatrixSymbols): what the registry symbol match
+    // compares sampled symbols with (dm_registry.hpp). Computed for every payload on the first
+    // call (of any thread; the others wait): ~0.2 ms a payload, 0.45 s for 2000. Copies of a
+    // registry share them.
+    struct SymbolCodewords {
+        int size = 0; // n of both n x n symbols (0: the payload fits no square symbol)
+        int data_codewords = 0;
+        std::array<std::vector<std::uint8_t>, 2> codewords; // top-left ("%"), bottom-right ("&"): data, then ECC
+    };
+    [[nodiscard]] const SymbolCodewords& symbolsOf(std::size_t index) const;
+    // Computes them now (a server does so on a thread of its own, before a frame needs them).
+    void prepareSymbols() const;
+
     [[nodiscard]] int idCount() const { return id_count_; }
     [[nodiscard]] std::size_t size() const { return payloads_.size(); }
     [[nodiscard]] const std::vector<std::string>& payloads() const { return payloads_; } // sorted
@@ -73,7 +90,12 @@ class MarkerRegistry {
     [[nodiscard]] std::pair<const Entry*, const Entry*> entriesOf(IdPair ids) const;
 
     std::vector<std::string> payloads_; // sorted, unique
-    std::vector<Entry> by_ids_;         // sorted by key, then payload
+    struct Symbols {
+        std::once_flag once;
+        std::vector<SymbolCodewords> by_payload;
+    };
+    std::shared_ptr<Symbols> symbols_ = std::make_shared<Symbols>();
+    std::vector<Entry> by_ids_; // sorted by key, then payload
     int id_count_ = 0;
 };
 

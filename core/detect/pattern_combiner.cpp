@@ -404,6 +404,11 @@ void Combiner::fromDataMatrix(std::size_t i, bool alone) {
     setDm(p.dm_bottom_right, has_br ? br_dm : nullptr);
     if ((p.dm_top_left && p.dm_top_left->joint) || (p.dm_bottom_right && p.dm_bottom_right->joint))
         p.read_by = ReadBy::JointDataMatrix;
+    // Matched with the registry's symbols, none decoded (a decoded one says how it was read).
+    if ((p.dm_top_left || p.dm_bottom_right) && (!p.dm_top_left || p.dm_top_left->registry) &&
+        (!p.dm_bottom_right || p.dm_bottom_right->registry)) {
+        p.read_by = ReadBy::RegistrySymbol;
+    }
     p.found = static_cast<std::uint8_t>((has_tl ? kTopLeftDm : 0) | (p.aruco_top_right ? kTopRightAruco : 0) |
                                         (has_br ? kBottomRightDm : 0) | (p.aruco_bottom_left ? kBottomLeftAruco : 0));
     fitLayout(all, p);

@@ -123,8 +123,6 @@ Expected<Marker> buildDah(Marker m) {
     m.aruco_module_mm = a;
     m.quiet_zone_mm = dah::kQuietZoneUnits * a;
 
-    const std::string tl_text = std::string(1, dah::kTopLeftPrefix) + req.payload;
-    const std::string br_text = std::string(1, dah::kBottomRightPrefix) + req.payload;
     // Smallest symbol first, so that a marker too small for any Data Matrix says so plainly.
     // (The 10x10 module, a/2, is always smaller than the ArUco module a.)
     if (const double d10 = dahDataMatrixModuleMm(req.size_mm, 10); d10 < req.min_module_mm) {
@@ -132,7 +130,7 @@ Expected<Marker> buildDah(Marker m) {
         return moduleTooSmall("at " + mm(req.size_mm) + " even the smallest Data Matrix's", d10, req.min_module_mm,
                               need);
     }
-    auto symbols = encodeSameSize({tl_text, br_text});
+    auto symbols = dahDataMatrixSymbols(req.payload);
     if (!symbols) {
         const DahCapacity cap = dahCapacity(req.size_mm, req.min_module_mm);
         return Error{Error::Code::CapacityExceeded, "payload of " + std::to_string(req.payload.size()) +
@@ -182,6 +180,8 @@ Expected<Marker> buildDah(Marker m) {
                {"box_bottom_right_inner", squareQuad(c_br, cell - 2 * box_t)},
                {"dm_top_left", squareQuad(c_tl, sym)},
                {"dm_bottom_right", squareQuad(c_br, sym)}};
+    const std::string tl_text = std::string(1, dah::kTopLeftPrefix) + req.payload;
+    const std::string br_text = std::string(1, dah::kBottomRightPrefix) + req.payload;
     m.data_matrices = {{"dm_top_left", tl_text, (*symbols)[0].modules, (*symbols)[0].data_codewords},
                        {"dm_bottom_right", br_text, (*symbols)[1].modules, (*symbols)[1].data_codewords}};
     return m;
@@ -321,6 +321,13 @@ Expected<Marker> buildMarker(const MarkerRequest& request) {
         return buildDataMatrix(std::move(m), true);
     }
     return invalidArgument("unknown marker kind");
+}
+
+Expected<std::array<DataMatrixSymbol, 2>> dahDataMatrixSymbols(std::string_view payload) {
+    auto symbols = encodeSameSize(
+        {std::string(1, dah::kTopLeftPrefix).append(payload), std::string(1, dah::kBottomRightPrefix).append(payload)});
+    if (!symbols) return symbols.error();
+    return std::array<DataMatrixSymbol, 2>{std::move((*symbols)[0]), std::move((*symbols)[1])};
 }
 
 } // namespace fima::marker

@@ -11,6 +11,7 @@
 #include <vector>
 
 #include "core/common/expected.hpp"
+#include "core/marker/datamatrix_writer.hpp"
 #include "core/marker/marker_ids.hpp"
 #include "core/marker/module_grid.hpp"
 
@@ -99,6 +100,11 @@ struct Marker {
 // bad K or id, size not positive, a module below request.min_module_mm), CapacityExceeded
 // (the payload needs a symbol whose modules would be smaller than the minimum).
 [[nodiscard]] Expected<Marker> buildMarker(const MarkerRequest& request);
+
+// The two Data Matrix symbols a DAH of `payload` carries, as buildMarker prints them: the top-left
+// one holding "%" + payload and the bottom-right one "&" + payload, at one common square size
+// (the larger of the two smallest). Errors: CapacityExceeded (no square size holds them).
+[[nodiscard]] Expected<std::array<DataMatrixSymbol, 2>> dahDataMatrixSymbols(std::string_view payload);
 
 // What a DAH of `size_mm` holds when no module may be smaller than `min_module_mm`.
 struct DahCapacity {

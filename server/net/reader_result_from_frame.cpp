@@ -29,6 +29,8 @@ protocol::ReadBy readByOf(const detect::PatternDetection& pattern) {
         return protocol::ReadBy::Tracked;
     case detect::ReadBy::JointDataMatrix:
         return protocol::ReadBy::JointDataMatrix;
+    case detect::ReadBy::RegistrySymbol:
+        return protocol::ReadBy::RegistrySymbol;
     }
     return protocol::ReadBy::None;
 }

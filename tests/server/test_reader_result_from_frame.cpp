@@ -148,8 +148,9 @@ TEST(ReaderResultFromFrame, ReadByIsTheDetectorsOwnAccount) {
     p.read_by = detect::ReadBy::None;
     EXPECT_EQ(readByOf(p), protocol::ReadBy::None);
     // The two enums keep the same numbers (the wire carries protocol's).
-    for (auto r : {detect::ReadBy::None, detect::ReadBy::DataMatrix, detect::ReadBy::DataMatrixBox,
-                   detect::ReadBy::IdsRegistry, detect::ReadBy::Tracked, detect::ReadBy::JointDataMatrix}) {
+    for (auto r :
+         {detect::ReadBy::None, detect::ReadBy::DataMatrix, detect::ReadBy::DataMatrixBox, detect::ReadBy::IdsRegistry,
+          detect::ReadBy::Tracked, detect::ReadBy::JointDataMatrix, detect::ReadBy::RegistrySymbol}) {
         p.read_by = r;
         EXPECT_EQ(static_cast<int>(readByOf(p)), static_cast<int>(r));
     }

@@ -1,6 +1,6 @@
 // The read paths measured on synthetic infrared frames (docs/detector.md "Read paths"): the same
-// frames read three times, with the paper's rule only, with the dmbox read added, and with the
-// ids+registry read added too (a registry of the frame's payloads and ~2000 others). Shared by
+// frames read with the paper's rule only, then with the dmbox, joint Data Matrix, ids+registry and
+// dm+registry reads added in turn (a registry of the frame's payloads and ~2000 others). Shared by
 // the evaluation program (bench/read_paths_eval.cpp, which prints the table in the docs) and the
 // test that asserts its invariants on a smaller run (tests/core/test_read_paths.cpp).
 // Thread-safety: none needed (one thread).
@@ -25,16 +25,16 @@
 
 namespace fima::test {
 
-// The four option sets, each adding a path to the one before.
-enum PathSet : std::size_t { kPaperOnly, kWithDmBox, kWithJoint, kWithIdsRegistry, kPathSets };
+// The five option sets, each adding a path to the one before.
+enum PathSet : std::size_t { kPaperOnly, kWithDmBox, kWithJoint, kWithIdsRegistry, kWithRegistrySymbol, kPathSets };
 inline constexpr std::array<const char*, kPathSets> kPathSetNames{"paper's rule", "+ dmbox", "+ dm-joint",
-                                                                  "+ ids+registry"};
+                                                                  "+ ids+registry", "+ dm+registry"};
 
 struct PathTally {
     int frames = 0;
     int read = 0;                   // frames where the pattern's own payload was read
     int wrong = 0;                  // patterns with another payload (must stay 0)
-    std::array<int, 6> by{};        // reads by detect::ReadBy (index = its value)
+    std::array<int, 7> by{};        // reads by detect::ReadBy (index = its value)
     double worst_ids_rms_px = 0;    // largest layout RMS of an ids+registry read
     double worst_ids_rms_limit = 0; // the largest as a share of its acceptance limit (< 1)
 };
@@ -80,9 +80,11 @@ inline ReadPathEval evaluateReadPaths(const ViewSet& set) {
         options[k].read_dm_box_alone = k >= kWithDmBox;
         options[k].read_dm_jointly = k >= kWithJoint;
     }
-    options[kWithIdsRegistry].registry = evalRegistry();
+    options[kWithIdsRegistry].registry = options[kWithRegistrySymbol].registry = evalRegistry();
+    options[kWithIdsRegistry].read_dm_by_registry = false;
     std::array<detect::Detector, kPathSets> detectors{detect::Detector(options[0]), detect::Detector(options[1]),
-                                                      detect::Detector(options[2]), detect::Detector(options[3])};
+                                                      detect::Detector(options[2]), detect::Detector(options[3]),
+                                                      detect::Detector(options[4])};
     detect::DetectionResult result;
     const sim::CameraModel cam;
     std::mt19937 rng(set.seed);
