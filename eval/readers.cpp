@@ -122,6 +122,7 @@ Expected<std::shared_ptr<const detect::MarkerRegistry>> plantRegistry(std::vecto
         payloads.push_back("PLANT-" + std::to_string(rng() % 1000000000));
     auto r = detect::MarkerRegistry::build(std::move(payloads), marker::kDefaultIdCount);
     if (!r) return r.error();
+    r->prepareSymbols(); // now, not in the first timed read that needs them (as fima serve does)
     return std::make_shared<const detect::MarkerRegistry>(std::move(*r));
 }
 

@@ -71,9 +71,10 @@ struct DetectorOptions {
     // merged outlines (guided_search.hpp: a whole pattern, or two neighbouring cells, whose borders
     // an occluder on the white gaps joined into one contour), their cells decoded, and the guided
     // search and the combiner run again. Buys patterns whose every cell an occluder bridged to a
-    // neighbour. Costs up to eight decode attempts per unexplained quad, only in frames that read
-    // nothing otherwise (no cost in a docking approach that reads). Risks: none beyond the
-    // decoders' own (more quads decoded; every bind rule holds).
+    // neighbour. Costs a check of the white gaps per unexplained quad and up to eight decode
+    // attempts where they show, only in frames that read nothing otherwise (measured: nothing on
+    // textured frames without a pattern; nothing in a docking approach that reads). Risks: none
+    // beyond the decoders' own (more quads decoded; every bind rule holds).
     bool merged_outline_search = true;
 
     // Read paths beyond the paper's rule (one Data Matrix and one ArUco of the pattern; docs/detector.md

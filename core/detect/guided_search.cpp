@@ -98,6 +98,32 @@ Quad predict(DahCell anchor_cell, const Corners& anchor, DahCell cell) {
     return mapThrough(dahCellCorners(anchor_cell), anchor, dahCellCorners(cell));
 }
 
+// Does the white gap between merged cells show along `gaps` (segments in the grid units of
+// `to_image`, each along a gap's centre line)? At each of 12 points per segment the gap's centre
+// is compared with the black borders 0.75 units to either side (an ArUco's border, a finder
+// box's band): a quarter of the points must be brighter there by the least contrast. A dark tile
+// of a background, or any quad without the DAH's gaps, fails at once, before eight decodes.
+bool gapsShow(const cv::Mat& gray, const cv::Matx33d& to_image,
+              std::initializer_list<std::pair<cv::Point2f, cv::Point2f>> gaps, double min_contrast) {
+    const auto at = [&](cv::Point2f p) {
+        const cv::Vec3d v = to_image * cv::Vec3d(p.x, p.y, 1);
+        const int x = cvRound(v[0] / v[2]), y = cvRound(v[1] / v[2]);
+        return x >= 0 && y >= 0 && x < gray.cols && y < gray.rows ? static_cast<int>(gray.at<std::uint8_t>(y, x)) : -1;
+    };
+    int points = 0, white = 0;
+    for (const auto& [from, to] : gaps) {
+        const cv::Point2f d = to - from;
+        const cv::Point2f side = cv::Point2f(-d.y, d.x) * static_cast<float>(0.75 / std::max(1e-6, cv::norm(d)));
+        for (int k = 0; k < 12; ++k) {
+            const cv::Point2f p = from + d * static_cast<float>((k + 0.5) / 12);
+            const int centre = at(p), left = at(p + side), right = at(p - side);
+            ++points;
+            if (centre >= 0 && left >= 0 && right >= 0 && centre > std::max(left, right) + min_contrast) ++white;
+        }
+    }
+    return 4 * white >= points;
+}
+
 } // namespace
 
 int searchMergedOutlines(const ImagePyramid& pyramid, const Candidates& candidates, const DetectorOptions& options,
@@ -110,6 +136,7 @@ int searchMergedOutlines(const ImagePyramid& pyramid, const Candidates& candidat
     constexpr auto g = static_cast<float>(kGapUnits);
     constexpr float w = 2 * c + g; // the pattern's side, and a pair of cells' long side
     const double min_cell = options.min_marker_side_px;
+    const cv::Mat& gray = pyramid.levels.front();
     const auto outline = [&](const Quad& q) {
         if (alreadyRead(arucos, q, arucoCorners) || alreadyRead(dms, q, dmCorners)) return;
         const double a = cv::norm(q[1] - q[0]) + cv::norm(q[3] - q[2]); // two opposite sides
@@ -120,6 +147,16 @@ int searchMergedOutlines(const ImagePyramid& pyramid, const Candidates& candidat
             if (quadMeanSide(q) * c / w < min_cell) return;
             const std::array<cv::Point2f, 4> outer{cv::Point2f(0, 0), cv::Point2f(w, 0), cv::Point2f(w, w),
                                                    cv::Point2f(0, w)};
+            // The cross of gaps, but for its middle (where an occluder joined the cells).
+            constexpr float m = c + g / 2;
+            if (!gapsShow(gray, perspectiveTransform(outer, q),
+                          {{{m, 0.5F}, {m, c - 1}},
+                           {{m, c + g + 1}, {m, w - 0.5F}},
+                           {{0.5F, m}, {c - 1, m}},
+                           {{c + g + 1, m}, {w - 0.5F, m}}},
+                          options.min_contrast)) {
+                return;
+            }
             for (const float x : {0.0F, c + g})
                 for (const float y : {0.0F, c + g})
                     cells.tryEither(mapThrough(
@@ -133,6 +170,13 @@ int searchMergedOutlines(const ImagePyramid& pyramid, const Candidates& candidat
                                                    cv::Point2f(0, c)}
                       : std::array<cv::Point2f, 4>{cv::Point2f(0, 0), cv::Point2f(c, 0), cv::Point2f(c, w),
                                                    cv::Point2f(0, w)};
+            constexpr float m = c + g / 2; // the gap between the two cells
+            if (!gapsShow(gray, perspectiveTransform(pair, q),
+                          {a > b ? std::pair{cv::Point2f(m, 0.5F), cv::Point2f(m, c - 0.5F)}
+                                 : std::pair{cv::Point2f(0.5F, m), cv::Point2f(c - 0.5F, m)}},
+                          options.min_contrast)) {
+                return;
+            }
             for (const float s : {0.0F, c + g}) {
                 const std::array<cv::Point2f, 4> cell =
                     a > b ? std::array<cv::Point2f, 4>{cv::Point2f(s, 0), cv::Point2f(s + c, 0), cv::Point2f(s + c, c),

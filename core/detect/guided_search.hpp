@@ -27,8 +27,9 @@ int searchPredictedCells(const ImagePyramid& pyramid, const DetectorOptions& opt
 // candidate quad (the nested ones too) that no decoded sub-marker explains is taken as (a) a whole pattern whose four
 // cells merged (its sides about equal): its four corner cells are decoded, as a Data Matrix or an
 // ArUco; (b) two neighbouring cells merged (one pair of sides 1.6-2.8 times the other): the two
-// cells at its ends are. What it decodes seeds searchPredictedCells and binds like anything else.
-// Returns the decodes it tried.
+// cells at its ends are. Either only where the white gaps between the cells show along their
+// centre lines (the middle of the cross left out), which few quads without a pattern pass. What it decodes seeds
+// searchPredictedCells and binds like anything else. Returns the decodes it tried.
 int searchMergedOutlines(const ImagePyramid& pyramid, const Candidates& candidates, const DetectorOptions& options,
                          DetectorWorkspace& ws, std::vector<DataMatrixDetection>& dms,
                          std::vector<ArucoDetection>& arucos);

@@ -113,3 +113,25 @@ TEST(MergedOutlines, AFrameThatReadsTriesNoOutline) {
         EXPECT_EQ(r.outline_decodes, 0);
     }
 }
+
+TEST(MergedOutlines, QuadsWithoutTheGapsOfAPatternAreNotDecoded) {
+    // Frames without a print, on the textured backgrounds (a cage's tiles are quads): the gap check
+    // turns every outline away before it is decoded, so an empty frame costs what it did.
+    const marker::Marker m = dah("DOCK Z-64");
+    int tried = 0, frames = 0;
+    for (std::uint32_t i = 0; i < 12; ++i) {
+        sim::SceneOptions o;
+        o.seed = i;
+        o.noise_sigma = 2.0;
+        o.draw_marker = false;
+        o.background = static_cast<sim::Background>(1 + i % 3); // cage, lines, clutter
+        const auto scene = sim::renderScene(m, sim::CameraModel{}, sim::facingPose(230, 10, -15, 30.0 * i), o);
+        ASSERT_TRUE(scene);
+        const auto r = detect::detect(scene->image, detect::DetectorOptions{});
+        EXPECT_TRUE(r.patterns.empty());
+        tried += r.outline_decodes;
+        frames += r.candidates_aruco > 0 ? 1 : 0;
+    }
+    EXPECT_GT(frames, 3) << "the backgrounds must hold quads, or the test shows nothing";
+    EXPECT_EQ(tried, 0);
+}
