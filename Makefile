@@ -108,14 +108,21 @@ format-check:
 # Every .cpp file, $(JOBS) clang-tidy processes at a time, a file each (so the last files spread over
 # every core; xargs exits non-zero if any reports an error).
 # tidy-ci, CI's step: the program's sources, the fuzz targets and the test support, without the
-# test cases themselves (a third of the files and more of the time; `make tidy` covers them).
+# test cases themselves (a third of the files and more of the time; `make tidy` covers them). The
+# clang static analyzer's checks (half to two thirds of a file's time) run there on the code that
+# takes outside input (the listeners, the store, the camera, the protocol, image and text
+# decoding, the fuzz targets); the rest gets every other check in CI, and the analyzer too in
+# `make tidy` (ASan, UBSan and TSan run all of it in CI).
 TIDY_ALL = $(filter %.cpp,$(SOURCES))
 TIDY_CI = $(filter-out tests/%,$(TIDY_ALL)) $(filter tests/fuzz/% tests/support/%,$(TIDY_ALL))
+TIDY_CI_ANALYZED = $(filter server/% protocol/% web/% core/common/% tests/fuzz/%,$(TIDY_CI))
 tidy: build
 	printf '%s\n' $(TIDY_ALL) | xargs -P $(JOBS) -n 1 clang-tidy -p $(BUILD) --quiet
 
 tidy-ci: build
-	printf '%s\n' $(TIDY_CI) | xargs -P $(JOBS) -n 1 clang-tidy -p $(BUILD) --quiet
+	{ printf 'A %s\n' $(TIDY_CI_ANALYZED); printf 'C %s\n' $(filter-out $(TIDY_CI_ANALYZED),$(TIDY_CI)); } | \
+	  xargs -P $(JOBS) -L 1 sh -c 'if [ "$$0" = A ]; then exec clang-tidy -p $(BUILD) --quiet "$$1"; \
+	    else exec clang-tidy -p $(BUILD) --quiet "--checks=-clang-analyzer-*" "$$1"; fi'
 
 clean:
 	rm -rf $(BUILD) $(ASAN_BUILD) $(TSAN_BUILD) $(FUZZ_BUILD)
