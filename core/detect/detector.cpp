@@ -202,13 +202,13 @@ void Detector::detect(const cv::Mat& gray, DetectionResult& result, DebugImages*
     // Nothing read: occluders may have merged cells' outlines (decode the cells of those, then again).
     if (options.mode == DetectMode::Dah && options.merged_outline_search && result.patterns.empty()) {
         t = Clock::now();
-        const std::size_t had = result.data_matrices.size() + result.arucos.size();
+        const std::size_t dms_before = result.data_matrices.size(), arucos_before = result.arucos.size();
         result.outline_decodes =
             searchMergedOutlines(pyramid, candidates, options, ws, result.data_matrices, result.arucos);
-        if (result.data_matrices.size() + result.arucos.size() > had) {
-            if (options.guided_search) {
-                result.guided_decodes +=
-                    searchPredictedCells(pyramid, options, ws, result.data_matrices, result.arucos);
+        if (result.data_matrices.size() > dms_before || result.arucos.size() > arucos_before) {
+            if (options.guided_search) { // from the new detections only
+                result.guided_decodes += searchPredictedCells(pyramid, options, ws, result.data_matrices, result.arucos,
+                                                              dms_before, arucos_before);
             }
             combinePatterns(result.data_matrices, result.arucos, options, ws.combiner, result.patterns);
         }

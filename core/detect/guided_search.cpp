@@ -82,9 +82,8 @@ struct CellDecoder {
     }
 };
 
-// The image quad of grid point set `to` through the homography taking `from` to `quad`.
-Quad mapThrough(const std::array<cv::Point2f, 4>& from, const Quad& quad, const std::array<cv::Point2f, 4>& to) {
-    const cv::Matx33d h = perspectiveTransform(from, quad);
+// The image quad of the grid points `to` through the homography `h`.
+Quad mapQuad(const cv::Matx33d& h, const std::array<cv::Point2f, 4>& to) {
     Quad q;
     for (std::size_t i = 0; i < 4; ++i) {
         const cv::Vec3d v = h * cv::Vec3d(to[i].x, to[i].y, 1);
@@ -95,7 +94,7 @@ Quad mapThrough(const std::array<cv::Point2f, 4>& from, const Quad& quad, const 
 
 // The image quad of `cell` when `anchor` (image corners) is `anchor_cell`.
 Quad predict(DahCell anchor_cell, const Corners& anchor, DahCell cell) {
-    return mapThrough(dahCellCorners(anchor_cell), anchor, dahCellCorners(cell));
+    return mapQuad(perspectiveTransform(dahCellCorners(anchor_cell), anchor), dahCellCorners(cell));
 }
 
 // Does the white gap between merged cells show along `gaps` (segments in the grid units of
@@ -124,6 +123,11 @@ bool gapsShow(const cv::Mat& gray, const cv::Matx33d& to_image,
     return 4 * white >= points;
 }
 
+// The corners of a w x h rectangle whose top-left corner is at (x, y), y down.
+std::array<cv::Point2f, 4> rect(float x, float y, float w, float h) {
+    return {cv::Point2f(x, y), cv::Point2f(x + w, y), cv::Point2f(x + w, y + h), cv::Point2f(x, y + h)};
+}
+
 } // namespace
 
 int searchMergedOutlines(const ImagePyramid& pyramid, const Candidates& candidates, const DetectorOptions& options,
@@ -137,19 +141,18 @@ int searchMergedOutlines(const ImagePyramid& pyramid, const Candidates& candidat
     constexpr float w = 2 * c + g; // the pattern's side, and a pair of cells' long side
     const double min_cell = options.min_marker_side_px;
     const cv::Mat& gray = pyramid.levels.front();
+    constexpr float m = c + g / 2; // a gap's centre line
     const auto outline = [&](const Quad& q) {
         if (alreadyRead(arucos, q, arucoCorners) || alreadyRead(dms, q, dmCorners)) return;
         const double a = cv::norm(q[1] - q[0]) + cv::norm(q[3] - q[2]); // two opposite sides
         const double b = cv::norm(q[2] - q[1]) + cv::norm(q[0] - q[3]); // the other two
         const double ratio = std::max(a, b) / std::max(1e-9, std::min(a, b));
         if (ratio < 1.35) {
-            // The whole pattern: its four cells' borders merged into one outline.
+            // The whole pattern: its four cells' borders merged into one outline. Its cross of
+            // gaps must show, but for the middle (where an occluder joined the cells).
             if (quadMeanSide(q) * c / w < min_cell) return;
-            const std::array<cv::Point2f, 4> outer{cv::Point2f(0, 0), cv::Point2f(w, 0), cv::Point2f(w, w),
-                                                   cv::Point2f(0, w)};
-            // The cross of gaps, but for its middle (where an occluder joined the cells).
-            constexpr float m = c + g / 2;
-            if (!gapsShow(gray, perspectiveTransform(outer, q),
+            const cv::Matx33d to_image = perspectiveTransform(rect(0, 0, w, w), q);
+            if (!gapsShow(gray, to_image,
                           {{{m, 0.5F}, {m, c - 1}},
                            {{m, c + g + 1}, {m, w - 0.5F}},
                            {{0.5F, m}, {c - 1, m}},
@@ -159,32 +162,16 @@ int searchMergedOutlines(const ImagePyramid& pyramid, const Candidates& candidat
             }
             for (const float x : {0.0F, c + g})
                 for (const float y : {0.0F, c + g})
-                    cells.tryEither(mapThrough(
-                        outer, q,
-                        {cv::Point2f(x, y), cv::Point2f(x + c, y), cv::Point2f(x + c, y + c), cv::Point2f(x, y + c)}));
+                    cells.tryEither(mapQuad(to_image, rect(x, y, c, c)));
         } else if (ratio > 1.6 && ratio < 2.8) {
-            // Two neighbouring cells merged: the long sides are 0-1 and 3-2 (or 1-2 and 0-3).
+            // Two neighbouring cells merged, the long sides taken as 0-1 and 3-2; the gap between
+            // them must show.
             if (std::min(a, b) / 2 < min_cell) return;
-            const std::array<cv::Point2f, 4> pair =
-                a > b ? std::array<cv::Point2f, 4>{cv::Point2f(0, 0), cv::Point2f(w, 0), cv::Point2f(w, c),
-                                                   cv::Point2f(0, c)}
-                      : std::array<cv::Point2f, 4>{cv::Point2f(0, 0), cv::Point2f(c, 0), cv::Point2f(c, w),
-                                                   cv::Point2f(0, w)};
-            constexpr float m = c + g / 2; // the gap between the two cells
-            if (!gapsShow(gray, perspectiveTransform(pair, q),
-                          {a > b ? std::pair{cv::Point2f(m, 0.5F), cv::Point2f(m, c - 0.5F)}
-                                 : std::pair{cv::Point2f(0.5F, m), cv::Point2f(c - 0.5F, m)}},
-                          options.min_contrast)) {
-                return;
-            }
-            for (const float s : {0.0F, c + g}) {
-                const std::array<cv::Point2f, 4> cell =
-                    a > b ? std::array<cv::Point2f, 4>{cv::Point2f(s, 0), cv::Point2f(s + c, 0), cv::Point2f(s + c, c),
-                                                       cv::Point2f(s, c)}
-                          : std::array<cv::Point2f, 4>{cv::Point2f(0, s), cv::Point2f(c, s), cv::Point2f(c, s + c),
-                                                       cv::Point2f(0, s + c)};
-                cells.tryEither(mapThrough(pair, q, cell));
-            }
+            const Quad pair = a > b ? q : Quad{q[1], q[2], q[3], q[0]};
+            const cv::Matx33d to_image = perspectiveTransform(rect(0, 0, w, c), pair);
+            if (!gapsShow(gray, to_image, {{{m, 0.5F}, {m, c - 0.5F}}}, options.min_contrast)) return;
+            for (const float x : {0.0F, c + g})
+                cells.tryEither(mapQuad(to_image, rect(x, 0, c, c)));
         }
     };
     for (const auto& candidate : candidates.arucos)
@@ -195,7 +182,8 @@ int searchMergedOutlines(const ImagePyramid& pyramid, const Candidates& candidat
 }
 
 int searchPredictedCells(const ImagePyramid& pyramid, const DetectorOptions& options, DetectorWorkspace& ws,
-                         std::vector<DataMatrixDetection>& dms, std::vector<ArucoDetection>& arucos) {
+                         std::vector<DataMatrixDetection>& dms, std::vector<ArucoDetection>& arucos,
+                         std::size_t first_dm, std::size_t first_aruco) {
     CellDecoder decoder{pyramid, options, ws, dms, arucos};
     auto tryDm = [&decoder](const Quad& q) { return decoder.tryDm(q); };
     auto tryAruco = [&decoder](const Quad& q) { return decoder.tryAruco(q); };
@@ -214,7 +202,7 @@ int searchPredictedCells(const ImagePyramid& pyramid, const DetectorOptions& opt
 
     // From each Data Matrix: its pattern's orientation is known. (`dms` grows while it is
     // walked: the anchor's corners are copied first.)
-    for (std::size_t i = 0; i < dms.size(); ++i) {
+    for (std::size_t i = first_dm; i < dms.size(); ++i) {
         DahCell cell;
         if (!cellOf(dms[i], cell)) continue;
         const Corners box = dms[i].box;
@@ -278,7 +266,7 @@ int searchPredictedCells(const ImagePyramid& pyramid, const DetectorOptions& opt
         return any;
     };
     const std::size_t n_arucos = arucos.size();
-    for (std::size_t k = 0; k < n_arucos; ++k) {
+    for (std::size_t k = first_aruco; k < n_arucos; ++k) {
         const ArucoDetection anchor = arucos[k];
         if (fromAruco(anchor, anchor.corners) || !options.guided_corner_repair) continue;
         // Nothing where this ArUco predicts its pattern's cells: an occluder may have pulled one
@@ -293,7 +281,7 @@ int searchPredictedCells(const ImagePyramid& pyramid, const DetectorOptions& opt
         }
     }
     // Data Matrix regions found from an ArUco predict their friend and the other ArUco in turn.
-    for (std::size_t i = 0; i < dms.size(); ++i) {
+    for (std::size_t i = first_dm; i < dms.size(); ++i) {
         const DataMatrixDetection& d = dms[i];
         if (!d.has_box || d.text.empty()) continue;
         const DahCell cell = d.text[0] == marker::dah::kTopLeftPrefix ? DahCell::TopLeft : DahCell::BottomRight;

@@ -18,9 +18,12 @@ namespace fima::detect {
 struct DetectorWorkspace;
 
 // Adds what it decodes to `dms` and `arucos` (through the workspace's scratch and record pool).
+// Anchors are the detections from `first_dm` and `first_aruco` on (a second pass after the
+// merged-outline search starts where the first ended: the earlier anchors' cells were tried).
 // Returns the decodes it tried (predicted cells not read yet).
 int searchPredictedCells(const ImagePyramid& pyramid, const DetectorOptions& options, DetectorWorkspace& ws,
-                         std::vector<DataMatrixDetection>& dms, std::vector<ArucoDetection>& arucos);
+                         std::vector<DataMatrixDetection>& dms, std::vector<ArucoDetection>& arucos,
+                         std::size_t first_dm = 0, std::size_t first_aruco = 0);
 
 // Merged outlines (DetectorOptions::merged_outline_search): an occluder on the white gap between
 // two cells joins their black borders into one contour, so neither is a quad of its own. Each

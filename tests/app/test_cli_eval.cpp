@@ -15,6 +15,8 @@ TEST_F(Cli, EvalRefusesBadSettings) {
     expectRefused({"eval", "table1", "--size", "5mm", "--no-save"}, "marker size");
     expectRefused({"eval", "docking", "--trials", "0"}, "--trials");
     expectRefused({"eval", "docking", "--lights", "dim", "--trials", "1", "--out-dir", path("r")}, "--lights");
+    expectRefused({"eval", "docking", "--jobs", "-1", "--trials", "1", "--out-dir", path("r")}, "--jobs");
+    expectRefused({"eval", "docking", "--jobs", "300", "--trials", "1", "--out-dir", path("r")}, "--jobs");
     expectRefused({"eval"}, "");
 }
 

@@ -13,17 +13,14 @@
 #include "core/detect/detector.hpp"
 #include "core/marker/marker.hpp"
 #include "core/sim/scene.hpp"
+#include "tests/support/dah_marker.hpp"
 #include "tests/support/random_views.hpp"
 
 using namespace fima;
 
 namespace {
 
-marker::Marker dahMarker(const std::string& payload) {
-    marker::MarkerRequest r;
-    r.payload = payload;
-    return marker::buildMarker(r).value();
-}
+using test::dahMarker;
 
 // How hard the random views are.
 using Difficulty = test::ViewRange;

@@ -9,16 +9,13 @@
 #include "core/detect/detector.hpp"
 #include "core/marker/marker.hpp"
 #include "core/sim/scene.hpp"
+#include "tests/support/dah_marker.hpp"
 
 using namespace fima;
 
 namespace {
 
-marker::Marker dah(const std::string& payload) {
-    marker::MarkerRequest r;
-    r.payload = payload;
-    return marker::buildMarker(r).value();
-}
+using test::dahMarker;
 
 // A dark disc of `radius` grid units at grid point (x, y) (0..17, y down from the pattern's top
 // left as printed), drawn into the scene's image.
@@ -59,7 +56,7 @@ struct Reads {
 } // namespace
 
 TEST(MergedOutlines, APatternWhoseFourCellsAnOccluderJoinedReadsByItsOutline) {
-    const marker::Marker m = dah("DOCK Z-64");
+    const marker::Marker m = dahMarker("DOCK Z-64");
     Reads reads;
     for (std::uint32_t i = 0; i < 10; ++i) {
         sim::Scene scene = view(m, i);
@@ -84,7 +81,7 @@ TEST(MergedOutlines, APatternWhoseFourCellsAnOccluderJoinedReadsByItsOutline) {
 TEST(MergedOutlines, TwoNeighbouringCellsJoinedReadAsAPair) {
     // The top row hidden; a disc on the gap between the bottom-left ArUco and the bottom-right
     // Data Matrix joins them.
-    const marker::Marker m = dah("DOCK I-16");
+    const marker::Marker m = dahMarker("DOCK I-16");
     Reads reads;
     for (std::uint32_t i = 0; i < 10; ++i) {
         sim::Scene scene = view(m, i, {"aruco_top_right", "box_top_left"});
@@ -105,7 +102,7 @@ TEST(MergedOutlines, TwoNeighbouringCellsJoinedReadAsAPair) {
 }
 
 TEST(MergedOutlines, AFrameThatReadsTriesNoOutline) {
-    const marker::Marker m = dah("DOCK Z-64");
+    const marker::Marker m = dahMarker("DOCK Z-64");
     for (std::uint32_t i = 0; i < 5; ++i) {
         const sim::Scene scene = view(m, i);
         const auto r = detect::detect(scene.image, detect::DetectorOptions{});
@@ -117,7 +114,7 @@ TEST(MergedOutlines, AFrameThatReadsTriesNoOutline) {
 TEST(MergedOutlines, QuadsWithoutTheGapsOfAPatternAreNotDecoded) {
     // Frames without a print, on the textured backgrounds (a cage's tiles are quads): the gap check
     // turns every outline away before it is decoded, so an empty frame costs what it did.
-    const marker::Marker m = dah("DOCK Z-64");
+    const marker::Marker m = dahMarker("DOCK Z-64");
     int tried = 0, frames = 0;
     for (std::uint32_t i = 0; i < 12; ++i) {
         sim::SceneOptions o;
