@@ -26,7 +26,7 @@ target_include_directories(fima PRIVATE ${CMAKE_CURRENT_BINARY_DIR}/generated)
 target_link_libraries(fima PRIVATE fima::stream_client nlohmann_json::nlohmann_json) # fima client
 target_link_libraries(fima PRIVATE fima::core fima_compile_options CLI11::CLI11 opencv_imgcodecs)
 target_link_libraries(fima PRIVATE fima::service) # fima serve, fima config (fima::server)
-target_link_libraries(fima PRIVATE fima::eval) # fima eval
+target_link_libraries(fima PRIVATE fima::eval ZLIB::ZLIB) # fima eval (ZLIB: its --resume fingerprint)
 # Immediate binding (lintian's hardening-no-bindnow): the whole GOT read-only after start-up.
 target_link_options(fima PRIVATE LINKER:-z,relro,-z,now)
 install(TARGETS fima RUNTIME DESTINATION bin)

@@ -2,14 +2,20 @@
 
 #include <cstdio>
 #include <filesystem>
+#include <fstream>
 #include <iostream>
 #include <memory>
+#include <optional>
 #include <sstream>
 #include <string>
 #include <system_error>
+#include <vector>
+
+#include <zlib.h>
 
 #include "app/cli_support.hpp"
 #include "app/progress_bar.hpp"
+#include "core/common/heap.hpp"
 #include "eval/docking.hpp"
 #include "eval/report.hpp"
 #include "eval/table1.hpp"
@@ -64,6 +70,7 @@ std::string goalLine(const std::vector<eval::Table1Row>& rows) {
 }
 
 int runTable1(const Table1Args& a) {
+    keepFreedMemoryForReuse(); // a batch of rendered frames (core/common/heap.hpp)
     auto size = parseLengthMm(a.size);
     if (!size) {
         printError(size.error().message);
@@ -182,6 +189,7 @@ struct DockingArgs {
     std::uint32_t seed = 2023;
     int jobs = 0;
     bool visible_camera = false;
+    bool resume = false;
     bool quiet = false;
 };
 
@@ -195,7 +203,52 @@ std::string caseName(const eval::DockingCase& c) {
     return mm(c.rate_hz, 0) + " Hz, light " + (c.room_light ? "on" : "off");
 }
 
+// CRC-32 of this program's own file: a saved case is reused by the build that produced it only.
+std::optional<std::uint32_t> programCrc32() {
+    std::ifstream in("/proc/self/exe", std::ios::binary);
+    if (!in) return std::nullopt;
+    uLong crc = crc32(0L, Z_NULL, 0);
+    std::vector<char> buf(std::size_t{1} << 20);
+    while (in.read(buf.data(), static_cast<std::streamsize>(buf.size())) || in.gcount() > 0)
+        crc = crc32(crc, reinterpret_cast<const Bytef*>(buf.data()), static_cast<uInt>(in.gcount()));
+    if (in.bad()) return std::nullopt;
+    return static_cast<std::uint32_t>(crc);
+}
+
+// One case's trials: with --resume, those `saved` by an earlier run of this build with the same
+// settings; otherwise (or where the saved file does not fit) run now, and saved for a later
+// --resume. Errors are printed.
+std::optional<std::vector<eval::DockingTrial>> caseTrials(const eval::DockingSpec& spec, const eval::DockingCase& c,
+                                                          const DockingArgs& a, const fs::path& saved,
+                                                          std::optional<std::uint32_t> program) {
+    const std::string key = program ? eval::caseKey(spec, c, *program) : std::string();
+    std::error_code ec;
+    if (a.resume && program && fs::exists(saved, ec)) {
+        auto text = readTextFile(saved.string());
+        auto trials = text ? eval::parseCaseTrials(*text, key, spec.trials)
+                           : Expected<std::vector<eval::DockingTrial>>(text.error());
+        if (trials) {
+            if (!a.quiet) std::cerr << "docking " << caseName(c) << ": reused from " << saved.string() << "\n";
+            return *trials;
+        }
+        printWarning(saved.string() + ": " + trials.error().message + "; running the case again");
+    }
+    ProgressBar bar("docking " + caseName(c), !a.quiet);
+    auto trials = eval::runDocking(spec, c, [&bar](std::size_t d, std::size_t t) { bar.update(d, t); });
+    if (!trials) {
+        printError(trials.error().message);
+        return std::nullopt;
+    }
+    if (program) {
+        fs::create_directories(saved.parent_path(), ec);
+        if (auto st = writeText(saved, eval::caseTrialsText(key, *trials)); !st)
+            printWarning(st.error().message + " (the case is not saved for --resume)");
+    }
+    return *trials;
+}
+
 int runDockingCmd(const DockingArgs& a) {
+    keepFreedMemoryForReuse();
     eval::DockingSpec spec;
     spec.trials = a.trials;
     spec.seed = a.seed;
@@ -227,15 +280,14 @@ int runDockingCmd(const DockingArgs& a) {
     csv << "case,rate_hz,light,trial,nav_x_mm,nav_y_mm,nav_theta_deg,dock_x_mm,dock_y_mm,dock_theta_deg,frames,read,"
            "time_s,docked\n";
     std::vector<eval::ValueGroup> box_x, box_y, box_t;
+    const std::optional<std::uint32_t> program = programCrc32();
+    if (!program) printWarning("cannot read this program's own file: finished cases are not saved for --resume");
     const std::vector<std::string> colours{"#1f77b4", "#2ca02c", "#ff7f0e", "#d62728", "#9467bd", "#8c564b"};
     for (std::size_t k = 0; k < cases.size(); ++k) {
         const auto& c = cases[k];
-        ProgressBar bar("docking " + caseName(c), !a.quiet);
-        auto trials = eval::runDocking(spec, c, [&bar](std::size_t d, std::size_t t) { bar.update(d, t); });
-        if (!trials) {
-            printError(trials.error().message);
-            return kExitUsage;
-        }
+        const std::string stem = mm(c.rate_hz, 0) + "hz_light_" + (c.room_light ? "on" : "off");
+        const auto trials = caseTrials(spec, c, a, out / "cases" / (stem + ".txt"), program);
+        if (!trials) return kExitUsage;
         const eval::DockingSummary s = eval::summarise(*trials);
         const auto pct = [](double v) { return mm(v * 100, 1) + "%"; };
         md << "| " << caseName(c) << " | " << s.trials << " | " << s.docked << " | " << pct(s.read_share) << " | "
@@ -272,9 +324,9 @@ int runDockingCmd(const DockingArgs& a) {
         box_x.push_back(gx);
         box_y.push_back(gy);
         box_t.push_back(gt);
-        const std::string stem = "docking_scatter_" + mm(c.rate_hz, 0) + "hz_light_" + (c.room_light ? "on" : "off");
-        if (auto st = writeText(out / (stem + ".svg"), eval::scatterSvg("Final position error, " + caseName(c),
-                                                                        "x error, mm", "y error, mm", {nav, dock}));
+        if (auto st = writeText(
+                out / ("docking_scatter_" + stem + ".svg"),
+                eval::scatterSvg("Final position error, " + caseName(c), "x error, mm", "y error, mm", {nav, dock}));
             !st) {
             printError(st.error().message);
             return kExitFailure;
@@ -314,6 +366,9 @@ void addDocking(CLI::App& eval, int& exit_code) {
         ->check(CLI::Range(0, 256))
         ->capture_default_str();
     cmd->add_flag("--visible-camera", a->visible_camera, "a visible-light camera instead of the infrared one");
+    cmd->add_flag("--resume", a->resume,
+                  "reuse the cases that an earlier run of this same build with the same settings finished "
+                  "(--out-dir/cases/)");
     cmd->add_flag("--quiet", a->quiet, "no progress bar");
     cmd->callback([a, &exit_code] { exit_code = runDockingCmd(*a); });
 }

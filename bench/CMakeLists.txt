@@ -29,3 +29,10 @@ target_link_libraries(fima_read_paths_eval PRIVATE fima::core fima_compile_optio
 add_executable(fima_sequence_eval sequence_eval.cpp)
 target_include_directories(fima_sequence_eval PRIVATE ${PROJECT_SOURCE_DIR})
 target_link_libraries(fima_sequence_eval PRIVATE fima::server fima_compile_options)
+
+# The simulated infrared frame's cost beside the detector's on the same frame (Google Benchmark):
+# what the evaluation's run time is made of.
+find_package(benchmark REQUIRED)
+add_executable(fima_render_bench render_bench.cpp)
+target_include_directories(fima_render_bench PRIVATE ${PROJECT_SOURCE_DIR})
+target_link_libraries(fima_render_bench PRIVATE fima::eval fima_compile_options benchmark::benchmark)

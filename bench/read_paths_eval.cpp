@@ -13,6 +13,7 @@
 #include <string_view>
 
 #include "bench/bench_support.hpp"
+#include "core/common/heap.hpp"
 #include "tests/support/read_path_eval.hpp"
 
 using namespace fima;
@@ -79,6 +80,7 @@ static int run(int argc, char** argv) {
 }
 
 int main(int argc, char** argv) {
+    keepFreedMemoryForReuse(); // a batch of rendered frames (core/common/heap.hpp)
     try {
         return run(argc, argv);
     } catch (const std::exception& e) {

@@ -16,6 +16,7 @@
 #include <vector>
 
 #include "bench/bench_support.hpp"
+#include "core/common/heap.hpp"
 #include "core/marker/marker.hpp"
 #include "core/sim/scene.hpp"
 #include "server/pipeline/frame_pipeline.hpp"
@@ -157,6 +158,7 @@ int run(int argc, char** argv) {
 } // namespace
 
 int main(int argc, char** argv) {
+    keepFreedMemoryForReuse(); // a batch of rendered frames (core/common/heap.hpp)
     try {
         return run(argc, argv);
     } catch (const std::exception& e) { std::fprintf(stderr, "fima_sequence_eval: %s\n", e.what()); }

@@ -4,6 +4,7 @@ add_library(fima_core
   calib/board.cpp
   calib/calibration.cpp
   common/csv.cpp
+  common/heap.cpp
   common/image_decode.cpp
   common/length.cpp
   common/xml_text.cpp

@@ -2,9 +2,13 @@
 
 #include <algorithm>
 #include <atomic>
+#include <charconv>
 #include <cmath>
+#include <cstdio>
 #include <mutex>
 #include <random>
+#include <sstream>
+#include <string_view>
 #include <thread>
 
 #include "core/calib/calibration.hpp"
@@ -270,6 +274,69 @@ Expected<std::vector<DockingTrial>> runDocking(const DockingSpec& spec, const Do
     work();
     for (auto& t : threads)
         t.join();
+    return trials;
+}
+
+std::string caseKey(const DockingSpec& spec, const DockingCase& c, std::uint32_t program_crc32) {
+    char buf[200];
+    std::snprintf(buf, sizeof buf,
+                  "fima-eval-docking-case v1 program-crc32=%08x seed=%u trials=%d camera=%s rate=%.17g light=%s",
+                  program_crc32, spec.seed, spec.trials, spec.camera.visible ? "visible" : "infrared", c.rate_hz,
+                  c.room_light ? "on" : "off");
+    return buf;
+}
+
+std::string caseTrialsText(const std::string& key, const std::vector<DockingTrial>& trials) {
+    std::string text = key + "\n";
+    char line[400];
+    for (const auto& t : trials) {
+        std::snprintf(line, sizeof line, "%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%d,%d,%.17g,%d\n", t.nav_error.x,
+                      t.nav_error.y, t.nav_error.theta_deg, t.dock_error.x, t.dock_error.y, t.dock_error.theta_deg,
+                      t.frames, t.read, t.time_s, t.docked ? 1 : 0);
+        text += line;
+    }
+    return text;
+}
+
+Expected<std::vector<DockingTrial>> parseCaseTrials(const std::string& text, const std::string& key, int count) {
+    std::istringstream in(text);
+    std::string line;
+    if (!std::getline(in, line) || line != key) return invalidArgument("saved for other settings or another build");
+    std::vector<DockingTrial> trials;
+    int number = 1;
+    while (std::getline(in, line)) {
+        ++number;
+        const std::string where = "line " + std::to_string(number) + ": ";
+        const char* p = line.data();
+        const char* const end = line.data() + line.size();
+        const auto field = [&](auto& v) {
+            if (p < end && *p == ',' && p != line.data()) ++p;
+            const auto [next, ec] = std::from_chars(p, end, v);
+            if (ec != std::errc() || (next != end && *next != ',')) return false;
+            p = next;
+            return true;
+        };
+        DockingTrial t;
+        int docked = 0;
+        if (!(field(t.nav_error.x) && field(t.nav_error.y) && field(t.nav_error.theta_deg) && field(t.dock_error.x) &&
+              field(t.dock_error.y) && field(t.dock_error.theta_deg) && field(t.frames) && field(t.read) &&
+              field(t.time_s) && field(docked)) ||
+            p != end) {
+            return invalidArgument(where + "not a trial");
+        }
+        const double values[] = {t.nav_error.x,  t.nav_error.y,  t.nav_error.theta_deg,
+                                 t.dock_error.x, t.dock_error.y, t.dock_error.theta_deg,
+                                 t.time_s};
+        const bool finite =
+            std::all_of(std::begin(values), std::end(values), [](double v) { return std::isfinite(v); });
+        if (!finite || t.frames < 0 || t.read < 0 || t.read > t.frames || t.time_s < 0 || (docked != 0 && docked != 1))
+            return invalidArgument(where + "a value out of range");
+        t.docked = docked == 1;
+        trials.push_back(t);
+    }
+    if (static_cast<int>(trials.size()) != count) {
+        return invalidArgument("holds " + std::to_string(trials.size()) + " trials, not " + std::to_string(count));
+    }
     return trials;
 }
 

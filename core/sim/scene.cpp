@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <vector>
 
 #include <opencv2/calib3d.hpp>
 #include <opencv2/imgproc.hpp>
@@ -187,58 +188,86 @@ cv::Mat composite(const cv::Mat& background, const cv::Mat& texture, const cv::M
     return background.mul(1.0 - mask) + warped;
 }
 
-// Distance (mm) from the camera to what each pixel sees through the pinhole: the marker's card
-// (half side `half_card_mm`, at `pose`) or the wall `wall_mm` ahead of the camera.
-cv::Mat rangeMap(const CameraModel& camera, const Pose& pose, double half_card_mm, double wall_mm) {
-    cv::Mat range(camera.height, camera.width, CV_32F);
-    const cv::Vec3d n(pose.rotation(0, 2), pose.rotation(1, 2), pose.rotation(2, 2));
-    const double nt = n.dot(pose.translation);
-    const cv::Matx33d rt = pose.rotation.t();
-    for (int y = 0; y < camera.height; ++y) {
-        auto* row = range.ptr<float>(y);
-        for (int x = 0; x < camera.width; ++x) {
-            const cv::Vec3d ray((x - camera.cx) / camera.fx, (y - camera.cy) / camera.fy, 1.0);
-            const double length = cv::norm(ray);
-            double r = wall_mm * length;
-            const double denom = n.dot(ray);
-            if (std::abs(denom) > 1e-9 && nt / denom > 0) {
-                const double t = nt / denom;
-                const cv::Vec3d p = rt * (ray * t - pose.translation);
-                if (std::abs(p[0]) <= half_card_mm && std::abs(p[1]) <= half_card_mm && t * length < r) r = t * length;
+// Distance (mm) from the camera to what the pixel (x, y) sees through the pinhole: the marker's
+// card (half side `half_card_mm`, at `pose`) or the wall `wall_mm` ahead of the camera.
+class RangeModel {
+  public:
+    RangeModel(const CameraModel& camera, const Pose& pose, double half_card_mm, double wall_mm)
+        : n_(pose.rotation(0, 2), pose.rotation(1, 2), pose.rotation(2, 2)), nt_(n_.dot(pose.translation)),
+          rt_(pose.rotation.t()), t_(pose.translation), half_card_(half_card_mm), wall_(wall_mm) {
+        // Only rays through the card's pinhole image (its corners' bounding box, padded) can meet
+        // the card: the others see the wall, and skip the intersection.
+        double x0 = camera.width, y0 = camera.height, x1 = -1, y1 = -1;
+        for (const double sx : {-1.0, 1.0}) {
+            for (const double sy : {-1.0, 1.0}) {
+                const cv::Vec3d c = pose.rotation * cv::Vec3d(sx * half_card_mm, sy * half_card_mm, 0) + t_;
+                const double u = camera.fx * c[0] / c[2] + camera.cx, v = camera.fy * c[1] / c[2] + camera.cy;
+                x0 = std::min(x0, u);
+                x1 = std::max(x1, u);
+                y0 = std::min(y0, v);
+                y1 = std::max(y1, v);
             }
-            row[x] = static_cast<float>(r);
         }
+        card_ = cv::Rect(cvFloor(x0) - 2, cvFloor(y0) - 2, cvCeil(x1 - x0) + 5, cvCeil(y1 - y0) + 5) &
+                cv::Rect(0, 0, camera.width, camera.height);
     }
-    return range;
-}
+    // `ux`, `uy`: the pixel's normalised coordinates (x - cx) / fx, (y - cy) / fy.
+    [[nodiscard]] float at(int x, int y, double ux, double uy) const {
+        const cv::Vec3d ray(ux, uy, 1.0);
+        const double length = cv::norm(ray);
+        double r = wall_ * length;
+        if (!card_.contains({x, y})) return static_cast<float>(r);
+        const double denom = n_.dot(ray);
+        if (std::abs(denom) > 1e-9 && nt_ / denom > 0) {
+            const double t = nt_ / denom;
+            const cv::Vec3d p = rt_ * (ray * t - t_);
+            if (std::abs(p[0]) <= half_card_ && std::abs(p[1]) <= half_card_ && t * length < r) r = t * length;
+        }
+        return static_cast<float>(r);
+    }
+
+  private:
+    cv::Vec3d n_;
+    double nt_;
+    cv::Matx33d rt_;
+    cv::Vec3d t_;
+    double half_card_, wall_;
+    cv::Rect card_;
+};
 
 // Light (fill light with its inverse-square fall-off where `range` is given, beam fall-off,
 // uneven slope, room light, vignetting), motion blur, defocus, sensor noise (shot and read) and
 // gamma on the 1x reflectance frame, then 8-bit grey.
 cv::Mat expose(cv::Mat frame, const CameraModel& camera, const ImagingOptions& opt, cv::RNG& rng,
-               const cv::Mat& range = {}) {
-    cv::Mat gain(frame.size(), CV_32F);
+               const RangeModel* range = nullptr) {
+    // The light's gain, pixel by pixel, in one pass over the frame; the terms that depend on one
+    // coordinate only are computed once per row or column.
     const double rmax2 = (camera.width / 2.0) * (camera.width / 2.0) + (camera.height / 2.0) * (camera.height / 2.0);
-    const bool inverse_square = opt.fill_reference_mm > 0 && !range.empty();
+    const bool inverse_square = opt.fill_reference_mm > 0 && range != nullptr;
+    std::vector<double> dx2(static_cast<std::size_t>(frame.cols)), slope(dx2.size()), ux(dx2.size());
+    for (int x = 0; x < frame.cols; ++x) {
+        const double dx = x - camera.width / 2.0;
+        dx2[static_cast<std::size_t>(x)] = dx * dx;
+        slope[static_cast<std::size_t>(x)] = 1.0 + opt.light_gradient * (2.0 * x / camera.width - 1.0);
+        ux[static_cast<std::size_t>(x)] = (x - camera.cx) / camera.fx;
+    }
     for (int y = 0; y < frame.rows; ++y) {
-        auto* row = gain.ptr<float>(y);
-        const float* r = inverse_square ? range.ptr<float>(y) : nullptr;
+        auto* row = frame.ptr<float>(y);
+        const double dy = y - camera.height / 2.0, dy2 = dy * dy;
+        const double uy = (y - camera.cy) / camera.fy, uy2 = uy * uy;
         for (int x = 0; x < frame.cols; ++x) {
-            const double dx = x - camera.width / 2.0, dy = y - camera.height / 2.0;
-            const double radial = 1.0 - opt.falloff * (dx * dx + dy * dy) / rmax2;
-            const double slope = 1.0 + opt.light_gradient * (2.0 * x / camera.width - 1.0);
-            double fill = radial * slope * opt.fill_share;
-            if (r != nullptr) fill *= std::pow(opt.fill_reference_mm / r[x], 2);
+            const auto i = static_cast<std::size_t>(x);
+            const double radial = 1.0 - opt.falloff * (dx2[i] + dy2) / rmax2;
+            double fill = radial * slope[i] * opt.fill_share;
+            if (inverse_square) fill *= std::pow(opt.fill_reference_mm / range->at(x, y, ux[i], uy), 2);
             double light = fill + opt.ambient;
             if (opt.vignetting > 0) {
-                const double ux = (x - camera.cx) / camera.fx, uy = (y - camera.cy) / camera.fy;
-                const double cos2 = 1.0 / (1.0 + ux * ux + uy * uy);
+                const double cos2 = 1.0 / (1.0 + ux[i] * ux[i] + uy2);
                 light *= 1.0 - opt.vignetting + opt.vignetting * cos2 * cos2;
             }
-            row[x] = static_cast<float>(opt.exposure * light);
+            row[x] *= static_cast<float>(opt.exposure * light);
         }
     }
-    frame = frame.mul(gain);
     if (opt.motion_blur_px >= 1.0) {
         const int k = 2 * static_cast<int>(std::ceil(opt.motion_blur_px / 2)) + 1;
         cv::Mat kernel = cv::Mat::zeros(k, k, CV_32F);
@@ -429,12 +458,9 @@ Expected<Scene> renderScene(const marker::Marker& marker, const CameraModel& cam
     cv::Mat small;
     cv::resize(view, small, roi.size(), 0, 0, cv::INTER_AREA);
     small.copyTo(frame(roi));
-    cv::Mat range;
-    if (opt.fill_reference_mm > 0) {
-        const double wall = opt.background_range_mm > 0 ? opt.background_range_mm : 3 * pose.translation[2];
-        range = rangeMap(camera, pose, half_card, wall);
-    }
-    scene.image = expose(std::move(frame), camera, opt, rng, range);
+    const double wall = opt.background_range_mm > 0 ? opt.background_range_mm : 3 * pose.translation[2];
+    const RangeModel range(camera, pose, half_card, wall);
+    scene.image = expose(std::move(frame), camera, opt, rng, &range);
     return scene;
 }
 

@@ -1,8 +1,11 @@
 // Black-box tests of `fima eval`: bad settings refused with exit 2 and nothing written, a tiny
-// table1 run that writes its tables and plots, and a tiny docking run.
+// table1 run that writes its tables and plots, and a tiny docking run resumed.
 #include <gtest/gtest.h>
 
 #include <filesystem>
+#include <fstream>
+#include <string>
+#include <vector>
 
 #include "tests/support/cli_runner.hpp"
 
@@ -39,6 +42,34 @@ TEST_F(Cli, EvalTable1WritesTablesAndPlots) {
                                path("ds"), "--out-dir", path("res"), "--quiet"});
     EXPECT_EQ(other.exit_code, 2);
     EXPECT_NE(other.err.find("other settings"), std::string::npos) << other.err;
+}
+
+// --resume reuses the cases an earlier run finished and runs again one whose saved file does not fit.
+TEST_F(Cli, EvalDockingResumesFinishedCases) {
+    const std::vector<std::string> run{"eval",     "docking", "--trials",  "1",         "--rates", "5",
+                                       "--lights", "on,off",  "--out-dir", path("res"), "--quiet"};
+    const CliRun first = fima(run);
+    ASSERT_EQ(first.exit_code, 0) << first.err;
+    const std::string table = slurp(path("res/docking.md"));
+    ASSERT_TRUE(std::filesystem::exists(path("res/cases/5hz_light_on.txt")));
+    ASSERT_TRUE(std::filesystem::exists(path("res/cases/5hz_light_off.txt")));
+    // Spoil one saved case: it is run again (a warning), the other is reused; same table.
+    std::ofstream(path("res/cases/5hz_light_off.txt"), std::ios::trunc) << "fima-eval-docking-case v0\n";
+    auto resume = run;
+    resume.erase(resume.end() - 1); // without --quiet: the reuse is reported
+    resume.emplace_back("--resume");
+    const CliRun again = fima(resume);
+    ASSERT_EQ(again.exit_code, 0) << again.err;
+    EXPECT_NE(again.err.find("5 Hz, light on: reused from"), std::string::npos) << again.err;
+    EXPECT_EQ(again.err.find("5 Hz, light off: reused"), std::string::npos) << again.err;
+    EXPECT_NE(again.err.find("other settings or another build; running the case again"), std::string::npos)
+        << again.err;
+    EXPECT_EQ(slurp(path("res/docking.md")), table);
+    // Other settings (another seed): nothing is reused.
+    resume.insert(resume.end() - 1, {"--seed", "5"});
+    const CliRun other = fima(resume);
+    ASSERT_EQ(other.exit_code, 0) << other.err;
+    EXPECT_EQ(other.err.find("reused from"), std::string::npos) << other.err;
 }
 
 } // namespace

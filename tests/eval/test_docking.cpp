@@ -1,6 +1,6 @@
 // The machinery of `fima eval docking` (eval/docking.hpp): the station's geometry against the
 // docking output, a short docking run through the real renderer, detector and pose estimator,
-// and the summary's ranges and improvements.
+// the summary's ranges and improvements, and the saved cases that --resume reads back.
 #include <gtest/gtest.h>
 
 #include "core/pose/docking.hpp"
@@ -114,6 +114,77 @@ TEST(EvalDocking, TrialsDoNotDependOnTheWorkerCount) {
     EXPECT_NE((*one)[0].nav_error.x, (*one)[1].nav_error.x);
     spec.workers = -1;
     EXPECT_FALSE(runDocking(spec, {10, true}));
+}
+
+// `fima eval docking --resume`: a saved case reads back exactly, and only under its own key.
+TEST(EvalDocking, SavedCaseReadsBackExactlyUnderItsOwnKeyOnly) {
+    std::vector<DockingTrial> t(2);
+    t[0].nav_error = {16.875250496279534, -0.1 / 3, 1e-300};
+    t[0].dock_error = {-0.87989673226081777, 0.019477009506307239, -0.24222385784510717};
+    t[0].frames = 57;
+    t[0].read = 56;
+    t[0].time_s = 3.74;
+    t[0].docked = true;
+    t[1].nav_error = {-2, 3, -4};
+    t[1].frames = 720;
+    t[1].time_s = 12;
+    const DockingSpec spec;
+    const std::string key = caseKey(spec, {60, true}, 0x1234abcdU);
+    EXPECT_NE(key, caseKey(spec, {60, false}, 0x1234abcdU));
+    EXPECT_NE(key, caseKey(spec, {30, true}, 0x1234abcdU));
+    EXPECT_NE(key, caseKey(spec, {60, true}, 0x1234abceU)); // another build
+    DockingSpec other = spec;
+    other.seed = 7;
+    EXPECT_NE(key, caseKey(other, {60, true}, 0x1234abcdU));
+    other = spec;
+    other.camera.visible = true;
+    EXPECT_NE(key, caseKey(other, {60, true}, 0x1234abcdU));
+
+    const std::string text = caseTrialsText(key, t);
+    const auto back = parseCaseTrials(text, key, 2);
+    ASSERT_TRUE(back) << back.error().message;
+    ASSERT_EQ(back->size(), 2U);
+    for (std::size_t i = 0; i < 2; ++i) {
+        const DockingTrial &a = t[i], &b = (*back)[i];
+        EXPECT_EQ(a.nav_error.x, b.nav_error.x); // bit for bit, not approximately
+        EXPECT_EQ(a.nav_error.y, b.nav_error.y);
+        EXPECT_EQ(a.nav_error.theta_deg, b.nav_error.theta_deg);
+        EXPECT_EQ(a.dock_error.x, b.dock_error.x);
+        EXPECT_EQ(a.dock_error.y, b.dock_error.y);
+        EXPECT_EQ(a.dock_error.theta_deg, b.dock_error.theta_deg);
+        EXPECT_EQ(a.frames, b.frames);
+        EXPECT_EQ(a.read, b.read);
+        EXPECT_EQ(a.time_s, b.time_s);
+        EXPECT_EQ(a.docked, b.docked);
+    }
+    EXPECT_FALSE(parseCaseTrials(text, caseKey(spec, {60, true}, 1), 2));   // another build's
+    EXPECT_FALSE(parseCaseTrials(text, key, 3));                            // fewer trials than asked
+    EXPECT_FALSE(parseCaseTrials(text.substr(0, text.size() - 5), key, 2)); // a line cut short
+    EXPECT_FALSE(parseCaseTrials("", key, 0));
+}
+
+TEST(EvalDocking, SavedCaseWithABadLineIsRefused) {
+    const DockingSpec spec;
+    const std::string key = caseKey(spec, {15, true}, 1);
+    const std::string good = "1,2,3,4,5,6,10,9,2.5,1";
+    ASSERT_TRUE(parseCaseTrials(key + "\n" + good + "\n", key, 1));
+    for (const std::string bad : {"1,2,3,4,5,6,10,11,2.5,1",  // more frames read than rendered
+                                  "1,2,3,4,5,6,10,9,2.5,2",   // docked neither 0 nor 1
+                                  "1,2,3,4,5,6,-1,0,2.5,1",   // negative frames
+                                  "1,2,3,4,5,nan,10,9,2.5,1", // not finite
+                                  "1,2,3,4,5,6,10,9,-2.5,1",  // negative time
+                                  "1,2,3,4,5,6,10,9,2.5",     // a field missing
+                                  "1,2,3,4,5,6,10,9,2.5,1,0", // one too many
+                                  "1,2,3,4,5,6,10,9,2.5,1 ",  // trailing space
+                                  ",1,2,3,4,5,6,10,9,2.5,1",  // leading comma
+                                  "1,,3,4,5,6,10,9,2.5,1",    // empty field
+                                  "1,2,3,4,5,6,10.5,9,2.5,1", // frames not whole
+                                  "x,2,3,4,5,6,10,9,2.5,1"}) {
+        SCOPED_TRACE(bad);
+        const auto r = parseCaseTrials(key + "\n" + bad + "\n", key, 1);
+        ASSERT_FALSE(r);
+        EXPECT_NE(r.error().message.find("line 2"), std::string::npos) << r.error().message;
+    }
 }
 
 } // namespace
