@@ -50,9 +50,10 @@ package-arm64:
 
 # The detector against OpenCV, libapriltag and ZXing on the same frames (ratios), the pose against
 # a single ArUco, the pipeline's throughput and latency, the service's capture-to-client latency,
-# and the read paths' detection rates (see bench/).
+# the read paths' detection rates, and what a simulated frame costs beside its detection (see bench/).
 bench: build
 	$(BUILD)/bench/fima_bench
+	$(BUILD)/bench/fima_render_bench
 	$(BUILD)/bench/fima_pose_bench
 	$(BUILD)/bench/fima_pipeline_bench
 	$(BUILD)/bench/fima_server_bench
@@ -61,13 +62,14 @@ bench: build
 
 # The paper's experiments on synthetic data (docs/evaluation.md): Table 1 on the default dataset
 # (4 markers x 4 backgrounds x 25 views, 1000 occluded images per marker; the dataset is kept in
-# $(BUILD)/eval-dataset and reused), then the docking experiments (500 trials per case; this takes
-# hours on two cores: EVAL_DOCKING_ARGS=--trials 20 for a quick look). Not part of `make test`.
+# $(BUILD)/eval-dataset and reused), then the docking experiments (500 trials per case, about 80
+# minutes on two cores; each finished case is kept and --resume goes on from there after an
+# interruption; EVAL_DOCKING_ARGS=--trials 20 for a quick look). Not part of `make test`.
 EVAL_TABLE1_ARGS ?=
 EVAL_DOCKING_ARGS ?=
 eval: build
 	$(BUILD)/app/fima eval table1 --dataset $(BUILD)/eval-dataset --out-dir $(BUILD)/eval-results $(EVAL_TABLE1_ARGS)
-	$(BUILD)/app/fima eval docking --out-dir $(BUILD)/eval-results $(EVAL_DOCKING_ARGS)
+	$(BUILD)/app/fima eval docking --out-dir $(BUILD)/eval-results --resume $(EVAL_DOCKING_ARGS)
 
 # Unit tests under AddressSanitizer + UndefinedBehaviorSanitizer, but for the detector's statistical
 # sweeps (120 rendered scenes each, 4 minutes of the run under ASan): the same code paths run

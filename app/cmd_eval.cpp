@@ -45,28 +45,29 @@ struct Table1Args {
 
 Status writeText(const fs::path& path, const std::string& text) { return writeFileAtomic(path, text); }
 
-// The goal for the reader FiMa ships (DAH with every read path).
+std::string joined(const std::vector<std::string>& names) {
+    std::string out;
+    for (const auto& n : names)
+        out += (out.empty() ? "" : ", ") + n;
+    return out;
+}
+
+// The evaluation's goal for the reader FiMa ships (eval::goalVerdict).
 std::string goalLine(const std::vector<eval::Table1Row>& rows) {
-    const eval::Table1Row* fima = nullptr;
-    for (const auto& r : rows) {
-        if (r.reader == eval::Reader::DahFima) fima = &r;
+    const eval::GoalVerdict v = eval::goalVerdict(rows);
+    if (!v.has_dah) return "goal: no DAH row";
+    std::string verdict = v.met() ? "met" : "NOT met";
+    if (v.rates_met && v.behind.empty() && !v.tied_at_full.empty()) verdict = "met but for a tie at 100%";
+    std::string detail = "clean " + eval::percent(v.clean) + ", occluded " + eval::percent(v.occluded) + ", wrong " +
+                         std::to_string(v.wrong);
+    if (!v.behind.empty()) detail += ", not strictly ahead of: " + joined(v.behind);
+    if (!v.tied_at_full.empty()) {
+        detail += ", tied at 100% (every image read by both; no reader can lead there) in a column with: " +
+                  joined(v.tied_at_full);
     }
-    if (fima == nullptr) return "goal: no DAH row";
-    const double clean = fima->clean.rate().value_or(0), occl = fima->occluded.rate().value_or(0);
-    std::string behind; // markers the DAH is not strictly ahead of, in either column
-    for (const auto& r : rows) {
-        if (eval::kindOf(r.reader) == marker::MarkerKind::Dah) continue;
-        const bool ahead =
-            clean > r.clean.rate().value_or(0) && (fima->occluded.images == 0 || occl > r.occluded.rate().value_or(0));
-        if (!ahead) behind += (behind.empty() ? "" : ", ") + eval::readerTitle(r.reader);
-    }
-    const bool ahead = behind.empty();
-    const int wrong = fima->clean.wrong + fima->occluded.wrong;
-    const bool met = clean >= 0.995 && (fima->occluded.images == 0 || occl >= 0.95) && wrong == 0 && ahead;
-    return std::string("goal (DAH >= 99.5% clean, >= 95% occluded, no wrong payload, ahead of every other marker): ") +
-           (met ? "met" : "NOT met") + " (clean " + eval::percent(fima->clean.rate()) + ", occluded " +
-           eval::percent(fima->occluded.rate()) + ", wrong " + std::to_string(wrong) +
-           (ahead ? ", ahead of every other marker" : ", not strictly ahead of: " + behind) + ")";
+    if (v.behind.empty() && v.tied_at_full.empty()) detail += ", ahead of every other marker";
+    return "goal (DAH >= 99.5% clean, >= 95% occluded, no wrong payload, ahead of every other marker): " + verdict +
+           " (" + detail + ")";
 }
 
 int runTable1(const Table1Args& a) {

@@ -96,6 +96,39 @@ std::string dataCapacity(Reader reader, double size_mm, double min_module_mm) {
     return "?";
 }
 
+GoalVerdict goalVerdict(const std::vector<Table1Row>& rows) {
+    GoalVerdict v;
+    const auto fima =
+        std::find_if(rows.begin(), rows.end(), [](const Table1Row& r) { return r.reader == Reader::DahFima; });
+    if (fima == rows.end()) return v;
+    v.has_dah = true;
+    v.clean = fima->clean.rate().value_or(0);
+    v.occluded = fima->occluded.rate();
+    v.wrong = fima->clean.wrong + fima->occluded.wrong;
+    v.rates_met = v.clean >= 0.995 && v.occluded.value_or(1) >= 0.95 && v.wrong == 0;
+    const auto full = [](const RateCell& c) { return c.images > 0 && c.found == c.images; };
+    for (const auto& r : rows) {
+        if (kindOf(r.reader) == marker::MarkerKind::Dah) continue;
+        bool behind = false, tied = false;
+        const auto column = [&](const RateCell& dah, const RateCell& other) {
+            if (dah.rate().value_or(0) > other.rate().value_or(0)) return;
+            if (full(dah) && full(other)) {
+                tied = true;
+            } else {
+                behind = true;
+            }
+        };
+        column(fima->clean, r.clean);
+        if (fima->occluded.images > 0) column(fima->occluded, r.occluded);
+        if (behind) {
+            v.behind.push_back(readerTitle(r.reader));
+        } else if (tied) {
+            v.tied_at_full.push_back(readerTitle(r.reader));
+        }
+    }
+    return v;
+}
+
 std::vector<Table1Row> table1(const std::vector<Sample>& samples, double size_mm) {
     std::vector<Table1Row> rows;
     for (const Reader r : kReaders) {

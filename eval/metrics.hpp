@@ -58,6 +58,22 @@ struct Table1Row {
 // One row per reader that has samples, in kReaders order.
 [[nodiscard]] std::vector<Table1Row> table1(const std::vector<Sample>& samples, double size_mm);
 
+// The evaluation's goal for the reader FiMa ships (DAH, every read path): >= 99.5% clean and
+// >= 95% occluded, no wrong payload, and ahead of every other marker in both columns. Where
+// another marker also reads every image of a column, no reader can be ahead of it: that column is
+// a tie at 100%, reported apart from being behind.
+struct GoalVerdict {
+    bool has_dah = false;
+    double clean = 0;
+    std::optional<double> occluded; // none without occluded images
+    int wrong = 0;
+    bool rates_met = false;                // the two rates and no wrong payload
+    std::vector<std::string> behind;       // markers the DAH does not lead in some column
+    std::vector<std::string> tied_at_full; // markers it leads except for a column both read in full
+    [[nodiscard]] bool met() const { return rates_met && behind.empty() && tied_at_full.empty(); }
+};
+[[nodiscard]] GoalVerdict goalVerdict(const std::vector<Table1Row>& rows);
+
 enum class BinBy { Distance, ViewAngle };
 struct Bin {
     double lo = 0;

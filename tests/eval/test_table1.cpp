@@ -243,6 +243,60 @@ TEST(EvalMetrics, RatesTimesAndBins) {
     EXPECT_EQ(last.back().cell.images, 1); // the upper edge belongs to the last bin
 }
 
+Table1Row rowOf(Reader reader, int clean_found, int clean_images, int occl_found, int occl_images, int wrong = 0) {
+    Table1Row r;
+    r.reader = reader;
+    r.clean.images = clean_images;
+    r.clean.found = clean_found;
+    r.clean.wrong = wrong;
+    r.occluded.images = occl_images;
+    r.occluded.found = occl_found;
+    return r;
+}
+
+// The goal: the DAH leads every other marker in both columns; a column that both read in full is a
+// tie at 100%, told apart from being behind.
+TEST(EvalMetrics, GoalVerdictTellsATieAt100PercentFromBeingBehind) {
+    const std::vector<Table1Row> ahead{rowOf(Reader::DahFima, 100, 100, 994, 1000),
+                                       rowOf(Reader::Aruco, 99, 100, 985, 1000),
+                                       rowOf(Reader::DataMatrixBox, 98, 100, 145, 1000)};
+    const GoalVerdict a = goalVerdict(ahead);
+    EXPECT_TRUE(a.met());
+    EXPECT_TRUE(a.behind.empty());
+    EXPECT_TRUE(a.tied_at_full.empty());
+
+    auto tie = ahead;
+    tie[2].clean.found = 100; // the boxed Data Matrix reads every clean view too
+    const GoalVerdict t = goalVerdict(tie);
+    EXPECT_FALSE(t.met());
+    EXPECT_TRUE(t.rates_met);
+    EXPECT_TRUE(t.behind.empty());
+    EXPECT_EQ(t.tied_at_full, std::vector<std::string>{readerTitle(Reader::DataMatrixBox)});
+
+    auto behind = ahead;
+    behind[0].clean.found = 99; // 99% against ArUco's 99%: level, not at 100%: behind
+    const GoalVerdict b = goalVerdict(behind);
+    EXPECT_FALSE(b.met());
+    EXPECT_FALSE(b.rates_met); // 99% < 99.5%
+    EXPECT_EQ(b.behind, std::vector<std::string>{readerTitle(Reader::Aruco)});
+
+    auto occluded_behind = tie;
+    occluded_behind[1].occluded.found = 996; // ArUco ahead under occlusion
+    const GoalVerdict o = goalVerdict(occluded_behind);
+    EXPECT_EQ(o.behind, std::vector<std::string>{readerTitle(Reader::Aruco)});
+    EXPECT_EQ(o.tied_at_full, std::vector<std::string>{readerTitle(Reader::DataMatrixBox)});
+
+    auto wrong = ahead;
+    wrong[0].clean.wrong = 1;
+    EXPECT_FALSE(goalVerdict(wrong).rates_met);
+    EXPECT_FALSE(goalVerdict(wrong).met());
+    EXPECT_FALSE(goalVerdict({rowOf(Reader::Aruco, 1, 1, 0, 0)}).has_dah);
+    // The paper's rule is the DAH too: never a rival.
+    auto with_paper = ahead;
+    with_paper.push_back(rowOf(Reader::DahPaper, 100, 100, 738, 1000));
+    EXPECT_TRUE(goalVerdict(with_paper).met());
+}
+
 TEST(EvalReport, TablesSayNaWhereThePaperIsSilent) {
     std::vector<Sample> samples(2);
     samples[0].reader = Reader::DahPaper;
