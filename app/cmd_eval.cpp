@@ -191,6 +191,7 @@ struct DockingArgs {
     int jobs = 0;
     bool visible_camera = false;
     bool resume = false;
+    bool resume_any_build = false;
     bool quiet = false;
 };
 
@@ -216,23 +217,31 @@ std::optional<std::uint32_t> programCrc32() {
     return static_cast<std::uint32_t>(crc);
 }
 
-// One case's trials: with --resume, those `saved` by an earlier run of this build with the same
-// settings; otherwise (or where the saved file does not fit) run now, and saved for a later
-// --resume. Errors are printed.
+// One case's trials: with --resume, those `saved` by an earlier run of this build (any build with
+// --resume-any-build) with the same settings; otherwise, or where the saved file does not fit,
+// run now and saved for a later --resume. Errors are printed.
 std::optional<std::vector<eval::DockingTrial>> caseTrials(const eval::DockingSpec& spec, const eval::DockingCase& c,
                                                           const DockingArgs& a, const fs::path& saved,
                                                           std::optional<std::uint32_t> program) {
-    const std::string key = program ? eval::caseKey(spec, c, *program) : std::string();
+    const std::string key = eval::caseKey(spec, c);
     std::error_code ec;
-    if (a.resume && program && fs::exists(saved, ec)) {
+    if ((a.resume || a.resume_any_build) && fs::exists(saved, ec)) {
         auto text = readTextFile(saved.string());
-        auto trials = text ? eval::parseCaseTrials(*text, key, spec.trials)
-                           : Expected<std::vector<eval::DockingTrial>>(text.error());
-        if (trials) {
-            if (!a.quiet) std::cerr << "docking " << caseName(c) << ": reused from " << saved.string() << "\n";
-            return *trials;
+        auto got = text ? eval::parseCaseTrials(*text, key, spec.trials) : Expected<eval::SavedCase>(text.error());
+        char crc[16];
+        std::snprintf(crc, sizeof crc, "%08x", got ? got->program_crc32 : 0U);
+        if (got && (a.resume_any_build || got->program_crc32 == program)) {
+            if (!a.quiet) {
+                std::cerr << "docking " << caseName(c) << ": reused from " << saved.string()
+                          << (got->program_crc32 == program ? ""
+                                                            : std::string(" (saved by another build, ") + crc + ")")
+                          << "\n";
+            }
+            return got->trials;
         }
-        printWarning(saved.string() + ": " + trials.error().message + "; running the case again");
+        printWarning(saved.string() + ": " +
+                     (got ? std::string("saved by another build (") + crc + ")" : got.error().message) +
+                     "; running the case again");
     }
     ProgressBar bar("docking " + caseName(c), !a.quiet);
     auto trials = eval::runDocking(spec, c, [&bar](std::size_t d, std::size_t t) { bar.update(d, t); });
@@ -242,7 +251,7 @@ std::optional<std::vector<eval::DockingTrial>> caseTrials(const eval::DockingSpe
     }
     if (program) {
         fs::create_directories(saved.parent_path(), ec);
-        if (auto st = writeText(saved, eval::caseTrialsText(key, *trials)); !st)
+        if (auto st = writeText(saved, eval::caseTrialsText(key, *program, *trials)); !st)
             printWarning(st.error().message + " (the case is not saved for --resume)");
     }
     return *trials;
@@ -370,6 +379,9 @@ void addDocking(CLI::App& eval, int& exit_code) {
     cmd->add_flag("--resume", a->resume,
                   "reuse the cases that an earlier run of this same build with the same settings finished "
                   "(--out-dir/cases/)");
+    cmd->add_flag("--resume-any-build", a->resume_any_build,
+                  "as --resume, also reusing cases another build saved (to redraw the tables and plots after a "
+                  "change that cannot alter the trials)");
     cmd->add_flag("--quiet", a->quiet, "no progress bar");
     cmd->callback([a, &exit_code] { exit_code = runDockingCmd(*a); });
 }

@@ -277,17 +277,22 @@ Expected<std::vector<DockingTrial>> runDocking(const DockingSpec& spec, const Do
     return trials;
 }
 
-std::string caseKey(const DockingSpec& spec, const DockingCase& c, std::uint32_t program_crc32) {
-    char buf[200];
-    std::snprintf(buf, sizeof buf,
-                  "fima-eval-docking-case v1 program-crc32=%08x seed=%u trials=%d camera=%s rate=%.17g light=%s",
-                  program_crc32, spec.seed, spec.trials, spec.camera.visible ? "visible" : "infrared", c.rate_hz,
-                  c.room_light ? "on" : "off");
+namespace {
+constexpr std::string_view kCaseMagic = "fima-eval-docking-case v1 program-crc32=";
+} // namespace
+
+std::string caseKey(const DockingSpec& spec, const DockingCase& c) {
+    char buf[160];
+    std::snprintf(buf, sizeof buf, "seed=%u trials=%d camera=%s rate=%.17g light=%s", spec.seed, spec.trials,
+                  spec.camera.visible ? "visible" : "infrared", c.rate_hz, c.room_light ? "on" : "off");
     return buf;
 }
 
-std::string caseTrialsText(const std::string& key, const std::vector<DockingTrial>& trials) {
-    std::string text = key + "\n";
+std::string caseTrialsText(const std::string& key, std::uint32_t program_crc32,
+                           const std::vector<DockingTrial>& trials) {
+    char crc[16];
+    std::snprintf(crc, sizeof crc, "%08x ", program_crc32);
+    std::string text = std::string(kCaseMagic) + crc + key + "\n";
     char line[400];
     for (const auto& t : trials) {
         std::snprintf(line, sizeof line, "%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%d,%d,%.17g,%d\n", t.nav_error.x,
@@ -298,11 +303,19 @@ std::string caseTrialsText(const std::string& key, const std::vector<DockingTria
     return text;
 }
 
-Expected<std::vector<DockingTrial>> parseCaseTrials(const std::string& text, const std::string& key, int count) {
+Expected<SavedCase> parseCaseTrials(const std::string& text, const std::string& key, int count) {
     std::istringstream in(text);
     std::string line;
-    if (!std::getline(in, line) || line != key) return invalidArgument("saved for other settings or another build");
-    std::vector<DockingTrial> trials;
+    SavedCase saved;
+    // "<magic><8 hex digits> <key>"
+    const std::size_t hex = kCaseMagic.size();
+    if (!std::getline(in, line) || line.compare(0, hex, kCaseMagic) != 0 || line.size() < hex + 9 ||
+        line[hex + 8] != ' ' ||
+        std::from_chars(line.data() + hex, line.data() + hex + 8, saved.program_crc32, 16).ptr !=
+            line.data() + hex + 8) {
+        return invalidArgument("not a saved docking case");
+    }
+    if (line.compare(hex + 9, std::string::npos, key) != 0) return invalidArgument("saved for other settings");
     int number = 1;
     while (std::getline(in, line)) {
         ++number;
@@ -332,12 +345,13 @@ Expected<std::vector<DockingTrial>> parseCaseTrials(const std::string& text, con
         if (!finite || t.frames < 0 || t.read < 0 || t.read > t.frames || t.time_s < 0 || (docked != 0 && docked != 1))
             return invalidArgument(where + "a value out of range");
         t.docked = docked == 1;
-        trials.push_back(t);
+        saved.trials.push_back(t);
     }
-    if (static_cast<int>(trials.size()) != count) {
-        return invalidArgument("holds " + std::to_string(trials.size()) + " trials, not " + std::to_string(count));
+    if (static_cast<int>(saved.trials.size()) != count) {
+        return invalidArgument("holds " + std::to_string(saved.trials.size()) + " trials, not " +
+                               std::to_string(count));
     }
-    return trials;
+    return saved;
 }
 
 DockingSummary summarise(const std::vector<DockingTrial>& trials) {

@@ -91,15 +91,20 @@ struct DockingCase {
 runDocking(const DockingSpec& spec, const DockingCase& c,
            const std::function<void(std::size_t, std::size_t)>& progress = {});
 
-// A finished case saved for `fima eval docking --resume`: a first line naming what produced the
-// trials (`key`: the program, the settings and the case; see caseKey), then one trial per line,
-// every number at full precision so that a resumed run reports what the first one would have.
-[[nodiscard]] std::string caseKey(const DockingSpec& spec, const DockingCase& c, std::uint32_t program_crc32);
-[[nodiscard]] std::string caseTrialsText(const std::string& key, const std::vector<DockingTrial>& trials);
-// The trials saved in `text`. Errors: another key (other settings, another build of the program),
-// not `count` trials, or a line that is not a trial.
-[[nodiscard]] Expected<std::vector<DockingTrial>> parseCaseTrials(const std::string& text, const std::string& key,
-                                                                  int count);
+// A finished case saved for `fima eval docking --resume`: a first line naming the program that
+// produced the trials (the CRC-32 of its file) and the settings (`key`: caseKey), then one trial
+// per line, every number at full precision so that a resumed run reports what the first one
+// would have.
+[[nodiscard]] std::string caseKey(const DockingSpec& spec, const DockingCase& c);
+[[nodiscard]] std::string caseTrialsText(const std::string& key, std::uint32_t program_crc32,
+                                         const std::vector<DockingTrial>& trials);
+struct SavedCase {
+    std::uint32_t program_crc32 = 0;
+    std::vector<DockingTrial> trials;
+};
+// The trials saved in `text` (whichever program saved them: the caller decides). Errors: other
+// settings, not `count` trials, or a line that is not a trial.
+[[nodiscard]] Expected<SavedCase> parseCaseTrials(const std::string& text, const std::string& key, int count);
 
 // Ranges (max - min) and the improvement of docking over navigation alone: 1 - dock / nav.
 struct AxisSummary {

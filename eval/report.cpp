@@ -1,8 +1,10 @@
 #include "eval/report.hpp"
 
 #include <algorithm>
+#include <cmath>
 #include <cstdio>
 #include <sstream>
+#include <vector>
 
 #include "core/common/xml_text.hpp"
 
@@ -215,6 +217,27 @@ std::string svgHeader(double w, double h, const std::string& title) {
     return buf + escapeXml(title) + "</text>\n";
 }
 
+} // namespace
+
+std::vector<double> niceTicks(double lo, double hi) {
+    std::vector<double> ticks;
+    if (!(std::isfinite(lo) && std::isfinite(hi) && hi > lo)) return ticks;
+    const double raw = (hi - lo) / 8, magnitude = std::pow(10.0, std::floor(std::log10(raw)));
+    double step = 10 * magnitude;
+    for (const double m : {1.0, 2.0, 2.5, 5.0}) {
+        if (raw <= m * magnitude * (1 + 1e-9)) {
+            step = m * magnitude;
+            break;
+        }
+    }
+    const auto first = static_cast<long long>(std::ceil(lo / step - 1e-9));
+    for (long long k = first; static_cast<double>(k) * step <= hi + step * 1e-9; ++k)
+        ticks.push_back(static_cast<double>(k) * step);
+    return ticks;
+}
+
+namespace {
+
 std::string axes(const Frame& f, const std::string& x_label, const std::string& y_label, bool x_ticks) {
     std::ostringstream o;
     char buf[320];
@@ -223,20 +246,23 @@ std::string axes(const Frame& f, const std::string& x_label, const std::string& 
                   "stroke=\"#444\"/>\n",
                   f.left, f.top, f.width, f.height);
     o << buf;
-    for (int k = 0; k <= 6; ++k) {
-        const double v = f.lo_y + (f.hi_y - f.lo_y) * k / 6;
+    // Grid lines at round values; the zero line darker (the plots are of errors around 0).
+    for (const double v : niceTicks(f.lo_y, f.hi_y)) {
         std::snprintf(buf, sizeof buf,
-                      "<line x1=\"%.1f\" y1=\"%.1f\" x2=\"%.1f\" y2=\"%.1f\" stroke=\"#e4e4e4\"/><text x=\"%.1f\" "
-                      "y=\"%.1f\" text-anchor=\"end\">%.3g</text>\n",
-                      f.left, f.y(v), f.left + f.width, f.y(v), f.left - 6, f.y(v) + 4, v);
+                      "<line x1=\"%.1f\" y1=\"%.1f\" x2=\"%.1f\" y2=\"%.1f\" stroke=\"%s\"/><text x=\"%.1f\" "
+                      "y=\"%.1f\" text-anchor=\"end\">%g</text>\n",
+                      f.left, f.y(v), f.left + f.width, f.y(v), v == 0 ? "#999" : "#e4e4e4", f.left - 6, f.y(v) + 4, v);
         o << buf;
-        if (!x_ticks) continue;
-        const double u = f.lo_x + (f.hi_x - f.lo_x) * k / 6;
-        std::snprintf(buf, sizeof buf,
-                      "<line x1=\"%.1f\" y1=\"%.1f\" x2=\"%.1f\" y2=\"%.1f\" stroke=\"#e4e4e4\"/><text x=\"%.1f\" "
-                      "y=\"%.1f\" text-anchor=\"middle\">%.3g</text>\n",
-                      f.x(u), f.top, f.x(u), f.top + f.height, f.x(u), f.top + f.height + 16, u);
-        o << buf;
+    }
+    if (x_ticks) {
+        for (const double u : niceTicks(f.lo_x, f.hi_x)) {
+            std::snprintf(buf, sizeof buf,
+                          "<line x1=\"%.1f\" y1=\"%.1f\" x2=\"%.1f\" y2=\"%.1f\" stroke=\"%s\"/><text x=\"%.1f\" "
+                          "y=\"%.1f\" text-anchor=\"middle\">%g</text>\n",
+                          f.x(u), f.top, f.x(u), f.top + f.height, u == 0 ? "#999" : "#e4e4e4", f.x(u),
+                          f.top + f.height + 16, u);
+            o << buf;
+        }
     }
     std::snprintf(buf, sizeof buf,
                   "<text x=\"%.1f\" y=\"%.1f\" text-anchor=\"middle\">%s</text>\n<text x=\"18\" y=\"%.1f\" "

@@ -40,6 +40,10 @@ struct PointGroup {
     std::string colour;
     std::vector<std::pair<double, double>> points;
 };
+// Round values for an axis from `lo` to `hi`: 1, 2, 2.5 or 5 x 10^k apart, four to nine of them
+// (none for an empty or non-finite range).
+[[nodiscard]] std::vector<double> niceTicks(double lo, double hi);
+
 [[nodiscard]] std::string scatterSvg(const std::string& title, const std::string& x_label, const std::string& y_label,
                                      const std::vector<PointGroup>& groups);
 

@@ -44,7 +44,8 @@ TEST_F(Cli, EvalTable1WritesTablesAndPlots) {
     EXPECT_NE(other.err.find("other settings"), std::string::npos) << other.err;
 }
 
-// --resume reuses the cases an earlier run finished and runs again one whose saved file does not fit.
+// --resume reuses the cases an earlier run of the same build finished, and runs again one whose
+// saved file does not fit or that another build saved; --resume-any-build reuses that one too.
 TEST_F(Cli, EvalDockingResumesFinishedCases) {
     const std::vector<std::string> run{"eval",     "docking", "--trials",  "1",         "--rates", "5",
                                        "--lights", "on,off",  "--out-dir", path("res"), "--quiet"};
@@ -62,8 +63,25 @@ TEST_F(Cli, EvalDockingResumesFinishedCases) {
     ASSERT_EQ(again.exit_code, 0) << again.err;
     EXPECT_NE(again.err.find("5 Hz, light on: reused from"), std::string::npos) << again.err;
     EXPECT_EQ(again.err.find("5 Hz, light off: reused"), std::string::npos) << again.err;
-    EXPECT_NE(again.err.find("other settings or another build; running the case again"), std::string::npos)
-        << again.err;
+    EXPECT_NE(again.err.find("not a saved docking case; running the case again"), std::string::npos) << again.err;
+    EXPECT_EQ(slurp(path("res/docking.md")), table);
+    // Saved by another build: run again under --resume, reused under --resume-any-build.
+    const std::string saved = slurp(path("res/cases/5hz_light_on.txt"));
+    const std::size_t crc = saved.find("program-crc32=") + std::string("program-crc32=").size();
+    std::string foreign = saved;
+    foreign.replace(crc, 8, saved.compare(crc, 8, "00000000") == 0 ? "00000001" : "00000000");
+    std::ofstream(path("res/cases/5hz_light_on.txt"), std::ios::trunc) << foreign;
+    const CliRun rebuilt = fima(resume);
+    ASSERT_EQ(rebuilt.exit_code, 0) << rebuilt.err;
+    EXPECT_NE(rebuilt.err.find("saved by another build"), std::string::npos) << rebuilt.err;
+    EXPECT_EQ(rebuilt.err.find("5 Hz, light on: reused"), std::string::npos) << rebuilt.err;
+    std::ofstream(path("res/cases/5hz_light_on.txt"), std::ios::trunc) << foreign;
+    auto any_build = resume;
+    any_build.back() = "--resume-any-build";
+    const CliRun redrawn = fima(any_build);
+    ASSERT_EQ(redrawn.exit_code, 0) << redrawn.err;
+    EXPECT_NE(redrawn.err.find("5 Hz, light on: reused from"), std::string::npos) << redrawn.err;
+    EXPECT_NE(redrawn.err.find("(saved by another build, 0000000"), std::string::npos) << redrawn.err;
     EXPECT_EQ(slurp(path("res/docking.md")), table);
     // Other settings (another seed): nothing is reused.
     resume.insert(resume.end() - 1, {"--seed", "5"});

@@ -116,7 +116,8 @@ TEST(EvalDocking, TrialsDoNotDependOnTheWorkerCount) {
     EXPECT_FALSE(runDocking(spec, {10, true}));
 }
 
-// `fima eval docking --resume`: a saved case reads back exactly, and only under its own key.
+// `fima eval docking --resume`: a saved case reads back exactly, with the CRC of the program that
+// saved it, and only under its own settings.
 TEST(EvalDocking, SavedCaseReadsBackExactlyUnderItsOwnKeyOnly) {
     std::vector<DockingTrial> t(2);
     t[0].nav_error = {16.875250496279534, -0.1 / 3, 1e-300};
@@ -129,23 +130,26 @@ TEST(EvalDocking, SavedCaseReadsBackExactlyUnderItsOwnKeyOnly) {
     t[1].frames = 720;
     t[1].time_s = 12;
     const DockingSpec spec;
-    const std::string key = caseKey(spec, {60, true}, 0x1234abcdU);
-    EXPECT_NE(key, caseKey(spec, {60, false}, 0x1234abcdU));
-    EXPECT_NE(key, caseKey(spec, {30, true}, 0x1234abcdU));
-    EXPECT_NE(key, caseKey(spec, {60, true}, 0x1234abceU)); // another build
+    const std::string key = caseKey(spec, {60, true});
+    EXPECT_NE(key, caseKey(spec, {60, false}));
+    EXPECT_NE(key, caseKey(spec, {30, true}));
     DockingSpec other = spec;
     other.seed = 7;
-    EXPECT_NE(key, caseKey(other, {60, true}, 0x1234abcdU));
+    EXPECT_NE(key, caseKey(other, {60, true}));
     other = spec;
     other.camera.visible = true;
-    EXPECT_NE(key, caseKey(other, {60, true}, 0x1234abcdU));
+    EXPECT_NE(key, caseKey(other, {60, true}));
+    other = spec;
+    other.trials = 499;
+    EXPECT_NE(key, caseKey(other, {60, true}));
 
-    const std::string text = caseTrialsText(key, t);
+    const std::string text = caseTrialsText(key, 0x1234abcdU, t);
     const auto back = parseCaseTrials(text, key, 2);
     ASSERT_TRUE(back) << back.error().message;
-    ASSERT_EQ(back->size(), 2U);
+    EXPECT_EQ(back->program_crc32, 0x1234abcdU); // the build that saved it, for the caller to judge
+    ASSERT_EQ(back->trials.size(), 2U);
     for (std::size_t i = 0; i < 2; ++i) {
-        const DockingTrial &a = t[i], &b = (*back)[i];
+        const DockingTrial &a = t[i], &b = back->trials[i];
         EXPECT_EQ(a.nav_error.x, b.nav_error.x); // bit for bit, not approximately
         EXPECT_EQ(a.nav_error.y, b.nav_error.y);
         EXPECT_EQ(a.nav_error.theta_deg, b.nav_error.theta_deg);
@@ -157,17 +161,22 @@ TEST(EvalDocking, SavedCaseReadsBackExactlyUnderItsOwnKeyOnly) {
         EXPECT_EQ(a.time_s, b.time_s);
         EXPECT_EQ(a.docked, b.docked);
     }
-    EXPECT_FALSE(parseCaseTrials(text, caseKey(spec, {60, true}, 1), 2));   // another build's
+    EXPECT_FALSE(parseCaseTrials(text, caseKey(spec, {60, false}), 2));     // other settings
     EXPECT_FALSE(parseCaseTrials(text, key, 3));                            // fewer trials than asked
     EXPECT_FALSE(parseCaseTrials(text.substr(0, text.size() - 5), key, 2)); // a line cut short
     EXPECT_FALSE(parseCaseTrials("", key, 0));
+    std::string bad_crc = text;
+    bad_crc[text.find("1234abcd")] = 'g';
+    EXPECT_FALSE(parseCaseTrials(bad_crc, key, 2));                     // the program's CRC not hexadecimal
+    EXPECT_FALSE(parseCaseTrials(text.substr(text.find(' ')), key, 2)); // no magic
 }
 
 TEST(EvalDocking, SavedCaseWithABadLineIsRefused) {
     const DockingSpec spec;
-    const std::string key = caseKey(spec, {15, true}, 1);
+    const std::string key = caseKey(spec, {15, true});
+    const std::string head = caseTrialsText(key, 1, {});
     const std::string good = "1,2,3,4,5,6,10,9,2.5,1";
-    ASSERT_TRUE(parseCaseTrials(key + "\n" + good + "\n", key, 1));
+    ASSERT_TRUE(parseCaseTrials(head + good + "\n", key, 1));
     for (const std::string bad : {"1,2,3,4,5,6,10,11,2.5,1",  // more frames read than rendered
                                   "1,2,3,4,5,6,10,9,2.5,2",   // docked neither 0 nor 1
                                   "1,2,3,4,5,6,-1,0,2.5,1",   // negative frames
@@ -181,7 +190,7 @@ TEST(EvalDocking, SavedCaseWithABadLineIsRefused) {
                                   "1,2,3,4,5,6,10.5,9,2.5,1", // frames not whole
                                   "x,2,3,4,5,6,10,9,2.5,1"}) {
         SCOPED_TRACE(bad);
-        const auto r = parseCaseTrials(key + "\n" + bad + "\n", key, 1);
+        const auto r = parseCaseTrials(head + bad + "\n", key, 1);
         ASSERT_FALSE(r);
         EXPECT_NE(r.error().message.find("line 2"), std::string::npos) << r.error().message;
     }

@@ -297,6 +297,25 @@ TEST(EvalMetrics, GoalVerdictTellsATieAt100PercentFromBeingBehind) {
     EXPECT_TRUE(goalVerdict(with_paper).met());
 }
 
+TEST(EvalReport, AxesTickAtRoundValues) {
+    EXPECT_EQ(niceTicks(-21.2, 16.4), (std::vector<double>{-20, -15, -10, -5, 0, 5, 10, 15}));
+    EXPECT_EQ(niceTicks(-35, 35), (std::vector<double>{-30, -20, -10, 0, 10, 20, 30}));
+    EXPECT_EQ(niceTicks(-1.5, 1.5), (std::vector<double>{-1.5, -1, -0.5, 0, 0.5, 1, 1.5}));
+    const std::vector<double> unit = niceTicks(0, 1);
+    ASSERT_EQ(unit.size(), 6U);
+    EXPECT_DOUBLE_EQ(unit[1], 0.2);
+    EXPECT_DOUBLE_EQ(unit.back(), 1.0);
+    EXPECT_EQ(niceTicks(3, 27), (std::vector<double>{5, 10, 15, 20, 25}));
+    EXPECT_TRUE(niceTicks(1, 1).empty());
+    EXPECT_TRUE(niceTicks(2, 1).empty());
+    EXPECT_TRUE(niceTicks(0, std::nan("")).empty());
+    // A plot's grid: every label a round number.
+    const std::string svg = boxPlotSvg("t", "mm", {{"a", "#000", {-21.2, 0, 16.4}}});
+    EXPECT_NE(svg.find(">-20</text>"), std::string::npos) << svg;
+    EXPECT_NE(svg.find(">10</text>"), std::string::npos);
+    EXPECT_EQ(svg.find(">16.4</text>"), std::string::npos);
+}
+
 TEST(EvalReport, TablesSayNaWhereThePaperIsSilent) {
     std::vector<Sample> samples(2);
     samples[0].reader = Reader::DahPaper;
