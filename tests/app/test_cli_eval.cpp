@@ -84,8 +84,8 @@ TEST_F(Cli, EvalDockingResumesFinishedCases) {
     EXPECT_NE(redrawn.err.find("(saved by another build, 0000000"), std::string::npos) << redrawn.err;
     EXPECT_EQ(slurp(path("res/docking.md")), table);
     // Other settings (another seed): nothing is reused.
-    resume.insert(resume.end() - 1, {"--seed", "5"});
-    const CliRun other = fima(resume);
+    const CliRun other = fima({"eval", "docking", "--trials", "1", "--rates", "5", "--lights", "on", "--seed", "5",
+                               "--out-dir", path("res"), "--resume"});
     ASSERT_EQ(other.exit_code, 0) << other.err;
     EXPECT_EQ(other.err.find("reused from"), std::string::npos) << other.err;
 }
