@@ -292,7 +292,8 @@ int runDockingCmd(const DockingArgs& a) {
     std::vector<eval::ValueGroup> box_x, box_y, box_t;
     const std::optional<std::uint32_t> program = programCrc32();
     if (!program) printWarning("cannot read this program's own file: finished cases are not saved for --resume");
-    const std::vector<std::string> colours{"#1f77b4", "#2ca02c", "#ff7f0e", "#d62728", "#9467bd", "#8c564b"};
+    // Navigation alone is red (#d62728) in every plot: no case takes its colour.
+    const std::vector<std::string> colours{"#1f77b4", "#2ca02c", "#ff7f0e", "#17becf", "#9467bd", "#8c564b"};
     for (std::size_t k = 0; k < cases.size(); ++k) {
         const auto& c = cases[k];
         const std::string stem = mm(c.rate_hz, 0) + "hz_light_" + (c.room_light ? "on" : "off");
