@@ -17,17 +17,14 @@
 #include "core/marker/marker.hpp"
 #include "core/sim/scene.hpp"
 #include "eval/camera_model.hpp"
+#include "tests/support/dah_marker.hpp"
 
 using namespace fima;
 
 namespace {
 
 const marker::Marker& dahMarker() {
-    static const marker::Marker m = [] {
-        marker::MarkerRequest r;
-        r.payload = "DAH-pattern";
-        return marker::buildMarker(r).value();
-    }();
+    static const marker::Marker m = test::dahMarker("DAH-pattern");
     return m;
 }
 

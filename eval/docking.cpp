@@ -7,11 +7,11 @@
 #include <cstdio>
 #include <mutex>
 #include <random>
-#include <sstream>
 #include <string_view>
 #include <thread>
 
 #include "core/calib/calibration.hpp"
+#include "core/common/csv.hpp"
 #include "core/detect/detector.hpp"
 #include "core/pose/docking.hpp"
 #include "core/pose/pattern_points.hpp"
@@ -278,7 +278,16 @@ Expected<std::vector<DockingTrial>> runDocking(const DockingSpec& spec, const Do
 }
 
 namespace {
+
 constexpr std::string_view kCaseMagic = "fima-eval-docking-case v1 program-crc32=";
+
+// `field`, the whole of it, as a number.
+template <typename T>
+bool whole(const std::string& field, T& v) {
+    const auto [end, ec] = std::from_chars(field.data(), field.data() + field.size(), v);
+    return ec == std::errc() && end == field.data() + field.size();
+}
+
 } // namespace
 
 std::string caseKey(const DockingSpec& spec, const DockingCase& c) {
@@ -304,38 +313,28 @@ std::string caseTrialsText(const std::string& key, std::uint32_t program_crc32,
 }
 
 Expected<SavedCase> parseCaseTrials(const std::string& text, const std::string& key, int count) {
-    std::istringstream in(text);
-    std::string line;
     SavedCase saved;
-    // "<magic><8 hex digits> <key>"
+    // "<magic><8 hex digits> <key>", then the trials as CSV.
+    const std::string_view head = std::string_view(text).substr(0, text.find('\n'));
     const std::size_t hex = kCaseMagic.size();
-    if (!std::getline(in, line) || line.compare(0, hex, kCaseMagic) != 0 || line.size() < hex + 9 ||
-        line[hex + 8] != ' ' ||
-        std::from_chars(line.data() + hex, line.data() + hex + 8, saved.program_crc32, 16).ptr !=
-            line.data() + hex + 8) {
+    if (head.substr(0, hex) != kCaseMagic || head.size() < hex + 9 || head[hex + 8] != ' ' ||
+        std::from_chars(head.data() + hex, head.data() + hex + 8, saved.program_crc32, 16).ptr !=
+            head.data() + hex + 8) {
         return invalidArgument("not a saved docking case");
     }
-    if (line.compare(hex + 9, std::string::npos, key) != 0) return invalidArgument("saved for other settings");
-    int number = 1;
-    while (std::getline(in, line)) {
-        ++number;
-        const std::string where = "line " + std::to_string(number) + ": ";
-        const char* p = line.data();
-        const char* const end = line.data() + line.size();
-        const auto field = [&](auto& v) {
-            if (p < end && *p == ',' && p != line.data()) ++p;
-            const auto [next, ec] = std::from_chars(p, end, v);
-            if (ec != std::errc() || (next != end && *next != ',')) return false;
-            p = next;
-            return true;
-        };
+    if (head.substr(hex + 9) != key) return invalidArgument("saved for other settings");
+    auto rows = parseCsv(std::string_view(text).substr(std::min(text.size(), head.size() + 1)));
+    if (!rows) return rows.error();
+    for (const CsvRow& row : *rows) {
+        const std::string where = "line " + std::to_string(row.line + 1) + ": "; // after the key's line
+        const auto& f = row.fields;
         DockingTrial t;
         int docked = 0;
-        if (!(field(t.nav_error.x) && field(t.nav_error.y) && field(t.nav_error.theta_deg) && field(t.dock_error.x) &&
-              field(t.dock_error.y) && field(t.dock_error.theta_deg) && field(t.frames) && field(t.read) &&
-              field(t.time_s) && field(docked)) ||
-            p != end) {
-            return invalidArgument(where + "not a trial");
+        if (f.size() != 10 || !whole(f[0], t.nav_error.x) || !whole(f[1], t.nav_error.y) ||
+            !whole(f[2], t.nav_error.theta_deg) || !whole(f[3], t.dock_error.x) || !whole(f[4], t.dock_error.y) ||
+            !whole(f[5], t.dock_error.theta_deg) || !whole(f[6], t.frames) || !whole(f[7], t.read) ||
+            !whole(f[8], t.time_s) || !whole(f[9], docked)) {
+            return invalidArgument(where + "not a trial (10 numbers)");
         }
         const double values[] = {t.nav_error.x,  t.nav_error.y,  t.nav_error.theta_deg,
                                  t.dock_error.x, t.dock_error.y, t.dock_error.theta_deg,

@@ -230,6 +230,9 @@ std::vector<double> niceTicks(double lo, double hi) {
             break;
         }
     }
+    // Past 2^53 steps from zero, whole steps are no longer distinct doubles (and the count could
+    // overflow): such an axis (a value far beyond any error plotted here) gets no grid.
+    if (std::max(std::abs(lo), std::abs(hi)) / step > 0x1p53) return ticks;
     const auto first = static_cast<long long>(std::ceil(lo / step - 1e-9));
     for (long long k = first; static_cast<double>(k) * step <= hi + step * 1e-9; ++k)
         ticks.push_back(static_cast<double>(k) * step);

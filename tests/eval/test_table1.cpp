@@ -309,6 +309,7 @@ TEST(EvalReport, AxesTickAtRoundValues) {
     EXPECT_TRUE(niceTicks(1, 1).empty());
     EXPECT_TRUE(niceTicks(2, 1).empty());
     EXPECT_TRUE(niceTicks(0, std::nan("")).empty());
+    EXPECT_TRUE(niceTicks(1e30, 1e30 + 1e11).empty()); // 1e19 steps from zero: no grid, no overflow
     // A plot's grid: every label a round number.
     const std::string svg = boxPlotSvg("t", "mm", {{"a", "#000", {-21.2, 0, 16.4}}});
     EXPECT_NE(svg.find(">-20</text>"), std::string::npos) << svg;
