@@ -1,8 +1,36 @@
 find_package(spdlog REQUIRED) # the log-capturing tests (web: no secret in the log)
 include(GoogleTest)
 
+# Which tests a build defines (docs/ci.md):
+# - the normal build: all of them;
+# - FIMA_SANITIZE (ASan + UBSan, `make test-asan`): the unit tests, the black-box tests of the
+#   program and one end-to-end smoke (e2e.Smoke), not the slow end-to-end, fault, browser and
+#   packaging suites, which the normal build runs;
+# - FIMA_TSAN (`make test-tsan`): only the test programs of the parts that run threads (marked
+#   CONCURRENT below), built by the target fima_tsan_tests.
+add_custom_target(fima_tsan_tests)
+
+# fima_test(NAME [CONCURRENT] SOURCES ... [LIBS ...] [DEFINITIONS ...]): a GoogleTest program of
+# tests/, its cases discovered into ctest. CONCURRENT: it tests code that runs threads, so the
+# ThreadSanitizer build has it too.
+function(fima_test name)
+  cmake_parse_arguments(T "CONCURRENT" "" "SOURCES;LIBS;DEFINITIONS" ${ARGN})
+  if(FIMA_TSAN AND NOT T_CONCURRENT)
+    return()
+  endif()
+  add_executable(${name} ${T_SOURCES})
+  target_include_directories(${name} PRIVATE ${PROJECT_SOURCE_DIR})
+  target_compile_definitions(${name} PRIVATE FIMA_SOURCE_DIR="${PROJECT_SOURCE_DIR}" ${T_DEFINITIONS})
+  target_link_libraries(${name} PRIVATE ${T_LIBS} fima_compile_options GTest::gtest_main)
+  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60)
+  if(T_CONCURRENT)
+    add_dependencies(fima_tsan_tests ${name})
+  endif()
+endfunction()
+
 # Unit tests of core/, mirroring its folders.
-add_executable(fima_unit_tests
+fima_test(fima_unit_tests
+  SOURCES
   core/test_calibration.cpp
   core/test_csv.cpp
   core/test_datamatrix_writer.cpp
@@ -25,12 +53,49 @@ add_executable(fima_unit_tests
   core/test_read_paths.cpp
   core/test_tag36h10.cpp
   support/peers.cpp
-)
-target_include_directories(fima_unit_tests PRIVATE ${PROJECT_SOURCE_DIR})
-target_compile_definitions(fima_unit_tests PRIVATE FIMA_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
-target_link_libraries(fima_unit_tests PRIVATE fima::core fima_compile_options GTest::gtest_main
-  opencv_imgcodecs ZXing::ZXing ZLIB::ZLIB PkgConfig::APRILTAG)
-gtest_discover_tests(fima_unit_tests DISCOVERY_TIMEOUT 60)
+  LIBS fima::core opencv_imgcodecs ZXing::ZXing ZLIB::ZLIB PkgConfig::APRILTAG)
+
+# Heap allocations per frame in steady state (a replaced, counting allocator: its own program).
+fima_test(fima_alloc_tests SOURCES core/test_detector_alloc.cpp support/alloc_counter.cpp LIBS fima::core)
+
+# Unit tests of server/, a program per module (tests/server/), and of web/: threads, drivers
+# through their seams, the pipeline, the listeners, the store, the web API through a real socket.
+fima_test(fima_camera_tests
+  SOURCES server/test_pixel_format.cpp server/test_replay_source.cpp server/test_simulated_camera.cpp
+          server/test_v4l2_camera.cpp
+  LIBS fima::server opencv_imgcodecs opencv_imgproc opencv_videoio)
+fima_test(fima_light_tests CONCURRENT
+  SOURCES server/test_capture_control.cpp server/test_exposure_controller.cpp server/test_lights.cpp
+  LIBS fima::server)
+fima_test(fima_pipeline_tests CONCURRENT
+  SOURCES server/test_frame_pipeline.cpp server/test_frame_recorder.cpp server/test_result_bus.cpp
+          server/test_rolling_stats.cpp
+  LIBS fima::server opencv_imgcodecs)
+fima_test(fima_net_tests CONCURRENT
+  SOURCES server/test_modbus_server.cpp server/test_reader_result_from_frame.cpp server/test_stream_server.cpp
+  LIBS fima::server fima::stream_client PkgConfig::MODBUS)
+fima_test(fima_store_tests CONCURRENT
+  SOURCES server/test_store_crash.cpp server/test_store_data.cpp server/test_store_open.cpp
+          server/test_store_settings.cpp server/test_store_users.cpp
+  LIBS fima::server)
+fima_test(fima_supervision_tests CONCURRENT
+  SOURCES server/test_liveness_monitor.cpp server/test_systemd_notifier.cpp
+  LIBS fima::server)
+fima_test(fima_web_tests CONCURRENT
+  SOURCES web/test_web_api.cpp
+  LIBS fima::web fima::server opencv_calib3d opencv_imgcodecs opencv_imgproc spdlog::spdlog)
+
+# Conformance tests of protocol/ (register map, stream frames).
+fima_test(fima_protocol_tests
+  SOURCES protocol/test_modbus_map.cpp protocol/test_stream_frame.cpp protocol/test_stream_golden.cpp
+  LIBS fima::protocol)
+
+# The evaluation's machinery (eval/): dataset and ground truth, readers, metrics, reports.
+fima_test(fima_eval_tests SOURCES eval/test_docking.cpp eval/test_table1.cpp LIBS fima::eval opencv_imgproc)
+
+if(FIMA_TSAN)
+  return()
+endif()
 
 # The program the black-box tests run. A cross build (packaging/cross-arm64.sh) runs it under its
 # emulator through a wrapper script: the tests start it with sh, and without binfmt_misc the
@@ -46,90 +111,41 @@ endif()
 
 # Black-box tests of the fima program.
 # fima config's tests arrange and check stores through fima::server.
-add_executable(fima_cli_tests app/test_cli.cpp app/test_cli_config.cpp app/test_cli_eval.cpp support/cli_runner.cpp
-  support/peers.cpp)
-target_include_directories(fima_cli_tests PRIVATE ${PROJECT_SOURCE_DIR})
-target_compile_definitions(fima_cli_tests PRIVATE FIMA_BINARY="${FIMA_TESTED_PROGRAM}")
-target_link_libraries(fima_cli_tests PRIVATE fima::core fima::server fima_compile_options GTest::gtest_main
-  nlohmann_json::nlohmann_json opencv_core opencv_imgcodecs opencv_aruco ZXing::ZXing PkgConfig::APRILTAG)
+fima_test(fima_cli_tests
+  SOURCES app/test_cli.cpp app/test_cli_config.cpp app/test_cli_eval.cpp support/cli_runner.cpp support/peers.cpp
+  LIBS fima::core fima::server nlohmann_json::nlohmann_json opencv_core opencv_imgcodecs opencv_aruco ZXing::ZXing
+       PkgConfig::APRILTAG
+  DEFINITIONS FIMA_BINARY="${FIMA_TESTED_PROGRAM}")
 add_dependencies(fima_cli_tests fima)
-gtest_discover_tests(fima_cli_tests DISCOVERY_TIMEOUT 60)
-
-# Heap allocations per frame in steady state (a replaced, counting allocator: its own executable).
-add_executable(fima_alloc_tests core/test_detector_alloc.cpp support/alloc_counter.cpp)
-target_include_directories(fima_alloc_tests PRIVATE ${PROJECT_SOURCE_DIR})
-target_link_libraries(fima_alloc_tests PRIVATE fima::core fima_compile_options GTest::gtest_main)
-gtest_discover_tests(fima_alloc_tests DISCOVERY_TIMEOUT 60)
-
-# Unit tests of server/ (threads, drivers through their seams, the pipeline).
-add_executable(fima_server_tests
-  server/test_capture_control.cpp
-  server/test_exposure_controller.cpp
-  server/test_lights.cpp
-  server/test_pixel_format.cpp
-  server/test_replay_source.cpp
-  server/test_simulated_camera.cpp
-  server/test_v4l2_camera.cpp
-  server/test_frame_pipeline.cpp
-  server/test_frame_recorder.cpp
-  server/test_modbus_server.cpp
-  server/test_reader_result_from_frame.cpp
-  server/test_result_bus.cpp
-  server/test_rolling_stats.cpp
-  server/test_stream_server.cpp
-  server/test_store_crash.cpp
-  server/test_store_data.cpp
-  server/test_store_open.cpp
-  server/test_store_settings.cpp
-  server/test_store_users.cpp
-  server/test_liveness_monitor.cpp
-  server/test_systemd_notifier.cpp
-  web/test_web_api.cpp
-)
-# The web UI's API tests (tests/web) join the server's: they run sessions, worker and live-view
-# threads, so they belong under TSan too.
-target_include_directories(fima_server_tests PRIVATE ${PROJECT_SOURCE_DIR})
-target_compile_definitions(fima_server_tests PRIVATE FIMA_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
-target_link_libraries(fima_server_tests PRIVATE fima::web fima::core fima::server fima::stream_client fima_compile_options GTest::gtest_main PkgConfig::MODBUS opencv_calib3d opencv_imgcodecs opencv_imgproc spdlog::spdlog)
-gtest_discover_tests(fima_server_tests DISCOVERY_TIMEOUT 60)
 
 # Black-box tests of `fima client` against a stream server in the test process.
-add_executable(fima_stream_cli_tests app/test_cli_client.cpp)
-target_include_directories(fima_stream_cli_tests PRIVATE ${PROJECT_SOURCE_DIR})
-target_compile_definitions(fima_stream_cli_tests PRIVATE FIMA_BINARY="${FIMA_TESTED_PROGRAM}")
-target_link_libraries(fima_stream_cli_tests PRIVATE fima::server fima_compile_options GTest::gtest_main)
+fima_test(fima_stream_cli_tests SOURCES app/test_cli_client.cpp LIBS fima::server
+  DEFINITIONS FIMA_BINARY="${FIMA_TESTED_PROGRAM}")
 add_dependencies(fima_stream_cli_tests fima)
-gtest_discover_tests(fima_stream_cli_tests DISCOVERY_TIMEOUT 60)
-
-# Conformance tests of protocol/ (register map, stream frames).
-add_executable(fima_protocol_tests protocol/test_modbus_map.cpp protocol/test_stream_frame.cpp
-  protocol/test_stream_golden.cpp)
-target_include_directories(fima_protocol_tests PRIVATE ${PROJECT_SOURCE_DIR})
-target_compile_definitions(fima_protocol_tests PRIVATE FIMA_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
-target_link_libraries(fima_protocol_tests PRIVATE fima::protocol fima_compile_options GTest::gtest_main)
-gtest_discover_tests(fima_protocol_tests DISCOVERY_TIMEOUT 60)
 
 # End-to-end: the real `fima serve` on a replay, read by Debian's mbpoll and python3-pymodbus and by
 # `fima client`, every value compared with `fima detect` on the same frame (tests/e2e). Debian's own
 # Python (its pymodbus lives there), not whatever python3 comes first on PATH.
 find_program(FIMA_SYSTEM_PYTHON3 python3 PATHS /usr/bin NO_DEFAULT_PATH REQUIRED)
-# e2e.SystemdNotify is not in the sanitizer builds: its 2 s watchdog under ASan's slowdown would
-# time the sanitizer, not the reader (the notifier and liveness code run under ASan in their
-# unit tests, SystemdNotifierTest and LivenessMonitor).
-set(FIMA_E2E_SUITES Modbus Stream ServeCommand)
-if(NOT FIMA_SANITIZE AND NOT FIMA_TSAN)
-  list(APPEND FIMA_E2E_SUITES SystemdNotify)
+if(FIMA_SANITIZE)
+  # The sanitizer build's one end-to-end run: a served replay read once on each port (Modbus, the
+  # stream, the web API's setup, login and status), then SIGTERM; any sanitizer report, leak or
+  # other exit code than 0 fails it. The suites below run once, in the normal build.
+  add_test(NAME e2e.Smoke
+    COMMAND ${FIMA_SYSTEM_PYTHON3} ${CMAKE_CURRENT_SOURCE_DIR}/e2e/serve_e2e.py --fima $<TARGET_FILE:fima> Smoke)
+  set_tests_properties(e2e.Smoke PROPERTIES TIMEOUT 300 LABELS e2e)
+  return()
 endif()
-foreach(suite ${FIMA_E2E_SUITES})
+foreach(suite Modbus Stream ServeCommand SystemdNotify)
   add_test(NAME e2e.${suite}
     COMMAND ${FIMA_SYSTEM_PYTHON3} ${CMAKE_CURRENT_SOURCE_DIR}/e2e/serve_e2e.py --fima $<TARGET_FILE:fima> ${suite})
-  set_tests_properties(e2e.${suite} PROPERTIES TIMEOUT 600)
+  set_tests_properties(e2e.${suite} PROPERTIES TIMEOUT 600 LABELS e2e)
 endforeach()
 
 # Faults survived by `fima serve` (tests/e2e/faults_e2e.py, docs/reliability.md "Faults"): the camera
 # gone and back, a full disk and a read-only store (a tmpfs mount and the immutable attribute: as
 # root, else skipped saying why), kill -9 during settings writes, misbehaving clients on every port,
-# SIGTERM under the soak's load. Each waits on conditions only, so they run under the sanitizers too.
+# SIGTERM under the soak's load.
 foreach(suite CameraVanishes StoreUnwritable KillDuringWrites HostileClients SigtermUnderLoad)
   add_test(NAME e2e.Faults.${suite}
     COMMAND ${FIMA_SYSTEM_PYTHON3} ${CMAKE_CURRENT_SOURCE_DIR}/e2e/faults_e2e.py --fima $<TARGET_FILE:fima> ${suite})
@@ -164,18 +180,10 @@ else()
   set_tests_properties(e2e.WebBrowser PROPERTIES LABELS "e2e;browser")
 endif()
 
-# The evaluation's machinery (eval/): dataset and ground truth, readers, metrics, reports.
-add_executable(fima_eval_tests eval/test_docking.cpp eval/test_table1.cpp)
-target_include_directories(fima_eval_tests PRIVATE ${PROJECT_SOURCE_DIR})
-target_link_libraries(fima_eval_tests PRIVATE fima::eval fima_compile_options GTest::gtest_main opencv_imgproc)
-gtest_discover_tests(fima_eval_tests DISCOVERY_TIMEOUT 60)
-
 # The Debian package (tests/packaging, docs/deploy.md): cpack in this build tree (the fixture),
 # then its contents, lintian, systemd-analyze on the unit, and an install, upgrade, removal and
-# purge in a throwaway root. Label packaging (`ctest -L packaging`); about a minute together.
-# Not in the sanitizer builds (make test-asan, test-tsan): a package of an instrumented program
-# is never shipped, and the normal build's `make test` runs these.
-if(NOT FIMA_SANITIZE AND NOT FIMA_TSAN)
+# purge in a throwaway root. Label packaging (`ctest -L packaging`). Not in the sanitizer builds:
+# a package of an instrumented program is never shipped.
 foreach(suite Build Contents Lintian Unit Install)
   add_test(NAME packaging.${suite}
     COMMAND ${FIMA_SYSTEM_PYTHON3} ${CMAKE_CURRENT_SOURCE_DIR}/packaging/package_test.py
@@ -185,4 +193,3 @@ endforeach()
 set_tests_properties(packaging.Build PROPERTIES FIXTURES_SETUP fima_deb RESOURCE_LOCK fima_deb_file)
 set_tests_properties(packaging.Contents packaging.Lintian packaging.Unit packaging.Install
   PROPERTIES FIXTURES_REQUIRED fima_deb)
-endif()

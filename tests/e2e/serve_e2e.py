@@ -7,7 +7,8 @@ and `python3-pymodbus` read the Modbus registers, `fima client` subscribes to th
 and every value read is compared with what `fima detect` reports for the same frame (the frame
 number in the registers names the file). Also: illegal addresses and values, 8 concurrent Modbus
 clients, the service's exit codes (a store it cannot open, a port in use, SIGTERM, --run-for), and
-sd_notify (readiness, watchdog pings that stop when the capture thread is frozen, stopping).
+sd_notify (readiness, watchdog pings that stop when the capture thread is frozen, stopping). Smoke,
+for the sanitizer build: one read on each port (Modbus, the stream, the web API), then SIGTERM.
 
 Usage: serve_e2e.py --fima PATH [unittest arguments, e.g. a test class name]
 Exits non-zero when a test fails, when a client program is missing, or when no test ran.
@@ -25,6 +26,9 @@ import tempfile
 import threading
 import time
 import unittest
+
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "soak"))
+import soakload as sl  # noqa: E402
 
 FIMA = None  # set in main()
 PAYLOAD = "DAH-e2e-station-07"
@@ -108,14 +112,15 @@ class Fixture:
                                   "--size", "50mm", os.path.join(self.replay, f)],
                                  check=True, capture_output=True, text=True).stdout
             self.expected.append(json.loads(out))
-        self.modbus_port, self.stream_port = free_port(), free_port()
+        self.modbus_port, self.stream_port, self.web_port = free_port(), free_port(), free_port()
         self.log = open(os.path.join(self.dir, "serve.log"), "w+")
         self.proc = subprocess.Popen(
             [FIMA, "serve", "--db", os.path.join(self.dir, "fima.db"), "--camera", self.replay, "--loop",
              "--modbus-port", str(self.modbus_port), "--stream-port", str(self.stream_port),
-             "--web-port", str(free_port()), "--status-interval", "1"], stdout=self.log, stderr=subprocess.STDOUT)
+             "--web-port", str(self.web_port), "--status-interval", "1"], stdout=self.log, stderr=subprocess.STDOUT)
         wait_for_port(self.modbus_port, self.proc)
         wait_for_port(self.stream_port, self.proc)
+        wait_for_port(self.web_port, self.proc)
 
     def pattern(self, frame_number):
         """What `fima detect` read in the frame the server numbered `frame_number`."""
@@ -335,6 +340,47 @@ class Stream(ServedReplay):
             lines = [json.loads(line) for line in stdout.splitlines() if line.strip()]
             self.assertEqual(sum(1 for r in lines if r.get("type") == "result"), 30)
             self.assertTrue(all(r["payload"] == PAYLOAD for r in lines if r.get("type") == "result"))
+
+
+class Smoke(ServedReplay):
+    """One read on each port of a served replay, for the sanitizer build (tests/CMakeLists.txt): a
+    sanitizer report or a leak at exit makes the SIGTERM exit code other than 0, which
+    tearDownClass fails on."""
+
+    def test_each_port_serves_the_same_results(self):
+        from pymodbus.client import ModbusTcpClient
+        c = ModbusTcpClient("127.0.0.1", port=self.fx.modbus_port, timeout=10)
+        self.assertTrue(c.connect(), "pymodbus cannot connect")
+        self.addCleanup(c.close)
+
+        def read_block():
+            rr = c.read_input_registers(0, RESULT_REGISTERS, slave=1)
+            self.assertFalse(rr.isError(), rr)
+            return decode_block(rr.registers)
+
+        block = self.wait_for_read(read_block, timeout=60)
+        self.assert_matches_detector(block, block["frame_number"])
+
+        out = subprocess.run([FIMA, "client", f"127.0.0.1:{self.fx.stream_port}", "--json", "--count", "5",
+                              "--timeout", "30"], capture_output=True, text=True, timeout=120)
+        self.assertEqual(out.returncode, 0, out.stdout + out.stderr)
+        results = [r for r in map(json.loads, filter(str.strip, out.stdout.splitlines())) if r.get("type") == "result"]
+        self.assertEqual(len(results), 5, out.stdout)
+        for r in results:
+            got = dict(payload=r["payload"], id_top_right=r["id_top_right"], id_bottom_left=r["id_bottom_left"],
+                       **{k: r["pose"][k] for k in ("x_mm", "y_mm", "z_mm", "roll_deg", "pitch_deg", "yaw_deg")})
+            self.assert_matches_detector(got, r["frame_number"])
+
+        api = sl.Api(self.fx.web_port, timeout=60)
+        status, state = api.get("/api/auth/state")
+        self.assertEqual((status, state["setup_required"]), (200, True), state)
+        api.setup_admin()
+        status, body = api.get("/api/status")
+        self.assertEqual(status, 200, body)
+        self.assertTrue(body["service"]["camera_ok"], body)
+        self.assertGreater(body["service"]["reads"], 0, body)
+        status, body = api.put("/api/settings", "not an object")
+        self.assertEqual(status, 400, body)
 
 
 class ServeCommand(unittest.TestCase):

@@ -1,25 +1,23 @@
 #include "tests/support/alloc_counter.hpp"
+#include "tests/support/sanitizers.hpp"
 
 #include <atomic>
 #include <cerrno>
 #include <cstddef>
 
-#if defined(__SANITIZE_ADDRESS__) || defined(__SANITIZE_THREAD__)
-#define FIMA_ALLOC_COUNTER 0
-#elif defined(__has_feature)
-#if __has_feature(address_sanitizer) || __has_feature(thread_sanitizer)
-#define FIMA_ALLOC_COUNTER 0
-#endif
-#endif
-#ifndef FIMA_ALLOC_COUNTER
-#define FIMA_ALLOC_COUNTER 1
-#endif
+// The sanitizers replace the allocator themselves.
+#define FIMA_ALLOC_COUNTER (!FIMA_TEST_ASAN && !FIMA_TEST_TSAN)
 
 namespace {
 
 std::atomic<bool> g_counting{false};
 std::atomic<std::uint64_t> g_allocations{0};
 std::atomic<std::uint64_t> g_bytes{0};
+
+} // namespace
+
+#if FIMA_ALLOC_COUNTER
+namespace {
 
 inline void note(std::size_t bytes) {
     if (g_counting.load(std::memory_order_relaxed)) {
@@ -30,7 +28,6 @@ inline void note(std::size_t bytes) {
 
 } // namespace
 
-#if FIMA_ALLOC_COUNTER
 // glibc's own allocator entry points, exported for exactly this use.
 // NOLINTBEGIN(bugprone-reserved-identifier,cert-dcl37-c,cert-dcl51-cpp)
 extern "C" {

@@ -27,6 +27,7 @@
 #include "tests/server/fake_v4l2_device.hpp"
 #include "tests/support/board_views.hpp"
 #include "tests/support/image_bytes.hpp"
+#include "tests/support/sanitizers.hpp"
 #include "tests/support/store_test_support.hpp"
 #include "tests/web/web_test_client.hpp"
 #include "web/authenticator.hpp"
@@ -69,7 +70,7 @@ json liveMeta(const std::string& message) {
 class WebApiTest : public ::testing::Test {
   protected:
     void SetUp() override {
-#if defined(__SANITIZE_THREAD__)
+#if FIMA_TEST_TSAN
         // OpenCV's parallel_for_ (TBB workers, inside the calibration wizard's board detection)
         // synchronises inside uninstrumented libraries, where ThreadSanitizer sees only races:
         // under it, OpenCV runs on the calling thread.
