@@ -1,23 +1,28 @@
 # FiMa-Reader: the two commands of the README's quick start, and the rest of the developer loop.
 #   make run    install the Debian packages, build, run the embedded default job
 #   make test   install the Debian packages, build, run every test
+# What runs where in CI, and why, with the measured times: docs/ci.md.
 BUILD      ?= build
-ASAN_BUILD ?= build-asan
+SAN_BUILD  ?= build-san
 TSAN_BUILD ?= build-tsan
-FUZZ_BUILD ?= build-fuzz
 FUZZ_SECONDS ?= 30
 JOBS       ?= $(shell nproc)
 CMAKE_ARGS ?=
+# A new build tree is made for Ninja (packaging/install-deps.sh installs it); one that exists keeps
+# the generator it was made with.
+generator = $(if $(wildcard $(1)/CMakeCache.txt),,-G Ninja)
 
-.PHONY: all deps build run test test-asan test-tsan soak fuzz bench eval package package-arm64 format format-check tidy tidy-ci clean
+.PHONY: all deps build run test san-build test-asan tsan-build test-tsan soak fuzz bench eval package package-arm64 format format-check tidy tidy-ci clean
 
 all: build
 
 deps:
 	packaging/install-deps.sh
 
+# The benchmarks are configured but left out of this build (bench/ is EXCLUDE_FROM_ALL): `make bench`
+# builds them.
 build: deps
-	cmake -S . -B $(BUILD) -DCMAKE_BUILD_TYPE=RelWithDebInfo $(CMAKE_ARGS)
+	cmake -S . -B $(BUILD) $(call generator,$(BUILD)) -DCMAKE_BUILD_TYPE=RelWithDebInfo $(CMAKE_ARGS)
 	cmake --build $(BUILD) -j$(JOBS)
 
 # The embedded default: the reader appliance on its simulated IR camera (a DAH docking approach at
@@ -52,6 +57,7 @@ package-arm64:
 # a single ArUco, the pipeline's throughput and latency, the service's capture-to-client latency,
 # the read paths' detection rates, and what a simulated frame costs beside its detection (see bench/).
 bench: build
+	cmake --build $(BUILD) -j$(JOBS) --target fima_benchmarks
 	$(BUILD)/bench/fima_bench
 	$(BUILD)/bench/fima_render_bench
 	$(BUILD)/bench/fima_pose_bench
@@ -71,33 +77,40 @@ eval: build
 	$(BUILD)/app/fima eval table1 --dataset $(BUILD)/eval-dataset --out-dir $(BUILD)/eval-results $(EVAL_TABLE1_ARGS)
 	$(BUILD)/app/fima eval docking --out-dir $(BUILD)/eval-results --resume $(EVAL_DOCKING_ARGS)
 
-# Unit tests under AddressSanitizer + UndefinedBehaviorSanitizer, but for the detector's statistical
-# sweeps (120 rendered scenes each, 4 minutes of the run under ASan): the same code paths run
-# under ASan in the detector's own tests, the occlusion and read-path tests and the fuzzed image
-# path; `make test` runs the sweeps. ASAN_EXCLUDE= runs everything.
+# One clang build carries AddressSanitizer + UndefinedBehaviorSanitizer and the libFuzzer targets:
+# the libraries are instrumented for both (-fsanitize=fuzzer-no-link,address,undefined), the fuzz
+# mains linked with -fsanitize=fuzzer (tests/fuzz/CMakeLists.txt). It defines the unit tests, the
+# black-box tests of the program and one end-to-end smoke (tests/CMakeLists.txt).
+san-build: deps
+	cmake -S . -B $(SAN_BUILD) $(call generator,$(SAN_BUILD)) -DCMAKE_C_COMPILER=clang -DCMAKE_CXX_COMPILER=clang++ \
+	  -DCMAKE_BUILD_TYPE=None -DFIMA_SANITIZE=ON -DFIMA_BUILD_FUZZ=ON -DFIMA_BUILD_BENCH=OFF $(CMAKE_ARGS)
+	cmake --build $(SAN_BUILD) -j$(JOBS)
+
+# Its tests, but for the detector's statistical sweeps (120 rendered scenes each, minutes under
+# ASan): their code paths run under ASan in the detector's own tests, the occlusion and read-path
+# tests and the fuzzed image path; `make test` runs the sweeps. ASAN_EXCLUDE= runs everything.
 ASAN_EXCLUDE ?= ^DetectorScenes[.](CleanFrames|HarshFrames|OccludedFrames|BoxedAndBare|SingleAruco)
-test-asan: deps
-	cmake -S . -B $(ASAN_BUILD) -DCMAKE_BUILD_TYPE=Debug -DFIMA_SANITIZE=ON -DFIMA_BUILD_BENCH=OFF $(CMAKE_ARGS)
-	cmake --build $(ASAN_BUILD) -j$(JOBS)
+test-asan: san-build
 	ASAN_OPTIONS=detect_leaks=1:abort_on_error=1 LSAN_OPTIONS=suppressions=$(CURDIR)/tests/lsan.supp:print_suppressions=0 \
 	  UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1 \
-	  ctest --test-dir $(ASAN_BUILD) --output-on-failure -j$(JOBS) --no-tests=error $(if $(ASAN_EXCLUDE),-E '$(ASAN_EXCLUDE)')
+	  ctest --test-dir $(SAN_BUILD) --output-on-failure -j$(JOBS) --no-tests=error $(if $(ASAN_EXCLUDE),-E '$(ASAN_EXCLUDE)')
 
-# The server's tests (threads: pipeline, result bus, listeners, store, web) under ThreadSanitizer.
-test-tsan: deps
-	cmake -S . -B $(TSAN_BUILD) -DCMAKE_BUILD_TYPE=RelWithDebInfo -DFIMA_TSAN=ON -DFIMA_BUILD_BENCH=OFF $(CMAKE_ARGS)
-	cmake --build $(TSAN_BUILD) -j$(JOBS) --target fima_server_tests
-	TSAN_OPTIONS=halt_on_error=1:second_deadlock_stack=1:suppressions=$(CURDIR)/tests/tsan.supp $(TSAN_BUILD)/tests/fima_server_tests
+# The libFuzzer targets of tests/fuzz (tests/fuzz/README.md), from the same build: each runs
+# FUZZ_SECONDS from a scratch copy of its checked-in corpus, $(JOBS) at a time; fails on any crash,
+# leak, timeout or memory blow-up, and prints each target's executions and coverage.
+fuzz: san-build
+	tests/fuzz/run.sh --jobs $(JOBS) $(SAN_BUILD)/tests/fuzz $(FUZZ_SECONDS)
 
-# The libFuzzer targets of tests/fuzz (clang, ASan+UBSan; tests/fuzz/README.md): built alone in
-# $(FUZZ_BUILD), each run FUZZ_SECONDS from a scratch copy of its checked-in corpus; fails on any
-# crash, leak, timeout or memory blow-up, and prints each target's executions and coverage.
-fuzz: deps
-	cmake -S . -B $(FUZZ_BUILD) -DCMAKE_C_COMPILER=clang -DCMAKE_CXX_COMPILER=clang++ -DCMAKE_BUILD_TYPE=None \
-	  "-DCMAKE_CXX_FLAGS=-O1 -gline-tables-only" -DFIMA_BUILD_FUZZ=ON -DFIMA_BUILD_TESTS=OFF -DFIMA_BUILD_BENCH=OFF \
-	  -DFIMA_FUZZ_SECONDS=$(FUZZ_SECONDS) $(CMAKE_ARGS)
-	cmake --build $(FUZZ_BUILD) -j$(JOBS) --target fuzz-targets
-	cmake --build $(FUZZ_BUILD) --target fuzz-run
+# ThreadSanitizer (clang) over the tests of the parts that run threads: the program's libraries and
+# the test programs marked CONCURRENT in tests/CMakeLists.txt (pipeline, listeners, store, web, ...).
+tsan-build: deps
+	cmake -S . -B $(TSAN_BUILD) $(call generator,$(TSAN_BUILD)) -DCMAKE_C_COMPILER=clang -DCMAKE_CXX_COMPILER=clang++ \
+	  -DCMAKE_BUILD_TYPE=RelWithDebInfo -DFIMA_TSAN=ON -DFIMA_BUILD_BENCH=OFF $(CMAKE_ARGS)
+	cmake --build $(TSAN_BUILD) -j$(JOBS) --target fima_tsan_tests
+
+test-tsan: tsan-build
+	TSAN_OPTIONS=halt_on_error=1:second_deadlock_stack=1:suppressions=$(CURDIR)/tests/tsan.supp \
+	  ctest --test-dir $(TSAN_BUILD) --output-on-failure -j$(JOBS) --no-tests=error
 
 SOURCES = $(shell git ls-files '*.cpp' '*.hpp')
 
@@ -105,26 +118,21 @@ format:
 	clang-format -i $(SOURCES)
 
 format-check:
-	clang-format --dry-run --Werror $(SOURCES)
+	@clang-format --dry-run --Werror $(SOURCES) && echo "format-check: $(words $(SOURCES)) files as .clang-format has them"
 
-# Every .cpp file, $(JOBS) clang-tidy processes at a time, a file each (so the last files spread over
-# every core; xargs exits non-zero if any reports an error).
-# tidy-ci, CI's step: the program's sources, the fuzz targets and the test support, without the
-# test cases themselves (a third of the files and more of the time; `make tidy` covers them). The
-# clang static analyzer's checks (half to two thirds of a file's time) run there on the code that
-# takes outside input (the listeners, the store, the camera, the protocol, image and text
-# decoding, the fuzz targets); the rest gets every other check in CI, and the analyzer too in
-# `make tidy` (ASan, UBSan and TSan run all of it in CI).
-TIDY_ALL = $(filter %.cpp,$(SOURCES))
-TIDY_CI = $(filter-out tests/%,$(TIDY_ALL)) $(filter tests/fuzz/% tests/support/%,$(TIDY_ALL))
-TIDY_CI_ANALYZED = $(filter server/% protocol/% web/% core/common/% tests/fuzz/%,$(TIDY_CI))
+# tidy: every .cpp file with every check of .clang-tidy, $(JOBS) clang-tidy processes at a time, a
+# file each (so the last files spread over every core; xargs exits non-zero if any reports one).
+# tidy-ci, CI's step: the files and checks .ci/tidy-scope picks (the program, the fuzz targets and
+# the test support; the static analyzer on the code that takes outside input); with TIDY_BASE=REV,
+# only those the change since REV can have altered (docs/ci.md).
+TIDY_BASE ?=
 tidy: build
-	printf '%s\n' $(TIDY_ALL) | xargs -P $(JOBS) -n 1 clang-tidy -p $(BUILD) --quiet
+	printf '%s\n' $(filter %.cpp,$(SOURCES)) | xargs -P $(JOBS) -n 1 clang-tidy -p $(BUILD) --quiet
 
 tidy-ci: build
-	{ printf 'A %s\n' $(TIDY_CI_ANALYZED); printf 'C %s\n' $(filter-out $(TIDY_CI_ANALYZED),$(TIDY_CI)); } | \
-	  xargs -P $(JOBS) -L 1 sh -c 'if [ "$$0" = A ]; then exec clang-tidy -p $(BUILD) --quiet "$$1"; \
-	    else exec clang-tidy -p $(BUILD) --quiet "--checks=-clang-analyzer-*" "$$1"; fi'
+	.ci/tidy-scope --build $(BUILD) $(if $(TIDY_BASE),--base $(TIDY_BASE)) > $(BUILD)/tidy-scope.txt
+	xargs -r -P $(JOBS) -L 1 sh -c 'if [ "$$0" = A ]; then exec clang-tidy -p $(BUILD) --quiet "$$1"; \
+	  else exec clang-tidy -p $(BUILD) --quiet "--checks=-clang-analyzer-*" "$$1"; fi' < $(BUILD)/tidy-scope.txt
 
 clean:
-	rm -rf $(BUILD) $(ASAN_BUILD) $(TSAN_BUILD) $(FUZZ_BUILD)
+	rm -rf $(BUILD) $(SAN_BUILD) $(TSAN_BUILD)

@@ -36,3 +36,7 @@ find_package(benchmark REQUIRED)
 add_executable(fima_render_bench render_bench.cpp)
 target_include_directories(fima_render_bench PRIVATE ${PROJECT_SOURCE_DIR})
 target_link_libraries(fima_render_bench PRIVATE fima::eval fima_compile_options benchmark::benchmark)
+
+# What `make bench` builds.
+add_custom_target(fima_benchmarks DEPENDS fima_bench fima_pose_bench fima_pipeline_bench fima_server_bench
+  fima_read_paths_eval fima_sequence_eval fima_render_bench)

@@ -11,17 +11,16 @@ target_compile_definitions(fima_compile_options INTERFACE ZX_USE_UTF8)
 if(FIMA_SANITIZE)
   set(_fima_san -fsanitize=address,undefined -fno-sanitize-recover=undefined -fno-omit-frame-pointer)
   # -O1, as the sanitizers' own documentation recommends: stack traces stay exact (no inlining
-  # across frames, frame pointers kept), and the suite runs several times faster than at -O0,
-  # which CI's time budget needs. It comes after CMAKE_CXX_FLAGS_<CONFIG> on the command line.
-  # -g1: line tables and functions, what a sanitizer's report needs, without the variables'
-  # locations, whose tracking is a third of the compile time of the big test files (141 s against
-  # 101 s for tests/web/test_web_api.cpp).
+  # across frames, frame pointers kept), and the suite runs several times faster than at -O0.
+  # It comes after CMAKE_CXX_FLAGS_<CONFIG> on the command line. -g1: line tables and functions,
+  # what a sanitizer's report needs, without the variables' locations (a third of the compile
+  # time; docs/ci.md).
   target_compile_options(fima_compile_options INTERFACE ${_fima_san} -O1 -g1 -fno-optimize-sibling-calls)
   target_link_options(fima_compile_options INTERFACE ${_fima_san})
 endif()
 if(FIMA_TSAN)
-  # -g1 as for the sanitizers above: TSan's reports need line tables, not variables.
-  target_compile_options(fima_compile_options INTERFACE -fsanitize=thread -fno-omit-frame-pointer -g1)
+  # -O1 and -g1 as for the sanitizers above: TSan's reports need line tables, not variables.
+  target_compile_options(fima_compile_options INTERFACE -fsanitize=thread -fno-omit-frame-pointer -O1 -g1)
   # GCC warns that TSan does not model the std::atomic_thread_fence in Boost.Asio's handler
   # invocation (-Wtsan); Asio hands handlers over under its scheduler's mutex, which TSan does see.
   if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU")
