@@ -122,9 +122,13 @@ format-check:
 
 # tidy: every .cpp file with every check of .clang-tidy, $(JOBS) clang-tidy processes at a time, a
 # file each (so the last files spread over every core; xargs exits non-zero if any reports one).
-# tidy-ci, CI's step: the files and checks .ci/tidy-scope picks (the program, the fuzz targets and
-# the test support; the static analyzer on the code that takes outside input); with TIDY_BASE=REV,
-# only those the change since REV can have altered (docs/ci.md).
+# tidy-ci, CI's step: the program's sources, the fuzz targets and the test support (TIDY_CI; the
+# test cases are left to `make tidy`), the clang static analyzer's checks only on the code that
+# takes outside input (TIDY_CI_ANALYZED: the listeners, the store, the camera, the protocol, image
+# and text decoding, the fuzz targets). With TIDY_BASE=REV, only the files whose result the change
+# since REV can have altered (.ci/tidy-scope, which reads these two lists; docs/ci.md).
+TIDY_CI = $(filter-out tests/%,$(filter %.cpp,$(SOURCES))) $(filter tests/fuzz/%.cpp tests/support/%.cpp,$(SOURCES))
+TIDY_CI_ANALYZED = $(filter server/% protocol/% web/% core/common/% tests/fuzz/%,$(TIDY_CI))
 TIDY_BASE ?=
 tidy: build
 	printf '%s\n' $(filter %.cpp,$(SOURCES)) | xargs -P $(JOBS) -n 1 clang-tidy -p $(BUILD) --quiet

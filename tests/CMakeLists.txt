@@ -22,6 +22,10 @@ function(fima_test name)
   target_include_directories(${name} PRIVATE ${PROJECT_SOURCE_DIR})
   target_compile_definitions(${name} PRIVATE FIMA_SOURCE_DIR="${PROJECT_SOURCE_DIR}" ${T_DEFINITIONS})
   target_link_libraries(${name} PRIVATE ${T_LIBS} fima_compile_options GTest::gtest_main)
+  # The test code itself with line tables only in the normal build (-g1 after its -g): a failing
+  # test reports through GoogleTest, and the variables' debug information is a third of these
+  # files' compile time (docs/ci.md). The code under test keeps -g.
+  target_compile_options(${name} PRIVATE $<$<CONFIG:RelWithDebInfo>:-g1>)
   gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60)
   if(T_CONCURRENT)
     add_dependencies(fima_tsan_tests ${name})

@@ -12,7 +12,7 @@ if [ "${1:-}" = "--jobs" ]; then
   jobs="$2"
   shift 2
 fi
-bin="$1" seconds="$2"
+bin="$(cd "$1" && pwd)" seconds="$2" # absolute: each target runs in its own folder
 shift 2
 if [ $# -eq 0 ]; then
   mapfile -t targets < <(find "$bin" -maxdepth 1 -type f -name 'fuzz_*' -perm -u+x -printf '%f\n' | sort)
