@@ -156,6 +156,17 @@ foreach(suite CameraVanishes StoreUnwritable KillDuringWrites HostileClients Sig
   set_tests_properties(e2e.Faults.${suite} PROPERTIES TIMEOUT 600 LABELS "e2e;faults")
 endforeach()
 
+# Hostile clients against `fima serve` (tests/e2e/hostile_e2e.py, issue 19, docs/security.md): deep
+# JSON, big and unauthenticated bodies, the login back-off and its timing, event and log flooding,
+# slowloris, request smuggling, DNS rebinding and the first-start setup code, the live view's
+# WebSocket limits, silent connections on the stream and Modbus ports, the audit trail; Modbus and
+# the stream watched while the web port is attacked. One server per class, each class a test.
+foreach(suite JsonBodies UnauthenticatedBodies Logins HttpConnections FirstStart LiveView Admission Audit)
+  add_test(NAME e2e.Hostile.${suite}
+    COMMAND ${FIMA_SYSTEM_PYTHON3} ${CMAKE_CURRENT_SOURCE_DIR}/e2e/hostile_e2e.py --fima $<TARGET_FILE:fima> ${suite})
+  set_tests_properties(e2e.Hostile.${suite} PROPERTIES TIMEOUT 300 LABELS "e2e;hostile")
+endforeach()
+
 # End-to-end in a real browser: Debian's chromium driven by playwright-core (npm ci from the
 # committed package-lock.json into the build tree) against `fima serve` on the simulated camera
 # (tests/e2e/web). Screenshots stay in the build tree (web-e2e-artifacts/). Without node, npm or

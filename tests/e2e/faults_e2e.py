@@ -96,7 +96,7 @@ class CameraVanishes(ServerCase):
         replay = os.path.join(self.dir, "replay")
         subprocess.run([FIMA, "simulate", "--out-dir", replay, "--frames", "12"], check=True, capture_output=True)
         s = self.start("--loop", camera=replay)
-        api = sl.Api(s.ports["web"]).setup_admin()
+        api = sl.Api(s.ports["web"]).setup_admin(code=s.setup_code)
         mb = modbus_client(s.ports["modbus"])
         self.addCleanup(mb.close)
         client = sl.FimaClient(FIMA, s.ports["stream"], "stream")
@@ -167,7 +167,7 @@ class StoreUnwritable(ServerCase):
         return body["error"]
 
     def run_fault(self, s, make_fault, clear_fault, says):
-        api = sl.Api(s.ports["web"]).setup_admin()
+        api = sl.Api(s.ports["web"]).setup_admin(code=s.setup_code)
         mb = modbus_client(s.ports["modbus"])
         self.addCleanup(mb.close)
         client = sl.FimaClient(FIMA, s.ports["stream"], "stream")
@@ -264,13 +264,13 @@ class KillDuringWrites(ServerCase):
     def test_every_acknowledged_write_survives_kill_9(self):
         db = os.path.join(self.dir, "fima.db")
         s = self.start(db=db)
-        sl.Api(s.ports["web"]).setup_admin()
+        sl.Api(s.ports["web"]).setup_admin(code=s.setup_code)
         acked_markers, acked_quality, sent_quality = [], [], []
         stop = threading.Event()
         errors = []
 
         def writer(kind):
-            api = sl.Api(s.ports["web"], timeout=10).setup_admin()
+            api = sl.Api(s.ports["web"], timeout=10).setup_admin(code=s.setup_code)
             k = 0
             while not stop.is_set():
                 k += 1
@@ -308,7 +308,7 @@ class KillDuringWrites(ServerCase):
         markers, quality = list(acked_markers), list(acked_quality)
 
         s2 = self.start(db=db, log_name="restart.log")
-        api = sl.Api(s2.ports["web"]).setup_admin()
+        api = sl.Api(s2.ports["web"]).setup_admin(code=s2.setup_code)
         status, body = api.get("/api/markers")
         self.assertEqual(status, 200, body)
         stored = {m["payload"] for m in body["markers"]}
@@ -344,7 +344,7 @@ class HostileClients(ServerCase):
 
     def test_misbehaving_connections_are_closed_and_the_others_served(self):
         s = self.start()
-        api = sl.Api(s.ports["web"]).setup_admin()
+        api = sl.Api(s.ports["web"]).setup_admin(code=s.setup_code)
         good_stream = sl.FimaClient(FIMA, s.ports["stream"], "good")
         self.addCleanup(good_stream.stop)
         good_stream.wait_results(5, LIMIT)
@@ -439,7 +439,7 @@ class SigtermUnderLoad(ServerCase):
     def test_exit_0_within_a_bound_and_the_store_intact(self):
         db = os.path.join(self.dir, "fima.db")
         s = self.start(db=db)
-        api = sl.Api(s.ports["web"]).setup_admin()
+        api = sl.Api(s.ports["web"]).setup_admin(code=s.setup_code)
         load = sl.Load(FIMA, s, subscribers=16, pollers=8, viewers=0)
         self.addCleanup(load.stop)
         viewers = [sl.WsViewer(s.ports["web"], api.cookies) for _ in range(4)]

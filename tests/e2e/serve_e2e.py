@@ -114,8 +114,9 @@ class Fixture:
             self.expected.append(json.loads(out))
         self.modbus_port, self.stream_port, self.web_port = free_port(), free_port(), free_port()
         self.log = open(os.path.join(self.dir, "serve.log"), "w+")
+        self.db = os.path.join(self.dir, "fima.db")
         self.proc = subprocess.Popen(
-            [FIMA, "serve", "--db", os.path.join(self.dir, "fima.db"), "--camera", self.replay, "--loop",
+            [FIMA, "serve", "--db", self.db, "--camera", self.replay, "--loop",
              "--modbus-port", str(self.modbus_port), "--stream-port", str(self.stream_port),
              "--web-port", str(self.web_port), "--status-interval", "1"], stdout=self.log, stderr=subprocess.STDOUT)
         wait_for_port(self.modbus_port, self.proc)
@@ -374,7 +375,7 @@ class Smoke(ServedReplay):
         api = sl.Api(self.fx.web_port, timeout=60)
         status, state = api.get("/api/auth/state")
         self.assertEqual((status, state["setup_required"]), (200, True), state)
-        api.setup_admin()
+        api.setup_admin(code=lambda: sl.read_setup_code(self.fx.log.name, self.fx.db))
         status, body = api.get("/api/status")
         self.assertEqual(status, 200, body)
         self.assertTrue(body["service"]["camera_ok"], body)

@@ -2,7 +2,8 @@
 in tests/e2e/faults_e2e.py use them).
 
 - Server: `fima serve` on free ports with a temporary store; its log, RSS and open descriptors.
-- Api: the HTTP API (docs/http-api.md) with a session: first-run setup, login, GET, PUT.
+- Api: the HTTP API (docs/http-api.md) with a session: first-run setup (with the one-time setup code
+  the server logs and writes beside its store: Server.setup_code, read_setup_code), login, GET, PUT.
 - FimaClient: one real `fima client --json` process, every result line counted.
 - SlowSubscriber: a stream subscriber in Python (docs/protocol.md) that reads a few results a
   second on a small receive buffer, so that its queue on the server overflows; it adds up the
@@ -17,6 +18,7 @@ Only the Python standard library and Debian's python3-pymodbus; run with /usr/bi
 import http.client
 import json
 import os
+import re
 import signal
 import socket
 import struct
@@ -32,6 +34,36 @@ import make_golden as wire  # noqa: E402  (the protocol's second encoder: frame(
 
 RESULT_REGISTERS = 77
 PASSWORD = "soak-admin-pass"
+SETUP_CODE = re.compile(r"setup code: ([A-Z2-9]{4}-[A-Z2-9]{4})")
+SETUP_CODE_FILE = "setup-code"  # beside the store file while no account exists
+
+
+def read_setup_code(log_path, db_path, timeout=5.0):
+    """The first-start setup code (docs/http-api.md, "First start") of the server that logs to
+    log_path with the store db_path: the log's line `setup code: XXXX-XXXX`, or the `setup-code`
+    file beside the store. Waits up to `timeout` seconds (call it once the server listens: it writes
+    the code as it starts listening); None when neither holds one by then (a server that asks for no
+    code: the setup is then sent without one, and one that wants a code refuses that with 403)."""
+    code_file = os.path.join(os.path.dirname(os.path.abspath(db_path)), SETUP_CODE_FILE)
+    deadline = time.monotonic() + timeout
+    while True:
+        try:
+            with open(log_path, errors="replace") as f:
+                m = SETUP_CODE.search(f.read())
+            if m:
+                return m.group(1)
+        except OSError:
+            pass
+        try:
+            with open(code_file, errors="replace") as f:
+                m = re.search(r"[A-Z2-9]{4}-[A-Z2-9]{4}", f.read())
+            if m:
+                return m.group(0)
+        except OSError:
+            pass
+        if time.monotonic() > deadline:
+            return None
+        time.sleep(0.1)
 
 
 def free_port():
@@ -88,6 +120,11 @@ class Server:
 
         wait_until(listening, timeout, "fima serve listens on its three ports")
 
+    def setup_code(self, timeout=5.0):
+        """This server's first-start setup code (read_setup_code), or None."""
+        self.log.flush()
+        return read_setup_code(self.log_path, self.db, timeout)
+
     def log_text(self):
         self.log.flush()
         with open(self.log_path, errors="replace") as f:
@@ -124,9 +161,10 @@ class Server:
 
 
 def problem_lines(log):
-    """The log's warning and error lines (spdlog: `[...] [warning] ...`, `[error]`, `[critical]`)."""
+    """The log's warning and error lines (spdlog: `[...] [warning] ...`, `[error]`, `[critical]`), but
+    the first start's announcement of the setup code (a warning by design: no account exists yet)."""
     return [line for line in log.splitlines()
-            if "[warning]" in line or "[error]" in line or "[critical]" in line]
+            if ("[warning]" in line or "[error]" in line or "[critical]" in line) and not SETUP_CODE.search(line)]
 
 
 class Api:
@@ -165,12 +203,26 @@ class Api:
         finally:
             c.close()
 
-    def setup_admin(self, user="admin", password=PASSWORD):
-        status, body = self.request("POST", "/api/auth/setup", {"user": user, "password": password})
-        if status == 409:
+    def setup_admin(self, user="admin", password=PASSWORD, code=None):
+        """Sets up the first admin, or logs in when the store has an account already. `code`: the
+        server's first-start setup code, or a function giving it (e.g. Server.setup_code), called
+        only when a setup is needed; None or a function's None: the setup is sent without one."""
+        status, state = self.request("GET", "/api/auth/state")
+        if status != 200 or not isinstance(state, dict):
+            raise AssertionError(f"GET /api/auth/state: {status} {state}")
+        status, body = 409, None
+        if state.get("setup_required"):
+            if callable(code):
+                code = code()
+            request = {"user": user, "password": password}
+            if code is not None:
+                request["code"] = code
+            status, body = self.request("POST", "/api/auth/setup", request)
+        if status == 409:  # set up already (or meanwhile, by another client)
             status, body = self.request("POST", "/api/auth/login", {"user": user, "password": password})
         if status not in (200, 201):
-            raise AssertionError(f"cannot set up or log in: {status} {body}")
+            hint = "" if code is not None or status != 403 else " (no setup code was found to send)"
+            raise AssertionError(f"cannot set up or log in: {status} {body}{hint}")
         self.csrf = body["csrf_token"]
         return self
 

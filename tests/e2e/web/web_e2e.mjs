@@ -57,6 +57,23 @@ async function startServer() {
   throw new Error(`fima serve did not answer on ${base}:\n${serverLog}`);
 }
 
+// The first start's one-time setup code (docs/http-api.md, "First start"): the server's log line
+// `setup code: XXXX-XXXX`, or the file `setup-code` beside its store. null when neither has one
+// within 5 s (a server that asks for none: the field is then left as it is).
+async function setupCode() {
+  const until = Date.now() + 5000;
+  while (true) {
+    const m = /setup code: ([A-Z2-9]{4}-[A-Z2-9]{4})/.exec(serverLog);
+    if (m) return m[1];
+    try {
+      const f = /[A-Z2-9]{4}-[A-Z2-9]{4}/.exec(fs.readFileSync(path.join(path.dirname(db), 'setup-code'), 'utf8'));
+      if (f) return f[0];
+    } catch { /* not written (yet) */ }
+    if (Date.now() > until) return null;
+    await new Promise((r) => setTimeout(r, 100));
+  }
+}
+
 async function stopServer() {
   if (!server || server.exitCode !== null) return;
   const exited = new Promise((r) => server.once('exit', r));
@@ -92,6 +109,8 @@ try {
     await page.goto(base + '/');
     await page.waitForSelector('#page-setup:not([hidden])', { timeout: 5000 });
     await shot(page, '01-first-run');
+    const code = await setupCode();
+    if (code !== null) await page.fill('#setup-code', code);
     await page.fill('#setup-user', 'admin');
     await page.fill('#setup-password', PASSWORD);
     await page.fill('#setup-password2', PASSWORD);
