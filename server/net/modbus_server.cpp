@@ -2,6 +2,7 @@
 
 #include <modbus/modbus.h>
 
+#include <algorithm>
 #include <arpa/inet.h>
 #include <array>
 #include <cerrno>
@@ -9,6 +10,7 @@
 #include <netinet/in.h>
 #include <new>
 #include <poll.h>
+#include <sys/ioctl.h>
 #include <sys/socket.h>
 #include <sys/time.h>
 #include <unistd.h>
@@ -41,6 +43,7 @@ Status ModbusServer::start() {
         return invalidArgument("Modbus port " + std::to_string(options_.port) + " is not in 0-65535");
     }
     if (options_.max_clients < 1) return invalidArgument("Modbus max_clients must be at least 1");
+    if (options_.max_per_address < 0) return invalidArgument("Modbus max_per_address must not be negative");
     in_addr probe{};
     if (inet_pton(AF_INET, options_.bind_address.c_str(), &probe) != 1) {
         return invalidArgument("Modbus bind address '" + options_.bind_address + "' is not an IPv4 address");
@@ -113,18 +116,69 @@ void ModbusServer::refreshImage() { image_ = mb::encode(result_, counters_, flag
 
 void ModbusServer::run(int listen_socket, modbus_t* ctx) {
     using Clock = std::chrono::steady_clock;
-    std::map<int, Clock::time_point> clients; // socket -> last request
+    struct Client {
+        std::uint32_t address = 0; // IPv4, host order
+        std::uint64_t order = 0;   // of admission
+        Clock::time_point since;   // accepted
+        Clock::time_point last;    // last request (or accept)
+        bool spoke = false;        // sent a whole Modbus request
+    };
+    std::map<int, Client> clients; // by socket
+    std::uint64_t next_order = 0;
     std::vector<std::uint8_t> query(MODBUS_TCP_MAX_ADU_LENGTH);
     std::vector<pollfd> fds;
     auto drop = [&](int fd) {
         close(fd);
         clients.erase(fd);
     };
+    auto capped = [&](std::uint32_t address) {
+        return options_.max_per_address > 0 && (options_.per_address_on_loopback || (address >> 24) != 127);
+    };
+    enum class Kind : std::uint8_t { None, Silent, Idle };
+    // The connection to close for a newcomer (`only`: from that address): one that never sent a
+    // request (no bytes waiting before some, the address with the most such, the oldest), else the
+    // client silent longest if it has been for evict_idle_after.
+    auto victim = [&](const std::uint32_t* only, Clock::time_point now) -> std::pair<int, Kind> {
+        std::map<std::uint32_t, int> silent_per_address;
+        for (const auto& [fd, c] : clients)
+            if (!c.spoke) ++silent_per_address[c.address];
+        int best = -1;
+        bool best_waiting = false;
+        int best_count = 0;
+        std::uint64_t best_order = 0;
+        for (const auto& [fd, c] : clients) {
+            if (c.spoke || (only != nullptr && c.address != *only)) continue;
+            int pending = 0;
+            const bool waiting = ioctl(fd, FIONREAD, &pending) == 0 && pending > 0; // its first request, maybe
+            const int count = silent_per_address[c.address];
+            const bool better =
+                best < 0 || (best_waiting && !waiting) ||
+                (best_waiting == waiting && (count > best_count || (count == best_count && c.order < best_order)));
+            if (better) {
+                best = fd;
+                best_waiting = waiting;
+                best_count = count;
+                best_order = c.order;
+            }
+        }
+        if (best >= 0) return {best, Kind::Silent};
+        if (options_.evict_idle_after.count() <= 0) return {-1, Kind::None};
+        for (const auto& [fd, c] : clients) {
+            if (only != nullptr && c.address != *only) continue;
+            if (now - c.last >= options_.evict_idle_after && (best < 0 || c.last < clients.at(best).last)) best = fd;
+        }
+        return {best, best < 0 ? Kind::None : Kind::Idle};
+    };
+    auto evict = [&](std::pair<int, Kind> v) {
+        drop(v.first);
+        const std::lock_guard lock(mutex_);
+        ++(v.second == Kind::Silent ? stats_.evicted : stats_.evicted_idle);
+    };
     while (!stopping_) {
         fds.clear();
         fds.push_back({wake_pipe_[0], POLLIN, 0});
         fds.push_back({listen_socket, POLLIN, 0});
-        for (const auto& [fd, last] : clients)
+        for (const auto& [fd, c] : clients)
             fds.push_back({fd, POLLIN, 0});
         const int n = poll(fds.data(), fds.size(), 200);
         if (n < 0 && errno != EINTR) break;
@@ -133,23 +187,51 @@ void ModbusServer::run(int listen_socket, modbus_t* ctx) {
         if ((fds[1].revents & POLLIN) != 0) {
             int s = listen_socket;
             const int fd = modbus_tcp_accept(ctx, &s);
-            if (fd >= 0) {
+            sockaddr_in peer{};
+            socklen_t len = sizeof peer;
+            if (fd >= 0 && getpeername(fd, reinterpret_cast<sockaddr*>(&peer), &len) != 0) {
+                close(fd); // reset before it was accepted
+            } else if (fd >= 0) {
+                const std::uint32_t address = ntohl(peer.sin_addr.s_addr);
+                bool refuse = false;
+                bool per_address = false;
+                if (capped(address)) {
+                    const auto same = std::count_if(clients.begin(), clients.end(),
+                                                    [&](const auto& c) { return c.second.address == address; });
+                    if (same >= options_.max_per_address) {
+                        const auto v = victim(&address, now);
+                        if (v.first < 0)
+                            refuse = per_address = true;
+                        else
+                            evict(v);
+                    }
+                }
+                if (!refuse && static_cast<int>(clients.size()) >= options_.max_clients) {
+                    const auto v = victim(nullptr, now);
+                    if (v.first < 0)
+                        refuse = true;
+                    else
+                        evict(v);
+                }
                 const std::lock_guard lock(mutex_);
-                if (static_cast<int>(clients.size()) >= options_.max_clients) {
+                if (refuse) {
                     close(fd);
                     ++stats_.refused_connections;
+                    if (per_address) ++stats_.refused_per_address;
                 } else {
                     const auto us =
                         std::chrono::duration_cast<std::chrono::microseconds>(options_.send_timeout).count();
                     const timeval tv{static_cast<time_t>(us / 1000000), static_cast<suseconds_t>(us % 1000000)};
                     setsockopt(fd, SOL_SOCKET, SO_SNDTIMEO, &tv, sizeof tv);
-                    clients[fd] = now;
+                    clients[fd] = Client{address, next_order++, now, now, false};
                     ++stats_.connections;
                 }
             }
         }
         for (std::size_t i = 2; i < fds.size(); ++i) {
             const int fd = fds[i].fd;
+            const auto it = clients.find(fd);
+            if (it == clients.end()) continue; // closed above to make room: its number may be taken again
             if ((fds[i].revents & (POLLERR | POLLHUP | POLLNVAL)) != 0 && (fds[i].revents & POLLIN) == 0) {
                 drop(fd);
                 continue;
@@ -162,21 +244,31 @@ void ModbusServer::run(int listen_socket, modbus_t* ctx) {
                 continue;
             }
             if (rc == 0) continue; // not for us (libmodbus filtered it)
-            clients[fd] = now;
+            it->second.last = now;
+            // A whole Modbus request (protocol identifier 0, a function code) admits it for good.
+            if (rc > modbus_get_header_length(ctx) && query[2] == 0 && query[3] == 0) it->second.spoke = true;
             if (!answer(ctx, std::span(query.data(), static_cast<std::size_t>(rc)))) drop(fd);
         }
+        int unidentified = 0;
         for (auto it = clients.begin(); it != clients.end();) {
-            if (now - it->second > options_.idle_timeout) {
+            const Client& c = it->second;
+            const bool first_late = !c.spoke && now - c.since > options_.first_request_timeout;
+            const bool idle = c.spoke && now - c.last > options_.idle_timeout;
+            if (first_late || idle) {
                 close(it->first);
                 it = clients.erase(it);
+                const std::lock_guard lock(mutex_);
+                ++(first_late ? stats_.first_request_timeouts : stats_.idle_timeouts);
             } else {
+                unidentified += c.spoke ? 0 : 1;
                 ++it;
             }
         }
         const std::lock_guard lock(mutex_);
         stats_.clients = static_cast<int>(clients.size());
+        stats_.unidentified = unidentified;
     }
-    for (const auto& [fd, last] : clients)
+    for (const auto& [fd, c] : clients)
         close(fd);
     close(listen_socket);
 }

@@ -1,16 +1,28 @@
 // The Modbus TCP listener (docs/modbus.md): serves the latest reader result from the register
 // map of protocol/modbus_map.hpp to PLCs, and takes the control block's writes.
 //
-// libmodbus is blocking, so the listener has its own thread: one select() loop over the
-// listening socket and every client (at least 8 at once, max_clients by default 16). Each request
-// is checked against the map before libmodbus answers it (anything outside the map: ILLEGAL DATA
-// ADDRESS, bad values: ILLEGAL DATA VALUE); the registers answered are copied whole from the
-// latest image under a lock, so one read of the result block is always one result.
+// libmodbus is blocking, so the listener has its own thread: one poll() loop over the
+// listening socket and every client (max_clients at once, by default 16). Each request is checked
+// against the map before libmodbus answers it (anything outside the map: ILLEGAL DATA ADDRESS,
+// bad values: ILLEGAL DATA VALUE); the registers answered are copied whole from the latest image
+// under a lock, so one read of the result block is always one result.
 // Clients that stay silent longer than idle_timeout, or send half a request, are disconnected.
 //
-// Threads: start() spawns the Modbus thread, stop() (or the destructor) joins it. update() and
-// setFlags() may be called from any thread. The callbacks run on the Modbus thread and must not
-// block (post the work elsewhere).
+// Admission (docs/modbus.md "Connection"): a connection that has sent no whole Modbus request yet
+// is closed after first_request_timeout, and never keeps a PLC out: when every slot is taken, a
+// newcomer closes (counted in `evicted`) one that has sent nothing, one with no bytes waiting
+// before one with, from the address with the most such connections, the oldest; failing that,
+// the client silent the longest if it has been silent evict_idle_after (`evicted_idle`); failing
+// that (every slot held by a client that polls), the newcomer is closed at once
+// (`refused_connections`). One address holds at most max_per_address connections (loopback exempt
+// unless per_address_on_loopback): beyond it the newcomer closes one of that address's by the same
+// rules, or is refused (`refused_per_address`). A PLC that polls keeps its connection.
+//
+// Threads: start() spawns the Modbus thread, stop() (or the destructor) joins it; the thread alone
+// owns the listening socket, the clients' sockets and their table (who spoke, when, from where).
+// update() and setFlags() may be called from any thread. The callbacks run on the Modbus thread and
+// must not block (post the work elsewhere). The image, the control block and the stats are under
+// the mutex.
 // Thread-safety: thread-safe.
 #pragma once
 
@@ -34,10 +46,14 @@ namespace fima::server {
 
 struct ModbusOptions {
     std::string bind_address = "127.0.0.1";
-    int port = 1502; // 0: any free port (see ModbusServer::port())
-    int max_clients = 16;
-    std::chrono::milliseconds idle_timeout{60000};
-    std::chrono::milliseconds byte_timeout{200}; // the rest of a request, once it started
+    int port = 1502;                                       // 0: any free port (see ModbusServer::port())
+    int max_clients = 16;                                  // clients that spoke and connections that have not yet
+    int max_per_address = 8;                               // open connections from one IPv4 address (0: no limit)
+    bool per_address_on_loopback = false;                  // max_per_address for 127.0.0.0/8 too (tests)
+    std::chrono::milliseconds first_request_timeout{5000}; // from accept to the first whole request
+    std::chrono::milliseconds idle_timeout{60000};         // longest silence after a request
+    std::chrono::milliseconds evict_idle_after{10000};     // when full, a client this silent makes room (0: never)
+    std::chrono::milliseconds byte_timeout{200};           // the rest of a request, once it started
     // The longest an answer may take to leave (SO_SNDTIMEO): a client that sends requests and
     // never reads the answers fills its socket, and is then disconnected instead of blocking the
     // listener thread (and every other client) for ever.
@@ -53,12 +69,18 @@ struct ModbusCallbacks {
 
 struct ModbusStats {
     std::uint64_t requests = 0;
-    std::uint64_t exceptions = 0; // requests answered with a Modbus exception
-    std::uint64_t writes = 0;     // control-block writes accepted
-    std::uint64_t not_modbus = 0; // frames with a protocol identifier other than 0: not answered
-    std::uint64_t connections = 0;
-    std::uint64_t refused_connections = 0; // beyond max_clients
+    std::uint64_t exceptions = 0;             // requests answered with a Modbus exception
+    std::uint64_t writes = 0;                 // control-block writes accepted
+    std::uint64_t not_modbus = 0;             // frames with a protocol identifier other than 0: not answered
+    std::uint64_t connections = 0;            // admitted
+    std::uint64_t refused_connections = 0;    // closed at once: every slot (or its address's) held by active clients
+    std::uint64_t refused_per_address = 0;    // of those, for max_per_address
+    std::uint64_t evicted = 0;                // closed before a first request, to make room for a newer connection
+    std::uint64_t evicted_idle = 0;           // closed after evict_idle_after of silence, to make room
+    std::uint64_t first_request_timeouts = 0; // closed for no request within first_request_timeout
+    std::uint64_t idle_timeouts = 0;          // closed for silence after a request (idle_timeout)
     int clients = 0;
+    int unidentified = 0; // of those, without a request yet
 };
 
 class ModbusServer {

@@ -5,7 +5,9 @@
 #include <atomic>
 #include <deque>
 #include <limits>
+#include <map>
 #include <mutex>
+#include <utility>
 
 #include <boost/asio.hpp>
 
@@ -27,6 +29,18 @@ namespace detail {
 
 class StreamSession;
 
+// One slot of max_connections: a connection that was admitted and has not closed yet.
+struct Slot {
+    std::weak_ptr<StreamSession> session;
+    asio::ip::address address; // the peer's, IPv4-mapped IPv6 as IPv4
+    int fd = -1;               // the session's socket: open while the slot is in the table
+    Clock::time_point since;   // accepted
+    bool identified = false;   // its HELLO decoded
+    bool heard = false;        // it sent a byte (the session read one)
+};
+
+enum class Admission : std::uint8_t { Admit, RefuseFull, RefuseAddress };
+
 struct StreamServerState : std::enable_shared_from_this<StreamServerState> {
     StreamServerState(asio::io_context& io_context, ResultBus& result_bus, tcp::endpoint where, StreamServerOptions o)
         : io(io_context), bus(result_bus), endpoint(std::move(where)), options(std::move(o)),
@@ -35,6 +49,16 @@ struct StreamServerState : std::enable_shared_from_this<StreamServerState> {
     void accept();
     void onAccept(const boost::system::error_code& ec, tcp::socket socket);
     void stopOnStrand();
+
+    // The slot table (mutex held unless said otherwise).
+    Admission admit(const asio::ip::address& address, std::vector<std::shared_ptr<StreamSession>>& evicted_sessions);
+    std::map<std::uint64_t, Slot>::iterator victim(const asio::ip::address* only, bool quota);
+    void evict(std::map<std::uint64_t, Slot>::iterator it, std::vector<std::shared_ptr<StreamSession>>& out);
+    bool capsAddress(const asio::ip::address& address) const;
+    // From a session's strand (they lock the mutex): false when the slot was taken back (evicted).
+    bool identify(std::uint64_t slot);
+    void heard(std::uint64_t slot);
+    void release(std::uint64_t slot);
 
     asio::io_context& io;
     ResultBus& bus;
@@ -45,14 +69,16 @@ struct StreamServerState : std::enable_shared_from_this<StreamServerState> {
     asio::steady_timer retry_timer;
     std::atomic<bool> stopped{false};
 
-    mutable std::mutex mutex; // guards the fields below
-    std::vector<std::weak_ptr<StreamSession>> sessions;
+    mutable std::mutex mutex;            // guards the fields below
+    std::map<std::uint64_t, Slot> slots; // by slot number: the order of admission, oldest first
+    std::uint64_t next_slot = 1;         // 0: none
+    std::size_t unidentified = 0;        // slots not identified
     tcp::endpoint local;
     bool started = false;
 
-    std::atomic<std::uint64_t> accepted{0}, refused{0}, protocol_errors{0}, timeouts{0};
+    std::atomic<std::uint64_t> accepted{0}, refused{0}, refused_per_address{0}, evicted{0};
+    std::atomic<std::uint64_t> protocol_errors{0}, timeouts{0};
     std::atomic<std::uint64_t> results_sent{0}, results_dropped{0};
-    std::atomic<std::size_t> active{0};
 };
 
 // The bus's notify hook for one session: posts one wake-up at a time to the session's strand,
@@ -67,18 +93,23 @@ struct NotifyGate {
 
 class StreamSession : public std::enable_shared_from_this<StreamSession> {
   public:
-    StreamSession(tcp::socket socket, std::shared_ptr<StreamServerState> state, bool refuse)
-        : socket_(std::move(socket)), state_(std::move(state)), refuse_(refuse), read_deadline_(socket_.get_executor()),
-          write_deadline_(socket_.get_executor()), heartbeat_timer_(socket_.get_executor()) {
-        boost::system::error_code ec;
-        const tcp::endpoint peer = socket_.remote_endpoint(ec);
-        if (!ec) peer_ = peer.address().to_string() + ":" + std::to_string(peer.port());
+    StreamSession(tcp::socket socket, std::shared_ptr<StreamServerState> state, const tcp::endpoint& peer)
+        : socket_(std::move(socket)), state_(std::move(state)), read_deadline_(socket_.get_executor()),
+          write_deadline_(socket_.get_executor()), heartbeat_timer_(socket_.get_executor()),
+          peer_(peer.address().to_string() + ":" + std::to_string(peer.port())) {}
+    ~StreamSession() {
+        giveBackSlot();
+        closeGate();
     }
-    ~StreamSession() { closeGate(); }
     StreamSession(const StreamSession&) = delete;
     StreamSession& operator=(const StreamSession&) = delete;
     StreamSession(StreamSession&&) = delete;
     StreamSession& operator=(StreamSession&&) = delete;
+
+    // On the acceptor's strand, before start(): the slot it holds, or the ERROR it is refused with.
+    void admitted(std::uint64_t slot) { slot_ = slot; }
+    void refuse(std::string why) { refusal_ = std::move(why); }
+    [[nodiscard]] int nativeHandle() { return socket_.native_handle(); }
 
     // Called on the acceptor's strand: everything the session does happens on its own.
     void start() {
@@ -92,15 +123,13 @@ class StreamSession : public std::enable_shared_from_this<StreamSession> {
         if (state_->options.send_buffer_bytes > 0)
             socket_.set_option(asio::socket_base::send_buffer_size(state_->options.send_buffer_bytes), ec);
         // Expiries first: a timer's default expiry has passed already.
-        read_deadline_.expires_at(refuse_ ? Clock::time_point::max() : Clock::now() + state_->options.hello_timeout);
+        const bool refused = slot_ == 0;
+        read_deadline_.expires_at(refused ? Clock::time_point::max() : Clock::now() + state_->options.hello_timeout);
         write_deadline_.expires_at(Clock::time_point::max());
         watch(read_deadline_, &StreamSession::onReadDeadline);
         watch(write_deadline_, &StreamSession::onWriteDeadline);
-        if (refuse_) {
-            sendErrorAndClose(ps::ErrorCode::TooManyConnections,
-                              "the reader serves " + std::to_string(state_->options.max_connections) +
-                                  " stream connections at most",
-                              false);
+        if (refused) {
+            sendErrorAndClose(ps::ErrorCode::TooManyConnections, refusal_, false);
             return;
         }
         doRead();
@@ -112,6 +141,11 @@ class StreamSession : public std::enable_shared_from_this<StreamSession> {
         asio::post(socket_.get_executor(), [self = shared_from_this()] {
             self->sendErrorAndClose(ps::ErrorCode::ShuttingDown, "the reader is shutting down", false);
         });
+    }
+
+    // From the acceptor's strand, its slot already taken back: a newer connection needs it.
+    void evict() {
+        asio::post(socket_.get_executor(), [self = shared_from_this()] { self->evicted(); });
     }
 
     void onQueued() {
@@ -216,6 +250,10 @@ class StreamSession : public std::enable_shared_from_this<StreamSession> {
             close();
             return;
         }
+        if (phase_ == Phase::AwaitHello && !heard_ && n > 0) { // it speaks: evicted after those that do not
+            heard_ = true;
+            state_->heard(slot_);
+        }
         if (phase_ == Phase::Closing) { // after ERROR: what the client still sends is read and dropped
             doRead();
             return;
@@ -284,6 +322,7 @@ class StreamSession : public std::enable_shared_from_this<StreamSession> {
                                  "client speaks versions " + std::to_string(hello->min_version) + "-" +
                                      std::to_string(hello->max_version) + ", the reader " +
                                      std::to_string(ps::kMinVersion) + "-" + std::to_string(ps::kVersion));
+        if (!state_->identify(slot_)) return evicted(); // its slot went to a newer connection meanwhile
         version_ = *version;
         phase_ = Phase::Ready;
         control_.push_back(encoder_.encode(ps::MessageType::Hello, ps::encodePayload(ours), version_));
@@ -397,12 +436,20 @@ class StreamSession : public std::enable_shared_from_this<StreamSession> {
 
     void protocolError(ps::ErrorCode code, const std::string& message) { sendErrorAndClose(code, message, true); }
 
+    void evicted() {
+        if (phase_ >= Phase::Closing) return;
+        slot_ = 0; // the server took it back already
+        sendErrorAndClose(ps::ErrorCode::TooManyConnections,
+                          "closed before its HELLO, to make room for a newer connection", false);
+    }
+
     // ERROR is the last frame: nothing is read or sent after it, and the connection closes once
     // it is out (or write_timeout passed).
     void sendErrorAndClose(ps::ErrorCode code, const std::string& message, bool client_fault) {
         if (phase_ >= Phase::Closing) return;
         if (client_fault) ++state_->protocol_errors;
         phase_ = Phase::Closing;
+        giveBackSlot(); // on its way out: it serves nothing more, and a newcomer may have its slot
         closeGate();
         control_.clear();
         const std::uint8_t version = version_ == 0 ? ps::kVersion : version_;
@@ -417,6 +464,7 @@ class StreamSession : public std::enable_shared_from_this<StreamSession> {
     void close() {
         if (phase_ == Phase::Closed) return;
         phase_ = Phase::Closed;
+        giveBackSlot(); // before the socket closes: see the header
         closeGate();
         if (subscription_) {
             const std::uint64_t dropped_now = subscription_->dropped();
@@ -429,7 +477,10 @@ class StreamSession : public std::enable_shared_from_this<StreamSession> {
         heartbeat_timer_.cancel();
         socket_.shutdown(tcp::socket::shutdown_both, ignored);
         socket_.close(ignored);
-        if (!refuse_) --state_->active;
+    }
+
+    void giveBackSlot() {
+        if (slot_ != 0) state_->release(std::exchange(slot_, 0));
     }
 
     void closeGate() {
@@ -452,7 +503,9 @@ class StreamSession : public std::enable_shared_from_this<StreamSession> {
 
     tcp::socket socket_;
     std::shared_ptr<StreamServerState> state_;
-    const bool refuse_;
+    std::uint64_t slot_ = 0; // its slot in the server's table; 0: refused, evicted, closing or closed
+    std::string refusal_;    // the ERROR a refused connection gets
+    bool heard_ = false;
     asio::steady_timer read_deadline_, write_deadline_, heartbeat_timer_;
     std::array<std::uint8_t, 4096> read_buffer_{};
     ps::FrameDecoder decoder_;
@@ -501,19 +554,137 @@ void StreamServerState::onAccept(const boost::system::error_code& ec, tcp::socke
         return;
     }
     ++accepted;
-    const bool refuse = active.load() >= options.max_connections;
-    if (refuse)
-        ++refused;
-    else
-        ++active;
-    auto session = std::make_shared<StreamSession>(std::move(socket), shared_from_this(), refuse);
+    boost::system::error_code peer_ec;
+    const tcp::endpoint peer = socket.remote_endpoint(peer_ec);
+    if (peer_ec) { // reset before it was accepted: nothing to serve
+        socket.close(peer_ec);
+        accept();
+        return;
+    }
+    asio::ip::address address = peer.address();
+    if (address.is_v6() && address.to_v6().is_v4_mapped())
+        address = asio::ip::make_address_v4(asio::ip::v4_mapped, address.to_v6());
+    auto session = std::make_shared<StreamSession>(std::move(socket), shared_from_this(), peer);
+    std::vector<std::shared_ptr<StreamSession>> evicted_sessions; // released after the lock: see the header
     {
         const std::lock_guard lock(mutex);
-        std::erase_if(sessions, [](const std::weak_ptr<StreamSession>& w) { return w.expired(); });
-        if (!refuse) sessions.push_back(session);
+        if (stopped) return; // stop() has collected the sessions to end already: this one is not served
+        switch (admit(address, evicted_sessions)) {
+        case Admission::Admit: {
+            const std::uint64_t id = next_slot++;
+            slots.emplace(id, Slot{session, address, session->nativeHandle(), Clock::now(), false, false});
+            ++unidentified;
+            session->admitted(id);
+            break;
+        }
+        case Admission::RefuseFull:
+            ++refused;
+            session->refuse("the reader serves " + std::to_string(options.max_connections) +
+                            " stream connections at most");
+            break;
+        case Admission::RefuseAddress:
+            ++refused;
+            ++refused_per_address;
+            session->refuse("the reader serves " + std::to_string(options.max_per_address) +
+                            " stream connections from one address at most");
+            break;
+        }
     }
+    for (const auto& e : evicted_sessions)
+        e->evict();
     session->start();
     accept();
+}
+
+bool StreamServerState::capsAddress(const asio::ip::address& address) const {
+    return options.max_per_address > 0 && (options.per_address_on_loopback || !address.is_loopback());
+}
+
+// The next new connection from `address`: which unidentified ones make room for it, and whether
+// it gets a slot.
+Admission StreamServerState::admit(const asio::ip::address& address,
+                                   std::vector<std::shared_ptr<StreamSession>>& evicted_sessions) {
+    if (capsAddress(address)) {
+        const auto same = static_cast<std::size_t>(
+            std::count_if(slots.begin(), slots.end(), [&](const auto& s) { return s.second.address == address; }));
+        if (same >= options.max_per_address) {
+            const auto v = victim(&address, false);
+            if (v == slots.end()) return Admission::RefuseAddress; // every one of them identified
+            evict(v, evicted_sessions);
+        }
+    }
+    if (unidentified >= options.max_unidentified) {
+        const auto v = victim(nullptr, true);
+        if (v != slots.end()) evict(v, evicted_sessions);
+    }
+    if (slots.size() >= options.max_connections) {
+        const auto v = victim(nullptr, false);
+        if (v == slots.end()) return Admission::RefuseFull; // every slot holds an identified client
+        evict(v, evicted_sessions);
+    }
+    return Admission::Admit;
+}
+
+// The unidentified connection to close first (slots.end(): none): one that has sent nothing
+// before one that has, then from the address with the most unidentified connections, then the
+// oldest. `only`: from that address alone. `quota`: only one that sent nothing and is older than
+// eviction_grace.
+std::map<std::uint64_t, Slot>::iterator StreamServerState::victim(const asio::ip::address* only, bool quota) {
+    std::map<asio::ip::address, std::size_t> per_address;
+    for (const auto& [id, slot] : slots)
+        if (!slot.identified) ++per_address[slot.address];
+    const auto now = Clock::now();
+    auto best = slots.end();
+    bool best_speaks = false;
+    std::size_t best_count = 0;
+    for (auto it = slots.begin(); it != slots.end(); ++it) {
+        const Slot& slot = it->second;
+        if (slot.identified || (only != nullptr && slot.address != *only)) continue;
+        int pending = 0; // bytes in its socket that its session has not read yet
+        const bool speaks = slot.heard || (::ioctl(slot.fd, FIONREAD, &pending) == 0 && pending > 0);
+        if (quota && (speaks || now - slot.since < options.eviction_grace)) continue;
+        const std::size_t count = per_address[slot.address];
+        // In slot order: a later one wins only by sending nothing where the best did, or by its
+        // address's larger count.
+        if (best == slots.end() || (best_speaks && !speaks) || (best_speaks == speaks && count > best_count)) {
+            best = it;
+            best_speaks = speaks;
+            best_count = count;
+        }
+    }
+    return best;
+}
+
+void StreamServerState::evict(std::map<std::uint64_t, Slot>::iterator it,
+                              std::vector<std::shared_ptr<StreamSession>>& out) {
+    if (auto s = it->second.session.lock()) out.push_back(std::move(s));
+    --unidentified;
+    slots.erase(it);
+    ++evicted;
+}
+
+bool StreamServerState::identify(std::uint64_t slot) {
+    const std::lock_guard lock(mutex);
+    const auto it = slots.find(slot);
+    if (it == slots.end()) return false;
+    if (!it->second.identified) {
+        it->second.identified = true;
+        --unidentified;
+    }
+    return true;
+}
+
+void StreamServerState::heard(std::uint64_t slot) {
+    const std::lock_guard lock(mutex);
+    if (const auto it = slots.find(slot); it != slots.end()) it->second.heard = true;
+}
+
+void StreamServerState::release(std::uint64_t slot) {
+    const std::lock_guard lock(mutex);
+    const auto it = slots.find(slot);
+    if (it == slots.end()) return;
+    if (!it->second.identified) --unidentified;
+    slots.erase(it);
 }
 
 void StreamServerState::stopOnStrand() {
@@ -538,8 +709,9 @@ Status StreamServer::start() {
     detail::StreamServerState& s = *state_;
     const std::lock_guard lock(s.mutex);
     if (s.started) return invalidArgument("the stream server was already started");
-    if (s.options.max_connections == 0 || s.options.queue_capacity == 0)
-        return invalidArgument("stream server: max_connections and queue_capacity must be at least 1");
+    if (s.options.max_connections == 0 || s.options.max_unidentified == 0 || s.options.queue_capacity == 0)
+        return invalidArgument(
+            "stream server: max_connections, max_unidentified and queue_capacity must be at least 1");
     boost::system::error_code ec;
     const std::string where = s.endpoint.address().to_string() + ":" + std::to_string(s.endpoint.port());
     s.acceptor.open(s.endpoint.protocol(), ec);
@@ -567,8 +739,8 @@ void StreamServer::stop() {
     std::vector<std::shared_ptr<detail::StreamSession>> live;
     {
         const std::lock_guard lock(s.mutex);
-        for (const auto& w : s.sessions)
-            if (auto session = w.lock()) live.push_back(std::move(session));
+        for (const auto& [id, slot] : s.slots)
+            if (auto session = slot.session.lock()) live.push_back(std::move(session));
     }
     for (const auto& session : live)
         session->shutdown();
@@ -584,11 +756,15 @@ StreamServerStats StreamServer::stats() const {
     StreamServerStats out;
     out.accepted = s.accepted;
     out.refused = s.refused;
+    out.refused_per_address = s.refused_per_address;
+    out.evicted = s.evicted;
     out.protocol_errors = s.protocol_errors;
     out.timeouts = s.timeouts;
     out.results_sent = s.results_sent;
     out.results_dropped = s.results_dropped;
-    out.active = s.active;
+    const std::lock_guard lock(s.mutex);
+    out.active = s.slots.size();
+    out.unidentified = s.unidentified;
     return out;
 }
 
@@ -596,8 +772,8 @@ std::vector<StreamSessionInfo> StreamServer::sessions() const {
     std::vector<std::shared_ptr<detail::StreamSession>> live;
     {
         const std::lock_guard lock(state_->mutex);
-        for (const auto& w : state_->sessions)
-            if (auto session = w.lock()) live.push_back(std::move(session));
+        for (const auto& [id, slot] : state_->slots)
+            if (auto session = slot.session.lock()) live.push_back(std::move(session));
     }
     std::vector<StreamSessionInfo> out;
     out.reserve(live.size());

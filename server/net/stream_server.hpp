@@ -8,13 +8,33 @@
 // client. Every read has a deadline (HELLO within hello_timeout, then a frame at least every
 // idle_timeout), every write too (write_timeout: a client that stops reading is closed). A frame
 // that does not decode, or a message out of turn, is answered with ERROR and the connection
-// closed; the server keeps serving. Beyond max_connections a new connection gets ERROR
-// TooManyConnections and is closed.
+// closed; the server keeps serving.
+//
+// Admission (docs/protocol.md §5 "Admission"): a connection is *unidentified* until its HELLO
+// decodes, *identified* after. Each open connection holds one of max_connections slots, until it
+// closes or sends its last frame (ERROR). A
+// connection that has not spoken never keeps a client out: when a new one arrives and every slot
+// is taken, the server closes (ERROR TooManyConnections, counted in `evicted`) an unidentified
+// one to make room: one that has sent no byte before one that has, from the address with the most
+// unidentified connections, the oldest. Only when every slot holds an identified client is the
+// newcomer refused (ERROR TooManyConnections, `refused`). Unidentified connections are kept to
+// max_unidentified besides: beyond it a newcomer closes the oldest unidentified one that has sent
+// nothing for eviction_grace (none such: the newcomer gets in, over the quota, while slots are
+// free; a burst of clients connecting at once is not a flood). One address holds at most
+// max_per_address connections (loopback exempt unless per_address_on_loopback): beyond it the
+// newcomer closes that address's own unidentified one, or is refused (`refused_per_address`) when
+// all of that address's are identified. An identified client is never closed to make room.
 //
 // Lifetimes: the server and the sessions share their state (shared_ptr), so the server may be
 // destroyed before the last session ends. Call stop() before the io_context is destroyed, and do
 // not destroy the io_context while the ResultBus may still publish to a session that was not
 // stopped (the bus's notify hook posts to the session's strand).
+// Threads and ownership: the acceptor and the admission decisions run on the server's own strand;
+// each session on its own. The table of slots (who holds one, from which address, identified or
+// not) is the server state's, under its mutex: the acceptor reads and evicts under it, a session
+// marks itself identified and gives its slot back under it (before it closes its socket, so that
+// a socket of the table is always open while the mutex is held); no session lock is taken under
+// it, and no session is destroyed under it.
 // Thread-safety: thread-safe (start, stop, stats and sessions may be called from any thread).
 #pragma once
 
@@ -35,9 +55,13 @@
 namespace fima::server {
 
 struct StreamServerOptions {
-    std::size_t max_connections = 32;
+    std::size_t max_connections = 32;                   // slots: identified clients and unidentified connections
+    std::size_t max_unidentified = 8;                   // connections without HELLO yet, before the oldest is closed
+    std::size_t max_per_address = 8;                    // open connections from one IP address (0: no limit)
+    bool per_address_on_loopback = false;               // max_per_address for 127.0.0.0/8 and ::1 too (tests)
+    std::chrono::milliseconds eviction_grace{500};      // max_unidentified closes none younger that sent nothing
     std::size_t queue_capacity = 64;                    // results queued per subscriber before its oldest drop
-    std::chrono::milliseconds hello_timeout{5000};      // from accept to the client's HELLO
+    std::chrono::milliseconds hello_timeout{2000};      // from accept to the client's HELLO
     std::chrono::milliseconds idle_timeout{15000};      // longest silence from a client after HELLO
     std::chrono::milliseconds heartbeat_interval{1000}; // HEARTBEAT after this long without sending
     std::chrono::milliseconds write_timeout{10000};     // longest a frame may take to leave
@@ -50,13 +74,16 @@ struct StreamServerOptions {
 };
 
 struct StreamServerStats {
-    std::uint64_t accepted = 0;        // connections accepted (refused ones included)
-    std::uint64_t refused = 0;         // beyond max_connections
-    std::uint64_t protocol_errors = 0; // sessions closed with an ERROR for what the client sent
-    std::uint64_t timeouts = 0;        // sessions closed for silence or a stuck write
+    std::uint64_t accepted = 0;            // connections accepted (refused ones included)
+    std::uint64_t refused = 0;             // ERROR TooManyConnections at once: every slot, or its address's, identified
+    std::uint64_t refused_per_address = 0; // of those, for max_per_address
+    std::uint64_t evicted = 0;             // unidentified connections closed to make room for a newer one
+    std::uint64_t protocol_errors = 0;     // sessions closed with an ERROR for what the client sent
+    std::uint64_t timeouts = 0;            // sessions closed for silence or a stuck write
     std::uint64_t results_sent = 0;
     std::uint64_t results_dropped = 0; // lost in subscribers' queues
-    std::size_t active = 0;
+    std::size_t active = 0;            // connections holding a slot (open, not ending)
+    std::size_t unidentified = 0;      // of those, without a HELLO yet
 };
 
 struct StreamSessionInfo {

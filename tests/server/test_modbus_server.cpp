@@ -68,6 +68,73 @@ ModbusOptions ephemeral() {
     return o;
 }
 
+// A TCP connection to the server on localhost from `from` (any of 127.0.0.0/8 on Linux's
+// loopback), every read bounded by 5 s; -1 when it cannot connect.
+int connectFrom(int port, const char* from = "127.0.0.1") {
+    const int s = socket(AF_INET, SOCK_STREAM, 0);
+    const timeval tv{5, 0};
+    setsockopt(s, SOL_SOCKET, SO_RCVTIMEO, &tv, sizeof tv);
+    sockaddr_in local{};
+    local.sin_family = AF_INET;
+    inet_pton(AF_INET, from, &local.sin_addr);
+    sockaddr_in a{};
+    a.sin_family = AF_INET;
+    a.sin_port = htons(static_cast<std::uint16_t>(port));
+    a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+    if (bind(s, reinterpret_cast<sockaddr*>(&local), sizeof local) != 0 ||
+        connect(s, reinterpret_cast<sockaddr*>(&a), sizeof a) != 0) {
+        close(s);
+        return -1;
+    }
+    return s;
+}
+
+// True once the server has closed the connection (the end of the stream or a reset); false when
+// it is still open after the socket's 5 s read timeout.
+bool closedByServer(int s) {
+    std::uint8_t byte = 0;
+    const ssize_t n = recv(s, &byte, 1, 0);
+    return n == 0 || (n < 0 && errno != EAGAIN && errno != EWOULDBLOCK);
+}
+
+// A libmodbus client over a connection from `from`.
+struct ClientFrom {
+    modbus_t* ctx = nullptr;
+    ClientFrom(int port, const char* from) : ctx(modbus_new_tcp("127.0.0.1", port)) {
+        modbus_set_response_timeout(ctx, 2, 0);
+        modbus_set_socket(ctx, connectFrom(port, from));
+    }
+    ~ClientFrom() {
+        modbus_close(ctx);
+        modbus_free(ctx);
+    }
+    ClientFrom(const ClientFrom&) = delete;
+    ClientFrom& operator=(const ClientFrom&) = delete;
+    ClientFrom(ClientFrom&&) = delete;
+    ClientFrom& operator=(ClientFrom&&) = delete;
+    bool reads() const {
+        std::uint16_t v = 0;
+        return modbus_read_input_registers(ctx, mb::kMapVersionReg, 1, &v) == 1 && v == mb::kMapVersion;
+    }
+};
+
+// Polls `done` until it holds or 10 s pass; false then.
+template <typename F>
+bool waitFor(F done) {
+    const auto until = std::chrono::steady_clock::now() + 10s;
+    while (!done()) {
+        if (std::chrono::steady_clock::now() > until) return false;
+        std::this_thread::sleep_for(2ms);
+    }
+    return true;
+}
+
+// Connections the listener has taken from the kernel so far.
+std::uint64_t taken(const ModbusServer& server) {
+    const auto st = server.stats();
+    return st.connections + st.refused_connections;
+}
+
 } // namespace
 
 TEST(ModbusServer, ServesTheLatestResultInBothTables) {
@@ -309,6 +376,153 @@ TEST(ModbusServer, ConnectionsBeyondTheLimitAreRefused) {
     if (c.ctx != nullptr) { EXPECT_EQ(modbus_read_input_registers(c.ctx, 1, 1, &v), -1); }
     EXPECT_EQ(server.stats().refused_connections, 1U);
     EXPECT_EQ(modbus_read_input_registers(a.ctx, 1, 1, &v), 1);
+}
+
+// Admission (issue 19): connections that never send a request do not keep a PLC out.
+
+// The attack as found: a silent connection in every slot (all from one address, loopback's, which
+// max_per_address leaves alone by default), then a PLC. The newcomer closes the oldest silent one.
+TEST(ModbusServer, SilentConnectionsInEverySlotDoNotKeepAPlcOut) {
+    ModbusOptions o = ephemeral();
+    o.first_request_timeout = 60s; // the admission alone, not the deadline, makes room here
+    ModbusServer server(o, {});
+    ASSERT_TRUE(server.start().ok());
+    ASSERT_EQ(o.max_clients, 16);
+    std::vector<int> silent;
+    silent.reserve(16);
+    for (int k = 0; k < 16; ++k) {
+        silent.push_back(connectFrom(server.port()));
+        ASSERT_GE(silent.back(), 0);
+    }
+    ASSERT_TRUE(waitFor([&] { return server.stats().connections == 16; }));
+    ClientFrom plc(server.port(), "127.0.0.1");
+    EXPECT_TRUE(plc.reads()) << modbus_strerror(errno);
+    EXPECT_TRUE(closedByServer(silent.front())) << "the oldest silent connection is still open";
+    const auto st = server.stats();
+    EXPECT_EQ(st.evicted, 1U);
+    EXPECT_EQ(st.refused_connections, 0U);
+    EXPECT_EQ(st.clients, 16);
+    EXPECT_TRUE(plc.reads());
+    for (const int s : silent)
+        close(s);
+}
+
+TEST(ModbusServer, SilentConnectionsAreClosedAfterTheFirstRequestDeadline) {
+    ModbusOptions o = ephemeral();
+    o.first_request_timeout = 300ms;
+    ModbusServer server(o, {});
+    ASSERT_TRUE(server.start().ok());
+    ClientFrom plc(server.port(), "127.0.0.1");
+    ASSERT_TRUE(plc.reads());
+    std::vector<int> silent;
+    silent.reserve(4);
+    for (int k = 0; k < 4; ++k)
+        silent.push_back(connectFrom(server.port()));
+    for (const int s : silent) {
+        EXPECT_TRUE(closedByServer(s));
+        close(s);
+    }
+    ASSERT_TRUE(waitFor([&] { return server.stats().first_request_timeouts == 4; }));
+    std::this_thread::sleep_for(400ms); // the PLC, silent longer than the deadline, has spoken before: it stays
+    EXPECT_TRUE(plc.reads()) << modbus_strerror(errno);
+    const auto st = server.stats();
+    EXPECT_EQ(st.idle_timeouts, 0U);
+    EXPECT_EQ(st.evicted, 0U);
+    EXPECT_EQ(st.clients, 1);
+}
+
+// Every slot held by a client that polls: a newcomer is refused, and none of them is closed for it.
+TEST(ModbusServer, APlcThatPollsIsNeverClosedToMakeRoom) {
+    ModbusOptions o = ephemeral();
+    o.max_clients = 3;
+    o.first_request_timeout = 60s;
+    ModbusServer server(o, {});
+    ASSERT_TRUE(server.start().ok());
+    ClientFrom a(server.port(), "127.0.0.1"), b(server.port(), "127.0.0.1");
+    ASSERT_TRUE(a.reads());
+    ASSERT_TRUE(b.reads());
+    std::vector<int> silent;
+    silent.reserve(4);
+    for (std::uint64_t k = 0; k < 4; ++k) { // each, in the last slot, closes the one before it
+        silent.push_back(connectFrom(server.port()));
+        ASSERT_TRUE(waitFor([&] { return taken(server) == 3 + k; }));
+    }
+    for (int k = 0; k < 3; ++k)
+        EXPECT_TRUE(closedByServer(silent[k])) << k;
+    ClientFrom c(server.port(), "127.0.0.1"); // takes the last silent one's slot
+    EXPECT_TRUE(c.reads());
+    EXPECT_TRUE(closedByServer(silent[3]));
+    ClientFrom d(server.port(), "127.0.0.1");
+    EXPECT_FALSE(d.reads());
+    EXPECT_TRUE(a.reads());
+    EXPECT_TRUE(b.reads());
+    EXPECT_TRUE(c.reads());
+    const auto st = server.stats();
+    EXPECT_EQ(st.evicted, 4U);
+    EXPECT_EQ(st.evicted_idle, 0U);
+    EXPECT_EQ(st.refused_connections, 1U);
+    for (const int s : silent)
+        close(s);
+}
+
+// When every slot is held by clients that spoke, one silent for evict_idle_after makes room: the
+// one silent longest.
+TEST(ModbusServer, WhenFullTheClientSilentLongestPastEvictIdleAfterMakesRoom) {
+    ModbusOptions o = ephemeral();
+    o.max_clients = 2;
+    o.evict_idle_after = 300ms;
+    ModbusServer server(o, {});
+    ASSERT_TRUE(server.start().ok());
+    ClientFrom a(server.port(), "127.0.0.1"), b(server.port(), "127.0.0.1");
+    ASSERT_TRUE(a.reads());
+    ASSERT_TRUE(b.reads());
+    std::this_thread::sleep_for(400ms);
+    ASSERT_TRUE(b.reads()); // a is now the one silent longest
+    ClientFrom c(server.port(), "127.0.0.1");
+    EXPECT_TRUE(c.reads());
+    EXPECT_FALSE(a.reads());
+    EXPECT_TRUE(b.reads());
+    EXPECT_EQ(server.stats().evicted_idle, 1U);
+}
+
+// max_per_address: one host (127.0.0.2, 127.0.0.3) holds that many connections at most; beyond it
+// its newcomer closes its own silent connection, or is refused when all of its have spoken;
+// another host (127.0.0.1) gets in.
+TEST(ModbusServer, OneAddressCannotCrowdTheOthersOut) {
+    ModbusOptions o = ephemeral();
+    o.max_clients = 4;
+    o.max_per_address = 2;
+    o.per_address_on_loopback = true;
+    o.first_request_timeout = 60s;
+    ModbusServer server(o, {});
+    ASSERT_TRUE(server.start().ok());
+    ClientFrom first(server.port(), "127.0.0.2"), second(server.port(), "127.0.0.2");
+    ASSERT_TRUE(first.reads());
+    ASSERT_TRUE(second.reads());
+    {
+        ClientFrom third(server.port(), "127.0.0.2");
+        EXPECT_FALSE(third.reads());
+    }
+    EXPECT_EQ(server.stats().refused_per_address, 1U);
+    std::vector<int> silent;
+    silent.reserve(3);
+    for (std::uint64_t k = 0; k < 3; ++k) {
+        silent.push_back(connectFrom(server.port(), "127.0.0.3"));
+        ASSERT_TRUE(waitFor([&] { return taken(server) == 4 + k; }));
+    }
+    EXPECT_TRUE(closedByServer(silent[0]));
+    EXPECT_EQ(server.stats().evicted, 1U);
+    ClientFrom plc(server.port(), "127.0.0.1"); // every slot taken: a silent one goes
+    EXPECT_TRUE(plc.reads()) << modbus_strerror(errno);
+    EXPECT_TRUE(first.reads());
+    EXPECT_TRUE(second.reads());
+    const auto st = server.stats();
+    EXPECT_EQ(st.evicted, 2U);
+    EXPECT_EQ(st.refused_connections, 1U);
+    EXPECT_EQ(st.refused_per_address, 1U);
+    EXPECT_EQ(st.clients, 4);
+    for (const int s : silent)
+        close(s);
 }
 
 TEST(ModbusServer, BadBindingsAreClearErrors) {

@@ -8,7 +8,10 @@
 
 #include <atomic>
 #include <chrono>
+#include <memory>
+#include <optional>
 #include <thread>
+#include <vector>
 
 #include <boost/asio.hpp>
 
@@ -85,14 +88,16 @@ class StreamServerTest : public ::testing::Test {
     std::uint16_t port_ = 0;
 };
 
-// A socket that speaks raw bytes: to send what the client library never would.
+// A socket that speaks raw bytes: to send what the client library never would. `from`: the local
+// address to connect from (Linux's loopback takes all of 127.0.0.0/8).
 class RawClient {
   public:
-    explicit RawClient(std::uint16_t port, int receive_buffer = 0) {
+    explicit RawClient(std::uint16_t port, int receive_buffer = 0, const char* from = nullptr) {
         socket_.open(tcp::v4());
         if (receive_buffer > 0) socket_.set_option(asio::socket_base::receive_buffer_size(receive_buffer));
         timeval tv{5, 0}; // every blocking read ends within 5 s
         setsockopt(socket_.native_handle(), SOL_SOCKET, SO_RCVTIMEO, &tv, sizeof tv);
+        if (from != nullptr) socket_.bind(tcp::endpoint(asio::ip::make_address(from), 0));
         socket_.connect(tcp::endpoint(asio::ip::make_address("127.0.0.1"), port));
     }
     void send(const std::vector<std::uint8_t>& bytes) { asio::write(socket_, asio::buffer(bytes)); }
@@ -148,6 +153,18 @@ StreamClientOptions clientOptions(const std::string& name) {
     StreamClientOptions o;
     o.name = name;
     return o;
+}
+
+// The next RESULT the client receives (HEARTBEATs skipped); nothing on an error.
+std::optional<ResultMessage> receiveResult(StreamClient& client) {
+    for (;;) {
+        auto event = client.receive();
+        if (auto* r = std::get_if<ResultMessage>(&event)) return *r;
+        if (auto* e = std::get_if<ClientError>(&event)) {
+            ADD_FAILURE() << e->message;
+            return std::nullopt;
+        }
+    }
 }
 
 } // namespace
@@ -447,6 +464,198 @@ TEST_F(StreamServerTest, ConnectionsBeyondTheCapAreRefusedWithTheProtocolsError)
     a.close();
     ASSERT_TRUE(waitFor([&] { return server_->stats().active == 1; }));
     EXPECT_FALSE(c.connect("127.0.0.1", port_).has_value());
+}
+
+// Admission (issue 19): connections that never say HELLO do not keep a controller out.
+
+// The attack as found: as many silent connections as there are slots, then a controller. When
+// every slot is taken, the newcomer closes the oldest connection without HELLO.
+TEST_F(StreamServerTest, SilentConnectionsInEverySlotDoNotKeepAControllerOut) {
+    StreamServerOptions options;
+    options.hello_timeout = 60s; // the admission alone, not the deadline, makes room here
+    startServer(options);
+    ASSERT_EQ(options.max_connections, 32U);
+    std::vector<std::unique_ptr<RawClient>> silent;
+    silent.reserve(32);
+    for (int k = 0; k < 32; ++k)
+        silent.push_back(std::make_unique<RawClient>(port_));
+    ASSERT_TRUE(waitFor([&] { return server_->stats().accepted == 32; }));
+    StreamClient controller(clientOptions("amr-1"));
+    ASSERT_FALSE(controller.connect("127.0.0.1", port_).has_value());
+    ASSERT_FALSE(controller.subscribe(Subscribe{}).has_value());
+    ASSERT_TRUE(waitFor([&] { return subscribedSessions() == 1; }));
+    bus_.onResult(makeResult(3));
+    auto event = receiveResult(controller);
+    ASSERT_TRUE(event.has_value());
+    EXPECT_EQ(event->result.sequence, 3U);
+    // The oldest silent one made room, and was told why.
+    EXPECT_EQ(silent.front()->expectErrorThenClose().code, static_cast<std::uint16_t>(ErrorCode::TooManyConnections));
+    const auto st = server_->stats();
+    EXPECT_GE(st.evicted, 1U);
+    EXPECT_EQ(st.refused, 0U);
+    EXPECT_LE(st.active, 32U);
+}
+
+// Beyond max_unidentified, a newcomer closes the oldest connection without HELLO that has sent
+// nothing for eviction_grace (0 here), whether or not slots are free.
+TEST_F(StreamServerTest, AtMostMaxUnidentifiedSilentConnectionsStay) {
+    StreamServerOptions options;
+    options.hello_timeout = 60s;
+    options.max_unidentified = 4;
+    options.eviction_grace = 0ms;
+    startServer(options);
+    std::vector<std::unique_ptr<RawClient>> silent;
+    silent.reserve(10);
+    for (int k = 0; k < 10; ++k)
+        silent.push_back(std::make_unique<RawClient>(port_));
+    ASSERT_TRUE(waitFor([&] { return server_->stats().accepted == 10; }));
+    ASSERT_TRUE(waitFor([&] { return server_->stats().unidentified == 4; }));
+    EXPECT_EQ(server_->stats().evicted, 6U);
+    for (int k = 0; k < 6; ++k) // the six oldest
+        EXPECT_EQ(silent[k]->expectErrorThenClose().code, static_cast<std::uint16_t>(ErrorCode::TooManyConnections))
+            << k;
+    StreamClient controller(clientOptions("amr-1"));
+    ASSERT_FALSE(controller.connect("127.0.0.1", port_).has_value());
+    ASSERT_FALSE(controller.subscribe(Subscribe{}).has_value());
+    ASSERT_TRUE(waitFor([&] { return subscribedSessions() == 1; }));
+    bus_.onResult(makeResult(5));
+    ASSERT_TRUE(receiveResult(controller).has_value());
+    const auto st = server_->stats();
+    EXPECT_EQ(st.evicted, 7U); // the controller's connection closed one more, before its HELLO
+    EXPECT_EQ(st.unidentified, 3U);
+    EXPECT_EQ(st.active, 4U);
+}
+
+TEST_F(StreamServerTest, SilentConnectionsAreClosedAtTheHelloDeadline) {
+    StreamServerOptions options;
+    options.hello_timeout = 200ms;
+    startServer(options);
+    std::vector<std::unique_ptr<RawClient>> silent;
+    silent.reserve(12);
+    for (int k = 0; k < 12; ++k)
+        silent.push_back(std::make_unique<RawClient>(port_));
+    for (auto& s : silent)
+        EXPECT_EQ(s->expectErrorThenClose().code, static_cast<std::uint16_t>(ErrorCode::Timeout));
+    ASSERT_TRUE(waitFor([&] { return server_->stats().active == 0; }));
+    EXPECT_EQ(server_->stats().timeouts, 12U);
+    StreamClient controller;
+    EXPECT_FALSE(controller.connect("127.0.0.1", port_).has_value());
+}
+
+// Every slot identified: a newcomer is refused, and no identified client is closed for it.
+TEST_F(StreamServerTest, AnIdentifiedClientIsNeverClosedToMakeRoom) {
+    StreamServerOptions options;
+    options.max_connections = 3;
+    options.hello_timeout = 60s;
+    startServer(options);
+    StreamClient a(clientOptions("a")), b(clientOptions("b"));
+    ASSERT_FALSE(a.connect("127.0.0.1", port_).has_value());
+    ASSERT_FALSE(b.connect("127.0.0.1", port_).has_value());
+    std::vector<std::unique_ptr<RawClient>> silent;
+    silent.reserve(5);
+    for (std::uint64_t k = 0; k < 5; ++k) { // each, in the last slot, closes the one before it
+        silent.push_back(std::make_unique<RawClient>(port_));
+        ASSERT_TRUE(waitFor([&] { return server_->stats().accepted == 3 + k; }));
+    }
+    for (int k = 0; k < 4; ++k)
+        EXPECT_EQ(silent[k]->expectErrorThenClose().code, static_cast<std::uint16_t>(ErrorCode::TooManyConnections));
+    StreamClient c(clientOptions("c"));
+    ASSERT_FALSE(c.connect("127.0.0.1", port_).has_value()); // takes the last silent one's slot
+    EXPECT_EQ(silent[4]->expectErrorThenClose().code, static_cast<std::uint16_t>(ErrorCode::TooManyConnections));
+    EXPECT_EQ(server_->stats().evicted, 5U);
+    StreamClient d(clientOptions("d"));
+    const auto refused = d.connect("127.0.0.1", port_);
+    ASSERT_TRUE(refused.has_value());
+    EXPECT_EQ(refused->code, static_cast<std::uint16_t>(ErrorCode::TooManyConnections));
+    RawClient late(port_);
+    EXPECT_EQ(late.expectErrorThenClose().code, static_cast<std::uint16_t>(ErrorCode::TooManyConnections));
+    EXPECT_EQ(server_->stats().refused, 2U);
+    for (StreamClient* client : {&a, &b, &c})
+        ASSERT_FALSE(client->subscribe(Subscribe{}).has_value());
+    ASSERT_TRUE(waitFor([&] { return subscribedSessions() == 3; }));
+    bus_.onResult(makeResult(9));
+    for (StreamClient* client : {&a, &b, &c}) {
+        const auto r = receiveResult(*client);
+        ASSERT_TRUE(r.has_value());
+        EXPECT_EQ(r->result.sequence, 9U);
+    }
+    EXPECT_EQ(server_->stats().evicted, 5U);
+}
+
+// Of the connections without HELLO, one that has sent nothing goes before one whose HELLO is on its
+// way (half of it here), even a newer one.
+TEST_F(StreamServerTest, AConnectionThatSpeaksIsClosedAfterOnesThatDoNot) {
+    StreamServerOptions options;
+    options.max_connections = 2;
+    options.hello_timeout = 60s;
+    startServer(options);
+    FrameEncoder encoder;
+    Hello hello;
+    hello.name = "slow-talker";
+    const auto frame = encoder.encode(MessageType::Hello, encodePayload(hello));
+    const auto mid = frame.begin() + static_cast<std::ptrdiff_t>(frame.size() / 2);
+    RawClient talker(port_);
+    talker.send(std::vector<std::uint8_t>(frame.begin(), mid));
+    ASSERT_TRUE(waitFor([&] { return server_->stats().accepted == 1; }));
+    RawClient silent(port_);
+    ASSERT_TRUE(waitFor([&] { return server_->stats().accepted == 2; }));
+    StreamClient controller;
+    ASSERT_FALSE(controller.connect("127.0.0.1", port_).has_value());
+    EXPECT_EQ(silent.expectErrorThenClose().code, static_cast<std::uint16_t>(ErrorCode::TooManyConnections));
+    talker.send(std::vector<std::uint8_t>(mid, frame.end()));
+    const auto answer = talker.next();
+    ASSERT_TRUE(answer.has_value());
+    EXPECT_EQ(answer->type, static_cast<std::uint8_t>(MessageType::Hello));
+    EXPECT_EQ(server_->stats().evicted, 1U);
+}
+
+// max_per_address: one host (127.0.0.2, 127.0.0.3) holds that many connections at most; beyond it
+// its newcomer closes its own connection without HELLO, or is refused when all of its are
+// identified; another host (127.0.0.1) gets in.
+TEST_F(StreamServerTest, OneAddressCannotCrowdTheOthersOut) {
+    StreamServerOptions options;
+    options.max_connections = 4;
+    options.max_per_address = 2;
+    options.per_address_on_loopback = true;
+    options.hello_timeout = 60s;
+    startServer(options);
+    RawClient first(port_, 0, "127.0.0.2"), second(port_, 0, "127.0.0.2");
+    first.sendHelloAndSubscribe("host-2-a");
+    second.sendHelloAndSubscribe("host-2-b");
+    ASSERT_TRUE(waitFor([&] { return subscribedSessions() == 2; }));
+    RawClient third(port_, 0, "127.0.0.2");
+    third.sendHelloAndSubscribe("host-2-c");
+    EXPECT_EQ(third.expectErrorThenClose().code, static_cast<std::uint16_t>(ErrorCode::TooManyConnections));
+    EXPECT_EQ(server_->stats().refused_per_address, 1U);
+    std::vector<std::unique_ptr<RawClient>> silent;
+    silent.reserve(3);
+    for (std::uint64_t k = 0; k < 3; ++k) {
+        silent.push_back(std::make_unique<RawClient>(port_, 0, "127.0.0.3"));
+        ASSERT_TRUE(waitFor([&] { return server_->stats().accepted == 4 + k; }));
+    }
+    EXPECT_EQ(silent[0]->expectErrorThenClose().code, static_cast<std::uint16_t>(ErrorCode::TooManyConnections));
+    EXPECT_EQ(server_->stats().evicted, 1U);
+    EXPECT_EQ(server_->stats().active, 4U);
+    StreamClient controller(clientOptions("host-1")); // from 127.0.0.1: every slot taken, one silent one goes
+    ASSERT_FALSE(controller.connect("127.0.0.1", port_).has_value());
+    ASSERT_FALSE(controller.subscribe(Subscribe{}).has_value());
+    ASSERT_TRUE(waitFor([&] { return subscribedSessions() == 3; }));
+    bus_.onResult(makeResult(11));
+    ASSERT_TRUE(receiveResult(controller).has_value());
+    for (RawClient* raw : {&first, &second}) {
+        bool got = false;
+        while (auto f = raw->next()) {
+            if (f->type == static_cast<std::uint8_t>(MessageType::Result)) {
+                got = true;
+                break;
+            }
+        }
+        EXPECT_TRUE(got);
+    }
+    const auto st = server_->stats();
+    EXPECT_EQ(st.evicted, 2U);
+    EXPECT_EQ(st.refused, 1U);
+    EXPECT_EQ(st.refused_per_address, 1U);
 }
 
 TEST_F(StreamServerTest, StopEndsSessionsWithShuttingDown) {
