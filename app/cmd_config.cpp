@@ -1,5 +1,8 @@
 #include "app/cmd_config.hpp"
 
+#include <pwd.h>
+#include <unistd.h>
+
 #include <algorithm>
 #include <charconv>
 #include <chrono>
@@ -17,6 +20,7 @@
 
 #include "app/cli_support.hpp"
 #include "core/calib/calibration.hpp"
+#include "core/common/bounded_json.hpp"
 #include "core/common/csv.hpp"
 #include "core/marker/marker_ids.hpp"
 #include "server/store/settings.hpp"
@@ -104,6 +108,40 @@ int withStore(const ConfigArgs& a, Access access, Body&& body) {
             fs::remove(a.db + suffix, ec);
     }
     return code;
+}
+
+// ---- the audit trail ----
+
+// Who runs this command: the OS user's name (the effective user id's), for the event log.
+std::string osUser() {
+    const uid_t uid = geteuid();
+    passwd entry{};
+    passwd* found = nullptr;
+    std::vector<char> buffer(16384);
+    if (getpwuid_r(uid, &entry, buffer.data(), buffer.size(), &found) == 0 && found != nullptr &&
+        found->pw_name != nullptr) {
+        return found->pw_name;
+    }
+    return "uid " + std::to_string(uid);
+}
+
+// One event (source "config", level info) for a change this command made: who (the OS user) and
+// what; its time is when. Kept like the service's own events: not below log.level. A change made
+// whose event cannot be written is still made (and said so on stderr). Never a secret: settings,
+// calibrations and markers hold none.
+void audit(Store& store, const std::string& what) {
+    auto level = store.setting("log.level");
+    const auto least = level && level->is_string() ? server::parseEventLevel(level->get<std::string>()) : std::nullopt;
+    if (least && *least > server::EventLevel::Info) return;
+    server::LogEvent e;
+    e.time_ms =
+        std::chrono::duration_cast<std::chrono::milliseconds>(std::chrono::system_clock::now().time_since_epoch())
+            .count();
+    e.level = server::EventLevel::Info;
+    e.source = "config";
+    e.message = "'" + osUser() + "' " + what + " (fima config)";
+    if (auto s = store.appendEvent(e); !s)
+        printWarning("the change is made, but the event log did not take it: " + s.error().message);
 }
 
 // ---- text output ----
@@ -224,12 +262,13 @@ Expected<const server::SettingSpec*> knownSetting(const std::string& key) {
 
 // VALUE as the setting's type: text for strings and enums; JSON for numbers, true/false and JSON
 // settings. Text that is not JSON goes to the store as a string, so that its rule refuses it in
-// its own words ("not an integer").
-json settingValue(const server::SettingSpec& spec, const std::string& text) {
-    if (spec.type == server::SettingType::String || spec.type == server::SettingType::Enum) return text;
-    json parsed = json::parse(text, nullptr, false);
-    if (parsed.is_discarded()) return text;
-    return parsed;
+// its own words ("not an integer"); JSON beyond the limits (nested deeper than 64) is refused.
+Expected<json> settingValue(const server::SettingSpec& spec, const std::string& text) {
+    if (spec.type == server::SettingType::String || spec.type == server::SettingType::Enum) return json(text);
+    auto parsed = parseBoundedJson(text);
+    if (parsed) return std::move(*parsed);
+    if (isJsonLimitError(parsed.error().message)) return invalidArgument(spec.key + ": " + parsed.error().message);
+    return json(text);
 }
 
 int runList(const ConfigArgs& a) {
@@ -279,13 +318,15 @@ int runGet(const ConfigArgs& a) {
 int runSet(const ConfigArgs& a) {
     auto spec = knownSetting(a.key);
     if (!spec) return fail(spec.error());
-    const json value = settingValue(**spec, a.value);
+    const auto value = settingValue(**spec, a.value);
+    if (!value) return fail(value.error());
     return withStore(a, Access::Create, [&](Store& store) {
         auto before = store.setting(a.key);
         if (!before) return fail(before.error());
-        if (auto s = store.setSetting(a.key, value); !s) return fail(s.error());
+        if (auto s = store.setSetting(a.key, *value); !s) return fail(s.error());
         auto after = store.setting(a.key);
         if (!after) return fail(after.error());
+        audit(store, "set " + a.key + " = " + cell(shown(*after), 200) + " (was " + cell(shown(*before), 200) + ")");
         std::cout << a.key << " = " << shown(*after) << " (was " << shown(*before) << "); " << kAppliesAtStart << '\n';
         return kExitOk;
     });
@@ -298,6 +339,7 @@ int runReset(const ConfigArgs& a) {
         auto before = store.setting(a.key);
         if (!before) return fail(before.error());
         if (auto s = store.resetSetting(a.key); !s) return fail(s.error());
+        audit(store, "reset " + a.key + " to its default");
         std::cout << a.key << " = " << shown((*spec)->default_value) << ", the default (was " << shown(*before) << "); "
                   << kAppliesAtStart << '\n';
         return kExitOk;
@@ -346,6 +388,8 @@ int runCalibrationAdd(const ConfigArgs& a) {
     return withStore(a, Access::Create, [&](Store& store) {
         auto id = store.addCalibrationText(name, *text, a.activate);
         if (!id) return fail(id.error());
+        audit(store, "added calibration " + std::to_string(*id) + " '" + name + "'" +
+                         (a.activate ? " as the active one" : ""));
         auto record = store.calibration(*id);
         if (!record) return fail(record.error());
         std::cout << "added calibration " << *id << " '" << name << "': " << calibrationSummary(record->calibration)
@@ -364,6 +408,7 @@ int runCalibrationActivate(const ConfigArgs& a) {
         if (auto s = store.activateCalibration(a.id); !s) return fail(s.error());
         auto record = store.calibration(a.id);
         if (!record) return fail(record.error());
+        audit(store, "activated calibration " + std::to_string(a.id) + " '" + record->name + "'");
         std::cout << "calibration " << a.id << " '" << record->name << "' is the active one; " << kAppliesAtStart
                   << '\n';
         return kExitOk;
@@ -375,6 +420,7 @@ int runCalibrationRemove(const ConfigArgs& a) {
         auto record = store.calibration(a.id);
         if (!record) return fail(record.error());
         if (auto s = store.deleteCalibration(a.id); !s) return fail(s.error());
+        audit(store, "removed calibration " + std::to_string(a.id) + " '" + record->name + "'");
         std::cout << "removed calibration " << a.id << " '" << record->name << "'\n";
         return kExitOk;
     });
@@ -490,6 +536,7 @@ int runMarkersAdd(const ConfigArgs& a) {
         entry.name = a.name;
         entry.note = a.note;
         if (auto s = store.addMarker(entry); !s) return fail(s.error());
+        audit(store, "registered marker '" + a.payload + "'");
         std::cout << "registered '" << a.payload << "'\n";
         warnAboutCollisions(store);
         return kExitOk;
@@ -499,6 +546,7 @@ int runMarkersAdd(const ConfigArgs& a) {
 int runMarkersRemove(const ConfigArgs& a) {
     return withStore(a, Access::Change, [&](Store& store) {
         if (auto s = store.deleteMarker(a.payload); !s) return fail(s.error());
+        audit(store, "removed marker '" + a.payload + "'");
         std::cout << "removed '" << a.payload << "'\n";
         return kExitOk;
     });
@@ -511,6 +559,8 @@ int runMarkersImport(const ConfigArgs& a) {
         auto report = store.importMarkersCsv(*text, a.update);
         if (!report)
             return fail(withContext(a.file, {report.error().code, report.error().message + ": nothing imported"}));
+        audit(store, "imported markers from " + fs::path(a.file).filename().string() + ": " +
+                         std::to_string(report->added) + " added, " + std::to_string(report->updated) + " updated");
         std::cout << "imported " << a.file << ": " << report->added << " added, " << report->updated
                   << " updated, 0 refused\n";
         warnAboutCollisions(store);
@@ -665,12 +715,17 @@ int runExport(const ConfigArgs& a) {
 int runImport(const ConfigArgs& a) {
     auto text = readTextFile(a.file);
     if (!text) return fail(text.error());
-    json doc;
-    try {
-        doc = json::parse(*text);
-    } catch (const json::parse_error& e) { return fail(invalidArgument(a.file + ": not JSON (" + e.what() + ")")); }
+    // Within the JSON limits (nested at most 64 deep, 16 MiB, 1 Mi values) before anything is built.
+    auto parsed = parseBoundedJson(*text);
+    if (!parsed) {
+        const std::string& why = parsed.error().message;
+        return fail(invalidArgument(a.file + ": " + (isJsonLimitError(why) ? why : "not JSON (" + why + ")")));
+    }
+    const json& doc = *parsed;
     return withStore(a, Access::Create, [&](Store& store) {
         if (auto s = store.importConfiguration(doc); !s) return fail(withContext(a.file, s.error()));
+        audit(store, "restored the configuration backup " + fs::path(a.file).filename().string() +
+                         " (settings, calibrations and markers replaced)");
         const auto count = [&](const char* part) { return std::to_string(doc[part].size()); };
         std::cout << "restored " << a.file << " into " << a.db << ": " << count("settings") << " settings, "
                   << count("calibrations") << " calibrations, " << count("markers")

@@ -18,6 +18,7 @@
 
 #include "app/cli_support.hpp"
 #include "core/calib/calibration.hpp"
+#include "core/common/bounded_json.hpp"
 #include "core/common/csv.hpp"
 #include "core/detect/detection_json.hpp"
 #include "core/detect/detector.hpp"
@@ -229,14 +230,17 @@ int runDetect(const DetectOptions& opt) {
     }
     std::optional<pose::DockingGeometry> docking;
     if (!opt.docking.empty()) {
-        std::ifstream in(opt.docking);
+        std::ifstream in(opt.docking, std::ios::binary);
         if (!in) {
             printError("cannot read the docking geometry " + opt.docking);
             return kExitUsage;
         }
-        const auto j = nlohmann::json::parse(in, nullptr, false);
-        auto g = j.is_discarded() ? Expected<pose::DockingGeometry>(invalidArgument("not JSON"))
-                                  : pose::dockingGeometryFromJson(j);
+        const std::string text((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+        // Within the JSON limits (nested at most 64 deep, 16 MiB) before anything is built.
+        const auto j = parseBoundedJson(text);
+        auto g = !j ? Expected<pose::DockingGeometry>(
+                          invalidArgument(isJsonLimitError(j.error().message) ? j.error().message : "not JSON"))
+                    : pose::dockingGeometryFromJson(*j);
         if (!g) {
             printError(opt.docking + ": " + g.error().message);
             return kExitUsage;

@@ -15,6 +15,7 @@
 
 #include "app/web_ui.hpp"
 #include "core/calib/calibration.hpp"
+#include "core/common/bounded_json.hpp"
 #include "core/pose/docking.hpp"
 #include "server/camera/replay_source.hpp"
 #include "server/camera/simulated_camera.hpp"
@@ -243,9 +244,13 @@ Status ReaderService::readReplayCalibration(const std::filesystem::path& folder)
     std::stringstream text;
     text << in.rdbuf();
     if (!in) return ioError("replay: cannot read " + file.string());
-    auto json = nlohmann::json::parse(text.str(), nullptr, false);
-    if (json.is_discarded()) return invalidArgument("replay: " + file.string() + " is not JSON");
-    replay_calibration_ = std::move(json);
+    // Within the JSON limits (nested at most 64 deep, 16 MiB) before anything is built.
+    auto json = parseBoundedJson(text.str());
+    if (!json) {
+        const std::string& why = json.error().message;
+        return invalidArgument("replay: " + file.string() + (isJsonLimitError(why) ? ": " + why : " is not JSON"));
+    }
+    replay_calibration_ = std::move(*json);
     return Done{};
 }
 

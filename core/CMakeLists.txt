@@ -3,6 +3,7 @@
 add_library(fima_core
   calib/board.cpp
   calib/calibration.cpp
+  common/bounded_json.cpp
   common/csv.cpp
   common/heap.cpp
   common/image_decode.cpp

@@ -35,6 +35,7 @@ endfunction()
 # Unit tests of core/, mirroring its folders.
 fima_test(fima_unit_tests
   SOURCES
+  core/test_bounded_json.cpp
   core/test_calibration.cpp
   core/test_csv.cpp
   core/test_datamatrix_writer.cpp

@@ -2,6 +2,8 @@
 
 #include <boost/beast/http/field.hpp>
 
+#include "core/common/bounded_json.hpp"
+
 namespace fima::web {
 namespace {
 
@@ -43,11 +45,10 @@ const std::string* RequestContext::queryValue(std::string_view name) const {
 
 Expected<nlohmann::json> RequestContext::json() const {
     if (request.body().empty()) return invalidArgument("malformed JSON: the body is empty");
-    try {
-        return nlohmann::json::parse(request.body());
-    } catch (const nlohmann::json::parse_error& e) {
-        return invalidArgument(std::string("malformed JSON: ") + e.what());
-    }
+    // Within the limits before anything is built (core/common/bounded_json.hpp): nested at most
+    // 64 deep, 16 MiB (no route takes more), 1 Mi values, 1 MiB a string. So no body can make
+    // a handler's copy or dump() of it recurse past the stack.
+    return parseBoundedJson(request.body());
 }
 
 void Router::add(http::verb method, const std::string& pattern, Access access, Handler handler,
@@ -160,9 +161,16 @@ Response Router::handle(const Request& request, const std::string& client) const
     try {
         return route->handler(ctx);
     } catch (const nlohmann::json::exception& e) {
-        return errorResponse(http::status::bad_request, std::string("bad request: ") + e.what());
-    } catch (const std::exception& e) {
-        return errorResponse(http::status::internal_server_error, std::string("internal error: ") + e.what());
+        // A field of the body read as another type ("type must be boolean, but is string"):
+        // the client's to fix, in nlohmann's words without its error id.
+        std::string_view what = e.what();
+        if (const auto id_end = what.find("] "); !what.empty() && what.front() == '[' && id_end != what.npos)
+            what.remove_prefix(id_end + 2);
+        return errorResponse(http::status::bad_request, "bad request: " + std::string(what));
+    } catch (const std::exception&) {
+        // Never the exception's text (a path, SQL, a library's words): WebApi's handlers log
+        // theirs before it gets here; this is the last line for any other.
+        return errorResponse(http::status::internal_server_error, "internal error; see the event log");
     }
 }
 

@@ -48,7 +48,9 @@ struct RequestContext {
     [[nodiscard]] const std::string& param(std::string_view name) const;
     // The query parameter, or null.
     [[nodiscard]] const std::string* queryValue(std::string_view name) const;
-    // The body as JSON. Errors: an empty or malformed body ("malformed JSON: ..." with where).
+    // The body as JSON, parsed within core/common/bounded_json.hpp's limits (depth 64, 16 MiB,
+    // 1 Mi values, 1 MiB a string) before anything is built. Errors: an empty or malformed body
+    // ("malformed JSON: ..." with where), or the limit broken ("JSON nested deeper than 64 levels").
     [[nodiscard]] Expected<nlohmann::json> json() const;
 };
 

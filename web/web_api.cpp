@@ -27,12 +27,27 @@ constexpr std::size_t kRestoreLimit = std::size_t{8} * 1024 * 1024; // a configu
 constexpr std::size_t kCsvLimit = std::size_t{2} * 1024 * 1024;     // a marker registry CSV
 constexpr int kMaxWebRasterSide = 8192;                             // a marker PNG: 64 MB of gray pixels at most
 
-// 400 for what the caller can fix, 500 for the store failing.
-Response fromError(const Error& e) {
-    const auto status = e.code == Error::Code::Io || e.code == Error::Code::Internal
-                            ? http::status::internal_server_error
-                            : http::status::bad_request;
-    return errorResponse(status, e.message);
+// What a 500 answer says: what failed and what to check, in fixed words. Never the error's own
+// message, which names the store's file and may quote SQL or a library's text (that goes to the
+// log and the event log). The store's remedies (server/store/sqlite.cpp) are recognised by their
+// words and said again in these.
+std::string publicFailure(const Error& e) {
+    if (e.code != Error::Code::Io) return "internal error; see the event log";
+    const std::string& m = e.message;
+    const auto has = [&](const char* words) { return m.find(words) != std::string::npos; };
+    std::string why = "the store failed";
+    if (has("is full")) {
+        why += ": the disk holding it is full (free space)";
+    } else if (has("read-only") || has("cannot be written")) {
+        why += ": it cannot be written (read-only)";
+    } else if (has("the system refused to read or write")) {
+        why += ": the system refused to read or write its files (check the disk)";
+    } else if (has("damaged") || has("not a FiMa store")) {
+        why += ": its file is damaged (restore a backup)";
+    } else if (has("holds the store's lock")) {
+        why += ": another process holds its lock";
+    }
+    return why + "; nothing of this change was saved; see the event log";
 }
 
 Response ok(const json& body = {{"ok", true}}) { return jsonResponse(body); }
@@ -168,10 +183,32 @@ bool appliesLive(std::string_view key) {
 
 WebApi::WebApi(WebBackend backend, Authenticator& auth) : backend_(std::move(backend)), auth_(auth) {}
 
+// 400 for what the caller can fix, with its message (the store's rules: a key and its rule, a
+// line of a CSV; no path, no SQL). 500 for the store or a library failing: the detail to the log.
+Response WebApi::fromError(const Error& e) const {
+    if (e.code != Error::Code::Io && e.code != Error::Code::Internal)
+        return errorResponse(http::status::bad_request, e.message);
+    audit(server::EventLevel::Error, "a request failed: " + e.message);
+    return errorResponse(http::status::internal_server_error, publicFailure(e));
+}
+
+// An exception out of a handler: a JSON type error in the body goes on to the router (400); any
+// other is logged here with the route and answered 500 without its text.
+Response WebApi::guarded(Response (WebApi::*handler)(RequestContext&), RequestContext& ctx) {
+    try {
+        return (this->*handler)(ctx);
+    } catch (const nlohmann::json::exception&) { throw; } catch (const std::exception& e) {
+        audit(server::EventLevel::Error, std::string("internal error in ") +
+                                             std::string(http::to_string(ctx.request.method())) + " " + ctx.path +
+                                             ": " + e.what());
+        return errorResponse(http::status::internal_server_error, "internal error; see the event log");
+    }
+}
+
 void WebApi::addRoutes(Router& r) {
     using V = http::verb;
     auto h = [this](Response (WebApi::*f)(RequestContext&)) {
-        return [this, f](RequestContext& ctx) { return (this->*f)(ctx); };
+        return [this, f](RequestContext& ctx) { return guarded(f, ctx); };
     };
     r.add(V::get, "/api/auth/state", Access::Public, h(&WebApi::authState));
     r.add(V::post, "/api/auth/setup", Access::Public, h(&WebApi::authSetup));
@@ -485,6 +522,7 @@ Response WebApi::resetSetting(RequestContext& ctx) {
     std::string note;
     if (auto refused = applyFormatFirst({{key, spec->default_value}}, ctx.principal->user, note)) return *refused;
     if (auto s = backend_.store->resetSetting(key); !s) return fromError(s.error());
+    audit(server::EventLevel::Info, "'" + ctx.principal->user + "' reset setting " + key + " to its default");
     auto value = backend_.store->setting(key);
     if (value) notifySettings({{key, *value}});
     json out{{"ok", true}};
@@ -516,11 +554,19 @@ Response WebApi::uploadCalibration(RequestContext& ctx) {
     const bool activate = body->value("activate", false);
     auto id = backend_.store->addCalibration(*name, (*body)["calibration"], activate);
     if (!id) return fromError(id.error());
+    audit(server::EventLevel::Info, "'" + ctx.principal->user + "' added calibration " + std::to_string(*id) + " '" +
+                                        *name + "'" + (activate ? " as the active one" : ""));
     if (activate) notifyCalibration();
     return jsonResponse({{"id", *id}, {"name", *name}, {"active", activate}}, http::status::created);
 }
 
 namespace {
+// "3 'bench'" for the audit trail ("3" alone when the store cannot say).
+std::string calibrationLabel(const server::Store& store, std::int64_t id) {
+    auto c = store.calibration(id);
+    return std::to_string(id) + (c ? " '" + c->name + "'" : "");
+}
+
 std::optional<std::int64_t> idParam(const RequestContext& ctx) {
     const auto id = parseInt(ctx.param("id"));
     if (!id || *id < 1) return std::nullopt;
@@ -540,6 +586,8 @@ Response WebApi::activateCalibration(RequestContext& ctx) {
     const auto id = idParam(ctx);
     if (!id) return errorResponse(http::status::not_found, "no calibration '" + ctx.param("id") + "'");
     if (auto s = backend_.store->activateCalibration(*id); !s) return fromError(s.error());
+    audit(server::EventLevel::Info,
+          "'" + ctx.principal->user + "' activated calibration " + calibrationLabel(*backend_.store, *id));
     notifyCalibration();
     return jsonResponse({{"ok", true}, {"applies", "live"}});
 }
@@ -547,7 +595,9 @@ Response WebApi::activateCalibration(RequestContext& ctx) {
 Response WebApi::deleteCalibration(RequestContext& ctx) {
     const auto id = idParam(ctx);
     if (!id) return errorResponse(http::status::not_found, "no calibration '" + ctx.param("id") + "'");
+    const std::string label = calibrationLabel(*backend_.store, *id); // before it is gone
     if (auto s = backend_.store->deleteCalibration(*id); !s) return fromError(s.error());
+    audit(server::EventLevel::Info, "'" + ctx.principal->user + "' deleted calibration " + label);
     notifyCalibration();
     return ok();
 }
@@ -604,6 +654,7 @@ Response WebApi::addMarker(RequestContext& ctx) {
             return errorResponse(http::status::conflict, s.error().message);
         return fromError(s.error());
     }
+    audit(server::EventLevel::Info, "'" + ctx.principal->user + "' registered marker '" + entry->payload + "'");
     return jsonResponse({{"payload", entry->payload}}, http::status::created);
 }
 
@@ -618,6 +669,7 @@ Response WebApi::updateMarker(RequestContext& ctx) {
     if (!body->contains("name")) entry->name = (*existing)->name;
     if (!body->contains("note")) entry->note = (*existing)->note;
     if (auto s = backend_.store->updateMarker(*entry); !s) return fromError(s.error());
+    audit(server::EventLevel::Info, "'" + ctx.principal->user + "' changed marker '" + entry->payload + "'");
     return ok();
 }
 
@@ -626,6 +678,7 @@ Response WebApi::deleteMarker(RequestContext& ctx) {
     if (!existing) return fromError(existing.error());
     if (!*existing) return errorResponse(http::status::not_found, "no marker '" + ctx.param("payload") + "'");
     if (auto s = backend_.store->deleteMarker(ctx.param("payload")); !s) return fromError(s.error());
+    audit(server::EventLevel::Info, "'" + ctx.principal->user + "' deleted marker '" + ctx.param("payload") + "'");
     return ok();
 }
 
@@ -634,6 +687,8 @@ Response WebApi::importMarkers(RequestContext& ctx) {
     const bool update_existing = update && (*update == "1" || *update == "true");
     auto report = backend_.store->importMarkersCsv(ctx.request.body(), update_existing);
     if (!report) return fromError(report.error());
+    audit(server::EventLevel::Info, "'" + ctx.principal->user + "' imported markers: " + std::to_string(report->added) +
+                                        " added, " + std::to_string(report->updated) + " updated");
     return jsonResponse({{"added", report->added}, {"updated", report->updated}});
 }
 
@@ -901,6 +956,9 @@ Response WebApi::wizardAccept(RequestContext& ctx) {
     const bool activate = body->value("activate", true);
     auto id = backend_.store->addCalibration(*name, file, activate);
     if (!id) return fromError(id.error());
+    audit(server::EventLevel::Info, "'" + ctx.principal->user + "' added the wizard's calibration as " +
+                                        std::to_string(*id) + " '" + *name + "'" +
+                                        (activate ? ", the active one" : ""));
     if (activate) notifyCalibration();
     return jsonResponse({{"id", *id}, {"name", *name}, {"applies", "live"}}, http::status::created);
 }

@@ -79,8 +79,10 @@ class WebApi {
     };
 
     // The audit trail: a line in the log and an event (source "web") for each security-relevant
-    // action: accounts set up, logins and refused logins, logouts, user changes, settings changes,
-    // restores. Names, roles, client addresses and setting keys; never a password or token.
+    // action and each write: accounts set up, logins and refused logins, logouts, user changes,
+    // settings changed or reset, calibrations added, activated or deleted, markers added, changed,
+    // deleted or imported, restores. Names, roles, client addresses, setting keys, calibration ids
+    // and names, payloads; never a password or token.
     void audit(server::EventLevel level, const std::string& message) const;
 
     Response authState(RequestContext& ctx);
@@ -136,6 +138,11 @@ class WebApi {
     // Grants a login: the cookies and the body.
     [[nodiscard]] Response granted(const LoginGrant& grant, http::status status) const;
     void notifySettings(const server::SettingMap& changed) const;
+    // An Error as the answer: 400 with its message, or (Io, Internal) 500 with a fixed text, the
+    // message to the log and the event log (it names the store's file, may quote SQL).
+    [[nodiscard]] Response fromError(const Error& e) const;
+    // Runs a handler; an exception other than a JSON type error is logged and answered 500.
+    [[nodiscard]] Response guarded(Response (WebApi::*handler)(RequestContext&), RequestContext& ctx);
     struct CameraFormat {
         int width = 0;
         int height = 0;

@@ -8,6 +8,8 @@
 #include <opencv2/calib3d.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include "core/common/bounded_json.hpp"
+
 namespace fima::calib {
 namespace {
 
@@ -474,9 +476,13 @@ Expected<CameraCalibration> calibrationFromJson(const json& j) {
 }
 
 Expected<CameraCalibration> parseCalibration(std::string_view text) {
-    const json j = json::parse(text.begin(), text.end(), nullptr, false);
-    if (j.is_discarded()) return invalidArgument("calibration: not valid JSON");
-    return calibrationFromJson(j);
+    // A file from outside: within the JSON limits before anything is built (bounded_json.hpp).
+    auto j = parseBoundedJson(text);
+    if (!j) {
+        const std::string& why = j.error().message;
+        return invalidArgument("calibration: " + (isJsonLimitError(why) ? why : "not valid JSON (" + why + ")"));
+    }
+    return calibrationFromJson(*j);
 }
 
 CameraCalibration calibrationOfModel(const sim::CameraModel& camera) {

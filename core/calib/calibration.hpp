@@ -106,6 +106,8 @@ struct BoardDetection {
 // format or version, a field missing, of the wrong type or size, not finite, or out of range
 // (focal lengths must be positive, the principal point inside the image, no skew).
 [[nodiscard]] Expected<CameraCalibration> calibrationFromJson(const nlohmann::json& json);
+// The file's text: JSON within core/common/bounded_json.hpp's limits (nested at most 64 deep,
+// 16 MiB), then calibrationFromJson.
 [[nodiscard]] Expected<CameraCalibration> parseCalibration(std::string_view text);
 
 // The exact calibration of a simulated camera (core/sim): its model's intrinsics and distortion,

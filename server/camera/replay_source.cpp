@@ -11,6 +11,7 @@
 #include <opencv2/imgproc.hpp>
 #include <opencv2/videoio.hpp>
 
+#include "core/common/bounded_json.hpp"
 #include "core/common/image_decode.hpp"
 
 namespace fima::server {
@@ -119,8 +120,10 @@ Status ReplaySource::readMetadata(const fs::path& file) {
     while (std::getline(in, line)) {
         ++number;
         if (line.find_first_not_of(" \t\r") == std::string::npos) continue;
-        const nlohmann::json j = nlohmann::json::parse(line, nullptr, /*allow_exceptions=*/false);
-        if (j.is_discarded()) return fail("not JSON");
+        // Within the JSON limits (nested at most 64 deep) before anything is built.
+        auto parsed = parseBoundedJson(line);
+        if (!parsed) return fail(isJsonLimitError(parsed.error().message) ? parsed.error().message : "not JSON");
+        const nlohmann::json j = std::move(*parsed);
         if (!j.is_object()) return fail("not a JSON object");
         const auto f = j.find("file");
         if (f == j.end() || !f->is_string()) return fail("needs \"file\": the image's name");

@@ -6,6 +6,7 @@
 #include <filesystem>
 #include <system_error>
 
+#include "core/common/bounded_json.hpp"
 #include "server/store/schema.hpp"
 #include "server/store/store_internal.hpp"
 
@@ -140,7 +141,7 @@ Expected<json> Store::settingLocked(const SettingSpec& spec) const {
     auto row = st->step();
     if (!row) return row.error();
     if (!*row) return spec.default_value;
-    const json stored = json::parse(st->columnText(0), nullptr, false);
+    const json stored = store_detail::parseStoredJson(st->columnText(0));
     auto valid = validateSetting(spec, stored);
     if (!valid) return spec.default_value;
     return std::move(*valid);
@@ -153,7 +154,7 @@ Expected<SettingMap> Store::settingsLocked() const {
     auto rows = st->forEachRow([&](const SqliteStatement& row) {
         const SettingSpec* spec = findSetting(row.columnText(0));
         if (spec == nullptr) return; // a key this build does not know (written by another version)
-        auto valid = validateSetting(*spec, json::parse(row.columnText(1), nullptr, false));
+        auto valid = validateSetting(*spec, store_detail::parseStoredJson(row.columnText(1)));
         if (valid) values[spec->key] = std::move(*valid);
     });
     if (!rows) return rows.error();
@@ -212,7 +213,7 @@ Expected<std::vector<SettingState>> Store::listSettings() const {
         const std::string key = row.columnText(0);
         for (SettingState& s : out) {
             if (s.spec->key != key) continue;
-            auto valid = validateSetting(*s.spec, json::parse(row.columnText(1), nullptr, false));
+            auto valid = validateSetting(*s.spec, store_detail::parseStoredJson(row.columnText(1)));
             s.updated_ms = row.columnInt(2);
             if (valid) {
                 s.value = std::move(*valid);
@@ -251,6 +252,7 @@ Status Store::setSettings(const SettingMap& values) {
     if (auto s = refuseIfReadOnly("changing settings"); !s) return s;
     SettingMap checked;
     for (const auto& [key, value] : values) {
+        if (auto s = checkJsonLimits(value); !s) return invalidArgument(key + ": " + s.error().message);
         auto valid = validateSetting(key, value);
         if (!valid) return valid.error();
         checked.emplace(key, std::move(*valid));

@@ -4,6 +4,7 @@
 #include <filesystem>
 #include <set>
 
+#include "core/common/bounded_json.hpp"
 #include "core/marker/marker_ids.hpp"
 #include "server/store/calibration_json.hpp"
 #include "server/store/schema.hpp"
@@ -141,7 +142,7 @@ Expected<json> Store::exportConfiguration() const {
     auto st = db_.prepare("SELECT key, value FROM settings ORDER BY key");
     if (!st) return st.error();
     auto rows = st->forEachRow([&](const SqliteStatement& row) {
-        auto valid = validateSetting(row.columnText(0), json::parse(row.columnText(1), nullptr, false));
+        auto valid = validateSetting(row.columnText(0), store_detail::parseStoredJson(row.columnText(1)));
         if (valid) settings[row.columnText(0)] = std::move(*valid); // unknown or invalid values stay behind
     });
     if (!rows) return rows.error();
@@ -165,6 +166,8 @@ Expected<json> Store::exportConfiguration() const {
 
 Status Store::importConfiguration(const json& document) {
     if (auto s = refuseIfReadOnly("restoring a configuration"); !s) return s;
+    // The same limits as a body or file parsed from text: what is restored must be safe to dump.
+    if (auto s = checkJsonLimits(document); !s) return invalidArgument("configuration: " + s.error().message);
     auto restored = parseConfiguration(document);
     if (!restored) return restored.error();
     const std::lock_guard lock(mutex_);

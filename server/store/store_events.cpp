@@ -91,7 +91,7 @@ Expected<std::vector<LogEvent>> Store::eventsLocked(const EventFilter& f) const 
         e.level = static_cast<EventLevel>(row.columnInt(2));
         e.source = row.columnText(3);
         e.message = row.columnText(4);
-        if (auto data = row.columnOptionalText(5)) e.data = json::parse(*data, nullptr, false);
+        if (auto data = row.columnOptionalText(5)) e.data = store_detail::parseStoredJson(*data);
         out.push_back(std::move(e));
     });
     if (!rows) return rows.error();

@@ -1,5 +1,7 @@
 #include "server/store/store_internal.hpp"
 
+#include "core/common/bounded_json.hpp"
+
 namespace fima::server::store_detail {
 
 std::optional<std::string> textProblem(std::string_view text, std::size_t max_bytes, bool multiline) {
@@ -39,6 +41,12 @@ Status checkText(std::string_view field, std::string_view text, std::size_t max_
     if (auto problem = textProblem(text, max_bytes, multiline))
         return invalidArgument(std::string(field) + ": " + *problem);
     return Done{};
+}
+
+nlohmann::json parseStoredJson(std::string_view text) {
+    auto parsed = parseBoundedJson(text);
+    if (!parsed) return nullptr;
+    return std::move(*parsed);
 }
 
 } // namespace fima::server::store_detail

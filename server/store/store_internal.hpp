@@ -8,6 +8,8 @@
 #include <string>
 #include <string_view>
 
+#include <nlohmann/json.hpp>
+
 #include "core/common/expected.hpp"
 
 namespace fima::server::store_detail {
@@ -24,5 +26,12 @@ std::optional<std::string> textProblem(std::string_view text, std::size_t max_by
 // `text` is valid UTF-8 without control characters (tabs and line breaks allowed when
 // `multiline`) and at most `max_bytes` long; errors name `field`.
 Status checkText(std::string_view field, std::string_view text, std::size_t max_bytes, bool multiline = false);
+
+// A JSON column read back (settings' values, calibrations, events' data): parsed within the same
+// limits as everything from outside (core/common/bounded_json.hpp), so that no stored value, even
+// one a file written by an older build or by hand holds, is too deep to dump. A value that breaks
+// them, or is not JSON, reads as null (which every reader refuses as it refused a malformed one:
+// a setting takes its default, a calibration is unusable), so that an answer can still dump it.
+nlohmann::json parseStoredJson(std::string_view text);
 
 } // namespace fima::server::store_detail

@@ -2,6 +2,7 @@
 #include <set>
 #include <utility>
 
+#include "core/common/bounded_json.hpp"
 #include "core/common/csv.hpp"
 #include "core/marker/marker_ids.hpp"
 #include "server/store/calibration_json.hpp"
@@ -41,7 +42,7 @@ Expected<std::vector<CalibrationRecord>> Store::calibrationsLocked(std::optional
     if (!st) return st.error();
     std::vector<CalibrationRecord> out;
     auto rows = st->forEachRow([&](const SqliteStatement& row) {
-        out.push_back({row.columnInt(0), row.columnText(1), json::parse(row.columnText(2), nullptr, false),
+        out.push_back({row.columnInt(0), row.columnText(1), store_detail::parseStoredJson(row.columnText(2)),
                        row.columnInt(3) != 0, row.columnInt(4)});
     });
     if (!rows) return rows.error();
@@ -73,6 +74,8 @@ Expected<std::optional<CalibrationRecord>> Store::activeCalibration() const {
 Expected<std::int64_t> Store::addCalibration(std::string_view name, const json& calibration, bool activate) {
     if (auto s = refuseIfReadOnly("adding a calibration"); !s) return s.error();
     if (auto s = checkCalibrationName(name); !s) return s.error();
+    // Whoever built it, what is stored must be safe to dump when it is read back.
+    if (auto s = checkJsonLimits(calibration); !s) return invalidArgument("calibration: " + s.error().message);
     if (auto s = validateCalibrationJson(calibration); !s) return s.error();
     const std::lock_guard lock(mutex_);
     auto exists = db_.queryInt("SELECT count(*) FROM calibrations WHERE name = ?", name);
@@ -94,9 +97,12 @@ Expected<std::int64_t> Store::addCalibration(std::string_view name, const json& 
 }
 
 Expected<std::int64_t> Store::addCalibrationText(std::string_view name, std::string_view text, bool activate) {
-    const json parsed = json::parse(text, nullptr, false);
-    if (parsed.is_discarded()) return invalidArgument("calibration: the file is not JSON");
-    return addCalibration(name, parsed, activate);
+    auto parsed = parseBoundedJson(text);
+    if (!parsed) {
+        const std::string& why = parsed.error().message;
+        return invalidArgument("calibration: " + (isJsonLimitError(why) ? why : "the file is not JSON (" + why + ")"));
+    }
+    return addCalibration(name, *parsed, activate);
 }
 
 Status Store::activateCalibration(std::int64_t id) {

@@ -3,6 +3,7 @@
 // the binary alone cannot show what happened (events to list, "nothing was stored").
 #include <gtest/gtest.h>
 
+#include <pwd.h>
 #include <sys/stat.h>
 #include <unistd.h>
 
@@ -504,4 +505,99 @@ TEST_F(CliConfig, EventsAreFilteredAndExported) {
     expectConfigRefused({"events", "--level", "loud"}, "--level");
     expectConfigRefused({"events", "--format", "xml"}, "--format");
     expectConfigRefused({"events", "--limit", "0"}, "--limit");
+}
+
+namespace {
+
+// A valid calibration (as text) with a field "extra" of `inner` arrays inside one another, closed
+// or not.
+std::string deepCalibrationText(std::size_t inner, bool close = true) {
+    std::string text = fima::server::testing::sampleCalibration().dump();
+    text.pop_back();
+    return text + ",\"extra\":" + std::string(inner, '[') + (close ? std::string(inner, ']') + "}" : "");
+}
+
+// The OS user fima config runs as, as its events name it.
+std::string osUserName() {
+    passwd entry{};
+    passwd* found = nullptr;
+    std::vector<char> buffer(16384);
+    if (getpwuid_r(geteuid(), &entry, buffer.data(), buffer.size(), &found) == 0 && found != nullptr)
+        return found->pw_name;
+    return "uid " + std::to_string(geteuid());
+}
+
+} // namespace
+
+TEST_F(CliConfig, JsonNestedDeeperThan64IsRefusedInEveryFileAndValue) {
+    // A backup whose calibration holds a field 100 000 deep (it crashed a recursive dump), 1 000
+    // deep, or 100 000 brackets never closed: refused by the limit, exit code 2, no store made.
+    const std::string head = R"({"format": "fima-config/1", "settings": {}, "markers": [], )"
+                             R"("calibrations": [{"name": "x", "calibration": )";
+    writeText("deep.json", head + deepCalibrationText(100'000) + "}]}");
+    writeText("thousand.json", head + deepCalibrationText(1'000) + "}]}");
+    writeText("open.json", std::string(100'000, '['));
+    for (const char* file : {"deep.json", "thousand.json", "open.json"})
+        expectConfigRefused({"import", path(file)}, std::string(file) + ": JSON nested deeper than 64 levels");
+    EXPECT_FALSE(fs::exists(db_));
+    // At the limit, a backup is taken (document, calibrations, one, its calibration: 4 levels).
+    writeText("sixty-four.json", head + deepCalibrationText(60) + "}]}");
+    EXPECT_TRUE(contains(ok({"import", path("sixty-four.json")}), "1 calibrations"));
+
+    writeText("deep-cal.json", deepCalibrationText(100'000));
+    expectConfigRefused({"calibration", "add", path("deep-cal.json")},
+                        "deep-cal.json: calibration: JSON nested deeper than 64 levels");
+    expectConfigRefused({"set", "docking.geometry", std::string(65, '[') + std::string(65, ']')},
+                        "docking.geometry: JSON nested deeper than 64 levels");
+}
+
+TEST_F(CliConfig, EveryChangeLeavesAnEventNamingTheOsUser) {
+    writeText("lab.json", fima::server::testing::sampleCalibration(1000).dump());
+    writeText("stations.csv", "ST-010,Bay 10\nST-011\n");
+    ok({"set", "camera.fps", "30"});
+    ok({"reset", "camera.fps"});
+    ok({"calibration", "add", path("lab.json"), "--activate"});
+    ok({"calibration", "add", path("lab.json"), "--name", "spare"});
+    ok({"calibration", "activate", "2"});
+    ok({"calibration", "remove", "1"});
+    ok({"markers", "add", "ST-001", "--name", "Press 1"});
+    ok({"markers", "remove", "ST-001"});
+    ok({"markers", "import", path("stations.csv")});
+    writeText("config.json", ok({"export"}));
+    ok({"import", path("config.json")});
+    // Refused changes and reads leave none.
+    expectConfigRefused({"set", "camera.fps", "500"}, "camera.fps");
+    ok({"list"});
+
+    auto store = Store::open(db_).value();
+    fima::server::EventFilter filter;
+    filter.source = "config";
+    filter.oldest_first = true;
+    const auto events = store->events(filter).value();
+    std::vector<std::string> messages;
+    for (const auto& e : events) {
+        EXPECT_EQ(e.level, fima::server::EventLevel::Info);
+        EXPECT_GT(e.time_ms, 1'700'000'000'000);
+        messages.push_back(e.message);
+    }
+    const std::string who = "'" + osUserName() + "' ";
+    const std::vector<std::string> expected{
+        who + "set camera.fps = 30 (was 60) (fima config)",
+        who + "reset camera.fps to its default (fima config)",
+        who + "added calibration 1 'lab' as the active one (fima config)",
+        who + "added calibration 2 'spare' (fima config)",
+        who + "activated calibration 2 'spare' (fima config)",
+        who + "removed calibration 1 'lab' (fima config)",
+        who + "registered marker 'ST-001' (fima config)",
+        who + "removed marker 'ST-001' (fima config)",
+        who + "imported markers from stations.csv: 2 added, 0 updated (fima config)",
+        who + "restored the configuration backup config.json (settings, calibrations and markers replaced) "
+              "(fima config)",
+    };
+    EXPECT_EQ(messages, expected);
+
+    // Kept like every event of the service: none below log.level (info unless set otherwise).
+    ok({"set", "log.level", "warning"});
+    ok({"markers", "add", "ST-002"});
+    EXPECT_EQ(store->events(filter).value().size(), expected.size());
 }

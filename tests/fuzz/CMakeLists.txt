@@ -9,7 +9,8 @@ foreach(_lib fima_protocol fima_core fima_server fima_web)
 endforeach()
 
 # The targets and what each links; the seed corpus of each is tests/fuzz/corpus/<target>/.
-set(FIMA_FUZZ_TARGETS fuzz_stream_decoder fuzz_modbus_request fuzz_http_request fuzz_settings_json fuzz_image_decode)
+set(FIMA_FUZZ_TARGETS fuzz_stream_decoder fuzz_modbus_request fuzz_http_request fuzz_settings_json fuzz_image_decode
+    fuzz_bounded_json)
 # What the fuzz-run target runs: every target.
 set(FIMA_FUZZ_RUN ${FIMA_FUZZ_TARGETS})
 add_executable(fuzz_stream_decoder fuzz_stream_decoder.cpp)
@@ -22,6 +23,8 @@ add_executable(fuzz_settings_json fuzz_settings_json.cpp)
 target_link_libraries(fuzz_settings_json PRIVATE fima::server)
 add_executable(fuzz_image_decode fuzz_image_decode.cpp)
 target_link_libraries(fuzz_image_decode PRIVATE fima::core opencv_imgcodecs)
+add_executable(fuzz_bounded_json fuzz_bounded_json.cpp)
+target_link_libraries(fuzz_bounded_json PRIVATE fima::core)
 foreach(_t ${FIMA_FUZZ_TARGETS})
   target_include_directories(${_t} PRIVATE ${PROJECT_SOURCE_DIR})
   target_compile_options(${_t} PRIVATE -fsanitize=fuzzer,address,undefined -fno-sanitize-recover=undefined)

@@ -1,6 +1,7 @@
-// libFuzzer target: arbitrary bytes as JSON from outside: a settings update (PUT /api/settings,
-// fima config set), a calibration (POST /api/calibrations) and a configuration to restore
-// (POST /api/config/restore, fima config import), through the store's checks and writes.
+// libFuzzer target: arbitrary bytes as JSON from outside (parsed as the reader parses it, within
+// core/common/bounded_json.hpp's limits): a settings update (PUT /api/settings, fima config set),
+// a calibration (POST /api/calibrations) and a configuration to restore (POST
+// /api/config/restore, fima config import), through the store's checks and writes.
 // Each input starts from the same stored configuration (a baseline restored first), so a crash
 // replays alone. Beyond the sanitizers' checks it aborts when
 // - a value validateSetting accepts does not validate again to itself (the stored form is final);
@@ -15,10 +16,13 @@
 #include <filesystem>
 #include <memory>
 #include <string>
+#include <string_view>
+#include <utility>
 
 #include <nlohmann/json.hpp>
 #include <unistd.h>
 
+#include "core/common/bounded_json.hpp"
 #include "server/store/calibration_json.hpp"
 #include "server/store/settings.hpp"
 #include "server/store/store.hpp"
@@ -118,8 +122,10 @@ void checkRestore(fs::Store& s, const json& doc) {
 } // namespace
 
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
-    const json doc = json::parse(data, data + size, nullptr, false);
-    if (doc.is_discarded()) return 0;
+    // As every body and file from outside is parsed (fuzz_bounded_json fuzzes that parser itself).
+    auto parsed = fima::parseBoundedJson(std::string_view(reinterpret_cast<const char*>(data), size));
+    if (!parsed) return 0;
+    const json doc = std::move(*parsed);
     fs::Store& s = store();
     check(s.importConfiguration(baseline()).ok());
     checkSettings(s, doc);

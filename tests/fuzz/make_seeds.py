@@ -126,3 +126,34 @@ settings = {
 for name, doc in settings.items():
     write("fuzz_settings_json", name, json.dumps(doc))
 write("fuzz_settings_json", "deep_nesting", "[" * 2000 + "]" * 2000)
+
+# ---- JSON from outside through fima::parseBoundedJson: the first byte picks the limits (even:
+# the defaults, depth 64; odd: small ones, depth 1 + (byte >> 1) % 16, 1 + byte % 256 values,
+# strings of byte % 32 bytes)
+DEFAULT, SMALL = b"\x00", b"\x0b"  # 0x0b: depth 6, 12 values, strings of 11 bytes
+bounded = {
+    "calibration": DEFAULT + json.dumps(cal).encode(),
+    "config": DEFAULT + json.dumps(config).encode(),
+    "calibration_body": DEFAULT + json.dumps({"name": "bench", "calibration": cal, "activate": True}).encode(),
+    "scalars": DEFAULT + b'[null, true, false, 0, -0, -0.0, 1e308, 18446744073709551615, -9223372036854775808, '
+                         b'1.5e-320, "", "\\u00e9\\ud83d\\ude00\\n\\"\\\\\\/"]',
+    "duplicate_keys": DEFAULT + b'{"a": 1, "a": [2], "b": {"a": {}}}',
+    "depth_64": DEFAULT + b"[" * 64 + b"]" * 64,
+    "depth_65": DEFAULT + b"[" * 65 + b"]" * 65,
+    "objects_65": DEFAULT + b'{"a":' * 64 + b"{}" + b"}" * 64,
+    "deep_100000": DEFAULT + b"[" * 100000,
+    "deep_in_calibration": DEFAULT + json.dumps({"name": "x", "calibration": dict(cal, extra="@")}).encode()
+    .replace(b'"@"', b"[" * 1000 + b"]" * 1000),
+    "malformed": DEFAULT + b'{"a": [1, 2,, 3]',
+    "trailing": DEFAULT + b"[1] [2]",
+    "comment": DEFAULT + b"// no\n[1]",
+    "bad_utf8": DEFAULT + b'["\xff\xfe"]',
+    "overflow": DEFAULT + b"[1e999]",
+    "small_ok": SMALL + b'{"ab": [1, 2, {"c": "short"}]}',
+    "small_deep": SMALL + b"[[[[[[[1]]]]]]]",
+    "small_many": SMALL + b"[1,2,3,4,5,6,7,8,9,10,11,12,13]",
+    "small_long_string": SMALL + b'["twelve bytes"]',
+    "small_long_key": SMALL + b'{"twelve bytes": 1}',
+}
+for name, data in bounded.items():
+    write("fuzz_bounded_json", name, data)

@@ -26,7 +26,8 @@ work="$bin/fuzz-work"
 rm -rf "$work"
 mkdir -p "$work"
 
-# -max_len: the largest input worth trying (the HTTP one passes the 16 KiB header limit);
+# -max_len: the largest input worth trying (the HTTP one passes the 16 KiB header limit, the JSON
+# one nests 100 000 deep);
 # -timeout: seconds one input may take; -rss_limit_mb: the memory one may take.
 limits() {
   case "$1" in
@@ -35,6 +36,7 @@ limits() {
     fuzz_http_request) echo "-max_len=20480 -timeout=20 -rss_limit_mb=2048" ;;
     fuzz_settings_json) echo "-max_len=8192 -timeout=10 -rss_limit_mb=1024" ;;
     fuzz_image_decode) echo "-max_len=65536 -timeout=20 -rss_limit_mb=2048" ;;
+    fuzz_bounded_json) echo "-max_len=131072 -timeout=10 -rss_limit_mb=1024" ;;
     *) echo "-max_len=4096 -timeout=10 -rss_limit_mb=1024" ;;
   esac
 }

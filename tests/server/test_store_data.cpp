@@ -3,6 +3,7 @@
 
 #include "core/common/csv.hpp"
 #include "core/marker/marker_ids.hpp"
+#include "server/store/sqlite.hpp"
 #include "server/store/store.hpp"
 #include "tests/support/id_collisions.hpp"
 #include "tests/support/store_test_support.hpp"
@@ -346,4 +347,45 @@ TEST_F(StoreData, OnlineBackupCopiesTheWholeFile) {
     EXPECT_EQ((*opened)->events({})->size(), 1U);
     EXPECT_TRUE((*opened)->integrityCheck());
     EXPECT_FALSE(std::filesystem::exists(copy + ".partial"));
+}
+
+TEST_F(StoreData, JsonBeyondTheLimitsIsNeitherStoredNorReadBackDeep) {
+    // Whoever built the value: the store takes no calibration, setting or restore nested deeper
+    // than 64 (core/common/bounded_json.hpp), so what it holds is safe to dump.
+    json deep = 1;
+    for (int i = 0; i < 70; ++i)
+        deep = json::array({std::move(deep)});
+    json calibration = sampleCalibration();
+    calibration["extra"] = deep;
+    auto added = store_->addCalibration("deep", calibration, false);
+    ASSERT_FALSE(added);
+    EXPECT_EQ(added.error().message, "calibration: JSON nested deeper than 64 levels");
+    auto text = store_->addCalibrationText("deep", "{\"a\":" + std::string(100'000, '['), false);
+    ASSERT_FALSE(text);
+    EXPECT_EQ(text.error().message, "calibration: JSON nested deeper than 64 levels");
+    EXPECT_TRUE(contains(store_->setSetting("docking.geometry", deep).error().message,
+                         "docking.geometry: JSON nested deeper than 64 levels"));
+    json doc = *store_->exportConfiguration();
+    doc["calibrations"] = json::array({{{"name", "deep"}, {"calibration", calibration}}});
+    auto restored = store_->importConfiguration(doc);
+    ASSERT_FALSE(restored);
+    EXPECT_EQ(restored.error().message, "configuration: JSON nested deeper than 64 levels");
+    EXPECT_TRUE(store_->calibrations()->empty());
+
+    // A row written past the store's checks (an older build, by hand) with a field 500 deep, which
+    // SQLite's json_valid takes: read back as null (unusable), never as a deep value.
+    ASSERT_TRUE(store_->addCalibration("plain", sampleCalibration(), false));
+    {
+        auto db = fima::server::SqliteDatabase::open(dir_.file("fima.db"), {});
+        ASSERT_TRUE(db) << db.error().message;
+        std::string stored = sampleCalibration().dump();
+        stored.pop_back();
+        stored += ",\"extra\":" + std::string(500, '[') + std::string(500, ']') + "}";
+        ASSERT_TRUE(db->run("UPDATE calibrations SET calibration = ? WHERE name = 'plain'", stored));
+    }
+    auto list = store_->calibrations();
+    ASSERT_TRUE(list);
+    ASSERT_EQ(list->size(), 1U);
+    EXPECT_TRUE(list->front().calibration.is_null());
+    EXPECT_EQ(json(*store_->exportConfiguration())["calibrations"][0]["calibration"].dump(), "null");
 }

@@ -23,6 +23,7 @@
 #include "server/camera/simulated_camera.hpp"
 #include "server/camera/v4l2_camera.hpp"
 #include "server/light/capture_control.hpp"
+#include "server/store/sqlite.hpp"
 #include "server/store/store.hpp"
 #include "tests/server/fake_v4l2_device.hpp"
 #include "tests/support/board_views.hpp"
@@ -1094,6 +1095,217 @@ TEST_F(WebApiTest, CalibrationWizardOnSyntheticBoardViews) {
 // route that changes state is for admins only (but login, first-run setup and logout), and every
 // admin route refuses a request without a session (401) and a viewer's, CSRF token included (403),
 // changing nothing.
+// ---- JSON limits, failures that leak nothing, the audit trail of writes (issue 19) ----
+
+namespace {
+
+// A valid calibration with a field "extra" of `inner` arrays inside one another; `close`: the
+// brackets closed (the text is JSON) or left open (a parser must refuse it before the end).
+std::string deepCalibration(std::size_t inner, bool close = true) {
+    std::string calibration = sampleCalibration(950).dump();
+    calibration.pop_back(); // its '}'
+    return calibration + ",\"extra\":" + std::string(inner, '[') + (close ? std::string(inner, ']') + "}" : "");
+}
+
+// A calibration upload nested `depth` deep in all (the body and the calibration are two levels).
+std::string deepCalibrationBody(const std::string& name, std::size_t depth, bool close = true) {
+    return "{\"name\":\"" + name + "\",\"calibration\":" + deepCalibration(depth - 2, close) + (close ? "}" : "");
+}
+
+// A configuration backup nested `depth` deep in all: document, calibrations, one, its calibration.
+std::string deepRestoreBody(std::size_t depth) {
+    return R"({"format": "fima-config/1", "settings": {}, "markers": [], "calibrations": [{"name": "x", )"
+           R"("calibration": )" +
+           deepCalibration(depth - 4) + "}]}";
+}
+
+} // namespace
+
+TEST_F(WebApiTest, JsonNestedDeeperThan64IsRefusedOnEveryBodyAndNothingIsStored) {
+    WebClient a = admin();
+    using boost::beast::http::verb;
+    const json settings_before = *store_->settings();
+    // At the limit: 64 levels in all (the calibration's own field 62 deep) is taken.
+    auto at_limit = a.request(verb::post, "/api/calibrations", deepCalibrationBody("sixty-four", 64));
+    ASSERT_EQ(at_limit.status, 201) << at_limit.body.substr(0, 300);
+    EXPECT_EQ(a.get("/api/calibrations/" + std::to_string(at_limit.json()["id"].get<int>())).status, 200);
+    ASSERT_EQ(a.del("/api/calibrations/" + std::to_string(at_limit.json()["id"].get<int>())).status, 200);
+
+    struct Case {
+        const char* what;
+        verb method;
+        std::string target;
+        std::string body;
+    };
+    const std::string backup = a.get("/api/config/backup").body;
+    const std::vector<Case> cases{
+        {"calibration, 65", verb::post, "/api/calibrations", deepCalibrationBody("sixty-five", 65)},
+        {"calibration, 1 000", verb::post, "/api/calibrations", deepCalibrationBody("thousand", 1000)},
+        {"calibration, 100 000", verb::post, "/api/calibrations", deepCalibrationBody("deep", 100'000)},
+        {"calibration, 100 000 unclosed", verb::post, "/api/calibrations", deepCalibrationBody("deep", 100'000, false)},
+        {"restore, 65", verb::post, "/api/config/restore", deepRestoreBody(65)},
+        {"restore, 100 000", verb::post, "/api/config/restore", deepRestoreBody(100'000)},
+        {"settings, 65", verb::put, "/api/settings",
+         R"({"docking.geometry": )" + std::string(64, '[') + std::string(64, ']') + "}"},
+        // PUT /api/settings takes 64 KiB: 60 000 levels fit (100 000 are 413, below).
+        {"settings, 60 000", verb::put, "/api/settings", R"({"docking.geometry": )" + std::string(60'000, '[')},
+    };
+    for (const auto& c : cases) {
+        const auto t0 = std::chrono::steady_clock::now();
+        auto r = a.request(c.method, c.target, c.body);
+        EXPECT_EQ(r.status, 400) << c.what << ": " << r.body.substr(0, 300);
+        EXPECT_EQ(r.error(), "JSON nested deeper than 64 levels") << c.what;
+        EXPECT_LT(std::chrono::steady_clock::now() - t0, std::chrono::seconds(5)) << c.what;
+        // The appliance lives on, nothing stored changed.
+        ASSERT_EQ(a.get("/api/status").status, 200) << c.what;
+        EXPECT_TRUE(store_->calibrations()->empty()) << c.what;
+        EXPECT_EQ(json(*store_->settings()), settings_before) << c.what;
+    }
+    // A restore at the limit is taken (and replaced by the backup again below).
+    auto restore_at_limit = a.request(verb::post, "/api/config/restore", deepRestoreBody(64));
+    EXPECT_EQ(restore_at_limit.status, 200) << restore_at_limit.body.substr(0, 300);
+    ASSERT_EQ(a.request(verb::post, "/api/config/restore", backup).status, 200);
+    auto too_large = a.request(verb::put, "/api/settings", R"({"docking.geometry": )" + std::string(100'000, '['));
+    EXPECT_EQ(too_large.status, 413);
+    // The restore's refusal left the configuration as it was.
+    auto after = json::parse(a.get("/api/config/backup").body);
+    auto before = json::parse(backup);
+    after.erase("exported_ms");
+    before.erase("exported_ms");
+    EXPECT_EQ(after, before);
+    // The store refuses such a value whoever built it (the DOM here, as a caller might).
+    json deep = 1;
+    for (int i = 0; i < 100; ++i)
+        deep = json::array({std::move(deep)});
+    json calibration = sampleCalibration();
+    calibration["extra"] = deep;
+    auto stored = store_->addCalibration("built", calibration, false);
+    ASSERT_FALSE(stored);
+    EXPECT_TRUE(contains(stored.error().message, "JSON nested deeper than 64 levels")) << stored.error().message;
+    EXPECT_FALSE(store_->setSetting("docking.geometry", deep));
+}
+
+TEST_F(WebApiTest, A500SaysWhatFailedWithoutPathSqlOrLibraryTextAndLogsTheDetail) {
+    WebClient a = admin();
+    // A WebApi of its own on the same store and accounts, whose service log the test reads, and
+    // whose status hook throws with a path and SQL in its message.
+    std::mutex logged_mutex;
+    std::vector<std::string> logged;
+    web::WebBackend b;
+    b.store = store_.get();
+    b.version = "test";
+    b.status = []() -> json { throw std::runtime_error("/var/lib/secret/fima.db: SELECT name FROM users"); };
+    b.log_event = [&](EventLevel, const std::string& source, const std::string& message) {
+        const std::lock_guard lock(logged_mutex);
+        logged.push_back(source + ": " + message);
+    };
+    web::WebApi api(std::move(b), *auth_);
+    web::Router router(*auth_);
+    api.addRoutes(router);
+    const auto request = [&](boost::beast::http::verb method, const std::string& target, const std::string& body) {
+        web::Request req{method, target, 11};
+        req.set(boost::beast::http::field::host, "127.0.0.1:" + std::to_string(a.port()));
+        req.set(boost::beast::http::field::cookie,
+                "fima_session=" + a.cookie("fima_session") + "; fima_csrf=" + a.cookie("fima_csrf"));
+        req.set(web::kCsrfHeader, a.cookie("fima_csrf"));
+        req.set(boost::beast::http::field::content_type, "application/json");
+        req.body() = body;
+        req.prepare_payload();
+        return router.handle(req, "127.0.0.1");
+    };
+    const std::string path = dir_.file("fima.db");
+    const auto leaks = [&](const std::string& body) {
+        for (const std::string& word :
+             {path, std::string("fima.db"), std::string("SQLite"), std::string("SELECT"), std::string("BEGIN"),
+              std::string("INSERT"), std::string("json.exception"), std::string("/var/lib")}) {
+            if (contains(body, word)) return word;
+        }
+        return std::string();
+    };
+
+    // A handler's exception: 500 "internal error", the detail in the log only.
+    auto thrown = request(boost::beast::http::verb::get, "/api/status", "");
+    EXPECT_EQ(static_cast<int>(thrown.result_int()), 500);
+    EXPECT_EQ(leaks(thrown.body()), "") << thrown.body();
+    EXPECT_TRUE(contains(thrown.body(), "internal error")) << thrown.body();
+
+    // The store failing: another connection holds its write lock past the 2 s busy timeout.
+    {
+        auto holder = fima::server::SqliteDatabase::open(path, {});
+        ASSERT_TRUE(holder) << holder.error().message;
+        ASSERT_TRUE(holder->exec("BEGIN IMMEDIATE"));
+        auto failed = request(boost::beast::http::verb::post, "/api/markers", R"({"payload": "ST-500"})");
+        EXPECT_EQ(static_cast<int>(failed.result_int()), 500);
+        EXPECT_EQ(leaks(failed.body()), "") << failed.body();
+        EXPECT_TRUE(contains(failed.body(), "the store failed")) << failed.body();
+        EXPECT_TRUE(contains(failed.body(), "another process holds its lock")) << failed.body();
+        ASSERT_TRUE(holder->exec("ROLLBACK"));
+    }
+    EXPECT_FALSE(*store_->marker("ST-500"));
+    {
+        const std::lock_guard lock(logged_mutex);
+        std::string all;
+        for (const auto& line : logged)
+            all += line + "\n";
+        EXPECT_TRUE(contains(all, "web: internal error in GET /api/status: /var/lib/secret/fima.db: SELECT")) << all;
+        EXPECT_TRUE(contains(all, "web: a request failed: " + path)) << all;
+        EXPECT_TRUE(contains(all, "INSERT INTO markers")) << all; // the SQL, for whoever reads the log
+    }
+
+    // A 400 keeps its message, without nlohmann's error id: a field of the wrong type.
+    auto mistyped =
+        a.post("/api/calibrations", {{"name", "x"}, {"calibration", sampleCalibration()}, {"activate", "yes"}});
+    EXPECT_EQ(mistyped.status, 400);
+    EXPECT_EQ(mistyped.error(), "bad request: type must be boolean, but is string") << mistyped.body;
+    auto malformed = a.request(boost::beast::http::verb::put, "/api/settings", "{\"camera.fps\": tru}");
+    EXPECT_EQ(malformed.status, 400);
+    EXPECT_EQ(malformed.error().rfind("malformed JSON: parse error at line 1, column 19", 0), 0U) << malformed.body;
+    EXPECT_EQ(leaks(malformed.body), "") << malformed.body;
+}
+
+TEST_F(WebApiTest, EveryCalibrationMarkerAndSettingWriteLeavesAnEventWithTheUser) {
+    WebClient a = admin();
+    using boost::beast::http::verb;
+    auto up = a.post("/api/calibrations", {{"name", "bench"}, {"calibration", sampleCalibration(950)}});
+    ASSERT_EQ(up.status, 201);
+    const std::string id = std::to_string(up.json()["id"].get<int>());
+    ASSERT_EQ(
+        a.post("/api/calibrations", {{"name", "second"}, {"calibration", sampleCalibration()}, {"activate", true}})
+            .status,
+        201);
+    ASSERT_EQ(a.post("/api/calibrations/" + id + "/activate", json::object()).status, 200);
+    ASSERT_EQ(a.post("/api/calibrations/" + std::to_string(std::stoi(id) + 1) + "/activate", json::object()).status,
+              200);
+    ASSERT_EQ(a.del("/api/calibrations/" + id).status, 200);
+    ASSERT_EQ(a.post("/api/markers", {{"payload", "ST-001"}, {"name", "Press 1"}}).status, 201);
+    ASSERT_EQ(a.put("/api/markers/ST-001", {{"note", "left bay"}}).status, 200);
+    ASSERT_EQ(a.del("/api/markers/ST-001").status, 200);
+    ASSERT_EQ(a.request(verb::post, "/api/markers/import", "ST-010,Bay 10\nST-011\n", "text/csv").status, 200);
+    ASSERT_EQ(a.put("/api/settings", {{"camera.fps", 30}}).status, 200);
+    ASSERT_EQ(a.del("/api/settings/camera.fps").status, 200);
+    // Refused writes leave none.
+    EXPECT_EQ(a.post("/api/markers", {{"payload", ""}}).status, 400);
+    EXPECT_EQ(a.del("/api/calibrations/999").status, 400);
+
+    auto events = a.get("/api/events?source=web&limit=100").json()["events"];
+    std::string all;
+    for (const auto& e : events) {
+        EXPECT_GT(e["time_ms"].get<std::int64_t>(), 0);
+        all += e["message"].get<std::string>() + "\n";
+    }
+    for (const std::string& line :
+         {"'admin' added calibration " + id + " 'bench'",
+          "'admin' added calibration " + std::to_string(std::stoi(id) + 1) + " 'second' as the active one",
+          "'admin' activated calibration " + id + " 'bench'", "'admin' deleted calibration " + id + " 'bench'",
+          std::string("'admin' registered marker 'ST-001'"), std::string("'admin' changed marker 'ST-001'"),
+          std::string("'admin' deleted marker 'ST-001'"), std::string("'admin' imported markers: 2 added, 0 updated"),
+          std::string("'admin' changed settings: camera.fps"),
+          std::string("'admin' reset setting camera.fps to its default")})
+        EXPECT_TRUE(contains(all, line)) << line << "\n" << all;
+    EXPECT_FALSE(contains(all, "marker ''")) << all;
+    EXPECT_FALSE(contains(all, "calibration 999")) << all;
+}
+
 TEST_F(WebApiTest, EveryRouteThatChangesStateIsForAdminsOnly) {
     WebClient v = viewer();
     WebClient a = admin();
