@@ -189,7 +189,12 @@ std::string cell(std::string s, std::size_t max_bytes = 60) {
 }
 
 // A setting's value as a person reads it: strings bare, anything else as JSON.
-std::string shown(const json& v) { return v.is_string() ? v.get<std::string>() : v.dump(); }
+// A value as the table shows it: strings bare, but an empty one as "" (so no column is blank).
+std::string shown(const json& v) {
+    if (!v.is_string()) return v.dump();
+    const auto& text = v.get_ref<const std::string&>();
+    return text.empty() ? "\"\"" : text;
+}
 
 std::string fixed(double v, int decimals) {
     char buffer[64];

@@ -16,6 +16,7 @@
 #include "app/web_ui.hpp"
 #include "core/calib/calibration.hpp"
 #include "core/common/bounded_json.hpp"
+#include "core/common/log_text.hpp"
 #include "core/pose/docking.hpp"
 #include "server/camera/replay_source.hpp"
 #include "server/camera/simulated_camera.hpp"
@@ -62,7 +63,9 @@ ReaderService::~ReaderService() {
     }
 }
 
-void ReaderService::logEvent(server::EventLevel level, const std::string& source, const std::string& message) {
+void ReaderService::logEvent(server::EventLevel level, const std::string& source, const std::string& text) {
+    // Every line escaped and bounded here, whoever made it: no outside text forges a line.
+    const std::string message = logText(text, 2048);
     switch (level) {
     case server::EventLevel::Error:
         spdlog::error("{}: {}", source, message);
@@ -279,6 +282,9 @@ Status ReaderService::startWeb(const std::string& bind, int port) {
     o.log_event = [this](server::EventLevel level, const std::string& source, const std::string& message) {
         logEvent(level, source, message);
     };
+    std::error_code ec;
+    const auto store_path = std::filesystem::absolute(options_.db, ec);
+    if (!ec) o.setup_code_file = (store_path.parent_path() / "setup-code").string();
     web_ = std::make_unique<WebUi>(io_, *store_, bus_, std::move(o));
     return web_->start();
 }

@@ -33,6 +33,9 @@ struct WebUiOptions {
     std::function<Expected<std::string>(int, int, double)> change_camera_format; // web::WebBackend's
     std::function<void()> calibration_changed;                                   // thread-safe
     std::function<void(server::EventLevel, const std::string&, const std::string&)> log_event; // thread-safe
+    // Where the first start's one-time setup code is written (mode 0600; removed once the admin
+    // is set up), besides the log. Empty: the log alone.
+    std::string setup_code_file;
 };
 
 class WebUi {
@@ -51,6 +54,9 @@ class WebUi {
     [[nodiscard]] web::HttpServerStats stats() const;
 
   private:
+    // Before the first account exists: the setup code in the log and its file.
+    void announceSetupCode();
+
     boost::asio::io_context& io_;
     server::Store& store_;
     WebUiOptions options_;

@@ -8,6 +8,7 @@ add_library(fima_core
   common/heap.cpp
   common/image_decode.cpp
   common/length.cpp
+  common/log_text.cpp
   common/xml_text.cpp
   detect/aruco_dictionary.cpp
   detect/candidates.cpp

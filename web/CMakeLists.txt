@@ -14,6 +14,7 @@ add_custom_command(OUTPUT ${FIMA_WEB_ASSETS_CPP}
 find_package(OpenSSL REQUIRED) # PBKDF2, the CSPRNG and SHA-256 (libssl-dev)
 add_library(fima_web
   authenticator.cpp
+  event_throttle.cpp
   http_message.cpp
   http_server.cpp
   live_view.cpp

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <random>
 
 namespace fima::web {
 namespace {
@@ -18,10 +19,30 @@ std::string cookie(std::string_view name, std::string_view value, std::chrono::s
     return c;
 }
 
+// Eight characters of an alphabet without 0/O, 1/I/L (40 bits), "ABCD-EFGH".
+std::string makeSetupCode() {
+    static constexpr std::string_view kAlphabet = "ABCDEFGHJKMNPQRSTUVWXYZ23456789";
+    std::random_device random; // the kernel's CSPRNG (getrandom) in libstdc++
+    std::uniform_int_distribution<std::size_t> pick(0, kAlphabet.size() - 1);
+    std::string code;
+    for (std::size_t i = 0; i < 8; ++i) {
+        if (i == 4) code += '-';
+        code += kAlphabet[pick(random)];
+    }
+    return code;
+}
+
 } // namespace
 
 Authenticator::Authenticator(server::Store& store, AuthOptions options)
-    : store_(store), options_(options), dummy_hash_(hashPassword(randomToken(), options.pbkdf2_iterations)) {}
+    : store_(store), options_(options), dummy_hash_(hashPassword(randomToken(), options.pbkdf2_iterations)) {
+    if (auto required = setupRequired(); required && *required) setup_code_ = makeSetupCode();
+}
+
+std::string Authenticator::setupCode() const {
+    const std::lock_guard lock(mutex_);
+    return setup_code_;
+}
 
 Expected<bool> Authenticator::setupRequired() const {
     auto n = store_.userCount();
@@ -53,12 +74,50 @@ Expected<LoginGrant> Authenticator::grant(const std::string& user, server::UserR
     return g;
 }
 
-Expected<LoginGrant> Authenticator::setup(std::string_view user, std::string_view password) {
-    if (auto s = checkPassword(password); !s) return s.error();
+std::variant<LoginGrant, LoginRefusal> Authenticator::setup(std::string_view user, std::string_view password,
+                                                            std::string_view code, std::string_view client,
+                                                            Clock::time_point now) {
+    const std::string client_key = "client:" + std::string(client);
+    {
+        const std::lock_guard lock(mutex_);
+        if (auto refusal = blockedLocked(client_key, client_key, now)) return *refusal;
+        if (setup_code_.empty())
+            return LoginRefusal{http::status::conflict, "the first admin is already set up: log in", 0};
+        if (!constantTimeEquals(code, setup_code_)) {
+            noteFailureLocked(client_key, now);
+            return LoginRefusal{http::status::forbidden,
+                                "wrong or missing setup code (the one-time code in the reader's log at its start)", 0};
+        }
+    }
+    if (auto s = checkPassword(password); !s) return LoginRefusal{http::status::bad_request, s.error().message, 0};
     server::UserRecord record{std::string(user), hashPassword(password, options_.pbkdf2_iterations),
                               server::UserRole::Admin};
-    if (auto s = store_.addUser(record, true); !s) return s.error();
-    return grant(record.name, record.role);
+    if (auto s = store_.addUser(record, true); !s) {
+        const bool exists = s.error().message.find("already set up") != std::string::npos;
+        const auto status = exists                                           ? http::status::conflict
+                            : s.error().code == Error::Code::InvalidArgument ? http::status::bad_request
+                                                                             : http::status::internal_server_error;
+        return LoginRefusal{status,
+                            status == http::status::internal_server_error ? "the store failed; see the event log"
+                                                                          : s.error().message,
+                            0};
+    }
+    {
+        const std::lock_guard lock(mutex_);
+        setup_code_.clear();
+        failures_.erase(client_key);
+    }
+    auto g = grant(record.name, record.role);
+    if (!g) return LoginRefusal{http::status::internal_server_error, "the store failed; see the event log", 0};
+    return std::move(*g);
+}
+
+std::optional<LoginRefusal> Authenticator::blockedLocked(const std::string& client_key, const std::string& user_key,
+                                                         Clock::time_point now) const {
+    const int wait = std::max(blockedForLocked(client_key, now), blockedForLocked(user_key, now));
+    if (wait <= 0) return std::nullopt;
+    return LoginRefusal{http::status::too_many_requests,
+                        "too many failed logins: try again in " + std::to_string(wait) + " s", wait};
 }
 
 int Authenticator::blockedForLocked(const std::string& key, Clock::time_point now) const {
@@ -91,22 +150,20 @@ void Authenticator::noteFailureLocked(const std::string& key, Clock::time_point 
 
 std::variant<LoginGrant, LoginRefusal> Authenticator::login(std::string_view user, std::string_view password,
                                                             std::string_view client, Clock::time_point now) {
+    // The back-off keys: this address (whatever names it tries) and this name from this address.
+    // A name alone is no key: then any address could lock its owner out.
     const std::string client_key = "client:" + std::string(client);
-    const std::string user_key = "user:" + std::string(user);
+    const std::string user_key = "user:" + std::string(client) + "/" + std::string(user);
     {
         const std::lock_guard lock(mutex_);
-        const int wait = std::max(blockedForLocked(client_key, now), blockedForLocked(user_key, now));
-        if (wait > 0) {
-            return LoginRefusal{http::status::too_many_requests,
-                                "too many failed logins: try again in " + std::to_string(wait) + " s", wait};
-        }
+        if (auto refusal = blockedLocked(client_key, user_key, now)) return *refusal;
     }
     auto record = store_.user(user);
-    if (!record) return LoginRefusal{http::status::internal_server_error, record.error().message, 0};
-    // An unknown user costs the same hashing as a wrong password (no timing hint of which names exist).
-    const bool ok =
-        *record ? verifyPassword(password, (*record)->password_hash)
-                : (static_cast<void>(verifyPassword(password, hashPassword("x", options_.pbkdf2_iterations))), false);
+    if (!record) return LoginRefusal{http::status::internal_server_error, "the store failed; see the event log", 0};
+    // An unknown user costs the same hashing as a wrong password (no timing hint of which names
+    // exist): one PBKDF2 run over the dummy hash, made with the same iterations.
+    const bool ok = *record ? verifyPassword(password, (*record)->password_hash)
+                            : (static_cast<void>(verifyPassword(password, dummy_hash_)), false);
     if (!ok) {
         const std::lock_guard lock(mutex_);
         noteFailureLocked(client_key, now);
@@ -119,7 +176,7 @@ std::variant<LoginGrant, LoginRefusal> Authenticator::login(std::string_view use
         failures_.erase(user_key);
     }
     auto g = grant((*record)->name, (*record)->role);
-    if (!g) return LoginRefusal{http::status::internal_server_error, g.error().message, 0};
+    if (!g) return LoginRefusal{http::status::internal_server_error, "the store failed; see the event log", 0};
     return std::move(*g);
 }
 

@@ -8,10 +8,17 @@
 //   sent as the readable cookie `fima_csrf` and in /api/auth/state, which the page echoes in the
 //   `X-CSRF-Token` header of every state-changing request (double submit, checked against the
 //   session's copy).
-// - Failed logins are counted per client address and per user name; after `free_failures` in a
-//   row, each further failure blocks that address or name for backoff_base * 2^k (at most
-//   max_backoff), and a login while blocked is refused with 429 and Retry-After without checking
-//   the password. Nothing sleeps: the server never holds a thread for a guesser.
+// - The first start's setup needs a one-time code (setupCode(): random, made when no account
+//   exists; the service prints it in its log and a file beside the store), so that whoever reaches
+//   the port first cannot make themselves admin: only someone who can read the reader's log can.
+// - Failed logins (and setups with a wrong code) are counted per client address and per (user
+//   name, client address); after `free_failures` in a row, each further failure blocks that
+//   address, or that name from that address, for backoff_base * 2^k (at most max_backoff), and a
+//   login while blocked is refused with 429 and Retry-After without checking the password. The
+//   back-off slows the guessing address; it never locks the name out for the other addresses (a
+//   guesser cannot lock the admin out). Nothing sleeps: the server never holds a thread for a
+//   guesser.
+// - An unknown user name costs one PBKDF2 run, as a known one does (no timing tells which exist).
 // Thread-safety: thread-safe (the back-off table has its own mutex; the store is thread-safe).
 #pragma once
 
@@ -75,9 +82,15 @@ class Authenticator {
 
     // True until the first account exists (the UI then shows the first-run page).
     [[nodiscard]] Expected<bool> setupRequired() const;
-    // Creates the first admin and logs it in. Errors: accounts exist already (409 for the API), a
-    // bad name or password (its length), the store refusing.
-    [[nodiscard]] Expected<LoginGrant> setup(std::string_view user, std::string_view password);
+    // The one-time code the first-run setup needs ("ABCD-EFGH", letters and digits that cannot be
+    // misread); empty once an account exists (it was made when the authenticator was, if none did).
+    [[nodiscard]] std::string setupCode() const;
+    // Creates the first admin and logs it in, given the setup code (subject to the back-off of
+    // `client`, as a login). Refusals: accounts exist already (409), a wrong code (403), a bad
+    // name or password (400), the store refusing (500).
+    [[nodiscard]] std::variant<LoginGrant, LoginRefusal> setup(std::string_view user, std::string_view password,
+                                                               std::string_view code, std::string_view client,
+                                                               Clock::time_point now);
     // Checks the password, subject to the back-off for `client` (its address) and `user`.
     [[nodiscard]] std::variant<LoginGrant, LoginRefusal> login(std::string_view user, std::string_view password,
                                                                std::string_view client, Clock::time_point now);
@@ -103,6 +116,9 @@ class Authenticator {
     };
     [[nodiscard]] Status checkPassword(std::string_view password) const;
     [[nodiscard]] Expected<LoginGrant> grant(const std::string& user, server::UserRole role);
+    // The 429 for a client or (user, client) pair that is blocked now, else null. Caller holds mutex_.
+    [[nodiscard]] std::optional<LoginRefusal> blockedLocked(const std::string& client_key, const std::string& user_key,
+                                                            Clock::time_point now) const;
     // Seconds until `key` may try again (0: now). Caller holds mutex_.
     [[nodiscard]] int blockedForLocked(const std::string& key, Clock::time_point now) const;
     void noteFailureLocked(const std::string& key, Clock::time_point now);
@@ -110,8 +126,9 @@ class Authenticator {
     server::Store& store_;
     const AuthOptions options_;
     const std::string dummy_hash_; // checked for unknown users: the same cost as a wrong password
-    mutable std::mutex mutex_;     // guards failures_
+    mutable std::mutex mutex_;     // guards the fields below
     std::map<std::string, Failures, std::less<>> failures_;
+    std::string setup_code_; // empty: no setup (an account existed, or setup was done)
 };
 
 } // namespace fima::web

@@ -2,7 +2,9 @@
 
 #include <algorithm>
 #include <atomic>
+#include <cctype>
 #include <deque>
+#include <map>
 #include <mutex>
 #include <optional>
 #include <vector>
@@ -23,6 +25,11 @@ namespace websocket = beast::websocket;
 using tcp = asio::ip::tcp;
 
 namespace detail {
+
+// The reader's own loopback address: a TLS proxy on the reader itself (docs/security.md) connects
+// from there for every client it serves, and limits its clients itself. Other loopback addresses
+// (127.0.0.2, ...) are capped as any.
+bool exemptFromAddressCap(std::string_view address) { return address == "127.0.0.1" || address == "::1"; }
 
 // What a session can be told from outside its strand: close now.
 class Closable {
@@ -49,6 +56,53 @@ struct HttpServerState : std::enable_shared_from_this<HttpServerState> {
         sessions.push_back(session);
     }
 
+    // A connection's slot for `address`, unless the server or that address is full: null when
+    // taken, else why not.
+    std::optional<std::string> admitConnection(const std::string& address) {
+        const std::lock_guard lock(mutex);
+        if (active >= options.max_connections) return "too many connections";
+        std::size_t& n = per_address[address];
+        if (n >= options.max_per_address && !exemptFromAddressCap(address))
+            return "too many connections from this address";
+        n += 1;
+        active += 1;
+        return std::nullopt;
+    }
+    void releaseConnection(const std::string& address) {
+        const std::lock_guard lock(mutex);
+        if (auto it = per_address.find(address); it != per_address.end() && --it->second == 0) per_address.erase(it);
+        active -= 1;
+    }
+    // A live-view viewer of login session `session`: null when admitted, else the refusal.
+    std::optional<Response> admitViewer(const std::string& session) {
+        const std::lock_guard lock(mutex);
+        if (viewers >= options.max_viewers)
+            return errorResponse(http::status::service_unavailable, "too many live views open on this reader");
+        std::size_t& n = viewers_per_session[session];
+        if (n >= options.max_viewers_per_session) {
+            return errorResponse(http::status::too_many_requests, "too many live views for this session (at most " +
+                                                                      std::to_string(options.max_viewers_per_session) +
+                                                                      ")");
+        }
+        n += 1;
+        viewers += 1;
+        return std::nullopt;
+    }
+    void releaseViewer(const std::string& session) {
+        const std::lock_guard lock(mutex);
+        if (auto it = viewers_per_session.find(session); it != viewers_per_session.end() && --it->second == 0)
+            viewers_per_session.erase(it);
+        viewers -= 1;
+    }
+    // `bytes` of body_budget, if they fit beside what the other requests hold.
+    bool reserveBody(std::size_t bytes) {
+        std::size_t held = body_reserved.load();
+        do {
+            if (held + bytes > options.body_budget) return false;
+        } while (!body_reserved.compare_exchange_weak(held, held + bytes));
+        return true;
+    }
+
     asio::io_context& io;
     const Router& router;
     LiveView* live;
@@ -60,12 +114,47 @@ struct HttpServerState : std::enable_shared_from_this<HttpServerState> {
 
     mutable std::mutex mutex; // guards the fields below
     std::vector<std::weak_ptr<Closable>> sessions;
+    std::map<std::string, std::size_t, std::less<>> per_address;         // open connections by client address
+    std::map<std::string, std::size_t, std::less<>> viewers_per_session; // live views by session token hash
     tcp::endpoint local;
     bool started = false;
 
-    std::atomic<std::uint64_t> connections{0}, refused{0}, requests{0}, too_large{0}, timeouts{0};
+    std::atomic<std::uint64_t> connections{0}, refused{0}, requests{0}, too_large{0}, rejected{0}, timeouts{0};
     std::atomic<std::uint64_t> frames_sent{0}, frames_dropped{0};
-    std::atomic<std::size_t> active{0}, viewers{0};
+    std::atomic<std::size_t> active{0}, viewers{0}; // changed under mutex, read without
+    std::atomic<std::size_t> body_reserved{0};      // of body_budget
+};
+
+// A connection's place in max_connections and max_per_address, from admission to its end (an
+// HTTP session's, then a WebSocket's it became).
+class ConnectionSlot {
+  public:
+    ConnectionSlot(std::shared_ptr<HttpServerState> state, std::string address)
+        : state_(std::move(state)), address_(std::move(address)) {}
+    ~ConnectionSlot() { state_->releaseConnection(address_); }
+    ConnectionSlot(const ConnectionSlot&) = delete;
+    ConnectionSlot& operator=(const ConnectionSlot&) = delete;
+    ConnectionSlot(ConnectionSlot&&) = delete;
+    ConnectionSlot& operator=(ConnectionSlot&&) = delete;
+
+  private:
+    std::shared_ptr<HttpServerState> state_;
+    std::string address_;
+};
+
+// A request body's share of body_budget, held until its response is made.
+class BodyShare {
+  public:
+    BodyShare(std::shared_ptr<HttpServerState> state, std::size_t bytes) : state_(std::move(state)), bytes_(bytes) {}
+    ~BodyShare() { state_->body_reserved -= bytes_; }
+    BodyShare(const BodyShare&) = delete;
+    BodyShare& operator=(const BodyShare&) = delete;
+    BodyShare(BodyShare&&) = delete;
+    BodyShare& operator=(BodyShare&&) = delete;
+
+  private:
+    std::shared_ptr<HttpServerState> state_;
+    std::size_t bytes_;
 };
 
 // Headers on every response: no sniffing, no framing, only this reader's own scripts and sockets.
@@ -102,6 +191,29 @@ std::optional<Response> malformedRequest(const beast::error_code& ec) {
     return errorResponse(status, "malformed HTTP request: " + ec.message());
 }
 
+// What a request's header alone decides (both the server's sessions and answerBytes): null when
+// its body may be read, with *limit its route's body limit; else the refusal to answer and close.
+// *too_large tells a 413 apart.
+std::optional<Response> refuseHeader(const Router& router, const http::request_parser<http::string_body>& parser,
+                                     const ConnectionInfo& where, const HttpServerOptions& options, std::size_t* limit,
+                                     bool* too_large) {
+    const Request& header = parser.get();
+    if (auto refusal = checkRequestHeader(header, where, options.host_names)) return refusal;
+    if (auto refusal = router.admit(header)) return refusal;
+    *limit = router.bodyLimit(header.method(), header.target());
+    if (auto refusal = refuseBodyLength(parser.content_length(), *limit)) {
+        *too_large = true;
+        return refusal;
+    }
+    return std::nullopt;
+}
+
+// The bytes of body_budget a request whose header is `parser`'s holds while it is read and answered.
+std::size_t bodyShare(const http::request_parser<http::string_body>& parser, std::size_t limit) {
+    if (const auto length = parser.content_length()) return static_cast<std::size_t>(*length);
+    return parser.chunked() ? limit : 0;
+}
+
 // The router's response to `req` as the session sends it: keep-alive as asked, HEAD without its body.
 struct Answer {
     Response response;
@@ -131,16 +243,17 @@ void finishResponse(Response& res, bool close, bool prepare) {
 // One WebSocket viewer of the live view, on the strand of the HTTP session it came from.
 class WebSocketSession : public LiveViewer, public Closable, public std::enable_shared_from_this<WebSocketSession> {
   public:
-    WebSocketSession(tcp::socket&& socket, std::shared_ptr<HttpServerState> state)
-        : ws_(std::move(socket)), state_(std::move(state)) {}
-    ~WebSocketSession() override { state_->viewers -= 1; }
+    // Admitted already: `slot` its connection's, `session` the login session it counts against.
+    WebSocketSession(tcp::socket&& socket, std::shared_ptr<HttpServerState> state, std::unique_ptr<ConnectionSlot> slot,
+                     std::string session)
+        : ws_(std::move(socket)), state_(std::move(state)), slot_(std::move(slot)), session_(std::move(session)) {}
+    ~WebSocketSession() override { state_->releaseViewer(session_); }
     WebSocketSession(const WebSocketSession&) = delete;
     WebSocketSession& operator=(const WebSocketSession&) = delete;
     WebSocketSession(WebSocketSession&&) = delete;
     WebSocketSession& operator=(WebSocketSession&&) = delete;
 
     void run(const Request& request) {
-        state_->viewers += 1;
         // The server's suggested timeouts (a handshake deadline, keep-alive pings), but an idle peer
         // (one that stopped reading: it cannot answer a ping) is closed after our idle timeout, not
         // Beast's five minutes.
@@ -261,6 +374,8 @@ class WebSocketSession : public LiveViewer, public Closable, public std::enable_
 
     websocket::stream<beast::tcp_stream> ws_;
     std::shared_ptr<HttpServerState> state_;
+    std::unique_ptr<ConnectionSlot> slot_;
+    std::string session_;
     beast::flat_buffer buffer_;
     std::shared_ptr<const std::string> current_; // being written (strand only)
     std::mutex mutex_;                           // guards the fields below (deliver runs off the strand)
@@ -273,14 +388,11 @@ class WebSocketSession : public LiveViewer, public Closable, public std::enable_
 
 class HttpSession : public Closable, public std::enable_shared_from_this<HttpSession> {
   public:
-    HttpSession(tcp::socket&& socket, std::shared_ptr<HttpServerState> state, bool refuse)
-        : stream_(std::move(socket)), state_(std::move(state)), refuse_(refuse) {
-        beast::error_code ec;
-        const auto peer = stream_.socket().remote_endpoint(ec);
-        if (!ec) client_ = peer.address().to_string();
-        state_->active += 1;
-    }
-    ~HttpSession() override { state_->active -= 1; }
+    // `slot`: its admission; null with `refusal` (why it was not admitted) to answer 503 and close.
+    HttpSession(tcp::socket&& socket, std::shared_ptr<HttpServerState> state, ConnectionInfo where,
+                std::unique_ptr<ConnectionSlot> slot, std::string refusal)
+        : stream_(std::move(socket)), state_(std::move(state)), where_(std::move(where)), slot_(std::move(slot)),
+          refusal_(std::move(refusal)) {}
     HttpSession(const HttpSession&) = delete;
     HttpSession& operator=(const HttpSession&) = delete;
     HttpSession(HttpSession&&) = delete;
@@ -300,8 +412,10 @@ class HttpSession : public Closable, public std::enable_shared_from_this<HttpSes
 
   private:
     void start() {
-        if (refuse_) {
-            send(errorResponse(http::status::service_unavailable, "too many connections"), true);
+        if (!slot_) {
+            Response res = errorResponse(http::status::service_unavailable, refusal_);
+            res.set(http::field::retry_after, "5");
+            send(std::move(res), true);
             return;
         }
         readHeader();
@@ -310,7 +424,10 @@ class HttpSession : public Closable, public std::enable_shared_from_this<HttpSes
     void readHeader() {
         parser_.emplace();
         parser_->header_limit(static_cast<std::uint32_t>(state_->options.header_limit));
-        stream_.expires_after(state_->options.read_timeout);
+        // No body limit while the header is read (Beast's default, 1 MiB, would refuse a longer
+        // Content-Length there): the route's limit is set once the header says which route.
+        parser_->body_limit(boost::none);
+        stream_.expires_after(state_->options.header_timeout);
         http::async_read_header(stream_, buffer_, *parser_,
                                 beast::bind_front_handler(&HttpSession::onHeader, shared_from_this()));
     }
@@ -318,19 +435,32 @@ class HttpSession : public Closable, public std::enable_shared_from_this<HttpSes
     void onHeader(beast::error_code ec, std::size_t) {
         if (ec == http::error::end_of_stream) return shutdown();
         if (ec) return fail(ec);
-        const auto& req = parser_->get();
-        const std::size_t limit = state_->router.bodyLimit(req.method(), req.target());
-        if (auto refusal = refuseBodyLength(parser_->content_length(), limit)) {
+        std::size_t limit = kDefaultBodyLimit;
+        bool too_large = false;
+        if (auto refusal = refuseHeader(state_->router, *parser_, where_, state_->options, &limit, &too_large)) {
             // Refused before reading it: the connection closes, the rest of the body unread.
-            state_->too_large += 1;
+            (too_large ? state_->too_large : state_->rejected) += 1;
             return send(std::move(*refusal), true);
         }
+        const std::size_t share = bodyShare(*parser_, limit);
+        if (share > 0) {
+            if (!state_->reserveBody(share)) {
+                state_->rejected += 1;
+                Response res = errorResponse(http::status::service_unavailable,
+                                             "the reader is receiving as much as it takes: try again shortly");
+                res.set(http::field::retry_after, "1");
+                return send(std::move(res), true);
+            }
+            body_share_ = std::make_shared<BodyShare>(state_, share);
+        }
         parser_->body_limit(limit);
+        stream_.expires_after(state_->options.read_timeout);
         http::async_read(stream_, buffer_, *parser_,
                          beast::bind_front_handler(&HttpSession::onRead, shared_from_this()));
     }
 
     void onRead(beast::error_code ec, std::size_t) {
+        auto share = std::move(body_share_); // released when the response is made (or now, on an error)
         if (ec == http::error::body_limit) {
             state_->too_large += 1;
             return send(bodyTooLarge(), true);
@@ -339,8 +469,9 @@ class HttpSession : public Closable, public std::enable_shared_from_this<HttpSes
         Request req = parser_->release();
         if (websocket::is_upgrade(req)) return upgrade(req);
         // The handler runs on the worker pool; its response comes back to this strand.
-        asio::post(state_->pool, [self = shared_from_this(), req = std::move(req)]() mutable {
-            Answer a = answerRequest(self->state_->router, req, self->client_);
+        asio::post(state_->pool, [self = shared_from_this(), req = std::move(req), share = std::move(share)]() mutable {
+            Answer a = answerRequest(self->state_->router, req, self->where_.client);
+            share.reset();
             asio::post(self->stream_.get_executor(),
                        [self, a = std::move(a)]() mutable { self->send(std::move(a.response), a.close, a.prepare); });
         });
@@ -350,8 +481,10 @@ class HttpSession : public Closable, public std::enable_shared_from_this<HttpSes
         if (state_->live == nullptr) return send(errorResponse(http::status::not_found, "no live view here"), true);
         auto decision = state_->router.authorizeUpgrade(req);
         if (auto* refusal = std::get_if<Response>(&decision)) return send(std::move(*refusal), true);
+        const std::string session = std::get<Principal>(decision).token_hash;
+        if (auto refusal = state_->admitViewer(session)) return send(std::move(*refusal), true);
         stream_.expires_never(); // the WebSocket keeps its own timeouts
-        auto ws = std::make_shared<WebSocketSession>(stream_.release_socket(), state_);
+        auto ws = std::make_shared<WebSocketSession>(stream_.release_socket(), state_, std::move(slot_), session);
         state_->track(ws);
         ws->run(req);
     }
@@ -360,7 +493,9 @@ class HttpSession : public Closable, public std::enable_shared_from_this<HttpSes
         state_->requests += 1;
         finishResponse(res, close, prepare);
         response_ = std::make_shared<Response>(std::move(res));
-        stream_.expires_after(state_->options.write_timeout);
+        // A refused connection holds no slot, but its answer gets only a short while to leave.
+        stream_.expires_after(slot_ ? state_->options.write_timeout
+                                    : std::min(state_->options.write_timeout, std::chrono::milliseconds(2000)));
         http::async_write(stream_, *response_, [self = shared_from_this(), close](beast::error_code ec, std::size_t) {
             self->response_.reset();
             if (ec) return self->fail(ec);
@@ -387,12 +522,27 @@ class HttpSession : public Closable, public std::enable_shared_from_this<HttpSes
 
     beast::tcp_stream stream_;
     std::shared_ptr<HttpServerState> state_;
-    bool refuse_;
-    std::string client_;
+    const ConnectionInfo where_;
+    std::unique_ptr<ConnectionSlot> slot_; // null: refused at admission (or handed to a WebSocket)
+    std::string refusal_;
     beast::flat_buffer buffer_;
     std::optional<http::request_parser<http::string_body>> parser_;
-    std::shared_ptr<Response> response_; // being written
+    std::shared_ptr<BodyShare> body_share_; // of the request being read
+    std::shared_ptr<Response> response_;    // being written
 };
+
+ConnectionInfo connectionInfo(const tcp::socket& socket) {
+    ConnectionInfo where;
+    beast::error_code ec;
+    const auto peer = socket.remote_endpoint(ec);
+    where.client = ec ? std::string() : peer.address().to_string();
+    const auto local = socket.local_endpoint(ec);
+    if (!ec) {
+        where.local_address = local.address().to_string();
+        where.local_is_loopback = local.address().is_loopback();
+    }
+    return where;
+}
 
 void HttpServerState::accept() {
     acceptor.async_accept(asio::make_strand(io), [self = shared_from_this()](beast::error_code ec, tcp::socket socket) {
@@ -403,9 +553,17 @@ void HttpServerState::accept() {
             return;
         }
         self->connections += 1;
-        const bool refuse = self->active.load() >= self->options.max_connections;
-        if (refuse) self->refused += 1;
-        auto session = std::make_shared<HttpSession>(std::move(socket), self, refuse);
+        ConnectionInfo where = connectionInfo(socket);
+        std::unique_ptr<ConnectionSlot> slot;
+        std::string refusal;
+        if (auto why = self->admitConnection(where.client)) {
+            self->refused += 1;
+            refusal = std::move(*why);
+        } else {
+            slot = std::make_unique<ConnectionSlot>(self, where.client);
+        }
+        auto session = std::make_shared<HttpSession>(std::move(socket), self, std::move(where), std::move(slot),
+                                                     std::move(refusal));
         self->track(session);
         session->run();
         self->accept();
@@ -413,6 +571,77 @@ void HttpServerState::accept() {
 }
 
 } // namespace detail
+
+namespace {
+
+std::string_view trim(std::string_view v) {
+    while (!v.empty() && (v.front() == ' ' || v.front() == '\t'))
+        v.remove_prefix(1);
+    while (!v.empty() && (v.back() == ' ' || v.back() == '\t'))
+        v.remove_suffix(1);
+    return v;
+}
+
+bool equalsFolded(std::string_view a, std::string_view b) {
+    return a.size() == b.size() && std::equal(a.begin(), a.end(), b.begin(), [](char x, char y) {
+               return std::tolower(static_cast<unsigned char>(x)) == std::tolower(static_cast<unsigned char>(y));
+           });
+}
+
+// The name part of a Host header ("name", "name:port", "[v6]:port"); null when it is malformed.
+std::optional<std::string_view> hostName(std::string_view host) {
+    std::string_view name = host;
+    std::string_view port;
+    if (!host.empty() && host.front() == '[') {
+        const auto close = host.find(']');
+        if (close == std::string_view::npos) return std::nullopt;
+        name = host.substr(1, close - 1);
+        const auto rest = host.substr(close + 1);
+        if (!rest.empty()) {
+            if (rest.front() != ':') return std::nullopt;
+            port = rest.substr(1);
+        }
+    } else if (const auto colon = host.rfind(':'); colon != std::string_view::npos) {
+        name = host.substr(0, colon);
+        port = host.substr(colon + 1);
+        if (port.empty()) return std::nullopt;
+    }
+    if (name.empty() || port.size() > 5) return std::nullopt;
+    if (!std::all_of(port.begin(), port.end(), [](char c) { return c >= '0' && c <= '9'; })) return std::nullopt;
+    return name;
+}
+
+Response badRequest(std::string_view why) { return errorResponse(http::status::bad_request, why); }
+
+} // namespace
+
+std::optional<Response> checkRequestHeader(const Request& header, const ConnectionInfo& where,
+                                           const std::vector<std::string>& host_names) {
+    // Framing (RFC 9112 6.1, 6.3): a request whose length this server and a proxy in front of it
+    // could read differently is refused, never guessed at.
+    const auto te = header.equal_range(http::field::transfer_encoding);
+    const auto te_count = std::distance(te.first, te.second);
+    if (te_count > 0) {
+        if (te_count > 1 || !equalsFolded(trim(te.first->value()), "chunked"))
+            return badRequest("unsupported Transfer-Encoding (only 'chunked' is taken)");
+        if (header.count(http::field::content_length) > 0)
+            return badRequest("both Transfer-Encoding and Content-Length: the request's length is ambiguous");
+    }
+    // Host (RFC 9112 3.2): exactly one, naming this reader.
+    const auto hosts = header.equal_range(http::field::host);
+    if (std::distance(hosts.first, hosts.second) != 1) return badRequest("exactly one Host header is required");
+    const auto name = hostName(trim(hosts.first->value()));
+    if (!name) return badRequest("malformed Host header");
+    const bool known = equalsFolded(*name, where.local_address) ||
+                       (where.local_is_loopback && equalsFolded(*name, "localhost")) ||
+                       std::any_of(host_names.begin(), host_names.end(),
+                                   [&](const std::string& n) { return !n.empty() && equalsFolded(*name, n); });
+    if (!known) {
+        return badRequest("the Host header does not name this reader (add the name to the setting "
+                          "web.host_names)");
+    }
+    return std::nullopt;
+}
 
 namespace {
 
@@ -439,7 +668,7 @@ beast::error_code feed(http::request_parser<http::string_body>& parser, std::str
 } // namespace
 
 std::vector<HttpExchange> answerBytes(const Router& router, std::string_view bytes, const HttpServerOptions& options,
-                                      bool live) {
+                                      bool live, const ConnectionInfo& where) {
     std::vector<HttpExchange> out;
     const auto send = [&](Response res, bool close, bool prepare, bool head) {
         detail::finishResponse(res, close, prepare);
@@ -448,13 +677,14 @@ std::vector<HttpExchange> answerBytes(const Router& router, std::string_view byt
     while (true) {
         http::request_parser<http::string_body> parser;
         parser.header_limit(static_cast<std::uint32_t>(options.header_limit));
+        parser.body_limit(boost::none);
         if (auto ec = feed(parser, bytes, true)) {
             if (auto refusal = detail::malformedRequest(ec)) send(std::move(*refusal), true, true, false);
             return out;
         }
-        const auto& header = parser.get();
-        const std::size_t limit = router.bodyLimit(header.method(), header.target());
-        if (auto refusal = detail::refuseBodyLength(parser.content_length(), limit)) {
+        std::size_t limit = kDefaultBodyLimit;
+        bool too_large = false;
+        if (auto refusal = detail::refuseHeader(router, parser, where, options, &limit, &too_large)) {
             send(std::move(*refusal), true, true, false);
             return out;
         }
@@ -477,7 +707,7 @@ std::vector<HttpExchange> answerBytes(const Router& router, std::string_view byt
             if (auto* refusal = std::get_if<Response>(&decision)) send(std::move(*refusal), true, true, false);
             return out; // refused, or a viewer from here on
         }
-        auto a = detail::answerRequest(router, req, "127.0.0.1");
+        auto a = detail::answerRequest(router, req, where.client);
         const bool close = a.close;
         send(std::move(a.response), a.close, a.prepare, req.method() == http::verb::head);
         if (close) return out;
@@ -547,6 +777,7 @@ HttpServerStats HttpServer::stats() const {
     out.refused = s.refused;
     out.requests = s.requests;
     out.too_large = s.too_large;
+    out.rejected = s.rejected;
     out.timeouts = s.timeouts;
     out.frames_sent = s.frames_sent;
     out.frames_dropped = s.frames_dropped;

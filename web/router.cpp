@@ -1,5 +1,8 @@
 #include "web/router.hpp"
 
+#include <algorithm>
+#include <cctype>
+
 #include <boost/beast/http/field.hpp>
 
 #include "core/common/bounded_json.hpp"
@@ -24,10 +27,19 @@ bool isStateChanging(http::verb v) {
 }
 
 // Origin "http://host:port" against the Host header "host:port".
+// (The Host itself was checked against the reader's addresses and names before: HttpServer.)
 bool originMatchesHost(std::string_view origin, std::string_view host) {
-    const auto scheme = origin.find("://");
-    if (scheme == std::string_view::npos) return false;
-    return origin.substr(scheme + 3) == host;
+    std::string_view rest;
+    if (origin.rfind("http://", 0) == 0) {
+        rest = origin.substr(7);
+    } else if (origin.rfind("https://", 0) == 0) {
+        rest = origin.substr(8);
+    } else {
+        return false; // "null" (a sandboxed or file page) and other schemes
+    }
+    if (host.empty() || rest.size() != host.size()) return false;
+    const auto lower = [](char c) { return static_cast<char>(std::tolower(static_cast<unsigned char>(c))); };
+    return std::equal(rest.begin(), rest.end(), host.begin(), [&](char a, char b) { return lower(a) == lower(b); });
 }
 
 } // namespace
@@ -123,22 +135,53 @@ std::optional<Response> Router::refuseAccess(Access access, const std::optional<
     return std::nullopt;
 }
 
+std::optional<Response> Router::refuseRequest(const Route& route, const Request& request,
+                                              const std::optional<Principal>& who) const {
+    if (auto refusal = refuseAccess(route.access, who)) return refusal;
+    const http::verb method = request.method();
+    const auto origin = request[http::field::origin];
+    if (isStateChanging(method)) {
+        if (!origin.empty() && !originMatchesHost(origin, request[http::field::host]))
+            return errorResponse(http::status::forbidden, "cross-site request refused (Origin is not this reader)");
+        if (who) {
+            if (!constantTimeEquals(request[kCsrfHeader], who->csrf_token))
+                return errorResponse(http::status::forbidden, "missing or wrong CSRF token (X-CSRF-Token header)");
+        } else if (request[http::field::content_type].find("application/json") == std::string_view::npos) {
+            return errorResponse(http::status::unsupported_media_type, "the body must be application/json");
+        }
+    }
+    return std::nullopt;
+}
+
+const Router::Route* Router::findRoute(const Target& target, http::verb method, bool* path_known,
+                                       std::map<std::string, std::string, std::less<>>* params) const {
+    for (const Route& r : routes_) {
+        if (!matches(r, target, nullptr)) continue;
+        if (path_known) *path_known = true;
+        if (r.method == method) {
+            if (params) static_cast<void>(matches(r, target, params));
+            return &r;
+        }
+    }
+    return nullptr;
+}
+
+std::optional<Response> Router::admit(const Request& header) const {
+    const auto target = parseTarget(header.target());
+    if (!target) return std::nullopt; // handle() answers it (404), the body bounded by the default limit
+    const http::verb method = header.method() == http::verb::head ? http::verb::get : header.method();
+    const Route* route = findRoute(*target, method, nullptr, nullptr);
+    if (!route) return std::nullopt;
+    return refuseRequest(*route, header, auth_.authenticate(header));
+}
+
 Response Router::handle(const Request& request, const std::string& client) const {
     auto target = parseTarget(request.target());
     if (!target) return errorResponse(http::status::not_found, "no such path");
-    const Route* route = nullptr;
     bool path_known = false;
     RequestContext ctx{request, target->path, {}, std::move(target->query), std::nullopt, client};
     const http::verb method = request.method() == http::verb::head ? http::verb::get : request.method();
-    for (const Route& r : routes_) {
-        if (!matches(r, *target, nullptr)) continue;
-        path_known = true;
-        if (r.method == method) {
-            route = &r;
-            static_cast<void>(matches(r, *target, &ctx.params));
-            break;
-        }
-    }
+    const Route* route = findRoute(*target, method, &path_known, &ctx.params);
     if (!route) {
         if (path_known) return errorResponse(http::status::method_not_allowed, "method not allowed here");
         const bool api = ctx.path == "/api" || ctx.path.rfind("/api/", 0) == 0;
@@ -146,18 +189,7 @@ Response Router::handle(const Request& request, const std::string& client) const
         return errorResponse(http::status::not_found, "no such path");
     }
     ctx.principal = auth_.authenticate(request);
-    if (auto refusal = refuseAccess(route->access, ctx.principal)) return *refusal;
-    if (isStateChanging(method)) {
-        const auto origin = request[http::field::origin];
-        if (!origin.empty() && !originMatchesHost(origin, request[http::field::host]))
-            return errorResponse(http::status::forbidden, "cross-site request refused (Origin is not this reader)");
-        if (ctx.principal) {
-            if (!constantTimeEquals(request[kCsrfHeader], ctx.principal->csrf_token))
-                return errorResponse(http::status::forbidden, "missing or wrong CSRF token (X-CSRF-Token header)");
-        } else if (request[http::field::content_type].find("application/json") == std::string_view::npos) {
-            return errorResponse(http::status::unsupported_media_type, "the body must be application/json");
-        }
-    }
+    if (auto refusal = refuseRequest(*route, request, ctx.principal)) return *refusal;
     try {
         return route->handler(ctx);
     } catch (const nlohmann::json::exception& e) {
@@ -177,13 +209,17 @@ Response Router::handle(const Request& request, const std::string& client) const
 std::variant<Principal, Response> Router::authorizeUpgrade(const Request& request) const {
     auto target = parseTarget(request.target());
     if (!target) return errorResponse(http::status::not_found, "no such path");
-    for (const Route& r : routes_) {
-        if (r.method != http::verb::get || !matches(r, *target, nullptr)) continue;
-        auto who = auth_.authenticate(request);
-        if (auto refusal = refuseAccess(r.access == Access::Public ? Access::Viewer : r.access, who)) return *refusal;
-        return *who;
-    }
-    return errorResponse(http::status::not_found, "no such path");
+    const Route* route = findRoute(*target, http::verb::get, nullptr, nullptr);
+    if (!route) return errorResponse(http::status::not_found, "no such path");
+    // A browser sends its page's Origin with every WebSocket (which no same-origin policy guards):
+    // a page of another site or port must not read the live view with the user's cookie.
+    const auto origin = request[http::field::origin];
+    if (!origin.empty() && !originMatchesHost(origin, request[http::field::host]))
+        return errorResponse(http::status::forbidden, "cross-site WebSocket refused (Origin is not this reader)");
+    auto who = auth_.authenticate(request);
+    if (auto refusal = refuseAccess(route->access == Access::Public ? Access::Viewer : route->access, who))
+        return *refusal;
+    return *who;
 }
 
 } // namespace fima::web

@@ -4,13 +4,14 @@
 //      NUL is 404 (nothing outside the table and the static assets is ever reached);
 //   2. the route: no pattern matches -> 404, a pattern matches but not the method -> 405;
 //   3. access: Viewer and Admin routes need a session (401), Admin routes an admin (403);
-//   4. state-changing methods (POST, PUT, PATCH, DELETE): an Origin header, where sent, must name
-//      the Host (403); with a session the X-CSRF-Token header must equal the session's (403);
-//      without one (login, first-run setup) the body must be application/json, which a
-//      cross-site form cannot send without a CORS preflight that this server never grants;
+//   4. state-changing methods (POST, PUT, PATCH, DELETE): an Origin header, where sent, must be
+//      http:// or https:// and the Host (403; the server checked the Host is this reader's); with a session the
+//      X-CSRF-Token header must equal the session's (403); without one (login, first-run setup) the body must be
+//      application/json, which a cross-site form cannot send without a CORS preflight that this server never grants;
 //   5. the handler: a function from RequestContext to Response that a test can call alone.
 //      An exception escaping it becomes 400 (a JSON type error in the body) or 500, never a
 //      dead session.
+// HttpServer runs 3 and 4 (admit()) as soon as a request's header is in, before its body is read.
 // Paths not under /api/ that no route takes go to the static handler (GET and HEAD only).
 // Thread-safety: build it on one thread, then handle() is reentrant (handlers must be thread-safe:
 // the server calls them from its worker threads).
@@ -76,10 +77,15 @@ class Router {
 
     // The body limit of the route `target` names (the default for none): the server reads no more.
     [[nodiscard]] std::size_t bodyLimit(http::verb method, std::string_view target) const;
+    // The checks above that need no body (3 and 4), for a request whose header alone has come:
+    // null when its body may be read, else the refusal to answer instead (and close). A target
+    // or method that no route takes passes: handle() answers it, its body bounded by the default.
+    [[nodiscard]] std::optional<Response> admit(const Request& header) const;
     // Every check above, then the handler.
     [[nodiscard]] Response handle(const Request& request, const std::string& client) const;
     // For a WebSocket upgrade of `request`: the principal when the route at its path is a GET
-    // the principal may use, else the refusal to send instead of upgrading.
+    // the principal may use and its Origin, where sent, names this reader's Host (403 else),
+    // else the refusal to send instead of upgrading.
     [[nodiscard]] std::variant<Principal, Response> authorizeUpgrade(const Request& request) const;
 
   private:
@@ -100,6 +106,12 @@ class Router {
     [[nodiscard]] static bool matches(const Route& route, const Target& target,
                                       std::map<std::string, std::string, std::less<>>* params);
     [[nodiscard]] std::optional<Response> refuseAccess(Access access, const std::optional<Principal>& who) const;
+    // Checks 3 and 4 of `request` on `route`.
+    [[nodiscard]] std::optional<Response> refuseRequest(const Route& route, const Request& request,
+                                                        const std::optional<Principal>& who) const;
+    // The route taking `method` at `target` (null: none; *path_known: some route takes the path).
+    [[nodiscard]] const Route* findRoute(const Target& target, http::verb method, bool* path_known,
+                                         std::map<std::string, std::string, std::less<>>* params) const;
 
     const Authenticator& auth_;
     std::vector<Route> routes_;

@@ -8,6 +8,7 @@
 #include <opencv2/imgproc.hpp>
 
 #include "core/common/image_decode.hpp"
+#include "core/common/log_text.hpp"
 #include "core/marker/marker.hpp"
 #include "core/marker/marker_ids.hpp"
 #include "core/marker/marker_render.hpp"
@@ -273,7 +274,7 @@ Response WebApi::granted(const LoginGrant& grant, http::status status) const {
 }
 
 void WebApi::audit(server::EventLevel level, const std::string& message) const {
-    if (backend_.log_event) return backend_.log_event(level, "web", message);
+    if (backend_.log_event) return backend_.log_event(level, "web", logText(message, 1024));
     if (backend_.store == nullptr || backend_.store->readOnly()) return;
     server::LogEvent e;
     e.time_ms =
@@ -281,7 +282,7 @@ void WebApi::audit(server::EventLevel level, const std::string& message) const {
             .count();
     e.level = level;
     e.source = "web";
-    e.message = message;
+    e.message = logText(message, 1024);
     static_cast<void>(backend_.store->appendEvent(e)); // an audit line lost is no reason to refuse the request
 }
 
@@ -305,17 +306,17 @@ Response WebApi::authSetup(RequestContext& ctx) {
     if (!user) return fromError(user.error());
     auto password = stringField(*body, "password");
     if (!password) return fromError(password.error());
-    auto required = auth_.setupRequired();
-    if (!required) return fromError(required.error());
-    if (!*required) return errorResponse(http::status::conflict, "the first admin is already set up: log in");
-    auto g = auth_.setup(*user, *password);
-    if (!g) {
-        if (g.error().message.find("already set up") != std::string::npos)
-            return errorResponse(http::status::conflict, g.error().message);
-        return fromError(g.error());
+    const auto code_field = body->find("code");
+    const std::string code = code_field != body->end() && code_field->is_string() ? code_field->get<std::string>() : "";
+    auto outcome = auth_.setup(*user, *password, code, ctx.client, Authenticator::Clock::now());
+    if (auto* refusal = std::get_if<LoginRefusal>(&outcome)) {
+        if (refusal->status == http::status::forbidden || refusal->status == http::status::too_many_requests)
+            auditRefusal("first-run setup refused from " + ctx.client, ctx.client, refusal->status);
+        return refusalResponse(*refusal);
     }
-    audit(server::EventLevel::Info, "first admin '" + *user + "' set up from " + ctx.client);
-    return granted(*g, http::status::created);
+    audit(server::EventLevel::Info, "first admin '" + logText(*user, 64) + "' set up from " + ctx.client);
+    if (backend_.setup_done) backend_.setup_done();
+    return granted(std::get<LoginGrant>(outcome), http::status::created);
 }
 
 Response WebApi::authLogin(RequestContext& ctx) {
@@ -327,14 +328,27 @@ Response WebApi::authLogin(RequestContext& ctx) {
     if (!password) return fromError(password.error());
     auto outcome = auth_.login(*user, *password, ctx.client, Authenticator::Clock::now());
     if (auto* refusal = std::get_if<LoginRefusal>(&outcome)) {
-        audit(server::EventLevel::Warning, "login refused for '" + *user + "' from " + ctx.client + " (" +
-                                               std::to_string(static_cast<unsigned>(refusal->status)) + ")");
-        Response res = errorResponse(refusal->status, refusal->message);
-        if (refusal->retry_after_s > 0) res.set(http::field::retry_after, std::to_string(refusal->retry_after_s));
-        return res;
+        auditRefusal("login refused for '" + logText(*user, 64) + "' from " + ctx.client, ctx.client, refusal->status);
+        return refusalResponse(*refusal);
     }
-    audit(server::EventLevel::Info, "'" + *user + "' logged in from " + ctx.client);
+    audit(server::EventLevel::Info, "'" + logText(*user, 64) + "' logged in from " + ctx.client);
     return granted(std::get<LoginGrant>(outcome), http::status::ok);
+}
+
+Response WebApi::refusalResponse(const LoginRefusal& refusal) {
+    Response res = errorResponse(refusal.status, refusal.message);
+    if (refusal.retry_after_s > 0) res.set(http::field::retry_after, std::to_string(refusal.retry_after_s));
+    return res;
+}
+
+void WebApi::auditRefusal(const std::string& message, const std::string& client, http::status status) const {
+    // A guesser's thousands a minute make one event per address a minute, with the count of the rest.
+    const auto held = refusals_.admit(client, EventThrottle::Clock::now());
+    if (!held) return;
+    std::string line = message + " (" + std::to_string(static_cast<unsigned>(status)) + ")";
+    if (*held > 0)
+        line += "; " + std::to_string(*held) + " more refused from " + client + " before it, not logged each";
+    audit(server::EventLevel::Warning, line);
 }
 
 Response WebApi::authLogout(RequestContext& ctx) {

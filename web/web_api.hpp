@@ -25,6 +25,7 @@
 #include "server/pipeline/result_bus.hpp"
 #include "server/store/store.hpp"
 #include "web/authenticator.hpp"
+#include "web/event_throttle.hpp"
 #include "web/live_view.hpp"
 #include "web/router.hpp"
 
@@ -55,6 +56,8 @@ struct WebBackend {
     // The service's log (a log line and a stored event); thread-safe. Empty: events go to the
     // store alone.
     std::function<void(server::EventLevel, const std::string& source, const std::string& message)> log_event;
+    // Called once the first admin is set up (the service removes the setup code's file). May be empty.
+    std::function<void()> setup_done;
 };
 
 // Whether a stored setting takes effect at once ("live") or at the next start ("restart").
@@ -84,6 +87,10 @@ class WebApi {
     // deleted or imported, restores. Names, roles, client addresses, setting keys, calibration ids
     // and names, payloads; never a password or token.
     void audit(server::EventLevel level, const std::string& message) const;
+    // A refused login or setup: audited, but at most once a minute per client address (the
+    // count of the others in the next line).
+    void auditRefusal(const std::string& message, const std::string& client, http::status status) const;
+    [[nodiscard]] static Response refusalResponse(const LoginRefusal& refusal);
 
     Response authState(RequestContext& ctx);
     Response authSetup(RequestContext& ctx);
@@ -160,6 +167,7 @@ class WebApi {
     WebBackend backend_;
     Authenticator& auth_;
 
+    mutable EventThrottle refusals_;  // of refused logins, by client address
     mutable std::mutex wizard_mutex_; // guards the wizard's fields
     calib::BoardSpec wizard_board_;
     std::vector<WizardView> wizard_views_;

@@ -3,6 +3,7 @@
 #include <arpa/inet.h>
 
 #include <algorithm>
+#include <cctype>
 #include <cmath>
 
 #include "core/marker/marker_ids.hpp"
@@ -37,6 +38,28 @@ Expected<json> checkBindAddress(const json& value) {
     unsigned char buffer[16];
     if (inet_pton(AF_INET, s.c_str(), buffer) == 1 || inet_pton(AF_INET6, s.c_str(), buffer) == 1) return value;
     return invalidArgument("'" + s + "' is not an IP address");
+}
+
+// "name[,name...]": DNS names (letters, digits, '-', '.'), at most 16 of 253 characters each.
+Expected<json> checkHostNames(const json& value) {
+    const auto& s = value.get_ref<const std::string&>();
+    if (s.size() > 1024) return invalidArgument("at most 1024 characters");
+    std::size_t names = 0;
+    std::size_t start = 0;
+    while (start <= s.size()) {
+        const auto end = std::min(s.find(',', start), s.size());
+        const std::string_view name(s.data() + start, end - start);
+        if (!name.empty()) {
+            names += 1;
+            const bool ok = name.size() <= 253 && std::all_of(name.begin(), name.end(), [](char c) {
+                                return std::isalnum(static_cast<unsigned char>(c)) || c == '-' || c == '.';
+                            });
+            if (!ok) return invalidArgument("'" + std::string(name.substr(0, 64)) + "' is not a DNS name");
+        }
+        start = end + 1;
+    }
+    if (names > 16) return invalidArgument("at most 16 names");
+    return value;
 }
 
 Expected<json> checkDockingGeometry(const json& value) {
@@ -154,6 +177,9 @@ std::vector<SettingSpec> makeSpecs() {
     v.push_back(doubleSetting("pattern.size_mm", 50, 5, 2000, "mm", "printed side of the DAH pattern, for pose"));
     v.push_back(stringSetting("web.bind", "127.0.0.1", checkBindAddress, kIp, "address of the web UI and HTTP API"));
     v.push_back(intSetting("web.port", 8080, 1, 65535, "", "TCP port of the web UI and HTTP API"));
+    v.push_back(stringSetting("web.host_names", "", checkHostNames, "DNS names, comma-separated (at most 16)",
+                              "names browsers may reach the web UI by, besides its address and this machine's "
+                              "host name (a TLS proxy's name, the plant DNS's); any other Host is refused"));
     v.push_back(intSetting("web.stream_fps", 10, 1, 30, "1/s",
                            "live view frames per second sent to each browser (apart from the camera's rate)"));
     v.push_back(intSetting("web.stream_width", 640, 160, 1920, "px",

@@ -257,7 +257,7 @@ class StoreUnwritable(ServerCase):
                 chattr("-i", f)
 
         self.addCleanup(unprotect)
-        self.run_fault(s, protect, unprotect, "refused to read or write")
+        self.run_fault(s, protect, unprotect, "cannot be written (read-only)")
 
 
 class KillDuringWrites(ServerCase):

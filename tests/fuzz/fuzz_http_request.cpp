@@ -101,8 +101,10 @@ struct Fixture {
         router = std::make_unique<web::Router>(*auth);
         api->addRoutes(*router);
         if (admin) {
-            auto grant = auth->setup("admin", "correct horse");
-            check(grant.ok());
+            auto outcome =
+                auth->setup("admin", "correct horse", auth->setupCode(), "127.0.0.1", web::Authenticator::Clock::now());
+            const auto* grant = std::get_if<web::LoginGrant>(&outcome);
+            check(grant != nullptr);
             token = grant->session_token;
             csrf = grant->principal.csrf_token;
         }
@@ -158,7 +160,9 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
     if (admin) bytes = replaceAll(replaceAll(std::move(bytes), "@S", f.token), "@C", f.csrf);
     const std::string before = admin ? f.state() : std::string();
 
-    const auto exchanges = web::answerBytes(*f.router, bytes, {}, false);
+    web::HttpServerOptions options;
+    options.host_names = {"reader"}; // the seeds' Host (tests/fuzz/make_seeds.py)
+    const auto exchanges = web::answerBytes(*f.router, bytes, options, false);
     for (const auto& x : exchanges)
         checkResponse(x);
     if (!headerParses(bytes)) {

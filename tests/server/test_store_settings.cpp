@@ -142,8 +142,11 @@ TEST(StoreSettings, EveryKeyIsDocumented) {
         const std::string row = "| `" + spec.key + "` | " + fima::server::settingTypeName(spec.type) + " | ";
         EXPECT_NE(doc.find(row), std::string::npos) << "docs/store.md has no row " << row;
         if (spec.type != SettingType::Json) {
-            const std::string def =
-                spec.default_value.is_string() ? spec.default_value.get<std::string>() : spec.default_value.dump();
+            // A string bare ("sim"), but an empty one as "" (a blank cell would say nothing).
+            const std::string def = !spec.default_value.is_string() ? spec.default_value.dump()
+                                    : spec.default_value.get<std::string>().empty()
+                                        ? "\"\""
+                                        : spec.default_value.get<std::string>();
             EXPECT_NE(doc.find(row + "`" + def + "` |"), std::string::npos) << spec.key << " default " << def;
         }
         // Every default passes its own rule.

@@ -113,6 +113,7 @@ class WebApiTest : public ::testing::Test {
         api_->addRoutes(*router_);
         web::HttpServerOptions so;
         so.read_timeout = std::chrono::milliseconds(500);
+        so.header_timeout = std::chrono::milliseconds(500);
         so.viewer_queue = 2;
         so.websocket_idle_timeout = websocket_idle_timeout_;
         server_ = std::make_unique<web::HttpServer>(
@@ -159,7 +160,10 @@ class WebApiTest : public ::testing::Test {
     WebClient admin() {
         WebClient c = client();
         if (!admin_ready_) {
-            EXPECT_EQ(c.post("/api/auth/setup", {{"user", "admin"}, {"password", kPassword}}).status, 201);
+            EXPECT_EQ(
+                c.post("/api/auth/setup", {{"user", "admin"}, {"password", kPassword}, {"code", auth_->setupCode()}})
+                    .status,
+                201);
             admin_ready_ = true;
         } else {
             EXPECT_EQ(c.post("/api/auth/login", {{"user", "admin"}, {"password", kPassword}}).status, 200);
@@ -269,12 +273,22 @@ TEST_F(WebApiTest, FirstRunSetsUpTheAdminOnceThenLoginGivesStrictCookies) {
     EXPECT_TRUE(state.json()["setup_required"].get<bool>());
     EXPECT_EQ(c.get("/api/status").status, 401);
 
-    auto weak = c.post("/api/auth/setup", {{"user", "admin"}, {"password", "short"}});
+    // The one-time code of this start is needed: without it, or with another, nothing is set up.
+    const std::string code = auth_->setupCode();
+    ASSERT_EQ(code.size(), 9U) << code;
+    auto no_code = c.post("/api/auth/setup", {{"user", "admin"}, {"password", kPassword}});
+    EXPECT_EQ(no_code.status, 403) << no_code.body;
+    EXPECT_TRUE(contains(no_code.error(), "setup code")) << no_code.body;
+    EXPECT_EQ(c.post("/api/auth/setup", {{"user", "admin"}, {"password", kPassword}, {"code", "AAAA-AAAA"}}).status,
+              403);
+    EXPECT_TRUE(c.get("/api/auth/state").json()["setup_required"].get<bool>());
+
+    auto weak = c.post("/api/auth/setup", {{"user", "admin"}, {"password", "short"}, {"code", code}});
     EXPECT_EQ(weak.status, 400);
     EXPECT_TRUE(contains(weak.error(), "at least 8")) << weak.body;
-    EXPECT_EQ(c.post("/api/auth/setup", {{"user", "bad name"}, {"password", kPassword}}).status, 400);
+    EXPECT_EQ(c.post("/api/auth/setup", {{"user", "bad name"}, {"password", kPassword}, {"code", code}}).status, 400);
 
-    auto setup = c.post("/api/auth/setup", {{"user", "admin"}, {"password", kPassword}});
+    auto setup = c.post("/api/auth/setup", {{"user", "admin"}, {"password", kPassword}, {"code", code}});
     ASSERT_EQ(setup.status, 201) << setup.body;
     const std::string cookies = setCookieHeaders(setup);
     EXPECT_TRUE(contains(cookies, "fima_session=")) << cookies;
@@ -287,7 +301,9 @@ TEST_F(WebApiTest, FirstRunSetsUpTheAdminOnceThenLoginGivesStrictCookies) {
     EXPECT_FALSE(contains((*user)->password_hash, kPassword));
 
     WebClient other = client();
-    EXPECT_EQ(other.post("/api/auth/setup", {{"user", "intruder"}, {"password", kPassword}}).status, 409);
+    EXPECT_EQ(other.post("/api/auth/setup", {{"user", "intruder"}, {"password", kPassword}, {"code", code}}).status,
+              409);
+    EXPECT_TRUE(auth_->setupCode().empty());
     EXPECT_EQ(other.post("/api/auth/login", {{"user", "admin"}, {"password", "wrong password"}}).status, 401);
     auto login = other.post("/api/auth/login", {{"user", "admin"}, {"password", kPassword}});
     ASSERT_EQ(login.status, 200) << login.body;
@@ -619,8 +635,10 @@ TEST_F(WebApiTest, BodiesOverTheLimitAre413AndTheServerGoesOn) {
     EXPECT_EQ(r.status, 413);
     EXPECT_TRUE(contains(r.error(), "larger")) << r.body;
     // Chunked, with no Content-Length: the parser stops at the limit.
-    std::string chunked = "PUT /api/settings HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\n"
-                          "Transfer-Encoding: chunked\r\n\r\n";
+    std::string chunked = "PUT /api/settings HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Type: application/json\r\n"
+                          "Cookie: fima_session=" +
+                          a.cookie("fima_session") + "\r\nX-CSRF-Token: " + a.cookie("fima_csrf") +
+                          "\r\nTransfer-Encoding: chunked\r\n\r\n";
     for (int i = 0; i < 20; ++i)
         chunked += "1000\r\n" + std::string(4096, ' ') + "\r\n";
     chunked += "0\r\n\r\n";
@@ -644,7 +662,7 @@ TEST_F(WebApiTest, UnknownPathsAndDotDotAre404StaticPagesAreServed) {
     for (const char* target : {"/../etc/passwd", "/%2e%2e/etc/passwd", "/static/../../etc/passwd", "/a/./b",
                                "/..%2fetc%2fpasswd", "/%00", "/%zz", "/a\\..\\b"}) {
         const std::string reply =
-            c.raw(std::string("GET ") + target + " HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n");
+            c.raw(std::string("GET ") + target + " HTTP/1.1\r\nHost: 127.0.0.1\r\nConnection: close\r\n\r\n");
         EXPECT_TRUE(contains(reply, "HTTP/1.1 404") || contains(reply, "HTTP/1.1 400")) << target << "\n" << reply;
         EXPECT_FALSE(contains(reply, "root:")) << target;
     }
@@ -674,14 +692,15 @@ TEST_F(WebApiTest, MalformedRequestsAre400WithAMessageAndHugeHeaders431) {
 TEST_F(WebApiTest, AnswerBytesAnswersAsTheServerDoes) {
     WebClient c = client();
     const std::vector<std::string> inputs{
-        "GET /api/auth/state HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n",
-        "HEAD / HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n",
-        "GET /api/settings HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n",
-        "PUT /api/settings HTTP/1.1\r\nHost: x\r\nContent-Length: 99999999\r\n\r\n",
+        "GET /api/auth/state HTTP/1.1\r\nHost: 127.0.0.1\r\nConnection: close\r\n\r\n",
+        "HEAD / HTTP/1.1\r\nHost: 127.0.0.1\r\nConnection: close\r\n\r\n",
+        "GET /api/settings HTTP/1.1\r\nHost: 127.0.0.1\r\nConnection: close\r\n\r\n",
+        "PUT /api/settings HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Length: 99999999\r\n\r\n",
         "HELLO\r\n\r\n",
         "GET / HTTP/1.1\r\nX: " + std::string(17000, 'a') + "\r\n\r\n",
         // Two pipelined, the second closing.
-        "GET /api/auth/state HTTP/1.1\r\nHost: x\r\n\r\nGET /nothing HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n",
+        "GET /api/auth/state HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\nGET /nothing HTTP/1.1\r\nHost: "
+        "127.0.0.1\r\nConnection: close\r\n\r\n",
     };
     for (const auto& bytes : inputs) {
         const auto exchanges = web::answerBytes(*router_, bytes);
@@ -710,7 +729,7 @@ TEST_F(WebApiTest, AnswerBytesAnswersAsTheServerDoes) {
 TEST_F(WebApiTest, ASlowSenderIsClosedAtTheReadTimeout) {
     WebClient c = client();
     const auto t0 = std::chrono::steady_clock::now();
-    const std::string reply = c.raw("GET /api/auth/state HTTP/1.1\r\nHost: x\r\n", std::chrono::seconds(5));
+    const std::string reply = c.raw("GET /api/auth/state HTTP/1.1\r\nHost: 127.0.0.1\r\n", std::chrono::seconds(5));
     const auto waited = std::chrono::steady_clock::now() - t0;
     EXPECT_TRUE(reply.empty()) << reply;
     EXPECT_GE(waited, std::chrono::milliseconds(400));

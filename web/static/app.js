@@ -109,10 +109,16 @@ function loggedIn(grant) {
   start();
 }
 
+// "abcd efgh", "ABCDEFGH" -> "ABCD-EFGH": the code as the reader printed it.
+function setupCode(text) {
+  const c = text.toUpperCase().replace(/[^A-Z0-9]/g, '');
+  return c.length === 8 ? `${c.slice(0, 4)}-${c.slice(4)}` : text.trim();
+}
+
 $('setup-form').addEventListener('submit', async (ev) => {
   ev.preventDefault();
   if ($('setup-password').value !== $('setup-password2').value) return say('the two passwords differ', true);
-  const grant = await attempt(() => api('POST', '/api/auth/setup', { user: $('setup-user').value, password: $('setup-password').value }));
+  const grant = await attempt(() => api('POST', '/api/auth/setup', { user: $('setup-user').value, password: $('setup-password').value, code: setupCode($('setup-code').value) }));
   if (grant) loggedIn(grant);
 });
 
