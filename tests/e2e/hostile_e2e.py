@@ -30,7 +30,6 @@ Usage: hostile_e2e.py --fima PATH [unittest arguments, e.g. a test class name]
 """
 
 import argparse
-import base64
 import http.client
 import json
 import os
@@ -54,7 +53,6 @@ FIMA = None  # set in main()
 LIMIT = 60.0  # seconds for a server to start or a condition to come true
 ATTACKER = "127.0.0.2"  # the hostile clients' source address
 MIB = 1024 * 1024
-RESULT_REGISTERS = 77
 
 _replay = {}  # setUpModule: {"tmp", "dir", "calibration"}
 
@@ -117,12 +115,8 @@ def request(port, method, path, body=None, headers=None, source="127.0.0.1", tim
                 raise e from None
         else:
             r = c.getresponse()
-        cookies = {}
-        for k, v in r.getheaders():
-            if k.lower() == "set-cookie":
-                name, _, rest = v.partition("=")
-                cookies[name.strip()] = rest.split(";", 1)[0]
-        return Answer(r.status, {k.lower(): v for k, v in reversed(r.getheaders())}, r.read(), cookies)
+        return Answer(r.status, {k.lower(): v for k, v in reversed(r.getheaders())}, r.read(),
+                      sl.set_cookies(r.getheaders()))
     finally:
         c.close()
 
@@ -142,7 +136,7 @@ def login_cookies(port, user, password, source):
 
 def session_headers(api, content_type="application/json"):
     """The headers of a request with the session of `api` (a soakload.Api that logged in)."""
-    h = {"Cookie": "; ".join(f"{k}={v}" for k, v in api.cookies.items())}
+    h = {"Cookie": sl.cookie_header(api.cookies)}
     if api.csrf:
         h["X-CSRF-Token"] = api.csrf
     if content_type:
@@ -153,14 +147,6 @@ def session_headers(api, content_type="application/json"):
 def as_admin(api, method, path, body=None, content_type="application/json", timeout=60.0):
     """A request with the admin session of `api`; the body as given (text or bytes, not re-encoded)."""
     return request(api.port, method, path, body, session_headers(api, content_type), timeout=timeout)
-
-
-def connect(port, source="127.0.0.1", timeout=10.0):
-    s = socket.socket()
-    s.settimeout(timeout)
-    s.bind((source, 0))
-    s.connect(("127.0.0.1", port))
-    return s
 
 
 def parse_answers(data):
@@ -275,95 +261,12 @@ def png_noise(side):
 # ---- the live view's WebSocket -------------------------------------------------------------------
 
 
-class LiveSocket:
+def live_socket(port, cookies, origin=None, source=None, read=False):
     """GET /api/live with Upgrade: websocket from `source`, with the session's cookie and an optional
-    Origin. `status`: the answer's status (101: a viewer). With read=True a viewer reads and
-    acknowledges every frame and answers pings (as soakload.WsViewer does); else it never reads."""
-
-    def __init__(self, port, cookies, origin=None, source="127.0.0.1", read=False, timeout=10.0):
-        self.sock = connect(port, source, timeout)
-        key = base64.b64encode(os.urandom(16)).decode()
-        lines = [f"GET /api/live HTTP/1.1", f"Host: 127.0.0.1:{port}", "Upgrade: websocket", "Connection: Upgrade",
-                 f"Sec-WebSocket-Key: {key}", "Sec-WebSocket-Version: 13"]
-        if cookies:
-            lines.append("Cookie: " + "; ".join(f"{k}={v}" for k, v in cookies.items()))
-        if origin:
-            lines.append(f"Origin: {origin}")
-        self.sock.sendall(("\r\n".join(lines) + "\r\n\r\n").encode())
-        head = b""
-        deadline = time.monotonic() + timeout
-        while b"\r\n\r\n" not in head and time.monotonic() < deadline:
-            try:
-                chunk = self.sock.recv(4096)
-            except (socket.timeout, ConnectionResetError):
-                break
-            if not chunk:
-                break
-            head += chunk
-        m = re.match(rb"HTTP/1\.1 (\d{3})", head)
-        self.status = int(m.group(1)) if m else None
-        self.head, _, self.pending = head.partition(b"\r\n\r\n")
-        self.messages = 0
-        self.error = None
-        self.lock = threading.Lock()
-        self.stopping = threading.Event()
-        self.thread = None
-        if read and self.status == 101:
-            self.thread = threading.Thread(target=self._run, daemon=True)
-            self.thread.start()
-
-    def _exact(self, n):
-        while len(self.pending) < n:
-            chunk = self.sock.recv(65536)
-            if not chunk:
-                raise EOFError("the server closed the WebSocket")
-            self.pending += chunk
-        out, self.pending = self.pending[:n], self.pending[n:]
-        return out
-
-    def _send(self, opcode, payload=b""):
-        mask = os.urandom(4)
-        self.sock.sendall(bytes([0x80 | opcode, 0x80 | len(payload)]) + mask +
-                          bytes(b ^ mask[i % 4] for i, b in enumerate(payload)))
-
-    def _run(self):
-        self.sock.settimeout(30.0)
-        try:
-            while not self.stopping.is_set():
-                b0, b1 = self._exact(2)
-                n = b1 & 0x7F
-                if n == 126:
-                    n, = struct.unpack(">H", self._exact(2))
-                elif n == 127:
-                    n, = struct.unpack(">Q", self._exact(8))
-                payload = self._exact(n)
-                opcode = b0 & 0x0F
-                if opcode == 0x9:
-                    self._send(0xA, payload[:125])
-                elif opcode == 0x8:
-                    raise EOFError("the server closed the WebSocket")
-                elif b0 & 0x80 and opcode in (0x0, 0x2):
-                    with self.lock:
-                        self.messages += 1
-                    self._send(0x1, b"ack")
-        except (OSError, EOFError) as e:
-            if not self.stopping.is_set():
-                self.error = f"{type(e).__name__}: {e}"
-
-    def wait_messages(self, n, timeout):
-        sl.wait_until(lambda: self.messages >= n or self.error, timeout, f"{n} live view messages")
-        if self.error:
-            raise AssertionError(f"live view: {self.error}")
-
-    def close(self):
-        self.stopping.set()
-        try:
-            self.sock.shutdown(socket.SHUT_RDWR)
-        except OSError:
-            pass
-        if self.thread:
-            self.thread.join(10)
-        self.sock.close()
+    Origin: a soakload.WsViewer that keeps a refusal's status rather than raising (`status` 101: a
+    viewer; `head`: the answer). With read=True a viewer reads and acknowledges every frame and
+    answers pings (a receive may wait 30 s); else it never reads."""
+    return sl.WsViewer(port, cookies, read=read, source=source, origin=origin, refused_ok=True, read_timeout=30.0)
 
 
 # ---- the other ports, watched while the web port is attacked -----------------------------------
@@ -378,7 +281,7 @@ def modbus_read(port, timeout=5.0):
         if not c.connect():
             raise AssertionError("pymodbus cannot connect")
         try:
-            rr = c.read_input_registers(0, RESULT_REGISTERS, slave=1)
+            rr = c.read_input_registers(0, sl.RESULT_REGISTERS, slave=1)
         except Exception as e:  # pymodbus raises ConnectionException and others
             raise AssertionError(f"pymodbus read: {type(e).__name__}: {e}") from e
         if rr.isError():
@@ -632,7 +535,7 @@ class JsonBodies(ServedCase):
         what = "POST /api/markers/import, 1.5 MiB"
         check(what, self.send(what, self.api, "POST", "/api/markers/import", csv, "text/csv"))
         # Past a route's limit it is still 413, before the body is sent.
-        with connect(self.web) as s:
+        with sl.connect(self.web) as s:
             h = session_headers(self.api, "image/png")
             s.sendall((f"POST /api/calibration/wizard/upload HTTP/1.1\r\nHost: 127.0.0.1:{self.web}\r\n"
                        + "".join(f"{k}: {v}\r\n" for k, v in h.items())
@@ -644,7 +547,7 @@ class JsonBodies(ServedCase):
         self.witness_check("after the uploads")
 
     def chunked(self, path, data, content_type, piece=256 * 1024):
-        with connect(self.web, timeout=60) as s:
+        with sl.connect(self.web, timeout=60) as s:
             h = session_headers(self.api, content_type)
             s.sendall((f"POST {path} HTTP/1.1\r\nHost: 127.0.0.1:{self.web}\r\n"
                        + "".join(f"{k}: {v}\r\n" for k, v in h.items())
@@ -673,7 +576,7 @@ class UnauthenticatedBodies(ServedCase):
         cases = [(path, f"Content-Length: {n}") for path, n in self.ROUTES]
         cases.append(("/api/calibrations", "Transfer-Encoding: chunked"))
         for path, framing in cases:
-            with connect(self.web, ATTACKER) as s:
+            with sl.connect(self.web, ATTACKER) as s:
                 t0 = time.monotonic()
                 s.sendall(self.head(path, framing))
                 a = read_one_answer(s, 2.0)  # the body is never sent
@@ -706,7 +609,7 @@ class UnauthenticatedBodies(ServedCase):
             chunked = k % 2 == 1
             path = self.ROUTES[0][0]
             try:
-                s = connect(self.web, ATTACKER, timeout=30)
+                s = sl.connect(self.web, ATTACKER, timeout=30)
             except OSError as e:
                 results[k] = f"connect: {e}"
                 return
@@ -813,7 +716,7 @@ class HttpConnections(ServedCase):
         socks, opened = [], []
         try:
             for _ in range(80):
-                s = connect(self.web, ATTACKER)
+                s = sl.connect(self.web, ATTACKER)
                 s.sendall(f"GET / HTTP/1.1\r\nHost: 127.0.0.1:{self.web}\r\n".encode())  # and no more
                 socks.append(s)
                 opened.append(time.monotonic())
@@ -874,7 +777,7 @@ class HttpConnections(ServedCase):
 
     def exchange(self, raw, timeout=8.0):
         """Sends raw bytes on a new connection; (the answers, whether the server closed it)."""
-        with connect(self.web) as s:
+        with sl.connect(self.web) as s:
             s.sendall(raw)
             data, closed = read_until_closed(s, timeout)
         return parse_answers(data), closed
@@ -891,7 +794,7 @@ class HttpConnections(ServedCase):
         for what, raw in (("no Host", "GET /api/auth/state HTTP/1.1\r\n\r\n"),
                           ("two Host headers",
                            f"GET /api/auth/state HTTP/1.1\r\nHost: {host}\r\nHost: {host}\r\n\r\n")):
-            with connect(self.web) as s:
+            with sl.connect(self.web) as s:
                 s.sendall(raw.encode())
                 a = read_one_answer(s, 5.0)
             self.assertIsNotNone(a, f"{what}: no answer within 5 s")
@@ -955,19 +858,19 @@ class FirstStart(ServedCase):
 class LiveView(ServedCase):
     def test_07_the_live_view_refuses_foreign_origins_and_a_fifth_viewer(self):
         origin = f"http://127.0.0.1:{self.web}"
-        foreign = LiveSocket(self.web, self.api.cookies, origin="http://127.0.0.1:1")
+        foreign = live_socket(self.web, self.api.cookies, origin="http://127.0.0.1:1")
         try:
             self.assertEqual(foreign.status, 403, f"Origin http://127.0.0.1:1: {foreign.head[:200]!r}")
         finally:
-            foreign.close()
+            foreign.stop()
         opened = []
         try:
-            viewers = [LiveSocket(self.web, self.api.cookies, origin=origin, read=True) for _ in range(4)]
+            viewers = [live_socket(self.web, self.api.cookies, origin=origin, read=True) for _ in range(4)]
             opened += viewers
             self.assertEqual([v.status for v in viewers], [101] * 4, "4 viewers of one session (its own Origin)")
             for v in viewers:
                 v.wait_messages(2, LIMIT)
-            fifth = LiveSocket(self.web, self.api.cookies, origin=origin)
+            fifth = live_socket(self.web, self.api.cookies, origin=origin)
             opened.append(fifth)
             self.assertIn(fifth.status, (429, 503), f"a fifth viewer of the session: {fifth.head[:200]!r}")
 
@@ -975,7 +878,7 @@ class LiveView(ServedCase):
             # address: one address holds 16 connections at most).
             statuses = []
             for _ in range(10):
-                s = LiveSocket(self.web, self.api.cookies, origin=origin)
+                s = live_socket(self.web, self.api.cookies, origin=origin)
                 opened.append(s)
                 statuses.append(s.status)
             self.assertLessEqual(set(statuses), {429, 503}, f"more viewers of the full session: {statuses}")
@@ -984,7 +887,7 @@ class LiveView(ServedCase):
                 cookies = login_cookies(self.web, self.ADMIN, sl.PASSWORD, address)
                 got = []
                 for _ in range(6):
-                    s = LiveSocket(self.web, cookies, origin=origin, source=address)
+                    s = live_socket(self.web, cookies, origin=origin, source=address)
                     opened.append(s)
                     got.append(s.status)
                 self.assertLessEqual(set(got), {101, 429, 503}, f"session {k + 2}: {got}")
@@ -994,11 +897,11 @@ class LiveView(ServedCase):
             stream_results(self.server.ports["stream"], 3)
             self.witness_check("with many live view sockets open")
             for v in viewers:
-                n = v.messages
+                n = v.snapshot()["messages"]
                 v.wait_messages(n + 1, LIMIT)
         finally:
             for s in opened:
-                s.close()
+                s.stop()
         self.assert_alive("after the live view sockets")
 
 
@@ -1009,7 +912,7 @@ class Admission(ServedCase):
         silent = []
         try:
             for _ in range(32):
-                silent.append(connect(self.server.ports["stream"], ATTACKER))
+                silent.append(sl.connect(self.server.ports["stream"], ATTACKER))
             time.sleep(0.3)  # accepted by the server; they never say HELLO (its deadline: 2 s)
             stream_results(self.server.ports["stream"], 3)
         finally:
@@ -1020,10 +923,10 @@ class Admission(ServedCase):
         silent = []
         try:
             for _ in range(16):
-                silent.append(connect(self.server.ports["modbus"], ATTACKER))
+                silent.append(sl.connect(self.server.ports["modbus"], ATTACKER))
             time.sleep(0.3)
             regs = modbus_read(self.server.ports["modbus"])
-            self.assertEqual(len(regs), RESULT_REGISTERS)
+            self.assertEqual(len(regs), sl.RESULT_REGISTERS)
         finally:
             for s in silent:
                 s.close()

@@ -9,6 +9,9 @@ in tests/e2e/faults_e2e.py use them).
   second on a small receive buffer, so that its queue on the server overflows; it adds up the
   `dropped` counts the server tells it.
 - ModbusPoller: python3-pymodbus polling the result block.
+- WsViewer: the live view's WebSocket without a browser (also as a hostile client: from another
+  address, with an Origin, its refusal's status kept); connect, cookie_header, set_cookies: the
+  plain TCP connection and session cookies the clients share.
 - Viewers: N pages of the web UI's live view in Debian's chromium (tests/soak/viewers.mjs,
   playwright-core), counting the frames each page drew.
 
@@ -70,6 +73,41 @@ def free_port():
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
+
+
+def connect(port, source=None, timeout=10.0, rcvbuf=None):
+    """A TCP connection to 127.0.0.1:port from the loopback address `source` (e.g. 127.0.0.2 to play
+    another host: Linux routes all of 127/8 to lo; None: the kernel's choice), `timeout` seconds on
+    each operation, and a receive buffer of `rcvbuf` bytes (set before connecting, so that the
+    window it announces is small)."""
+    s = socket.socket()
+    try:
+        if rcvbuf:
+            s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, rcvbuf)
+        s.settimeout(timeout)
+        if source:
+            s.bind((source, 0))
+        s.connect(("127.0.0.1", port))
+    except OSError:
+        s.close()
+        raise
+    return s
+
+
+def cookie_header(cookies):
+    """The value of a Cookie header sending `cookies` ({name: value})."""
+    return "; ".join(f"{k}={v}" for k, v in cookies.items())
+
+
+def set_cookies(headers):
+    """The cookies ({name: value}) an answer's Set-Cookie headers set; `headers`: (name, value) pairs
+    in order, as http.client's getheaders() gives them."""
+    cookies = {}
+    for k, v in headers:
+        if k.lower() == "set-cookie":
+            name, _, rest = v.partition("=")
+            cookies[name.strip()] = rest.split(";", 1)[0]
+    return cookies
 
 
 def wait_until(condition, timeout, what, poll=0.1):
@@ -186,16 +224,13 @@ class Api:
                 data = json.dumps(body).encode()
                 h["Content-Type"] = "application/json"
             if self.cookies:
-                h["Cookie"] = "; ".join(f"{k}={v}" for k, v in self.cookies.items())
+                h["Cookie"] = cookie_header(self.cookies)
             if self.csrf and method not in ("GET", "HEAD"):
                 h["X-CSRF-Token"] = self.csrf
             c.request(method, path, body=data, headers=h)
             r = c.getresponse()
             raw = r.read()
-            for k, v in r.getheaders():
-                if k.lower() == "set-cookie":
-                    name, _, rest = v.partition("=")
-                    self.cookies[name.strip()] = rest.split(";", 1)[0]
+            self.cookies.update(set_cookies(r.getheaders()))
             try:
                 return r.status, json.loads(raw)
             except ValueError:
@@ -316,11 +351,7 @@ class StreamConnection:
     """A bare stream protocol connection (docs/protocol.md): frames out, frames in."""
 
     def __init__(self, port, rcvbuf=None, timeout=10.0):
-        self.sock = socket.socket()
-        if rcvbuf:
-            self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, rcvbuf)
-        self.sock.settimeout(timeout)
-        self.sock.connect(("127.0.0.1", port))
+        self.sock = connect(port, timeout=timeout, rcvbuf=rcvbuf)
         self.seq = 0
 
     def send(self, mtype, payload):
@@ -617,35 +648,59 @@ class WsViewer:
     """A live view client without a browser: the WebSocket of GET /api/live with the session's
     cookie (RFC 6455: the client masks what it sends; the server's frames are not masked). With
     read=True a thread reads every message, acknowledges each frame and answers pings; with
-    read=False it never reads."""
+    read=False it never reads.
 
-    def __init__(self, port, cookies, read=True, rcvbuf=None, timeout=10.0):
+    Options: `rcvbuf`, a small receive buffer; `source`, the loopback address to connect from;
+    `origin`, an Origin header to send (none by default, like a non-browser client); `timeout` for
+    the connection and the answer to the upgrade, `read_timeout` for each receive of the reading
+    thread (None: `timeout`). `status` is the answer's HTTP status (None when none came within
+    `timeout`) and `head` its head. An answer other than 101 raises AssertionError, unless
+    refused_ok=True: then the status is kept for the caller to check (and nothing is read)."""
+
+    def __init__(self, port, cookies, read=True, rcvbuf=None, timeout=10.0, source=None, origin=None,
+                 refused_ok=False, read_timeout=None):
         import base64
-        self.sock = socket.socket()
-        if rcvbuf:
-            self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, rcvbuf)
-        self.sock.settimeout(timeout)
-        self.sock.connect(("127.0.0.1", port))
+        self.sock = connect(port, source, timeout, rcvbuf)
         key = base64.b64encode(os.urandom(16)).decode()
-        cookie = "; ".join(f"{k}={v}" for k, v in cookies.items())
-        self.sock.sendall((f"GET /api/live HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\nUpgrade: websocket\r\n"
-                           f"Connection: Upgrade\r\nSec-WebSocket-Key: {key}\r\nSec-WebSocket-Version: 13\r\n"
-                           f"Cookie: {cookie}\r\n\r\n").encode())
-        head = b""
+        lines = ["GET /api/live HTTP/1.1", f"Host: 127.0.0.1:{port}", "Upgrade: websocket", "Connection: Upgrade",
+                 f"Sec-WebSocket-Key: {key}", "Sec-WebSocket-Version: 13"]
+        if cookies:
+            lines.append(f"Cookie: {cookie_header(cookies)}")
+        if origin:
+            lines.append(f"Origin: {origin}")
+        self.sock.sendall(("\r\n".join(lines) + "\r\n\r\n").encode())
+        head, ended = b"", None
+        deadline = time.monotonic() + timeout
         while b"\r\n\r\n" not in head:
-            chunk = self.sock.recv(4096)
+            if time.monotonic() >= deadline:
+                ended = f"no whole answer within {timeout} s"
+                break
+            try:
+                chunk = self.sock.recv(4096)
+            except (socket.timeout, ConnectionResetError) as e:
+                ended = type(e).__name__
+                break
             if not chunk:
-                raise AssertionError(f"the WebSocket upgrade ended early: {head!r}")
+                ended = "closed by the server"
+                break
             head += chunk
-        head, self.pending = head.split(b"\r\n\r\n", 1)
-        if not head.startswith(b"HTTP/1.1 101"):
-            raise AssertionError(f"no WebSocket upgrade: {head[:200]!r}")
+        m = re.match(rb"HTTP/1\.1 (\d{3})", head)
+        self.status = int(m.group(1)) if m else None
+        self.head, _, self.pending = head.partition(b"\r\n\r\n")
+        upgraded = ended is None and self.status == 101
+        if not upgraded and not refused_ok:
+            self.sock.close()
+            if ended:
+                raise AssertionError(f"the WebSocket upgrade ended early ({ended}): {head[:200]!r}")
+            raise AssertionError(f"no WebSocket upgrade: {self.head[:200]!r}")
         self.lock = threading.Lock()
         self.messages = 0
         self.error = None
         self.stopping = threading.Event()
         self.thread = None
-        if read:
+        if read and upgraded:
+            if read_timeout is not None:
+                self.sock.settimeout(read_timeout)
             self.thread = Reader(self._run, "ws-viewer")
             self.thread.start()
 
