@@ -22,6 +22,7 @@
 #include "core/calib/calibration.hpp"
 #include "core/common/bounded_json.hpp"
 #include "core/common/csv.hpp"
+#include "core/common/log_text.hpp"
 #include "core/marker/marker_ids.hpp"
 #include "server/store/settings.hpp"
 #include "server/store/store.hpp"
@@ -126,20 +127,17 @@ std::string osUser() {
 }
 
 // One event (source "config", level info) for a change this command made: who (the OS user) and
-// what; its time is when. Kept like the service's own events: not below log.level. A change made
-// whose event cannot be written is still made (and said so on stderr). Never a secret: settings,
-// calibrations and markers hold none.
+// what; its time is when. Kept whatever log.level says (the audit trail is not the service's
+// chatter; docs/store.md §5). A change made whose event cannot be written is still made (and said
+// so on stderr). Never a secret: settings, calibrations and markers hold none; outside text escaped.
 void audit(Store& store, const std::string& what) {
-    auto level = store.setting("log.level");
-    const auto least = level && level->is_string() ? server::parseEventLevel(level->get<std::string>()) : std::nullopt;
-    if (least && *least > server::EventLevel::Info) return;
     server::LogEvent e;
     e.time_ms =
         std::chrono::duration_cast<std::chrono::milliseconds>(std::chrono::system_clock::now().time_since_epoch())
             .count();
     e.level = server::EventLevel::Info;
     e.source = "config";
-    e.message = "'" + osUser() + "' " + what + " (fima config)";
+    e.message = logText("'" + osUser() + "' " + what + " (fima config)", 1024);
     if (auto s = store.appendEvent(e); !s)
         printWarning("the change is made, but the event log did not take it: " + s.error().message);
 }

@@ -77,7 +77,9 @@ void ReaderService::logEvent(server::EventLevel level, const std::string& source
         spdlog::info("{}: {}", source, message);
         break;
     }
-    if (store_ && !store_->readOnly() && level >= min_log_level_) {
+    // The web's events are the audit trail (who changed what, who was refused): kept whatever
+    // log.level says, as `fima config` keeps its own.
+    if (store_ && !store_->readOnly() && (level >= min_log_level_ || source == "web")) {
         server::LogEvent e;
         e.time_ms = nowMs();
         e.level = level;

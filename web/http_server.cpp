@@ -11,6 +11,7 @@
 
 #include <boost/asio/dispatch.hpp>
 #include <boost/asio/post.hpp>
+#include <boost/asio/steady_timer.hpp>
 #include <boost/asio/strand.hpp>
 #include <boost/asio/thread_pool.hpp>
 #include <boost/beast/core.hpp>
@@ -47,7 +48,8 @@ struct HttpServerState : std::enable_shared_from_this<HttpServerState> {
     HttpServerState(asio::io_context& io_context, const Router& r, LiveView* l, tcp::endpoint where,
                     HttpServerOptions o)
         : io(io_context), router(r), live(l), endpoint(std::move(where)), options(o),
-          acceptor(asio::make_strand(io_context)), pool(static_cast<std::size_t>(std::max(1, o.worker_threads))) {}
+          acceptor(asio::make_strand(io_context)), retry_timer(acceptor.get_executor()),
+          pool(static_cast<std::size_t>(std::max(1, o.worker_threads))) {}
 
     void accept();
     void track(const std::shared_ptr<Closable>& session) {
@@ -109,7 +111,8 @@ struct HttpServerState : std::enable_shared_from_this<HttpServerState> {
     tcp::endpoint endpoint;
     const HttpServerOptions options;
     tcp::acceptor acceptor;
-    asio::thread_pool pool; // runs the handlers
+    asio::steady_timer retry_timer; // after a failed accept (on the acceptor's strand)
+    asio::thread_pool pool;         // runs the handlers
     std::atomic<bool> stopped{false};
 
     mutable std::mutex mutex; // guards the fields below
@@ -548,8 +551,13 @@ void HttpServerState::accept() {
     acceptor.async_accept(asio::make_strand(io), [self = shared_from_this()](beast::error_code ec, tcp::socket socket) {
         if (self->stopped) return;
         if (ec) {
-            // A full file table or the like: try again rather than stop serving.
-            if (ec != asio::error::operation_aborted) self->accept();
+            // A full file table or the like: try again shortly rather than stop serving, without
+            // spinning (a loop of failing accepts would take the CPU the pipeline needs).
+            if (ec == asio::error::operation_aborted) return;
+            self->retry_timer.expires_after(std::chrono::milliseconds(100));
+            self->retry_timer.async_wait([self](beast::error_code e) {
+                if (!e && !self->stopped) self->accept();
+            });
             return;
         }
         self->connections += 1;
@@ -753,6 +761,7 @@ void HttpServer::stop() {
     asio::dispatch(s.acceptor.get_executor(), [state = state_] {
         beast::error_code ec;
         state->acceptor.close(ec);
+        state->retry_timer.cancel();
     });
     std::vector<std::weak_ptr<detail::Closable>> sessions;
     {

@@ -596,8 +596,8 @@ TEST_F(CliConfig, EveryChangeLeavesAnEventNamingTheOsUser) {
     };
     EXPECT_EQ(messages, expected);
 
-    // Kept like every event of the service: none below log.level (info unless set otherwise).
+    // Kept whatever log.level says: a setting does not silence the audit trail.
     ok({"set", "log.level", "warning"});
     ok({"markers", "add", "ST-002"});
-    EXPECT_EQ(store->events(filter).value().size(), expected.size());
+    EXPECT_EQ(store->events(filter).value().size(), expected.size() + 2);
 }

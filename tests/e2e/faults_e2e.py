@@ -413,9 +413,9 @@ class HostileClients(ServerCase):
             viewer.wait_messages(v0 + 2, LIMIT)
             self.assertEqual(api.get("/api/status")[0], 200)
 
-        # Each misbehaving connection is closed by the server at its timeout: stream HELLO 5 s,
-        # idle 15 s, write 10 s; Modbus idle 60 s, half a request 0.2 s, a stuck answer 1 s;
-        # HTTP 15 s; WebSocket idle 20 s. Reading drains what was sent, then sees the end.
+        # Each misbehaving connection is closed by the server at its timeout: stream HELLO 2 s,
+        # idle 15 s, write 10 s; Modbus no first request 5 s, idle 60 s, half a request 0.2 s, a
+        # stuck answer 1 s; HTTP header 5 s, request 15 s; WebSocket idle 20 s. Reading drains what was sent, then sees the end.
         limit = 120.0
         for name, sock in (("stream: silent", stream_silent), ("stream: never reads", stream_no_read),
                            ("stream: half a frame", stream_half.sock), ("Modbus: half a request", mb_half),

@@ -369,13 +369,24 @@ TEST_F(AdmissionTest, LiveViewNeedsThisReadersOriginAndHasViewerCaps) {
 
 // ---- the Authenticator ----
 
-TEST(AuthenticatorRules, AGuessersBackOffSlowsItsAddressNotTheUsersOthers) {
-    TempDir dir;
-    auto store = Store::open(dir.file("fima.db"));
-    ASSERT_TRUE(store);
-    web::AuthOptions ao;
-    ao.pbkdf2_iterations = 1000;
-    web::Authenticator auth(**store, ao);
+// An Authenticator over a new store (no account yet), hashing cheaply.
+class AuthenticatorRules : public ::testing::Test {
+  protected:
+    void SetUp() override {
+        auto opened = Store::open(dir_.file("fima.db"));
+        ASSERT_TRUE(opened) << opened.error().message;
+        store_ = std::move(*opened);
+        options_.pbkdf2_iterations = 1000;
+        auth_ = std::make_unique<web::Authenticator>(*store_, options_);
+    }
+    TempDir dir_;
+    std::unique_ptr<Store> store_;
+    web::AuthOptions options_;
+    std::unique_ptr<web::Authenticator> auth_;
+};
+
+TEST_F(AuthenticatorRules, AGuessersBackOffSlowsItsAddressNotTheUsersOthers) {
+    web::Authenticator& auth = *auth_;
     const auto now = web::Authenticator::Clock::now();
     ASSERT_TRUE(
         std::holds_alternative<web::LoginGrant>(auth.setup("admin", kPassword, auth.setupCode(), "10.0.0.1", now)));
@@ -388,13 +399,8 @@ TEST(AuthenticatorRules, AGuessersBackOffSlowsItsAddressNotTheUsersOthers) {
     EXPECT_TRUE(std::holds_alternative<web::LoginGrant>(auth.login("admin", kPassword, "10.0.0.1", now)));
 }
 
-TEST(AuthenticatorRules, TheFirstSetupNeedsTheOneTimeCodeAndWrongCodesBackOff) {
-    TempDir dir;
-    auto store = Store::open(dir.file("fima.db"));
-    ASSERT_TRUE(store);
-    web::AuthOptions ao;
-    ao.pbkdf2_iterations = 1000;
-    web::Authenticator auth(**store, ao);
+TEST_F(AuthenticatorRules, TheFirstSetupNeedsTheOneTimeCodeAndWrongCodesBackOff) {
+    web::Authenticator& auth = *auth_;
     const std::string code = auth.setupCode();
     EXPECT_EQ(code.size(), 9U);
     EXPECT_EQ(code[4], '-');
@@ -412,7 +418,7 @@ TEST(AuthenticatorRules, TheFirstSetupNeedsTheOneTimeCodeAndWrongCodesBackOff) {
     EXPECT_TRUE(std::holds_alternative<web::LoginGrant>(auth.setup("admin", kPassword, code, "10.0.0.1", now)));
     EXPECT_TRUE(auth.setupCode().empty());
     // A second authenticator on a store with an account has no code.
-    web::Authenticator again(**store, ao);
+    web::Authenticator again(*store_, options_);
     EXPECT_TRUE(again.setupCode().empty());
 }
 
