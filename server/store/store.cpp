@@ -98,9 +98,12 @@ Expected<std::unique_ptr<Store>> Store::open(const std::string& path, const Stor
     auto db = SqliteDatabase::open(path, o);
     if (!db) return db.error();
     auto configured = configure(*db, options);
-    if (!configured && options.read_only && db->lastFailure() == SqliteFailure::CantOpen) {
-        // A WAL store on a read-only medium: its -shm file cannot be created. Read it as immutable
-        // (no locks; nothing else may write it meanwhile, which a read-only medium ensures).
+    if (!configured && options.read_only &&
+        (db->lastFailure() == SqliteFailure::CantOpen || db->lastFailure() == SqliteFailure::ReadOnly)) {
+        // A WAL store in a folder this user cannot write: its -shm file cannot be created (SQLite
+        // says CANTOPEN, or READONLY_DIRECTORY when the file itself is writable). Read it as
+        // immutable (no locks: a writer that starts meanwhile is not seen, which a reader of a
+        // read-only medium, or a command that reads once, can accept).
         o.immutable = true;
         db = SqliteDatabase::open(path, o);
         if (!db) return db.error();

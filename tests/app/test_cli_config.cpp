@@ -7,6 +7,7 @@
 #include <sys/stat.h>
 #include <unistd.h>
 
+#include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <map>
@@ -451,6 +452,56 @@ TEST_F(CliConfig, AReadOnlyStoreRefusesChangesCleanly) {
     EXPECT_TRUE(contains(answer, "\n25\n")) << "the store reads as before: " << answer;
     EXPECT_EQ(slurp(db_), before);
     EXPECT_EQ(storedSettings(), json({{"camera.fps", 25}}));
+}
+
+// Every command that only reads works in a folder the user cannot write (SQLite cannot make the
+// store's -shm there): as user nobody on a folder of mode 0555 (permissions do not bind root, which
+// CI runs as), and as root on a folder with the immutable attribute when chattr can set it.
+TEST_F(CliConfig, ReadsWorkInAFolderThatCannotBeWritten) {
+    const std::string folder = path("ro");
+    const std::string db = folder + "/fima.db";
+    ASSERT_TRUE(fs::create_directory(folder));
+    ok({"set", "camera.fps", "25"}, db);
+    ok({"markers", "add", "ST-1", "--name", "Bay 1"}, db);
+    const std::string backup = path("copy.db");
+    const auto reads = [&] {
+        std::string out;
+        for (const auto& args : std::vector<std::vector<std::string>>{{"get", "camera.fps"},
+                                                                      {"list", "--json"},
+                                                                      {"markers", "list", "--csv"},
+                                                                      {"calibration", "list"},
+                                                                      {"events", "--format", "jsonl"},
+                                                                      {"export"},
+                                                                      {"backup", backup, "--force"}}) {
+            const CliRun r = config(args, db);
+            out += args.front() + " " + std::to_string(r.exit_code) + " " + r.err + "\n";
+            if (args.front() == "get") out += r.out;
+        }
+        return out;
+    };
+    const std::string expected = "get 0 \n25\nlist 0 \nmarkers 0 \ncalibration 0 \nevents 0 \nexport 0 \nbackup 0 \n";
+    const std::string before = slurp(db);
+
+    ASSERT_EQ(::chmod(dir_.c_str(), 0777), 0); // for the command's output files and the backup
+    ASSERT_EQ(::chmod(db.c_str(), 0666), 0);
+    ASSERT_EQ(::chmod(folder.c_str(), 0555), 0);
+    const std::string answer = fima::server::testing::runUnprivileged(reads);
+    ::chmod(folder.c_str(), 0755);
+    if (answer == "cannot drop privileges") GTEST_SKIP() << "running as root and cannot become user nobody";
+    EXPECT_EQ(answer, expected);
+    EXPECT_EQ(slurp(db), before);
+    EXPECT_FALSE(fs::exists(db + "-shm"));
+
+    const auto chattr = [&](const char* flag) {
+        const std::string cmd = std::string("chattr ") + flag + " " + fima::test::quote(folder) + " 2>/dev/null";
+        return std::system(cmd.c_str()) == 0; // NOLINT(concurrency-mt-unsafe): one test thread
+    };
+    if (::geteuid() == 0 && chattr("+i")) {
+        const std::string as_root = reads();
+        EXPECT_TRUE(chattr("-i"));
+        EXPECT_EQ(as_root, expected);
+        EXPECT_EQ(slurp(db), before);
+    }
 }
 
 TEST_F(CliConfig, EventsAreFilteredAndExported) {

@@ -257,6 +257,38 @@ TEST(StoreOpen, ReadOnlyFileAndFolderAreReportedAndServeReadsReadOnly) {
     EXPECT_EQ(answer, "read ok");
 }
 
+// A writable file in a folder this user cannot write (fima config get as another user than the
+// service's, a store copied to a read-only share): SQLite cannot create the -shm file and says
+// READONLY_DIRECTORY, not CANTOPEN; the read-only open must still serve reads.
+TEST(StoreOpen, AWritableFileInAReadOnlyFolderServesReadsReadOnly) {
+    TempDir dir;
+    const auto folder = dir.file("ro");
+    ASSERT_TRUE(std::filesystem::create_directory(folder));
+    const auto path = folder + "/fima.db";
+    {
+        auto store = Store::open(path);
+        ASSERT_TRUE(store);
+        ASSERT_TRUE((*store)->setSetting("camera.fps", 25));
+        ASSERT_TRUE((*store)->appendEvent({0, 1000, EventLevel::Info, "test", "kept", {}}));
+    }
+    ASSERT_EQ(::chmod(dir.path().c_str(), 0755), 0);
+    ASSERT_EQ(::chmod(path.c_str(), 0666), 0);
+    ASSERT_EQ(::chmod(folder.c_str(), 0555), 0);
+    const auto answer = runUnprivileged([&] {
+        auto store = Store::open(path, readOnlyStore());
+        if (!store) return "open: " + store.error().message;
+        auto fps = (*store)->settingInt("camera.fps");
+        auto events = (*store)->events(EventFilter{});
+        if (!fps || *fps != 25 || !events || events->size() != 1) return std::string("read failed");
+        auto set = (*store)->setSetting("camera.fps", 30);
+        return set ? std::string("write accepted") : std::string("read ok, write refused");
+    });
+    ::chmod(folder.c_str(), 0755);
+    if (answer == "cannot drop privileges") GTEST_SKIP() << "running as root and cannot become user nobody";
+    EXPECT_EQ(answer, "read ok, write refused");
+    EXPECT_FALSE(std::filesystem::exists(path + "-shm"));
+}
+
 TEST(StoreOpen, AnUnwritableFolderIsReported) {
     TempDir dir;
     const auto folder = dir.file("ro");
