@@ -4,6 +4,7 @@
 
 #include <boost/asio/io_context.hpp>
 #include <boost/asio/signal_set.hpp>
+#include <chrono>
 #include <memory>
 
 #include "app/cli_support.hpp"
@@ -50,9 +51,18 @@ int runServe(ServeArgs& a) {
     }
     io.run();
     service.stop();
-    // Let the stream sessions say goodbye (ERROR ShuttingDown) and close their sockets.
+    // The stream sessions send each subscriber what is queued for it, then ERROR ShuttingDown, and
+    // close: within the drain bound (2 s) and the linger after ERROR (1 s), or this deadline; the
+    // other connections get at least 300 ms to close (or until nothing is left to do).
     io.restart();
-    io.run_for(std::chrono::milliseconds(300));
+    const auto begun = std::chrono::steady_clock::now();
+    const auto busy = [&] {
+        const auto now = std::chrono::steady_clock::now();
+        return !io.stopped() && now < begun + std::chrono::seconds(4) &&
+               (service.streamSessionsAlive() > 0 || now < begun + std::chrono::milliseconds(300));
+    };
+    while (busy())
+        io.run_for(std::chrono::milliseconds(20));
     return kExitOk;
 }
 

@@ -793,18 +793,30 @@ void ReaderService::stop() {
     if (capture_.joinable()) capture_.join();
     if (registry_warmup_.joinable()) registry_warmup_.join();
     if (source_) source_->close();
-    if (pipeline_) pipeline_->stop();
+    if (pipeline_) {
+        // Every frame taken is detected and published: each subscriber's queue holds every result.
+        pipeline_->drain();
+        pipeline_->stop();
+    }
     flushCounters(); // the last counts, before the store closes
     if (modbus_) modbus_->stop();
+    // Each subscriber is sent what its queue holds, then ShuttingDown, on the io_context, which the
+    // caller runs until streamSessionsAlive() is 0 (docs/server.md, "Stopping it").
     if (stream_server_) stream_server_->stop();
     recorder_.reset();
-    if (store_) logEvent(server::EventLevel::Info, "service", "stopped");
+    if (store_) {
+        const server::ResultPtr last = bus_.latest(source_id_);
+        logEvent(server::EventLevel::Info, "service",
+                 last ? "stopped; the last result published: #" + std::to_string(last->sequence) : "stopped");
+    }
     store_.reset();
 }
 
 int ReaderService::modbusPort() const { return modbus_ ? modbus_->port() : 0; }
 
 int ReaderService::webPort() const { return web_ ? web_->port() : 0; }
+
+std::size_t ReaderService::streamSessionsAlive() const { return stream_server_ ? stream_server_->sessionsAlive() : 0; }
 
 int ReaderService::streamPort() const { return stream_server_ ? stream_server_->localEndpoint().port() : 0; }
 

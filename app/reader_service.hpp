@@ -9,8 +9,9 @@
 // timers, signals); the capture thread reads the camera, submits frames and runs the exposure
 // loop; the pipeline, the Modbus listener and the recorder own theirs; a short-lived thread computes
 // each newly loaded registry's Data Matrix symbols (registry_warmup_). stop() joins them all in
-// order: the camera first (no new frames), then the pipeline (in-flight frames finish), then the
-// listeners, then the store.
+// order: the camera first (no new frames), then the pipeline (drained: every frame taken is
+// published), then the listeners, then the store. The stream's sessions end after stop(), on the
+// io_context: each subscriber is sent every result queued for it, then ShuttingDown.
 // Thread-safety: thread-bound to the thread that runs the io_context (start/stop from it).
 #pragma once
 
@@ -82,6 +83,9 @@ class ReaderService { // NOLINT(clang-analyzer-optin.performance.Padding): group
     [[nodiscard]] int modbusPort() const; // the bound ports (a port option of 0: any free one)
     [[nodiscard]] int streamPort() const;
     [[nodiscard]] int webPort() const;
+    // After stop(): stream sessions still sending their last results or ShuttingDown (run the
+    // io_context until 0, within a deadline).
+    [[nodiscard]] std::size_t streamSessionsAlive() const;
     // Every result of the pipeline, for in-process consumers (the web UI's live view, benchmarks):
     // subscribe with a bounded queue; thread-safe.
     [[nodiscard]] server::ResultBus& results() { return bus_; }

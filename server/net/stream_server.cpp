@@ -79,6 +79,7 @@ struct StreamServerState : std::enable_shared_from_this<StreamServerState> {
     std::atomic<std::uint64_t> accepted{0}, refused{0}, refused_per_address{0}, evicted{0};
     std::atomic<std::uint64_t> protocol_errors{0}, timeouts{0};
     std::atomic<std::uint64_t> results_sent{0}, results_dropped{0};
+    std::atomic<std::size_t> sessions{0}; // StreamSession objects alive (their sockets may still be open)
 };
 
 // The bus's notify hook for one session: posts one wake-up at a time to the session's strand,
@@ -96,10 +97,13 @@ class StreamSession : public std::enable_shared_from_this<StreamSession> {
     StreamSession(tcp::socket socket, std::shared_ptr<StreamServerState> state, const tcp::endpoint& peer)
         : socket_(std::move(socket)), state_(std::move(state)), read_deadline_(socket_.get_executor()),
           write_deadline_(socket_.get_executor()), heartbeat_timer_(socket_.get_executor()),
-          peer_(peer.address().to_string() + ":" + std::to_string(peer.port())) {}
+          peer_(peer.address().to_string() + ":" + std::to_string(peer.port())) {
+        ++state_->sessions;
+    }
     ~StreamSession() {
         giveBackSlot();
         closeGate();
+        --state_->sessions;
     }
     StreamSession(const StreamSession&) = delete;
     StreamSession& operator=(const StreamSession&) = delete;
@@ -136,11 +140,10 @@ class StreamSession : public std::enable_shared_from_this<StreamSession> {
     }
 
   public:
-    // From any thread: the server is stopping.
+    // From any thread: the server is stopping. A subscriber first gets every result its queue
+    // holds (shutdown_drain bounds it), then ERROR ShuttingDown; any other session that at once.
     void shutdown() {
-        asio::post(socket_.get_executor(), [self = shared_from_this()] {
-            self->sendErrorAndClose(ps::ErrorCode::ShuttingDown, "the reader is shutting down", false);
-        });
+        asio::post(socket_.get_executor(), [self = shared_from_this()] { self->drainThenClose(); });
     }
 
     // From the acceptor's strand, its slot already taken back: a newer connection needs it.
@@ -168,7 +171,8 @@ class StreamSession : public std::enable_shared_from_this<StreamSession> {
     }
 
   private:
-    enum class Phase : std::uint8_t { AwaitHello, Ready, Streaming, Closing, Closed };
+    // Draining: the server stops; the queued results go out, then ERROR ShuttingDown.
+    enum class Phase : std::uint8_t { AwaitHello, Ready, Streaming, Draining, Closing, Closed };
 
     using TimerHandler = void (StreamSession::*)();
     void watch(asio::steady_timer& timer, TimerHandler handler) {
@@ -218,7 +222,7 @@ class StreamSession : public std::enable_shared_from_this<StreamSession> {
     }
 
     void onHeartbeatTimer(const boost::system::error_code& ec) {
-        if (ec || phase_ >= Phase::Closing) return;
+        if (ec || phase_ >= Phase::Draining) return;
         const auto interval = state_->options.heartbeat_interval;
         if (!writing_ && control_.empty() && Clock::now() - last_sent_ >= interval) {
             const std::uint64_t lost = subscription_ ? subscription_->dropped() : 0;
@@ -335,6 +339,7 @@ class StreamSession : public std::enable_shared_from_this<StreamSession> {
         if (!sub)
             return protocolError(f.payload.size() < 8 ? ps::ErrorCode::MalformedFrame : ps::ErrorCode::InvalidRequest,
                                  sub.error().message);
+        if (phase_ == Phase::Draining) return; // the queue is going out as it was asked for
         min_interval_ = std::chrono::milliseconds(sub->min_interval_ms);
         groups_ = static_cast<std::uint8_t>(sub->groups & ps::kAllGroups);
         if (!subscription_) {
@@ -370,7 +375,10 @@ class StreamSession : public std::enable_shared_from_this<StreamSession> {
             const ResultPtr r = subscription_->tryPop();
             if (!r) return {};
             const auto now = Clock::now();
-            if (min_interval_.count() > 0 && any_result_sent_ && now - last_result_sent_ < min_interval_) {
+            // Draining, the last queued result goes out whatever the interval: the client ends on
+            // the newest result there was.
+            const bool last = phase_ == Phase::Draining && subscription_->queued() == 0;
+            if (!last && min_interval_.count() > 0 && any_result_sent_ && now - last_result_sent_ < min_interval_) {
                 ++skipped_since_last_;
                 ++skipped_;
                 continue;
@@ -400,9 +408,14 @@ class StreamSession : public std::enable_shared_from_this<StreamSession> {
         if (!control_.empty()) {
             out_ = std::move(control_.front());
             control_.pop_front();
-        } else if (phase_ == Phase::Streaming) {
+        } else if (phase_ == Phase::Streaming || phase_ == Phase::Draining) {
             out_ = nextResultFrame();
-            if (out_.empty()) return;
+            if (out_.empty()) {
+                // Drained: every result published before now has left (or was dropped and counted).
+                if (phase_ == Phase::Draining)
+                    sendErrorAndClose(ps::ErrorCode::ShuttingDown, "the reader is shutting down", false);
+                return;
+            }
         } else {
             return;
         }
@@ -435,6 +448,28 @@ class StreamSession : public std::enable_shared_from_this<StreamSession> {
     }
 
     void protocolError(ps::ErrorCode code, const std::string& message) { sendErrorAndClose(code, message, true); }
+
+    void drainThenClose() {
+        if (phase_ != Phase::Streaming) {
+            sendErrorAndClose(ps::ErrorCode::ShuttingDown, "the reader is shutting down", false);
+            return;
+        }
+        phase_ = Phase::Draining;
+        // The heartbeat timer is free from now on: it bounds the drain.
+        heartbeat_timer_.expires_after(state_->options.shutdown_drain);
+        heartbeat_timer_.async_wait(
+            [self = shared_from_this()](const boost::system::error_code& ec) { self->onDrainDeadline(ec); });
+        doWrite();
+    }
+
+    void onDrainDeadline(const boost::system::error_code& ec) {
+        if (ec || phase_ != Phase::Draining) return;
+        // A client too slow to take its queue in time: the rest is dropped, counted and said.
+        const std::size_t left = subscription_->queued();
+        state_->results_dropped += left;
+        sendErrorAndClose(ps::ErrorCode::ShuttingDown,
+                          "the reader is shutting down (" + std::to_string(left) + " queued results not sent)", false);
+    }
 
     void evicted() {
         if (phase_ >= Phase::Closing) return;
@@ -750,6 +785,8 @@ tcp::endpoint StreamServer::localEndpoint() const {
     const std::lock_guard lock(state_->mutex);
     return state_->local;
 }
+
+std::size_t StreamServer::sessionsAlive() const { return state_->sessions.load(); }
 
 StreamServerStats StreamServer::stats() const {
     const detail::StreamServerState& s = *state_;

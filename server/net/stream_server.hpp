@@ -65,6 +65,8 @@ struct StreamServerOptions {
     std::chrono::milliseconds idle_timeout{15000};      // longest silence from a client after HELLO
     std::chrono::milliseconds heartbeat_interval{1000}; // HEARTBEAT after this long without sending
     std::chrono::milliseconds write_timeout{10000};     // longest a frame may take to leave
+    // At stop(), how long a subscriber's queued results may take to leave before ShuttingDown.
+    std::chrono::milliseconds shutdown_drain{2000};
     std::string name = "fima-reader";                   // sent in HELLO
     std::function<protocol::ReaderCounters()> counters; // optional: RESULT's counters group (thread-safe, quick)
     // SO_SNDBUF per connection (0: the system's, which Linux grows to megabytes for a reader that
@@ -112,8 +114,14 @@ class StreamServer {
     // Binds and listens (port 0: any free port, see localEndpoint()), then accepts on the
     // io_context. Errors: the address cannot be bound, or start was called twice.
     [[nodiscard]] Status start();
-    // Stops accepting and ends every session (ERROR ShuttingDown, best effort). Idempotent.
+    // Stops accepting and ends every session: a subscriber is sent every result its queue holds
+    // (within shutdown_drain; what is left then is dropped and counted), then ERROR ShuttingDown;
+    // any other session gets ERROR ShuttingDown at once. Returns at once: the sessions end on the
+    // io_context, which must run until sessionsAlive() is 0 (or the caller's deadline). Idempotent.
     void stop();
+    // Sessions not finished yet (an ERROR on its way out, the linger after it): 0 once every
+    // connection is closed.
+    [[nodiscard]] std::size_t sessionsAlive() const;
 
     [[nodiscard]] boost::asio::ip::tcp::endpoint localEndpoint() const;
     [[nodiscard]] StreamServerStats stats() const;

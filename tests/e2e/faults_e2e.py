@@ -14,6 +14,8 @@
   and the idle ones are closed at their timeouts.
 - SigtermUnderLoad: the soak's load (tests/soak/soakload.py, browsers replaced by WebSocket
   clients) and SIGTERM: exit 0 within a bound, the store intact.
+- SigtermDrains: 32 subscribers under load and SIGTERM: every one ends on the last result the
+  service published, then ShuttingDown.
 
 Every wait is on a condition with a generous limit (the suite runs under ASan too).
 Usage: faults_e2e.py --fima PATH [unittest arguments, e.g. a test class name]
@@ -463,6 +465,35 @@ class SigtermUnderLoad(ServerCase):
             self.assertEqual(c.execute("PRAGMA integrity_check").fetchone()[0], "ok")
             counters = dict(c.execute("SELECT name, value FROM counters"))
         self.assertGreaterEqual(counters.get("frames", 0), processed["reads"] + processed["no_reads"])
+        self.assertEqual(sl.problem_lines(s.log_text()), [])
+
+
+class SigtermDrains(ServerCase):
+    """SIGTERM with 32 subscribers (every stream slot) under load: each gets every result published
+    before the stop, then ShuttingDown: its last sequence is the last one the service published."""
+
+    def test_every_subscriber_ends_on_the_last_result(self):
+        s = self.start()
+        load = sl.Load(FIMA, s, subscribers=32, pollers=8, viewers=0, slow=False)
+        self.addCleanup(load.stop)
+        load.wait_flowing(LIMIT)
+        r0 = load.clients[0].snapshot()["results"]
+        load.clients[0].wait_results(r0 + 120, LIMIT)
+        took = self.stop(s)
+        self.assertLess(took, 30.0)
+        said = [line for line in s.log_text().splitlines() if "the last result published: #" in line]
+        self.assertEqual(len(said), 1, s.log_text()[-3000:])
+        last = int(said[0].rsplit("#", 1)[1])
+        ended = []
+        for c in load.clients:
+            c.stop()
+            snap = c.snapshot()
+            ended.append(snap["last"])
+            self.assertIn("shutting down", c.stderr.lower(), f"{c.name}: {c.stderr}")
+            self.assertEqual(snap["out_of_order"], 0, c.name)
+            self.assertEqual(snap["bad_lines"], [], c.name)
+        self.assertEqual(ended, [last] * len(load.clients),
+                         f"the last sequence each subscriber got; the service published #{last} last")
         self.assertEqual(sl.problem_lines(s.log_text()), [])
 
 

@@ -8,6 +8,7 @@
 
 #include <atomic>
 #include <chrono>
+#include <future>
 #include <memory>
 #include <optional>
 #include <thread>
@@ -673,6 +674,80 @@ TEST_F(StreamServerTest, StopEndsSessionsWithShuttingDown) {
     const auto e = late.connect("127.0.0.1", port_);
     ASSERT_TRUE(e.has_value());
     EXPECT_EQ(e->failure, ClientFailure::Connect);
+}
+
+// The stop of `fima serve` under load: the pipeline has published its last results into every
+// subscriber's queue while the io_context was busy (here: held), then stop(). Every subscriber
+// gets every one of them, in order, and then ShuttingDown; a rate-limited one ends on the last.
+TEST_F(StreamServerTest, StopSendsEveryQueuedResultToEverySubscriberBeforeShuttingDown) {
+    StreamServerOptions options;
+    options.max_connections = 40;
+    options.heartbeat_interval = 0ms;
+    startServer(options);
+    constexpr int kClients = 32;
+    constexpr std::uint32_t kResults = 48; // below queue_capacity (64): nothing is dropped
+    struct Seen {
+        std::uint32_t results = 0;
+        std::int64_t last = -1;
+        bool in_order = true;
+        std::uint16_t error = 0;
+    };
+    std::vector<Seen> seen(kClients + 1);
+    std::atomic<int> subscribed{0};
+    std::vector<std::thread> readers;
+    for (int c = 0; c <= kClients; ++c) {
+        readers.emplace_back([&, c] {
+            StreamClient client(clientOptions("reader-" + std::to_string(c)));
+            if (auto e = client.connect("127.0.0.1", port_)) return ADD_FAILURE() << e->message;
+            // The last one asks for one result an hour.
+            const Subscribe sub{c == kClients ? kMaxMinIntervalMs : 0U, kAllGroups};
+            if (auto e = client.subscribe(sub)) return ADD_FAILURE() << e->message;
+            ++subscribed;
+            for (;;) {
+                auto event = client.receive();
+                if (auto* e = std::get_if<ClientError>(&event)) {
+                    seen[c].error = e->code;
+                    return;
+                }
+                if (auto* r = std::get_if<ResultMessage>(&event)) {
+                    if (c < kClients && r->result.sequence != seen[c].results) seen[c].in_order = false;
+                    seen[c].last = r->result.sequence;
+                    ++seen[c].results;
+                }
+            }
+        });
+    }
+    ASSERT_TRUE(waitFor([&] { return subscribed == kClients + 1 && subscribedSessions() == kClients + 1; }));
+    // Both io threads held: the sessions send nothing while the results are published and stop()
+    // is called, as in the service, whose io_context does not run while it stops.
+    std::promise<void> release;
+    std::shared_future<void> released = release.get_future().share();
+    std::atomic<int> held{0};
+    for (int i = 0; i < 2; ++i) {
+        asio::post(io_, [&, released] {
+            ++held;
+            released.wait();
+        });
+    }
+    ASSERT_TRUE(waitFor([&] { return held == 2; }));
+    for (std::uint32_t i = 0; i < kResults; ++i)
+        bus_.onResult(makeResult(i));
+    server_->stop();
+    release.set_value();
+    for (auto& t : readers)
+        t.join();
+    for (int c = 0; c <= kClients; ++c) {
+        EXPECT_EQ(seen[c].error, static_cast<std::uint16_t>(ErrorCode::ShuttingDown)) << c;
+        EXPECT_EQ(seen[c].last, kResults - 1) << c;
+        if (c < kClients) {
+            EXPECT_EQ(seen[c].results, kResults) << c;
+            EXPECT_TRUE(seen[c].in_order) << c;
+        } else {
+            EXPECT_EQ(seen[c].results, 2U) << "the first and the last";
+        }
+    }
+    EXPECT_TRUE(waitFor([&] { return server_->sessionsAlive() == 0; }));
+    EXPECT_EQ(server_->stats().results_dropped, 0U);
 }
 
 TEST(StreamClient, AClosedPortIsAConnectFailure) {
