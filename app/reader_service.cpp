@@ -97,6 +97,9 @@ Status ReaderService::start() {
     auto store = server::Store::open(options_.db);
     if (!store) return store.error();
     store_ = std::move(*store);
+    // The event log's retention clock starts from the log's end, before this run writes to it.
+    const auto log_end = store_->eventLogEnd();
+    retention_.emplace(log_end ? *log_end : server::EventLogEnd{}, nowMs(), started_);
     if (auto level = server::parseEventLevel(settingOr<std::string>(*store_, "log.level", "info")))
         min_log_level_ = *level;
     flush_interval_ = std::chrono::seconds(settingOr(*store_, "counters.flush_interval_s", 10));
@@ -706,10 +709,10 @@ void ReaderService::scheduleStatus() {
 }
 
 void ReaderService::scheduleHousekeeping() {
-    if (store_ && !store_->readOnly() && std::chrono::steady_clock::now() - last_prune_ >= std::chrono::hours(1)) {
+    if (store_ && !store_->readOnly() &&
+        (!last_prune_ || std::chrono::steady_clock::now() - *last_prune_ >= std::chrono::hours(1))) {
         last_prune_ = std::chrono::steady_clock::now();
-        if (auto r = store_->pruneEvents(nowMs()); !r)
-            spdlog::warn("store: event retention failed: {}", r.error().message);
+        pruneEventLog();
     }
     housekeeping_timer_.expires_after(flush_interval_);
     housekeeping_timer_.async_wait([this](const boost::system::error_code& e) {
@@ -717,6 +720,19 @@ void ReaderService::scheduleHousekeeping() {
         flushCounters();
         scheduleHousekeeping();
     });
+}
+
+void ReaderService::pruneEventLog() {
+    const auto end = store_->eventLogEnd();
+    const auto days = store_->settingInt("log.retention_days");
+    const auto rows = store_->settingInt("log.max_rows");
+    if (!end || !days || !rows) return spdlog::warn("store: event retention skipped: the store cannot be read");
+    const auto age = retention_->limit(std::chrono::steady_clock::now(), end->last_id, std::chrono::hours(24) * *days);
+    const auto r = store_->pruneEvents(age, *rows);
+    if (!r) return spdlog::warn("store: event retention failed: {}", r.error().message);
+    if (r->deleted_by_age + r->deleted_by_count > 0)
+        spdlog::info("store: event retention deleted {} events older than log.retention_days, {} beyond log.max_rows",
+                     r->deleted_by_age, r->deleted_by_count);
 }
 
 void ReaderService::loadRegistry() {
@@ -761,11 +777,17 @@ void ReaderService::watchRegistry() {
 void ReaderService::flushCounters() {
     if (!store_ || store_->readOnly() || !pipeline_) return;
     const server::StreamStats st = pipeline_->stats(stream_);
-    const std::map<std::string, std::uint64_t> deltas{{"frames", st.emitted - flushed_.emitted},
-                                                      {"reads", st.reads - flushed_.reads},
-                                                      {"no_reads", st.no_reads - flushed_.no_reads},
-                                                      {"valid_poses", st.valid_poses - flushed_.valid_poses},
-                                                      {"dropped_frames", st.dropped - flushed_.dropped}};
+    std::map<std::string, std::uint64_t> deltas{{"frames", st.emitted - flushed_.emitted},
+                                                {"reads", st.reads - flushed_.reads},
+                                                {"no_reads", st.no_reads - flushed_.no_reads},
+                                                {"valid_poses", st.valid_poses - flushed_.valid_poses},
+                                                {"dropped_frames", st.dropped - flushed_.dropped}};
+    // This run's seconds on the monotonic clock, and the run itself once: uptime_s and starts are
+    // the totals of every run, as the other counters are.
+    const auto up = static_cast<std::uint64_t>(
+        std::chrono::duration_cast<std::chrono::seconds>(std::chrono::steady_clock::now() - started_).count());
+    deltas["uptime_s"] = up - flushed_uptime_s_;
+    deltas["starts"] = start_counted_ ? 0 : 1;
     // On failure the counts stay unflushed and go with the next attempt.
     if (auto s = store_->addToCounters(deltas); !s) {
         spdlog::warn("store: cannot write the counters: {}", s.error().message);
@@ -773,6 +795,8 @@ void ReaderService::flushCounters() {
         return;
     }
     flushed_ = st;
+    flushed_uptime_s_ = up;
+    start_counted_ = true;
     if (store_fault_.exchange(false)) {
         publishFlags();
         logEvent(server::EventLevel::Info, "store", "the store is writable again");

@@ -41,6 +41,7 @@
 #include "server/pipeline/frame_pipeline.hpp"
 #include "server/pipeline/frame_recorder.hpp"
 #include "server/pipeline/result_bus.hpp"
+#include "server/store/event_retention.hpp"
 #include "server/store/settings.hpp"
 #include "server/store/store.hpp"
 #include "server/supervision/liveness_monitor.hpp"
@@ -108,6 +109,7 @@ class ReaderService { // NOLINT(clang-analyzer-optin.performance.Padding): group
     // counters; every hour (and at start): the event log's retention.
     void scheduleHousekeeping();
     void flushCounters();
+    void pruneEventLog(); // log.retention_days and log.max_rows, on retention_'s clocks
     // The store's marker registry as the detector's ids+registry read (setting
     // detector.identify_by_aruco_pair), rebuilt within a second of any change to the registry.
     void loadRegistry();
@@ -208,7 +210,10 @@ class ReaderService { // NOLINT(clang-analyzer-optin.performance.Padding): group
     bool ping_failed_ = false; // the last watchdog ping could not be sent
     int id_count_ = 0;
     std::chrono::seconds flush_interval_{10};
-    std::chrono::steady_clock::time_point last_prune_{};
+    std::optional<std::chrono::steady_clock::time_point> last_prune_; // none: the first prune, at start
+    std::optional<server::EventRetentionClock> retention_;            // made when the store opens
+    std::uint64_t flushed_uptime_s_ = 0;                              // this run's seconds already in uptime_s
+    bool start_counted_ = false;                                      // this run is in the counter starts
     server::StreamStats flushed_{}; // the pipeline's counts already in the store's counters
     std::atomic<server::EventLevel> min_log_level_{server::EventLevel::Info}; // the web UI may change it
     std::atomic<double> exposure_us_{0}; // the capture thread's exposure, for the web UI's status

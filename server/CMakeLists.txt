@@ -21,6 +21,7 @@ add_library(fima_server
   pipeline/result_bus.cpp
   pipeline/rolling_stats.cpp
   store/calibration_json.cpp
+  store/event_retention.cpp
   store/schema.cpp
   store/settings.cpp
   store/sqlite.cpp

@@ -19,6 +19,7 @@
 
 #include <atomic>
 #include <cstdint>
+#include <limits>
 #include <map>
 #include <memory>
 #include <mutex>
@@ -129,6 +130,22 @@ struct RetentionReport {
     std::int64_t deleted_by_count = 0;
 };
 
+// The event log's end: its last id (0: empty) and newest time_ms.
+struct EventLogEnd {
+    std::int64_t last_id = 0;
+    std::int64_t newest_ms = 0;
+};
+
+// Which events retention deletes by age (server/store/event_retention.hpp makes them): those
+// written before this run (id <= earlier_last_id) whose time_ms is before before_ms, and those of
+// this run up to run_aged_last_id. The newest event is never deleted by age (SQLite gives the next
+// id after the largest, so the order of appending stays the order of ids).
+struct EventAgeLimit {
+    std::int64_t earlier_last_id = std::numeric_limits<std::int64_t>::max();
+    std::int64_t before_ms = std::numeric_limits<std::int64_t>::min();
+    std::int64_t run_aged_last_id = 0;
+};
+
 class Store {
   public:
     // Opens (or creates) the store at `path`. Errors, each naming the path and what to do: the
@@ -215,8 +232,11 @@ class Store {
     // Newest first (or oldest first), at most filter.limit.
     [[nodiscard]] Expected<std::vector<LogEvent>> events(const EventFilter& filter) const;
     // Deletes events older than `retention_days` before `now_ms`, then the oldest beyond
-    // `max_rows`, in one transaction.
+    // `max_rows` (in the order of appending), in one transaction.
     [[nodiscard]] Expected<RetentionReport> pruneEvents(std::int64_t now_ms, int retention_days, std::int64_t max_rows);
+    // The same with the events `age` names, then beyond `max_rows` (docs/store.md §5).
+    [[nodiscard]] Expected<RetentionReport> pruneEvents(const EventAgeLimit& age, std::int64_t max_rows);
+    [[nodiscard]] Expected<EventLogEnd> eventLogEnd() const;
     // The same with log.retention_days and log.max_rows from the settings.
     [[nodiscard]] Expected<RetentionReport> pruneEvents(std::int64_t now_ms);
     // The filtered events as JSON lines (one object a line) or CSV with a header
@@ -271,7 +291,7 @@ class Store {
     [[nodiscard]] Expected<std::vector<MarkerEntry>> markersLocked() const;
     [[nodiscard]] Expected<std::vector<CalibrationRecord>> calibrationsLocked(std::optional<std::int64_t> id) const;
     [[nodiscard]] Expected<std::vector<LogEvent>> eventsLocked(const EventFilter& filter) const;
-    [[nodiscard]] Expected<RetentionReport> pruneLocked(std::int64_t now_ms, int retention_days, std::int64_t max_rows);
+    [[nodiscard]] Expected<RetentionReport> pruneLocked(const EventAgeLimit& age, std::int64_t max_rows);
 
     mutable std::mutex mutex_;
     mutable SqliteDatabase db_; // statements need a non-const connection; guarded by mutex_

@@ -13,6 +13,13 @@ using store_detail::checkText;
 
 constexpr std::int64_t kMsPerDay = 86'400'000;
 
+// Every event older than `retention_days` before `now_ms`, by its time alone.
+EventAgeLimit ageBefore(std::int64_t now_ms, int retention_days) {
+    EventAgeLimit age;
+    age.before_ms = now_ms - retention_days * kMsPerDay;
+    return age;
+}
+
 } // namespace
 
 std::string utcTime(std::int64_t ms) {
@@ -103,18 +110,22 @@ Expected<std::vector<LogEvent>> Store::events(const EventFilter& filter) const {
     return eventsLocked(filter);
 }
 
-Expected<RetentionReport> Store::pruneLocked(std::int64_t now_ms, int retention_days, std::int64_t max_rows) {
-    if (retention_days < 1 || max_rows < 1) return invalidArgument("event retention: days and rows must be >= 1");
+Expected<RetentionReport> Store::pruneLocked(const EventAgeLimit& age, std::int64_t max_rows) {
+    if (max_rows < 1) return invalidArgument("event retention: rows must be >= 1");
     auto tx = SqliteTransaction::begin(db_);
     if (!tx) return tx.error();
     RetentionReport report;
-    if (auto s = db_.run("DELETE FROM events WHERE time_ms < ?", now_ms - retention_days * kMsPerDay); !s) {
+    // By age: earlier runs' events by their time, this run's by id; never the newest (ids go on from it).
+    if (auto s = db_.run("DELETE FROM events WHERE id < (SELECT max(id) FROM events) AND "
+                         "((id <= ?1 AND time_ms < ?2) OR (id > ?1 AND id <= ?3))",
+                         age.earlier_last_id, age.before_ms, age.run_aged_last_id);
+        !s) {
         return s.error();
     }
     report.deleted_by_age = db_.changes();
-    // The newest max_rows stay: delete what lies beyond them in (time, id) order.
-    if (auto s = db_.run("DELETE FROM events WHERE id IN (SELECT id FROM events ORDER BY time_ms DESC, id DESC "
-                         "LIMIT -1 OFFSET ?)",
+    // The newest max_rows stay: delete what lies beyond them in the order of appending (ids), which
+    // no clock step reorders.
+    if (auto s = db_.run("DELETE FROM events WHERE id <= (SELECT id FROM events ORDER BY id DESC LIMIT 1 OFFSET ?)",
                          max_rows);
         !s) {
         return s.error();
@@ -125,9 +136,14 @@ Expected<RetentionReport> Store::pruneLocked(std::int64_t now_ms, int retention_
 }
 
 Expected<RetentionReport> Store::pruneEvents(std::int64_t now_ms, int retention_days, std::int64_t max_rows) {
+    if (retention_days < 1) return invalidArgument("event retention: days must be >= 1");
+    return pruneEvents(ageBefore(now_ms, retention_days), max_rows);
+}
+
+Expected<RetentionReport> Store::pruneEvents(const EventAgeLimit& age, std::int64_t max_rows) {
     if (auto s = refuseIfReadOnly("pruning the event log"); !s) return s.error();
     const std::lock_guard lock(mutex_);
-    return pruneLocked(now_ms, retention_days, max_rows);
+    return pruneLocked(age, max_rows);
 }
 
 Expected<RetentionReport> Store::pruneEvents(std::int64_t now_ms) {
@@ -135,8 +151,17 @@ Expected<RetentionReport> Store::pruneEvents(std::int64_t now_ms) {
     const std::lock_guard lock(mutex_);
     auto values = settingsLocked();
     if (!values) return values.error();
-    return pruneLocked(now_ms, (*values)["log.retention_days"].get<int>(),
+    return pruneLocked(ageBefore(now_ms, (*values)["log.retention_days"].get<int>()),
                        (*values)["log.max_rows"].get<std::int64_t>());
+}
+
+Expected<EventLogEnd> Store::eventLogEnd() const {
+    const std::lock_guard lock(mutex_);
+    auto st = db_.prepare("SELECT coalesce(max(id), 0), coalesce(max(time_ms), 0) FROM events");
+    if (!st) return st.error();
+    auto row = st->step();
+    if (!row) return row.error();
+    return EventLogEnd{st->columnInt(0), st->columnInt(1)};
 }
 
 Expected<std::string> Store::exportEvents(const EventFilter& filter, EventExportFormat format) const {

@@ -3,6 +3,7 @@
 
 #include "core/common/csv.hpp"
 #include "core/marker/marker_ids.hpp"
+#include "server/store/event_retention.hpp"
 #include "server/store/sqlite.hpp"
 #include "server/store/store.hpp"
 #include "tests/support/id_collisions.hpp"
@@ -253,6 +254,115 @@ TEST_F(StoreData, EventLogFilterRetentionAndExport) {
     EXPECT_EQ((*rows)[0].fields[0], "id");
     EXPECT_EQ((*rows)[3].fields[5], "event 49");
     EXPECT_EQ(json::parse((*rows)[3].fields[6])["k"], "v,\"q\"");
+}
+
+// Retention and clock steps (docs/store.md §5). The service's clocks are given here: the wall
+// clock as each event's time_ms and the retention clock's start, the monotonic one as `steady`.
+namespace {
+constexpr std::int64_t kDayMs = 86'400'000;
+using Steady = fima::server::EventRetentionClock::Clock;
+constexpr std::chrono::milliseconds kThirtyDays{30 * kDayMs};
+
+std::vector<LogEvent> eventsAt(std::int64_t from_ms, std::int64_t step_ms, int n, const std::string& source) {
+    std::vector<LogEvent> out;
+    for (int i = 0; i < n; ++i)
+        out.push_back({0, from_ms + i * step_ms, EventLevel::Info, source, "event " + std::to_string(i), {}});
+    return out;
+}
+
+std::size_t countOf(const Store& store, const std::string& source) {
+    EventFilter f;
+    f.source = source;
+    f.limit = 1'000'000;
+    return store.events(f)->size();
+}
+} // namespace
+
+TEST_F(StoreData, AForwardClockStepPastTheRetentionDoesNotEmptyTheLog) {
+    const std::int64_t t = 1000 * kDayMs; // the true time at the start; 20 days of events before it
+    ASSERT_TRUE(store_->appendEvents(eventsAt(t - 20 * kDayMs, kDayMs, 20, "before")));
+    const Steady::time_point start{};
+    fima::server::EventRetentionClock clock(*store_->eventLogEnd(), t, start);
+    // The system clock steps 60 days ahead while the service runs: its new events carry it.
+    ASSERT_TRUE(store_->appendEvents(eventsAt(t + 60 * kDayMs, 1000, 5, "after")));
+    const Steady::time_point hour_later = start + std::chrono::hours(1);
+    auto pruned = store_->pruneEvents(clock.limit(hour_later, store_->eventLogEnd()->last_id, kThirtyDays), 100000);
+    ASSERT_TRUE(pruned) << pruned.error().message;
+    EXPECT_EQ(pruned->deleted_by_age, 0);
+    EXPECT_EQ(countOf(*store_, "before"), 20U);
+    // What the wall clock alone did (the old rule): every earlier event gone.
+    auto by_wall = store_->pruneEvents(t + 60 * kDayMs, 30, 100000);
+    ASSERT_TRUE(by_wall);
+    EXPECT_EQ(by_wall->deleted_by_age, 20);
+}
+
+TEST_F(StoreData, ABackwardClockStepDoesNotDeleteTheNewEventsItStamped) {
+    const std::int64_t t = 1000 * kDayMs;
+    ASSERT_TRUE(store_->appendEvents(eventsAt(t - 40 * kDayMs, kDayMs, 40, "before"))); // 40 days
+    const Steady::time_point start{};
+    fima::server::EventRetentionClock clock(*store_->eventLogEnd(), t, start);
+    // The clock steps 90 days back: the new events look 90 days old.
+    ASSERT_TRUE(store_->appendEvents(eventsAt(t - 90 * kDayMs, 1000, 5, "after")));
+    auto pruned = store_->pruneEvents(
+        clock.limit(start + std::chrono::hours(1), store_->eventLogEnd()->last_id, kThirtyDays), 100000);
+    ASSERT_TRUE(pruned);
+    EXPECT_EQ(countOf(*store_, "after"), 5U) << "this run's events are aged on the monotonic clock";
+    EXPECT_EQ(countOf(*store_, "before"), 30U) << "the earlier ones by their time: 10 were older than 30 days";
+    EXPECT_EQ(pruned->deleted_by_age, 10);
+}
+
+TEST_F(StoreData, AClockAheadAtTheStartDoesNotAgeTheEarlierEvents) {
+    const std::int64_t t = 1000 * kDayMs;
+    ASSERT_TRUE(store_->appendEvents(eventsAt(t - 20 * kDayMs, kDayMs, 20, "before")));
+    // The service starts with the clock a year ahead (an RTC set wrong): the earlier events are
+    // aged from the newest of them, not from that clock.
+    const Steady::time_point start{};
+    fima::server::EventRetentionClock clock(*store_->eventLogEnd(), t + 365 * kDayMs, start);
+    auto pruned = store_->pruneEvents(clock.limit(start, store_->eventLogEnd()->last_id, kThirtyDays), 100000);
+    ASSERT_TRUE(pruned);
+    EXPECT_EQ(pruned->deleted_by_age, 0);
+    // Running 15 days (monotonic) ages them 15 days from the newest (a day old): 4 are then older
+    // than 30 days and go.
+    pruned = store_->pruneEvents(
+        clock.limit(start + std::chrono::hours(24 * 15), store_->eventLogEnd()->last_id, kThirtyDays), 100000);
+    ASSERT_TRUE(pruned);
+    EXPECT_EQ(pruned->deleted_by_age, 4);
+}
+
+TEST_F(StoreData, ThisRunsEventsGoOnceTheMonotonicClockSaysTheyAreOlderThanTheRetention) {
+    const Steady::time_point start{};
+    fima::server::EventRetentionClock clock(*store_->eventLogEnd(), 1000 * kDayMs, start);
+    // 40 days of running, an event an hour, a prune an hour, the wall clock stuck at one time.
+    std::int64_t deleted = 0;
+    for (int hour = 0; hour < 40 * 24; ++hour) {
+        ASSERT_TRUE(store_->appendEvent({0, 1000 * kDayMs, EventLevel::Info, "run", "h" + std::to_string(hour), {}}));
+        const auto age = clock.limit(start + std::chrono::hours(hour), store_->eventLogEnd()->last_id, kThirtyDays);
+        auto pruned = store_->pruneEvents(age, 100000);
+        ASSERT_TRUE(pruned);
+        deleted += pruned->deleted_by_age;
+    }
+    // About 30 days' worth stay: each event goes at most 1/256 of the retention (2.8 h) late.
+    const auto kept = static_cast<std::int64_t>(countOf(*store_, "run"));
+    EXPECT_GE(kept, 30 * 24);
+    EXPECT_LE(kept, 30 * 24 + 4);
+    EXPECT_EQ(kept + deleted, 40 * 24);
+    EXPECT_LE(clock.marks(), 260U);
+}
+
+TEST_F(StoreData, MaxRowsKeepsTheNewestAppendedWhateverTheirTimes) {
+    // Appended newest time first (a clock stepped back between them): max_rows keeps the last appended.
+    ASSERT_TRUE(store_->appendEvents(eventsAt(2000 * kDayMs, 1000, 10, "first")));
+    ASSERT_TRUE(store_->appendEvents(eventsAt(1000 * kDayMs, 1000, 10, "second")));
+    auto pruned = store_->pruneEvents(fima::server::EventAgeLimit{}, 10);
+    ASSERT_TRUE(pruned);
+    EXPECT_EQ(pruned->deleted_by_count, 10);
+    EXPECT_EQ(countOf(*store_, "second"), 10U);
+    EXPECT_EQ(countOf(*store_, "first"), 0U);
+    // The newest event is never deleted by age, so that ids go on from it.
+    fima::server::EventAgeLimit everything;
+    everything.before_ms = std::numeric_limits<std::int64_t>::max();
+    ASSERT_TRUE(store_->pruneEvents(everything, 10));
+    EXPECT_EQ(countOf(*store_, "second"), 1U);
 }
 
 TEST_F(StoreData, CountersAddInBatches) {
