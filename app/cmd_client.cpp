@@ -104,7 +104,8 @@ nlohmann::json resultJson(const ps::ResultMessage& m) {
                          {"fps", c.fps},
                          {"latency_ms_p50", c.latency_ms_p50},
                          {"latency_ms_p99", c.latency_ms_p99},
-                         {"uptime_s", c.uptime_s}};
+                         {"uptime_s", c.uptime_s},
+                         {"skipped_frames", c.skipped_frames}};
     }
     return j;
 }

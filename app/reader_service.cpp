@@ -176,6 +176,7 @@ Status ReaderService::start() {
 
     control_feed_ = bus_.subscribe(2);
     capture_heartbeat_ns_ = std::chrono::steady_clock::now().time_since_epoch().count();
+    last_frame_ns_ = capture_heartbeat_ns_.load();
     capture_ = std::thread([this] { captureLoop(); });
     scheduleStatus();
     scheduleHousekeeping();
@@ -226,7 +227,9 @@ void ReaderService::scheduleWatchdog(std::chrono::milliseconds tick) {
         sample.now = std::chrono::steady_clock::now();
         sample.capture_heartbeat =
             std::chrono::steady_clock::time_point(std::chrono::steady_clock::duration(capture_heartbeat_ns_.load()));
-        sample.capture_finished = capture_finished_;
+        sample.capture = captureState();
+        sample.last_frame =
+            std::chrono::steady_clock::time_point(std::chrono::steady_clock::duration(last_frame_ns_.load()));
         sample.emitted = st.emitted;
         sample.pending = st.waiting + st.in_flight;
         const server::LivenessVerdict verdict = liveness_->check(sample);
@@ -299,6 +302,10 @@ nlohmann::json ReaderService::webStatus() const {
     nlohmann::json j{
         {"camera", source_ ? source_->id() : ""},
         {"camera_ok", camera_ok_.load()},
+        {"camera_state", captureState() == server::CaptureState::Reading
+                             ? "reading"
+                             : (captureState() == server::CaptureState::Finished ? "finished" : "lost")},
+        {"skipped_frames", c.skipped_frames},
         {"light_on", light_on_.load()},
         {"fps", c.fps},
         {"latency_ms_p50", c.latency_ms_p50},
@@ -312,6 +319,12 @@ nlohmann::json ReaderService::webStatus() const {
          {{"width", format_width_.load()}, {"height", format_height_.load()}, {"fps", format_fps_.load()}}},
         {"frame_size", {{"width", frame_width_.load()}, {"height", frame_height_.load()}}}};
     j["calibration_mismatch"] = calibration_mismatch_.load();
+    {
+        const std::lock_guard lock(camera_problem_mutex_);
+        j["camera_problem"] =
+            camera_ok_ || finished_ || camera_problem_.empty() ? nlohmann::json() : nlohmann::json(camera_problem_);
+        j["last_skipped"] = last_skipped_;
+    }
     {
         const std::lock_guard lock(pose_mutex_);
         j["pose_ok"] = pose_problem_.empty();
@@ -559,6 +572,8 @@ Status ReaderService::openCamera() {
     if (auto s = source_->open(); !s) {
         // Not fatal: the capture thread retries, the fault bit tells the PLC.
         logEvent(server::EventLevel::Error, "camera", source_->id() + ": " + s.error().message);
+        const std::lock_guard lock(camera_problem_mutex_);
+        camera_problem_ = s.error().message;
     } else {
         camera_ok_ = true;
     }
@@ -595,10 +610,16 @@ void ReaderService::captureLoop() {
 
 void ReaderService::runCapture() {
     auto last_retry = std::chrono::steady_clock::now();
+    const auto steadyNs = [] { return std::chrono::steady_clock::now().time_since_epoch().count(); };
     while (!stopping_) {
-        capture_heartbeat_ns_ = std::chrono::steady_clock::now().time_since_epoch().count();
+        capture_heartbeat_ns_ = steadyNs();
         serveFormatRequests();
         if (calibration_dirty_.exchange(false)) updatePose();
+        reportSkipped();
+        if (finished_) { // a replay's end: nothing to read, the loop still comes round (the watchdog)
+            std::this_thread::sleep_for(std::chrono::milliseconds(100));
+            continue;
+        }
         if (!source_->isOpen()) {
             setCameraOk(false);
             if (std::chrono::steady_clock::now() - last_retry < std::chrono::seconds(1)) {
@@ -607,37 +628,53 @@ void ReaderService::runCapture() {
             }
             last_retry = std::chrono::steady_clock::now();
             if (auto s = source_->open(); s) {
-                setCameraOk(true);
-                logEvent(server::EventLevel::Info, "camera", source_->id() + " is back");
                 formatChanged(); // the device may answer another size than before
+            } else {
+                const std::lock_guard lock(camera_problem_mutex_);
+                camera_problem_ = s.error().message;
             }
-            continue;
+            continue; // back (ready, no fault) with its first frame: an open that yields nothing is not
         }
         applyLiveSettings();
         if (control_) exposure_us_ = control_->exposure().exposure_us;
         server::GrabResult g = source_->grab(std::chrono::milliseconds(200));
+        if (g.skipped > 0) noteSkipped(g);
         switch (g.status) {
         case server::GrabStatus::Ok:
+            last_frame_ns_ = steadyNs();
+            if (!camera_ok_) logEvent(server::EventLevel::Info, "camera", source_->id() + " is back");
             setCameraOk(true);
             frame_width_ = g.frame.gray.cols;
             frame_height_ = g.frame.gray.rows;
             pipeline_->submit(stream_, std::move(g.frame));
             break;
         case server::GrabStatus::Timeout:
+            if (replay_) last_frame_ns_ = steadyNs(); // a replay waits for a frame's recorded time
             break;
         case server::GrabStatus::EndOfStream:
-            logEvent(server::EventLevel::Info, "camera", source_->id() + ": end of the replay");
             source_->close();
-            capture_finished_ = true;
+            finished_ = true;
             if (options_.exit_at_end) {
+                logEvent(server::EventLevel::Info, "camera", source_->id() + ": end of the replay");
                 pipeline_->drain();
                 boost::asio::post(io_, [this] { io_.stop(); });
                 return;
             }
-            stopping_ = true;
-            return;
+            // On purpose, and visible: ready cleared, no fault, the Modbus finished bit set, once
+            // every frame taken has its result.
+            pipeline_->drain();
+            logEvent(server::EventLevel::Info, "camera",
+                     source_->id() + ": end of the replay: no more results (status: finished; --loop replays again)");
+            camera_ok_ = false;
+            publishFlags();
+            break;
         case server::GrabStatus::Lost:
-            logEvent(server::EventLevel::Error, "camera", source_->id() + " lost: " + g.error);
+            // Said once a loss: a camera retried that opens and still yields nothing is the same loss.
+            if (camera_ok_) logEvent(server::EventLevel::Error, "camera", source_->id() + " lost: " + g.error);
+            {
+                const std::lock_guard lock(camera_problem_mutex_);
+                camera_problem_ = g.error;
+            }
             source_->close();
             setCameraOk(false);
             break;
@@ -654,6 +691,8 @@ void ReaderService::runCapture() {
 protocol::ReaderCounters ReaderService::counters() const {
     const auto now = std::chrono::steady_clock::now();
     const std::lock_guard lock(counters_mutex_);
+    // Skips move without results (a camera that gives only corrupt frames): always the latest.
+    counters_cache_.skipped_frames = static_cast<std::uint32_t>(skipped_frames_.load());
     if (now - counters_at_ < std::chrono::milliseconds(100)) return counters_cache_;
     counters_at_ = now;
     protocol::ReaderCounters& c = counters_cache_;
@@ -680,14 +719,50 @@ void ReaderService::feedModbus() {
 
 // fault: the camera is lost, the store refuses writes, the active calibration does not fit the
 // camera's image size, or the configured light could not be opened (docs/modbus.md).
+// A finished replay is not ready and no fault either (the Modbus finished bit says why).
 void ReaderService::publishFlags() {
     if (modbus_)
-        modbus_->setFlags(camera_ok_, !camera_ok_ || store_fault_ || calibration_mismatch_ || light_fault_, light_on_,
-                          false);
+        modbus_->setFlags(camera_ok_,
+                          (!camera_ok_ && !finished_) || store_fault_ || calibration_mismatch_ || light_fault_,
+                          light_on_, false, finished_);
 }
 
 void ReaderService::setCameraOk(bool ok) {
     if (camera_ok_.exchange(ok) != ok) publishFlags();
+}
+
+server::CaptureState ReaderService::captureState() const {
+    if (finished_) return server::CaptureState::Finished;
+    return camera_ok_ ? server::CaptureState::Reading : server::CaptureState::Lost;
+}
+
+void ReaderService::noteSkipped(const server::GrabResult& g) {
+    skipped_frames_ += g.skipped;
+    skips_unreported_ += g.skipped;
+    skip_unreported_ = g.error;
+    {
+        const std::lock_guard lock(camera_problem_mutex_);
+        last_skipped_ = {{"time_ms", nowMs()}, {"what", logText(g.error, 2048)}};
+    }
+    if (modbus_) modbus_->updateCounters(counters()); // the register moves without a result
+    reportSkipped();
+}
+
+// The first skip at once, then at most one event every 10 s for those since: a camera sending
+// only corrupt frames gives one warning every 10 s, not 60 a second.
+void ReaderService::reportSkipped() {
+    if (skips_unreported_ == 0) return;
+    const auto now = std::chrono::steady_clock::now();
+    if (skips_reported_at_ && now - *skips_reported_at_ < std::chrono::seconds(10)) return;
+    const std::string count =
+        skips_unreported_ == 1 ? std::string("1 frame") : std::to_string(skips_unreported_) + " frames";
+    const std::string since = skips_reported_at_ ? " since the last warning" : "";
+    logEvent(server::EventLevel::Warning, "camera",
+             source_id_ + ": " + count + " skipped" + since + " (" + std::to_string(skipped_frames_.load()) +
+                 " since start), the last: " + skip_unreported_);
+    skips_reported_at_ = now;
+    skips_unreported_ = 0;
+    skip_unreported_.clear();
 }
 
 void ReaderService::scheduleStatus() {

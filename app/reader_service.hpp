@@ -100,6 +100,11 @@ class ReaderService { // NOLINT(clang-analyzer-optin.performance.Padding): group
     // with the next result (a lost camera sends none).
     void publishFlags();
     void setCameraOk(bool ok);
+    // Capture thread: frames a grab skipped (corrupt, truncated) counted, and named in a warning
+    // event at once, then at most one every 10 s for those after (reportSkipped(), each round).
+    void noteSkipped(const server::GrabResult& g);
+    void reportSkipped();
+    [[nodiscard]] server::CaptureState captureState() const;
     void scheduleStatus();
     // Under systemd (docs/deploy.md): READY=1 once serving, then every tick a WATCHDOG=1 ping
     // while the LivenessMonitor says the capture loop and the pipeline make progress.
@@ -190,10 +195,23 @@ class ReaderService { // NOLINT(clang-analyzer-optin.performance.Padding): group
     std::atomic<bool> camera_ok_{false};
     std::atomic<bool> store_fault_{false}; // the last write of the counters failed (main thread sets it)
     std::atomic<bool> light_on_{true};
-    // The watchdog's view of the capture loop: its last round (steady clock, ns), and whether it
-    // ended on purpose (a replay's end).
-    std::atomic<bool> capture_finished_{false};
+    // A replay without --loop reached its end (and --exit-at-end was not given): the capture loop
+    // goes on without a camera; ready cleared, fault not set, the Modbus finished bit set.
+    std::atomic<bool> finished_{false};
+    // The watchdog's view of the capture loop: its last round, and the camera's last frame (or a
+    // replay's wait for one) (steady clock, ns).
     std::atomic<std::int64_t> capture_heartbeat_ns_{0};
+    std::atomic<std::int64_t> last_frame_ns_{0};
+    // Frames the camera skipped (corrupt, truncated) since start; the capture thread counts.
+    std::atomic<std::uint64_t> skipped_frames_{0};
+    std::uint64_t skips_unreported_ = 0; // capture thread: skipped since the last warning event
+    std::string skip_unreported_;        // ... the last of them, named
+    std::optional<std::chrono::steady_clock::time_point> skips_reported_at_; // the last warning
+    // For the status (guarded by camera_problem_mutex_): why the camera is lost (the last error),
+    // and {"time_ms", "what"} of the last skip (null before any).
+    mutable std::mutex camera_problem_mutex_;
+    std::string camera_problem_;
+    nlohmann::json last_skipped_;
     std::thread capture_;
     std::optional<server::SystemdNotifier> notifier_;
     std::optional<server::LivenessMonitor> liveness_;

@@ -64,6 +64,7 @@ ResultImage encode(const ReaderResult& r, const ReaderCounters& c, const ServerF
     if (f.triggered_mode) status |= kTriggeredMode;
     if (r.pattern_seen && r.payload.size() > kPayloadBytes) status |= kPayloadTruncated;
     if (r.pose_valid && r.pose_ambiguous) status |= kPoseAmbiguous;
+    if (f.finished) status |= kFinished;
     img[kStatus] = status;
     img[kMapVersionReg] = kMapVersion;
     put32(img, kSequence, r.sequence);
@@ -105,6 +106,7 @@ ResultImage encode(const ReaderResult& r, const ReaderCounters& c, const ServerF
     img[kLatencyP50] = scaledU16(c.latency_ms_p50, 10);
     img[kLatencyP99] = scaledU16(c.latency_ms_p99, 10);
     put32(img, kUptime, c.uptime_s);
+    put32(img, kSkippedFrames, c.skipped_frames);
     return img;
 }
 
@@ -150,6 +152,7 @@ DecodedResult decode(std::span<const std::uint16_t, kResultRegisters> reg) {
     c.latency_ms_p50 = reg[kLatencyP50] / 10.0;
     c.latency_ms_p99 = reg[kLatencyP99] / 10.0;
     c.uptime_s = get32(reg, kUptime);
+    c.skipped_frames = get32(reg, kSkippedFrames);
     return d;
 }
 

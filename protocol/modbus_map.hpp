@@ -22,7 +22,8 @@
 
 namespace fima::protocol::modbus {
 
-inline constexpr std::uint16_t kMapVersion = 1;
+// 2: registers 77-78 (skipped frames) and status bit 11 (finished) added; 0-76 as in version 1.
+inline constexpr std::uint16_t kMapVersion = 2;
 
 // Result block addresses (0-based PDU addresses; PLC register numbers are these + 30001 for input
 // registers and + 40001 for holding registers).
@@ -55,7 +56,8 @@ enum Register : std::uint16_t {
     kLatencyP50 = 73,    // uint16, 0.1 ms: capture to result, median of the last results
     kLatencyP99 = 74,    // uint16, 0.1 ms: 99th percentile
     kUptime = 75,        // uint32, s
-    kResultRegisters = 77,
+    kSkippedFrames = 77, // uint32: camera frames skipped as corrupt since start (map version 2)
+    kResultRegisters = 79,
 };
 inline constexpr std::uint16_t kPayloadRegisters = 32;
 inline constexpr std::size_t kPayloadBytes = 2 * std::size_t{kPayloadRegisters};
@@ -83,6 +85,7 @@ enum StatusBit : std::uint16_t {
     kTriggeredMode = 1U << 8,
     kPayloadTruncated = 1U << 9, // the payload is longer than the block's 64 bytes
     kPoseAmbiguous = 1U << 10,   // the planar ambiguity was close (docs/pose.md)
+    kFinished = 1U << 11,        // a replay without --loop reached its end: no more results (version 2)
 };
 
 // What the server knows beside the result.
@@ -93,6 +96,7 @@ struct ServerFlags {
     bool triggered_mode = false;
     bool result_available = false;
     bool overrun = false;
+    bool finished = false; // the source ended on purpose (a replay's end): kFinished
 };
 
 using ResultImage = std::array<std::uint16_t, kResultRegisters>;

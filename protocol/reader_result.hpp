@@ -51,6 +51,10 @@ struct ReaderCounters {
     double latency_ms_p50 = 0;
     double latency_ms_p99 = 0;
     std::uint32_t uptime_s = 0;
+    // Frames the camera delivered that could not be used (a corrupt or truncated file of a replay,
+    // a V4L2 buffer flagged as an error, an MJPEG frame that does not decode): skipped, counted
+    // here since start, and each named in a warning event (docs/camera-and-light.md).
+    std::uint32_t skipped_frames = 0;
 };
 
 } // namespace fima::protocol

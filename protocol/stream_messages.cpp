@@ -235,6 +235,7 @@ std::vector<std::uint8_t> encodePayload(const ResultMessage& m) {
         w.f64(finiteOr0(c.fps));
         w.f64(finiteOr0(c.latency_ms_p50));
         w.f64(finiteOr0(c.latency_ms_p99));
+        w.u32(c.skipped_frames); // appended to the group (docs/protocol.md §4.3): after the first 40 bytes
     }
     return out;
 }
@@ -285,6 +286,8 @@ Expected<ResultMessage> decodeResult(std::span<const std::uint8_t> payload) {
             !r.f64(c.latency_ms_p50) || !r.f64(c.latency_ms_p99))
             return malformed("RESULT", "counters group cut short");
         if (!allFinite({c.fps, c.latency_ms_p50, c.latency_ms_p99})) return malformed("RESULT", "counters not finite");
+        // skipped_frames came later: a 40-byte group at the end (an earlier reader's) leaves it 0.
+        if (r.remaining() > 0 && !r.u32(c.skipped_frames)) return malformed("RESULT", "counters group cut short");
         m.counters = c;
     }
     // Group bits above kAllGroups belong to a newer version: their bytes follow and are ignored.

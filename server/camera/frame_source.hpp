@@ -6,6 +6,7 @@
 #pragma once
 
 #include <chrono>
+#include <cstdint>
 #include <optional>
 #include <sstream>
 #include <string>
@@ -35,14 +36,30 @@ struct CameraSettings {
 enum class GrabStatus {
     Ok,          // `frame` holds the next frame
     Timeout,     // nothing arrived within the timeout; try again
-    EndOfStream, // a finite source (replay) has no more frames
-    Lost,        // the device went away or failed: close, then open again to recover
+    EndOfStream, // a finite source (replay) has no more frames, after delivering some
+    Lost,        // the device went away, failed or yields nothing: close, then open again to recover
 };
 
 struct GrabResult {
     GrabStatus status = GrabStatus::Timeout;
     Frame frame;
-    std::string error; // for Lost: what happened; otherwise frames skipped on the way (corrupt), if any
+    // For Lost: what happened (then the frames skipped on the way, if any); otherwise the frames
+    // skipped on the way, each named with why ("skipped frame-000003.png: ..."), or empty.
+    std::string error;
+    std::uint32_t skipped = 0; // frames skipped on the way (corrupt, truncated), named in `error`
+};
+
+// The frames one grab skipped, for GrabResult: the first kNamed named, the rest counted.
+struct SkippedFrames {
+    static constexpr std::uint32_t kNamed = 3;
+    std::string text;
+    std::uint32_t count = 0;
+    void add(const std::string& what) {
+        if (count++ < kNamed) text += (text.empty() ? "" : "; ") + what;
+    }
+    [[nodiscard]] std::string describe() const {
+        return count > kNamed ? text + "; and " + std::to_string(count - kNamed) + " more" : text;
+    }
 };
 
 class FrameSource {

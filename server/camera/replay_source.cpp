@@ -171,11 +171,11 @@ std::size_t ReplaySource::frameCount() const {
     return entries_.size();
 }
 
-std::optional<cv::Mat> ReplaySource::nextImage(std::string& errors, nlohmann::json& metadata,
-                                               std::optional<double>& time_ms) {
+std::optional<cv::Mat> ReplaySource::nextImage(SkippedFrames& skipped, nlohmann::json& metadata,
+                                               std::optional<double>& time_ms, std::string& vanished) {
     const auto note = [&](const std::string& what) {
         ++counters_.skipped;
-        errors += (errors.empty() ? "" : "; ") + what;
+        skipped.add(what);
     };
     if (video_) {
         cv::Mat image;
@@ -191,12 +191,20 @@ std::optional<cv::Mat> ReplaySource::nextImage(std::string& errors, nlohmann::js
         return gray;
     }
     while (next_ < entries_.size()) {
-        const Entry& e = entries_[next_++];
+        const Entry& e = entries_[next_];
         auto image = readImageFile(e.file.string(), cv::IMREAD_UNCHANGED);
         if (!image) {
+            // Removed since open(): the folder changed, no corrupt frame.
+            std::error_code ec;
+            if (!fs::exists(e.file, ec) && !ec) {
+                vanished = e.file.filename().string();
+                return std::nullopt;
+            }
+            ++next_;
             note("skipped " + e.file.filename().string() + ": " + image.error().message);
             continue;
         }
+        ++next_;
         cv::Mat gray = toGray8(*image);
         if (gray.empty()) {
             note("skipped " + e.file.filename().string() + ": not a readable 8- or 16-bit image");
@@ -227,24 +235,38 @@ GrabResult ReplaySource::grab(std::chrono::milliseconds timeout) {
     };
     if (!pending_) {
         if (folder_gone()) return lost("the folder " + options_.path.string() + " is gone");
-        std::string errors;
+        SkippedFrames skipped;
         nlohmann::json metadata;
         std::optional<double> time_ms;
-        std::optional<cv::Mat> image = nextImage(errors, metadata, time_ms);
-        if (!image && options_.loop && pass_frames_ > 0) { // start the next pass
+        std::string vanished;
+        // Lost, with the frames skipped on the way (counted by the caller all the same).
+        const auto lost_after = [&](const std::string& why) {
+            GrabResult r = lost(why + (skipped.count == 0 ? "" : "; " + skipped.describe()));
+            r.skipped = skipped.count;
+            return r;
+        };
+        std::optional<cv::Mat> image = nextImage(skipped, metadata, time_ms, vanished);
+        if (!image && vanished.empty() && options_.loop && pass_frames_ > 0) { // start the next pass
             ++counters_.loops;
             next_ = 0;
             pass_frames_ = 0;
             first_time_ms_.reset();
             if (video_) video_->set(cv::CAP_PROP_POS_FRAMES, 0);
             pass_start_ = last_due_ = clock_.now();
-            image = nextImage(errors, metadata, time_ms);
+            image = nextImage(skipped, metadata, time_ms, vanished);
         }
-        if (!image && folder_gone()) return lost("the folder " + options_.path.string() + " is gone");
+        if (!image && folder_gone()) return lost_after("the folder " + options_.path.string() + " is gone");
+        if (!vanished.empty())
+            return lost_after(vanished + " is gone from " + options_.path.string() + " (the folder changed)");
+        // A pass without a single frame is a camera that yields nothing, not the end of a replay.
+        if (!image && pass_frames_ == 0)
+            return lost_after("no frame of " + options_.path.string() + " can be read (" +
+                              (video_ ? "the video gives none" : "none of its images decodes") + ")");
         if (!image || image->empty()) {
             GrabResult r;
             r.status = image ? GrabStatus::Timeout : GrabStatus::EndOfStream; // an unusable video frame: next one
-            r.error = errors;
+            r.error = skipped.describe();
+            r.skipped = skipped.count;
             return r;
         }
         // When it is due: its time since the pass's first timed frame, else a frame period on.
@@ -261,7 +283,8 @@ GrabResult ReplaySource::grab(std::chrono::milliseconds timeout) {
         ++pass_frames_;
         GrabResult r;
         r.status = GrabStatus::Ok;
-        r.error = std::move(errors);
+        r.error = skipped.describe();
+        r.skipped = skipped.count;
         r.frame.source_id = id();
         r.frame.gray = std::move(*image);
         r.frame.metadata = std::move(metadata);

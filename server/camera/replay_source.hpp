@@ -5,7 +5,12 @@
 //   frames.jsonl (optional)                   one JSON object a line: {"file": "frame-000000.png",
 //                                             "time_ms": 0, ...}; time_ms paces the replay, every
 //                                             other field comes out in the frame's metadata
-// A file that does not decode is skipped, counted, and named in the next result's error.
+// A file that does not decode is skipped, counted, and named in the next grab result's error
+// (GrabResult::skipped, ::error). A replay that yields nothing is a lost camera, not its end: the
+// folder gone, an image of it gone (the folder changed: opening again lists it anew), or a whole
+// pass without one frame that decodes (every file removed, every one corrupt) make grab() say
+// Lost, and open() fails until there is something to replay again. EndOfStream only ends a
+// replay (without loop) that delivered frames.
 // Thread-safety: thread-bound (FrameSource).
 #pragma once
 
@@ -77,8 +82,10 @@ class ReplaySource final : public FrameSource {
     };
     Status openFolder();
     Status readMetadata(const std::filesystem::path& file);
-    // The next frame's image, skipping what does not decode; nullopt at the end.
-    std::optional<cv::Mat> nextImage(std::string& errors, nlohmann::json& metadata, std::optional<double>& time_ms);
+    // The next frame's image, skipping what does not decode; nullopt at the end, or when the
+    // next image's file is gone (`vanished` then names it).
+    std::optional<cv::Mat> nextImage(SkippedFrames& skipped, nlohmann::json& metadata, std::optional<double>& time_ms,
+                                     std::string& vanished);
 
     ReplayOptions options_;
     PacingClock clock_;

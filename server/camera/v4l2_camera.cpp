@@ -74,6 +74,8 @@ Status validate(const V4l2Options& o) {
     }
     if (o.buffers < 2 || o.buffers > kMaxBuffers) return invalidArgument("camera buffers must be in 2..32");
     if (o.formats.empty()) return invalidArgument("no pixel format to ask the camera for");
+    if (o.no_frame_timeout < std::chrono::milliseconds::zero())
+        return invalidArgument("camera no-frame timeout must be >= 0");
     return Done{};
 }
 
@@ -124,6 +126,7 @@ Status V4l2Camera::openStreaming(const std::string& path) {
         return ioError(path + ": VIDIOC_STREAMON: " + errnoText(r));
     }
     last_sequence_.reset();
+    last_frame_at_ = SteadyClock::now();
     return Done{};
 }
 
@@ -334,6 +337,7 @@ Status V4l2Camera::restartStreaming(bool check_size, bool check_fps) {
         return ioError(path + ": VIDIOC_STREAMON: " + errnoText(r));
     }
     last_sequence_.reset();
+    last_frame_at_ = SteadyClock::now();
     return Done{};
 }
 
@@ -364,21 +368,36 @@ void V4l2Camera::drainEvents() {
     }
 }
 
+GrabResult V4l2Camera::noFrame(const SkippedFrames& skipped) {
+    using namespace std::chrono;
+    const auto limit = std::max(
+        duration_cast<SteadyClock::duration>(options_.no_frame_timeout),
+        duration_cast<SteadyClock::duration>(duration<double>(3 / (actual_fps_ > 0 ? actual_fps_ : options_.fps))));
+    const auto silent = SteadyClock::now() - last_frame_at_;
+    if (options_.no_frame_timeout > milliseconds::zero() && silent > limit) {
+        const auto tenths = duration_cast<milliseconds>(silent).count() / 100;
+        GrabResult r = lose("no usable frame for " + std::to_string(tenths / 10) + "." + std::to_string(tenths % 10) +
+                            " s (" + (skipped.count == 0 ? "the driver delivers none" : skipped.describe()) + ")");
+        r.skipped = skipped.count;
+        return r;
+    }
+    GrabResult r;
+    r.status = GrabStatus::Timeout;
+    r.error = skipped.describe();
+    r.skipped = skipped.count;
+    return r;
+}
+
 GrabResult V4l2Camera::grab(std::chrono::milliseconds timeout) {
     if (!isOpen()) return lose("camera is not open");
     const auto deadline = SteadyClock::now() + timeout;
-    std::string skipped; // what was wrong with buffers skipped on the way
+    SkippedFrames skipped; // buffers skipped on the way, and why
     for (;;) {
         const auto left = std::chrono::duration_cast<std::chrono::milliseconds>(deadline - SteadyClock::now());
         const int events =
             device_->poll(fd_, POLLIN | POLLPRI, static_cast<int>(std::max<std::int64_t>(0, left.count())));
         if (events < 0) return lose("poll: " + errnoText(events));
-        if (events == 0) {
-            GrabResult r;
-            r.status = GrabStatus::Timeout;
-            r.error = skipped;
-            return r;
-        }
+        if (events == 0) return noFrame(skipped);
         if ((events & POLLPRI) != 0) drainEvents();
         if ((events & (POLLIN | POLLERR | POLLHUP)) == 0) continue;
 
@@ -416,14 +435,17 @@ GrabResult V4l2Camera::grab(std::chrono::milliseconds timeout) {
         last_sequence_ = b.sequence;
         if (!bad.empty()) {
             ++counters_.corrupt;
-            skipped +=
-                (skipped.empty() ? "skipped frame " : "; skipped frame ") + std::to_string(b.sequence) + ": " + bad;
+            skipped.add("skipped frame " + std::to_string(b.sequence) + ": " + bad);
+            // A driver that only sends corrupt buffers does not keep grab() past its deadline.
+            if (SteadyClock::now() >= deadline) return noFrame(skipped);
             continue;
         }
 
         GrabResult out;
         out.status = GrabStatus::Ok;
-        out.error = skipped;
+        out.error = skipped.describe();
+        out.skipped = skipped.count;
+        last_frame_at_ = arrival;
         Frame& f = out.frame;
         f.source_id = options_.device;
         f.source_sequence = sequence_++;

@@ -3,7 +3,8 @@
 // buffer's own timestamp as the capture time. All system calls go through a V4l2Device, the seam
 // the tests drive with a fake device. docs/camera-and-light.md lists the ioctls in order.
 //
-// Unplugging: any call answering ENODEV (or the like) makes grab() return Lost. The owner then
+// Unplugging: any call answering ENODEV (or the like), or no usable frame for
+// V4l2Options::no_frame_timeout while streaming, makes grab() return Lost. The owner then
 // calls close() and, as often as it likes, open(): open() resolves the path again (a by-path name
 // names the USB port, so the re-plugged camera is found whatever /dev/videoN it became) and
 // re-applies every setting. Nothing needs a restart.
@@ -12,6 +13,7 @@
 // thread that calls grab().
 #pragma once
 
+#include <chrono>
 #include <cstdint>
 #include <memory>
 #include <optional>
@@ -45,6 +47,9 @@ struct V4l2Options {
     std::optional<double> gain_db;
     double gain_units_per_db = 10;
     int buffers = 4; // mmap buffers asked for (the driver may give more)
+    // A camera that streams and delivers no usable frame for this long (at least three frame
+    // periods) is lost: grab() says Lost, and the owner reopens it as after an unplug. 0: never.
+    std::chrono::milliseconds no_frame_timeout{3000};
     // Borrowed, may be null: told of each V4L2_EVENT_FRAME_SYNC, where the driver sends them.
     FillLight* frame_sync_light = nullptr;
 };
@@ -108,6 +113,9 @@ class V4l2Camera final : public FrameSource {
     void stopStreaming();
     Status restartStreaming(bool check_size, bool check_fps);
     GrabResult lose(std::string what);
+    // A grab that got no usable frame by its deadline: Timeout, or Lost once the camera has been
+    // silent for no_frame_timeout; with what was skipped on the way.
+    GrabResult noFrame(const SkippedFrames& skipped);
 
     V4l2Options options_;
     std::unique_ptr<V4l2Device> device_;
@@ -121,6 +129,7 @@ class V4l2Camera final : public FrameSource {
     std::optional<double> actual_gain_;
     std::optional<double> actual_gain_db_;
     std::optional<std::uint32_t> last_sequence_;
+    SteadyClock::time_point last_frame_at_{}; // the last usable frame, or STREAMON
     std::uint64_t sequence_ = 0;
     Counters counters_;
 };

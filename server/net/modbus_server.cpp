@@ -88,22 +88,45 @@ void ModbusServer::stop() {
     wake_pipe_[0] = wake_pipe_[1] = -1;
 }
 
+namespace {
+
+// A result without its reading: what a PLC sees while the camera delivers nothing.
+void clearReading(protocol::ReaderResult& r) {
+    protocol::ReaderResult none;
+    none.sequence = r.sequence;
+    none.capture_time_ms = r.capture_time_ms;
+    none.frame_number = r.frame_number;
+    none.latency_ms = r.latency_ms;
+    r = std::move(none);
+}
+
+} // namespace
+
 void ModbusServer::update(const protocol::ReaderResult& result, const protocol::ReaderCounters& counters) {
     const std::lock_guard lock(mutex_);
     // Overrun only means something once the PLC uses the handshake (it acknowledged once).
     if (flags_.result_available && handshake_used_) flags_.overrun = true;
     result_ = result;
+    if (!flags_.ready) clearReading(result_);
     counters_ = counters;
     flags_.result_available = true;
     refreshImage();
 }
 
-void ModbusServer::setFlags(bool ready, bool fault, bool light_on, bool triggered_mode) {
+void ModbusServer::updateCounters(const protocol::ReaderCounters& counters) {
+    const std::lock_guard lock(mutex_);
+    counters_ = counters;
+    refreshImage();
+}
+
+void ModbusServer::setFlags(bool ready, bool fault, bool light_on, bool triggered_mode, bool finished) {
     const std::lock_guard lock(mutex_);
     flags_.ready = ready;
     flags_.fault = fault;
     flags_.light_on = light_on;
     flags_.triggered_mode = triggered_mode;
+    flags_.finished = finished;
+    if (!ready) clearReading(result_);
     refreshImage();
 }
 

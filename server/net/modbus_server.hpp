@@ -100,9 +100,15 @@ class ModbusServer {
 
     // A new result: its image replaces the previous one whole.
     void update(const protocol::ReaderResult& result, const protocol::ReaderCounters& counters);
-    // Server state bits (ready, fault, light on, triggered mode); result-available and overrun are
-    // kept by the server itself from update() and the acknowledge register.
-    void setFlags(bool ready, bool fault, bool light_on, bool triggered_mode);
+    // Server state bits (ready, fault, light on, triggered mode, finished); result-available and
+    // overrun are kept by the server itself from update() and the acknowledge register. While
+    // ready is clear (a camera lost, a replay finished) the block shows no reading: the latest
+    // result keeps its sequence, capture time and frame number, but says no pattern (no pose,
+    // docking, ids or payload), and so does a result that arrives meanwhile (from frames before
+    // the loss): a pose is never shown valid from a camera that no longer delivers.
+    void setFlags(bool ready, bool fault, bool light_on, bool triggered_mode, bool finished = false);
+    // The counters alone (the skipped-frame count moves without results), the result kept.
+    void updateCounters(const protocol::ReaderCounters& counters);
 
     [[nodiscard]] ModbusStats stats() const;
 

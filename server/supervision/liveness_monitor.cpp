@@ -21,8 +21,10 @@ LivenessVerdict LivenessMonitor::check(const LivenessSample& s) {
     if (!last_emitted_ || s.emitted != *last_emitted_ || s.pending == 0) last_progress_ = s.now;
     last_emitted_ = s.emitted;
 
-    if (!s.capture_finished && s.now - s.capture_heartbeat > stall_limit_)
+    if (s.now - s.capture_heartbeat > stall_limit_)
         return {false, "the capture loop has not run for " + seconds(s.now - s.capture_heartbeat)};
+    if (s.capture == CaptureState::Reading && s.now - s.last_frame > stall_limit_)
+        return {false, "the camera is said to deliver and has given no frame for " + seconds(s.now - s.last_frame)};
     if (s.now - last_progress_ > stall_limit_)
         return {false, "the pipeline holds " + std::to_string(s.pending) + " frames and has emitted none for " +
                            seconds(s.now - last_progress_)};

@@ -2,10 +2,14 @@
 // the service pings systemd only while this says alive, so a stalled capture thread or pipeline
 // gets the process killed and restarted instead of serving stale registers for ever.
 //
-// Alive means both:
+// Alive means all of:
 // - the capture loop ran within `stall_limit` (it comes round at least every 200 ms, whether a
-//   frame arrived, the grab timed out or the camera is missing and being retried), or it ended on
-//   purpose (the end of a replay);
+//   frame arrived, the grab timed out, the camera is missing and being retried, or a replay has
+//   finished: it keeps coming round, so a thread that ended counts as stalled);
+// - frames flow: while the reader says it reads (CaptureState::Reading, the Modbus ready bit),
+//   the camera delivered a frame within `stall_limit`. A camera lost and retried (the Modbus
+//   fault bit) or a replay finished on purpose (the Modbus finished bit) delivers none, visibly:
+//   a restart would not help, so it is not a stall;
 // - the pipeline made progress: it emitted a result within `stall_limit`, or it holds no frame
 //   (nothing to do is not a stall: a missing camera leaves it empty).
 // A stalled io_context (the thread that runs this check) stops the pings by itself.
@@ -22,12 +26,22 @@
 
 namespace fima::server {
 
+// What the capture loop says of its camera (and the Modbus status word with it).
+enum class CaptureState : std::uint8_t {
+    Reading,  // the camera is open and delivers (ready): frames must flow
+    Lost,     // the camera is lost or not open, retried every second (fault)
+    Finished, // a replay without loop reached its end (finished): no more frames, on purpose
+};
+
 struct LivenessSample {
     std::chrono::steady_clock::time_point now;
     std::chrono::steady_clock::time_point capture_heartbeat; // the capture loop's last round
-    bool capture_finished = false;                           // it ended on purpose (a replay's end)
-    std::uint64_t emitted = 0;                               // results the pipeline emitted so far
-    std::size_t pending = 0;                                 // frames waiting or in flight in the pipeline
+    CaptureState capture = CaptureState::Reading;
+    // The camera's last frame (or when Reading began); a replay waiting for a frame's recorded
+    // time counts as delivering.
+    std::chrono::steady_clock::time_point last_frame;
+    std::uint64_t emitted = 0; // results the pipeline emitted so far
+    std::size_t pending = 0;   // frames waiting or in flight in the pipeline
 };
 
 struct LivenessVerdict {

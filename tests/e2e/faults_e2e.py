@@ -16,6 +16,13 @@
   clients) and SIGTERM: exit 0 within a bound, the store intact.
 - SigtermDrains: 32 subscribers under load and SIGTERM: every one ends on the last result the
   service published, then ShuttingDown.
+- ReplayEmpties: a --loop replay's images removed (the folder kept), then put back: a lost
+  camera (status, error event, Modbus fault and no ready, no pose shown), retried and reading again.
+- ReplayFinishes: a replay without --loop at its end: the "finished" state (status, event, Modbus
+  finished bit, ready and pose cleared, no fault), held, the listeners serving.
+- CorruptFrames: corrupt and truncated images in a --loop replay: each skipped, counted on every
+  interface (status, Modbus 77-78, stream counters), named in rate-limited warning events; every
+  image corrupt: a lost camera; the files repaired: reading again, the count stops.
 
 Every wait is on a condition with a generous limit (the suite runs under ASan too).
 Usage: faults_e2e.py --fima PATH [unittest arguments, e.g. a test class name]
@@ -39,6 +46,7 @@ import soakload as sl  # noqa: E402
 
 FIMA = None  # set in main()
 READY, POSE_VALID, FAULT = 1 << 0, 1 << 2, 1 << 5
+FINISHED = 1 << 11  # map version 2: a replay without --loop reached its end
 LIMIT = 60.0  # seconds for any condition to come true (ASan is slow)
 
 
@@ -495,6 +503,222 @@ class SigtermDrains(ServerCase):
         self.assertEqual(ended, [last] * len(load.clients),
                          f"the last sequence each subscriber got; the service published #{last} last")
         self.assertEqual(sl.problem_lines(s.log_text()), [])
+
+
+def modbus_skipped_frames(c):
+    """Registers 77-78 (map version 2): frames skipped as corrupt since start, high word first."""
+    rr = c.read_input_registers(77, 2, slave=1)
+    if rr.isError():
+        raise AssertionError(f"Modbus read of 77-78: {rr}")
+    return (rr.registers[0] << 16) | rr.registers[1]
+
+
+def stream_skipped_frames(port):
+    """skipped_frames of the next RESULT's counters group (docs/protocol.md §4.3: its last field)."""
+    conn = sl.StreamConnection(port)
+    try:
+        conn.hello()
+        conn.subscribe(groups=0x10)  # the counters group only
+        while True:
+            mtype, payload = conn.receive()
+            if mtype == sl.wire.RESULT:
+                assert len(payload) == 28 + 44, len(payload)
+                return struct.unpack_from("<I", payload, 28 + 40)[0]
+    finally:
+        conn.close()
+
+
+def camera_events(api, level="info"):
+    status, body = api.get(f"/api/events?source=camera&level={level}&limit=500")
+    if status != 200:
+        raise AssertionError(f"GET /api/events: {status} {body}")
+    return [e["message"] for e in body["events"]]
+
+
+def replace_file(path, data):
+    """Writes path whole or not at all (the replay never reads half a file)."""
+    tmp = os.path.join(os.path.dirname(path), "." + os.path.basename(path) + ".tmp")
+    with open(tmp, "wb") as f:
+        f.write(data)
+    os.replace(tmp, path)
+
+
+def simulate(folder, frames=12):
+    subprocess.run([FIMA, "simulate", "--out-dir", folder, "--frames", str(frames)], check=True,
+                   capture_output=True)
+    images = sorted(f for f in os.listdir(folder) if f.endswith(".png"))
+    good = {}
+    for name in images:
+        with open(os.path.join(folder, name), "rb") as f:
+            good[name] = f.read()
+    return images, good
+
+
+class ReplayEmpties(ServerCase):
+    """Issue 20 item 1: a --loop replay whose files go (the folder stays) ended for good, Modbus
+    "ready, no fault" with the sequence frozen, the watchdog pinging; the files back, nothing."""
+
+    def test_the_images_removed_and_put_back(self):
+        replay = os.path.join(self.dir, "replay")
+        images, good = simulate(replay)
+        s = self.start("--loop", camera=replay)
+        api = sl.Api(s.ports["web"]).setup_admin(code=s.setup_code)
+        mb = modbus_client(s.ports["modbus"])
+        self.addCleanup(mb.close)
+        client = sl.FimaClient(FIMA, s.ports["stream"], "stream")
+        self.addCleanup(client.stop)
+        client.wait_results(5, LIMIT)
+        self.wait(lambda: status_word(mb) & READY and status_word(mb) & POSE_VALID and not status_word(mb) & FAULT,
+                  "Modbus: ready, a pose, no fault")
+
+        t0 = time.monotonic()
+        for name in images:
+            os.remove(os.path.join(replay, name))
+        self.wait(lambda: status_word(mb) & FAULT and not status_word(mb) & READY, "Modbus: fault bit, not ready")
+        took = time.monotonic() - t0
+        word = status_word(mb)
+        self.assertFalse(word & POSE_VALID, f"a pose shown from a camera that delivers nothing: {word:#x}")
+        self.assertFalse(word & FINISHED, hex(word))
+        service = api.get("/api/status")[1]["service"]
+        self.assertFalse(service["camera_ok"])
+        self.assertEqual(service["camera_state"], "lost")
+        self.assertTrue(service["camera_problem"], service)
+        self.assertEqual(service["skipped_frames"], 0, "files gone are a lost camera, not corrupt frames")
+        self.wait(lambda: any(" lost: " in m and "is gone from" in m for m in camera_events(api, "error")),
+                  "an error event: the camera lost, the image gone")
+        # Retried every second, and still nothing: the fault stays, the sequence does not move.
+        seq = modbus_sequence(mb)
+        time.sleep(2.5)
+        self.assertTrue(status_word(mb) & FAULT)
+        self.assertEqual(modbus_sequence(mb), seq)
+        self.assertEqual(len([m for m in camera_events(api, "error") if " lost: " in m]), 1,
+                         "one error event for one loss, not one a retry")
+        self.assertIsNone(client.proc.poll(), f"the subscriber ended: {client.stderr}")
+        held = client.snapshot()["results"]
+
+        t1 = time.monotonic()
+        for name in images:
+            replace_file(os.path.join(replay, name), good[name])
+        self.wait(lambda: status_word(mb) & READY and not status_word(mb) & FAULT, "Modbus: ready, fault cleared")
+        back = time.monotonic() - t1
+        client.wait_results(held + 10, LIMIT)  # the same subscriber gets results again
+        self.wait(lambda: modbus_sequence(mb) > seq, "Modbus: the sequence moves again")
+        self.wait(lambda: status_word(mb) & POSE_VALID, "Modbus: poses again")
+        service = api.get("/api/status")[1]["service"]
+        self.assertTrue(service["camera_ok"])
+        self.assertEqual(service["camera_state"], "reading")
+        self.assertIsNone(service["camera_problem"])
+        self.assertTrue(any("is back" in m for m in camera_events(api)))
+        self.assertEqual(client.snapshot()["dropped"], 0)
+        print(f"\nReplayEmpties: fault {took:.2f} s after the removal, ready {back:.2f} s after the files came back",
+              file=sys.stderr)
+        self.stop(s)
+
+
+class ReplayFinishes(ServerCase):
+    """A replay without --loop at its end: "finished", on purpose and visible, not "ready" for ever."""
+
+    def test_the_end_of_a_replay_is_a_finished_state(self):
+        replay = os.path.join(self.dir, "replay")
+        simulate(replay, frames=12)
+        s = self.start(camera=replay)
+        api = sl.Api(s.ports["web"]).setup_admin(code=s.setup_code)
+        mb = modbus_client(s.ports["modbus"])
+        self.addCleanup(mb.close)
+        self.wait(lambda: status_word(mb) & FINISHED, "Modbus: the finished bit")
+        word = status_word(mb)
+        self.assertFalse(word & READY, hex(word))
+        self.assertFalse(word & FAULT, f"a replay's end is no fault: {word:#x}")
+        self.assertFalse(word & POSE_VALID, hex(word))
+        service = api.get("/api/status")[1]["service"]
+        self.assertEqual(service["camera_state"], "finished")
+        self.assertFalse(service["camera_ok"])
+        self.assertIsNone(service["camera_problem"])
+        self.wait(lambda: (lambda v: v["reads"] + v["no_reads"])(api.get("/api/status")[1]["service"]) == 12,
+                  "status: every frame of the replay has its result")
+        self.wait(lambda: modbus_sequence(mb) == 11, "Modbus: the last result's number (11) stays")
+        self.assertTrue(any("end of the replay: no more results" in m for m in camera_events(api)))
+        # Held (the capture loop goes on without a camera), and the listeners serve.
+        time.sleep(2.0)
+        self.assertEqual(status_word(mb) & (READY | FAULT | FINISHED), FINISHED)
+        self.assertEqual(api.get("/api/status")[1]["service"]["camera_state"], "finished")
+        client = sl.FimaClient(FIMA, s.ports["stream"], "late")
+        self.addCleanup(client.stop)
+        time.sleep(1.5)
+        self.assertIsNone(client.proc.poll(), f"a new subscriber is refused: {client.stderr}")
+        self.assertEqual(client.snapshot()["results"], 0)
+        client.stop()
+        self.stop(s)
+
+
+class CorruptFrames(ServerCase):
+    """Issue 20 item 4: corrupt or truncated frames were skipped with no trace."""
+
+    def test_skipped_frames_are_counted_named_and_a_replay_of_nothing_is_lost(self):
+        replay = os.path.join(self.dir, "replay")
+        images, good = simulate(replay, frames=12)
+        garbage, truncated = images[3], images[7]
+        replace_file(os.path.join(replay, garbage), b"this is not a PNG at all")
+        replace_file(os.path.join(replay, truncated), good[truncated][:len(good[truncated]) // 2])
+        s = self.start("--loop", camera=replay)
+        api = sl.Api(s.ports["web"]).setup_admin(code=s.setup_code)
+        mb = modbus_client(s.ports["modbus"])
+        self.addCleanup(mb.close)
+
+        def service():
+            return api.get("/api/status")[1]["service"]
+
+        # Two a pass (12 frames at 60 fps), counted on every interface; the camera reads on.
+        self.wait(lambda: service()["skipped_frames"] >= 6, "status: skipped_frames counts")
+        self.wait(lambda: modbus_skipped_frames(mb) >= 6, "Modbus 77-78: skipped frames")
+        self.assertGreaterEqual(stream_skipped_frames(s.ports["stream"]), 6)
+        word = status_word(mb)
+        self.assertTrue(word & READY and not word & FAULT, f"a few corrupt frames are no fault: {word:#x}")
+        self.wait(lambda: truncated in (service()["last_skipped"] or {}).get("what", ""),
+                  "status: last_skipped names the truncated file")
+        last = service()["last_skipped"]
+        self.assertIn("does not decode", last["what"])
+        self.assertGreater(last["time_ms"], 0)
+        warnings = [m for m in camera_events(api, "warning") if "skipped" in m]
+        self.assertTrue(warnings, "no warning event for a skipped frame")
+        first = warnings[-1]  # newest first
+        self.assertIn(garbage, first)
+        self.assertIn("not a PNG, JPEG", first)  # why
+        # Rate-limited: one at once, then at most one every 10 s, however many frames.
+        start_count = service()["skipped_frames"]
+        time.sleep(3.0)
+        self.assertGreaterEqual(service()["skipped_frames"], start_count + 6)
+        warnings = [m for m in camera_events(api, "warning") if "skipped" in m]
+        elapsed = time.monotonic() - s.started
+        self.assertLessEqual(len(warnings), 1 + int(elapsed / 10) + 1, warnings)
+
+        counted = service()["skipped_frames"]
+        # Every image corrupt: a replay that yields nothing is a lost camera.
+        t0 = time.monotonic()
+        for name in images:
+            replace_file(os.path.join(replay, name), b"corrupt")
+        self.wait(lambda: status_word(mb) & FAULT and not status_word(mb) & READY, "Modbus: fault, not ready")
+        lost = time.monotonic() - t0
+        self.assertEqual(service()["camera_state"], "lost")
+        self.assertIn("no frame of", service()["camera_problem"])
+        self.wait(lambda: any(" lost: no frame of" in m for m in camera_events(api, "error")),
+                  "an error event: nothing of the replay can be read")
+
+        # Repaired: reading again, and the count stops.
+        t1 = time.monotonic()
+        for name in images:
+            replace_file(os.path.join(replay, name), good[name])
+        self.wait(lambda: status_word(mb) & READY and not status_word(mb) & FAULT, "Modbus: ready again")
+        back = time.monotonic() - t1
+        self.wait(lambda: status_word(mb) & POSE_VALID, "Modbus: poses again")
+        settled = service()["skipped_frames"]
+        time.sleep(1.5)
+        self.assertEqual(service()["skipped_frames"], settled)
+        self.assertEqual(modbus_skipped_frames(mb), settled)
+        self.assertEqual(service()["camera_state"], "reading")
+        print(f"\nCorruptFrames: {counted} frames skipped in {elapsed:.1f} s, {len(warnings)} warning events; every "
+              f"image corrupt: fault in {lost:.2f} s; repaired: ready in {back:.2f} s", file=sys.stderr)
+        self.stop(s)
 
 
 def main():

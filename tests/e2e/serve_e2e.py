@@ -33,7 +33,7 @@ import soakload as sl  # noqa: E402
 FIMA = None  # set in main()
 PAYLOAD = "DAH-e2e-station-07"
 FRAMES = 12
-RESULT_REGISTERS = 77
+RESULT_REGISTERS = 79  # map version 2 (docs/modbus.md)
 
 # docs/modbus.md: status bits
 READY, PATTERN_SEEN, POSE_VALID, FAULT, LIGHT_ON = 1 << 0, 1 << 1, 1 << 2, 1 << 5, 1 << 7
@@ -92,6 +92,7 @@ def decode_block(regs):
         "payload": raw.decode("utf-8"),
         "reads": u32(regs, 66),
         "fps": regs[72] / 10.0,
+        "skipped_frames": u32(regs, 77),
     }
 
 
@@ -207,7 +208,8 @@ class Modbus(ServedReplay):
     def test_input_registers_match_the_detector(self):
         c = self.client()
         block = self.wait_for_read(lambda: self.read_block(c))
-        self.assertEqual(block["map_version"], 1)
+        self.assertEqual(block["map_version"], 2)
+        self.assertEqual(block["skipped_frames"], 0)
         for bit in (READY, PATTERN_SEEN, POSE_VALID, LIGHT_ON):
             self.assertTrue(block["status"] & bit, hex(block["status"]))
         self.assertFalse(block["status"] & FAULT, hex(block["status"]))
@@ -628,6 +630,32 @@ class SystemdNotify(unittest.TestCase):
         self.assertIn("no more pings", log)
         self.assertIn("watchdog: the reader makes progress again", log)
         self.assertGreater(stopping, thawed)
+
+    def test_a_finished_replay_pings_while_its_loop_comes_round(self):
+        # Issue 20: a replay's end made the capture thread exit, and "finished" counted as alive
+        # for ever. Now the loop goes on in the finished state (Modbus bit 11): the pings go on,
+        # and stop if that loop stalls.
+        replay = os.path.join(self.tmp.name, "replay")
+        subprocess.run([FIMA, "simulate", "--out-dir", replay, "--frames", "6"], check=True, capture_output=True)
+        proc = self.start("--camera", replay)
+        ready = self.notify.wait_for("READY=1")
+        deadline = time.monotonic() + 30
+        while "end of the replay: no more results" not in self.server_log():
+            self.assertLess(time.monotonic(), deadline, self.server_log())
+            time.sleep(0.1)
+        finished = time.monotonic()
+        time.sleep(2 * self.WATCHDOG_S)
+        pings = self.notify.pings(max(ready, finished), time.monotonic())
+        self.assertGreaterEqual(len(pings), 6, self.notify.lines())
+        with FrozenThread(capture_thread(proc.pid)):
+            frozen = time.monotonic()
+            time.sleep(3 * self.WATCHDOG_S)
+            thawed = time.monotonic()
+        late = [t for t in self.notify.pings(frozen, thawed) if t > frozen + 0.5 * self.WATCHDOG_S + 0.6]
+        self.assertEqual(late, [], self.notify.lines())
+        self.notify.wait_for("WATCHDOG=1", timeout=5, after=thawed)
+        self.stop(proc)
+        self.assertIn("watchdog: the capture loop has not run for", self.server_log())
 
     def test_without_watchdog_usec_there_are_no_pings(self):
         proc = self.start(watchdog=False)

@@ -49,7 +49,7 @@ std::vector<std::uint8_t> adu(const std::vector<std::uint8_t>& pdu) {
 } // namespace
 
 TEST(ModbusMap, RoundTripAtTheRegistersResolution) {
-    ReaderCounters c{1000, 20, 3, 59.94, 7.25, 11.75, 3600};
+    ReaderCounters c{1000, 20, 3, 59.94, 7.25, 11.75, 3600, 0x00012345};
     ServerFlags f;
     f.ready = f.result_available = f.light_on = true;
     const auto img = encode(sample(), c, f);
@@ -82,6 +82,31 @@ TEST(ModbusMap, RoundTripAtTheRegistersResolution) {
     EXPECT_DOUBLE_EQ(d.counters.latency_ms_p50, 7.3);
     EXPECT_DOUBLE_EQ(d.counters.latency_ms_p99, 11.8);
     EXPECT_EQ(d.counters.uptime_s, 3600U);
+    EXPECT_EQ(d.counters.skipped_frames, 0x00012345U);
+}
+
+// Map version 2 (docs/modbus.md): version 1's registers 0-76 where they were, skipped frames at
+// 77-78 (high word first), the finished bit 11; a PLC that reads 0-76 sees what it saw.
+TEST(ModbusMap, VersionTwoAddsSkippedFramesAndTheFinishedBit) {
+    EXPECT_EQ(kMapVersion, 2);
+    EXPECT_EQ(kResultRegisters, 79);
+    EXPECT_EQ(kUptime, 75);
+    EXPECT_EQ(kSkippedFrames, 77);
+    ReaderCounters c;
+    c.uptime_s = 0x00010002;
+    c.skipped_frames = 0x00030004;
+    ServerFlags f;
+    auto img = encode(sample(), c, f);
+    EXPECT_EQ(img[kMapVersionReg], 2);
+    EXPECT_EQ(img[kUptime], 1);
+    EXPECT_EQ(img[kUptime + 1], 2);
+    EXPECT_EQ(img[kSkippedFrames], 3);
+    EXPECT_EQ(img[kSkippedFrames + 1], 4);
+    EXPECT_EQ(img[kStatus] & kFinished, 0);
+    f.finished = true;
+    img = encode(sample(), c, f);
+    EXPECT_EQ(img[kStatus] & kFinished, 0x0800);
+    EXPECT_EQ(img[kStatus] & (kReady | kFault), 0);
 }
 
 TEST(ModbusMap, WordOrderIsHighWordFirstAndTwosComplement) {

@@ -212,8 +212,14 @@ TEST(StreamMessages, EveryCutOfAResultIsRefused) {
     r.counters = ReaderCounters{};
     r.groups = kAllGroups;
     const auto full = encodePayload(r);
-    for (std::size_t n = 0; n < full.size(); ++n)
-        EXPECT_FALSE(decodeResult(std::span(full).first(n)).ok()) << n << " of " << full.size() << " bytes";
+    // Without its last 4 bytes (skipped_frames) it is the whole RESULT of a reader from before them.
+    const std::size_t earlier = full.size() - 4;
+    for (std::size_t n = 0; n < full.size(); ++n) {
+        if (n != earlier) {
+            EXPECT_FALSE(decodeResult(std::span(full).first(n)).ok()) << n << " of " << full.size() << " bytes";
+        }
+    }
+    EXPECT_TRUE(decodeResult(std::span(full).first(earlier)).ok());
     EXPECT_TRUE(decodeResult(full).ok());
 }
 

@@ -77,7 +77,7 @@ ResultMessage fullResult() {
     r.dock_theta_deg = 2.5;
     r.rms_px = 0.42;
     r.latency_ms = 12.5;
-    m.counters = ReaderCounters{1000, 20, 2, 59.5, 14.25, 22.75, 3600};
+    m.counters = ReaderCounters{1000, 20, 2, 59.5, 14.25, 22.75, 3600, 7};
     m.groups = kAllGroups;
     m.dropped = 3;
     return m;
@@ -133,6 +133,17 @@ TEST(StreamGolden, ResultWithEveryGroup) {
     ASSERT_TRUE(m.counters.has_value());
     EXPECT_EQ(m.counters->uptime_s, 3600U);
     EXPECT_DOUBLE_EQ(m.counters->latency_ms_p99, 22.75);
+    EXPECT_EQ(m.counters->skipped_frames, 7U);
+}
+
+// A reader from before skipped_frames sent a counters group of 40 bytes: it decodes, as 0.
+TEST(StreamGolden, ACountersGroupWithoutSkippedFramesReadsAsZero) {
+    const auto m = decodeOnly<ResultMessage>("result_counters_without_skipped_frames.bin");
+    ASSERT_TRUE(m.counters.has_value());
+    EXPECT_EQ(m.counters->reads, 5U);
+    EXPECT_EQ(m.counters->uptime_s, 60U);
+    EXPECT_DOUBLE_EQ(m.counters->latency_ms_p99, 9.0);
+    EXPECT_EQ(m.counters->skipped_frames, 0U);
 }
 
 TEST(StreamGolden, ResultWithoutAPattern) {

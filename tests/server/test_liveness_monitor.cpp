@@ -2,6 +2,7 @@
 
 #include "server/supervision/liveness_monitor.hpp"
 
+using fima::server::CaptureState;
 using fima::server::LivenessMonitor;
 using fima::server::LivenessSample;
 using namespace std::chrono_literals;
@@ -16,6 +17,7 @@ struct Clock {
         LivenessSample s;
         s.now = t0 + at;
         s.capture_heartbeat = t0 + heartbeat;
+        s.last_frame = t0 + heartbeat; // frames flow as the loop comes round, unless a test says otherwise
         s.emitted = emitted;
         s.pending = pending;
         return s;
@@ -58,11 +60,43 @@ TEST(LivenessMonitor, ACaptureLoopSilentPastTheLimitIsAStall) {
     EXPECT_TRUE(m.check(c.at(1600ms, 1550ms, 0, 0)).alive);
 }
 
-TEST(LivenessMonitor, ACaptureLoopThatEndedOnPurposeIsNotAStall) {
+// Issue 20: a replay that ended made the capture thread exit, and the check took "ended" as
+// healthy for ever. Now only a loop that comes round counts, whatever the state.
+TEST(LivenessMonitor, AFinishedReplayIsAliveOnlyWhileItsLoopComesRound) {
     const Clock c;
     auto m = monitor(1000ms);
-    auto s = c.at(60000ms, 0ms, 100, 0);
-    s.capture_finished = true; // the end of a replay
+    auto s = c.at(60000ms, 59900ms, 100, 0);
+    s.capture = CaptureState::Finished; // the end of a replay: no frame for a minute, on purpose
+    s.last_frame = c.t0;
+    EXPECT_TRUE(m.check(s).alive) << m.check(s).reason;
+    s = c.at(62000ms, 60000ms, 100, 0); // the thread gone: its loop no longer comes round
+    s.capture = CaptureState::Finished;
+    const auto v = m.check(s);
+    EXPECT_FALSE(v.alive);
+    EXPECT_EQ(v.reason, "the capture loop has not run for 2.0 s");
+}
+
+// Frames must flow while the reader says it reads (Modbus ready): a camera that is "open" and
+// gives nothing is a stall; a lost camera, retried with the fault bit, is not.
+TEST(LivenessMonitor, ReadingWithoutFramesIsAStallALostCameraIsNot) {
+    const Clock c;
+    auto m = monitor(1000ms);
+    auto s = c.at(5000ms, 4950ms, 10, 0);
+    s.last_frame = c.t0 + 4000ms; // 1.0 s: the limit
+    EXPECT_TRUE(m.check(s).alive);
+    s = c.at(5500ms, 5450ms, 10, 0);
+    s.last_frame = c.t0 + 4000ms; // 1.5 s without a frame
+    auto v = m.check(s);
+    EXPECT_FALSE(v.alive);
+    EXPECT_EQ(v.reason, "the camera is said to deliver and has given no frame for 1.5 s");
+    s.capture = CaptureState::Lost;
+    EXPECT_TRUE(m.check(s).alive) << m.check(s).reason;
+    s = c.at(9000ms, 8950ms, 10, 0);
+    s.capture = CaptureState::Lost;
+    s.last_frame = c.t0 + 4000ms;
+    EXPECT_TRUE(m.check(s).alive);
+    s.capture = CaptureState::Reading; // back, with a frame
+    s.last_frame = c.t0 + 8990ms;
     EXPECT_TRUE(m.check(s).alive);
 }
 

@@ -160,6 +160,53 @@ TEST(ModbusServer, ServesTheLatestResultInBothTables) {
     server.stop();
 }
 
+// A camera lost or a replay finished (ready clear): the block keeps the last result's number but
+// shows no reading, also for a result that arrives meanwhile; the finished bit and the skipped
+// frames' count are served; ready again, the next result reads as it is.
+TEST(ModbusServer, WhileNotReadyTheBlockShowsNoReading) {
+    ModbusServer server(ephemeral(), {});
+    ASSERT_TRUE(server.start().ok());
+    server.setFlags(true, false, true, false);
+    server.update(result(41), {100, 3, 0, 59.9, 7.5, 9.5, 12});
+    Client c(server.port());
+    ASSERT_NE(c.ctx, nullptr);
+    std::array<std::uint16_t, mb::kResultRegisters> in{};
+    const auto read = [&] {
+        EXPECT_EQ(modbus_read_input_registers(c.ctx, 0, mb::kResultRegisters, in.data()), mb::kResultRegisters);
+        return mb::decode(in);
+    };
+    auto d = read();
+    EXPECT_NE(d.status & mb::kPoseValid, 0);
+    EXPECT_NE(d.status & mb::kPatternSeen, 0);
+
+    server.setFlags(false, false, true, false, true); // a replay's end
+    d = read();
+    EXPECT_EQ(d.status & (mb::kReady | mb::kPatternSeen | mb::kPoseValid | mb::kDockingValid | mb::kFault), 0);
+    EXPECT_NE(d.status & mb::kFinished, 0);
+    EXPECT_EQ(d.result.sequence, 41U); // the last result's number stays
+    EXPECT_EQ(d.result.payload, "");
+    EXPECT_EQ(d.result.id_bottom_left, -1);
+    EXPECT_EQ(in[mb::kPoseZ + 1], 0);
+    server.update(result(42), {101, 3, 0, 59.9, 7.5, 9.5, 12}); // a frame from before, still in flight
+    d = read();
+    EXPECT_EQ(d.result.sequence, 42U);
+    EXPECT_EQ(d.status & mb::kPoseValid, 0);
+    protocol::ReaderCounters counters{101, 3, 0, 0, 0, 0, 13, 5};
+    server.updateCounters(counters);
+    d = read();
+    EXPECT_EQ(d.counters.skipped_frames, 5U);
+    EXPECT_EQ(d.result.sequence, 42U);
+
+    server.setFlags(true, false, true, false);
+    EXPECT_EQ(read().status & mb::kPoseValid, 0); // nothing shown again from before
+    server.update(result(43), counters);
+    d = read();
+    EXPECT_NE(d.status & mb::kPoseValid, 0);
+    EXPECT_DOUBLE_EQ(d.result.z_mm, 200);
+    EXPECT_EQ(d.status & mb::kFinished, 0);
+    server.stop();
+}
+
 TEST(ModbusServer, RefusesWhatTheMapDoesNotHoldAndKeepsServing) {
     ModbusServer server(ephemeral(), {});
     ASSERT_TRUE(server.start().ok());
@@ -230,6 +277,7 @@ TEST(ModbusServer, ControlBlockWritesReachTheCallbacks) {
 TEST(ModbusServer, EightClientsAtOnceEachReadOneConsistentResult) {
     ModbusServer server(ephemeral(), {});
     ASSERT_TRUE(server.start().ok());
+    server.setFlags(true, false, false, false); // ready: the results' poses are shown
     std::atomic<bool> run{true};
     std::thread updater([&] {
         for (std::uint32_t s = 1; run; ++s)

@@ -53,9 +53,11 @@ TEST(ReplaySource, FolderInNameOrderSkippingCorruptFiles) {
     EXPECT_EQ(replay.frameCount(), 5U);
     std::vector<int> levels;
     std::string errors;
+    std::uint32_t skipped = 0;
     for (;;) {
         auto r = replay.grab(100ms);
         errors += r.error;
+        skipped += r.skipped;
         if (r.status == GrabStatus::EndOfStream) break;
         ASSERT_EQ(r.status, GrabStatus::Ok);
         ASSERT_EQ(r.frame.gray.type(), CV_8UC1);
@@ -65,7 +67,89 @@ TEST(ReplaySource, FolderInNameOrderSkippingCorruptFiles) {
     EXPECT_EQ(levels, (std::vector<int>{10, 30, 40, 50}));
     EXPECT_NE(errors.find("frame-000001.png"), std::string::npos) << errors;
     EXPECT_EQ(replay.counters().skipped, 1U);
+    EXPECT_EQ(skipped, 1U); // told to the owner with the next frame, for its counters and events
     EXPECT_EQ(replay.counters().frames, 4U);
+}
+
+// Many corrupt files before a good one: the grab result counts them all, names the first few.
+TEST(ReplaySource, ManySkippedFilesAreCountedAndTheFirstNamed) {
+    TempDir dir;
+    writeFrames(dir, 7);
+    for (int i = 0; i < 6; ++i)
+        dir.write("frame-00000" + std::to_string(i) + ".png", i % 2 == 0 ? "garbage" : "\x89PNG\r\n");
+    ReplaySource replay({dir.folder(), false, 30, false});
+    ASSERT_TRUE(replay.open().ok());
+    const GrabResult r = replay.grab(100ms);
+    ASSERT_EQ(r.status, GrabStatus::Ok) << r.error;
+    EXPECT_EQ(r.skipped, 6U);
+    EXPECT_NE(r.error.find("skipped frame-000000.png"), std::string::npos) << r.error;
+    EXPECT_NE(r.error.find("frame-000002.png"), std::string::npos) << r.error;
+    EXPECT_EQ(r.error.find("frame-000003.png"), std::string::npos) << r.error;
+    EXPECT_NE(r.error.find("and 3 more"), std::string::npos) << r.error;
+    EXPECT_EQ(r.frame.metadata["file"], "frame-000006.png");
+}
+
+// Issue 20: a --loop replay whose files were removed (the folder kept) ended for good, "ready,
+// no fault". A replay that yields nothing is a lost camera: an image gone says Lost at once
+// (no corrupt frame counted), open() fails while the folder is empty, and works again with the
+// files back.
+TEST(ReplaySource, AFolderEmptiedWhileLoopingIsLostUntilItsFilesAreBack) {
+    TempDir dir;
+    writeFrames(dir, 3);
+    ReplaySource replay({dir.folder(), false, 30, true});
+    ASSERT_TRUE(replay.open().ok());
+    for (int i = 0; i < 4; ++i)
+        ASSERT_EQ(replay.grab(10ms).status, GrabStatus::Ok) << i; // into the second pass
+    for (const auto& e : fs::directory_iterator(dir.folder()))
+        fs::remove(e.path());
+    const GrabResult gone = replay.grab(10ms);
+    EXPECT_EQ(gone.status, GrabStatus::Lost);
+    EXPECT_NE(gone.error.find("frame-000001.png is gone from"), std::string::npos) << gone.error;
+    EXPECT_EQ(gone.skipped, 0U);
+    EXPECT_EQ(replay.counters().skipped, 0U);
+    replay.close();
+    const auto empty = replay.open();
+    ASSERT_FALSE(empty.ok());
+    EXPECT_NE(empty.error().message.find("no images"), std::string::npos);
+    writeFrames(dir, 2);
+    ASSERT_TRUE(replay.open().ok());
+    for (int i = 0; i < 3; ++i)
+        EXPECT_EQ(replay.grab(10ms).status, GrabStatus::Ok) << i;
+}
+
+// Every file corrupt, from the start or from a later pass of a loop: no EndOfStream (which would
+// end the replay for good), a lost camera naming what it skipped.
+TEST(ReplaySource, APassWithoutASingleFrameIsLostNotTheEnd) {
+    TempDir dir;
+    dir.write("frame-000000.png", "not a PNG");
+    dir.write("frame-000001.png", "nor this");
+    ReplaySource bad({dir.folder(), false, 30, false});
+    ASSERT_TRUE(bad.open().ok());
+    const GrabResult r = bad.grab(10ms);
+    EXPECT_EQ(r.status, GrabStatus::Lost);
+    EXPECT_NE(r.error.find("no frame of"), std::string::npos) << r.error;
+    EXPECT_NE(r.error.find("frame-000001.png"), std::string::npos) << r.error;
+    EXPECT_EQ(r.skipped, 2U);
+
+    writeFrames(dir, 2);
+    ReplaySource looping({dir.folder(), false, 30, true});
+    ASSERT_TRUE(looping.open().ok());
+    ASSERT_EQ(looping.grab(10ms).status, GrabStatus::Ok);
+    ASSERT_EQ(looping.grab(10ms).status, GrabStatus::Ok);
+    dir.write("frame-000000.png", "broken since");
+    dir.write("frame-000001.png", "broken since");
+    const GrabResult l = looping.grab(10ms);
+    EXPECT_EQ(l.status, GrabStatus::Lost);
+    EXPECT_EQ(l.skipped, 2U);
+    EXPECT_EQ(looping.counters().loops, 1U);
+
+    // Without loop, a replay that delivered frames ends (EndOfStream) at its end.
+    writeFrames(dir, 2);
+    ReplaySource once({dir.folder(), false, 30, false});
+    ASSERT_TRUE(once.open().ok());
+    ASSERT_EQ(once.grab(10ms).status, GrabStatus::Ok);
+    ASSERT_EQ(once.grab(10ms).status, GrabStatus::Ok);
+    EXPECT_EQ(once.grab(10ms).status, GrabStatus::EndOfStream);
 }
 
 TEST(ReplaySource, AnImageDeclaringAHugeSizeIsSkippedBeforeDecoding) {

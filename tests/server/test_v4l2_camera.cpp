@@ -1,6 +1,7 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <thread>
 
 #include "server/camera/v4l2_camera.hpp"
 #include "server/light/simulated_light.hpp"
@@ -225,6 +226,7 @@ TEST(V4l2Camera, CorruptBuffersAreSkippedAndSequenceGapsCounted) {
     ASSERT_EQ(f.status, GrabStatus::Ok);
     EXPECT_NE(f.error.find("skipped frame 0"), std::string::npos) << f.error;
     EXPECT_NE(f.error.find("skipped frame 1"), std::string::npos);
+    EXPECT_EQ(f.skipped, 2U); // for the owner's counters and events
     EXPECT_EQ(rig.camera->counters().corrupt, 2U);
     EXPECT_EQ(f.frame.source_sequence, 0U);
 
@@ -250,7 +252,54 @@ TEST(V4l2Camera, CorruptBuffersAreSkippedAndSequenceGapsCounted) {
     auto g = mj.camera->grab(50ms);
     EXPECT_EQ(g.status, GrabStatus::Timeout);
     EXPECT_NE(g.error.find("skipped frame 0"), std::string::npos) << g.error;
+    EXPECT_EQ(g.skipped, 1U);
     EXPECT_EQ(mj.camera->counters().corrupt, 1U);
+}
+
+// A camera that streams and gives no usable frame (a stuck driver, only corrupt buffers) is a
+// lost camera after no_frame_timeout (at least three frame periods), not "ready" for ever; the
+// owner reopens it, and it counts from the new STREAMON.
+TEST(V4l2Camera, ACameraThatDeliversNothingIsLostAfterTheNoFrameTimeout) {
+    V4l2Options o = small();
+    o.no_frame_timeout = 50ms; // 3 frame periods at 30 fps: 100 ms
+    Rig rig(o);
+    ASSERT_TRUE(rig.camera->open().ok());
+    EXPECT_EQ(rig.camera->grab(10ms).status, GrabStatus::Timeout);
+    std::this_thread::sleep_for(60ms);
+    EXPECT_EQ(rig.camera->grab(10ms).status, GrabStatus::Timeout); // 60 ms: under three periods
+    std::this_thread::sleep_for(60ms);
+    const GrabResult silent = rig.camera->grab(10ms);
+    ASSERT_EQ(silent.status, GrabStatus::Lost);
+    EXPECT_NE(silent.error.find("no usable frame for 0.1 s (the driver delivers none)"), std::string::npos)
+        << silent.error;
+    EXPECT_EQ(rig.camera->counters().lost, 1U);
+    rig.camera->close();
+
+    ASSERT_TRUE(rig.camera->open().ok());
+    rig.state->pending_frames = 10'000'000;
+    rig.state->corrupt_next = 10'000'000; // only corrupt buffers, as fast as they are taken
+    GrabResult r;
+    std::uint32_t skipped = 0;
+    for (int i = 0; i < 100 && r.status != GrabStatus::Lost; ++i) {
+        r = rig.camera->grab(20ms);
+        skipped += r.skipped;
+        if (r.status != GrabStatus::Lost) { EXPECT_EQ(r.status, GrabStatus::Timeout); }
+    }
+    ASSERT_EQ(r.status, GrabStatus::Lost);
+    EXPECT_NE(r.error.find("no usable frame for"), std::string::npos) << r.error;
+    EXPECT_NE(r.error.find("the driver flagged the buffer as corrupt"), std::string::npos) << r.error;
+    EXPECT_GT(skipped, 0U);
+    EXPECT_EQ(skipped, rig.camera->counters().corrupt);
+    rig.camera->close();
+
+    // A good frame in time keeps it open.
+    ASSERT_TRUE(rig.camera->open().ok());
+    rig.state->corrupt_next = 0;
+    for (int i = 0; i < 4; ++i) {
+        rig.state->pending_frames = 1;
+        EXPECT_EQ(rig.camera->grab(10ms).status, GrabStatus::Ok) << i;
+        std::this_thread::sleep_for(40ms);
+    }
 }
 
 TEST(V4l2Camera, RecoversFromUnplugAndReplug) {

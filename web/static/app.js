@@ -583,7 +583,9 @@ async function loadLogs() {
   const rate = reads + noReads ? (100 * reads / (reads + noReads)).toFixed(2) + ' %' : '-';
   const rows = [['Reads (stored)', reads], ['No-reads (stored)', noReads], ['Read rate', rate], ['Valid poses', c.valid_poses || 0],
     ['Frames', c.frames || 0], ['Dropped frames', c.dropped_frames || 0], ['Since start: reads / no-reads', `${v.reads ?? '-'} / ${v.no_reads ?? '-'}`],
-    ['Reader fps', fixed(v.fps, 1)], ['Latency p50 / p99', `${fixed(v.latency_ms_p50, 1)} / ${fixed(v.latency_ms_p99, 1)} ms`]];
+    ['Reader fps', fixed(v.fps, 1)], ['Latency p50 / p99', `${fixed(v.latency_ms_p50, 1)} / ${fixed(v.latency_ms_p99, 1)} ms`],
+    ['Camera', `${v.camera_state ?? '-'}${v.camera_problem ? ': ' + v.camera_problem : ''}`],
+    ['Since start: frames skipped (corrupt)', `${v.skipped_frames ?? '-'}${v.last_skipped ? ', the last: ' + v.last_skipped.what : ''}`]];
   const cb = $('counters').tBodies[0];
   cb.replaceChildren();
   for (const [k, val] of rows) cb.append(el('tr', {}, el('th', {}, k), el('td', { class: 'num' }, val)));

@@ -45,8 +45,10 @@ def result(seq, t_ms, frame_no, flags, read_by, groups, dropped, skipped, identi
     if quality is not None:
         p += struct.pack("<2d", *quality)
     if counters is not None:
-        reads, no_reads, dropped_frames, uptime, fps, p50, p99 = counters
+        reads, no_reads, dropped_frames, uptime, fps, p50, p99, *later = counters
         p += struct.pack("<IIIIddd", reads, no_reads, dropped_frames, uptime, fps, p50, p99)
+        if later:  # skipped_frames, appended to the group after the first release (40 bytes before)
+            p += struct.pack("<I", *later)
     return p
 
 
@@ -55,7 +57,7 @@ FULL_RESULT = result(41, 1_700_000_000_123, 1234, 0x0F, 1, 0x1F, 3, 0,
                      pose=(12.5, -3.25, 250.0, 10.0, -20.0, 30.0),
                      docking=(400.0, -15.0, 2.5),
                      quality=(0.42, 12.5),
-                     counters=(1000, 20, 2, 3600, 59.5, 14.25, 22.75))
+                     counters=(1000, 20, 2, 3600, 59.5, 14.25, 22.75, 7))
 
 GOLDEN = {
     # valid frames
@@ -68,6 +70,8 @@ GOLDEN = {
     "result_all_groups.bin": frame(RESULT, 0, FULL_RESULT),
     "result_no_pattern_quality_only.bin": frame(RESULT, 0, result(42, 1_700_000_000_140, 1235, 0, 0, 0x08, 0, 5,
                                                                   quality=(0.0, 9.75))),
+    "result_counters_without_skipped_frames.bin": frame(RESULT, 0, result(45, 3, 4, 0, 0, 0x10, 0, 0,
+                                                                          counters=(5, 6, 1, 60, 30.0, 4.5, 9.0))),
     "result_identity_utf8_payload.bin": frame(RESULT, 0, result(43, 1_700_000_000_157, 1236, 0x01, 2, 0x01, 0, 0,
                                                                 identity=(0x05, -1, -1, "Dock ü-7 ✓"))),
     "result_newer_group_and_trailing_bytes.bin": frame(RESULT, 0, result(44, 1, 2, 0x01, 1, 0x21, 0, 0,
