@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <random>
+#include <utility>
 
 namespace fima::web {
 namespace {
@@ -35,8 +36,15 @@ std::string makeSetupCode() {
 } // namespace
 
 Authenticator::Authenticator(server::Store& store, AuthOptions options)
-    : store_(store), options_(options), dummy_hash_(hashPassword(randomToken(), options.pbkdf2_iterations)) {
+    : store_(store), options_(std::move(options)), dummy_hash_(hashPassword(randomToken(), options_.pbkdf2_iterations)),
+      start_wall_ms_(options_.wall_ms ? options_.wall_ms() : wallMs()),
+      start_steady_(options_.steady_now ? options_.steady_now() : std::chrono::steady_clock::now()) {
     if (auto required = setupRequired(); required && *required) setup_code_ = makeSetupCode();
+}
+
+std::int64_t Authenticator::sessionNowMs() const {
+    const auto steady = options_.steady_now ? options_.steady_now() : std::chrono::steady_clock::now();
+    return start_wall_ms_ + std::chrono::duration_cast<std::chrono::milliseconds>(steady - start_steady_).count();
 }
 
 std::string Authenticator::setupCode() const {
@@ -65,7 +73,7 @@ Expected<LoginGrant> Authenticator::grant(const std::string& user, server::UserR
     g.principal.role = role;
     g.principal.csrf_token = randomToken();
     g.principal.token_hash = sha256Hex(g.session_token);
-    const std::int64_t now = wallMs();
+    const std::int64_t now = sessionNowMs();
     const auto lifetime_ms = std::chrono::duration_cast<std::chrono::milliseconds>(options_.session_lifetime).count();
     if (auto s = store_.addSession({g.principal.token_hash, user, g.principal.csrf_token, now, now + lifetime_ms}); !s)
         return s.error();
@@ -184,8 +192,15 @@ std::optional<Principal> Authenticator::authenticate(const Request& request) con
     const std::string token = cookieValue(request, kSessionCookie);
     if (token.empty() || token.size() > 128) return std::nullopt;
     const std::string hash = sha256Hex(token);
-    auto found = store_.session(hash, wallMs());
+    const std::int64_t now = sessionNowMs();
+    auto found = store_.session(hash, now);
     if (!found || !*found) return std::nullopt;
+    const auto lifetime_ms = std::chrono::duration_cast<std::chrono::milliseconds>(options_.session_lifetime).count();
+    if ((*found)->first.expires_ms - now > lifetime_ms) {
+        // Stored by a run whose clock was behind this one's: it would outlast its lifetime.
+        static_cast<void>(store_.deleteSession(hash));
+        return std::nullopt;
+    }
     return Principal{(*found)->first.user_name, (*found)->second, (*found)->first.csrf_token, hash};
 }
 

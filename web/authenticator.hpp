@@ -24,6 +24,7 @@
 
 #include <chrono>
 #include <cstdint>
+#include <functional>
 #include <map>
 #include <mutex>
 #include <optional>
@@ -51,6 +52,11 @@ struct AuthOptions {
     std::size_t min_password_length = 8;           // bytes
     std::size_t max_password_length = 256;         // bytes (PBKDF2 takes any length; this bounds the work)
     std::size_t max_tracked_clients = 10'000;      // back-off entries kept (oldest forgotten first)
+    // The clocks of the sessions' times (tests give their own): the system's wall clock, read once
+    // when the authenticator is made, and the monotonic clock from then on (docs/http-api.md,
+    // "Access"). Empty: the system's.
+    std::function<std::int64_t()> wall_ms;
+    std::function<std::chrono::steady_clock::time_point()> steady_now;
 };
 
 // Who sent a request, from its session cookie.
@@ -94,7 +100,10 @@ class Authenticator {
     // Checks the password, subject to the back-off for `client` (its address) and `user`.
     [[nodiscard]] std::variant<LoginGrant, LoginRefusal> login(std::string_view user, std::string_view password,
                                                                std::string_view client, Clock::time_point now);
-    // The session the request's cookie names, if it is valid and not expired.
+    // The session the request's cookie names, if it is valid and not expired. Expiry is judged on
+    // sessionNowMs(), so that a step of the system clock neither ends nor stretches a session; a
+    // stored session that would last longer than session_lifetime from now (written while the
+    // clock was behind) is refused and deleted.
     [[nodiscard]] std::optional<Principal> authenticate(const Request& request) const;
     // Ends the session.
     void logout(const Principal& principal);
@@ -107,6 +116,9 @@ class Authenticator {
     [[nodiscard]] static std::string csrfCookie(const LoginGrant& grant, std::chrono::seconds lifetime);
     [[nodiscard]] static std::string clearedCookie(std::string_view name, bool http_only);
     [[nodiscard]] const AuthOptions& options() const { return options_; }
+    // The sessions' clock: the wall time when the authenticator was made plus the monotonic time
+    // since (ms since 1970). Sessions are stored with it and judged by it.
+    [[nodiscard]] std::int64_t sessionNowMs() const;
 
   private:
     struct Failures {
@@ -125,8 +137,10 @@ class Authenticator {
 
     server::Store& store_;
     const AuthOptions options_;
-    const std::string dummy_hash_; // checked for unknown users: the same cost as a wrong password
-    mutable std::mutex mutex_;     // guards the fields below
+    const std::string dummy_hash_;   // checked for unknown users: the same cost as a wrong password
+    std::int64_t start_wall_ms_ = 0; // the system clock when made: sessionNowMs()'s origin
+    std::chrono::steady_clock::time_point start_steady_;
+    mutable std::mutex mutex_; // guards the fields below
     std::map<std::string, Failures, std::less<>> failures_;
     std::string setup_code_; // empty: no setup (an account existed, or setup was done)
 };
