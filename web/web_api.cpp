@@ -37,7 +37,9 @@ std::string publicFailure(const Error& e) {
     const std::string& m = e.message;
     const auto has = [&](const char* words) { return m.find(words) != std::string::npos; };
     std::string why = "the store failed";
-    if (has("is full")) {
+    if (has("removed or replaced under the running reader")) {
+        why += ": its file was removed or replaced under the running reader (restart the reader)";
+    } else if (has("is full")) {
         why += ": the disk holding it is full (free space)";
     } else if (has("read-only") || has("cannot be written")) {
         why += ": it cannot be written (read-only)";

@@ -26,6 +26,7 @@ const char* remedy(SqliteFailure failure) {
                "went read-only): check the disk and the system log; nothing of this change was saved";
     case SqliteFailure::Other:
     case SqliteFailure::Constraint:
+    case SqliteFailure::Refused:
         break;
     }
     return "";
@@ -137,7 +138,8 @@ std::optional<std::string> SqliteStatement::columnOptionalText(int column) const
 // ---- SqliteDatabase ----
 
 SqliteDatabase::SqliteDatabase(SqliteDatabase&& other) noexcept
-    : db_(std::exchange(other.db_, nullptr)), path_(std::move(other.path_)), last_failure_(other.last_failure_) {}
+    : db_(std::exchange(other.db_, nullptr)), path_(std::move(other.path_)), last_failure_(other.last_failure_),
+      guard_(std::move(other.guard_)) {}
 
 SqliteDatabase& SqliteDatabase::operator=(SqliteDatabase&& other) noexcept {
     if (this != &other) {
@@ -145,6 +147,7 @@ SqliteDatabase& SqliteDatabase::operator=(SqliteDatabase&& other) noexcept {
         db_ = std::exchange(other.db_, nullptr);
         path_ = std::move(other.path_);
         last_failure_ = other.last_failure_;
+        guard_ = std::move(other.guard_);
     }
     return *this;
 }
@@ -187,7 +190,26 @@ Expected<SqliteDatabase> SqliteDatabase::open(const std::string& path, const Ope
     return db;
 }
 
+void SqliteDatabase::setCommitGuard(CommitGuard guard) {
+    if (db_ == nullptr) return;
+    if (!guard) {
+        sqlite3_commit_hook(db_, nullptr, nullptr);
+        guard_.reset();
+        return;
+    }
+    guard_ = std::make_unique<Guard>(Guard{std::move(guard), {}});
+    sqlite3_commit_hook(
+        db_,
+        [](void* state) -> int {
+            auto* g = static_cast<Guard*>(state);
+            g->refusal = g->check();
+            return g->refusal.empty() ? 0 : 1; // non-zero: the COMMIT becomes a ROLLBACK
+        },
+        guard_.get());
+}
+
 Expected<SqliteStatement> SqliteDatabase::prepare(std::string_view sql) {
+    if (db_ == nullptr) return failure("the store's connection is closed (it could not be opened again)");
     sqlite3_stmt* stmt = nullptr;
     const int rc = sqlite3_prepare_v2(db_, sql.data(), static_cast<int>(sql.size()), &stmt, nullptr);
     if (rc != SQLITE_OK) {
@@ -198,6 +220,7 @@ Expected<SqliteStatement> SqliteDatabase::prepare(std::string_view sql) {
 }
 
 Status SqliteDatabase::exec(std::string_view sql) {
+    if (db_ == nullptr) return failure("the store's connection is closed (it could not be opened again)");
     const std::string text(sql);
     char* message = nullptr;
     const int rc = sqlite3_exec(db_, text.c_str(), nullptr, nullptr, &message);
@@ -224,6 +247,10 @@ Error SqliteDatabase::error(int rc, std::string_view what) const {
 }
 
 Error SqliteDatabase::noteError(int rc, std::string_view what) {
+    if (rc == SQLITE_CONSTRAINT_COMMITHOOK && guard_ && !guard_->refusal.empty()) {
+        last_failure_ = SqliteFailure::Refused;
+        return failure(guard_->refusal);
+    }
     last_failure_ = sqliteFailure(rc);
     return error(rc, what);
 }

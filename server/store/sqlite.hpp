@@ -8,6 +8,8 @@
 #pragma once
 
 #include <cstdint>
+#include <functional>
+#include <memory>
 #include <optional>
 #include <string>
 #include <string_view>
@@ -34,6 +36,7 @@ enum class SqliteFailure {
     CantOpen,   // SQLITE_CANTOPEN: the file or its folder cannot be opened or created
     Constraint, // SQLITE_CONSTRAINT: a UNIQUE, CHECK or FOREIGN KEY rule refused the change
     Io,         // SQLITE_IOERR: the system refused a read or write (a failing disk, a file system gone read-only)
+    Refused,    // the connection's commit guard refused the commit (setCommitGuard): nothing was saved
 };
 [[nodiscard]] SqliteFailure sqliteFailure(int result_code);
 
@@ -115,7 +118,8 @@ class SqliteDatabase {
     ~SqliteDatabase();
 
     // Opens `path`. Errors (Io): the file cannot be opened or created; message names the path.
-    // SQLite opens lazily: a file that is not a database is found by the first statement.
+    // SQLite opens lazily: a file that is not a database is found by the first statement. A
+    // default-constructed (or moved-from) connection is closed: prepare() and exec() fail on it.
     [[nodiscard]] static Expected<SqliteDatabase> open(const std::string& path, const OpenOptions& options);
 
     // Prepares one statement. Values belong in `?` parameters, bound with bind()/bindAll().
@@ -154,6 +158,14 @@ class SqliteDatabase {
     [[nodiscard]] bool isOpen() const { return db_ != nullptr; }
     [[nodiscard]] sqlite3* handle() const { return db_; }
 
+    // Asked just before every commit of this connection, an explicit COMMIT or a statement's own
+    // (sqlite3_commit_hook): a non-empty answer turns the commit into a rollback, and the failing
+    // statement's error is "<path>: <the answer>" (failure kind Refused). It must not use this
+    // connection. The Store uses it to refuse a change that would go to a file the path no longer
+    // names (docs/store.md §9).
+    using CommitGuard = std::function<std::string()>;
+    void setCommitGuard(CommitGuard guard);
+
     // The Error for result code `rc` while doing `what`: "<path>: <what>: <sqlite message>
     // (<code name>)", and for the codes an operator can act on, what to do.
     [[nodiscard]] Error error(int rc, std::string_view what) const;
@@ -177,9 +189,14 @@ class SqliteDatabase {
             return statement->columnInt(0);
         }
     }
+    struct Guard {
+        CommitGuard check;
+        std::string refusal; // the last answer that refused a commit
+    };
     sqlite3* db_ = nullptr;
     std::string path_;
     SqliteFailure last_failure_ = SqliteFailure::Other;
+    std::unique_ptr<Guard> guard_; // on the heap: SQLite holds its address across moves
 };
 
 // A transaction: BEGIN IMMEDIATE (takes the write lock at once, so a busy database waits at the

@@ -1,5 +1,7 @@
 #include "server/store/store.hpp"
 
+#include <sys/stat.h>
+#include <sys/statvfs.h>
 #include <unistd.h>
 
 #include <cerrno>
@@ -66,8 +68,10 @@ Expected<std::string> checkProblems(SqliteDatabase& db, const char* pragma) {
     return problems;
 }
 
-Status configure(SqliteDatabase& db, const StoreOptions& options) {
-    if (!options.read_only) {
+// `degraded`: the connection of a store whose disk is full (exclusive locking already set): its
+// journal mode is left alone (WAL, which it reads with the index in memory).
+Status configure(SqliteDatabase& db, const StoreOptions& options, bool degraded = false) {
+    if (!options.read_only && !degraded) {
         auto mode = db.queryText("PRAGMA journal_mode = WAL");
         if (!mode) return mode.error();
         if (*mode != "wal") return db.failure("cannot switch the store to WAL mode (journal mode stays " + *mode + ")");
@@ -88,10 +92,68 @@ Status configure(SqliteDatabase& db, const StoreOptions& options) {
     return Done{};
 }
 
+// A store the disk cannot take writes for at open: SQLite could not make or size its -shm and
+// -wal files (a full disk says SQLITE_FULL, or an I/O error sizing the -shm; a full directory,
+// CANTOPEN).
+bool unwritableAtOpen(SqliteFailure failure) {
+    return failure == SqliteFailure::Full || failure == SqliteFailure::Io || failure == SqliteFailure::CantOpen;
+}
+
+// Read-write, never created, in exclusive locking mode set before the first access: SQLite then
+// keeps the WAL index in heap memory and needs no -shm file (https://sqlite.org/wal.html, "Use of
+// WAL without shared memory"). It reads the WAL too, so a store left by a crash reads whole.
+Expected<SqliteDatabase> openDegraded(const std::string& path, SqliteDatabase::OpenOptions o,
+                                      const StoreOptions& options) {
+    o.read_only = false;
+    o.create = false;
+    o.immutable = false;
+    auto db = SqliteDatabase::open(path, o);
+    if (!db) return db.error();
+    if (auto s = db->exec("PRAGMA locking_mode = EXCLUSIVE"); !s) return s.error();
+    if (auto s = configure(*db, options, /*degraded=*/true); !s) return s.error();
+    return db;
+}
+
+std::optional<std::uint64_t> freeBytesIn(const std::string& folder) {
+    struct statvfs fs {};
+    if (::statvfs(folder.c_str(), &fs) != 0) return std::nullopt;
+    return static_cast<std::uint64_t>(fs.f_bavail) * fs.f_frsize;
+}
+
+std::string fullProblem(std::uint64_t free_bytes) {
+    return "the disk holding the store is full (" + std::to_string(free_bytes / 1024) +
+           " KiB free): the reader reads the store and refuses every change until there is room: free space";
+}
+
+const char* const kUnwritableProblem =
+    "the store's files cannot be written (the system refused them at start-up): the reader reads the store and "
+    "refuses every change until they can be: check the disk and the system log";
+const char* const kGoneProblem =
+    "the store file was removed or replaced under the running reader: restart the reader; until then every change "
+    "is refused (it would be lost at the next start)";
+
 } // namespace
+
+const char* storeHealthName(StoreHealth health) {
+    switch (health) {
+    case StoreHealth::Ok:
+        return "ok";
+    case StoreHealth::ReadOnly:
+        return "read_only";
+    case StoreHealth::DiskFull:
+        return "disk_full";
+    case StoreHealth::Unwritable:
+        return "unwritable";
+    case StoreHealth::FileGone:
+        return "file_gone";
+    }
+    return "ok";
+}
 
 Expected<std::unique_ptr<Store>> Store::open(const std::string& path, const StoreOptions& options) {
     if (auto s = checkAccess(path, options.read_only); !s) return s.error();
+    std::error_code exists_ec;
+    const bool existed = std::filesystem::exists(path, exists_ec);
     SqliteDatabase::OpenOptions o;
     o.read_only = options.read_only;
     o.busy_timeout_ms = options.busy_timeout_ms;
@@ -109,16 +171,146 @@ Expected<std::unique_ptr<Store>> Store::open(const std::string& path, const Stor
         if (!db) return db.error();
         configured = configure(*db, options);
     }
+    StoreHealth degraded = StoreHealth::Ok;
+    std::string degraded_problem;
+    if (!configured && options.serve_when_unwritable && !options.read_only && existed &&
+        unwritableAtOpen(db->lastFailure())) {
+        *db = SqliteDatabase{}; // closed before the fallback takes its exclusive lock
+        auto fallback = openDegraded(path, o, options);
+        if (fallback) {
+            db = std::move(fallback);
+            configured = Done{};
+            const auto free = freeBytesIn(folderOf(path));
+            degraded = free && *free < kRoomToReopen ? StoreHealth::DiskFull : StoreHealth::Unwritable;
+            degraded_problem = degraded == StoreHealth::DiskFull ? fullProblem(*free) : kUnwritableProblem;
+        }
+    }
     if (!configured) return configured.error();
-    auto migrated = migrateSchema(*db, options.read_only);
+    // Degraded: nothing is written, so a store that needs a migration is refused (it would need room).
+    auto migrated = migrateSchema(*db, options.read_only || degraded != StoreHealth::Ok);
     if (!migrated) return migrated.error();
+    struct stat file {};
+    if (::stat(path.c_str(), &file) != 0) {
+        return ioError(path + ": cannot open the store: the file went away while it was opened (" +
+                       std::system_category().message(errno) + ")");
+    }
 
     std::unique_ptr<Store> store(new Store());
     store->db_ = std::move(*db);
     store->path_ = path;
+    store->options_ = options;
     store->read_only_ = options.read_only;
     store->opened_version_ = migrated->from_version;
+    store->file_device_ = static_cast<std::uint64_t>(file.st_dev);
+    store->file_inode_ = static_cast<std::uint64_t>(file.st_ino);
+    store->degraded_ = degraded;
+    store->degraded_problem_ = degraded_problem;
+    store->setCondition(degraded, degraded_problem, false);
+    store->installCommitGuard();
     return store;
+}
+
+StoreCondition Store::condition() const {
+    const std::lock_guard lock(condition_mutex_);
+    return condition_;
+}
+
+std::optional<std::uint64_t> Store::freeBytes() const { return freeBytesIn(folderOf(path_)); }
+
+void Store::setCondition(StoreHealth degraded, std::string degraded_problem, bool gone) {
+    StoreCondition c;
+    if (gone) {
+        c = {StoreHealth::FileGone, kGoneProblem};
+    } else if (degraded != StoreHealth::Ok) {
+        c = {degraded, std::move(degraded_problem)};
+    } else if (read_only_) {
+        c = {StoreHealth::ReadOnly, "the store is open read-only: every change is refused"};
+    }
+    const std::lock_guard lock(condition_mutex_);
+    condition_ = std::move(c);
+}
+
+std::string Store::fileProblem() const {
+    struct stat now {};
+    if (::stat(path_.c_str(), &now) != 0) {
+        // Gone (the file, or its folder); any other answer (a permission, an I/O error) is no
+        // proof that the file changed, and the write finds out for itself.
+        return errno == ENOENT || errno == ENOTDIR ? "removed" : "";
+    }
+    if (static_cast<std::uint64_t>(now.st_dev) != file_device_ || static_cast<std::uint64_t>(now.st_ino) != file_inode_)
+        return "replaced";
+    return "";
+}
+
+// Every commit of the connection asks first: a change that would go to a file the path no
+// longer names is rolled back instead of acknowledged (it would be lost at the next start).
+void Store::installCommitGuard() {
+    db_.setCommitGuard([this]() -> std::string {
+        if (read_only_ || fileProblem().empty()) return {};
+        setCondition(degraded_, degraded_problem_, true); // mutex_ is held by the committing call
+        return std::string("a change refused at its commit: ") + kGoneProblem + "; nothing of this change was saved";
+    });
+}
+
+StoreCondition Store::recheck() {
+    // Never waits behind a long call (an import, a backup): that call checks for itself.
+    const std::unique_lock lock(mutex_, std::try_to_lock);
+    if (!lock.owns_lock()) return condition();
+    return recheckLocked();
+}
+
+StoreCondition Store::recheckLocked() {
+    if (read_only_) return condition();
+    const bool gone = !fileProblem().empty();
+    if (gone && !gone_checkpointed_) {
+        // The WAL's pages into the file opened (through the descriptors this connection holds)
+        // and the WAL emptied: whatever the path names now, whoever opens it next does not read
+        // this file's pages from its -wal. Best effort: a reader holding the WAL makes it busy.
+        static_cast<void>(db_.exec("PRAGMA wal_checkpoint(TRUNCATE)"));
+        gone_checkpointed_ = true;
+    }
+    if (!gone) gone_checkpointed_ = false;
+    if (!gone && degraded_ != StoreHealth::Ok) {
+        const auto free = freeBytes();
+        const auto now = std::chrono::steady_clock::now();
+        if (free && *free < kRoomToReopen) {
+            degraded_ = StoreHealth::DiskFull;
+            degraded_problem_ = fullProblem(*free);
+        } else if (now - last_reopen_ >= std::chrono::seconds(1)) {
+            last_reopen_ = now;
+            reopenLocked();
+        }
+    }
+    setCondition(degraded_, degraded_problem_, gone);
+    return condition();
+}
+
+// From the degraded connection to a normal one, once the disk has room. The degraded one holds
+// the file's exclusive lock, so it is closed first; if the normal open fails, it comes back.
+void Store::reopenLocked() {
+    db_ = SqliteDatabase{};
+    SqliteDatabase::OpenOptions o;
+    o.busy_timeout_ms = options_.busy_timeout_ms;
+    o.create = false;
+    auto fresh = SqliteDatabase::open(path_, o);
+    Status ready = fresh ? configure(*fresh, options_) : Status(fresh.error());
+    if (ready) {
+        if (auto m = migrateSchema(*fresh, false); !m) ready = m.error();
+    }
+    if (ready && !fileProblem().empty()) ready = ioError(path_ + ": the file changed while it was opened again");
+    if (ready) {
+        db_ = std::move(*fresh);
+        degraded_ = StoreHealth::Ok;
+        degraded_problem_.clear();
+        installCommitGuard();
+        return;
+    }
+    if (fresh) *fresh = SqliteDatabase{};
+    if (!fileProblem().empty()) return; // not the file it had: left closed (every call fails) until a restart
+    auto back = openDegraded(path_, o, options_);
+    if (!back) return; // left closed; the next recheck tries again
+    db_ = std::move(*back);
+    installCommitGuard();
 }
 
 Status Store::integrityCheck() const {
@@ -129,11 +321,19 @@ Status Store::integrityCheck() const {
     return Done{};
 }
 
-Status Store::refuseIfReadOnly(std::string_view what) const {
-    if (!read_only_) return Done{};
-    return ioError(path_ + ": " + std::string(what) +
-                   " refused: the store is open read-only (make the file and its folder writable by the service user "
-                   "and restart the reader to change it)");
+Status Store::refuseIfCannotWrite(std::string_view what) {
+    if (read_only_) {
+        return ioError(path_ + ": " + std::string(what) +
+                       " refused: the store is open read-only (make the file and its folder writable by the service "
+                       "user and restart the reader to change it)");
+    }
+    StoreCondition c;
+    {
+        const std::lock_guard lock(mutex_);
+        c = recheckLocked(); // one stat; when degraded, a reopen if the disk has room again
+    }
+    if (c.health == StoreHealth::Ok) return Done{};
+    return ioError(path_ + ": " + std::string(what) + " refused: " + c.problem + "; nothing of this change was saved");
 }
 
 // ---- settings ----
@@ -252,7 +452,7 @@ Status Store::writeSettingsLocked(const SettingMap& values) {
 }
 
 Status Store::setSettings(const SettingMap& values) {
-    if (auto s = refuseIfReadOnly("changing settings"); !s) return s;
+    if (auto s = refuseIfCannotWrite("changing settings"); !s) return s;
     SettingMap checked;
     for (const auto& [key, value] : values) {
         if (auto s = checkJsonLimits(value); !s) return invalidArgument(key + ": " + s.error().message);
@@ -270,7 +470,7 @@ Status Store::setSettings(const SettingMap& values) {
 }
 
 Status Store::resetSetting(std::string_view key) {
-    if (auto s = refuseIfReadOnly("resetting a setting"); !s) return s;
+    if (auto s = refuseIfCannotWrite("resetting a setting"); !s) return s;
     const SettingSpec* spec = findSetting(key);
     if (spec == nullptr)
         return invalidArgument("unknown setting '" + std::string(key) + "' (docs/store.md lists them)");
@@ -285,7 +485,7 @@ Status Store::resetSetting(std::string_view key) {
 // ---- counters ----
 
 Status Store::addToCounters(const std::map<std::string, std::uint64_t>& deltas) {
-    if (auto s = refuseIfReadOnly("saving counters"); !s) return s;
+    if (auto s = refuseIfCannotWrite("saving counters"); !s) return s;
     for (const auto& [name, delta] : deltas) {
         const bool ok = !name.empty() && name.size() <= 64 &&
                         name.find_first_not_of("abcdefghijklmnopqrstuvwxyz0123456789_.") == std::string::npos;

@@ -11,6 +11,12 @@
 // A failed write changes nothing and leaves the Store usable: the service goes on with what it
 // has. A store opened read-only serves every read and refuses every write.
 //
+// What the store can do now is its condition() (docs/store.md §9): besides read-only on purpose,
+// a store opened while its disk was full (StoreOptions::serve_when_unwritable) reads and refuses
+// writes until there is room, and a store whose file was removed or replaced under it (the path
+// no longer names the device and inode it opened, checked before every write and at every
+// commit) refuses every write: such a change would be lost at the next start.
+//
 // Thread-safety: thread-safe. One connection, guarded by a mutex that every public method takes
 // for its whole call; calls are short (one transaction). Hot paths must not call it per frame:
 // the pipeline counts in a CounterBatch and looks station ids up in a MarkerIdIndex it rebuilds
@@ -18,6 +24,7 @@
 #pragma once
 
 #include <atomic>
+#include <chrono>
 #include <cstdint>
 #include <limits>
 #include <map>
@@ -43,6 +50,30 @@ struct StoreOptions {
     // Largest file size in pages of 4 KiB (PRAGMA max_page_count); 0 = no limit but the disk's.
     // A full store behaves as a full disk does: writes fail clearly, reads go on.
     std::int64_t max_pages = 0;
+    // An existing store that cannot be opened for writing because its disk is full (SQLite cannot
+    // make its -shm file) or refuses its files: opened anyway, its WAL index in memory (SQLite's
+    // exclusive locking mode: no -shm, and no other process opens the file meanwhile). Every read
+    // works, every write is refused with the reason (condition() DiskFull or Unwritable), and the
+    // file is opened normally again once the disk has room (recheck(), and before each write).
+    // Without it such a store is refused, as any store that cannot be opened (`fima config`).
+    bool serve_when_unwritable = false;
+};
+
+// What the store can do now (Store::condition()).
+enum class StoreHealth {
+    Ok,         // reads and writes
+    ReadOnly,   // opened read-only on purpose: reads only
+    DiskFull,   // opened while its disk was full: reads only, until there is room again
+    Unwritable, // opened while its files could not be written (other than a full disk): likewise
+    FileGone,   // the file was removed or replaced under the running process: reads the file it
+                // opened, refuses every write (it would be lost at the next start): restart
+};
+// "ok", "read_only", "disk_full", "unwritable", "file_gone" (the web API's /api/status).
+[[nodiscard]] const char* storeHealthName(StoreHealth health);
+
+struct StoreCondition {
+    StoreHealth health = StoreHealth::Ok;
+    std::string problem; // one sentence for people, without the path; empty when Ok
 };
 
 // One setting as the UI lists it.
@@ -160,6 +191,17 @@ class Store {
 
     [[nodiscard]] const std::string& path() const { return path_; }
     [[nodiscard]] bool readOnly() const { return read_only_; }
+    // The condition as last found (cheap: no file system call).
+    [[nodiscard]] StoreCondition condition() const;
+    // Looks again: whether the path still names the file opened (stat of the path against the
+    // device and inode recorded at open), and, when opened degraded, whether the disk has room
+    // (at least kRoomToReopen free) to open it normally again, which it then does (at most once a
+    // second). Called before every write too. Returns the condition after; while another call
+    // holds the store, the condition as last found (that call checks for itself).
+    StoreCondition recheck();
+    // Free bytes for this user on the file system holding the store (statvfs), if it answers.
+    [[nodiscard]] std::optional<std::uint64_t> freeBytes() const;
+    static constexpr std::uint64_t kRoomToReopen = std::uint64_t{1} << 20;    // 1 MiB: the -shm, the WAL's first pages
     [[nodiscard]] int schemaVersionOpened() const { return opened_version_; } // before migrating
     // PRAGMA integrity_check over the whole file (slower than the quick_check run at open: reads
     // every page and index). Errors: the problems SQLite found, or the check failing.
@@ -284,7 +326,16 @@ class Store {
 
   private:
     Store() = default;
-    Status refuseIfReadOnly(std::string_view what) const;
+    // Done when a write may go ahead; else the refusal: read-only, degraded, or the file gone
+    // ("<path>: <what> refused: <why>; nothing of this change was saved").
+    Status refuseIfCannotWrite(std::string_view what);
+    StoreCondition recheckLocked();
+    void reopenLocked();
+    void setCondition(StoreHealth degraded, std::string degraded_problem, bool gone);
+    // Why the path no longer names the file opened, or "" when it does.
+    [[nodiscard]] std::string fileProblem() const;
+    void installCommitGuard();
+    void rememberSession(const SessionRecord& session); // a login kept in memory (mutex_ held)
     [[nodiscard]] Expected<nlohmann::json> settingLocked(const SettingSpec& spec) const;
     [[nodiscard]] Expected<SettingMap> settingsLocked() const;
     Status writeSettingsLocked(const SettingMap& values);
@@ -296,9 +347,26 @@ class Store {
     mutable std::mutex mutex_;
     mutable SqliteDatabase db_; // statements need a non-const connection; guarded by mutex_
     std::string path_;
+    StoreOptions options_;
     bool read_only_ = false;
     int opened_version_ = 0;
     std::atomic<std::uint64_t> registry_generation_{0};
+    // The file opened: its device and inode (stat at open), compared with the path's.
+    std::uint64_t file_device_ = 0;
+    std::uint64_t file_inode_ = 0;
+    // Guarded by mutex_: the connection is the degraded one (exclusive locking, WAL index in
+    // memory) and why; the WAL was emptied since the file was found gone; the last reopen try.
+    StoreHealth degraded_ = StoreHealth::Ok; // Ok, DiskFull or Unwritable
+    std::string degraded_problem_;
+    bool gone_checkpointed_ = false;
+    std::chrono::steady_clock::time_point last_reopen_{};
+    // Logins while the store cannot take them (read-only, degraded, the file gone, a write the
+    // disk refused): kept in memory until they expire or the process ends, so that the web UI
+    // still lets people in to see what is wrong. A login is no change to the configuration.
+    std::map<std::string, SessionRecord, std::less<>> memory_sessions_; // by token hash; mutex_
+    // condition() without the store's mutex (a long write must not hold up a status request).
+    mutable std::mutex condition_mutex_;
+    StoreCondition condition_;
 };
 
 // Counts in memory (thread-safe, cheap: for the pipeline's per-frame counts) and writes the

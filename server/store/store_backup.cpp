@@ -165,7 +165,7 @@ Expected<json> Store::exportConfiguration() const {
 }
 
 Status Store::importConfiguration(const json& document) {
-    if (auto s = refuseIfReadOnly("restoring a configuration"); !s) return s;
+    if (auto s = refuseIfCannotWrite("restoring a configuration"); !s) return s;
     // The same limits as a body or file parsed from text: what is restored must be safe to dump.
     if (auto s = checkJsonLimits(document); !s) return invalidArgument("configuration: " + s.error().message);
     auto restored = parseConfiguration(document);

@@ -57,7 +57,7 @@ std::optional<EventLevel> parseEventLevel(std::string_view name) {
 Status Store::appendEvent(const LogEvent& event) { return appendEvents({event}); }
 
 Status Store::appendEvents(const std::vector<LogEvent>& events) {
-    if (auto s = refuseIfReadOnly("writing to the event log"); !s) return s;
+    if (auto s = refuseIfCannotWrite("writing to the event log"); !s) return s;
     for (const LogEvent& e : events) {
         if (e.source.empty() || e.message.empty()) return invalidArgument("event: empty source or message");
         if (auto s = checkText("event source", e.source, 64); !s) return s;
@@ -141,13 +141,13 @@ Expected<RetentionReport> Store::pruneEvents(std::int64_t now_ms, int retention_
 }
 
 Expected<RetentionReport> Store::pruneEvents(const EventAgeLimit& age, std::int64_t max_rows) {
-    if (auto s = refuseIfReadOnly("pruning the event log"); !s) return s.error();
+    if (auto s = refuseIfCannotWrite("pruning the event log"); !s) return s.error();
     const std::lock_guard lock(mutex_);
     return pruneLocked(age, max_rows);
 }
 
 Expected<RetentionReport> Store::pruneEvents(std::int64_t now_ms) {
-    if (auto s = refuseIfReadOnly("pruning the event log"); !s) return s.error();
+    if (auto s = refuseIfCannotWrite("pruning the event log"); !s) return s.error();
     const std::lock_guard lock(mutex_);
     auto values = settingsLocked();
     if (!values) return values.error();

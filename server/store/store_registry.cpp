@@ -72,7 +72,7 @@ Expected<std::optional<CalibrationRecord>> Store::activeCalibration() const {
 }
 
 Expected<std::int64_t> Store::addCalibration(std::string_view name, const json& calibration, bool activate) {
-    if (auto s = refuseIfReadOnly("adding a calibration"); !s) return s.error();
+    if (auto s = refuseIfCannotWrite("adding a calibration"); !s) return s.error();
     if (auto s = checkCalibrationName(name); !s) return s.error();
     // Whoever built it, what is stored must be safe to dump when it is read back.
     if (auto s = checkJsonLimits(calibration); !s) return invalidArgument("calibration: " + s.error().message);
@@ -106,7 +106,7 @@ Expected<std::int64_t> Store::addCalibrationText(std::string_view name, std::str
 }
 
 Status Store::activateCalibration(std::int64_t id) {
-    if (auto s = refuseIfReadOnly("activating a calibration"); !s) return s;
+    if (auto s = refuseIfCannotWrite("activating a calibration"); !s) return s;
     const std::lock_guard lock(mutex_);
     auto tx = SqliteTransaction::begin(db_);
     if (!tx) return tx.error();
@@ -117,7 +117,7 @@ Status Store::activateCalibration(std::int64_t id) {
 }
 
 Status Store::deleteCalibration(std::int64_t id) {
-    if (auto s = refuseIfReadOnly("deleting a calibration"); !s) return s;
+    if (auto s = refuseIfCannotWrite("deleting a calibration"); !s) return s;
     const std::lock_guard lock(mutex_);
     auto active = db_.queryInt("SELECT count(*) FROM calibrations WHERE id = ? AND active = 1", id);
     if (!active) return active.error();
@@ -159,7 +159,7 @@ Expected<std::optional<MarkerEntry>> Store::marker(std::string_view payload) con
 }
 
 Status Store::addMarker(const MarkerEntry& entry) {
-    if (auto s = refuseIfReadOnly("adding a station"); !s) return s;
+    if (auto s = refuseIfCannotWrite("adding a station"); !s) return s;
     if (auto s = checkMarker(entry); !s) return s;
     const std::lock_guard lock(mutex_);
     auto exists = db_.queryInt("SELECT count(*) FROM markers WHERE payload = ?", entry.payload);
@@ -173,7 +173,7 @@ Status Store::addMarker(const MarkerEntry& entry) {
 }
 
 Status Store::updateMarker(const MarkerEntry& entry) {
-    if (auto s = refuseIfReadOnly("changing a station"); !s) return s;
+    if (auto s = refuseIfCannotWrite("changing a station"); !s) return s;
     if (auto s = checkMarker(entry); !s) return s;
     const std::lock_guard lock(mutex_);
     if (auto s = db_.run("UPDATE markers SET name = ?, note = ?, updated_ms = ? WHERE payload = ?", entry.name,
@@ -187,7 +187,7 @@ Status Store::updateMarker(const MarkerEntry& entry) {
 }
 
 Status Store::deleteMarker(std::string_view payload) {
-    if (auto s = refuseIfReadOnly("deleting a station"); !s) return s;
+    if (auto s = refuseIfCannotWrite("deleting a station"); !s) return s;
     const std::lock_guard lock(mutex_);
     if (auto s = db_.run("DELETE FROM markers WHERE payload = ?", payload); !s) return s;
     if (db_.changes() == 0) return invalidArgument("payload '" + std::string(payload) + "' is not registered");
@@ -196,7 +196,7 @@ Status Store::deleteMarker(std::string_view payload) {
 }
 
 Expected<MarkerImportReport> Store::importMarkersCsv(std::string_view csv, bool update_existing) {
-    if (auto s = refuseIfReadOnly("importing stations"); !s) return s.error();
+    if (auto s = refuseIfCannotWrite("importing stations"); !s) return s.error();
     auto rows = parseCsv(csv);
     if (!rows) return invalidArgument("CSV: " + rows.error().message);
     std::vector<std::pair<int, MarkerEntry>> entries;

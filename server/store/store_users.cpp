@@ -66,7 +66,7 @@ Expected<std::int64_t> Store::userCount() const {
 }
 
 Status Store::addUser(const UserRecord& user, bool only_if_none) {
-    if (auto s = refuseIfReadOnly("adding a user"); !s) return s;
+    if (auto s = refuseIfCannotWrite("adding a user"); !s) return s;
     if (auto s = checkUserName(user.name); !s) return s;
     if (auto s = checkToken("password hash", user.password_hash, 512); !s) return s;
     const std::lock_guard lock(mutex_);
@@ -87,7 +87,7 @@ Status Store::addUser(const UserRecord& user, bool only_if_none) {
 }
 
 Status Store::setUserPassword(std::string_view name, std::string_view password_hash) {
-    if (auto s = refuseIfReadOnly("changing a password"); !s) return s;
+    if (auto s = refuseIfCannotWrite("changing a password"); !s) return s;
     if (auto s = checkToken("password hash", password_hash, 512); !s) return s;
     const std::lock_guard lock(mutex_);
     auto tx = SqliteTransaction::begin(db_);
@@ -98,11 +98,13 @@ Status Store::setUserPassword(std::string_view name, std::string_view password_h
         return s;
     if (db_.changes() == 0) return invalidArgument("no user '" + std::string(name) + "'");
     if (auto s = db_.run("DELETE FROM sessions WHERE user_name = ?", name); !s) return s;
-    return tx->commit();
+    if (auto s = tx->commit(); !s) return s;
+    std::erase_if(memory_sessions_, [&](const auto& kv) { return kv.second.user_name == name; });
+    return Done{};
 }
 
 Status Store::deleteUser(std::string_view name) {
-    if (auto s = refuseIfReadOnly("deleting a user"); !s) return s;
+    if (auto s = refuseIfCannotWrite("deleting a user"); !s) return s;
     const std::lock_guard lock(mutex_);
     auto tx = SqliteTransaction::begin(db_);
     if (!tx) return tx.error();
@@ -115,26 +117,57 @@ Status Store::deleteUser(std::string_view name) {
     }
     if (auto s = db_.run("DELETE FROM sessions WHERE user_name = ?", name); !s) return s;
     if (auto s = db_.run("DELETE FROM users WHERE name = ?", name); !s) return s;
-    return tx->commit();
+    if (auto s = tx->commit(); !s) return s;
+    std::erase_if(memory_sessions_, [&](const auto& kv) { return kv.second.user_name == name; });
+    return Done{};
 }
 
+void Store::rememberSession(const SessionRecord& session) {
+    constexpr std::size_t kMaxMemorySessions = 1000; // logins are slowed per client (web/authenticator)
+    std::erase_if(memory_sessions_, [&](const auto& kv) { return kv.second.expires_ms <= session.created_ms; });
+    while (memory_sessions_.size() >= kMaxMemorySessions) {
+        auto oldest =
+            std::min_element(memory_sessions_.begin(), memory_sessions_.end(),
+                             [](const auto& a, const auto& b) { return a.second.created_ms < b.second.created_ms; });
+        memory_sessions_.erase(oldest);
+    }
+    memory_sessions_[session.token_hash] = session;
+}
+
+// A store that cannot take the session (read-only, degraded, its file gone, or a write the disk
+// refuses) keeps it in memory: the login lasts until it expires or the process ends.
 Status Store::addSession(const SessionRecord& session) {
-    if (auto s = refuseIfReadOnly("logging in"); !s) return s;
     if (auto s = checkToken("session token hash", session.token_hash, 128); !s) return s;
     if (auto s = checkToken("CSRF token", session.csrf_token, 128); !s) return s;
+    const bool writable = static_cast<bool>(refuseIfCannotWrite("logging in"));
     const std::lock_guard lock(mutex_);
     auto known = db_.queryInt("SELECT count(*) FROM users WHERE name = ?", session.user_name);
     if (!known) return known.error();
     if (*known == 0) return invalidArgument("no user '" + session.user_name + "'");
-    return db_.run("INSERT INTO sessions (token_hash, user_name, csrf_token, created_ms, expires_ms) "
-                   "VALUES (?, ?, ?, ?, ?)",
-                   session.token_hash, session.user_name, session.csrf_token, session.created_ms, session.expires_ms);
+    if (writable) {
+        auto stored =
+            db_.run("INSERT INTO sessions (token_hash, user_name, csrf_token, created_ms, expires_ms) "
+                    "VALUES (?, ?, ?, ?, ?)",
+                    session.token_hash, session.user_name, session.csrf_token, session.created_ms, session.expires_ms);
+        const SqliteFailure why = db_.lastFailure();
+        if (stored || (why != SqliteFailure::Full && why != SqliteFailure::Io && why != SqliteFailure::ReadOnly &&
+                       why != SqliteFailure::Refused))
+            return stored;
+    }
+    rememberSession(session);
+    return Done{};
 }
 
 Expected<std::optional<std::pair<SessionRecord, UserRole>>> Store::session(std::string_view token_hash,
                                                                            std::int64_t now_ms) const {
     using Found = std::optional<std::pair<SessionRecord, UserRole>>;
     const std::lock_guard lock(mutex_);
+    if (const auto kept = memory_sessions_.find(token_hash); kept != memory_sessions_.end()) {
+        if (kept->second.expires_ms <= now_ms) return Found{};
+        auto role = db_.queryText("SELECT role FROM users WHERE name = ?", kept->second.user_name);
+        if (!role) return Found{}; // the user is gone
+        return Found{std::pair{kept->second, parseUserRole(*role).value_or(UserRole::Viewer)}};
+    }
     auto st = db_.prepare("SELECT s.token_hash, s.user_name, s.csrf_token, s.created_ms, s.expires_ms, u.role "
                           "FROM sessions s JOIN users u ON u.name = s.user_name "
                           "WHERE s.token_hash = ? AND s.expires_ms > ?",
@@ -148,13 +181,24 @@ Expected<std::optional<std::pair<SessionRecord, UserRole>>> Store::session(std::
 }
 
 Status Store::deleteSession(std::string_view token_hash) {
-    if (auto s = refuseIfReadOnly("logging out"); !s) return s;
+    {
+        const std::lock_guard lock(mutex_);
+        if (const auto kept = memory_sessions_.find(token_hash); kept != memory_sessions_.end()) {
+            memory_sessions_.erase(kept);
+            return Done{};
+        }
+    }
+    if (auto s = refuseIfCannotWrite("logging out"); !s) return s;
     const std::lock_guard lock(mutex_);
     return db_.run("DELETE FROM sessions WHERE token_hash = ?", token_hash);
 }
 
 Expected<std::int64_t> Store::pruneSessions(std::int64_t now_ms) {
-    if (auto s = refuseIfReadOnly("pruning sessions"); !s) return s.error();
+    {
+        const std::lock_guard lock(mutex_);
+        std::erase_if(memory_sessions_, [&](const auto& kv) { return kv.second.expires_ms <= now_ms; });
+    }
+    if (auto s = refuseIfCannotWrite("pruning sessions"); !s) return s.error();
     const std::lock_guard lock(mutex_);
     if (auto s = db_.run("DELETE FROM sessions WHERE expires_ms <= ?", now_ms); !s) return s.error();
     return db_.changes();

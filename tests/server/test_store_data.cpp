@@ -1,6 +1,11 @@
 // Calibrations, marker registry, event log, counters, backup and restore.
 #include <gtest/gtest.h>
 
+#include <chrono>
+#include <cstdio>
+#include <filesystem>
+#include <thread>
+
 #include "core/common/csv.hpp"
 #include "core/marker/marker_ids.hpp"
 #include "server/store/event_retention.hpp"
@@ -498,4 +503,93 @@ TEST_F(StoreData, JsonBeyondTheLimitsIsNeitherStoredNorReadBackDeep) {
     ASSERT_EQ(list->size(), 1U);
     EXPECT_TRUE(list->front().calibration.is_null());
     EXPECT_EQ(json(*store_->exportConfiguration())["calibrations"][0]["calibration"].dump(), "null");
+}
+
+// The store's file removed under the running process: every change is refused before it is
+// acknowledged (it would go to the unlinked file and be lost at the next start), reads go on from
+// the file opened, and a login is kept in memory. Moved back, changes work again.
+TEST_F(StoreData, AFileRemovedUnderTheStoreRefusesEveryChangeAndReadsOn) {
+    const std::string path = dir_.file("fima.db");
+    ASSERT_TRUE(store_->setSetting("camera.fps", 25));
+    ASSERT_TRUE(store_->addUser({"admin", "pbkdf2-sha256$1$s$h", fima::server::UserRole::Admin, 0, 0}));
+    EXPECT_EQ(store_->recheck().health, fima::server::StoreHealth::Ok);
+    ASSERT_EQ(std::rename(path.c_str(), (path + ".away").c_str()), 0);
+    auto refused = store_->setSetting("camera.fps", 30);
+    ASSERT_FALSE(refused.ok());
+    EXPECT_TRUE(contains(refused.error().message,
+                         path + ": changing settings refused: the store file was removed or replaced under the "
+                                "running reader: restart the reader"))
+        << refused.error().message;
+    EXPECT_TRUE(contains(refused.error().message, "nothing of this change was saved"));
+    const auto c = store_->condition();
+    EXPECT_EQ(c.health, fima::server::StoreHealth::FileGone);
+    EXPECT_EQ(std::string(fima::server::storeHealthName(c.health)), "file_gone");
+    EXPECT_FALSE(contains(c.problem, path)) << c.problem; // said without the path
+    EXPECT_FALSE(store_->addMarker({"ST-001", "", "", 0, 0}).ok());
+    EXPECT_FALSE(store_->appendEvent({0, 1, EventLevel::Info, "test", "lost", {}}).ok());
+    EXPECT_FALSE(store_->addToCounters({{"frames", 1}}).ok());
+    EXPECT_EQ(*store_->settingInt("camera.fps"), 25);
+    EXPECT_TRUE(store_->addSession({"h1", "admin", "c1", 1000, 4'000'000'000'000}));
+    EXPECT_TRUE(store_->session("h1", 2000)->has_value());
+    EXPECT_TRUE(store_->deleteSession("h1"));
+    EXPECT_FALSE(store_->session("h1", 2000)->has_value());
+
+    ASSERT_EQ(std::rename((path + ".away").c_str(), path.c_str()), 0);
+    EXPECT_EQ(store_->recheck().health, fima::server::StoreHealth::Ok);
+    EXPECT_TRUE(store_->setSetting("camera.fps", 30));
+    store_.reset();
+    auto again = Store::open(path);
+    ASSERT_TRUE(again) << again.error().message;
+    EXPECT_EQ(*(*again)->settingInt("camera.fps"), 30);
+    EXPECT_TRUE((*again)->markers()->empty());
+}
+
+// `mv backup.db fima.db` under the running process: the path names another file (device and
+// inode differ). Changes are refused; after a restart the store is the backup, the WAL of the
+// replaced file applied to nothing, and whatever was acknowledged before the backup was made is there.
+TEST_F(StoreData, AFileReplacedUnderTheStoreRefusesEveryChangeAndTheBackupOpensIntact) {
+    const std::string path = dir_.file("fima.db");
+    const std::string backup = dir_.file("backup.db");
+    ASSERT_TRUE(store_->addMarker({"ST-001", "before the backup", "", 0, 0}));
+    ASSERT_TRUE(store_->backupDatabase(backup));
+    ASSERT_TRUE(store_->addMarker({"ST-002", "after the backup", "", 0, 0}));
+    ASSERT_EQ(std::rename(backup.c_str(), path.c_str()), 0);
+    auto refused = store_->addMarker({"ST-003", "after the swap", "", 0, 0});
+    ASSERT_FALSE(refused.ok());
+    EXPECT_TRUE(contains(refused.error().message, "removed or replaced")) << refused.error().message;
+    EXPECT_EQ(store_->condition().health, fima::server::StoreHealth::FileGone);
+    EXPECT_EQ(store_->markers()->size(), 2U); // reads from the file it opened
+    // Once found, the WAL was emptied into the replaced file: nothing of it applies to the backup.
+    EXPECT_EQ(std::filesystem::file_size(path + "-wal"), 0U);
+    store_.reset();
+    auto restarted = Store::open(path);
+    ASSERT_TRUE(restarted) << restarted.error().message;
+    EXPECT_TRUE((*restarted)->integrityCheck());
+    const auto markers = (*restarted)->markers();
+    ASSERT_EQ(markers->size(), 1U);
+    EXPECT_EQ(markers->front().payload, "ST-001");
+}
+
+// A file swapped between the check before a change and its commit (here while the change waits
+// for another connection's write lock): the commit guard refuses it, so it is not acknowledged.
+TEST_F(StoreData, AFileReplacedDuringAChangeIsRefusedAtItsCommit) {
+    const std::string path = dir_.file("fima.db");
+    ASSERT_TRUE(store_->backupDatabase(dir_.file("other.db")));
+    auto blocker = fima::server::SqliteDatabase::open(path, {});
+    ASSERT_TRUE(blocker) << blocker.error().message;
+    ASSERT_TRUE(blocker->exec("BEGIN IMMEDIATE"));
+    std::thread swap([&] {
+        std::this_thread::sleep_for(std::chrono::milliseconds(300)); // the change is waiting for the lock
+        std::rename(dir_.file("other.db").c_str(), path.c_str());
+        static_cast<void>(blocker->exec("ROLLBACK"));
+    });
+    CounterBatch batch;
+    batch.add("frames", 5);
+    auto refused = batch.flush(*store_); // checked before the swap, committed after it
+    swap.join();
+    ASSERT_FALSE(refused.ok());
+    EXPECT_TRUE(contains(refused.error().message, "refused at its commit")) << refused.error().message;
+    EXPECT_EQ(batch.pending().at("frames"), 5U); // kept for a later flush
+    EXPECT_EQ(store_->condition().health, fima::server::StoreHealth::FileGone);
+    EXPECT_TRUE(store_->counters()->empty()); // rolled back in the file opened too
 }

@@ -1,9 +1,15 @@
 // Opening the store: migrations from v1, and the files it must refuse or serve read-only.
 #include <gtest/gtest.h>
 
+#include <sys/resource.h>
 #include <sys/stat.h>
+#include <sys/wait.h>
+#include <unistd.h>
 
+#include <csignal>
 #include <filesystem>
+#include <functional>
+#include <thread>
 
 #include <sqlite3.h>
 
@@ -356,4 +362,141 @@ TEST(StoreOpen, AnIoErrorIsAFailureOfItsOwn) {
     EXPECT_EQ(sqliteFailure(SQLITE_IOERR_FSYNC), SqliteFailure::Io);
     EXPECT_EQ(sqliteFailure(SQLITE_IOERR), SqliteFailure::Io);
     EXPECT_EQ(sqliteFailure(SQLITE_FULL), SqliteFailure::Full);
+}
+
+namespace {
+
+// Runs `check` in a child process (for what changes the whole process, such as a file size
+// limit) and returns its answer; the child exits without returning into the test framework.
+std::string runInChild(const std::function<std::string()>& check) {
+    int fds[2];
+    if (::pipe(fds) != 0) return "pipe failed";
+    const pid_t pid = ::fork();
+    if (pid == 0) {
+        ::close(fds[0]);
+        const std::string answer = check();
+        const char* p = answer.data();
+        std::size_t left = answer.size();
+        while (left > 0) {
+            const ssize_t n = ::write(fds[1], p, left);
+            if (n <= 0) break;
+            p += n;
+            left -= static_cast<std::size_t>(n);
+        }
+        ::_exit(0);
+    }
+    ::close(fds[1]);
+    std::string answer;
+    char buffer[4096];
+    for (;;) {
+        const ssize_t n = ::read(fds[0], buffer, sizeof buffer);
+        if (n <= 0) break;
+        answer.append(buffer, static_cast<std::size_t>(n));
+    }
+    ::close(fds[0]);
+    int status = 0;
+    ::waitpid(pid, &status, 0);
+    return answer;
+}
+
+StoreOptions servedWhenUnwritable() {
+    StoreOptions o;
+    o.serve_when_unwritable = true;
+    return o;
+}
+
+fima::server::SessionRecord sessionOf(const std::string& user, const std::string& hash) {
+    return {hash, user, "csrf-" + hash, 1000, 4'000'000'000'000};
+}
+
+} // namespace
+
+// An existing store whose -shm file cannot be sized at open (here a file size limit below the
+// 32 KiB it needs, as a full disk refuses it): refused by default; with serve_when_unwritable
+// read with the WAL index in memory, every change refused with the reason, logins kept in memory,
+// and opened normally again, by the next write, once the files can be written.
+TEST(StoreOpen, AStoreWhoseFilesCannotBeWrittenAtOpenIsReadAndOpenedNormallyOnceTheyCan) {
+    TempDir dir;
+    const auto path = dir.file("fima.db");
+    {
+        auto store = Store::open(path);
+        ASSERT_TRUE(store) << store.error().message;
+        ASSERT_TRUE((*store)->setSetting("camera.fps", 25));
+        ASSERT_TRUE((*store)->addMarker({"ST-001", "Bay 1", "", 0, 0}));
+        ASSERT_TRUE((*store)->addUser({"admin", "pbkdf2-sha256$1$s$h", fima::server::UserRole::Admin, 0, 0}));
+    }
+    ASSERT_FALSE(std::filesystem::exists(path + "-shm")); // a clean close removes it
+    const std::string answer = runInChild([&]() -> std::string {
+        ::signal(SIGXFSZ, SIG_IGN); // a write past the limit fails with EFBIG instead
+        rlimit limit{};
+        ::getrlimit(RLIMIT_FSIZE, &limit);
+        rlimit small = limit;
+        small.rlim_cur = 16 * 1024;
+        if (::setrlimit(RLIMIT_FSIZE, &small) != 0) return "setrlimit failed";
+        auto refused = Store::open(path);
+        if (refused) return "opened normally although the -shm cannot be sized";
+        auto opened = Store::open(path, servedWhenUnwritable());
+        if (!opened) return "degraded open: " + opened.error().message;
+        Store& store = **opened;
+        auto c = store.condition();
+        if (c.health != fima::server::StoreHealth::Unwritable) return "condition " + c.problem;
+        if (std::string(fima::server::storeHealthName(c.health)) != "unwritable") return "name";
+        auto fps = store.settingInt("camera.fps");
+        if (!fps || *fps != 25) return "the stored setting is not read";
+        if (!store.marker("ST-001") || !*store.marker("ST-001")) return "the marker is not read";
+        auto set = store.setSetting("camera.fps", 30);
+        if (set) return "a change was accepted";
+        if (!contains(set.error().message, path + ": changing settings refused: the store's files cannot be written") ||
+            !contains(set.error().message, "nothing of this change was saved"))
+            return "refusal: " + set.error().message;
+        // A login is no change: kept in memory, found, ended.
+        if (!store.addSession(sessionOf("admin", "h1"))) return "a login was refused";
+        auto found = store.session("h1", 2000);
+        if (!found || !*found || (*found)->second != fima::server::UserRole::Admin) return "the login is not found";
+        // Still unwritable: recheck tries to open it normally, fails, and reads on degraded.
+        std::this_thread::sleep_for(std::chrono::milliseconds(1100));
+        if (store.recheck().health != fima::server::StoreHealth::Unwritable) return "recheck: not unwritable";
+        if (!store.settingInt("camera.fps")) return "no read after a failed reopen";
+        // The files can be written again: the next change (a second after the last try) opens it normally.
+        if (::setrlimit(RLIMIT_FSIZE, &limit) != 0) return "setrlimit back failed";
+        std::this_thread::sleep_for(std::chrono::milliseconds(1100));
+        if (auto again = store.setSetting("camera.fps", 30); !again) return "after room: " + again.error().message;
+        if (store.condition().health != fima::server::StoreHealth::Ok) return "not ok after the reopen";
+        auto still = store.session("h1", 2000);
+        if (!still || !*still) return "the login kept in memory was lost";
+        return "ok";
+    });
+    EXPECT_EQ(answer, "ok");
+    auto store = Store::open(path);
+    ASSERT_TRUE(store) << store.error().message;
+    EXPECT_EQ(*(*store)->settingInt("camera.fps"), 30);
+    EXPECT_TRUE((*store)->integrityCheck());
+}
+
+// The commit guard turns a commit into a rollback and says why; nothing of it is saved.
+TEST(StoreOpen, ACommitGuardThatRefusesRollsTheCommitBack) {
+    TempDir dir;
+    auto db = SqliteDatabase::open(dir.file("t.db"), {});
+    ASSERT_TRUE(db) << db.error().message;
+    ASSERT_TRUE(db->exec("PRAGMA journal_mode = WAL; CREATE TABLE t (x)"));
+    std::string answer = "no";
+    db->setCommitGuard([&] { return answer; });
+    auto refused = db->run("INSERT INTO t VALUES (1)");
+    ASSERT_FALSE(refused.ok());
+    EXPECT_EQ(db->lastFailure(), SqliteFailure::Refused);
+    EXPECT_EQ(refused.error().message, dir.file("t.db") + ": no");
+    {
+        auto tx = fima::server::SqliteTransaction::begin(*db);
+        ASSERT_TRUE(tx);
+        ASSERT_TRUE(db->run("INSERT INTO t VALUES (2)"));
+        EXPECT_FALSE(tx->commit().ok());
+    }
+    EXPECT_EQ(*db->queryInt("SELECT count(*) FROM t"), 0);
+    answer.clear();
+    EXPECT_TRUE(db->run("INSERT INTO t VALUES (3)"));
+    EXPECT_EQ(*db->queryInt("SELECT count(*) FROM t"), 1);
+    SqliteDatabase closed;
+    auto nothing = closed.prepare("SELECT 1");
+    ASSERT_FALSE(nothing.ok());
+    EXPECT_TRUE(contains(nothing.error().message, "closed")) << nothing.error().message;
 }

@@ -1282,6 +1282,30 @@ TEST_F(WebApiTest, A500SaysWhatFailedWithoutPathSqlOrLibraryTextAndLogsTheDetail
     EXPECT_EQ(leaks(malformed.body), "") << malformed.body;
 }
 
+// The store's file replaced under the running server (`mv backup.db fima.db`): a change is 500
+// with what to do and without the path, nothing of it is stored, the session in use goes on, and
+// a new login is let in (kept in memory) so that people can see what is wrong.
+TEST_F(WebApiTest, AStoreFileReplacedUnderTheServerRefusesChangesSayingRestartAndLoginsGoOn) {
+    WebClient a = admin();
+    ASSERT_EQ(a.put("/api/settings", {{"web.jpeg_quality", 40}}).status, 200);
+    const std::string path = dir_.file("fima.db");
+    ASSERT_TRUE(store_->backupDatabase(dir_.file("backup.db")));
+    ASSERT_EQ(std::rename(dir_.file("backup.db").c_str(), path.c_str()), 0);
+    auto refused = a.put("/api/settings", {{"web.jpeg_quality", 41}});
+    EXPECT_EQ(refused.status, 500);
+    EXPECT_EQ(refused.error(), "the store failed: its file was removed or replaced under the running reader (restart "
+                               "the reader); nothing of this change was saved; see the event log")
+        << refused.body;
+    EXPECT_FALSE(contains(refused.body, "fima.db")) << refused.body;
+    EXPECT_EQ(a.post("/api/markers", {{"payload", "ST-001"}}).status, 500);
+    EXPECT_FALSE(*store_->marker("ST-001"));
+    EXPECT_EQ(*store_->settingInt("web.jpeg_quality"), 40);
+    EXPECT_EQ(a.get("/api/status").status, 200);
+    WebClient b = client();
+    EXPECT_EQ(b.post("/api/auth/login", {{"user", "admin"}, {"password", kPassword}}).status, 200);
+    EXPECT_EQ(b.get("/api/settings").status, 200);
+}
+
 TEST_F(WebApiTest, EveryCalibrationMarkerAndSettingWriteLeavesAnEventWithTheUser) {
     WebClient a = admin();
     using boost::beast::http::verb;
