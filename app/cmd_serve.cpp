@@ -90,6 +90,9 @@ void addServeCommand(CLI::App& app, int& exit_code) {
     cmd->add_flag("--as-fast-as-possible", a->fast, "replay without real-time pacing");
     cmd->add_flag("--exit-at-end", a->options.exit_at_end, "stop when a replay ends");
     cmd->add_flag("--loop", a->options.replay_loop, "start a replay again at its end");
+    cmd->add_flag("--read-only-store", a->options.read_only_store,
+                  "open the store read-only (a read-only file or medium): settings cannot change, no event or "
+                  "counter is kept, web logins last until the reader stops");
     cmd->callback([a, &exit_code] { exit_code = runServe(*a); });
 }
 

@@ -94,7 +94,9 @@ Status ReaderService::start() {
     auto notifier = server::SystemdNotifier::fromEnvironment();
     if (!notifier) return notifier.error();
     notifier_ = *notifier;
-    auto store = server::Store::open(options_.db);
+    server::StoreOptions store_options;
+    store_options.read_only = options_.read_only_store;
+    auto store = server::Store::open(options_.db, store_options);
     if (!store) return store.error();
     store_ = std::move(*store);
     // The event log's retention clock starts from the log's end, before this run writes to it.

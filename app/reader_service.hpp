@@ -62,8 +62,9 @@ struct ServeOptions {
     std::chrono::seconds status_interval{5}; // the status line in the log
     std::optional<double> run_for_s;         // stop after this long (tests, demos)
     bool replay_real_time = true;
-    bool exit_at_end = false; // a finite replay ends the service
-    bool replay_loop = false; // a replay starts again at its end
+    bool exit_at_end = false;     // a finite replay ends the service
+    bool replay_loop = false;     // a replay starts again at its end
+    bool read_only_store = false; // --read-only-store: the store is read, never written (docs/store.md §9)
 };
 
 class ReaderService { // NOLINT(clang-analyzer-optin.performance.Padding): grouped by role, one instance per process

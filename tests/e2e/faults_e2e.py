@@ -269,6 +269,32 @@ class StoreUnwritable(ServerCase):
         self.addCleanup(unprotect)
         self.run_fault(s, protect, unprotect, "cannot be written (read-only)")
 
+    def test_serving_a_store_that_cannot_be_written(self):
+        """A store the service cannot write is refused at start, naming --read-only-store; with it,
+        the reader serves and writes nothing."""
+        folder = os.path.join(self.dir, "ro")
+        os.mkdir(folder)
+        db = os.path.join(folder, "fima.db")
+        self.config_set(db, "camera.fps", 30)
+        ok, why = chattr("+i", db, folder)
+        if not ok:
+            self.skipTest(f"cannot set the immutable attribute ({why}): needs CAP_LINUX_IMMUTABLE (root)")
+        self.addCleanup(lambda: chattr("-i", folder, db))
+        with open(db, "rb") as f:
+            before = f.read()
+        out = subprocess.run([FIMA, "serve", "--db", db, "--run-for", "1"], capture_output=True, text=True,
+                             timeout=LIMIT)
+        self.assertEqual(out.returncode, 1, out.stderr)
+        self.assertIn("fima serve --read-only-store", out.stderr)
+        s = self.start("--read-only-store", db=db)
+        client = sl.FimaClient(FIMA, s.ports["stream"], "stream")
+        self.addCleanup(client.stop)
+        client.wait_results(10, LIMIT)
+        self.stop(s)
+        self.assertIn("is read-only", s.log_text())
+        with open(db, "rb") as f:
+            self.assertEqual(f.read(), before)
+
 
 class KillDuringWrites(ServerCase):
     def test_every_acknowledged_write_survives_kill_9(self):
