@@ -171,9 +171,15 @@ Status ReaderService::start() {
         ro.directory = *options_.recordings;
         ro.save_on_no_read = true;
         ro.calibration = calibration_file_; // a replay of a recording gives the same poses
+        ro.max_bytes = settingOr<std::uint64_t>(*store_, "recordings.max_mb", 512) << 20;
+        ro.keep_free_bytes = settingOr<std::uint64_t>(*store_, "recordings.keep_free_mb", 256) << 20;
         auto rec = server::FrameRecorder::create(ro, bus_);
         if (!rec) return rec.error();
         recorder_ = std::move(*rec);
+        if (const auto removed = recorder_->stats().partials_removed; removed > 0)
+            logEvent(server::EventLevel::Warning, "recorder",
+                     std::to_string(removed) + " recording(s) left half-saved by an interrupted save removed from " +
+                         *options_.recordings);
     }
 
     control_feed_ = bus_.subscribe(2);

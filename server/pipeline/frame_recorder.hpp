@@ -4,8 +4,16 @@
 //   frame-000000.png ...  the frames, lossless
 //   frames.jsonl          one line a frame: {"file","time_ms", "result": frameResultJson(...)}
 //   recording.json        why and when it was saved, how many frames
-// A folder is written under a temporary name and renamed when complete, so a crash never leaves a
-// half recording that looks whole; the oldest recordings beyond max_recordings are deleted.
+// A folder is written under a temporary name (.rec-...partial) and renamed when complete, so a
+// crash never leaves a half recording that looks whole; the temporary folders a crash left are
+// removed when the recorder starts. Folders are named rec-<sequence>-<UTC time>-<reason>: the
+// sequence (8 digits, one more than the highest found at start) orders them, never the wall
+// clock, which an NTP step or a board without a battery-backed clock can move back. The oldest go
+// first when there are more than max_recordings, when together they take more than max_bytes, or
+// when a save would leave less than keep_free_bytes free on their file system (shared with the
+// store, which must never be the one that finds the disk full); a recording that cannot fit even
+// then is not saved (a failure in stats(), with why). Folders named before sequences (rec-<UTC
+// time>-...) count as older than every numbered one.
 // A recording holds frames of one size per stream: when a stream's frames change size (a live
 // change of the camera's resolution), its frames of the old size leave the ring.
 //
@@ -19,6 +27,7 @@
 #include <cstdint>
 #include <deque>
 #include <filesystem>
+#include <functional>
 #include <map>
 #include <memory>
 #include <mutex>
@@ -40,6 +49,13 @@ struct RecorderOptions {
     bool save_on_no_read = false;               // save when a stream goes from reading to not reading
     std::chrono::seconds min_auto_interval{30}; // at most one automatic save per interval
     std::size_t max_recordings = 20;            // older ones are deleted
+    // The space budget (docs/deploy.md): every recording together at most max_bytes (0: no limit),
+    // and at least keep_free_bytes left free on the file system holding them after a save (and
+    // while it is written: a save that would go below it stops and leaves nothing).
+    std::uint64_t max_bytes = std::uint64_t{512} << 20;       // 20 recordings of ~25 MB
+    std::uint64_t keep_free_bytes = std::uint64_t{256} << 20; // room for the store, its WAL and the log
+    // The free bytes of the file system holding `folder` (statvfs's f_bavail by default; tests).
+    std::function<std::optional<std::uint64_t>(const std::filesystem::path& folder)> free_bytes;
     // The camera's calibration file (fima-calibration/1), written as calibration.json into each
     // recording: a replay of it then gives the same poses (docs/server.md).
     std::optional<nlohmann::json> calibration;
@@ -48,7 +64,10 @@ struct RecorderOptions {
 struct RecorderStats {
     std::uint64_t frames_seen = 0;
     std::uint64_t recordings = 0;
-    std::uint64_t failures = 0;
+    std::uint64_t failures = 0;         // saves not made (the reason in last_error)
+    std::uint64_t pruned = 0;           // recordings deleted to stay within the budget
+    std::uint64_t bytes = 0;            // what the recordings took after the last save (or at start)
+    std::uint64_t partials_removed = 0; // temporary folders of an interrupted save, removed at start
     std::string last_path;
     std::string last_error;
 };
@@ -76,7 +95,17 @@ class FrameRecorder {
     FrameRecorder(RecorderOptions options, std::shared_ptr<Subscription> subscription);
     void run();
     Expected<std::filesystem::path> write(const std::vector<ResultPtr>& frames, const std::string& reason);
-    void prune();
+    struct Recording {
+        std::filesystem::path path;
+        std::uint64_t sequence = 0; // 0: named before sequences
+        std::uint64_t bytes = 0;
+    };
+    [[nodiscard]] std::vector<Recording> recordings() const; // oldest first
+    [[nodiscard]] std::optional<std::uint64_t> freeBytes() const;
+    // Deletes the oldest recordings (never `keep`) until at most `count` remain, they take at most
+    // `bytes` (0: any), and `free_for` bytes fit above keep_free_bytes. Returns what is left.
+    std::vector<Recording> prune(std::size_t count, std::uint64_t bytes, std::uint64_t free_for,
+                                 const std::filesystem::path& keep = {});
 
     RecorderOptions options_;
     std::shared_ptr<Subscription> subscription_;
@@ -86,7 +115,8 @@ class FrameRecorder {
     std::map<std::string, bool, std::less<>> reading_; // per stream: was the last result a read?
     SteadyClock::time_point last_auto_{};
     RecorderStats stats_;
-    std::mutex write_mutex_; // one recording at a time
+    std::mutex write_mutex_;          // one recording at a time
+    std::uint64_t next_sequence_ = 1; // guarded by write_mutex_
     std::atomic<bool> stopping_{false};
     std::thread thread_;
 };

@@ -207,6 +207,12 @@ std::vector<SettingSpec> makeSpecs() {
         intSetting("log.max_rows", 100000, 1000, 10000000, "rows", "the oldest events beyond this are deleted"));
     v.push_back(intSetting("counters.flush_interval_s", 10, 1, 3600, "s",
                            "how often the counters are written to the store (a crash loses at most this much)"));
+    v.push_back(intSetting("recordings.max_mb", 512, 10, 1048576, "MB",
+                           "space the recordings (fima serve --record-dir) may take together; the oldest go first "
+                           "(at the next start)"));
+    v.push_back(intSetting("recordings.keep_free_mb", 256, 0, 1048576, "MB",
+                           "free space a recording must leave on its disk, for the store; the oldest go first, and "
+                           "one that cannot fit is not saved (at the next start)"));
     return v;
 }
 

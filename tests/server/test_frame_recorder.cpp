@@ -1,6 +1,8 @@
 // The recorder: a ring of the last frames, saved as a replay folder on demand or on a no-read.
 #include <gtest/gtest.h>
 
+#include <algorithm>
+#include <atomic>
 #include <fstream>
 #include <functional>
 #include <iterator>
@@ -153,6 +155,157 @@ TEST(FrameRecorder, KeepsAtMostMaxRecordings) {
     for (const auto& e : fs::directory_iterator(dir.folder()))
         folders += e.is_directory() ? 1 : 0;
     EXPECT_EQ(folders, 2);
+}
+
+namespace {
+
+std::vector<std::string> folderNames(const fs::path& dir) {
+    std::vector<std::string> out;
+    for (const auto& e : fs::directory_iterator(dir))
+        if (e.is_directory()) out.push_back(e.path().filename().string());
+    std::sort(out.begin(), out.end());
+    return out;
+}
+
+std::uint64_t bytesUnder(const fs::path& dir) {
+    std::uint64_t total = 0;
+    for (const auto& e : fs::recursive_directory_iterator(dir))
+        if (e.is_regular_file()) total += e.file_size();
+    return total;
+}
+
+// A frame of noise: its PNG is about as big as its pixels (40 KB).
+ResultPtr noisy(std::uint64_t seq) {
+    auto r = std::make_shared<FrameResult>(*result(seq, FrameState::Read));
+    r->frame.gray = cv::Mat(200, 200, CV_8UC1);
+    cv::randu(r->frame.gray, 0, 256);
+    return r;
+}
+
+} // namespace
+
+// Recordings are ordered by the sequence in their names, never by the clock: a folder from before
+// sequences (its UTC stamp in the future, as after an NTP step back) counts as the oldest, and a
+// numbered one with a stamp in 1970 is still newer. A half save a kill left goes at start.
+TEST(FrameRecorder, OrdersAndPrunesBySequenceNotByTheClockAndRemovesHalfSavesAtStart) {
+    TempDir dir;
+    for (const char* name : {"rec-20991231T235959.000Z-no-read", "rec-00000007-19700101T000000Z-manual",
+                             ".rec-00000009-20240101T000000Z-no-read.partial", "other"})
+        fs::create_directories(dir.folder() / name);
+    std::ofstream(dir.folder() / ".rec-00000009-20240101T000000Z-no-read.partial" / "frame-000000.png") << "half";
+    ResultBus bus;
+    RecorderOptions o;
+    o.directory = dir.folder();
+    o.max_recordings = 3;
+    auto rec = FrameRecorder::create(o, bus);
+    ASSERT_TRUE(rec.ok()) << rec.error().message;
+    EXPECT_EQ((*rec)->stats().partials_removed, 1U);
+    EXPECT_EQ(folderNames(dir.folder()), (std::vector<std::string>{"other", "rec-00000007-19700101T000000Z-manual",
+                                                                   "rec-20991231T235959.000Z-no-read"}));
+    bus.onResult(result(0, FrameState::Read));
+    (*rec)->sync();
+    auto first = (*rec)->save("a");
+    ASSERT_TRUE(first.ok()) << first.error().message;
+    EXPECT_EQ(first->filename().string().rfind("rec-00000008-", 0), 0U) << first->filename();
+    EXPECT_EQ(first->filename().string().substr(first->filename().string().size() - 2), "-a");
+    ASSERT_TRUE((*rec)->save("b").ok()); // four: the one from before sequences goes
+    auto names = folderNames(dir.folder());
+    ASSERT_EQ(names.size(), 4U); // "other" is not a recording
+    EXPECT_EQ(names[1], "rec-00000007-19700101T000000Z-manual");
+    EXPECT_EQ(names[3].rfind("rec-00000009-", 0), 0U);
+    ASSERT_TRUE((*rec)->save("c").ok()); // then the oldest numbered one, whatever its time stamp
+    names = folderNames(dir.folder());
+    ASSERT_EQ(names.size(), 4U);
+    EXPECT_EQ(names[1].rfind("rec-00000008-", 0), 0U);
+    EXPECT_EQ(names[3].rfind("rec-00000010-", 0), 0U);
+    EXPECT_EQ((*rec)->stats().pruned, 2U);
+    // A new recorder numbers on from the highest.
+    rec->reset();
+    auto again = FrameRecorder::create(o, bus);
+    ASSERT_TRUE(again.ok());
+    bus.onResult(result(1, FrameState::Read));
+    (*again)->sync();
+    auto next = (*again)->save("d");
+    ASSERT_TRUE(next.ok());
+    EXPECT_EQ(next->filename().string().rfind("rec-00000011-", 0), 0U) << next->filename();
+}
+
+// The space budget: the recordings take at most max_bytes together, and a save leaves
+// keep_free_bytes free on their file system (here a fake 1.5 MB disk): the oldest go first, a
+// recording that cannot fit is not saved, and one that the disk filling up meanwhile would push
+// below the room kept stops and leaves nothing behind.
+TEST(FrameRecorder, KeepsWithinItsByteBudgetAndTheFreeSpaceKeptOldestFirst) {
+    TempDir dir;
+    ResultBus bus;
+    std::atomic<std::uint64_t> other{0}; // what else takes the fake disk
+    std::atomic<bool> fill_while_writing{false};
+    constexpr std::uint64_t kDisk = 1'500'000;
+    RecorderOptions o;
+    o.directory = dir.folder();
+    o.capacity = 5; // 5 x 40 KB: ~270 KB estimated, ~200 KB written
+    o.max_recordings = 100;
+    o.max_bytes = 700'000;
+    o.keep_free_bytes = 500'000;
+    o.free_bytes = [&](const fs::path& folder) -> std::optional<std::uint64_t> {
+        std::uint64_t used = bytesUnder(folder) + other.load();
+        if (fill_while_writing) {
+            for (const auto& e : fs::directory_iterator(folder))
+                if (e.path().filename().string().find(".partial") != std::string::npos && bytesUnder(e.path()) > 80'000)
+                    used = kDisk;
+        }
+        return used >= kDisk ? 0 : kDisk - used;
+    };
+    auto rec = FrameRecorder::create(o, bus);
+    ASSERT_TRUE(rec.ok());
+    for (std::uint64_t i = 0; i < 5; ++i)
+        bus.onResult(noisy(i));
+    (*rec)->sync();
+    std::vector<fs::path> saved;
+    for (int i = 0; i < 6; ++i) {
+        auto p = (*rec)->save("n" + std::to_string(i));
+        ASSERT_TRUE(p.ok()) << p.error().message;
+        saved.push_back(*p);
+        const auto used = bytesUnder(dir.folder());
+        EXPECT_LE(used, o.max_bytes) << i;
+        EXPECT_EQ((*rec)->stats().bytes, used) << i;
+        EXPECT_GE(kDisk - used, o.keep_free_bytes) << i;
+    }
+    EXPECT_EQ(folderNames(dir.folder()).size(), 3U); // 3 x ~200 KB within 700 KB
+    EXPECT_FALSE(fs::exists(saved[0]));
+    EXPECT_FALSE(fs::exists(saved[2]));
+    EXPECT_TRUE(fs::exists(saved[3]));
+    // Other files take the disk: the oldest recordings go to keep the room for the store.
+    other = 500'000;
+    ASSERT_TRUE((*rec)->save("tight").ok());
+    EXPECT_LE(folderNames(dir.folder()).size(), 2U);
+    EXPECT_GE(kDisk - bytesUnder(dir.folder()) - other, o.keep_free_bytes);
+    // No room even without a recording: none is saved, and why is said.
+    other = 800'000;
+    auto refused = (*rec)->save("none");
+    ASSERT_FALSE(refused.ok());
+    EXPECT_NE(refused.error().message.find("kept free for the store"), std::string::npos) << refused.error().message;
+    EXPECT_TRUE(folderNames(dir.folder()).empty());
+    // The disk filling while a recording is written: it stops, nothing half-written stays.
+    other = 0;
+    fill_while_writing = true;
+    auto stopped = (*rec)->save("stopped");
+    ASSERT_FALSE(stopped.ok());
+    EXPECT_NE(stopped.error().message.find("while it was written"), std::string::npos) << stopped.error().message;
+    EXPECT_TRUE(folderNames(dir.folder()).empty());
+    EXPECT_EQ((*rec)->stats().failures, 2U);
+    // A recording bigger than the whole budget is refused before anything is written.
+    fill_while_writing = false;
+    RecorderOptions small = o;
+    small.directory = dir.folder() / "small";
+    small.max_bytes = 100'000;
+    auto tiny = FrameRecorder::create(small, bus);
+    ASSERT_TRUE(tiny.ok());
+    for (std::uint64_t i = 0; i < 5; ++i)
+        bus.onResult(noisy(10 + i));
+    (*tiny)->sync();
+    auto too_big = (*tiny)->save("big");
+    ASSERT_FALSE(too_big.ok());
+    EXPECT_NE(too_big.error().message.find("more than the"), std::string::npos) << too_big.error().message;
 }
 
 TEST(FrameRecorder, ABadDirectoryIsAClearError) {
