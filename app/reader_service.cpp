@@ -79,7 +79,9 @@ void ReaderService::logEvent(server::EventLevel level, const std::string& source
     }
     // The web's events are the audit trail (who changed what, who was refused): kept whatever
     // log.level says, as `fima config` keeps its own.
-    if (store_ && !store_->readOnly() && (level >= min_log_level_ || source == "web")) {
+    // A store that refuses writes (degraded, its file gone) takes no event: the log has it.
+    if (store_ && !store_->readOnly() && store_->condition().health == server::StoreHealth::Ok &&
+        (level >= min_log_level_ || source == "web")) {
         server::LogEvent e;
         e.time_ms = nowMs();
         e.level = level;
@@ -94,7 +96,10 @@ Status ReaderService::start() {
     auto notifier = server::SystemdNotifier::fromEnvironment();
     if (!notifier) return notifier.error();
     notifier_ = *notifier;
+    // A full disk at start-up is no reason to stop (docs/store.md §9): the store is read, every
+    // change refused until there is room, and the PLC sees the fault bit, not a refused connection.
     server::StoreOptions store_options;
+    store_options.serve_when_unwritable = true;
     store_options.read_only = options_.read_only_store;
     auto store = server::Store::open(options_.db, store_options);
     if (!store) return store.error();
@@ -109,6 +114,11 @@ Status ReaderService::start() {
     if (store_->readOnly())
         logEvent(server::EventLevel::Warning, "store",
                  options_.db + " is read-only: settings cannot change and events are not kept");
+    if (const auto c = store_->condition(); c.health != server::StoreHealth::Ok && !store_->readOnly()) {
+        store_fault_ = true; // published with the first flags, before any client connects
+        store_problem_ = c.problem;
+        logEvent(server::EventLevel::Error, "store", options_.db + ": " + c.problem);
+    }
     if (const auto mode = settingOr<std::string>(*store_, "detector.mode", "dah"); mode != "dah")
         logEvent(server::EventLevel::Warning, "detector",
                  "detector.mode '" + mode + "' is for `fima detect`; the service reads DAH patterns");
@@ -327,6 +337,18 @@ nlohmann::json ReaderService::webStatus() const {
          {{"width", format_width_.load()}, {"height", format_height_.load()}, {"fps", format_fps_.load()}}},
         {"frame_size", {{"width", frame_width_.load()}, {"height", frame_height_.load()}}}};
     j["calibration_mismatch"] = calibration_mismatch_.load();
+    if (store_) {
+        // What the store can do: "ok", "disk_full" (at start-up: read-only until there is room),
+        // "unwritable", "file_gone" (removed or replaced under the reader: restart it), "read_only",
+        // or "write_failed" (the last counters write failed: a full disk while running, ...).
+        const server::StoreCondition sc = store_->condition();
+        const bool failed = sc.health == server::StoreHealth::Ok && store_fault_;
+        j["store"] = {{"ok", sc.health == server::StoreHealth::Ok && !failed},
+                      {"state", failed ? "write_failed" : server::storeHealthName(sc.health)},
+                      {"problem", failed ? nlohmann::json("a write to the store failed: see the event log and the log")
+                                  : sc.problem.empty() ? nlohmann::json()
+                                                       : nlohmann::json(sc.problem)}};
+    }
     {
         const std::lock_guard lock(camera_problem_mutex_);
         j["camera_problem"] =
@@ -792,7 +814,7 @@ void ReaderService::scheduleStatus() {
 }
 
 void ReaderService::scheduleHousekeeping() {
-    if (store_ && !store_->readOnly() &&
+    if (store_ && !store_->readOnly() && store_->condition().health == server::StoreHealth::Ok &&
         (!last_prune_ || std::chrono::steady_clock::now() - *last_prune_ >= std::chrono::hours(1))) {
         last_prune_ = std::chrono::steady_clock::now();
         pruneEventLog();
@@ -852,13 +874,34 @@ void ReaderService::watchRegistry() {
     registry_timer_.expires_after(std::chrono::seconds(1));
     registry_timer_.async_wait([this](const boost::system::error_code& e) {
         if (e || stopped_) return;
+        checkStore();
         if (store_->registryGeneration() != registry_generation_) loadRegistry();
         watchRegistry();
     });
 }
 
+// Every second: the store's file still the one opened, and a degraded store opened normally
+// once its disk has room (Store::recheck). A new problem sets the fault bit and is logged once;
+// the fault clears with the next counters write that succeeds (at once when the problem ends).
+void ReaderService::checkStore() {
+    if (!store_ || store_->readOnly()) return;
+    const server::StoreCondition c = store_->recheck();
+    if (c.problem == store_problem_) return;
+    store_problem_ = c.problem;
+    if (!c.problem.empty()) {
+        if (!store_fault_.exchange(true)) publishFlags();
+        logEvent(server::EventLevel::Error, "store", options_.db + ": " + c.problem);
+        return;
+    }
+    flushCounters();
+}
+
 void ReaderService::flushCounters() {
     if (!store_ || store_->readOnly() || !pipeline_) return;
+    if (store_->condition().health != server::StoreHealth::Ok) { // refused anyway; said by checkStore
+        if (!store_fault_.exchange(true)) publishFlags();
+        return;
+    }
     const server::StreamStats st = pipeline_->stats(stream_);
     std::map<std::string, std::uint64_t> deltas{{"frames", st.emitted - flushed_.emitted},
                                                 {"reads", st.reads - flushed_.reads},

@@ -116,6 +116,9 @@ class ReaderService { // NOLINT(clang-analyzer-optin.performance.Padding): group
     void scheduleHousekeeping();
     void flushCounters();
     void pruneEventLog(); // log.retention_days and log.max_rows, on retention_'s clocks
+    // The store's condition (every second, from watchRegistry's timer): its file removed or
+    // replaced, or a degraded store opened normally again; fault bit and one error event per change.
+    void checkStore();
     // The store's marker registry as the detector's ids+registry read (setting
     // detector.identify_by_aruco_pair), rebuilt within a second of any change to the registry.
     void loadRegistry();
@@ -195,6 +198,7 @@ class ReaderService { // NOLINT(clang-analyzer-optin.performance.Padding): group
     std::atomic<bool> stopping_{false};
     std::atomic<bool> camera_ok_{false};
     std::atomic<bool> store_fault_{false}; // the last write of the counters failed (main thread sets it)
+    std::string store_problem_;            // the store's condition last logged (io thread)
     std::atomic<bool> light_on_{true};
     // A replay without --loop reached its end (and --exit-at-end was not given): the capture loop
     // goes on without a camera; ready cleared, fault not set, the Modbus finished bit set.

@@ -149,9 +149,11 @@ endforeach()
 
 # Faults survived by `fima serve` (tests/e2e/faults_e2e.py, docs/reliability.md "Faults"): the camera
 # gone and back, a full disk and a read-only store (a tmpfs mount and the immutable attribute: as
-# root, else skipped saying why), kill -9 during settings writes, misbehaving clients on every port,
+# root, else skipped saying why), the store's file removed or replaced under the server and a full
+# disk at start-up (a tmpfs: as root), kill -9 during settings writes, misbehaving clients on every port,
 # SIGTERM under the soak's load; a replay emptied, finished, or with corrupt frames (issue 20).
-foreach(suite CameraVanishes StoreUnwritable KillDuringWrites HostileClients SigtermUnderLoad SigtermDrains
+foreach(suite StoreRemoved FullDiskAtStart
+              CameraVanishes StoreUnwritable KillDuringWrites HostileClients SigtermUnderLoad SigtermDrains
               ReplayEmpties ReplayFinishes CorruptFrames)
   add_test(NAME e2e.Faults.${suite}
     COMMAND ${FIMA_SYSTEM_PYTHON3} ${CMAKE_CURRENT_SOURCE_DIR}/e2e/faults_e2e.py --fima $<TARGET_FILE:fima> ${suite})

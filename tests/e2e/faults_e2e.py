@@ -23,6 +23,12 @@
 - CorruptFrames: corrupt and truncated images in a --loop replay: each skipped, counted on every
   interface (status, Modbus 77-78, stream counters), named in rate-limited warning events; every
   image corrupt: a lost camera; the files repaired: reading again, the count stops.
+- StoreRemoved: the store's file removed, or replaced by a backup (mv), under the running server:
+  the fault bit, an error event and "file_gone" in the status, every later change refused,
+  reads, poses and logins on; after the restart nothing acknowledged is missing.
+- FullDiskAtStart: an existing store on a full tmpfs (as root) at start-up: the server starts,
+  reads the store, Modbus has the fault bit, /api/status says disk_full, changes are refused;
+  room freed: writable again and the fault cleared.
 
 Every wait is on a condition with a generous limit (the suite runs under ASan too).
 Usage: faults_e2e.py --fima PATH [unittest arguments, e.g. a test class name]
@@ -746,6 +752,167 @@ class CorruptFrames(ServerCase):
               f"image corrupt: fault in {lost:.2f} s; repaired: ready in {back:.2f} s", file=sys.stderr)
         self.stop(s)
 
+
+def fill_disk(path):
+    """Fills the file system holding path (a new file) to its last byte."""
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT, 0o600)
+    try:
+        for size in (1 << 16, 512, 1):
+            try:
+                while os.write(fd, b"\0" * size) > 0:
+                    pass
+            except OSError:
+                pass
+    finally:
+        os.close(fd)
+
+
+def store_state(api):
+    status, body = api.get("/api/status")
+    if status != 200:
+        raise AssertionError(f"GET /api/status: {status} {body}")
+    return body["service"]["store"]
+
+
+class StoreRemoved(ServerCase):
+    """The store's file removed (rm) or replaced (mv backup.db fima.db) under the running server:
+    found within a second or at the next write (device and inode of the path against the file
+    opened), the fault bit and an error event, every later change refused (it would be lost at the
+    next start), reads, poses and logins go on; after the restart nothing acknowledged is missing."""
+
+    def serve(self):
+        db = os.path.join(self.dir, "fima.db")
+        s = self.start(db=db)
+        api = sl.Api(s.ports["web"]).setup_admin(code=s.setup_code)
+        mb = modbus_client(s.ports["modbus"])
+        self.addCleanup(mb.close)
+        self.wait(lambda: status_word(mb) & READY and not status_word(mb) & FAULT, "Modbus: ready, no fault")
+        self.assertEqual(api.put("/api/settings", {"web.jpeg_quality": 40})[0], 200)
+        self.assertEqual(api.post("/api/markers", {"payload": "ST-KEPT", "name": "kept"})[0], 201)
+        self.assertTrue(store_state(api)["ok"])
+        return s, api, mb, db
+
+    def check_refused(self, s, api, mb, what):
+        t0 = time.monotonic()
+        self.wait(lambda: status_word(mb) & FAULT, "Modbus: the fault bit (the store file gone)")
+        print(f"\nStoreRemoved: the file {what}: the fault bit {time.monotonic() - t0:.1f} s later", file=sys.stderr)
+        state = store_state(api)
+        self.assertEqual((state["state"], state["ok"]), ("file_gone", False), state)
+        self.assertIn("restart the reader", state["problem"])
+        self.wait(lambda: "[error] store: " in s.log_text() and "removed or replaced" in s.log_text(),
+                  "an error event in the log")
+        for status, body in (api.put("/api/settings", {"web.jpeg_quality": 41}),
+                             api.post("/api/markers", {"payload": "ST-LOST", "name": "lost"})):
+            self.assertEqual(status, 500, body)
+            self.assertEqual(body["error"], "the store failed: its file was removed or replaced under the running "
+                             "reader (restart the reader); nothing of this change was saved; see the event log")
+        # Reads, poses and a new login go on.
+        got = {x["key"]: x["value"] for x in api.get("/api/settings")[1]["settings"]}
+        self.assertEqual(got["web.jpeg_quality"], 40)
+        seq = modbus_sequence(mb)
+        self.wait(lambda: modbus_sequence(mb) > seq + 5, "Modbus: results go on")
+        other = sl.Api(s.ports["web"]).setup_admin()
+        self.assertEqual(other.get("/api/markers")[0], 200)
+        self.assertTrue(status_word(mb) & FAULT)
+
+    def test_the_file_removed(self):
+        s, api, mb, db = self.serve()
+        os.remove(db)
+        self.check_refused(s, api, mb, "removed")
+        self.stop(s)
+        # The file is gone for good (whoever removed it meant it): the restart makes a new store,
+        # and none of the changes refused meanwhile is in it.
+        s2 = self.start(db=db, log_name="restart.log")
+        api2 = sl.Api(s2.ports["web"]).setup_admin(code=s2.setup_code)
+        self.assertEqual(api2.get("/api/markers")[1]["markers"], [])
+        self.stop(s2)
+
+    def test_the_file_replaced_by_a_backup(self):
+        s, api, mb, db = self.serve()
+        backup = os.path.join(self.dir, "backup.db")
+        out = subprocess.run([FIMA, "config", "backup", backup, "--db", db], capture_output=True, text=True)
+        self.assertEqual(out.returncode, 0, out.stdout + out.stderr)
+        # Acknowledged after the backup: the operator's restore below drops it, as it must.
+        self.assertEqual(api.post("/api/markers", {"payload": "ST-AFTER-BACKUP"})[0], 201)
+        os.replace(backup, db)
+        self.check_refused(s, api, mb, "replaced")
+        self.assertEqual(os.path.getsize(db + "-wal"), 0, "the replaced file's WAL emptied into it")
+        self.stop(s)
+        with sqlite3.connect(f"file:{db}?mode=ro", uri=True) as c:
+            self.assertEqual(c.execute("PRAGMA integrity_check").fetchone()[0], "ok")
+        # The restart serves the backup whole: its accounts (no setup), settings and markers;
+        # nothing refused after the swap is in it.
+        s2 = self.start(db=db, log_name="restart.log")
+        api2 = sl.Api(s2.ports["web"]).setup_admin()
+        self.assertEqual({m["payload"] for m in api2.get("/api/markers")[1]["markers"]}, {"ST-KEPT"})
+        got = {x["key"]: x["value"] for x in api2.get("/api/settings")[1]["settings"]}
+        self.assertEqual(got["web.jpeg_quality"], 40)
+        self.assertEqual(api2.put("/api/settings", {"web.jpeg_quality": 43})[0], 200)
+        mb2 = modbus_client(s2.ports["modbus"])
+        self.addCleanup(mb2.close)
+        self.wait(lambda: status_word(mb2) & READY and not status_word(mb2) & FAULT, "Modbus: no fault after restart")
+        self.stop(s2)
+
+
+class FullDiskAtStart(ServerCase):
+    """An existing store on a full disk at start-up (SQLite cannot make its -shm): the server
+    starts anyway, reads the store, serves Modbus (fault bit), the stream and the web UI, says
+    "disk_full" in /api/status and the log, refuses changes, and recovers when room returns."""
+
+    def test_it_starts_degraded_and_recovers_when_room_returns(self):
+        disk = os.path.join(self.dir, "disk")
+        ok, why = try_mount_tmpfs(disk, "8m")
+        if not ok:
+            self.skipTest(f"cannot mount a tmpfs ({why}): needs root (CI runs as root)")
+        self.addCleanup(lambda: subprocess.run(["umount", "-l", disk], capture_output=True))
+        db = os.path.join(disk, "fima.db")
+        s = self.start(db=db)
+        api = sl.Api(s.ports["web"]).setup_admin(code=s.setup_code)
+        self.assertEqual(api.put("/api/settings", {"web.jpeg_quality": 40})[0], 200)
+        self.assertEqual(api.post("/api/markers", {"payload": "ST-FULL"})[0], 201)
+        self.stop(s)
+        self.assertFalse(os.path.exists(db + "-shm"), "a clean stop removes the -shm")
+        filler = os.path.join(disk, "filler")
+        fill_disk(filler)
+
+        t0 = time.monotonic()
+        s2 = self.start(db=db, log_name="full.log")
+        started = time.monotonic() - t0
+        mb = modbus_client(s2.ports["modbus"])
+        self.addCleanup(mb.close)
+        self.wait(lambda: status_word(mb) & FAULT, "Modbus: the fault bit")
+        self.wait(lambda: status_word(mb) & READY and status_word(mb) & POSE_VALID, "Modbus: ready, poses")
+        client = sl.FimaClient(FIMA, s2.ports["stream"], "stream")
+        self.addCleanup(client.stop)
+        client.wait_results(5, LIMIT)
+        log = s2.log_text()
+        self.assertRegex(log, r"\[error\] store: .*the disk holding the store is full")
+        api2 = sl.Api(s2.ports["web"]).setup_admin()  # a login while the store cannot keep it
+        state = store_state(api2)
+        self.assertEqual((state["state"], state["ok"]), ("disk_full", False), state)
+        self.assertIn("free space", state["problem"])
+        got = {x["key"]: x["value"] for x in api2.get("/api/settings")[1]["settings"]}
+        self.assertEqual(got["web.jpeg_quality"], 40)  # the store is read
+        self.assertEqual([m["payload"] for m in api2.get("/api/markers")[1]["markers"]], ["ST-FULL"])
+        status, body = api2.put("/api/settings", {"web.jpeg_quality": 41})
+        self.assertEqual(status, 500, body)
+        self.assertEqual(body["error"], "the store failed: the disk holding it is full (free space); nothing of "
+                         "this change was saved; see the event log")
+
+        os.remove(filler)
+        t1 = time.monotonic()
+        self.wait(lambda: store_state(api2)["ok"], "status: the store ok again")
+        self.wait(lambda: not status_word(mb) & FAULT, "Modbus: the fault bit cleared")
+        recovered = time.monotonic() - t1
+        self.assertEqual(api2.put("/api/settings", {"web.jpeg_quality": 42})[0], 200)
+        self.assertIn("the store is writable again", s2.log_text())
+        self.assertEqual(client.snapshot()["dropped"], 0)
+        print(f"\nFullDiskAtStart: serving {started:.1f} s after the start on the full disk; "
+              f"writable again {recovered:.1f} s after the room returned", file=sys.stderr)
+        self.stop(s2)
+        with sqlite3.connect(f"file:{db}?mode=ro", uri=True) as c:
+            self.assertEqual(c.execute("PRAGMA integrity_check").fetchone()[0], "ok")
+            self.assertEqual(dict(c.execute("SELECT key, value FROM settings"))["web.jpeg_quality"], "42")
 
 def main():
     global FIMA

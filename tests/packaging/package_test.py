@@ -167,7 +167,9 @@ class Contents(unittest.TestCase):
         self.assertEqual(s("Type"), ["notify"])
         self.assertEqual(s("User"), ["fima-reader"])
         self.assertEqual(s("StateDirectory"), ["fima-reader"])
-        self.assertEqual(s("Restart"), ["on-failure"])
+        self.assertEqual(s("Restart"), ["always"])
+        # No start limit: systemd never gives up restarting it for good (docs/deploy.md §2.1).
+        self.assertEqual(u.get(("Unit", "StartLimitIntervalSec")), ["0"])
         self.assertEqual(len(s("WatchdogSec")), 1)
         self.assertRegex(s("WatchdogSec")[0], r"^[0-9]+s$")
         self.assertEqual(s("ExecStart"), ["/usr/bin/fima serve --db /var/lib/fima-reader/fima.db $FIMA_SERVE_OPTIONS"])
