@@ -43,8 +43,8 @@ Status checkAccess(const std::string& path, bool read_only) {
     }
     if (exists && access(path.c_str(), W_OK) != 0) {
         return ioError(path + ": the store file is read-only for this user (" + std::system_category().message(errno) +
-                       "): make it writable by the service user (chown/chmod), or start the reader with the store "
-                       "read-only (settings then cannot be changed)");
+                       "): make it writable by the service user (chown/chmod), or start the reader with "
+                       "`fima serve --read-only-store` (settings then cannot be changed)");
     }
     if (access(folder.c_str(), W_OK | X_OK) != 0) {
         return ioError(path + ": the folder " + folder + " is not writable for this user (" +

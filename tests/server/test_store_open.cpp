@@ -235,7 +235,7 @@ TEST(StoreOpen, ReadOnlyFileAndFolderAreReportedAndServeReadsReadOnly) {
         return store ? std::string("opened") : store.error().message;
     });
     EXPECT_TRUE(contains(answer, path + ": the store file is read-only")) << answer;
-    EXPECT_TRUE(contains(answer, "start the reader with the store read-only")) << answer;
+    EXPECT_TRUE(contains(answer, "start the reader with `fima serve --read-only-store`")) << answer;
 
     // Opened read-only: reads work, every write is refused clearly.
     answer = runUnprivileged([&] {
