@@ -256,7 +256,7 @@ Expected<fs::path> FrameRecorder::write(const std::vector<ResultPtr>& frames, co
     };
     // Room first: the PNGs of grey frames are at most about their raw size; the oldest
     // recordings go until this one fits the budget and leaves keep_free_bytes free.
-    std::uint64_t estimate = 64 * 1024;
+    std::uint64_t estimate = std::uint64_t{64} * 1024;
     for (const auto& f : frames)
         estimate += f->frame.gray.total() * f->frame.gray.elemSize() + 1024;
     estimate += estimate / 64;
