@@ -47,9 +47,9 @@ class Closable {
 struct HttpServerState : std::enable_shared_from_this<HttpServerState> {
     HttpServerState(asio::io_context& io_context, const Router& r, LiveView* l, tcp::endpoint where,
                     HttpServerOptions o)
-        : io(io_context), router(r), live(l), endpoint(std::move(where)), options(o),
+        : io(io_context), router(r), live(l), endpoint(std::move(where)), options(std::move(o)),
           acceptor(asio::make_strand(io_context)), retry_timer(acceptor.get_executor()),
-          pool(static_cast<std::size_t>(std::max(1, o.worker_threads))) {}
+          pool(static_cast<std::size_t>(std::max(1, options.worker_threads))) {}
 
     void accept();
     void track(const std::shared_ptr<Closable>& session) {
@@ -724,7 +724,7 @@ std::vector<HttpExchange> answerBytes(const Router& router, std::string_view byt
 
 HttpServer::HttpServer(asio::io_context& io, const Router& router, LiveView* live, tcp::endpoint endpoint,
                        HttpServerOptions options)
-    : state_(std::make_shared<detail::HttpServerState>(io, router, live, std::move(endpoint), options)) {}
+    : state_(std::make_shared<detail::HttpServerState>(io, router, live, std::move(endpoint), std::move(options))) {}
 
 HttpServer::~HttpServer() {
     try {
