@@ -804,9 +804,9 @@ void ReaderService::scheduleStatus() {
         const auto ss = stream_server_->stats();
         const std::string line =
             fmt::format("{:.1f} fps, latency p50 {:.1f} ms p99 {:.1f} ms, reads {} no-reads {} dropped {}, "
-                        "Modbus clients {}, stream clients {} (results sent {}, dropped {})",
+                        "camera skipped {}, Modbus clients {}, stream clients {} (results sent {}, dropped {})",
                         st.output_fps, st.latency_ms_p50, st.latency_ms_p99, st.reads, st.no_reads, st.dropped,
-                        mb.clients, ss.active, ss.results_sent, ss.results_dropped);
+                        skipped_frames_.load(), mb.clients, ss.active, ss.results_sent, ss.results_dropped);
         spdlog::info("status: {}", line);
         notifier_->status(line);
         scheduleStatus();
@@ -908,6 +908,8 @@ void ReaderService::flushCounters() {
                                                 {"no_reads", st.no_reads - flushed_.no_reads},
                                                 {"valid_poses", st.valid_poses - flushed_.valid_poses},
                                                 {"dropped_frames", st.dropped - flushed_.dropped}};
+    const std::uint64_t skipped = skipped_frames_.load();
+    deltas["skipped_frames"] = skipped - flushed_skipped_frames_;
     // This run's seconds on the monotonic clock, and the run itself once: uptime_s and starts are
     // the totals of every run, as the other counters are.
     const auto up = static_cast<std::uint64_t>(
@@ -921,6 +923,7 @@ void ReaderService::flushCounters() {
         return;
     }
     flushed_ = st;
+    flushed_skipped_frames_ = skipped;
     flushed_uptime_s_ = up;
     start_counted_ = true;
     if (store_fault_.exchange(false)) {

@@ -235,6 +235,7 @@ class ReaderService { // NOLINT(clang-analyzer-optin.performance.Padding): group
     std::chrono::seconds flush_interval_{10};
     std::optional<std::chrono::steady_clock::time_point> last_prune_; // none: the first prune, at start
     std::optional<server::EventRetentionClock> retention_;            // made when the store opens
+    std::uint64_t flushed_skipped_frames_ = 0;                        // skipped_frames_ already in the stored counters
     std::uint64_t flushed_uptime_s_ = 0;                              // this run's seconds already in uptime_s
     bool start_counted_ = false;                                      // this run is in the counter starts
     server::StreamStats flushed_{}; // the pipeline's counts already in the store's counters

@@ -751,6 +751,12 @@ class CorruptFrames(ServerCase):
         print(f"\nCorruptFrames: {counted} frames skipped in {elapsed:.1f} s, {len(warnings)} warning events; every "
               f"image corrupt: fault in {lost:.2f} s; repaired: ready in {back:.2f} s", file=sys.stderr)
         self.stop(s)
+        # The store's counters keep them too (written at the stop), and the status line says them.
+        with sqlite3.connect(f"file:{s.db}?mode=ro", uri=True) as db:
+            row = db.execute("SELECT value FROM counters WHERE name = 'skipped_frames'").fetchone()
+        self.assertIsNotNone(row, "no skipped_frames in the store's counters")
+        self.assertEqual(row[0], settled)
+        self.assertIn("camera skipped", s.log_text())
 
 
 def fill_disk(path):
