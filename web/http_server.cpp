@@ -195,14 +195,15 @@ std::optional<Response> malformedRequest(const beast::error_code& ec) {
 }
 
 // What a request's header alone decides (both the server's sessions and answerBytes): null when
-// its body may be read, with *limit its route's body limit; else the refusal to answer and close.
+// its body may be read, with *limit its route's body limit and *who the session its header names
+// (checked once here, not again by the handler); else the refusal to answer and close.
 // *too_large tells a 413 apart.
 std::optional<Response> refuseHeader(const Router& router, const http::request_parser<http::string_body>& parser,
                                      const ConnectionInfo& where, const HttpServerOptions& options, std::size_t* limit,
-                                     bool* too_large) {
+                                     bool* too_large, std::optional<Principal>* who) {
     const Request& header = parser.get();
     if (auto refusal = checkRequestHeader(header, where, options.host_names)) return refusal;
-    if (auto refusal = router.admit(header)) return refusal;
+    if (auto refusal = router.admit(header, who)) return refusal;
     *limit = router.bodyLimit(header.method(), header.target());
     if (auto refusal = refuseBodyLength(parser.content_length(), *limit)) {
         *too_large = true;
@@ -223,8 +224,9 @@ struct Answer {
     bool close = false;
     bool prepare = true; // prepare_payload() before sending (not for HEAD: its length is the GET's)
 };
-Answer answerRequest(const Router& router, const Request& req, const std::string& client) {
-    Answer a{router.handle(req, client)};
+Answer answerRequest(const Router& router, const Request& req, const std::string& client,
+                     const std::optional<Principal>& who) {
+    Answer a{router.handle(req, client, &who)};
     const bool keep = req.keep_alive();
     a.response.keep_alive(keep);
     a.close = !keep;
@@ -440,7 +442,8 @@ class HttpSession : public Closable, public std::enable_shared_from_this<HttpSes
         if (ec) return fail(ec);
         std::size_t limit = kDefaultBodyLimit;
         bool too_large = false;
-        if (auto refusal = refuseHeader(state_->router, *parser_, where_, state_->options, &limit, &too_large)) {
+        if (auto refusal =
+                refuseHeader(state_->router, *parser_, where_, state_->options, &limit, &too_large, &principal_)) {
             // Refused before reading it: the connection closes, the rest of the body unread.
             (too_large ? state_->too_large : state_->rejected) += 1;
             return send(std::move(*refusal), true);
@@ -472,8 +475,9 @@ class HttpSession : public Closable, public std::enable_shared_from_this<HttpSes
         Request req = parser_->release();
         if (websocket::is_upgrade(req)) return upgrade(req);
         // The handler runs on the worker pool; its response comes back to this strand.
-        asio::post(state_->pool, [self = shared_from_this(), req = std::move(req), share = std::move(share)]() mutable {
-            Answer a = answerRequest(self->state_->router, req, self->where_.client);
+        asio::post(state_->pool, [self = shared_from_this(), req = std::move(req), share = std::move(share),
+                                  who = std::move(principal_)]() mutable {
+            Answer a = answerRequest(self->state_->router, req, self->where_.client, who);
             share.reset();
             asio::post(self->stream_.get_executor(),
                        [self, a = std::move(a)]() mutable { self->send(std::move(a.response), a.close, a.prepare); });
@@ -531,6 +535,7 @@ class HttpSession : public Closable, public std::enable_shared_from_this<HttpSes
     beast::flat_buffer buffer_;
     std::optional<http::request_parser<http::string_body>> parser_;
     std::shared_ptr<BodyShare> body_share_; // of the request being read
+    std::optional<Principal> principal_;    // its session, from its header
     std::shared_ptr<Response> response_;    // being written
 };
 
@@ -692,7 +697,8 @@ std::vector<HttpExchange> answerBytes(const Router& router, std::string_view byt
         }
         std::size_t limit = kDefaultBodyLimit;
         bool too_large = false;
-        if (auto refusal = detail::refuseHeader(router, parser, where, options, &limit, &too_large)) {
+        std::optional<Principal> who;
+        if (auto refusal = detail::refuseHeader(router, parser, where, options, &limit, &too_large, &who)) {
             send(std::move(*refusal), true, true, false);
             return out;
         }
@@ -715,7 +721,7 @@ std::vector<HttpExchange> answerBytes(const Router& router, std::string_view byt
             if (auto* refusal = std::get_if<Response>(&decision)) send(std::move(*refusal), true, true, false);
             return out; // refused, or a viewer from here on
         }
-        auto a = detail::answerRequest(router, req, where.client);
+        auto a = detail::answerRequest(router, req, where.client, who);
         const bool close = a.close;
         send(std::move(a.response), a.close, a.prepare, req.method() == http::verb::head);
         if (close) return out;

@@ -166,16 +166,19 @@ const Router::Route* Router::findRoute(const Target& target, http::verb method, 
     return nullptr;
 }
 
-std::optional<Response> Router::admit(const Request& header) const {
+std::optional<Response> Router::admit(const Request& header, std::optional<Principal>* who) const {
+    *who = std::nullopt;
     const auto target = parseTarget(header.target());
     if (!target) return std::nullopt; // handle() answers it (404), the body bounded by the default limit
     const http::verb method = header.method() == http::verb::head ? http::verb::get : header.method();
     const Route* route = findRoute(*target, method, nullptr, nullptr);
     if (!route) return std::nullopt;
-    return refuseRequest(*route, header, auth_.authenticate(header));
+    *who = auth_.authenticate(header);
+    return refuseRequest(*route, header, *who);
 }
 
-Response Router::handle(const Request& request, const std::string& client) const {
+Response Router::handle(const Request& request, const std::string& client,
+                        const std::optional<Principal>* admitted) const {
     auto target = parseTarget(request.target());
     if (!target) return errorResponse(http::status::not_found, "no such path");
     bool path_known = false;
@@ -188,7 +191,7 @@ Response Router::handle(const Request& request, const std::string& client) const
         if (!api && static_handler_ && method == http::verb::get) return static_handler_(ctx);
         return errorResponse(http::status::not_found, "no such path");
     }
-    ctx.principal = auth_.authenticate(request);
+    ctx.principal = admitted != nullptr ? *admitted : auth_.authenticate(request);
     if (auto refusal = refuseRequest(*route, request, ctx.principal)) return *refusal;
     try {
         return route->handler(ctx);

@@ -78,11 +78,14 @@ class Router {
     // The body limit of the route `target` names (the default for none): the server reads no more.
     [[nodiscard]] std::size_t bodyLimit(http::verb method, std::string_view target) const;
     // The checks above that need no body (3 and 4), for a request whose header alone has come:
-    // null when its body may be read, else the refusal to answer instead (and close). A target
-    // or method that no route takes passes: handle() answers it, its body bounded by the default.
-    [[nodiscard]] std::optional<Response> admit(const Request& header) const;
-    // Every check above, then the handler.
-    [[nodiscard]] Response handle(const Request& request, const std::string& client) const;
+    // null when its body may be read, else the refusal to answer instead (and close); *who the
+    // session the header names (null: none), for handle(). A target or method that no route
+    // takes passes: handle() answers it, its body bounded by the default.
+    [[nodiscard]] std::optional<Response> admit(const Request& header, std::optional<Principal>* who) const;
+    // Every check above, then the handler. `admitted`: the session admit() found for this
+    // request's header (its session is not looked up again); null: look it up.
+    [[nodiscard]] Response handle(const Request& request, const std::string& client,
+                                  const std::optional<Principal>* admitted = nullptr) const;
     // For a WebSocket upgrade of `request`: the principal when the route at its path is a GET
     // the principal may use and its Origin, where sent, names this reader's Host (403 else),
     // else the refusal to send instead of upgrading.

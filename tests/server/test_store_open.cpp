@@ -27,6 +27,7 @@ using fima::server::SqliteFailure;
 using fima::server::sqliteFailure;
 using fima::server::Store;
 using fima::server::StoreOptions;
+using fima::server::testing::runInChild;
 using fima::server::testing::runUnprivileged;
 using fima::server::testing::sampleCalibration;
 using fima::server::testing::TempDir;
@@ -365,39 +366,6 @@ TEST(StoreOpen, AnIoErrorIsAFailureOfItsOwn) {
 }
 
 namespace {
-
-// Runs `check` in a child process (for what changes the whole process, such as a file size
-// limit) and returns its answer; the child exits without returning into the test framework.
-std::string runInChild(const std::function<std::string()>& check) {
-    int fds[2];
-    if (::pipe(fds) != 0) return "pipe failed";
-    const pid_t pid = ::fork();
-    if (pid == 0) {
-        ::close(fds[0]);
-        const std::string answer = check();
-        const char* p = answer.data();
-        std::size_t left = answer.size();
-        while (left > 0) {
-            const ssize_t n = ::write(fds[1], p, left);
-            if (n <= 0) break;
-            p += n;
-            left -= static_cast<std::size_t>(n);
-        }
-        ::_exit(0);
-    }
-    ::close(fds[1]);
-    std::string answer;
-    char buffer[4096];
-    for (;;) {
-        const ssize_t n = ::read(fds[0], buffer, sizeof buffer);
-        if (n <= 0) break;
-        answer.append(buffer, static_cast<std::size_t>(n));
-    }
-    ::close(fds[0]);
-    int status = 0;
-    ::waitpid(pid, &status, 0);
-    return answer;
-}
 
 StoreOptions servedWhenUnwritable() {
     StoreOptions o;

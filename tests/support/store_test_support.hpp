@@ -37,17 +37,18 @@ inline std::string readFile(const std::string& path) {
     return {std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>()};
 }
 
-// Runs `check` in a child process as user/group 65534 (nobody) when this process is root, and
-// returns what it returned ("cannot drop privileges" if that failed). The child writes its answer
-// through a pipe and exits without returning into the test framework.
-inline std::string runUnprivileged(const std::function<std::string()>& check) {
+// Runs `check` in a child process and returns what it returned; with `unprivileged`, as user and
+// group 65534 (nobody) when this process is root ("cannot drop privileges" if that failed). The
+// child writes its answer through a pipe and exits without returning into the test framework (so
+// a limit set in it, or a crash, stays there).
+inline std::string runInChild(const std::function<std::string()>& check, bool unprivileged = false) {
     int fds[2];
     if (::pipe(fds) != 0) return "pipe failed";
     const pid_t pid = ::fork();
     if (pid == 0) {
         ::close(fds[0]);
         std::string answer;
-        if (::geteuid() == 0 && (::setgid(65534) != 0 || ::setuid(65534) != 0)) {
+        if (unprivileged && ::geteuid() == 0 && (::setgid(65534) != 0 || ::setuid(65534) != 0)) {
             answer = "cannot drop privileges";
         } else {
             answer = check();
@@ -75,5 +76,8 @@ inline std::string runUnprivileged(const std::function<std::string()>& check) {
     ::waitpid(pid, &status, 0);
     return answer;
 }
+
+// runInChild as user and group 65534 (nobody) when this process is root.
+inline std::string runUnprivileged(const std::function<std::string()>& check) { return runInChild(check, true); }
 
 } // namespace fima::server::testing
