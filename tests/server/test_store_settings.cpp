@@ -96,6 +96,27 @@ TEST(StoreSettings, ValidationErrorsNameTheKeyAndTheRule) {
     EXPECT_EQ(*store->settingInt("camera.fps"), 60); // nothing was stored
 }
 
+// web.host_names (the Host header's allowed names, docs/security.md): DNS names only, bounded.
+TEST(StoreSettings, HostNamesAreDnsNamesAndBounded) {
+    using fima::server::validateSetting;
+    EXPECT_TRUE(validateSetting("web.host_names", "").ok());
+    EXPECT_TRUE(validateSetting("web.host_names", "reader-07.plant.example,reader-07").ok());
+    EXPECT_TRUE(validateSetting("web.host_names", "a,,b,").ok()); // empty parts are skipped
+    EXPECT_FALSE(validateSetting("web.host_names", "a\nb").ok()); // control characters: every string's rule
+    for (const char* bad : {"reader 07", "reader/07", "reader:8080", "évil.example"}) {
+        auto r = validateSetting("web.host_names", bad);
+        ASSERT_FALSE(r.ok()) << bad;
+        EXPECT_NE(r.error().message.find("not a DNS name"), std::string::npos) << r.error().message;
+    }
+    std::string seventeen;
+    for (int i = 0; i < 17; ++i)
+        seventeen += "n" + std::to_string(i) + ",";
+    EXPECT_FALSE(validateSetting("web.host_names", seventeen).ok());
+    EXPECT_FALSE(validateSetting("web.host_names", std::string(1025, 'a')).ok());
+    EXPECT_FALSE(validateSetting("web.host_names", std::string(254, 'a')).ok());
+    EXPECT_FALSE(validateSetting("web.host_names", 5).ok());
+}
+
 TEST(StoreSettings, SetManyIsAllOrNothing) {
     TempDir dir;
     auto store = openStore(dir);
