@@ -48,10 +48,13 @@ std::string replaceAll(std::string text, std::string_view from, const std::strin
     return text;
 }
 
-// Does `bytes` start with a request line and header that Beast parses (whatever follows)?
+// Does `bytes` start with a request line and header that Beast parses (whatever follows)? No body
+// limit, as the server reads a header: a Content-Length past Beast's 1 MiB default is the route's
+// to refuse (413, or 401/403 first), not a malformed header.
 bool headerParses(std::string_view bytes) {
     http::request_parser<http::empty_body> p;
     p.header_limit(web::HttpServerOptions{}.header_limit);
+    p.body_limit(boost::none);
     p.eager(false);
     boost::beast::error_code ec;
     p.put(boost::asio::buffer(bytes.data(), bytes.size()), ec);

@@ -100,7 +100,9 @@ http = {
     + req("GET", "/api/settings", headers=AUTH + "Connection: close\r\n"),
     "chunked": ADMIN + (f"PUT /api/settings HTTP/1.1\r\nHost: reader\r\n{AUTH}Content-Type: application/json\r\n"
                         "Transfer-Encoding: chunked\r\n\r\n5\r\n{\"cam\r\n0\r\n\r\n").encode(),
-    "too_large": ADMIN + req("PUT", "/api/settings", headers=AUTH + "Content-Length: 99999999\r\n"),
+    # One Content-Length past every route's limit (req()'s own would make it two: a 400).
+    "too_large": ADMIN + (f"PUT /api/settings HTTP/1.1\r\nHost: reader\r\n{AUTH}Content-Type: application/json\r\n"
+                          "Content-Length: 99999999\r\n\r\n").encode(),
     "upgrade": ADMIN + req("GET", "/api/live", headers=AUTH + "Connection: Upgrade\r\nUpgrade: websocket\r\n"
                            "Sec-WebSocket-Version: 13\r\nSec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\n"),
     "dotdot": FRESH + req("GET", "/%2e%2e/etc/passwd"),
