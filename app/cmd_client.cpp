@@ -1,5 +1,6 @@
 #include "app/cmd_client.hpp"
 
+#include <algorithm>
 #include <charconv>
 #include <cmath>
 #include <cstdio>
@@ -38,6 +39,22 @@ std::string fixed(double v, int decimals) {
     return buf;
 }
 
+// HEARTBEAT's reader state (docs/protocol.md §4.4).
+nlohmann::json readerStateJson(std::uint16_t s) {
+    return {{"ready", (s & ps::kStateReady) != 0},
+            {"fault", (s & ps::kStateFault) != 0},
+            {"finished", (s & ps::kStateFinished) != 0},
+            {"image_degraded", (s & ps::kStateImageDegraded) != 0}};
+}
+
+std::string readerStateText(std::uint16_t s) {
+    std::string t = (s & ps::kStateReady) != 0 ? "ready" : "not ready";
+    if ((s & ps::kStateFault) != 0) t += ", fault";
+    if ((s & ps::kStateFinished) != 0) t += ", finished";
+    if ((s & ps::kStateImageDegraded) != 0) t += ", image degraded";
+    return t;
+}
+
 std::string resultLine(const ps::ResultMessage& m) {
     const protocol::ReaderResult& r = m.result;
     std::string line = "#" + std::to_string(r.sequence) + " frame " + std::to_string(r.frame_number) + " t " +
@@ -59,6 +76,14 @@ std::string resultLine(const ps::ResultMessage& m) {
     if ((m.groups & ps::kGroupQuality) != 0) {
         if (r.pose_valid) line += " rms " + fixed(r.rms_px, 3) + " px";
         line += " latency " + fixed(r.latency_ms, 1) + " ms";
+    }
+    if ((m.groups & ps::kGroupValidity) != 0 && r.pose_status != protocol::kPoseStatusNone) {
+        const double sd_mm = std::max({r.sd_x_mm, r.sd_y_mm, r.sd_z_mm});
+        const double sd_deg = std::max({r.sd_rx_deg, r.sd_ry_deg, r.sd_rz_deg});
+        line += r.pose_valid
+                    ? " sd "
+                    : std::string(" no pose: ") + std::string(protocol::poseStatusName(r.pose_status)) + ", sd ";
+        line += fixed(sd_mm, 2) + " mm " + fixed(sd_deg, 2) + " deg, " + std::to_string(r.corners) + " corners";
     }
     if (m.dropped > 0) line += " [" + std::to_string(m.dropped) + " dropped before]";
     if (m.skipped > 0) line += " [" + std::to_string(m.skipped) + " skipped]";
@@ -95,6 +120,16 @@ nlohmann::json resultJson(const ps::ResultMessage& m) {
     if ((m.groups & ps::kGroupQuality) != 0) {
         j["rms_px"] = r.rms_px;
         j["latency_ms"] = r.latency_ms;
+    }
+    if ((m.groups & ps::kGroupValidity) != 0) {
+        j["validity"] = {
+            {"pose_status", protocol::poseStatusName(r.pose_status)},
+            {"corners", r.corners},
+            {"sd_mm", {r.sd_x_mm, r.sd_y_mm, r.sd_z_mm}},
+            {"sd_deg", {r.sd_rx_deg, r.sd_ry_deg, r.sd_rz_deg}},
+            {"docking_sd", {{"x_mm", r.dock_sd_x_mm}, {"y_mm", r.dock_sd_y_mm}, {"theta_deg", r.dock_sd_theta_deg}}},
+            {"image_white", r.image_white},
+            {"image_noise", r.image_noise}};
     }
     if (m.counters) {
         const auto& c = *m.counters;
@@ -150,14 +185,16 @@ int runClient(const ClientOptions& opt) {
         }
         if (auto* h = std::get_if<ps::Heartbeat>(&event)) {
             if (opt.heartbeats) {
-                if (opt.json)
-                    std::cout << nlohmann::json{{"type", "heartbeat"},
-                                                {"time_ms", h->time_ms},
-                                                {"dropped_total", h->dropped_total}}
-                                     .dump()
+                if (opt.json) {
+                    nlohmann::json j{
+                        {"type", "heartbeat"}, {"time_ms", h->time_ms}, {"dropped_total", h->dropped_total}};
+                    if (h->reader_state) j["reader_state"] = readerStateJson(*h->reader_state);
+                    std::cout << j.dump() << std::endl;
+                } else {
+                    std::cout << "heartbeat t " << h->time_ms << " dropped " << h->dropped_total
+                              << (h->reader_state ? " " + readerStateText(*h->reader_state) : std::string())
                               << std::endl;
-                else
-                    std::cout << "heartbeat t " << h->time_ms << " dropped " << h->dropped_total << std::endl;
+                }
             }
             continue;
         }

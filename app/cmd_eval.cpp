@@ -17,6 +17,7 @@
 #include "app/progress_bar.hpp"
 #include "core/common/heap.hpp"
 #include "eval/docking.hpp"
+#include "eval/pose_validity.hpp"
 #include "eval/report.hpp"
 #include "eval/table1.hpp"
 
@@ -190,6 +191,7 @@ struct DockingArgs {
     std::uint32_t seed = 2023;
     int jobs = 0;
     bool visible_camera = false;
+    int trace = -1;
     bool resume = false;
     bool resume_any_build = false;
     bool quiet = false;
@@ -225,7 +227,7 @@ std::optional<std::vector<eval::DockingTrial>> caseTrials(const eval::DockingSpe
                                                           std::optional<std::uint32_t> program) {
     const std::string key = eval::caseKey(spec, c);
     std::error_code ec;
-    if ((a.resume || a.resume_any_build) && fs::exists(saved, ec)) {
+    if ((a.resume || a.resume_any_build) && a.trace < 0 && fs::exists(saved, ec)) {
         auto text = readTextFile(saved.string());
         auto got = text ? eval::parseCaseTrials(*text, key, spec.trials) : Expected<eval::SavedCase>(text.error());
         char crc[16];
@@ -257,6 +259,31 @@ std::optional<std::vector<eval::DockingTrial>> caseTrials(const eval::DockingSpe
     return *trials;
 }
 
+// Every frame of a traced trial (--trace): the robot's true pose in the docked frame, what the
+// reader said, and the docked pose in the base frame as seen and as it was.
+std::string traceCsv(const eval::DockingTrial& t) {
+    std::ostringstream csv;
+    csv << "t_s,true_x_mm,true_y_mm,true_theta_deg,read,valid,read_by,status,points,rms_px,sd_x_mm,sd_y_mm,sd_z_mm,"
+           "sd_rx_deg,sd_ry_deg,sd_rz_deg,ambiguous,seed,dock_sd_x_mm,dock_sd_y_mm,dock_sd_theta_deg,seen_x_mm,seen_y_"
+           "mm,seen_theta_deg,true_target_x_mm,"
+           "true_target_y_mm,true_target_theta_deg\n";
+    for (const auto& f : t.trace) {
+        const auto& e = f.pose;
+        csv << f.t_s << "," << f.truth.x << "," << f.truth.y << "," << f.truth.theta_deg << "," << (f.read ? 1 : 0)
+            << "," << (f.valid ? 1 : 0) << "," << detect::readByName(f.read_by) << "," << pose::statusName(e.status)
+            << "," << e.points << "," << e.rms_px;
+        for (int i = 0; i < 3; ++i)
+            csv << "," << e.translation_sd[i];
+        for (int i = 0; i < 3; ++i)
+            csv << "," << e.rotation_sd_deg[i];
+        csv << "," << (e.ambiguous ? 1 : 0) << "," << pose::seedName(e.seed) << "," << f.docking_sd.x << ","
+            << f.docking_sd.y << "," << f.docking_sd.theta_deg << "," << f.target_seen.x << "," << f.target_seen.y
+            << "," << f.target_seen.theta_deg << "," << f.target_true.x << "," << f.target_true.y << ","
+            << f.target_true.theta_deg << "\n";
+    }
+    return csv.str();
+}
+
 int runDockingCmd(const DockingArgs& a) {
     keepFreedMemoryForReuse();
     eval::DockingSpec spec;
@@ -264,6 +291,11 @@ int runDockingCmd(const DockingArgs& a) {
     spec.seed = a.seed;
     spec.workers = a.jobs;
     spec.camera.visible = a.visible_camera;
+    spec.trace_trial = a.trace;
+    if (a.trace >= a.trials) {
+        printError("--trace " + std::to_string(a.trace) + " is not a trial of " + std::to_string(a.trials));
+        return kExitUsage;
+    }
     if (auto st = eval::validate(spec); !st) {
         printError(st.error().message);
         return kExitUsage;
@@ -299,6 +331,13 @@ int runDockingCmd(const DockingArgs& a) {
         const std::string stem = mm(c.rate_hz, 0) + "hz_light_" + (c.room_light ? "on" : "off");
         const auto trials = caseTrials(spec, c, a, out / "cases" / (stem + ".txt"), program);
         if (!trials) return kExitUsage;
+        if (a.trace >= 0) {
+            const fs::path trace = out / ("docking_trace_" + stem + ".csv");
+            if (auto st = writeText(trace, traceCsv((*trials)[static_cast<std::size_t>(a.trace)])); !st) {
+                printError(st.error().message);
+                return kExitFailure;
+            }
+        }
         const eval::DockingSummary s = eval::summarise(*trials);
         const auto pct = [](double v) { return mm(v * 100, 1) + "%"; };
         md << "| " << caseName(c) << " | " << s.trials << " | " << s.docked << " | " << pct(s.read_share) << " | "
@@ -377,6 +416,10 @@ void addDocking(CLI::App& eval, int& exit_code) {
         ->check(CLI::Range(0, 256))
         ->capture_default_str();
     cmd->add_flag("--visible-camera", a->visible_camera, "a visible-light camera instead of the infrared one");
+    cmd->add_option("--trace", a->trace,
+                    "write every frame of trial N of each case to docking_trace_<case>.csv (the case is run, not "
+                    "resumed)")
+        ->check(CLI::Range(0, 1000000));
     cmd->add_flag("--resume", a->resume,
                   "reuse the cases that an earlier run of this same build with the same settings finished "
                   "(--out-dir/cases/)");
@@ -387,6 +430,93 @@ void addDocking(CLI::App& eval, int& exit_code) {
     cmd->callback([a, &exit_code] { exit_code = runDockingCmd(*a); });
 }
 
+struct PoseArgs {
+    std::string out_dir = "eval-results";
+    eval::PoseValiditySpec spec;
+    std::vector<std::string> lightings;
+    std::string rule = "reader";
+};
+
+int runPoseCmd(const PoseArgs& a) {
+    eval::PoseValiditySpec spec = a.spec;
+    if (!a.lightings.empty()) {
+        spec.lightings.clear();
+        for (const auto& key : a.lightings) {
+            const auto l = eval::lightingFromKey(key);
+            if (!l) {
+                printError("unknown lighting '" + key +
+                           "' (infrared, visible-lights-off, fill-light-weak, fill-light-failed, low-contrast, "
+                           "heavy-noise)");
+                return kExitUsage;
+            }
+            spec.lightings.push_back(*l);
+        }
+    }
+    if (a.rule == "off") spec.poser = eval::ruleOff();
+    if (auto st = eval::validate(spec); !st) {
+        printError(st.error().message);
+        return kExitUsage;
+    }
+    auto run = eval::runPoseValidity(spec);
+    if (!run) {
+        printError(run.error().message);
+        return kExitFailure;
+    }
+    const fs::path out = a.out_dir;
+    std::error_code ec;
+    fs::create_directories(out, ec);
+    const std::string md = eval::poseValidityMarkdown(run->rows, spec);
+    Status st = writeText(out / "pose-validity.md", md);
+    if (st) st = writeText(out / "pose-validity.csv", eval::poseSamplesCsv(run->samples));
+    if (!st) {
+        printError(st.error().message);
+        return kExitFailure;
+    }
+    std::cout << "Pose validity: " << spec.sequences << " approaches of " << spec.frames_per_sequence << " frames and "
+              << spec.single_views << " single views per lighting\n\n"
+              << md << "written: " << (out / "pose-validity.md").string() << ", pose-validity.csv (every frame)\n";
+    int wrong = 0;
+    for (const auto& r : run->rows)
+        wrong += r.wrong;
+    return wrong == 0 ? kExitOk : kExitFailure;
+}
+
+void addPose(CLI::App& eval, int& exit_code) {
+    auto a = std::make_shared<PoseArgs>();
+    auto* cmd = eval.add_subcommand("pose", "Is a pose reported valid ever wrong? Dark, noisy and worn views, "
+                                            "posed as the server poses them, against the truth");
+    cmd->footer("Docking approaches (250 -> 100 mm) and single views under each lighting, read with every read "
+                "path and a registry, posed with the server's pose stage. Exit 1 when a valid pose is off by more "
+                "than --max-error-mm or --max-error-deg. Results: pose-validity.md, pose-validity.csv (every "
+                "frame) in --out-dir. See docs/pose.md.");
+    cmd->add_option("--out-dir", a->out_dir, "where the table and the samples go")->capture_default_str();
+    cmd->add_option("--lightings", a->lightings,
+                    "infrared, visible-lights-off, fill-light-weak, fill-light-failed, low-contrast, heavy-noise "
+                    "(default: all)")
+        ->delimiter(',');
+    cmd->add_option("--sequences", a->spec.sequences, "approaches per lighting")
+        ->check(CLI::Range(0, 10000))
+        ->capture_default_str();
+    cmd->add_option("--frames", a->spec.frames_per_sequence, "frames per approach")
+        ->check(CLI::Range(1, 100000))
+        ->capture_default_str();
+    cmd->add_option("--views", a->spec.single_views, "single views per lighting")
+        ->check(CLI::Range(0, 1000000))
+        ->capture_default_str();
+    cmd->add_option("--max-error-mm", a->spec.max_error_mm, "a valid pose further off is wrong")->capture_default_str();
+    cmd->add_option("--max-error-deg", a->spec.max_error_deg, "likewise, degrees")->capture_default_str();
+    cmd->add_option("--seed", a->spec.seed, "the views' seed")->capture_default_str();
+    cmd->add_option("--rule", a->rule,
+                    "reader: the reader's validity rule (its defaults); off: a pose is valid when its corners fit "
+                    "(RMS within 3 px), as before the rule, for comparison")
+        ->check(CLI::IsMember({"reader", "off"}))
+        ->capture_default_str();
+    cmd->add_option("--jobs", a->spec.workers, "threads (0: one per core; the results do not depend on it)")
+        ->check(CLI::Range(0, 256))
+        ->capture_default_str();
+    cmd->callback([a, &exit_code] { exit_code = runPoseCmd(*a); });
+}
+
 } // namespace
 
 void addEvalCommand(CLI::App& app, int& exit_code) {
@@ -395,6 +525,7 @@ void addEvalCommand(CLI::App& app, int& exit_code) {
     eval->require_subcommand(1);
     addTable1(*eval, exit_code);
     addDocking(*eval, exit_code);
+    addPose(*eval, exit_code);
 }
 
 } // namespace fima::app

@@ -18,6 +18,7 @@
 #include "core/common/bounded_json.hpp"
 #include "core/common/log_text.hpp"
 #include "core/pose/docking.hpp"
+#include "protocol/stream_messages.hpp"
 #include "server/camera/replay_source.hpp"
 #include "server/camera/simulated_camera.hpp"
 #include "server/camera/v4l2_camera.hpp"
@@ -146,9 +147,7 @@ Status ReaderService::start() {
             return invalidArgument("replay: calibration.json: " + cal.error().message);
         logEvent(server::EventLevel::Info, "calibration", "using the replay's own calibration.json");
     }
-    if (auto geometry = store_->setting("docking.geometry"); geometry) {
-        if (auto g = pose::dockingGeometryFromJson(*geometry)) sc.pose.docking = *g;
-    }
+    loadPoseRule(sc.pose);
     sc.pose.tracks.enabled = settingOr(*store_, "detector.tracked_reads", true);
     sc.pose.tracks.max_frames = settingOr(*store_, "detector.track_max_frames", sc.pose.tracks.max_frames);
     pose_base_ = sc.pose;
@@ -289,6 +288,7 @@ Status ReaderService::startStream(const std::string& bind, int port) {
     if (ec) return invalidArgument("stream: '" + bind + "' is not an IP address");
     server::StreamServerOptions so;
     so.counters = [this] { return counters(); };
+    so.reader_state = [this] { return readerState(); };
     stream_server_ = std::make_unique<server::StreamServer>(
         io_, bus_, boost::asio::ip::tcp::endpoint(address, static_cast<unsigned short>(port)), so);
     return stream_server_->start();
@@ -354,6 +354,8 @@ nlohmann::json ReaderService::webStatus() const {
         j["camera_problem"] =
             camera_ok_ || finished_ || camera_problem_.empty() ? nlohmann::json() : nlohmann::json(camera_problem_);
         j["last_skipped"] = last_skipped_;
+        j["image_degraded"] = !image_problem_.empty();
+        j["image_problem"] = image_problem_.empty() ? nlohmann::json() : nlohmann::json(image_problem_);
     }
     {
         const std::lock_guard lock(pose_mutex_);
@@ -397,7 +399,33 @@ void ReaderService::applyLiveSettings() {
         const server::CaptureSettings& after = control_->settings();
         if (after.width != before.width || after.height != before.height || after.fps != before.fps) formatChanged();
     }
+    const bool rule = std::any_of(changed.begin(), changed.end(), [](const auto& kv) {
+        return kv.first.starts_with("pose.") || kv.first.starts_with("docking.");
+    });
+    if (rule) {
+        loadPoseRule(pose_base_);
+        updatePose();
+    }
     logEvent(server::EventLevel::Info, "web", "settings applied live: " + nlohmann::json(changed).dump());
+}
+
+// The validity rule, the docking limits and the docking geometry from the store (docs/pose.md).
+void ReaderService::loadPoseRule(server::PoseConfig& pc) const {
+    pose::ValidityRule& r = pc.tracker.pose.validity;
+    r.max_position_sd_mm = settingOr(*store_, "pose.max_position_sd_mm", r.max_position_sd_mm);
+    r.max_rotation_sd_deg = settingOr(*store_, "pose.max_rotation_sd_deg", r.max_rotation_sd_deg);
+    r.max_rms_px = settingOr(*store_, "pose.max_rms_px", r.max_rms_px);
+    r.min_points = settingOr(*store_, "pose.min_corners", r.min_points);
+    r.min_spread = settingOr(*store_, "pose.min_spread", r.min_spread);
+    r.max_ambiguity_deg = settingOr(*store_, "pose.max_ambiguity_deg", r.max_ambiguity_deg);
+    pose::DockingLimits& d = pc.docking_limits;
+    d.max_x_sd_mm = settingOr(*store_, "docking.max_x_sd_mm", d.max_x_sd_mm);
+    d.max_y_sd_mm = settingOr(*store_, "docking.max_y_sd_mm", d.max_y_sd_mm);
+    d.max_theta_sd_deg = settingOr(*store_, "docking.max_theta_sd_deg", d.max_theta_sd_deg);
+    pc.docking.reset();
+    if (auto geometry = store_->setting("docking.geometry"); geometry) {
+        if (auto g = pose::dockingGeometryFromJson(*geometry)) pc.docking = *g;
+    }
 }
 
 Expected<std::string> ReaderService::changeCameraFormat(int width, int height, double fps) {
@@ -712,7 +740,8 @@ void ReaderService::runCapture() {
         // The exposure loop, on the newest result (it never waits for one); in manual mode it
         // leaves exposure and brightness alone.
         if (auto r = control_feed_->tryPop(); r && control_) {
-            static_cast<void>(control_->onMeasured(server::measureExposure(r->frame.gray, r->detection)));
+            const auto decision = control_->onMeasured(server::measureExposure(r->frame.gray, r->detection));
+            exposure_at_limit_ = !decision || decision->at_limit; // manual mode: no decision, no control
         }
         if (control_) control_->setLightOn(light_on_);
     }
@@ -740,21 +769,58 @@ protocol::ReaderCounters ReaderService::counters() const {
 
 void ReaderService::feedModbus() {
     server::ResultPtr latest;
-    while (auto r = modbus_feed_->tryPop())
+    while (auto r = modbus_feed_->tryPop()) {
+        watchImage(*r);
         latest = std::move(r);
+    }
     if (!latest || !modbus_) return;
     modbus_->update(server::readerResultFromFrame(*latest), counters());
+    publishFlags();
+}
+
+// On the io thread, every result in order: the degraded-image alarm (docs/pose.md).
+void ReaderService::watchImage(const server::FrameResult& r) {
+    server::FrameEvidence e;
+    e.quality = r.quality;
+    e.marker_in_view =
+        !r.detection.patterns.empty() || r.detection.candidates_aruco > 0 || r.detection.candidates_dm > 0;
+    e.exposure_at_limit = !control_ || exposure_at_limit_;
+    const auto change = image_monitor_.update(e, std::chrono::steady_clock::now());
+    if (!change) return;
+    image_degraded_ = *change;
+    {
+        const std::lock_guard lock(camera_problem_mutex_);
+        image_problem_ = *change ? image_monitor_.reason() : std::string();
+    }
+    if (*change) {
+        logEvent(server::EventLevel::Warning, "camera",
+                 "image degraded, no valid pose can come from it: " + image_monitor_.reason() +
+                     " (a failed fill light, a fogged cover, the room dark for a visible-light camera?)");
+    } else {
+        logEvent(server::EventLevel::Info, "camera", "image good again");
+    }
     publishFlags();
 }
 
 // fault: the camera is lost, the store refuses writes, the active calibration does not fit the
 // camera's image size, or the configured light could not be opened (docs/modbus.md).
 // A finished replay is not ready and no fault either (the Modbus finished bit says why).
+bool ReaderService::faulted() const {
+    return (!camera_ok_ && !finished_) || store_fault_ || calibration_mismatch_ || light_fault_ || image_degraded_;
+}
+
 void ReaderService::publishFlags() {
-    if (modbus_)
-        modbus_->setFlags(camera_ok_,
-                          (!camera_ok_ && !finished_) || store_fault_ || calibration_mismatch_ || light_fault_,
-                          light_on_, false, finished_);
+    if (modbus_) modbus_->setFlags(camera_ok_, faulted(), light_on_, false, finished_, image_degraded_);
+}
+
+std::uint16_t ReaderService::readerState() const {
+    namespace ps = protocol::stream;
+    std::uint16_t s = 0;
+    if (camera_ok_) s |= ps::kStateReady;
+    if (faulted()) s |= ps::kStateFault;
+    if (finished_) s |= ps::kStateFinished;
+    if (image_degraded_) s |= ps::kStateImageDegraded;
+    return s;
 }
 
 void ReaderService::setCameraOk(bool ok) {

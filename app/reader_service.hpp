@@ -38,6 +38,7 @@
 #include "server/light/fill_light.hpp"
 #include "server/net/modbus_server.hpp"
 #include "server/net/stream_server.hpp"
+#include "server/pipeline/degraded_image.hpp"
 #include "server/pipeline/frame_pipeline.hpp"
 #include "server/pipeline/frame_recorder.hpp"
 #include "server/pipeline/result_bus.hpp"
@@ -139,7 +140,11 @@ class ReaderService { // NOLINT(clang-analyzer-optin.performance.Padding): group
     void formatChanged();       // capture thread: the format atomics, then updatePose()
     // The pose's intrinsics for the camera's image size now (capture thread, or start() before
     // it runs); a calibration made for another size gives no pose (pose_problem_, the fault bit).
+    [[nodiscard]] bool faulted() const;              // the Modbus fault bit
+    void watchImage(const server::FrameResult& r);   // io thread: the degraded-image alarm
+    [[nodiscard]] std::uint16_t readerState() const; // HEARTBEAT's reader state bits
     void updatePose();
+    void loadPoseRule(server::PoseConfig& pc) const; // the rule's settings into `pc`
     void runCapture();
     void logEvent(server::EventLevel level, const std::string& source, const std::string& message);
     Status startStream(const std::string& bind, int port);
@@ -203,6 +208,12 @@ class ReaderService { // NOLINT(clang-analyzer-optin.performance.Padding): group
     // A replay without --loop reached its end (and --exit-at-end was not given): the capture loop
     // goes on without a camera; ready cleared, fault not set, the Modbus finished bit set.
     std::atomic<bool> finished_{false};
+    // The image too dark or too noisy for valid poses (DegradedImageMonitor, on the ordered
+    // results' thread): a fault, with its own Modbus bit and event.
+    std::atomic<bool> image_degraded_{false};
+    server::DegradedImageMonitor image_monitor_; // io thread only (feedModbus)
+    std::atomic<bool> exposure_at_limit_{true};  // the exposure loop's last decision (capture thread sets it)
+    std::string image_problem_;                  // its reason while raised (camera_problem_mutex_)
     // The watchdog's view of the capture loop: its last round, and the camera's last frame (or a
     // replay's wait for one) (steady clock, ns).
     std::atomic<std::int64_t> capture_heartbeat_ns_{0};

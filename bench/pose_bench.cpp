@@ -43,6 +43,20 @@ using namespace fima;
 
 namespace {
 
+// The estimator's accuracy: every converged solution counts (the validity rule off, docs/pose.md
+// §5 says which of these the reader reports valid). Its limits only say "valid" or not; they do
+// not change a solution.
+pose::PoseOptions accuracy() {
+    pose::PoseOptions o;
+    o.validity = pose::anySolvedPose();
+    return o;
+}
+pose::TrackerOptions accuracyTracker() {
+    pose::TrackerOptions t;
+    t.pose = accuracy();
+    return t;
+}
+
 constexpr double kSizeMm = 50;
 constexpr double kDeg = 180.0 / CV_PI;
 
@@ -257,15 +271,18 @@ static int run(int argc, char** argv) {
                 const auto det = detect::detect(scene->image);
                 if (!det.patterns.empty()) {
                     const auto& p = det.patterns.front();
-                    const auto a = pose::estimatePose(pose::patternCorrespondences(p, kSizeMm), cam);
+                    const auto a =
+                        pose::estimatePose(pose::patternCorrespondences(p, kSizeMm), cam, std::nullopt, accuracy());
                     if (a.valid()) record(r.all, a.camera_from_target, truth);
                     for (auto [part, errors] : {std::pair{onlyBox(p), &r.box}, std::pair{onlyArucos(p), &r.ids}}) {
                         if (!part) continue;
-                        const auto e = pose::estimatePose(pose::patternCorrespondences(*part, kSizeMm), cam);
+                        const auto e = pose::estimatePose(pose::patternCorrespondences(*part, kSizeMm), cam,
+                                                          std::nullopt, accuracy());
                         if (e.valid()) record(*errors, e.camera_from_target, truth);
                     }
                     const auto o =
-                        pose::estimatePose(pose::patternCorrespondences(p, kSizeMm, pose::CornerSet::OuterOnly), cam);
+                        pose::estimatePose(pose::patternCorrespondences(p, kSizeMm, pose::CornerSet::OuterOnly), cam,
+                                           std::nullopt, accuracy());
                     if (o.valid()) record(r.outer, o.camera_from_target, truth);
                 }
                 if (const auto b = baseline.estimate(scene->image, aruco_id, cam)) record(r.aruco, *b, truth);
@@ -283,7 +300,7 @@ static int run(int argc, char** argv) {
     // The docking approach: 250 -> 80 mm, lateral offset and heading shrinking to zero, a little
     // sway, as consecutive frames of one sequence.
     Methods s;
-    pose::PoseTracker tracker;
+    pose::PoseTracker tracker(accuracyTracker());
     std::vector<pose::Correspondences> approach_points; // the frames' corners, for the timing below
     std::optional<pose::RigidTransform> last_all, last_outer, last_aruco;
     auto flip = [](std::optional<pose::RigidTransform>& last, const pose::RigidTransform& now, Errors& e) {
@@ -311,8 +328,8 @@ static int run(int argc, char** argv) {
                 record(s.all, a.camera_from_target, truth);
                 flip(last_all, a.camera_from_target, s.all);
             }
-            const auto o =
-                pose::estimatePose(pose::patternCorrespondences(p, kSizeMm, pose::CornerSet::OuterOnly), cam);
+            const auto o = pose::estimatePose(pose::patternCorrespondences(p, kSizeMm, pose::CornerSet::OuterOnly), cam,
+                                              std::nullopt, accuracy());
             if (o.valid()) {
                 record(s.outer, o.camera_from_target, truth);
                 flip(last_outer, o.camera_from_target, s.outer);

@@ -20,6 +20,7 @@ add_library(fima_core
   detect/dm_joint.cpp
   detect/dm_registry.cpp
   detect/guided_search.cpp
+  detect/image_quality.cpp
   detect/marker_registry.cpp
   detect/pattern_combiner.cpp
   detect/polygon.cpp
@@ -38,6 +39,7 @@ add_library(fima_core
   pose/projection.cpp
   pose/pose_tracker.cpp
   pose/pattern_tracks.cpp
+  pose/pose_stage.cpp
   sim/scene.cpp
 )
 add_library(fima::core ALIAS fima_core)

@@ -3,6 +3,7 @@
 add_library(fima_eval
   camera_model.cpp
   docking.cpp
+  pose_validity.cpp
   dataset.cpp
   metrics.cpp
   readers.cpp

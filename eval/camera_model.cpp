@@ -19,9 +19,11 @@ sim::SceneOptions drawImaging(const CameraSetup& setup, double distance_mm, std:
         o.light_gradient = 0.8 * (u(rng) - 0.5); // windows and lamps light the scene unevenly
     } else {
         const double leak = setup.room_light ? setup.band_pass_leak : 0.0;
-        o.fill_reference_mm = distance_mm; // auto-exposure meters the marker
-        o.fill_share = 1.0 / (1.0 + leak);
-        o.ambient = leak / (1.0 + leak);
+        const double fill = std::clamp(setup.fill_light, 0.0, 1.0);
+        light = std::max(fill + leak, 1e-3); // 1 (gain 1) with the fill light at its rating
+        o.fill_reference_mm = distance_mm;   // auto-exposure meters the marker
+        o.fill_share = fill / light;
+        o.ambient = leak / light;
         o.falloff = 0.1 + 0.3 * u(rng); // the LED's beam is narrower than the lens's view
         o.light_gradient = 0.2 * (u(rng) - 0.5);
         o.background_range_mm = distance_mm * (1.1 + 1.4 * u(rng)); // the wall or cage close behind

@@ -20,6 +20,9 @@ struct CameraSetup {
     double focus_mm = 150;        // where the lens is sharpest
     double max_gain = 8;          // auto-exposure's largest analogue gain
     double band_pass_leak = 0.01; // share of the room light that passes the IR camera's filter
+    // The infrared camera's fill light, as a share of its rated output: 1 as it should be, 0.25
+    // a failing LED string, 0 dead (what reaches the sensor is then the room light's leak alone).
+    double fill_light = 1.0;
 };
 
 // Room light reaching a visible camera with the lights off (daylight through a door, displays),

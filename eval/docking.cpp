@@ -15,7 +15,7 @@
 #include "core/detect/detector.hpp"
 #include "core/pose/docking.hpp"
 #include "core/pose/pattern_points.hpp"
-#include "core/pose/pose_tracker.hpp"
+#include "core/pose/pose_stage.hpp"
 #include "core/sim/scene.hpp"
 #include "eval/readers.hpp"
 
@@ -89,7 +89,8 @@ Status validate(const DockingSpec& s) {
                            s.odom_turn_sd, s.exposure_ms}) {
         if (!(v >= 0 && v < 1e4)) return invalidArgument("noise and tolerance settings must be 0 or more");
     }
-    if (!(s.timeout_s > 0 && s.max_speed_mm_s > 0 && s.max_turn_deg_s > 0 && s.stop_mm > 0 && s.stop_deg > 0)) {
+    if (!(s.timeout_s > 0 && s.max_speed_mm_s > 0 && s.max_turn_deg_s > 0 && s.stop_mm > 0 && s.stop_deg > 0 &&
+          s.stop_sd_x_mm > 0 && s.stop_sd_y_mm > 0 && s.stop_sd_theta_deg > 0)) {
         return invalidArgument("controller limits must be positive");
     }
     if (s.payload.empty()) return invalidArgument("the payload must not be empty");
@@ -137,13 +138,16 @@ DockingTrial runTrial(const CaseContext& ctx, int n, detect::Detector& detector,
     Planar odom{0, 0, 0}; // the robot's odometry (its own frame, drifting)
     sim::SceneOptions imaging = drawImaging(ctx.setup, spec.dock_distance_mm + spec.predock_back_mm, rng);
     imaging.motion_blur_px = 0;
-    pose::PoseTracker tracker;
+    pose::PoseStage stage; // the server pipeline's ordered stage, with the reader's defaults
+    const bool traced = n == spec.trace_trial;
     bool have_target = false;
     Planar target_odom; // the docked pose in odometry coordinates, from the last frame read
+    Planar target_sd;   // that reading's docking standard deviations
     struct Pending {
         double due = 0;
         Planar odom_at_capture;
         Planar target_in_base;
+        Planar sd; // the docking output's standard deviations
         bool valid = false;
     };
     std::vector<Pending> pending;
@@ -168,17 +172,34 @@ DockingTrial runTrial(const CaseContext& ctx, int n, detect::Detector& detector,
             ++trial.frames;
             if (auto scene = sim::renderScene(ctx.marker, cam, p, imaging)) {
                 detector.detect(scene->image, result);
-                for (const auto& pat : result.patterns) {
-                    if (pat.payload != spec.payload) continue;
-                    const auto est =
-                        tracker.update(pat.payload, frame_index, pose::patternCorrespondences(pat, spec.marker_size_mm),
-                                       ctx.intrinsics);
-                    if (!est.valid()) break;
-                    const pose::DockingOutput d = pose::dockingOutput(est.camera_from_target, ctx.geometry);
+                const auto poses =
+                    stage.poseFrame(frame_index, result, ctx.intrinsics, spec.marker_size_mm, ctx.geometry);
+                DockingFrame seen;
+                for (std::size_t i = 0; i < result.patterns.size(); ++i) {
+                    if (result.patterns[i].payload != spec.payload) continue;
+                    seen.read = true;
+                    seen.read_by = result.patterns[i].read_by;
+                    seen.pose = poses[i].pose;
+                    if (poses[i].docking)
+                        seen.docking_sd = {poses[i].docking->x_sd_mm, poses[i].docking->y_sd_mm,
+                                           poses[i].docking->theta_sd_deg};
+                    // The controller acts on "docking valid" only, as a PLC gating on it would.
+                    if (!poses[i].docking_valid) break;
+                    const pose::DockingOutput& d = *poses[i].docking;
                     obs.target_in_base = {d.x_mm, d.y_mm, d.theta_deg};
+                    obs.sd = {d.x_sd_mm, d.y_sd_mm, d.theta_sd_deg};
                     obs.valid = true;
                     ++trial.read;
                     break;
+                }
+                if (traced) {
+                    seen.t_s = t;
+                    seen.truth = relative(docked, truth);
+                    seen.valid = obs.valid;
+                    seen.target_seen = obs.target_in_base;
+                    const pose::DockingOutput d = pose::dockingOutput(camera_from_pattern, ctx.geometry);
+                    seen.target_true = {d.x_mm, d.y_mm, d.theta_deg};
+                    trial.trace.push_back(seen);
                 }
             }
             ++frame_index;
@@ -191,6 +212,7 @@ DockingTrial runTrial(const CaseContext& ctx, int n, detect::Detector& detector,
             }
             if (it->valid) {
                 target_odom = compose(it->odom_at_capture, it->target_in_base);
+                target_sd = it->sd;
                 have_target = true;
             }
             it = pending.erase(it);
@@ -203,11 +225,19 @@ DockingTrial runTrial(const CaseContext& ctx, int n, detect::Detector& detector,
         const double heading = r.theta_deg / kDeg, max_w = spec.max_turn_deg_s / kDeg;
         if (r.x > -spec.stop_mm) {
             if (std::abs(r.theta_deg) < spec.stop_deg) {
-                trial.docked = true;
-                break;
+                // Docked only on a reading precise enough to say so (a PLC's own limit on the
+                // reported deviations); else stand still and wait for one, or time out.
+                if (target_sd.x <= spec.stop_sd_x_mm && target_sd.y <= spec.stop_sd_y_mm &&
+                    target_sd.theta_deg <= spec.stop_sd_theta_deg) {
+                    trial.docked = true;
+                    break;
+                }
+                v = 0;
+                w = 0;
+            } else {
+                v = 0;
+                w = std::clamp(-3.0 * heading, -max_w, max_w);
             }
-            v = 0;
-            w = std::clamp(-3.0 * heading, -max_w, max_w);
         } else {
             constexpr double kSettleMm = 25;
             v = std::clamp(1.5 * -r.x, 3.0, spec.max_speed_mm_s);

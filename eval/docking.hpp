@@ -16,7 +16,9 @@
 #include <vector>
 
 #include "core/common/expected.hpp"
+#include "core/detect/detection.hpp"
 #include "core/pose/docking.hpp"
+#include "core/pose/pose.hpp"
 #include "eval/camera_model.hpp"
 
 namespace fima::eval {
@@ -46,11 +48,19 @@ struct DockingSpec {
     // Docking controller: stop when the estimated error is below these, give up after timeout_s.
     double stop_mm = 1.0;
     double stop_deg = 0.3;
+    // ... and only on a reading whose docking standard deviations are within these (4 of them
+    // within 3 mm, 10 mm, 1 degree): the controller's own limit on what the reader reports.
+    double stop_sd_x_mm = 0.75;
+    double stop_sd_y_mm = 2.5;
+    double stop_sd_theta_deg = 0.25;
     double timeout_s = 12;
     double max_speed_mm_s = 60;
     double max_turn_deg_s = 25;
     double exposure_ms = 2; // motion blur of a frame: the motion during the exposure
     CameraSetup camera;
+    // >= 0: trial `trace_trial` of each case keeps every frame it read (DockingTrial::trace), for
+    // `fima eval docking --trace N`. Changes no result.
+    int trace_trial = -1;
 };
 // Errors: counts and lengths out of range, a docked camera distance the marker does not fit at.
 [[nodiscard]] Status validate(const DockingSpec& spec);
@@ -73,13 +83,27 @@ struct Planar {
 [[nodiscard]] Planar relativePose(const Planar& p, const Planar& q);
 [[nodiscard]] Planar composePose(const Planar& p, const Planar& d);
 
+// One frame of a traced trial: where the robot was, what the reader said, what the truth was.
+struct DockingFrame {
+    double t_s = 0;
+    Planar truth;       // the robot's true pose in the docked frame
+    bool read = false;  // the pattern was read
+    bool valid = false; // ... with a valid pose and docking output: the controller takes it
+    detect::ReadBy read_by = detect::ReadBy::None;
+    pose::PoseEstimate pose;
+    Planar docking_sd;  // the docking output's standard deviations (x, y mm; theta degrees)
+    Planar target_seen; // the docked pose in the base frame at capture, as the reader saw it
+    Planar target_true; // and as it was
+};
+
 struct DockingTrial {
-    Planar nav_error;    // navigation alone: final true pose minus the docked pose (docked frame)
-    Planar dock_error;   // with docking on FiMa-Reader poses
-    int frames = 0;      // frames rendered and read
-    int read = 0;        // frames whose pattern was read (with a valid pose)
-    double time_s = 0;   // docking phase duration
-    bool docked = false; // the controller reached its stop condition before the timeout
+    Planar nav_error;                // navigation alone: final true pose minus the docked pose (docked frame)
+    Planar dock_error;               // with docking on FiMa-Reader poses
+    int frames = 0;                  // frames rendered and read
+    int read = 0;                    // frames whose pattern was read (with a valid pose)
+    double time_s = 0;               // docking phase duration
+    bool docked = false;             // the controller reached its stop condition before the timeout
+    std::vector<DockingFrame> trace; // DockingSpec::trace_trial's only
 };
 
 // One case: `rate_hz` camera frames, the spec's camera (room light on or off, infrared or visible).

@@ -65,6 +65,7 @@ ResultImage encode(const ReaderResult& r, const ReaderCounters& c, const ServerF
     if (r.pattern_seen && r.payload.size() > kPayloadBytes) status |= kPayloadTruncated;
     if (r.pose_valid && r.pose_ambiguous) status |= kPoseAmbiguous;
     if (f.finished) status |= kFinished;
+    if (f.image_degraded) status |= kImageDegraded;
     img[kStatus] = status;
     img[kMapVersionReg] = kMapVersion;
     put32(img, kSequence, r.sequence);
@@ -107,6 +108,19 @@ ResultImage encode(const ReaderResult& r, const ReaderCounters& c, const ServerF
     img[kLatencyP99] = scaledU16(c.latency_ms_p99, 10);
     put32(img, kUptime, c.uptime_s);
     put32(img, kSkippedFrames, c.skipped_frames);
+    img[kPoseStatus] = r.pose_status;
+    img[kCorners] = r.corners;
+    img[kSdX] = scaledU16(r.sd_x_mm, 100);
+    img[kSdX + 1] = scaledU16(r.sd_y_mm, 100);
+    img[kSdX + 2] = scaledU16(r.sd_z_mm, 100);
+    img[kSdRx] = scaledU16(r.sd_rx_deg, 1000);
+    img[kSdRx + 1] = scaledU16(r.sd_ry_deg, 1000);
+    img[kSdRx + 2] = scaledU16(r.sd_rz_deg, 1000);
+    img[kDockSdX] = scaledU16(r.dock_sd_x_mm, 100);
+    img[kDockSdX + 1] = scaledU16(r.dock_sd_y_mm, 100);
+    img[kDockSdTheta] = scaledU16(r.dock_sd_theta_deg, 1000);
+    img[kImageWhite] = scaledU16(r.image_white, 1);
+    img[kImageNoise] = scaledU16(r.image_noise, 100);
     return img;
 }
 
@@ -153,6 +167,19 @@ DecodedResult decode(std::span<const std::uint16_t, kResultRegisters> reg) {
     c.latency_ms_p99 = reg[kLatencyP99] / 10.0;
     c.uptime_s = get32(reg, kUptime);
     c.skipped_frames = get32(reg, kSkippedFrames);
+    r.pose_status = static_cast<std::uint8_t>(std::min<std::uint16_t>(reg[kPoseStatus], 255));
+    r.corners = static_cast<std::uint8_t>(std::min<std::uint16_t>(reg[kCorners], 255));
+    r.sd_x_mm = reg[kSdX] / 100.0;
+    r.sd_y_mm = reg[kSdX + 1] / 100.0;
+    r.sd_z_mm = reg[kSdX + 2] / 100.0;
+    r.sd_rx_deg = reg[kSdRx] / 1000.0;
+    r.sd_ry_deg = reg[kSdRx + 1] / 1000.0;
+    r.sd_rz_deg = reg[kSdRx + 2] / 1000.0;
+    r.dock_sd_x_mm = reg[kDockSdX] / 100.0;
+    r.dock_sd_y_mm = reg[kDockSdX + 1] / 100.0;
+    r.dock_sd_theta_deg = reg[kDockSdTheta] / 1000.0;
+    r.image_white = reg[kImageWhite];
+    r.image_noise = reg[kImageNoise] / 100.0;
     return d;
 }
 

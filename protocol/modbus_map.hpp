@@ -23,7 +23,7 @@
 namespace fima::protocol::modbus {
 
 // 2: registers 77-78 (skipped frames) and status bit 11 (finished) added; 0-76 as in version 1.
-inline constexpr std::uint16_t kMapVersion = 2;
+inline constexpr std::uint16_t kMapVersion = 3;
 
 // Result block addresses (0-based PDU addresses; PLC register numbers are these + 30001 for input
 // registers and + 40001 for holding registers).
@@ -57,7 +57,16 @@ enum Register : std::uint16_t {
     kLatencyP99 = 74,    // uint16, 0.1 ms: 99th percentile
     kUptime = 75,        // uint32, s
     kSkippedFrames = 77, // uint32: camera frames skipped as corrupt since start (map version 2)
-    kResultRegisters = 79,
+    // Map version 3: why the pose is valid or not, and its uncertainty (docs/pose.md).
+    kPoseStatus = 79,  // uint16: 0 valid, else the refusal (protocol::PoseStatusCode); 255 no pose attempted
+    kCorners = 80,     // uint16: corners used
+    kSdX = 81,         // uint16, 0.01 mm: standard deviation of the pose's x (also y 82, z 83)
+    kSdRx = 84,        // uint16, 0.001 degree: of its rotation about the camera x axis (also y 85, z 86)
+    kDockSdX = 87,     // uint16, 0.01 mm: of the docking x (also y 88)
+    kDockSdTheta = 89, // uint16, 0.001 degree: of the docking theta
+    kImageWhite = 90,  // uint16, grey level: the latest frame's white (98th percentile)
+    kImageNoise = 91,  // uint16, 0.01 grey level: its sensor noise
+    kResultRegisters = 92,
 };
 inline constexpr std::uint16_t kPayloadRegisters = 32;
 inline constexpr std::size_t kPayloadBytes = 2 * std::size_t{kPayloadRegisters};
@@ -86,6 +95,7 @@ enum StatusBit : std::uint16_t {
     kPayloadTruncated = 1U << 9, // the payload is longer than the block's 64 bytes
     kPoseAmbiguous = 1U << 10,   // the planar ambiguity was close (docs/pose.md)
     kFinished = 1U << 11,        // a replay without --loop reached its end: no more results (version 2)
+    kImageDegraded = 1U << 12,   // the image is too dark or too noisy for valid poses; fault set too (version 3)
 };
 
 // What the server knows beside the result.
@@ -97,6 +107,7 @@ struct ServerFlags {
     bool result_available = false;
     bool overrun = false;
     bool finished = false; // the source ended on purpose (a replay's end): kFinished
+    bool image_degraded = false;
 };
 
 using ResultImage = std::array<std::uint16_t, kResultRegisters>;

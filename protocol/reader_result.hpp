@@ -4,8 +4,10 @@
 // Thread-safety: a value type.
 #pragma once
 
+#include <array>
 #include <cstdint>
 #include <string>
+#include <string_view>
 
 namespace fima::protocol {
 
@@ -19,6 +21,32 @@ enum class ReadBy : std::uint8_t {
     JointDataMatrix = 5, // the two Data Matrix symbols read together (neither readable alone)
     RegistrySymbol = 6,  // a Data Matrix symbol matched with a registered payload's (none decodable)
 };
+
+// ReaderResult::pose_status values (docs/protocol.md §4.3, docs/modbus.md): core/pose's
+// PoseStatus by number, and 255 when no pose was attempted (nothing read, no calibration).
+enum PoseStatusCode : std::uint8_t {
+    kPoseStatusValid = 0,
+    kPoseStatusTooFewPoints = 1,
+    kPoseStatusDegenerate = 2,
+    kPoseStatusBehindCamera = 3,
+    kPoseStatusHighError = 4,
+    kPoseStatusNotConverged = 5,
+    kPoseStatusUncertain = 6,
+    kPoseStatusFewCorners = 7,
+    kPoseStatusAmbiguous = 8,
+    kPoseStatusTrackDisagrees = 9,
+    kPoseStatusNone = 255,
+};
+
+// "valid", "too_few_points", ..., "track_disagrees" (core/pose's names), "none" for 255, "unknown"
+// for a value a later version defines.
+[[nodiscard]] constexpr std::string_view poseStatusName(std::uint8_t code) {
+    constexpr std::array<std::string_view, 10> kNames{"valid",      "too_few_points", "degenerate", "behind_camera",
+                                                      "high_error", "not_converged",  "uncertain",  "few_corners",
+                                                      "ambiguous",  "track_disagrees"};
+    if (code == kPoseStatusNone) return "none";
+    return code < kNames.size() ? kNames[code] : "unknown";
+}
 
 struct ReaderResult {
     std::uint32_t sequence = 0;        // result number, counts every frame emitted
@@ -40,6 +68,18 @@ struct ReaderResult {
     double dock_x_mm = 0, dock_y_mm = 0, dock_theta_deg = 0;
     double rms_px = 0;     // reprojection error of the pose
     double latency_ms = 0; // capture to result
+    // Why the pose is valid or not (docs/pose.md "When a pose is valid"): 0 valid, else the rule
+    // or step that refused it (kPoseStatusNone: no pose was attempted), and its uncertainty: the
+    // corners used and the standard deviations, set whenever a pose was solved (valid or not),
+    // so that a PLC can apply a tighter limit of its own.
+    std::uint8_t pose_status = kPoseStatusNone;
+    std::uint8_t corners = 0;
+    double sd_x_mm = 0, sd_y_mm = 0, sd_z_mm = 0;                     // pattern position, along the camera axes
+    double sd_rx_deg = 0, sd_ry_deg = 0, sd_rz_deg = 0;               // its rotation, about the camera axes
+    double dock_sd_x_mm = 0, dock_sd_y_mm = 0, dock_sd_theta_deg = 0; // the docking output's (docking set)
+    // The frame itself (core/detect/image_quality.hpp): its white (98th percentile, grey levels)
+    // and its sensor noise (grey levels), what the degraded-image alarm watches.
+    double image_white = 0, image_noise = 0;
 };
 
 // Counters the reader keeps beside its results.

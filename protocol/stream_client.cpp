@@ -115,7 +115,9 @@ struct StreamClient::Impl {
                 if (runUntil(read_done, until)) break;
                 if (Clock::now() >= deadline)
                     return fail(ClientFailure::Timeout, "no frame from the server within the timeout");
-                if (auto e = write(MessageType::Heartbeat, encodePayload(Heartbeat{wallMs(), 0}), deadline)) return *e;
+                if (auto e =
+                        write(MessageType::Heartbeat, encodePayload(Heartbeat{wallMs(), 0, std::nullopt}), deadline))
+                    return *e;
             }
             read_in_flight = false;
             if (read_ec) {

@@ -237,6 +237,13 @@ std::vector<std::uint8_t> encodePayload(const ResultMessage& m) {
         w.f64(finiteOr0(c.latency_ms_p99));
         w.u32(c.skipped_frames); // appended to the group (docs/protocol.md §4.3): after the first 40 bytes
     }
+    if ((groups & kGroupValidity) != 0) {
+        w.u8(res.pose_status);
+        w.u8(res.corners);
+        for (double v : {res.sd_x_mm, res.sd_y_mm, res.sd_z_mm, res.sd_rx_deg, res.sd_ry_deg, res.sd_rz_deg,
+                         res.dock_sd_x_mm, res.dock_sd_y_mm, res.dock_sd_theta_deg, res.image_white, res.image_noise})
+            w.f64(std::isfinite(v) && v >= 0 ? v : 0.0);
+    }
     return out;
 }
 
@@ -290,6 +297,19 @@ Expected<ResultMessage> decodeResult(std::span<const std::uint8_t> payload) {
         if (r.remaining() > 0 && !r.u32(c.skipped_frames)) return malformed("RESULT", "counters group cut short");
         m.counters = c;
     }
+    if ((m.groups & kGroupValidity) != 0) {
+        if (!r.u8(res.pose_status) || !r.u8(res.corners) || !r.f64(res.sd_x_mm) || !r.f64(res.sd_y_mm) ||
+            !r.f64(res.sd_z_mm) || !r.f64(res.sd_rx_deg) || !r.f64(res.sd_ry_deg) || !r.f64(res.sd_rz_deg) ||
+            !r.f64(res.dock_sd_x_mm) || !r.f64(res.dock_sd_y_mm) || !r.f64(res.dock_sd_theta_deg) ||
+            !r.f64(res.image_white) || !r.f64(res.image_noise))
+            return malformed("RESULT", "validity group cut short");
+        for (double v : {res.sd_x_mm, res.sd_y_mm, res.sd_z_mm, res.sd_rx_deg, res.sd_ry_deg, res.sd_rz_deg,
+                         res.dock_sd_x_mm, res.dock_sd_y_mm, res.dock_sd_theta_deg, res.image_white, res.image_noise}) {
+            if (!std::isfinite(v) || v < 0) return malformed("RESULT", "validity value not finite or negative");
+        }
+    } else {
+        res.pose_status = kPoseStatusNone; // not sent: unknown
+    }
     // Group bits above kAllGroups belong to a newer version: their bytes follow and are ignored.
     return m;
 }
@@ -300,6 +320,7 @@ std::vector<std::uint8_t> encodePayload(const Heartbeat& m) {
     ByteWriter w(out);
     w.u64(m.time_ms);
     w.u64(m.dropped_total);
+    if (m.reader_state) w.u16(*m.reader_state);
     return out;
 }
 
@@ -307,6 +328,11 @@ Expected<Heartbeat> decodeHeartbeat(std::span<const std::uint8_t> payload) {
     ByteReader r(payload);
     Heartbeat m;
     if (!r.u64(m.time_ms) || !r.u64(m.dropped_total)) return malformed("HEARTBEAT", "payload shorter than its fields");
+    if (r.remaining() >= 2) { // the reader state, appended later in version 1
+        std::uint16_t state = 0;
+        (void)r.u16(state);
+        m.reader_state = state;
+    }
     return m;
 }
 

@@ -28,6 +28,7 @@ enum Capability : std::uint32_t {
     kCapResults = 1U << 0,   // serves RESULT after SUBSCRIBE
     kCapCounters = 1U << 1,  // RESULT can carry the reader counters (group kGroupCounters)
     kCapRateLimit = 1U << 2, // SUBSCRIBE's min_interval_ms is honoured
+    kCapValidity = 1U << 3,  // RESULT can carry the validity group (kGroupValidity), HEARTBEAT the reader's state
 };
 
 // RESULT's optional groups, in the order they follow the fixed part; SUBSCRIBE asks for them.
@@ -37,8 +38,9 @@ enum Group : std::uint8_t {
     kGroupDocking = 1U << 2,  // docking x y theta
     kGroupQuality = 1U << 3,  // RMS, latency
     kGroupCounters = 1U << 4, // the reader's counters
+    kGroupValidity = 1U << 5, // why the pose is valid or not, corners used, standard deviations (later in version 1)
 };
-inline constexpr std::uint8_t kAllGroups = 0x1F; // every group version 1 defines
+inline constexpr std::uint8_t kAllGroups = 0x3F; // every group this implementation knows
 
 // RESULT's validity flags.
 enum ResultFlag : std::uint16_t {
@@ -72,9 +74,20 @@ struct ResultMessage {
     std::uint32_t skipped = 0; // results not sent because of min_interval_ms since the previous RESULT
 };
 
+// HEARTBEAT's reader state bits (a server's, with kCapValidity; docs/protocol.md §4.4).
+enum ReaderState : std::uint16_t {
+    kStateReady = 1U << 0,         // the camera delivers frames: results are current
+    kStateFault = 1U << 1,         // a fault (camera lost, store, light; the Modbus fault bit)
+    kStateFinished = 1U << 2,      // a replay reached its end: no more results, on purpose
+    kStateImageDegraded = 1U << 3, // the image is too dark or too noisy for valid poses
+};
+
 struct Heartbeat {
     std::uint64_t time_ms = 0;       // the sender's clock, ms since the Unix epoch (information only)
     std::uint64_t dropped_total = 0; // server: results this subscriber lost in all; client: 0
+    // Appended later in version 1 (a trailing field): the server's reader state (ReaderState
+    // bits); empty from a client or a server that does not send it.
+    std::optional<std::uint16_t> reader_state = std::nullopt;
     bool operator==(const Heartbeat&) const = default;
 };
 

@@ -19,6 +19,7 @@ add_library(fima_server
   pipeline/frame_recorder.cpp
   pipeline/frame_result_json.cpp
   pipeline/result_bus.cpp
+  pipeline/degraded_image.cpp
   pipeline/rolling_stats.cpp
   store/calibration_json.cpp
   store/event_retention.cpp

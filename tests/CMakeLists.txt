@@ -53,6 +53,7 @@ fima_test(fima_unit_tests
   core/test_marker_roundtrip.cpp
   core/test_occluded_corners.cpp
   core/test_pattern_tracks.cpp
+  core/test_pose_validity.cpp
   core/test_pose.cpp
   core/test_projection.cpp
   core/test_read_paths.cpp
@@ -74,7 +75,7 @@ fima_test(fima_light_tests CONCURRENT
   LIBS fima::server)
 fima_test(fima_pipeline_tests CONCURRENT
   SOURCES server/test_frame_pipeline.cpp server/test_frame_recorder.cpp server/test_result_bus.cpp
-          server/test_rolling_stats.cpp
+          server/test_rolling_stats.cpp server/test_degraded_image.cpp
   LIBS fima::server opencv_imgcodecs)
 fima_test(fima_net_tests CONCURRENT
   SOURCES server/test_modbus_server.cpp server/test_reader_result_from_frame.cpp server/test_stream_server.cpp
@@ -96,7 +97,7 @@ fima_test(fima_protocol_tests
   LIBS fima::protocol)
 
 # The evaluation's machinery (eval/): dataset and ground truth, readers, metrics, reports.
-fima_test(fima_eval_tests SOURCES eval/test_docking.cpp eval/test_table1.cpp LIBS fima::eval opencv_imgproc)
+fima_test(fima_eval_tests SOURCES eval/test_docking.cpp eval/test_pose_validity.cpp eval/test_table1.cpp LIBS fima::eval opencv_imgproc)
 
 if(FIMA_TSAN)
   return()
@@ -151,10 +152,11 @@ endforeach()
 # gone and back, a full disk and a read-only store (a tmpfs mount and the immutable attribute: as
 # root, else skipped saying why), the store's file removed or replaced under the server and a full
 # disk at start-up (a tmpfs: as root), kill -9 during settings writes, misbehaving clients on every port,
-# SIGTERM under the soak's load; a replay emptied, finished, or with corrupt frames (issue 20).
+# SIGTERM under the soak's load; a replay emptied, finished, or with corrupt frames (issue 20); a
+# dead fill light's dark frames raising the degraded-image alarm (issue 21).
 foreach(suite StoreRemoved FullDiskAtStart
               CameraVanishes StoreUnwritable KillDuringWrites HostileClients SigtermUnderLoad SigtermDrains
-              ReplayEmpties ReplayFinishes CorruptFrames)
+              ReplayEmpties ReplayFinishes CorruptFrames DarkCamera)
   add_test(NAME e2e.Faults.${suite}
     COMMAND ${FIMA_SYSTEM_PYTHON3} ${CMAKE_CURRENT_SOURCE_DIR}/e2e/faults_e2e.py --fima $<TARGET_FILE:fima> ${suite})
   set_tests_properties(e2e.Faults.${suite} PROPERTIES TIMEOUT 600 LABELS "e2e;faults")

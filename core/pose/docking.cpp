@@ -1,9 +1,11 @@
 #include "core/pose/docking.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <string>
 
 #include <nlohmann/json.hpp>
+#include <opencv2/calib3d.hpp>
 
 namespace fima::pose {
 namespace {
@@ -71,6 +73,48 @@ DockingOutput dockingOutput(const RigidTransform& camera_from_pattern, const Doc
     out.theta_deg = std::atan2(r(1, 0), r(0, 0)) * kDeg;
     out.tilt_deg = std::acos(std::clamp(r(2, 2), -1.0, 1.0)) * kDeg;
     return out;
+}
+
+DockingOutput dockingOutput(const PoseEstimate& estimate, const DockingGeometry& geometry) {
+    DockingOutput out = dockingOutput(estimate.camera_from_target, geometry);
+    // First-order propagation of the pose covariance (order: rotation vector about the camera axes
+    // in rad, applied as R <- exp([w]x) R as in the refinement; translation in mm) through the
+    // docking transform, by central differences.
+    cv::Matx<double, 3, 6> j;
+    for (int c = 0; c < 6; ++c) {
+        const double h = c < 3 ? 1e-6 : 1e-4;
+        DockingOutput side[2];
+        for (int k = 0; k < 2; ++k) {
+            RigidTransform p = estimate.camera_from_target;
+            const double d = k == 0 ? h : -h;
+            if (c < 3) {
+                cv::Vec3d w(0, 0, 0);
+                w[c] = d;
+                cv::Matx33d r;
+                cv::Rodrigues(w, r);
+                p.rotation = r * p.rotation;
+            } else {
+                p.translation[c - 3] += d;
+            }
+            side[k] = dockingOutput(p, geometry);
+        }
+        double dtheta = side[0].theta_deg - side[1].theta_deg;
+        dtheta -= 360.0 * std::round(dtheta / 360.0); // across +-180
+        j(0, c) = (side[0].x_mm - side[1].x_mm) / (2 * h);
+        j(1, c) = (side[0].y_mm - side[1].y_mm) / (2 * h);
+        j(2, c) = dtheta / (2 * h);
+    }
+    const cv::Matx33d cov = j * estimate.covariance * j.t();
+    out.x_sd_mm = std::sqrt(std::max(0.0, cov(0, 0)));
+    out.y_sd_mm = std::sqrt(std::max(0.0, cov(1, 1)));
+    out.theta_sd_deg = std::sqrt(std::max(0.0, cov(2, 2)));
+    return out;
+}
+
+bool withinLimits(const DockingOutput& d, const DockingLimits& limits) {
+    return d.x_sd_mm <= limits.max_x_sd_mm && d.y_sd_mm <= limits.max_y_sd_mm &&
+           d.theta_sd_deg <= limits.max_theta_sd_deg && std::isfinite(d.x_mm) && std::isfinite(d.y_mm) &&
+           std::isfinite(d.theta_deg);
 }
 
 nlohmann::json toJson(const DockingGeometry& g) {

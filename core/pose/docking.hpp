@@ -46,11 +46,33 @@ struct DockingOutput {
     double theta_deg = 0; // turn that aligns the robot with the docked heading, positive = left (CCW)
     double z_mm = 0;      // target height in the base frame (0 when the mounting is right)
     double tilt_deg = 0;  // angle between the target's up and the robot's up (0 when right)
+    // Standard deviations of x, y and theta from the pose's covariance (first order); 0 when made
+    // from a transform alone.
+    double x_sd_mm = 0, y_sd_mm = 0, theta_sd_deg = 0;
     RigidTransform base_from_target;
+};
+
+// When the docking output is valid (docs/pose.md "When a pose is valid"): its standard deviations
+// within these, on top of the pose's own rule. The pattern's tilt reaches the docking output over
+// the lever of the target's offset (a pitch error of 0.1 degree moves x by 0.5 mm at 300 mm below
+// the pattern), so the docking output can be looser than the pose it comes from. The defaults
+// keep every docking output of the infrared camera at 100-250 mm valid (`fima eval pose`) and put
+// a valid one within 10 mm (x), 20 mm (y) and 3 degrees (theta as the pose's own rotation) at 4
+// standard deviations: enough to steer by. Deciding "docked" takes a tighter limit on the reported deviations (the
+// evaluation's controller stops only at 0.75 mm, 2.5 mm and 0.25 degree: 4 of them within 3 mm, 10 mm, 1 degree), as a
+// PLC applies its own.
+struct DockingLimits {
+    double max_x_sd_mm = 2.5;
+    double max_y_sd_mm = 5;
+    double max_theta_sd_deg = 0.75;
 };
 
 // The docking output for a pattern seen at `camera_from_pattern`.
 [[nodiscard]] DockingOutput dockingOutput(const RigidTransform& camera_from_pattern, const DockingGeometry& geometry);
+// The same with its standard deviations, from the estimate's covariance.
+[[nodiscard]] DockingOutput dockingOutput(const PoseEstimate& estimate, const DockingGeometry& geometry);
+// Are `d`'s standard deviations within `limits` (and its values finite)?
+[[nodiscard]] bool withinLimits(const DockingOutput& d, const DockingLimits& limits);
 
 // JSON of the geometry, as the settings store it:
 // {"camera":{"position_mm":[x,y,z],"orientation_deg":{"roll":..,"pitch":..,"yaw":..}},

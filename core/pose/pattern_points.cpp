@@ -19,6 +19,7 @@ Correspondences patternCorrespondences(const detect::PatternDetection& pattern, 
     using detect::DahCell;
     using detect::dahCellCorners;
     Correspondences out;
+    out.extent_mm = size_mm;
     const double unit = size_mm / marker::dah::kGridUnits;
     if (set == CornerSet::OuterOnly) {
         addQuad(out, detect::dahOuterCorners(), unit, pattern.outer);
@@ -35,6 +36,7 @@ Correspondences patternCorrespondences(const detect::PatternDetection& pattern, 
 
 Correspondences squareCorrespondences(const detect::Corners& corners, double side_mm) {
     Correspondences out;
+    out.extent_mm = side_mm;
     const auto h = static_cast<float>(side_mm / 2);
     addQuad(out, {cv::Point2f(-h, h), cv::Point2f(h, h), cv::Point2f(h, -h), cv::Point2f(-h, -h)}, 1.0, corners);
     return out;

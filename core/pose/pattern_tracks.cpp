@@ -194,3 +194,16 @@ void PatternTracks::update(std::int64_t frame, const detect::PatternDetection& p
 }
 
 } // namespace fima::pose
+
+namespace fima::pose {
+
+const PatternTrack* PatternTracks::find(std::string_view payload) const {
+    const auto it = tracks_.find(payload);
+    return it == tracks_.end() ? nullptr : &it->second;
+}
+
+void PatternTracks::end(std::string_view payload) {
+    if (const auto it = tracks_.find(payload); it != tracks_.end()) tracks_.erase(it);
+}
+
+} // namespace fima::pose

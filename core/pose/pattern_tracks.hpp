@@ -21,6 +21,7 @@
 #include <map>
 #include <optional>
 #include <string>
+#include <string_view>
 #include <vector>
 
 #include "core/detect/dah_layout.hpp"
@@ -37,6 +38,12 @@ struct TrackOptions {
     std::int64_t max_frames = 120;    // frames since the last read of another path (2 s at 60 fps)
     std::int64_t max_gap_frames = 15; // frames since the last valid pose
     std::int64_t id_count = 2023;     // K of the ids (docs/dah-pattern.md §5)
+    // A pose further than this from the track's prediction disagrees with it: a tracked read's pose
+    // is then not valid, and a fresh read's ends the track (core/pose/pose_stage.hpp). More than a
+    // docking AMR moves between two frames (20 mm: 300 mm/s at 15 Hz) or turns (5 degrees), so
+    // that only a history gone wrong, a bumped camera or a moved print disagrees.
+    double max_disagreement_mm = 20;
+    double max_disagreement_deg = 5;
 };
 
 // One track: a pattern read earlier in the sequence.
@@ -79,6 +86,11 @@ class PatternTracks {
     // After the frame's poses: a pattern with a valid pose starts or moves its track (a tracked
     // one moves it without renewing read_frame).
     void update(std::int64_t frame, const detect::PatternDetection& pattern, const RigidTransform& camera_from_target);
+
+    // The track of `payload`, or null.
+    [[nodiscard]] const PatternTrack* find(std::string_view payload) const;
+    // Ends the track of `payload` (the next valid pose of a read of its own starts a new one).
+    void end(std::string_view payload);
 
     void reset() { tracks_.clear(); }
     [[nodiscard]] std::size_t size() const { return tracks_.size(); }

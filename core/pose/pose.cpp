@@ -5,6 +5,7 @@
 #include <limits>
 
 #include <opencv2/calib3d.hpp>
+#include <opencv2/imgproc.hpp>
 
 #include "core/pose/projection.hpp"
 
@@ -84,6 +85,24 @@ struct Candidate {
     PoseSeed seed;
 };
 
+// sqrt(area of the convex hull of the object points) / the target's side.
+double spreadOf(const Correspondences& points) {
+    std::vector<cv::Point2f> plane;
+    plane.reserve(points.object.size());
+    for (const auto& p : points.object)
+        plane.emplace_back(static_cast<float>(p.x), static_cast<float>(p.y));
+    if (plane.size() < 3) return 0;
+    std::vector<cv::Point2f> hull;
+    cv::convexHull(plane, hull);
+    const double area = cv::contourArea(hull);
+    double side = points.extent_mm;
+    if (!(side > 0)) {
+        const cv::Rect2f box = cv::boundingRect(plane);
+        side = std::max(box.width, box.height);
+    }
+    return side > 0 ? std::sqrt(std::max(0.0, area)) / side : 0;
+}
+
 } // namespace
 
 RigidTransform RigidTransform::inverse() const {
@@ -141,6 +160,14 @@ std::string_view statusName(PoseStatus status) {
         return "high_error";
     case PoseStatus::NotConverged:
         return "not_converged";
+    case PoseStatus::Uncertain:
+        return "uncertain";
+    case PoseStatus::FewCorners:
+        return "few_corners";
+    case PoseStatus::Ambiguous:
+        return "ambiguous";
+    case PoseStatus::TrackDisagrees:
+        return "track_disagrees";
     }
     return "unknown";
 }
@@ -155,6 +182,25 @@ std::string_view seedName(PoseSeed seed) {
         return "previous";
     }
     return "unknown";
+}
+
+ValidityRule anySolvedPose() {
+    ValidityRule r;
+    r.max_position_sd_mm = r.max_rotation_sd_deg = r.max_ambiguity_deg = std::numeric_limits<double>::infinity();
+    r.min_points = 4;
+    r.min_spread = 0;
+    return r;
+}
+
+PoseStatus validityStatus(const PoseEstimate& e, const ValidityRule& rule) {
+    if (!(e.rms_px <= rule.max_rms_px)) return PoseStatus::HighError;
+    if (e.points < rule.min_points || e.spread < rule.min_spread) return PoseStatus::FewCorners;
+    if (e.ambiguous && e.alternative_angle_deg > rule.max_ambiguity_deg) return PoseStatus::Ambiguous;
+    for (int i = 0; i < 3; ++i) {
+        if (!(e.translation_sd[i] <= rule.max_position_sd_mm) || !(e.rotation_sd_deg[i] <= rule.max_rotation_sd_deg))
+            return PoseStatus::Uncertain;
+    }
+    return PoseStatus::Valid;
 }
 
 Refinement refinePose(const Correspondences& points, const CameraIntrinsics& camera, const RigidTransform& start,
@@ -306,7 +352,8 @@ PoseEstimate estimatePose(const Correspondences& points, const CameraIntrinsics&
     }
     est.seed = chosen->seed;
     est.iterations = f.iterations;
-    est.status = f.rms_px > options.max_rms_px ? PoseStatus::HighError : PoseStatus::Valid;
+    est.spread = spreadOf(points);
+    est.status = validityStatus(est, options.validity);
     return est;
 }
 

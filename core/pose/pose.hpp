@@ -47,7 +47,35 @@ struct CameraIntrinsics {
 struct Correspondences {
     std::vector<cv::Point3d> object;
     std::vector<cv::Point2d> image;
+    double extent_mm = 0; // side of the whole target, for the spread (0: the points' own extent)
 };
+
+// The validity rule (docs/pose.md "When a pose is valid"): a pose is reported valid only when its
+// own evidence says it is right. Every limit must hold; the first that fails is the status.
+// Defaults measured with `fima eval pose` (dark, noisy, worn and clean views, 100-250 mm) so that
+// no valid pose was further than 5 mm or 3 degrees from the truth.
+struct ValidityRule {
+    // RMS reprojection error, px: above it the corners do not fit a flat pattern.
+    double max_rms_px = 3.0;
+    // Standard deviations of the pose from the LM covariance: the largest of the pattern position's
+    // along the camera axes (mm), and of its rotation about them (degrees).
+    double max_position_sd_mm = 0.75;
+    double max_rotation_sd_deg = 0.75;
+    // Corners used, and how much of the target they span: the square root of their convex hull's
+    // area over the target's side (Correspondences::extent_mm). Two diagonal ArUco cells of a DAH
+    // pattern span 0.8, one cell 0.45. The covariance of fewer than 8 corners (2 degrees of
+    // freedom per corner beyond the pose's 6) rests on too few residuals to be believed.
+    int min_points = 8;
+    double min_spread = 0.5;
+    // An ambiguous pose (both planar branches fit alike) whose other branch lies further than this
+    // from it, degrees: the frame cannot tell which is right.
+    double max_ambiguity_deg = 3.0;
+};
+
+// A rule that takes every solution whose corners fit (RMS within 3 px) and that has 4 of them: what
+// the reader judged by before the rule. For measuring the estimator itself (bench/pose_bench.cpp)
+// and for comparison (`fima eval pose --rule off`), never for serving.
+[[nodiscard]] ValidityRule anySolvedPose();
 
 struct PoseOptions {
     // Huber threshold of the corner residual, px: corners further off than this weigh less. Costs
@@ -57,19 +85,24 @@ struct PoseOptions {
     // The two IPPE branches are "ambiguous" when the refined RMS of the worse is within this factor
     // of the better's; then the one nearest the previous pose is taken, if there is one.
     double ambiguity_ratio = 1.5;
-    // A pose whose RMS reprojection error exceeds this is returned but flagged invalid.
-    double max_rms_px = 3.0;
+    ValidityRule validity;
 };
 
 enum class PoseStatus {
     Valid,
-    TooFewPoints, // fewer than 4 correspondences
-    Degenerate,   // IPPE found no solution (collinear points, zero area)
-    BehindCamera, // the solution puts the target behind the camera
-    HighError,    // RMS reprojection error above PoseOptions::max_rms_px
-    NotConverged, // LM ended with a non-finite or growing error
+    TooFewPoints,   // fewer than 4 correspondences
+    Degenerate,     // IPPE found no solution (collinear points, zero area)
+    BehindCamera,   // the solution puts the target behind the camera
+    HighError,      // RMS reprojection error above ValidityRule::max_rms_px
+    NotConverged,   // LM ended with a non-finite or growing error
+    Uncertain,      // a standard deviation above ValidityRule's limits
+    FewCorners,     // fewer corners than ValidityRule::min_points, or spanning less than min_spread
+    Ambiguous,      // both planar branches fit alike and lie further apart than max_ambiguity_deg
+    TrackDisagrees, // seeded by the previous frame, but this frame's own best solution lies elsewhere
 };
 [[nodiscard]] std::string_view statusName(PoseStatus status);
+// The status's number on the wire (docs/protocol.md, docs/modbus.md): its position above, 0 valid.
+[[nodiscard]] constexpr int statusCode(PoseStatus status) { return static_cast<int>(status); }
 
 enum class PoseSeed { IppeBest, IppeSecond, Previous };
 [[nodiscard]] std::string_view seedName(PoseSeed seed);
@@ -81,6 +114,7 @@ struct PoseEstimate {
     double rms_px = 0;                 // RMS reprojection error over every corner used
     double max_error_px = 0;           // largest corner error
     int points = 0;                    // corners used
+    double spread = 0;                 // sqrt(hull area of the corners used) / the target's side
     int outliers = 0;                  // corners beyond the Huber threshold
     // Standard deviations from the LM normal equations (sigma^2 (J^T W J)^-1, sigma from the
     // residuals): translation (mm) and rotation about the camera axes (degrees).
@@ -98,6 +132,11 @@ struct PoseEstimate {
 
     [[nodiscard]] bool valid() const { return status == PoseStatus::Valid; }
 };
+
+// The rule applied to what `e` reports (its status when the solution itself failed is not
+// changed by this: call it on a solved estimate). The first limit that fails, in the order
+// high_error, few_corners, ambiguous, uncertain; Valid when all hold.
+[[nodiscard]] PoseStatus validityStatus(const PoseEstimate& e, const ValidityRule& rule);
 
 // Estimates the target's pose from `points`. With `previous` (the last valid pose of the same
 // target), LM also starts from it and, where the branches are ambiguous, the branch nearest it wins.

@@ -23,6 +23,7 @@ nlohmann::json poseJson(const PoseEstimate& e) {
     j["rms_px"] = e.rms_px;
     j["max_error_px"] = e.max_error_px;
     j["outliers"] = e.outliers;
+    j["spread"] = e.spread;
     j["translation_sd_mm"] = vec(e.translation_sd);
     j["rotation_sd_deg"] = vec(e.rotation_sd_deg);
     j["ambiguous"] = e.ambiguous;
@@ -36,7 +37,9 @@ nlohmann::json poseJson(const PoseEstimate& e) {
 }
 
 nlohmann::json dockingJson(const DockingOutput& d) {
-    return {{"x_mm", d.x_mm}, {"y_mm", d.y_mm}, {"theta_deg", d.theta_deg}, {"z_mm", d.z_mm}, {"tilt_deg", d.tilt_deg}};
+    return {
+        {"x_mm", d.x_mm},         {"y_mm", d.y_mm},       {"theta_deg", d.theta_deg}, {"z_mm", d.z_mm},
+        {"tilt_deg", d.tilt_deg}, {"x_sd_mm", d.x_sd_mm}, {"y_sd_mm", d.y_sd_mm},     {"theta_sd_deg", d.theta_sd_deg}};
 }
 
 } // namespace fima::pose

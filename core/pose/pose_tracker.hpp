@@ -33,6 +33,10 @@ class PoseTracker {
     // The last valid pose of `key`, if it is recent enough to seed frame `frame_index`.
     [[nodiscard]] std::optional<RigidTransform> seedFor(const std::string& key, std::int64_t frame_index) const;
 
+    // The estimation's options from the next update on (the validity rule changed live).
+    void setPoseOptions(const PoseOptions& options) { options_.pose = options; }
+    // Forgets `key`'s last pose: its next frame is posed without a seed.
+    void forget(const std::string& key) { tracks_.erase(key); }
     void reset() { tracks_.clear(); }
     [[nodiscard]] std::size_t size() const { return tracks_.size(); }
 

@@ -97,6 +97,8 @@ void clearReading(protocol::ReaderResult& r) {
     none.capture_time_ms = r.capture_time_ms;
     none.frame_number = r.frame_number;
     none.latency_ms = r.latency_ms;
+    none.image_white = r.image_white; // what the camera last showed stays: it says why
+    none.image_noise = r.image_noise;
     r = std::move(none);
 }
 
@@ -119,9 +121,11 @@ void ModbusServer::updateCounters(const protocol::ReaderCounters& counters) {
     refreshImage();
 }
 
-void ModbusServer::setFlags(bool ready, bool fault, bool light_on, bool triggered_mode, bool finished) {
+void ModbusServer::setFlags(bool ready, bool fault, bool light_on, bool triggered_mode, bool finished,
+                            bool image_degraded) {
     const std::lock_guard lock(mutex_);
     flags_.ready = ready;
+    flags_.image_degraded = image_degraded;
     flags_.fault = fault;
     flags_.light_on = light_on;
     flags_.triggered_mode = triggered_mode;

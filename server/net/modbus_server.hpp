@@ -106,7 +106,8 @@ class ModbusServer {
     // result keeps its sequence, capture time and frame number, but says no pattern (no pose,
     // docking, ids or payload), and so does a result that arrives meanwhile (from frames before
     // the loss): a pose is never shown valid from a camera that no longer delivers.
-    void setFlags(bool ready, bool fault, bool light_on, bool triggered_mode, bool finished = false);
+    void setFlags(bool ready, bool fault, bool light_on, bool triggered_mode, bool finished = false,
+                  bool image_degraded = false);
     // The counters alone (the skipped-frame count moves without results), the result kept.
     void updateCounters(const protocol::ReaderCounters& counters);
 

@@ -226,8 +226,9 @@ class StreamSession : public std::enable_shared_from_this<StreamSession> {
         const auto interval = state_->options.heartbeat_interval;
         if (!writing_ && control_.empty() && Clock::now() - last_sent_ >= interval) {
             const std::uint64_t lost = subscription_ ? subscription_->dropped() : 0;
-            control_.push_back(encoder_.encode(ps::MessageType::Heartbeat,
-                                               ps::encodePayload(ps::Heartbeat{wallMs(), lost}), version_));
+            ps::Heartbeat h{wallMs(), lost, std::nullopt};
+            if (state_->options.reader_state) h.reader_state = state_->options.reader_state();
+            control_.push_back(encoder_.encode(ps::MessageType::Heartbeat, ps::encodePayload(h), version_));
             doWrite();
         }
         armHeartbeat();
@@ -316,7 +317,8 @@ class StreamSession : public std::enable_shared_from_this<StreamSession> {
             client_name_ = hello->name;
         }
         ps::Hello ours;
-        ours.capabilities = ps::kCapResults | ps::kCapRateLimit | (state_->options.counters ? ps::kCapCounters : 0U);
+        ours.capabilities =
+            ps::kCapResults | ps::kCapRateLimit | ps::kCapValidity | (state_->options.counters ? ps::kCapCounters : 0U);
         ours.idle_timeout_ms = clampMs(state_->options.idle_timeout);
         ours.heartbeat_interval_ms = clampMs(state_->options.heartbeat_interval);
         ours.name = state_->options.name;

@@ -69,6 +69,9 @@ struct StreamServerOptions {
     std::chrono::milliseconds shutdown_drain{2000};
     std::string name = "fima-reader";                   // sent in HELLO
     std::function<protocol::ReaderCounters()> counters; // optional: RESULT's counters group (thread-safe, quick)
+    // Optional: the reader's state for HEARTBEAT (protocol::stream::ReaderState bits; thread-safe,
+    // quick). A subscriber whose results stop (a camera lost) has it within heartbeat_interval.
+    std::function<std::uint16_t()> reader_state;
     // SO_SNDBUF per connection (0: the system's, which Linux grows to megabytes for a reader that
     // reads slowly but steadily: its results would then arrive minutes late instead of being
     // dropped). 16 KiB (the kernel doubles it) holds about a second of results at 60 Hz.

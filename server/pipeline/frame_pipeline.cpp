@@ -3,7 +3,7 @@
 #include <algorithm>
 
 #include "core/detect/detector.hpp"
-#include "core/pose/pattern_points.hpp"
+#include "core/detect/image_quality.hpp"
 
 namespace fima::server {
 
@@ -33,10 +33,9 @@ FramePipeline::~FramePipeline() { stop(); }
 FramePipeline::StreamId FramePipeline::addStream(StreamConfig config) {
     const std::lock_guard lock(mutex_);
     auto s = std::make_unique<Stream>();
-    s->tracker = pose::PoseTracker(config.pose.tracker);
-    pose::TrackOptions tracks = config.pose.tracks;
-    tracks.id_count = options_.detector.id_count;
-    s->tracks = pose::PatternTracks(tracks);
+    pose::PoseStageOptions poser{config.pose.tracker, config.pose.tracks, config.pose.docking_limits};
+    poser.tracks.id_count = options_.detector.id_count;
+    s->poser = pose::PoseStage(poser);
     config.queue_capacity = std::max<std::size_t>(config.queue_capacity, 1);
     s->config = std::move(config);
     streams_.push_back(std::move(s));
@@ -122,6 +121,7 @@ void FramePipeline::workerLoop() {
         } catch (...) {
             result->detection = {}; // a detector failure is a no-read, never a dead worker
         }
+        result->quality = detect::measureImageQuality(job.frame.gray);
         result->detect_end = SteadyClock::now();
         result->frame = std::move(job.frame);
 
@@ -165,30 +165,13 @@ void FramePipeline::finishInOrder(Stream& s, FrameResult& r, const PoseConfig& p
     const bool size_fits = !pose.image_size || *pose.image_size == r.frame.gray.size();
     if (size_fits) r.camera = pose.camera;
     r.pattern_size_mm = pose.pattern_size_mm;
-    const auto frame = static_cast<std::int64_t>(r.sequence);
-    const std::size_t read_here = r.detection.patterns.size(); // patterns before: the detector's own reads
+    s.poser.setLimits(pose.tracker.pose.validity, pose.docking_limits); // live settings
     if (r.camera) {
-        for (auto& p : s.tracks.continueTracks(frame, r.detection, *r.camera, pose.pattern_size_mm))
-            r.detection.patterns.push_back(std::move(p));
-    }
-    for (std::size_t i = 0; i < r.detection.patterns.size();) {
-        const auto& p = r.detection.patterns[i];
-        PatternPose pp;
-        pp.payload = p.payload;
-        if (r.camera) {
-            pp.pose =
-                s.tracker.update(p.payload, frame, pose::patternCorrespondences(p, pose.pattern_size_mm), *r.camera);
-            if (pp.pose.valid()) {
-                s.tracks.update(frame, p, pp.pose.camera_from_target);
-                if (pose.docking) pp.docking = pose::dockingOutput(pp.pose.camera_from_target, *pose.docking);
-            } else if (i >= read_here) {
-                // A tracked read stands on its pose agreeing with the track: without one it is none.
-                r.detection.patterns.erase(r.detection.patterns.begin() + static_cast<std::ptrdiff_t>(i));
-                continue;
-            }
-        }
-        r.poses.push_back(std::move(pp));
-        ++i;
+        r.poses = s.poser.poseFrame(static_cast<std::int64_t>(r.sequence), r.detection, *r.camera, pose.pattern_size_mm,
+                                    pose.docking);
+    } else {
+        for (const auto& p : r.detection.patterns)
+            r.poses.push_back({p.payload, {}, std::nullopt});
     }
     r.state = r.detection.patterns.empty() ? FrameState::NoRead : FrameState::Read;
     for (const auto& pp : r.poses)

@@ -31,8 +31,7 @@
 
 #include "core/detect/detector_options.hpp"
 #include "core/pose/docking.hpp"
-#include "core/pose/pattern_tracks.hpp"
-#include "core/pose/pose_tracker.hpp"
+#include "core/pose/pose_stage.hpp"
 #include "server/pipeline/frame_result.hpp"
 #include "server/pipeline/rolling_stats.hpp"
 
@@ -51,6 +50,9 @@ struct PoseConfig {
     // id_count is the detector's).
     pose::TrackOptions tracks;
     std::optional<pose::DockingGeometry> docking;
+    pose::DockingLimits docking_limits; // when the docking output is valid
+    // tracker.pose.validity and docking_limits apply from the next frame emitted (setPoseConfig);
+    // the rest of tracker and tracks is taken at addStream.
 };
 
 struct StreamConfig {
@@ -132,8 +134,7 @@ class FramePipeline {
         std::uint64_t next_emit = 0;
         bool emitting = false;
         std::size_t in_flight = 0;
-        pose::PoseTracker tracker;  // touched only by the thread emitting (emitting == true)
-        pose::PatternTracks tracks; // likewise
+        pose::PoseStage poser; // touched only by the thread emitting (emitting == true)
         StreamStats counts;
         RollingStats input{1024}, output{1024}, latency{1024}, detect_time{1024};
     };

@@ -10,8 +10,8 @@
 #include <vector>
 
 #include "core/detect/detection.hpp"
-#include "core/pose/docking.hpp"
-#include "core/pose/pose.hpp"
+#include "core/detect/image_quality.hpp"
+#include "core/pose/pose_stage.hpp"
 #include "server/camera/frame.hpp"
 
 namespace fima::server {
@@ -23,17 +23,14 @@ enum class FrameState {
 };
 [[nodiscard]] std::string_view frameStateName(FrameState s);
 
-struct PatternPose {
-    std::string payload;
-    pose::PoseEstimate pose;
-    std::optional<pose::DockingOutput> docking; // where a docking geometry is set
-};
+using PatternPose = pose::PatternPose; // one per pattern read (core/pose/pose_stage.hpp)
 
 struct FrameResult {
     std::string stream;         // the pipeline stream (one per camera)
     std::uint64_t sequence = 0; // position in the stream (dropped frames leave gaps)
     Frame frame;                // the frame itself (pixels shared, read-only)
     detect::DetectionResult detection;
+    detect::ImageQuality quality;   // of the frame (the degraded-image alarm's input)
     std::vector<PatternPose> poses; // one per pattern in detection.patterns, same order
     // The intrinsics the ordered stage posed this frame with (the stream's PoseConfig at that
     // moment), and the pattern side it assumed; empty: no intrinsics, no pose.

@@ -9,7 +9,10 @@ nlohmann::json frameResultJson(const FrameResult& r) {
     nlohmann::json poses = nlohmann::json::array();
     for (const auto& p : r.poses) {
         nlohmann::json j{{"payload", p.payload}, {"pose", pose::poseJson(p.pose)}};
-        if (p.docking) j["docking"] = pose::dockingJson(*p.docking);
+        if (p.docking) {
+            j["docking"] = pose::dockingJson(*p.docking);
+            j["docking"]["valid"] = p.docking_valid;
+        }
         poses.push_back(std::move(j));
     }
     return {{"stream", r.stream},

@@ -175,6 +175,30 @@ std::vector<SettingSpec> makeSpecs() {
     v.push_back(intSetting("detector.track_max_frames", 120, 1, 3600, "frames",
                            "longest a pattern is continued by tracking without a read of its own Data Matrix or ids"));
     v.push_back(doubleSetting("pattern.size_mm", 50, 5, 2000, "mm", "printed side of the DAH pattern, for pose"));
+    // The validity rule (core/pose/pose.hpp ValidityRule, docs/pose.md "When a pose is valid"):
+    // applied live, from the next frame.
+    const pose::ValidityRule rule;
+    v.push_back(doubleSetting("pose.max_position_sd_mm", rule.max_position_sd_mm, 0.01, 100, "mm",
+                              "a pose is valid only when the standard deviation of the pattern's position along "
+                              "every camera axis is at most this"));
+    v.push_back(doubleSetting("pose.max_rotation_sd_deg", rule.max_rotation_sd_deg, 0.01, 90, "degrees",
+                              "... and that of its rotation about every camera axis"));
+    v.push_back(doubleSetting("pose.max_rms_px", rule.max_rms_px, 0.05, 50, "px",
+                              "... and the RMS reprojection error of its corners"));
+    v.push_back(intSetting("pose.min_corners", rule.min_points, 4, 16, "corners",
+                           "... and it uses at least this many corners (4 per sub-marker found)"));
+    v.push_back(doubleSetting("pose.min_spread", rule.min_spread, 0, 1, "",
+                              "... spanning at least this share of the pattern (square root of their hull's area "
+                              "over the side: two diagonal ArUco cells 0.8, one cell 0.45)"));
+    v.push_back(doubleSetting("pose.max_ambiguity_deg", rule.max_ambiguity_deg, 0.1, 180, "degrees",
+                              "... and, where both planar solutions fit alike, they lie at most this far apart"));
+    const pose::DockingLimits docking;
+    v.push_back(doubleSetting("docking.max_x_sd_mm", docking.max_x_sd_mm, 0.01, 1000, "mm",
+                              "the docking output is valid only when the standard deviation of its x is at most "
+                              "this (and the pose is valid)"));
+    v.push_back(doubleSetting("docking.max_y_sd_mm", docking.max_y_sd_mm, 0.01, 1000, "mm", "... and that of its y"));
+    v.push_back(doubleSetting("docking.max_theta_sd_deg", docking.max_theta_sd_deg, 0.01, 90, "degrees",
+                              "... and that of its theta"));
     v.push_back(stringSetting("web.bind", "127.0.0.1", checkBindAddress, kIp, "address of the web UI and HTTP API"));
     v.push_back(intSetting("web.port", 8080, 1, 65535, "", "TCP port of the web UI and HTTP API"));
     v.push_back(stringSetting("web.host_names", "", checkHostNames, "DNS names, comma-separated (at most 16)",

@@ -11,7 +11,7 @@
 #include "core/marker/marker_ids.hpp"
 #include "core/pose/pattern_points.hpp"
 #include "core/pose/pattern_tracks.hpp"
-#include "core/pose/pose_tracker.hpp"
+#include "core/pose/pose_stage.hpp"
 #include "core/sim/scene.hpp"
 
 using namespace fima;
@@ -47,28 +47,38 @@ cv::Mat frameOf(const marker::Marker& m, const sim::Pose& p, std::uint32_t seed,
     return sim::renderScene(m, sim::CameraModel{}, p, o).value().image;
 }
 
-// The pipeline's ordered stage in miniature (server/pipeline/frame_pipeline.cpp finishInOrder):
-// detector reads, then continued tracks, poses seeded by the tracker, tracks updated.
+// The pipeline's ordered stage (core/pose/pose_stage.hpp): detector reads, then continued tracks,
+// poses seeded by the tracker, tracks updated. One ArUco gives 4 corners, fewer than the reader's
+// rule asks by default (pose.min_corners 8), and at 300 mm (47 px) their pose's rotation is
+// uncertain by degrees: these tests take the rule's limits off (`loose`) to see the tracking
+// itself; ByDefaultOneArucoGivesNoValidPose checks what the reader's own rule makes of it.
 struct Sequence {
     detect::Detector detector;
-    pose::PoseTracker poses;
-    pose::PatternTracks tracks;
-    explicit Sequence(pose::TrackOptions o = {}) : tracks(o) {}
+    pose::PoseStage stage;
+    static pose::PoseStageOptions options(pose::TrackOptions o, bool loose) {
+        pose::PoseStageOptions so;
+        so.tracks = o;
+        if (loose) so.tracker.pose.validity = pose::anySolvedPose();
+        return so;
+    }
+    explicit Sequence(pose::TrackOptions o = {}, bool loose = true) : stage(options(o, loose)) {}
 
     std::vector<std::pair<detect::PatternDetection, pose::PoseEstimate>> step(std::int64_t frame, const cv::Mat& img) {
         detect::DetectionResult d;
         detector.detect(img, d);
-        for (auto& p : tracks.continueTracks(frame, d, intrinsics(), 50))
-            d.patterns.push_back(std::move(p));
+        const auto poses = stage.poseFrame(frame, d, intrinsics(), 50);
         std::vector<std::pair<detect::PatternDetection, pose::PoseEstimate>> out;
-        for (const auto& p : d.patterns) {
-            auto est = poses.update(p.payload, frame, pose::patternCorrespondences(p, 50), intrinsics());
-            if (!est.valid()) continue;
-            tracks.update(frame, p, est.camera_from_target);
-            out.emplace_back(p, est);
+        refused.clear();
+        for (std::size_t i = 0; i < d.patterns.size(); ++i) {
+            if (poses[i].pose.valid()) {
+                out.emplace_back(d.patterns[i], poses[i].pose);
+            } else {
+                refused += std::string(pose::statusName(poses[i].pose.status)) + " ";
+            }
         }
         return out;
     }
+    std::string refused; // the statuses of the step's patterns without a valid pose
 };
 
 // A payload other than `payload` whose top-right ArUco id is the same (1 in K payloads).
@@ -112,12 +122,25 @@ TEST(PatternTracks, ContinuesThroughFramesThatShowOneArucoWherePredicted) {
         const cv::Mat img = frameOf(m, truth, 10 + f, {"box_top_left", "box_bottom_right", "aruco_bottom_left"});
         ASSERT_TRUE(detect::detect(img).patterns.empty()) << f;
         const auto r = seq.step(f, img);
-        ASSERT_EQ(r.size(), 1U) << f;
+        ASSERT_EQ(r.size(), 1U) << f << ": " << seq.refused;
         EXPECT_EQ(r[0].first.read_by, ReadBy::Tracked);
         EXPECT_EQ(r[0].first.payload, "ST-042/DOCK");
         EXPECT_EQ(r[0].first.found, detect::kTopRightAruco);
         EXPECT_NEAR(r[0].second.camera_from_target.translation[2], truth.translation[2], 0.02 * truth.translation[2]);
         EXPECT_NEAR(r[0].second.camera_from_target.translation[0], truth.translation[0], 2.0);
+    }
+}
+
+// Under the reader's own rule, the same frames (one ArUco of the pattern in view) give no valid
+// pose, so no tracked read; the frames before, with the whole pattern, do.
+TEST(PatternTracks, ByDefaultOneArucoGivesNoValidPose) {
+    const auto m = dah("ST-042/DOCK");
+    Sequence seq({}, false);
+    for (int f = 0; f < 4; ++f)
+        ASSERT_EQ(seq.step(f, frameOf(m, approach(f), 10 + f)).size(), 1U) << f;
+    for (int f = 4; f < 8; ++f) {
+        const cv::Mat img = frameOf(m, approach(f), 10 + f, {"box_top_left", "box_bottom_right", "aruco_bottom_left"});
+        EXPECT_TRUE(seq.step(f, img).empty()) << f;
     }
 }
 

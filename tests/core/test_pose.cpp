@@ -29,6 +29,14 @@ pose::CameraIntrinsics camera900() {
 
 RigidTransform fromSim(const sim::Pose& p) { return {p.rotation, p.translation}; }
 
+// The estimator's mechanics without the validity rule (tests/core/test_pose_validity.cpp tests
+// the rule): every solution that converged in front of the camera is "valid".
+pose::PoseOptions anyPose() {
+    pose::PoseOptions o;
+    o.validity = pose::anySolvedPose();
+    return o;
+}
+
 // The 16 sub-marker corners of a 50 mm DAH (a square grid of 4x4 corner rows is enough here).
 std::vector<cv::Point3d> dahObjectPoints(double size_mm = 50) {
     const double u = size_mm / 17;
@@ -175,10 +183,13 @@ TEST(Pose, AmbiguityIsReportedAndThePreviousPoseDecidesIt) {
     int flipped_alone = 0, flipped_seeded = 0, ambiguous = 0, worse_taken = 0;
     for (int i = 0; i < 200; ++i) {
         const auto pts = project(dahObjectPoints(), cam, truth, 0.3, rng);
-        const auto alone = pose::estimatePose(pts, cam);
-        const auto seeded = pose::estimatePose(pts, cam, truth);
+        const auto alone = pose::estimatePose(pts, cam, std::nullopt, anyPose());
+        const auto seeded = pose::estimatePose(pts, cam, truth, anyPose());
         ASSERT_TRUE(alone.valid());
         ASSERT_TRUE(seeded.valid());
+        // Under the reader's rule neither is valid: the frame cannot tell the branches apart (or,
+        // at 1.5 m, its deviations are too large), whatever the history says.
+        EXPECT_FALSE(pose::estimatePose(pts, cam, truth).valid());
         ambiguous += alone.ambiguous ? 1 : 0;
         flipped_alone += flipped(alone) ? 1 : 0;
         flipped_seeded += flipped(seeded) ? 1 : 0;
@@ -197,13 +208,15 @@ TEST(Pose, AmbiguityIsReportedAndThePreviousPoseDecidesIt) {
 TEST(Pose, TrackerGivesNoFlipThroughAFaceOnPhase) {
     std::mt19937 rng(5);
     const auto cam = camera900();
-    pose::PoseTracker tracker;
+    pose::TrackerOptions options;
+    options.pose = anyPose();
+    pose::PoseTracker tracker(options);
     int wrong_tracked = 0, wrong_alone = 0, ambiguous = 0;
     for (int k = 0; k <= 500; ++k) {
         const RigidTransform truth = fromSim(sim::facingPose(900, -25 + 0.1 * k, 10, 0));
         const auto pts = project(dahObjectPoints(), cam, truth, 0.3, rng);
         const auto tracked = tracker.update("DAH-pattern", k, pts, cam);
-        const auto alone = pose::estimatePose(pts, cam);
+        const auto alone = pose::estimatePose(pts, cam, std::nullopt, anyPose());
         ASSERT_TRUE(tracked.valid());
         ambiguous += tracked.ambiguous ? 1 : 0;
         if (pose::rotationAngleDeg(tracked.camera_from_target.rotation, truth.rotation) > 10) ++wrong_tracked;
@@ -253,8 +266,15 @@ TEST(Pose, RecoversRenderedPosesFromDetections) {
         const auto res = detect::detect(scene->image);
         ASSERT_EQ(res.patterns.size(), 1U) << "frame " << i;
         for (auto set : {pose::CornerSet::AllFound, pose::CornerSet::OuterOnly}) {
-            const auto est = pose::estimatePose(pose::patternCorrespondences(res.patterns[0], 50, set), cam);
-            ASSERT_TRUE(est.valid());
+            const auto est =
+                pose::estimatePose(pose::patternCorrespondences(res.patterns[0], 50, set), cam, std::nullopt,
+                                   set == pose::CornerSet::AllFound ? pose::PoseOptions{} : anyPose());
+            ASSERT_TRUE(est.valid()) << pose::statusName(est.status);
+            // The paper's 4 outer corners are too few for the reader's rule.
+            if (set == pose::CornerSet::OuterOnly) {
+                EXPECT_EQ(pose::estimatePose(pose::patternCorrespondences(res.patterns[0], 50, set), cam).status,
+                          pose::PoseStatus::FewCorners);
+            }
             const double terr = translationError(est.camera_from_target, fromSim(truth));
             const double rerr = pose::rotationAngleDeg(est.camera_from_target.rotation, truth.rotation);
             if (set == pose::CornerSet::AllFound) {

@@ -132,8 +132,14 @@ TEST(ReadPaths, ABoxedDahDataMatrixAloneReadsAsDmBoxWithItsPose) {
             EXPECT_EQ(p.found, tl ? detect::kTopLeftDm : detect::kBottomRightDm);
             EXPECT_EQ(p.id_top_right, idsOf("ST-042/DOCK").top_right);
             // The pose of the pattern frame from the box's four corners: the box's centre (the
-            // dmbox marker's origin) lands where the camera saw it.
-            const auto est = pose::estimatePose(pose::patternCorrespondences(p, 50), intrinsics);
+            // dmbox marker's origin) lands where the camera saw it. Four corners are fewer than the
+            // reader's rule asks by default (pose.min_corners 8); a plant may lower it to 4.
+            EXPECT_EQ(pose::estimatePose(pose::patternCorrespondences(p, 50), intrinsics).status,
+                      pose::PoseStatus::FewCorners);
+            pose::PoseOptions four;
+            four.validity.min_points = 4;
+            four.validity.min_spread = 0;
+            const auto est = pose::estimatePose(pose::patternCorrespondences(p, 50), intrinsics, std::nullopt, four);
             ASSERT_TRUE(est.valid()) << pose::statusName(est.status);
             EXPECT_EQ(est.points, 4);
             const auto cell = detect::dahCellCorners(tl ? detect::DahCell::TopLeft : detect::DahCell::BottomRight);

@@ -53,6 +53,7 @@ import soakload as sl  # noqa: E402
 FIMA = None  # set in main()
 READY, POSE_VALID, FAULT = 1 << 0, 1 << 2, 1 << 5
 FINISHED = 1 << 11  # map version 2: a replay without --loop reached its end
+IMAGE_DEGRADED = 1 << 12  # map version 3: too dark or too noisy for valid poses
 LIMIT = 60.0  # seconds for any condition to come true (ASan is slow)
 
 
@@ -680,6 +681,111 @@ class ReplayFinishes(ServerCase):
         self.assertIsNone(client.proc.poll(), f"a new subscriber is refused: {client.stderr}")
         self.assertEqual(client.snapshot()["results"], 0)
         client.stop()
+        self.stop(s)
+
+
+def stream_validity(payload):
+    """RESULT's flags and, where present, its validity group (group bit 5, docs/protocol.md §4.3):
+    (flags, {status, corners, sd_mm, sd_deg, dock_sd, image_white, image_noise} or None)."""
+    flags, read_by, groups = struct.unpack_from("<HBB", payload, 16)
+    at = 28
+    if groups & 0x01:  # identity: mask, two ids, payload
+        n, = struct.unpack_from("<H", payload, at + 9)
+        at += 11 + n
+    at += 48 if groups & 0x02 else 0
+    at += 24 if groups & 0x04 else 0
+    at += 16 if groups & 0x08 else 0
+    at += 44 if groups & 0x10 else 0
+    if not groups & 0x20:
+        return flags, None
+    status, corners = struct.unpack_from("<BB", payload, at)
+    v = struct.unpack_from("<11d", payload, at + 2)
+    return flags, {"status": status, "corners": corners, "sd_mm": v[0:3], "sd_deg": v[3:6], "dock_sd": v[6:9],
+                   "image_white": v[9], "image_noise": v[10]}
+
+
+def receive_until(conn, pick, timeout):
+    """The first non-None pick(type, payload) of the frames conn receives within timeout, else None."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        got = pick(*conn.receive())
+        if got is not None:
+            return got
+    return None
+
+
+class DarkCamera(ServerCase):
+    """Issue 21: frames too dark for valid poses raise the degraded-image alarm on every interface,
+    and good frames clear it; the validity group says why each pose is (not) valid."""
+
+    def test_a_dead_fill_light_is_a_degraded_image_and_light_again_clears_it(self):
+        dark = os.path.join(self.dir, "replay")
+        good = os.path.join(self.dir, "good")
+        subprocess.run([FIMA, "simulate", "--out-dir", dark, "--frames", "12", "--light", "0"], check=True,
+                       capture_output=True)
+        subprocess.run([FIMA, "simulate", "--out-dir", good, "--frames", "12"], check=True, capture_output=True)
+        s = self.start("--loop", camera=dark)
+        api = sl.Api(s.ports["web"]).setup_admin(code=s.setup_code)
+        mb = modbus_client(s.ports["modbus"])
+        self.addCleanup(mb.close)
+        self.wait(lambda: status_word(mb) & IMAGE_DEGRADED, "Modbus: the image-degraded bit")
+        word = status_word(mb)
+        self.assertTrue(word & FAULT, hex(word))
+        self.assertTrue(word & READY, f"the camera delivers: {word:#x}")
+        self.assertFalse(word & POSE_VALID, hex(word))
+        regs = mb.read_input_registers(0, 92, slave=1).registers
+        self.assertEqual(regs[1], 3)  # map version
+        self.assertLess(regs[90], 40, "register 90: the frame's white")
+        self.assertEqual(regs[79], 255, "nothing read: no pose attempted")
+        service = api.get("/api/status")[1]["service"]
+        self.assertTrue(service["image_degraded"], service)
+        self.assertIn("too dark", service["image_problem"])
+        self.assertTrue(any("image degraded" in m for m in camera_events(api, "warning")))
+        # The stream: a subscriber with a long interval gets heartbeats between its results, with the
+        # reader's state (ready | fault | image degraded).
+        conn = sl.StreamConnection(s.ports["stream"])
+        self.addCleanup(conn.close)
+        conn.hello()
+        mtype, hello = conn.receive()
+        self.assertEqual(mtype, sl.wire.HELLO)
+        self.assertTrue(struct.unpack_from("<I", hello, 2)[0] & 0x08, "capability bit 3: validity")
+        conn.subscribe(groups=0x3F, min_interval_ms=3_600_000)
+        state = receive_until(conn, lambda t, p: struct.unpack_from("<H", p, 16)[0]
+                              if t == sl.wire.HEARTBEAT and len(p) >= 18 else None, LIMIT)
+        self.assertEqual(state, 0x01 | 0x02 | 0x08, f"HEARTBEAT reader state {state}")
+        conn.close()
+
+        # Light again: the same folder, good frames. The alarm falls after 2 s of them.
+        os.rename(dark, dark + ".dark")
+        os.rename(good, dark)
+        self.wait(lambda: not status_word(mb) & IMAGE_DEGRADED and status_word(mb) & POSE_VALID,
+                  "Modbus: poses again, the image-degraded bit cleared")
+        self.wait(lambda: not status_word(mb) & FAULT, "Modbus: fault cleared")
+        self.assertFalse(api.get("/api/status")[1]["service"]["image_degraded"])
+        self.assertTrue(any("image good again" in m for m in camera_events(api)))
+        regs = mb.read_input_registers(0, 92, slave=1).registers
+        self.assertGreater(regs[90], 60)
+        # The validity group of a valid pose: status 0, its corners, small deviations.
+        conn = sl.StreamConnection(s.ports["stream"])
+        self.addCleanup(conn.close)
+        conn.hello()
+        conn.receive()
+        conn.subscribe(groups=0x3F)
+
+        def valid_pose(mtype, payload):
+            if mtype != sl.wire.RESULT:
+                return None
+            flags, v = stream_validity(payload)
+            return v if flags & 0x02 else None
+
+        validity = receive_until(conn, valid_pose, LIMIT)
+        self.assertIsNotNone(validity)
+        self.assertEqual(validity["status"], 0)
+        self.assertEqual(validity["corners"], 16)
+        self.assertTrue(all(0 < x < 0.75 for x in validity["sd_mm"]), validity)
+        self.assertTrue(all(0 < x < 0.75 for x in validity["sd_deg"]), validity)
+        self.assertGreater(validity["image_white"], 60)
+        conn.close()
         self.stop(s)
 
 

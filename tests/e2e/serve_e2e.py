@@ -33,10 +33,10 @@ import soakload as sl  # noqa: E402
 FIMA = None  # set in main()
 PAYLOAD = "DAH-e2e-station-07"
 FRAMES = 12
-RESULT_REGISTERS = 79  # map version 2 (docs/modbus.md)
+RESULT_REGISTERS = 92  # map version 3 (docs/modbus.md)
 
 # docs/modbus.md: status bits
-READY, PATTERN_SEEN, POSE_VALID, FAULT, LIGHT_ON = 1 << 0, 1 << 1, 1 << 2, 1 << 5, 1 << 7
+READY, PATTERN_SEEN, POSE_VALID, FAULT, DOCKING_VALID, LIGHT_ON = 1 << 0, 1 << 1, 1 << 2, 1 << 5, 1 << 6, 1 << 7
 
 
 def free_port():
@@ -93,6 +93,14 @@ def decode_block(regs):
         "reads": u32(regs, 66),
         "fps": regs[72] / 10.0,
         "skipped_frames": u32(regs, 77),
+        # map version 3: the pose's status and uncertainty, the image
+        "pose_status": regs[79],
+        "corners": regs[80],
+        "sd_mm": [regs[81 + k] / 100.0 for k in range(3)],
+        "sd_deg": [regs[84 + k] / 1000.0 for k in range(3)],
+        "dock_sd": [regs[87] / 100.0, regs[88] / 100.0, regs[89] / 1000.0],
+        "image_white": regs[90],
+        "image_noise": regs[91] / 100.0,
     }
 
 
@@ -208,8 +216,22 @@ class Modbus(ServedReplay):
     def test_input_registers_match_the_detector(self):
         c = self.client()
         block = self.wait_for_read(lambda: self.read_block(c))
-        self.assertEqual(block["map_version"], 2)
+        self.assertEqual(block["map_version"], 3)
         self.assertEqual(block["skipped_frames"], 0)
+        # Why the pose is valid, and how sure: what the detector's own pose of the frame says.
+        self.assertEqual(block["pose_status"], 0)
+        self.assertEqual(block["corners"], 16)
+        want = self.fx.pattern(block["frame_number"])["pose"]
+        self.assertEqual(want["status"], "valid")
+        for k in range(3):
+            self.assertAlmostEqual(block["sd_mm"][k], want["translation_sd_mm"][k], delta=0.011)
+            self.assertAlmostEqual(block["sd_deg"][k], want["rotation_sd_deg"][k], delta=0.0011)
+            self.assertGreater(block["sd_deg"][k] + block["sd_mm"][k], 0)
+        # The default docking geometry (the identity mounting): the docking output's deviations too.
+        self.assertTrue(all(v > 0 for v in block["dock_sd"]), block["dock_sd"])
+        self.assertTrue(block["status"] & DOCKING_VALID, hex(block["status"]))
+        self.assertGreater(block["image_white"], 100)
+        self.assertGreater(block["image_noise"], 0)
         for bit in (READY, PATTERN_SEEN, POSE_VALID, LIGHT_ON):
             self.assertTrue(block["status"] & bit, hex(block["status"]))
         self.assertFalse(block["status"] & FAULT, hex(block["status"]))
@@ -251,8 +273,8 @@ class Modbus(ServedReplay):
     def test_illegal_addresses_and_values_get_modbus_exceptions(self):
         c = self.client()
         for rr in (c.read_input_registers(RESULT_REGISTERS, 1, slave=1),  # just past the block
-                   c.read_input_registers(60, 20, slave=1),  # straddles its end
-                   c.read_holding_registers(90, 4, slave=1),  # between the blocks
+                   c.read_input_registers(80, 20, slave=1),  # straddles its end
+                   c.read_holding_registers(92, 4, slave=1),  # between the blocks
                    c.read_input_registers(100, 1, slave=1),  # the control block is holding only
                    c.write_register(0, 1, slave=1),  # the result block is read-only
                    c.write_registers(103, [0, 0], slave=1)):  # runs past the control block

@@ -85,19 +85,23 @@ TEST(ModbusMap, RoundTripAtTheRegistersResolution) {
     EXPECT_EQ(d.counters.skipped_frames, 0x00012345U);
 }
 
-// Map version 2 (docs/modbus.md): version 1's registers 0-76 where they were, skipped frames at
-// 77-78 (high word first), the finished bit 11; a PLC that reads 0-76 sees what it saw.
-TEST(ModbusMap, VersionTwoAddsSkippedFramesAndTheFinishedBit) {
-    EXPECT_EQ(kMapVersion, 2);
-    EXPECT_EQ(kResultRegisters, 79);
+// Map versions 2 and 3 (docs/modbus.md): version 1's registers 0-76 where they were, skipped frames
+// at 77-78 (high word first), the finished bit 11 (version 2); the pose's status and uncertainty at
+// 79-89, the image's white and noise at 90-91, the image-degraded bit 12 (version 3). A PLC that
+// reads 0-76 (or 0-78) sees what it saw.
+TEST(ModbusMap, VersionsTwoAndThreeOnlyAppend) {
+    EXPECT_EQ(kMapVersion, 3);
+    EXPECT_EQ(kResultRegisters, 92);
     EXPECT_EQ(kUptime, 75);
     EXPECT_EQ(kSkippedFrames, 77);
+    EXPECT_EQ(kPoseStatus, 79);
+    EXPECT_EQ(kImageNoise, 91);
     ReaderCounters c;
     c.uptime_s = 0x00010002;
     c.skipped_frames = 0x00030004;
     ServerFlags f;
     auto img = encode(sample(), c, f);
-    EXPECT_EQ(img[kMapVersionReg], 2);
+    EXPECT_EQ(img[kMapVersionReg], 3);
     EXPECT_EQ(img[kUptime], 1);
     EXPECT_EQ(img[kUptime + 1], 2);
     EXPECT_EQ(img[kSkippedFrames], 3);
@@ -107,6 +111,55 @@ TEST(ModbusMap, VersionTwoAddsSkippedFramesAndTheFinishedBit) {
     img = encode(sample(), c, f);
     EXPECT_EQ(img[kStatus] & kFinished, 0x0800);
     EXPECT_EQ(img[kStatus] & (kReady | kFault), 0);
+    f = {};
+    f.image_degraded = f.fault = true;
+    img = encode(sample(), c, f);
+    EXPECT_EQ(img[kStatus] & kImageDegraded, 0x1000);
+}
+
+TEST(ModbusMap, ThePosesStatusAndUncertainty) {
+    ReaderResult r = sample();
+    r.pose_status = kPoseStatusValid;
+    r.corners = 16;
+    r.sd_x_mm = 0.123;
+    r.sd_y_mm = 0.2;
+    r.sd_z_mm = 1.006;
+    r.sd_rx_deg = 0.4567;
+    r.sd_ry_deg = 0.5;
+    r.sd_rz_deg = 0.0123;
+    r.dock_sd_x_mm = 2.5;
+    r.dock_sd_y_mm = 700; // saturates at 655.35 mm
+    r.dock_sd_theta_deg = 0.25;
+    r.image_white = 187.4;
+    r.image_noise = 3.456;
+    auto img = encode(r, {}, {});
+    EXPECT_EQ(img[kPoseStatus], 0);
+    EXPECT_EQ(img[kCorners], 16);
+    EXPECT_EQ(img[kSdX], 12);
+    EXPECT_EQ(img[kSdX + 2], 101);
+    EXPECT_EQ(img[kSdRx], 457);
+    EXPECT_EQ(img[kDockSdX + 1], 65535);
+    EXPECT_EQ(img[kDockSdTheta], 250);
+    EXPECT_EQ(img[kImageWhite], 187);
+    EXPECT_EQ(img[kImageNoise], 346);
+    const auto d = decode(img).result;
+    EXPECT_EQ(d.corners, 16);
+    EXPECT_DOUBLE_EQ(d.sd_x_mm, 0.12);
+    EXPECT_DOUBLE_EQ(d.sd_ry_deg, 0.5);
+    EXPECT_DOUBLE_EQ(d.sd_rz_deg, 0.012);
+    EXPECT_DOUBLE_EQ(d.dock_sd_theta_deg, 0.25);
+    EXPECT_DOUBLE_EQ(d.image_noise, 3.46);
+    // A refused pose: its status and deviations are there (why), its values are not (0).
+    r.pose_valid = r.docking_valid = false;
+    r.pose_status = kPoseStatusUncertain;
+    img = encode(r, {}, {});
+    EXPECT_EQ(img[kPoseStatus], 6);
+    EXPECT_EQ(img[kSdRx], 457);
+    EXPECT_EQ(img[kPoseX], 0);
+    EXPECT_EQ(img[kDockX], 0);
+    EXPECT_EQ(img[kStatus] & (kPoseValid | kDockingValid), 0);
+    // Nothing attempted: 255.
+    EXPECT_EQ(encode(ReaderResult{}, {}, {})[kPoseStatus], 255);
 }
 
 TEST(ModbusMap, WordOrderIsHighWordFirstAndTwosComplement) {

@@ -210,7 +210,7 @@ TEST(StreamMessages, EveryCutOfAResultIsRefused) {
     ResultMessage r;
     r.result.payload = "abc";
     r.counters = ReaderCounters{};
-    r.groups = kAllGroups;
+    r.groups = kAllGroups & ~kGroupValidity;
     const auto full = encodePayload(r);
     // Without its last 4 bytes (skipped_frames) it is the whole RESULT of a reader from before them.
     const std::size_t earlier = full.size() - 4;
@@ -221,6 +221,14 @@ TEST(StreamMessages, EveryCutOfAResultIsRefused) {
     }
     EXPECT_TRUE(decodeResult(std::span(full).first(earlier)).ok());
     EXPECT_TRUE(decodeResult(full).ok());
+    // With the validity group after the counters (a reader that sends it always sends
+    // skipped_frames too), every cut is refused.
+    r.groups = kAllGroups;
+    const auto all = encodePayload(r);
+    EXPECT_EQ(all.size(), full.size() + 90);
+    for (std::size_t n = 0; n < all.size(); ++n)
+        EXPECT_FALSE(decodeResult(std::span(all).first(n)).ok()) << n << " of " << all.size() << " bytes";
+    EXPECT_TRUE(decodeResult(all).ok());
 }
 
 TEST(StreamMessages, Utf8) {

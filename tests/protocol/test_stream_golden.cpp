@@ -78,7 +78,7 @@ ResultMessage fullResult() {
     r.rms_px = 0.42;
     r.latency_ms = 12.5;
     m.counters = ReaderCounters{1000, 20, 2, 59.5, 14.25, 22.75, 3600, 7};
-    m.groups = kAllGroups;
+    m.groups = kAllGroups & ~kGroupValidity; // the groups of the first release
     m.dropped = 3;
     return m;
 }
@@ -117,7 +117,7 @@ TEST(StreamGolden, ANewerClientsHelloIsReadByItsVersionOneFields) {
 }
 
 TEST(StreamGolden, Subscribe) {
-    const Subscribe s{100, kAllGroups};
+    const Subscribe s{100, 0x1F}; // the groups of the first release
     EXPECT_EQ(encoded(MessageType::Subscribe, encodePayload(s)), golden("subscribe_all_groups_10hz.bin"));
     EXPECT_EQ(decodeOnly<Subscribe>("subscribe_all_groups_10hz.bin"), s);
     EXPECT_EQ(decodeOnly<Subscribe>("subscribe_unknown_group_bits.bin").groups, 0xFFFFFF03U);
@@ -179,18 +179,59 @@ TEST(StreamGolden, ResultWithAUtf8Payload) {
     EXPECT_EQ(d.result.id_top_right, -1);
 }
 
+// The validity group (bit 5, added later in version 1): why the pose is not valid, the corners, the
+// deviations and the image's white and noise. A receiver from before skips it (the next test).
+TEST(StreamGolden, ResultWithTheValidityGroup) {
+    ResultMessage m;
+    m.result.sequence = 46;
+    m.result.capture_time_ms = 1'700'000'000'200;
+    m.result.frame_number = 1240;
+    m.result.pattern_seen = true;
+    m.result.read_by = ReadBy::IdsRegistry;
+    m.result.pose_status = kPoseStatusUncertain;
+    m.result.corners = 8;
+    m.result.sd_x_mm = 0.25;
+    m.result.sd_y_mm = 0.3;
+    m.result.sd_z_mm = 1.75;
+    m.result.sd_rx_deg = 1.5;
+    m.result.sd_ry_deg = 1.25;
+    m.result.sd_rz_deg = 0.125;
+    m.result.dock_sd_x_mm = 3.5;
+    m.result.dock_sd_y_mm = 4.25;
+    m.result.dock_sd_theta_deg = 0.625;
+    m.result.image_white = 41;
+    m.result.image_noise = 9.5;
+    m.groups = kGroupValidity;
+    EXPECT_EQ(encoded(MessageType::Result, encodePayload(m)), golden("result_validity_group.bin"));
+    const auto d = decodeOnly<ResultMessage>("result_validity_group.bin");
+    expectSameResult(d, m);
+    EXPECT_EQ(d.result.pose_status, kPoseStatusUncertain);
+    EXPECT_EQ(d.result.corners, 8);
+    EXPECT_DOUBLE_EQ(d.result.sd_ry_deg, 1.25);
+    EXPECT_DOUBLE_EQ(d.result.dock_sd_theta_deg, 0.625);
+    EXPECT_DOUBLE_EQ(d.result.image_noise, 9.5);
+    // Without the group, the status is unknown (none), not "valid".
+    m.groups = kGroupIdentity;
+    EXPECT_EQ(decodeResult(encodePayload(m))->result.pose_status, kPoseStatusNone);
+}
+
 TEST(StreamGolden, ANewerGroupAndTrailingBytesAreIgnored) {
     const auto d = decodeOnly<ResultMessage>("result_newer_group_and_trailing_bytes.bin");
-    EXPECT_EQ(d.groups, 0x21); // bit 5: a later version's group, its bytes skipped
+    EXPECT_EQ(d.groups, 0x41); // bit 6: a later version's group, its bytes skipped
     EXPECT_EQ(d.result.payload, "X");
     EXPECT_EQ(d.result.id_top_right, 7);
     EXPECT_EQ(d.result.id_bottom_left, 8);
 }
 
 TEST(StreamGolden, HeartbeatErrorAndExtensions) {
-    const Heartbeat h{1'700'000'001'000, 17};
+    const Heartbeat h{1'700'000'001'000, 17, std::nullopt};
     EXPECT_EQ(encoded(MessageType::Heartbeat, encodePayload(h)), golden("heartbeat.bin"));
     EXPECT_EQ(decodeOnly<Heartbeat>("heartbeat.bin"), h);
+    // The reader state appended later in version 1; a HEARTBEAT without it (a client's, an older
+    // server's) reads as none.
+    const Heartbeat state{1'700'000'002'000, 0, std::uint16_t{kStateFault | kStateImageDegraded}};
+    EXPECT_EQ(encoded(MessageType::Heartbeat, encodePayload(state)), golden("heartbeat_reader_state.bin"));
+    EXPECT_EQ(decodeOnly<Heartbeat>("heartbeat_reader_state.bin"), state);
     const ErrorMessage e{static_cast<std::uint16_t>(ErrorCode::MalformedFrame), "bad magic (not a FIMA frame)"};
     EXPECT_EQ(encoded(MessageType::Error, encodePayload(e)), golden("error_malformed_frame.bin"));
     EXPECT_EQ(decodeOnly<ErrorMessage>("error_malformed_frame.bin"), e);

@@ -215,7 +215,7 @@ TEST(ModbusServer, RefusesWhatTheMapDoesNotHoldAndKeepsServing) {
     std::array<std::uint16_t, 130> buf{};
     EXPECT_EQ(modbus_read_input_registers(c.ctx, 0, mb::kResultRegisters + 1, buf.data()), -1);
     EXPECT_EQ(errno, EMBXILADD);
-    EXPECT_EQ(modbus_read_registers(c.ctx, 80, 4, buf.data()), -1);
+    EXPECT_EQ(modbus_read_registers(c.ctx, mb::kResultRegisters, 4, buf.data()), -1); // 92-99: no register
     EXPECT_EQ(errno, EMBXILADD);
     EXPECT_EQ(modbus_write_register(c.ctx, mb::kPoseX, 5), -1); // results are read-only
     EXPECT_EQ(errno, EMBXILADD);

@@ -25,6 +25,7 @@ FrameResult frameWithPattern(std::uint8_t found) {
     p.found = found;
     p.read_by = detect::ReadBy::DataMatrix;
     f.detection.patterns.push_back(p);
+    f.camera = pose::CameraIntrinsics{}; // posed (without intrinsics no pose is attempted)
     return f;
 }
 
@@ -67,6 +68,7 @@ TEST(ReaderResultFromFrame, CarriesTheFirstPatternPoseAndDocking) {
     pp.docking->x_mm = 400;
     pp.docking->y_mm = -15;
     pp.docking->theta_deg = 2.5;
+    pp.docking_valid = true;
     f.poses.push_back(pp);
     f.poses.push_back(PatternPose{});
 
@@ -94,6 +96,47 @@ TEST(ReaderResultFromFrame, CarriesTheFirstPatternPoseAndDocking) {
     EXPECT_DOUBLE_EQ(r.dock_y_mm, -15);
     EXPECT_DOUBLE_EQ(r.dock_theta_deg, 2.5);
     EXPECT_DOUBLE_EQ(r.rms_px, 0.42);
+    EXPECT_EQ(r.pose_status, protocol::kPoseStatusValid);
+}
+
+// Why a pose is not valid and how uncertain it is travel whether it is valid or not; without
+// intrinsics no pose was attempted (255); the docking output is valid only within its limits.
+TEST(ReaderResultFromFrame, CarriesThePosesStatusAndUncertainty) {
+    FrameResult f = frameWithPattern(detect::kTopRightAruco | detect::kBottomLeftAruco);
+    PatternPose pp = validPose();
+    pp.pose.status = pose::PoseStatus::Uncertain;
+    pp.pose.points = 8;
+    pp.pose.translation_sd = {0.1, 0.2, 1.5};
+    pp.pose.rotation_sd_deg = {2.5, 2.25, 0.5};
+    f.poses.push_back(pp);
+    auto r = readerResultFromFrame(f);
+    EXPECT_FALSE(r.pose_valid);
+    EXPECT_EQ(r.pose_status, protocol::kPoseStatusUncertain);
+    EXPECT_EQ(r.corners, 8);
+    EXPECT_DOUBLE_EQ(r.sd_z_mm, 1.5);
+    EXPECT_DOUBLE_EQ(r.sd_ry_deg, 2.25);
+    EXPECT_EQ(r.x_mm, 0);
+
+    f.poses[0] = validPose();
+    f.poses[0].docking = pose::DockingOutput{};
+    f.poses[0].docking->x_sd_mm = 3.5;
+    f.poses[0].docking_valid = false; // beyond its limits
+    r = readerResultFromFrame(f);
+    EXPECT_TRUE(r.pose_valid);
+    EXPECT_FALSE(r.docking_valid);
+    EXPECT_DOUBLE_EQ(r.dock_sd_x_mm, 3.5);
+    EXPECT_EQ(r.dock_x_mm, 0);
+
+    f.camera.reset();
+    r = readerResultFromFrame(f);
+    EXPECT_TRUE(r.pattern_seen);
+    EXPECT_FALSE(r.pose_valid);
+    EXPECT_EQ(r.pose_status, protocol::kPoseStatusNone);
+    f.quality.white = 180;
+    f.quality.noise = 2.5;
+    r = readerResultFromFrame(f);
+    EXPECT_DOUBLE_EQ(r.image_white, 180);
+    EXPECT_DOUBLE_EQ(r.image_noise, 2.5);
 }
 
 TEST(ReaderResultFromFrame, AnInvalidPoseKeepsItsRmsButNoValues) {
@@ -124,6 +167,7 @@ TEST(ReaderResultFromFrame, NonFiniteValuesAreNotReportedAsValid) {
     f.poses[0] = validPose();
     f.poses[0].docking = pose::DockingOutput{};
     f.poses[0].docking->theta_deg = std::numeric_limits<double>::infinity();
+    f.poses[0].docking_valid = true;
     r = readerResultFromFrame(f);
     EXPECT_TRUE(r.pose_valid);
     EXPECT_FALSE(r.docking_valid);

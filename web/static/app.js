@@ -197,6 +197,14 @@ function drawOverlay(ctx, meta) {
   });
 }
 
+// Why a pose is not valid, in words (docs/pose.md "When a pose is valid").
+const POSE_STATUS = {
+  too_few_points: 'fewer than 4 corners', degenerate: 'the corners are degenerate', behind_camera: 'behind the camera',
+  high_error: 'the corners do not fit a flat pattern', not_converged: 'no solution', uncertain: 'too uncertain (noisy corners)',
+  few_corners: 'too few corners, or spanning too little of the pattern', ambiguous: 'two solutions fit alike',
+  track_disagrees: 'disagrees with the track',
+};
+
 function showReadout(meta) {
   const d = (meta.detections || [])[0];
   const p = (meta.poses || [])[0];
@@ -204,16 +212,24 @@ function showReadout(meta) {
   $('live-state').textContent = meta.state;
   $('live-readby').textContent = d ? (d.read_by || '-') : '-';
   $('live-latency').textContent = `${fixed(meta.latency_ms, 1)} ms`;
-  if (p && p.pose && p.pose.translation_mm) {
-    const t = p.pose.translation_mm, e = p.pose.euler_deg;
+  // A pose is shown as the reader's only when valid; otherwise why not, and its values greyed
+  // (what a PLC reads then is 0: docs/modbus.md).
+  const pose = p && p.pose;
+  const valid = !!(pose && pose.valid);
+  $('live-pose-status').textContent = !pose ? '-' : (valid ? 'valid' : `not valid: ${POSE_STATUS[pose.status] || pose.status}`);
+  $('live-pose-status').className = pose && !valid ? 'problem' : '';
+  for (const id of ['live-xyz', 'live-rpy', 'live-sd', 'live-dock', 'live-dock-sd']) $(id).className = valid ? '' : 'stale';
+  if (pose && pose.translation_mm) {
+    const t = pose.translation_mm, e = pose.euler_deg, sd = pose.translation_sd_mm, rd = pose.rotation_sd_deg;
     $('live-xyz').textContent = `${fixed(t[0], 1)} / ${fixed(t[1], 1)} / ${fixed(t[2], 1)} mm`;
     $('live-rpy').textContent = `${fixed(e.roll, 2)} / ${fixed(e.pitch, 2)} / ${fixed(e.yaw, 2)} deg`;
-    $('live-dock').textContent = p.docking ? `${fixed(p.docking.x_mm, 1)} mm, ${fixed(p.docking.y_mm, 1)} mm, ${fixed(p.docking.theta_deg, 2)} deg` : '-';
-    live.history.push({ t: performance.now(), x: t[0], y: t[1], z: t[2], yaw: e.yaw });
+    $('live-sd').textContent = `${fixed(Math.max(...sd), 2)} mm, ${fixed(Math.max(...rd), 2)} deg (${pose.points} corners)`;
+    const dk = p.docking;
+    $('live-dock').textContent = dk ? `${fixed(dk.x_mm, 1)} mm, ${fixed(dk.y_mm, 1)} mm, ${fixed(dk.theta_deg, 2)} deg${dk.valid ? '' : ' (not valid: too uncertain)'}` : '-';
+    $('live-dock-sd').textContent = dk ? `${fixed(dk.x_sd_mm, 2)} mm, ${fixed(dk.y_sd_mm, 2)} mm, ${fixed(dk.theta_sd_deg, 2)} deg` : '-';
+    if (valid) live.history.push({ t: performance.now(), x: t[0], y: t[1], z: t[2], yaw: e.yaw });
   } else {
-    $('live-xyz').textContent = '-';
-    $('live-rpy').textContent = '-';
-    $('live-dock').textContent = '-';
+    for (const id of ['live-xyz', 'live-rpy', 'live-sd', 'live-dock', 'live-dock-sd']) $(id).textContent = '-';
   }
   const cutoff = performance.now() - 60000;
   while (live.history.length && live.history[0].t < cutoff) live.history.shift();
@@ -500,7 +516,7 @@ $('calibration-file').addEventListener('change', async (ev) => {
 $('docking-save').addEventListener('click', async () => {
   let value;
   try { value = JSON.parse($('docking-geometry').value); } catch (e) { return say(`not JSON: ${e.message}`, true); }
-  if (await attempt(() => api('PUT', '/api/settings', { 'docking.geometry': value }), 'docking geometry stored (applies at the next start)')) loadCalibrations();
+  if (await attempt(() => api('PUT', '/api/settings', { 'docking.geometry': value }), 'docking geometry stored (applied live, from the next frame)')) loadCalibrations();
 });
 
 // ---- markers ----

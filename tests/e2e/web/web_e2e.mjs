@@ -237,7 +237,9 @@ try {
   await step('a resolution set on the camera page applies live, is reported and survives a restart', async () => {
     // The live view's JPEGs at full size (web.stream_width is their widest), so that the picture
     // itself changes size with the camera's frames.
-    const wide = await page.evaluate(async () => (await fetch('/api/settings', { method: 'PUT', headers: { 'Content-Type': 'application/json', 'X-CSRF-Token': session.csrf }, body: JSON.stringify({ 'web.stream_width': 1280 }) })).status);
+    // Auto exposure again (the step before left it manual at 1234 us, too dark at 640x360 for more
+    // than one ArUco: read, but too few corners for a valid pose, docs/pose.md §5).
+    const wide = await page.evaluate(async () => (await fetch('/api/settings', { method: 'PUT', headers: { 'Content-Type': 'application/json', 'X-CSRF-Token': session.csrf }, body: JSON.stringify({ 'web.stream_width': 1280, 'camera.exposure_mode': 'auto' }) })).status);
     expect(wide === 200, `PUT web.stream_width: ${wide}`);
     await page.goto(base + '/#live');
     await page.waitForFunction(() => live.meta && live.meta.image.jpeg_width === 1280, null, { timeout: 15000 });
