@@ -168,7 +168,7 @@ DockingTrial runTrial(const CaseContext& ctx, int n, detect::Detector& detector,
             }
             imaging.motion_blur_px = spec.exposure_ms / 1000 * (std::abs(v) * 0.2 + std::abs(w) * dist) * cam.fx / dist;
             imaging.motion_blur_deg = 0;
-            Pending obs{t + frame_period, odom, {}, false};
+            Pending obs{t + frame_period, odom, {}, {}, false};
             ++trial.frames;
             if (auto scene = sim::renderScene(ctx.marker, cam, p, imaging)) {
                 detector.detect(scene->image, result);

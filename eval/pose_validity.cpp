@@ -20,7 +20,6 @@
 namespace fima::eval {
 namespace {
 
-constexpr double kDeg = 180.0 / CV_PI;
 constexpr double kMinDistanceMm = 100, kMaxDistanceMm = 250;
 
 // The camera and print of one approach or view under `lighting`.

@@ -291,7 +291,11 @@ async function onLiveMessage(ev) {
 // Why frames get no pose (a calibration made for another image size, none at all), as the
 // service says in /api/status; shown on the live view and the camera page.
 function showPoseProblem(element, v) {
-  const problem = v.pose_problem || '';
+  // A camera lost, a replay finished, a degraded image: the frame shown is not current, or gives
+  // no valid pose (docs/pose.md "A degraded image").
+  const camera = v.camera_state && v.camera_state !== 'reading'
+    ? `the camera is ${v.camera_state}: the values shown are the last frame's, not current` : '';
+  const problem = v.pose_problem || camera || (v.image_degraded ? v.image_problem : '') || '';
   element.hidden = !problem;
   element.textContent = problem ? `No pose: ${problem}` : '';
 }
@@ -301,6 +305,9 @@ async function pollStatus() {
     const s = await api('GET', '/api/status');
     const v = s.service || {};
     showPoseProblem($('live-pose-problem'), v);
+    if (v.camera_state && v.camera_state !== 'reading') {
+      for (const id of ['live-pose-status', 'live-xyz', 'live-rpy', 'live-sd', 'live-dock', 'live-dock-sd']) $(id).className = 'stale';
+    }
     if (v.frame_size) $('live-image-size').textContent = `${v.frame_size.width} x ${v.frame_size.height}`;
     $('live-reader-fps').textContent = fixed(v.fps, 1);
     if (typeof v.latency_ms_p50 === 'number') $('live-latency').title = `p50 ${fixed(v.latency_ms_p50, 1)} ms, p99 ${fixed(v.latency_ms_p99, 1)} ms`;
