@@ -789,6 +789,40 @@ class DarkCamera(ServerCase):
         self.stop(s)
 
 
+class PoseRule(ServerCase):
+    """Issue 21: the validity rule is a setting; set through the HTTP API it applies from the next
+    frame, and the Modbus block says why a pose is refused."""
+
+    def test_a_tighter_rule_refuses_the_pose_live_and_its_default_restores_it(self):
+        replay = os.path.join(self.dir, "replay")
+        simulate(replay, frames=12)
+        s = self.start("--loop", camera=replay)
+        api = sl.Api(s.ports["web"]).setup_admin(code=s.setup_code)
+        mb = modbus_client(s.ports["modbus"])
+        self.addCleanup(mb.close)
+        self.wait(lambda: status_word(mb) & POSE_VALID, "Modbus: a valid pose")
+        regs = mb.read_input_registers(0, 92, slave=1).registers
+        self.assertEqual(regs[79], 0)
+        self.assertGreater(max(regs[84:87]), 0, "the rotation's deviations")
+        # Tighter than this camera's poses can be: refused as uncertain, with their deviations.
+        status, body = api.put("/api/settings", {"pose.max_rotation_sd_deg": 0.01})
+        self.assertEqual(status, 200, body)
+        self.wait(lambda: mb.read_input_registers(0, 92, slave=1).registers[79] == 6, "register 79: uncertain")
+        regs = mb.read_input_registers(0, 92, slave=1).registers
+        self.assertFalse(regs[0] & POSE_VALID, hex(regs[0]))
+        self.assertEqual(regs[10:22], [0] * 12, "the pose registers of a refused pose read 0")
+        self.assertGreater(max(regs[84:87]), 10, "its rotation deviations are there, above 0.01 deg")
+        # Out of its range: refused, nothing changed.
+        status, body = api.put("/api/settings", {"pose.min_corners": 3})
+        self.assertEqual(status, 400, body)
+        self.assertIn("an integer from 4 to 16", body["error"])
+        # Back to the default: valid again.
+        status, _ = api.request("DELETE", "/api/settings/pose.max_rotation_sd_deg")
+        self.assertEqual(status, 200)
+        self.wait(lambda: status_word(mb) & POSE_VALID, "Modbus: valid again")
+        self.stop(s)
+
+
 class CorruptFrames(ServerCase):
     """Issue 20 item 4: corrupt or truncated frames were skipped with no trace."""
 
