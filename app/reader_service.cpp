@@ -711,19 +711,21 @@ void ReaderService::runCapture() {
             break;
         case server::GrabStatus::EndOfStream:
             source_->close();
-            finished_ = true;
             if (options_.exit_at_end) {
+                finished_ = true;
                 logEvent(server::EventLevel::Info, "camera", source_->id() + ": end of the replay");
                 pipeline_->drain();
                 boost::asio::post(io_, [this] { io_.stop(); });
                 return;
             }
             // On purpose, and visible: ready cleared, no fault, the Modbus finished bit set, once
-            // every frame taken has its result.
+            // every frame taken has its result. finished_ first: ready is camera_ok_ && !finished_,
+            // so no publication in between shows ready with finished, or a fault.
             pipeline_->drain();
+            finished_ = true;
+            camera_ok_ = false;
             logEvent(server::EventLevel::Info, "camera",
                      source_->id() + ": end of the replay: no more results (status: finished; --loop replays again)");
-            camera_ok_ = false;
             publishFlags();
             break;
         case server::GrabStatus::Lost:
@@ -810,13 +812,13 @@ bool ReaderService::faulted() const {
 }
 
 void ReaderService::publishFlags() {
-    if (modbus_) modbus_->setFlags(camera_ok_, faulted(), light_on_, false, finished_, image_degraded_);
+    if (modbus_) modbus_->setFlags(camera_ok_ && !finished_, faulted(), light_on_, false, finished_, image_degraded_);
 }
 
 std::uint16_t ReaderService::readerState() const {
     namespace ps = protocol::stream;
     std::uint16_t s = 0;
-    if (camera_ok_) s |= ps::kStateReady;
+    if (camera_ok_ && !finished_) s |= ps::kStateReady;
     if (faulted()) s |= ps::kStateFault;
     if (finished_) s |= ps::kStateFinished;
     if (image_degraded_) s |= ps::kStateImageDegraded;
