@@ -88,8 +88,10 @@ san-build: deps
 
 # Its tests, but for the detector's statistical sweeps (120 rendered scenes each, minutes under
 # ASan): their code paths run under ASan in the detector's own tests, the occlusion and read-path
-# tests and the fuzzed image path; `make test` runs the sweeps. ASAN_EXCLUDE= runs everything.
-ASAN_EXCLUDE ?= ^DetectorScenes[.](CleanFrames|HarshFrames|OccludedFrames|BoxedAndBare|SingleAruco)
+# tests and the fuzzed image path; `make test` runs the sweeps. Likewise the pose evaluation's two
+# rendered runs (385 frames): the pose stage and the rule run under ASan in test_pose_validity.
+# ASAN_EXCLUDE= runs everything.
+ASAN_EXCLUDE ?= ^(DetectorScenes[.](CleanFrames|HarshFrames|OccludedFrames|BoxedAndBare|SingleAruco)|PoseValidity[.](NoValidPoseIsWrongUnderTheReadersRule|WithTheRuleOffTheDarkViewsGiveWrongValidPoses))
 test-asan: san-build
 	ASAN_OPTIONS=detect_leaks=1:abort_on_error=1 LSAN_OPTIONS=suppressions=$(CURDIR)/tests/lsan.supp:print_suppressions=0 \
 	  UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1 \
