@@ -13,6 +13,7 @@
 #include <map>
 #include <sstream>
 
+#include "app/version.hpp"
 #include "app/web_ui.hpp"
 #include "core/calib/calibration.hpp"
 #include "core/common/bounded_json.hpp"
@@ -160,6 +161,7 @@ Status ReaderService::start() {
     server::ModbusOptions mo;
     mo.bind_address = bind_modbus;
     mo.port = modbus_port;
+    mo.identity.revision = kVersion;
     server::ModbusCallbacks cb;
     cb.light = [this](bool on) {
         light_on_ = on;

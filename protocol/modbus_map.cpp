@@ -1,6 +1,7 @@
 #include "protocol/modbus_map.hpp"
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <limits>
 
@@ -208,9 +209,27 @@ std::optional<Exception> checkControlValues(std::uint16_t address, std::span<con
     return std::nullopt;
 }
 
+namespace {
+
+constexpr std::uint8_t kDiagnostics = 0x08;
+constexpr std::uint8_t kEncapsulated = 0x2B;    // FC43
+constexpr std::uint8_t kReadDeviceId = 0x0E;    // its MEI type 14
+constexpr std::uint8_t kConformityBasic = 0x81; // basic objects, stream and individual access
+
+} // namespace
+
+Cut cutFrame(std::span<const std::uint8_t> buffered) {
+    if (buffered.size() < 6) return {};
+    const std::size_t length = be16(buffered, 4);
+    if (length < 2 || length > kMaxAdu - 6) return {Cut::Status::Invalid, 0};
+    if (buffered.size() < 6 + length) return {};
+    return {Cut::Status::Frame, 6 + length};
+}
+
 std::optional<Exception> checkRequest(std::span<const std::uint8_t> adu) {
-    constexpr std::size_t kHeader = 7; // MBAP: transaction, protocol, length, unit
+    constexpr std::size_t kHeader = kMbapHeader; // transaction, protocol, length, unit
     if (adu.size() < kHeader + 1) return Exception::IllegalDataValue;
+    if (6U + be16(adu, 4) != adu.size()) return Exception::IllegalDataValue; // the length field lies
     const std::uint8_t function = adu[kHeader];
     const std::span<const std::uint8_t> pdu = adu.subspan(kHeader);
     switch (function) {
@@ -221,13 +240,13 @@ std::optional<Exception> checkRequest(std::span<const std::uint8_t> adu) {
         return Exception::IllegalDataAddress; // the map has no bits
     case 0x03:
     case 0x04: {
-        if (pdu.size() < 5) return Exception::IllegalDataValue;
+        if (pdu.size() != 5) return Exception::IllegalDataValue;
         const std::uint16_t count = be16(pdu, 3);
         if (count < 1 || count > 125) return Exception::IllegalDataValue;
         return checkAccess(function == 0x04 ? Access::ReadInput : Access::ReadHolding, be16(pdu, 1), count);
     }
     case 0x06: {
-        if (pdu.size() < 5) return Exception::IllegalDataValue;
+        if (pdu.size() != 5) return Exception::IllegalDataValue;
         const std::uint16_t address = be16(pdu, 1);
         if (auto e = checkAccess(Access::WriteHolding, address, 1)) return e;
         const std::array<std::uint16_t, 1> value{be16(pdu, 3)};
@@ -237,7 +256,7 @@ std::optional<Exception> checkRequest(std::span<const std::uint8_t> adu) {
         if (pdu.size() < 6) return Exception::IllegalDataValue;
         const std::uint16_t address = be16(pdu, 1), count = be16(pdu, 3);
         const std::uint8_t bytes = pdu[5];
-        if (count < 1 || count > 123 || bytes != 2 * count || pdu.size() < 6U + bytes) {
+        if (count < 1 || count > 123 || bytes != 2 * count || pdu.size() != 6U + bytes) {
             return Exception::IllegalDataValue;
         }
         if (auto e = checkAccess(Access::WriteHolding, address, count)) return e;
@@ -246,9 +265,58 @@ std::optional<Exception> checkRequest(std::span<const std::uint8_t> adu) {
             values[i] = be16(pdu, 6U + 2U * i);
         return checkControlValues(address, std::span(values.data(), count));
     }
+    case kDiagnostics: // only sub-function 0, return query data (any data, echoed)
+        if (pdu.size() < 3) return Exception::IllegalDataValue;
+        return be16(pdu, 1) == 0 ? std::nullopt : std::optional{Exception::IllegalFunction};
+    case kEncapsulated: {
+        if (pdu.size() < 2 || pdu[1] != kReadDeviceId) return Exception::IllegalFunction; // other MEI types
+        if (pdu.size() != 4) return Exception::IllegalDataValue;
+        const std::uint8_t code = pdu[2]; // 1 basic, 2 regular, 3 extended (stream), 4 one object
+        return code >= 1 && code <= 4 ? std::nullopt : std::optional{Exception::IllegalDataValue};
+    }
     default:
         return Exception::IllegalFunction;
     }
+}
+
+LocalReply localReply(std::span<const std::uint8_t> adu, const DeviceIdentity& identity) {
+    LocalReply out;
+    if (adu.size() < kMbapHeader + 1) return out;
+    const std::span<const std::uint8_t> pdu = adu.subspan(kMbapHeader);
+    if (pdu[0] == kDiagnostics) {
+        out.pdu.assign(pdu.begin(), pdu.end());
+        return out;
+    }
+    if (pdu[0] != kEncapsulated || pdu.size() != 4) return out;
+    const std::array<const std::string*, 3> objects{&identity.vendor, &identity.product_code, &identity.revision};
+    const std::uint8_t code = pdu[2];
+    std::uint8_t first = pdu[3];
+    std::uint8_t last = 2;
+    if (code == 4) {
+        if (first > 2) {
+            out.exception = Exception::IllegalDataAddress;
+            return out;
+        }
+        last = first;
+    } else if (first > 2) {
+        first = 0; // a stream from an id the category does not have starts again at its first (MB spec 6.21)
+    }
+    // A request for the regular or extended category is answered at the device's level, basic.
+    out.pdu = {kEncapsulated,
+               kReadDeviceId,
+               code,
+               kConformityBasic,
+               0x00 /* no more follows */,
+               0x00,
+               static_cast<std::uint8_t>(last - first + 1)};
+    for (std::uint8_t id = first; id <= last; ++id) {
+        const std::string& value = *objects[id];
+        const std::size_t n = std::min<std::size_t>(value.size(), 64); // 3 objects fit one PDU
+        out.pdu.push_back(id);
+        out.pdu.push_back(static_cast<std::uint8_t>(n));
+        out.pdu.insert(out.pdu.end(), value.begin(), value.begin() + static_cast<std::ptrdiff_t>(n));
+    }
+    return out;
 }
 
 } // namespace fima::protocol::modbus

@@ -17,6 +17,7 @@
 #include <optional>
 #include <span>
 #include <string>
+#include <vector>
 
 #include "protocol/reader_result.hpp"
 
@@ -142,10 +143,46 @@ enum class Access : std::uint8_t { ReadInput, ReadHolding, WriteHolding };
 // Checks the values of a write to the control block (after checkAccess allowed it).
 [[nodiscard]] std::optional<Exception> checkControlValues(std::uint16_t address, std::span<const std::uint16_t> values);
 
-// Checks a whole Modbus TCP request (MBAP header + PDU, as libmodbus receives it): function code,
+// Checks a whole Modbus TCP request (MBAP header + PDU, as cutFrame cuts it): function code,
 // lengths, addresses and written values. Nothing = serve it; else the exception to reply with.
-// Malformed requests (too short, inconsistent byte counts) are IllegalDataValue; unknown
-// functions IllegalFunction.
+// Malformed requests (a PDU longer or shorter than its function's, a byte count that disagrees,
+// an MBAP length other than the ADU's) are IllegalDataValue; unknown functions and sub-functions
+// IllegalFunction. FC08 sub-function 0 and FC43/14 pass: localReply answers them.
 [[nodiscard]] std::optional<Exception> checkRequest(std::span<const std::uint8_t> adu);
+
+// Modbus TCP framing (Modbus Messaging on TCP/IP, 4.2): a request is the 7-byte MBAP header then
+// length - 1 PDU bytes, where length (bytes 4-5) counts the unit id and the PDU (2..254). The
+// framing follows the length field alone, never the function code, so a request the map refuses
+// (an unknown function, a PDU of the wrong size) still leaves the next one where it starts.
+inline constexpr std::size_t kMbapHeader = 7;
+inline constexpr std::size_t kMaxAdu = 260; // 6 + 254
+struct Cut {
+    enum class Status : std::uint8_t {
+        Incomplete, // fewer bytes than the header or its length says: wait for more
+        Frame,      // the first `size` bytes are one request
+        Invalid,    // a length outside 2..254: not Modbus TCP, and nothing says where the next frame starts
+    };
+    Status status = Status::Incomplete;
+    std::size_t size = 0;
+};
+[[nodiscard]] Cut cutFrame(std::span<const std::uint8_t> buffered);
+
+// What FC43/14 (read device identification) reports: the basic objects 0-2.
+struct DeviceIdentity {
+    std::string vendor = "FiMa-Reader project"; // object 0 VendorName
+    std::string product_code = "fima-reader";   // object 1 ProductCode
+    std::string revision;                       // object 2 MajorMinorRevision, e.g. "0.1.0"
+};
+
+// The reply PDU for a request that checkRequest passed and that the server answers itself rather
+// than libmodbus (libmodbus has neither): FC08 sub-function 0 (return query data: the request's
+// PDU echoed) and FC43 MEI 14 (read device identification, basic level, stream and individual
+// access; conformity level 0x81). Nothing for the other functions. An FC43 request for an object
+// the device does not have (individual access to an id above 2) gets IllegalDataAddress.
+struct LocalReply {
+    std::vector<std::uint8_t> pdu;      // empty: an exception (below) or not a local function
+    std::optional<Exception> exception; // answer this instead
+};
+[[nodiscard]] LocalReply localReply(std::span<const std::uint8_t> adu, const DeviceIdentity& identity);
 
 } // namespace fima::protocol::modbus

@@ -23,6 +23,20 @@ namespace {
 
 std::uint16_t be16(const std::uint8_t* p) { return static_cast<std::uint16_t>((p[0] << 8) | p[1]); }
 
+// Sends the reply `pdu` to `query` with its MBAP header: the request's transaction id and unit.
+bool sendReply(int fd, std::span<const std::uint8_t> query, std::span<const std::uint8_t> pdu) {
+    std::array<std::uint8_t, mb::kMaxAdu> reply{};
+    const std::size_t length = 1 + pdu.size(); // the unit id and the PDU
+    reply[0] = query[0];
+    reply[1] = query[1];
+    reply[4] = static_cast<std::uint8_t>(length >> 8);
+    reply[5] = static_cast<std::uint8_t>(length & 0xFFU);
+    reply[6] = query[6];
+    std::copy(pdu.begin(), pdu.end(), reply.begin() + 7);
+    const std::size_t size = 6 + length;
+    return send(fd, reply.data(), size, MSG_NOSIGNAL) == static_cast<ssize_t>(size);
+}
+
 } // namespace
 
 ModbusServer::ModbusServer(ModbusOptions options, ModbusCallbacks callbacks)
@@ -130,6 +144,7 @@ void ModbusServer::setFlags(bool ready, bool fault, bool light_on, bool triggere
     flags_.light_on = light_on;
     flags_.triggered_mode = triggered_mode;
     flags_.finished = finished;
+    control_[mb::kLight - mb::kControlStart] = light_on ? 1 : 0; // reads the light as it is
     if (!ready) clearReading(result_);
     refreshImage();
 }
@@ -149,10 +164,13 @@ void ModbusServer::run(int listen_socket, modbus_t* ctx) {
         Clock::time_point since;   // accepted
         Clock::time_point last;    // last request (or accept)
         bool spoke = false;        // sent a whole Modbus request
+        // Bytes received and not yet framed: at most one ADU's worth (mb::kMaxAdu), since whole
+        // frames are answered as soon as they are in. `partial_since`: when the oldest of them came.
+        std::vector<std::uint8_t> pending;
+        Clock::time_point partial_since;
     };
     std::map<int, Client> clients; // by socket
     std::uint64_t next_order = 0;
-    std::vector<std::uint8_t> query(MODBUS_TCP_MAX_ADU_LENGTH);
     std::vector<pollfd> fds;
     auto drop = [&](int fd) {
         close(fd);
@@ -207,7 +225,7 @@ void ModbusServer::run(int listen_socket, modbus_t* ctx) {
         fds.push_back({listen_socket, POLLIN, 0});
         for (const auto& [fd, c] : clients)
             fds.push_back({fd, POLLIN, 0});
-        const int n = poll(fds.data(), fds.size(), 200);
+        const int n = poll(fds.data(), fds.size(), kPollMs);
         if (n < 0 && errno != EINTR) break;
         if (stopping_ || (fds[0].revents & POLLIN) != 0) break;
         const auto now = Clock::now();
@@ -250,7 +268,7 @@ void ModbusServer::run(int listen_socket, modbus_t* ctx) {
                         std::chrono::duration_cast<std::chrono::microseconds>(options_.send_timeout).count();
                     const timeval tv{static_cast<time_t>(us / 1000000), static_cast<suseconds_t>(us % 1000000)};
                     setsockopt(fd, SOL_SOCKET, SO_SNDTIMEO, &tv, sizeof tv);
-                    clients[fd] = Client{address, next_order++, now, now, false};
+                    clients[fd] = Client{address, next_order++, now, now, false, {}, now};
                     ++stats_.connections;
                 }
             }
@@ -264,28 +282,25 @@ void ModbusServer::run(int listen_socket, modbus_t* ctx) {
                 continue;
             }
             if ((fds[i].revents & POLLIN) == 0) continue;
-            modbus_set_socket(ctx, fd);
-            const int rc = modbus_receive(ctx, query.data());
-            if (rc == -1) { // closed, timed out mid-request, or malformed framing
-                drop(fd);
+            if (!receive(ctx, fd, it->second.pending, it->second.partial_since, it->second.spoke, now)) {
+                drop(fd); // closed, or a frame that cannot be Modbus TCP
                 continue;
             }
-            if (rc == 0) continue; // not for us (libmodbus filtered it)
             it->second.last = now;
-            // A whole Modbus request (protocol identifier 0, a function code) admits it for good.
-            if (rc > modbus_get_header_length(ctx) && query[2] == 0 && query[3] == 0) it->second.spoke = true;
-            if (!answer(ctx, std::span(query.data(), static_cast<std::size_t>(rc)))) drop(fd);
         }
         int unidentified = 0;
         for (auto it = clients.begin(); it != clients.end();) {
             const Client& c = it->second;
             const bool first_late = !c.spoke && now - c.since > options_.first_request_timeout;
             const bool idle = c.spoke && now - c.last > options_.idle_timeout;
-            if (first_late || idle) {
+            // Stopped in the middle of a request: what follows could never be framed right.
+            const bool stalled = !c.pending.empty() && now - c.partial_since > options_.byte_timeout;
+            if (first_late || idle || stalled) {
                 close(it->first);
                 it = clients.erase(it);
                 const std::lock_guard lock(mutex_);
-                ++(first_late ? stats_.first_request_timeouts : stats_.idle_timeouts);
+                ++(first_late ? stats_.first_request_timeouts
+                              : (stalled ? stats_.incomplete_requests : stats_.idle_timeouts));
             } else {
                 unidentified += c.spoke ? 0 : 1;
                 ++it;
@@ -298,6 +313,37 @@ void ModbusServer::run(int listen_socket, modbus_t* ctx) {
     for (const auto& [fd, c] : clients)
         close(fd);
     close(listen_socket);
+}
+
+bool ModbusServer::receive(modbus_t* ctx, int fd, std::vector<std::uint8_t>& pending,
+                           std::chrono::steady_clock::time_point& partial_since, bool& spoke,
+                           std::chrono::steady_clock::time_point now) {
+    std::array<std::uint8_t, mb::kMaxAdu> in{};
+    const std::size_t room = mb::kMaxAdu - pending.size(); // > 0: a whole frame never stays
+    const ssize_t n = recv(fd, in.data(), room, MSG_DONTWAIT);
+    if (n == 0) return false; // the client closed
+    if (n < 0) return errno == EAGAIN || errno == EWOULDBLOCK || errno == EINTR;
+    if (pending.empty()) partial_since = now;
+    pending.insert(pending.end(), in.begin(), in.begin() + n);
+    modbus_set_socket(ctx, fd);
+    std::size_t used = 0;
+    for (;;) {
+        const auto cut = mb::cutFrame(std::span(pending).subspan(used));
+        if (cut.status == mb::Cut::Status::Invalid) {
+            const std::lock_guard lock(mutex_);
+            ++stats_.malformed_frames;
+            return false;
+        }
+        if (cut.status == mb::Cut::Status::Incomplete) break;
+        const auto adu = std::span<const std::uint8_t>(pending).subspan(used, cut.size);
+        used += cut.size;
+        // A whole Modbus request (protocol identifier 0) admits the connection for good.
+        if (adu[2] == 0 && adu[3] == 0) spoke = true;
+        if (!answer(ctx, adu)) return false;
+    }
+    pending.erase(pending.begin(), pending.begin() + static_cast<std::ptrdiff_t>(used));
+    if (used > 0 && !pending.empty()) partial_since = now; // the next request has begun
+    return true;
 }
 
 bool ModbusServer::answer(modbus_t* ctx, std::span<const std::uint8_t> query) {
@@ -329,18 +375,28 @@ bool ModbusServer::answer(modbus_t* ctx, std::span<const std::uint8_t> query) {
                 map->tab_registers[mb::kControlStart + i] = control_[i];
         }
     }
+    const int fd = modbus_get_socket(ctx);
     if (problem) {
         const std::uint8_t code = query[static_cast<std::size_t>(header)];
-        if (code >= 0x80) {
-            // Codes 0x80-0xFF are exception responses, never requests: ILLEGAL FUNCTION under the
-            // same code. libmodbus would answer with code + 0x80 wrapped to a byte, another
-            // function (0xC5 -> 0x45), so the reply is made here (the MBAP header echoed).
-            const std::array<std::uint8_t, 9> reply{
-                query[0], query[1], 0, 0, 0, 3, query[6], code, static_cast<std::uint8_t>(*problem)};
-            return send(modbus_get_socket(ctx), reply.data(), reply.size(), MSG_NOSIGNAL) ==
-                   static_cast<ssize_t>(reply.size());
+        // Codes 0x80-0xFF are exception responses, never requests: ILLEGAL FUNCTION under the
+        // same code. libmodbus would answer with code + 0x80 wrapped to a byte, another function
+        // (0xC5 -> 0x45); and it takes an exception reply's length from the function code, not
+        // from the request's MBAP length. So the reply is made here (the MBAP header echoed).
+        const std::array<std::uint8_t, 2> pdu{static_cast<std::uint8_t>(code | 0x80U),
+                                              static_cast<std::uint8_t>(*problem)};
+        return sendReply(fd, query, pdu);
+    }
+    if (auto local = mb::localReply(query, options_.identity); local.exception || !local.pdu.empty()) {
+        if (local.exception) {
+            {
+                const std::lock_guard lock(mutex_);
+                ++stats_.exceptions;
+            }
+            const std::array<std::uint8_t, 2> pdu{static_cast<std::uint8_t>(query[7] | 0x80U),
+                                                  static_cast<std::uint8_t>(*local.exception)};
+            return sendReply(fd, query, pdu);
         }
-        return modbus_reply_exception(ctx, query.data(), static_cast<unsigned int>(*problem)) != -1;
+        return sendReply(fd, query, local.pdu);
     }
     if (modbus_reply(ctx, query.data(), static_cast<int>(query.size()), map) == -1) return false;
     const std::uint8_t function = query[static_cast<std::size_t>(header)];

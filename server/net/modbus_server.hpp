@@ -1,12 +1,17 @@
 // The Modbus TCP listener (docs/modbus.md): serves the latest reader result from the register
 // map of protocol/modbus_map.hpp to PLCs, and takes the control block's writes.
 //
-// libmodbus is blocking, so the listener has its own thread: one poll() loop over the
-// listening socket and every client (max_clients at once, by default 16). Each request is checked
-// against the map before libmodbus answers it (anything outside the map: ILLEGAL DATA ADDRESS,
-// bad values: ILLEGAL DATA VALUE); the registers answered are copied whole from the latest image
-// under a lock, so one read of the result block is always one result.
-// Clients that stay silent longer than idle_timeout, or send half a request, are disconnected.
+// The listener has its own thread: one poll() loop over the listening socket and every client
+// (max_clients at once, by default 16). It reads without blocking and frames requests itself by
+// the MBAP length (mb::cutFrame; libmodbus's modbus_receive frames by function code, so a request
+// it does not know, or one byte too long, left the next request misaligned and the connection was
+// closed after one answer). Each request is checked against the map (anything outside it: ILLEGAL
+// DATA ADDRESS, bad values or sizes: ILLEGAL DATA VALUE, unknown functions: ILLEGAL FUNCTION);
+// FC08/0 and FC43/14 are answered here (mb::localReply), the register functions by libmodbus's
+// modbus_reply, from registers copied whole from the latest image under a lock, so one read of
+// the result block is always one result. A refused request leaves the connection open.
+// Clients that stay silent longer than idle_timeout, or stop in the middle of a request for
+// byte_timeout, are disconnected.
 //
 // Admission (docs/modbus.md "Connection"): a connection that has sent no whole Modbus request yet
 // is closed after first_request_timeout, and never keeps a PLC out: when every slot is taken, a
@@ -34,6 +39,7 @@
 #include <span>
 #include <string>
 #include <thread>
+#include <vector>
 
 #include "core/common/expected.hpp"
 #include "protocol/modbus_map.hpp"
@@ -58,6 +64,7 @@ struct ModbusOptions {
     // never reads the answers fills its socket, and is then disconnected instead of blocking the
     // listener thread (and every other client) for ever.
     std::chrono::milliseconds send_timeout{1000};
+    protocol::modbus::DeviceIdentity identity; // FC43/14's answer (the service sets the revision)
 };
 
 struct ModbusCallbacks {
@@ -79,6 +86,8 @@ struct ModbusStats {
     std::uint64_t evicted_idle = 0;           // closed after evict_idle_after of silence, to make room
     std::uint64_t first_request_timeouts = 0; // closed for no request within first_request_timeout
     std::uint64_t idle_timeouts = 0;          // closed for silence after a request (idle_timeout)
+    std::uint64_t incomplete_requests = 0;    // closed in the middle of a request for byte_timeout
+    std::uint64_t malformed_frames = 0;       // closed for an MBAP length outside 2-254 (no framing after it)
     int clients = 0;
     int unidentified = 0; // of those, without a request yet
 };
@@ -113,7 +122,7 @@ class ModbusServer {
 
     [[nodiscard]] ModbusStats stats() const;
 
-    // Answers one request ADU as modbus_receive gives it (MBAP header and PDU) on ctx's socket,
+    // Answers one request ADU as mb::cutFrame cuts it (MBAP header and PDU) on ctx's socket,
     // as the Modbus thread answers each: checked against the map first (breaking it: an exception
     // reply), else libmodbus's reply from the latest image, then its control writes applied.
     // The Modbus thread is its only caller in the service; the unit tests and the fuzzer
@@ -122,7 +131,14 @@ class ModbusServer {
     bool answer(modbus_t* ctx, std::span<const std::uint8_t> adu);
 
   private:
+    static constexpr int kPollMs = 50; // how late byte_timeout and the other deadlines may be noticed
     void run(int listen_socket, modbus_t* ctx);
+    // Reads what client `fd` sent into `pending` and answers every whole request in it (framed by
+    // the MBAP length, mb::cutFrame). False: the client closed, or sent a frame that cannot be
+    // Modbus TCP, or its answer could not be sent; the caller drops it.
+    bool receive(modbus_t* ctx, int fd, std::vector<std::uint8_t>& pending,
+                 std::chrono::steady_clock::time_point& partial_since, bool& spoke,
+                 std::chrono::steady_clock::time_point now);
     void refreshImage(); // re-encodes image_ from the stored result; mutex_ held
 
     ModbusOptions options_;

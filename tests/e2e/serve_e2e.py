@@ -303,6 +303,43 @@ class Modbus(ServedReplay):
         finally:
             c.write_register(102, 1, slave=1)
 
+    def test_keep_alive_and_identification_on_one_connection(self):
+        """FC08/0 (a PLC stack's keep-alive), FC43/14 (device identification), a refused request and
+        one a byte too long are each answered, and the same TCP connection goes on serving reads
+        (pymodbus reconnects silently, so its local port is compared)."""
+        from pymodbus.diag_message import ReturnQueryDataRequest
+        from pymodbus.mei_message import ReadDeviceInformationRequest
+        c = self.client()
+        self.wait_for_read(lambda: self.read_block(c))
+        port = c.socket.getsockname()[1]
+        echo = c.execute(ReturnQueryDataRequest(message=0xA537, unit=1))
+        self.assertFalse(echo.isError(), echo)
+        self.assertEqual(list(echo.message), [0xA537])
+        info = c.execute(ReadDeviceInformationRequest(read_code=1, object_id=0, unit=1))
+        self.assertFalse(info.isError(), info)
+        self.assertEqual(info.information[0], b"FiMa-Reader project")
+        self.assertEqual(info.information[1], b"fima-reader")
+        version = subprocess.run([FIMA, "--version"], capture_output=True, text=True).stdout.split()[-1]
+        self.assertEqual(info.information[2].decode(), version)
+        self.assertTrue(c.read_input_registers(200, 2, slave=1).isError())  # ILLEGAL DATA ADDRESS
+        # A read whose MBAP length counts one byte more than its PDU: exception 03 on the same socket.
+        raw = bytes([0x12, 0x34, 0, 0, 0, 7, 1, 0x04, 0, 1, 0, 1, 0])
+        c.socket.setblocking(True)  # pymodbus keeps it non-blocking
+        c.socket.settimeout(3)
+        c.socket.sendall(raw)
+        reply = c.socket.recv(64)
+        c.socket.setblocking(False)
+        self.assertEqual(reply, bytes([0x12, 0x34, 0, 0, 0, 3, 1, 0x84, 0x03]))
+        self.assertTrue(self.read_block(c)["status"] & READY)
+        self.assertEqual(c.socket.getsockname()[1], port, "the server closed the connection")
+
+    def test_light_register_reads_the_light_after_a_fresh_start(self):
+        c = self.client()
+        self.wait_for_read(lambda: self.read_block(c))
+        status = self.read_block(c)["status"]
+        light = c.read_holding_registers(102, 1, slave=1).registers[0]
+        self.assertEqual(light, 1 if status & LIGHT_ON else 0, f"status {status:#06x}, register 102 {light}")
+
     def test_eight_concurrent_clients(self):
         first = self.client()  # one connection for the wait: the server holds max_clients (16) at once
         self.wait_for_read(lambda: self.read_block(first))

@@ -1,15 +1,18 @@
-// libFuzzer target: arbitrary bytes as what a Modbus TCP client sends, read by libmodbus's
-// modbus_receive (the framing the server uses) and answered by ModbusServer::answer (the map's
-// checks, libmodbus's reply, the control writes), over a socketpair instead of a listener.
+// libFuzzer target: arbitrary bytes as what a Modbus TCP client sends, cut into requests by
+// mb::cutFrame (the framing the server uses: the MBAP length) and answered by ModbusServer::answer
+// (the map's checks, the local FC08/FC43 replies, libmodbus's reply, the control writes), over a
+// socketpair instead of a listener.
 // Beyond the sanitizers' checks it aborts when
 // - a request read is not answered with exactly one well-formed response: MBAP with the request's
 //   transaction id, protocol 0, a length that matches, the same unit, and the request's function
-//   code or that code | 0x80 with exception 1, 2 or 3;
+//   code or that code | 0x80 with exception 1, 2 or 3; an FC08 answer that is not the request's
+//   PDU echoed;
 // - an exception is answered that the server did not count (an exception from libmodbus itself
 //   means the map's checks let through a request libmodbus refuses), or a counted one is missing;
 // - a register read of the control block gives the trigger register other than 0.
 #include <modbus/modbus.h>
 
+#include <algorithm>
 #include <cerrno>
 #include <cstddef>
 #include <cstdint>
@@ -39,8 +42,6 @@ struct Session {
         ctx = modbus_new_tcp("127.0.0.1", 1502); // never connected: the socketpair is its socket
         check(ctx != nullptr);
         modbus_set_socket(ctx, fds[0]);
-        modbus_set_indication_timeout(ctx, 0, 100000);
-        modbus_set_byte_timeout(ctx, 0, 100000);
         check(fcntl(fds[1], F_SETFL, O_NONBLOCK) == 0);
     }
     ~Session() {
@@ -82,6 +83,8 @@ bool checkResponse(std::span<const std::uint8_t> request, std::span<const std::u
     if (exception) {
         check(length == 3);
         check(in[8] >= 1 && in[8] <= 3);
+    } else if (function == 0x08) {
+        check(length == be16(&request[4]) && std::equal(in.begin() + 7, in.begin() + 6 + length, request.begin() + 7));
     } else if (function == 0x03 || function == 0x04) {
         const std::uint16_t address = be16(&request[8]), count = be16(&request[10]);
         check(in[8] == 2 * count && length == 3U + in[8]);
@@ -105,23 +108,17 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
     server.update(result, {});
 
     Session session;
-    std::size_t written = 0;
-    while (written < size) {
-        const ssize_t n = write(session.fds[1], data + written, size - written);
-        check(n > 0);
-        written += static_cast<std::size_t>(n);
-    }
-    check(shutdown(session.fds[1], SHUT_WR) == 0); // the client sent all it will: no waiting for more
 
     const auto before = server.stats();
-    std::vector<std::uint8_t> query(MODBUS_TCP_MAX_ADU_LENGTH);
     std::uint64_t answered = 0, exceptions = 0, not_modbus = 0;
+    std::span<const std::uint8_t> rest(data, size);
     while (true) {
-        const int rc = modbus_receive(session.ctx, query.data());
-        if (rc <= 0) break; // the rest does not frame, or the input ended
-        check(static_cast<std::size_t>(rc) <= MODBUS_TCP_MAX_ADU_LENGTH);
-        const std::span<const std::uint8_t> request(query.data(), static_cast<std::size_t>(rc));
-        server.answer(session.ctx, request);
+        const auto cut = mb::cutFrame(rest);
+        if (cut.status != mb::Cut::Status::Frame) break; // the rest does not frame, or the input ended
+        check(cut.size <= mb::kMaxAdu && cut.size >= mb::kMbapHeader + 1);
+        const std::span<const std::uint8_t> request = rest.first(cut.size);
+        rest = rest.subspan(cut.size);
+        check(server.answer(session.ctx, request));
         const auto reply = session.responses();
         std::span<const std::uint8_t> in(reply);
         if (be16(&request[2]) != 0) { // not Modbus (the MBAP's protocol identifier): no answer

@@ -246,7 +246,62 @@ TEST(ModbusMap, WholeRequests) {
               Exception::IllegalDataValue); // truncated
     EXPECT_EQ(checkRequest(adu({0x10, 0x00, 0x10, 0x00, 0x01, 0x02, 0x00, 0x01})), Exception::IllegalDataAddress);
     EXPECT_EQ(checkRequest(adu({0x01, 0x00, 0x00, 0x00, 0x01})), Exception::IllegalDataAddress); // no coils
-    EXPECT_EQ(checkRequest(adu({0x2B, 0x0E, 0x01, 0x00})), Exception::IllegalFunction);
     EXPECT_EQ(checkRequest(adu({0x04})), Exception::IllegalDataValue);
     EXPECT_EQ(checkRequest(std::vector<std::uint8_t>{0x00, 0x01}), Exception::IllegalDataValue);
+    // A PDU longer than its function's (the MBAP length counts the extra byte) is malformed.
+    EXPECT_EQ(checkRequest(adu({0x04, 0x00, 0x00, 0x00, 0x01, 0x00})), Exception::IllegalDataValue);
+    EXPECT_EQ(checkRequest(adu({0x06, 0x00, 0x66, 0x00, 0x01, 0x00})), Exception::IllegalDataValue);
+    EXPECT_EQ(checkRequest(adu({0x10, 0x00, 0x64, 0x00, 0x01, 0x02, 0x00, 0x01, 0x00})), Exception::IllegalDataValue);
+    // An MBAP length that disagrees with the ADU given.
+    auto lying = adu({0x04, 0x00, 0x00, 0x00, 0x01});
+    lying[5] = 7;
+    EXPECT_EQ(checkRequest(lying), Exception::IllegalDataValue);
+    // FC08: sub-function 0 only; FC43: MEI 14 with read codes 1-4 only.
+    EXPECT_FALSE(checkRequest(adu({0x08, 0x00, 0x00})));
+    EXPECT_FALSE(checkRequest(adu({0x08, 0x00, 0x00, 0xA5, 0x37})));
+    EXPECT_EQ(checkRequest(adu({0x08, 0x00, 0x0A, 0x00, 0x00})), Exception::IllegalFunction);
+    EXPECT_EQ(checkRequest(adu({0x08, 0x00})), Exception::IllegalDataValue);
+    EXPECT_FALSE(checkRequest(adu({0x2B, 0x0E, 0x01, 0x00})));
+    EXPECT_FALSE(checkRequest(adu({0x2B, 0x0E, 0x04, 0x02})));
+    EXPECT_EQ(checkRequest(adu({0x2B, 0x0E, 0x05, 0x00})), Exception::IllegalDataValue);
+    EXPECT_EQ(checkRequest(adu({0x2B, 0x0E, 0x01})), Exception::IllegalDataValue);
+    EXPECT_EQ(checkRequest(adu({0x2B, 0x0D, 0x01, 0x00})), Exception::IllegalFunction);
+}
+
+TEST(ModbusMap, FramingFollowsTheMbapLengthAlone) {
+    using S = Cut::Status;
+    const auto read = adu({0x04, 0x00, 0x00, 0x00, 0x01});
+    EXPECT_EQ(cutFrame(std::span(read).first(5)).status, S::Incomplete);
+    EXPECT_EQ(cutFrame(std::span(read).first(read.size() - 1)).status, S::Incomplete);
+    EXPECT_EQ(cutFrame(read).status, S::Frame);
+    EXPECT_EQ(cutFrame(read).size, read.size());
+    // A function nobody knows frames all the same; the next request starts right after it.
+    auto two = adu({0x41, 0x01, 0x02, 0x03, 0x04, 0x05, 0x06});
+    const std::size_t first = two.size();
+    two.insert(two.end(), read.begin(), read.end());
+    EXPECT_EQ(cutFrame(two).size, first);
+    EXPECT_EQ(cutFrame(std::span(two).subspan(first)).size, read.size());
+    // Lengths no Modbus TCP frame has.
+    for (const std::uint16_t length : {0, 1, 255, 0xFFFF}) {
+        std::vector<std::uint8_t> bad{
+            0x00, 0x01, 0x00, 0x00, static_cast<std::uint8_t>(length >> 8), static_cast<std::uint8_t>(length & 0xFF),
+            0x01};
+        EXPECT_EQ(cutFrame(bad).status, S::Invalid) << length;
+    }
+}
+
+TEST(ModbusMap, LocalRepliesEchoDiagnosticsAndIdentifyTheDevice) {
+    const DeviceIdentity id{"Vendor", "prod", "1.2"};
+    const auto echo = adu({0x08, 0x00, 0x00, 0xBE, 0xEF});
+    EXPECT_EQ(localReply(echo, id).pdu, (std::vector<std::uint8_t>{0x08, 0x00, 0x00, 0xBE, 0xEF}));
+    // Stream access from an object the basic category lacks starts again at object 0.
+    EXPECT_EQ(localReply(adu({0x2B, 0x0E, 0x01, 0x09}), id).pdu,
+              (std::vector<std::uint8_t>{0x2B, 0x0E, 0x01, 0x81, 0x00, 0x00, 0x03, 0x00, 0x06, 'V',  'e', 'n', 'd',
+                                         'o',  'r',  0x01, 0x04, 'p',  'r',  'o',  'd',  0x02, 0x03, '1', '.', '2'}));
+    // The regular category (2) is answered at the device's level: the basic objects from 1 on.
+    EXPECT_EQ(localReply(adu({0x2B, 0x0E, 0x02, 0x01}), id).pdu,
+              (std::vector<std::uint8_t>{0x2B, 0x0E, 0x02, 0x81, 0x00, 0x00, 0x02, 0x01, 0x04, 'p', 'r', 'o', 'd', 0x02,
+                                         0x03, '1', '.', '2'}));
+    EXPECT_EQ(localReply(adu({0x2B, 0x0E, 0x04, 0x03}), id).exception, Exception::IllegalDataAddress);
+    EXPECT_TRUE(localReply(adu({0x04, 0x00, 0x00, 0x00, 0x01}), id).pdu.empty()); // libmodbus's to answer
 }

@@ -641,7 +641,7 @@ TEST(ModbusServer, AnswerTakesOneRequestWithoutAListener) {
               (std::vector<std::uint8_t>{0x00, 0x08, 0x00, 0x00, 0x00, 0x03, 0x01, 0x90, 0x03}));
     // A function code of 0x80 or more (an exception response's, never a request's): ILLEGAL
     // FUNCTION under the same code (libmodbus alone answered 0xC5 with 0x45, another function).
-    EXPECT_EQ(p.exchange(server, {0x00, 0x0B, 0x00, 0x00, 0x00, 0x06, 0x01, 0xC5, 0x01, 0x00, 0x00, 0x00, 0x08}),
+    EXPECT_EQ(p.exchange(server, {0x00, 0x0B, 0x00, 0x00, 0x00, 0x07, 0x01, 0xC5, 0x01, 0x00, 0x00, 0x00, 0x08}),
               (std::vector<std::uint8_t>{0x00, 0x0B, 0x00, 0x00, 0x00, 0x03, 0x01, 0xC5, 0x01}));
     // Shorter than a header and a function code: nothing to answer, nothing read past it.
     EXPECT_TRUE(p.exchange(server, {0x00, 0x09, 0x00, 0x00, 0x00, 0x01, 0x01}).empty());
@@ -677,4 +677,155 @@ TEST(ModbusServer, AnOversizedRequestClosesThatConnectionOnly) {
     std::uint16_t v = 0;
     EXPECT_EQ(modbus_read_input_registers(c.ctx, mb::kMapVersionReg, 1, &v), 1);
     EXPECT_EQ(v, mb::kMapVersion);
+}
+
+namespace {
+
+// One reply read from `s` by its MBAP length (empty when none came within the socket's timeout).
+std::vector<std::uint8_t> readReply(int s) {
+    std::vector<std::uint8_t> out(6);
+    auto readAll = [&](std::uint8_t* at, std::size_t n) {
+        std::size_t got = 0;
+        while (got < n) {
+            const ssize_t k = recv(s, at + got, n - got, 0);
+            if (k <= 0) return false;
+            got += static_cast<std::size_t>(k);
+        }
+        return true;
+    };
+    if (!readAll(out.data(), 6)) return {};
+    const std::size_t length = static_cast<std::size_t>((out[4] << 8) | out[5]);
+    out.resize(6 + length);
+    if (!readAll(out.data() + 6, length)) return {};
+    return out;
+}
+
+std::vector<std::uint8_t> adu(std::uint16_t tid, const std::vector<std::uint8_t>& pdu) {
+    std::vector<std::uint8_t> a{static_cast<std::uint8_t>(tid >> 8),
+                                static_cast<std::uint8_t>(tid & 0xFF),
+                                0,
+                                0,
+                                static_cast<std::uint8_t>((pdu.size() + 1) >> 8),
+                                static_cast<std::uint8_t>((pdu.size() + 1) & 0xFF),
+                                0x01};
+    a.insert(a.end(), pdu.begin(), pdu.end());
+    return a;
+}
+
+std::vector<std::uint8_t> exceptionReply(std::uint16_t tid, std::uint8_t function, std::uint8_t code) {
+    return adu(tid, {static_cast<std::uint8_t>(function | 0x80), code});
+}
+
+} // namespace
+
+// What PLC stacks send besides register reads (FC08 as a keep-alive, FC43 to identify the
+// device), requests the map refuses, and one whose MBAP length counts a byte too many: each gets
+// its answer, and the same connection goes on being served (libmodbus's own framing answered
+// them, then misread the next request and closed the connection).
+TEST(ModbusServer, EveryRequestIsAnsweredOnAConnectionThatStaysOpen) {
+    ModbusOptions o = ephemeral();
+    o.identity.revision = "9.8.7";
+    ModbusServer server(o, {});
+    ASSERT_TRUE(server.start().ok());
+    server.setFlags(true, false, true, false);
+    server.update(result(41), {});
+    const int s = connectFrom(server.port());
+    ASSERT_GE(s, 0);
+    auto exchange = [&](const std::vector<std::uint8_t>& request) {
+        EXPECT_EQ(send(s, request.data(), request.size(), MSG_NOSIGNAL), static_cast<ssize_t>(request.size()));
+        return readReply(s);
+    };
+    const std::vector<std::uint8_t> read_version = adu(1, {0x04, 0x00, 0x01, 0x00, 0x01});
+    const std::vector<std::uint8_t> version_reply = adu(1, {0x04, 0x02, 0x00, mb::kMapVersion});
+    EXPECT_EQ(exchange(read_version), version_reply);
+    // FC08 sub-function 0 (return query data): the request echoed.
+    const auto echo = adu(2, {0x08, 0x00, 0x00, 0xA5, 0x37});
+    EXPECT_EQ(exchange(echo), echo);
+    // Other diagnostics sub-functions (serial-line counters, restart): ILLEGAL FUNCTION.
+    EXPECT_EQ(exchange(adu(3, {0x08, 0x00, 0x01, 0x00, 0x00})), exceptionReply(3, 0x08, 0x01));
+    // FC43/14 basic device identification, stream access from object 0.
+    std::vector<std::uint8_t> ident{0x2B, 0x0E, 0x01, 0x81, 0x00, 0x00, 0x03};
+    for (const auto& [id, text] : {std::pair{0, std::string("FiMa-Reader project")},
+                                   {1, std::string("fima-reader")},
+                                   {2, std::string("9.8.7")}}) {
+        ident.push_back(static_cast<std::uint8_t>(id));
+        ident.push_back(static_cast<std::uint8_t>(text.size()));
+        ident.insert(ident.end(), text.begin(), text.end());
+    }
+    EXPECT_EQ(exchange(adu(4, {0x2B, 0x0E, 0x01, 0x00})), adu(4, ident));
+    // ... individual access to object 2, and to one the device does not have.
+    EXPECT_EQ(exchange(adu(5, {0x2B, 0x0E, 0x04, 0x02})),
+              adu(5, {0x2B, 0x0E, 0x04, 0x81, 0x00, 0x00, 0x01, 0x02, 0x05, '9', '.', '8', '.', '7'}));
+    EXPECT_EQ(exchange(adu(6, {0x2B, 0x0E, 0x04, 0x07})), exceptionReply(6, 0x2B, 0x02));
+    // Another MEI type (CANopen, 13): ILLEGAL FUNCTION.
+    EXPECT_EQ(exchange(adu(7, {0x2B, 0x0D, 0x00, 0x00})), exceptionReply(7, 0x2B, 0x01));
+    // An FC04 read with one byte more than its PDU has (the MBAP length counts it): ILLEGAL DATA VALUE.
+    EXPECT_EQ(exchange(adu(8, {0x04, 0x00, 0x01, 0x00, 0x01, 0x00})), exceptionReply(8, 0x04, 0x03));
+    // A function the reader does not serve, with a body libmodbus has no length for.
+    EXPECT_EQ(exchange(adu(9, {0x41, 0x00, 0x01, 0x02, 0x03})), exceptionReply(9, 0x41, 0x01));
+    // Two requests in one segment: both answered, in order.
+    auto two = adu(10, {0x08, 0x00, 0x00, 0x12, 0x34});
+    const auto second = adu(11, {0x04, 0x00, 0x01, 0x00, 0x01});
+    two.insert(two.end(), second.begin(), second.end());
+    ASSERT_EQ(send(s, two.data(), two.size(), MSG_NOSIGNAL), static_cast<ssize_t>(two.size()));
+    EXPECT_EQ(readReply(s), adu(10, {0x08, 0x00, 0x00, 0x12, 0x34}));
+    EXPECT_EQ(readReply(s), adu(11, {0x04, 0x02, 0x00, mb::kMapVersion}));
+    // And the connection still serves a plain read.
+    EXPECT_EQ(exchange(read_version), version_reply);
+    const auto st = server.stats();
+    EXPECT_EQ(st.connections, 1U);
+    EXPECT_EQ(st.malformed_frames, 0U);
+    close(s);
+}
+
+// A client that trickles a request does not hold the listener: another client's polls are
+// answered meanwhile, and the trickler is closed once byte_timeout has passed since its first byte.
+TEST(ModbusServer, ATricklingClientDelaysNobodyAndIsClosed) {
+    ModbusOptions o = ephemeral();
+    o.byte_timeout = 300ms;
+    ModbusServer server(o, {});
+    ASSERT_TRUE(server.start().ok());
+    const int slow = connectFrom(server.port());
+    ASSERT_GE(slow, 0);
+    const auto request = adu(1, {0x04, 0x00, 0x01, 0x00, 0x01});
+    ASSERT_EQ(send(slow, request.data(), 3, MSG_NOSIGNAL), 3);
+    Client c(server.port());
+    ASSERT_NE(c.ctx, nullptr);
+    std::uint16_t v = 0;
+    EXPECT_EQ(modbus_read_input_registers(c.ctx, mb::kMapVersionReg, 1, &v), 1);
+    EXPECT_TRUE(closedByServer(slow));
+    EXPECT_EQ(server.stats().incomplete_requests, 1U);
+    close(slow);
+}
+
+// An MBAP length that no Modbus TCP frame has (0, 1, or above 254): nothing says where the next
+// frame starts, so that connection is closed, and counted.
+TEST(ModbusServer, AnImpossibleMbapLengthClosesThatConnection) {
+    ModbusServer server(ephemeral(), {});
+    ASSERT_TRUE(server.start().ok());
+    const int s = connectFrom(server.port());
+    ASSERT_GE(s, 0);
+    const std::uint8_t bad[] = {0x00, 0x01, 0x00, 0x00, 0x00, 0x01, 0x01};
+    ASSERT_EQ(send(s, bad, sizeof bad, MSG_NOSIGNAL), static_cast<ssize_t>(sizeof bad));
+    EXPECT_TRUE(closedByServer(s));
+    close(s);
+    EXPECT_TRUE(waitFor([&] { return server.stats().malformed_frames == 1; }));
+}
+
+// Register 102 reads the fill light as it is (status bit 7), not the last value a PLC wrote: a
+// fresh start with the light on reads 1.
+TEST(ModbusServer, TheLightRegisterReadsTheLight) {
+    ModbusServer server(ephemeral(), {});
+    ASSERT_TRUE(server.start().ok());
+    server.setFlags(true, false, true, false);
+    Client c(server.port());
+    ASSERT_NE(c.ctx, nullptr);
+    std::uint16_t light = 7, status = 0;
+    ASSERT_EQ(modbus_read_registers(c.ctx, mb::kLight, 1, &light), 1);
+    ASSERT_EQ(modbus_read_registers(c.ctx, mb::kStatus, 1, &status), 1);
+    EXPECT_EQ(light, 1);
+    EXPECT_NE(status & mb::kLightOn, 0);
+    server.setFlags(true, false, false, false);
+    ASSERT_EQ(modbus_read_registers(c.ctx, mb::kLight, 1, &light), 1);
+    EXPECT_EQ(light, 0);
 }
