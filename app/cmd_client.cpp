@@ -55,6 +55,28 @@ std::string readerStateText(std::uint16_t s) {
     return t;
 }
 
+std::string_view clockName(protocol::ClockSync c) {
+    switch (c) {
+    case protocol::ClockSync::Synchronised:
+        return "synchronised";
+    case protocol::ClockSync::NotSynchronised:
+        return "not_synchronised";
+    case protocol::ClockSync::Unknown:
+        break;
+    }
+    return "unknown";
+}
+
+// RESULT's timing group (docs/protocol.md §4.3): the reader's state, its clock, the ages.
+nlohmann::json timingJson(const ps::ResultTiming& t) {
+    nlohmann::json j{{"reader_state", readerStateJson(t.reader_state)},
+                     {"clock", clockName(t.clock)},
+                     {"sent_mono_ms", t.sent_mono_ms}};
+    j["age_ms"] = t.age_ms == ps::kAgeUnknown ? nlohmann::json() : nlohmann::json(t.age_ms);
+    j["arrival_age_ms"] = t.arrival_age_ms < 0 ? nlohmann::json() : nlohmann::json(t.arrival_age_ms);
+    return j;
+}
+
 std::string resultLine(const ps::ResultMessage& m) {
     const protocol::ReaderResult& r = m.result;
     std::string line = "#" + std::to_string(r.sequence) + " frame " + std::to_string(r.frame_number) + " t " +
@@ -84,6 +106,11 @@ std::string resultLine(const ps::ResultMessage& m) {
                     ? " sd "
                     : std::string(" no pose: ") + std::string(protocol::poseStatusName(r.pose_status)) + ", sd ";
         line += fixed(sd_mm, 2) + " mm " + fixed(sd_deg, 2) + " deg, " + std::to_string(r.corners) + " corners";
+    }
+    if (m.timing) {
+        if (m.timing->arrival_age_ms >= 0) line += " age " + fixed(m.timing->arrival_age_ms, 1) + " ms";
+        if (m.timing->reader_state != ps::kStateReady) // say anything but "ready and well"
+            line += " (" + readerStateText(m.timing->reader_state) + ")";
     }
     if (m.dropped > 0) line += " [" + std::to_string(m.dropped) + " dropped before]";
     if (m.skipped > 0) line += " [" + std::to_string(m.skipped) + " skipped]";
@@ -131,6 +158,7 @@ nlohmann::json resultJson(const ps::ResultMessage& m) {
             {"image_white", r.image_white},
             {"image_noise", r.image_noise}};
     }
+    if (m.timing) j["timing"] = timingJson(*m.timing);
     if (m.counters) {
         const auto& c = *m.counters;
         j["counters"] = {{"reads", c.reads},
@@ -189,6 +217,7 @@ int runClient(const ClientOptions& opt) {
                     nlohmann::json j{
                         {"type", "heartbeat"}, {"time_ms", h->time_ms}, {"dropped_total", h->dropped_total}};
                     if (h->reader_state) j["reader_state"] = readerStateJson(*h->reader_state);
+                    if (h->clock) j["clock"] = clockName(*h->clock);
                     std::cout << j.dump() << std::endl;
                 } else {
                     std::cout << "heartbeat t " << h->time_ms << " dropped " << h->dropped_total

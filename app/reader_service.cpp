@@ -30,6 +30,19 @@
 namespace fima::app {
 namespace {
 
+// /api/status "clock": whether capture times are on a synchronised wall clock.
+const char* clockSyncName(protocol::ClockSync c) {
+    switch (c) {
+    case protocol::ClockSync::Synchronised:
+        return "synchronised";
+    case protocol::ClockSync::NotSynchronised:
+        return "not_synchronised";
+    case protocol::ClockSync::Unknown:
+        break;
+    }
+    return "unknown";
+}
+
 std::int64_t nowMs() {
     return std::chrono::duration_cast<std::chrono::milliseconds>(std::chrono::system_clock::now().time_since_epoch())
         .count();
@@ -163,6 +176,7 @@ Status ReaderService::start() {
     mo.port = modbus_port;
     mo.identity.revision = kVersion;
     server::ModbusCallbacks cb;
+    cb.clock_sync = [this] { return clock_sync_.current(); };
     cb.light = [this](bool on) {
         light_on_ = on;
         publishFlags();
@@ -291,6 +305,7 @@ Status ReaderService::startStream(const std::string& bind, int port) {
     server::StreamServerOptions so;
     so.counters = [this] { return counters(); };
     so.reader_state = [this] { return readerState(); };
+    so.clock_sync = [this] { return clock_sync_.current(); };
     stream_server_ = std::make_unique<server::StreamServer>(
         io_, bus_, boost::asio::ip::tcp::endpoint(address, static_cast<unsigned short>(port)), so);
     return stream_server_->start();
@@ -334,6 +349,7 @@ nlohmann::json ReaderService::webStatus() const {
         {"no_reads", c.no_reads},
         {"dropped_frames", c.dropped_frames},
         {"uptime_s", c.uptime_s},
+        {"clock", clockSyncName(clock_sync_.current())},
         {"exposure_us", exposure_us_.load()},
         {"camera_format",
          {{"width", format_width_.load()}, {"height", format_height_.load()}, {"fps", format_fps_.load()}}},

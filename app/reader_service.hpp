@@ -45,6 +45,7 @@
 #include "server/store/event_retention.hpp"
 #include "server/store/settings.hpp"
 #include "server/store/store.hpp"
+#include "server/supervision/clock_sync.hpp"
 #include "server/supervision/liveness_monitor.hpp"
 #include "server/supervision/systemd_notifier.hpp"
 
@@ -205,6 +206,7 @@ class ReaderService { // NOLINT(clang-analyzer-optin.performance.Padding): group
     std::atomic<bool> store_fault_{false}; // the last write of the counters failed (main thread sets it)
     std::string store_problem_;            // the store's condition last logged (io thread)
     std::atomic<bool> light_on_{true};
+    mutable server::ClockSyncCache clock_sync_; // the wall clock's NTP state, for the stream, Modbus and /api/status
     // A replay without --loop reached its end (and --exit-at-end was not given): the capture loop
     // goes on without a camera; ready cleared, fault not set, the Modbus finished bit set.
     std::atomic<bool> finished_{false};

@@ -125,10 +125,24 @@ ResultImage encode(const ReaderResult& r, const ReaderCounters& c, const ServerF
     return img;
 }
 
+void stampRead(ResultImage& img, MonotonicMs now_mono_ms, MonotonicMs capture_mono_ms, ClockSync clock) {
+    put32(img, kReaderMs, static_cast<std::uint32_t>(now_mono_ms & 0xFFFFFFFFU));
+    std::uint32_t age = kAgeUnknownReg;
+    if (capture_mono_ms != 0)
+        age = now_mono_ms <= capture_mono_ms
+                  ? 0
+                  : static_cast<std::uint32_t>(std::min<MonotonicMs>(now_mono_ms - capture_mono_ms, 0xFFFFFFFEU));
+    put32(img, kResultAge, age);
+    img[kClockSync] = static_cast<std::uint16_t>(clock);
+}
+
 DecodedResult decode(std::span<const std::uint16_t, kResultRegisters> reg) {
     DecodedResult d;
     d.status = reg[kStatus];
     d.map_version = reg[kMapVersionReg];
+    d.reader_ms = get32(reg, kReaderMs);
+    d.age_ms = get32(reg, kResultAge);
+    d.clock = reg[kClockSync] <= 2 ? static_cast<ClockSync>(reg[kClockSync]) : ClockSync::Unknown;
     auto& r = d.result;
     r.sequence = get32(reg, kSequence);
     r.capture_time_ms = 0;

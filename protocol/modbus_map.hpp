@@ -24,7 +24,9 @@
 namespace fima::protocol::modbus {
 
 // 2: registers 77-78 (skipped frames) and status bit 11 (finished) added; 0-76 as in version 1.
-inline constexpr std::uint16_t kMapVersion = 3;
+// 3: registers 79-91 (pose status, deviations, image) and status bit 12 (image degraded).
+// 4: registers 92-96 (the reader's millisecond counter, the result's age, the clock's state).
+inline constexpr std::uint16_t kMapVersion = 4;
 
 // Result block addresses (0-based PDU addresses; PLC register numbers are these + 30001 for input
 // registers and + 40001 for holding registers).
@@ -67,7 +69,11 @@ enum Register : std::uint16_t {
     kDockSdTheta = 89, // uint16, 0.001 degree: of the docking theta
     kImageWhite = 90,  // uint16, grey level: the latest frame's white (98th percentile)
     kImageNoise = 91,  // uint16, 0.01 grey level: its sensor noise
-    kResultRegisters = 92,
+    // Map version 4: how current the result is, at the moment of each read (stampRead).
+    kReaderMs = 92,  // uint32: the reader's monotonic clock, ms (free-running, wraps after 49.7 days)
+    kResultAge = 94, // uint32, ms: the result's capture to this read (kAgeUnknownReg: unknown)
+    kClockSync = 96, // uint16: the wall clock (capture time) 0 unknown, 1 synchronised, 2 not (ClockSync)
+    kResultRegisters = 97,
 };
 inline constexpr std::uint16_t kPayloadRegisters = 32;
 inline constexpr std::size_t kPayloadBytes = 2 * std::size_t{kPayloadRegisters};
@@ -116,10 +122,18 @@ using ControlImage = std::array<std::uint16_t, kControlEnd - kControlStart>;
 
 [[nodiscard]] ResultImage encode(const ReaderResult& result, const ReaderCounters& counters, const ServerFlags& flags);
 
+// The registers that change with every read (92-96): `now_mono_ms` on the reader's monotonic
+// clock, the age of the result captured at `capture_mono_ms` (0: unknown) and the clock's state.
+inline constexpr std::uint32_t kAgeUnknownReg = 0xFFFFFFFFU;
+void stampRead(ResultImage& image, MonotonicMs now_mono_ms, MonotonicMs capture_mono_ms, ClockSync clock);
+
 // The result block read back (the inverse of encode, at the registers' resolution).
 struct DecodedResult {
     std::uint16_t status = 0;
     std::uint16_t map_version = 0;
+    std::uint32_t reader_ms = 0; // registers 92-93
+    std::uint32_t age_ms = 0;    // 94-95
+    ClockSync clock = ClockSync::Unknown;
     ReaderResult result;
     ReaderCounters counters;
 };

@@ -48,9 +48,22 @@ enum PoseStatusCode : std::uint8_t {
     return code < kNames.size() ? kNames[code] : "unknown";
 }
 
+// Whether the reader's wall clock (capture_time_ms) is synchronised, as its kernel says (the NTP
+// state that systemd-timesyncd or chrony keep, docs/protocol.md "Clocks").
+enum class ClockSync : std::uint8_t {
+    Unknown = 0,         // the reader could not tell
+    Synchronised = 1,    // an NTP client keeps the clock within its bounds
+    NotSynchronised = 2, // free-running: capture times may be off by any amount
+};
+
+// The reader's monotonic clock in ms (CLOCK_MONOTONIC: since its boot; no step moves it). Only
+// differences between its readings mean anything.
+using MonotonicMs = std::uint64_t;
+
 struct ReaderResult {
     std::uint32_t sequence = 0;        // result number, counts every frame emitted
     std::uint64_t capture_time_ms = 0; // start of exposure, ms since the Unix epoch (UTC)
+    MonotonicMs capture_mono_ms = 0;   // the same moment on the reader's monotonic clock (0: unknown)
     std::uint32_t frame_number = 0;    // the camera's own frame counter
     bool pattern_seen = false;
     bool pose_valid = false;

@@ -5,6 +5,8 @@
 
 #include <boost/asio.hpp>
 
+#include "protocol/arrival_age.hpp"
+
 namespace fima::protocol::stream {
 
 namespace asio = boost::asio;
@@ -32,6 +34,14 @@ struct StreamClient::Impl {
     std::chrono::milliseconds heartbeat_every{0};
     std::uint64_t results = 0;
     std::uint64_t dropped = 0;
+    std::uint64_t stale = 0;
+    ArrivalDelay delay;
+
+    // This frame's delay beyond the session's quickest (ArrivalDelay), arriving now.
+    double arrived(MonotonicMs sent_mono_ms) {
+        const double now_ms = std::chrono::duration<double, std::milli>(Clock::now().time_since_epoch()).count();
+        return delay.observe(sent_mono_ms, now_ms);
+    }
 
     // Runs the io_context until `done` or `deadline`: false on the deadline (the operations stay
     // pending; fail() cancels them).
@@ -151,6 +161,8 @@ std::optional<ClientError> StreamClient::connect(const std::string& host, std::u
     d.version = 0;
     d.results = 0;
     d.dropped = 0;
+    d.stale = 0;
+    d.delay.reset(); // another session: perhaps another boot of the reader, another clock origin
     const auto deadline = Clock::now() + d.options.connect_timeout;
     const std::string where = host + ":" + std::to_string(port);
 
@@ -180,6 +192,8 @@ std::optional<ClientError> StreamClient::connect(const std::string& host, std::u
     if (ec) return d.fail(ClientFailure::Connect, "cannot connect to " + where + ": " + ec.message());
     d.open = true;
     d.socket.set_option(tcp::no_delay(true), ec);
+    if (d.options.receive_buffer_bytes > 0)
+        d.socket.set_option(asio::socket_base::receive_buffer_size(d.options.receive_buffer_bytes), ec);
 
     Hello hello;
     hello.idle_timeout_ms = static_cast<std::uint32_t>(d.options.receive_timeout.count());
@@ -237,9 +251,20 @@ StreamClient::Event StreamClient::receive() {
         if (auto* r = std::get_if<ResultMessage>(&*message)) {
             ++d.results;
             d.dropped += r->dropped;
+            if (r->timing) {
+                const double extra = d.arrived(r->timing->sent_mono_ms);
+                if (r->timing->age_ms != kAgeUnknown) r->timing->arrival_age_ms = r->timing->age_ms + extra;
+                if (d.options.max_age.count() > 0 && r->timing->arrival_age_ms > d.options.max_age.count()) {
+                    ++d.stale;
+                    continue;
+                }
+            }
             return std::move(*r);
         }
-        if (auto* h = std::get_if<Heartbeat>(&*message)) return *h;
+        if (auto* h = std::get_if<Heartbeat>(&*message)) {
+            if (h->sent_mono_ms) (void)d.arrived(*h->sent_mono_ms);
+            return *h;
+        }
         if (auto* e = std::get_if<ErrorMessage>(&*message))
             return d.fail(ClientFailure::Server,
                           "the server ended the session: " + std::string(errorCodeName(e->code)) + ": " + e->message,
@@ -258,5 +283,6 @@ const Hello& StreamClient::serverHello() const { return impl_->server_hello; }
 std::uint8_t StreamClient::version() const { return impl_->version; }
 std::uint64_t StreamClient::resultsReceived() const { return impl_->results; }
 std::uint64_t StreamClient::droppedTotal() const { return impl_->dropped; }
+std::uint64_t StreamClient::staleDropped() const { return impl_->stale; }
 
 } // namespace fima::protocol::stream

@@ -30,6 +30,12 @@ struct StreamClientOptions {
     std::chrono::milliseconds connect_timeout{5000}; // name lookup, TCP connect and HELLO exchange
     std::chrono::milliseconds receive_timeout{5000}; // receive(): nothing from the server this long
     std::string name = "fima-stream-client";         // sent in HELLO (the server logs it)
+    // RESULTs older than this on arrival (ResultTiming::arrival_age_ms: needs the timing group)
+    // are not returned but counted in staleDropped(); 0: every RESULT is returned.
+    std::chrono::milliseconds max_age{0};
+    // SO_RCVBUF: what this machine's kernel holds for the client while it is not reading (the
+    // results that come first after a pause). 0: the system's default (128 KiB or more).
+    int receive_buffer_bytes = 8192;
 };
 
 enum class ClientFailure : std::uint8_t {
@@ -72,6 +78,7 @@ class StreamClient {
     [[nodiscard]] std::uint8_t version() const;     // the session's version, after connect()
     [[nodiscard]] std::uint64_t resultsReceived() const;
     [[nodiscard]] std::uint64_t droppedTotal() const; // sum of RESULT.dropped since connect()
+    [[nodiscard]] std::uint64_t staleDropped() const; // RESULTs not returned for max_age since connect()
 
   private:
     struct Impl;

@@ -189,7 +189,8 @@ Expected<Subscribe> decodeSubscribe(std::span<const std::uint8_t> payload) {
 // RESULT: the fixed part (28 bytes), then the groups present, in bit order.
 std::vector<std::uint8_t> encodePayload(const ResultMessage& m) {
     const ReaderResult& res = m.result;
-    const std::uint8_t groups = m.groups & kAllGroups & (m.counters ? 0xFFU : ~kGroupCounters);
+    const std::uint8_t groups =
+        m.groups & kAllGroups & (m.counters ? 0xFFU : ~kGroupCounters) & (m.timing ? 0xFFU : ~kGroupTiming);
     const bool pose_finite = allFinite({res.x_mm, res.y_mm, res.z_mm, res.roll_deg, res.pitch_deg, res.yaw_deg});
     const bool dock_finite = allFinite({res.dock_x_mm, res.dock_y_mm, res.dock_theta_deg});
     std::uint16_t flags = 0;
@@ -243,6 +244,13 @@ std::vector<std::uint8_t> encodePayload(const ResultMessage& m) {
         for (double v : {res.sd_x_mm, res.sd_y_mm, res.sd_z_mm, res.sd_rx_deg, res.sd_ry_deg, res.sd_rz_deg,
                          res.dock_sd_x_mm, res.dock_sd_y_mm, res.dock_sd_theta_deg, res.image_white, res.image_noise})
             w.f64(std::isfinite(v) && v >= 0 ? v : 0.0);
+    }
+    if ((groups & kGroupTiming) != 0) {
+        const ResultTiming& t = *m.timing;
+        w.u16(t.reader_state);
+        w.u8(static_cast<std::uint8_t>(t.clock));
+        w.u32(t.age_ms);
+        w.u64(t.sent_mono_ms);
     }
     return out;
 }
@@ -310,6 +318,14 @@ Expected<ResultMessage> decodeResult(std::span<const std::uint8_t> payload) {
     } else {
         res.pose_status = kPoseStatusNone; // not sent: unknown
     }
+    if ((m.groups & kGroupTiming) != 0) {
+        ResultTiming t;
+        std::uint8_t clock = 0;
+        if (!r.u16(t.reader_state) || !r.u8(clock) || !r.u32(t.age_ms) || !r.u64(t.sent_mono_ms))
+            return malformed("RESULT", "timing group cut short");
+        t.clock = clock <= 2 ? static_cast<ClockSync>(clock) : ClockSync::Unknown; // a newer state: unknown
+        m.timing = t;
+    }
     // Group bits above kAllGroups belong to a newer version: their bytes follow and are ignored.
     return m;
 }
@@ -320,7 +336,13 @@ std::vector<std::uint8_t> encodePayload(const Heartbeat& m) {
     ByteWriter w(out);
     w.u64(m.time_ms);
     w.u64(m.dropped_total);
-    if (m.reader_state) w.u16(*m.reader_state);
+    if (m.reader_state) {
+        w.u16(*m.reader_state);
+        if (m.clock && m.sent_mono_ms) {
+            w.u8(static_cast<std::uint8_t>(*m.clock));
+            w.u64(*m.sent_mono_ms);
+        }
+    }
     return out;
 }
 
@@ -332,6 +354,12 @@ Expected<Heartbeat> decodeHeartbeat(std::span<const std::uint8_t> payload) {
         std::uint16_t state = 0;
         (void)r.u16(state);
         m.reader_state = state;
+        std::uint8_t clock = 0;
+        MonotonicMs sent = 0;
+        if (r.remaining() >= 9 && r.u8(clock) && r.u64(sent)) { // the clocks, appended after it
+            m.clock = clock <= 2 ? static_cast<ClockSync>(clock) : ClockSync::Unknown;
+            m.sent_mono_ms = sent;
+        }
     }
     return m;
 }

@@ -29,6 +29,7 @@ enum Capability : std::uint32_t {
     kCapCounters = 1U << 1,  // RESULT can carry the reader counters (group kGroupCounters)
     kCapRateLimit = 1U << 2, // SUBSCRIBE's min_interval_ms is honoured
     kCapValidity = 1U << 3,  // RESULT can carry the validity group (kGroupValidity), HEARTBEAT the reader's state
+    kCapTiming = 1U << 4,    // RESULT can carry the timing group (kGroupTiming), HEARTBEAT the clocks
 };
 
 // RESULT's optional groups, in the order they follow the fixed part; SUBSCRIBE asks for them.
@@ -39,8 +40,9 @@ enum Group : std::uint8_t {
     kGroupQuality = 1U << 3,  // RMS, latency
     kGroupCounters = 1U << 4, // the reader's counters
     kGroupValidity = 1U << 5, // why the pose is valid or not, corners used, standard deviations (later in version 1)
+    kGroupTiming = 1U << 6,   // the reader's state, its clock's, the result's age when sent (later in version 1)
 };
-inline constexpr std::uint8_t kAllGroups = 0x3F; // every group this implementation knows
+inline constexpr std::uint8_t kAllGroups = 0x7F; // every group this implementation knows
 
 // RESULT's validity flags.
 enum ResultFlag : std::uint16_t {
@@ -66,9 +68,27 @@ struct Subscribe {
     bool operator==(const Subscribe&) const = default;
 };
 
+// RESULT's timing group: how current the result is, told by the reader itself.
+struct ResultTiming {
+    std::uint16_t reader_state = 0;       // ReaderState bits, as HEARTBEAT's
+    ClockSync clock = ClockSync::Unknown; // the wall clock (capture_time_ms) synchronised?
+    std::uint32_t age_ms = 0;             // capture to the moment this RESULT was sent (kAgeUnknown: unknown)
+    MonotonicMs sent_mono_ms = 0;         // that moment on the reader's monotonic clock
+    // Not on the wire: StreamClient's estimate of the age on arrival (age_ms plus the time the
+    // frame spent in buffers and on the network beyond the session's quickest), or negative when
+    // it has none. Docs/protocol.md "Staleness".
+    double arrival_age_ms = -1;
+    bool operator==(const ResultTiming& o) const {
+        return reader_state == o.reader_state && clock == o.clock && age_ms == o.age_ms &&
+               sent_mono_ms == o.sent_mono_ms;
+    }
+};
+inline constexpr std::uint32_t kAgeUnknown = 0xFFFFFFFFU;
+
 struct ResultMessage {
     ReaderResult result;                    // fields of groups not present keep their defaults
     std::optional<ReaderCounters> counters; // present with kGroupCounters
+    std::optional<ResultTiming> timing;     // present with kGroupTiming
     std::uint8_t groups = 0;                // which groups this RESULT carries
     std::uint32_t dropped = 0; // results this subscriber lost (its queue was full) since the previous RESULT
     std::uint32_t skipped = 0; // results not sent because of min_interval_ms since the previous RESULT
@@ -88,6 +108,10 @@ struct Heartbeat {
     // Appended later in version 1 (a trailing field): the server's reader state (ReaderState
     // bits); empty from a client or a server that does not send it.
     std::optional<std::uint16_t> reader_state = std::nullopt;
+    // Appended after it (kCapTiming): the wall clock's state and the send time on the reader's
+    // monotonic clock; sent only with reader_state.
+    std::optional<ClockSync> clock = std::nullopt;
+    std::optional<MonotonicMs> sent_mono_ms = std::nullopt;
     bool operator==(const Heartbeat&) const = default;
 };
 

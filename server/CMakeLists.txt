@@ -32,6 +32,7 @@ add_library(fima_server
   store/store_internal.cpp
   store/store_registry.cpp
   store/store_users.cpp
+  supervision/clock_sync.cpp
   supervision/liveness_monitor.cpp
   supervision/systemd_notifier.cpp
 )

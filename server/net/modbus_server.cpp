@@ -23,6 +23,12 @@ namespace {
 
 std::uint16_t be16(const std::uint8_t* p) { return static_cast<std::uint16_t>((p[0] << 8) | p[1]); }
 
+protocol::MonotonicMs readerMonotonicMs() {
+    return static_cast<protocol::MonotonicMs>(
+        std::chrono::duration_cast<std::chrono::milliseconds>(std::chrono::steady_clock::now().time_since_epoch())
+            .count());
+}
+
 // Sends the reply `pdu` to `query` with its MBAP header: the request's transaction id and unit.
 bool sendReply(int fd, std::span<const std::uint8_t> query, std::span<const std::uint8_t> pdu) {
     std::array<std::uint8_t, mb::kMaxAdu> reply{};
@@ -109,6 +115,7 @@ void clearReading(protocol::ReaderResult& r) {
     protocol::ReaderResult none;
     none.sequence = r.sequence;
     none.capture_time_ms = r.capture_time_ms;
+    none.capture_mono_ms = r.capture_mono_ms; // its age keeps growing: the PLC sees it is old
     none.frame_number = r.frame_number;
     none.latency_ms = r.latency_ms;
     none.image_white = r.image_white; // what the camera last showed stays: it says why
@@ -367,6 +374,8 @@ bool ModbusServer::answer(modbus_t* ctx, std::span<const std::uint8_t> query) {
         if (problem) ++stats_.exceptions;
         if (!problem) {
             // The whole image at once: one read of the result block is one result.
+            mb::stampRead(image_, readerMonotonicMs(), result_.capture_mono_ms,
+                          callbacks_.clock_sync ? callbacks_.clock_sync() : protocol::ClockSync::Unknown);
             for (std::size_t i = 0; i < image_.size(); ++i) {
                 map->tab_input_registers[i] = image_[i];
                 map->tab_registers[i] = image_[i];

@@ -72,6 +72,7 @@ struct ModbusCallbacks {
     std::function<void(bool)> light;                 // register 102
     std::function<void(int)> profile;                // register 103
     std::function<void(std::uint32_t)> acknowledged; // register 101 matched the result sequence
+    std::function<protocol::ClockSync()> clock_sync; // register 96 (quick, any thread); none: unknown
 };
 
 struct ModbusStats {

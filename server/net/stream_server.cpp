@@ -221,24 +221,41 @@ class StreamSession : public std::enable_shared_from_this<StreamSession> {
         watch(write_deadline_, &StreamSession::onWriteDeadline);
     }
 
+    // A HEARTBEAT goes out once heartbeat_ has passed since the last frame left (any frame: a
+    // RESULT counts), so the longest silence a client sees is heartbeat_ plus the timer's latency.
     void onHeartbeatTimer(const boost::system::error_code& ec) {
         if (ec || phase_ >= Phase::Draining) return;
-        const auto interval = state_->options.heartbeat_interval;
-        if (!writing_ && control_.empty() && Clock::now() - last_sent_ >= interval) {
-            const std::uint64_t lost = subscription_ ? subscription_->dropped() : 0;
-            ps::Heartbeat h{wallMs(), lost, std::nullopt};
-            if (state_->options.reader_state) h.reader_state = state_->options.reader_state();
+        if (!writing_ && control_.empty() && Clock::now() - last_sent_ >= heartbeat_) {
+            const std::uint64_t lost = subscription_ ? subscription_->dropped() + aged_ : 0;
+            ps::Heartbeat h{wallMs(), lost};
+            h.reader_state = readerState();
+            h.clock = clockSync();
+            h.sent_mono_ms = monotonicMs();
             control_.push_back(encoder_.encode(ps::MessageType::Heartbeat, ps::encodePayload(h), version_));
             doWrite();
         }
         armHeartbeat();
     }
 
+    // The timer is set for heartbeat_ after the last frame left; while a frame is being written
+    // (last_sent_ moves when it has), a whole period from now.
     void armHeartbeat() {
-        if (state_->options.heartbeat_interval.count() <= 0) return;
-        heartbeat_timer_.expires_after(state_->options.heartbeat_interval);
+        if (heartbeat_.count() <= 0) return;
+        const auto now = Clock::now();
+        const auto due = last_sent_ + heartbeat_;
+        heartbeat_timer_.expires_at(writing_ || !control_.empty() || due <= now ? now + heartbeat_ : due);
         heartbeat_timer_.async_wait(
             [self = shared_from_this()](const boost::system::error_code& ec) { self->onHeartbeatTimer(ec); });
+    }
+
+    // The server's heartbeat period for a client whose HELLO says it closes a connection silent
+    // for `client_idle_ms` (0: never): often enough for it (a third of it, as a client is asked to
+    // do for the server's), never more often than kMinHeartbeat. A server set to send none (0)
+    // sends none.
+    [[nodiscard]] std::chrono::milliseconds heartbeatFor(std::uint32_t client_idle_ms) const {
+        const auto ours = state_->options.heartbeat_interval;
+        if (client_idle_ms == 0 || ours.count() <= 0) return ours;
+        return std::min(ours, std::max(std::chrono::milliseconds(client_idle_ms / 3), kMinHeartbeat));
     }
 
     void doRead() {
@@ -317,10 +334,11 @@ class StreamSession : public std::enable_shared_from_this<StreamSession> {
             client_name_ = hello->name;
         }
         ps::Hello ours;
-        ours.capabilities =
-            ps::kCapResults | ps::kCapRateLimit | ps::kCapValidity | (state_->options.counters ? ps::kCapCounters : 0U);
+        ours.capabilities = ps::kCapResults | ps::kCapRateLimit | ps::kCapValidity | ps::kCapTiming |
+                            (state_->options.counters ? ps::kCapCounters : 0U);
+        heartbeat_ = heartbeatFor(hello->idle_timeout_ms);
         ours.idle_timeout_ms = clampMs(state_->options.idle_timeout);
-        ours.heartbeat_interval_ms = clampMs(state_->options.heartbeat_interval);
+        ours.heartbeat_interval_ms = clampMs(heartbeat_);
         ours.name = state_->options.name;
         const auto version = ps::negotiateVersion(*hello, ours);
         if (!version)
@@ -377,6 +395,14 @@ class StreamSession : public std::enable_shared_from_this<StreamSession> {
             const ResultPtr r = subscription_->tryPop();
             if (!r) return {};
             const auto now = Clock::now();
+            // Too old to be of use (a client that paused): dropped and counted like a queue drop,
+            // so that what it reads next is recent. Not while draining: a stop sends what was queued.
+            const auto max_age = state_->options.max_result_age;
+            if (phase_ != Phase::Draining && max_age.count() > 0 &&
+                r->frame.capture_time.time_since_epoch().count() != 0 && now - r->frame.capture_time > max_age) {
+                ++aged_;
+                continue;
+            }
             // Draining, the last queued result goes out whatever the interval: the client ends on
             // the newest result there was.
             const bool last = phase_ == Phase::Draining && subscription_->queued() == 0;
@@ -390,10 +416,18 @@ class StreamSession : public std::enable_shared_from_this<StreamSession> {
             m.groups = groups_;
             if ((groups_ & ps::kGroupCounters) != 0 && state_->options.counters)
                 m.counters = state_->options.counters();
-            const std::uint64_t newly = dropped_now - dropped_reported_;
+            if ((groups_ & ps::kGroupTiming) != 0) {
+                ps::ResultTiming t;
+                t.reader_state = readerState();
+                t.clock = clockSync();
+                t.sent_mono_ms = monotonicMs();
+                t.age_ms = resultAgeMs(m.result.capture_mono_ms, t.sent_mono_ms);
+                m.timing = t;
+            }
+            const std::uint64_t newly = dropped_now + aged_ - dropped_reported_;
             m.dropped =
                 static_cast<std::uint32_t>(std::min<std::uint64_t>(newly, std::numeric_limits<std::uint32_t>::max()));
-            dropped_reported_ = dropped_now;
+            dropped_reported_ = dropped_now + aged_;
             state_->results_dropped += newly;
             m.skipped = skipped_since_last_;
             skipped_since_last_ = 0;
@@ -489,7 +523,7 @@ class StreamSession : public std::enable_shared_from_this<StreamSession> {
         giveBackSlot(); // on its way out: it serves nothing more, and a newcomer may have its slot
         closeGate();
         control_.clear();
-        const std::uint8_t version = version_ == 0 ? ps::kVersion : version_;
+        const std::uint8_t version = version_ == 0 ? ps::kMinVersion : version_; // before HELLO: the lowest
         control_.push_back(
             encoder_.encode(ps::MessageType::Error,
                             ps::encodePayload(ps::ErrorMessage{static_cast<std::uint16_t>(code), message}), version));
@@ -504,7 +538,7 @@ class StreamSession : public std::enable_shared_from_this<StreamSession> {
         giveBackSlot(); // before the socket closes: see the header
         closeGate();
         if (subscription_) {
-            const std::uint64_t dropped_now = subscription_->dropped();
+            const std::uint64_t dropped_now = subscription_->dropped() + aged_;
             state_->results_dropped += dropped_now - dropped_reported_;
             dropped_reported_ = dropped_now;
         }
@@ -526,6 +560,13 @@ class StreamSession : public std::enable_shared_from_this<StreamSession> {
             gate_->open = false;
         }
         if (subscription_) subscription_->close();
+    }
+
+    [[nodiscard]] std::uint16_t readerState() const {
+        return state_->options.reader_state ? state_->options.reader_state() : std::uint16_t{0};
+    }
+    [[nodiscard]] protocol::ClockSync clockSync() const {
+        return state_->options.clock_sync ? state_->options.clock_sync() : protocol::ClockSync::Unknown;
     }
 
     static std::uint32_t clampMs(std::chrono::milliseconds d) {
@@ -555,6 +596,8 @@ class StreamSession : public std::enable_shared_from_this<StreamSession> {
     bool writing_ = false;
     bool reading_ = false;
     static constexpr std::chrono::milliseconds kLinger{1000};
+    static constexpr std::chrono::milliseconds kMinHeartbeat{100}; // however short a client's idle timeout
+    std::chrono::milliseconds heartbeat_{0};                       // this session's period (0: none); at HELLO
     Clock::time_point last_sent_ = Clock::now();
     std::shared_ptr<Subscription> subscription_;
     std::shared_ptr<NotifyGate> gate_;
@@ -562,7 +605,8 @@ class StreamSession : public std::enable_shared_from_this<StreamSession> {
     std::uint8_t groups_ = ps::kAllGroups;
     Clock::time_point last_result_sent_;
     bool any_result_sent_ = false;
-    std::uint64_t dropped_reported_ = 0;
+    std::uint64_t dropped_reported_ = 0; // queue drops + aged_ told to the client (or counted at close)
+    std::uint64_t aged_ = 0;             // results dropped for max_result_age
     std::uint32_t skipped_since_last_ = 0;
 
     std::string peer_;

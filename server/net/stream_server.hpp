@@ -72,10 +72,18 @@ struct StreamServerOptions {
     // Optional: the reader's state for HEARTBEAT (protocol::stream::ReaderState bits; thread-safe,
     // quick). A subscriber whose results stop (a camera lost) has it within heartbeat_interval.
     std::function<std::uint16_t()> reader_state;
+    // Optional: whether the wall clock is synchronised (RESULT's timing group, HEARTBEAT; thread-safe, quick).
+    std::function<protocol::ClockSync()> clock_sync;
     // SO_SNDBUF per connection (0: the system's, which Linux grows to megabytes for a reader that
     // reads slowly but steadily: its results would then arrive minutes late instead of being
-    // dropped). 16 KiB (the kernel doubles it) holds about a second of results at 60 Hz.
-    int send_buffer_bytes = 16384;
+    // dropped). 4 KiB asked (the kernel doubles it: 8 KiB) holds some 28 RESULTs of every group,
+    // half a second at 60 Hz; a 60 Hz stream needs 17 KiB/s, so even a 100 ms round trip fills
+    // only a fifth of it.
+    int send_buffer_bytes = 4096;
+    // A queued result older than this (from its capture) when its turn to be written comes is
+    // dropped and counted in RESULT.dropped (0: never): a client that paused reads recent results
+    // next, not the queue's backlog. Not applied while draining at stop().
+    std::chrono::milliseconds max_result_age{1000};
 };
 
 struct StreamServerStats {

@@ -33,7 +33,7 @@ import soakload as sl  # noqa: E402
 FIMA = None  # set in main()
 PAYLOAD = "DAH-e2e-station-07"
 FRAMES = 12
-RESULT_REGISTERS = 92  # map version 3 (docs/modbus.md)
+RESULT_REGISTERS = 97  # map version 4 (docs/modbus.md)
 
 # docs/modbus.md: status bits
 READY, PATTERN_SEEN, POSE_VALID, FAULT, DOCKING_VALID, LIGHT_ON = 1 << 0, 1 << 1, 1 << 2, 1 << 5, 1 << 6, 1 << 7
@@ -101,6 +101,10 @@ def decode_block(regs):
         "dock_sd": [regs[87] / 100.0, regs[88] / 100.0, regs[89] / 1000.0],
         "image_white": regs[90],
         "image_noise": regs[91] / 100.0,
+        # map version 4: stamped at each read
+        "reader_ms": u32(regs, 92),
+        "age_ms": u32(regs, 94),
+        "clock": regs[96],
     }
 
 
@@ -216,8 +220,12 @@ class Modbus(ServedReplay):
     def test_input_registers_match_the_detector(self):
         c = self.client()
         block = self.wait_for_read(lambda: self.read_block(c))
-        self.assertEqual(block["map_version"], 3)
+        self.assertEqual(block["map_version"], 4)
         self.assertEqual(block["skipped_frames"], 0)
+        # How current it is, without a clock of the PLC's own: the result's age at this read, the
+        # reader's millisecond counter, whether its wall clock is synchronised (the kernel knows).
+        self.assertLess(block["age_ms"], 2000)
+        self.assertIn(block["clock"], (1, 2))
         # Why the pose is valid, and how sure: what the detector's own pose of the frame says.
         self.assertEqual(block["pose_status"], 0)
         self.assertEqual(block["corners"], 16)
@@ -242,6 +250,7 @@ class Modbus(ServedReplay):
         time.sleep(0.3)
         later = self.read_block(c)
         self.assertGreater(later["sequence"], block["sequence"])
+        self.assertGreater((later["reader_ms"] - block["reader_ms"]) % 2**32, 250)
         self.assert_matches_detector(later, later["frame_number"])
         self.assertGreater(later["reads"], 0)
 
@@ -274,7 +283,7 @@ class Modbus(ServedReplay):
         c = self.client()
         for rr in (c.read_input_registers(RESULT_REGISTERS, 1, slave=1),  # just past the block
                    c.read_input_registers(80, 20, slave=1),  # straddles its end
-                   c.read_holding_registers(92, 4, slave=1),  # between the blocks
+                   c.read_holding_registers(RESULT_REGISTERS, 3, slave=1),  # between the blocks
                    c.read_input_registers(100, 1, slave=1),  # the control block is holding only
                    c.write_register(0, 1, slave=1),  # the result block is read-only
                    c.write_registers(103, [0, 0], slave=1)):  # runs past the control block

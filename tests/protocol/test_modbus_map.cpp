@@ -85,13 +85,15 @@ TEST(ModbusMap, RoundTripAtTheRegistersResolution) {
     EXPECT_EQ(d.counters.skipped_frames, 0x00012345U);
 }
 
-// Map versions 2 and 3 (docs/modbus.md): version 1's registers 0-76 where they were, skipped frames
+// Map versions 2 to 4 (docs/modbus.md): version 1's registers 0-76 where they were, skipped frames
 // at 77-78 (high word first), the finished bit 11 (version 2); the pose's status and uncertainty at
-// 79-89, the image's white and noise at 90-91, the image-degraded bit 12 (version 3). A PLC that
-// reads 0-76 (or 0-78) sees what it saw.
-TEST(ModbusMap, VersionsTwoAndThreeOnlyAppend) {
-    EXPECT_EQ(kMapVersion, 3);
-    EXPECT_EQ(kResultRegisters, 92);
+// 79-89, the image's white and noise at 90-91, the image-degraded bit 12 (version 3); the time
+// registers at 92-96 (version 4). A PLC that reads 0-76 (or 0-78, 0-91) sees what it saw.
+TEST(ModbusMap, VersionsTwoToFourOnlyAppend) {
+    EXPECT_EQ(kMapVersion, 4);
+    EXPECT_EQ(kResultRegisters, 97);
+    EXPECT_EQ(kReaderMs, 92);
+    EXPECT_EQ(kClockSync, 96);
     EXPECT_EQ(kUptime, 75);
     EXPECT_EQ(kSkippedFrames, 77);
     EXPECT_EQ(kPoseStatus, 79);
@@ -101,7 +103,7 @@ TEST(ModbusMap, VersionsTwoAndThreeOnlyAppend) {
     c.skipped_frames = 0x00030004;
     ServerFlags f;
     auto img = encode(sample(), c, f);
-    EXPECT_EQ(img[kMapVersionReg], 3);
+    EXPECT_EQ(img[kMapVersionReg], 4);
     EXPECT_EQ(img[kUptime], 1);
     EXPECT_EQ(img[kUptime + 1], 2);
     EXPECT_EQ(img[kSkippedFrames], 3);
@@ -115,6 +117,28 @@ TEST(ModbusMap, VersionsTwoAndThreeOnlyAppend) {
     f.image_degraded = f.fault = true;
     img = encode(sample(), c, f);
     EXPECT_EQ(img[kStatus] & kImageDegraded, 0x1000);
+}
+
+// Registers 92-96 are stamped at each read: the reader's millisecond counter (low 32 bits, high
+// word first), the result's age then, the clock's state; an unknown capture reads 0xFFFFFFFF.
+TEST(ModbusMap, EachReadIsStampedWithTheCounterAndTheResultsAge) {
+    ResultImage img = encode(sample(), {}, {});
+    stampRead(img, 0x1'0002'0003ULL, 0x1'0002'0003ULL - 250, ClockSync::Synchronised);
+    EXPECT_EQ(img[kReaderMs], 0x0002);
+    EXPECT_EQ(img[kReaderMs + 1], 0x0003);
+    EXPECT_EQ(img[kResultAge], 0);
+    EXPECT_EQ(img[kResultAge + 1], 250);
+    EXPECT_EQ(img[kClockSync], 1);
+    auto d = decode(img);
+    EXPECT_EQ(d.reader_ms, 0x00020003U);
+    EXPECT_EQ(d.age_ms, 250U);
+    EXPECT_EQ(d.clock, ClockSync::Synchronised);
+    stampRead(img, 5000, 0, ClockSync::NotSynchronised);
+    d = decode(img);
+    EXPECT_EQ(d.age_ms, kAgeUnknownReg);
+    EXPECT_EQ(d.clock, ClockSync::NotSynchronised);
+    stampRead(img, 5000, 6000, ClockSync::Unknown); // a capture "after" the read: age 0, never wrapped
+    EXPECT_EQ(decode(img).age_ms, 0U);
 }
 
 TEST(ModbusMap, ThePosesStatusAndUncertainty) {

@@ -2,6 +2,7 @@
 // the validation of every field.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <limits>
 #include <random>
@@ -9,6 +10,7 @@
 #include <string_view>
 #include <vector>
 
+#include "protocol/arrival_age.hpp"
 #include "protocol/stream_frame.hpp"
 #include "protocol/stream_messages.hpp"
 
@@ -200,7 +202,7 @@ TEST(StreamMessages, TheEncoderNeverSendsWhatTheDecoderRefuses) {
     EXPECT_EQ(d->result.id_bottom_left, -1);
     EXPECT_EQ(d->result.submarker_mask, 0x0F);
     EXPECT_EQ(d->result.payload.size(), kMaxResultPayload);
-    EXPECT_EQ(d->groups, kAllGroups & ~kGroupCounters);
+    EXPECT_EQ(d->groups, kAllGroups & ~kGroupCounters & ~kGroupTiming); // neither given: left out
     Hello h;
     h.name = std::string(100, 'n');
     EXPECT_EQ(decodeHello(encodePayload(h))->name.size(), kMaxNameLength);
@@ -258,4 +260,25 @@ TEST(StreamMessages, VersionNegotiation) {
     EXPECT_EQ(errorCodeFor(DecodeError::BadCrc), ErrorCode::BadCrc);
     EXPECT_EQ(errorCodeFor(DecodeError::SequenceGap), ErrorCode::SequenceError);
     EXPECT_EQ(errorCodeName(0xFFFF), "unknown error code");
+}
+
+// The arrival delay beyond the session's quickest frame: clocks with any origin, a frame held
+// in buffers shows its wait, and the estimate does not drift with the crystals.
+TEST(ArrivalDelay, MeasuresTheWaitBeyondTheQuickestFrame) {
+    ArrivalDelay d;
+    const double origin = 5'000'000.25; // this machine's clock minus the reader's: any constant
+    EXPECT_DOUBLE_EQ(d.observe(1000, 1000 + origin + 0.4), 0.0);
+    EXPECT_NEAR(d.observe(1016, 1016 + origin + 0.9), 0.5, 0.01);    // jitter (less the 100 ppm allowance)
+    EXPECT_NEAR(d.observe(1032, 1032 + origin + 0.3), 0.0, 1e-6);    // a quicker one: the new minimum
+    EXPECT_NEAR(d.observe(1048, 1048 + origin + 700.3), 700.0, 0.1); // sat in buffers 700 ms
+    // The reader's clock 50 ppm slow for an hour: the quickest frames still read about 0.
+    double worst = 0;
+    for (int s = 1; s <= 3600; ++s) {
+        const MonotonicMs sent = 1048 + 1000ULL * static_cast<MonotonicMs>(s);
+        const double arrival = static_cast<double>(sent) * (1 + 50e-6) + origin + 0.3;
+        worst = std::max(worst, d.observe(sent, arrival));
+    }
+    EXPECT_LT(worst, 0.2);
+    d.reset();
+    EXPECT_DOUBLE_EQ(d.observe(7, 99), 0.0);
 }

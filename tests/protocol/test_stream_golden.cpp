@@ -78,7 +78,7 @@ ResultMessage fullResult() {
     r.rms_px = 0.42;
     r.latency_ms = 12.5;
     m.counters = ReaderCounters{1000, 20, 2, 59.5, 14.25, 22.75, 3600, 7};
-    m.groups = kAllGroups & ~kGroupValidity; // the groups of the first release
+    m.groups = 0x1F; // the groups of the first release
     m.dropped = 3;
     return m;
 }
@@ -215,9 +215,31 @@ TEST(StreamGolden, ResultWithTheValidityGroup) {
     EXPECT_EQ(decodeResult(encodePayload(m))->result.pose_status, kPoseStatusNone);
 }
 
+// The timing group (bit 6, added later in version 1): the reader's state, whether its wall clock is
+// synchronised, the result's age when sent and the send time on the reader's monotonic clock.
+TEST(StreamGolden, ResultWithTheTimingGroup) {
+    ResultMessage m;
+    m.result.sequence = 47;
+    m.result.capture_time_ms = 1'700'000'000'300;
+    m.result.frame_number = 1241;
+    m.result.pattern_seen = true;
+    m.result.read_by = ReadBy::DataMatrix;
+    m.dropped = 2;
+    m.timing = ResultTiming{kStateReady, ClockSync::Synchronised, 23, 86'400'000};
+    m.groups = kGroupTiming;
+    EXPECT_EQ(encoded(MessageType::Result, encodePayload(m)), golden("result_timing_group.bin"));
+    const auto d = decodeOnly<ResultMessage>("result_timing_group.bin");
+    expectSameResult(d, m);
+    ASSERT_TRUE(d.timing.has_value());
+    EXPECT_EQ(*d.timing, *m.timing);
+    // Asked for without a value, it is left out (as counters are).
+    m.timing.reset();
+    EXPECT_EQ(decodeResult(encodePayload(m))->groups, 0);
+}
+
 TEST(StreamGolden, ANewerGroupAndTrailingBytesAreIgnored) {
     const auto d = decodeOnly<ResultMessage>("result_newer_group_and_trailing_bytes.bin");
-    EXPECT_EQ(d.groups, 0x41); // bit 6: a later version's group, its bytes skipped
+    EXPECT_EQ(d.groups, 0x81); // bit 7: a later version's group, its bytes skipped
     EXPECT_EQ(d.result.payload, "X");
     EXPECT_EQ(d.result.id_top_right, 7);
     EXPECT_EQ(d.result.id_bottom_left, 8);
@@ -232,6 +254,12 @@ TEST(StreamGolden, HeartbeatErrorAndExtensions) {
     const Heartbeat state{1'700'000'002'000, 0, std::uint16_t{kStateFault | kStateImageDegraded}};
     EXPECT_EQ(encoded(MessageType::Heartbeat, encodePayload(state)), golden("heartbeat_reader_state.bin"));
     EXPECT_EQ(decodeOnly<Heartbeat>("heartbeat_reader_state.bin"), state);
+    // The clocks after it.
+    Heartbeat clocks{1'700'000'003'000, 4, std::uint16_t{kStateReady}};
+    clocks.clock = ClockSync::NotSynchronised;
+    clocks.sent_mono_ms = 86'400'500;
+    EXPECT_EQ(encoded(MessageType::Heartbeat, encodePayload(clocks)), golden("heartbeat_clocks.bin"));
+    EXPECT_EQ(decodeOnly<Heartbeat>("heartbeat_clocks.bin"), clocks);
     const ErrorMessage e{static_cast<std::uint16_t>(ErrorCode::MalformedFrame), "bad magic (not a FIMA frame)"};
     EXPECT_EQ(encoded(MessageType::Error, encodePayload(e)), golden("error_malformed_frame.bin"));
     EXPECT_EQ(decodeOnly<ErrorMessage>("error_malformed_frame.bin"), e);

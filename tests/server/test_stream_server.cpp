@@ -10,6 +10,7 @@
 #include <chrono>
 #include <future>
 #include <memory>
+#include <mutex>
 #include <optional>
 #include <thread>
 #include <vector>
@@ -224,6 +225,124 @@ TEST_F(StreamServerTest, AReaderThatReadsSlowlyIsKeptOneThatStopsIsClosed) {
     EXPECT_GE(server_->stats().timeouts, 1U);
 }
 
+// A client that pauses (here 2 s, while results come every 20 ms: the queue of 64 holds 1.3 s of
+// them): when it reads again, what the socket buffers held comes first, then a RESULT whose
+// `dropped` tells of the gap, and from there on nothing older than max_result_age was written to
+// it (the queue's backlog is dropped and counted, not sent 1.3 s late).
+TEST_F(StreamServerTest, AClientThatPausedReadsRecentResultsAfterTheBuffered) {
+    StreamServerOptions options;
+    options.heartbeat_interval = 0ms;
+    options.max_result_age = 300ms;
+    startServer(options);
+    RawClient client(port_, 2048);
+    client.sendHelloAndSubscribe("pauses");
+    ASSERT_TRUE(waitFor([&] { return subscribedSessions() == 1; }));
+    std::mutex mutex;
+    std::vector<std::chrono::steady_clock::time_point> published; // by sequence
+    std::atomic<bool> publishing{true};
+    std::thread publisher([&] {
+        for (std::uint64_t i = 0; publishing; ++i) {
+            auto r = std::make_shared<FrameResult>(*makeResult(i));
+            r->frame.capture_time = std::chrono::steady_clock::now();
+            {
+                const std::lock_guard lock(mutex);
+                published.push_back(r->frame.capture_time);
+            }
+            bus_.onResult(r);
+            std::this_thread::sleep_for(20ms);
+        }
+    });
+    std::this_thread::sleep_for(2000ms);
+    const auto resumed = std::chrono::steady_clock::now();
+    int before_gap = 0;
+    std::optional<std::uint64_t> first_after;
+    std::uint32_t told = 0;
+    for (int frames = 0; !first_after && frames < 1000; ++frames) { // without the age limit: no gap in 1000
+        auto f = client.next();
+        if (!f) break;
+        if (f->type != static_cast<std::uint8_t>(MessageType::Result)) continue;
+        const auto m = decodeResult(f->payload).value();
+        if (m.dropped > 0) {
+            first_after = m.result.sequence;
+            told = m.dropped;
+        } else {
+            ++before_gap;
+        }
+    }
+    publishing = false;
+    publisher.join();
+    ASSERT_TRUE(first_after.has_value()) << "no RESULT told of a gap";
+    const std::lock_guard lock(mutex);
+    const auto age_at_resume = resumed - published.at(*first_after);
+    EXPECT_LT(age_at_resume, 300ms + 200ms)
+        << "the first result after the gap was captured "
+        << std::chrono::duration_cast<std::chrono::milliseconds>(age_at_resume).count() << " ms before the client "
+        << "read again; " << before_gap << " buffered results before it";
+    EXPECT_GT(told, 0U);
+    EXPECT_LT(before_gap, 400) << "what the socket buffers held";
+}
+
+// The same pause with the client library and its max_age: the results held in the buffers are
+// recognised as old on arrival (their send time on the reader's clock against the session's
+// quickest) and not returned, only counted; every result it returns is recent.
+TEST_F(StreamServerTest, TheClientLibraryReturnsNoResultOlderThanItsMaxAge) {
+    StreamServerOptions options;
+    options.max_result_age = 300ms;
+    startServer(options);
+    StreamClientOptions o = clientOptions("max-age");
+    o.max_age = 250ms;
+    StreamClient client(o);
+    ASSERT_FALSE(client.connect("127.0.0.1", port_).has_value());
+    EXPECT_NE(client.serverHello().capabilities & kCapTiming, 0U);
+    ASSERT_FALSE(client.subscribe(Subscribe{}).has_value());
+    std::mutex mutex;
+    std::vector<std::chrono::steady_clock::time_point> published;
+    std::atomic<bool> publishing{true};
+    std::thread publisher([&] {
+        for (std::uint64_t i = 0; publishing; ++i) {
+            auto r = std::make_shared<FrameResult>(*makeResult(i));
+            r->frame.capture_time = std::chrono::steady_clock::now();
+            {
+                const std::lock_guard lock(mutex);
+                published.push_back(r->frame.capture_time);
+            }
+            bus_.onResult(r);
+            std::this_thread::sleep_for(20ms);
+        }
+    });
+    std::vector<std::pair<std::uint32_t, std::chrono::steady_clock::time_point>> got; // sequence, when returned
+    double worst_estimate = 0;
+    auto readSome = [&](int n) {
+        for (int k = 0; k < n;) {
+            auto event = client.receive();
+            if (auto* e = std::get_if<ClientError>(&event)) {
+                ADD_FAILURE() << e->message;
+                return;
+            }
+            if (auto* r = std::get_if<ResultMessage>(&event)) {
+                EXPECT_TRUE(r->timing.has_value());
+                if (r->timing) worst_estimate = std::max(worst_estimate, r->timing->arrival_age_ms);
+                got.emplace_back(r->result.sequence, std::chrono::steady_clock::now());
+                ++k;
+            }
+        }
+    };
+    readSome(10);
+    std::this_thread::sleep_for(2s);
+    readSome(30);
+    publishing = false;
+    publisher.join();
+    const std::lock_guard lock(mutex);
+    std::chrono::steady_clock::duration worst{};
+    for (const auto& [sequence, when] : got)
+        worst = std::max(worst, when - published.at(sequence));
+    EXPECT_LT(worst, 250ms + 100ms) << "a result returned "
+                                    << std::chrono::duration_cast<std::chrono::milliseconds>(worst).count()
+                                    << " ms after its capture";
+    EXPECT_LE(worst_estimate, 250.0);
+    EXPECT_GT(client.staleDropped(), 0U) << "the buffered results were returned";
+}
+
 TEST_F(StreamServerTest, SixteenSubscribersGetEveryResultWhileOneThatNeverReadsLosesItsOwn) {
     StreamServerOptions options;
     options.queue_capacity = 64;
@@ -419,6 +538,42 @@ TEST_F(StreamServerTest, HeartbeatsBothWaysKeepAnIdleSessionOpen) {
         if (std::holds_alternative<Heartbeat>(event)) ++heartbeats;
     }
     EXPECT_EQ(server_->stats().timeouts, 0U);
+}
+
+// The first HEARTBEAT after a RESULT comes one interval after it (the timer counted from the
+// last frame sent, not from its previous tick: it came at up to twice the interval), and a client
+// whose HELLO says it gives up sooner gets them a third of its idle timeout apart.
+TEST_F(StreamServerTest, HeartbeatsComeOneIntervalAfterTheLastFrameAndAsOftenAsTheClientNeeds) {
+    StreamServerOptions options;
+    options.heartbeat_interval = 400ms;
+    startServer(options);
+    {
+        StreamClient client(clientOptions("default-client")); // idle 5 s: the server's 400 ms stays
+        ASSERT_FALSE(client.connect("127.0.0.1", port_).has_value());
+        EXPECT_EQ(client.serverHello().heartbeat_interval_ms, 400U);
+        ASSERT_FALSE(client.subscribe(Subscribe{}).has_value());
+        ASSERT_TRUE(std::holds_alternative<Heartbeat>(client.receive()));
+        bus_.onResult(makeResult(1)); // just after a heartbeat: the old timer waited out two periods
+        ASSERT_TRUE(receiveResult(client).has_value());
+        const auto after_result = std::chrono::steady_clock::now();
+        ASSERT_TRUE(std::holds_alternative<Heartbeat>(client.receive()));
+        const auto gap = std::chrono::steady_clock::now() - after_result;
+        EXPECT_GE(gap, 350ms);
+        EXPECT_LT(gap, 600ms) << "the first heartbeat after a result came "
+                              << std::chrono::duration_cast<std::chrono::milliseconds>(gap).count() << " ms after it";
+    }
+    StreamClientOptions impatient = clientOptions("impatient");
+    impatient.receive_timeout = 450ms; // its HELLO's idle_timeout_ms: it gives up after 450 ms of silence
+    StreamClient client(impatient);
+    ASSERT_FALSE(client.connect("127.0.0.1", port_).has_value());
+    EXPECT_EQ(client.serverHello().heartbeat_interval_ms, 150U);
+    ASSERT_FALSE(client.subscribe(Subscribe{}).has_value());
+    int heartbeats = 0;
+    while (heartbeats < 12) { // about 2 s, every silence shorter than the client's 450 ms
+        auto event = client.receive();
+        ASSERT_FALSE(std::holds_alternative<ClientError>(event)) << std::get<ClientError>(event).message;
+        if (std::holds_alternative<Heartbeat>(event)) ++heartbeats;
+    }
 }
 
 TEST_F(StreamServerTest, SubscriptionRateAndGroupsAreHonoured) {
@@ -673,7 +828,9 @@ TEST_F(StreamServerTest, StopEndsSessionsWithShuttingDown) {
     StreamClient late;
     const auto e = late.connect("127.0.0.1", port_);
     ASSERT_TRUE(e.has_value());
-    EXPECT_EQ(e->failure, ClientFailure::Connect);
+    // Refused, or (when it reached the kernel's backlog before the acceptor's strand closed it,
+    // which stop() posts) closed without a HELLO: never served.
+    EXPECT_TRUE(e->failure == ClientFailure::Connect || e->failure == ClientFailure::Closed) << e->message;
 }
 
 // The stop of `fima serve` under load: the pipeline has published its last results into every

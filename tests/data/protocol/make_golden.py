@@ -33,7 +33,7 @@ def hello(min_v, max_v, caps, idle_ms, hb_ms, name):
 
 
 def result(seq, t_ms, frame_no, flags, read_by, groups, dropped, skipped, identity=None, pose=None, docking=None,
-           quality=None, counters=None, validity=None):
+           quality=None, counters=None, validity=None, timing=None):
     p = struct.pack("<IQIHBBII", seq, t_ms, frame_no, flags, read_by, groups, dropped, skipped)
     if identity is not None:
         mask, id_tr, id_bl, text = identity
@@ -52,6 +52,8 @@ def result(seq, t_ms, frame_no, flags, read_by, groups, dropped, skipped, identi
     if validity is not None:  # group bit 5, added later in version 1
         status, corners, *values = validity
         p += struct.pack("<BB11d", status, corners, *values)
+    if timing is not None:  # group bit 6, added later in version 1: state, clock, age, send time
+        p += struct.pack("<HBIQ", *timing)
     return p
 
 
@@ -80,11 +82,16 @@ GOLDEN = {
     "result_validity_group.bin": frame(RESULT, 0, result(46, 1_700_000_000_200, 1240, 0x01, 3, 0x20, 0, 0,
                                                          validity=(6, 8, 0.25, 0.3, 1.75, 1.5, 1.25, 0.125,
                                                                    3.5, 4.25, 0.625, 41.0, 9.5))),
-    "result_newer_group_and_trailing_bytes.bin": frame(RESULT, 0, result(44, 1, 2, 0x01, 1, 0x41, 0, 0,
+    # ready, clock synchronised, captured 23 ms before it was sent at 86 400 000 ms on the monotonic clock
+    "result_timing_group.bin": frame(RESULT, 0, result(47, 1_700_000_000_300, 1241, 0x01, 1, 0x40, 2, 0,
+                                                       timing=(0x01, 1, 23, 86_400_000))),
+    "result_newer_group_and_trailing_bytes.bin": frame(RESULT, 0, result(44, 1, 2, 0x01, 1, 0x81, 0, 0,
                                                                          identity=(0x03, 7, 8, "X")) + b"\xAA" * 12),
     "heartbeat.bin": frame(HEARTBEAT, 0, struct.pack("<QQ", 1_700_000_001_000, 17)),
     # the reader state, appended to HEARTBEAT later in version 1: fault | image degraded
     "heartbeat_reader_state.bin": frame(HEARTBEAT, 0, struct.pack("<QQH", 1_700_000_002_000, 0, 0x0A)),
+    # ... and the clocks appended after it: ready, clock not synchronised, sent at 86 400 500 ms
+    "heartbeat_clocks.bin": frame(HEARTBEAT, 0, struct.pack("<QQHBQ", 1_700_000_003_000, 4, 0x01, 2, 86_400_500)),
     "error_malformed_frame.bin": frame(ERROR, 0, struct.pack("<H", 1) + s16("bad magic (not a FIMA frame)")),
     "extension_type_0x80_skipped.bin": frame(0x80, 0, b"vendor data"),
     "empty_payload_extension_0xff.bin": frame(0xFF, 0, b""),
