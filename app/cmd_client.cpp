@@ -55,22 +55,10 @@ std::string readerStateText(std::uint16_t s) {
     return t;
 }
 
-std::string_view clockName(protocol::ClockSync c) {
-    switch (c) {
-    case protocol::ClockSync::Synchronised:
-        return "synchronised";
-    case protocol::ClockSync::NotSynchronised:
-        return "not_synchronised";
-    case protocol::ClockSync::Unknown:
-        break;
-    }
-    return "unknown";
-}
-
 // RESULT's timing group (docs/protocol.md §4.3): the reader's state, its clock, the ages.
 nlohmann::json timingJson(const ps::ResultTiming& t) {
     nlohmann::json j{{"reader_state", readerStateJson(t.reader_state)},
-                     {"clock", clockName(t.clock)},
+                     {"clock", protocol::clockSyncName(t.clock)},
                      {"sent_mono_ms", t.sent_mono_ms}};
     j["age_ms"] = t.age_ms == ps::kAgeUnknown ? nlohmann::json() : nlohmann::json(t.age_ms);
     j["arrival_age_ms"] = t.arrival_age_ms < 0 ? nlohmann::json() : nlohmann::json(t.arrival_age_ms);
@@ -217,7 +205,7 @@ int runClient(const ClientOptions& opt) {
                     nlohmann::json j{
                         {"type", "heartbeat"}, {"time_ms", h->time_ms}, {"dropped_total", h->dropped_total}};
                     if (h->reader_state) j["reader_state"] = readerStateJson(*h->reader_state);
-                    if (h->clock) j["clock"] = clockName(*h->clock);
+                    if (h->clock) j["clock"] = protocol::clockSyncName(*h->clock);
                     std::cout << j.dump() << std::endl;
                 } else {
                     std::cout << "heartbeat t " << h->time_ms << " dropped " << h->dropped_total

@@ -30,19 +30,6 @@
 namespace fima::app {
 namespace {
 
-// /api/status "clock": whether capture times are on a synchronised wall clock.
-const char* clockSyncName(protocol::ClockSync c) {
-    switch (c) {
-    case protocol::ClockSync::Synchronised:
-        return "synchronised";
-    case protocol::ClockSync::NotSynchronised:
-        return "not_synchronised";
-    case protocol::ClockSync::Unknown:
-        break;
-    }
-    return "unknown";
-}
-
 std::int64_t nowMs() {
     return std::chrono::duration_cast<std::chrono::milliseconds>(std::chrono::system_clock::now().time_since_epoch())
         .count();
@@ -349,7 +336,7 @@ nlohmann::json ReaderService::webStatus() const {
         {"no_reads", c.no_reads},
         {"dropped_frames", c.dropped_frames},
         {"uptime_s", c.uptime_s},
-        {"clock", clockSyncName(clock_sync_.current())},
+        {"clock", protocol::clockSyncName(clock_sync_.current())},
         {"exposure_us", exposure_us_.load()},
         {"camera_format",
          {{"width", format_width_.load()}, {"height", format_height_.load()}, {"fps", format_fps_.load()}}},

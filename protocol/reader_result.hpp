@@ -56,6 +56,19 @@ enum class ClockSync : std::uint8_t {
     NotSynchronised = 2, // free-running: capture times may be off by any amount
 };
 
+// "synchronised", "not_synchronised", "unknown" (the JSON of /api/status and `fima client --json`).
+[[nodiscard]] constexpr std::string_view clockSyncName(ClockSync c) {
+    switch (c) {
+    case ClockSync::Synchronised:
+        return "synchronised";
+    case ClockSync::NotSynchronised:
+        return "not_synchronised";
+    case ClockSync::Unknown:
+        break;
+    }
+    return "unknown";
+}
+
 // The reader's monotonic clock in ms (CLOCK_MONOTONIC: since its boot; no step moves it). Only
 // differences between its readings mean anything.
 using MonotonicMs = std::uint64_t;

@@ -16,9 +16,9 @@ namespace fima::server {
 // The kernel's answer as adjtimex(2) gives it: its status bits and its maximum error (us), or
 // nothing when the call failed.
 struct KernelClockState {
-    int status = 0;          // STA_* bits
-    long max_error_us = 0;   // maxerror
-    int state = 0;           // the call's return: TIME_OK .. TIME_ERROR
+    int status = 0;        // STA_* bits
+    long max_error_us = 0; // maxerror
+    int state = 0;         // the call's return: TIME_OK .. TIME_ERROR
 };
 
 // The verdict on a kernel state: synchronised when STA_UNSYNC is clear, the state is not

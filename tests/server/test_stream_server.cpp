@@ -169,6 +169,42 @@ std::optional<ResultMessage> receiveResult(StreamClient& client) {
     }
 }
 
+// Publishes a result every `period`, each captured at its publication (sequence 0, 1, ...), until stop().
+class LivePublisher {
+  public:
+    LivePublisher(ResultBus& bus, std::chrono::milliseconds period)
+        : thread_([this, &bus, period] {
+              for (std::uint64_t i = 0; running_; ++i) {
+                  auto r = std::make_shared<FrameResult>(*makeResult(i));
+                  r->frame.capture_time = std::chrono::steady_clock::now();
+                  {
+                      const std::lock_guard lock(mutex_);
+                      published_.push_back(r->frame.capture_time);
+                  }
+                  bus.onResult(r);
+                  std::this_thread::sleep_for(period);
+              }
+          }) {}
+    ~LivePublisher() { (void)stop(); }
+    LivePublisher(const LivePublisher&) = delete;
+    LivePublisher& operator=(const LivePublisher&) = delete;
+    LivePublisher(LivePublisher&&) = delete;
+    LivePublisher& operator=(LivePublisher&&) = delete;
+    // Stops and returns each result's capture time, by sequence.
+    std::vector<std::chrono::steady_clock::time_point> stop() {
+        running_ = false;
+        if (thread_.joinable()) thread_.join();
+        const std::lock_guard lock(mutex_);
+        return published_;
+    }
+
+  private:
+    std::atomic<bool> running_{true};
+    std::mutex mutex_;
+    std::vector<std::chrono::steady_clock::time_point> published_;
+    std::thread thread_; // last: starts once the fields above exist
+};
+
 } // namespace
 
 // A reader slower than the results (a few hundred bytes a second) but reading: the kernel takes a
@@ -237,21 +273,7 @@ TEST_F(StreamServerTest, AClientThatPausedReadsRecentResultsAfterTheBuffered) {
     RawClient client(port_, 2048);
     client.sendHelloAndSubscribe("pauses");
     ASSERT_TRUE(waitFor([&] { return subscribedSessions() == 1; }));
-    std::mutex mutex;
-    std::vector<std::chrono::steady_clock::time_point> published; // by sequence
-    std::atomic<bool> publishing{true};
-    std::thread publisher([&] {
-        for (std::uint64_t i = 0; publishing; ++i) {
-            auto r = std::make_shared<FrameResult>(*makeResult(i));
-            r->frame.capture_time = std::chrono::steady_clock::now();
-            {
-                const std::lock_guard lock(mutex);
-                published.push_back(r->frame.capture_time);
-            }
-            bus_.onResult(r);
-            std::this_thread::sleep_for(20ms);
-        }
-    });
+    LivePublisher publisher(bus_, 20ms);
     std::this_thread::sleep_for(2000ms);
     const auto resumed = std::chrono::steady_clock::now();
     int before_gap = 0;
@@ -269,10 +291,8 @@ TEST_F(StreamServerTest, AClientThatPausedReadsRecentResultsAfterTheBuffered) {
             ++before_gap;
         }
     }
-    publishing = false;
-    publisher.join();
+    const auto published = publisher.stop();
     ASSERT_TRUE(first_after.has_value()) << "no RESULT told of a gap";
-    const std::lock_guard lock(mutex);
     const auto age_at_resume = resumed - published.at(*first_after);
     EXPECT_LT(age_at_resume, 300ms + 200ms)
         << "the first result after the gap was captured "
@@ -295,21 +315,7 @@ TEST_F(StreamServerTest, TheClientLibraryReturnsNoResultOlderThanItsMaxAge) {
     ASSERT_FALSE(client.connect("127.0.0.1", port_).has_value());
     EXPECT_NE(client.serverHello().capabilities & kCapTiming, 0U);
     ASSERT_FALSE(client.subscribe(Subscribe{}).has_value());
-    std::mutex mutex;
-    std::vector<std::chrono::steady_clock::time_point> published;
-    std::atomic<bool> publishing{true};
-    std::thread publisher([&] {
-        for (std::uint64_t i = 0; publishing; ++i) {
-            auto r = std::make_shared<FrameResult>(*makeResult(i));
-            r->frame.capture_time = std::chrono::steady_clock::now();
-            {
-                const std::lock_guard lock(mutex);
-                published.push_back(r->frame.capture_time);
-            }
-            bus_.onResult(r);
-            std::this_thread::sleep_for(20ms);
-        }
-    });
+    LivePublisher publisher(bus_, 20ms);
     std::vector<std::pair<std::uint32_t, std::chrono::steady_clock::time_point>> got; // sequence, when returned
     double worst_estimate = 0;
     auto readSome = [&](int n) {
@@ -330,9 +336,7 @@ TEST_F(StreamServerTest, TheClientLibraryReturnsNoResultOlderThanItsMaxAge) {
     readSome(10);
     std::this_thread::sleep_for(2s);
     readSome(30);
-    publishing = false;
-    publisher.join();
-    const std::lock_guard lock(mutex);
+    const auto published = publisher.stop();
     std::chrono::steady_clock::duration worst{};
     for (const auto& [sequence, when] : got)
         worst = std::max(worst, when - published.at(sequence));
