@@ -182,18 +182,28 @@ std::optional<ClientError> StreamClient::connect(const std::string& host, std::u
     }
     if (ec) return d.fail(ClientFailure::Connect, "cannot resolve " + host + ": " + ec.message());
 
-    done = false;
-    asio::async_connect(d.socket, endpoints, [&](const boost::system::error_code& e, const tcp::endpoint&) {
-        ec = e;
-        done = true;
-    });
-    if (!d.runUntil(done, deadline))
-        return d.fail(ClientFailure::Timeout, "cannot connect to " + where + ": timed out");
+    // One endpoint after the other, each socket opened by hand: the receive buffer must be set
+    // before connect (the SYN's window follows it; a window once advertised is never taken back).
+    ec = asio::error::host_not_found;
+    for (const auto& entry : endpoints) {
+        boost::system::error_code ignored;
+        d.socket.close(ignored);
+        d.socket.open(entry.endpoint().protocol(), ec);
+        if (ec) continue;
+        if (d.options.receive_buffer_bytes > 0)
+            d.socket.set_option(asio::socket_base::receive_buffer_size(d.options.receive_buffer_bytes), ignored);
+        done = false;
+        d.socket.async_connect(entry.endpoint(), [&](const boost::system::error_code& e) {
+            ec = e;
+            done = true;
+        });
+        if (!d.runUntil(done, deadline))
+            return d.fail(ClientFailure::Timeout, "cannot connect to " + where + ": timed out");
+        if (!ec) break;
+    }
     if (ec) return d.fail(ClientFailure::Connect, "cannot connect to " + where + ": " + ec.message());
     d.open = true;
     d.socket.set_option(tcp::no_delay(true), ec);
-    if (d.options.receive_buffer_bytes > 0)
-        d.socket.set_option(asio::socket_base::receive_buffer_size(d.options.receive_buffer_bytes), ec);
 
     Hello hello;
     hello.idle_timeout_ms = static_cast<std::uint32_t>(d.options.receive_timeout.count());

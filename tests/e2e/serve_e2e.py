@@ -30,6 +30,9 @@ import unittest
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "soak"))
 import soakload as sl  # noqa: E402
 
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..", "clients", "python"))
+import fima_client  # noqa: E402
+
 FIMA = None  # set in main()
 PAYLOAD = "DAH-e2e-station-07"
 FRAMES = 12
@@ -411,6 +414,131 @@ class Stream(ServedReplay):
             lines = [json.loads(line) for line in stdout.splitlines() if line.strip()]
             self.assertEqual(sum(1 for r in lines if r.get("type") == "result"), 30)
             self.assertTrue(all(r["payload"] == PAYLOAD for r in lines if r.get("type") == "result"))
+
+
+class PythonClient(ServedReplay):
+    """The Python client library (clients/python/fima_client) against the running server, and the
+    stream's documented figures measured as an integrator would: heartbeat period, the client's
+    idle timeout honoured, what a client that paused 7 s reads, reconnection."""
+
+    def connect(self, **options):
+        c = fima_client.connect("127.0.0.1", self.fx.stream_port, **options)
+        self.addCleanup(c.close)
+        return c
+
+    def test_results_match_the_detector(self):
+        c = self.connect(name="e2e python")
+        self.assertTrue(c.server_hello["capabilities"] & 0x10, c.server_hello)  # the timing group
+        got = []
+        for r in c.results():
+            got.append(r)
+            if len(got) == 20:
+                break
+        for r in got:
+            self.assertTrue(r.pose_valid, r)
+            self.assertEqual(r.validity.pose_status, "valid")
+            self.assertTrue(r.timing.ready and not r.timing.fault, r.timing)
+            self.assertLess(r.timing.age_ms, 2000)
+            self.assertGreaterEqual(r.timing.arrival_age_ms, r.timing.age_ms)
+            self.assert_matches_detector(dict(payload=r.payload, id_top_right=r.id_top_right,
+                                              id_bottom_left=r.id_bottom_left, **r.pose._asdict()), r.frame_number)
+
+    def gaps(self, c, seconds):
+        """The silences between frames received over `seconds` (HEARTBEATs and RESULTs alike)."""
+        times = []
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            c.receive()
+            times.append(time.monotonic())
+        return [b - a for a, b in zip(times, times[1:])]
+
+    def test_heartbeats_come_one_interval_after_the_last_frame(self):
+        # One RESULT an hour at most: after the first, only heartbeats, 1 s after the last frame.
+        c = self.connect(min_interval_ms=3_600_000)
+        self.assertEqual(c.server_hello["heartbeat_interval_ms"], 1000)
+        while not isinstance(c.receive(), fima_client.Result):
+            pass
+        gaps = self.gaps(c, 4.5)
+        self.assertGreaterEqual(len(gaps), 3, gaps)
+        for g in gaps:
+            self.assertGreater(g, 0.9, gaps)
+            self.assertLess(g, 1.3, gaps)  # it was ~2.0 s after a RESULT before
+
+    def test_the_clients_idle_timeout_is_honoured(self):
+        # A client that gives up after 1.5 s of silence: heartbeats every 0.5 s.
+        c = self.connect(min_interval_ms=3_600_000, timeout=1.5)
+        self.assertEqual(c.server_hello["heartbeat_interval_ms"], 500)
+        gaps = self.gaps(c, 3.0)
+        self.assertGreaterEqual(len(gaps), 4, gaps)
+        self.assertLess(max(gaps), 0.8, gaps)  # never near the client's 1.5 s
+
+    def test_a_client_that_paused_seven_seconds(self):
+        """What docs/protocol.md §5 "Drops" says: the buffered results first, then a RESULT with
+        `dropped`, then results at most 1 s old when sent; with max_age the stale ones never reach
+        the caller."""
+        plain = self.connect(timeout=15)
+        fresh = self.connect(timeout=15, max_age_ms=200)
+        for c in (plain, fresh):
+            for _ in range(5):
+                next(c.results())
+        time.sleep(7)
+        # Both read again at once (a client that does not read for write_timeout, 10 s, is closed).
+        got = []
+        reader = threading.Thread(target=lambda: got.extend(next(fresh.results()) for _ in range(30)))
+        reader.start()
+        buffered, oldest = 0, 0.0
+        while True:
+            r = next(plain.results())
+            if r.dropped > 0:
+                break
+            buffered += 1
+            oldest = max(oldest, r.timing.arrival_age_ms)
+        after = [next(plain.results()) for _ in range(30)]
+        reader.join(30)
+        print(f"\n  paused 7 s: {buffered} buffered results (oldest {oldest:.0f} ms on arrival), then "
+              f"{r.dropped} dropped; then sent at most {max(x.timing.age_ms for x in [r] + after)} ms old; "
+              f"with max_age 200 ms: {fresh.stale_dropped} stale dropped, the oldest returned "
+              f"{max([x.timing.arrival_age_ms for x in got] or [0]):.0f} ms", file=sys.stderr)
+        self.assertLess(buffered, 100, "the socket buffers hold more than documented")
+        self.assertGreater(oldest, 6000)  # and they are recognised as old
+        self.assertLessEqual(max(x.timing.age_ms for x in [r] + after), 1000)
+        self.assertEqual(len(got), 30)
+        self.assertGreater(fresh.stale_dropped, 0)
+        self.assertLessEqual(max(x.timing.arrival_age_ms for x in got), 200)
+
+
+class Reconnect(unittest.TestCase):
+    """The Python client with reconnect on, across a restart of the reader on the same ports."""
+
+    def test_results_go_on_after_a_restart(self):
+        tmp = tempfile.TemporaryDirectory(prefix="fima-e2e-reconnect-")
+        self.addCleanup(tmp.cleanup)
+        replay = os.path.join(tmp.name, "replay")
+        subprocess.run([FIMA, "simulate", "--out-dir", replay, "--frames", "6", "--payload", PAYLOAD],
+                       check=True, capture_output=True)
+        ports = [free_port(), free_port(), free_port()]
+        log = open(os.path.join(tmp.name, "serve.log"), "w+")
+        self.addCleanup(log.close)
+
+        def serve():
+            p = subprocess.Popen([FIMA, "serve", "--db", os.path.join(tmp.name, "fima.db"), "--camera", replay,
+                                  "--loop", "--modbus-port", str(ports[0]), "--stream-port", str(ports[1]),
+                                  "--web-port", str(ports[2])], stdout=log, stderr=subprocess.STDOUT)
+            wait_for_port(ports[1], p)
+            return p
+
+        proc = serve()
+        c = fima_client.connect("127.0.0.1", ports[1], reconnect=True, timeout=3)
+        self.addCleanup(c.close)
+        results = c.results()
+        first = [next(results) for _ in range(5)]
+        proc.send_signal(signal.SIGTERM)
+        self.assertEqual(proc.wait(30), 0)
+        proc = serve()
+        self.addCleanup(lambda: (proc.send_signal(signal.SIGTERM), proc.wait(30)))
+        later = [next(results) for _ in range(5)]
+        self.assertGreaterEqual(c.reconnects, 1)
+        self.assertTrue(all(r.payload == PAYLOAD for r in first + later))
 
 
 class Smoke(ServedReplay):
