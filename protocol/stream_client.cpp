@@ -1,7 +1,9 @@
 #include "protocol/stream_client.hpp"
 
 #include <array>
+#include <random>
 #include <span>
+#include <thread>
 
 #include <boost/asio.hpp>
 
@@ -36,6 +38,13 @@ struct StreamClient::Impl {
     std::uint64_t dropped = 0;
     std::uint64_t stale = 0;
     ArrivalDelay delay;
+    // What reconnect opens again: the last connect()'s target and subscribe()'s subscription.
+    std::string host;
+    std::uint16_t port = 0;
+    std::optional<Subscribe> subscription;
+    std::chrono::milliseconds backoff{0}; // the next wait before reconnecting (0: none yet)
+    std::uint64_t reconnects = 0;
+    std::minstd_rand jitter{std::random_device{}()};
 
     // This frame's delay beyond the session's quickest (ArrivalDelay), arriving now.
     double arrived(MonotonicMs sent_mono_ms) {
@@ -156,6 +165,8 @@ StreamClient& StreamClient::operator=(StreamClient&&) noexcept = default;
 std::optional<ClientError> StreamClient::connect(const std::string& host, std::uint16_t port) {
     Impl& d = *impl_;
     if (d.open) d.shutdown();
+    d.host = host;
+    d.port = port;
     d.decoder = FrameDecoder();
     d.encoder = FrameEncoder();
     d.version = 0;
@@ -241,11 +252,26 @@ std::optional<ClientError> StreamClient::subscribe(const Subscribe& subscription
     if (!d.open || d.version == 0) return ClientError{ClientFailure::Usage, 0, "subscribe before connect"};
     if (subscription.min_interval_ms > kMaxMinIntervalMs)
         return ClientError{ClientFailure::Usage, 0, "min_interval_ms above 3600000"};
+    d.subscription = subscription;
     return d.write(MessageType::Subscribe, encodePayload(subscription), Clock::now() + d.options.receive_timeout);
 }
 
 StreamClient::Event StreamClient::receive() {
     Impl& d = *impl_;
+    if (!d.open && d.options.reconnect && !d.host.empty()) {
+        // Back-off first (none before the first attempt after a loss would hammer a reader that
+        // just went down), then the session again.
+        d.backoff = d.backoff.count() == 0 ? d.options.reconnect_min : std::min(d.backoff * 2, d.options.reconnect_max);
+        std::uniform_real_distribution<double> spread(0.8, 1.2);
+        std::this_thread::sleep_for(
+            std::chrono::duration<double, std::milli>(static_cast<double>(d.backoff.count()) * spread(d.jitter)));
+        const auto subscription = d.subscription;
+        if (auto e = connect(d.host, d.port)) return *e;
+        if (subscription) {
+            if (auto e = subscribe(*subscription)) return *e;
+        }
+        ++d.reconnects;
+    }
     if (!d.open || d.version == 0) return ClientError{ClientFailure::Usage, 0, "receive before connect"};
     const auto deadline = Clock::now() + d.options.receive_timeout;
     for (;;) {
@@ -259,6 +285,7 @@ StreamClient::Event StreamClient::receive() {
         auto message = decodeMessage(f);
         if (!message) return d.protocolError(ErrorCode::MalformedFrame, message.error().message);
         if (auto* r = std::get_if<ResultMessage>(&*message)) {
+            d.backoff = std::chrono::milliseconds(0); // a session that delivers: the next loss waits reconnect_min
             ++d.results;
             d.dropped += r->dropped;
             if (r->timing) {
@@ -294,5 +321,6 @@ std::uint8_t StreamClient::version() const { return impl_->version; }
 std::uint64_t StreamClient::resultsReceived() const { return impl_->results; }
 std::uint64_t StreamClient::droppedTotal() const { return impl_->dropped; }
 std::uint64_t StreamClient::staleDropped() const { return impl_->stale; }
+std::uint64_t StreamClient::reconnects() const { return impl_->reconnects; }
 
 } // namespace fima::protocol::stream

@@ -36,6 +36,13 @@ struct StreamClientOptions {
     // SO_RCVBUF: what this machine's kernel holds for the client while it is not reading (the
     // results that come first after a pause). 0: the system's default (128 KiB or more).
     int receive_buffer_bytes = 8192;
+    // After an error, the next receive() connects and subscribes again (as the last connect() and
+    // subscribe() did), first waiting reconnect_min, doubling with each failure to reconnect_max
+    // (each wait +-20% at random, so that a fleet does not come back in step). The error itself
+    // is still returned, once per loss: the caller learns that results stopped.
+    bool reconnect = false;
+    std::chrono::milliseconds reconnect_min{200};
+    std::chrono::milliseconds reconnect_max{5000};
 };
 
 enum class ClientFailure : std::uint8_t {
@@ -69,7 +76,8 @@ class StreamClient {
 
     using Event = std::variant<ResultMessage, Heartbeat, ClientError>;
     // The next RESULT or HEARTBEAT (extension frames are skipped), or the error that closed the
-    // connection. After an error the client is closed; connect() may be called again.
+    // connection. After an error the client is closed; connect() may be called again, or, with
+    // `reconnect`, the next receive() does it (returning the reconnection's error while it fails).
     [[nodiscard]] Event receive();
 
     void close();
@@ -79,6 +87,7 @@ class StreamClient {
     [[nodiscard]] std::uint64_t resultsReceived() const;
     [[nodiscard]] std::uint64_t droppedTotal() const; // sum of RESULT.dropped since connect()
     [[nodiscard]] std::uint64_t staleDropped() const; // RESULTs not returned for max_age since connect()
+    [[nodiscard]] std::uint64_t reconnects() const;   // sessions opened again by receive() (reconnect)
 
   private:
     struct Impl;

@@ -347,6 +347,62 @@ TEST_F(StreamServerTest, TheClientLibraryReturnsNoResultOlderThanItsMaxAge) {
     EXPECT_GT(client.staleDropped(), 0U) << "the buffered results were returned";
 }
 
+// With reconnect, a client whose reader stops gets the error once (results stopped: it can hold
+// its robot), then, calling receive() on, connects and subscribes again with back-off: refused
+// while nothing listens, served again as soon as a reader does, with the same subscription.
+TEST_F(StreamServerTest, TheClientReconnectsWithBackOff) {
+    startServer({});
+    StreamClientOptions o = clientOptions("reconnects");
+    o.reconnect = true;
+    o.reconnect_min = 50ms;
+    o.reconnect_max = 200ms;
+    o.connect_timeout = o.receive_timeout = 2s;
+    StreamClient client(o);
+    ASSERT_FALSE(client.connect("127.0.0.1", port_).has_value());
+    ASSERT_FALSE(client.subscribe(Subscribe{0, kGroupIdentity}).has_value());
+    ASSERT_TRUE(waitFor([&] { return subscribedSessions() == 1; }));
+    bus_.onResult(makeResult(1));
+    ASSERT_TRUE(receiveResult(client).has_value());
+    server_->stop();
+    auto event = client.receive();
+    while (std::holds_alternative<Heartbeat>(event))
+        event = client.receive();
+    ASSERT_TRUE(std::holds_alternative<ClientError>(event));
+    EXPECT_EQ(std::get<ClientError>(event).code, static_cast<std::uint16_t>(ErrorCode::ShuttingDown));
+    ASSERT_TRUE(waitFor([&] { return server_->sessionsAlive() == 0; }));
+    // Nothing listens: each receive() is one attempt, refused, the waits growing to 200 ms.
+    const auto before = std::chrono::steady_clock::now();
+    for (int k = 0; k < 4; ++k) {
+        auto refused = client.receive();
+        ASSERT_TRUE(std::holds_alternative<ClientError>(refused));
+        EXPECT_EQ(std::get<ClientError>(refused).failure, ClientFailure::Connect);
+    }
+    EXPECT_GE(std::chrono::steady_clock::now() - before, (50ms + 100ms + 200ms + 200ms) * 8 / 10);
+    // A reader on the same port again.
+    server_ = std::make_unique<StreamServer>(io_, bus_, tcp::endpoint(asio::ip::make_address("127.0.0.1"), port_),
+                                             StreamServerOptions{});
+    ASSERT_TRUE(server_->start().ok());
+    std::thread publisher([&] {
+        for (std::uint64_t i = 2; i < 400 && client.reconnects() == 0; ++i) {
+            bus_.onResult(makeResult(i));
+            std::this_thread::sleep_for(5ms);
+        }
+        for (std::uint64_t i = 400; i < 410; ++i) { // after the reconnection: a few more, surely seen
+            std::this_thread::sleep_for(20ms);
+            bus_.onResult(makeResult(i));
+        }
+    });
+    std::optional<ResultMessage> again;
+    for (int k = 0; k < 50 && !again; ++k) {
+        auto e = client.receive();
+        if (auto* r = std::get_if<ResultMessage>(&e)) again = *r;
+    }
+    publisher.join();
+    ASSERT_TRUE(again.has_value());
+    EXPECT_EQ(client.reconnects(), 1U);
+    EXPECT_EQ(again->groups, kGroupIdentity); // the same subscription
+}
+
 TEST_F(StreamServerTest, SixteenSubscribersGetEveryResultWhileOneThatNeverReadsLosesItsOwn) {
     StreamServerOptions options;
     options.queue_capacity = 64;
