@@ -734,7 +734,7 @@ class DarkCamera(ServerCase):
         self.assertTrue(word & READY, f"the camera delivers: {word:#x}")
         self.assertFalse(word & POSE_VALID, hex(word))
         regs = mb.read_input_registers(0, 92, slave=1).registers
-        self.assertEqual(regs[1], 3)  # map version
+        self.assertGreaterEqual(regs[1], 3)  # map version: 79-91 are there
         self.assertLess(regs[90], 40, "register 90: the frame's white")
         self.assertEqual(regs[79], 255, "nothing read: no pose attempted")
         service = api.get("/api/status")[1]["service"]

@@ -147,7 +147,12 @@ TEST(ModbusServer, ServesTheLatestResultInBothTables) {
     std::array<std::uint16_t, mb::kResultRegisters> in{}, hold{};
     ASSERT_EQ(modbus_read_input_registers(c.ctx, 0, mb::kResultRegisters, in.data()), mb::kResultRegisters);
     ASSERT_EQ(modbus_read_registers(c.ctx, 0, mb::kResultRegisters, hold.data()), mb::kResultRegisters);
-    EXPECT_EQ(in, hold);
+    // The same registers, but for the two stamped at each read (the counter and the age, 92-95).
+    for (std::size_t i = 0; i < mb::kResultRegisters; ++i) {
+        if (i < mb::kReaderMs || i >= mb::kClockSync) {
+            EXPECT_EQ(in[i], hold[i]) << "register " << i;
+        }
+    }
     const auto d = mb::decode(in);
     EXPECT_EQ(d.result.sequence, 41U);
     EXPECT_EQ(d.result.payload, "DAH-pattern");
