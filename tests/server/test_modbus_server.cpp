@@ -149,9 +149,7 @@ TEST(ModbusServer, ServesTheLatestResultInBothTables) {
     ASSERT_EQ(modbus_read_registers(c.ctx, 0, mb::kResultRegisters, hold.data()), mb::kResultRegisters);
     // The same registers, but for the two stamped at each read (the counter and the age, 92-95).
     for (std::size_t i = 0; i < mb::kResultRegisters; ++i) {
-        if (i < mb::kReaderMs || i >= mb::kClockSync) {
-            EXPECT_EQ(in[i], hold[i]) << "register " << i;
-        }
+        if (i < mb::kReaderMs || i >= mb::kClockSync) { EXPECT_EQ(in[i], hold[i]) << "register " << i; }
     }
     const auto d = mb::decode(in);
     EXPECT_EQ(d.result.sequence, 41U);

@@ -382,14 +382,11 @@ TEST_F(StreamServerTest, TheClientReconnectsWithBackOff) {
     server_ = std::make_unique<StreamServer>(io_, bus_, tcp::endpoint(asio::ip::make_address("127.0.0.1"), port_),
                                              StreamServerOptions{});
     ASSERT_TRUE(server_->start().ok());
+    std::atomic<bool> received{false}; // the client is this thread's alone: the publisher asks this
     std::thread publisher([&] {
-        for (std::uint64_t i = 2; i < 400 && client.reconnects() == 0; ++i) {
+        for (std::uint64_t i = 2; i < 2000 && !received; ++i) {
             bus_.onResult(makeResult(i));
             std::this_thread::sleep_for(5ms);
-        }
-        for (std::uint64_t i = 400; i < 410; ++i) { // after the reconnection: a few more, surely seen
-            std::this_thread::sleep_for(20ms);
-            bus_.onResult(makeResult(i));
         }
     });
     std::optional<ResultMessage> again;
@@ -397,6 +394,7 @@ TEST_F(StreamServerTest, TheClientReconnectsWithBackOff) {
         auto e = client.receive();
         if (auto* r = std::get_if<ResultMessage>(&e)) again = *r;
     }
+    received = true;
     publisher.join();
     ASSERT_TRUE(again.has_value());
     EXPECT_EQ(client.reconnects(), 1U);
@@ -408,6 +406,8 @@ TEST_F(StreamServerTest, SixteenSubscribersGetEveryResultWhileOneThatNeverReadsL
     options.queue_capacity = 64;
     options.send_buffer_bytes = 4096; // so that the silent client's socket fills quickly
     options.heartbeat_interval = 0ms;
+    // The silent one is tested for its queue, not for the timeouts (a loaded TSan run took 13 s).
+    options.write_timeout = options.idle_timeout = 120s;
     startServer(options);
 
     constexpr int kClients = 16;
