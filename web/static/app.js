@@ -75,6 +75,9 @@ const loaders = {};
 const leavers = {};
 
 function showPage(name) {
+  // Already on the live view with its socket open (a login's route, then a #live link or hash):
+  // nothing to leave or load; closing and opening the socket again would only drop a frame.
+  if (name === current && name === 'live' && live.ws) return;
   if (current && leavers[current]) leavers[current]();
   current = name;
   for (const p of pages) $('page-' + p).hidden = p !== name;
