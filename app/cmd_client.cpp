@@ -60,7 +60,7 @@ nlohmann::json timingJson(const ps::ResultTiming& t) {
     nlohmann::json j{{"reader_state", readerStateJson(t.reader_state)},
                      {"clock", protocol::clockSyncName(t.clock)},
                      {"sent_mono_ms", t.sent_mono_ms}};
-    j["age_ms"] = t.age_ms == ps::kAgeUnknown ? nlohmann::json() : nlohmann::json(t.age_ms);
+    j["age_ms"] = t.age_ms == protocol::kAgeUnknown ? nlohmann::json() : nlohmann::json(t.age_ms);
     j["arrival_age_ms"] = t.arrival_age_ms < 0 ? nlohmann::json() : nlohmann::json(t.arrival_age_ms);
     return j;
 }

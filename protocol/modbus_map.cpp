@@ -127,12 +127,7 @@ ResultImage encode(const ReaderResult& r, const ReaderCounters& c, const ServerF
 
 void stampRead(ResultImage& img, MonotonicMs now_mono_ms, MonotonicMs capture_mono_ms, ClockSync clock) {
     put32(img, kReaderMs, static_cast<std::uint32_t>(now_mono_ms & 0xFFFFFFFFU));
-    std::uint32_t age = kAgeUnknownReg;
-    if (capture_mono_ms != 0)
-        age = now_mono_ms <= capture_mono_ms
-                  ? 0
-                  : static_cast<std::uint32_t>(std::min<MonotonicMs>(now_mono_ms - capture_mono_ms, 0xFFFFFFFEU));
-    put32(img, kResultAge, age);
+    put32(img, kResultAge, resultAgeMs(capture_mono_ms, now_mono_ms));
     img[kClockSync] = static_cast<std::uint16_t>(clock);
 }
 

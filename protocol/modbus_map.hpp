@@ -71,7 +71,7 @@ enum Register : std::uint16_t {
     kImageNoise = 91,  // uint16, 0.01 grey level: its sensor noise
     // Map version 4: how current the result is, at the moment of each read (stampRead).
     kReaderMs = 92,  // uint32: the reader's monotonic clock, ms (free-running, wraps after 49.7 days)
-    kResultAge = 94, // uint32, ms: the result's capture to this read (kAgeUnknownReg: unknown)
+    kResultAge = 94, // uint32, ms: the result's capture to this read (kAgeUnknown: unknown)
     kClockSync = 96, // uint16: the wall clock (capture time) 0 unknown, 1 synchronised, 2 not (ClockSync)
     kResultRegisters = 97,
 };
@@ -124,7 +124,6 @@ using ControlImage = std::array<std::uint16_t, kControlEnd - kControlStart>;
 
 // The registers that change with every read (92-96): `now_mono_ms` on the reader's monotonic
 // clock, the age of the result captured at `capture_mono_ms` (0: unknown) and the clock's state.
-inline constexpr std::uint32_t kAgeUnknownReg = 0xFFFFFFFFU;
 void stampRead(ResultImage& image, MonotonicMs now_mono_ms, MonotonicMs capture_mono_ms, ClockSync clock);
 
 // The result block read back (the inverse of encode, at the registers' resolution).

@@ -5,6 +5,7 @@
 #pragma once
 
 #include <array>
+#include <chrono>
 #include <cstdint>
 #include <string>
 #include <string_view>
@@ -72,6 +73,24 @@ enum class ClockSync : std::uint8_t {
 // The reader's monotonic clock in ms (CLOCK_MONOTONIC: since its boot; no step moves it). Only
 // differences between its readings mean anything.
 using MonotonicMs = std::uint64_t;
+
+// A steady_clock time (CLOCK_MONOTONIC on Linux) as MonotonicMs; now by default.
+[[nodiscard]] inline MonotonicMs
+monotonicMs(std::chrono::steady_clock::time_point t = std::chrono::steady_clock::now()) {
+    const auto ms = std::chrono::duration_cast<std::chrono::milliseconds>(t.time_since_epoch()).count();
+    return ms > 0 ? static_cast<MonotonicMs>(ms) : 0;
+}
+
+// A result's age as the stream (timing group) and Modbus (registers 94-95) carry it: from its
+// capture at `capture_mono_ms` to `now_ms`, saturated below kAgeUnknown, 0 for a capture "after"
+// now, kAgeUnknown when the capture time is unknown (0).
+inline constexpr std::uint32_t kAgeUnknown = 0xFFFFFFFFU;
+[[nodiscard]] constexpr std::uint32_t resultAgeMs(MonotonicMs capture_mono_ms, MonotonicMs now_ms) {
+    if (capture_mono_ms == 0) return kAgeUnknown;
+    if (now_ms <= capture_mono_ms) return 0;
+    const MonotonicMs age = now_ms - capture_mono_ms;
+    return age < kAgeUnknown ? static_cast<std::uint32_t>(age) : kAgeUnknown - 1;
+}
 
 struct ReaderResult {
     std::uint32_t sequence = 0;        // result number, counts every frame emitted

@@ -83,7 +83,6 @@ struct ResultTiming {
                sent_mono_ms == o.sent_mono_ms;
     }
 };
-inline constexpr std::uint32_t kAgeUnknown = 0xFFFFFFFFU;
 
 struct ResultMessage {
     ReaderResult result;                    // fields of groups not present keep their defaults

@@ -133,10 +133,6 @@ add_dependencies(fima_stream_cli_tests fima)
 # `fima client`, every value compared with `fima detect` on the same frame (tests/e2e). Debian's own
 # Python (its pymodbus lives there), not whatever python3 comes first on PATH.
 find_program(FIMA_SYSTEM_PYTHON3 python3 PATHS /usr/bin NO_DEFAULT_PATH REQUIRED)
-# The Python client library (clients/python/fima_client) against the golden frames: its decoder
-# agrees field by field with the C++ one (tests/protocol/test_stream_golden.cpp).
-add_test(NAME clients.PythonGolden COMMAND ${FIMA_SYSTEM_PYTHON3} ${CMAKE_CURRENT_SOURCE_DIR}/clients/test_fima_client_golden.py)
-set_tests_properties(clients.PythonGolden PROPERTIES TIMEOUT 60)
 if(FIMA_SANITIZE)
   # The sanitizer build's one end-to-end run: a served replay read once on each port (Modbus, the
   # stream, the web API's setup, login and status), then SIGTERM; any sanitizer report, leak or
@@ -146,6 +142,10 @@ if(FIMA_SANITIZE)
   set_tests_properties(e2e.Smoke PROPERTIES TIMEOUT 300 LABELS e2e)
   return()
 endif()
+# Once, in the normal build (pure Python: nothing for a sanitizer). The Python client library (clients/python/fima_client) against the golden frames: its decoder
+# agrees field by field with the C++ one (tests/protocol/test_stream_golden.cpp).
+add_test(NAME clients.PythonGolden COMMAND ${FIMA_SYSTEM_PYTHON3} ${CMAKE_CURRENT_SOURCE_DIR}/clients/test_fima_client_golden.py)
+set_tests_properties(clients.PythonGolden PROPERTIES TIMEOUT 60)
 foreach(suite Modbus Stream PythonClient Reconnect ServeCommand SystemdNotify)
   add_test(NAME e2e.${suite}
     COMMAND ${FIMA_SYSTEM_PYTHON3} ${CMAKE_CURRENT_SOURCE_DIR}/e2e/serve_e2e.py --fima $<TARGET_FILE:fima> ${suite})

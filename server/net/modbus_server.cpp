@@ -23,12 +23,6 @@ namespace {
 
 std::uint16_t be16(const std::uint8_t* p) { return static_cast<std::uint16_t>((p[0] << 8) | p[1]); }
 
-protocol::MonotonicMs readerMonotonicMs() {
-    return static_cast<protocol::MonotonicMs>(
-        std::chrono::duration_cast<std::chrono::milliseconds>(std::chrono::steady_clock::now().time_since_epoch())
-            .count());
-}
-
 // Sends the reply `pdu` to `query` with its MBAP header: the request's transaction id and unit.
 bool sendReply(int fd, std::span<const std::uint8_t> query, std::span<const std::uint8_t> pdu) {
     std::array<std::uint8_t, mb::kMaxAdu> reply{};
@@ -374,7 +368,7 @@ bool ModbusServer::answer(modbus_t* ctx, std::span<const std::uint8_t> query) {
         if (problem) ++stats_.exceptions;
         if (!problem) {
             // The whole image at once: one read of the result block is one result.
-            mb::stampRead(image_, readerMonotonicMs(), result_.capture_mono_ms,
+            mb::stampRead(image_, protocol::monotonicMs(), result_.capture_mono_ms,
                           callbacks_.clock_sync ? callbacks_.clock_sync() : protocol::ClockSync::Unknown);
             for (std::size_t i = 0; i < image_.size(); ++i) {
                 map->tab_input_registers[i] = image_[i];
@@ -395,18 +389,17 @@ bool ModbusServer::answer(modbus_t* ctx, std::span<const std::uint8_t> query) {
                                               static_cast<std::uint8_t>(*problem)};
         return sendReply(fd, query, pdu);
     }
-    if (auto local = mb::localReply(query, options_.identity); local.exception || !local.pdu.empty()) {
-        if (local.exception) {
-            {
-                const std::lock_guard lock(mutex_);
-                ++stats_.exceptions;
-            }
-            const std::array<std::uint8_t, 2> pdu{static_cast<std::uint8_t>(query[7] | 0x80U),
-                                                  static_cast<std::uint8_t>(*local.exception)};
-            return sendReply(fd, query, pdu);
+    const auto local = mb::localReply(query, options_.identity);
+    if (local.exception) {
+        {
+            const std::lock_guard lock(mutex_);
+            ++stats_.exceptions;
         }
-        return sendReply(fd, query, local.pdu);
+        const std::array<std::uint8_t, 2> pdu{static_cast<std::uint8_t>(query[7] | 0x80U),
+                                              static_cast<std::uint8_t>(*local.exception)};
+        return sendReply(fd, query, pdu);
     }
+    if (!local.pdu.empty()) return sendReply(fd, query, local.pdu);
     if (modbus_reply(ctx, query.data(), static_cast<int>(query.size()), map) == -1) return false;
     const std::uint8_t function = query[static_cast<std::size_t>(header)];
     if (function != 0x06 && function != 0x10) return true;

@@ -43,7 +43,7 @@ protocol::ReaderResult readerResultFromFrame(const FrameResult& result) {
     if (result.frame.wall_time_ns > 0)
         r.capture_time_ms = static_cast<std::uint64_t>(result.frame.wall_time_ns / 1'000'000);
     if (result.frame.capture_time.time_since_epoch().count() > 0)
-        r.capture_mono_ms = monotonicMs(result.frame.capture_time);
+        r.capture_mono_ms = protocol::monotonicMs(result.frame.capture_time);
     const double latency = result.latencyMs();
     if (std::isfinite(latency) && latency > 0) r.latency_ms = latency;
     r.image_white = result.quality.white;

@@ -8,9 +8,6 @@
 // Thread-safety: pure functions; reentrant.
 #pragma once
 
-#include <algorithm>
-#include <chrono>
-
 #include "core/detect/detection.hpp"
 #include "protocol/reader_result.hpp"
 #include "server/pipeline/frame_result.hpp"
@@ -27,19 +24,5 @@ namespace fima::server {
 // the epoch); capture_mono_ms is Frame::capture_time on the monotonic clock (0 when unset);
 // latency_ms is capture to emission (0 when negative or unknown).
 [[nodiscard]] protocol::ReaderResult readerResultFromFrame(const FrameResult& result);
-
-// A steady_clock time (CLOCK_MONOTONIC on Linux) in ms, as protocol::MonotonicMs; now by default.
-[[nodiscard]] inline protocol::MonotonicMs monotonicMs(SteadyClock::time_point t = SteadyClock::now()) {
-    const auto ms = std::chrono::duration_cast<std::chrono::milliseconds>(t.time_since_epoch()).count();
-    return ms > 0 ? static_cast<protocol::MonotonicMs>(ms) : 0;
-}
-
-// The age of a result captured at `capture_mono_ms` at `now_ms`, as the protocols carry it:
-// saturated below 0xFFFFFFFF, and 0xFFFFFFFF when the capture time is unknown (0).
-[[nodiscard]] inline std::uint32_t resultAgeMs(protocol::MonotonicMs capture_mono_ms, protocol::MonotonicMs now_ms) {
-    if (capture_mono_ms == 0) return 0xFFFFFFFFU;
-    if (now_ms <= capture_mono_ms) return 0;
-    return static_cast<std::uint32_t>(std::min<protocol::MonotonicMs>(now_ms - capture_mono_ms, 0xFFFFFFFEU));
-}
 
 } // namespace fima::server

@@ -230,7 +230,7 @@ class StreamSession : public std::enable_shared_from_this<StreamSession> {
             ps::Heartbeat h{wallMs(), lost};
             h.reader_state = readerState();
             h.clock = clockSync();
-            h.sent_mono_ms = monotonicMs();
+            h.sent_mono_ms = protocol::monotonicMs();
             control_.push_back(encoder_.encode(ps::MessageType::Heartbeat, ps::encodePayload(h), version_));
             doWrite();
         }
@@ -420,8 +420,8 @@ class StreamSession : public std::enable_shared_from_this<StreamSession> {
                 ps::ResultTiming t;
                 t.reader_state = readerState();
                 t.clock = clockSync();
-                t.sent_mono_ms = monotonicMs();
-                t.age_ms = resultAgeMs(m.result.capture_mono_ms, t.sent_mono_ms);
+                t.sent_mono_ms = protocol::monotonicMs();
+                t.age_ms = protocol::resultAgeMs(m.result.capture_mono_ms, t.sent_mono_ms);
                 m.timing = t;
             }
             const std::uint64_t newly = dropped_now + aged_ - dropped_reported_;

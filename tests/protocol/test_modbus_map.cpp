@@ -135,7 +135,7 @@ TEST(ModbusMap, EachReadIsStampedWithTheCounterAndTheResultsAge) {
     EXPECT_EQ(d.clock, ClockSync::Synchronised);
     stampRead(img, 5000, 0, ClockSync::NotSynchronised);
     d = decode(img);
-    EXPECT_EQ(d.age_ms, kAgeUnknownReg);
+    EXPECT_EQ(d.age_ms, kAgeUnknown);
     EXPECT_EQ(d.clock, ClockSync::NotSynchronised);
     stampRead(img, 5000, 6000, ClockSync::Unknown); // a capture "after" the read: age 0, never wrapped
     EXPECT_EQ(decode(img).age_ms, 0U);

@@ -157,6 +157,15 @@ StreamClientOptions clientOptions(const std::string& name) {
     return o;
 }
 
+// The server stopped: past its HEARTBEATs, the client's next event is ERROR ShuttingDown.
+void expectShuttingDown(StreamClient& client) {
+    auto event = client.receive();
+    while (std::holds_alternative<Heartbeat>(event))
+        event = client.receive();
+    ASSERT_TRUE(std::holds_alternative<ClientError>(event));
+    EXPECT_EQ(std::get<ClientError>(event).code, static_cast<std::uint16_t>(ErrorCode::ShuttingDown));
+}
+
 // The next RESULT the client receives (HEARTBEATs skipped); nothing on an error.
 std::optional<ResultMessage> receiveResult(StreamClient& client) {
     for (;;) {
@@ -364,11 +373,7 @@ TEST_F(StreamServerTest, TheClientReconnectsWithBackOff) {
     bus_.onResult(makeResult(1));
     ASSERT_TRUE(receiveResult(client).has_value());
     server_->stop();
-    auto event = client.receive();
-    while (std::holds_alternative<Heartbeat>(event))
-        event = client.receive();
-    ASSERT_TRUE(std::holds_alternative<ClientError>(event));
-    EXPECT_EQ(std::get<ClientError>(event).code, static_cast<std::uint16_t>(ErrorCode::ShuttingDown));
+    expectShuttingDown(client);
     ASSERT_TRUE(waitFor([&] { return server_->sessionsAlive() == 0; }));
     // Nothing listens: each receive() is one attempt, refused, the waits growing to 200 ms.
     const auto before = std::chrono::steady_clock::now();
@@ -628,6 +633,15 @@ TEST_F(StreamServerTest, HeartbeatsComeOneIntervalAfterTheLastFrameAndAsOftenAsT
     ASSERT_FALSE(client.connect("127.0.0.1", port_).has_value());
     EXPECT_EQ(client.serverHello().heartbeat_interval_ms, 150U);
     ASSERT_FALSE(client.subscribe(Subscribe{}).has_value());
+    // A client asking for silences of 30 ms at most is not served that often: 100 ms is the floor.
+    RawClient greedy(port_);
+    Hello h;
+    h.idle_timeout_ms = 30;
+    greedy.send(greedy.encoder().encode(MessageType::Hello, encodePayload(h)));
+    const auto hello = greedy.next();
+    ASSERT_TRUE(hello.has_value());
+    ASSERT_EQ(hello->type, static_cast<std::uint8_t>(MessageType::Hello));
+    EXPECT_EQ(decodeHello(hello->payload)->heartbeat_interval_ms, 100U);
     int heartbeats = 0;
     while (heartbeats < 12) { // about 2 s, every silence shorter than the client's 450 ms
         auto event = client.receive();
@@ -880,11 +894,7 @@ TEST_F(StreamServerTest, StopEndsSessionsWithShuttingDown) {
     ASSERT_FALSE(client.connect("127.0.0.1", port_).has_value());
     ASSERT_TRUE(waitFor([&] { return server_->stats().active == 1; }));
     server_->stop();
-    auto event = client.receive();
-    while (std::holds_alternative<Heartbeat>(event))
-        event = client.receive();
-    ASSERT_TRUE(std::holds_alternative<ClientError>(event));
-    EXPECT_EQ(std::get<ClientError>(event).code, static_cast<std::uint16_t>(ErrorCode::ShuttingDown));
+    expectShuttingDown(client);
     StreamClient late;
     const auto e = late.connect("127.0.0.1", port_);
     ASSERT_TRUE(e.has_value());
