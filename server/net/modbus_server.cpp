@@ -297,11 +297,14 @@ void ModbusServer::run(int listen_socket, modbus_t* ctx) {
             // Stopped in the middle of a request: what follows could never be framed right.
             const bool stalled = !c.pending.empty() && now - c.partial_since > options_.byte_timeout;
             if (first_late || idle || stalled) {
+                {
+                    // Counted before the close: whoever sees the connection end sees it counted.
+                    const std::lock_guard lock(mutex_);
+                    ++(first_late ? stats_.first_request_timeouts
+                                  : (stalled ? stats_.incomplete_requests : stats_.idle_timeouts));
+                }
                 close(it->first);
                 it = clients.erase(it);
-                const std::lock_guard lock(mutex_);
-                ++(first_late ? stats_.first_request_timeouts
-                              : (stalled ? stats_.incomplete_requests : stats_.idle_timeouts));
             } else {
                 unidentified += c.spoke ? 0 : 1;
                 ++it;
