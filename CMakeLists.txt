@@ -6,6 +6,8 @@ set(CMAKE_CXX_STANDARD 20)
 set(CMAKE_CXX_STANDARD_REQUIRED ON)
 set(CMAKE_CXX_EXTENSIONS OFF)
 set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+# install() rules without a COMPONENT are the reader's package (cmake/FimaPackaging.cmake).
+set(CMAKE_INSTALL_DEFAULT_COMPONENT_NAME reader)
 if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
   set(CMAKE_BUILD_TYPE RelWithDebInfo CACHE STRING "Build type" FORCE)
 endif()
@@ -23,6 +25,7 @@ endif()
 
 include(cmake/FimaCompileOptions.cmake)
 include(cmake/FimaDependencies.cmake)
+include(cmake/FimaInstallStrip.cmake)
 
 add_subdirectory(core)
 add_subdirectory(eval)

@@ -30,13 +30,4 @@ target_link_libraries(fima PRIVATE fima::eval ZLIB::ZLIB) # fima eval (ZLIB: its
 # Immediate binding (lintian's hardening-no-bindnow): the whole GOT read-only after start-up.
 target_link_options(fima PRIVATE LINKER:-z,relro,-z,now)
 install(TARGETS fima RUNTIME DESTINATION bin)
-# A stripped install (cpack's CPACK_STRIP_FILES, `cmake --install --strip`) also drops the
-# compiler's .comment and .note sections, as dh_strip does (lintian's binary-has-unneeded-section).
-install(CODE "
-  if(CMAKE_INSTALL_DO_STRIP)
-    execute_process(COMMAND \"${CMAKE_OBJCOPY}\" --remove-section=.comment --remove-section=.note
-                            \"\$ENV{DESTDIR}\${CMAKE_INSTALL_PREFIX}/bin/fima\" RESULT_VARIABLE rc)
-    if(NOT rc EQUAL 0)
-      message(FATAL_ERROR \"objcopy could not strip .comment from fima\")
-    endif()
-  endif()")
+fima_install_strip_notes(bin/fima COMPONENT reader)

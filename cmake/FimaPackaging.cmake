@@ -1,9 +1,14 @@
-# The Debian package fima-reader (docs/deploy.md): `make package` runs cpack with this setup and
-# writes build/packages/fima-reader_<version>_<arch>.deb. Everything it holds is installed by the
-# rules below (with CPACK_PACKAGING_INSTALL_PREFIX /usr): the program, its man page (help2man,
-# from the program's own help at build time), the systemd unit, the udev rule, the sysusers.d
-# file, the default options (the one conffile), the documents, the copyright and changelog.
-# The tests in tests/packaging build it and check it (ctest -L packaging).
+# The Debian packages (docs/deploy.md): `make package` runs cpack with this setup and writes four
+# into build/packages, one per install component:
+#   fima-reader_<version>_<arch>.deb          (component reader) the appliance
+#   libfima-client1_<version>_<arch>.deb      (client_lib) the stream client's shared library
+#   libfima-client-dev_<version>_<arch>.deb   (client_dev) its headers, CMake package, pkg-config
+#   python3-fima-client_<version>_all.deb     (python_client) the Python client
+# fima-reader holds what the rules below install (with CPACK_PACKAGING_INSTALL_PREFIX /usr): the
+# program, its man page (help2man, from the program's own help at build time), the systemd unit,
+# the udev rule, the sysusers.d file, the default options (the one conffile), the documents, the
+# copyright and changelog; the client packages what cmake/FimaClientInstall.cmake installs.
+# The tests in tests/packaging build them and check them (ctest -L packaging).
 find_program(FIMA_HELP2MAN help2man)
 if(NOT FIMA_HELP2MAN)
   message(FATAL_ERROR "help2man is missing (the man page is made from `fima --help`): run packaging/install-deps.sh")
@@ -66,31 +71,88 @@ install(FILES ${PROJECT_SOURCE_DIR}/docs/deploy.md ${PROJECT_SOURCE_DIR}/docs/mo
               ${PROJECT_SOURCE_DIR}/docs/camera-and-light.md ${PROJECT_SOURCE_DIR}/docs/calibration.md
         DESTINATION ${FIMA_DOC_DIR})
 
-# The maintainer scripts and the conffiles list, with the modes dpkg wants.
+include(${PROJECT_SOURCE_DIR}/cmake/FimaClientInstall.cmake)
+
+# fima_deb_description(<COMPONENT> "summary\n" "line\n" ...): that package's Description, its
+# summary first (Debian's form: cpack indents the lines after it).
+function(fima_deb_description component)
+  list(JOIN ARGN "" text)
+  set(CPACK_DEBIAN_${component}_DESCRIPTION "${text}" PARENT_SCOPE)
+endfunction()
+
 set(CPACK_GENERATOR DEB)
+set(CPACK_DEB_COMPONENT_INSTALL ON)
+set(CPACK_COMPONENTS_ALL reader client_lib client_dev python_client)
 set(CPACK_PACKAGE_NAME fima-reader)
 set(CPACK_PACKAGE_VERSION ${PROJECT_VERSION})
 set(CPACK_PACKAGING_INSTALL_PREFIX /usr)
 set(CPACK_PACKAGE_DIRECTORY ${PROJECT_BINARY_DIR}/packages)
 set(CPACK_PACKAGE_CONTACT "FiMa-Reader maintainers <maintainers@users.noreply.fimareader.example>")
-set(CPACK_PACKAGE_DESCRIPTION_SUMMARY "fiducial marker reader appliance for AMR docking")
-set(CPACK_DEBIAN_PACKAGE_DESCRIPTION
+# Empty: each package's description below starts with its own summary line (CPack would put
+# one shared summary before every component's description).
+set(CPACK_PACKAGE_DESCRIPTION_SUMMARY "")
+set(CPACK_DEBIAN_READER_PACKAGE_NAME fima-reader)
+fima_deb_description(READER
+    "fiducial marker reader appliance for AMR docking\n"
     "FiMa-Reader reads DAH patterns (Data Matrix and AprilTag hybrids) from a camera\n"
     "and reports each station's payload, pose and docking offset to PLCs over\n"
     "Modbus TCP and to AMR controllers over a binary TCP stream, with a web UI\n"
     "for setup and an SQLite store. The package runs it as the hardened systemd\n"
     "service fima-reader, with a watchdog.")
-string(REPLACE ";" "" CPACK_DEBIAN_PACKAGE_DESCRIPTION "${CPACK_DEBIAN_PACKAGE_DESCRIPTION}")
-set(CPACK_DEBIAN_FILE_NAME DEB-DEFAULT) # fima-reader_<version>_<arch>.deb
+set(CPACK_DEBIAN_FILE_NAME DEB-DEFAULT) # <package>_<version>_<arch>.deb
 set(CPACK_DEBIAN_PACKAGE_SECTION misc)
 set(CPACK_DEBIAN_PACKAGE_PRIORITY optional)
 set(CPACK_DEBIAN_PACKAGE_SHLIBDEPS ON) # the libraries' packages, by dpkg-shlibdeps
-# systemd: the unit and systemd-sysusers (postinst); passwd: userdel (postrm purge).
-set(CPACK_DEBIAN_PACKAGE_DEPENDS "systemd, passwd, init-system-helpers (>= 1.58)")
 set(CPACK_STRIP_FILES ON)
 set(CPACK_DEBIAN_PACKAGE_CONTROL_STRICT_PERMISSION ON)
-set(CPACK_DEBIAN_PACKAGE_CONTROL_EXTRA
+set(CPACK_DEBIAN_PACKAGE_SOURCE fima-reader) # one source, four binary packages
+
+# fima-reader. systemd: the unit and systemd-sysusers (postinst); passwd: userdel (postrm purge).
+set(CPACK_DEBIAN_READER_PACKAGE_DEPENDS "systemd, passwd, init-system-helpers (>= 1.58)")
+set(CPACK_DEBIAN_READER_PACKAGE_CONTROL_EXTRA
     ${FIMA_PKG_SRC}/debian/postinst ${FIMA_PKG_SRC}/debian/prerm ${FIMA_PKG_SRC}/debian/postrm
     ${FIMA_PKG_SRC}/debian/conffiles)
+
+# libfima-client1: the shared library, its shlibs file (what dpkg-shlibdeps of a program linked
+# to it reads) and the ldconfig trigger.
+set(CPACK_DEBIAN_CLIENT_LIB_PACKAGE_NAME libfima-client${FIMA_CLIENT_SOVERSION})
+set(CPACK_DEBIAN_CLIENT_LIB_PACKAGE_SECTION libs)
+# (GENERATE_SHLIBS has no per-package form: only a package with a shared library gets the file.)
+set(CPACK_DEBIAN_PACKAGE_GENERATE_SHLIBS ON)
+set(CPACK_DEBIAN_PACKAGE_GENERATE_SHLIBS_POLICY ">=")
+set(CPACK_DEBIAN_CLIENT_LIB_PACKAGE_CONTROL_EXTRA ${FIMA_PKG_SRC}/client/libfima-client1/triggers
+    ${FIMA_PKG_SRC}/client/libfima-client1/postinst ${FIMA_PKG_SRC}/client/libfima-client1/postrm)
+fima_deb_description(CLIENT_LIB
+    "FiMa-Reader stream client library\n"
+    "The shared library of the client of FiMa-Reader's binary TCP stream, which\n"
+    "AMR controllers use to receive each frame's payload, pose and docking\n"
+    "offset: connection, version agreement, subscription, heartbeats, staleness\n"
+    "and reconnection with back-off.")
+
+# libfima-client-dev: exactly its library's version.
+set(CPACK_DEBIAN_CLIENT_DEV_PACKAGE_NAME libfima-client-dev)
+set(CPACK_DEBIAN_CLIENT_DEV_PACKAGE_SECTION libdevel)
+set(CPACK_DEBIAN_CLIENT_DEV_PACKAGE_SHLIBDEPS OFF)
+set(CPACK_DEBIAN_CLIENT_DEV_PACKAGE_DEPENDS
+    "libfima-client${FIMA_CLIENT_SOVERSION} (= ${PROJECT_VERSION})")
+fima_deb_description(CLIENT_DEV
+    "FiMa-Reader stream client library (development files)\n"
+    "Headers, the CMake package FimaClient (find_package(FimaClient), target\n"
+    "FimaClient::fima_client) and the pkg-config file fima-client of the client\n"
+    "of FiMa-Reader's binary TCP stream. C++20.")
+
+# python3-fima-client: pure Python, byte-compiled on install as dh_python3 would.
+set(CPACK_DEBIAN_PYTHON_CLIENT_PACKAGE_NAME python3-fima-client)
+set(CPACK_DEBIAN_PYTHON_CLIENT_PACKAGE_SECTION python)
+set(CPACK_DEBIAN_PYTHON_CLIENT_PACKAGE_ARCHITECTURE all)
+set(CPACK_DEBIAN_PYTHON_CLIENT_PACKAGE_SHLIBDEPS OFF)
+set(CPACK_DEBIAN_PYTHON_CLIENT_PACKAGE_DEPENDS "python3:any (>= 3.9)")
+set(CPACK_DEBIAN_PYTHON_CLIENT_PACKAGE_CONTROL_EXTRA
+    ${FIMA_PKG_SRC}/client/python3-fima-client/postinst ${FIMA_PKG_SRC}/client/python3-fima-client/prerm)
+fima_deb_description(PYTHON_CLIENT
+    "FiMa-Reader stream client (Python 3)\n"
+    "The module fima_client: a client of FiMa-Reader's binary TCP stream for AMR\n"
+    "controllers, with the standard library only: connection, subscription,\n"
+    "heartbeats, staleness and reconnection with back-off, errors as exceptions.")
 set(CPACK_SOURCE_IGNORE_FILES "/build.*/;/\\\\.git/")
 include(CPack)

@@ -15,7 +15,7 @@
 #   --setup-only  make the chroot and install its packages, then stop
 #   --work DIR  where the chroot and the build go (default: build-arm64 in the clone)
 # Needs root (debootstrap, chroot, mount) and Debian's mirror. Writes
-# DIR/packages/fima-reader_<version>_arm64.deb and DIR/test-results.txt.
+# DIR/packages/fima-reader_<version>_arm64.deb (and the client packages) and DIR/test-results.txt.
 # Steps are resumable: a chroot already set up is reused (delete DIR/chroot to start again).
 set -euo pipefail
 
@@ -136,13 +136,16 @@ if [ "$TESTS" -eq 1 ]; then
   # (the package is made even when they fail, for a look at it; the exit code says they failed)
 fi
 
-# 5. The package (dpkg-shlibdeps resolves the arm64 libraries' packages).
+# 5. The packages: fima-reader and the client packages (dpkg-shlibdeps resolves the arm64
+# libraries' packages).
 step_start=$(date +%s)
 in_chroot sh -c 'cd /build && DEB_HOST_ARCH=arm64 cpack'
 mkdir -p "$WORK/packages"
 cp "$CHROOT"/build/packages/*.deb "$WORK/packages/"
-log "package: $(ls "$WORK"/packages/*.deb) ($(elapsed))"
-dpkg-deb -f "$WORK"/packages/*_arm64.deb Package Version Architecture Depends
+log "packages: $(ls "$WORK"/packages/*.deb | tr '\n' ' ') ($(elapsed))"
+for deb in "$WORK"/packages/*.deb; do
+  dpkg-deb -f "$deb" Package Version Architecture Depends
+done
 if [ "$TESTS" -eq 1 ] && [ "$test_rc" -ne 0 ]; then
   echo "cross-arm64: the package is built, but unit tests failed under qemu: $WORK/test-results.txt" >&2
   exit 1

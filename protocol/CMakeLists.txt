@@ -15,3 +15,28 @@ add_library(fima_stream_client stream_client.cpp)
 add_library(fima::stream_client ALIAS fima_stream_client)
 find_package(Threads REQUIRED)
 target_link_libraries(fima_stream_client PUBLIC fima::protocol PRIVATE fima_compile_options Boost::headers Threads::Threads)
+
+# The same client as a shared library for integrators: libfima-client.so.1 in the Debian packages
+# libfima-client1 (the library) and libfima-client-dev (headers, CMake config, pkg-config), built
+# from the same sources with position-independent code. Only fima:: symbols are exported
+# (fima_client.map): Boost.Asio, zlib's use and the standard library's instantiations stay inside.
+# SOVERSION is the ABI: bump it (and VERSION) with any change of a public struct's layout or a
+# function's signature (the headers' structs are the wire's fields, so a new field is a new ABI).
+# FIMA_PUBLIC_HEADERS: the headers libfima-client-dev installs (cmake/FimaClientInstall.cmake).
+add_library(fima_client SHARED stream_client.cpp stream_frame.cpp stream_messages.cpp)
+add_library(FimaClient::fima_client ALIAS fima_client)
+set_target_properties(fima_client PROPERTIES
+  OUTPUT_NAME fima-client
+  VERSION 1.0.0
+  SOVERSION 1
+  FIMA_PUBLIC_HEADERS "stream_client.hpp;stream_messages.hpp;stream_frame.hpp;reader_result.hpp"
+  CXX_VISIBILITY_PRESET default
+  EXPORT_NAME fima_client)
+target_include_directories(fima_client PUBLIC $<BUILD_INTERFACE:${PROJECT_SOURCE_DIR}>
+                                              $<INSTALL_INTERFACE:include/fima>)
+target_compile_features(fima_client PUBLIC cxx_std_20)
+target_link_libraries(fima_client PRIVATE $<BUILD_INTERFACE:fima_compile_options> Boost::headers
+                                          Threads::Threads ZLIB::ZLIB)
+target_link_options(fima_client PRIVATE LINKER:--version-script=${CMAKE_CURRENT_SOURCE_DIR}/fima_client.map
+                                        LINKER:-z,relro,-z,now LINKER:--no-undefined)
+set_property(TARGET fima_client APPEND PROPERTY LINK_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/fima_client.map)

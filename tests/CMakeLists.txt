@@ -205,16 +205,18 @@ else()
   set_tests_properties(e2e.WebBrowser PROPERTIES LABELS "e2e;browser")
 endif()
 
-# The Debian package (tests/packaging, docs/deploy.md): cpack in this build tree (the fixture),
-# then its contents, lintian, systemd-analyze on the unit, and an install, upgrade, removal and
-# purge in a throwaway root. Label packaging (`ctest -L packaging`). Not in the sanitizer builds:
+# The Debian packages (tests/packaging, docs/deploy.md): cpack in this build tree (the fixture),
+# then their contents, lintian, systemd-analyze on the unit, an install, upgrade, removal and
+# purge in a throwaway root, and the client packages installed there with the examples of
+# docs/protocol.md §8 built against them and run against `fima serve`. Label packaging (`ctest -L packaging`). Not in the sanitizer builds:
 # a package of an instrumented program is never shipped.
-foreach(suite Build Contents Lintian Unit Install)
+foreach(suite Build Contents ClientContents Lintian Unit Install Clients)
   add_test(NAME packaging.${suite}
     COMMAND ${FIMA_SYSTEM_PYTHON3} ${CMAKE_CURRENT_SOURCE_DIR}/packaging/package_test.py
             --build-dir ${PROJECT_BINARY_DIR} --version ${PROJECT_VERSION} ${suite})
   set_tests_properties(packaging.${suite} PROPERTIES LABELS packaging TIMEOUT 120)
 endforeach()
 set_tests_properties(packaging.Build PROPERTIES FIXTURES_SETUP fima_deb RESOURCE_LOCK fima_deb_file)
-set_tests_properties(packaging.Contents packaging.Lintian packaging.Unit packaging.Install
+set_tests_properties(packaging.Contents packaging.ClientContents packaging.Lintian packaging.Unit packaging.Install
+  packaging.Clients
   PROPERTIES FIXTURES_REQUIRED fima_deb)

@@ -1,16 +1,23 @@
 #!/usr/bin/python3
-"""Tests of the Debian package fima-reader (packaging/, cmake/FimaPackaging.cmake, docs/deploy.md).
+"""Tests of the Debian packages: fima-reader, libfima-client1, libfima-client-dev and
+python3-fima-client (packaging/, cmake/FimaPackaging.cmake, cmake/FimaClientInstall.cmake,
+docs/deploy.md, docs/protocol.md §8).
 
-Build   runs cpack in the build tree (the ctest fixture the others need).
-Contents lists the package with dpkg-deb: every file, its mode and owner, the control files and
-        conffiles, the unit's fields, the udev rule, the default options, the man page.
-Lintian runs lintian: no error, and no warning beyond the ones listed in LINTIAN_ALLOWED with
-        their reasons.
+Build   runs cpack in the build tree (the ctest fixture the others need): the four packages.
+Contents lists each package with dpkg-deb: every file, its mode and owner, the control files and
+        conffiles, the unit's fields, the udev rule, the default options, the man page; the client
+        packages' fields, links, shlibs and the library's exported symbols.
+Lintian runs lintian on the four: no error, and no warning beyond the ones listed in
+        LINTIAN_ALLOWED with their reasons.
 Unit    runs systemd-analyze verify on the unit as installed, and its security rating.
 Install installs into a throwaway root with a fresh dpkg database (dpkg --root, maintainer
         scripts run chrootless with DPKG_ROOT, as Debian supports): the user, the enabled unit,
         `fima --version` from it (with the build machine's libraries: the root has no others); an upgrade from a previous build keeps the store and a local
         change to the conffile; removal keeps the store; purge deletes it, the user and the group.
+Clients installs the three client packages into a throwaway root as Install does, builds the
+        example dock_client (clients/examples, shown verbatim in docs/protocol.md §8) against the
+        installed files with CMake's find_package(FimaClient) and with pkg-config, and runs it and the
+        Python example with the installed module against `fima serve` on the simulated camera.
 
 Usage: package_test.py --build-dir DIR --version V [unittest arguments, e.g. a class name]
 Every tool it needs is in packaging/install-deps.sh: a missing one fails the test, it never skips.
@@ -26,21 +33,38 @@ import sys
 import tempfile
 import unittest
 
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "soak"))
+import soakload  # noqa: E402  (the server on free ports)
+
+SOURCE = os.path.abspath(os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", ".."))
 BUILD = None
 VERSION = None
 ARCH = None
 TOOLS = ("cpack", "dpkg", "dpkg-deb", "lintian", "systemd-analyze", "groff", "man", "systemd-sysusers",
-         "deb-systemd-helper", "userdel", "groupdel", "sqlite3")
+         "deb-systemd-helper", "userdel", "groupdel", "sqlite3", "cmake", "pkg-config", "c++", "readelf",
+         "dpkg-architecture")
+# The packages cpack writes: name -> architecture ("all" or the machine's: None).
+PACKAGES = {"fima-reader": None, "libfima-client1": None, "libfima-client-dev": None, "python3-fima-client": "all"}
 
-# lintian warnings (and infos) this package has on purpose: tag -> why. Anything else fails.
+# lintian warnings (and infos) the packages have on purpose: tag -> the packages, and why (above each).
+# Anything else fails.
 LINTIAN_ALLOWED = {
     # I: the service is systemd's only: Type=notify, the watchdog and the sandbox (docs/deploy.md
     # §2) have no sysvinit equivalent, so there is no init.d script to ship.
-    "package-supports-alternative-init-but-no-init.d-script",
+    "package-supports-alternative-init-but-no-init.d-script": ("fima-reader",),
     # I: the build's compile flags are the project's (cmake/FimaCompileOptions.cmake), not
     # dpkg-buildflags': -D_FORTIFY_SOURCE=2 would recompile every target with -Werror and clash
     # with the sanitizer builds; left for a change of the compile options of its own.
-    "hardening-no-fortify-functions",
+    "hardening-no-fortify-functions": ("fima-reader", "libfima-client1"),
+    # W: libfima-client1's postinst and postrm do nothing: the ldconfig trigger refreshes the
+    # library cache, as Debian wants, but CPack 3.25 writes scripts calling ldconfig itself
+    # (maintscript-calls-ldconfig, and a failure in an installation into another root) for any
+    # package with a library under /usr/lib unless the package brings its own.
+    "maintainer-script-empty": ("libfima-client1",),
+    # I: no symbols file, the shlibs file instead (libfima-client1 (>= version)): a C++ library's
+    # symbols file lists mangled names that change with the compiler; the ABI is the SONAME, bumped
+    # with any change of a public struct (protocol/CMakeLists.txt).
+    "no-symbols-control-file": ("libfima-client1",),
 }
 
 
@@ -51,14 +75,39 @@ def run(*cmd, check=True, **kw):
     return out
 
 
-def deb_path():
-    return os.path.join(BUILD, "packages", f"fima-reader_{VERSION}_{ARCH}.deb")
+def deb_path(package="fima-reader"):
+    return os.path.join(BUILD, "packages", f"{package}_{VERSION}_{PACKAGES[package] or ARCH}.deb")
 
 
-def require_deb(test):
-    if not os.path.isfile(deb_path()):
-        test.fail(f"no package {deb_path()}: the Build test (ctest fixture) did not make it")
-    return deb_path()
+def require_deb(test, package="fima-reader"):
+    if not os.path.isfile(deb_path(package)):
+        test.fail(f"no package {deb_path(package)}: the Build test (ctest fixture) did not make it")
+    return deb_path(package)
+
+
+def listing(deb):
+    """dpkg-deb -c: {path: mode, or "-> target" for a link}; every entry root/root, every directory 0755."""
+    files = {}
+    for line in run("dpkg-deb", "-c", deb).stdout.splitlines():
+        mode, owner, _size, _date, _time, path, *rest = line.split()
+        assert owner == "root/root", line
+        path = path[1:].rstrip("/") or "/"
+        if mode.startswith("d"):
+            assert mode == "drwxr-xr-x", line
+        elif mode.startswith("l"):
+            assert rest[0] == "->" and mode == "lrwxrwxrwx", line
+            files[path] = f"-> {rest[1]}"
+        else:
+            assert rest == [], line
+            files[path] = mode
+    return files
+
+
+def control_members(deb):
+    """The control archive's files and their modes."""
+    tar = subprocess.run(["dpkg-deb", "--ctrl-tarfile", deb], capture_output=True, check=True).stdout
+    out = subprocess.run(["tar", "-tvf", "-"], input=tar, capture_output=True, check=True).stdout.decode()
+    return {line.split()[-1].lstrip("./"): line.split()[0] for line in out.splitlines() if not line.startswith("d")}
 
 
 def package_file(deb, path):
@@ -86,11 +135,13 @@ def unit_fields(text):
 
 
 class Build(unittest.TestCase):
-    def test_cpack_writes_the_package(self):
-        if os.path.exists(deb_path()):
-            os.remove(deb_path())
+    def test_cpack_writes_the_packages(self):
+        for package in PACKAGES:
+            if os.path.exists(deb_path(package)):
+                os.remove(deb_path(package))
         run("cpack", "--config", os.path.join(BUILD, "CPackConfig.cmake"), cwd=BUILD)
-        self.assertTrue(os.path.isfile(deb_path()), os.listdir(os.path.join(BUILD, "packages")))
+        for package in PACKAGES:
+            self.assertTrue(os.path.isfile(deb_path(package)), os.listdir(os.path.join(BUILD, "packages")))
 
 
 class Contents(unittest.TestCase):
@@ -117,18 +168,7 @@ class Contents(unittest.TestCase):
         require_deb(self)
 
     def test_files_modes_and_owners(self):
-        listing = run("dpkg-deb", "-c", self.deb).stdout.splitlines()
-        files = {}
-        for line in listing:
-            mode, owner, _size, _date, _time, path, *rest = line.split()
-            self.assertEqual(owner, "root/root", line)
-            self.assertEqual(rest, [], f"no links expected: {line}")
-            path = path[1:].rstrip("/") or "/"
-            if mode.startswith("d"):
-                self.assertEqual(mode, "drwxr-xr-x", line)
-            else:
-                files[path] = mode
-        self.assertEqual(files, self.EXPECTED)
+        self.assertEqual(listing(self.deb), self.EXPECTED)
 
     def test_control_fields(self):
         f = lambda name: run("dpkg-deb", "-f", self.deb, name).stdout.strip()  # noqa: E731
@@ -144,11 +184,7 @@ class Contents(unittest.TestCase):
         self.assertIn("\n", description, "an extended description")
 
     def test_control_members_and_conffiles(self):
-        tar = subprocess.run(["dpkg-deb", "--ctrl-tarfile", self.deb], capture_output=True, check=True).stdout
-        listing = subprocess.run(["tar", "-tvf", "-"], input=tar, capture_output=True, check=True).stdout.decode()
-        modes = {line.split()[-1].lstrip("./"): line.split()[0] for line in listing.splitlines()
-                 if not line.startswith("d")}
-        self.assertEqual(modes, {"control": "-rw-r--r--", "md5sums": "-rw-r--r--", "conffiles": "-rw-r--r--",
+        self.assertEqual(control_members(self.deb), {"control": "-rw-r--r--", "md5sums": "-rw-r--r--", "conffiles": "-rw-r--r--",
                                  "postinst": "-rwxr-xr-x", "prerm": "-rwxr-xr-x", "postrm": "-rwxr-xr-x"})
         conffiles = run("dpkg-deb", "-I", self.deb, "conffiles").stdout.split()
         self.assertEqual(conffiles, ["/etc/default/fima-reader"])
@@ -233,15 +269,102 @@ class Contents(unittest.TestCase):
         self.assertIn("/var/lib/fima-reader/fima.db", text)
 
 
+class ClientContents(unittest.TestCase):
+    """libfima-client1, libfima-client-dev, python3-fima-client: files, fields, links, the library."""
+
+    def setUp(self):
+        self.multiarch = run("dpkg-architecture", "-qDEB_HOST_MULTIARCH").stdout.strip()
+        self.libdir = f"/usr/lib/{self.multiarch}"
+
+    @staticmethod
+    def docs(package, *extra):
+        return {f"/usr/share/doc/{package}/{name}": "-rw-r--r--" for name in ("copyright", "changelog.gz", *extra)}
+
+    def field(self, deb, name):
+        return run("dpkg-deb", "-f", deb, name).stdout.strip()
+
+    def test_the_library_package(self):
+        deb = require_deb(self, "libfima-client1")
+        self.assertEqual(listing(deb), {
+            f"{self.libdir}/libfima-client.so.1.0.0": "-rw-r--r--",
+            f"{self.libdir}/libfima-client.so.1": "-> libfima-client.so.1.0.0",
+            **self.docs("libfima-client1")})
+        self.assertEqual(self.field(deb, "Section"), "libs")
+        self.assertEqual(self.field(deb, "Source"), "fima-reader")
+        depends = [d.split(" ")[0] for d in self.field(deb, "Depends").split(", ")]
+        self.assertEqual(sorted(depends), ["libc6", "libgcc-s1", "libstdc++6", "zlib1g"])
+        self.assertEqual(control_members(deb), {"control": "-rw-r--r--", "md5sums": "-rw-r--r--",
+                                                "shlibs": "-rw-r--r--", "triggers": "-rw-r--r--",
+                                                "postinst": "-rwxr-xr-x", "postrm": "-rwxr-xr-x"})
+        self.assertEqual(run("dpkg-deb", "-I", deb, "shlibs").stdout.strip(),
+                         f"libfima-client 1 libfima-client1 (>= {VERSION})")
+        self.assertEqual(run("dpkg-deb", "-I", deb, "triggers").stdout.strip(), "activate-noawait ldconfig")
+
+    def test_the_library_exports_its_api_only(self):
+        tree = tempfile.mkdtemp(prefix="fima-lib-")
+        self.addCleanup(shutil.rmtree, tree)
+        run("dpkg-deb", "-x", require_deb(self, "libfima-client1"), tree)
+        lib = os.path.join(tree, self.libdir.lstrip("/"), "libfima-client.so.1.0.0")
+        dynamic = run("readelf", "-d", lib).stdout
+        self.assertIn("Library soname: [libfima-client.so.1]", dynamic)
+        self.assertNotIn("RPATH", dynamic)
+        self.assertNotIn("RUNPATH", dynamic)
+        self.assertIn("BIND_NOW", dynamic)
+        symbols = run("nm", "-D", "-C", "--defined-only", lib).stdout.splitlines()
+        names = [line.split(" ", 2)[2].split("@@")[0] for line in symbols if len(line.split(" ", 2)) == 3]
+        self.assertIn("fima::protocol::stream::StreamClient::receive()", names)
+        foreign = [n for n in names if not n.startswith(("fima::", "typeinfo for fima::", "typeinfo name for fima::",
+                                                         "vtable for fima::", "FIMA_CLIENT_1"))]
+        self.assertEqual(foreign, [], "only the fima:: API is exported (protocol/fima_client.map)")
+
+    def test_the_development_package(self):
+        deb = require_deb(self, "libfima-client-dev")
+        cmake = f"{self.libdir}/cmake/FimaClient"
+        headers = ("stream_client.hpp", "stream_messages.hpp", "stream_frame.hpp", "reader_result.hpp")
+        files = listing(deb)
+        targets = [p for p in files if re.fullmatch(re.escape(cmake) + r"/FimaClientTargets-[a-z]+\.cmake", p)]
+        self.assertEqual(len(targets), 1, files)
+        self.assertEqual(files, {
+            **{f"/usr/include/fima/protocol/{h}": "-rw-r--r--" for h in headers},
+            "/usr/include/fima/core/common/expected.hpp": "-rw-r--r--",
+            f"{self.libdir}/libfima-client.so": "-> libfima-client.so.1",
+            f"{self.libdir}/pkgconfig/fima-client.pc": "-rw-r--r--",
+            **{f"{cmake}/{name}": "-rw-r--r--" for name in ("FimaClientConfig.cmake", "FimaClientConfigVersion.cmake",
+                                                           "FimaClientTargets.cmake")},
+            targets[0]: "-rw-r--r--",
+            **self.docs("libfima-client-dev", "protocol.md")})
+        self.assertEqual(self.field(deb, "Section"), "libdevel")
+        self.assertEqual(self.field(deb, "Depends"), f"libfima-client1 (= {VERSION})")
+        # Every header the installed ones include is installed too (or the standard library's).
+        for h in headers + ("../core/common/expected.hpp",):
+            text = package_file(deb, os.path.normpath(f"/usr/include/fima/protocol/{h}")).decode()
+            for included in re.findall(r'^#include "([^"]+)"', text, re.M):
+                self.assertIn(f"/usr/include/fima/{included}", files, f"{h} includes {included}")
+
+    def test_the_python_package(self):
+        deb = require_deb(self, "python3-fima-client")
+        self.assertEqual(listing(deb), {
+            "/usr/lib/python3/dist-packages/fima_client/__init__.py": "-rw-r--r--",
+            **self.docs("python3-fima-client", "protocol.md")})
+        self.assertEqual(self.field(deb, "Architecture"), "all")
+        self.assertEqual(self.field(deb, "Section"), "python")
+        self.assertEqual(self.field(deb, "Depends"), "python3:any (>= 3.9)")
+        self.assertEqual(control_members(deb), {"control": "-rw-r--r--", "md5sums": "-rw-r--r--",
+                                                "postinst": "-rwxr-xr-x", "prerm": "-rwxr-xr-x"})
+        # The module is the source tree's, byte for byte: one implementation.
+        with open(os.path.join(SOURCE, "clients/python/fima_client/__init__.py"), "rb") as f:
+            self.assertEqual(package_file(deb, "/usr/lib/python3/dist-packages/fima_client/__init__.py"), f.read())
+
+
 class Lintian(unittest.TestCase):
     def test_no_errors_and_only_explained_warnings(self):
-        deb = require_deb(self)
-        out = run("lintian", "--display-info", "--no-cfg", "--tag-display-limit", "0", deb, check=False)
+        debs = [require_deb(self, package) for package in PACKAGES]
+        out = run("lintian", "--display-info", "--no-cfg", "--tag-display-limit", "0", *debs, check=False)
         tags = [line for line in out.stdout.splitlines() if re.match(r"^[EWIXP]: ", line)]
         errors = [t for t in tags if t.startswith("E: ")]
         self.assertEqual(errors, [], out.stdout)
         self.assertIn(out.returncode, (0, 2), out.stdout + out.stderr)  # 2: tags found at all
-        unexplained = [t for t in tags if t.split()[2] not in LINTIAN_ALLOWED]
+        unexplained = [t for t in tags if t.split()[1].rstrip(":") not in LINTIAN_ALLOWED.get(t.split()[2], ())]
         self.assertEqual(unexplained, [], "lintian tags without a reason in LINTIAN_ALLOWED")
 
 
@@ -388,6 +511,119 @@ class Install(unittest.TestCase):
         self.assertEqual(self.fima("--version").stdout.strip(), f"fima {VERSION}")
         self.dpkg("-P", "fima-reader")
         self.assertNotIn("fima-reader", self.passwd())
+
+
+class Clients(unittest.TestCase):
+    """The client packages installed into a throwaway root (as Install does), the examples built
+    against what they installed and run against `fima serve` on the simulated camera."""
+
+    COUNT = 20  # results each example prints
+
+    @classmethod
+    def setUpClass(cls):
+        cls.tmp = tempfile.mkdtemp(prefix="fima-clients-")
+        cls.server = soakload.Server(os.path.join(BUILD, "app", "fima"), cls.tmp)
+        cls.server.wait_ready()
+
+    @classmethod
+    def tearDownClass(cls):
+        code, _ = cls.server.stop()
+        log = cls.server.log_text()
+        cls.server.close()
+        shutil.rmtree(cls.tmp)
+        if code != 0:
+            raise AssertionError(f"fima serve exited with {code} after SIGTERM:\n{log}")
+
+    def setUp(self):
+        self.root = tempfile.mkdtemp(prefix="fima-root-")
+        self.addCleanup(shutil.rmtree, self.root)
+        for d in ("var/lib/dpkg/info", "var/lib/dpkg/updates"):
+            os.makedirs(os.path.join(self.root, d))
+        open(os.path.join(self.root, "var/lib/dpkg/status"), "w").close()
+        self.multiarch = run("dpkg-architecture", "-qDEB_HOST_MULTIARCH").stdout.strip()
+        self.libdir = os.path.join(self.root, "usr/lib", self.multiarch)
+
+    def dpkg(self, *args):
+        return run("dpkg", f"--root={self.root}", "--force-script-chrootless", "--force-depends",
+                   "--force-not-root", "--log=/dev/null", *args)
+
+    def installed(self):
+        out = run("dpkg-query", f"--admindir={self.root}/var/lib/dpkg", "-W", "-f=${Package} ${Status}\n",
+                  check=False).stdout
+        return {line.split(" ", 1)[0]: line.split(" ", 1)[1] for line in out.splitlines() if line}
+
+    def check_output(self, lines):
+        """COUNT lines from an example: the reader's results in order, most of them a docking pose of
+        the simulated station (its approach starts in view)."""
+        self.assertEqual(len(lines), self.COUNT, lines)
+        sequences = [int(re.match(r"^#([0-9]+) ", line).group(1)) for line in lines]
+        self.assertEqual(sequences, sorted(set(sequences)), "increasing, none twice")
+        docking = [line for line in lines if re.fullmatch(
+            r"#[0-9]+ 'DAH-pattern' dock x -?[0-9.]+ mm y -?[0-9.]+ mm theta -?[0-9.]+ deg, [0-9]+ ms old", line)]
+        self.assertGreaterEqual(len(docking), self.COUNT // 2, lines)
+
+    def run_example(self, *cmd, env=None):
+        out = run(*cmd, str(self.server.ports["stream"]), str(self.COUNT), env=env, timeout=60)
+        self.check_output(out.stdout.splitlines())
+
+    def test_the_cpp_example_builds_with_cmake_and_pkg_config_and_runs(self):
+        self.dpkg("-i", require_deb(self, "libfima-client1"), require_deb(self, "libfima-client-dev"))
+        self.assertEqual(self.installed(), {"libfima-client1": "install ok installed",
+                                            "libfima-client-dev": "install ok installed"})
+        example = os.path.join(SOURCE, "clients/examples/cpp")
+        env = dict(os.environ, LD_LIBRARY_PATH=self.libdir)
+
+        # CMake: find_package(FimaClient) from the root's /usr, nothing from the source or build tree.
+        build = os.path.join(self.root, "example-cmake")
+        run("cmake", "-S", example, "-B", build, f"-DCMAKE_PREFIX_PATH={self.root}/usr", "-DCMAKE_BUILD_TYPE=Release",
+            "-DCMAKE_FIND_PACKAGE_NO_PACKAGE_REGISTRY=ON")
+        with open(os.path.join(build, "CMakeCache.txt")) as f:
+            self.assertIn(f"FimaClient_DIR:PATH={self.libdir}/cmake/FimaClient", f.read())
+        run("cmake", "--build", build)
+        program = os.path.join(build, "dock_client")
+        resolved = run("ldd", program, env=env).stdout
+        self.assertRegex(resolved, rf"libfima-client\.so\.1 => {re.escape(self.libdir)}/libfima-client\.so\.1 ")
+        self.run_example(program, "127.0.0.1", env=env)
+
+        # pkg-config: the flags of fima-client.pc, relocated into the root.
+        pc_env = dict(os.environ, PKG_CONFIG_SYSROOT_DIR=self.root,
+                      PKG_CONFIG_LIBDIR=os.path.join(self.libdir, "pkgconfig"))
+        flags = run("pkg-config", "--cflags", "--libs", "fima-client", env=pc_env).stdout.split()
+        self.assertEqual(run("pkg-config", "--modversion", "fima-client", env=pc_env).stdout.strip(), VERSION)
+        program = os.path.join(self.root, "dock_client_pc")
+        run("c++", "-std=c++20", "-O1", os.path.join(example, "dock_client.cpp"), *flags, "-o", program)
+        self.run_example(program, "127.0.0.1", env=env)
+
+        # An unreachable reader: one line, exit 1; bad arguments: exit 2.
+        out = run(program, "127.0.0.1", str(soakload.free_port()), "1", env=env, check=False)
+        self.assertEqual(out.returncode, 1, out.stdout + out.stderr)
+        self.assertIn("refused", out.stderr)
+        self.assertEqual(run(program, "127.0.0.1", "70000", env=env, check=False).returncode, 2)
+
+        self.dpkg("-r", "libfima-client-dev", "libfima-client1")
+        self.assertFalse(os.path.lexists(os.path.join(self.libdir, "libfima-client.so.1")))
+        self.assertFalse(os.path.exists(os.path.join(self.root, "usr/include/fima")))
+
+    def test_the_python_example_runs_with_the_installed_module(self):
+        self.dpkg("-i", require_deb(self, "python3-fima-client"))
+        self.assertEqual(self.installed(), {"python3-fima-client": "install ok installed"})
+        site = os.path.join(self.root, "usr/lib/python3/dist-packages")
+        env = dict(os.environ, PYTHONPATH=site)
+        where = run(sys.executable, "-c", "import fima_client; print(fima_client.__file__)", env=env,
+                    cwd=self.root).stdout.strip()
+        self.assertEqual(where, os.path.join(site, "fima_client", "__init__.py"))
+        self.run_example(sys.executable, os.path.join(SOURCE, "clients/examples/python/dock_client.py"),
+                         "127.0.0.1", env=env)
+        self.dpkg("-r", "python3-fima-client")
+        self.assertFalse(os.path.exists(os.path.join(site, "fima_client")))
+
+    def test_the_examples_are_the_ones_in_the_protocol_document(self):
+        with open(os.path.join(SOURCE, "docs/protocol.md")) as f:
+            doc = f.read()
+        blocks = re.findall(r"^```(?:cpp|python|cmake)\n(.*?)^```$", doc, re.M | re.S)
+        for name in ("cpp/dock_client.cpp", "cpp/CMakeLists.txt", "python/dock_client.py"):
+            with open(os.path.join(SOURCE, "clients/examples", name)) as f:
+                self.assertTrue(f.read() in blocks, f"docs/protocol.md shows clients/examples/{name} as it is")
 
 
 def main():
