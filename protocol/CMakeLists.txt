@@ -38,5 +38,12 @@ target_compile_features(fima_client PUBLIC cxx_std_20)
 target_link_libraries(fima_client PRIVATE $<BUILD_INTERFACE:fima_compile_options> Boost::headers
                                           Threads::Threads ZLIB::ZLIB)
 target_link_options(fima_client PRIVATE LINKER:--version-script=${CMAKE_CURRENT_SOURCE_DIR}/fima_client.map
-                                        LINKER:-z,relro,-z,now LINKER:--no-undefined)
+                                        LINKER:-z,relro,-z,now)
+if(FIMA_SANITIZE OR FIMA_TSAN)
+  # Not built by default there: no package is made of an instrumented build, and a sanitizer's
+  # runtime lives in the program, so the library's references to it stay undefined.
+  set_target_properties(fima_client PROPERTIES EXCLUDE_FROM_ALL ON)
+else()
+  target_link_options(fima_client PRIVATE LINKER:--no-undefined) # every dependency named
+endif()
 set_property(TARGET fima_client APPEND PROPERTY LINK_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/fima_client.map)
