@@ -817,7 +817,7 @@ bool ReaderService::faulted() const {
 }
 
 void ReaderService::publishFlags() {
-    if (modbus_) modbus_->setFlags(camera_ok_ && !finished_, faulted(), light_on_, false, finished_, image_degraded_);
+    if (modbus_) modbus_->setFlags(camera_ok_ && !finished_, faulted(), light_on_, finished_, image_degraded_);
 }
 
 std::uint16_t ReaderService::readerState() const {

@@ -62,7 +62,6 @@ ResultImage encode(const ReaderResult& r, const ReaderCounters& c, const ServerF
     if (f.fault) status |= kFault;
     if (r.docking_valid && r.pose_valid) status |= kDockingValid;
     if (f.light_on) status |= kLightOn;
-    if (f.triggered_mode) status |= kTriggeredMode;
     if (r.pattern_seen && r.payload.size() > kPayloadBytes) status |= kPayloadTruncated;
     if (r.pose_valid && r.pose_ambiguous) status |= kPoseAmbiguous;
     if (f.finished) status |= kFinished;
@@ -212,8 +211,8 @@ std::optional<Exception> checkControlValues(std::uint16_t address, std::span<con
     for (std::size_t i = 0; i < values.size(); ++i) {
         const auto reg = static_cast<std::uint32_t>(address + i);
         const std::uint16_t v = values[i];
-        if ((reg == kTrigger || reg == kLight) && v > 1) return Exception::IllegalDataValue;
-        if (reg == kProfile && v > kMaxProfile) return Exception::IllegalDataValue;
+        if (reg == kLight && v > 1) return Exception::IllegalDataValue;
+        if ((reg == kTrigger || reg == kProfile) && v != 0) return Exception::IllegalDataValue; // reserved
     }
     return std::nullopt;
 }

@@ -26,7 +26,9 @@ namespace fima::protocol::modbus {
 // 2: registers 77-78 (skipped frames) and status bit 11 (finished) added; 0-76 as in version 1.
 // 3: registers 79-91 (pose status, deviations, image) and status bit 12 (image degraded).
 // 4: registers 92-96 (the reader's millisecond counter, the result's age, the clock's state).
-inline constexpr std::uint16_t kMapVersion = 4;
+// 5: the reserved control registers 100 (trigger) and 103 (profile) take 0 only: a 1 written to
+//    them (version 4 accepted it and did nothing) is refused with exception 03.
+inline constexpr std::uint16_t kMapVersion = 5;
 
 // Result block addresses (0-based PDU addresses; PLC register numbers are these + 30001 for input
 // registers and + 40001 for holding registers).
@@ -81,13 +83,12 @@ inline constexpr std::size_t kPayloadBytes = 2 * std::size_t{kPayloadRegisters};
 // Control block (holding registers, writable).
 enum ControlRegister : std::uint16_t {
     kControlStart = 100,
-    kTrigger = 100,     // write 1: read the next frame (triggered mode); reads back 0
+    kTrigger = 100,     // reserved for a triggered mode (not in this version): 0 only, reads 0
     kAcknowledge = 101, // write the low 16 bits of the result sequence: clears "result available"
     kLight = 102,       // 0 off, 1 on
-    kProfile = 103,     // 0..kMaxProfile: settings profile to use
+    kProfile = 103,     // reserved for settings profiles (not in this version): 0 only, reads 0
     kControlEnd = 104,
 };
-inline constexpr std::uint16_t kMaxProfile = 15;
 
 enum StatusBit : std::uint16_t {
     kReady = 1U << 0,           // the reader runs and its camera delivers frames
@@ -98,7 +99,7 @@ enum StatusBit : std::uint16_t {
     kFault = 1U << 5,           // camera lost, store unwritable, or another fault (see the log)
     kDockingValid = 1U << 6,    // the docking registers hold a value (pose valid and geometry set)
     kLightOn = 1U << 7,
-    kTriggeredMode = 1U << 8,
+    kTriggeredMode = 1U << 8,    // reserved: always 0 (no triggered mode in this version)
     kPayloadTruncated = 1U << 9, // the payload is longer than the block's 64 bytes
     kPoseAmbiguous = 1U << 10,   // the planar ambiguity was close (docs/pose.md)
     kFinished = 1U << 11,        // a replay without --loop reached its end: no more results (version 2)
@@ -110,7 +111,6 @@ struct ServerFlags {
     bool ready = false;
     bool fault = false;
     bool light_on = false;
-    bool triggered_mode = false;
     bool result_available = false;
     bool overrun = false;
     bool finished = false; // the source ended on purpose (a replay's end): kFinished

@@ -136,14 +136,12 @@ void ModbusServer::updateCounters(const protocol::ReaderCounters& counters) {
     refreshImage();
 }
 
-void ModbusServer::setFlags(bool ready, bool fault, bool light_on, bool triggered_mode, bool finished,
-                            bool image_degraded) {
+void ModbusServer::setFlags(bool ready, bool fault, bool light_on, bool finished, bool image_degraded) {
     const std::lock_guard lock(mutex_);
     flags_.ready = ready;
     flags_.image_degraded = image_degraded;
     flags_.fault = fault;
     flags_.light_on = light_on;
-    flags_.triggered_mode = triggered_mode;
     flags_.finished = finished;
     control_[mb::kLight - mb::kControlStart] = light_on ? 1 : 0; // reads the light as it is
     if (!ready) clearReading(result_);
@@ -417,10 +415,6 @@ bool ModbusServer::answer(modbus_t* ctx, std::span<const std::uint8_t> query) {
             ++stats_.writes;
             const std::size_t slot = reg - mb::kControlStart;
             switch (reg) {
-            case mb::kTrigger:
-                control_[slot] = 0; // reads back 0
-                if (value == 1 && callbacks_.trigger) call = callbacks_.trigger;
-                break;
             case mb::kAcknowledge:
                 control_[slot] = value;
                 if (value == (result_.sequence & 0xFFFFU)) {
@@ -435,11 +429,7 @@ bool ModbusServer::answer(modbus_t* ctx, std::span<const std::uint8_t> query) {
                 control_[slot] = value;
                 if (callbacks_.light) call = [cb = callbacks_.light, on = value == 1] { cb(on); };
                 break;
-            case mb::kProfile:
-                control_[slot] = value;
-                if (callbacks_.profile) call = [cb = callbacks_.profile, p = static_cast<int>(value)] { cb(p); };
-                break;
-            default:
+            default: // 100 and 103: reserved, 0 only (checkControlValues), nothing to do
                 break;
             }
         }

@@ -68,9 +68,7 @@ struct ModbusOptions {
 };
 
 struct ModbusCallbacks {
-    std::function<void()> trigger;                   // control register 100 written with 1
     std::function<void(bool)> light;                 // register 102
-    std::function<void(int)> profile;                // register 103
     std::function<void(std::uint32_t)> acknowledged; // register 101 matched the result sequence
     std::function<protocol::ClockSync()> clock_sync; // register 96 (quick, any thread); none: unknown
 };
@@ -110,14 +108,13 @@ class ModbusServer {
 
     // A new result: its image replaces the previous one whole.
     void update(const protocol::ReaderResult& result, const protocol::ReaderCounters& counters);
-    // Server state bits (ready, fault, light on, triggered mode, finished); result-available and
+    // Server state bits (ready, fault, light on, finished, image degraded); result-available and
     // overrun are kept by the server itself from update() and the acknowledge register. While
     // ready is clear (a camera lost, a replay finished) the block shows no reading: the latest
     // result keeps its sequence, capture time and frame number, but says no pattern (no pose,
     // docking, ids or payload), and so does a result that arrives meanwhile (from frames before
     // the loss): a pose is never shown valid from a camera that no longer delivers.
-    void setFlags(bool ready, bool fault, bool light_on, bool triggered_mode, bool finished = false,
-                  bool image_degraded = false);
+    void setFlags(bool ready, bool fault, bool light_on, bool finished = false, bool image_degraded = false);
     // The counters alone (the skipped-frame count moves without results), the result kept.
     void updateCounters(const protocol::ReaderCounters& counters);
 

@@ -36,7 +36,7 @@ import fima_client  # noqa: E402
 FIMA = None  # set in main()
 PAYLOAD = "DAH-e2e-station-07"
 FRAMES = 12
-RESULT_REGISTERS = 97  # map version 4 (docs/modbus.md)
+RESULT_REGISTERS = 97  # map versions 4 and 5 (docs/modbus.md)
 
 # docs/modbus.md: status bits
 READY, PATTERN_SEEN, POSE_VALID, FAULT, DOCKING_VALID, LIGHT_ON = 1 << 0, 1 << 1, 1 << 2, 1 << 5, 1 << 6, 1 << 7
@@ -223,7 +223,7 @@ class Modbus(ServedReplay):
     def test_input_registers_match_the_detector(self):
         c = self.client()
         block = self.wait_for_read(lambda: self.read_block(c))
-        self.assertEqual(block["map_version"], 4)
+        self.assertEqual(block["map_version"], 5)
         self.assertEqual(block["skipped_frames"], 0)
         # How current it is, without a clock of the PLC's own: the result's age at this read, the
         # reader's millisecond counter, whether its wall clock is synchronised (the kernel knows).
@@ -292,9 +292,13 @@ class Modbus(ServedReplay):
                    c.write_registers(103, [0, 0], slave=1)):  # runs past the control block
             self.assertTrue(rr.isError(), rr)
             self.assertEqual(rr.exception_code, 2, rr)
-        rr = c.write_register(102, 7, slave=1)  # light: 0 or 1
-        self.assertTrue(rr.isError(), rr)
-        self.assertEqual(rr.exception_code, 3, rr)
+        for register, value in ((102, 7),  # light: 0 or 1
+                                (100, 1),  # trigger: reserved, 0 only (no triggered mode)
+                                (103, 2)):  # profile: reserved, 0 only
+            rr = c.write_register(register, value, slave=1)
+            self.assertTrue(rr.isError(), rr)
+            self.assertEqual(rr.exception_code, 3, rr)
+        self.assertFalse(c.write_registers(100, [0], slave=1).isError())  # 0 is accepted
         out = subprocess.run(["mbpoll", "-m", "tcp", "-p", str(self.fx.modbus_port), "-t", "3", "-0", "-r", "200",
                               "-c", "2", "-1", "127.0.0.1"], capture_output=True, text=True, timeout=20)
         self.assertNotEqual(out.returncode, 0)

@@ -85,12 +85,13 @@ TEST(ModbusMap, RoundTripAtTheRegistersResolution) {
     EXPECT_EQ(d.counters.skipped_frames, 0x00012345U);
 }
 
-// Map versions 2 to 4 (docs/modbus.md): version 1's registers 0-76 where they were, skipped frames
+// Map versions 2 to 5 (docs/modbus.md): version 1's registers 0-76 where they were, skipped frames
 // at 77-78 (high word first), the finished bit 11 (version 2); the pose's status and uncertainty at
 // 79-89, the image's white and noise at 90-91, the image-degraded bit 12 (version 3); the time
-// registers at 92-96 (version 4). A PLC that reads 0-76 (or 0-78, 0-91) sees what it saw.
-TEST(ModbusMap, VersionsTwoToFourOnlyAppend) {
-    EXPECT_EQ(kMapVersion, 4);
+// registers at 92-96 (version 4); version 5 changed the control block's values only (above). A PLC
+// that reads 0-76 (or 0-78, 0-91) sees what it saw.
+TEST(ModbusMap, VersionsTwoToFiveOnlyAppend) {
+    EXPECT_EQ(kMapVersion, 5);
     EXPECT_EQ(kResultRegisters, 97);
     EXPECT_EQ(kReaderMs, 92);
     EXPECT_EQ(kClockSync, 96);
@@ -103,7 +104,7 @@ TEST(ModbusMap, VersionsTwoToFourOnlyAppend) {
     c.skipped_frames = 0x00030004;
     ServerFlags f;
     auto img = encode(sample(), c, f);
-    EXPECT_EQ(img[kMapVersionReg], 4);
+    EXPECT_EQ(img[kMapVersionReg], 5);
     EXPECT_EQ(img[kUptime], 1);
     EXPECT_EQ(img[kUptime + 1], 2);
     EXPECT_EQ(img[kSkippedFrames], 3);
@@ -246,12 +247,16 @@ TEST(ModbusMap, AccessRules) {
     EXPECT_EQ(checkAccess(Access::WriteHolding, kControlEnd - 1, 2), Exception::IllegalDataAddress);
     EXPECT_FALSE(checkAccess(Access::WriteHolding, kTrigger, 4));
     EXPECT_EQ(checkAccess(Access::ReadInput, 0, 0), Exception::IllegalDataValue);
-    const std::vector<std::uint16_t> ok = {1, 0x1234, 0, kMaxProfile};
+    const std::vector<std::uint16_t> ok = {0, 0x1234, 1, 0}; // the whole block, reserved ones 0
     EXPECT_FALSE(checkControlValues(kTrigger, ok));
     const std::vector<std::uint16_t> light2 = {2};
     EXPECT_EQ(checkControlValues(kLight, light2), Exception::IllegalDataValue);
-    const std::vector<std::uint16_t> profile = {kMaxProfile + 1};
-    EXPECT_EQ(checkControlValues(kProfile, profile), Exception::IllegalDataValue);
+    // Version 5: the reserved registers take 0 only (no triggered mode, no profiles).
+    const std::vector<std::uint16_t> one = {1};
+    EXPECT_EQ(checkControlValues(kTrigger, one), Exception::IllegalDataValue);
+    EXPECT_EQ(checkControlValues(kProfile, one), Exception::IllegalDataValue);
+    const std::vector<std::uint16_t> block_with_trigger = {1, 0x1234, 1, 0};
+    EXPECT_EQ(checkControlValues(kTrigger, block_with_trigger), Exception::IllegalDataValue);
 }
 
 TEST(ModbusMap, WholeRequests) {
@@ -263,10 +268,12 @@ TEST(ModbusMap, WholeRequests) {
     EXPECT_FALSE(checkRequest(adu({0x06, 0x00, 0x66, 0x00, 0x01})));                           // light on
     EXPECT_EQ(checkRequest(adu({0x06, 0x00, 0x66, 0x00, 0x02})), Exception::IllegalDataValue);
     EXPECT_EQ(checkRequest(adu({0x06, 0x00, 0x00, 0x00, 0x01})), Exception::IllegalDataAddress);
-    EXPECT_FALSE(checkRequest(adu({0x10, 0x00, 0x64, 0x00, 0x02, 0x04, 0x00, 0x01, 0x00, 0x07})));
-    EXPECT_EQ(checkRequest(adu({0x10, 0x00, 0x64, 0x00, 0x02, 0x03, 0x00, 0x01, 0x00})),
+    EXPECT_FALSE(checkRequest(adu({0x10, 0x00, 0x64, 0x00, 0x02, 0x04, 0x00, 0x00, 0x00, 0x07})));
+    EXPECT_EQ(checkRequest(adu({0x10, 0x00, 0x64, 0x00, 0x02, 0x04, 0x00, 0x01, 0x00, 0x07})),
+              Exception::IllegalDataValue); // the reserved trigger register takes 0 only
+    EXPECT_EQ(checkRequest(adu({0x10, 0x00, 0x64, 0x00, 0x02, 0x03, 0x00, 0x00, 0x00})),
               Exception::IllegalDataValue); // byte count disagrees
-    EXPECT_EQ(checkRequest(adu({0x10, 0x00, 0x64, 0x00, 0x02, 0x04, 0x00, 0x01})),
+    EXPECT_EQ(checkRequest(adu({0x10, 0x00, 0x64, 0x00, 0x02, 0x04, 0x00, 0x00})),
               Exception::IllegalDataValue); // truncated
     EXPECT_EQ(checkRequest(adu({0x10, 0x00, 0x10, 0x00, 0x01, 0x02, 0x00, 0x01})), Exception::IllegalDataAddress);
     EXPECT_EQ(checkRequest(adu({0x01, 0x00, 0x00, 0x00, 0x01})), Exception::IllegalDataAddress); // no coils

@@ -140,7 +140,7 @@ std::uint64_t taken(const ModbusServer& server) {
 TEST(ModbusServer, ServesTheLatestResultInBothTables) {
     ModbusServer server(ephemeral(), {});
     ASSERT_TRUE(server.start().ok());
-    server.setFlags(true, false, true, false);
+    server.setFlags(true, false, true);
     server.update(result(41), {100, 3, 0, 59.9, 7.5, 9.5, 12});
     Client c(server.port());
     ASSERT_NE(c.ctx, nullptr);
@@ -169,7 +169,7 @@ TEST(ModbusServer, ServesTheLatestResultInBothTables) {
 TEST(ModbusServer, WhileNotReadyTheBlockShowsNoReading) {
     ModbusServer server(ephemeral(), {});
     ASSERT_TRUE(server.start().ok());
-    server.setFlags(true, false, true, false);
+    server.setFlags(true, false, true);
     server.update(result(41), {100, 3, 0, 59.9, 7.5, 9.5, 12});
     Client c(server.port());
     ASSERT_NE(c.ctx, nullptr);
@@ -182,7 +182,7 @@ TEST(ModbusServer, WhileNotReadyTheBlockShowsNoReading) {
     EXPECT_NE(d.status & mb::kPoseValid, 0);
     EXPECT_NE(d.status & mb::kPatternSeen, 0);
 
-    server.setFlags(false, false, true, false, true); // a replay's end
+    server.setFlags(false, false, true, true); // a replay's end
     d = read();
     EXPECT_EQ(d.status & (mb::kReady | mb::kPatternSeen | mb::kPoseValid | mb::kDockingValid | mb::kFault), 0);
     EXPECT_NE(d.status & mb::kFinished, 0);
@@ -200,7 +200,7 @@ TEST(ModbusServer, WhileNotReadyTheBlockShowsNoReading) {
     EXPECT_EQ(d.counters.skipped_frames, 5U);
     EXPECT_EQ(d.result.sequence, 42U);
 
-    server.setFlags(true, false, true, false);
+    server.setFlags(true, false, true);
     EXPECT_EQ(read().status & mb::kPoseValid, 0); // nothing shown again from before
     server.update(result(43), counters);
     d = read();
@@ -234,30 +234,36 @@ TEST(ModbusServer, RefusesWhatTheMapDoesNotHoldAndKeepsServing) {
 }
 
 TEST(ModbusServer, ControlBlockWritesReachTheCallbacks) {
-    std::atomic<int> triggers{0}, light{-1}, profile{-1};
+    std::atomic<int> light{-1};
     std::atomic<std::uint32_t> acked{0};
     ModbusCallbacks cb;
-    cb.trigger = [&] { ++triggers; };
     cb.light = [&](bool on) { light = on ? 1 : 0; };
-    cb.profile = [&](int p) { profile = p; };
     cb.acknowledged = [&](std::uint32_t s) { acked = s; };
     ModbusServer server(ephemeral(), cb);
     ASSERT_TRUE(server.start().ok());
     server.update(result(0x10007), {});
     Client c(server.port());
     ASSERT_NE(c.ctx, nullptr);
-    EXPECT_EQ(modbus_write_register(c.ctx, mb::kTrigger, 1), 1);
+    // The reserved registers (no triggered mode, no profiles in this version) refuse anything but
+    // 0 with exception 03, so a PLC program that triggers learns that nothing happens; the
+    // connection stays.
+    EXPECT_EQ(modbus_write_register(c.ctx, mb::kTrigger, 1), -1);
+    EXPECT_EQ(errno, EMBXILVAL);
+    EXPECT_EQ(modbus_write_register(c.ctx, mb::kProfile, 7), -1);
+    EXPECT_EQ(errno, EMBXILVAL);
+    const std::array<std::uint16_t, 4> block_with_trigger = {1, 0, 1, 0};
+    EXPECT_EQ(modbus_write_registers(c.ctx, mb::kControlStart, 4, block_with_trigger.data()), -1);
+    EXPECT_EQ(light.load(), -1) << "a refused request changes nothing";
+    EXPECT_EQ(modbus_write_register(c.ctx, mb::kTrigger, 0), 1);
     EXPECT_EQ(modbus_write_register(c.ctx, mb::kLight, 1), 1);
-    const std::array<std::uint16_t, 2> two = {0, 7};
+    const std::array<std::uint16_t, 2> two = {0, 0};
     EXPECT_EQ(modbus_write_registers(c.ctx, mb::kLight, 2, two.data()), 2);
     std::array<std::uint16_t, 4> ctl{};
     ASSERT_EQ(modbus_read_registers(c.ctx, mb::kControlStart, 4, ctl.data()), 4);
-    EXPECT_EQ(ctl[0], 0); // the trigger reads back 0
+    EXPECT_EQ(ctl[0], 0);
     EXPECT_EQ(ctl[2], 0);
-    EXPECT_EQ(ctl[3], 7);
-    EXPECT_EQ(triggers.load(), 1);
+    EXPECT_EQ(ctl[3], 0);
     EXPECT_EQ(light.load(), 0);
-    EXPECT_EQ(profile.load(), 7);
     // Handshake: acknowledging the result's sequence (low word 0x0007) clears "result available";
     // a new result unacknowledged sets it again, and replacing that one sets "overrun".
     std::uint16_t status = 0;
@@ -280,7 +286,7 @@ TEST(ModbusServer, ControlBlockWritesReachTheCallbacks) {
 TEST(ModbusServer, EightClientsAtOnceEachReadOneConsistentResult) {
     ModbusServer server(ephemeral(), {});
     ASSERT_TRUE(server.start().ok());
-    server.setFlags(true, false, false, false); // ready: the results' poses are shown
+    server.setFlags(true, false, false); // ready: the results' poses are shown
     std::atomic<bool> run{true};
     std::thread updater([&] {
         for (std::uint32_t s = 1; run; ++s)
@@ -730,7 +736,7 @@ TEST(ModbusServer, EveryRequestIsAnsweredOnAConnectionThatStaysOpen) {
     o.identity.revision = "9.8.7";
     ModbusServer server(o, {});
     ASSERT_TRUE(server.start().ok());
-    server.setFlags(true, false, true, false);
+    server.setFlags(true, false, true);
     server.update(result(41), {});
     const int s = connectFrom(server.port());
     ASSERT_GE(s, 0);
@@ -820,7 +826,7 @@ TEST(ModbusServer, AnImpossibleMbapLengthClosesThatConnection) {
 TEST(ModbusServer, TheLightRegisterReadsTheLight) {
     ModbusServer server(ephemeral(), {});
     ASSERT_TRUE(server.start().ok());
-    server.setFlags(true, false, true, false);
+    server.setFlags(true, false, true);
     Client c(server.port());
     ASSERT_NE(c.ctx, nullptr);
     std::uint16_t light = 7, status = 0;
@@ -828,7 +834,7 @@ TEST(ModbusServer, TheLightRegisterReadsTheLight) {
     ASSERT_EQ(modbus_read_registers(c.ctx, mb::kStatus, 1, &status), 1);
     EXPECT_EQ(light, 1);
     EXPECT_NE(status & mb::kLightOn, 0);
-    server.setFlags(true, false, false, false);
+    server.setFlags(true, false, false);
     ASSERT_EQ(modbus_read_registers(c.ctx, mb::kLight, 1, &light), 1);
     EXPECT_EQ(light, 0);
 }

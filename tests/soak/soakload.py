@@ -35,7 +35,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.join(HERE, "..", "data", "protocol"))
 import make_golden as wire  # noqa: E402  (the protocol's second encoder: frame(), hello())
 
-RESULT_REGISTERS = 97  # the whole result block of map version 4 (docs/modbus.md)
+RESULT_REGISTERS = 97  # the whole result block of map versions 4 and 5 (docs/modbus.md)
 PASSWORD = "soak-admin-pass"
 SETUP_CODE = re.compile(r"setup code: ([A-Z2-9]{4}-[A-Z2-9]{4})")
 SETUP_CODE_FILE = "setup-code"  # beside the store file while no account exists

@@ -28,7 +28,7 @@ int main(int argc, char** argv) {
                          .receive_timeout = std::chrono::seconds(3),
                          .name = "dock_client example",
                          .max_age = std::chrono::milliseconds(200), // older on arrival: not returned
-                         .reconnect = true});                        // lost: connect again, with back-off
+                         .reconnect = true});                       // lost: connect again, with back-off
     if (auto e = client.connect(argv[1], static_cast<std::uint16_t>(port))) {
         std::fprintf(stderr, "%s\n", e->message.c_str()); // e.g. "cannot connect to ...: Connection refused"
         return 1;
@@ -43,14 +43,13 @@ int main(int argc, char** argv) {
             ++n;
             const auto& r = m->result;
             if (m->dropped > 0) std::fprintf(stderr, "%u results lost (reading too slowly)\n", m->dropped);
-            const bool current = m->timing && (m->timing->reader_state & kStateReady) &&
-                                 !(m->timing->reader_state & kStateFault);
+            const bool current =
+                m->timing && (m->timing->reader_state & kStateReady) && !(m->timing->reader_state & kStateFault);
             if (!current) {
                 std::printf("#%u reader not ready or faulted: stop\n", r.sequence);
             } else if (r.docking_valid) {
                 std::printf("#%u '%s' dock x %.1f mm y %.1f mm theta %.2f deg, %.0f ms old\n", r.sequence,
-                            r.payload.c_str(), r.dock_x_mm, r.dock_y_mm, r.dock_theta_deg,
-                            m->timing->arrival_age_ms);
+                            r.payload.c_str(), r.dock_x_mm, r.dock_y_mm, r.dock_theta_deg, m->timing->arrival_age_ms);
             } else {
                 std::printf("#%u no valid docking pose (%s)\n", r.sequence,
                             r.pattern_seen ? "pattern seen" : "no pattern");
