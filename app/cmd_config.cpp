@@ -280,6 +280,9 @@ int runList(const ConfigArgs& a) {
         if (!list) return fail(list.error());
         const auto toJson = [](const server::SettingState& s) {
             json o{{"key", s.spec->key},
+                   {"label", s.spec->label},
+                   {"group", server::settingGroupLabel(server::settingGroup(s.spec->key))},
+                   {"applies", server::settingApplyName(s.spec->apply)},
                    {"type", server::settingTypeName(s.spec->type)},
                    {"value", s.value},
                    {"default", s.spec->default_value},
@@ -293,11 +296,17 @@ int runList(const ConfigArgs& a) {
         };
         const auto toRow = [](const server::SettingState& s) {
             const char* set = !s.problem.empty() ? "invalid" : s.is_default ? "-" : "yes";
-            return std::vector<std::string>{
-                s.spec->key,  cell(shown(s.value), 24), cell(shown(s.spec->default_value), 24), set,
-                s.spec->unit, s.spec->description};
+            return std::vector<std::string>{s.spec->key,
+                                            s.spec->label,
+                                            cell(shown(s.value), 24),
+                                            cell(shown(s.spec->default_value), 24),
+                                            set,
+                                            s.spec->unit,
+                                            server::settingApplyName(s.spec->apply),
+                                            s.spec->description};
         };
-        printItems(a.json, *list, {"KEY", "VALUE", "DEFAULT", "SET", "UNIT", "DESCRIPTION"}, toJson, toRow, "");
+        printItems(a.json, *list, {"KEY", "LABEL", "VALUE", "DEFAULT", "SET", "UNIT", "APPLIES", "DESCRIPTION"}, toJson,
+                   toRow, "");
         if (!a.json) {
             for (const auto& s : *list) {
                 if (!s.problem.empty()) printWarning(s.spec->key + ": " + s.problem);
@@ -305,6 +314,24 @@ int runList(const ConfigArgs& a) {
         }
         return kExitOk;
     });
+}
+
+// The settings by group, a line each: key, label, unit, when a change applies (fima config set --help).
+std::string settingsHelp() {
+    std::string out = "Settings (fima config list shows values, rules and descriptions):";
+    std::string_view group;
+    for (const auto& spec : server::settingSpecs()) {
+        if (server::settingGroup(spec.key) != group) {
+            group = server::settingGroup(spec.key);
+            out += "\n  " + std::string(server::settingGroupLabel(group)) + ":";
+        }
+        std::string line = "\n    " + spec.key;
+        line.resize(std::max<std::size_t>(line.size() + 1, 35), ' ');
+        line += spec.label + (spec.unit.empty() ? "" : " (" + spec.unit + ")");
+        if (spec.apply == server::SettingApply::Live) line += "; live in the web UI";
+        out += line;
+    }
+    return out;
 }
 
 int runGet(const ConfigArgs& a) {
@@ -470,7 +497,7 @@ struct Collisions {
 };
 
 Expected<Collisions> collisionsOf(const Store& store) {
-    auto k = store.settingInt("detector.id_count");
+    auto k = store.setting(server::setting::kDetectorIdCount);
     if (!k) return k.error();
     Collisions c;
     c.id_count = static_cast<int>(*k);
@@ -503,7 +530,7 @@ int runMarkersList(const ConfigArgs& a) {
     return withStore(a, Access::Read, [&](const Store& store) {
         auto list = store.markers();
         if (!list) return fail(list.error());
-        auto k = store.settingInt("detector.id_count");
+        auto k = store.setting(server::setting::kDetectorIdCount);
         if (!k) return fail(k.error());
         if (a.csv) {
             std::cout << "payload,name,note\n";
@@ -790,7 +817,9 @@ void addConfigCommand(CLI::App& app, int& exit_code) {
     set->add_option("value", a->value, "Value as the setting's type: 30, 2.5, true/false, text; JSON for JSON settings")
         ->required();
     set->footer("A value the setting's rule refuses is not stored (exit code 2). A running fima serve reads its "
-                "settings at start: the change applies at its next start.");
+                "settings at start: the change applies at its next start (the web UI applies those marked live at "
+                "once).\n\n" +
+                settingsHelp());
     auto* reset = command(config, "reset", "Forget one setting's stored value: its default applies again", runReset);
     reset->add_option("key", a->key, "Setting key")->required();
     reset->footer("A running fima serve reads its settings at start: the change applies at its next start.");

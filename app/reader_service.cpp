@@ -5,6 +5,7 @@
 #include <spdlog/spdlog.h>
 
 #include <algorithm>
+#include <array>
 #include <boost/asio/ip/address.hpp>
 #include <boost/asio/post.hpp>
 #include <filesystem>
@@ -28,28 +29,12 @@
 #include "server/net/reader_result_from_frame.hpp"
 
 namespace fima::app {
+namespace setting = server::setting;
 namespace {
 
 std::int64_t nowMs() {
     return std::chrono::duration_cast<std::chrono::milliseconds>(std::chrono::system_clock::now().time_since_epoch())
         .count();
-}
-
-template <typename T>
-T settingOr(const server::Store& store, std::string_view key, T fallback) {
-    if constexpr (std::is_same_v<T, bool>) {
-        const auto v = store.settingBool(key);
-        return v ? *v : fallback;
-    } else if constexpr (std::is_integral_v<T>) {
-        const auto v = store.settingInt(key);
-        return v ? static_cast<T>(*v) : fallback;
-    } else if constexpr (std::is_same_v<T, double>) {
-        const auto v = store.settingDouble(key);
-        return v ? *v : fallback;
-    } else {
-        const auto v = store.settingString(key);
-        return v ? *v : fallback;
-    }
 }
 
 } // namespace
@@ -109,9 +94,8 @@ Status ReaderService::start() {
     // The event log's retention clock starts from the log's end, before this run writes to it.
     const auto log_end = store_->eventLogEnd();
     retention_.emplace(log_end ? *log_end : server::EventLogEnd{}, nowMs(), started_);
-    if (auto level = server::parseEventLevel(settingOr<std::string>(*store_, "log.level", "info")))
-        min_log_level_ = *level;
-    flush_interval_ = std::chrono::seconds(settingOr(*store_, "counters.flush_interval_s", 10));
+    if (auto level = server::parseEventLevel(store_->get(setting::kLogLevel))) min_log_level_ = *level;
+    flush_interval_ = std::chrono::seconds(store_->get(setting::kCountersFlushIntervalS));
     logEvent(server::EventLevel::Info, "service", "starting, store " + options_.db);
     if (store_->readOnly())
         logEvent(server::EventLevel::Warning, "store",
@@ -121,40 +105,40 @@ Status ReaderService::start() {
         store_problem_ = c.problem;
         logEvent(server::EventLevel::Error, "store", options_.db + ": " + c.problem);
     }
-    if (const auto mode = settingOr<std::string>(*store_, "detector.mode", "dah"); mode != "dah")
+    if (const auto mode = store_->get(setting::kDetectorMode); mode != "dah")
         logEvent(server::EventLevel::Warning, "detector",
                  "detector.mode '" + mode + "' is for `fima detect`; the service reads DAH patterns");
 
     // Settings: the command line wins over the store for this run.
-    const std::string bind_web = options_.bind.value_or(settingOr<std::string>(*store_, "web.bind", "127.0.0.1"));
-    const std::string bind_modbus = options_.bind.value_or(settingOr<std::string>(*store_, "modbus.bind", "127.0.0.1"));
-    const int modbus_port = options_.modbus_port.value_or(settingOr(*store_, "modbus.port", 1502));
-    const std::string bind_stream = options_.bind.value_or(settingOr<std::string>(*store_, "stream.bind", "127.0.0.1"));
-    const int stream_port = options_.stream_port.value_or(settingOr(*store_, "stream.port", 5020));
+    const std::string bind_web = options_.bind.value_or(store_->get(setting::kWebBind));
+    const std::string bind_modbus = options_.bind.value_or(store_->get(setting::kModbusBind));
+    const int modbus_port = options_.modbus_port.value_or(store_->get(setting::kModbusPort));
+    const std::string bind_stream = options_.bind.value_or(store_->get(setting::kStreamBind));
+    const int stream_port = options_.stream_port.value_or(store_->get(setting::kStreamPort));
 
     if (auto s = openCamera(); !s) return s.error();
 
     server::PipelineOptions po;
     po.workers = options_.workers;
-    po.detector.id_count = settingOr(*store_, "detector.id_count", po.detector.id_count);
-    po.detector.max_hamming = settingOr(*store_, "detector.max_hamming", po.detector.max_hamming);
-    po.detector.min_marker_side_px = settingOr(*store_, "detector.min_marker_side_px", po.detector.min_marker_side_px);
+    po.detector.id_count = store_->get(setting::kDetectorIdCount);
+    po.detector.max_hamming = store_->get(setting::kDetectorMaxHamming);
+    po.detector.min_marker_side_px = store_->get(setting::kDetectorMinMarkerSidePx);
     pipeline_ = std::make_unique<server::FramePipeline>(po, bus_);
     server::StreamConfig sc;
     sc.name = source_->id();
-    sc.pose.pattern_size_mm = settingOr(*store_, "pattern.size_mm", 50.0);
+    sc.pose.pattern_size_mm = store_->get(setting::kPatternSizeMm);
     if (replay_calibration_) {
         if (auto cal = calib::calibrationFromJson(*replay_calibration_); !cal)
             return invalidArgument("replay: calibration.json: " + cal.error().message);
         logEvent(server::EventLevel::Info, "calibration", "using the replay's own calibration.json");
     }
     loadPoseRule(sc.pose);
-    sc.pose.tracks.enabled = settingOr(*store_, "detector.tracked_reads", true);
-    sc.pose.tracks.max_frames = settingOr(*store_, "detector.track_max_frames", sc.pose.tracks.max_frames);
+    sc.pose.tracks.enabled = store_->get(setting::kDetectorTrackedReads);
+    sc.pose.tracks.max_frames = store_->get(setting::kDetectorTrackMaxFrames);
     pose_base_ = sc.pose;
     stream_ = pipeline_->addStream(sc);
     updatePose(); // the intrinsics, for the camera's format
-    identify_by_ids_ = settingOr(*store_, "detector.identify_by_aruco_pair", true);
+    identify_by_ids_ = store_->get(setting::kDetectorIdentifyByArucoPair);
     id_count_ = po.detector.id_count;
     loadRegistry();
 
@@ -175,7 +159,7 @@ Status ReaderService::start() {
     modbus_feed_ = bus_.subscribe(
         4, [this] { boost::asio::post(io_, [this] { feedModbus(); }); }, server::Pixels::Drop);
     if (auto s = startStream(bind_stream, stream_port); !s) return s.error();
-    const int web_port = options_.web_port.value_or(settingOr(*store_, "web.port", 8080));
+    const int web_port = options_.web_port.value_or(store_->get(setting::kWebPort));
     if (auto s = startWeb(bind_web, web_port); !s) return s.error();
 
     if (options_.recordings && !options_.recordings->empty()) {
@@ -183,8 +167,8 @@ Status ReaderService::start() {
         ro.directory = *options_.recordings;
         ro.save_on_no_read = true;
         ro.calibration = calibration_file_; // a replay of a recording gives the same poses
-        ro.max_bytes = settingOr<std::uint64_t>(*store_, "recordings.max_mb", 512) << 20;
-        ro.keep_free_bytes = settingOr<std::uint64_t>(*store_, "recordings.keep_free_mb", 256) << 20;
+        ro.max_bytes = static_cast<std::uint64_t>(store_->get(setting::kRecordingsMaxMb)) << 20;
+        ro.keep_free_bytes = static_cast<std::uint64_t>(store_->get(setting::kRecordingsKeepFreeMb)) << 20;
         auto rec = server::FrameRecorder::create(ro, bus_);
         if (!rec) return rec.error();
         recorder_ = std::move(*rec);
@@ -384,8 +368,8 @@ void ReaderService::queueLiveSettings(const server::SettingMap& changed) {
     const std::lock_guard lock(live_settings_mutex_);
     for (const auto& [key, value] : changed)
         live_settings_[key] = value;
-    if (auto level = changed.find("log.level"); level != changed.end() && level->second.is_string()) {
-        if (auto l = server::parseEventLevel(level->second.get<std::string>())) min_log_level_ = *l;
+    if (auto level = server::findValue(changed, setting::kLogLevel); level && *level) {
+        if (auto l = server::parseEventLevel(**level)) min_log_level_ = *l;
     }
 }
 
@@ -404,9 +388,14 @@ void ReaderService::applyLiveSettings() {
         const server::CaptureSettings& after = control_->settings();
         if (after.width != before.width || after.height != before.height || after.fps != before.fps) formatChanged();
     }
-    const bool rule = std::any_of(changed.begin(), changed.end(), [](const auto& kv) {
-        return kv.first.starts_with("pose.") || kv.first.starts_with("docking.");
-    });
+    // What loadPoseRule reads.
+    static constexpr std::array kPoseRule{setting::kPoseMaxPositionSdMm.name,  setting::kPoseMaxRotationSdDeg.name,
+                                          setting::kPoseMaxRmsPx.name,         setting::kPoseMinCorners.name,
+                                          setting::kPoseMinSpread.name,        setting::kPoseMaxAmbiguityDeg.name,
+                                          setting::kDockingMaxXSdMm.name,      setting::kDockingMaxYSdMm.name,
+                                          setting::kDockingMaxThetaSdDeg.name, setting::kDockingGeometry.name};
+    const bool rule = std::any_of(kPoseRule.begin(), kPoseRule.end(),
+                                  [&](std::string_view key) { return changed.find(key) != changed.end(); });
     if (rule) {
         loadPoseRule(pose_base_);
         updatePose();
@@ -417,20 +406,18 @@ void ReaderService::applyLiveSettings() {
 // The validity rule, the docking limits and the docking geometry from the store (docs/pose.md).
 void ReaderService::loadPoseRule(server::PoseConfig& pc) const {
     pose::ValidityRule& r = pc.tracker.pose.validity;
-    r.max_position_sd_mm = settingOr(*store_, "pose.max_position_sd_mm", r.max_position_sd_mm);
-    r.max_rotation_sd_deg = settingOr(*store_, "pose.max_rotation_sd_deg", r.max_rotation_sd_deg);
-    r.max_rms_px = settingOr(*store_, "pose.max_rms_px", r.max_rms_px);
-    r.min_points = settingOr(*store_, "pose.min_corners", r.min_points);
-    r.min_spread = settingOr(*store_, "pose.min_spread", r.min_spread);
-    r.max_ambiguity_deg = settingOr(*store_, "pose.max_ambiguity_deg", r.max_ambiguity_deg);
+    r.max_position_sd_mm = store_->get(setting::kPoseMaxPositionSdMm);
+    r.max_rotation_sd_deg = store_->get(setting::kPoseMaxRotationSdDeg);
+    r.max_rms_px = store_->get(setting::kPoseMaxRmsPx);
+    r.min_points = store_->get(setting::kPoseMinCorners);
+    r.min_spread = store_->get(setting::kPoseMinSpread);
+    r.max_ambiguity_deg = store_->get(setting::kPoseMaxAmbiguityDeg);
     pose::DockingLimits& d = pc.docking_limits;
-    d.max_x_sd_mm = settingOr(*store_, "docking.max_x_sd_mm", d.max_x_sd_mm);
-    d.max_y_sd_mm = settingOr(*store_, "docking.max_y_sd_mm", d.max_y_sd_mm);
-    d.max_theta_sd_deg = settingOr(*store_, "docking.max_theta_sd_deg", d.max_theta_sd_deg);
+    d.max_x_sd_mm = store_->get(setting::kDockingMaxXSdMm);
+    d.max_y_sd_mm = store_->get(setting::kDockingMaxYSdMm);
+    d.max_theta_sd_deg = store_->get(setting::kDockingMaxThetaSdDeg);
     pc.docking.reset();
-    if (auto geometry = store_->setting("docking.geometry"); geometry) {
-        if (auto g = pose::dockingGeometryFromJson(*geometry)) pc.docking = *g;
-    }
+    if (auto g = pose::dockingGeometryFromJson(store_->get(setting::kDockingGeometry))) pc.docking = *g;
 }
 
 Expected<std::string> ReaderService::changeCameraFormat(int width, int height, double fps) {
@@ -564,7 +551,7 @@ void ReaderService::updatePose() {
 }
 
 Status ReaderService::openCamera() {
-    const std::string camera = options_.camera.value_or(settingOr<std::string>(*store_, "camera.device", "sim"));
+    const std::string camera = options_.camera.value_or(store_->get(setting::kCameraDevice));
     const bool simulated = camera == "sim" || camera.empty();
     // The fill light (light.driver, read at start): a GPIO or PWM light that cannot be opened is
     // no reason to stop: the service runs without one and says so (status, event log, fault bit).
@@ -599,12 +586,12 @@ Status ReaderService::openCamera() {
     if (simulated) {
         auto light = simulated_light ? std::make_unique<server::SimulatedLight>() : nullptr;
         server::SimulatedCameraOptions o;
-        o.fps = settingOr(*store_, "camera.fps", 60);
-        o.exposure_us = settingOr(*store_, "camera.exposure_us", 2000);
+        o.fps = store_->get(setting::kCameraFps);
+        o.exposure_us = store_->get(setting::kCameraExposureUs);
         auto cam = std::make_unique<server::SimulatedCamera>(o, light.get());
         server::CameraSettings size; // its model scaled to the stored size, before anything is rendered
-        size.width = settingOr(*store_, "camera.width", 1280);
-        size.height = settingOr(*store_, "camera.height", 720);
+        size.width = store_->get(setting::kCameraWidth);
+        size.height = store_->get(setting::kCameraHeight);
         if (auto s = cam->apply(size); !s)
             logEvent(server::EventLevel::Warning, "camera", "the stored size is not applied: " + s.error().message);
         sim_ = cam.get();
@@ -623,11 +610,11 @@ Status ReaderService::openCamera() {
     } else {
         server::V4l2Options o;
         o.device = camera;
-        o.width = settingOr(*store_, "camera.width", 1280);
-        o.height = settingOr(*store_, "camera.height", 720);
-        o.fps = settingOr(*store_, "camera.fps", 60);
-        o.exposure_us = settingOr(*store_, "camera.exposure_us", 2000);
-        o.gain_db = settingOr(*store_, "camera.gain_db", 0.0);
+        o.width = store_->get(setting::kCameraWidth);
+        o.height = store_->get(setting::kCameraHeight);
+        o.fps = store_->get(setting::kCameraFps);
+        o.exposure_us = store_->get(setting::kCameraExposureUs);
+        o.gain_db = store_->get(setting::kCameraGainDb);
         // A GPIO light strobes at each exposure start where the driver sends frame-sync events.
         if (driver->driver == server::LightDriver::Gpio) o.frame_sync_light = light_.get();
         source_ = std::make_unique<server::V4l2Camera>(o);
@@ -650,7 +637,7 @@ Status ReaderService::openCamera() {
         if (!settings) {
             logEvent(server::EventLevel::Warning, "camera",
                      "stored camera settings unusable: " + settings.error().message);
-            settings = server::CaptureSettings{};
+            settings = server::defaultCaptureSettings();
         }
         control_ = std::make_unique<server::CaptureControl>(*source_, light_.get(), server::ExposureControlOptions{});
         for (const auto& problem : control_->start(*settings))
@@ -902,11 +889,10 @@ void ReaderService::scheduleHousekeeping() {
 
 void ReaderService::pruneEventLog() {
     const auto end = store_->eventLogEnd();
-    const auto days = store_->settingInt("log.retention_days");
-    const auto rows = store_->settingInt("log.max_rows");
-    if (!end || !days || !rows) return spdlog::warn("store: event retention skipped: the store cannot be read");
-    const auto age = retention_->limit(std::chrono::steady_clock::now(), end->last_id, std::chrono::hours(24) * *days);
-    const auto r = store_->pruneEvents(age, *rows);
+    if (!end) return spdlog::warn("store: event retention skipped: the store cannot be read");
+    const auto days = store_->get(setting::kLogRetentionDays);
+    const auto age = retention_->limit(std::chrono::steady_clock::now(), end->last_id, std::chrono::hours(24) * days);
+    const auto r = store_->pruneEvents(age, store_->get(setting::kLogMaxRows));
     if (!r) return spdlog::warn("store: event retention failed: {}", r.error().message);
     if (r->deleted_by_age + r->deleted_by_count > 0)
         spdlog::info("store: event retention deleted {} events older than log.retention_days, {} beyond log.max_rows",

@@ -13,18 +13,10 @@
 namespace fima::app {
 namespace {
 
-web::LiveViewOptions liveOptions(const server::Store& store) {
-    web::LiveViewOptions o;
-    if (auto v = store.settingInt("web.stream_fps")) o.stream_fps = static_cast<double>(*v);
-    if (auto v = store.settingInt("web.stream_width")) o.stream_width = static_cast<int>(*v);
-    if (auto v = store.settingInt("web.jpeg_quality")) o.jpeg_quality = static_cast<int>(*v);
-    return o;
-}
-
 // The names the Host header may carry: the setting's and this machine's host name.
 std::vector<std::string> hostNames(const server::Store& store) {
     std::vector<std::string> names;
-    if (auto v = store.settingString("web.host_names")) {
+    if (auto v = store.setting(server::setting::kWebHostNames)) {
         std::size_t start = 0;
         while (start <= v->size()) {
             const auto end = std::min(v->find(',', start), v->size());
@@ -40,7 +32,7 @@ std::vector<std::string> hostNames(const server::Store& store) {
 } // namespace
 
 WebUi::WebUi(boost::asio::io_context& io, server::Store& store, server::ResultBus& bus, WebUiOptions options)
-    : io_(io), store_(store), options_(std::move(options)), auth_(store), live_(bus, liveOptions(store)),
+    : io_(io), store_(store), options_(std::move(options)), auth_(store), live_(bus, web::liveViewOptions(store)),
       router_(auth_) {
     web::WebBackend backend;
     backend.store = &store_;

@@ -22,6 +22,7 @@ namespace {
 
 using nlohmann::json;
 using server::SettingMap;
+namespace setting = server::setting;
 
 constexpr std::size_t kUploadLimit = std::size_t{16} * 1024 * 1024; // images, calibration files
 constexpr std::size_t kRestoreLimit = std::size_t{8} * 1024 * 1024; // a configuration backup
@@ -91,7 +92,10 @@ json settingJson(const server::SettingState& s) {
            {"rule", server::describeRule(spec)},
            {"unit", spec.unit},
            {"description", spec.description},
-           {"applies", appliesLive(spec.key) ? "live" : "restart"}};
+           {"label", spec.label},
+           {"group", server::settingGroup(spec.key)},
+           {"group_label", server::settingGroupLabel(server::settingGroup(spec.key))},
+           {"applies", server::settingApplyName(spec.apply)}};
     if (spec.type == server::SettingType::Int || spec.type == server::SettingType::Double) {
         j["min"] = spec.min;
         j["max"] = spec.max;
@@ -167,21 +171,11 @@ std::string fileStem(std::string_view payload) {
 
 } // namespace
 
-bool appliesLive(std::string_view key) {
-    static constexpr std::array kLive{"camera.width",
-                                      "camera.height",
-                                      "camera.fps",
-                                      "camera.exposure_us",
-                                      "camera.exposure_mode",
-                                      "camera.gain_db",
-                                      "light.mode",
-                                      "light.brightness_percent",
-                                      "light.strobe_us",
-                                      "web.stream_fps",
-                                      "web.stream_width",
-                                      "web.jpeg_quality",
-                                      "log.level"};
-    return std::find(kLive.begin(), kLive.end(), key) != kLive.end();
+LiveViewOptions liveViewOptions(const server::Store& store, LiveViewOptions base) {
+    base.stream_fps = static_cast<double>(store.get(setting::kWebStreamFps));
+    base.stream_width = static_cast<int>(store.get(setting::kWebStreamWidth));
+    base.jpeg_quality = static_cast<int>(store.get(setting::kWebJpegQuality));
+    return base;
 }
 
 WebApi::WebApi(WebBackend backend, Authenticator& auth) : backend_(std::move(backend)), auth_(auth) {}
@@ -442,29 +436,14 @@ Response WebApi::getSettings(RequestContext& /*ctx*/) {
 }
 
 void WebApi::notifySettings(const SettingMap& changed) const {
-    if (backend_.live) {
-        LiveViewOptions o = backend_.live->options();
-        auto number = [&](const char* key, auto& field) {
-            using Field = std::remove_reference_t<decltype(field)>;
-            if (auto v = backend_.store->setting(key); v && v->is_number()) field = v->template get<Field>();
-        };
-        number("web.stream_fps", o.stream_fps);
-        number("web.stream_width", o.stream_width);
-        number("web.jpeg_quality", o.jpeg_quality);
-        backend_.live->setOptions(o);
-    }
+    if (backend_.live) backend_.live->setOptions(liveViewOptions(*backend_.store, backend_.live->options()));
     if (backend_.apply_settings) backend_.apply_settings(changed);
 }
 
-namespace {
-bool isFormatKey(std::string_view key) {
-    return key == "camera.width" || key == "camera.height" || key == "camera.fps";
-}
-} // namespace
-
 Expected<std::optional<WebApi::CameraFormat>> WebApi::formatChange(const SettingMap& changed) const {
     if (!backend_.change_camera_format ||
-        std::none_of(changed.begin(), changed.end(), [](const auto& kv) { return isFormatKey(kv.first); })) {
+        !(server::holds(changed, setting::kCameraWidth) || server::holds(changed, setting::kCameraHeight) ||
+          server::holds(changed, setting::kCameraFps))) {
         return std::optional<CameraFormat>();
     }
     // A store that cannot keep the change must not change the camera either.
@@ -479,8 +458,9 @@ Expected<std::optional<WebApi::CameraFormat>> WebApi::formatChange(const Setting
     }
     if (auto s = server::validateSettings(effective); !s) return s.error();
     const auto format = [](const SettingMap& m) {
-        return CameraFormat{m.at("camera.width").get<int>(), m.at("camera.height").get<int>(),
-                            m.at("camera.fps").get<double>()};
+        return CameraFormat{static_cast<int>(server::valueIn(m, setting::kCameraWidth)),
+                            static_cast<int>(server::valueIn(m, setting::kCameraHeight)),
+                            static_cast<double>(server::valueIn(m, setting::kCameraFps))};
     };
     const CameraFormat next = format(effective);
     const CameraFormat now = format(*stored);
@@ -525,7 +505,7 @@ Response WebApi::putSettings(RequestContext& ctx) {
     notifySettings(values);
     json applied = json::object();
     for (const auto& [key, value] : values)
-        applied[key] = appliesLive(key) ? "live" : "restart";
+        applied[key] = server::settingApplyName(server::findSetting(key)->apply); // stored: a known key
     json out{{"ok", true}, {"applies", applied}};
     if (!note.empty()) out["note"] = note;
     return jsonResponse(out);
@@ -623,9 +603,7 @@ Response WebApi::deleteCalibration(RequestContext& ctx) {
 Response WebApi::listMarkers(RequestContext& /*ctx*/) {
     auto list = backend_.store->markers();
     if (!list) return fromError(list.error());
-    const int k = static_cast<int>(backend_.store->settingInt("detector.id_count").ok()
-                                       ? *backend_.store->settingInt("detector.id_count")
-                                       : marker::kDefaultIdCount);
+    const int k = static_cast<int>(backend_.store->get(setting::kDetectorIdCount));
     json out = json::array();
     for (const auto& m : *list) {
         json j{{"payload", m.payload},
@@ -718,7 +696,7 @@ Response WebApi::renderMarker(RequestContext& ctx) {
         if (!v || *v < 5 || *v > 2000) return errorResponse(http::status::bad_request, "size_mm: 5 to 2000");
         req.size_mm = *v;
     }
-    if (auto k = backend_.store->settingInt("detector.id_count")) req.id_count = static_cast<int>(*k);
+    req.id_count = static_cast<int>(backend_.store->get(setting::kDetectorIdCount));
     const std::string format = ctx.queryValue("format") ? *ctx.queryValue("format") : "svg";
     double dpi = 300;
     if (const auto* d = ctx.queryValue("dpi")) {

@@ -60,8 +60,9 @@ struct WebBackend {
     std::function<void()> setup_done;
 };
 
-// Whether a stored setting takes effect at once ("live") or at the next start ("restart").
-[[nodiscard]] bool appliesLive(std::string_view key);
+// The live view's options from the store's web.stream_fps, web.stream_width and web.jpeg_quality
+// (the rest from `base`).
+[[nodiscard]] LiveViewOptions liveViewOptions(const server::Store& store, LiveViewOptions base = {});
 
 inline constexpr std::size_t kMaxWizardViews = 60;
 

@@ -1,20 +1,8 @@
 #include "server/light/capture_control.hpp"
 
-#include <cmath>
-#include <tuple>
+#include <cassert>
 
 namespace fima::server {
-namespace {
-
-Expected<double> numberIn(const nlohmann::json& v, std::string_view key, double lo, double hi) {
-    if (!v.is_number() || !std::isfinite(v.get<double>()) || v.get<double>() < lo || v.get<double>() > hi) {
-        return invalidArgument(std::string(key) + " must be a number in " + std::to_string(lo) + ".." +
-                               std::to_string(hi));
-    }
-    return v.get<double>();
-}
-
-} // namespace
 
 std::optional<LightMode> parseLightMode(std::string_view name) {
     if (name == "off") return LightMode::Off;
@@ -23,57 +11,39 @@ std::optional<LightMode> parseLightMode(std::string_view name) {
     return std::nullopt;
 }
 
+// Each value is checked by the settings schema (server/store/settings.cpp), whose error names the
+// key and its rule.
 Expected<CaptureSettings> captureSettingsFrom(const SettingMap& values, CaptureSettings base) {
+    namespace key = setting;
     CaptureSettings s = base;
-    if (auto it = values.find("camera.exposure_us"); it != values.end()) {
-        auto v = numberIn(it->second, it->first, 10, 100000);
-        if (!v) return v.error();
-        s.exposure_us = *v;
-    }
-    if (auto it = values.find("camera.gain_db"); it != values.end()) {
-        auto v = numberIn(it->second, it->first, 0, 48);
-        if (!v) return v.error();
-        s.gain_db = *v;
-    }
-    if (auto it = values.find("camera.exposure_mode"); it != values.end()) {
-        const auto& v = it->second;
-        if (!v.is_string() || (v.get<std::string>() != "auto" && v.get<std::string>() != "manual"))
-            return invalidArgument("camera.exposure_mode must be \"auto\" or \"manual\"");
-        s.auto_exposure = v.get<std::string>() == "auto";
-    }
-    if (auto it = values.find("light.mode"); it != values.end()) {
-        const auto mode = it->second.is_string() ? parseLightMode(it->second.get<std::string>()) : std::nullopt;
-        if (!mode) return invalidArgument("light.mode must be \"off\", \"on\" or \"strobe\"");
-        s.light_mode = *mode;
-    }
-    if (auto it = values.find("light.brightness_percent"); it != values.end()) {
-        auto v = numberIn(it->second, it->first, 0, 100);
-        if (!v) return v.error();
-        s.brightness = *v / 100.0;
-    }
-    if (auto it = values.find("light.strobe_us"); it != values.end()) {
-        auto v = numberIn(it->second, it->first, 10, 100000);
-        if (!v) return v.error();
-        s.strobe_width = std::chrono::microseconds(std::llround(*v));
-    }
-    // The store's ranges (server/store/settings.cpp).
-    for (auto [key, field, lo, hi] :
-         {std::tuple{"camera.width", &s.width, 160, 4096}, std::tuple{"camera.height", &s.height, 120, 3072}}) {
-        if (auto it = values.find(key); it != values.end()) {
-            if (!it->second.is_number_integer() || it->second.get<std::int64_t>() < lo ||
-                it->second.get<std::int64_t>() > hi) {
-                return invalidArgument(std::string(key) + " must be an integer in " + std::to_string(lo) + ".." +
-                                       std::to_string(hi));
-            }
-            *field = it->second.get<int>();
-        }
-    }
-    if (auto it = values.find("camera.fps"); it != values.end()) {
-        auto v = numberIn(it->second, it->first, 1, 240);
-        if (!v) return v.error();
-        s.fps = *v;
-    }
+    std::optional<Error> error;
+    // Sets `field` from `values`' value of `k` (converted by `as`), or keeps the first error.
+    const auto take = [&](auto k, auto& field, auto as) {
+        auto v = findValue(values, k);
+        if (!v)
+            error = error ? error : std::optional{v.error()};
+        else if (*v)
+            field = as(**v);
+    };
+    const auto same = [](auto v) { return v; };
+    take(key::kCameraExposureUs, s.exposure_us, [](std::int64_t v) { return static_cast<double>(v); });
+    take(key::kCameraGainDb, s.gain_db, same);
+    take(key::kCameraExposureMode, s.auto_exposure, [](const std::string& v) { return v == "auto"; });
+    take(key::kLightMode, s.light_mode,
+         [](const std::string& v) { return parseLightMode(v).value_or(LightMode::Off); });
+    take(key::kLightBrightnessPercent, s.brightness, [](std::int64_t v) { return static_cast<double>(v) / 100.0; });
+    take(key::kLightStrobeUs, s.strobe_width, [](std::int64_t v) { return std::chrono::microseconds(v); });
+    take(key::kCameraWidth, s.width, [](std::int64_t v) { return static_cast<int>(v); });
+    take(key::kCameraHeight, s.height, [](std::int64_t v) { return static_cast<int>(v); });
+    take(key::kCameraFps, s.fps, [](std::int64_t v) { return static_cast<double>(v); });
+    if (error) return *error;
     return s;
+}
+
+CaptureSettings defaultCaptureSettings() {
+    auto s = captureSettingsFrom(defaultSettings());
+    assert(s.ok()); // the defaults pass their own rules (the settings tests check every one)
+    return *s;
 }
 
 CaptureControl::CaptureControl(FrameSource& camera, FillLight* light, ExposureControlOptions loop)
@@ -145,21 +115,21 @@ std::vector<std::string> CaptureControl::apply(const SettingMap& changed) {
     }
     // Manual mode keeps the exposure and brightness stored; switching to it goes back to them.
     const bool to_manual = before.auto_exposure && !settings_.auto_exposure;
-    if (changed.contains("camera.exposure_us") || to_manual) {
+    if (holds(changed, setting::kCameraExposureUs) || to_manual) {
         CameraSettings cs;
         cs.exposure_us = settings_.exposure_us;
         const std::size_t n = problems.size();
         applyCamera(cs, problems);
         if (problems.size() == n) exposure_.exposure_us = settings_.exposure_us;
     }
-    if (changed.contains("camera.gain_db")) {
+    if (holds(changed, setting::kCameraGainDb)) {
         CameraSettings cs;
         cs.gain_db = settings_.gain_db;
         applyCamera(cs, problems);
     }
-    if (changed.contains("light.brightness_percent") || to_manual) exposure_.brightness = settings_.brightness;
-    if (changed.contains("light.mode") || changed.contains("light.strobe_us") ||
-        changed.contains("light.brightness_percent") || to_manual) {
+    if (holds(changed, setting::kLightBrightnessPercent) || to_manual) exposure_.brightness = settings_.brightness;
+    if (holds(changed, setting::kLightMode) || holds(changed, setting::kLightStrobeUs) ||
+        holds(changed, setting::kLightBrightnessPercent) || to_manual) {
         applyLight(problems);
     }
     return problems;

@@ -23,23 +23,27 @@ namespace fima::server {
 enum class LightMode { Off, On, Strobe };
 [[nodiscard]] std::optional<LightMode> parseLightMode(std::string_view name); // "off", "on", "strobe"
 
+// The settings' own defaults are the schema's: defaultCaptureSettings() (a value-initialised one is
+// all zeros, not a usable setting).
 struct CaptureSettings {
-    double exposure_us = 2000;
+    double exposure_us = 0;
     double gain_db = 0;
-    bool auto_exposure = true; // camera.exposure_mode "auto": the loop moves exposure and brightness
-    LightMode light_mode = LightMode::Strobe;
-    double brightness = 0.8; // 0..1
-    std::chrono::microseconds strobe_width{2000};
+    bool auto_exposure = false; // camera.exposure_mode "auto": the loop moves exposure and brightness
+    LightMode light_mode = LightMode::Off;
+    double brightness = 0; // 0..1
+    std::chrono::microseconds strobe_width{0};
     // The format asked of the camera (camera.width, camera.height, camera.fps).
-    int width = 1280;
-    int height = 720;
-    double fps = 60;
+    int width = 0;
+    int height = 0;
+    double fps = 0;
 };
 
 // The settings of `values` (a store's settings, as Store::settings() gives them; missing keys
 // keep `base`'s). Errors: a value of the wrong type or out of range (the store validates them
 // first; this is for callers that did not).
 [[nodiscard]] Expected<CaptureSettings> captureSettingsFrom(const SettingMap& values, CaptureSettings base = {});
+// The settings schema's defaults (camera.exposure_us 2000, light.mode strobe, ...).
+[[nodiscard]] CaptureSettings defaultCaptureSettings();
 
 class CaptureControl {
   public:

@@ -10,15 +10,6 @@ constexpr std::array kDrivers{std::pair{LightDriver::Auto, "auto"}, std::pair{Li
                               std::pair{LightDriver::Simulated, "simulated"}, std::pair{LightDriver::Gpio, "gpio"},
                               std::pair{LightDriver::Pwm, "pwm"}};
 
-Expected<unsigned> unsignedIn(const SettingMap& values, const char* key, unsigned fallback, unsigned max) {
-    const auto it = values.find(key);
-    if (it == values.end()) return fallback;
-    if (!it->second.is_number_integer() || it->second.get<std::int64_t>() < 0 || it->second.get<std::int64_t>() > max) {
-        return invalidArgument(std::string(key) + " must be an integer in 0.." + std::to_string(max));
-    }
-    return it->second.get<unsigned>();
-}
-
 } // namespace
 
 std::string_view lightDriverName(LightDriver driver) {
@@ -27,36 +18,29 @@ std::string_view lightDriverName(LightDriver driver) {
     return "?";
 }
 
+// Each value is checked by the settings schema, whose error names the key and its rule.
 Expected<LightDriverOptions> lightDriverFrom(const SettingMap& values) {
     LightDriverOptions o;
-    if (auto it = values.find("light.driver"); it != values.end()) {
-        bool known = false;
-        for (const auto& [d, name] : kDrivers) {
-            if (it->second.is_string() && it->second.get<std::string>() == name) {
-                o.driver = d;
-                known = true;
-            }
-        }
-        if (!known) return invalidArgument("light.driver must be one of auto, none, simulated, gpio, pwm");
+    auto driver = findValue(values, setting::kLightDriver);
+    if (!driver) return driver.error();
+    if (*driver) {
+        for (const auto& [d, name] : kDrivers)
+            if (**driver == name) o.driver = d;
     }
-    if (auto it = values.find("light.gpio_chip"); it != values.end()) {
-        if (!it->second.is_string() || it->second.get<std::string>().empty())
-            return invalidArgument("light.gpio_chip must be a chip name");
-        o.gpio.chip = it->second.get<std::string>();
-    }
-    auto line = unsignedIn(values, "light.gpio_line", o.gpio.offset, 1023);
-    if (!line) return line.error();
-    o.gpio.offset = *line;
-    if (auto it = values.find("light.gpio_active_low"); it != values.end()) {
-        if (!it->second.is_boolean()) return invalidArgument("light.gpio_active_low must be true or false");
-        o.gpio.active_low = it->second.get<bool>();
-    }
-    auto chip = unsignedIn(values, "light.pwm_chip", o.pwm.chip, 63);
-    if (!chip) return chip.error();
-    o.pwm.chip = *chip;
-    auto channel = unsignedIn(values, "light.pwm_channel", o.pwm.channel, 63);
-    if (!channel) return channel.error();
-    o.pwm.channel = *channel;
+    auto chip = findValue(values, setting::kLightGpioChip);
+    auto line = findValue(values, setting::kLightGpioLine);
+    auto active_low = findValue(values, setting::kLightGpioActiveLow);
+    auto pwm_chip = findValue(values, setting::kLightPwmChip);
+    auto pwm_channel = findValue(values, setting::kLightPwmChannel);
+    for (const auto* e :
+         {chip ? nullptr : &chip.error(), line ? nullptr : &line.error(), active_low ? nullptr : &active_low.error(),
+          pwm_chip ? nullptr : &pwm_chip.error(), pwm_channel ? nullptr : &pwm_channel.error()})
+        if (e != nullptr) return *e;
+    if (*chip) o.gpio.chip = **chip;
+    if (*line) o.gpio.offset = static_cast<unsigned>(**line);
+    if (*active_low) o.gpio.active_low = **active_low;
+    if (*pwm_chip) o.pwm.chip = static_cast<unsigned>(**pwm_chip);
+    if (*pwm_channel) o.pwm.channel = static_cast<unsigned>(**pwm_channel);
     return o;
 }
 

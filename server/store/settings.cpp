@@ -3,6 +3,7 @@
 #include <arpa/inet.h>
 
 #include <algorithm>
+#include <array>
 #include <cctype>
 #include <cmath>
 
@@ -68,11 +69,20 @@ Expected<json> checkDockingGeometry(const json& value) {
     return pose::toJson(*geometry); // normalised: every field present
 }
 
-SettingSpec intSetting(std::string key, std::int64_t def, double min, double max, std::string unit,
-                       std::string description) {
+// What every spec has: its key (from its typed constant), label and when a change applies.
+template <typename T>
+SettingSpec spec(SettingKey<T> key, std::string label, SettingApply apply, SettingType type) {
     SettingSpec s;
-    s.key = std::move(key);
-    s.type = SettingType::Int;
+    s.key = std::string(key.name);
+    s.label = std::move(label);
+    s.apply = apply;
+    s.type = type;
+    return s;
+}
+
+SettingSpec intSetting(SettingKey<std::int64_t> key, std::string label, SettingApply apply, std::int64_t def,
+                       double min, double max, std::string unit, std::string description) {
+    SettingSpec s = spec(key, std::move(label), apply, SettingType::Int);
     s.default_value = def;
     s.min = min;
     s.max = max;
@@ -81,38 +91,37 @@ SettingSpec intSetting(std::string key, std::int64_t def, double min, double max
     return s;
 }
 
-SettingSpec doubleSetting(std::string key, double def, double min, double max, std::string unit,
-                          std::string description) {
-    SettingSpec s = intSetting(std::move(key), 0, min, max, std::move(unit), std::move(description));
-    s.type = SettingType::Double;
+SettingSpec doubleSetting(SettingKey<double> key, std::string label, SettingApply apply, double def, double min,
+                          double max, std::string unit, std::string description) {
+    SettingSpec s = spec(key, std::move(label), apply, SettingType::Double);
     s.default_value = def;
+    s.min = min;
+    s.max = max;
+    s.unit = std::move(unit);
+    s.description = std::move(description);
     return s;
 }
 
-SettingSpec enumSetting(std::string key, std::string def, std::vector<std::string> allowed, std::string description) {
-    SettingSpec s;
-    s.key = std::move(key);
-    s.type = SettingType::Enum;
+SettingSpec enumSetting(SettingKey<std::string> key, std::string label, SettingApply apply, std::string def,
+                        std::vector<std::string> allowed, std::string description) {
+    SettingSpec s = spec(key, std::move(label), apply, SettingType::Enum);
     s.default_value = std::move(def);
     s.allowed = std::move(allowed);
     s.description = std::move(description);
     return s;
 }
 
-SettingSpec boolSetting(std::string key, bool def, std::string description) {
-    SettingSpec s;
-    s.key = std::move(key);
-    s.type = SettingType::Bool;
+SettingSpec boolSetting(SettingKey<bool> key, std::string label, SettingApply apply, bool def,
+                        std::string description) {
+    SettingSpec s = spec(key, std::move(label), apply, SettingType::Bool);
     s.default_value = def;
     s.description = std::move(description);
     return s;
 }
 
-SettingSpec stringSetting(std::string key, std::string def, Expected<json> (*check)(const json&), std::string rule,
-                          std::string description) {
-    SettingSpec s;
-    s.key = std::move(key);
-    s.type = SettingType::String;
+SettingSpec stringSetting(SettingKey<std::string> key, std::string label, SettingApply apply, std::string def,
+                          Expected<json> (*check)(const json&), std::string rule, std::string description) {
+    SettingSpec s = spec(key, std::move(label), apply, SettingType::String);
     s.default_value = std::move(def);
     s.check = check;
     s.rule = std::move(rule);
@@ -123,118 +132,143 @@ SettingSpec stringSetting(std::string key, std::string def, Expected<json> (*che
 std::vector<SettingSpec> makeSpecs() {
     const char* kIp = "an IPv4 or IPv6 address (0.0.0.0 or :: for every interface)";
     std::vector<SettingSpec> v;
-    v.push_back(stringSetting("camera.device", "sim", checkCameraDevice,
+    v.push_back(stringSetting(setting::kCameraDevice, "Camera", SettingApply::Restart, "sim", checkCameraDevice,
                               "sim, replay:<folder or file>, or a V4L2 device /dev/...",
                               "frame source: the simulated IR camera, replayed images, or a V4L2 camera"));
-    v.push_back(intSetting("camera.width", 1280, 160, 4096, "px",
+    v.push_back(intSetting(setting::kCameraWidth, "Image width", SettingApply::Live, 1280, 160, 4096, "px",
                            "capture width; applied live (the camera restarts streaming; a size it cannot take is "
                            "refused and the old one kept)"));
-    v.push_back(intSetting("camera.height", 720, 120, 3072, "px", "capture height; applied live, as camera.width"));
-    v.push_back(
-        intSetting("camera.fps", 60, 1, 240, "1/s", "frame rate asked of the camera; applied live, as camera.width"));
-    v.push_back(intSetting("camera.exposure_us", 2000, 10, 100000, "us",
+    v.push_back(intSetting(setting::kCameraHeight, "Image height", SettingApply::Live, 720, 120, 3072, "px",
+                           "capture height; applied live, as camera.width"));
+    v.push_back(intSetting(setting::kCameraFps, "Frame rate", SettingApply::Live, 60, 1, 240, "1/s",
+                           "frame rate asked of the camera; applied live, as camera.width"));
+    v.push_back(intSetting(setting::kCameraExposureUs, "Exposure time", SettingApply::Live, 2000, 10, 100000, "us",
                            "exposure time: kept in manual mode, the starting point of the automatic loop"));
-    v.push_back(enumSetting("camera.exposure_mode", "auto", {"auto", "manual"},
+    v.push_back(enumSetting(setting::kCameraExposureMode, "Exposure mode", SettingApply::Live, "auto",
+                            {"auto", "manual"},
                             "auto: the exposure loop sets exposure and fill-light brightness from each frame; "
                             "manual: camera.exposure_us and light.brightness_percent are kept as set"));
-    v.push_back(doubleSetting("camera.gain_db", 0, 0, 48, "dB",
+    v.push_back(doubleSetting(setting::kCameraGainDb, "Gain", SettingApply::Live, 0, 0, 48, "dB",
                               "analogue gain (signal and noise alike); V4L2: dB above the gain control's minimum"));
-    v.push_back(enumSetting("light.mode", "strobe", {"off", "on", "strobe"},
+    v.push_back(enumSetting(setting::kLightMode, "Fill light", SettingApply::Live, "strobe", {"off", "on", "strobe"},
                             "940 nm fill light: off, always on, or strobed with each exposure"));
-    v.push_back(intSetting("light.brightness_percent", 80, 0, 100, "%", "fill-light brightness (PWM duty)"));
-    v.push_back(intSetting("light.strobe_us", 2000, 10, 100000, "us", "strobe pulse length"));
-    v.push_back(enumSetting("light.driver", "auto", {"auto", "none", "simulated", "gpio", "pwm"},
+    v.push_back(intSetting(setting::kLightBrightnessPercent, "Fill-light brightness", SettingApply::Live, 80, 0, 100,
+                           "%", "fill-light brightness (PWM duty)"));
+    v.push_back(intSetting(setting::kLightStrobeUs, "Strobe pulse", SettingApply::Live, 2000, 10, 100000, "us",
+                           "strobe pulse length"));
+    v.push_back(enumSetting(setting::kLightDriver, "Fill-light driver", SettingApply::Restart, "auto",
+                            {"auto", "none", "simulated", "gpio", "pwm"},
                             "how the fill light is driven (at the next start): auto = the simulated light with the "
                             "simulated camera, none otherwise; gpio = one GPIO line (on/off, strobe); pwm = a sysfs "
                             "PWM channel (brightness)"));
-    v.push_back(stringSetting("light.gpio_chip", "gpiochip0", checkGpioChip,
+    v.push_back(stringSetting(setting::kLightGpioChip, "GPIO chip", SettingApply::Restart, "gpiochip0", checkGpioChip,
                               "gpiochipN, /dev/gpiochipN, a chip number or label",
                               "GPIO chip of the light's line (light.driver gpio; at the next start)"));
-    v.push_back(intSetting("light.gpio_line", 0, 0, 1023, "",
+    v.push_back(intSetting(setting::kLightGpioLine, "GPIO line", SettingApply::Restart, 0, 0, 1023, "",
                            "offset of the light's line on light.gpio_chip (light.driver gpio; at the next start)"));
-    v.push_back(boolSetting("light.gpio_active_low", false,
+    v.push_back(boolSetting(setting::kLightGpioActiveLow, "GPIO active low", SettingApply::Restart, false,
                             "the LED driver lights on a low level (light.driver gpio; at the next start)"));
-    v.push_back(intSetting("light.pwm_chip", 0, 0, 63, "",
+    v.push_back(intSetting(setting::kLightPwmChip, "PWM chip", SettingApply::Restart, 0, 0, 63, "",
                            "PWM chip N of /sys/class/pwm/pwmchipN (light.driver pwm; at the next start)"));
-    v.push_back(intSetting("light.pwm_channel", 0, 0, 63, "",
+    v.push_back(intSetting(setting::kLightPwmChannel, "PWM channel", SettingApply::Restart, 0, 0, 63, "",
                            "channel of light.pwm_chip (light.driver pwm; at the next start)"));
-    v.push_back(enumSetting("detector.mode", "dah", {"dah", "aruco", "dm", "dmbox"},
+    v.push_back(enumSetting(setting::kDetectorMode, "What to read", SettingApply::Restart, "dah",
+                            {"dah", "aruco", "dm", "dmbox"},
                             "what the detector reads: DAH patterns, single ArUco markers, bare or boxed Data Matrix"));
-    v.push_back(intSetting("detector.id_count", marker::kDefaultIdCount, 2, marker::kTag36h10Size, "",
-                           "id count K of the DAH id mapping (docs/dah-pattern.md)"));
-    v.push_back(intSetting("detector.max_hamming", 4, 0, 4, "bits",
-                           "ArUco bits corrected at most; each extra bit makes false ids ~10x likelier"));
-    v.push_back(doubleSetting("detector.min_marker_side_px", 24, 4, 1000, "px",
+    v.push_back(intSetting(setting::kDetectorIdCount, "ID count K", SettingApply::Restart, marker::kDefaultIdCount, 2,
+                           marker::kTag36h10Size, "", "id count K of the DAH id mapping (docs/dah-pattern.md)"));
+    v.push_back(intSetting(setting::kDetectorMaxHamming, "ArUco bit corrections", SettingApply::Restart, 4, 0, 4,
+                           "bits", "ArUco bits corrected at most; each extra bit makes false ids ~10x likelier"));
+    v.push_back(doubleSetting(setting::kDetectorMinMarkerSidePx, "Smallest sub-marker", SettingApply::Restart, 24, 4,
+                              1000, "px",
                               "smallest sub-marker side searched for; smaller finds farther markers, slower"));
-    v.push_back(boolSetting("detector.identify_by_aruco_pair", true,
+    v.push_back(boolSetting(setting::kDetectorIdentifyByArucoPair, "Identify by ArUco pair", SettingApply::Restart,
+                            true,
                             "when no Data Matrix decodes, two ArUco ids that map to exactly one registered payload "
                             "identify the station (flagged as such)"));
-    v.push_back(boolSetting("detector.tracked_reads", true,
+    v.push_back(boolSetting(setting::kDetectorTrackedReads, "Tracked reads", SettingApply::Restart, true,
                             "once a pattern is read, frames that show only some of its sub-markers where its last "
                             "pose predicts them continue it (flagged as tracked)"));
-    v.push_back(intSetting("detector.track_max_frames", 120, 1, 3600, "frames",
+    v.push_back(intSetting(setting::kDetectorTrackMaxFrames, "Longest track", SettingApply::Restart, 120, 1, 3600,
+                           "frames",
                            "longest a pattern is continued by tracking without a read of its own Data Matrix or ids"));
-    v.push_back(doubleSetting("pattern.size_mm", 50, 5, 2000, "mm", "printed side of the DAH pattern, for pose"));
+    v.push_back(doubleSetting(setting::kPatternSizeMm, "Pattern size", SettingApply::Restart, 50, 5, 2000, "mm",
+                              "printed side of the DAH pattern, for pose"));
     // The validity rule (core/pose/pose.hpp ValidityRule, docs/pose.md "When a pose is valid"):
     // applied live, from the next frame.
     const pose::ValidityRule rule;
-    v.push_back(doubleSetting("pose.max_position_sd_mm", rule.max_position_sd_mm, 0.01, 100, "mm",
+    v.push_back(doubleSetting(setting::kPoseMaxPositionSdMm, "Position uncertainty, at most", SettingApply::Live,
+                              rule.max_position_sd_mm, 0.01, 100, "mm",
                               "a pose is valid only when the standard deviation of the pattern's position along "
                               "every camera axis is at most this"));
-    v.push_back(doubleSetting("pose.max_rotation_sd_deg", rule.max_rotation_sd_deg, 0.01, 90, "degrees",
+    v.push_back(doubleSetting(setting::kPoseMaxRotationSdDeg, "Rotation uncertainty, at most", SettingApply::Live,
+                              rule.max_rotation_sd_deg, 0.01, 90, "degrees",
                               "... and that of its rotation about every camera axis"));
-    v.push_back(doubleSetting("pose.max_rms_px", rule.max_rms_px, 0.05, 50, "px",
-                              "... and the RMS reprojection error of its corners"));
-    v.push_back(intSetting("pose.min_corners", rule.min_points, 4, 16, "corners",
-                           "... and it uses at least this many corners (4 per sub-marker found)"));
-    v.push_back(doubleSetting("pose.min_spread", rule.min_spread, 0, 1, "",
+    v.push_back(doubleSetting(setting::kPoseMaxRmsPx, "Reprojection error, at most", SettingApply::Live,
+                              rule.max_rms_px, 0.05, 50, "px", "... and the RMS reprojection error of its corners"));
+    v.push_back(intSetting(setting::kPoseMinCorners, "Corners, at least", SettingApply::Live, rule.min_points, 4, 16,
+                           "corners", "... and it uses at least this many corners (4 per sub-marker found)"));
+    v.push_back(doubleSetting(setting::kPoseMinSpread, "Corner spread, at least", SettingApply::Live, rule.min_spread,
+                              0, 1, "",
                               "... spanning at least this share of the pattern (square root of their hull's area "
                               "over the side: two diagonal ArUco cells 0.8, one cell 0.45)"));
-    v.push_back(doubleSetting("pose.max_ambiguity_deg", rule.max_ambiguity_deg, 0.1, 180, "degrees",
+    v.push_back(doubleSetting(setting::kPoseMaxAmbiguityDeg, "Ambiguity, at most", SettingApply::Live,
+                              rule.max_ambiguity_deg, 0.1, 180, "degrees",
                               "... and, where both planar solutions fit alike, they lie at most this far apart"));
     const pose::DockingLimits docking;
-    v.push_back(doubleSetting("docking.max_x_sd_mm", docking.max_x_sd_mm, 0.01, 1000, "mm",
+    v.push_back(doubleSetting(setting::kDockingMaxXSdMm, "Docking x uncertainty, at most", SettingApply::Live,
+                              docking.max_x_sd_mm, 0.01, 1000, "mm",
                               "the docking output is valid only when the standard deviation of its x is at most "
                               "this (and the pose is valid)"));
-    v.push_back(doubleSetting("docking.max_y_sd_mm", docking.max_y_sd_mm, 0.01, 1000, "mm", "... and that of its y"));
-    v.push_back(doubleSetting("docking.max_theta_sd_deg", docking.max_theta_sd_deg, 0.01, 90, "degrees",
+    v.push_back(doubleSetting(setting::kDockingMaxYSdMm, "Docking y uncertainty, at most", SettingApply::Live,
+                              docking.max_y_sd_mm, 0.01, 1000, "mm", "... and that of its y"));
+    v.push_back(doubleSetting(setting::kDockingMaxThetaSdDeg, "Docking heading uncertainty, at most",
+                              SettingApply::Live, docking.max_theta_sd_deg, 0.01, 90, "degrees",
                               "... and that of its theta"));
-    v.push_back(stringSetting("web.bind", "127.0.0.1", checkBindAddress, kIp, "address of the web UI and HTTP API"));
-    v.push_back(intSetting("web.port", 8080, 1, 65535, "", "TCP port of the web UI and HTTP API"));
-    v.push_back(stringSetting("web.host_names", "", checkHostNames, "DNS names, comma-separated (at most 16)",
-                              "names browsers may reach the web UI by, besides its address and this machine's "
-                              "host name (a TLS proxy's name, the plant DNS's); any other Host is refused"));
-    v.push_back(intSetting("web.stream_fps", 10, 1, 30, "1/s",
-                           "live view frames per second sent to each browser (apart from the camera's rate)"));
-    v.push_back(intSetting("web.stream_width", 640, 160, 1920, "px",
-                           "live view image width (height in proportion; frames are never enlarged)"));
-    v.push_back(intSetting("web.jpeg_quality", 75, 10, 95, "", "live view JPEG quality"));
-    v.push_back(stringSetting("modbus.bind", "127.0.0.1", checkBindAddress, kIp, "address of the Modbus TCP server"));
-    v.push_back(intSetting("modbus.port", 1502, 1, 65535, "", "TCP port of the Modbus TCP server"));
-    v.push_back(
-        stringSetting("stream.bind", "127.0.0.1", checkBindAddress, kIp, "address of the binary result stream"));
-    v.push_back(intSetting("stream.port", 5020, 1, 65535, "", "TCP port of the binary result stream"));
     {
-        SettingSpec s;
-        s.key = "docking.geometry";
-        s.type = SettingType::Json;
+        SettingSpec s = spec(setting::kDockingGeometry, "Docking geometry", SettingApply::Live, SettingType::Json);
         s.default_value = pose::toJson(pose::DockingGeometry{});
         s.check = checkDockingGeometry;
         s.rule = "a docking geometry object (docs/pose.md): finite numbers, |angles| <= 180, positions within 100 m";
-        s.description = "camera mounting on the robot and the docking target relative to the pattern";
+        s.description = "camera mounting on the robot and the docking target relative to the pattern; applied live";
         v.push_back(std::move(s));
     }
-    v.push_back(enumSetting("log.level", "info", {"debug", "info", "warning", "error"},
-                            "least level of the events kept in the event log"));
-    v.push_back(intSetting("log.retention_days", 30, 1, 3650, "days", "events older than this are deleted"));
-    v.push_back(
-        intSetting("log.max_rows", 100000, 1000, 10000000, "rows", "the oldest events beyond this are deleted"));
-    v.push_back(intSetting("counters.flush_interval_s", 10, 1, 3600, "s",
+    v.push_back(stringSetting(setting::kWebBind, "Web address", SettingApply::Restart, "127.0.0.1", checkBindAddress,
+                              kIp, "address of the web UI and HTTP API"));
+    v.push_back(intSetting(setting::kWebPort, "Web port", SettingApply::Restart, 8080, 1, 65535, "",
+                           "TCP port of the web UI and HTTP API"));
+    v.push_back(stringSetting(setting::kWebHostNames, "Web host names", SettingApply::Restart, "", checkHostNames,
+                              "DNS names, comma-separated (at most 16)",
+                              "names browsers may reach the web UI by, besides its address and this machine's "
+                              "host name (a TLS proxy's name, the plant DNS's); any other Host is refused"));
+    v.push_back(intSetting(setting::kWebStreamFps, "Live view frame rate", SettingApply::Live, 10, 1, 30, "1/s",
+                           "live view frames per second sent to each browser (apart from the camera's rate)"));
+    v.push_back(intSetting(setting::kWebStreamWidth, "Live view width", SettingApply::Live, 640, 160, 1920, "px",
+                           "live view image width (height in proportion; frames are never enlarged)"));
+    v.push_back(intSetting(setting::kWebJpegQuality, "Live view JPEG quality", SettingApply::Live, 75, 10, 95, "",
+                           "live view JPEG quality"));
+    v.push_back(stringSetting(setting::kModbusBind, "Modbus address", SettingApply::Restart, "127.0.0.1",
+                              checkBindAddress, kIp, "address of the Modbus TCP server"));
+    v.push_back(intSetting(setting::kModbusPort, "Modbus port", SettingApply::Restart, 1502, 1, 65535, "",
+                           "TCP port of the Modbus TCP server"));
+    v.push_back(stringSetting(setting::kStreamBind, "Stream address", SettingApply::Restart, "127.0.0.1",
+                              checkBindAddress, kIp, "address of the binary result stream"));
+    v.push_back(intSetting(setting::kStreamPort, "Stream port", SettingApply::Restart, 5020, 1, 65535, "",
+                           "TCP port of the binary result stream"));
+    v.push_back(enumSetting(setting::kLogLevel, "Event log level", SettingApply::Live, "info",
+                            {"debug", "info", "warning", "error"}, "least level of the events kept in the event log"));
+    v.push_back(intSetting(setting::kLogRetentionDays, "Event log retention", SettingApply::Live, 30, 1, 3650, "days",
+                           "events older than this are deleted (a change applies at the next hourly pruning)"));
+    v.push_back(intSetting(setting::kLogMaxRows, "Event log size", SettingApply::Live, 100000, 1000, 10000000, "rows",
+                           "the oldest events beyond this are deleted"));
+    v.push_back(intSetting(setting::kCountersFlushIntervalS, "Counter write interval", SettingApply::Restart, 10, 1,
+                           3600, "s",
                            "how often the counters are written to the store (a crash loses at most this much)"));
-    v.push_back(intSetting("recordings.max_mb", 512, 10, 1048576, "MB",
+    v.push_back(intSetting(setting::kRecordingsMaxMb, "Recordings space", SettingApply::Restart, 512, 10, 1048576, "MB",
                            "space the recordings (fima serve --record-dir) may take together; the oldest go first "
                            "(at the next start)"));
-    v.push_back(intSetting("recordings.keep_free_mb", 256, 0, 1048576, "MB",
+    v.push_back(intSetting(setting::kRecordingsKeepFreeMb, "Free space kept", SettingApply::Restart, 256, 0, 1048576,
+                           "MB",
                            "free space a recording must leave on its disk, for the store; the oldest go first, and "
                            "one that cannot fit is not saved (at the next start)"));
     return v;
@@ -258,6 +292,30 @@ std::string shown(const json& value) {
 }
 
 } // namespace
+
+const char* settingApplyName(SettingApply apply) { return apply == SettingApply::Live ? "live" : "restart"; }
+
+std::string_view settingGroup(std::string_view key) { return key.substr(0, key.find('.')); }
+
+std::string_view settingGroupLabel(std::string_view group) {
+    static constexpr std::array<std::pair<std::string_view, std::string_view>, 12> kGroups{{
+        {"camera", "Camera"},
+        {"light", "Fill light"},
+        {"detector", "Detector"},
+        {"pattern", "Pattern"},
+        {"pose", "Pose validity"},
+        {"docking", "Docking"},
+        {"web", "Web UI"},
+        {"modbus", "Modbus TCP"},
+        {"stream", "Result stream"},
+        {"log", "Event log"},
+        {"counters", "Counters"},
+        {"recordings", "Recordings"},
+    }};
+    for (const auto& [name, label] : kGroups)
+        if (name == group) return label;
+    return group;
+}
 
 const char* settingTypeName(SettingType type) {
     switch (type) {
@@ -369,11 +427,11 @@ Expected<json> validateSetting(std::string_view key, const json& value) {
 
 Status validateSettings(const SettingMap& effective) {
     std::map<std::int64_t, std::string> ports;
-    for (const char* key : {"web.port", "modbus.port", "stream.port"}) {
+    for (const auto& key : {setting::kWebPort.name, setting::kModbusPort.name, setting::kStreamPort.name}) {
         const auto it = effective.find(key);
         if (it == effective.end() || !it->second.is_number_integer()) continue;
         const auto port = it->second.get<std::int64_t>();
-        const auto [other, fresh] = ports.emplace(port, key);
+        const auto [other, fresh] = ports.emplace(port, std::string(key));
         if (!fresh) {
             return invalidArgument(std::string(key) + " and " + other->second + " are both " + std::to_string(port) +
                                    ": the web, Modbus and stream listeners need different ports");

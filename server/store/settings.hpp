@@ -1,18 +1,23 @@
-// The reader's settings: a fixed registry of typed keys, each with its default, its rule (range
-// or allowed values) and what it means. Values travel as JSON (the web UI's and the store's
-// form); every value from outside passes validateSetting before it is stored, and a set of
-// values passes validateSettings (rules across keys) before it is committed. docs/store.md
-// lists every key.
+// The reader's settings: the one schema. Each key is declared once, here, as a typed constant
+// (setting::kCameraWidth is a SettingKey<std::int64_t>), and its spec once, in settings.cpp: its
+// label, when a change takes effect, its default, its rule (range or allowed values) and what it
+// means. Code reads a setting through its constant (Store::get, findValue), never by a string or
+// with a default of its own; the web UI's labels and `fima config`'s list come from the specs.
+// Values travel as JSON (the web UI's and the store's form); every value from outside passes
+// validateSetting before it is stored, and a set of values passes validateSettings (rules across
+// keys) before it is committed. docs/store.md lists every key.
 // Thread-safety: the registry is immutable after static initialisation; every function is
 // reentrant.
 #pragma once
 
+#include <cassert>
 #include <cstdint>
 #include <map>
 #include <optional>
 #include <span>
 #include <string>
 #include <string_view>
+#include <tuple>
 #include <vector>
 
 #include <nlohmann/json.hpp>
@@ -31,11 +36,143 @@ enum class SettingType {
 };
 [[nodiscard]] const char* settingTypeName(SettingType type);
 
+// When a stored change takes effect: at once, from the next frame or request (the service applies
+// it while it runs), or at the next start of the service.
+enum class SettingApply : std::uint8_t { Live, Restart };
+[[nodiscard]] const char* settingApplyName(SettingApply apply); // "live", "restart"
+
+// A setting's key with the C++ type of its value: std::int64_t (Int), double (Double), bool
+// (Bool), std::string (String, Enum) or nlohmann::json (Json). settings.cpp's table takes the
+// constants below, so that a key's type and its spec's type cannot differ.
+template <typename T>
+struct SettingKey {
+    std::string_view name;
+};
+
+// Every setting's key, grouped as the UI shows them.
+namespace setting {
+inline constexpr SettingKey<std::string> kCameraDevice{"camera.device"};
+inline constexpr SettingKey<std::int64_t> kCameraWidth{"camera.width"};
+inline constexpr SettingKey<std::int64_t> kCameraHeight{"camera.height"};
+inline constexpr SettingKey<std::int64_t> kCameraFps{"camera.fps"};
+inline constexpr SettingKey<std::int64_t> kCameraExposureUs{"camera.exposure_us"};
+inline constexpr SettingKey<std::string> kCameraExposureMode{"camera.exposure_mode"};
+inline constexpr SettingKey<double> kCameraGainDb{"camera.gain_db"};
+
+inline constexpr SettingKey<std::string> kLightMode{"light.mode"};
+inline constexpr SettingKey<std::int64_t> kLightBrightnessPercent{"light.brightness_percent"};
+inline constexpr SettingKey<std::int64_t> kLightStrobeUs{"light.strobe_us"};
+inline constexpr SettingKey<std::string> kLightDriver{"light.driver"};
+inline constexpr SettingKey<std::string> kLightGpioChip{"light.gpio_chip"};
+inline constexpr SettingKey<std::int64_t> kLightGpioLine{"light.gpio_line"};
+inline constexpr SettingKey<bool> kLightGpioActiveLow{"light.gpio_active_low"};
+inline constexpr SettingKey<std::int64_t> kLightPwmChip{"light.pwm_chip"};
+inline constexpr SettingKey<std::int64_t> kLightPwmChannel{"light.pwm_channel"};
+
+inline constexpr SettingKey<std::string> kDetectorMode{"detector.mode"};
+inline constexpr SettingKey<std::int64_t> kDetectorIdCount{"detector.id_count"};
+inline constexpr SettingKey<std::int64_t> kDetectorMaxHamming{"detector.max_hamming"};
+inline constexpr SettingKey<double> kDetectorMinMarkerSidePx{"detector.min_marker_side_px"};
+inline constexpr SettingKey<bool> kDetectorIdentifyByArucoPair{"detector.identify_by_aruco_pair"};
+inline constexpr SettingKey<bool> kDetectorTrackedReads{"detector.tracked_reads"};
+inline constexpr SettingKey<std::int64_t> kDetectorTrackMaxFrames{"detector.track_max_frames"};
+
+inline constexpr SettingKey<double> kPatternSizeMm{"pattern.size_mm"};
+
+inline constexpr SettingKey<double> kPoseMaxPositionSdMm{"pose.max_position_sd_mm"};
+inline constexpr SettingKey<double> kPoseMaxRotationSdDeg{"pose.max_rotation_sd_deg"};
+inline constexpr SettingKey<double> kPoseMaxRmsPx{"pose.max_rms_px"};
+inline constexpr SettingKey<std::int64_t> kPoseMinCorners{"pose.min_corners"};
+inline constexpr SettingKey<double> kPoseMinSpread{"pose.min_spread"};
+inline constexpr SettingKey<double> kPoseMaxAmbiguityDeg{"pose.max_ambiguity_deg"};
+
+inline constexpr SettingKey<double> kDockingMaxXSdMm{"docking.max_x_sd_mm"};
+inline constexpr SettingKey<double> kDockingMaxYSdMm{"docking.max_y_sd_mm"};
+inline constexpr SettingKey<double> kDockingMaxThetaSdDeg{"docking.max_theta_sd_deg"};
+inline constexpr SettingKey<nlohmann::json> kDockingGeometry{"docking.geometry"};
+
+inline constexpr SettingKey<std::string> kWebBind{"web.bind"};
+inline constexpr SettingKey<std::int64_t> kWebPort{"web.port"};
+inline constexpr SettingKey<std::string> kWebHostNames{"web.host_names"};
+inline constexpr SettingKey<std::int64_t> kWebStreamFps{"web.stream_fps"};
+inline constexpr SettingKey<std::int64_t> kWebStreamWidth{"web.stream_width"};
+inline constexpr SettingKey<std::int64_t> kWebJpegQuality{"web.jpeg_quality"};
+
+inline constexpr SettingKey<std::string> kModbusBind{"modbus.bind"};
+inline constexpr SettingKey<std::int64_t> kModbusPort{"modbus.port"};
+
+inline constexpr SettingKey<std::string> kStreamBind{"stream.bind"};
+inline constexpr SettingKey<std::int64_t> kStreamPort{"stream.port"};
+
+inline constexpr SettingKey<std::string> kLogLevel{"log.level"};
+inline constexpr SettingKey<std::int64_t> kLogRetentionDays{"log.retention_days"};
+inline constexpr SettingKey<std::int64_t> kLogMaxRows{"log.max_rows"};
+
+inline constexpr SettingKey<std::int64_t> kCountersFlushIntervalS{"counters.flush_interval_s"};
+
+inline constexpr SettingKey<std::int64_t> kRecordingsMaxMb{"recordings.max_mb"};
+inline constexpr SettingKey<std::int64_t> kRecordingsKeepFreeMb{"recordings.keep_free_mb"};
+
+// All of them, for the tests that check each against its spec.
+inline constexpr std::tuple kAll{kCameraDevice,
+                                 kCameraWidth,
+                                 kCameraHeight,
+                                 kCameraFps,
+                                 kCameraExposureUs,
+                                 kCameraExposureMode,
+                                 kCameraGainDb,
+                                 kLightMode,
+                                 kLightBrightnessPercent,
+                                 kLightStrobeUs,
+                                 kLightDriver,
+                                 kLightGpioChip,
+                                 kLightGpioLine,
+                                 kLightGpioActiveLow,
+                                 kLightPwmChip,
+                                 kLightPwmChannel,
+                                 kDetectorMode,
+                                 kDetectorIdCount,
+                                 kDetectorMaxHamming,
+                                 kDetectorMinMarkerSidePx,
+                                 kDetectorIdentifyByArucoPair,
+                                 kDetectorTrackedReads,
+                                 kDetectorTrackMaxFrames,
+                                 kPatternSizeMm,
+                                 kPoseMaxPositionSdMm,
+                                 kPoseMaxRotationSdDeg,
+                                 kPoseMaxRmsPx,
+                                 kPoseMinCorners,
+                                 kPoseMinSpread,
+                                 kPoseMaxAmbiguityDeg,
+                                 kDockingMaxXSdMm,
+                                 kDockingMaxYSdMm,
+                                 kDockingMaxThetaSdDeg,
+                                 kDockingGeometry,
+                                 kWebBind,
+                                 kWebPort,
+                                 kWebHostNames,
+                                 kWebStreamFps,
+                                 kWebStreamWidth,
+                                 kWebJpegQuality,
+                                 kModbusBind,
+                                 kModbusPort,
+                                 kStreamBind,
+                                 kStreamPort,
+                                 kLogLevel,
+                                 kLogRetentionDays,
+                                 kLogMaxRows,
+                                 kCountersFlushIntervalS,
+                                 kRecordingsMaxMb,
+                                 kRecordingsKeepFreeMb};
+} // namespace setting
+
 using SettingMap = std::map<std::string, nlohmann::json, std::less<>>;
 
 // NOLINTNEXTLINE(bugprone-exception-escape): json's destructor may allocate; bad_alloc there ends the process
 struct SettingSpec {
     std::string key;
+    std::string label; // what the UI shows: "Frame rate"
+    SettingApply apply = SettingApply::Restart;
     SettingType type = SettingType::Int;
     nlohmann::json default_value;
     double min = 0; // Int, Double
@@ -71,5 +208,50 @@ struct SettingSpec {
 
 // Every key with its default.
 [[nodiscard]] SettingMap defaultSettings();
+
+// The group of a key (its part before the dot: "camera") and the group's label ("Camera").
+[[nodiscard]] std::string_view settingGroup(std::string_view key);
+[[nodiscard]] std::string_view settingGroupLabel(std::string_view group);
+
+// ---- typed access ----
+
+// The spec of `key` (every constant has one: the tests check).
+template <typename T>
+[[nodiscard]] const SettingSpec& specOf(SettingKey<T> key) {
+    const SettingSpec* spec = findSetting(key.name);
+    assert(spec != nullptr);
+    return *spec;
+}
+
+// `key`'s default.
+template <typename T>
+[[nodiscard]] T defaultOf(SettingKey<T> key) {
+    return specOf(key).default_value.template get<T>();
+}
+
+// `key`'s value in `values` (a set of changes, or the effective settings): none when `values` does
+// not hold it; the error of validateSetting when it holds a value the schema refuses.
+template <typename T>
+[[nodiscard]] Expected<std::optional<T>> findValue(const SettingMap& values, SettingKey<T> key) {
+    const auto it = values.find(key.name);
+    if (it == values.end()) return std::optional<T>{};
+    auto checked = validateSetting(specOf(key), it->second);
+    if (!checked) return checked.error();
+    return std::optional<T>{checked->template get<T>()};
+}
+
+// `key`'s value in effective settings (every key there, each value passed its rule: what
+// Store::settings() and defaultSettings() give), or its default where `effective` lacks it.
+template <typename T>
+[[nodiscard]] T valueIn(const SettingMap& effective, SettingKey<T> key) {
+    const auto it = effective.find(key.name);
+    return it != effective.end() ? it->second.template get<T>() : defaultOf(key);
+}
+
+// Whether `values` holds `key`.
+template <typename T>
+[[nodiscard]] bool holds(const SettingMap& values, SettingKey<T> key) {
+    return values.find(key.name) != values.end();
+}
 
 } // namespace fima::server

@@ -372,34 +372,6 @@ Expected<json> Store::setting(std::string_view key) const {
     return settingLocked(*spec);
 }
 
-Expected<std::int64_t> Store::settingInt(std::string_view key) const {
-    auto v = setting(key);
-    if (!v) return v.error();
-    if (!v->is_number_integer()) return invalidArgument(std::string(key) + " is not an integer setting");
-    return v->get<std::int64_t>();
-}
-
-Expected<double> Store::settingDouble(std::string_view key) const {
-    auto v = setting(key);
-    if (!v) return v.error();
-    if (!v->is_number()) return invalidArgument(std::string(key) + " is not a number setting");
-    return v->get<double>();
-}
-
-Expected<bool> Store::settingBool(std::string_view key) const {
-    auto v = setting(key);
-    if (!v) return v.error();
-    if (!v->is_boolean()) return invalidArgument(std::string(key) + " is not a bool setting");
-    return v->get<bool>();
-}
-
-Expected<std::string> Store::settingString(std::string_view key) const {
-    auto v = setting(key);
-    if (!v) return v.error();
-    if (!v->is_string()) return invalidArgument(std::string(key) + " is not a string setting");
-    return v->get<std::string>();
-}
-
 Expected<SettingMap> Store::settings() const {
     const std::lock_guard lock(mutex_);
     return settingsLocked();

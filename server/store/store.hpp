@@ -210,10 +210,20 @@ class Store {
     // ---- settings ----
     // The effective value of `key` (stored, or the default). Errors: an unknown key.
     [[nodiscard]] Expected<nlohmann::json> setting(std::string_view key) const;
-    [[nodiscard]] Expected<std::int64_t> settingInt(std::string_view key) const;
-    [[nodiscard]] Expected<double> settingDouble(std::string_view key) const;
-    [[nodiscard]] Expected<bool> settingBool(std::string_view key) const;
-    [[nodiscard]] Expected<std::string> settingString(std::string_view key) const; // String and Enum
+    // `key`'s value, typed (the stored one or its default); an error when the store cannot be read.
+    template <typename T>
+    [[nodiscard]] Expected<T> setting(SettingKey<T> key) const {
+        auto v = setting(key.name);
+        if (!v) return v.error();
+        return v->template get<T>();
+    }
+    // The same, with the default when the store cannot be read (health() reports that): for the
+    // running service, which goes on with defaults rather than stop.
+    template <typename T>
+    [[nodiscard]] T get(SettingKey<T> key) const {
+        auto v = setting(key);
+        return v ? *v : defaultOf(key);
+    }
     // Every key's effective value.
     [[nodiscard]] Expected<SettingMap> settings() const;
     // Every key, in registry order, with its spec, value and whether it is the default.

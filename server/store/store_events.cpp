@@ -151,8 +151,8 @@ Expected<RetentionReport> Store::pruneEvents(std::int64_t now_ms) {
     const std::lock_guard lock(mutex_);
     auto values = settingsLocked();
     if (!values) return values.error();
-    return pruneLocked(ageBefore(now_ms, (*values)["log.retention_days"].get<int>()),
-                       (*values)["log.max_rows"].get<std::int64_t>());
+    return pruneLocked(ageBefore(now_ms, static_cast<int>(valueIn(*values, setting::kLogRetentionDays))),
+                       valueIn(*values, setting::kLogMaxRows));
 }
 
 Expected<EventLogEnd> Store::eventLogEnd() const {

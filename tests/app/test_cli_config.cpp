@@ -418,7 +418,7 @@ TEST_F(CliConfig, ABackupOpensAsAStore) {
         auto store = Store::open(path("backup.db"), o);
         ASSERT_TRUE(store.ok()) << store.error().message;
         EXPECT_TRUE((*store)->integrityCheck().ok());
-        EXPECT_EQ((*store)->settingInt("modbus.port").value(), 502);
+        EXPECT_EQ((*store)->setting(fima::server::setting::kModbusPort).value(), 502);
         EXPECT_EQ((*store)->markers().value().size(), 1u);
     }
     EXPECT_EQ(ok({"get", "modbus.port"}, path("backup.db")), "502\n");

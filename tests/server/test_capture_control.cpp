@@ -44,7 +44,7 @@ struct Rig {
 };
 
 CaptureSettings dim(bool auto_exposure) {
-    CaptureSettings s;
+    CaptureSettings s = defaultCaptureSettings();
     s.exposure_us = 100; // far too dark for the loop's target level
     s.auto_exposure = auto_exposure;
     s.light_mode = LightMode::On;
@@ -159,7 +159,7 @@ TEST(CaptureControl, AGpioLightStrobedPulsesOnlyDuringExposures) {
     GpioLight light(std::make_unique<FakeLine>(log));
     SimulatedCamera camera(unpaced(), nullptr);
     CaptureControl control(camera, &light, ExposureControlOptions{});
-    CaptureSettings s;
+    CaptureSettings s = defaultCaptureSettings();
     s.auto_exposure = false;
     s.brightness = 1.0; // a GPIO line cannot dim
     s.light_mode = LightMode::On;
@@ -205,7 +205,7 @@ TEST(CaptureControl, AFormatTheCameraRefusesKeepsThePreviousOne) {
     V4l2Camera camera(o, std::make_unique<fima::server::testing::FakeV4l2Device>(state));
     ASSERT_TRUE(camera.open().ok());
     CaptureControl control(camera, nullptr, ExposureControlOptions{});
-    CaptureSettings s;
+    CaptureSettings s = defaultCaptureSettings();
     s.width = 640;
     s.height = 480;
     s.fps = 30;

@@ -413,7 +413,7 @@ TEST_F(StoreData, BackupRestoreRoundTripAndAFailedRestoreChangesNothing) {
     (*exported).erase("exported_ms");
     (*again).erase("exported_ms");
     EXPECT_EQ(*again, *exported);
-    EXPECT_EQ(*(*other)->settingInt("camera.width"), 1280);
+    EXPECT_EQ(*(*other)->setting(fima::server::setting::kCameraWidth), 1280);
     EXPECT_EQ((*(*other)->activeCalibration())->name, "lens A");
 
     // Failed restores: one bad part anywhere, and the previous state stays whole.
@@ -457,7 +457,7 @@ TEST_F(StoreData, OnlineBackupCopiesTheWholeFile) {
     ASSERT_TRUE(store_->setSetting("camera.fps", 43)); // the store goes on; the copy keeps 42
     auto opened = Store::open(copy);
     ASSERT_TRUE(opened) << opened.error().message;
-    EXPECT_EQ(*(*opened)->settingInt("camera.fps"), 42);
+    EXPECT_EQ(*(*opened)->setting(fima::server::setting::kCameraFps), 42);
     EXPECT_TRUE((*opened)->marker("ST-7")->has_value());
     EXPECT_EQ((*opened)->events({})->size(), 1U);
     EXPECT_TRUE((*opened)->integrityCheck());
@@ -528,7 +528,7 @@ TEST_F(StoreData, AFileRemovedUnderTheStoreRefusesEveryChangeAndReadsOn) {
     EXPECT_FALSE(store_->addMarker({"ST-001", "", "", 0, 0}).ok());
     EXPECT_FALSE(store_->appendEvent({0, 1, EventLevel::Info, "test", "lost", {}}).ok());
     EXPECT_FALSE(store_->addToCounters({{"frames", 1}}).ok());
-    EXPECT_EQ(*store_->settingInt("camera.fps"), 25);
+    EXPECT_EQ(*store_->setting(fima::server::setting::kCameraFps), 25);
     EXPECT_TRUE(store_->addSession({"h1", "admin", "c1", 1000, 4'000'000'000'000}));
     EXPECT_TRUE(store_->session("h1", 2000)->has_value());
     EXPECT_TRUE(store_->deleteSession("h1"));
@@ -540,7 +540,7 @@ TEST_F(StoreData, AFileRemovedUnderTheStoreRefusesEveryChangeAndReadsOn) {
     store_.reset();
     auto again = Store::open(path);
     ASSERT_TRUE(again) << again.error().message;
-    EXPECT_EQ(*(*again)->settingInt("camera.fps"), 30);
+    EXPECT_EQ(*(*again)->setting(fima::server::setting::kCameraFps), 30);
     EXPECT_TRUE((*again)->markers()->empty());
 }
 

@@ -102,8 +102,8 @@ TEST(StoreOpen, MigratesAVersion1File) {
     EXPECT_EQ(s.schemaVersionOpened(), 1);
     EXPECT_EQ(userVersion(path), kSchemaVersion);
     // v1's data is all there.
-    EXPECT_EQ(*s.settingInt("camera.fps"), 30);
-    EXPECT_EQ(*s.settingString("light.mode"), "on");
+    EXPECT_EQ(*s.setting(fima::server::setting::kCameraFps), 30);
+    EXPECT_EQ(*s.setting(fima::server::setting::kLightMode), "on");
     auto markers = s.markers();
     ASSERT_TRUE(markers);
     ASSERT_EQ(markers->size(), 1U);
@@ -242,11 +242,11 @@ TEST(StoreOpen, ReadOnlyFileAndFolderAreReportedAndServeReadsReadOnly) {
     answer = runUnprivileged([&] {
         auto store = Store::open(path, readOnlyStore());
         if (!store) return "open: " + store.error().message;
-        auto fps = (*store)->settingInt("camera.fps");
+        auto fps = (*store)->setting(fima::server::setting::kCameraFps);
         if (!fps || *fps != 25) return std::string("read failed");
         auto set = (*store)->setSetting("camera.fps", 30);
         if (set) return std::string("write accepted");
-        auto fps_after = (*store)->settingInt("camera.fps");
+        auto fps_after = (*store)->setting(fima::server::setting::kCameraFps);
         return "refused: " + set.error().message + (fps_after && *fps_after == 25 ? " | value kept" : "");
     });
     EXPECT_TRUE(contains(answer, "refused: " + path + ": changing settings refused: the store is open read-only"))
@@ -258,7 +258,7 @@ TEST(StoreOpen, ReadOnlyFileAndFolderAreReportedAndServeReadsReadOnly) {
     answer = runUnprivileged([&] {
         auto store = Store::open(path, readOnlyStore());
         if (!store) return "open: " + store.error().message;
-        auto fps = (*store)->settingInt("camera.fps");
+        auto fps = (*store)->setting(fima::server::setting::kCameraFps);
         return fps && *fps == 25 ? std::string("read ok") : std::string("read failed");
     });
     EXPECT_EQ(answer, "read ok");
@@ -284,7 +284,7 @@ TEST(StoreOpen, AWritableFileInAReadOnlyFolderServesReadsReadOnly) {
     const auto answer = runUnprivileged([&] {
         auto store = Store::open(path, readOnlyStore());
         if (!store) return "open: " + store.error().message;
-        auto fps = (*store)->settingInt("camera.fps");
+        auto fps = (*store)->setting(fima::server::setting::kCameraFps);
         auto events = (*store)->events(EventFilter{});
         if (!fps || *fps != 25 || !events || events->size() != 1) return std::string("read failed");
         auto set = (*store)->setSetting("camera.fps", 30);
@@ -347,7 +347,7 @@ TEST(StoreOpen, AFullDiskRefusesChangesAndTheServiceGoesOn) {
     EXPECT_TRUE(contains(imported.error().message, "nothing of this change was saved")) << imported.error().message;
     EXPECT_TRUE(store.markers()->empty());
     // Reads go on, and the last committed settings are there.
-    EXPECT_EQ(*store.settingInt("camera.fps"), 25);
+    EXPECT_EQ(*store.setting(fima::server::setting::kCameraFps), 25);
     EXPECT_TRUE(store.integrityCheck());
     // Making room lets changes through again.
     auto pruned = store.pruneEvents(1'000'000, 1, 10);
@@ -409,7 +409,7 @@ TEST(StoreOpen, AStoreWhoseFilesCannotBeWrittenAtOpenIsReadAndOpenedNormallyOnce
         auto c = store.condition();
         if (c.health != fima::server::StoreHealth::Unwritable) return "condition " + c.problem;
         if (std::string(fima::server::storeHealthName(c.health)) != "unwritable") return "name";
-        auto fps = store.settingInt("camera.fps");
+        auto fps = store.setting(fima::server::setting::kCameraFps);
         if (!fps || *fps != 25) return "the stored setting is not read";
         if (!store.marker("ST-001") || !*store.marker("ST-001")) return "the marker is not read";
         auto set = store.setSetting("camera.fps", 30);
@@ -424,7 +424,7 @@ TEST(StoreOpen, AStoreWhoseFilesCannotBeWrittenAtOpenIsReadAndOpenedNormallyOnce
         // Still unwritable: recheck tries to open it normally, fails, and reads on degraded.
         std::this_thread::sleep_for(std::chrono::milliseconds(1100));
         if (store.recheck().health != fima::server::StoreHealth::Unwritable) return "recheck: not unwritable";
-        if (!store.settingInt("camera.fps")) return "no read after a failed reopen";
+        if (!store.setting(fima::server::setting::kCameraFps)) return "no read after a failed reopen";
         // The files can be written again: the next change (a second after the last try) opens it normally.
         if (::setrlimit(RLIMIT_FSIZE, &limit) != 0) return "setrlimit back failed";
         std::this_thread::sleep_for(std::chrono::milliseconds(1100));
@@ -437,7 +437,7 @@ TEST(StoreOpen, AStoreWhoseFilesCannotBeWrittenAtOpenIsReadAndOpenedNormallyOnce
     EXPECT_EQ(answer, "ok");
     auto store = Store::open(path);
     ASSERT_TRUE(store) << store.error().message;
-    EXPECT_EQ(*(*store)->settingInt("camera.fps"), 30);
+    EXPECT_EQ(*(*store)->setting(fima::server::setting::kCameraFps), 30);
     EXPECT_TRUE((*store)->integrityCheck());
 }
 

@@ -1,6 +1,10 @@
 #include <gtest/gtest.h>
 
 #include <filesystem>
+#include <fstream>
+#include <set>
+#include <sstream>
+#include <tuple>
 
 #include "core/pose/docking.hpp"
 #include "server/store/store.hpp"
@@ -21,16 +25,110 @@ std::unique_ptr<Store> openStore(const TempDir& dir) {
     return store ? std::move(*store) : nullptr;
 }
 
+// The spec types a key of C++ type T may have.
+template <typename T>
+std::set<SettingType> typesFor(fima::server::SettingKey<T> /*key*/) {
+    if constexpr (std::is_same_v<T, std::int64_t>)
+        return {SettingType::Int};
+    else if constexpr (std::is_same_v<T, double>)
+        return {SettingType::Double};
+    else if constexpr (std::is_same_v<T, bool>)
+        return {SettingType::Bool};
+    else if constexpr (std::is_same_v<T, std::string>)
+        return {SettingType::String, SettingType::Enum};
+    else
+        return {SettingType::Json};
+}
+
 } // namespace
+
+// The one schema (server/store/settings.hpp): every typed key has its spec, of its type, and every
+// spec has its key; each has a label, a group with a label of its own, and a default that passes
+// its rule and reads back through the typed key.
+TEST(SettingsSchema, EveryKeyHasItsSpecOfItsTypeAndEverySpecAKey) {
+    std::set<std::string> keys;
+    const auto check = [&](const auto& key) {
+        const fima::server::SettingSpec* spec = fima::server::findSetting(key.name);
+        ASSERT_NE(spec, nullptr) << key.name;
+        EXPECT_TRUE(typesFor(key).contains(spec->type)) << key.name;
+        EXPECT_TRUE(keys.insert(std::string(key.name)).second) << key.name << " twice in setting::kAll";
+        EXPECT_FALSE(spec->label.empty()) << key.name;
+        const auto group = fima::server::settingGroup(spec->key);
+        EXPECT_NE(fima::server::settingGroupLabel(group), group) << key.name << ": no label for its group";
+        EXPECT_TRUE(fima::server::validateSetting(*spec, spec->default_value).ok()) << key.name;
+        EXPECT_EQ(json(fima::server::defaultOf(key)), spec->default_value) << key.name;
+        EXPECT_EQ(json(fima::server::valueIn(fima::server::defaultSettings(), key)), spec->default_value);
+    };
+    std::apply([&](const auto&... key) { (check(key), ...); }, fima::server::setting::kAll);
+    EXPECT_EQ(keys.size(), fima::server::settingSpecs().size()) << "a spec without its key in setting::kAll";
+    std::set<std::string> labels;
+    for (const auto& spec : fima::server::settingSpecs())
+        EXPECT_TRUE(labels.insert(spec.label).second) << spec.key << ": label '" << spec.label << "' twice";
+}
+
+// docs/store.md §3 lists every setting as the schema declares it: key, label, type, default and
+// when a change applies (the document was a second copy that drifted: pose.* said "applied live"
+// while the web API said "restart").
+TEST(SettingsSchema, TheStoreDocumentListsTheSchema) {
+    std::ifstream in(std::filesystem::path(FIMA_SOURCE_DIR) / "docs" / "store.md");
+    ASSERT_TRUE(in.good());
+    std::set<std::string> listed;
+    std::string line;
+    while (std::getline(in, line)) {
+        if (!line.starts_with("| `")) continue;
+        std::vector<std::string> cells;
+        std::stringstream row(line.substr(1));
+        for (std::string cell; std::getline(row, cell, '|');) {
+            const auto first = cell.find_first_not_of(' ');
+            cells.push_back(first == std::string::npos ? ""
+                                                       : cell.substr(first, cell.find_last_not_of(' ') - first + 1));
+        }
+        if (cells.size() != 7) continue; // another table of the document
+        const std::string key = cells[0].substr(1, cells[0].size() - 2);
+        const fima::server::SettingSpec* spec = fima::server::findSetting(key);
+        ASSERT_NE(spec, nullptr) << "docs/store.md lists '" << key << "', which is no setting";
+        listed.insert(key);
+        EXPECT_EQ(cells[1], spec->label) << key;
+        EXPECT_EQ(cells[2], fima::server::settingTypeName(spec->type)) << key;
+        EXPECT_EQ(cells[5], fima::server::settingApplyName(spec->apply)) << key;
+        if (spec->type != SettingType::Json) {
+            ASSERT_GE(cells[3].size(), 2U) << key;
+            const std::string shown = cells[3].substr(1, cells[3].size() - 2);
+            const json documented = spec->type == SettingType::String || spec->type == SettingType::Enum
+                                        ? json(shown == "\"\"" ? "" : shown)
+                                        : json::parse(shown);
+            EXPECT_EQ(documented, spec->default_value) << key;
+        }
+    }
+    EXPECT_EQ(listed.size(), fima::server::settingSpecs().size()) << "docs/store.md §3 misses a setting";
+    EXPECT_TRUE(fima::server::validateSettings(fima::server::defaultSettings()).ok());
+}
+
+// findValue checks a value by the schema (the key and its rule in the error); absent is none.
+TEST(SettingsSchema, FindValueChecksByTheSchema) {
+    namespace setting = fima::server::setting;
+    const SettingMap values{{"camera.fps", 30}, {"camera.width", 99}, {"light.mode", "on"}};
+    auto fps = fima::server::findValue(values, setting::kCameraFps);
+    ASSERT_TRUE(fps.ok());
+    EXPECT_EQ(fps->value_or(0), 30);
+    auto width = fima::server::findValue(values, setting::kCameraWidth);
+    ASSERT_FALSE(width.ok());
+    EXPECT_EQ(width.error().message, "camera.width: 99 is not allowed (out of range): an integer from 160 to 4096");
+    auto gain = fima::server::findValue(values, setting::kCameraGainDb);
+    ASSERT_TRUE(gain.ok());
+    EXPECT_FALSE(gain->has_value());
+    EXPECT_TRUE(fima::server::holds(values, setting::kLightMode));
+    EXPECT_FALSE(fima::server::holds(values, setting::kLightStrobeUs));
+}
 
 TEST(StoreSettings, DefaultsUntilSetThenTypedValues) {
     TempDir dir;
     auto store = openStore(dir);
     ASSERT_TRUE(store);
-    EXPECT_EQ(*store->settingInt("camera.fps"), 60);
-    EXPECT_EQ(*store->settingString("light.mode"), "strobe");
-    EXPECT_TRUE(*store->settingBool("detector.identify_by_aruco_pair"));
-    EXPECT_DOUBLE_EQ(*store->settingDouble("pattern.size_mm"), 50.0);
+    EXPECT_EQ(*store->setting(fima::server::setting::kCameraFps), 60);
+    EXPECT_EQ(*store->setting(fima::server::setting::kLightMode), "strobe");
+    EXPECT_TRUE(*store->setting(fima::server::setting::kDetectorIdentifyByArucoPair));
+    EXPECT_DOUBLE_EQ(*store->setting(fima::server::setting::kPatternSizeMm), 50.0);
 
     ASSERT_TRUE(store->setSetting("camera.fps", 30));
     ASSERT_TRUE(store->setSetting("light.mode", "on"));
@@ -41,12 +139,12 @@ TEST(StoreSettings, DefaultsUntilSetThenTypedValues) {
 
     store = openStore(dir); // the values are in the file, not in memory
     ASSERT_TRUE(store);
-    EXPECT_EQ(*store->settingInt("camera.fps"), 30);
-    EXPECT_EQ(*store->settingString("light.mode"), "on");
-    EXPECT_DOUBLE_EQ(*store->settingDouble("pattern.size_mm"), 72.5);
-    EXPECT_FALSE(*store->settingBool("detector.identify_by_aruco_pair"));
-    EXPECT_EQ(*store->settingString("web.bind"), "::");
-    EXPECT_FALSE(store->settingInt("light.mode").ok()); // typed accessors check the type
+    EXPECT_EQ(*store->setting(fima::server::setting::kCameraFps), 30);
+    EXPECT_EQ(*store->setting(fima::server::setting::kLightMode), "on");
+    EXPECT_DOUBLE_EQ(*store->setting(fima::server::setting::kPatternSizeMm), 72.5);
+    EXPECT_FALSE(*store->setting(fima::server::setting::kDetectorIdentifyByArucoPair));
+    EXPECT_EQ(*store->setting(fima::server::setting::kWebBind), "::");
+    // A typed read of a key by another type does not compile (setting::kLightMode is a string).
 
     auto list = store->listSettings();
     ASSERT_TRUE(list);
@@ -60,7 +158,7 @@ TEST(StoreSettings, DefaultsUntilSetThenTypedValues) {
     }
 
     ASSERT_TRUE(store->resetSetting("camera.fps"));
-    EXPECT_EQ(*store->settingInt("camera.fps"), 60);
+    EXPECT_EQ(*store->setting(fima::server::setting::kCameraFps), 60);
 }
 
 TEST(StoreSettings, ValidationErrorsNameTheKeyAndTheRule) {
@@ -93,7 +191,7 @@ TEST(StoreSettings, ValidationErrorsNameTheKeyAndTheRule) {
         EXPECT_NE(s.error().message.find(c.expect), std::string::npos) << s.error().message;
         EXPECT_EQ(s.error().code, fima::Error::Code::InvalidArgument);
     }
-    EXPECT_EQ(*store->settingInt("camera.fps"), 60); // nothing was stored
+    EXPECT_EQ(*store->setting(fima::server::setting::kCameraFps), 60); // nothing was stored
 }
 
 // web.host_names (the Host header's allowed names, docs/security.md): DNS names only, bounded.
@@ -126,16 +224,16 @@ TEST(StoreSettings, SetManyIsAllOrNothing) {
     auto s = store->setSettings({{"camera.width", 640}, {"camera.height", 480}, {"camera.fps", 0}});
     ASSERT_FALSE(s.ok());
     EXPECT_NE(s.error().message.find("camera.fps"), std::string::npos);
-    EXPECT_EQ(*store->settingInt("camera.width"), 1920);
-    EXPECT_EQ(*store->settingInt("camera.height"), 1080);
+    EXPECT_EQ(*store->setting(fima::server::setting::kCameraWidth), 1920);
+    EXPECT_EQ(*store->setting(fima::server::setting::kCameraHeight), 1080);
     // A rule across keys: the three listeners need three ports.
     s = store->setSettings({{"camera.width", 640}, {"modbus.port", 8080}});
     ASSERT_FALSE(s.ok());
     EXPECT_NE(s.error().message.find("modbus.port and web.port are both 8080"), std::string::npos) << s.error().message;
-    EXPECT_EQ(*store->settingInt("camera.width"), 1920);
+    EXPECT_EQ(*store->setting(fima::server::setting::kCameraWidth), 1920);
     // Swapping two ports in one change is fine, though each step alone would collide.
     ASSERT_TRUE(store->setSettings({{"web.port", 1502}, {"modbus.port", 8080}}));
-    EXPECT_EQ(*store->settingInt("modbus.port"), 8080);
+    EXPECT_EQ(*store->setting(fima::server::setting::kModbusPort), 8080);
     // Resetting web.port to 8080 would now collide with modbus.port.
     EXPECT_FALSE(store->resetSetting("web.port").ok());
 }
@@ -154,24 +252,4 @@ TEST(StoreSettings, DockingGeometryIsValidatedAndStoredNormalised) {
     EXPECT_EQ(geometry->target.yaw_deg, 10);
     EXPECT_TRUE(stored->contains("camera")); // the missing half filled with its defaults
     EXPECT_FALSE(store->setSetting("docking.geometry", json::array({1, 2})).ok());
-}
-
-TEST(StoreSettings, EveryKeyIsDocumented) {
-    const auto doc = readFile((std::filesystem::path(FIMA_SOURCE_DIR) / "docs/store.md").string());
-    ASSERT_FALSE(doc.empty());
-    for (const auto& spec : fima::server::settingSpecs()) {
-        const std::string row = "| `" + spec.key + "` | " + fima::server::settingTypeName(spec.type) + " | ";
-        EXPECT_NE(doc.find(row), std::string::npos) << "docs/store.md has no row " << row;
-        if (spec.type != SettingType::Json) {
-            // A string bare ("sim"), but an empty one as "" (a blank cell would say nothing).
-            const std::string def = !spec.default_value.is_string() ? spec.default_value.dump()
-                                    : spec.default_value.get<std::string>().empty()
-                                        ? "\"\""
-                                        : spec.default_value.get<std::string>();
-            EXPECT_NE(doc.find(row + "`" + def + "` |"), std::string::npos) << spec.key << " default " << def;
-        }
-        // Every default passes its own rule.
-        EXPECT_TRUE(fima::server::validateSetting(spec, spec.default_value).ok()) << spec.key;
-    }
-    EXPECT_TRUE(fima::server::validateSettings(fima::server::defaultSettings()).ok());
 }

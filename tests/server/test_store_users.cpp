@@ -40,7 +40,7 @@ TEST(StoreUsers, MigratesAVersion2FileAndKeepsItsData) {
     ASSERT_TRUE(store) << store.error().message;
     auto& s = **store;
     EXPECT_EQ(s.schemaVersionOpened(), 2);
-    EXPECT_EQ(*s.settingInt("camera.exposure_us"), 1500);
+    EXPECT_EQ(*s.setting(fima::server::setting::kCameraExposureUs), 1500);
     EXPECT_EQ(s.markers()->size(), 1U);
     EXPECT_EQ(*s.userCount(), 0);
     ASSERT_TRUE(s.addUser(admin()));

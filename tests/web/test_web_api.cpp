@@ -360,9 +360,9 @@ TEST_F(WebApiTest, ViewersWatchOnlyAdminsChangeAndEveryWriteNeedsTheCsrfToken) {
     auto cross_site = a.request(boost::beast::http::verb::put, "/api/settings", R"({"camera.fps": 30})",
                                 "application/json", {{"Origin", "http://evil.example"}});
     EXPECT_EQ(cross_site.status, 403);
-    EXPECT_EQ(*store_->settingInt("camera.fps"), 60); // nothing above changed it
+    EXPECT_EQ(*store_->setting(fima::server::setting::kCameraFps), 60); // nothing above changed it
     EXPECT_EQ(a.put("/api/settings", {{"camera.fps", 30}}).status, 200);
-    EXPECT_EQ(*store_->settingInt("camera.fps"), 30);
+    EXPECT_EQ(*store_->setting(fima::server::setting::kCameraFps), 30);
     // A login form posted from another site cannot be JSON without a preflight.
     WebClient form = client();
     EXPECT_EQ(form.request(boost::beast::http::verb::post, "/api/auth/login", "user=admin&password=x",
@@ -399,13 +399,26 @@ TEST_F(WebApiTest, SettingsAreListedValidatedStoredAndAppliedLive) {
         EXPECT_EQ(s["value"], 2000);
         EXPECT_EQ(s["applies"], "live");
         EXPECT_EQ(s["min"], 10);
+        EXPECT_EQ(s["label"], "Exposure time");
+        EXPECT_EQ(s["group"], "camera");
+        EXPECT_EQ(s["group_label"], "Camera");
     }
     EXPECT_TRUE(found);
+    // When each applies is the schema's: the validity rule and the docking geometry apply live (the
+    // service reloads them from the next frame: it said "restart" for them before), the ports at
+    // the next start.
+    for (const auto& s : body["settings"]) {
+        const std::string key = s["key"];
+        const bool live = key.starts_with("pose.") || key.starts_with("docking.") || key == "log.level";
+        const bool restart = key.ends_with(".port") || key.ends_with(".bind") || key == "camera.device" ||
+                             key.starts_with("detector.") || key == "light.driver";
+        if (live || restart) { EXPECT_EQ(s["applies"], live ? "live" : "restart") << key; }
+    }
 
     auto set = a.put("/api/settings", {{"camera.exposure_us", 1500}, {"light.brightness_percent", 60}});
     ASSERT_EQ(set.status, 200) << set.body;
     EXPECT_EQ(set.json()["applies"]["camera.exposure_us"], "live");
-    EXPECT_EQ(*store_->settingInt("camera.exposure_us"), 1500);
+    EXPECT_EQ(*store_->setting(fima::server::setting::kCameraExposureUs), 1500);
     EXPECT_EQ(appliedSetting("camera.exposure_us"), 1500);
     EXPECT_EQ(appliedSetting("light.brightness_percent"), 60);
 
@@ -413,7 +426,7 @@ TEST_F(WebApiTest, SettingsAreListedValidatedStoredAndAppliedLive) {
     auto bad = a.put("/api/settings", {{"camera.exposure_us", 1700}, {"camera.fps", 500}});
     EXPECT_EQ(bad.status, 400);
     EXPECT_TRUE(contains(bad.error(), "camera.fps")) << bad.body;
-    EXPECT_EQ(*store_->settingInt("camera.exposure_us"), 1500);
+    EXPECT_EQ(*store_->setting(fima::server::setting::kCameraExposureUs), 1500);
     EXPECT_EQ(a.put("/api/settings", {{"no.such", 1}}).status, 400);
     EXPECT_EQ(a.put("/api/settings", json::array({1, 2})).status, 400);
     auto malformed = a.request(boost::beast::http::verb::put, "/api/settings", R"({"camera.fps": )");
@@ -421,7 +434,7 @@ TEST_F(WebApiTest, SettingsAreListedValidatedStoredAndAppliedLive) {
     EXPECT_TRUE(contains(malformed.error(), "malformed JSON")) << malformed.body;
 
     ASSERT_EQ(a.del("/api/settings/camera.exposure_us").status, 200);
-    EXPECT_EQ(*store_->settingInt("camera.exposure_us"), 2000);
+    EXPECT_EQ(*store_->setting(fima::server::setting::kCameraExposureUs), 2000);
     EXPECT_EQ(a.del("/api/settings/no.such").status, 404);
 
     // The live view's stream settings reach the broadcaster.
@@ -438,7 +451,7 @@ TEST_F(WebApiTest, CameraAndLightSettingsReachTheCameraAndTheLight) {
     SimulatedCamera camera(so, &light);
     ASSERT_TRUE(camera.open());
     CaptureControl control(camera, &light, ExposureControlOptions{});
-    ASSERT_TRUE(control.start(CaptureSettings{}).empty());
+    ASSERT_TRUE(control.start(fima::server::defaultCaptureSettings()).empty());
     {
         const std::lock_guard lock(applied_mutex_);
         control_ = &control;
@@ -482,9 +495,9 @@ TEST_F(WebApiTest, CameraAndLightSettingsReachTheCameraAndTheLight) {
         EXPECT_EQ(r.status, 400) << bad.dump();
         EXPECT_TRUE(contains(r.error(), bad.items().begin().key())) << r.body; // (the one bad key, keys sorted)
     }
-    EXPECT_EQ(*store_->settingString("camera.exposure_mode"), "manual");
-    EXPECT_DOUBLE_EQ(*store_->settingDouble("camera.gain_db"), 6.0);
-    EXPECT_EQ(*store_->settingInt("light.strobe_us"), 700);
+    EXPECT_EQ(*store_->setting(fima::server::setting::kCameraExposureMode), "manual");
+    EXPECT_DOUBLE_EQ(*store_->setting(fima::server::setting::kCameraGainDb), 6.0);
+    EXPECT_EQ(*store_->setting(fima::server::setting::kLightStrobeUs), 700);
     EXPECT_NEAR(*camera.current().gain_db, 6.0, 1e-9);
     EXPECT_FALSE(control.settings().auto_exposure);
     EXPECT_EQ(control.settings().light_mode, LightMode::On);
@@ -510,7 +523,7 @@ TEST_F(WebApiTest, ACameraFormatAppliesLiveOrIsRefusedWithNothingStored) {
     V4l2Camera camera(vo, std::make_unique<fima::server::testing::FakeV4l2Device>(device));
     ASSERT_TRUE(camera.open());
     CaptureControl control(camera, nullptr, ExposureControlOptions{});
-    CaptureSettings cs;
+    CaptureSettings cs = fima::server::defaultCaptureSettings();
     cs.fps = 30;
     static_cast<void>(control.start(cs));
     {
@@ -531,19 +544,19 @@ TEST_F(WebApiTest, ACameraFormatAppliesLiveOrIsRefusedWithNothingStored) {
     ASSERT_EQ(taken.status, 200) << taken.body;
     EXPECT_EQ(taken.json()["applies"]["camera.width"], "live");
     EXPECT_EQ(seen(), std::tuple(640U, 480U, true));
-    EXPECT_EQ(*store_->settingInt("camera.width"), 640);
+    EXPECT_EQ(*store_->setting(fima::server::setting::kCameraWidth), 640);
 
     auto refused = a.put("/api/settings", {{"camera.width", 1920}, {"camera.height", 1080}, {"camera.gain_db", 3}});
     EXPECT_EQ(refused.status, 422) << refused.body;
     EXPECT_TRUE(contains(refused.error(), "cannot capture 1920x1080")) << refused.body;
-    EXPECT_EQ(*store_->settingInt("camera.width"), 640);
-    EXPECT_EQ(*store_->settingInt("camera.height"), 480);
-    EXPECT_DOUBLE_EQ(*store_->settingDouble("camera.gain_db"), 0.0); // all or nothing
+    EXPECT_EQ(*store_->setting(fima::server::setting::kCameraWidth), 640);
+    EXPECT_EQ(*store_->setting(fima::server::setting::kCameraHeight), 480);
+    EXPECT_DOUBLE_EQ(*store_->setting(fima::server::setting::kCameraGainDb), 0.0); // all or nothing
     EXPECT_EQ(seen(), std::tuple(640U, 480U, true));
     refused = a.put("/api/settings", {{"camera.fps", 60}}); // the fake's fastest is 30
     EXPECT_EQ(refused.status, 422) << refused.body;
     EXPECT_TRUE(contains(refused.error(), "60 fps")) << refused.body;
-    EXPECT_EQ(*store_->settingInt("camera.fps"), 30);
+    EXPECT_EQ(*store_->setting(fima::server::setting::kCameraFps), 30);
 
     // A value out of the setting's range: 400, and the camera is not asked.
     int calls = 0;
@@ -560,7 +573,7 @@ TEST_F(WebApiTest, ACameraFormatAppliesLiveOrIsRefusedWithNothingStored) {
     // Back to the default width through DELETE: through the camera too.
     ASSERT_EQ(a.del("/api/settings/camera.width").status, 200);
     EXPECT_EQ(std::get<0>(seen()), 1280U);
-    EXPECT_EQ(*store_->settingInt("camera.width"), 1280);
+    EXPECT_EQ(*store_->setting(fima::server::setting::kCameraWidth), 1280);
 
     // A replay keeps its size: the change is stored and the answer says so.
     {
@@ -645,7 +658,7 @@ TEST_F(WebApiTest, BodiesOverTheLimitAre413AndTheServerGoesOn) {
     EXPECT_TRUE(contains(a.raw(chunked), "413 Payload Too Large"));
     EXPECT_EQ(a.get("/api/status").status, 200);
     EXPECT_GE(server_->stats().too_large, 2U);
-    EXPECT_EQ(*store_->settingInt("camera.fps"), 60);
+    EXPECT_EQ(*store_->setting(fima::server::setting::kCameraFps), 60);
 }
 
 TEST_F(WebApiTest, UnknownPathsAndDotDotAre404StaticPagesAreServed) {
@@ -903,11 +916,11 @@ TEST_F(WebApiTest, BackupAndRestoreTheWholeConfiguration) {
     json broken = doc;
     broken["markers"] = json::array({{{"payload", ""}}});
     EXPECT_EQ(a.post("/api/config/restore", broken).status, 400);
-    EXPECT_EQ(*store_->settingInt("camera.exposure_us"), 999); // nothing lost by the refusals
+    EXPECT_EQ(*store_->setting(fima::server::setting::kCameraExposureUs), 999); // nothing lost by the refusals
 
     auto restored = a.post("/api/config/restore", doc);
     ASSERT_EQ(restored.status, 200) << restored.body;
-    EXPECT_EQ(*store_->settingInt("camera.exposure_us"), 1234);
+    EXPECT_EQ(*store_->setting(fima::server::setting::kCameraExposureUs), 1234);
     EXPECT_EQ(store_->markers()->size(), 1U);
     EXPECT_EQ(appliedSetting("camera.exposure_us"), 1234);
 }
@@ -1299,7 +1312,7 @@ TEST_F(WebApiTest, AStoreFileReplacedUnderTheServerRefusesChangesSayingRestartAn
     EXPECT_FALSE(contains(refused.body, "fima.db")) << refused.body;
     EXPECT_EQ(a.post("/api/markers", {{"payload", "ST-001"}}).status, 500);
     EXPECT_FALSE(*store_->marker("ST-001"));
-    EXPECT_EQ(*store_->settingInt("web.jpeg_quality"), 40);
+    EXPECT_EQ(*store_->setting(fima::server::setting::kWebJpegQuality), 40);
     EXPECT_EQ(a.get("/api/status").status, 200);
     WebClient b = client();
     EXPECT_EQ(b.post("/api/auth/login", {{"user", "admin"}, {"password", kPassword}}).status, 200);

@@ -354,8 +354,8 @@ leavers.live = () => {
 
 // ---- camera and light, all settings ----
 
-const CAMERA_KEYS = ['camera.width', 'camera.height', 'camera.fps', 'camera.exposure_mode', 'camera.exposure_us', 'camera.gain_db',
-  'light.mode', 'light.brightness_percent', 'light.strobe_us', 'web.stream_fps', 'web.stream_width', 'web.jpeg_quality'];
+// The camera page's form: the settings of these groups that apply live (the schema says which).
+const CAMERA_GROUPS = ['camera', 'light', 'web'];
 const inputId = (key) => 'set-' + key.replace(/\./g, '-');
 
 function settingInput(s) {
@@ -394,9 +394,9 @@ async function loadSettings() {
   const { settings } = await api('GET', '/api/settings');
   const form = $('camera-form');
   form.replaceChildren();
-  const shown = settings.filter((s) => CAMERA_KEYS.includes(s.key));
+  const shown = settings.filter((s) => CAMERA_GROUPS.includes(s.group) && s.applies === 'live');
   for (const s of shown) {
-    form.append(el('div', { class: 'row' }, el('label', { for: inputId(s.key) }, `${s.key}${s.unit ? ' (' + s.unit + ')' : ''}`),
+    form.append(el('div', { class: 'row' }, el('label', { for: inputId(s.key), title: s.key }, `${s.label}${s.unit ? ' (' + s.unit + ')' : ''}`),
       settingInput(s), el('span', { class: 'rule' }, `${s.rule}; applies ${s.applies === 'live' ? 'at once' : 'at the next start'}`)));
   }
   form.append(el('button', { type: 'submit', id: 'camera-save', 'data-admin': '' }, 'Store and apply'));
@@ -406,8 +406,9 @@ async function loadSettings() {
     for (const s of shown) { const v = readInput(s); if (v !== s.value) change[s.key] = v; }
     if (!Object.keys(change).length) return say('nothing changed', false);
     const r = await attempt(() => api('PUT', '/api/settings', change), (res) => {
-      const liveKeys = Object.entries(res.applies).filter(([, a]) => a === 'live').map(([k]) => k);
-      const later = Object.entries(res.applies).filter(([, a]) => a !== 'live').map(([k]) => k);
+      const labelOf = (k) => (settings.find((x) => x.key === k) || { label: k }).label;
+      const liveKeys = Object.entries(res.applies).filter(([, a]) => a === 'live').map(([k]) => labelOf(k));
+      const later = Object.entries(res.applies).filter(([, a]) => a !== 'live').map(([k]) => labelOf(k));
       return `Stored. ${liveKeys.length ? 'Applied now: ' + liveKeys.join(', ') + '. ' : ''}${later.length ? 'At the next start: ' + later.join(', ') + '.' : ''}${res.note ? ' Note: ' + res.note + '.' : ''}`;
     });
     if (r) loadSettings();
@@ -415,7 +416,12 @@ async function loadSettings() {
   };
   const body = $('settings-table').tBodies[0];
   body.replaceChildren();
+  let group = null;
   for (const s of settings) {
+    if (s.group !== group) { // the schema's groups, in its order
+      group = s.group;
+      body.append(el('tr', { class: 'group' }, el('th', { colspan: '5' }, s.group_label)));
+    }
     const input = el('input', { value: JSON.stringify(s.value), size: '28', id: 'json-' + inputId(s.key) });
     const save = el('button', { type: 'button', 'data-admin': '', onclick: async () => {
       let value;
@@ -425,7 +431,7 @@ async function loadSettings() {
     const reset = el('button', { type: 'button', 'data-admin': '', onclick: async () => {
       if (await attempt(() => api('DELETE', '/api/settings/' + encodeURIComponent(s.key)), `${s.key} back to its default`)) loadSettings();
     } }, 'Default');
-    body.append(el('tr', {}, el('td', { title: s.description }, s.key), el('td', {}, input),
+    body.append(el('tr', {}, el('td', { title: s.description }, s.label, el('br'), el('code', {}, s.key)), el('td', {}, input),
       el('td', {}, s.rule + (s.problem ? ` (stored value refused: ${s.problem})` : '')), el('td', {}, s.applies),
       el('td', {}, save, ' ', reset)));
   }

@@ -195,7 +195,7 @@ try {
     await page.selectOption('#set-camera-exposure_mode', 'manual');
     await page.fill('#set-camera-exposure_us', '1234');
     await page.click('#camera-save');
-    await page.waitForFunction(() => /Applied now: .*camera\.exposure_mode.*camera\.exposure_us/.test(document.getElementById('message').textContent), null, { timeout: 5000 });
+    await page.waitForFunction(() => /Applied now: .*Exposure mode.*Exposure time/.test(document.getElementById('message').textContent), null, { timeout: 5000 });
     const kept = await exposureInUse(30);
     expect(kept === 1234, `30 frames after the change the exposure in use is ${kept}`);
     await shot(page, '03-camera-saved');
@@ -251,7 +251,7 @@ try {
     await page.fill('#set-camera-width', '640');
     await page.fill('#set-camera-height', '360');
     await page.click('#camera-save');
-    await page.waitForFunction(() => /Applied now: .*camera\.height.*camera\.width/.test(document.getElementById('message').textContent), null, { timeout: 10000 });
+    await page.waitForFunction(() => /Applied now: .*Image height.*Image width/.test(document.getElementById('message').textContent), null, { timeout: 10000 });
     await page.waitForFunction(() => document.getElementById('camera-format').textContent.startsWith('640 x 360'), null, { timeout: 5000 });
     await shot(page, '04b-camera-resolution');
     const after = await liveFrameOfSize(640, 360);
