@@ -24,6 +24,7 @@
 #include "core/common/csv.hpp"
 #include "core/common/log_text.hpp"
 #include "core/marker/marker_ids.hpp"
+#include "server/store/calibration_json.hpp"
 #include "server/store/settings.hpp"
 #include "server/store/store.hpp"
 
@@ -380,10 +381,7 @@ int runReset(const ConfigArgs& a) {
 
 // "1280x720 px, fx 1000.0, rms 0.210 px", or why the stored calibration cannot be used.
 std::string calibrationSummary(const json& calibration) {
-    auto c = calib::calibrationFromJson(calibration);
-    if (!c) return "unusable: " + c.error().message;
-    return std::to_string(c->image_size.width) + "x" + std::to_string(c->image_size.height) + " px, fx " +
-           fixed(c->fx(), 1) + ", rms " + fixed(c->rms_px, 3) + " px";
+    return server::describe(server::summarizeCalibration(calibration));
 }
 
 int runCalibrationList(const ConfigArgs& a) {

@@ -14,6 +14,7 @@
 #include "core/marker/marker_render.hpp"
 #include "server/camera/frame_source.hpp"
 #include "server/pipeline/frame_result_json.hpp"
+#include "server/store/calibration_json.hpp"
 #include "server/store/settings.hpp"
 #include "web/static_assets.hpp"
 
@@ -105,15 +106,19 @@ json settingJson(const server::SettingState& s) {
     return j;
 }
 
+// The store's summary (the one `fima config calibration list` shows), with the record's fields.
 json calibrationSummary(const server::CalibrationRecord& r) {
     json j{{"id", r.id}, {"name", r.name}, {"active", r.active}, {"created_ms", r.created_ms}};
-    const json& c = r.calibration;
-    if (c.contains("image_size")) j["image_size"] = c["image_size"];
-    if (c.contains("rms_px")) j["rms_px"] = c["rms_px"];
-    if (c.contains("camera_matrix") && c["camera_matrix"].is_array() && c["camera_matrix"].size() == 3) {
-        j["fx"] = c["camera_matrix"][0][0];
-        j["fy"] = c["camera_matrix"][1][1];
+    const server::CalibrationSummary s = server::summarizeCalibration(r.calibration);
+    j["summary"] = server::describe(s);
+    if (!s.usable) {
+        j["problem"] = s.problem;
+        return j;
     }
+    j["image_size"] = {{"width", s.width}, {"height", s.height}};
+    j["rms_px"] = s.rms_px;
+    j["fx"] = s.fx;
+    j["fy"] = s.fy;
     return j;
 }
 

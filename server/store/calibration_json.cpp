@@ -2,9 +2,12 @@
 
 #include <array>
 #include <cmath>
+#include <cstdio>
 #include <string>
 
 #include <nlohmann/json.hpp>
+
+#include "core/calib/calibration.hpp"
 
 namespace fima::server {
 namespace {
@@ -66,6 +69,33 @@ Status validateCalibrationJson(const json& c) {
         return bad("\"rms_px\" must be a finite number >= 0");
     }
     return Done{};
+}
+
+CalibrationSummary summarizeCalibration(const json& calibration) {
+    CalibrationSummary s;
+    auto c = calib::calibrationFromJson(calibration);
+    if (!c) {
+        s.problem = c.error().message;
+        return s;
+    }
+    s.usable = true;
+    s.width = c->image_size.width;
+    s.height = c->image_size.height;
+    s.fx = c->fx();
+    s.fy = c->fy();
+    s.rms_px = c->rms_px;
+    return s;
+}
+
+std::string describe(const CalibrationSummary& s) {
+    if (!s.usable) return "unusable: " + s.problem;
+    const auto fixed = [](double v, int digits) {
+        std::array<char, 32> text{};
+        std::snprintf(text.data(), text.size(), "%.*f", digits, v);
+        return std::string(text.data());
+    };
+    return std::to_string(s.width) + "x" + std::to_string(s.height) + " px, fx " + fixed(s.fx, 1) + ", rms " +
+           fixed(s.rms_px, 3) + " px";
 }
 
 } // namespace fima::server

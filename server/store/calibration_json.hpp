@@ -6,6 +6,8 @@
 // Thread-safety: pure function; reentrant.
 #pragma once
 
+#include <string>
+
 #include <nlohmann/json_fwd.hpp>
 
 #include "core/common/expected.hpp"
@@ -20,5 +22,17 @@ inline constexpr const char* kCalibrationFormat = "fima-calibration/1";
 // point inside the image; distortion not 4, 5, 8, 12 or 14 finite numbers; rms_px not a finite
 // number >= 0.
 [[nodiscard]] Status validateCalibrationJson(const nlohmann::json& calibration);
+
+// A stored calibration in brief, as the web API and `fima config calibration list` show it: what
+// the pose code would read from it (core/calib's parser), or why it cannot be used.
+struct CalibrationSummary {
+    bool usable = false;
+    std::string problem; // why not, when not usable
+    int width = 0, height = 0;
+    double fx = 0, fy = 0, rms_px = 0;
+};
+[[nodiscard]] CalibrationSummary summarizeCalibration(const nlohmann::json& calibration);
+// "1280x720 px, fx 1000.0, rms 0.210 px", or "unusable: <why>".
+[[nodiscard]] std::string describe(const CalibrationSummary& summary);
 
 } // namespace fima::server

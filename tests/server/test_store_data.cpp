@@ -8,6 +8,7 @@
 
 #include "core/common/csv.hpp"
 #include "core/marker/marker_ids.hpp"
+#include "server/store/calibration_json.hpp"
 #include "server/store/event_retention.hpp"
 #include "server/store/sqlite.hpp"
 #include "server/store/store.hpp"
@@ -64,6 +65,21 @@ Collision findCollision() {
 }
 
 } // namespace
+
+// One summary of a stored calibration for the web API and fima config: what core/calib's parser
+// reads from it, or why it cannot be used.
+TEST(CalibrationSummary, WhatThePoseReadsOrWhyNot) {
+    const auto good = fima::server::summarizeCalibration(sampleCalibration(1000));
+    ASSERT_TRUE(good.usable) << good.problem;
+    EXPECT_EQ(good.width, 1280);
+    EXPECT_DOUBLE_EQ(good.fy, 1000);
+    EXPECT_EQ(fima::server::describe(good), "1280x720 px, fx 1000.0, rms 0.210 px");
+    auto broken = sampleCalibration();
+    broken["camera_matrix"] = "none";
+    const auto bad = fima::server::summarizeCalibration(broken);
+    EXPECT_FALSE(bad.usable);
+    EXPECT_TRUE(fima::server::describe(bad).starts_with("unusable: ")) << fima::server::describe(bad);
+}
 
 TEST_F(StoreData, CalibrationsAddActivateDelete) {
     auto first = store_->addCalibration("lens A", sampleCalibration(1000));

@@ -783,6 +783,7 @@ TEST_F(WebApiTest, CalibrationsUploadListDownloadActivateDelete) {
     auto list = a.get("/api/calibrations").json()["calibrations"];
     ASSERT_EQ(list.size(), 1U);
     EXPECT_EQ(list[0]["fx"], 950);
+    EXPECT_EQ(list[0]["summary"], "1280x720 px, fx 950.0, rms 0.210 px"); // fima config calibration list's words
     EXPECT_FALSE(list[0]["active"].get<bool>());
     auto file = a.get("/api/calibrations/" + std::to_string(id));
     ASSERT_EQ(file.status, 200);
