@@ -8,6 +8,11 @@ target_include_directories(fima_service PUBLIC ${PROJECT_SOURCE_DIR})
 target_include_directories(fima_service PRIVATE ${CMAKE_CURRENT_BINARY_DIR}/generated) # version.hpp
 target_link_libraries(fima_service PUBLIC fima::server fima::web spdlog::spdlog PRIVATE fima::core fima_compile_options)
 
+# The command line's text output and time parsing (app/cli_text.hpp): its own target for its tests.
+add_library(fima_cli_text STATIC cli_text.cpp)
+target_include_directories(fima_cli_text PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(fima_cli_text PUBLIC nlohmann_json::nlohmann_json PRIVATE fima_compile_options)
+
 add_executable(fima
   main.cpp
   cli_support.cpp
@@ -23,7 +28,7 @@ add_executable(fima
   progress_bar.cpp
 )
 target_include_directories(fima PRIVATE ${CMAKE_CURRENT_BINARY_DIR}/generated)
-target_link_libraries(fima PRIVATE fima::stream_client nlohmann_json::nlohmann_json) # fima client
+target_link_libraries(fima PRIVATE fima::stream_client nlohmann_json::nlohmann_json fima_cli_text) # fima client
 target_link_libraries(fima PRIVATE fima::core fima_compile_options CLI11::CLI11 opencv_imgcodecs)
 target_link_libraries(fima PRIVATE fima::service) # fima serve, fima config (fima::server)
 target_link_libraries(fima PRIVATE fima::eval ZLIB::ZLIB) # fima eval (ZLIB: its --resume fingerprint)

@@ -10,6 +10,7 @@
 #include <nlohmann/json.hpp>
 
 #include "app/cli_support.hpp"
+#include "app/cli_text.hpp"
 #include "core/detect/detection.hpp"
 #include "protocol/stream_client.hpp"
 
@@ -31,12 +32,6 @@ struct ClientOptions {
 std::string_view readByName(protocol::ReadBy r) {
     if (static_cast<int>(r) > static_cast<int>(detect::ReadBy::RegistrySymbol)) return "unknown";
     return detect::readByName(static_cast<detect::ReadBy>(r));
-}
-
-std::string fixed(double v, int decimals) {
-    char buf[64];
-    std::snprintf(buf, sizeof buf, "%.*f", decimals, v);
-    return buf;
 }
 
 // HEARTBEAT's reader state (docs/protocol.md §4.4).

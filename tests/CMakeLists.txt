@@ -118,8 +118,9 @@ endif()
 # Black-box tests of the fima program.
 # fima config's tests arrange and check stores through fima::server.
 fima_test(fima_cli_tests
-  SOURCES app/test_cli.cpp app/test_cli_config.cpp app/test_cli_eval.cpp support/cli_runner.cpp support/peers.cpp
-  LIBS fima::core fima::server nlohmann_json::nlohmann_json opencv_core opencv_imgcodecs opencv_aruco ZXing::ZXing
+  SOURCES app/test_cli.cpp app/test_cli_config.cpp app/test_cli_eval.cpp app/test_cli_text.cpp support/cli_runner.cpp
+          support/peers.cpp
+  LIBS fima::core fima::server fima_cli_text nlohmann_json::nlohmann_json opencv_core opencv_imgcodecs opencv_aruco ZXing::ZXing
        PkgConfig::APRILTAG
   DEFINITIONS FIMA_BINARY="${FIMA_TESTED_PROGRAM}")
 add_dependencies(fima_cli_tests fima)
