@@ -53,7 +53,9 @@ std::string fixed(double v, int decimals) {
     return buffer;
 }
 
-void printJson(const nlohmann::json& j, std::ostream& out) { out << j.dump(2, ' ', false, nlohmann::json::error_handler_t::replace) << '\n'; }
+void printJson(const nlohmann::json& j, std::ostream& out) {
+    out << j.dump(2, ' ', false, nlohmann::json::error_handler_t::replace) << '\n';
+}
 
 std::string joined(const std::vector<std::string>& parts, std::string_view separator) {
     std::string out;

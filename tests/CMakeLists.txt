@@ -88,7 +88,7 @@ fima_test(fima_supervision_tests CONCURRENT
   SOURCES server/test_liveness_monitor.cpp server/test_systemd_notifier.cpp
   LIBS fima::server)
 fima_test(fima_web_tests CONCURRENT
-  SOURCES web/test_web_api.cpp web/test_http_admission.cpp web/test_authenticator.cpp
+  SOURCES web/test_web_api.cpp web/test_http_admission.cpp web/test_authenticator.cpp web/test_calibration_wizard.cpp
   LIBS fima::web fima::server opencv_calib3d opencv_imgcodecs opencv_imgproc spdlog::spdlog)
 
 # Conformance tests of protocol/ (register map, stream frames).

@@ -13,6 +13,7 @@ add_custom_command(OUTPUT ${FIMA_WEB_ASSETS_CPP}
 
 find_package(OpenSSL REQUIRED) # PBKDF2, the CSPRNG and SHA-256 (libssl-dev)
 add_library(fima_web
+  api/calibration_wizard.cpp
   authenticator.cpp
   event_throttle.cpp
   http_message.cpp

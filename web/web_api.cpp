@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <charconv>
 #include <cmath>
+#include <limits>
 
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
@@ -810,43 +811,9 @@ Response WebApi::restore(RequestContext& ctx) {
     return jsonResponse({{"ok", true}, {"applies", "restart"}});
 }
 
-// ---- calibration wizard ----
+// ---- calibration wizard (web/api/calibration_wizard.hpp holds its state) ----
 
-json WebApi::wizardJsonLocked() const {
-    json views = json::array();
-    for (const auto& v : wizard_views_) {
-        json j{{"id", v.id},           {"source", v.source},   {"markers", v.markers},
-               {"corners", v.corners}, {"width", v.gray.cols}, {"height", v.gray.rows}};
-        if (wizard_result_) {
-            const auto index = static_cast<std::size_t>(&v - wizard_views_.data());
-            if (index < wizard_result_->views.size()) {
-                const auto& report = wizard_result_->views[index];
-                j["used"] = report.used;
-                j["rms_px"] = report.rms_px;
-                if (!report.problem.empty()) j["problem"] = report.problem;
-            }
-        }
-        views.push_back(std::move(j));
-    }
-    json j{{"board", calib::formatBoardSpec(wizard_board_)}, {"views", views}, {"min_views", 5}};
-    if (wizard_result_) {
-        const auto& r = *wizard_result_;
-        j["result"] = {{"rms_px", r.rms_px},
-                       {"fx", r.fx()},
-                       {"fy", r.fy()},
-                       {"cx", r.cx()},
-                       {"cy", r.cy()},
-                       {"distortion", r.distortion},
-                       {"image_size", {{"width", r.image_size.width}, {"height", r.image_size.height}}},
-                       {"coverage", {{"fraction", r.coverage.fraction}, {"map", r.coverage.map()}}}};
-    }
-    return j;
-}
-
-Response WebApi::wizardState(RequestContext& /*ctx*/) {
-    const std::lock_guard lock(wizard_mutex_);
-    return jsonResponse(wizardJsonLocked());
-}
+Response WebApi::wizardState(RequestContext& /*ctx*/) { return jsonResponse(wizard_.state()); }
 
 Response WebApi::wizardStart(RequestContext& ctx) {
     calib::BoardSpec spec;
@@ -861,30 +828,15 @@ Response WebApi::wizardStart(RequestContext& ctx) {
             spec = *parsed;
         }
     }
-    const std::lock_guard lock(wizard_mutex_);
-    wizard_board_ = spec;
-    wizard_views_.clear();
-    wizard_result_.reset();
-    return jsonResponse(wizardJsonLocked());
+    wizard_.start(spec);
+    return jsonResponse(wizard_.state());
 }
 
-Response WebApi::addWizardViewLocked(cv::Mat gray, std::string source) {
-    if (wizard_views_.size() >= kMaxWizardViews)
-        return errorResponse(http::status::bad_request,
-                             "the wizard holds " + std::to_string(kMaxWizardViews) + " views at most: delete some");
-    if (!wizard_views_.empty() && wizard_views_.front().gray.size() != gray.size())
-        return errorResponse(http::status::bad_request, "every view must have the size of the first (" +
-                                                            std::to_string(wizard_views_.front().gray.cols) + "x" +
-                                                            std::to_string(wizard_views_.front().gray.rows) + ")");
-    auto board = calib::makeCharucoBoard(wizard_board_);
-    if (!board) return fromError(board.error());
-    const calib::BoardDetection found = calib::detectBoard(gray, *board);
-    WizardView v{wizard_next_id_++, std::move(source), std::move(gray), found.markers,
-                 static_cast<int>(found.corners.size())};
-    wizard_views_.push_back(std::move(v));
-    wizard_result_.reset();
-    json j = wizardJsonLocked();
-    j["added"] = wizard_views_.back().id;
+Response WebApi::addWizardView(cv::Mat gray, std::string source) {
+    auto id = wizard_.addView(std::move(gray), std::move(source));
+    if (!id) return fromError(id.error());
+    json j = wizard_.state();
+    j["added"] = *id;
     return jsonResponse(j, http::status::created);
 }
 
@@ -892,8 +844,7 @@ Response WebApi::wizardCapture(RequestContext& /*ctx*/) {
     const server::ResultPtr r = backend_.bus ? backend_.bus->latest(backend_.stream) : nullptr;
     if (!r || r->frame.gray.empty())
         return errorResponse(http::status::conflict, "no camera frame yet: is the camera running?");
-    const std::lock_guard lock(wizard_mutex_);
-    return addWizardViewLocked(r->frame.gray.clone(), "camera");
+    return addWizardView(r->frame.gray.clone(), "camera");
 }
 
 Response WebApi::wizardUpload(RequestContext& ctx) {
@@ -905,40 +856,22 @@ Response WebApi::wizardUpload(RequestContext& ctx) {
     if (!image)
         return errorResponse(http::status::bad_request,
                              "the body is not an image this reader takes: " + image.error().message);
-    cv::Mat gray = std::move(*image);
     const std::string name = ctx.queryValue("name") ? ctx.queryValue("name")->substr(0, 100) : "upload";
-    const std::lock_guard lock(wizard_mutex_);
-    return addWizardViewLocked(std::move(gray), name);
+    return addWizardView(std::move(*image), name);
 }
 
 Response WebApi::wizardDeleteView(RequestContext& ctx) {
     const auto id = parseInt(ctx.param("id"));
-    const std::lock_guard lock(wizard_mutex_);
-    const auto it = std::find_if(wizard_views_.begin(), wizard_views_.end(),
-                                 [&](const WizardView& v) { return id && v.id == *id; });
-    if (it == wizard_views_.end()) return errorResponse(http::status::not_found, "no view '" + ctx.param("id") + "'");
-    wizard_views_.erase(it);
-    wizard_result_.reset();
-    return jsonResponse(wizardJsonLocked());
+    if (!id || *id < 0 || *id > std::numeric_limits<int>::max() || !wizard_.deleteView(static_cast<int>(*id)))
+        return errorResponse(http::status::not_found, "no view '" + ctx.param("id") + "'");
+    return jsonResponse(wizard_.state());
 }
 
 Response WebApi::wizardCompute(RequestContext& /*ctx*/) {
-    std::vector<calib::CalibrationView> views;
-    calib::BoardSpec board;
-    {
-        const std::lock_guard lock(wizard_mutex_);
-        for (const auto& v : wizard_views_)
-            views.push_back({"view " + std::to_string(v.id), v.gray});
-        board = wizard_board_;
-    }
-    // Outside the lock: this takes a second or more; the views are shared read-only.
-    auto result = calib::calibrate(views, board);
-    if (!result) return errorResponse(http::status::bad_request, result.error().message);
-    const std::lock_guard lock(wizard_mutex_);
-    if (wizard_views_.size() != views.size())
-        return errorResponse(http::status::conflict, "the views changed during the computation: compute again");
-    wizard_result_ = std::move(*result);
-    return jsonResponse(wizardJsonLocked());
+    auto kept = wizard_.compute();
+    if (!kept) return errorResponse(http::status::bad_request, kept.error().message);
+    if (!*kept) return errorResponse(http::status::conflict, "the views changed during the computation: compute again");
+    return jsonResponse(wizard_.state());
 }
 
 Response WebApi::wizardAccept(RequestContext& ctx) {
@@ -946,14 +879,10 @@ Response WebApi::wizardAccept(RequestContext& ctx) {
     if (!body) return fromError(body.error());
     auto name = stringField(*body, "name");
     if (!name) return fromError(name.error());
-    json file;
-    {
-        const std::lock_guard lock(wizard_mutex_);
-        if (!wizard_result_) return errorResponse(http::status::conflict, "compute a calibration first");
-        file = calib::calibrationJson(*wizard_result_);
-    }
+    const auto file = wizard_.resultFile();
+    if (!file) return errorResponse(http::status::conflict, "compute a calibration first");
     const bool activate = body->value("activate", true);
-    auto id = backend_.store->addCalibration(*name, file, activate);
+    auto id = backend_.store->addCalibration(*name, *file, activate);
     if (!id) return fromError(id.error());
     audit(server::EventLevel::Info, "'" + ctx.principal->user + "' added the wizard's calibration as " +
                                         std::to_string(*id) + " '" + *name + "'" +
@@ -963,9 +892,9 @@ Response WebApi::wizardAccept(RequestContext& ctx) {
 }
 
 Response WebApi::wizardResult(RequestContext& /*ctx*/) {
-    const std::lock_guard lock(wizard_mutex_);
-    if (!wizard_result_) return errorResponse(http::status::not_found, "no computed calibration");
-    return fileResponse(calib::calibrationJson(*wizard_result_).dump(2) + "\n", "application/json", "calibration.json");
+    const auto file = wizard_.resultFile();
+    if (!file) return errorResponse(http::status::not_found, "no computed calibration");
+    return fileResponse(file->dump(2) + "\n", "application/json", "calibration.json");
 }
 
 } // namespace fima::web

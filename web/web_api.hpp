@@ -7,7 +7,7 @@
 // for the calibration wizard), and the service's hooks (its live status; applying stored
 // settings that take effect without a restart).
 // Thread-safety: thread-safe; handlers run on the HTTP server's worker threads. The calibration
-// wizard's views are guarded by their own mutex.
+// wizard (web/api/calibration_wizard.hpp) is thread-safe of its own.
 #pragma once
 
 #include <functional>
@@ -24,6 +24,7 @@
 #include "core/calib/calibration.hpp"
 #include "server/pipeline/result_bus.hpp"
 #include "server/store/store.hpp"
+#include "web/api/calibration_wizard.hpp"
 #include "web/authenticator.hpp"
 #include "web/event_throttle.hpp"
 #include "web/live_view.hpp"
@@ -64,8 +65,6 @@ struct WebBackend {
 // (the rest from `base`).
 [[nodiscard]] LiveViewOptions liveViewOptions(const server::Store& store, LiveViewOptions base = {});
 
-inline constexpr std::size_t kMaxWizardViews = 60;
-
 class WebApi {
   public:
     WebApi(WebBackend backend, Authenticator& auth);
@@ -74,14 +73,6 @@ class WebApi {
     void addRoutes(Router& router);
 
   private:
-    struct WizardView {
-        int id = 0;
-        std::string source; // "camera" or the uploaded file's name
-        cv::Mat gray;
-        int markers = 0;
-        int corners = 0;
-    };
-
     // The audit trail: a line in the log and an event (source "web") for each security-relevant
     // action and each write: accounts set up, logins and refused logins, logouts, user changes,
     // settings changed or reset, calibrations added, activated or deleted, markers added, changed,
@@ -139,10 +130,8 @@ class WebApi {
     Response wizardAccept(RequestContext& ctx);
     Response wizardResult(RequestContext& ctx);
 
-    // The wizard's state as JSON; caller holds wizard_mutex_.
-    [[nodiscard]] nlohmann::json wizardJsonLocked() const;
-    // Adds a view of the board (detected now); caller holds wizard_mutex_.
-    [[nodiscard]] Response addWizardViewLocked(cv::Mat gray, std::string source);
+    // Adds a view to the wizard: 201 with the state and "added", or 400 why not.
+    [[nodiscard]] Response addWizardView(cv::Mat gray, std::string source);
     // Grants a login: the cookies and the body.
     [[nodiscard]] Response granted(const LoginGrant& grant, http::status status) const;
     void notifySettings(const server::SettingMap& changed) const;
@@ -168,12 +157,8 @@ class WebApi {
     WebBackend backend_;
     Authenticator& auth_;
 
-    mutable EventThrottle refusals_;  // of refused logins, by client address
-    mutable std::mutex wizard_mutex_; // guards the wizard's fields
-    calib::BoardSpec wizard_board_;
-    std::vector<WizardView> wizard_views_;
-    int wizard_next_id_ = 1;
-    std::optional<calib::CameraCalibration> wizard_result_;
+    mutable EventThrottle refusals_; // of refused logins, by client address
+    CalibrationWizard wizard_;
 };
 
 } // namespace fima::web

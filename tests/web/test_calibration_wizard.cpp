@@ -1,0 +1,67 @@
+// web/api/calibration_wizard: the wizard's state without HTTP (docs/calibration.md).
+#include <gtest/gtest.h>
+
+#include "tests/support/board_views.hpp"
+#include "web/api/calibration_wizard.hpp"
+
+using fima::web::CalibrationWizard;
+
+TEST(CalibrationWizard, ViewsAreDetectedKeptAndCalibrated) {
+    const auto spec = fima::calib::BoardSpec{};
+    auto views = fima::testing::syntheticViews(spec, fima::testing::trueCamera(), 8, 5);
+    ASSERT_EQ(views.views.size(), 8U);
+    CalibrationWizard wizard;
+    wizard.start(spec);
+    EXPECT_FALSE(wizard.compute().ok()) << "no views";
+    EXPECT_FALSE(wizard.resultFile());
+    std::vector<int> ids;
+    for (const auto& view : views.views) {
+        auto id = wizard.addView(view.image.clone(), view.name);
+        ASSERT_TRUE(id.ok()) << id.error().message;
+        ids.push_back(*id);
+    }
+    EXPECT_EQ(ids.front(), 1);
+    EXPECT_EQ(ids.back(), 8);
+    auto state = wizard.state();
+    ASSERT_EQ(state["views"].size(), 8U);
+    EXPECT_EQ(state["board"], fima::calib::formatBoardSpec(spec));
+    EXPECT_GT(state["views"][0]["corners"], 8);
+    EXPECT_FALSE(state.contains("result"));
+
+    // A view of another size is refused and changes nothing.
+    auto other = wizard.addView(cv::Mat(100, 100, CV_8UC1, cv::Scalar(128)), "small");
+    ASSERT_FALSE(other.ok());
+    EXPECT_NE(other.error().message.find("size of the first"), std::string::npos) << other.error().message;
+    EXPECT_FALSE(wizard.deleteView(999));
+
+    auto kept = wizard.compute();
+    ASSERT_TRUE(kept.ok()) << kept.error().message;
+    EXPECT_TRUE(*kept);
+    state = wizard.state();
+    ASSERT_TRUE(state.contains("result"));
+    EXPECT_NEAR(state["result"]["fx"].get<double>(), 910, 10);
+    EXPECT_TRUE(state["views"][0].contains("used"));
+    const auto file = wizard.resultFile();
+    ASSERT_TRUE(file);
+    EXPECT_EQ((*file)["format"], "fima-calibration/1");
+
+    // A change of the views forgets the result; starting over forgets the views.
+    EXPECT_TRUE(wizard.deleteView(ids[3]));
+    EXPECT_FALSE(wizard.resultFile());
+    EXPECT_EQ(wizard.state()["views"].size(), 7U);
+    wizard.start(spec);
+    EXPECT_TRUE(wizard.state()["views"].empty());
+}
+
+TEST(CalibrationWizard, HoldsItsMostViews) {
+    CalibrationWizard wizard(2);
+    const cv::Mat gray(120, 160, CV_8UC1, cv::Scalar(90));
+    EXPECT_TRUE(wizard.addView(gray.clone(), "a").ok());
+    EXPECT_TRUE(wizard.addView(gray.clone(), "b").ok());
+    auto third = wizard.addView(gray.clone(), "c");
+    ASSERT_FALSE(third.ok());
+    EXPECT_EQ(third.error().message, "the wizard holds 2 views at most: delete some");
+    const auto state = wizard.state();
+    EXPECT_EQ(state["views"].size(), 2U);
+    EXPECT_EQ(state["views"][1]["corners"], 0); // a blank view: nothing detected, still kept
+}
