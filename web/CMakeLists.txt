@@ -13,7 +13,16 @@ add_custom_command(OUTPUT ${FIMA_WEB_ASSETS_CPP}
 
 find_package(OpenSSL REQUIRED) # PBKDF2, the CSPRNG and SHA-256 (libssl-dev)
 add_library(fima_web
+  api/access.cpp
+  api/api_context.cpp
+  api/backup.cpp
   api/calibration_wizard.cpp
+  api/calibrations.cpp
+  api/camera.cpp
+  api/events.cpp
+  api/markers.cpp
+  api/settings.cpp
+  api/status.cpp
   authenticator.cpp
   event_throttle.cpp
   http_message.cpp

@@ -71,8 +71,8 @@ Expected<int> CalibrationWizard::addView(cv::Mat gray, std::string source) {
         return invalidArgument("the wizard holds " + std::to_string(max_views_) + " views at most: delete some");
     if (!views_.empty() && views_.front().gray.size() != gray.size())
         return invalidArgument("every view must have the size of the first");
-    views_.push_back({next_id_++, std::move(source), std::move(gray), found.markers,
-                      static_cast<int>(found.corners.size())});
+    views_.push_back(
+        {next_id_++, std::move(source), std::move(gray), found.markers, static_cast<int>(found.corners.size())});
     result_.reset();
     ++generation_;
     return views_.back().id;
