@@ -138,9 +138,13 @@ Status ReaderService::start() {
     pose_base_ = sc.pose;
     stream_ = pipeline_->addStream(sc);
     updatePose(); // the intrinsics, for the camera's format
-    identify_by_ids_ = store_->get(setting::kDetectorIdentifyByArucoPair);
-    id_count_ = po.detector.id_count;
-    loadRegistry();
+    registry_ = std::make_unique<server::RegistryWatcher>(
+        *store_, store_->get(setting::kDetectorIdentifyByArucoPair), po.detector.id_count,
+        [this](std::shared_ptr<const detect::MarkerRegistry> r) { pipeline_->setRegistry(std::move(r)); },
+        [this](server::EventLevel level, const std::string& source, const std::string& text) {
+            logEvent(level, source, text);
+        });
+    registry_->load();
 
     server::ModbusOptions mo;
     mo.bind_address = bind_modbus;
@@ -899,42 +903,12 @@ void ReaderService::pruneEventLog() {
                      r->deleted_by_age, r->deleted_by_count);
 }
 
-void ReaderService::loadRegistry() {
-    registry_generation_ = store_->registryGeneration();
-    if (!identify_by_ids_) {
-        pipeline_->setRegistry(nullptr);
-        return;
-    }
-    auto index = store_->markerIdIndex(id_count_);
-    if (!index) {
-        // The read goes on with the registry it had: a failed read of the store loses nothing.
-        logEvent(server::EventLevel::Warning, "registry", "cannot read the marker registry: " + index.error().message);
-        return;
-    }
-    const auto collisions = index->collisions();
-    const std::size_t size = index->size();
-    auto registry = std::make_shared<const detect::MarkerRegistry>(std::move(*index));
-    if (registry_warmup_.joinable()) registry_warmup_.join();
-    registry_warmup_ = std::thread([registry] { registry->prepareSymbols(); });
-    pipeline_->setRegistry(std::move(registry));
-    std::string message = "ids+registry read with " + std::to_string(size) + " registered payloads";
-    if (!collisions.empty()) {
-        std::size_t refused = 0;
-        for (const auto& c : collisions)
-            refused += c.payloads.size();
-        message += "; " + std::to_string(refused) +
-                   " of them share an id pair and are read by Data Matrix only "
-                   "(`fima config markers collisions`)";
-    }
-    logEvent(collisions.empty() ? server::EventLevel::Info : server::EventLevel::Warning, "registry", message);
-}
-
 void ReaderService::watchRegistry() {
     registry_timer_.expires_after(std::chrono::seconds(1));
     registry_timer_.async_wait([this](const boost::system::error_code& e) {
         if (e || stopped_) return;
         checkStore();
-        if (store_->registryGeneration() != registry_generation_) loadRegistry();
+        registry_->poll();
         watchRegistry();
     });
 }
@@ -1003,7 +977,7 @@ void ReaderService::stop() {
     if (end_timer_) end_timer_->cancel();
     if (web_) web_->stop(); // before the store: its handlers use it
     if (capture_.joinable()) capture_.join();
-    if (registry_warmup_.joinable()) registry_warmup_.join();
+    registry_.reset(); // joins its warm-up thread
     if (source_) source_->close();
     if (pipeline_) {
         // Every frame taken is detected and published: each subscriber's queue holds every result.

@@ -7,8 +7,8 @@
 //
 // Threads: the caller's thread runs the io_context (stream sessions, the Modbus image's updates,
 // timers, signals); the capture thread reads the camera, submits frames and runs the exposure
-// loop; the pipeline, the Modbus listener and the recorder own theirs; a short-lived thread computes
-// each newly loaded registry's Data Matrix symbols (registry_warmup_). stop() joins them all in
+// loop; the pipeline, the Modbus listener and the recorder own theirs; the registry watcher's
+// short-lived thread computes each newly loaded registry's Data Matrix symbols. stop() joins them all in
 // order: the camera first (no new frames), then the pipeline (drained: every frame taken is
 // published), then the listeners, then the store. The stream's sessions end after stop(), on the
 // io_context: each subscriber is sent every result queued for it, then ShuttingDown.
@@ -42,6 +42,7 @@
 #include "server/pipeline/frame_pipeline.hpp"
 #include "server/pipeline/frame_recorder.hpp"
 #include "server/pipeline/result_bus.hpp"
+#include "server/service/registry_watcher.hpp"
 #include "server/store/event_retention.hpp"
 #include "server/store/settings.hpp"
 #include "server/store/store.hpp"
@@ -121,9 +122,7 @@ class ReaderService { // NOLINT(clang-analyzer-optin.performance.Padding): group
     // The store's condition (every second, from watchRegistry's timer): its file removed or
     // replaced, or a degraded store opened normally again; fault bit and one error event per change.
     void checkStore();
-    // The store's marker registry as the detector's ids+registry read (setting
-    // detector.identify_by_aruco_pair), rebuilt within a second of any change to the registry.
-    void loadRegistry();
+    // Every second: checkStore, and the marker registry loaded again when it changed (registry_).
     void watchRegistry();
     // The web UI (app/web_ui.hpp): its status hook, and stored settings that apply live, handed
     // to the capture thread (which owns the camera and the light).
@@ -237,14 +236,11 @@ class ReaderService { // NOLINT(clang-analyzer-optin.performance.Padding): group
     boost::asio::steady_timer status_timer_;
     boost::asio::steady_timer housekeeping_timer_;
     boost::asio::steady_timer registry_timer_;
-    std::uint64_t registry_generation_ = 0;
-    // Computes a newly loaded registry's Data Matrix symbols (for the dm+registry read; ~0.2 ms a
-    // payload) off the io thread, before a frame needs them; joined before the next and at stop.
-    std::thread registry_warmup_;
-    bool identify_by_ids_ = true;
+    // The store's marker registry as the detector's ids+registry read (server/service/
+    // registry_watcher.hpp: its warm-up thread joined when it is reset, at stop).
+    std::unique_ptr<server::RegistryWatcher> registry_;
     bool alive_ = true;        // the watchdog's last verdict, to log each change once
     bool ping_failed_ = false; // the last watchdog ping could not be sent
-    int id_count_ = 0;
     std::chrono::seconds flush_interval_{10};
     std::optional<std::chrono::steady_clock::time_point> last_prune_; // none: the first prune, at start
     std::optional<server::EventRetentionClock> retention_;            // made when the store opens

@@ -1,0 +1,56 @@
+#include "server/service/registry_watcher.hpp"
+
+#include <utility>
+
+namespace fima::server {
+
+RegistryWatcher::RegistryWatcher(const Store& store, bool identify_by_ids, int id_count, Publish publish, Log log)
+    : store_(store), identify_by_ids_(identify_by_ids), id_count_(id_count), publish_(std::move(publish)),
+      log_(std::move(log)) {}
+
+RegistryWatcher::~RegistryWatcher() { waitForWarmUp(); }
+
+void RegistryWatcher::waitForWarmUp() {
+    if (warmup_.joinable()) warmup_.join();
+}
+
+void RegistryWatcher::load() {
+    generation_ = store_.registryGeneration();
+    loaded_ = true;
+    if (!identify_by_ids_) {
+        current_.reset();
+        publish_(nullptr);
+        return;
+    }
+    auto index = store_.markerIdIndex(id_count_);
+    if (!index) {
+        // The read goes on with the registry it had: a failed read of the store loses nothing.
+        log_(EventLevel::Warning, "registry", "cannot read the marker registry: " + index.error().message);
+        return;
+    }
+    const auto collisions = index->collisions();
+    const std::size_t size = index->size();
+    auto registry = std::make_shared<const detect::MarkerRegistry>(std::move(*index));
+    waitForWarmUp();
+    warmup_ = std::thread([registry] { registry->prepareSymbols(); });
+    current_ = registry;
+    publish_(std::move(registry));
+    std::string message = "ids+registry read with " + std::to_string(size) + " registered payloads";
+    if (!collisions.empty()) {
+        std::size_t refused = 0;
+        for (const auto& c : collisions)
+            refused += c.payloads.size();
+        message += "; " + std::to_string(refused) +
+                   " of them share an id pair and are read by Data Matrix only "
+                   "(`fima config markers collisions`)";
+    }
+    log_(collisions.empty() ? EventLevel::Info : EventLevel::Warning, "registry", message);
+}
+
+bool RegistryWatcher::poll() {
+    if (loaded_ && store_.registryGeneration() == generation_) return false;
+    load();
+    return true;
+}
+
+} // namespace fima::server
