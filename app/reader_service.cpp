@@ -91,20 +91,26 @@ Status ReaderService::start() {
     auto store = server::Store::open(options_.db, store_options);
     if (!store) return store.error();
     store_ = std::move(*store);
-    // The event log's retention clock starts from the log's end, before this run writes to it.
-    const auto log_end = store_->eventLogEnd();
-    retention_.emplace(log_end ? *log_end : server::EventLogEnd{}, nowMs(), started_);
+    // Before this run writes to the store: the event log's retention clock starts from its end.
+    housekeeping_ = std::make_unique<server::Housekeeping>(
+        *store_, options_.db, started_,
+        [this]() -> std::optional<server::Housekeeping::Counts> {
+            if (!pipeline_) return std::nullopt;
+            return server::Housekeeping::Counts{pipeline_->stats(stream_), skipped_frames_.load()};
+        },
+        [this] { publishFlags(); },
+        [this](server::EventLevel level, const std::string& source, const std::string& text, bool keep) {
+            if (keep) return logEvent(level, source, text);
+            spdlog::log(level >= server::EventLevel::Warning ? spdlog::level::warn : spdlog::level::info, "{}: {}",
+                        source, text);
+        });
     if (auto level = server::parseEventLevel(store_->get(setting::kLogLevel))) min_log_level_ = *level;
     flush_interval_ = std::chrono::seconds(store_->get(setting::kCountersFlushIntervalS));
     logEvent(server::EventLevel::Info, "service", "starting, store " + options_.db);
     if (store_->readOnly())
         logEvent(server::EventLevel::Warning, "store",
                  options_.db + " is read-only: settings cannot change and events are not kept");
-    if (const auto c = store_->condition(); c.health != server::StoreHealth::Ok && !store_->readOnly()) {
-        store_fault_ = true; // published with the first flags, before any client connects
-        store_problem_ = c.problem;
-        logEvent(server::EventLevel::Error, "store", options_.db + ": " + c.problem);
-    }
+    housekeeping_->noteConditionAtStart();
     if (const auto mode = store_->get(setting::kDetectorMode); mode != "dah")
         logEvent(server::EventLevel::Warning, "detector",
                  "detector.mode '" + mode + "' is for `fima detect`; the service reads DAH patterns");
@@ -335,7 +341,7 @@ nlohmann::json ReaderService::webStatus() const {
         // "unwritable", "file_gone" (removed or replaced under the reader: restart it), "read_only",
         // or "write_failed" (the last counters write failed: a full disk while running, ...).
         const server::StoreCondition sc = store_->condition();
-        const bool failed = sc.health == server::StoreHealth::Ok && store_fault_;
+        const bool failed = sc.health == server::StoreHealth::Ok && housekeeping_->storeFault();
         j["store"] = {{"ok", sc.health == server::StoreHealth::Ok && !failed},
                       {"state", failed ? "write_failed" : server::storeHealthName(sc.health)},
                       {"problem", failed ? nlohmann::json("a write to the store failed: see the event log and the log")
@@ -804,7 +810,8 @@ void ReaderService::watchImage(const server::FrameResult& r) {
 // camera's image size, or the configured light could not be opened (docs/modbus.md).
 // A finished replay is not ready and no fault either (the Modbus finished bit says why).
 bool ReaderService::faulted() const {
-    return (!camera_ok_ && !finished_) || store_fault_ || calibration_mismatch_ || light_fault_ || image_degraded_;
+    return (!camera_ok_ && !finished_) || (housekeeping_ && housekeeping_->storeFault()) || calibration_mismatch_ ||
+           light_fault_ || image_degraded_;
 }
 
 void ReaderService::publishFlags() {
@@ -878,91 +885,23 @@ void ReaderService::scheduleStatus() {
 }
 
 void ReaderService::scheduleHousekeeping() {
-    if (store_ && !store_->readOnly() && store_->condition().health == server::StoreHealth::Ok &&
-        (!last_prune_ || std::chrono::steady_clock::now() - *last_prune_ >= std::chrono::hours(1))) {
-        last_prune_ = std::chrono::steady_clock::now();
-        pruneEventLog();
-    }
+    housekeeping_->pruneIfDue(std::chrono::steady_clock::now());
     housekeeping_timer_.expires_after(flush_interval_);
     housekeeping_timer_.async_wait([this](const boost::system::error_code& e) {
         if (e || stopped_) return;
-        flushCounters();
+        housekeeping_->flushCounters();
         scheduleHousekeeping();
     });
-}
-
-void ReaderService::pruneEventLog() {
-    const auto end = store_->eventLogEnd();
-    if (!end) return spdlog::warn("store: event retention skipped: the store cannot be read");
-    const auto days = store_->get(setting::kLogRetentionDays);
-    const auto age = retention_->limit(std::chrono::steady_clock::now(), end->last_id, std::chrono::hours(24) * days);
-    const auto r = store_->pruneEvents(age, store_->get(setting::kLogMaxRows));
-    if (!r) return spdlog::warn("store: event retention failed: {}", r.error().message);
-    if (r->deleted_by_age + r->deleted_by_count > 0)
-        spdlog::info("store: event retention deleted {} events older than log.retention_days, {} beyond log.max_rows",
-                     r->deleted_by_age, r->deleted_by_count);
 }
 
 void ReaderService::watchRegistry() {
     registry_timer_.expires_after(std::chrono::seconds(1));
     registry_timer_.async_wait([this](const boost::system::error_code& e) {
         if (e || stopped_) return;
-        checkStore();
+        housekeeping_->checkStore();
         registry_->poll();
         watchRegistry();
     });
-}
-
-// Every second: the store's file still the one opened, and a degraded store opened normally
-// once its disk has room (Store::recheck). A new problem sets the fault bit and is logged once;
-// the fault clears with the next counters write that succeeds (at once when the problem ends).
-void ReaderService::checkStore() {
-    if (!store_ || store_->readOnly()) return;
-    const server::StoreCondition c = store_->recheck();
-    if (c.problem == store_problem_) return;
-    store_problem_ = c.problem;
-    if (!c.problem.empty()) {
-        if (!store_fault_.exchange(true)) publishFlags();
-        logEvent(server::EventLevel::Error, "store", options_.db + ": " + c.problem);
-        return;
-    }
-    flushCounters();
-}
-
-void ReaderService::flushCounters() {
-    if (!store_ || store_->readOnly() || !pipeline_) return;
-    if (store_->condition().health != server::StoreHealth::Ok) { // refused anyway; said by checkStore
-        if (!store_fault_.exchange(true)) publishFlags();
-        return;
-    }
-    const server::StreamStats st = pipeline_->stats(stream_);
-    std::map<std::string, std::uint64_t> deltas{{"frames", st.emitted - flushed_.emitted},
-                                                {"reads", st.reads - flushed_.reads},
-                                                {"no_reads", st.no_reads - flushed_.no_reads},
-                                                {"valid_poses", st.valid_poses - flushed_.valid_poses},
-                                                {"dropped_frames", st.dropped - flushed_.dropped}};
-    const std::uint64_t skipped = skipped_frames_.load();
-    deltas["skipped_frames"] = skipped - flushed_skipped_frames_;
-    // This run's seconds on the monotonic clock, and the run itself once: uptime_s and starts are
-    // the totals of every run, as the other counters are.
-    const auto up = static_cast<std::uint64_t>(
-        std::chrono::duration_cast<std::chrono::seconds>(std::chrono::steady_clock::now() - started_).count());
-    deltas["uptime_s"] = up - flushed_uptime_s_;
-    deltas["starts"] = start_counted_ ? 0 : 1;
-    // On failure the counts stay unflushed and go with the next attempt.
-    if (auto s = store_->addToCounters(deltas); !s) {
-        spdlog::warn("store: cannot write the counters: {}", s.error().message);
-        if (!store_fault_.exchange(true)) publishFlags(); // the fault bit: "settings store unwritable"
-        return;
-    }
-    flushed_ = st;
-    flushed_skipped_frames_ = skipped;
-    flushed_uptime_s_ = up;
-    start_counted_ = true;
-    if (store_fault_.exchange(false)) {
-        publishFlags();
-        logEvent(server::EventLevel::Info, "store", "the store is writable again");
-    }
 }
 
 void ReaderService::stop() {
@@ -984,7 +923,7 @@ void ReaderService::stop() {
         pipeline_->drain();
         pipeline_->stop();
     }
-    flushCounters(); // the last counts, before the store closes
+    if (housekeeping_) housekeeping_->flushCounters(); // the last counts, before the store closes
     if (modbus_) modbus_->stop();
     // Each subscriber is sent what its queue holds, then ShuttingDown, on the io_context, which the
     // caller runs until streamSessionsAlive() is 0 (docs/server.md, "Stopping it").

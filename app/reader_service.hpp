@@ -42,6 +42,7 @@
 #include "server/pipeline/frame_pipeline.hpp"
 #include "server/pipeline/frame_recorder.hpp"
 #include "server/pipeline/result_bus.hpp"
+#include "server/service/housekeeping.hpp"
 #include "server/service/registry_watcher.hpp"
 #include "server/store/event_retention.hpp"
 #include "server/store/settings.hpp"
@@ -100,7 +101,7 @@ class ReaderService { // NOLINT(clang-analyzer-optin.performance.Padding): group
     void captureLoop();
     void feedModbus();
     // The Modbus status word's ready and fault bits and the light, from camera_ok_ and
-    // store_fault_ (any thread: the image has its own mutex); on every change of either, not only
+    // the store fault (any thread: the image has its own mutex); on every change of either, not only
     // with the next result (a lost camera sends none).
     void publishFlags();
     void setCameraOk(bool ok);
@@ -114,15 +115,11 @@ class ReaderService { // NOLINT(clang-analyzer-optin.performance.Padding): group
     // while the LivenessMonitor says the capture loop and the pipeline make progress.
     void startWatchdog();
     void scheduleWatchdog(std::chrono::milliseconds tick);
-    // Every counters.flush_interval_s: the pipeline's counts since the last flush into the store's
-    // counters; every hour (and at start): the event log's retention.
+    // Every counters.flush_interval_s: housekeeping_'s counters flush; every hour (and at start):
+    // its event retention.
     void scheduleHousekeeping();
-    void flushCounters();
-    void pruneEventLog(); // log.retention_days and log.max_rows, on retention_'s clocks
-    // The store's condition (every second, from watchRegistry's timer): its file removed or
-    // replaced, or a degraded store opened normally again; fault bit and one error event per change.
-    void checkStore();
-    // Every second: checkStore, and the marker registry loaded again when it changed (registry_).
+    // Every second: the store's condition (housekeeping_), and the marker registry loaded again
+    // when it changed (registry_).
     void watchRegistry();
     // The web UI (app/web_ui.hpp): its status hook, and stored settings that apply live, handed
     // to the capture thread (which owns the camera and the light).
@@ -202,8 +199,6 @@ class ReaderService { // NOLINT(clang-analyzer-optin.performance.Padding): group
     std::unique_ptr<server::CaptureControl> control_;
     std::atomic<bool> stopping_{false};
     std::atomic<bool> camera_ok_{false};
-    std::atomic<bool> store_fault_{false}; // the last write of the counters failed (main thread sets it)
-    std::string store_problem_;            // the store's condition last logged (io thread)
     std::atomic<bool> light_on_{true};
     mutable server::ClockSyncCache clock_sync_; // the wall clock's NTP state, for the stream, Modbus and /api/status
     // A replay without --loop reached its end (and --exit-at-end was not given): the capture loop
@@ -242,12 +237,9 @@ class ReaderService { // NOLINT(clang-analyzer-optin.performance.Padding): group
     bool alive_ = true;        // the watchdog's last verdict, to log each change once
     bool ping_failed_ = false; // the last watchdog ping could not be sent
     std::chrono::seconds flush_interval_{10};
-    std::optional<std::chrono::steady_clock::time_point> last_prune_; // none: the first prune, at start
-    std::optional<server::EventRetentionClock> retention_;            // made when the store opens
-    std::uint64_t flushed_skipped_frames_ = 0;                        // skipped_frames_ already in the stored counters
-    std::uint64_t flushed_uptime_s_ = 0;                              // this run's seconds already in uptime_s
-    bool start_counted_ = false;                                      // this run is in the counter starts
-    server::StreamStats flushed_{}; // the pipeline's counts already in the store's counters
+    // The counters, the event retention and the store's condition (server/service/housekeeping.hpp):
+    // made when the store opens; the store fault it keeps is read from any thread.
+    std::unique_ptr<server::Housekeeping> housekeeping_;
     std::atomic<server::EventLevel> min_log_level_{server::EventLevel::Info}; // the web UI may change it
     std::atomic<double> exposure_us_{0}; // the capture thread's exposure, for the web UI's status
     std::optional<boost::asio::steady_timer> end_timer_;

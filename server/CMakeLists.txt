@@ -21,6 +21,7 @@ add_library(fima_server
   pipeline/result_bus.cpp
   pipeline/degraded_image.cpp
   pipeline/rolling_stats.cpp
+  service/housekeeping.cpp
   service/registry_watcher.cpp
   store/calibration_json.cpp
   store/event_retention.cpp

@@ -83,6 +83,7 @@ fima_test(fima_net_tests CONCURRENT
 fima_test(fima_store_tests CONCURRENT
   SOURCES server/test_store_crash.cpp server/test_store_data.cpp server/test_store_open.cpp
           server/test_store_settings.cpp server/test_store_users.cpp server/test_registry_watcher.cpp
+          server/test_housekeeping.cpp
   LIBS fima::server)
 fima_test(fima_supervision_tests CONCURRENT
   SOURCES server/test_liveness_monitor.cpp server/test_systemd_notifier.cpp

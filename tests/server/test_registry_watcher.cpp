@@ -21,11 +21,7 @@ struct Rig {
     std::vector<std::shared_ptr<const fima::detect::MarkerRegistry>> published;
     std::vector<std::pair<EventLevel, std::string>> logged;
 
-    Rig() {
-        auto opened = Store::open(dir.file("fima.db"));
-        EXPECT_TRUE(opened.ok()) << (opened ? "" : opened.error().message);
-        store = std::move(*opened);
-    }
+    Rig() { store = fima::server::testing::openTestStore(dir); }
     RegistryWatcher watcher(bool identify_by_ids) {
         return RegistryWatcher(
             *store, identify_by_ids, fima::marker::kDefaultIdCount,

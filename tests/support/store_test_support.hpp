@@ -12,8 +12,10 @@
 #include <functional>
 #include <string>
 
+#include <gtest/gtest.h>
 #include <nlohmann/json.hpp>
 
+#include "server/store/store.hpp"
 #include "tests/support/temp_dir.hpp"
 
 namespace fima::server::testing {
@@ -26,6 +28,13 @@ inline nlohmann::json sampleCalibration(double fx = 1000) {
             {"camera_matrix", {{fx, 0, 640}, {0, fx, 360}, {0, 0, 1}}},
             {"distortion", {-0.1, 0.05, 0, 0, 0}},
             {"rms_px", 0.21}};
+}
+
+// A fresh store, fima.db in `dir` (the test fails, and the result is null, when it cannot open).
+inline std::unique_ptr<Store> openTestStore(const TempDir& dir) {
+    auto store = Store::open(dir.file("fima.db"));
+    EXPECT_TRUE(store.ok()) << (store ? "" : store.error().message);
+    return store ? std::move(*store) : nullptr;
 }
 
 inline void writeFile(const std::string& path, const std::string& bytes) {
