@@ -2,9 +2,28 @@
 #include <gtest/gtest.h>
 
 #include "tests/support/board_views.hpp"
+#include "tests/support/sanitizers.hpp"
 #include "web/api/calibration_wizard.hpp"
 
 using fima::web::CalibrationWizard;
+
+namespace {
+
+// OpenCV's parallel_for_ (TBB workers, inside the board detection and the calibration)
+// synchronises inside uninstrumented libraries, where ThreadSanitizer sees only races: under it,
+// OpenCV runs on the calling thread (as in test_web_api.cpp).
+class OpenCvOnTheCallingThreadUnderTsan : public ::testing::Environment {
+  public:
+    void SetUp() override {
+#if FIMA_TEST_TSAN
+        cv::setNumThreads(0);
+#endif
+    }
+};
+[[maybe_unused]] const auto* const kEnvironment =
+    ::testing::AddGlobalTestEnvironment(new OpenCvOnTheCallingThreadUnderTsan);
+
+} // namespace
 
 TEST(CalibrationWizard, ViewsAreDetectedKeptAndCalibrated) {
     const auto spec = fima::calib::BoardSpec{};
