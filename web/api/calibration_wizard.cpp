@@ -1,6 +1,7 @@
 #include "web/api/calibration_wizard.hpp"
 
 #include <algorithm>
+#include <utility>
 
 namespace fima::web {
 
@@ -42,7 +43,7 @@ json CalibrationWizard::state() const {
 
 void CalibrationWizard::start(calib::BoardSpec board) {
     const std::lock_guard lock(mutex_);
-    board_ = board;
+    board_ = std::move(board);
     views_.clear();
     result_.reset();
     ++generation_;
