@@ -214,49 +214,43 @@ Status ReaderService::start() {
 void ReaderService::startWatchdog() {
     const auto timeout = notifier_->watchdogTimeout();
     if (!timeout) return;
-    // A stall counts after half the timeout (at most 10 s), checked four times per timeout (at
-    // most every second). With the package's WatchdogSec=20s the pings stop 10 s into a stall and
-    // systemd kills the process 20 s after the last one: within about 30 s of the stall's start.
-    using std::chrono::milliseconds;
-    const auto timeout_ms = std::chrono::duration_cast<milliseconds>(*timeout);
-    const milliseconds stall_limit = std::clamp(timeout_ms / 2, milliseconds(1), milliseconds(10000));
-    const milliseconds tick = std::clamp(timeout_ms / 4, milliseconds(1), milliseconds(1000));
-    auto monitor = server::LivenessMonitor::create(stall_limit);
+    const server::WatchdogTiming timing = server::watchdogTiming(*timeout);
+    auto monitor = server::LivenessMonitor::create(timing.stall_limit);
     if (!monitor) {
         spdlog::error("systemd: {}; no watchdog pings", monitor.error().message);
         return;
     }
-    liveness_ = *monitor;
-    spdlog::info("systemd: watchdog {} ms, a stall counts after {} ms", timeout_ms.count(), stall_limit.count());
+    watchdog_.emplace(
+        std::move(*monitor),
+        [this] {
+            const auto st = pipeline_->stats(stream_);
+            server::LivenessSample sample;
+            sample.now = std::chrono::steady_clock::now();
+            sample.capture_heartbeat = std::chrono::steady_clock::time_point(
+                std::chrono::steady_clock::duration(capture_heartbeat_ns_.load()));
+            sample.capture = captureState();
+            sample.last_frame =
+                std::chrono::steady_clock::time_point(std::chrono::steady_clock::duration(last_frame_ns_.load()));
+            sample.emitted = st.emitted;
+            sample.pending = st.waiting + st.in_flight;
+            return sample;
+        },
+        [this] { return notifier_->watchdog(); },
+        [this](server::EventLevel level, const std::string& text, bool keep) {
+            if (keep) return logEvent(level, "watchdog", text);
+            spdlog::warn("systemd: {}", text);
+        });
+    spdlog::info("systemd: watchdog {} ms, a stall counts after {} ms",
+                 std::chrono::duration_cast<std::chrono::milliseconds>(*timeout).count(), timing.stall_limit.count());
     notifier_->watchdog();
-    scheduleWatchdog(tick);
+    scheduleWatchdog(timing.tick);
 }
 
 void ReaderService::scheduleWatchdog(std::chrono::milliseconds tick) {
     watchdog_timer_.expires_after(tick);
     watchdog_timer_.async_wait([this, tick](const boost::system::error_code& e) {
         if (e || stopped_) return;
-        const auto st = pipeline_->stats(stream_);
-        server::LivenessSample sample;
-        sample.now = std::chrono::steady_clock::now();
-        sample.capture_heartbeat =
-            std::chrono::steady_clock::time_point(std::chrono::steady_clock::duration(capture_heartbeat_ns_.load()));
-        sample.capture = captureState();
-        sample.last_frame =
-            std::chrono::steady_clock::time_point(std::chrono::steady_clock::duration(last_frame_ns_.load()));
-        sample.emitted = st.emitted;
-        sample.pending = st.waiting + st.in_flight;
-        const server::LivenessVerdict verdict = liveness_->check(sample);
-        if (verdict.alive) {
-            if (!alive_) logEvent(server::EventLevel::Info, "watchdog", "the reader makes progress again: pinging");
-            const bool sent = notifier_->watchdog();
-            if (!sent && !ping_failed_) spdlog::warn("systemd: cannot send WATCHDOG=1 to NOTIFY_SOCKET");
-            ping_failed_ = !sent; // said once per run of failures
-        } else if (alive_) {
-            logEvent(server::EventLevel::Error, "watchdog",
-                     verdict.reason + ": no more pings, systemd restarts the service unless it recovers");
-        }
-        alive_ = verdict.alive;
+        watchdog_->tick();
         scheduleWatchdog(tick);
     });
 }

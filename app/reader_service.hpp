@@ -44,6 +44,7 @@
 #include "server/pipeline/result_bus.hpp"
 #include "server/service/housekeeping.hpp"
 #include "server/service/registry_watcher.hpp"
+#include "server/service/watchdog.hpp"
 #include "server/store/event_retention.hpp"
 #include "server/store/settings.hpp"
 #include "server/store/store.hpp"
@@ -226,7 +227,7 @@ class ReaderService { // NOLINT(clang-analyzer-optin.performance.Padding): group
     nlohmann::json last_skipped_;
     std::thread capture_;
     std::optional<server::SystemdNotifier> notifier_;
-    std::optional<server::LivenessMonitor> liveness_;
+    std::optional<server::Watchdog> watchdog_; // under systemd's watchdog (server/service/watchdog.hpp)
     boost::asio::steady_timer watchdog_timer_;
     boost::asio::steady_timer status_timer_;
     boost::asio::steady_timer housekeeping_timer_;
@@ -234,8 +235,6 @@ class ReaderService { // NOLINT(clang-analyzer-optin.performance.Padding): group
     // The store's marker registry as the detector's ids+registry read (server/service/
     // registry_watcher.hpp: its warm-up thread joined when it is reset, at stop).
     std::unique_ptr<server::RegistryWatcher> registry_;
-    bool alive_ = true;        // the watchdog's last verdict, to log each change once
-    bool ping_failed_ = false; // the last watchdog ping could not be sent
     std::chrono::seconds flush_interval_{10};
     // The counters, the event retention and the store's condition (server/service/housekeeping.hpp):
     // made when the store opens; the store fault it keeps is read from any thread.

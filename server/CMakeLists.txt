@@ -23,6 +23,7 @@ add_library(fima_server
   pipeline/rolling_stats.cpp
   service/housekeeping.cpp
   service/registry_watcher.cpp
+  service/watchdog.cpp
   store/calibration_json.cpp
   store/event_retention.cpp
   store/schema.cpp

@@ -86,7 +86,7 @@ fima_test(fima_store_tests CONCURRENT
           server/test_housekeeping.cpp
   LIBS fima::server)
 fima_test(fima_supervision_tests CONCURRENT
-  SOURCES server/test_liveness_monitor.cpp server/test_systemd_notifier.cpp
+  SOURCES server/test_liveness_monitor.cpp server/test_systemd_notifier.cpp server/test_watchdog.cpp
   LIBS fima::server)
 fima_test(fima_web_tests CONCURRENT
   SOURCES web/test_web_api.cpp web/test_http_admission.cpp web/test_authenticator.cpp web/test_calibration_wizard.cpp
