@@ -221,7 +221,7 @@ void ReaderService::startWatchdog() {
         return;
     }
     watchdog_.emplace(
-        std::move(*monitor),
+        *monitor,
         [this] {
             const auto st = pipeline_->stats(stream_);
             server::LivenessSample sample;

@@ -13,7 +13,7 @@ WatchdogTiming watchdogTiming(std::chrono::microseconds timeout) {
 }
 
 Watchdog::Watchdog(LivenessMonitor monitor, Sample sample, Ping ping, Log log)
-    : monitor_(std::move(monitor)), sample_(std::move(sample)), ping_(std::move(ping)), log_(std::move(log)) {}
+    : monitor_(monitor), sample_(std::move(sample)), ping_(std::move(ping)), log_(std::move(log)) {}
 
 bool Watchdog::tick() {
     const LivenessVerdict verdict = monitor_.check(sample_());

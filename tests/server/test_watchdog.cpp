@@ -33,7 +33,7 @@ TEST(Watchdog, PingsWhileAliveStopsInAStallAndSaysEachChangeOnce) {
     int pings = 0;
     std::vector<std::pair<std::string, bool>> logged;
     Watchdog w(
-        std::move(*monitor),
+        *monitor,
         [&] {
             LivenessSample s;
             s.now = now;
