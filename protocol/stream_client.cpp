@@ -274,9 +274,17 @@ StreamClient::Event StreamClient::receive() {
     }
     if (!d.open || d.version == 0) return ClientError{ClientFailure::Usage, 0, "receive before connect"};
     const auto deadline = Clock::now() + d.options.receive_timeout;
+    const std::uint64_t stale_before = d.stale;
     for (;;) {
         auto got = d.readFrame(deadline);
-        if (auto* e = std::get_if<ClientError>(&got)) return *e;
+        if (auto* e = std::get_if<ClientError>(&got)) {
+            // Frames came, but none that max_age lets through: say so, not "no frame".
+            if (e->failure == ClientFailure::Timeout && d.stale > stale_before) {
+                e->message = "no result younger than max_age within the timeout (" +
+                             std::to_string(d.stale - stale_before) + " older or of unknown age dropped)";
+            }
+            return *e;
+        }
         const Frame& f = std::get<Frame>(got);
         if (f.version != d.version)
             return d.protocolError(ErrorCode::UnsupportedVersion, "frame of version " + std::to_string(f.version) +
@@ -291,10 +299,14 @@ StreamClient::Event StreamClient::receive() {
             if (r->timing) {
                 const double extra = d.arrived(r->timing->sent_mono_ms);
                 if (r->timing->age_ms != kAgeUnknown) r->timing->arrival_age_ms = r->timing->age_ms + extra;
-                if (d.options.max_age.count() > 0 && r->timing->arrival_age_ms > d.options.max_age.count()) {
-                    ++d.stale;
-                    continue;
-                }
+            }
+            // With max_age, a result whose age cannot be told (no timing group, or the reader does
+            // not know it) is not returned either: an unknown age is not a fresh one.
+            if (d.options.max_age.count() > 0 &&
+                (!r->timing || r->timing->arrival_age_ms < 0 ||
+                 r->timing->arrival_age_ms > static_cast<double>(d.options.max_age.count()))) {
+                ++d.stale;
+                continue;
             }
             return std::move(*r);
         }

@@ -31,7 +31,8 @@ struct StreamClientOptions {
     std::chrono::milliseconds receive_timeout{5000}; // receive(): nothing from the server this long
     std::string name = "fima-stream-client";         // sent in HELLO (the server logs it)
     // RESULTs older than this on arrival (ResultTiming::arrival_age_ms: needs the timing group)
-    // are not returned but counted in staleDropped(); 0: every RESULT is returned.
+    // are not returned but counted in staleDropped(), and so are those whose age cannot be told
+    // (no timing group, or an age the reader does not know); 0: every RESULT is returned.
     std::chrono::milliseconds max_age{0};
     // SO_RCVBUF: what this machine's kernel holds for the client while it is not reading (the
     // results that come first after a pause). 0: the system's default (128 KiB or more).

@@ -3,6 +3,8 @@ independent encoder, make_golden.py): every field as the C++ golden test reads i
 library only; run by ctest (clients.PythonGolden)."""
 
 import os
+import socket
+import struct
 import sys
 import unittest
 
@@ -23,6 +25,48 @@ def frame(name):
     got = c._take_frame()
     assert got is not None and not c._buffer, name
     return got
+
+
+def received(name, **options):
+    """What Client.receive() does with the one frame of a golden file as the next thing the server
+    sent, the connection closing after it: the Result, or the exception."""
+    c = fima_client.Client("unused", timeout=2, **options)
+    with open(os.path.join(GOLDEN, name), "rb") as f:
+        data = f.read()
+    c._buffer = bytearray(data)
+    c._recv_seq = struct.unpack_from("<I", data, 12)[0]
+    ours, theirs = socket.socketpair()
+    theirs.close()
+    c._sock = ours
+    c._heartbeat_every = None  # what open() sets up after the HELLO exchange
+    c._delay = fima_client._ArrivalDelay()
+    try:
+        return c.receive(), c
+    except fima_client.FimaError as e:
+        return e, c
+    finally:
+        c.close()
+
+
+class MaxAge(unittest.TestCase):
+    """With max_age_ms, a result whose age cannot be told is not handed over: an unknown age is not
+    a fresh one (docs/protocol.md §4.6)."""
+
+    def test_a_result_without_the_timing_group(self):
+        got, c = received("result_all_groups.bin", max_age_ms=200)
+        self.assertIsInstance(got, fima_client.ConnectionClosed)
+        self.assertEqual(c.stale_dropped, 1)
+        got, c = received("result_all_groups.bin")
+        self.assertIsInstance(got, fima_client.Result)
+        self.assertEqual(c.stale_dropped, 0)
+
+    def test_a_result_with_its_age(self):
+        got, c = received("result_timing_group.bin", max_age_ms=200)
+        self.assertIsInstance(got, fima_client.Result)
+        self.assertEqual(got.timing.arrival_age_ms, 23)  # the session's first: no wait beyond it
+        got, c = received("result_timing_group.bin", max_age_ms=20)
+        self.assertIsInstance(got, fima_client.ConnectionClosed)
+        self.assertEqual(c.stale_dropped, 1)
 
 
 class Golden(unittest.TestCase):

@@ -356,6 +356,52 @@ TEST_F(StreamServerTest, TheClientLibraryReturnsNoResultOlderThanItsMaxAge) {
     EXPECT_GT(client.staleDropped(), 0U) << "the buffered results were returned";
 }
 
+// With max_age, a result whose age cannot be told (the reader knows no capture time for it) is not
+// returned either: an unknown age is not a fresh one. Without max_age it is, with no age.
+TEST_F(StreamServerTest, WithMaxAgeAResultOfUnknownAgeIsNotReturned) {
+    startServer({});
+    for (const bool with_max_age : {true, false}) {
+        StreamClientOptions o = clientOptions("unknown-age");
+        o.receive_timeout = 1s;
+        if (with_max_age) o.max_age = 250ms;
+        StreamClient client(o);
+        ASSERT_FALSE(client.connect("127.0.0.1", port_).has_value());
+        ASSERT_FALSE(client.subscribe(Subscribe{}).has_value());
+        std::atomic<bool> running{true};
+        std::thread publisher([&] {
+            for (std::uint64_t i = 0; running; ++i) {
+                bus_.onResult(makeResult(i)); // no capture time: age_ms unknown
+                std::this_thread::sleep_for(20ms);
+            }
+        });
+        int results = 0;
+        std::optional<ClientError> error;
+        while (results < 5 && !error) {
+            auto event = client.receive();
+            if (auto* e = std::get_if<ClientError>(&event)) error = *e;
+            if (auto* r = std::get_if<ResultMessage>(&event)) {
+                ++results;
+                EXPECT_TRUE(r->timing && r->timing->age_ms == fima::protocol::kAgeUnknown &&
+                            r->timing->arrival_age_ms < 0);
+            }
+        }
+        running = false;
+        publisher.join();
+        if (with_max_age) {
+            // Results kept coming (so no HEARTBEAT), none usable: the receive times out and says why.
+            EXPECT_EQ(results, 0);
+            EXPECT_GT(client.staleDropped(), 0U);
+            ASSERT_TRUE(error.has_value());
+            EXPECT_EQ(error->failure, ClientFailure::Timeout);
+            EXPECT_NE(error->message.find("older or of unknown age dropped"), std::string::npos) << error->message;
+        } else {
+            EXPECT_FALSE(error.has_value()) << error->message;
+            EXPECT_EQ(results, 5);
+            EXPECT_EQ(client.staleDropped(), 0U);
+        }
+    }
+}
+
 // With reconnect, a client whose reader stops gets the error once (results stopped: it can hold
 // its robot), then, calling receive() on, connects and subscribes again with back-off: refused
 // while nothing listens, served again as soon as a reader does, with the same subscription.

@@ -331,8 +331,15 @@ class Client:
         if self._sock is None:
             raise FimaError("receive before connect")
         deadline = time.monotonic() + self.timeout
+        stale_before = self.stale_dropped
         while True:
-            msg_type, version, payload = self._read_frame(deadline)
+            try:
+                msg_type, version, payload = self._read_frame(deadline)
+            except ReceiveTimeout as e:
+                if self.stale_dropped > stale_before:  # frames came, but none max_age lets through
+                    raise ReceiveTimeout(f"no result younger than max_age within the timeout "
+                                         f"({self.stale_dropped - stale_before} older or of unknown age dropped)") from e
+                raise
             if version != PROTOCOL_VERSION:
                 self._protocol_error(5, f"frame of version {version} in a version 1 session")
             if msg_type == RESULT:
@@ -346,9 +353,12 @@ class Client:
                     extra = self._delay.observe(r.timing.sent_mono_ms, time.monotonic() * 1000.0)
                     if r.timing.age_ms is not None:
                         r.timing = r.timing._replace(arrival_age_ms=r.timing.age_ms + extra)
-                        if self.max_age_ms and r.timing.arrival_age_ms > self.max_age_ms:
-                            self.stale_dropped += 1
-                            continue
+                # With max_age_ms, a result whose age cannot be told (no timing group, or the reader
+                # does not know it) is not returned either: an unknown age is not a fresh one.
+                if self.max_age_ms and (r.timing is None or r.timing.arrival_age_ms is None
+                                        or r.timing.arrival_age_ms > self.max_age_ms):
+                    self.stale_dropped += 1
+                    continue
                 return r
             if msg_type == HEARTBEAT:
                 try:
