@@ -41,10 +41,11 @@ std::string publicFailure(const Error& e) {
 
 } // namespace
 
+// A store that cannot be read keeps `base`'s value (the live view goes on as it was).
 LiveViewOptions liveViewOptions(const server::Store& store, LiveViewOptions base) {
-    base.stream_fps = static_cast<double>(store.get(setting::kWebStreamFps));
-    base.stream_width = static_cast<int>(store.get(setting::kWebStreamWidth));
-    base.jpeg_quality = static_cast<int>(store.get(setting::kWebJpegQuality));
+    if (auto v = store.setting(setting::kWebStreamFps)) base.stream_fps = static_cast<double>(*v);
+    if (auto v = store.setting(setting::kWebStreamWidth)) base.stream_width = static_cast<int>(*v);
+    if (auto v = store.setting(setting::kWebJpegQuality)) base.jpeg_quality = static_cast<int>(*v);
     return base;
 }
 

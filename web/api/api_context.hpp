@@ -52,7 +52,7 @@ struct WebBackend {
 };
 
 // The live view's options from the store's web.stream_fps, web.stream_width and web.jpeg_quality
-// (the rest from `base`).
+// (the rest, and any the store cannot read, from `base`).
 [[nodiscard]] LiveViewOptions liveViewOptions(const server::Store& store, LiveViewOptions base = {});
 
 class ApiContext {
