@@ -1,7 +1,6 @@
 #include "app/reader_service.hpp"
 
 #include <fmt/format.h>
-#include <pthread.h>
 #include <spdlog/spdlog.h>
 
 #include <algorithm>
@@ -9,24 +8,16 @@
 #include <boost/asio/ip/address.hpp>
 #include <boost/asio/post.hpp>
 #include <filesystem>
-#include <fstream>
-#include <future>
-#include <map>
-#include <sstream>
 
 #include "app/version.hpp"
 #include "app/web_ui.hpp"
-#include "core/calib/calibration.hpp"
-#include "core/common/bounded_json.hpp"
 #include "core/common/log_text.hpp"
 #include "core/pose/docking.hpp"
 #include "protocol/stream_messages.hpp"
-#include "server/camera/replay_source.hpp"
 #include "server/camera/simulated_camera.hpp"
-#include "server/camera/v4l2_camera.hpp"
-#include "server/light/light_driver.hpp"
-#include "server/light/simulated_light.hpp"
 #include "server/net/reader_result_from_frame.hpp"
+#include "server/service/camera_selection.hpp"
+#include "server/service/intrinsics.hpp"
 
 namespace fima::app {
 namespace setting = server::setting;
@@ -96,7 +87,7 @@ Status ReaderService::start() {
         *store_, options_.db, started_,
         [this]() -> std::optional<server::Housekeeping::Counts> {
             if (!pipeline_) return std::nullopt;
-            return server::Housekeeping::Counts{pipeline_->stats(stream_), skipped_frames_.load()};
+            return server::Housekeeping::Counts{pipeline_->stats(stream_), capture_ ? capture_->skippedFrames() : 0};
         },
         [this] { publishFlags(); },
         [this](server::EventLevel level, const std::string& source, const std::string& text, bool keep) {
@@ -131,13 +122,8 @@ Status ReaderService::start() {
     po.detector.min_marker_side_px = store_->get(setting::kDetectorMinMarkerSidePx);
     pipeline_ = std::make_unique<server::FramePipeline>(po, bus_);
     server::StreamConfig sc;
-    sc.name = source_->id();
+    sc.name = capture_->id();
     sc.pose.pattern_size_mm = store_->get(setting::kPatternSizeMm);
-    if (replay_calibration_) {
-        if (auto cal = calib::calibrationFromJson(*replay_calibration_); !cal)
-            return invalidArgument("replay: calibration.json: " + cal.error().message);
-        logEvent(server::EventLevel::Info, "calibration", "using the replay's own calibration.json");
-    }
     loadPoseRule(sc.pose);
     sc.pose.tracks.enabled = store_->get(setting::kDetectorTrackedReads);
     sc.pose.tracks.max_frames = store_->get(setting::kDetectorTrackMaxFrames);
@@ -159,7 +145,7 @@ Status ReaderService::start() {
     server::ModbusCallbacks cb;
     cb.clock_sync = [this] { return clock_sync_.current(); };
     cb.light = [this](bool on) {
-        light_on_ = on;
+        capture_->setLightOn(on);
         publishFlags();
         spdlog::info("modbus: light {}", on ? "on" : "off");
     };
@@ -189,9 +175,7 @@ Status ReaderService::start() {
     }
 
     control_feed_ = bus_.subscribe(2);
-    capture_heartbeat_ns_ = std::chrono::steady_clock::now().time_since_epoch().count();
-    last_frame_ns_ = capture_heartbeat_ns_.load();
-    capture_ = std::thread([this] { captureLoop(); });
+    capture_->start();
     scheduleStatus();
     scheduleHousekeeping();
     watchRegistry();
@@ -201,7 +185,7 @@ Status ReaderService::start() {
             if (!e) io_.stop();
         });
     }
-    const std::string serving = "serving: camera " + source_->id() + ", Modbus " + bind_modbus + ":" +
+    const std::string serving = "serving: camera " + capture_->id() + ", Modbus " + bind_modbus + ":" +
                                 std::to_string(modbus_->port()) + ", stream " + bind_stream + ":" +
                                 std::to_string(streamPort()) + ", web http://" + bind_web + ":" +
                                 std::to_string(webPort());
@@ -226,11 +210,9 @@ void ReaderService::startWatchdog() {
             const auto st = pipeline_->stats(stream_);
             server::LivenessSample sample;
             sample.now = std::chrono::steady_clock::now();
-            sample.capture_heartbeat = std::chrono::steady_clock::time_point(
-                std::chrono::steady_clock::duration(capture_heartbeat_ns_.load()));
-            sample.capture = captureState();
-            sample.last_frame =
-                std::chrono::steady_clock::time_point(std::chrono::steady_clock::duration(last_frame_ns_.load()));
+            sample.capture_heartbeat = capture_->heartbeat();
+            sample.capture = capture_->state();
+            sample.last_frame = capture_->lastFrame();
             sample.emitted = st.emitted;
             sample.pending = st.waiting + st.in_flight;
             return sample;
@@ -255,24 +237,6 @@ void ReaderService::scheduleWatchdog(std::chrono::milliseconds tick) {
     });
 }
 
-Status ReaderService::readReplayCalibration(const std::filesystem::path& folder) {
-    const std::filesystem::path file = folder / "calibration.json";
-    std::error_code ec;
-    if (!std::filesystem::is_regular_file(file, ec)) return Done{};
-    std::ifstream in(file);
-    std::stringstream text;
-    text << in.rdbuf();
-    if (!in) return ioError("replay: cannot read " + file.string());
-    // Within the JSON limits (nested at most 64 deep, 16 MiB) before anything is built.
-    auto json = parseBoundedJson(text.str());
-    if (!json) {
-        const std::string& why = json.error().message;
-        return invalidArgument("replay: " + file.string() + (isJsonLimitError(why) ? ": " + why : " is not JSON"));
-    }
-    replay_calibration_ = std::move(*json);
-    return Done{};
-}
-
 Status ReaderService::startStream(const std::string& bind, int port) {
     boost::system::error_code ec;
     const auto address = boost::asio::ip::make_address(bind, ec);
@@ -290,11 +254,11 @@ Status ReaderService::startWeb(const std::string& bind, int port) {
     WebUiOptions o;
     o.bind = bind;
     o.port = port;
-    o.stream = source_->id();
+    o.stream = capture_->id();
     o.status = [this] { return webStatus(); };
     o.apply_settings = [this](const server::SettingMap& changed) { queueLiveSettings(changed); };
     o.change_camera_format = [this](int width, int height, double fps) {
-        return changeCameraFormat(width, height, fps);
+        return capture_->changeFormat(width, height, fps);
     };
     o.calibration_changed = [this] { calibration_dirty_ = true; };
     o.log_event = [this](server::EventLevel level, const std::string& source, const std::string& message) {
@@ -309,26 +273,27 @@ Status ReaderService::startWeb(const std::string& bind, int port) {
 
 nlohmann::json ReaderService::webStatus() const {
     const protocol::ReaderCounters c = counters();
-    nlohmann::json j{
-        {"camera", source_ ? source_->id() : ""},
-        {"camera_ok", camera_ok_.load()},
-        {"camera_state", captureState() == server::CaptureState::Reading
-                             ? "reading"
-                             : (captureState() == server::CaptureState::Finished ? "finished" : "lost")},
-        {"skipped_frames", c.skipped_frames},
-        {"light_on", light_on_.load()},
-        {"fps", c.fps},
-        {"latency_ms_p50", c.latency_ms_p50},
-        {"latency_ms_p99", c.latency_ms_p99},
-        {"reads", c.reads},
-        {"no_reads", c.no_reads},
-        {"dropped_frames", c.dropped_frames},
-        {"uptime_s", c.uptime_s},
-        {"clock", protocol::clockSyncName(clock_sync_.current())},
-        {"exposure_us", exposure_us_.load()},
-        {"camera_format",
-         {{"width", format_width_.load()}, {"height", format_height_.load()}, {"fps", format_fps_.load()}}},
-        {"frame_size", {{"width", frame_width_.load()}, {"height", frame_height_.load()}}}};
+    const server::CaptureState state = capture_->state();
+    const server::CaptureFormat format = capture_->format();
+    const cv::Size frame = capture_->frameSize();
+    nlohmann::json j{{"camera", capture_->id()},
+                     {"camera_ok", capture_->cameraOk()},
+                     {"camera_state", state == server::CaptureState::Reading
+                                          ? "reading"
+                                          : (state == server::CaptureState::Finished ? "finished" : "lost")},
+                     {"skipped_frames", c.skipped_frames},
+                     {"light_on", capture_->lightOn()},
+                     {"fps", c.fps},
+                     {"latency_ms_p50", c.latency_ms_p50},
+                     {"latency_ms_p99", c.latency_ms_p99},
+                     {"reads", c.reads},
+                     {"no_reads", c.no_reads},
+                     {"dropped_frames", c.dropped_frames},
+                     {"uptime_s", c.uptime_s},
+                     {"clock", protocol::clockSyncName(clock_sync_.current())},
+                     {"exposure_us", capture_->exposureUs()},
+                     {"camera_format", {{"width", format.width}, {"height", format.height}, {"fps", format.fps}}},
+                     {"frame_size", {{"width", frame.width}, {"height", frame.height}}}};
     j["calibration_mismatch"] = calibration_mismatch_.load();
     if (store_) {
         // What the store can do: "ok", "disk_full" (at start-up: read-only until there is room),
@@ -343,10 +308,11 @@ nlohmann::json ReaderService::webStatus() const {
                                                        : nlohmann::json(sc.problem)}};
     }
     {
-        const std::lock_guard lock(camera_problem_mutex_);
+        const std::string problem = capture_->problem();
         j["camera_problem"] =
-            camera_ok_ || finished_ || camera_problem_.empty() ? nlohmann::json() : nlohmann::json(camera_problem_);
-        j["last_skipped"] = last_skipped_;
+            state != server::CaptureState::Lost || problem.empty() ? nlohmann::json() : nlohmann::json(problem);
+        j["last_skipped"] = capture_->lastSkipped();
+        const std::lock_guard lock(image_mutex_);
         j["image_degraded"] = !image_problem_.empty();
         j["image_problem"] = image_problem_.empty() ? nlohmann::json() : nlohmann::json(image_problem_);
     }
@@ -369,29 +335,14 @@ nlohmann::json ReaderService::webStatus() const {
 }
 
 void ReaderService::queueLiveSettings(const server::SettingMap& changed) {
-    const std::lock_guard lock(live_settings_mutex_);
-    for (const auto& [key, value] : changed)
-        live_settings_[key] = value;
+    capture_->queueSettings(changed);
     if (auto level = server::findValue(changed, setting::kLogLevel); level && *level) {
         if (auto l = server::parseEventLevel(**level)) min_log_level_ = *l;
     }
 }
 
-// On the capture thread: what the web UI stored that applies without a restart.
-void ReaderService::applyLiveSettings() {
-    server::SettingMap changed;
-    {
-        const std::lock_guard lock(live_settings_mutex_);
-        changed.swap(live_settings_);
-    }
-    if (changed.empty()) return;
-    if (control_) {
-        const server::CaptureSettings before = control_->settings();
-        for (const auto& problem : control_->apply(changed))
-            logEvent(server::EventLevel::Warning, "camera", "a setting is not applied: " + problem);
-        const server::CaptureSettings& after = control_->settings();
-        if (after.width != before.width || after.height != before.height || after.fps != before.fps) formatChanged();
-    }
+// On the capture thread, after the capture loop applied what the web UI stored live.
+void ReaderService::liveSettingsApplied(const server::SettingMap& changed) {
     // What loadPoseRule reads.
     static constexpr std::array kPoseRule{setting::kPoseMaxPositionSdMm.name,  setting::kPoseMaxRotationSdDeg.name,
                                           setting::kPoseMaxRmsPx.name,         setting::kPoseMinCorners.name,
@@ -424,126 +375,25 @@ void ReaderService::loadPoseRule(server::PoseConfig& pc) const {
     if (auto g = pose::dockingGeometryFromJson(store_->get(setting::kDockingGeometry))) pc.docking = *g;
 }
 
-Expected<std::string> ReaderService::changeCameraFormat(int width, int height, double fps) {
-    if (replay_) {
-        return "the camera is a replay (" + source_id_ +
-               "): it keeps its recorded frame size and rate; the format is stored for a live camera";
-    }
-    auto request = std::make_shared<FormatRequest>();
-    request->width = width;
-    request->height = height;
-    request->fps = fps;
-    auto answer = request->done.get_future();
-    {
-        const std::lock_guard lock(live_settings_mutex_);
-        if (capture_done_) return std::string("the capture has ended: the format applies at the next start");
-        format_requests_.push_back(request);
-    }
-    // A V4L2 restart takes well under a second; the capture thread looks between two grabs.
-    if (answer.wait_for(std::chrono::seconds(20)) != std::future_status::ready) {
-        request->abandoned = true;
-        return ioError("the camera did not answer within 20 s: the format is not changed");
-    }
-    if (auto s = answer.get(); !s) return s.error();
-    return std::string();
-}
-
-// On the capture thread: the formats asked for through the web UI, in order, each answered.
-void ReaderService::serveFormatRequests() {
-    std::deque<std::shared_ptr<FormatRequest>> requests;
-    {
-        const std::lock_guard lock(live_settings_mutex_);
-        requests.swap(format_requests_);
-    }
-    for (const auto& r : requests) {
-        if (r->abandoned) continue;
-        const std::string format = server::describeFormat(r->width, r->height, r->fps);
-        Status s = control_ ? control_->applyFormat(r->width, r->height, r->fps) : Status(Done{});
-        if (s) {
-            logEvent(server::EventLevel::Info, "camera", "format now " + format);
-            formatChanged();
-        } else {
-            logEvent(server::EventLevel::Warning, "camera",
-                     "format " + format + " refused, the previous one is kept: " + s.error().message);
-        }
-        r->done.set_value(std::move(s));
-    }
-}
-
-// On the capture thread, as it ends: requests not served are answered, later ones refused.
-void ReaderService::endFormatRequests() {
-    std::deque<std::shared_ptr<FormatRequest>> requests;
-    {
-        const std::lock_guard lock(live_settings_mutex_);
-        capture_done_ = true;
-        requests.swap(format_requests_);
-    }
-    for (const auto& r : requests)
-        r->done.set_value(ioError("the capture has ended: the format is not changed"));
-}
-
-void ReaderService::formatChanged() {
-    const server::CameraSettings now = source_->current();
-    format_width_ = now.width.value_or(control_ ? control_->settings().width : 0);
-    format_height_ = now.height.value_or(control_ ? control_->settings().height : 0);
-    format_fps_ = now.fps.value_or(control_ ? control_->settings().fps : 0);
-    updatePose();
-}
-
-// The pose's intrinsics for the camera's format now (at start, after a format change, a reopen or
-// a calibration activated): a replay's own calibration.json; else the active calibration, if it
-// was made for this image size (otherwise no pose, and the reason in the status, the event log
-// and the Modbus fault bit); else, for the simulated camera, its own model at this size.
+// The pose's intrinsics for the camera's format now: at start, after a format change, a reopen or
+// a calibration activated.
 void ReaderService::updatePose() {
+    server::IntrinsicsSources sources;
+    sources.replay_calibration = replay_calibration_;
+    if (!replay_calibration_) {
+        if (auto active = store_->activeCalibration(); active && *active) sources.active = **active;
+    }
+    if (sim_ != nullptr) sources.simulated = sim_->model();
+    sources.image_size = capture_->imageSize();
+    const server::IntrinsicsChoice choice = server::chooseIntrinsics(sources);
     server::PoseConfig pc = pose_base_;
-    const server::CameraSettings now = source_->current();
-    std::optional<cv::Size> size;
-    if (now.width && now.height) {
-        size = cv::Size(*now.width, *now.height);
-    } else if (control_) {
-        size = cv::Size(control_->settings().width, control_->settings().height);
-    }
-    std::string problem;
-    bool mismatch = false;
-    std::optional<nlohmann::json> file;
-    const auto use = [&](const calib::CameraCalibration& cal, const nlohmann::json& json) {
-        pose::CameraIntrinsics intr;
-        intr.matrix = cal.camera_matrix;
-        intr.distortion = cal.distortion;
-        pc.camera = intr;
-        if (cal.image_size.area() > 0) pc.image_size = cal.image_size;
-        file = json;
-    };
-    const auto sizeText = [](cv::Size z) { return std::to_string(z.width) + "x" + std::to_string(z.height); };
-    if (replay_calibration_) {
-        if (auto cal = calib::calibrationFromJson(*replay_calibration_)) use(*cal, *replay_calibration_);
-    } else if (auto active = store_->activeCalibration(); active && *active) {
-        const server::CalibrationRecord& record = **active;
-        auto cal = calib::parseCalibration(record.calibration.dump());
-        if (!cal) {
-            problem = "the active calibration '" + record.name + "' is unusable: " + cal.error().message;
-        } else if (size && cal->image_size.area() > 0 && cal->image_size != *size) {
-            mismatch = true;
-            problem = "the active calibration '" + record.name + "' was made for " + sizeText(cal->image_size) +
-                      ", the camera delivers " + sizeText(*size) + ": no pose until a calibration for " +
-                      sizeText(*size) + " is activated";
-        } else {
-            use(*cal, record.calibration);
-        }
-    } else if (sim_ != nullptr) {
-        const sim::CameraModel& model = sim_->model();
-        pose::CameraIntrinsics intr;
-        intr.matrix = model.matrix();
-        pc.camera = intr;
-        pc.image_size = cv::Size(model.width, model.height);
-        file = calib::calibrationJson(calib::calibrationOfModel(model));
-    } else {
-        problem = "no active calibration: patterns are read without pose";
-    }
+    pc.camera = choice.camera;
+    if (choice.image_size) pc.image_size = choice.image_size;
     pipeline_->setPoseConfig(stream_, pc);
-    calibration_file_ = file;
-    if (recorder_) recorder_->setCalibration(file);
-    calibration_mismatch_ = mismatch;
+    calibration_file_ = choice.calibration_file;
+    if (recorder_) recorder_->setCalibration(choice.calibration_file);
+    calibration_mismatch_ = choice.mismatch;
+    const std::string& problem = choice.problem;
     bool changed = false;
     {
         const std::lock_guard lock(pose_mutex_);
@@ -555,201 +405,65 @@ void ReaderService::updatePose() {
 }
 
 Status ReaderService::openCamera() {
-    const std::string camera = options_.camera.value_or(store_->get(setting::kCameraDevice));
-    const bool simulated = camera == "sim" || camera.empty();
-    // The fill light (light.driver, read at start): a GPIO or PWM light that cannot be opened is
-    // no reason to stop: the service runs without one and says so (status, event log, fault bit).
-    auto stored_settings = store_->settings();
-    auto driver = stored_settings ? server::lightDriverFrom(*stored_settings)
-                                  : Expected<server::LightDriverOptions>(stored_settings.error());
-    if (!driver) {
-        logEvent(server::EventLevel::Warning, "light", "stored light settings unusable: " + driver.error().message);
-        driver = server::LightDriverOptions{};
-    }
-    light_driver_ = std::string(server::lightDriverName(driver->driver));
-    const bool simulated_light =
-        driver->driver == server::LightDriver::Simulated || (driver->driver == server::LightDriver::Auto && simulated);
-    if (driver->driver == server::LightDriver::Gpio || driver->driver == server::LightDriver::Pwm) {
-        if (auto light = server::openHardwareLight(*driver); light) {
-            light_ = std::move(*light);
-            logEvent(server::EventLevel::Info, "light", "fill light " + light_->id());
-        } else {
-            {
-                const std::lock_guard lock(pose_mutex_);
-                light_problem_ = light.error().message + ": the reader runs without a fill light";
-            }
-            light_fault_ = true;
-            logEvent(server::EventLevel::Error, "light",
-                     light.error().message + ": the reader runs without a fill light");
+    server::CameraRequest request;
+    request.camera = options_.camera.value_or(store_->get(setting::kCameraDevice));
+    request.replay_real_time = options_.replay_real_time;
+    request.replay_loop = options_.replay_loop;
+    auto setup = server::selectCamera(request, *store_,
+                                      [this](server::EventLevel level, const std::string& source,
+                                             const std::string& message) { logEvent(level, source, message); });
+    if (!setup) return setup.error();
+    light_driver_ = setup->light_driver;
+    if (!setup->light_problem.empty()) {
+        {
+            const std::lock_guard lock(pose_mutex_);
+            light_problem_ = setup->light_problem;
         }
-    } else if (driver->driver == server::LightDriver::Simulated && !simulated) {
-        logEvent(server::EventLevel::Warning, "light",
-                 "light.driver simulated: only the simulated camera sees a simulated light");
+        light_fault_ = true;
     }
-    std::error_code ec;
-    if (simulated) {
-        auto light = simulated_light ? std::make_unique<server::SimulatedLight>() : nullptr;
-        server::SimulatedCameraOptions o;
-        o.fps = store_->get(setting::kCameraFps);
-        o.exposure_us = store_->get(setting::kCameraExposureUs);
-        auto cam = std::make_unique<server::SimulatedCamera>(o, light.get());
-        server::CameraSettings size; // its model scaled to the stored size, before anything is rendered
-        size.width = store_->get(setting::kCameraWidth);
-        size.height = store_->get(setting::kCameraHeight);
-        if (auto s = cam->apply(size); !s)
-            logEvent(server::EventLevel::Warning, "camera", "the stored size is not applied: " + s.error().message);
-        sim_ = cam.get();
-        if (light) light_ = std::move(light);
-        source_ = std::move(cam);
-    } else if (std::filesystem::is_directory(camera, ec) ||
-               (std::filesystem::is_regular_file(camera, ec) && camera.rfind("/dev/", 0) != 0)) {
-        server::ReplayOptions o;
-        o.path = camera;
-        o.real_time = options_.replay_real_time;
-        o.loop = options_.replay_loop;
-        if (auto s = server::validate(o); !s) return s.error();
-        if (auto s = readReplayCalibration(camera); !s) return s.error();
-        source_ = std::make_unique<server::ReplaySource>(o);
-        replay_ = true;
-    } else {
-        server::V4l2Options o;
-        o.device = camera;
-        o.width = store_->get(setting::kCameraWidth);
-        o.height = store_->get(setting::kCameraHeight);
-        o.fps = store_->get(setting::kCameraFps);
-        o.exposure_us = store_->get(setting::kCameraExposureUs);
-        o.gain_db = store_->get(setting::kCameraGainDb);
-        // A GPIO light strobes at each exposure start where the driver sends frame-sync events.
-        if (driver->driver == server::LightDriver::Gpio) o.frame_sync_light = light_.get();
-        source_ = std::make_unique<server::V4l2Camera>(o);
-    }
-    if (auto s = source_->open(); !s) {
-        // Not fatal: the capture thread retries, the fault bit tells the PLC.
-        logEvent(server::EventLevel::Error, "camera", source_->id() + ": " + s.error().message);
-        const std::lock_guard lock(camera_problem_mutex_);
-        camera_problem_ = s.error().message;
-    } else {
-        camera_ok_ = true;
-    }
-    source_id_ = source_->id();
+    light_ = std::move(setup->light);
     if (light_) light_id_ = light_->id();
-    if (!replay_) {
-        // The stored camera and light settings (docs/store.md); a part refused is logged, the rest applies.
-        auto stored = store_->settings();
-        auto settings =
-            stored ? server::captureSettingsFrom(*stored) : Expected<server::CaptureSettings>(stored.error());
-        if (!settings) {
-            logEvent(server::EventLevel::Warning, "camera",
-                     "stored camera settings unusable: " + settings.error().message);
-            settings = server::defaultCaptureSettings();
-        }
-        control_ = std::make_unique<server::CaptureControl>(*source_, light_.get(), server::ExposureControlOptions{});
-        for (const auto& problem : control_->start(*settings))
-            logEvent(server::EventLevel::Warning, "camera", "a stored setting is not applied: " + problem);
-        exposure_us_ = control_->exposure().exposure_us;
-    }
-    const server::CameraSettings now = source_->current();
-    format_width_ = now.width.value_or(control_ ? control_->settings().width : 0);
-    format_height_ = now.height.value_or(control_ ? control_->settings().height : 0);
-    format_fps_ = now.fps.value_or(control_ ? control_->settings().fps : 0);
-    return Done{};
-}
+    sim_ = setup->simulated;
+    replay_calibration_ = std::move(setup->replay_calibration);
+    if (replay_calibration_)
+        logEvent(server::EventLevel::Info, "calibration", "using the replay's own calibration.json");
 
-void ReaderService::captureLoop() {
-    // Named for `top -H`, gdb and the watchdog's test (which freezes this thread alone).
-    ::pthread_setname_np(::pthread_self(), "fima-capture");
-    runCapture();
-    endFormatRequests();
-}
-
-void ReaderService::runCapture() {
-    auto last_retry = std::chrono::steady_clock::now();
-    const auto steadyNs = [] { return std::chrono::steady_clock::now().time_since_epoch().count(); };
-    while (!stopping_) {
-        capture_heartbeat_ns_ = steadyNs();
-        serveFormatRequests();
+    server::CaptureLoopOptions options;
+    options.replay = setup->replay;
+    options.exit_at_end = options_.exit_at_end;
+    server::CaptureLoopHooks hooks;
+    hooks.submit = [this](server::Frame frame) { pipeline_->submit(stream_, std::move(frame)); };
+    hooks.drain = [this] { pipeline_->drain(); };
+    hooks.newest_result = [this] { return control_feed_ ? control_feed_->tryPop() : nullptr; };
+    hooks.flags_changed = [this] { publishFlags(); };
+    hooks.format_changed = [this] { updatePose(); };
+    hooks.settings_applied = [this](const server::SettingMap& changed) { liveSettingsApplied(changed); };
+    hooks.each_round = [this] {
         if (calibration_dirty_.exchange(false)) updatePose();
-        reportSkipped();
-        if (finished_) { // a replay's end: nothing to read, the loop still comes round (the watchdog)
-            std::this_thread::sleep_for(std::chrono::milliseconds(100));
-            continue;
-        }
-        if (!source_->isOpen()) {
-            setCameraOk(false);
-            if (std::chrono::steady_clock::now() - last_retry < std::chrono::seconds(1)) {
-                std::this_thread::sleep_for(std::chrono::milliseconds(100));
-                continue;
-            }
-            last_retry = std::chrono::steady_clock::now();
-            if (auto s = source_->open(); s) {
-                formatChanged(); // the device may answer another size than before
-            } else {
-                const std::lock_guard lock(camera_problem_mutex_);
-                camera_problem_ = s.error().message;
-            }
-            continue; // back (ready, no fault) with its first frame: an open that yields nothing is not
-        }
-        applyLiveSettings();
-        if (control_) exposure_us_ = control_->exposure().exposure_us;
-        server::GrabResult g = source_->grab(std::chrono::milliseconds(200));
-        if (g.skipped > 0) noteSkipped(g);
-        switch (g.status) {
-        case server::GrabStatus::Ok:
-            last_frame_ns_ = steadyNs();
-            if (!camera_ok_) logEvent(server::EventLevel::Info, "camera", source_->id() + " is back");
-            setCameraOk(true);
-            frame_width_ = g.frame.gray.cols;
-            frame_height_ = g.frame.gray.rows;
-            pipeline_->submit(stream_, std::move(g.frame));
-            break;
-        case server::GrabStatus::Timeout:
-            if (replay_) last_frame_ns_ = steadyNs(); // a replay waits for a frame's recorded time
-            break;
-        case server::GrabStatus::EndOfStream:
-            source_->close();
-            if (options_.exit_at_end) {
-                finished_ = true;
-                logEvent(server::EventLevel::Info, "camera", source_->id() + ": end of the replay");
-                pipeline_->drain();
-                boost::asio::post(io_, [this] { io_.stop(); });
-                return;
-            }
-            // On purpose, and visible: ready cleared, no fault, the Modbus finished bit set, once
-            // every frame taken has its result. finished_ first: ready is camera_ok_ && !finished_,
-            // so no publication in between shows ready with finished, or a fault.
-            pipeline_->drain();
-            finished_ = true;
-            camera_ok_ = false;
-            logEvent(server::EventLevel::Info, "camera",
-                     source_->id() + ": end of the replay: no more results (status: finished; --loop replays again)");
-            publishFlags();
-            break;
-        case server::GrabStatus::Lost:
-            // Said once a loss: a camera retried that opens and still yields nothing is the same loss.
-            if (camera_ok_) logEvent(server::EventLevel::Error, "camera", source_->id() + " lost: " + g.error);
-            {
-                const std::lock_guard lock(camera_problem_mutex_);
-                camera_problem_ = g.error;
-            }
-            source_->close();
-            setCameraOk(false);
-            break;
-        }
-        // The exposure loop, on the newest result (it never waits for one); in manual mode it
-        // leaves exposure and brightness alone.
-        if (auto r = control_feed_->tryPop(); r && control_) {
-            const auto decision = control_->onMeasured(server::measureExposure(r->frame.gray, r->detection));
-            exposure_at_limit_ = !decision || decision->at_limit; // manual mode: no decision, no control
-        }
-        if (control_) control_->setLightOn(light_on_);
+    };
+    hooks.ended = [this] { boost::asio::post(io_, [this] { io_.stop(); }); };
+    hooks.frames_skipped = [this] {
+        if (modbus_) modbus_->updateCounters(counters()); // the register moves without a result
+    };
+    hooks.log = [this](server::EventLevel level, const std::string& source, const std::string& message) {
+        logEvent(level, source, message);
+    };
+    capture_ = std::make_unique<server::CaptureLoop>(std::move(setup->source), light_.get(), options, std::move(hooks));
+    // The stored camera and light settings (docs/store.md); a part refused is logged, the rest applies.
+    auto stored = store_->settings();
+    auto settings = stored ? server::captureSettingsFrom(*stored) : Expected<server::CaptureSettings>(stored.error());
+    if (!settings && !options.replay) {
+        logEvent(server::EventLevel::Warning, "camera", "stored camera settings unusable: " + settings.error().message);
     }
+    capture_->open(settings ? *settings : server::defaultCaptureSettings());
+    return Done{};
 }
 
 protocol::ReaderCounters ReaderService::counters() const {
     const auto now = std::chrono::steady_clock::now();
     const std::lock_guard lock(counters_mutex_);
     // Skips move without results (a camera that gives only corrupt frames): always the latest.
-    counters_cache_.skipped_frames = static_cast<std::uint32_t>(skipped_frames_.load());
+    counters_cache_.skipped_frames = static_cast<std::uint32_t>(capture_ ? capture_->skippedFrames() : 0);
     if (now - counters_at_ < std::chrono::milliseconds(100)) return counters_cache_;
     counters_at_ = now;
     protocol::ReaderCounters& c = counters_cache_;
@@ -782,12 +496,12 @@ void ReaderService::watchImage(const server::FrameResult& r) {
     e.quality = r.quality;
     e.marker_in_view =
         !r.detection.patterns.empty() || r.detection.candidates_aruco > 0 || r.detection.candidates_dm > 0;
-    e.exposure_at_limit = !control_ || exposure_at_limit_;
+    e.exposure_at_limit = capture_->exposureAtLimit();
     const auto change = image_monitor_.update(e, std::chrono::steady_clock::now());
     if (!change) return;
     image_degraded_ = *change;
     {
-        const std::lock_guard lock(camera_problem_mutex_);
+        const std::lock_guard lock(image_mutex_);
         image_problem_ = *change ? image_monitor_.reason() : std::string();
     }
     if (*change) {
@@ -804,60 +518,27 @@ void ReaderService::watchImage(const server::FrameResult& r) {
 // camera's image size, or the configured light could not be opened (docs/modbus.md).
 // A finished replay is not ready and no fault either (the Modbus finished bit says why).
 bool ReaderService::faulted() const {
-    return (!camera_ok_ && !finished_) || (housekeeping_ && housekeeping_->storeFault()) || calibration_mismatch_ ||
-           light_fault_ || image_degraded_;
+    const bool lost = capture_ && capture_->state() == server::CaptureState::Lost;
+    return lost || (housekeeping_ && housekeeping_->storeFault()) || calibration_mismatch_ || light_fault_ ||
+           image_degraded_;
 }
 
 void ReaderService::publishFlags() {
-    if (modbus_) modbus_->setFlags(camera_ok_ && !finished_, faulted(), light_on_, finished_, image_degraded_);
+    if (!modbus_ || !capture_) return;
+    const server::CaptureState state = capture_->state();
+    modbus_->setFlags(state == server::CaptureState::Reading, faulted(), capture_->lightOn(),
+                      state == server::CaptureState::Finished, image_degraded_);
 }
 
 std::uint16_t ReaderService::readerState() const {
     namespace ps = protocol::stream;
     std::uint16_t s = 0;
-    if (camera_ok_ && !finished_) s |= ps::kStateReady;
+    const server::CaptureState state = capture_->state();
+    if (state == server::CaptureState::Reading) s |= ps::kStateReady;
     if (faulted()) s |= ps::kStateFault;
-    if (finished_) s |= ps::kStateFinished;
+    if (state == server::CaptureState::Finished) s |= ps::kStateFinished;
     if (image_degraded_) s |= ps::kStateImageDegraded;
     return s;
-}
-
-void ReaderService::setCameraOk(bool ok) {
-    if (camera_ok_.exchange(ok) != ok) publishFlags();
-}
-
-server::CaptureState ReaderService::captureState() const {
-    if (finished_) return server::CaptureState::Finished;
-    return camera_ok_ ? server::CaptureState::Reading : server::CaptureState::Lost;
-}
-
-void ReaderService::noteSkipped(const server::GrabResult& g) {
-    skipped_frames_ += g.skipped;
-    skips_unreported_ += g.skipped;
-    skip_unreported_ = g.error;
-    {
-        const std::lock_guard lock(camera_problem_mutex_);
-        last_skipped_ = {{"time_ms", nowMs()}, {"what", logText(g.error, 2048)}};
-    }
-    if (modbus_) modbus_->updateCounters(counters()); // the register moves without a result
-    reportSkipped();
-}
-
-// The first skip at once, then at most one event every 10 s for those since: a camera sending
-// only corrupt frames gives one warning every 10 s, not 60 a second.
-void ReaderService::reportSkipped() {
-    if (skips_unreported_ == 0) return;
-    const auto now = std::chrono::steady_clock::now();
-    if (skips_reported_at_ && now - *skips_reported_at_ < std::chrono::seconds(10)) return;
-    const std::string count =
-        skips_unreported_ == 1 ? std::string("1 frame") : std::to_string(skips_unreported_) + " frames";
-    const std::string since = skips_reported_at_ ? " since the last warning" : "";
-    logEvent(server::EventLevel::Warning, "camera",
-             source_id_ + ": " + count + " skipped" + since + " (" + std::to_string(skipped_frames_.load()) +
-                 " since start), the last: " + skip_unreported_);
-    skips_reported_at_ = now;
-    skips_unreported_ = 0;
-    skip_unreported_.clear();
 }
 
 void ReaderService::scheduleStatus() {
@@ -871,7 +552,7 @@ void ReaderService::scheduleStatus() {
             fmt::format("{:.1f} fps, latency p50 {:.1f} ms p99 {:.1f} ms, reads {} no-reads {} dropped {}, "
                         "camera skipped {}, Modbus clients {}, stream clients {} (results sent {}, dropped {})",
                         st.output_fps, st.latency_ms_p50, st.latency_ms_p99, st.reads, st.no_reads, st.dropped,
-                        skipped_frames_.load(), mb.clients, ss.active, ss.results_sent, ss.results_dropped);
+                        capture_->skippedFrames(), mb.clients, ss.active, ss.results_sent, ss.results_dropped);
         spdlog::info("status: {}", line);
         notifier_->status(line);
         scheduleStatus();
@@ -901,17 +582,15 @@ void ReaderService::watchRegistry() {
 void ReaderService::stop() {
     if (stopped_) return;
     stopped_ = true;
-    stopping_ = true;
     if (notifier_) notifier_->stopping();
     watchdog_timer_.cancel();
     status_timer_.cancel();
     housekeeping_timer_.cancel();
     registry_timer_.cancel();
     if (end_timer_) end_timer_->cancel();
-    if (web_) web_->stop(); // before the store: its handlers use it
-    if (capture_.joinable()) capture_.join();
-    registry_.reset(); // joins its warm-up thread
-    if (source_) source_->close();
+    if (web_) web_->stop();         // before the store: its handlers use it
+    if (capture_) capture_->stop(); // joins the capture thread, closes the camera
+    registry_.reset();              // joins its warm-up thread
     if (pipeline_) {
         // Every frame taken is detected and published: each subscriber's queue holds every result.
         pipeline_->drain();
@@ -924,7 +603,7 @@ void ReaderService::stop() {
     if (stream_server_) stream_server_->stop();
     recorder_.reset();
     if (store_) {
-        const server::ResultPtr last = bus_.latest(source_id_);
+        const server::ResultPtr last = bus_.latest(capture_ ? capture_->id() : std::string());
         logEvent(server::EventLevel::Info, "service",
                  last ? "stopped; the last result published: #" + std::to_string(last->sequence) : "stopped");
     }

@@ -21,7 +21,10 @@ add_library(fima_server
   pipeline/result_bus.cpp
   pipeline/degraded_image.cpp
   pipeline/rolling_stats.cpp
+  service/camera_selection.cpp
+  service/capture_loop.cpp
   service/housekeeping.cpp
+  service/intrinsics.cpp
   service/registry_watcher.cpp
   service/watchdog.cpp
   store/calibration_json.cpp

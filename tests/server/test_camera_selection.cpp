@@ -1,0 +1,134 @@
+// server/service/camera_selection: the camera and light the service runs with, from the request
+// and the stored settings.
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <vector>
+
+#include "server/service/camera_selection.hpp"
+#include "tests/support/store_test_support.hpp"
+
+namespace {
+
+using namespace fima::server;
+using fima::server::testing::openTestStore;
+using fima::server::testing::sampleCalibration;
+using fima::server::testing::TempDir;
+using fima::server::testing::writeFile;
+
+struct Logged {
+    std::vector<std::string> lines;
+    SelectionLog log() {
+        return [this](EventLevel, const std::string& source, const std::string& message) {
+            lines.push_back(source + ": " + message);
+        };
+    }
+};
+
+TEST(CameraSelection, TheSimulatedCameraAtTheStoredSizeWithItsLight) {
+    TempDir dir;
+    auto store = openTestStore(dir);
+    ASSERT_TRUE(store);
+    ASSERT_TRUE(store->setSettings({{"camera.width", 640}, {"camera.height", 360}}).ok());
+    Logged logged;
+    auto setup = selectCamera({"sim"}, *store, logged.log());
+    ASSERT_TRUE(setup.ok()) << setup.error().message;
+    ASSERT_NE(setup->simulated, nullptr);
+    EXPECT_EQ(setup->source.get(), setup->simulated);
+    EXPECT_EQ(setup->simulated->model().width, 640); // scaled before anything is rendered
+    EXPECT_EQ(setup->simulated->model().height, 360);
+    ASSERT_NE(setup->light, nullptr); // light.driver auto: the simulated light with the simulated camera
+    EXPECT_EQ(setup->light->id(), "simulated-light");
+    EXPECT_EQ(setup->light_driver, "auto");
+    EXPECT_FALSE(setup->replay);
+    EXPECT_TRUE(setup->light_problem.empty());
+    EXPECT_TRUE(logged.lines.empty());
+    auto empty = selectCamera({""}, *store, logged.log()); // camera.device empty: the simulation too
+    ASSERT_TRUE(empty.ok());
+    EXPECT_NE(empty->simulated, nullptr);
+}
+
+TEST(CameraSelection, AFolderIsAReplayWithItsOwnCalibration) {
+    TempDir dir;
+    auto store = openTestStore(dir);
+    ASSERT_TRUE(store);
+    const std::string folder = dir.file("recording");
+    std::filesystem::create_directory(folder);
+    Logged logged;
+    auto plain = selectCamera({folder}, *store, logged.log());
+    ASSERT_TRUE(plain.ok()) << plain.error().message;
+    EXPECT_TRUE(plain->replay);
+    EXPECT_EQ(plain->simulated, nullptr);
+    EXPECT_EQ(plain->light, nullptr); // light.driver auto: none without the simulated camera
+    EXPECT_FALSE(plain->replay_calibration.has_value());
+
+    writeFile(folder + "/calibration.json", sampleCalibration(900).dump());
+    auto calibrated = selectCamera({folder}, *store, logged.log());
+    ASSERT_TRUE(calibrated.ok()) << calibrated.error().message;
+    ASSERT_TRUE(calibrated->replay_calibration.has_value());
+    EXPECT_EQ(*calibrated->replay_calibration, sampleCalibration(900));
+}
+
+TEST(CameraSelection, AReplaysBadCalibrationIsRefusedWithTheReason) {
+    TempDir dir;
+    auto store = openTestStore(dir);
+    ASSERT_TRUE(store);
+    const std::string folder = dir.file("recording");
+    std::filesystem::create_directory(folder);
+    Logged logged;
+    writeFile(folder + "/calibration.json", "{not json");
+    auto text = selectCamera({folder}, *store, logged.log());
+    ASSERT_FALSE(text.ok());
+    EXPECT_NE(text.error().message.find("is not JSON"), std::string::npos) << text.error().message;
+    writeFile(folder + "/calibration.json", std::string(100, '[') + std::string(100, ']'));
+    auto deep = selectCamera({folder}, *store, logged.log());
+    ASSERT_FALSE(deep.ok());
+    EXPECT_NE(deep.error().message.find("64"), std::string::npos) << deep.error().message; // the limit named
+    writeFile(folder + "/calibration.json", R"({"format": "fima-calibration/1"})");
+    auto invalid = selectCamera({folder}, *store, logged.log());
+    ASSERT_FALSE(invalid.ok());
+    EXPECT_EQ(invalid.error().message.rfind("replay: calibration.json: ", 0), 0U) << invalid.error().message;
+}
+
+TEST(CameraSelection, AnyOtherNameIsAV4l2DeviceOpenedLater) {
+    TempDir dir;
+    auto store = openTestStore(dir);
+    ASSERT_TRUE(store);
+    Logged logged;
+    auto setup = selectCamera({"/dev/video-none"}, *store, logged.log());
+    ASSERT_TRUE(setup.ok()) << setup.error().message;
+    EXPECT_FALSE(setup->replay);
+    EXPECT_EQ(setup->simulated, nullptr);
+    EXPECT_FALSE(setup->source->isOpen()); // the capture loop opens it, and retries it
+    EXPECT_NE(setup->source->id().find("/dev/video-none"), std::string::npos);
+}
+
+TEST(CameraSelection, AHardwareLightThatCannotOpenIsAProblemNotAStop) {
+    TempDir dir;
+    auto store = openTestStore(dir);
+    ASSERT_TRUE(store);
+    ASSERT_TRUE(store->setSettings({{"light.driver", "gpio"}, {"light.gpio_chip", "gpiochip-none"}}).ok());
+    Logged logged;
+    auto setup = selectCamera({"sim"}, *store, logged.log());
+    ASSERT_TRUE(setup.ok()) << setup.error().message;
+    EXPECT_EQ(setup->light, nullptr);
+    EXPECT_EQ(setup->light_driver, "gpio");
+    EXPECT_NE(setup->light_problem.find("the reader runs without a fill light"), std::string::npos);
+    ASSERT_EQ(logged.lines.size(), 1U);
+    EXPECT_EQ(logged.lines[0], "light: " + setup->light_problem);
+}
+
+TEST(CameraSelection, ASimulatedLightWithARealCameraIsWarnedAbout) {
+    TempDir dir;
+    auto store = openTestStore(dir);
+    ASSERT_TRUE(store);
+    ASSERT_TRUE(store->setSetting("light.driver", "simulated").ok());
+    Logged logged;
+    auto setup = selectCamera({"/dev/video-none"}, *store, logged.log());
+    ASSERT_TRUE(setup.ok());
+    EXPECT_EQ(setup->light, nullptr);
+    ASSERT_EQ(logged.lines.size(), 1U);
+    EXPECT_NE(logged.lines[0].find("only the simulated camera sees a simulated light"), std::string::npos);
+}
+
+} // namespace
