@@ -30,7 +30,7 @@
 #include <opencv2/aruco.hpp>
 #include <opencv2/calib3d.hpp>
 
-#include "core/detect/dah_layout.hpp"
+#include "core/detect/dah/dah_layout.hpp"
 #include "core/detect/detector.hpp"
 #include "core/marker/marker.hpp"
 #include "core/marker/tag36h10.hpp"

@@ -3,7 +3,7 @@
 // added, with the joint Data Matrix read added, and with the ids+registry read added (a registry
 // of ~2000 payloads); every pattern read
 // with another payload than the frame's is counted as wrong. Sets: random views as in
-// tests/core/test_detector_scenes.cpp (1280x720, f = 600 px, pattern 120-400 px, tilt up to
+// tests/core/detect/test_detector_scenes.cpp (1280x720, f = 600 px, pattern 120-400 px, tilt up to
 // 45 degrees), clean and with 10 occluding circles; then views at fixed distances out to where no
 // Data Matrix decodes. Prints the Markdown table of docs/detector.md.
 // Usage: fima_read_paths_eval [FRAMES_PER_SET [FRAMES_PER_DISTANCE]]   (defaults 300 and 60)

@@ -10,20 +10,26 @@ add_library(fima_core
   common/length.cpp
   common/log_text.cpp
   common/xml_text.cpp
-  detect/aruco_dictionary.cpp
+  detect/aruco/aruco_decoder.cpp
+  detect/aruco/aruco_dictionary.cpp
   detect/candidates.cpp
+  detect/canonical.cpp
   detect/contours.cpp
-  detect/decoders.cpp
+  detect/dah/guided_search.cpp
+  detect/dah/marker_registry.cpp
+  detect/dah/pattern_combiner.cpp
+  detect/datamatrix/dm_bare.cpp
+  detect/datamatrix/dm_codewords.cpp
+  detect/datamatrix/dm_decoder.cpp
+  detect/datamatrix/dm_joint.cpp
+  detect/datamatrix/dm_registry.cpp
+  detect/datamatrix/dm_sampling.cpp
+  detect/datamatrix/dm_symbol.cpp
   detect/detection_json.cpp
   detect/detector.cpp
-  detect/dm_codewords.cpp
-  detect/dm_joint.cpp
-  detect/dm_registry.cpp
-  detect/guided_search.cpp
   detect/image_quality.cpp
-  detect/marker_registry.cpp
-  detect/pattern_combiner.cpp
-  detect/polygon.cpp
+  geometry/polygon.cpp
+  geometry/warp.cpp
   marker/datamatrix_writer.cpp
   marker/marker.cpp
   marker/marker_ids.cpp

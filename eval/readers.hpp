@@ -19,9 +19,9 @@
 
 #include <opencv2/core.hpp>
 
+#include "core/detect/dah/marker_registry.hpp"
 #include "core/detect/detection.hpp"
 #include "core/detect/detector.hpp"
-#include "core/detect/marker_registry.hpp"
 #include "eval/dataset.hpp"
 
 namespace fima::eval {

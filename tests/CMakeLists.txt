@@ -32,37 +32,40 @@ function(fima_test name)
   endif()
 endfunction()
 
-# Unit tests of core/, mirroring its folders.
+# Unit tests of core/, mirroring its folders (core/detect by symbology: aruco/, datamatrix/, dah/).
 fima_test(fima_unit_tests
   SOURCES
-  core/test_bounded_json.cpp
-  core/test_calibration.cpp
-  core/test_csv.cpp
-  core/test_datamatrix_writer.cpp
-  core/test_detector_real.cpp
-  core/test_detector_scenes.cpp
-  core/test_detector_stages.cpp
-  core/test_image_decode.cpp
-  core/test_dm_joint.cpp
-  core/test_dm_registry.cpp
-  core/test_merged_outlines.cpp
-  core/test_marker_geometry.cpp
-  core/test_marker_ids.cpp
-  core/test_marker_registry.cpp
-  core/test_marker_render.cpp
-  core/test_marker_roundtrip.cpp
-  core/test_occluded_corners.cpp
-  core/test_pattern_tracks.cpp
-  core/test_pose_validity.cpp
-  core/test_pose.cpp
-  core/test_projection.cpp
-  core/test_read_paths.cpp
-  core/test_tag36h10.cpp
+  core/calib/test_calibration.cpp
+  core/common/test_bounded_json.cpp
+  core/common/test_csv.cpp
+  core/common/test_image_decode.cpp
+  core/detect/aruco/test_aruco_decoder.cpp
+  core/detect/dah/test_marker_registry.cpp
+  core/detect/dah/test_merged_outlines.cpp
+  core/detect/dah/test_read_paths.cpp
+  core/detect/datamatrix/test_dm_decoder.cpp
+  core/detect/datamatrix/test_dm_joint.cpp
+  core/detect/datamatrix/test_dm_registry.cpp
+  core/detect/test_detector_real.cpp
+  core/detect/test_detector_scenes.cpp
+  core/detect/test_detector_stages.cpp
+  core/detect/test_occluded_corners.cpp
+  core/geometry/test_geometry.cpp
+  core/marker/test_datamatrix_writer.cpp
+  core/marker/test_marker_geometry.cpp
+  core/marker/test_marker_ids.cpp
+  core/marker/test_marker_render.cpp
+  core/marker/test_marker_roundtrip.cpp
+  core/marker/test_tag36h10.cpp
+  core/pose/test_pattern_tracks.cpp
+  core/pose/test_pose_validity.cpp
+  core/pose/test_pose.cpp
+  core/pose/test_projection.cpp
   support/peers.cpp
   LIBS fima::core opencv_imgcodecs ZXing::ZXing ZLIB::ZLIB PkgConfig::APRILTAG)
 
 # Heap allocations per frame in steady state (a replaced, counting allocator: its own program).
-fima_test(fima_alloc_tests SOURCES core/test_detector_alloc.cpp support/alloc_counter.cpp LIBS fima::core)
+fima_test(fima_alloc_tests SOURCES core/detect/test_detector_alloc.cpp support/alloc_counter.cpp LIBS fima::core)
 
 # Unit tests of server/, a program per module (tests/server/), and of web/: threads, drivers
 # through their seams, the pipeline, the listeners, the store, the web API through a real socket.

@@ -1,6 +1,6 @@
 #include "core/detect/candidates.hpp"
 
-#include "core/detect/quad_geometry.hpp"
+#include "core/geometry/quad.hpp"
 
 #include <algorithm>
 #include <cmath>
@@ -10,8 +10,8 @@
 #include <opencv2/imgproc.hpp>
 
 #include "core/detect/contours.hpp"
-#include "core/detect/polygon.hpp"
 #include "core/detect/workspace.hpp"
+#include "core/geometry/polygon.hpp"
 
 namespace fima::detect {
 namespace {
@@ -103,14 +103,14 @@ bool toQuad(std::span<const cv::Point> contour, int level, double min_side, Quad
     auto& poly = ws.poly;
     auto& hull = ws.hull;
     auto& reduced = ws.reduced;
-    approxClosedPolygon(contour, 0.05 * perimeter, poly, ws.stack);
+    geometry::approxClosedPolygon(contour, 0.05 * perimeter, poly, ws.stack);
     std::array<cv::Point, 4> corners;
     if (poly.size() == 4 && cv::isContourConvex(pointsMat(poly))) {
         std::copy(poly.begin(), poly.end(), corners.begin());
         // A side of alternating modules (a Data Matrix's clock track) pulls the approximation
         // inward; the convex hull's largest quad then holds the symbol's true corners.
-        convexHullOf(contour, hull, ws.hull_scratch);
-        approxClosedPolygon(hull, 0.01 * perimeter, reduced, ws.stack);
+        geometry::convexHullOf(contour, hull, ws.hull_scratch);
+        geometry::approxClosedPolygon(hull, 0.01 * perimeter, reduced, ws.stack);
         std::array<cv::Point, 4> on_hull;
         if (reduced.size() > 4 && reduced.size() <= 8 && quadFromLongestEdges(reduced, on_hull, ws.edges)) {
             const double hull_area = cv::contourArea(pointsMat(hull)), area = cv::contourArea(pointsMat(on_hull));
@@ -121,9 +121,9 @@ bool toQuad(std::span<const cv::Point> contour, int level, double min_side, Quad
         }
     } else {
         if (poly.size() < 4 || poly.size() > 12) return false;
-        convexHullOf(contour, hull, ws.hull_scratch);
-        approxClosedPolygon(hull, 0.015 * perimeter, reduced, ws.stack);
-        if (reduced.size() > 14) approxClosedPolygon(hull, 0.03 * perimeter, reduced, ws.stack);
+        geometry::convexHullOf(contour, hull, ws.hull_scratch);
+        geometry::approxClosedPolygon(hull, 0.015 * perimeter, reduced, ws.stack);
+        if (reduced.size() > 14) geometry::approxClosedPolygon(hull, 0.03 * perimeter, reduced, ws.stack);
         if (!largestInscribedQuad(reduced, corners)) return false;
         const double hull_area = cv::contourArea(pointsMat(hull));
         if (cv::contourArea(pointsMat(corners)) < 0.85 * hull_area || cv::contourArea(contour_mat) < 0.6 * hull_area) {
@@ -142,8 +142,9 @@ bool toQuad(std::span<const cv::Point> contour, int level, double min_side, Quad
 }
 
 bool sameQuad(const Quad& a, const Quad& b) {
-    const double sa = quadMeanSide(a), sb = quadMeanSide(b);
-    return cv::norm(quadCentre(a) - quadCentre(b)) < 0.15 * std::min(sa, sb) && sa / sb > 0.8 && sa / sb < 1.25;
+    const double sa = geometry::quadMeanSide(a), sb = geometry::quadMeanSide(b);
+    return cv::norm(geometry::quadCentre(a) - geometry::quadCentre(b)) < 0.15 * std::min(sa, sb) && sa / sb > 0.8 &&
+           sa / sb < 1.25;
 }
 
 bool nearBorder(const Quad& q, cv::Size frame, double margin) {
@@ -279,7 +280,8 @@ void filterContours(const std::vector<ContourTree>& trees, const std::vector<int
             if (hole.ink || hole.level != q.level || hole.parent != q.contour) continue;
             const double ratio = quadArea(hole.quad) / area;
             if (ratio > kBoxAreaRatioMin && ratio < kBoxAreaRatioMax &&
-                cv::norm(quadCentre(hole.quad) - quadCentre(q.quad)) < 0.08 * quadMeanSide(q.quad)) {
+                cv::norm(geometry::quadCentre(hole.quad) - geometry::quadCentre(q.quad)) <
+                    0.08 * geometry::quadMeanSide(q.quad)) {
                 dm = true;
                 break;
             }
@@ -302,13 +304,14 @@ void filterContours(const std::vector<ContourTree>& trees, const std::vector<int
     out.arucos.clear();
     out.nested.clear();
     for (std::size_t i = 0; i < found.size(); ++i) {
-        const cv::Point2f c = quadCentre(found[i].quad);
+        const cv::Point2f c = geometry::quadCentre(found[i].quad);
         const double a = quadArea(found[i].quad);
         bool contained = false;
         for (std::size_t j = 0; j < found.size() && !contained; ++j) {
             const double aj = quadArea(found[j].quad);
-            contained = j != i && aj > 1.3 * a && aj < 2.8 * a && inside(found[j].quad, c) &&
-                        cv::norm(quadCentre(found[j].quad) - c) < 0.15 * quadMeanSide(found[j].quad);
+            contained =
+                j != i && aj > 1.3 * a && aj < 2.8 * a && inside(found[j].quad, c) &&
+                cv::norm(geometry::quadCentre(found[j].quad) - c) < 0.15 * geometry::quadMeanSide(found[j].quad);
         }
         if (contained) {
             if (!found[i].dm) out.nested.push_back({found[i].quad, found[i].level});
@@ -335,8 +338,8 @@ void filterContours(const std::vector<ContourTree>& trees, const std::vector<int
         for (std::size_t j = i + 1; j < out.dm_regions.size(); ++j) {
             auto& a = out.dm_regions[i];
             auto& b = out.dm_regions[j];
-            const double sa = quadMeanSide(a.box), sb = quadMeanSide(b.box);
-            const double d = cv::norm(quadCentre(a.box) - quadCentre(b.box)) / ((sa + sb) / 2);
+            const double sa = geometry::quadMeanSide(a.box), sb = geometry::quadMeanSide(b.box);
+            const double d = cv::norm(geometry::quadCentre(a.box) - geometry::quadCentre(b.box)) / ((sa + sb) / 2);
             if (sa / sb > 0.6 && sa / sb < 1.66 && d > 1.3 && d < 2.1 && a.friend_index < 0 && b.friend_index < 0) {
                 a.friend_index = static_cast<int>(j);
                 b.friend_index = static_cast<int>(i);
@@ -372,7 +375,7 @@ std::optional<Quad> refinePass(const cv::Mat& gray, const Quad& quad, double sea
             const cv::Point2f base = a + d * t;
             for (int k = -half; k <= half; ++k) {
                 const cv::Point2f p = base + out * (static_cast<float>(k) * step);
-                profile[static_cast<std::size_t>(k + half)] = bilinearAt(gray, p.x, p.y);
+                profile[static_cast<std::size_t>(k + half)] = geometry::bilinearAt(gray, p.x, p.y);
             }
             // Strongest dark-to-light step going outward.
             int best = -1;

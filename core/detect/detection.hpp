@@ -58,7 +58,7 @@ enum class ReadBy : std::uint8_t {
     JointDataMatrix = 5, // its two Data Matrix symbols, neither readable alone, read together (with or
                          // without an ArUco of the pattern)
     RegistrySymbol = 6,  // a Data Matrix symbol no decoder could read, matched codeword by codeword with the
-                         // symbol a registered payload prints there (core/detect/dm_registry.hpp)
+                         // symbol a registered payload prints there (core/detect/datamatrix/dm_registry.hpp)
 };
 
 // "none", "dm+aruco", "dmbox", "ids+registry", "tracked", "dm-joint", "dm+registry" (fima detect --json).

@@ -4,14 +4,16 @@
 
 #include <opencv2/imgproc.hpp>
 
+#include "core/detect/aruco/aruco_decoder.hpp"
 #include "core/detect/candidates.hpp"
 #include "core/detect/contours.hpp"
-#include "core/detect/decoders.hpp"
-#include "core/detect/dm_registry.hpp"
-#include "core/detect/guided_search.hpp"
-#include "core/detect/pattern_combiner.hpp"
-#include "core/detect/quad_geometry.hpp"
+#include "core/detect/dah/guided_search.hpp"
+#include "core/detect/dah/pattern_combiner.hpp"
+#include "core/detect/datamatrix/dm_bare.hpp"
+#include "core/detect/datamatrix/dm_registry.hpp"
+#include "core/detect/datamatrix/dm_sampling.hpp"
 #include "core/detect/workspace.hpp"
+#include "core/geometry/quad.hpp"
 
 namespace fima::detect {
 namespace {
@@ -20,7 +22,9 @@ using Clock = std::chrono::steady_clock;
 double msSince(Clock::time_point t) { return std::chrono::duration<double, std::milli>(Clock::now() - t).count(); }
 
 // Edge search half-width at full resolution for a quad found on `level`.
-double searchPx(const Quad& q, int level) { return std::clamp(0.04 * quadMeanSide(q), 2.0, 6.0) + 0.75 * (1 << level); }
+double searchPx(const Quad& q, int level) {
+    return std::clamp(0.04 * geometry::quadMeanSide(q), 2.0, 6.0) + 0.75 * (1 << level);
+}
 
 bool sameAruco(const ArucoDetection& a, const ArucoDetection& b) {
     const cv::Point2f ca = (a.corners[0] + a.corners[2]) * 0.5F, cb = (b.corners[0] + b.corners[2]) * 0.5F;

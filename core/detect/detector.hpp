@@ -1,6 +1,7 @@
 // The DAH detector: one straight sequence of stages (preprocess -> contours -> filter -> refine
-// -> warp + decode -> combine), each timed, each a function in candidates.hpp, contours.hpp,
-// decoders.hpp or pattern_combiner.hpp that a test can call alone.
+// -> warp + decode -> combine), each timed, each a function that a test can call alone: in
+// candidates.hpp, contours.hpp and canonical.hpp (shared), aruco/, datamatrix/ and dah/
+// (core/README.md).
 #pragma once
 
 #include <memory>

@@ -4,8 +4,8 @@
 
 #include <memory>
 
-#include "core/detect/aruco_dictionary.hpp"
-#include "core/detect/marker_registry.hpp"
+#include "core/detect/aruco/aruco_dictionary.hpp"
+#include "core/detect/dah/marker_registry.hpp"
 #include "core/marker/marker_ids.hpp"
 
 namespace fima::detect {

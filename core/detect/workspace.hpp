@@ -13,10 +13,10 @@
 
 #include "core/detect/candidates.hpp"
 #include "core/detect/contours.hpp"
-#include "core/detect/decoders.hpp"
+#include "core/detect/datamatrix/dm_joint.hpp"
+#include "core/detect/decode_scratch.hpp"
 #include "core/detect/detection.hpp"
-#include "core/detect/dm_joint.hpp"
-#include "core/detect/polygon.hpp"
+#include "core/geometry/polygon.hpp"
 
 namespace fima::detect {
 
@@ -29,7 +29,7 @@ struct ThresholdScratch {
 struct QuadScratch {
     std::vector<cv::Point> poly, hull, reduced;
     std::vector<cv::Vec2i> stack;
-    HullScratch hull_scratch;
+    geometry::HullScratch hull_scratch;
     std::vector<std::pair<double, std::size_t>> edges;
 };
 struct LevelQuad {

@@ -1,6 +1,6 @@
 #include "core/pose/pattern_points.hpp"
 
-#include "core/detect/dah_layout.hpp"
+#include "core/detect/dah/dah_layout.hpp"
 
 namespace fima::pose {
 namespace {

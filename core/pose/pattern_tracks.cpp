@@ -6,7 +6,7 @@
 #include <opencv2/calib3d.hpp>
 #include <opencv2/imgproc.hpp>
 
-#include "core/detect/quad_geometry.hpp"
+#include "core/geometry/quad.hpp"
 #include "core/marker/marker_ids.hpp"
 
 namespace fima::pose {
@@ -43,15 +43,15 @@ bool boundToPattern(const detect::ArucoDetection& a, const std::vector<detect::P
 // The one unbound ArUco with the id `id` where `predicted` says its cell is, if there is exactly one.
 const detect::ArucoDetection* agreeing(const detect::DetectionResult& d, int id, const Corners& predicted,
                                        const TrackOptions& o) {
-    const double side = detect::quadMeanSide(predicted);
-    const cv::Point2f centre = detect::quadCentre(predicted);
+    const double side = geometry::quadMeanSide(predicted);
+    const cv::Point2f centre = geometry::quadCentre(predicted);
     const double tolerance = std::max(o.min_px, o.centre_share * side);
     const detect::ArucoDetection* found = nullptr;
     int count = 0;
     for (const auto& a : d.arucos) {
         if (a.id != id || boundToPattern(a, d.patterns)) continue;
-        if (cv::norm(detect::quadCentre(a.corners) - centre) > tolerance) continue;
-        const double ratio = detect::quadMeanSide(a.corners) / std::max(side, 1e-9);
+        if (cv::norm(geometry::quadCentre(a.corners) - centre) > tolerance) continue;
+        const double ratio = geometry::quadMeanSide(a.corners) / std::max(side, 1e-9);
         if (ratio > o.side_ratio || ratio < 1.0 / o.side_ratio) continue;
         // Corner 0 must be the print's: nearer the predicted corner 0 than any other predicted corner.
         const auto nearest = std::min_element(predicted.begin(), predicted.end(), [&](const auto& p, const auto& q) {

@@ -12,7 +12,7 @@
 // Buys: frames with a valid pose through occlusions that leave one ArUco visible. Risks: a print
 // swapped for another whose ArUco in the same cell has the same id (1 in K), put where the old
 // one was predicted, within max_frames of the last read; a later read of the new print's Data
-// Matrix ends the old track at once (tests/core/test_pattern_tracks.cpp measures both).
+// Matrix ends the old track at once (tests/core/pose/test_pattern_tracks.cpp measures both).
 // Thread-safety: PatternTracks is thread-bound (the pipeline's ordered stage); the free functions
 // are reentrant.
 #pragma once
@@ -24,7 +24,7 @@
 #include <string_view>
 #include <vector>
 
-#include "core/detect/dah_layout.hpp"
+#include "core/detect/dah/dah_layout.hpp"
 #include "core/detect/detection.hpp"
 #include "core/pose/pose.hpp"
 

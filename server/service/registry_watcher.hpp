@@ -14,7 +14,7 @@
 #include <string>
 #include <thread>
 
-#include "core/detect/marker_registry.hpp"
+#include "core/detect/dah/marker_registry.hpp"
 #include "server/store/store.hpp"
 
 namespace fima::server {

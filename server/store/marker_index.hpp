@@ -1,10 +1,10 @@
 // Which registered payloads a pair of ArUco ids points to: the store's registry indexed by id pair
-// is the detector's own registry (core/detect/marker_registry.hpp), so an index built from the
+// is the detector's own registry (core/detect/dah/marker_registry.hpp), so an index built from the
 // store can be handed to the detector (DetectorOptions::registry) as it is.
 // Thread-safety: a value; const methods are reentrant.
 #pragma once
 
-#include "core/detect/marker_registry.hpp"
+#include "core/detect/dah/marker_registry.hpp"
 
 namespace fima::server {
 

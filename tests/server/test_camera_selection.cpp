@@ -25,12 +25,25 @@ struct Logged {
     }
 };
 
-TEST(CameraSelection, TheSimulatedCameraAtTheStoredSizeWithItsLight) {
+class CameraSelection : public ::testing::Test {
+  protected:
+    void SetUp() override {
+        store = openTestStore(dir);
+        ASSERT_TRUE(store);
+    }
+    // A replay folder in the test's folder, empty.
+    std::string replayFolder() {
+        const std::string folder = dir.file("recording");
+        std::filesystem::create_directories(folder);
+        return folder;
+    }
     TempDir dir;
-    auto store = openTestStore(dir);
-    ASSERT_TRUE(store);
-    ASSERT_TRUE(store->setSettings({{"camera.width", 640}, {"camera.height", 360}}).ok());
+    std::unique_ptr<Store> store;
     Logged logged;
+};
+
+TEST_F(CameraSelection, TheSimulatedCameraAtTheStoredSizeWithItsLight) {
+    ASSERT_TRUE(store->setSettings({{"camera.width", 640}, {"camera.height", 360}}).ok());
     auto setup = selectCamera({"sim"}, *store, logged.log());
     ASSERT_TRUE(setup.ok()) << setup.error().message;
     ASSERT_NE(setup->simulated, nullptr);
@@ -48,13 +61,8 @@ TEST(CameraSelection, TheSimulatedCameraAtTheStoredSizeWithItsLight) {
     EXPECT_NE(empty->simulated, nullptr);
 }
 
-TEST(CameraSelection, AFolderIsAReplayWithItsOwnCalibration) {
-    TempDir dir;
-    auto store = openTestStore(dir);
-    ASSERT_TRUE(store);
-    const std::string folder = dir.file("recording");
-    std::filesystem::create_directory(folder);
-    Logged logged;
+TEST_F(CameraSelection, AFolderIsAReplayWithItsOwnCalibration) {
+    const std::string folder = replayFolder();
     auto plain = selectCamera({folder}, *store, logged.log());
     ASSERT_TRUE(plain.ok()) << plain.error().message;
     EXPECT_TRUE(plain->replay);
@@ -69,13 +77,8 @@ TEST(CameraSelection, AFolderIsAReplayWithItsOwnCalibration) {
     EXPECT_EQ(*calibrated->replay_calibration, sampleCalibration(900));
 }
 
-TEST(CameraSelection, AReplaysBadCalibrationIsRefusedWithTheReason) {
-    TempDir dir;
-    auto store = openTestStore(dir);
-    ASSERT_TRUE(store);
-    const std::string folder = dir.file("recording");
-    std::filesystem::create_directory(folder);
-    Logged logged;
+TEST_F(CameraSelection, AReplaysBadCalibrationIsRefusedWithTheReason) {
+    const std::string folder = replayFolder();
     writeFile(folder + "/calibration.json", "{not json");
     auto text = selectCamera({folder}, *store, logged.log());
     ASSERT_FALSE(text.ok());
@@ -90,11 +93,7 @@ TEST(CameraSelection, AReplaysBadCalibrationIsRefusedWithTheReason) {
     EXPECT_EQ(invalid.error().message.rfind("replay: calibration.json: ", 0), 0U) << invalid.error().message;
 }
 
-TEST(CameraSelection, AnyOtherNameIsAV4l2DeviceOpenedLater) {
-    TempDir dir;
-    auto store = openTestStore(dir);
-    ASSERT_TRUE(store);
-    Logged logged;
+TEST_F(CameraSelection, AnyOtherNameIsAV4l2DeviceOpenedLater) {
     auto setup = selectCamera({"/dev/video-none"}, *store, logged.log());
     ASSERT_TRUE(setup.ok()) << setup.error().message;
     EXPECT_FALSE(setup->replay);
@@ -103,12 +102,8 @@ TEST(CameraSelection, AnyOtherNameIsAV4l2DeviceOpenedLater) {
     EXPECT_NE(setup->source->id().find("/dev/video-none"), std::string::npos);
 }
 
-TEST(CameraSelection, AHardwareLightThatCannotOpenIsAProblemNotAStop) {
-    TempDir dir;
-    auto store = openTestStore(dir);
-    ASSERT_TRUE(store);
+TEST_F(CameraSelection, AHardwareLightThatCannotOpenIsAProblemNotAStop) {
     ASSERT_TRUE(store->setSettings({{"light.driver", "gpio"}, {"light.gpio_chip", "gpiochip-none"}}).ok());
-    Logged logged;
     auto setup = selectCamera({"sim"}, *store, logged.log());
     ASSERT_TRUE(setup.ok()) << setup.error().message;
     EXPECT_EQ(setup->light, nullptr);
@@ -118,12 +113,8 @@ TEST(CameraSelection, AHardwareLightThatCannotOpenIsAProblemNotAStop) {
     EXPECT_EQ(logged.lines[0], "light: " + setup->light_problem);
 }
 
-TEST(CameraSelection, ASimulatedLightWithARealCameraIsWarnedAbout) {
-    TempDir dir;
-    auto store = openTestStore(dir);
-    ASSERT_TRUE(store);
+TEST_F(CameraSelection, ASimulatedLightWithARealCameraIsWarnedAbout) {
     ASSERT_TRUE(store->setSetting("light.driver", "simulated").ok());
-    Logged logged;
     auto setup = selectCamera({"/dev/video-none"}, *store, logged.log());
     ASSERT_TRUE(setup.ok());
     EXPECT_EQ(setup->light, nullptr);

@@ -2,7 +2,7 @@
 // frames read with the paper's rule only, then with the dmbox, joint Data Matrix, ids+registry and
 // dm+registry reads added in turn (a registry of the frame's payloads and ~2000 others). Shared by
 // the evaluation program (bench/read_paths_eval.cpp, which prints the table in the docs) and the
-// test that asserts its invariants on a smaller run (tests/core/test_read_paths.cpp).
+// test that asserts its invariants on a smaller run (tests/core/detect/dah/test_read_paths.cpp).
 // Thread-safety: none needed (one thread).
 #pragma once
 
@@ -15,10 +15,10 @@
 #include <string>
 #include <vector>
 
+#include "core/detect/dah/marker_registry.hpp"
+#include "core/detect/dah/pattern_combiner.hpp"
 #include "core/detect/detector.hpp"
-#include "core/detect/marker_registry.hpp"
-#include "core/detect/pattern_combiner.hpp"
-#include "core/detect/quad_geometry.hpp"
+#include "core/geometry/quad.hpp"
 #include "core/marker/marker.hpp"
 #include "core/sim/scene.hpp"
 #include "tests/support/random_views.hpp"
@@ -39,7 +39,7 @@ struct PathTally {
     double worst_ids_rms_limit = 0; // the largest as a share of its acceptance limit (< 1)
 };
 
-// A set of random views (tests/support/random_views.hpp, as tests/core/test_detector_scenes.cpp
+// A set of random views (tests/support/random_views.hpp, as tests/core/detect/test_detector_scenes.cpp
 // makes them), with `occluders` random circles over the pattern.
 struct ViewSet {
     std::string name;
@@ -110,7 +110,7 @@ inline ReadPathEval evaluateReadPaths(const ViewSet& set) {
                 if (!read[k]) ++t.by[static_cast<std::size_t>(p.read_by)];
                 read[k] = true;
                 if (p.read_by == detect::ReadBy::IdsRegistry && p.aruco_top_right) {
-                    const double limit = detect::idsLayoutLimitPx(detect::quadMeanSide(p.aruco_top_right->corners));
+                    const double limit = detect::idsLayoutLimitPx(geometry::quadMeanSide(p.aruco_top_right->corners));
                     t.worst_ids_rms_px = std::max(t.worst_ids_rms_px, p.layout_rms_px);
                     t.worst_ids_rms_limit = std::max(t.worst_ids_rms_limit, p.layout_rms_px / limit);
                 }

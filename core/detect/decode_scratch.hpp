@@ -1,0 +1,39 @@
+// What the decoders (ArUco and Data Matrix) write per candidate, kept between candidates and
+// frames so that decoding allocates nothing once it has grown.
+// Thread-safety: thread-bound (one per Detector).
+#pragma once
+
+#include <cstddef>
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include <opencv2/core.hpp>
+
+#include "core/detect/canonical.hpp"
+#include "core/detect/datamatrix/dm_symbol.hpp"
+
+namespace fima::detect {
+
+// Everything the decoders write per candidate, kept between candidates and frames.
+struct DecodeScratch {
+    CanonicalView view;
+    std::vector<int> sizes;
+    std::vector<cv::Point3d> blacks, whites, kept;
+    std::vector<double> residuals, sorted;
+    struct Score {
+        int n;
+        int rot;
+        double score;
+    };
+    std::vector<Score> scores;
+    std::vector<std::uint8_t> grid;
+    std::vector<std::uint8_t> codewords; // a sampled symbol's, for the registry symbol match
+    std::vector<SampledSymbol> symbols;  // the first `symbol_count` are this candidate's
+    std::size_t symbol_count = 0;
+    cv::Mat zxing_image;
+    std::string text;
+    DmDecodeCache cache;
+};
+
+} // namespace fima::detect

@@ -1,0 +1,42 @@
+// Small geometry of image quads (four corners, OpenCV pixel convention) and grey sampling, shared
+// by the detector's stages.
+// Thread-safety: pure functions; reentrant.
+#pragma once
+
+#include <algorithm>
+#include <array>
+
+#include <opencv2/core.hpp>
+
+namespace fima::geometry {
+
+inline cv::Point2f quadCentre(const std::array<cv::Point2f, 4>& q) { return (q[0] + q[1] + q[2] + q[3]) * 0.25F; }
+
+inline double quadMeanSide(const std::array<cv::Point2f, 4>& q) {
+    double s = 0;
+    for (std::size_t i = 0; i < 4; ++i)
+        s += cv::norm(q[i] - q[(i + 1) % 4]);
+    return s / 4;
+}
+
+// The quad's corners starting at corner `first` (0..3), in the same turning order.
+inline std::array<cv::Point2f, 4> startingAt(const std::array<cv::Point2f, 4>& q, int first) {
+    std::array<cv::Point2f, 4> c;
+    for (std::size_t i = 0; i < 4; ++i)
+        c[i] = q[(i + static_cast<std::size_t>(first)) % 4];
+    return c;
+}
+
+// Bilinear grey value of an 8-bit image at (x, y) in OpenCV's pixel convention, clamped to it.
+inline float bilinearAt(const cv::Mat& img, double x, double y) {
+    x = std::clamp(x, 0.0, img.cols - 1.001);
+    y = std::clamp(y, 0.0, img.rows - 1.001);
+    const int x0 = static_cast<int>(x), y0 = static_cast<int>(y);
+    const double fx = x - x0, fy = y - y0;
+    const uchar* r0 = img.ptr<uchar>(y0);
+    const uchar* r1 = img.ptr<uchar>(y0 + 1);
+    return static_cast<float>((r0[x0] * (1 - fx) + r0[x0 + 1] * fx) * (1 - fy) +
+                              (r1[x0] * (1 - fx) + r1[x0 + 1] * fx) * fy);
+}
+
+} // namespace fima::geometry

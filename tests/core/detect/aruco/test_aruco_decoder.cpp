@@ -1,0 +1,97 @@
+// core/detect/aruco/aruco_decoder: a tag36h10 marker's cells against the dictionary, whatever
+// corner its quad starts at; bits corrected up to the dictionary's capability and no further; no
+// marker where there is no contrast.
+#include <gtest/gtest.h>
+
+#include <opencv2/imgproc.hpp>
+
+#include "core/detect/aruco/aruco_decoder.hpp"
+#include "core/marker/tag36h10.hpp"
+
+using namespace fima;
+
+namespace {
+
+constexpr int kPx = 12;     // px per module
+constexpr int kMargin = 40; // white around the marker
+
+// The marker `id` drawn upright, with `flips` of its data modules inverted (row-major from the
+// first data module).
+cv::Mat drawTag(int id, int flips = 0) {
+    const marker::ModuleGrid grid = marker::tag36h10Marker(id).value();
+    const int n = grid.size();
+    cv::Mat img(n * kPx + 2 * kMargin, n * kPx + 2 * kMargin, CV_8UC1, cv::Scalar(230));
+    int flipped = 0;
+    for (int r = 0; r < n; ++r) {
+        for (int c = 0; c < n; ++c) {
+            bool black = grid.black(r, c);
+            const bool data = r > 0 && c > 0 && r < n - 1 && c < n - 1;
+            if (data && flipped < flips && (r * n + c) % 3 == 0) {
+                black = !black;
+                ++flipped;
+            }
+            if (black) img(cv::Rect(kMargin + c * kPx, kMargin + r * kPx, kPx, kPx)).setTo(25);
+        }
+    }
+    return img;
+}
+
+detect::Quad outline(const cv::Mat& img) {
+    const auto lo = static_cast<float>(kMargin - 0.5), hi = static_cast<float>(img.cols - kMargin - 0.5);
+    return {cv::Point2f(lo, lo), cv::Point2f(hi, lo), cv::Point2f(hi, hi), cv::Point2f(lo, hi)};
+}
+
+std::optional<detect::ArucoDetection> decode(const cv::Mat& img, const detect::Quad& quad) {
+    detect::ImagePyramid pyramid;
+    detect::buildPyramid(img, 3, pyramid);
+    detect::DecodeScratch scratch;
+    return detect::decodeAruco(pyramid, quad, detect::DetectorOptions{}, scratch);
+}
+
+} // namespace
+
+TEST(ArucoDecoder, ReadsTheIdWithItsTopLeftCornerFirstFromAnyStartingCorner) {
+    const cv::Mat img = drawTag(134);
+    const detect::Quad quad = outline(img);
+    for (int start = 0; start < 4; ++start) {
+        detect::Quad turned;
+        for (std::size_t i = 0; i < 4; ++i)
+            turned[i] = quad[(i + static_cast<std::size_t>(start)) % 4];
+        const auto a = decode(img, turned);
+        ASSERT_TRUE(a.has_value()) << "start " << start;
+        EXPECT_EQ(a->id, 134);
+        EXPECT_EQ(a->hamming, 0);
+        EXPECT_GE(a->margin_bits, 10); // tag36h10: codes at least 10 bits apart
+        EXPECT_NEAR(a->contrast, 205, 10);
+        EXPECT_LT(cv::norm(a->corners[0] - quad[0]), 1e-3) << "the marker's own top-left, whatever the quad's";
+    }
+}
+
+TEST(ArucoDecoder, ARotatedMarkerKeepsItsIdAndItsOwnTopLeft) {
+    cv::Mat img;
+    cv::rotate(drawTag(479), img, cv::ROTATE_90_CLOCKWISE);
+    const auto a = decode(img, outline(img));
+    ASSERT_TRUE(a.has_value());
+    EXPECT_EQ(a->id, 479);
+    // Turned clockwise, the marker's top-left is the image's top-right.
+    EXPECT_LT(cv::norm(a->corners[0] - outline(img)[1]), 1e-3);
+}
+
+TEST(ArucoDecoder, BitsAreCorrectedUpToTheCapabilityAndNoFurther) {
+    for (int flips = 1; flips <= 4; ++flips) {
+        const cv::Mat img = drawTag(7, flips);
+        const auto a = decode(img, outline(img));
+        ASSERT_TRUE(a.has_value()) << flips;
+        EXPECT_EQ(a->id, 7);
+        EXPECT_EQ(a->hamming, flips);
+    }
+    const cv::Mat five = drawTag(7, 5);
+    const auto a = decode(five, outline(five));
+    EXPECT_TRUE(!a.has_value() || a->id != 7) << "5 bits are beyond the correction of a 10-bit distance";
+    EXPECT_FALSE(a.has_value() && a->hamming > 4);
+}
+
+TEST(ArucoDecoder, NoMarkerWithoutContrast) {
+    const cv::Mat grey(200, 200, CV_8UC1, cv::Scalar(128));
+    EXPECT_FALSE(decode(grey, outline(grey)).has_value());
+}
