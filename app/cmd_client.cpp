@@ -11,8 +11,8 @@
 
 #include "app/cli_support.hpp"
 #include "app/cli_text.hpp"
+#include "client/stream_client.hpp"
 #include "core/detect/detection.hpp"
-#include "protocol/stream_client.hpp"
 
 namespace fima::app {
 namespace {

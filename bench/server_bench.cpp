@@ -46,8 +46,8 @@
 
 #include "app/reader_service.hpp"
 #include "bench/bench_support.hpp"
+#include "client/stream_client.hpp"
 #include "core/pose/pose.hpp"
-#include "protocol/stream_client.hpp"
 #include "protocol/stream_frame.hpp"
 #include "protocol/stream_messages.hpp"
 #include "server/net/reader_result_from_frame.hpp"

@@ -1,9 +1,9 @@
 # What the client packages hold (docs/protocol.md §8, tests/packaging): included by
 # FimaPackaging.cmake. Three components beside the reader's own (`reader`):
-#   client_lib     libfima-client1     /usr/lib/<multiarch>/libfima-client.so.1 (protocol/CMakeLists.txt)
+#   client_lib     libfima-client1     /usr/lib/<multiarch>/libfima-client.so.1 (client/CMakeLists.txt)
 #   client_dev     libfima-client-dev  the headers under /usr/include/fima, the .so link, the CMake
 #                                      package FimaClient (target FimaClient::fima_client), fima-client.pc
-#   python_client  python3-fima-client the module fima_client (clients/python), the standard library only
+#   python_client  python3-fima-client the module fima_client (client/python), the standard library only
 include(CMakePackageConfigHelpers)
 
 # Debian's multiarch folder (bookworm: x86_64-linux-gnu, aarch64-linux-gnu), as dh does.
@@ -19,11 +19,15 @@ get_target_property(FIMA_CLIENT_PUBLIC_HEADERS fima_client FIMA_PUBLIC_HEADERS)
 install(TARGETS fima_client EXPORT FimaClientTargets
         LIBRARY DESTINATION ${FIMA_LIBDIR} COMPONENT client_lib NAMELINK_COMPONENT client_dev)
 fima_install_strip_notes(${FIMA_LIBDIR}/$<TARGET_FILE_NAME:fima_client> COMPONENT client_lib)
-# The headers keep their paths in the source tree: `#include "protocol/stream_client.hpp"` as in
+# The headers keep their paths in the source tree: `#include "client/stream_client.hpp"` as in
 # the reader's own code (the include directory is /usr/include/fima).
 foreach(h ${FIMA_CLIENT_PUBLIC_HEADERS})
-  install(FILES ${PROJECT_SOURCE_DIR}/protocol/${h} DESTINATION include/fima/protocol COMPONENT client_dev)
+  get_filename_component(dir ${h} DIRECTORY)
+  install(FILES ${PROJECT_SOURCE_DIR}/${h} DESTINATION include/fima/${dir} COMPONENT client_dev)
 endforeach()
+# 0.1's path of the client's header, kept for code written against it: it includes the new one.
+install(FILES ${PROJECT_SOURCE_DIR}/client/compat/stream_client.hpp DESTINATION include/fima/protocol
+        COMPONENT client_dev)
 install(FILES ${PROJECT_SOURCE_DIR}/core/common/expected.hpp DESTINATION include/fima/core/common
         COMPONENT client_dev)
 install(EXPORT FimaClientTargets NAMESPACE FimaClient:: DESTINATION ${FIMA_CLIENT_CMAKE_DIR}
@@ -40,7 +44,7 @@ configure_file(${PROJECT_SOURCE_DIR}/packaging/client/fima-client.pc.in
 install(FILES ${PROJECT_BINARY_DIR}/packaging/fima-client.pc DESTINATION ${FIMA_LIBDIR}/pkgconfig
         COMPONENT client_dev)
 
-install(FILES ${PROJECT_SOURCE_DIR}/clients/python/fima_client/__init__.py
+install(FILES ${PROJECT_SOURCE_DIR}/client/python/fima_client/__init__.py
         DESTINATION lib/python3/dist-packages/fima_client COMPONENT python_client)
 
 # Each package's /usr/share/doc/<package>: the copyright and the source's changelog (Debian wants

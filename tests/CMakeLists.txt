@@ -151,10 +151,10 @@ if(FIMA_SANITIZE)
   set_tests_properties(e2e.Smoke PROPERTIES TIMEOUT 300 LABELS e2e)
   return()
 endif()
-# Once, in the normal build (pure Python: nothing for a sanitizer). The Python client library (clients/python/fima_client) against the golden frames: its decoder
+# Once, in the normal build (pure Python: nothing for a sanitizer). The Python client library (client/python/fima_client) against the golden frames: its decoder
 # agrees field by field with the C++ one (tests/protocol/test_stream_golden.cpp).
-add_test(NAME clients.PythonGolden COMMAND ${FIMA_SYSTEM_PYTHON3} ${CMAKE_CURRENT_SOURCE_DIR}/clients/test_fima_client_golden.py)
-set_tests_properties(clients.PythonGolden PROPERTIES TIMEOUT 60)
+add_test(NAME client.PythonGolden COMMAND ${FIMA_SYSTEM_PYTHON3} ${CMAKE_CURRENT_SOURCE_DIR}/client/test_fima_client_golden.py)
+set_tests_properties(client.PythonGolden PROPERTIES TIMEOUT 60)
 foreach(suite Modbus Stream PythonClient Reconnect ServeCommand SystemdNotify)
   add_test(NAME e2e.${suite}
     COMMAND ${FIMA_SYSTEM_PYTHON3} ${CMAKE_CURRENT_SOURCE_DIR}/e2e/serve_e2e.py --fima $<TARGET_FILE:fima> ${suite})

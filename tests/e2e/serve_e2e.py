@@ -30,7 +30,7 @@ import unittest
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "soak"))
 import soakload as sl  # noqa: E402
 
-sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..", "clients", "python"))
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..", "client", "python"))
 import fima_client  # noqa: E402
 
 FIMA = None  # set in main()
@@ -421,7 +421,7 @@ class Stream(ServedReplay):
 
 
 class PythonClient(ServedReplay):
-    """The Python client library (clients/python/fima_client) against the running server, and the
+    """The Python client library (client/python/fima_client) against the running server, and the
     stream's documented figures measured as an integrator would: heartbeat period, the client's
     idle timeout honoured, what a client that paused 7 s reads, reconnection."""
 

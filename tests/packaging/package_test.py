@@ -15,7 +15,7 @@ Install installs into a throwaway root with a fresh dpkg database (dpkg --root, 
         `fima --version` from it (with the build machine's libraries: the root has no others); an upgrade from a previous build keeps the store and a local
         change to the conffile; removal keeps the store; purge deletes it, the user and the group.
 Clients installs the three client packages into a throwaway root as Install does, builds the
-        example dock_client (clients/examples, shown verbatim in docs/protocol.md §8) against the
+        example dock_client (client/examples, shown verbatim in docs/protocol.md §8) against the
         installed files with CMake's find_package(FimaClient) and with pkg-config, and runs it and the
         Python example with the installed module against `fima serve` on the simulated camera.
 
@@ -63,7 +63,7 @@ LINTIAN_ALLOWED = {
     "maintainer-script-empty": ("libfima-client1",),
     # I: no symbols file, the shlibs file instead (libfima-client1 (>= version)): a C++ library's
     # symbols file lists mangled names that change with the compiler; the ABI is the SONAME, bumped
-    # with any change of a public struct (protocol/CMakeLists.txt).
+    # with any change of a public struct (client/CMakeLists.txt).
     "no-symbols-control-file": ("libfima-client1",),
 }
 
@@ -315,18 +315,19 @@ class ClientContents(unittest.TestCase):
         self.assertIn("fima::protocol::stream::StreamClient::receive()", names)
         foreign = [n for n in names if not n.startswith(("fima::", "typeinfo for fima::", "typeinfo name for fima::",
                                                          "vtable for fima::", "FIMA_CLIENT_1"))]
-        self.assertEqual(foreign, [], "only the fima:: API is exported (protocol/fima_client.map)")
+        self.assertEqual(foreign, [], "only the fima:: API is exported (client/fima_client.map)")
 
     def test_the_development_package(self):
         deb = require_deb(self, "libfima-client-dev")
         cmake = f"{self.libdir}/cmake/FimaClient"
-        headers = ("stream_client.hpp", "stream_messages.hpp", "stream_frame.hpp", "reader_result.hpp")
+        headers = ("client/stream_client.hpp", "protocol/stream_messages.hpp", "protocol/stream_frame.hpp",
+                   "protocol/reader_result.hpp", "core/common/expected.hpp",
+                   "protocol/stream_client.hpp")  # the last: 0.1's path, including the new one
         files = listing(deb)
         targets = [p for p in files if re.fullmatch(re.escape(cmake) + r"/FimaClientTargets-[a-z]+\.cmake", p)]
         self.assertEqual(len(targets), 1, files)
         self.assertEqual(files, {
-            **{f"/usr/include/fima/protocol/{h}": "-rw-r--r--" for h in headers},
-            "/usr/include/fima/core/common/expected.hpp": "-rw-r--r--",
+            **{f"/usr/include/fima/{h}": "-rw-r--r--" for h in headers},
             f"{self.libdir}/libfima-client.so": "-> libfima-client.so.1",
             f"{self.libdir}/pkgconfig/fima-client.pc": "-rw-r--r--",
             **{f"{cmake}/{name}": "-rw-r--r--" for name in ("FimaClientConfig.cmake", "FimaClientConfigVersion.cmake",
@@ -336,8 +337,8 @@ class ClientContents(unittest.TestCase):
         self.assertEqual(self.field(deb, "Section"), "libdevel")
         self.assertEqual(self.field(deb, "Depends"), f"libfima-client1 (= {VERSION})")
         # Every header the installed ones include is installed too (or the standard library's).
-        for h in headers + ("../core/common/expected.hpp",):
-            text = package_file(deb, os.path.normpath(f"/usr/include/fima/protocol/{h}")).decode()
+        for h in headers:
+            text = package_file(deb, f"/usr/include/fima/{h}").decode()
             for included in re.findall(r'^#include "([^"]+)"', text, re.M):
                 self.assertIn(f"/usr/include/fima/{included}", files, f"{h} includes {included}")
 
@@ -352,7 +353,7 @@ class ClientContents(unittest.TestCase):
         self.assertEqual(control_members(deb), {"control": "-rw-r--r--", "md5sums": "-rw-r--r--",
                                                 "postinst": "-rwxr-xr-x", "prerm": "-rwxr-xr-x"})
         # The module is the source tree's, byte for byte: one implementation.
-        with open(os.path.join(SOURCE, "clients/python/fima_client/__init__.py"), "rb") as f:
+        with open(os.path.join(SOURCE, "client/python/fima_client/__init__.py"), "rb") as f:
             self.assertEqual(package_file(deb, "/usr/lib/python3/dist-packages/fima_client/__init__.py"), f.read())
 
 
@@ -570,7 +571,7 @@ class Clients(unittest.TestCase):
         self.dpkg("-i", require_deb(self, "libfima-client1"), require_deb(self, "libfima-client-dev"))
         self.assertEqual(self.installed(), {"libfima-client1": "install ok installed",
                                             "libfima-client-dev": "install ok installed"})
-        example = os.path.join(SOURCE, "clients/examples/cpp")
+        example = os.path.join(SOURCE, "client/examples/cpp")
         env = dict(os.environ, LD_LIBRARY_PATH=self.libdir)
 
         # CMake: find_package(FimaClient) from the root's /usr, nothing from the source or build tree.
@@ -593,6 +594,13 @@ class Clients(unittest.TestCase):
         program = os.path.join(self.root, "dock_client_pc")
         run("c++", "-std=c++20", "-O1", os.path.join(example, "dock_client.cpp"), *flags, "-o", program)
         self.run_example(program, "127.0.0.1", env=env)
+        # Code written against 0.1's header path still builds (client/compat/stream_client.hpp).
+        old_path = os.path.join(self.root, "old_path.cpp")
+        with open(old_path, "w") as f:
+            f.write('#include "protocol/stream_client.hpp"\n'
+                    "int main() { fima::protocol::stream::StreamClient client; return client.connected() ? 1 : 0; }\n")
+        run("c++", "-std=c++20", "-O1", old_path, *flags, "-o", os.path.join(self.root, "old_path"))
+        self.assertEqual(run(os.path.join(self.root, "old_path"), env=env, check=False).returncode, 0)
 
         # An unreachable reader: one line, exit 1; bad arguments: exit 2.
         out = run(program, "127.0.0.1", str(soakload.free_port()), "1", env=env, check=False)
@@ -612,7 +620,7 @@ class Clients(unittest.TestCase):
         where = run(sys.executable, "-c", "import fima_client; print(fima_client.__file__)", env=env,
                     cwd=self.root).stdout.strip()
         self.assertEqual(where, os.path.join(site, "fima_client", "__init__.py"))
-        self.run_example(sys.executable, os.path.join(SOURCE, "clients/examples/python/dock_client.py"),
+        self.run_example(sys.executable, os.path.join(SOURCE, "client/examples/python/dock_client.py"),
                          "127.0.0.1", env=env)
         self.dpkg("-r", "python3-fima-client")
         self.assertFalse(os.path.exists(os.path.join(site, "fima_client")))
@@ -622,8 +630,8 @@ class Clients(unittest.TestCase):
             doc = f.read()
         blocks = re.findall(r"^```(?:cpp|python|cmake)\n(.*?)^```$", doc, re.M | re.S)
         for name in ("cpp/dock_client.cpp", "cpp/CMakeLists.txt", "python/dock_client.py"):
-            with open(os.path.join(SOURCE, "clients/examples", name)) as f:
-                self.assertTrue(f.read() in blocks, f"docs/protocol.md shows clients/examples/{name} as it is")
+            with open(os.path.join(SOURCE, "client/examples", name)) as f:
+                self.assertTrue(f.read() in blocks, f"docs/protocol.md shows client/examples/{name} as it is")
 
 
 def main():

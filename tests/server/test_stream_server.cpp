@@ -17,7 +17,7 @@
 
 #include <boost/asio.hpp>
 
-#include "protocol/stream_client.hpp"
+#include "client/stream_client.hpp"
 #include "server/net/stream_server.hpp"
 
 using namespace fima;

@@ -6,7 +6,7 @@
 #include <string_view>
 #include <variant>
 
-#include "protocol/stream_client.hpp"
+#include "client/stream_client.hpp"
 
 using namespace fima::protocol::stream;
 

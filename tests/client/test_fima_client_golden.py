@@ -1,6 +1,6 @@
 """The Python client's decoder against the golden frames of tests/data/protocol (written by an
 independent encoder, make_golden.py): every field as the C++ golden test reads it. Standard
-library only; run by ctest (clients.PythonGolden)."""
+library only; run by ctest (client.PythonGolden)."""
 
 import os
 import socket
@@ -9,7 +9,7 @@ import sys
 import unittest
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-sys.path.insert(0, os.path.join(HERE, "..", "..", "clients", "python"))
+sys.path.insert(0, os.path.join(HERE, "..", "..", "client", "python"))
 import fima_client  # noqa: E402
 
 GOLDEN = os.path.join(HERE, "..", "data", "protocol")

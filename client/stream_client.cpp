@@ -1,4 +1,4 @@
-#include "protocol/stream_client.hpp"
+#include "client/stream_client.hpp"
 
 #include <array>
 #include <random>
