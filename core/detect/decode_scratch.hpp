@@ -32,6 +32,7 @@ struct DecodeScratch {
     std::vector<SampledSymbol> symbols;  // the first `symbol_count` are this candidate's
     std::size_t symbol_count = 0;
     cv::Mat zxing_image;
+    double registry_ms = 0; // time in the registry symbol match, summed (the detector resets it per frame)
     std::string text;
     DmDecodeCache cache;
 };

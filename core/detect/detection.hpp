@@ -98,9 +98,17 @@ struct StageTimes {
     double preprocess_ms = 0; // pyramid, threshold
     double contours_ms = 0;   // contour search and filter
     double refine_ms = 0;     // full-resolution corner refinement
-    double decode_ms = 0;     // sampling, dictionary, ZXing
-    double combine_ms = 0;
+    double decode_ms = 0;     // sampling, dictionary, ZXing, and the read paths below
+    double combine_ms = 0;    // the paper's rule, dmbox and ids+registry
     double total_ms = 0;
+    // The read paths beyond the paper's rule (docs/detector.md "Read paths"), each inside
+    // decode_ms: the registry symbol match (dm+registry), the joint read of two symbols
+    // (dm-joint), the guided search at predicted cells, the merged-outline search (its own
+    // guided pass and combination included).
+    double registry_ms = 0;
+    double joint_ms = 0;
+    double guided_ms = 0;
+    double outline_ms = 0;
 };
 
 struct DetectionResult {

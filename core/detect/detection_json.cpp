@@ -76,8 +76,15 @@ nlohmann::json detectionsJson(const DetectionResult& result, DetectMode mode) {
 }
 
 nlohmann::json timesJson(const StageTimes& t) {
-    return {{"preprocess", t.preprocess_ms}, {"contours", t.contours_ms}, {"refine", t.refine_ms},
-            {"decode", t.decode_ms},         {"combine", t.combine_ms},   {"total", t.total_ms}};
+    return {
+        {"preprocess", t.preprocess_ms},
+        {"contours", t.contours_ms},
+        {"refine", t.refine_ms},
+        {"decode", t.decode_ms},
+        {"combine", t.combine_ms},
+        {"total", t.total_ms},
+        {"read_paths",
+         {{"registry", t.registry_ms}, {"joint", t.joint_ms}, {"guided", t.guided_ms}, {"outlines", t.outline_ms}}}};
 }
 
 } // namespace fima::detect

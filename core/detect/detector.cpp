@@ -76,6 +76,9 @@ void Detector::detect(const cv::Mat& gray, DetectionResult& result, DebugImages*
     result.times = {};
     result.candidates_aruco = result.candidates_dm = result.zxing_grid_reads = result.guided_decodes = 0;
     result.outline_decodes = 0;
+    ws.decode.registry_ms = 0;
+    ws.guided_tried.clear();
+    ws.outline_tried.clear();
     const std::uint64_t misses_before = ws.decode.cache.misses();
     if (gray.empty() || gray.type() != CV_8UC1 || !options.dictionary) return;
     const auto t_start = Clock::now();
@@ -186,14 +189,18 @@ void Detector::detect(const cv::Mat& gray, DetectionResult& result, DebugImages*
             addOptionalDm(decodeBareDataMatrix(pyramid, r.box));
         if (result.data_matrices.empty()) addOptionalDm(decodeWholeFrameDataMatrix(gray));
     }
+    ws.joint.clear();
     if (joint && ws.failed_count >= 2) {
-        ws.joint.clear();
+        const auto t_joint = Clock::now();
         readFailedBoxPairs(ws.failed_boxes, ws.failed_count, ws.decode, ws.joint);
         for (const auto& d : ws.joint)
             addDm(d);
+        result.times.joint_ms = msSince(t_joint);
     }
     if (options.mode == DetectMode::Dah && options.guided_search) {
+        const auto t_guided = Clock::now();
         result.guided_decodes = searchPredictedCells(pyramid, options, ws, result.data_matrices, result.arucos);
+        result.times.guided_ms = msSince(t_guided);
     }
     result.times.decode_ms = msSince(t);
 
@@ -216,8 +223,10 @@ void Detector::detect(const cv::Mat& gray, DetectionResult& result, DebugImages*
             }
             combinePatterns(result.data_matrices, result.arucos, options, ws.combiner, result.patterns);
         }
-        result.times.decode_ms += msSince(t);
+        result.times.outline_ms = msSince(t);
+        result.times.decode_ms += result.times.outline_ms;
     }
+    result.times.registry_ms = ws.decode.registry_ms;
     result.zxing_grid_reads = static_cast<int>(ws.decode.cache.misses() - misses_before);
     result.times.total_ms = msSince(t_start);
 
@@ -242,9 +251,67 @@ void Detector::detect(const cv::Mat& gray, DetectionResult& result, DebugImages*
             drawQuad(found, d.box, {255, 0, 255});
             cv::putText(found, d.text, d.box[3], cv::FONT_HERSHEY_SIMPLEX, 0.5, {255, 0, 255}, 1);
         }
-        for (const auto& p : result.patterns)
+        for (const auto& p : result.patterns) {
             drawQuad(found, p.outer, {0, 0, 255});
+            cv::putText(found, std::string(readByName(p.read_by)), p.outer[0] + cv::Point2f(0, -6),
+                        cv::FONT_HERSHEY_SIMPLEX, 0.5, {0, 0, 255}, 1);
+        }
         debug->images.emplace_back("3-detections", found);
+        // One image per read path beyond the paper's rule, where it ran (docs/detector.md).
+        const auto readPathImage = [&](const std::string& name, const auto& draw) {
+            cv::Mat img;
+            cv::cvtColor(gray, img, cv::COLOR_GRAY2BGR);
+            draw(img);
+            debug->images.emplace_back(name, img);
+        };
+        const cv::Scalar tried_colour{0, 200, 255}, read_colour{0, 220, 0}, symbol_colour{255, 0, 255};
+        const auto drawDms = [&](cv::Mat& img, bool DataMatrixDetection::*flag) {
+            for (const auto& d : result.data_matrices) {
+                if (!(d.*flag)) continue;
+                drawQuad(img, d.box, symbol_colour);
+                cv::putText(img, d.text, d.box[3], cv::FONT_HERSHEY_SIMPLEX, 0.5, symbol_colour, 1);
+            }
+        };
+        if (joint) {
+            // The finder boxes no symbol was read in alone (orange), what the joint read made of them.
+            readPathImage("4-dm-joint", [&](cv::Mat& img) {
+                for (std::size_t i = 0; i < ws.failed_count; ++i)
+                    drawQuad(img, ws.failed_boxes[i].box, tried_colour);
+                drawDms(img, &DataMatrixDetection::joint);
+            });
+        }
+        if (options.mode == DetectMode::Dah && options.read_dm_by_registry && options.registry) {
+            readPathImage("5-dm-registry", [&](cv::Mat& img) { drawDms(img, &DataMatrixDetection::registry); });
+        }
+        const auto drawTried = [&](cv::Mat& img, const std::vector<Quad>& tried) {
+            for (const auto& q : tried)
+                drawQuad(img, q, tried_colour);
+            for (const auto& a : result.arucos) {
+                for (const auto& q : tried) {
+                    if (cv::norm(geometry::quadCentre(a.corners) - geometry::quadCentre(q)) <
+                        0.3 * geometry::quadMeanSide(q)) {
+                        drawQuad(img, a.corners, read_colour);
+                        break;
+                    }
+                }
+            }
+            for (const auto& d : result.data_matrices) {
+                for (const auto& q : tried) {
+                    if (d.has_box && cv::norm(geometry::quadCentre(d.box) - geometry::quadCentre(q)) <
+                                         0.3 * geometry::quadMeanSide(q)) {
+                        drawQuad(img, d.box, symbol_colour);
+                        break;
+                    }
+                }
+            }
+        };
+        if (options.mode == DetectMode::Dah && options.guided_search) {
+            // The predicted cells decoded (orange), the sub-markers read there.
+            readPathImage("6-guided", [&](cv::Mat& img) { drawTried(img, ws.guided_tried); });
+        }
+        if (options.mode == DetectMode::Dah && options.merged_outline_search) {
+            readPathImage("7-merged-outlines", [&](cv::Mat& img) { drawTried(img, ws.outline_tried); });
+        }
     }
     pyramid.levels.front().release(); // the caller's frame is not kept
 }

@@ -79,6 +79,9 @@ struct DetectorWorkspace {
     std::vector<FailedBox> failed_boxes;    // finder boxes whose symbol did not decode alone; the first
     std::size_t failed_count = 0;           // failed_count are this frame's
     std::vector<DataMatrixDetection> joint; // what the joint read made of them
+    // Where the guided and the merged-outline searches decoded this frame (the predicted cells,
+    // before refinement), for the debug images.
+    std::vector<Quad> guided_tried, outline_tried;
 };
 
 // Appends `dm` to `list`, into a record of `pool` where one is left (no allocation for strings

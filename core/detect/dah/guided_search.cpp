@@ -53,6 +53,7 @@ struct CellDecoder {
     DetectorWorkspace& ws;
     std::vector<DataMatrixDetection>& dms;
     std::vector<ArucoDetection>& arucos;
+    std::vector<Quad>& tried_at; // every cell decoded, for the debug images
     int tried = 0;
 
     [[nodiscard]] Quad refined(const Quad& q) const {
@@ -62,11 +63,13 @@ struct CellDecoder {
     bool tryDm(const Quad& q) {
         if (!inFrame(q, pyramid.levels.front()) || alreadyRead(dms, q, dmCorners)) return false;
         ++tried;
+        tried_at.push_back(q);
         return readBoxedDataMatrix(pyramid, refined(q), options, ws.decode, ws.dm);
     }
     std::optional<ArucoDetection> tryAruco(const Quad& q) {
         if (!inFrame(q, pyramid.levels.front()) || alreadyRead(arucos, q, arucoCorners)) return std::nullopt;
         ++tried;
+        tried_at.push_back(q);
         return decodeAruco(pyramid, refined(q), options, ws.decode);
     }
     // Both decoders on a cell whose kind is not known; whether either read something (appended).
@@ -134,7 +137,7 @@ std::array<cv::Point2f, 4> rect(float x, float y, float w, float h) {
 int searchMergedOutlines(const ImagePyramid& pyramid, const Candidates& candidates, const DetectorOptions& options,
                          DetectorWorkspace& ws, std::vector<DataMatrixDetection>& dms,
                          std::vector<ArucoDetection>& arucos) {
-    CellDecoder cells{pyramid, options, ws, dms, arucos};
+    CellDecoder cells{pyramid, options, ws, dms, arucos, ws.outline_tried};
     using marker::dah::kCellUnits;
     using marker::dah::kGapUnits;
     constexpr auto c = static_cast<float>(kCellUnits);
@@ -185,7 +188,7 @@ int searchMergedOutlines(const ImagePyramid& pyramid, const Candidates& candidat
 int searchPredictedCells(const ImagePyramid& pyramid, const DetectorOptions& options, DetectorWorkspace& ws,
                          std::vector<DataMatrixDetection>& dms, std::vector<ArucoDetection>& arucos,
                          std::size_t first_dm, std::size_t first_aruco) {
-    CellDecoder decoder{pyramid, options, ws, dms, arucos};
+    CellDecoder decoder{pyramid, options, ws, dms, arucos, ws.guided_tried};
     auto tryDm = [&decoder](const Quad& q) { return decoder.tryDm(q); };
     auto tryAruco = [&decoder](const Quad& q) { return decoder.tryAruco(q); };
     // A Data Matrix's cell from its prefix, if it is a DAH region.

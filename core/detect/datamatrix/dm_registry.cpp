@@ -1,5 +1,7 @@
 #include "core/detect/datamatrix/dm_registry.hpp"
 
+#include <chrono>
+
 #include <cmath>
 
 #include "core/detect/datamatrix/dm_codewords.hpp"
@@ -71,8 +73,11 @@ bool matchBoxAgainstRegistry(const Quad& box, const MarkerRegistry& registry, De
 bool readBoxedDataMatrix(const ImagePyramid& pyramid, const Quad& box, const DetectorOptions& options,
                          DecodeScratch& scratch, DataMatrixDetection& out) {
     if (decodeBoxedDataMatrix(pyramid, box, options, scratch, out)) return true;
-    return options.read_dm_by_registry && options.registry && scratch.symbol_count > 0 &&
-           matchBoxAgainstRegistry(box, *options.registry, scratch, out);
+    if (!options.read_dm_by_registry || !options.registry || scratch.symbol_count == 0) return false;
+    const auto start = std::chrono::steady_clock::now();
+    const bool read = matchBoxAgainstRegistry(box, *options.registry, scratch, out);
+    scratch.registry_ms += std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
+    return read;
 }
 
 } // namespace fima::detect

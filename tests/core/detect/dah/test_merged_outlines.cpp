@@ -2,12 +2,16 @@
 // a dark occluder on the white gaps between cells joins their borders into one contour, so no
 // cell is a quad of its own. With the search the pattern reads (the whole outline, or a pair of
 // cells); without it, it does not; and it costs nothing in a frame that reads anyway.
+// The searches' own stage timers and debug images (the merged outlines, the guided search).
 #include <gtest/gtest.h>
+
+#include <algorithm>
 
 #include <opencv2/imgproc.hpp>
 
 #include "core/detect/detector.hpp"
 #include "core/marker/marker.hpp"
+#include "core/marker/marker_ids.hpp"
 #include "core/sim/scene.hpp"
 #include "tests/support/dah_marker.hpp"
 
@@ -131,4 +135,74 @@ TEST(MergedOutlines, QuadsWithoutTheGapsOfAPatternAreNotDecoded) {
     }
     EXPECT_GT(frames, 3) << "the backgrounds must hold quads, or the test shows nothing";
     EXPECT_EQ(tried, 0);
+}
+
+namespace {
+
+// Pixels of a debug image drawn in colour (the frame itself is grey in all three channels).
+int colouredPixels(const cv::Mat& bgr) {
+    std::vector<cv::Mat> ch;
+    cv::split(bgr, ch);
+    cv::Mat differs = (ch[0] != ch[1]) | (ch[1] != ch[2]);
+    return cv::countNonZero(differs);
+}
+
+const cv::Mat* image(const detect::DebugImages& debug, const std::string& name) {
+    for (const auto& [n, img] : debug.images) {
+        if (n == name) return &img;
+    }
+    return nullptr;
+}
+
+} // namespace
+
+// The merged-outline search has its own timer (inside decode_ms) and debug image, which shows the
+// cells it decoded; off, neither.
+TEST(MergedOutlines, TheSearchHasItsOwnTimerAndDebugImage) {
+    const marker::Marker m = dahMarker("DOCK Z-64");
+    int searched = 0;
+    for (std::uint32_t i = 0; i < 10 && searched < 3; ++i) {
+        sim::Scene scene = view(m, i);
+        disc(scene, 8.5, 8.5, 1.1, 25);
+        detect::DebugImages debug;
+        const auto r = detect::detect(scene.image, detect::DetectorOptions{}, &debug);
+        if (r.outline_decodes == 0) continue;
+        ++searched;
+        EXPECT_GT(r.times.outline_ms, 0);
+        EXPECT_GE(r.times.decode_ms, r.times.outline_ms + r.times.guided_ms + r.times.joint_ms);
+        const cv::Mat* outlines = image(debug, "7-merged-outlines");
+        ASSERT_NE(outlines, nullptr);
+        EXPECT_GT(colouredPixels(*outlines), 0) << "the cells it decoded are drawn";
+        detect::DetectorOptions off;
+        off.merged_outline_search = false;
+        detect::DebugImages none;
+        const auto r_off = detect::detect(scene.image, off, &none);
+        EXPECT_EQ(r_off.times.outline_ms, 0);
+        EXPECT_EQ(image(none, "7-merged-outlines"), nullptr);
+    }
+    EXPECT_GE(searched, 3) << "the disc must make the detector search outlines";
+}
+
+// The guided search likewise: a cell the contour filter did not find (covered) is decoded where
+// the others predict it, timed and drawn; and every enabled read path has its image.
+TEST(GuidedSearch, TheSearchHasItsOwnTimerAndDebugImage) {
+    const marker::Marker m = dahMarker("DOCK Z-64");
+    const sim::Scene scene = view(m, 3, {"box_top_left"});
+    detect::DetectorOptions o;
+    o.registry = std::make_shared<const detect::MarkerRegistry>(
+        detect::MarkerRegistry::build({"DOCK Z-64"}, marker::kDefaultIdCount).value());
+    detect::DebugImages debug;
+    const auto r = detect::detect(scene.image, o, &debug);
+    ASSERT_EQ(r.patterns.size(), 1U);
+    ASSERT_GT(r.guided_decodes, 0) << "the covered cell is tried where the others predict it";
+    EXPECT_GT(r.times.guided_ms, 0);
+    EXPECT_GE(r.times.decode_ms, r.times.guided_ms);
+    std::vector<std::string> names;
+    for (const auto& [name, img] : debug.images)
+        names.push_back(name);
+    for (const char* expected :
+         {"2-candidates", "3-detections", "4-dm-joint", "5-dm-registry", "6-guided", "7-merged-outlines"}) {
+        EXPECT_NE(std::find(names.begin(), names.end(), expected), names.end()) << expected;
+    }
+    EXPECT_GT(colouredPixels(*image(debug, "6-guided")), 0);
 }
