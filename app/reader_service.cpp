@@ -18,6 +18,7 @@
 #include "server/net/reader_result_from_frame.hpp"
 #include "server/service/camera_selection.hpp"
 #include "server/service/intrinsics.hpp"
+#include "server/service/reader_health.hpp"
 
 namespace fima::app {
 namespace setting = server::setting;
@@ -243,7 +244,7 @@ Status ReaderService::startStream(const std::string& bind, int port) {
     if (ec) return invalidArgument("stream: '" + bind + "' is not an IP address");
     server::StreamServerOptions so;
     so.counters = [this] { return counters(); };
-    so.reader_state = [this] { return readerState(); };
+    so.reader_state = [this] { return server::streamReaderState(health()); };
     so.clock_sync = [this] { return clock_sync_.current(); };
     stream_server_ = std::make_unique<server::StreamServer>(
         io_, bus_, boost::asio::ip::tcp::endpoint(address, static_cast<unsigned short>(port)), so);
@@ -514,31 +515,21 @@ void ReaderService::watchImage(const server::FrameResult& r) {
     publishFlags();
 }
 
-// fault: the camera is lost, the store refuses writes, the active calibration does not fit the
-// camera's image size, or the configured light could not be opened (docs/modbus.md).
-// A finished replay is not ready and no fault either (the Modbus finished bit says why).
-bool ReaderService::faulted() const {
-    const bool lost = capture_ && capture_->state() == server::CaptureState::Lost;
-    return lost || (housekeeping_ && housekeeping_->storeFault()) || calibration_mismatch_ || light_fault_ ||
-           image_degraded_;
+// The health rule is server/service/reader_health.hpp's; the inputs are the parts'.
+server::ReaderHealth ReaderService::health() const {
+    server::HealthInputs in;
+    in.capture = capture_ ? capture_->state() : server::CaptureState::Lost;
+    in.store_fault = housekeeping_ && housekeeping_->storeFault();
+    in.calibration_mismatch = calibration_mismatch_;
+    in.light_fault = light_fault_;
+    in.image_degraded = image_degraded_;
+    return server::readerHealth(in);
 }
 
 void ReaderService::publishFlags() {
     if (!modbus_ || !capture_) return;
-    const server::CaptureState state = capture_->state();
-    modbus_->setFlags(state == server::CaptureState::Reading, faulted(), capture_->lightOn(),
-                      state == server::CaptureState::Finished, image_degraded_);
-}
-
-std::uint16_t ReaderService::readerState() const {
-    namespace ps = protocol::stream;
-    std::uint16_t s = 0;
-    const server::CaptureState state = capture_->state();
-    if (state == server::CaptureState::Reading) s |= ps::kStateReady;
-    if (faulted()) s |= ps::kStateFault;
-    if (state == server::CaptureState::Finished) s |= ps::kStateFinished;
-    if (image_degraded_) s |= ps::kStateImageDegraded;
-    return s;
+    const server::ReaderHealth h = health();
+    modbus_->setFlags(h.ready, h.fault, capture_->lightOn(), h.finished, h.image_degraded);
 }
 
 void ReaderService::scheduleStatus() {

@@ -40,6 +40,7 @@
 #include "server/pipeline/result_bus.hpp"
 #include "server/service/capture_loop.hpp"
 #include "server/service/housekeeping.hpp"
+#include "server/service/reader_health.hpp"
 #include "server/service/registry_watcher.hpp"
 #include "server/service/watchdog.hpp"
 #include "server/store/event_retention.hpp"
@@ -120,9 +121,10 @@ class ReaderService { // NOLINT(clang-analyzer-optin.performance.Padding): group
     void queueLiveSettings(const server::SettingMap& changed);
     // Capture thread, after the live settings: the pose rule again when one of its settings changed.
     void liveSettingsApplied(const server::SettingMap& changed);
-    [[nodiscard]] bool faulted() const;              // the Modbus fault bit
-    void watchImage(const server::FrameResult& r);   // io thread: the degraded-image alarm
-    [[nodiscard]] std::uint16_t readerState() const; // HEARTBEAT's reader state bits
+    // Ready, fault, finished, image degraded (server/service/reader_health.hpp), from the parts'
+    // state now: the Modbus status word's bits and the stream's reader state. Any thread.
+    [[nodiscard]] server::ReaderHealth health() const;
+    void watchImage(const server::FrameResult& r); // io thread: the degraded-image alarm
     // The pose's intrinsics for the camera's image size now (server/service/intrinsics.hpp; the
     // capture thread, or start() before it runs); a calibration made for another size gives no
     // pose (pose_problem_, the fault bit).

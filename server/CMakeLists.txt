@@ -25,6 +25,7 @@ add_library(fima_server
   service/capture_loop.cpp
   service/housekeeping.cpp
   service/intrinsics.cpp
+  service/reader_health.cpp
   service/registry_watcher.cpp
   service/watchdog.cpp
   store/calibration_json.cpp

@@ -91,9 +91,10 @@ fima_test(fima_store_tests CONCURRENT
 fima_test(fima_supervision_tests CONCURRENT
   SOURCES server/test_liveness_monitor.cpp server/test_systemd_notifier.cpp server/test_watchdog.cpp
   LIBS fima::server)
-# The reader service's parts (server/service/) that need no store: the capture loop, the intrinsics.
+# The reader service's parts (server/service/): the capture loop, the camera selection, the intrinsics, the health rule.
 fima_test(fima_service_tests CONCURRENT
   SOURCES server/test_capture_loop.cpp server/test_intrinsics.cpp server/test_camera_selection.cpp
+          server/test_reader_health.cpp
   LIBS fima::server)
 fima_test(fima_web_tests CONCURRENT
   SOURCES web/test_web_api.cpp web/test_http_admission.cpp web/test_authenticator.cpp web/test_calibration_wizard.cpp

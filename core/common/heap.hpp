@@ -4,8 +4,7 @@
 // block freed so far) with a fresh mapping, and gives the top of its heap back to the kernel once
 // more than twice that lies free. A 1280x720 float frame is 3.7 MB, and a rendered frame makes
 // and frees about a dozen such buffers: every one of them is returned and faulted in again, page
-// by page. On the shared build machine (a virtual machine) those faults were 70% of a rendered
-// frame's time (bench/render_bench.cpp: 100 ms a frame, 27 ms with the heap kept).
+// by page: on a virtual machine, most of a rendered frame's time (docs/evaluation.md, "Run time").
 // Thread-safety: call once, at the start of main, before other threads run.
 #pragma once
 
