@@ -6,6 +6,7 @@
 #include <memory>
 #include <string>
 #include <system_error>
+#include <vector>
 
 #include <nlohmann/json.hpp>
 #include <opencv2/imgcodecs.hpp>
@@ -28,6 +29,10 @@ struct SimulateArgs {
     double start_s = 0;
     int brightness_percent = 80;
     bool force = false;
+    // The approach (server::ApproachPath; its defaults): a second camera's feed is another payload
+    // on another path.
+    server::ApproachPath path;
+    std::vector<double> far_offset_mm{path.far_offset_mm[0], path.far_offset_mm[1]};
 };
 
 std::string frameName(int k) {
@@ -53,6 +58,8 @@ int runSimulate(const SimulateArgs& a) {
     o.marker_size_mm = *size;
     o.fps = a.fps;
     o.paced = false;
+    o.path = a.path;
+    o.path.far_offset_mm = {a.far_offset_mm.at(0), a.far_offset_mm.at(1)};
     if (auto s = server::validate(o); !s) {
         printError(s.error().message);
         return kExitUsage;
@@ -123,9 +130,11 @@ void addSimulateCommand(CLI::App& app, int& exit_code) {
     auto a = std::make_shared<SimulateArgs>();
     auto* cmd = app.add_subcommand("simulate", "Write frames of the simulated IR camera's docking approach as a "
                                                "replay folder");
-    cmd->footer("The folder replays with `fima serve --camera DIR`: frame-NNNNNN.png, frames.jsonl (capture time and "
-                "ground truth of each frame) and calibration.json (the simulated camera's exact intrinsics, for "
-                "`fima detect --calib` or `fima config calibration add`).");
+    cmd->footer(
+        "The folder replays with `fima serve --camera DIR`: frame-NNNNNN.png, frames.jsonl (capture time and "
+        "ground truth of each frame) and calibration.json (the simulated camera's exact intrinsics, for "
+        "`fima detect --calib` or `fima config calibration add`). A second camera's feed is another --payload on "
+        "another path (--far-mm, --near-mm, --offset-mm, --yaw-deg, --pitch-deg, --approach-s, --dwell-s).");
     cmd->add_option("--out-dir", a->out_dir, "folder to write (created if missing)")->required();
     cmd->add_option("--payload", a->payload, "the pattern's payload")->capture_default_str();
     cmd->add_option("--size", a->size, "the pattern's printed side")->capture_default_str();
@@ -136,6 +145,19 @@ void addSimulateCommand(CLI::App& app, int& exit_code) {
         ->capture_default_str();
     cmd->add_option("--light", a->brightness_percent, "fill-light brightness, percent")
         ->check(CLI::Range(0, 100))
+        ->capture_default_str();
+    cmd->add_option("--far-mm", a->path.far_mm, "the approach's far end: camera to pattern")->capture_default_str();
+    cmd->add_option("--near-mm", a->path.near_mm, "the approach's near end (docked)")->capture_default_str();
+    cmd->add_option("--offset-mm", a->far_offset_mm, "lateral and vertical offset at the far end, X,Y")
+        ->delimiter(',')
+        ->expected(2)
+        ->capture_default_str();
+    cmd->add_option("--yaw-deg", a->path.far_yaw_deg, "the pattern turned about its vertical axis at the far end")
+        ->capture_default_str();
+    cmd->add_option("--pitch-deg", a->path.far_pitch_deg, "the pattern tilted at the far end")->capture_default_str();
+    cmd->add_option("--approach-s", a->path.approach_s, "seconds from the far end to the near one")
+        ->capture_default_str();
+    cmd->add_option("--dwell-s", a->path.dwell_s, "seconds docked before the approach starts again")
         ->capture_default_str();
     cmd->add_flag("--force", a->force, "overwrite a replay already in the folder");
     cmd->callback([a, &exit_code] { exit_code = runSimulate(*a); });

@@ -3,9 +3,12 @@
 //   - throughput: as fast as they are taken (a queue deep enough to drop nothing), fps;
 //   - latency: paced at the camera's 60 fps (or 90% of the throughput, if lower), capture-to-
 //     result latency (median, p99) against the single-frame detection time;
-// with 1 and 2 workers, and the ratios the issue asks for. `--soak SECONDS` then runs 2 workers at
-// 60 fps for that long and prints the resident memory at the start and the end.
-// Usage: fima_pipeline_bench [--frames N] [--soak SECONDS]
+// with 1 and 2 workers, and the ratios the issue asks for. Then several cameras (1, 2 and 4
+// streams, each fed by its own thread at 60 fps, as the capture loops feed the pipeline) on the
+// shared workers: each camera's output rate, latency and drops, and how evenly the workers served
+// them. `--soak SECONDS` then runs 2 workers at 60 fps for that long and prints the resident
+// memory at the start and the end.
+// Usage: fima_pipeline_bench [--frames N] [--camera-seconds S] [--soak SECONDS]
 #include <algorithm>
 #include <charconv>
 #include <chrono>
@@ -86,6 +89,50 @@ Run replay(const std::vector<cv::Mat>& frames, int workers, int total, double ra
     return r;
 }
 
+// `cameras` streams on one pipeline of `workers`, each fed by its own thread at `rate` fps for
+// `seconds` with the deployed queue (2 frames): every camera's stats.
+std::vector<StreamStats> replayCameras(const std::vector<cv::Mat>& frames, int workers, int cameras, double rate,
+                                       double seconds) {
+    ResultBus bus;
+    PipelineOptions o;
+    o.workers = workers;
+    FramePipeline pipeline(o, bus);
+    std::vector<FramePipeline::StreamId> ids;
+    for (int c = 0; c < cameras; ++c) {
+        StreamConfig sc;
+        sc.name = "camera" + std::to_string(c + 1);
+        pose::CameraIntrinsics intr;
+        intr.matrix = {900, 0, 639.5, 0, 900, 359.5, 0, 0, 1};
+        sc.pose.camera = intr;
+        ids.push_back(pipeline.addStream(sc));
+    }
+    const auto t0 = SteadyClock::now();
+    const int total = static_cast<int>(rate * seconds);
+    std::vector<std::thread> feeders;
+    for (int c = 0; c < cameras; ++c) {
+        feeders.emplace_back([&, c] {
+            // Each camera starts a fraction of a frame after the last, as unsynchronised cameras do.
+            const auto start = t0 + std::chrono::duration<double>(c / (rate * cameras));
+            for (int i = 0; i < total; ++i) {
+                std::this_thread::sleep_until(start + std::chrono::duration<double>(i / rate));
+                Frame f;
+                f.source_id = "camera" + std::to_string(c + 1);
+                f.source_sequence = static_cast<std::uint64_t>(i);
+                f.capture_time = SteadyClock::now();
+                f.gray = frames[static_cast<std::size_t>(i + 15 * c) % frames.size()];
+                pipeline.submit(ids[static_cast<std::size_t>(c)], std::move(f));
+            }
+        });
+    }
+    for (auto& t : feeders)
+        t.join();
+    pipeline.drain();
+    std::vector<StreamStats> out;
+    for (const auto id : ids)
+        out.push_back(pipeline.stats(id));
+    return out;
+}
+
 int parseInt(std::string_view s, int fallback) {
     int v = fallback;
     const auto res = std::from_chars(s.data(), s.data() + s.size(), v);
@@ -93,10 +140,11 @@ int parseInt(std::string_view s, int fallback) {
 }
 
 int run(int argc, char** argv) {
-    int total = 600, soak_s = 0;
+    int total = 600, soak_s = 0, camera_s = 10;
     for (int i = 1; i + 1 < argc; i += 2) {
         const std::string_view a(argv[i]);
         if (a == "--frames") total = parseInt(argv[i + 1], total);
+        if (a == "--camera-seconds") camera_s = parseInt(argv[i + 1], camera_s);
         if (a == "--soak") soak_s = parseInt(argv[i + 1], 0);
     }
     const auto frames = approachFrames(60);
@@ -118,6 +166,26 @@ int run(int argc, char** argv) {
     }
     std::printf("\nthroughput 2 workers / 1 worker: %.2fx (goal >= 1.8x)\n", fps2 / fps1);
     std::printf("p99 latency / single-frame detection time, 2 workers paced: %.2fx (goal < 2x)\n", ratio_p99);
+
+    // Several cameras on the shared workers (docs/server.md, "Several cameras").
+    std::printf("\n%d s per run, 60 fps per camera, 2 workers, 2 frames queued per camera:\n\n", camera_s);
+    std::printf("| cameras | camera | submitted | emitted | dropped | output fps | latency p50 ms | latency p99 ms |\n"
+                "|---|---|---|---|---|---|---|---|\n");
+    for (int cameras : {1, 2, 4}) {
+        const auto stats = replayCameras(frames, 2, cameras, 60, camera_s);
+        double lo = 1e9, hi = 0;
+        for (std::size_t c = 0; c < stats.size(); ++c) {
+            const StreamStats& st = stats[c];
+            const double fps = static_cast<double>(st.emitted) / camera_s;
+            lo = std::min(lo, fps);
+            hi = std::max(hi, fps);
+            std::printf("| %d | %zu | %llu | %llu | %llu | %.1f | %.2f | %.2f |\n", cameras, c + 1,
+                        static_cast<unsigned long long>(st.submitted), static_cast<unsigned long long>(st.emitted),
+                        static_cast<unsigned long long>(st.dropped), fps, st.latency_ms_p50, st.latency_ms_p99);
+        }
+        std::printf("| %d | fairness (slowest / fastest camera's output) | | | | %.2f | | |\n", cameras,
+                    hi > 0 ? lo / hi : 0.0);
+    }
 
     if (soak_s > 0) {
         const double start_mb = residentMb();

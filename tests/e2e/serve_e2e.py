@@ -652,12 +652,39 @@ class ServeCommand(unittest.TestCase):
         for args, says in ((["--out-dir", out_dir, "--frames", "2"], "--force"),  # a replay is already there
                            (["--out-dir", out_dir + "2", "--frames", "0"], "frames"),
                            (["--out-dir", out_dir + "3", "--payload", ""], "payload"),
-                           (["--out-dir", out_dir + "4", "--size", "3mm"], "")):
+                           (["--out-dir", out_dir + "4", "--size", "3mm"], ""),
+                           (["--out-dir", out_dir + "5", "--near-mm", "400"], "approach distances"),
+                           (["--out-dir", out_dir + "6", "--yaw-deg", "nan"], "finite"),
+                           (["--out-dir", out_dir + "7", "--offset-mm", "10"], "offset")):
             out = subprocess.run([FIMA, "simulate", *args], capture_output=True, text=True)
             self.assertEqual(out.returncode, 2, f"{args}: {out.stdout}{out.stderr}")
             self.assertIn("fima: error:", out.stderr)
             self.assertIn(says, out.stderr)
         self.assertEqual(len([f for f in os.listdir(out_dir) if f.endswith(".png")]), 2)  # left whole
+
+    def test_simulate_writes_another_approach_for_a_second_camera(self):
+        # Another payload on another path: the feed of a second camera (issue 24).
+        def first_truth(folder):
+            with open(os.path.join(folder, "frames.jsonl")) as f:
+                return json.loads(f.readline())["truth"]
+        default, other = os.path.join(self.tmp.name, "cam1"), os.path.join(self.tmp.name, "cam2")
+        for folder, args in ((default, []), (other, ["--payload", "BAY-2", "--far-mm", "200", "--near-mm", "150",
+                                                     "--offset-mm", "-30,5", "--yaw-deg", "-10", "--pitch-deg", "4"])):
+            out = subprocess.run([FIMA, "simulate", "--out-dir", folder, "--frames", "2", *args], capture_output=True,
+                                 text=True)
+            self.assertEqual(out.returncode, 0, out.stderr)
+        t1, t2 = first_truth(default), first_truth(other)
+        self.assertEqual(t1["payload"], "DAH-pattern")
+        self.assertEqual(t2["payload"], "BAY-2")
+        z1, z2 = t1["camera_from_marker"]["translation_mm"][2], t2["camera_from_marker"]["translation_mm"][2]
+        self.assertAlmostEqual(z1, 300, delta=1)  # the default path's far end
+        self.assertAlmostEqual(z2, 200, delta=1)
+        self.assertNotEqual(t1["camera_from_marker"]["rotation"], t2["camera_from_marker"]["rotation"])
+        # The second feed reads as its own payload.
+        out = subprocess.run([FIMA, "detect", "--json", os.path.join(other, "frame-000000.png")], capture_output=True,
+                             text=True)
+        self.assertEqual(out.returncode, 0, out.stderr)
+        self.assertIn('"BAY-2"', out.stdout)
 
     def test_sigterm_stops_it_with_exit_0(self):
         modbus = free_port()
