@@ -167,10 +167,11 @@ endforeach()
 # root, else skipped saying why), the store's file removed or replaced under the server and a full
 # disk at start-up (a tmpfs: as root), kill -9 during settings writes, misbehaving clients on every port,
 # SIGTERM under the soak's load; a replay emptied, finished, or with corrupt frames (issue 20); a
-# dead fill light's dark frames raising the degraded-image alarm, the validity rule set live (issue 21).
+# dead fill light's dark frames raising the degraded-image alarm, the validity rule set live (issue 21);
+# markers changed by `fima config` while serving.
 foreach(suite StoreRemoved FullDiskAtStart
               CameraVanishes StoreUnwritable KillDuringWrites HostileClients SigtermUnderLoad SigtermDrains
-              ReplayEmpties ReplayFinishes CorruptFrames DarkCamera PoseRule)
+              ReplayEmpties ReplayFinishes CorruptFrames DarkCamera PoseRule LiveRegistry)
   add_test(NAME e2e.Faults.${suite}
     COMMAND ${FIMA_SYSTEM_PYTHON3} ${CMAKE_CURRENT_SOURCE_DIR}/e2e/faults_e2e.py --fima $<TARGET_FILE:fima> ${suite})
   set_tests_properties(e2e.Faults.${suite} PROPERTIES TIMEOUT 600 LABELS "e2e;faults")

@@ -1,6 +1,8 @@
 #include "server/service/registry_watcher.hpp"
 
+#include <algorithm>
 #include <utility>
+#include <vector>
 
 namespace fima::server {
 
@@ -16,6 +18,7 @@ void RegistryWatcher::waitForWarmUp() {
 
 void RegistryWatcher::load() {
     generation_ = store_.registryGeneration();
+    if (auto v = store_.dataVersion()) data_version_ = *v;
     loaded_ = true;
     if (!identify_by_ids_) {
         current_.reset();
@@ -26,6 +29,7 @@ void RegistryWatcher::load() {
     if (!index) {
         // The read goes on with the registry it had: a failed read of the store loses nothing.
         log_(EventLevel::Warning, "registry", "cannot read the marker registry: " + index.error().message);
+        data_version_ = -1; // another process's change is looked at again at the next poll
         return;
     }
     const auto collisions = index->collisions();
@@ -47,8 +51,26 @@ void RegistryWatcher::load() {
     log_(collisions.empty() ? EventLevel::Info : EventLevel::Warning, "registry", message);
 }
 
+bool RegistryWatcher::changedElsewhere() {
+    const auto version = store_.dataVersion();
+    if (!version || *version == data_version_) return false;
+    data_version_ = *version;
+    if (!identify_by_ids_) return false; // nothing is published but null
+    auto list = store_.markers();
+    if (!list) return false; // the registry the detector has stays; the next write is looked at again
+    std::vector<std::string> now;
+    now.reserve(list->size());
+    for (auto& e : *list)
+        now.push_back(std::move(e.payload));
+    std::sort(now.begin(), now.end());
+    std::vector<std::string> published;
+    if (current_) published.assign(current_->payloads().begin(), current_->payloads().end());
+    std::sort(published.begin(), published.end());
+    return now != published;
+}
+
 bool RegistryWatcher::poll() {
-    if (loaded_ && store_.registryGeneration() == generation_) return false;
+    if (loaded_ && store_.registryGeneration() == generation_ && !changedElsewhere()) return false;
     load();
     return true;
 }

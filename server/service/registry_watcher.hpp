@@ -1,6 +1,7 @@
 // The store's marker registry as the detector's ids+registry read (setting
 // detector.identify_by_aruco_pair, docs/store.md §4): loaded at start and again within a poll of
-// any change (Store::registryGeneration), handed to the pipeline through `publish`, its Data
+// any change, the reader's own (Store::registryGeneration) or another process's (`fima config
+// markers add`: Store::dataVersion moved and the payloads differ), handed to the pipeline through `publish`, its Data
 // Matrix symbols computed off the caller's thread before a frame needs them. A failed read keeps
 // the registry the detector had: nothing is lost by a store that cannot be read for a moment.
 // Threads: load() and poll() on the caller's (the service's io thread); one short-lived warm-up
@@ -48,7 +49,12 @@ class RegistryWatcher {
     const int id_count_;
     Publish publish_;
     Log log_;
+    // Another process wrote to the store since the last look, and the payloads it holds now
+    // differ from those published (a setting or an event written elsewhere changes nothing).
+    bool changedElsewhere();
+
     std::uint64_t generation_ = 0;
+    std::int64_t data_version_ = -1; // Store::dataVersion() at the last look (-1: unknown)
     bool loaded_ = false;
     std::shared_ptr<const detect::MarkerRegistry> current_;
     std::thread warmup_;

@@ -275,6 +275,11 @@ class Store {
     [[nodiscard]] Expected<std::vector<IdPairCollision>> idCollisions(int id_count) const;
     // Grows by one with every committed change of the registry (for caches such as MarkerIdIndex).
     [[nodiscard]] std::uint64_t registryGeneration() const { return registry_generation_.load(); }
+    // The file's change counter as this store's connection sees it (SQLite's PRAGMA data_version):
+    // it moves when another connection commits (another process: `fima config markers add`),
+    // never for this store's own commits, which registryGeneration() counts. Errors: the file
+    // cannot be read.
+    [[nodiscard]] Expected<std::int64_t> dataVersion() const;
 
     // ---- event log ----
     // Appends events in one transaction. Errors: an empty source or message, data not JSON-able,

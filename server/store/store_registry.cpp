@@ -142,6 +142,11 @@ Expected<std::vector<MarkerEntry>> Store::markersLocked() const {
     return out;
 }
 
+Expected<std::int64_t> Store::dataVersion() const {
+    const std::lock_guard lock(mutex_);
+    return db_.queryInt("PRAGMA data_version");
+}
+
 Expected<std::vector<MarkerEntry>> Store::markers() const {
     const std::lock_guard lock(mutex_);
     return markersLocked();

@@ -20,6 +20,8 @@
   camera (status, error event, Modbus fault and no ready, no pose shown), retried and reading again.
 - ReplayFinishes: a replay without --loop at its end: the "finished" state (status, event, Modbus
   finished bit, ready and pose cleared, no fault), held, the listeners serving.
+- LiveRegistry: markers added and removed with `fima config` while serving are read within a
+  second; a setting changed that way reloads nothing.
 - CorruptFrames: corrupt and truncated images in a --loop replay: each skipped, counted on every
   interface (status, Modbus 77-78, stream counters), named in rate-limited warning events; every
   image corrupt: a lost camera; the files repaired: reading again, the count stops.
@@ -820,6 +822,31 @@ class PoseRule(ServerCase):
         status, _ = api.request("DELETE", "/api/settings/pose.max_rotation_sd_deg")
         self.assertEqual(status, 200)
         self.wait(lambda: status_word(mb) & POSE_VALID, "Modbus: valid again")
+        self.stop(s)
+
+
+class LiveRegistry(ServerCase):
+    """A marker added or removed with `fima config` (another process) while `fima serve` runs is
+    in the reader's registry within a poll (about a second), without a restart."""
+
+    def test_markers_changed_by_fima_config_are_read_without_a_restart(self):
+        s = self.start()
+        db = s.db
+        self.wait(lambda: "ids+registry read with 0 registered payloads" in s.log_text(), "the registry loaded")
+        for payload in ("BAY-7", "BAY-8"):
+            out = subprocess.run([FIMA, "config", "markers", "add", payload, "--db", db], capture_output=True,
+                                 text=True)
+            self.assertEqual(out.returncode, 0, out.stdout + out.stderr)
+        self.wait(lambda: "ids+registry read with 2 registered payloads" in s.log_text(), "both markers read")
+        # A setting changed elsewhere is no registry change: no reload.
+        loads = s.log_text().count("ids+registry read with")
+        self.config_set(db, "camera.fps", 30)
+        time.sleep(2.5)
+        self.assertEqual(s.log_text().count("ids+registry read with"), loads, s.log_text()[-2000:])
+        out = subprocess.run([FIMA, "config", "markers", "remove", "BAY-7", "--db", db], capture_output=True,
+                             text=True)
+        self.assertEqual(out.returncode, 0, out.stdout + out.stderr)
+        self.wait(lambda: "ids+registry read with 1 registered payloads" in s.log_text(), "the removal read")
         self.stop(s)
 
 

@@ -77,3 +77,50 @@ TEST(RegistryWatcher, OffPublishesNoRegistry) {
     EXPECT_EQ(w.current(), nullptr);
     EXPECT_TRUE(rig.logged.empty());
 }
+
+// Another process's change (`fima config markers add` while `fima serve` runs): a second
+// connection to the same file, as that process has. Its markers are picked up at the next poll;
+// its settings and events are not a registry change.
+TEST(RegistryWatcher, AChangeMadeByAnotherProcessIsPickedUp) {
+    Rig rig;
+    rig.add("ST-A");
+    RegistryWatcher w = rig.watcher(true);
+    ASSERT_TRUE(w.poll());
+    ASSERT_EQ(rig.published.back()->size(), 1U);
+    auto other = Store::open(rig.dir.file("fima.db"));
+    ASSERT_TRUE(other.ok()) << other.error().message;
+
+    ASSERT_TRUE((*other)->setSetting("camera.fps", 30).ok());
+    fima::server::LogEvent e;
+    e.time_ms = 1;
+    e.level = EventLevel::Info;
+    e.source = "config";
+    e.message = "a setting changed (fima config)";
+    ASSERT_TRUE((*other)->appendEvent(e).ok());
+    EXPECT_FALSE(w.poll()) << "no marker changed";
+    EXPECT_EQ(rig.published.size(), 1U);
+
+    ASSERT_TRUE((*other)->addMarker({"ST-B", "station B", ""}).ok());
+    EXPECT_TRUE(w.poll()) << "a marker added by another process";
+    ASSERT_EQ(rig.published.size(), 2U);
+    EXPECT_EQ(rig.published.back()->size(), 2U);
+    EXPECT_FALSE(w.poll()) << "once";
+
+    ASSERT_TRUE((*other)->deleteMarker("ST-A").ok());
+    EXPECT_TRUE(w.poll());
+    ASSERT_EQ(rig.published.back()->size(), 1U);
+    EXPECT_EQ(rig.published.back()->payloads()[0], "ST-B");
+    w.waitForWarmUp();
+}
+
+TEST(RegistryWatcher, WithTheReadOffAnotherProcessesMarkersPublishNothingNew) {
+    Rig rig;
+    RegistryWatcher w = rig.watcher(false);
+    ASSERT_TRUE(w.poll());
+    auto other = Store::open(rig.dir.file("fima.db"));
+    ASSERT_TRUE(other.ok()) << other.error().message;
+    ASSERT_TRUE((*other)->addMarker({"ST-C", "station C", ""}).ok());
+    EXPECT_FALSE(w.poll());
+    EXPECT_EQ(rig.published.size(), 1U);
+    EXPECT_EQ(rig.published[0], nullptr);
+}
