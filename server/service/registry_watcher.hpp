@@ -1,8 +1,9 @@
 // The store's marker registry as the detector's ids+registry read (setting
 // detector.identify_by_aruco_pair, docs/store.md §4): loaded at start and again within a poll of
 // any change, the reader's own (Store::registryGeneration) or another process's (`fima config
-// markers add`: Store::dataVersion moved and the payloads differ), handed to the pipeline through `publish`, its Data
-// Matrix symbols computed off the caller's thread before a frame needs them. A failed read keeps
+// markers add`: Store::dataVersion moved and the payloads differ), handed to the pipeline
+// through `publish`, its Data Matrix symbols computed off the caller's thread before a frame
+// needs them. A failed read keeps
 // the registry the detector had: nothing is lost by a store that cannot be read for a moment.
 // Threads: load() and poll() on the caller's (the service's io thread); one short-lived warm-up
 // thread per loaded registry (~0.2 ms a payload), joined before the next and by the destructor.
