@@ -145,7 +145,7 @@ Status ReaderService::start() {
     mo.identity.revision = kVersion;
     server::ModbusCallbacks cb;
     cb.clock_sync = [this] { return clock_sync_.current(); };
-    cb.light = [this](bool on) {
+    cb.light = [this](std::size_t /*camera: one, the first*/, bool on) {
         capture_->setLightOn(on);
         publishFlags();
         spdlog::info("modbus: light {}", on ? "on" : "off");

@@ -41,9 +41,11 @@ bool sendReply(int fd, std::span<const std::uint8_t> query, std::span<const std:
 
 ModbusServer::ModbusServer(ModbusOptions options, ModbusCallbacks callbacks)
     : options_(std::move(options)), callbacks_(std::move(callbacks)),
+      units_(static_cast<std::size_t>(std::clamp(options_.cameras, 1, 255))),
       map_(modbus_mapping_new_start_address(0, 0, 0, 0, 0, mb::kControlEnd, 0, mb::kResultRegisters)) {
     if (map_ == nullptr) throw std::bad_alloc();
-    image_ = mb::encode(result_, counters_, flags_);
+    for (auto& u : units_)
+        u.refresh();
 }
 
 ModbusServer::~ModbusServer() {
@@ -58,6 +60,9 @@ Status ModbusServer::start() {
     }
     if (options_.max_clients < 1) return invalidArgument("Modbus max_clients must be at least 1");
     if (options_.max_per_address < 0) return invalidArgument("Modbus max_per_address must not be negative");
+    if (options_.cameras < 1 || options_.cameras > 255) {
+        return invalidArgument("Modbus serves 1 to 255 cameras (unit ids), not " + std::to_string(options_.cameras));
+    }
     in_addr probe{};
     if (inet_pton(AF_INET, options_.bind_address.c_str(), &probe) != 1) {
         return invalidArgument("Modbus bind address '" + options_.bind_address + "' is not an IPv4 address");
@@ -119,33 +124,44 @@ void clearReading(protocol::ReaderResult& r) {
 
 } // namespace
 
-void ModbusServer::update(const protocol::ReaderResult& result, const protocol::ReaderCounters& counters) {
+void ModbusServer::updateCamera(std::size_t camera, const protocol::ReaderResult& result,
+                                const protocol::ReaderCounters& counters) {
     const std::lock_guard lock(mutex_);
+    if (camera >= units_.size()) return;
+    Unit& u = units_[camera];
     // Overrun only means something once the PLC uses the handshake (it acknowledged once).
-    if (flags_.result_available && handshake_used_) flags_.overrun = true;
-    result_ = result;
-    if (!flags_.ready) clearReading(result_);
-    counters_ = counters;
-    flags_.result_available = true;
-    refreshImage();
+    if (u.flags.result_available && u.handshake_used) u.flags.overrun = true;
+    u.result = result;
+    if (!u.flags.ready) clearReading(u.result);
+    u.counters = counters;
+    u.flags.result_available = true;
+    u.refresh();
 }
 
-void ModbusServer::updateCounters(const protocol::ReaderCounters& counters) {
+void ModbusServer::updateCameraCounters(std::size_t camera, const protocol::ReaderCounters& counters) {
     const std::lock_guard lock(mutex_);
-    counters_ = counters;
-    refreshImage();
+    if (camera >= units_.size()) return;
+    units_[camera].counters = counters;
+    units_[camera].refresh();
 }
 
-void ModbusServer::setFlags(bool ready, bool fault, bool light_on, bool finished, bool image_degraded) {
+void ModbusServer::setCameraFlags(std::size_t camera, bool ready, bool fault, bool light_on, bool finished,
+                                  bool image_degraded) {
     const std::lock_guard lock(mutex_);
-    flags_.ready = ready;
-    flags_.image_degraded = image_degraded;
-    flags_.fault = fault;
-    flags_.light_on = light_on;
-    flags_.finished = finished;
-    control_[mb::kLight - mb::kControlStart] = light_on ? 1 : 0; // reads the light as it is
-    if (!ready) clearReading(result_);
-    refreshImage();
+    if (camera >= units_.size()) return;
+    Unit& u = units_[camera];
+    u.flags.ready = ready;
+    u.flags.image_degraded = image_degraded;
+    u.flags.fault = fault;
+    u.flags.light_on = light_on;
+    u.flags.finished = finished;
+    u.control[mb::kLight - mb::kControlStart] = light_on ? 1 : 0; // reads the light as it is
+    if (!ready) clearReading(u.result);
+    u.refresh();
+}
+
+std::size_t ModbusServer::cameraOf(std::uint8_t unit_id) const {
+    return unit_id >= 1 && unit_id <= units_.size() ? unit_id - 1U : 0U;
 }
 
 ModbusStats ModbusServer::stats() const {
@@ -153,7 +169,7 @@ ModbusStats ModbusServer::stats() const {
     return stats_;
 }
 
-void ModbusServer::refreshImage() { image_ = mb::encode(result_, counters_, flags_); }
+void ModbusServer::Unit::refresh() { image = mb::encode(result, counters, flags); }
 
 void ModbusServer::run(int listen_socket, modbus_t* ctx) {
     using Clock = std::chrono::steady_clock;
@@ -363,20 +379,22 @@ bool ModbusServer::answer(modbus_t* ctx, std::span<const std::uint8_t> query) {
         return true;
     }
     const auto problem = mb::checkRequest(query);
+    const std::size_t camera = cameraOf(query[6]); // the MBAP header's unit identifier
     {
         const std::lock_guard lock(mutex_);
         ++stats_.requests;
         if (problem) ++stats_.exceptions;
         if (!problem) {
             // The whole image at once: one read of the result block is one result.
-            mb::stampRead(image_, protocol::monotonicMs(), result_.capture_mono_ms,
+            Unit& u = units_[camera];
+            mb::stampRead(u.image, protocol::monotonicMs(), u.result.capture_mono_ms,
                           callbacks_.clock_sync ? callbacks_.clock_sync() : protocol::ClockSync::Unknown);
-            for (std::size_t i = 0; i < image_.size(); ++i) {
-                map->tab_input_registers[i] = image_[i];
-                map->tab_registers[i] = image_[i];
+            for (std::size_t i = 0; i < u.image.size(); ++i) {
+                map->tab_input_registers[i] = u.image[i];
+                map->tab_registers[i] = u.image[i];
             }
-            for (std::size_t i = 0; i < control_.size(); ++i)
-                map->tab_registers[mb::kControlStart + i] = control_[i];
+            for (std::size_t i = 0; i < u.control.size(); ++i)
+                map->tab_registers[mb::kControlStart + i] = u.control[i];
         }
     }
     const int fd = modbus_get_socket(ctx);
@@ -414,20 +432,23 @@ bool ModbusServer::answer(modbus_t* ctx, std::span<const std::uint8_t> query) {
             const std::lock_guard lock(mutex_);
             ++stats_.writes;
             const std::size_t slot = reg - mb::kControlStart;
+            Unit& u = units_[camera];
             switch (reg) {
             case mb::kAcknowledge:
-                control_[slot] = value;
-                if (value == (result_.sequence & 0xFFFFU)) {
-                    handshake_used_ = true;
-                    flags_.result_available = false;
-                    flags_.overrun = false;
-                    refreshImage();
-                    if (callbacks_.acknowledged) call = [cb = callbacks_.acknowledged, s = result_.sequence] { cb(s); };
+                u.control[slot] = value;
+                if (value == (u.result.sequence & 0xFFFFU)) {
+                    u.handshake_used = true;
+                    u.flags.result_available = false;
+                    u.flags.overrun = false;
+                    u.refresh();
+                    if (callbacks_.acknowledged) {
+                        call = [cb = callbacks_.acknowledged, camera, s = u.result.sequence] { cb(camera, s); };
+                    }
                 }
                 break;
             case mb::kLight:
-                control_[slot] = value;
-                if (callbacks_.light) call = [cb = callbacks_.light, on = value == 1] { cb(on); };
+                u.control[slot] = value;
+                if (callbacks_.light) call = [cb = callbacks_.light, camera, on = value == 1] { cb(camera, on); };
                 break;
             default: // 100 and 103: reserved, 0 only (checkControlValues), nothing to do
                 break;

@@ -65,11 +65,16 @@ struct ModbusOptions {
     // listener thread (and every other client) for ever.
     std::chrono::milliseconds send_timeout{1000};
     protocol::modbus::DeviceIdentity identity; // FC43/14's answer (the service sets the revision)
+    // Cameras served (1..255, docs/modbus.md "Several cameras"): a request's unit id k in 1..cameras
+    // reads and writes camera k's result and control blocks; any other unit id (0, 255, a PLC's
+    // default) camera 1's, as a reader of one camera answers every unit id.
+    int cameras = 1;
 };
 
+// `camera`: 0-based (unit id k is camera k - 1).
 struct ModbusCallbacks {
-    std::function<void(bool)> light;                 // register 102
-    std::function<void(std::uint32_t)> acknowledged; // register 101 matched the result sequence
+    std::function<void(std::size_t camera, bool on)> light;              // register 102
+    std::function<void(std::size_t camera, std::uint32_t)> acknowledged; // register 101 matched the result sequence
     std::function<protocol::ClockSync()> clock_sync; // register 96 (quick, any thread); none: unknown
 };
 
@@ -106,17 +111,27 @@ class ModbusServer {
     void stop();
     [[nodiscard]] int port() const { return bound_port_.load(); }
 
-    // A new result: its image replaces the previous one whole.
-    void update(const protocol::ReaderResult& result, const protocol::ReaderCounters& counters);
+    // A new result of `camera` (0-based; update() is camera 1's): its image replaces the
+    // previous one whole. A camera out of range is ignored, in these three.
+    void updateCamera(std::size_t camera, const protocol::ReaderResult& result,
+                      const protocol::ReaderCounters& counters);
+    void update(const protocol::ReaderResult& result, const protocol::ReaderCounters& counters) {
+        updateCamera(0, result, counters);
+    }
     // Server state bits (ready, fault, light on, finished, image degraded); result-available and
     // overrun are kept by the server itself from update() and the acknowledge register. While
     // ready is clear (a camera lost, a replay finished) the block shows no reading: the latest
     // result keeps its sequence, capture time and frame number, but says no pattern (no pose,
     // docking, ids or payload), and so does a result that arrives meanwhile (from frames before
     // the loss): a pose is never shown valid from a camera that no longer delivers.
-    void setFlags(bool ready, bool fault, bool light_on, bool finished = false, bool image_degraded = false);
+    void setCameraFlags(std::size_t camera, bool ready, bool fault, bool light_on, bool finished = false,
+                        bool image_degraded = false);
+    void setFlags(bool ready, bool fault, bool light_on, bool finished = false, bool image_degraded = false) {
+        setCameraFlags(0, ready, fault, light_on, finished, image_degraded);
+    }
     // The counters alone (the skipped-frame count moves without results), the result kept.
-    void updateCounters(const protocol::ReaderCounters& counters);
+    void updateCameraCounters(std::size_t camera, const protocol::ReaderCounters& counters);
+    void updateCounters(const protocol::ReaderCounters& counters) { updateCameraCounters(0, counters); }
 
     [[nodiscard]] ModbusStats stats() const;
 
@@ -137,18 +152,24 @@ class ModbusServer {
     bool receive(modbus_t* ctx, int fd, std::vector<std::uint8_t>& pending,
                  std::chrono::steady_clock::time_point& partial_since, bool& spoke,
                  std::chrono::steady_clock::time_point now);
-    void refreshImage(); // re-encodes image_ from the stored result; mutex_ held
+    // One camera's blocks: its latest result, its image and its control block.
+    struct Unit {
+        protocol::ReaderResult result;
+        protocol::ReaderCounters counters;
+        protocol::modbus::ServerFlags flags;
+        protocol::modbus::ResultImage image{};
+        protocol::modbus::ControlImage control{};
+        bool handshake_used = false; // the PLC acknowledged a result once
+        void refresh();              // re-encodes image from the stored result; mutex_ held
+    };
+    // The camera a request's unit id addresses (0-based).
+    [[nodiscard]] std::size_t cameraOf(std::uint8_t unit_id) const;
 
     ModbusOptions options_;
     ModbusCallbacks callbacks_;
     mutable std::mutex mutex_;
-    protocol::ReaderResult result_;
-    protocol::ReaderCounters counters_;
-    protocol::modbus::ServerFlags flags_;
-    protocol::modbus::ResultImage image_{};
-    protocol::modbus::ControlImage control_{};
+    std::vector<Unit> units_; // one per camera, fixed at construction
     ModbusStats stats_;
-    bool handshake_used_ = false; // the PLC acknowledged a result once
     std::atomic<bool> stopping_{false};
     std::atomic<int> bound_port_{0};
     int wake_pipe_[2] = {-1, -1};     // stop() writes to it to wake select()

@@ -100,12 +100,21 @@ bool checkResponse(std::span<const std::uint8_t> request, std::span<const std::u
 } // namespace
 
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
-    static fima::server::ModbusServer server({}, {});
+    // Two cameras: unit ids 1 and 2 address their own blocks, any other the first's.
+    static fima::server::ModbusServer server(
+        [] {
+            fima::server::ModbusOptions o;
+            o.cameras = 2;
+            return o;
+        }(),
+        {});
     static std::uint32_t sequence = 0;
     // A result now and then, so that acknowledge writes sometimes match.
     fima::protocol::ReaderResult result;
     result.sequence = ++sequence % 4;
     server.update(result, {});
+    result.sequence = (sequence + 1) % 4;
+    server.updateCamera(1, result, {});
 
     Session session;
 

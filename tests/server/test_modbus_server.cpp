@@ -237,8 +237,8 @@ TEST(ModbusServer, ControlBlockWritesReachTheCallbacks) {
     std::atomic<int> light{-1};
     std::atomic<std::uint32_t> acked{0};
     ModbusCallbacks cb;
-    cb.light = [&](bool on) { light = on ? 1 : 0; };
-    cb.acknowledged = [&](std::uint32_t s) { acked = s; };
+    cb.light = [&](std::size_t, bool on) { light = on ? 1 : 0; };
+    cb.acknowledged = [&](std::size_t, std::uint32_t s) { acked = s; };
     ModbusServer server(ephemeral(), cb);
     ASSERT_TRUE(server.start().ok());
     server.update(result(0x10007), {});
@@ -636,7 +636,7 @@ struct Pair {
 TEST(ModbusServer, AnswerTakesOneRequestWithoutAListener) {
     std::atomic<int> light{-1};
     ModbusCallbacks cb;
-    cb.light = [&](bool on) { light = on ? 1 : 0; };
+    cb.light = [&](std::size_t, bool on) { light = on ? 1 : 0; };
     ModbusServer server(ephemeral(), cb);
     Pair p;
     // Write single register 102 (light) = 1: echoed, and the callback told.
@@ -837,4 +837,78 @@ TEST(ModbusServer, TheLightRegisterReadsTheLight) {
     server.setFlags(true, false, false);
     ASSERT_EQ(modbus_read_registers(c.ctx, mb::kLight, 1, &light), 1);
     EXPECT_EQ(light, 0);
+}
+
+// Several cameras (docs/modbus.md "Several cameras"): unit id k reads and writes camera k's
+// blocks; any other unit id camera 1's, as a reader of one camera answers every unit id.
+TEST(ModbusServer, EachCameraHasItsBlocksAtItsUnitId) {
+    std::vector<std::pair<std::size_t, bool>> lights;
+    std::vector<std::pair<std::size_t, std::uint32_t>> acks;
+    std::mutex mutex;
+    ModbusCallbacks cb;
+    cb.light = [&](std::size_t camera, bool on) {
+        const std::lock_guard lock(mutex);
+        lights.emplace_back(camera, on);
+    };
+    cb.acknowledged = [&](std::size_t camera, std::uint32_t s) {
+        const std::lock_guard lock(mutex);
+        acks.emplace_back(camera, s);
+    };
+    ModbusOptions o = ephemeral();
+    o.cameras = 2;
+    ModbusServer server(o, cb);
+    ASSERT_TRUE(server.start().ok());
+    server.setCameraFlags(0, true, false, true);
+    server.setCameraFlags(1, false, true, false); // camera 2 lost: not ready, fault, light off
+    auto second = result(900);
+    second.payload = "BAY-2";
+    server.updateCamera(0, result(41), {});
+    server.updateCamera(1, second, {});
+    server.updateCamera(7, result(1), {}); // no such camera: ignored
+    Client c(server.port());
+    ASSERT_NE(c.ctx, nullptr);
+    const auto read = [&](int unit) {
+        modbus_set_slave(c.ctx, unit);
+        std::array<std::uint16_t, mb::kResultRegisters> in{};
+        EXPECT_EQ(modbus_read_input_registers(c.ctx, 0, mb::kResultRegisters, in.data()), mb::kResultRegisters);
+        return mb::decode(in);
+    };
+    EXPECT_EQ(read(1).result.sequence, 41U);
+    EXPECT_EQ(read(1).result.payload, "DAH-pattern");
+    const auto two = read(2);
+    EXPECT_EQ(two.result.sequence, 900U);
+    EXPECT_EQ(two.result.payload, "") << "not ready: no reading shown";
+    EXPECT_NE(two.status & mb::kFault, 0);
+    EXPECT_EQ(two.status & mb::kReady, 0);
+    for (int other : {0, 3, 247, 255}) {
+        const auto d = read(other);
+        EXPECT_EQ(d.result.sequence, 41U) << "unit id " << other << " reads camera 1";
+        EXPECT_EQ(d.status & mb::kFault, 0);
+    }
+    // Writes go to the addressed camera's control block only.
+    modbus_set_slave(c.ctx, 2);
+    EXPECT_EQ(modbus_write_register(c.ctx, mb::kLight, 1), 1);
+    EXPECT_EQ(modbus_write_register(c.ctx, mb::kAcknowledge, 900 & 0xFFFF), 1);
+    std::uint16_t light_reg = 0;
+    ASSERT_EQ(modbus_read_registers(c.ctx, mb::kLight, 1, &light_reg), 1);
+    EXPECT_EQ(light_reg, 1);
+    modbus_set_slave(c.ctx, 1);
+    ASSERT_EQ(modbus_read_registers(c.ctx, mb::kLight, 1, &light_reg), 1);
+    EXPECT_EQ(light_reg, 1) << "camera 1's light is as its flags say (on)";
+    std::uint16_t status = 0;
+    ASSERT_EQ(modbus_read_input_registers(c.ctx, mb::kStatus, 1, &status), 1);
+    EXPECT_NE(status & mb::kResultAvailable, 0) << "camera 2's acknowledgement is not camera 1's";
+    {
+        const std::lock_guard lock(mutex);
+        ASSERT_EQ(lights.size(), 1U);
+        EXPECT_EQ(lights[0], std::make_pair(std::size_t{1}, true));
+        ASSERT_EQ(acks.size(), 1U);
+        EXPECT_EQ(acks[0], std::make_pair(std::size_t{1}, std::uint32_t{900}));
+    }
+    server.stop();
+
+    ModbusOptions bad = ephemeral();
+    bad.cameras = 0;
+    ModbusServer none(bad, {});
+    EXPECT_FALSE(none.start().ok());
 }
