@@ -73,14 +73,33 @@ TEST(CalibrationWizard, ViewsAreDetectedKeptAndCalibrated) {
 }
 
 TEST(CalibrationWizard, HoldsItsMostViews) {
+    const auto spec = fima::calib::BoardSpec{};
+    auto views = fima::testing::syntheticViews(spec, fima::testing::trueCamera(), 3, 7);
+    ASSERT_EQ(views.views.size(), 3U);
     CalibrationWizard wizard(2);
-    const cv::Mat gray(120, 160, CV_8UC1, cv::Scalar(90));
-    EXPECT_TRUE(wizard.addView(gray.clone(), "a").ok());
-    EXPECT_TRUE(wizard.addView(gray.clone(), "b").ok());
-    auto third = wizard.addView(gray.clone(), "c");
+    wizard.start(spec);
+    EXPECT_TRUE(wizard.addView(views.views[0].image.clone(), "a").ok());
+    EXPECT_TRUE(wizard.addView(views.views[1].image.clone(), "b").ok());
+    auto third = wizard.addView(views.views[2].image.clone(), "c");
     ASSERT_FALSE(third.ok());
     EXPECT_EQ(third.error().message, "the wizard holds 2 views at most: delete some");
+    EXPECT_EQ(wizard.state()["views"].size(), 2U);
+}
+
+// A capture with no board in view, or too little of it, is refused with the reason (it was kept
+// as "view captured: 0 corners"); the views are as they were.
+TEST(CalibrationWizard, AViewWithoutTheBoardIsRefused) {
+    const auto spec = fima::calib::BoardSpec{};
+    auto views = fima::testing::syntheticViews(spec, fima::testing::trueCamera(), 1, 3);
+    ASSERT_EQ(views.views.size(), 1U);
+    CalibrationWizard wizard;
+    wizard.start(spec);
+    ASSERT_TRUE(wizard.addView(views.views[0].image.clone(), "board").ok());
+    const cv::Mat& image = views.views[0].image;
+    auto blank = wizard.addView(cv::Mat(image.size(), CV_8UC1, cv::Scalar(90)), "blank");
+    ASSERT_FALSE(blank.ok());
+    EXPECT_EQ(blank.error().message, "the board is not in view (no ChArUco corner found): the view is not added");
     const auto state = wizard.state();
-    EXPECT_EQ(state["views"].size(), 2U);
-    EXPECT_EQ(state["views"][1]["corners"], 0); // a blank view: nothing detected, still kept
+    ASSERT_EQ(state["views"].size(), 1U);
+    EXPECT_GE(state["views"][0]["corners"].get<int>(), 8);
 }

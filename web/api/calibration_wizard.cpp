@@ -64,6 +64,16 @@ Expected<int> CalibrationWizard::addView(cv::Mat gray, std::string source) {
     auto charuco = calib::makeCharucoBoard(board);
     if (!charuco) return charuco.error();
     const calib::BoardDetection found = calib::detectBoard(gray, *charuco);
+    // A view the calibration would leave out (no board in view, or too little of it) is refused
+    // here, where the user can still aim the camera or pick another image.
+    const int min_corners = calib::CalibrationOptions{}.min_corners;
+    if (static_cast<int>(found.corners.size()) < min_corners) {
+        return invalidArgument(found.corners.empty()
+                                   ? "the board is not in view (no ChArUco corner found): the view is not added"
+                                   : "only " + std::to_string(found.corners.size()) +
+                                         " ChArUco corners found, a view needs " + std::to_string(min_corners) +
+                                         ": the view is not added (show more of the board)");
+    }
     const std::lock_guard lock(mutex_);
     // Checked again: the board or the views may have changed while the view was detected.
     if (calib::formatBoardSpec(board_) != calib::formatBoardSpec(board))

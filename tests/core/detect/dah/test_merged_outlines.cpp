@@ -38,6 +38,7 @@ void disc(sim::Scene& scene, double x, double y, double radius, int grey) {
     }
     cv::perspectiveTransform(ring, out, h);
     std::vector<cv::Point> poly;
+    poly.reserve(out.size());
     for (const auto& p : out)
         poly.emplace_back(cvRound(p.x), cvRound(p.y));
     cv::fillConvexPoly(scene.image, poly, cv::Scalar(grey), cv::LINE_AA);
