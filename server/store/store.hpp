@@ -85,6 +85,7 @@ struct SettingState {
     std::string problem; // a stored value that no longer passes its rule (the default is used)
 };
 
+// NOLINTNEXTLINE(bugprone-exception-escape): json's destructor may allocate; bad_alloc there ends the process
 struct CalibrationRecord {
     std::int64_t id = 0;
     std::string name;

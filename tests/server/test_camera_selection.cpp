@@ -33,7 +33,7 @@ class CameraSelection : public ::testing::Test {
     }
     // A replay folder in the test's folder, empty.
     std::string replayFolder() {
-        const std::string folder = dir.file("recording");
+        std::string folder = dir.file("recording");
         std::filesystem::create_directories(folder);
         return folder;
     }

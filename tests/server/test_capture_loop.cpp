@@ -42,7 +42,7 @@ struct Seen {
 
     CaptureLoopHooks hooks() {
         CaptureLoopHooks h;
-        h.submit = [this](Frame f) {
+        h.submit = [this](const Frame& f) {
             last_width = f.gray.cols;
             ++frames;
         };

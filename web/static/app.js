@@ -487,6 +487,7 @@ async function loadCalibrations() {
   }
   const geometry = (await api('GET', '/api/settings')).settings.find((s) => s.key === 'docking.geometry');
   if (geometry) $('docking-geometry').value = JSON.stringify(geometry.value, null, 2);
+  $('docking-geometry').readOnly = session.role !== 'admin'; // a viewer reads it, an admin edits it
 }
 
 loaders.calibration = async () => {

@@ -392,6 +392,24 @@ try {
     const users = await v.evaluate(async () => (await fetch('/api/users')).status);
     expect(users === 403, `a viewer's GET /api/users: ${users}`);
     await shot(v, '09-viewer-camera');
+    // Calibration, markers, backup: what only an admin may do is not shown to a viewer, and the
+    // page says so; what a viewer may do (read, download) is there.
+    await v.goto(base + '/#calibration');
+    await v.waitForSelector('#calibration-viewer-hint', { state: 'visible', timeout: 5000 });
+    for (const id of ['#wizard-start', '#wizard-capture', '#wizard-upload', '#wizard-compute', '#wizard-accept',
+      '#calibration-file', '#docking-save']) {
+      expect(!(await v.isVisible(id)), `the viewer sees ${id} on the calibration page`);
+    }
+    expect(await v.isVisible('#calibrations'), 'the viewer does not see the stored calibrations');
+    expect(await v.evaluate(() => document.getElementById('docking-geometry').readOnly), 'the viewer can edit the docking geometry');
+    await v.goto(base + '/#markers');
+    await v.waitForSelector('#markers-viewer-hint', { state: 'visible', timeout: 5000 });
+    for (const id of ['#marker-register', '#marker-add-form', '#marker-csv']) {
+      expect(!(await v.isVisible(id)), `the viewer sees ${id} on the markers page`);
+    }
+    expect(await v.isVisible('#marker-svg'), 'the viewer cannot download a marker');
+    expect(!(await v.isVisible('nav a[data-page="backup"]')), 'the viewer sees the backup page link (backup and restore are admin only)');
+    await shot(v, '09b-viewer-markers');
     await viewerContext.close();
 
     // The last admin stays; the viewer goes.
