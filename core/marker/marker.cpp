@@ -93,8 +93,8 @@ double boxedModule(double box_side, int n) {
 // The error for a module below the minimum, naming the marker size that would be enough.
 Error moduleTooSmall(std::string_view what, double module, double min_module, double size_needed) {
     return invalidArgument(std::string(what) + " modules would be " + mm(module) + ", below the " + mm(min_module) +
-                           " minimum: use --size " + mm(std::ceil(size_needed * 10 - 1e-9) / 10) +
-                           " or more, or a smaller --min-module");
+                           " minimum: use a size of " + mm(std::ceil(size_needed * 10 - 1e-9) / 10) +
+                           " or more, or a smaller minimum module");
 }
 
 Status checkRequest(const MarkerRequest& req) {
@@ -148,7 +148,7 @@ Expected<Marker> buildDah(Marker m) {
                          " Data Matrix whose modules would be " + mm(d) + " at " + mm(req.size_mm) + ", below the " +
                          mm(req.min_module_mm) + " minimum; this size holds up to " + std::to_string(cap.ascii_chars) +
                          " ASCII characters or " + std::to_string(cap.utf8_bytes) +
-                         " UTF-8 bytes (use a larger --size or a smaller --min-module)"};
+                         " UTF-8 bytes (use a larger size or a smaller minimum module)"};
     }
     m.dm_module_mm = d;
 

@@ -51,7 +51,7 @@ Expected<cv::Mat> rasterize(const Marker& marker, double dpi, int max_side) {
         if (module > 0 && module * g.px_per_mm < kMinRasterModulePx) {
             return invalidArgument("at " + fmt("%g", dpi) + " dpi a " + fmt("%.3g", module) + " mm module is " +
                                    fmt("%.2f", module * g.px_per_mm) + " px, below " + fmt("%.0f", kMinRasterModulePx) +
-                                   " px: raise --dpi");
+                                   " px: raise the dpi");
         }
     }
     return rasterizeInk(marker.ink, {g.width, g.height}, g.px_per_mm);

@@ -110,14 +110,15 @@ TEST_F(Cli, RefusesBadInput) {
                   "holds up to 17 ASCII characters");
     expectRefused({"generate", "--text", "x", "-K", "1", "--out", path("x.png")}, "between 2 and 2320");
     expectRefused({"generate", "--text", "x", "--id-count", "2321", "--out", path("x.png")}, "between 2 and 2320");
-    expectRefused({"generate", "--text", "x", "--size", "20mm", "--out", path("x.png")}, "use --size 30.6 mm or more");
+    expectRefused({"generate", "--text", "x", "--size", "20mm", "--out", path("x.png")},
+                  "use a size of 30.6 mm or more");
     expectRefused({"generate", "--text", "x", "--size", "fifty", "--out", path("x.png")}, "is not a length");
     expectRefused({"generate", "--text", "x", "--size", "-5mm", "--out", path("x.png")}, "must be positive");
     expectRefused({"generate", "--text", "x", "--out", path("x.jpg")}, "unknown output format '.jpg'");
     expectRefused({"generate", "--text", "x", "--out", path("x")}, "unknown output format");
     expectRefused({"generate", "--text", "x", "--out", path("no/such/folder/x.png")}, "cannot write");
     expectRefused({"generate", "--text", "x", "--dpi", "10", "--out", path("x.png")}, "dpi must be between");
-    expectRefused({"generate", "--text", "abcdefghijklmnop", "--dpi", "50", "--out", path("x.png")}, "raise --dpi");
+    expectRefused({"generate", "--text", "abcdefghijklmnop", "--dpi", "50", "--out", path("x.png")}, "raise the dpi");
     expectRefused({"generate", "--text", "\xFF", "--out", path("x.png")}, "not valid UTF-8");
     expectRefused({"generate", "--text", "x", "--kind", "qr", "--out", path("x.png")}, "unknown marker kind 'qr'");
     expectRefused({"generate", "--text", "x", "--id", "3", "--out", path("x.png")}, "--id is for --kind aruco");

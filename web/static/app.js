@@ -544,14 +544,35 @@ function markerUrl(format) {
   return `/api/generate/marker?payload=${p}&size_mm=${size}&format=${format}${format === 'png' ? '&dpi=600' : ''}`;
 }
 
+// The downloads and "Add to the registry" always belong to the marker shown: cleared when a
+// preview fails or the form changes, set by the next preview that succeeds (a print of the
+// previous payload after a failed preview would dock a robot at the wrong station).
+let previewed = null; // the payload shown, or null
+function clearPreview() {
+  previewed = null;
+  $('marker-img').removeAttribute('src');
+  for (const id of ['marker-svg', 'marker-pdf', 'marker-png']) {
+    $(id).removeAttribute('href');
+    $(id).setAttribute('aria-disabled', 'true');
+  }
+  $('marker-register').disabled = true;
+  $('marker-preview-state').textContent = 'preview the marker to download or register it';
+}
+
 async function previewMarker() {
   const url = markerUrl('svg');
+  const payload = $('marker-payload').value;
+  clearPreview();
   const res = await fetch(url, { credentials: 'same-origin' });
-  if (!res.ok) { const e = await res.json(); $('marker-img').removeAttribute('src'); return say(e.error, true); }
+  if (!res.ok) { const e = await res.json(); return say(e.error, true); }
   $('marker-img').src = URL.createObjectURL(await res.blob());
   $('marker-svg').href = url;
   $('marker-pdf').href = markerUrl('pdf');
   $('marker-png').href = markerUrl('png');
+  for (const id of ['marker-svg', 'marker-pdf', 'marker-png']) $(id).removeAttribute('aria-disabled');
+  $('marker-register').disabled = false;
+  previewed = payload;
+  $('marker-preview-state').textContent = `shown: ${payload}`;
 }
 
 async function loadMarkers() {
@@ -571,8 +592,11 @@ async function loadMarkers() {
 }
 
 $('marker-form').addEventListener('submit', (ev) => { ev.preventDefault(); previewMarker(); });
+$('marker-form').addEventListener('input', clearPreview);
 $('marker-register').addEventListener('click', async () => {
-  if (await attempt(() => api('POST', '/api/markers', { payload: $('marker-payload').value }), 'added to the registry')) loadMarkers();
+  if (previewed === null) return;
+  const payload = previewed;
+  if (await attempt(() => api('POST', '/api/markers', { payload }), `${payload} added to the registry`)) loadMarkers();
 });
 $('marker-add-form').addEventListener('submit', async (ev) => {
   ev.preventDefault();

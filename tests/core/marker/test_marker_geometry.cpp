@@ -139,7 +139,7 @@ TEST(MarkerRequestValidation, RefusesWhatCannotBePrintedOrRead) {
     refuse(r, "payload is empty");
     r = base;
     r.size_mm = 20;
-    refuse(r, "use --size 30.6 mm or more");
+    refuse(r, "use a size of 30.6 mm or more");
     r = base;
     r.size_mm = -5;
     refuse(r, "marker size must be");

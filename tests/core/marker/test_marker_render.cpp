@@ -88,7 +88,7 @@ TEST(MarkerRender, RefusesUnusableRasters) {
     r.payload = "abcdefghijklmnop"; // 18x18 at 0.936 mm: 1.84 px at 50 dpi
     auto small = rasterize(buildMarker(r).value(), 50);
     ASSERT_FALSE(small.ok());
-    EXPECT_NE(small.error().message.find("raise --dpi"), std::string::npos);
+    EXPECT_NE(small.error().message.find("raise the dpi"), std::string::npos);
 }
 
 TEST(MarkerRender, PngCarriesItsDpiAndDecodes) {

@@ -348,6 +348,27 @@ try {
     const href = await page.getAttribute('#marker-pdf', 'href');
     const pdf = await page.evaluate(async (h) => (await (await fetch(h)).text()).slice(0, 4), href);
     expect(pdf === '%PDF', `the PDF link gave '${pdf}'`);
+    // A preview that fails leaves nothing of the previous one to download or register, and its
+    // error speaks of the form, not of command-line options.
+    await page.fill('#marker-payload', 'ST-' + 'X'.repeat(40));
+    await page.fill('#marker-size', '20');
+    await page.click('#marker-form button[type=submit]');
+    await page.waitForFunction(() => document.getElementById('message').textContent.includes('size'), null, { timeout: 5000 });
+    const error = await page.textContent('#message');
+    expect(!error.includes('--'), `a web user is told of command-line options: ${error}`);
+    expect(await page.getAttribute('#marker-pdf', 'href') === null, 'the PDF link still points at the previous marker');
+    expect(await page.isDisabled('#marker-register'), 'the previous marker can still be registered');
+    expect(!(await page.getAttribute('#marker-img', 'src')), 'the previous marker is still shown');
+    // Editing the form after a preview also takes the downloads away until the next preview.
+    await page.fill('#marker-size', '50');
+    await page.fill('#marker-payload', 'ST-042');
+    await page.click('#marker-form button[type=submit]');
+    await page.waitForFunction(() => document.getElementById('marker-img').src.startsWith('blob:'), null, { timeout: 5000 });
+    await page.fill('#marker-payload', 'ST-043');
+    expect(await page.isDisabled('#marker-register'), 'a changed payload can be registered unseen');
+    await page.fill('#marker-payload', 'ST-042');
+    await page.click('#marker-form button[type=submit]');
+    await page.waitForFunction(() => !document.getElementById('marker-register').disabled, null, { timeout: 5000 });
     await page.click('#marker-register');
     await page.waitForFunction(() => document.querySelector('#marker-table tbody').textContent.includes('ST-042'), null, { timeout: 5000 });
     await shot(page, '07-markers');
