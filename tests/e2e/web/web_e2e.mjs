@@ -374,6 +374,25 @@ try {
     await shot(page, '07-markers');
   });
 
+  await step('backup: a restore says what it replaces and asks first; cancelled, nothing happens', async () => {
+    const backup = path.join(work, 'backup.json');
+    const text = await page.evaluate(async () => (await fetch('/api/config/backup')).text());
+    fs.writeFileSync(backup, text);
+    const doc = JSON.parse(text);
+    await page.goto(base + '/#backup');
+    await page.waitForSelector('#restore-file', { state: 'attached' });
+    let asked = '';
+    page.once('dialog', (d) => { asked = d.message(); d.dismiss(); });
+    await page.setInputFiles('#restore-file', backup);
+    await page.waitForFunction(() => document.getElementById('message').textContent.includes('restore cancelled'), null, { timeout: 5000 });
+    const markers = doc.markers.length;
+    expect(asked.includes(`${markers} markers from the file (${markers} stored now)`) && asked.includes('calibrations from the file') &&
+      asked.includes('at its next start'), `the question: ${asked}`);
+    page.once('dialog', (d) => d.accept());
+    await page.setInputFiles('#restore-file', backup);
+    await page.waitForFunction(() => document.getElementById('message').textContent.includes('configuration restored'), null, { timeout: 5000 });
+  });
+
   await step('users: an admin adds a viewer and changes a password; the viewer cannot change settings', async () => {
     page.on('dialog', (d) => d.accept());
     await page.goto(base + '/#users');
