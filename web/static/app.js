@@ -137,7 +137,12 @@ $('logout').addEventListener('click', async () => {
   start();
 });
 
-window.addEventListener('hashchange', route);
+// A page the user goes to starts without the last page's message (one page's error is not the next's).
+window.addEventListener('hashchange', () => {
+  $('message').hidden = true;
+  clearTimeout(say.timer);
+  route();
+});
 
 // ---- live view ----
 

@@ -359,6 +359,14 @@ try {
     expect(await page.getAttribute('#marker-pdf', 'href') === null, 'the PDF link still points at the previous marker');
     expect(await page.isDisabled('#marker-register'), 'the previous marker can still be registered');
     expect(!(await page.getAttribute('#marker-img', 'src')), 'the previous marker is still shown');
+    // The message stays in view when the page scrolls, and goes with the page.
+    await page.evaluate(() => window.scrollTo(0, document.body.scrollHeight));
+    const inView = await page.evaluate(() => { const r = document.getElementById('message').getBoundingClientRect(); return r.top >= 0 && r.bottom <= window.innerHeight; });
+    expect(inView, 'the message scrolled out of view');
+    await page.click('nav a[data-page="logs"]');
+    await page.waitForFunction(() => document.getElementById('message').hidden, null, { timeout: 5000 });
+    await page.click('nav a[data-page="markers"]');
+    await page.waitForSelector('#marker-form');
     // Editing the form after a preview also takes the downloads away until the next preview.
     await page.fill('#marker-size', '50');
     await page.fill('#marker-payload', 'ST-042');
