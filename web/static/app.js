@@ -427,21 +427,65 @@ async function loadSettings() {
       group = s.group;
       body.append(el('tr', { class: 'group' }, el('th', { colspan: '5' }, s.group_label)));
     }
-    const input = el('input', { value: JSON.stringify(s.value), size: '28', id: 'json-' + inputId(s.key) });
+    const { input, read } = tableInput(s);
     const save = el('button', { type: 'button', 'data-admin': '', onclick: async () => {
       let value;
-      try { value = JSON.parse(input.value); } catch (e) { return say(`${s.key}: not JSON: ${e.message}`, true); }
-      if (await attempt(() => api('PUT', '/api/settings', { [s.key]: value }), `${s.key} stored`)) loadSettings();
+      try { value = read(); } catch (e) { return say(`${s.label}: ${e.message}`, true); }
+      if (await attempt(() => api('PUT', '/api/settings', { [s.key]: value }), `${s.label} stored`)) loadSettings();
     } }, 'Store');
     const reset = el('button', { type: 'button', 'data-admin': '', onclick: async () => {
-      if (await attempt(() => api('DELETE', '/api/settings/' + encodeURIComponent(s.key)), `${s.key} back to its default`)) loadSettings();
+      if (await attempt(() => api('DELETE', '/api/settings/' + encodeURIComponent(s.key)), `${s.label} back to its default`)) loadSettings();
     } }, 'Default');
-    body.append(el('tr', {}, el('td', { title: s.description }, s.label, el('br'), el('code', {}, s.key)), el('td', {}, input),
-      el('td', {}, s.rule + (s.problem ? ` (stored value refused: ${s.problem})` : '')), el('td', {}, s.applies),
+    body.append(el('tr', { 'data-key': s.key },
+      el('td', {}, el('strong', {}, s.label), el('br'), el('span', { class: 'hint' }, s.description), el('br'), el('code', { class: 'hint' }, s.key)),
+      el('td', {}, input, s.unit ? ` ${s.unit}` : ''),
+      el('td', {}, s.rule + (s.is_default ? '' : ` (default ${formatSetting(s, s.default)})`) +
+        (s.problem ? ` (stored value refused: ${s.problem})` : '')),
+      el('td', {}, s.applies === 'live' ? 'at once' : 'at the next start'),
       el('td', {}, save, ' ', reset)));
   }
 }
 loaders.camera = () => attempt(loadSettings);
+
+// A setting's value as a person reads it: strings bare, booleans as yes/no, JSON compact.
+function formatSetting(s, v) {
+  if (s.type === 'bool') return v ? 'yes' : 'no';
+  if (s.type === 'string' || s.type === 'enum') return v === '' ? '(empty)' : String(v);
+  return s.type === 'json' ? JSON.stringify(v) : String(v);
+}
+
+// The All-settings table's input for one setting, by its type in the schema, and how to read a
+// value from it: a checkbox, a choice, a number within its range, plain text; JSON only for JSON
+// settings.
+function tableInput(s) {
+  const id = 'json-' + inputId(s.key);
+  if (s.type === 'bool') {
+    const input = el('input', { type: 'checkbox', id });
+    input.checked = s.value === true;
+    return { input, read: () => input.checked };
+  }
+  if (s.type === 'enum') {
+    const input = el('select', { id }, ...s.allowed.map((a) => el('option', { value: a }, a)));
+    input.value = s.value;
+    return { input, read: () => input.value };
+  }
+  if (s.type === 'int' || s.type === 'double') {
+    const input = el('input', { type: 'number', id, min: String(s.min), max: String(s.max), step: s.type === 'int' ? '1' : 'any', value: String(s.value) });
+    return { input, read: () => {
+      if (input.value.trim() === '' || !Number.isFinite(Number(input.value))) throw new Error('a number is needed');
+      return Number(input.value);
+    } };
+  }
+  if (s.type === 'json') {
+    const input = el('textarea', { id, rows: '2', cols: '40', spellcheck: 'false' });
+    input.value = JSON.stringify(s.value);
+    return { input, read: () => {
+      try { return JSON.parse(input.value); } catch (e) { throw new Error(`not JSON: ${e.message}`); }
+    } };
+  }
+  const input = el('input', { id, size: '28', value: s.value });
+  return { input, read: () => input.value };
+}
 
 // ---- calibration ----
 

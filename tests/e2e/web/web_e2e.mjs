@@ -340,6 +340,27 @@ try {
     await shot(page, '06-logs');
   });
 
+  await step('settings: every setting with its label, help and an input of its type; strings without quotes', async () => {
+    await page.goto(base + '/#camera');
+    await page.waitForSelector('#settings-table tr[data-key="log.level"]', { timeout: 5000 });
+    const kinds = await page.evaluate(() => {
+      const input = (key) => document.querySelector(`#settings-table tr[data-key="${key}"] td:nth-child(2) > *`);
+      return { bool: input('detector.identify_by_aruco_pair').type, enumTag: input('log.level').tagName,
+        number: input('camera.fps').type, text: input('camera.device').value,
+        help: document.querySelector('#settings-table tr[data-key="camera.fps"] td:first-child').textContent };
+    });
+    expect(kinds.bool === 'checkbox' && kinds.enumTag === 'SELECT' && kinds.number === 'number', `inputs: ${JSON.stringify(kinds)}`);
+    expect(!kinds.text.includes('"'), `a string shown with quotes: ${kinds.text}`);
+    expect(/Frame rate|rate/i.test(kinds.help) && kinds.help.includes('camera.fps'), `the label and help: ${kinds.help}`);
+    await page.selectOption('#settings-table tr[data-key="log.level"] select', 'warning');
+    await page.click('#settings-table tr[data-key="log.level"] button:text("Store")');
+    await page.waitForFunction(() => document.getElementById('message').textContent.includes('stored'), null, { timeout: 5000 });
+    const stored = await page.evaluate(async () => (await (await fetch('/api/settings')).json()).settings.find((x) => x.key === 'log.level').value);
+    expect(stored === 'warning', `log.level stored as ${stored}`);
+    await page.click('#settings-table tr[data-key="log.level"] button:text("Default")');
+    await page.waitForFunction(() => document.getElementById('message').textContent.includes('back to its default'), null, { timeout: 5000 });
+  });
+
   await step('markers: a payload previews and downloads', async () => {
     await page.goto(base + '/#markers');
     await page.fill('#marker-payload', 'ST-042');
