@@ -105,10 +105,17 @@ async function start() {
   route();
 }
 
+// The message bar cleared: the last page's message is not the next page's.
+function clearMessage() {
+  $('message').hidden = true;
+  clearTimeout(say.timer);
+}
+
 function loggedIn(grant) {
   session.user = grant.user;
   session.role = grant.role;
   session.csrf = grant.csrf_token;
+  clearMessage(); // a refused attempt before this one is over
   start();
 }
 
@@ -139,8 +146,7 @@ $('logout').addEventListener('click', async () => {
 
 // A page the user goes to starts without the last page's message (one page's error is not the next's).
 window.addEventListener('hashchange', () => {
-  $('message').hidden = true;
-  clearTimeout(say.timer);
+  clearMessage();
   route();
 });
 

@@ -214,6 +214,7 @@ try {
     await page.fill('#login-password', PASSWORD);
     await page.click('#login-submit');
     await page.waitForSelector('#set-camera-exposure_us', { timeout: 5000 });
+    expect(await page.evaluate(() => document.getElementById('message').hidden), 'the refused login\'s message is still shown after the login');
     const value = await page.inputValue('#set-camera-exposure_us');
     expect(value === '1234', `after the restart camera.exposure_us is ${value}`);
     const mode = await page.inputValue('#set-camera-exposure_mode');
