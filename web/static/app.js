@@ -686,7 +686,9 @@ async function loadLogs() {
   const body = $('log-table').tBodies[0];
   body.replaceChildren();
   for (const e of events) {
-    body.append(el('tr', { class: 'level-' + e.level }, el('td', {}, e.time_utc), el('td', {}, e.level), el('td', {}, e.source), el('td', {}, e.message)));
+    // The plant's own clock (the browser's time zone); the reader's UTC stamp on hover.
+    const when = new Date(e.time_ms).toLocaleString(undefined, { hour12: false });
+    body.append(el('tr', { class: 'level-' + e.level }, el('td', { title: `${e.time_utc} UTC` }, when), el('td', {}, e.level), el('td', {}, e.source), el('td', {}, e.message)));
   }
   const s = await api('GET', '/api/status');
   const c = s.counters || {};
@@ -705,7 +707,14 @@ async function loadLogs() {
 $('log-level').addEventListener('change', () => attempt(loadLogs));
 $('log-search').addEventListener('input', () => { clearTimeout(loadLogs.timer); loadLogs.timer = setTimeout(() => attempt(loadLogs), 250); });
 $('log-refresh').addEventListener('click', () => attempt(loadLogs));
-loaders.logs = () => attempt(loadLogs);
+loaders.logs = () => { attempt(loadLogs); logAutoRefresh(); };
+// With "auto-refresh" ticked, the page reads the log again every 5 s while it is shown.
+function logAutoRefresh() {
+  clearInterval(logAutoRefresh.timer);
+  if (!$('log-auto').checked) return;
+  logAutoRefresh.timer = setInterval(() => { if (current === 'logs') attempt(loadLogs); else clearInterval(logAutoRefresh.timer); }, 5000);
+}
+$('log-auto').addEventListener('change', logAutoRefresh);
 
 // ---- backup ----
 

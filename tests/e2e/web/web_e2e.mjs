@@ -338,6 +338,15 @@ try {
     await page.waitForFunction(() => document.querySelectorAll('#log-table tbody tr').length > 2, null, { timeout: 5000 });
     const reads = await page.textContent('#counters');
     expect(reads.includes('Read rate'), 'no read statistics');
+    // Times in the browser's own time zone, the UTC stamp on hover.
+    const time = await page.evaluate(() => { const td = document.querySelector('#log-table tbody tr td'); return [td.textContent, td.title]; });
+    expect(/ UTC$/.test(time[1]) && !time[0].includes('UTC') && time[0].length > 8, `the time cell: ${time}`);
+    // Auto-refresh: a new event shows without a click.
+    await page.check('#log-auto');
+    const before = await page.evaluate(() => document.querySelectorAll('#log-table tbody tr').length);
+    await page.evaluate(async () => { await fetch('/api/settings', { method: 'PUT', headers: { 'Content-Type': 'application/json', 'X-CSRF-Token': session.csrf }, body: JSON.stringify({ 'log.retention_days': 31 }) }); });
+    await page.waitForFunction((n) => document.querySelectorAll('#log-table tbody tr').length > n || document.querySelector('#log-table tbody').textContent.includes('log.retention_days'), before, { timeout: 12000 });
+    await page.uncheck('#log-auto');
     await shot(page, '06-logs');
   });
 
