@@ -156,8 +156,10 @@ void Authenticator::noteFailureLocked(const std::string& key, Clock::time_point 
     }
 }
 
-std::variant<LoginGrant, LoginRefusal> Authenticator::login(std::string_view user, std::string_view password,
-                                                            std::string_view client, Clock::time_point now) {
+std::variant<server::UserRecord, LoginRefusal> Authenticator::checkCredentials(std::string_view user,
+                                                                               std::string_view password,
+                                                                               std::string_view client,
+                                                                               Clock::time_point now) {
     // The back-off keys: this address (whatever names it tries) and this name from this address.
     // A name alone is no key: then any address could lock its owner out.
     const std::string client_key = "client:" + std::string(client);
@@ -183,9 +185,24 @@ std::variant<LoginGrant, LoginRefusal> Authenticator::login(std::string_view use
         failures_.erase(client_key);
         failures_.erase(user_key);
     }
-    auto g = grant((*record)->name, (*record)->role);
+    return std::move(**record);
+}
+
+std::variant<LoginGrant, LoginRefusal> Authenticator::login(std::string_view user, std::string_view password,
+                                                            std::string_view client, Clock::time_point now) {
+    auto checked = checkCredentials(user, password, client, now);
+    if (auto* refusal = std::get_if<LoginRefusal>(&checked)) return *refusal;
+    const auto& record = std::get<server::UserRecord>(checked);
+    auto g = grant(record.name, record.role);
     if (!g) return LoginRefusal{http::status::internal_server_error, "the store failed; see the event log", 0};
     return std::move(*g);
+}
+
+std::optional<LoginRefusal> Authenticator::verify(std::string_view user, std::string_view password,
+                                                  std::string_view client, Clock::time_point now) {
+    auto checked = checkCredentials(user, password, client, now);
+    if (auto* refusal = std::get_if<LoginRefusal>(&checked)) return *refusal;
+    return std::nullopt;
 }
 
 std::optional<Principal> Authenticator::authenticate(const Request& request) const {

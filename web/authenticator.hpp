@@ -100,6 +100,10 @@ class Authenticator {
     // Checks the password, subject to the back-off for `client` (its address) and `user`.
     [[nodiscard]] std::variant<LoginGrant, LoginRefusal> login(std::string_view user, std::string_view password,
                                                                std::string_view client, Clock::time_point now);
+    // The same check without a session granted (a user changing their own password proves the
+    // current one): nothing on success; the refusals of login(), under the same back-off.
+    [[nodiscard]] std::optional<LoginRefusal> verify(std::string_view user, std::string_view password,
+                                                     std::string_view client, Clock::time_point now);
     // The session the request's cookie names, if it is valid and not expired. Expiry is judged on
     // sessionNowMs(), so that a step of the system clock neither ends nor stretches a session; a
     // stored session that would last longer than session_lifetime from now (written while the
@@ -127,6 +131,9 @@ class Authenticator {
         Clock::time_point last{};
     };
     [[nodiscard]] Status checkPassword(std::string_view password) const;
+    // login() and verify(): the user's record, or the refusal.
+    [[nodiscard]] std::variant<server::UserRecord, LoginRefusal>
+    checkCredentials(std::string_view user, std::string_view password, std::string_view client, Clock::time_point now);
     [[nodiscard]] Expected<LoginGrant> grant(const std::string& user, server::UserRole role);
     // The 429 for a client or (user, client) pair that is blocked now, else null. Caller holds mutex_.
     [[nodiscard]] std::optional<LoginRefusal> blockedLocked(const std::string& client_key, const std::string& user_key,

@@ -387,6 +387,36 @@ TEST_F(WebApiTest, UsersAreManagedByAdmins) {
     EXPECT_EQ(a.del("/api/users/admin").status, 400); // the last admin stays
 }
 
+// Any user changes their own password, proving the current one (a viewer included); a wrong
+// current one changes nothing and counts toward the login back-off.
+TEST_F(WebApiTest, AUserChangesTheirOwnPasswordWithTheCurrentOne) {
+    WebClient a = admin();
+    ASSERT_EQ(a.post("/api/users", {{"user", "op"}, {"password", "viewer-pass"}, {"role", "viewer"}}).status, 201);
+    WebClient op = client();
+    ASSERT_EQ(op.post("/api/auth/login", {{"user", "op"}, {"password", "viewer-pass"}}).status, 200);
+    auto wrong = op.put("/api/auth/password", {{"current", "not-it"}, {"password", "new-viewer-pass"}});
+    EXPECT_EQ(wrong.status, 403);
+    EXPECT_TRUE(contains(wrong.error(), "the current password is wrong")) << wrong.body;
+    EXPECT_EQ(op.put("/api/auth/password", {{"current", "viewer-pass"}, {"password", "short"}}).status, 400);
+    EXPECT_EQ(op.put("/api/auth/password", {{"password", "new-viewer-pass"}}).status, 400); // no current one
+    EXPECT_EQ(client().put("/api/auth/password", {{"current", "viewer-pass"}, {"password", "new-viewer-pass"}}).status,
+              401); // not logged in
+    WebClient old_login = client();
+    EXPECT_EQ(old_login.post("/api/auth/login", {{"user", "op"}, {"password", "viewer-pass"}}).status, 200)
+        << "nothing refused changed it";
+    ASSERT_EQ(op.put("/api/auth/password", {{"current", "viewer-pass"}, {"password", "new-viewer-pass"}}).status, 200);
+    EXPECT_EQ(client().post("/api/auth/login", {{"user", "op"}, {"password", "viewer-pass"}}).status, 401);
+    EXPECT_EQ(client().post("/api/auth/login", {{"user", "op"}, {"password", "new-viewer-pass"}}).status, 200);
+    // The audit trail has both.
+    const auto events = store_->events({});
+    ASSERT_TRUE(events.ok());
+    std::string all;
+    for (const auto& e : *events)
+        all += e.message + "\n";
+    EXPECT_TRUE(contains(all, "'op' changed their own password")) << all;
+    EXPECT_TRUE(contains(all, "'op' gave a wrong current password"));
+}
+
 TEST_F(WebApiTest, SettingsAreListedValidatedStoredAndAppliedLive) {
     WebClient a = admin();
     auto list = a.get("/api/settings");

@@ -29,6 +29,7 @@ void AccessApi::addRoutes(Router& r) {
     r.add(V::post, "/api/users", Access::Admin, ctx_.handler(*this, &AccessApi::addUser));
     r.add(V::delete_, "/api/users/{name}", Access::Admin, ctx_.handler(*this, &AccessApi::deleteUser));
     r.add(V::put, "/api/users/{name}/password", Access::Admin, ctx_.handler(*this, &AccessApi::setPassword));
+    r.add(V::put, "/api/auth/password", Access::Viewer, ctx_.handler(*this, &AccessApi::changeOwnPassword));
 }
 
 Response AccessApi::granted(const LoginGrant& grant, http::status status) const {
@@ -152,6 +153,29 @@ Response AccessApi::setPassword(RequestContext& ctx) {
     if (auto s = ctx_.auth().changePassword(ctx.param("name"), *password); !s) return ctx_.fromError(s.error());
     ctx_.audit(server::EventLevel::Info,
                "'" + ctx.principal->user + "' changed the password of '" + ctx.param("name") + "'");
+    return ok();
+}
+
+// Any logged-in user's own password, proven by the current one (under the login back-off: a
+// session left open on a plant PC does not let a passer-by guess it, nor change it unproven).
+Response AccessApi::changeOwnPassword(RequestContext& ctx) {
+    auto body = ctx.json();
+    if (!body) return ctx_.fromError(body.error());
+    auto current = stringField(*body, "current");
+    if (!current) return ctx_.fromError(current.error());
+    auto password = stringField(*body, "password");
+    if (!password) return ctx_.fromError(password.error());
+    const std::string& user = ctx.principal->user;
+    if (auto refusal = ctx_.auth().verify(user, *current, ctx.client, Authenticator::Clock::now())) {
+        auditRefusal("'" + user + "' gave a wrong current password to change it, from " + ctx.client, ctx.client,
+                     refusal->status);
+        if (refusal->status == http::status::unauthorized) {
+            return errorResponse(http::status::forbidden, "the current password is wrong: the password is not changed");
+        }
+        return refusalResponse(*refusal);
+    }
+    if (auto s = ctx_.auth().changePassword(user, *password); !s) return ctx_.fromError(s.error());
+    ctx_.audit(server::EventLevel::Info, "'" + user + "' changed their own password");
     return ok();
 }
 

@@ -23,6 +23,7 @@ class AccessApi {
     Response addUser(RequestContext& ctx);
     Response deleteUser(RequestContext& ctx);
     Response setPassword(RequestContext& ctx);
+    Response changeOwnPassword(RequestContext& ctx);
 
     // Grants a login: the cookies and the body.
     [[nodiscard]] Response granted(const LoginGrant& grant, http::status status) const;

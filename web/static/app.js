@@ -138,6 +138,17 @@ $('login-form').addEventListener('submit', async (ev) => {
   if (grant) { $('login-password').value = ''; loggedIn(grant); }
 });
 
+// Any user's own password, with the current one as proof (PUT /api/auth/password).
+$('my-password-open').addEventListener('click', () => { $('my-password-form').hidden = false; $('my-password-current').focus(); });
+$('my-password-cancel').addEventListener('click', () => { $('my-password-form').reset(); $('my-password-form').hidden = true; });
+$('my-password-form').addEventListener('submit', async (ev) => {
+  ev.preventDefault();
+  if ($('my-password-new').value !== $('my-password-new2').value) return say('the two new passwords differ', true);
+  const done = await attempt(() => api('PUT', '/api/auth/password', { current: $('my-password-current').value, password: $('my-password-new').value }),
+    'your password is changed');
+  if (done) { $('my-password-form').reset(); $('my-password-form').hidden = true; }
+});
+
 $('logout').addEventListener('click', async () => {
   await attempt(() => api('POST', '/api/auth/logout', {}));
   session.user = '';

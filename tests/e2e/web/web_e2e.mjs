@@ -489,6 +489,19 @@ try {
     expect(await v.isVisible('#marker-svg'), 'the viewer cannot download a marker');
     expect(!(await v.isVisible('nav a[data-page="backup"]')), 'the viewer sees the backup page link (backup and restore are admin only)');
     await shot(v, '09b-viewer-markers');
+    // A viewer changes their own password, proving the current one.
+    await v.click('#my-password-open');
+    await v.fill('#my-password-current', 'not-the-password');
+    await v.fill('#my-password-new', 'viewer-pass-3');
+    await v.fill('#my-password-new2', 'viewer-pass-3');
+    await v.click('#my-password-submit');
+    await v.waitForFunction(() => document.getElementById('message').textContent.includes('the current password is wrong'), null, { timeout: 5000 });
+    await v.fill('#my-password-current', 'viewer-pass-2');
+    await v.click('#my-password-submit');
+    await v.waitForFunction(() => document.getElementById('message').textContent.includes('your password is changed'), null, { timeout: 5000 });
+    expect(await v.isHidden('#my-password-form'), 'the form stays open after the change');
+    const relogin = await v.evaluate(async () => (await fetch('/api/auth/login', { method: 'POST', headers: { 'Content-Type': 'application/json' }, body: JSON.stringify({ user: 'operator', password: 'viewer-pass-3' }) })).status);
+    expect(relogin === 200, `a login with the new password: ${relogin}`);
     await viewerContext.close();
 
     // The last admin stays; the viewer goes.
