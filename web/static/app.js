@@ -144,9 +144,14 @@ $('my-password-cancel').addEventListener('click', () => { $('my-password-form').
 $('my-password-form').addEventListener('submit', async (ev) => {
   ev.preventDefault();
   if ($('my-password-new').value !== $('my-password-new2').value) return say('the two new passwords differ', true);
-  const done = await attempt(() => api('PUT', '/api/auth/password', { current: $('my-password-current').value, password: $('my-password-new').value }),
-    'your password is changed');
-  if (done) { $('my-password-form').reset(); $('my-password-form').hidden = true; }
+  const done = await attempt(() => api('PUT', '/api/auth/password', { current: $('my-password-current').value, password: $('my-password-new').value }));
+  if (!done) return;
+  $('my-password-form').reset();
+  $('my-password-form').hidden = true;
+  // Every session of the user ended with the change, this one too: to the login page, said why.
+  session.user = '';
+  await start();
+  say('your password is changed: log in with the new one', false);
 });
 
 $('logout').addEventListener('click', async () => {

@@ -500,6 +500,7 @@ try {
     await v.click('#my-password-submit');
     await v.waitForFunction(() => document.getElementById('message').textContent.includes('your password is changed'), null, { timeout: 5000 });
     expect(await v.isHidden('#my-password-form'), 'the form stays open after the change');
+    await v.waitForSelector('#page-login:not([hidden])', { timeout: 5000 }); // its sessions ended with the change
     const relogin = await v.evaluate(async () => (await fetch('/api/auth/login', { method: 'POST', headers: { 'Content-Type': 'application/json' }, body: JSON.stringify({ user: 'operator', password: 'viewer-pass-3' }) })).status);
     expect(relogin === 200, `a login with the new password: ${relogin}`);
     await viewerContext.close();
