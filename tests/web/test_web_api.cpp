@@ -1411,8 +1411,10 @@ TEST_F(WebApiTest, EveryRouteThatChangesStateIsForAdminsOnly) {
             EXPECT_EQ(r.access, web::Access::Public) << r.pattern;
             continue;
         }
-        if (writes && r.pattern == "/api/auth/logout") {
-            EXPECT_EQ(r.access, web::Access::Viewer);
+        // A user's own session and password: theirs to end or change (the password only with the
+        // current one: AUserChangesTheirOwnPasswordWithTheCurrentOne).
+        if (writes && (r.pattern == "/api/auth/logout" || r.pattern == "/api/auth/password")) {
+            EXPECT_EQ(r.access, web::Access::Viewer) << r.pattern;
             continue;
         }
         if (writes) {
