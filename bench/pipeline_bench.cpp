@@ -109,6 +109,7 @@ std::vector<StreamStats> replayCameras(const std::vector<cv::Mat>& frames, int w
     const auto t0 = SteadyClock::now();
     const int total = static_cast<int>(rate * seconds);
     std::vector<std::thread> feeders;
+    feeders.reserve(static_cast<std::size_t>(cameras));
     for (int c = 0; c < cameras; ++c) {
         feeders.emplace_back([&, c] {
             // Each camera starts a fraction of a frame after the last, as unsynchronised cameras do.
@@ -128,6 +129,7 @@ std::vector<StreamStats> replayCameras(const std::vector<cv::Mat>& frames, int w
         t.join();
     pipeline.drain();
     std::vector<StreamStats> out;
+    out.reserve(ids.size());
     for (const auto id : ids)
         out.push_back(pipeline.stats(id));
     return out;

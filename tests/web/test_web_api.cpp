@@ -741,7 +741,8 @@ TEST_F(WebApiTest, AnswerBytesAnswersAsTheServerDoes) {
         "PUT /api/settings HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Length: 99999999\r\n\r\n",
         "HELLO\r\n\r\n",
         "GET / HTTP/1.1\r\nX: " + std::string(17000, 'a') + "\r\n\r\n",
-        // Two pipelined, the second closing.
+        // Two pipelined, the second closing (one input over two lines).
+        // NOLINTNEXTLINE(bugprone-suspicious-missing-comma)
         "GET /api/auth/state HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\nGET /nothing HTTP/1.1\r\nHost: "
         "127.0.0.1\r\nConnection: close\r\n\r\n",
     };
