@@ -48,6 +48,11 @@ void CaptureLoop::open(const CaptureSettings& settings) {
             log(EventLevel::Warning, "a stored setting is not applied: " + problem);
         exposure_us_ = control_->exposure().exposure_us;
     }
+    recordFormat();
+}
+
+// What the device took, else the format asked of it.
+void CaptureLoop::recordFormat() {
     const CameraSettings now = source_->current();
     format_width_ = now.width.value_or(control_ ? control_->settings().width : 0);
     format_height_ = now.height.value_or(control_ ? control_->settings().height : 0);
@@ -274,10 +279,7 @@ void CaptureLoop::endFormatRequests() {
 }
 
 void CaptureLoop::formatChanged() {
-    const CameraSettings now = source_->current();
-    format_width_ = now.width.value_or(control_ ? control_->settings().width : 0);
-    format_height_ = now.height.value_or(control_ ? control_->settings().height : 0);
-    format_fps_ = now.fps.value_or(control_ ? control_->settings().fps : 0);
+    recordFormat();
     if (hooks_.format_changed) hooks_.format_changed();
 }
 

@@ -129,6 +129,7 @@ class CaptureLoop {
     void serveFormatRequests();
     void endFormatRequests();
     void formatChanged();
+    void recordFormat(); // the format atomics from the camera
     void setCameraOk(bool ok);
     void setProblem(const std::string& problem);
     void noteSkipped(const GrabResult& g);

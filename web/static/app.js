@@ -385,25 +385,6 @@ leavers.live = () => {
 const CAMERA_GROUPS = ['camera', 'light', 'web'];
 const inputId = (key) => 'set-' + key.replace(/\./g, '-');
 
-function settingInput(s) {
-  if (s.type === 'enum') {
-    const sel = el('select', { id: inputId(s.key) });
-    for (const a of s.allowed) sel.append(el('option', { value: a }, a));
-    sel.value = s.value;
-    return sel;
-  }
-  const attrs = { id: inputId(s.key), type: 'number', value: String(s.value) };
-  if (s.min !== undefined) { attrs.min = String(s.min); attrs.max = String(s.max); }
-  attrs.step = s.type === 'int' ? '1' : 'any';
-  return el('input', attrs);
-}
-
-function readInput(s) {
-  const v = $(inputId(s.key)).value;
-  if (s.type === 'enum') return v;
-  return s.type === 'int' ? Number.parseInt(v, 10) : Number.parseFloat(v);
-}
-
 async function loadCameraState() {
   const v = (await api('GET', '/api/status')).service || {};
   $('camera-id').textContent = v.camera || '-';
@@ -422,15 +403,22 @@ async function loadSettings() {
   const form = $('camera-form');
   form.replaceChildren();
   const shown = settings.filter((s) => CAMERA_GROUPS.includes(s.group) && s.applies === 'live');
+  const readers = new Map();
   for (const s of shown) {
+    const { input, read } = settingInput(s, inputId(s.key));
+    readers.set(s.key, read);
     form.append(el('div', { class: 'row' }, el('label', { for: inputId(s.key), title: s.key }, `${s.label}${s.unit ? ' (' + s.unit + ')' : ''}`),
-      settingInput(s), el('span', { class: 'rule' }, `${s.rule}; applies ${s.applies === 'live' ? 'at once' : 'at the next start'}`)));
+      input, el('span', { class: 'rule' }, `${s.rule}; applies ${s.applies === 'live' ? 'at once' : 'at the next start'}`)));
   }
   form.append(el('button', { type: 'submit', id: 'camera-save', 'data-admin': '' }, 'Store and apply'));
   form.onsubmit = async (ev) => {
     ev.preventDefault();
     const change = {};
-    for (const s of shown) { const v = readInput(s); if (v !== s.value) change[s.key] = v; }
+    for (const s of shown) {
+      let v;
+      try { v = readers.get(s.key)(); } catch (e) { return say(`${s.label}: ${e.message}`, true); }
+      if (v !== s.value) change[s.key] = v;
+    }
     if (!Object.keys(change).length) return say('nothing changed', false);
     const r = await attempt(() => api('PUT', '/api/settings', change), (res) => {
       const labelOf = (k) => (settings.find((x) => x.key === k) || { label: k }).label;
@@ -449,7 +437,7 @@ async function loadSettings() {
       group = s.group;
       body.append(el('tr', { class: 'group' }, el('th', { colspan: '5' }, s.group_label)));
     }
-    const { input, read } = tableInput(s);
+    const { input, read } = settingInput(s, 'json-' + inputId(s.key));
     const save = el('button', { type: 'button', 'data-admin': '', onclick: async () => {
       let value;
       try { value = read(); } catch (e) { return say(`${s.label}: ${e.message}`, true); }
@@ -476,11 +464,10 @@ function formatSetting(s, v) {
   return s.type === 'json' ? JSON.stringify(v) : String(v);
 }
 
-// The All-settings table's input for one setting, by its type in the schema, and how to read a
-// value from it: a checkbox, a choice, a number within its range, plain text; JSON only for JSON
-// settings.
-function tableInput(s) {
-  const id = 'json-' + inputId(s.key);
+// The input for one setting (the camera form's and the All-settings table's), by its type in the
+// schema, and how to read a value from it: a checkbox, a choice, a number within its range, plain
+// text; JSON only for JSON settings.
+function settingInput(s, id) {
   if (s.type === 'bool') {
     const input = el('input', { type: 'checkbox', id });
     input.checked = s.value === true;
