@@ -18,6 +18,14 @@ option(FIMA_TSAN "Build with ThreadSanitizer" OFF)
 option(FIMA_BUILD_TESTS "Build the GoogleTest suites" ON)
 option(FIMA_BUILD_BENCH "Define the benchmarks of bench/ (built by the target fima_benchmarks: make bench)" ON)
 option(FIMA_BUILD_FUZZ "Build the libFuzzer targets in tests/fuzz/ (clang only)" OFF)
+# Unity builds (each target's .cpp files compiled in batches of 8, CMake's default): the sanitizer
+# builds use it (make san-build, make tsan-build; docs/ci.md), where it cuts the compilation's CPU
+# time by more than a quarter. The normal build stays one .cpp per compile command: clang-tidy
+# reads them.
+option(FIMA_UNITY_BUILD "Compile every target as a unity build (CMAKE_UNITY_BUILD)" OFF)
+if(FIMA_UNITY_BUILD)
+  set(CMAKE_UNITY_BUILD ON)
+endif()
 
 if(FIMA_SANITIZE AND FIMA_TSAN)
   message(FATAL_ERROR "FIMA_SANITIZE and FIMA_TSAN cannot be combined")
@@ -47,4 +55,27 @@ if(FIMA_BUILD_BENCH)
 endif()
 if(FIMA_BUILD_FUZZ)
   add_subdirectory(tests/fuzz)
+endif()
+
+# Generated sources stay out of the unity batches: protoc's .pb.cc files are not written to share
+# a translation unit with anything (their file-local names, the warnings they are compiled without).
+# Set here, over every target, so that server/fleet/CMakeLists.txt need not know of unity builds.
+function(fima_skip_unity_generated dir)
+  get_property(targets DIRECTORY ${dir} PROPERTY BUILDSYSTEM_TARGETS)
+  foreach(t ${targets})
+    get_target_property(sources ${t} SOURCES)
+    foreach(s ${sources})
+      if(s MATCHES "\\.pb\\.cc$")
+        set_source_files_properties(${s} TARGET_DIRECTORY ${t}
+                                    PROPERTIES SKIP_UNITY_BUILD_INCLUSION ON)
+      endif()
+    endforeach()
+  endforeach()
+  get_property(subdirs DIRECTORY ${dir} PROPERTY SUBDIRECTORIES)
+  foreach(d ${subdirs})
+    fima_skip_unity_generated(${d})
+  endforeach()
+endfunction()
+if(FIMA_UNITY_BUILD)
+  fima_skip_unity_generated(${PROJECT_SOURCE_DIR})
 endif()

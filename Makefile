@@ -83,7 +83,8 @@ eval: build
 # black-box tests of the program and one end-to-end smoke (tests/CMakeLists.txt).
 san-build: deps
 	cmake -S . -B $(SAN_BUILD) $(call generator,$(SAN_BUILD)) -DCMAKE_C_COMPILER=clang -DCMAKE_CXX_COMPILER=clang++ \
-	  -DCMAKE_BUILD_TYPE=None -DFIMA_SANITIZE=ON -DFIMA_BUILD_FUZZ=ON -DFIMA_BUILD_BENCH=OFF $(CMAKE_ARGS)
+	  -DCMAKE_BUILD_TYPE=None -DFIMA_SANITIZE=ON -DFIMA_BUILD_FUZZ=ON -DFIMA_BUILD_BENCH=OFF -DFIMA_UNITY_BUILD=ON \
+	  $(CMAKE_ARGS)
 	cmake --build $(SAN_BUILD) -j$(JOBS)
 
 # Its tests, but for the detector's statistical sweeps (120 rendered scenes each, minutes under
@@ -107,7 +108,7 @@ fuzz: san-build
 # the test programs marked CONCURRENT in tests/CMakeLists.txt (pipeline, listeners, store, web, ...).
 tsan-build: deps
 	cmake -S . -B $(TSAN_BUILD) $(call generator,$(TSAN_BUILD)) -DCMAKE_C_COMPILER=clang -DCMAKE_CXX_COMPILER=clang++ \
-	  -DCMAKE_BUILD_TYPE=RelWithDebInfo -DFIMA_TSAN=ON -DFIMA_BUILD_BENCH=OFF $(CMAKE_ARGS)
+	  -DCMAKE_BUILD_TYPE=RelWithDebInfo -DFIMA_TSAN=ON -DFIMA_BUILD_BENCH=OFF -DFIMA_UNITY_BUILD=ON $(CMAKE_ARGS)
 	cmake --build $(TSAN_BUILD) -j$(JOBS) --target fima_tsan_tests
 
 test-tsan: tsan-build

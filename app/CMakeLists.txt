@@ -2,11 +2,13 @@
 # linked by the server benchmark and tests).
 configure_file(version.hpp.in ${CMAKE_CURRENT_BINARY_DIR}/generated/app/version.hpp @ONLY)
 find_package(spdlog REQUIRED)
-add_library(fima_service STATIC reader_service.cpp web_ui.cpp)
+add_library(fima_service STATIC reader_service.cpp reader_service_fleet.cpp reader_service_metrics.cpp web_ui.cpp)
 add_library(fima::service ALIAS fima_service)
 target_include_directories(fima_service PUBLIC ${PROJECT_SOURCE_DIR})
 target_include_directories(fima_service PRIVATE ${CMAKE_CURRENT_BINARY_DIR}/generated) # version.hpp
 target_link_libraries(fima_service PUBLIC fima::server fima::web spdlog::spdlog PRIVATE fima::core fima_compile_options)
+target_link_libraries(fima_service PUBLIC fima::fleet) # the MQTT publisher (app/reader_service_fleet.cpp)
+target_link_libraries(fima_service PUBLIC fima::fleet_registry) # the fleet's registry (server/fleet/fleet_registry.hpp)
 
 # The command line's text output and time parsing (app/cli_text.hpp): its own target for its tests.
 add_library(fima_cli_text STATIC cli_text.cpp)

@@ -6,6 +6,7 @@
 #include <cstdio>
 #include <iostream>
 #include <memory>
+#include <vector>
 
 #include <nlohmann/json.hpp>
 
@@ -25,6 +26,8 @@ struct ClientOptions {
     long long count = 0;  // 0: until interrupted
     double timeout_s = 5; // connect, and the longest wait for a frame
     bool heartbeats = false;
+    std::vector<int> cameras; // --camera: 1.. (none: every camera)
+    int protocol_version = ps::kVersion;
 };
 
 // The detector's names ("dm+aruco", "dmbox", "ids+registry", "tracked", "dm-joint", "dm+registry"): the two
@@ -60,10 +63,13 @@ nlohmann::json timingJson(const ps::ResultTiming& t) {
     return j;
 }
 
-std::string resultLine(const ps::ResultMessage& m) {
+std::string resultLine(const ps::ResultMessage& m, bool several_cameras) {
     const protocol::ReaderResult& r = m.result;
-    std::string line = "#" + std::to_string(r.sequence) + " frame " + std::to_string(r.frame_number) + " t " +
-                       std::to_string(r.capture_time_ms);
+    std::string line;
+    if (several_cameras && m.camera) // "rear #41 ..."
+        line += m.camera->name + " ";
+    line += "#" + std::to_string(r.sequence) + " frame " + std::to_string(r.frame_number) + " t " +
+            std::to_string(r.capture_time_ms);
     if (!r.pattern_seen) {
         line += " no pattern";
     } else {
@@ -104,6 +110,9 @@ nlohmann::json resultJson(const ps::ResultMessage& m) {
     const protocol::ReaderResult& r = m.result;
     nlohmann::json j = {
         {"type", "result"},
+        // A version 1 session has no camera fields: its results are camera 1's, unnamed.
+        {"camera", m.camera ? m.camera->number : 1},
+        {"camera_name", m.camera ? nlohmann::json(m.camera->name) : nlohmann::json()},
         {"sequence", r.sequence},
         {"capture_time_ms", r.capture_time_ms},
         {"frame_number", r.frame_number},
@@ -174,18 +183,26 @@ int runClient(const ClientOptions& opt) {
     options.connect_timeout = std::chrono::milliseconds(static_cast<long long>(std::ceil(opt.timeout_s * 1000)));
     options.receive_timeout = options.connect_timeout;
     options.name = "fima client";
+    options.max_version = static_cast<std::uint8_t>(opt.protocol_version);
+    std::uint32_t cameras = 0;
+    for (int k : opt.cameras)
+        cameras |= 1U << static_cast<unsigned>(k - 1);
     ps::StreamClient client(options);
     if (auto e = client.connect(where->host, where->port)) {
         printError(e->message);
         return kExitFailure;
     }
-    if (auto e = client.subscribe(ps::Subscribe{0, ps::kAllGroups})) {
+    if (auto e = client.subscribe(ps::Subscribe{0, ps::kAllGroups, cameras})) {
         printError(e->message);
         return kExitFailure;
     }
+    const auto& names = client.serverHello().cameras;
     if (!opt.json) {
+        std::string which;
+        for (std::size_t k = 0; names.size() > 1 && k < names.size(); ++k) // one camera: as before
+            which += (k == 0 ? ", cameras " : ", ") + std::to_string(k + 1) + " " + names[k];
         std::cout << "connected to " << where->host << ":" << where->port << " (" << client.serverHello().name
-                  << ", protocol version " << int{client.version()} << ")" << std::endl;
+                  << ", protocol version " << int{client.version()} << which << ")" << std::endl;
     }
     long long results = 0;
     while (opt.count == 0 || results < opt.count) {
@@ -201,6 +218,12 @@ int runClient(const ClientOptions& opt) {
                         {"type", "heartbeat"}, {"time_ms", h->time_ms}, {"dropped_total", h->dropped_total}};
                     if (h->reader_state) j["reader_state"] = readerStateJson(*h->reader_state);
                     if (h->clock) j["clock"] = protocol::clockSyncName(*h->clock);
+                    if (!h->camera_states.empty()) {
+                        j["cameras"] = nlohmann::json::array();
+                        for (std::size_t k = 0; k < h->camera_states.size(); ++k)
+                            j["cameras"].push_back(
+                                {{"camera", k + 1}, {"state", readerStateJson(h->camera_states[k])}});
+                    }
                     std::cout << j.dump() << std::endl;
                 } else {
                     std::cout << "heartbeat t " << h->time_ms << " dropped " << h->dropped_total
@@ -211,7 +234,7 @@ int runClient(const ClientOptions& opt) {
             continue;
         }
         const auto& m = std::get<ps::ResultMessage>(event);
-        std::cout << (opt.json ? resultJson(m).dump() : resultLine(m)) << std::endl;
+        std::cout << (opt.json ? resultJson(m).dump() : resultLine(m, names.size() > 1)) << std::endl;
         ++results;
     }
     client.close();
@@ -268,6 +291,14 @@ void addClientCommand(CLI::App& app, int& exit_code) {
     cmd->add_option("--timeout", opt->timeout_s, "Seconds to wait for the connection, and for each frame")
         ->capture_default_str();
     cmd->add_flag("--heartbeats", opt->heartbeats, "Print the server's HEARTBEATs too");
+    cmd->add_option("--camera", opt->cameras,
+                    "Only this camera's results (1.., repeated for several; default: every camera the reader runs)")
+        ->check(CLI::Range(1, 32))
+        ->allow_extra_args(false);
+    cmd->add_option("--protocol-version", opt->protocol_version,
+                    "The newest protocol version to speak: 2 (cameras named), or 1 (as a client from before them)")
+        ->check(CLI::Range(1, static_cast<int>(ps::kVersion)))
+        ->capture_default_str();
     cmd->callback([opt, &exit_code] { exit_code = runClient(*opt); });
 }
 

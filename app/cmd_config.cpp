@@ -25,6 +25,7 @@
 #include "core/common/csv.hpp"
 #include "core/common/log_text.hpp"
 #include "core/marker/marker_ids.hpp"
+#include "server/camera/camera_list.hpp"
 #include "server/store/calibration_json.hpp"
 #include "server/store/settings.hpp"
 #include "server/store/store.hpp"
@@ -58,6 +59,7 @@ struct ConfigArgs {
     std::string format = "text";
     int limit = 100;
     bool oldest_first = false;
+    int camera = 1; // list, get, set, reset, calibration add/list: whose (docs/store.md "Several cameras")
 };
 
 // ---- errors and opening the store ----
@@ -203,7 +205,7 @@ Expected<json> settingValue(const server::SettingSpec& spec, const std::string& 
 
 int runList(const ConfigArgs& a) {
     return withStore(a, Access::Read, [&](const Store& store) {
-        auto list = store.listSettings();
+        auto list = store.listSettings(a.camera);
         if (!list) return fail(list.error());
         const auto toJson = [](const server::SettingState& s) {
             json o{{"key", s.spec->key},
@@ -265,7 +267,7 @@ int runGet(const ConfigArgs& a) {
     auto spec = knownSetting(a.key);
     if (!spec) return fail(spec.error());
     return withStore(a, Access::Read, [&](const Store& store) {
-        auto value = store.setting(a.key);
+        auto value = store.setting(a.key, a.camera);
         if (!value) return fail(value.error());
         std::cout << (a.json ? value->dump() : shown(*value)) << '\n';
         return kExitOk;
@@ -278,12 +280,13 @@ int runSet(const ConfigArgs& a) {
     const auto value = settingValue(**spec, a.value);
     if (!value) return fail(value.error());
     return withStore(a, Access::Create, [&](Store& store) {
-        auto before = store.setting(a.key);
+        auto before = store.setting(a.key, a.camera);
         if (!before) return fail(before.error());
-        if (auto s = store.setSetting(a.key, *value); !s) return fail(s.error());
-        auto after = store.setting(a.key);
+        if (auto s = store.setSetting(a.key, *value, a.camera); !s) return fail(s.error());
+        auto after = store.setting(a.key, a.camera);
         if (!after) return fail(after.error());
-        audit(store, "set " + a.key + " = " + cell(shown(*after), 200) + " (was " + cell(shown(*before), 200) + ")");
+        audit(store, "set " + std::string(a.camera > 1 ? "camera " + std::to_string(a.camera) + " " : "") + a.key +
+                         " = " + cell(shown(*after), 200) + " (was " + cell(shown(*before), 200) + ")");
         std::cout << a.key << " = " << shown(*after) << " (was " << shown(*before) << "); " << kAppliesAtStart << '\n';
         return kExitOk;
     });
@@ -293,10 +296,11 @@ int runReset(const ConfigArgs& a) {
     auto spec = knownSetting(a.key);
     if (!spec) return fail(spec.error());
     return withStore(a, Access::Change, [&](Store& store) {
-        auto before = store.setting(a.key);
+        auto before = store.setting(a.key, a.camera);
         if (!before) return fail(before.error());
-        if (auto s = store.resetSetting(a.key); !s) return fail(s.error());
-        audit(store, "reset " + a.key + " to its default");
+        if (auto s = store.resetSetting(a.key, a.camera); !s) return fail(s.error());
+        audit(store, "reset " + std::string(a.camera > 1 ? "camera " + std::to_string(a.camera) + " " : "") + a.key +
+                         " to its default");
         std::cout << a.key << " = " << shown((*spec)->default_value) << ", the default (was " << shown(*before) << "); "
                   << kAppliesAtStart << '\n';
         return kExitOk;
@@ -317,15 +321,17 @@ int runCalibrationList(const ConfigArgs& a) {
         const auto toJson = [](const server::CalibrationRecord& c) {
             return json{{"id", c.id},
                         {"name", c.name},
+                        {"camera", c.camera},
                         {"active", c.active},
                         {"created_utc", server::utcTime(c.created_ms)},
                         {"summary", calibrationSummary(c.calibration)}};
         };
         const auto toRow = [](const server::CalibrationRecord& c) {
-            return std::vector<std::string>{std::to_string(c.id), c.active ? "*" : "", c.name,
+            return std::vector<std::string>{std::to_string(c.id),          std::to_string(c.camera),
+                                            c.active ? "*" : "",           c.name,
                                             server::utcTime(c.created_ms), calibrationSummary(c.calibration)};
         };
-        printItems(a.json, *list, {"ID", "ACTIVE", "NAME", "ADDED", "CALIBRATION"}, toJson, toRow,
+        printItems(a.json, *list, {"ID", "CAMERA", "ACTIVE", "NAME", "ADDED", "CALIBRATION"}, toJson, toRow,
                    "no calibrations in " + a.db + " (fima config calibration add FILE)");
         return kExitOk;
     });
@@ -340,9 +346,10 @@ int runCalibrationAdd(const ConfigArgs& a) {
     }
     const std::string name = a.name.empty() ? fs::path(a.file).stem().string() : a.name;
     return withStore(a, Access::Create, [&](Store& store) {
-        auto id = store.addCalibrationText(name, *text, a.activate);
+        auto id = store.addCalibrationText(name, *text, a.activate, a.camera);
         if (!id) return fail(id.error());
         audit(store, "added calibration " + std::to_string(*id) + " '" + name + "'" +
+                         (a.camera > 1 ? " of camera " + std::to_string(a.camera) : std::string()) +
                          (a.activate ? " as the active one" : ""));
         auto record = store.calibration(*id);
         if (!record) return fail(record.error());
@@ -671,12 +678,23 @@ void addConfigCommand(CLI::App& app, int& exit_code) {
         return cmd;
     };
 
-    command(config, "list", "Every setting: key, value, default, whether set, unit, description", runList)
-        ->add_flag("--json", a->json, "As JSON (an array of objects)");
+    // --camera K: camera K's own values (camera.*, light.*, docking.geometry); the others are the reader's.
+    const auto camera_option = [&](CLI::App* cmd) {
+        cmd->add_option("--camera", a->camera,
+                        "Camera K's value (1.." + std::to_string(server::kMaxCameras) +
+                            "; each camera has its own camera.*, light.* and docking.geometry)")
+            ->check(CLI::Range(1, server::kMaxCameras))
+            ->capture_default_str();
+    };
+    auto* list = command(config, "list", "Every setting: key, value, default, whether set, unit, description", runList);
+    list->add_flag("--json", a->json, "As JSON (an array of objects)");
+    camera_option(list);
     auto* get = command(config, "get", "Print one setting's value (the default when it is not set)", runGet);
+    camera_option(get);
     get->add_option("key", a->key, "Setting key (fima config list shows them)")->required();
     get->add_flag("--json", a->json, "As JSON (strings quoted)");
     auto* set = command(config, "set", "Validate and store one setting", runSet);
+    camera_option(set);
     set->add_option("key", a->key, "Setting key")->required();
     set->add_option("value", a->value, "Value as the setting's type: 30, 2.5, true/false, text; JSON for JSON settings")
         ->required();
@@ -685,6 +703,7 @@ void addConfigCommand(CLI::App& app, int& exit_code) {
                 "once).\n\n" +
                 settingsHelp());
     auto* reset = command(config, "reset", "Forget one setting's stored value: its default applies again", runReset);
+    camera_option(reset);
     reset->add_option("key", a->key, "Setting key")->required();
     reset->footer("A running fima serve reads its settings at start: the change applies at its next start.");
 
@@ -694,7 +713,10 @@ void addConfigCommand(CLI::App& app, int& exit_code) {
     auto* add = command(calibration, "add", "Store a calibration file written by fima calibrate", runCalibrationAdd);
     add->add_option("file", a->file, "Calibration file (JSON, fima-calibration/1)")->required();
     add->add_option("--name", a->name, "Name to store it under (default: the file name without .json)");
-    add->add_flag("--activate", a->activate, "Make it the active calibration");
+    add->add_flag("--activate", a->activate, "Make it the camera's active calibration");
+    add->add_option("--camera", a->camera, "The camera it is of (1..4); each camera has its own active one")
+        ->check(CLI::Range(1, server::kMaxCameras))
+        ->capture_default_str();
     auto* activate =
         command(calibration, "activate", "Make a calibration the active one (pose uses it)", runCalibrationActivate);
     activate->add_option("id", a->id, "Calibration id (calibration list shows them)")->required();

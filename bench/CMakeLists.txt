@@ -16,7 +16,8 @@ target_link_libraries(fima_pipeline_bench PRIVATE fima::server fima_compile_opti
 # Capture-to-client latency of the running service (Modbus poller, 1 and 16 stream subscribers).
 add_executable(fima_server_bench server_bench.cpp)
 target_include_directories(fima_server_bench PRIVATE ${PROJECT_SOURCE_DIR})
-target_link_libraries(fima_server_bench PRIVATE fima::service fima::stream_client fima_compile_options PkgConfig::MODBUS)
+target_link_libraries(fima_server_bench PRIVATE fima::service fima::stream_client fima_compile_options PkgConfig::MODBUS
+                                                opencv_imgcodecs)
 
 # Detection rate per read path (the paper's rule, dmbox, ids+registry) on rendered frames: rates
 # and wrong reads, not times.

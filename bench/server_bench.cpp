@@ -19,8 +19,15 @@
 // they are threads of it). Goal (issue 7), read strictly: what the service adds to a frame's own
 // detection time within 2 ms at p99, and arrival -> client p99 within the median detection + 2 ms.
 // Last, the time one session takes to encode a RESULT, for the cost of many subscribers.
-// Usage: fima_server_bench [--seconds S] [--modbus-poll-us U] (S: each configuration, default 20;
-// U: the Modbus poller's period, default 250 us)
+// Then the cameras tables (issue 24): 1, 2 and 4 cameras at 60 fps each on the same service, one
+// stream subscriber of every camera and one Modbus poller per camera (its unit id): per camera,
+// the results it delivered a second, the frames the pipeline dropped, and arrival -> client at
+// p50 / p99. Twice: simulated cameras (each renders its frames, 5 ms of CPU a frame: four take
+// more than a core on their own), and replays of a second of each camera's approach kept decoded
+// in memory (--replay-cache-mb), whose frames cost the reader nothing to get, as a V4L2 camera's
+// DMA buffers do: the reader's own cost.
+// Usage: fima_server_bench [--seconds S] [--modbus-poll-us U] [--no-cameras | --only-cameras]
+// (S: each configuration, default 20; U: the Modbus poller's period, default 250 us)
 #include <algorithm>
 #include <atomic>
 #include <charconv>
@@ -43,13 +50,19 @@
 #include <spdlog/spdlog.h>
 
 #include <boost/asio/io_context.hpp>
+#include <nlohmann/json.hpp>
+#include <opencv2/imgcodecs.hpp>
 
 #include "app/reader_service.hpp"
 #include "bench/bench_support.hpp"
 #include "client/stream_client.hpp"
+#include "core/calib/calibration.hpp"
 #include "core/pose/pose.hpp"
 #include "protocol/stream_frame.hpp"
 #include "protocol/stream_messages.hpp"
+#include "server/camera/replay_source.hpp"
+#include "server/camera/simulated_camera.hpp"
+#include "server/light/simulated_light.hpp"
 #include "server/net/reader_result_from_frame.hpp"
 
 using namespace fima;
@@ -59,14 +72,21 @@ using bench::residentMb;
 
 namespace {
 
-// Arrival times of results at one client, by result sequence.
+constexpr int kMaxCameras = 4;
+
+// A result's key across cameras: each camera numbers its own results.
+std::uint64_t resultKey(int camera, std::uint32_t sequence) {
+    return (static_cast<std::uint64_t>(camera) << 32) | sequence;
+}
+
+// Arrival times of results at one client, by result key.
 struct Arrivals {
     std::mutex mutex;
-    std::vector<std::pair<std::uint32_t, Clock::time_point>> seen;
-    void add(std::uint32_t sequence) {
+    std::vector<std::pair<std::uint64_t, Clock::time_point>> seen;
+    void add(int camera, std::uint32_t sequence) {
         const auto now = Clock::now();
         const std::lock_guard lock(mutex);
-        seen.emplace_back(sequence, now);
+        seen.emplace_back(resultKey(camera, sequence), now);
     }
 };
 
@@ -89,8 +109,16 @@ struct Stages {     // ms, per frame, from the service's own timestamps (the res
     P50P99 ordered; // the ordered stage: tracked reads, pose (IPPE + LM seeded by the last frame)
 };
 
+struct PerCamera { // one camera of a run with several
+    double results_per_s = 0;
+    std::uint64_t dropped = 0; // gaps in its sequence: frames the pipeline dropped
+    P50P99 stream, modbus;     // arrival -> client
+};
+
 struct Figures { // trivially copyable: it crosses a pipe from the child that measured it
     int stream_clients = 0;
+    int cameras = 1;
+    PerCamera camera[kMaxCameras];
     std::size_t frames = 0;
     Stages stages;
     Latency stream, modbus;
@@ -98,10 +126,12 @@ struct Figures { // trivially copyable: it crosses a pipe from the child that me
     double rss_mb = 0;
 };
 
-Figures runOnce(int stream_clients, double seconds, int modbus_poll_us);
+enum class Source { Simulated, Replay };
+
+Figures runOnce(int stream_clients, int cameras, Source source, double seconds, int modbus_poll_us);
 
 // Runs one configuration in a child process and returns its figures (nothing if it failed).
-std::optional<Figures> runInChild(int stream_clients, double seconds, int modbus_poll_us) {
+std::optional<Figures> runInChild(int stream_clients, int cameras, Source source, double seconds, int modbus_poll_us) {
     int fds[2];
     if (pipe(fds) != 0) return std::nullopt;
     std::fflush(stdout);
@@ -109,7 +139,7 @@ std::optional<Figures> runInChild(int stream_clients, double seconds, int modbus
     if (pid < 0) return std::nullopt;
     if (pid == 0) {
         close(fds[0]);
-        const Figures f = runOnce(stream_clients, seconds, modbus_poll_us);
+        const Figures f = runOnce(stream_clients, cameras, source, seconds, modbus_poll_us);
         const bool written = write(fds[1], &f, sizeof f) == static_cast<ssize_t>(sizeof f);
         _exit(written ? 0 : 1);
     }
@@ -123,12 +153,54 @@ std::optional<Figures> runInChild(int stream_clients, double seconds, int modbus
     return f;
 }
 
-Figures runOnce(int stream_clients, double seconds, int modbus_poll_us) {
+// A replay folder of camera k's approach (its own payload and path), as `fima simulate` writes it:
+// one second at 60 fps.
+bool writeReplay(const std::filesystem::path& folder, int camera) {
+    server::SimulatedCameraOptions o;
+    o.payload = "BAY-" + std::to_string(camera);
+    o.paced = false;
+    o.path.far_offset_mm = {40.0 - 20 * camera, 10.0 - 5 * camera};
+    o.path.far_yaw_deg = 25.0 - 12 * camera;
+    server::SimulatedLight light;
+    server::LightState ls;
+    ls.enabled = true;
+    ls.brightness = 0.8;
+    if (!light.apply(ls)) return false;
+    server::SimulatedCamera cam(o, &light);
+    std::filesystem::create_directories(folder);
+    std::ofstream lines(folder / server::kReplayMetadataFile);
+    for (int k = 0; k < 60; ++k) {
+        auto frame = cam.renderAt(3.0 + k / 60.0); // into the approach: the pattern in view
+        if (!frame) return false;
+        char name[32];
+        std::snprintf(name, sizeof name, "frame-%06d.png", k);
+        if (!cv::imwrite((folder / name).string(), frame->gray)) return false;
+        lines << nlohmann::json{{"file", name}, {"time_ms", k * 1000.0 / 60}}.dump() << '\n';
+    }
+    lines << std::flush;
+    std::ofstream(folder / "calibration.json") << calib::calibrationJson(calib::calibrationOfModel(o.camera)).dump();
+    return static_cast<bool>(lines);
+}
+
+Figures runOnce(int stream_clients, int cameras, Source source, double seconds, int modbus_poll_us) {
     const auto dir = std::filesystem::temp_directory_path() / ("fima-server-bench-" + std::to_string(getpid()));
     std::filesystem::create_directories(dir);
     app::ServeOptions o;
     o.db = (dir / "fima.db").string();
-    o.camera = "sim";
+    if (source == Source::Simulated) {
+        o.cameras.assign(static_cast<std::size_t>(cameras), "sim");
+    } else {
+        for (int k = 1; k <= cameras; ++k) {
+            const auto folder = dir / ("camera" + std::to_string(k));
+            if (!writeReplay(folder, k)) {
+                std::fprintf(stderr, "fima_server_bench: cannot write the replay of camera %d\n", k);
+                return {};
+            }
+            o.cameras.push_back(folder.string());
+        }
+        o.replay_loop = true;
+        o.replay_cache_mb = 128; // a second of 1280x720: 55 MB
+    }
     o.modbus_port = 0;
     o.stream_port = 0;
     o.web_port = 0; // any free port: the web UI runs, unwatched
@@ -146,7 +218,7 @@ Figures runOnce(int stream_clients, double seconds, int modbus_poll_us) {
         Clock::time_point capture, submitted, detect_start, detect_end, ordered, emitted;
     };
     std::mutex truth_mutex;
-    std::map<std::uint32_t, Truth> truth;
+    std::map<std::uint64_t, Truth> truth;
     std::atomic<bool> measuring{false};
     const std::shared_ptr<server::Subscription> tap = service.results().subscribe(256);
     std::atomic<bool> stop{false};
@@ -155,8 +227,8 @@ Figures runOnce(int stream_clients, double seconds, int modbus_poll_us) {
             const server::ResultPtr r = tap->pop(std::chrono::milliseconds(50));
             if (!r || !measuring) continue;
             const std::lock_guard lock(truth_mutex);
-            truth[static_cast<std::uint32_t>(r->sequence)] = {r->frame.capture_time, r->submitted, r->detect_start,
-                                                              r->detect_end,         r->ordered,   r->emitted};
+            truth[resultKey(r->camera_number, static_cast<std::uint32_t>(r->sequence))] = {
+                r->frame.capture_time, r->submitted, r->detect_start, r->detect_end, r->ordered, r->emitted};
         }
     });
 
@@ -177,7 +249,7 @@ Figures runOnce(int stream_clients, double seconds, int modbus_poll_us) {
                 auto ev = c.receive();
                 if (const auto* m = std::get_if<protocol::stream::ResultMessage>(&ev)) {
                     if (measuring) {
-                        a->add(m->result.sequence);
+                        a->add(m->camera ? m->camera->number : 1, m->result.sequence);
                         ++stream_results;
                         stream_dropped += m->dropped;
                     }
@@ -187,27 +259,31 @@ Figures runOnce(int stream_clients, double seconds, int modbus_poll_us) {
             }
         });
     }
-    Arrivals modbus_arrivals;
-    threads.emplace_back([&] {
-        modbus_t* ctx = modbus_new_tcp("127.0.0.1", service.modbusPort());
-        if (ctx == nullptr || modbus_connect(ctx) != 0) {
-            std::fprintf(stderr, "modbus poller: cannot connect\n");
-            if (ctx != nullptr) modbus_free(ctx);
-            return;
-        }
-        std::uint16_t regs[77];
-        std::uint32_t last = 0;
-        while (!stop) {
-            if (modbus_read_input_registers(ctx, 0, 77, regs) == 77) {
-                const std::uint32_t seq = (std::uint32_t{regs[2]} << 16) | regs[3];
-                if (seq != last && measuring) modbus_arrivals.add(seq);
-                last = seq;
+    // One poller per camera, each addressing its camera's unit id.
+    std::vector<std::unique_ptr<Arrivals>> modbus_arrivals;
+    for (int camera = 1; camera <= cameras; ++camera) {
+        modbus_arrivals.push_back(std::make_unique<Arrivals>());
+        threads.emplace_back([&, camera, a = modbus_arrivals.back().get()] {
+            modbus_t* ctx = modbus_new_tcp("127.0.0.1", service.modbusPort());
+            if (ctx == nullptr || modbus_set_slave(ctx, camera) != 0 || modbus_connect(ctx) != 0) {
+                std::fprintf(stderr, "modbus poller: cannot connect\n");
+                if (ctx != nullptr) modbus_free(ctx);
+                return;
             }
-            std::this_thread::sleep_for(std::chrono::microseconds(modbus_poll_us));
-        }
-        modbus_close(ctx);
-        modbus_free(ctx);
-    });
+            std::uint16_t regs[77];
+            std::uint32_t last = 0;
+            while (!stop) {
+                if (modbus_read_input_registers(ctx, 0, 77, regs) == 77) {
+                    const std::uint32_t seq = (std::uint32_t{regs[2]} << 16) | regs[3];
+                    if (seq != last && measuring) a->add(camera, seq);
+                    last = seq;
+                }
+                std::this_thread::sleep_for(std::chrono::microseconds(modbus_poll_us));
+            }
+            modbus_close(ctx);
+            modbus_free(ctx);
+        });
+    }
 
     std::this_thread::sleep_for(std::chrono::seconds(2)); // warm-up: connections, tracking lock
     measuring = true;
@@ -236,13 +312,15 @@ Figures runOnce(int stream_clients, double seconds, int modbus_poll_us) {
         ordered.push_back(ms(t.emitted - t.ordered));
     }
     f.stream_clients = stream_clients;
+    f.cameras = cameras;
     f.frames = truth.size();
     f.stages = {spread(queue), spread(detect), spread(order), spread(ordered)};
-    auto fill = [&](const std::vector<const Arrivals*>& clients, Latency& l) {
+    auto fill = [&](const std::vector<const Arrivals*>& clients, Latency& l, int only_camera = 0) {
         std::vector<double> capture, arrival, added, emission;
         for (const Arrivals* a : clients) {
-            for (const auto& [seq, at] : a->seen) {
-                const auto it = truth.find(seq);
+            for (const auto& [key, at] : a->seen) {
+                if (only_camera != 0 && static_cast<int>(key >> 32) != only_camera) continue;
+                const auto it = truth.find(key);
                 if (it == truth.end()) continue;
                 const Truth& t = it->second;
                 capture.push_back(ms(at - t.capture));
@@ -258,7 +336,26 @@ Figures runOnce(int stream_clients, double seconds, int modbus_poll_us) {
     for (const auto& a : stream_arrivals)
         streams.push_back(a.get());
     fill(streams, f.stream);
-    fill({&modbus_arrivals}, f.modbus);
+    fill({modbus_arrivals.front().get()}, f.modbus);
+    for (int camera = 1; camera <= cameras; ++camera) {
+        PerCamera& pc = f.camera[camera - 1];
+        Latency stream, modbus;
+        fill(streams, stream, camera);
+        fill({modbus_arrivals[static_cast<std::size_t>(camera - 1)].get()}, modbus, camera);
+        pc.stream = stream.arrival;
+        pc.modbus = modbus.arrival;
+        std::uint32_t lo = 0xFFFFFFFFU, hi = 0;
+        std::uint64_t n = 0;
+        for (const auto& [key, t] : truth) {
+            if (static_cast<int>(key >> 32) != camera) continue;
+            const auto seq = static_cast<std::uint32_t>(key);
+            lo = std::min(lo, seq);
+            hi = std::max(hi, seq);
+            ++n;
+        }
+        pc.results_per_s = static_cast<double>(n) / seconds;
+        pc.dropped = n == 0 ? 0 : (std::uint64_t{hi} - lo + 1) - n;
+    }
     f.stream_results = stream_results;
     f.stream_dropped = stream_dropped;
     return f;
@@ -305,6 +402,8 @@ double resultEncodeMicros() {
 int run(int argc, char** argv) {
     double seconds = 20;
     int modbus_poll_us = 250;
+    bool camera_table = true;
+    bool only_cameras = false;
     for (int i = 1; i < argc; ++i) {
         const std::string_view a = argv[i];
         if (a == "--seconds" && i + 1 < argc) {
@@ -322,8 +421,14 @@ int run(int argc, char** argv) {
                 std::fprintf(stderr, "fima_server_bench: --modbus-poll-us wants 50..1000000\n");
                 return 2;
             }
+        } else if (a == "--no-cameras") {
+            camera_table = false;
+        } else if (a == "--only-cameras") {
+            only_cameras = true;
         } else {
-            std::fprintf(stderr, "usage: fima_server_bench [--seconds S] [--modbus-poll-us U]\n");
+            std::fprintf(
+                stderr,
+                "usage: fima_server_bench [--seconds S] [--modbus-poll-us U] [--no-cameras | --only-cameras]\n");
             return 2;
         }
     }
@@ -334,7 +439,8 @@ int run(int argc, char** argv) {
     std::vector<Figures> runs;
     bool ok = true;
     for (const int clients : {1, 16}) {
-        const auto f = runInChild(clients, seconds, modbus_poll_us);
+        if (only_cameras) break;
+        const auto f = runInChild(clients, 1, Source::Simulated, seconds, modbus_poll_us);
         if (!f || f->frames == 0) {
             std::fprintf(stderr, "fima_server_bench: the run with %d stream clients failed\n", clients);
             ok = false;
@@ -375,10 +481,44 @@ int run(int argc, char** argv) {
                     verdict(f.modbus.added.p99 <= 2.0), budget, verdict(f.stream.arrival.p99 <= budget),
                     verdict(f.modbus.arrival.p99 <= budget), verdict(f.rss_mb < 150));
     }
-    const double encode_us = resultEncodeMicros();
+    const double encode_us = only_cameras ? 0.0 : resultEncodeMicros();
     std::printf("RESULT encoding (every session encodes its own frame): %.2f us per subscriber and frame, %.1f us "
                 "for 16\n",
                 encode_us, 16 * encode_us);
+    if (!camera_table) return ok ? 0 : 1;
+
+    // A poller per camera, each every 1 ms at most: four at 250 us would be 16,000 requests a second
+    // on the same two cores, more than a plant's PLCs ask.
+    const int camera_poll_us = std::max(modbus_poll_us, 1000);
+    for (const Source source : {Source::Simulated, Source::Replay}) {
+        std::printf("\nSeveral cameras, %s, 60 fps each: one stream subscriber of every camera, a Modbus "
+                    "poller per camera (its unit id, every %d us); per camera, arrival -> client ms p50 / p99\n\n"
+                    "| cameras | camera | results/s | dropped by the pipeline | stream | Modbus | RSS MB |\n"
+                    "|---|---|---|---|---|---|---|\n",
+                    source == Source::Simulated
+                        ? "simulated (each renders its frames)"
+                        : "replays kept decoded in memory (frames cost the reader nothing to get)",
+                    camera_poll_us);
+        for (const int cameras : {1, 2, 4}) {
+            const auto f = runInChild(1, cameras, source, seconds, camera_poll_us);
+            if (!f || f->frames == 0) {
+                std::fprintf(stderr, "fima_server_bench: the run with %d cameras failed\n", cameras);
+                ok = false;
+                continue;
+            }
+            double slowest = 1e9, fastest = 0;
+            for (int k = 0; k < f->cameras; ++k) {
+                const PerCamera& pc = f->camera[k];
+                slowest = std::min(slowest, pc.results_per_s);
+                fastest = std::max(fastest, pc.results_per_s);
+                std::printf("| %d | %d | %.1f | %llu | %s | %s | %.0f |\n", f->cameras, k + 1, pc.results_per_s,
+                            static_cast<unsigned long long>(pc.dropped), cell(pc.stream).c_str(),
+                            cell(pc.modbus).c_str(), f->rss_mb);
+            }
+            std::printf("| %d | fairness (slowest / fastest camera) | %.2f | | | | |\n", f->cameras,
+                        fastest > 0 ? slowest / fastest : 0.0);
+        }
+    }
     return ok ? 0 : 1;
 }
 

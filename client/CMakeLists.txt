@@ -6,8 +6,8 @@ add_library(fima::stream_client ALIAS fima_stream_client)
 find_package(Threads REQUIRED)
 target_link_libraries(fima_stream_client PUBLIC fima::protocol PRIVATE fima_compile_options Boost::headers Threads::Threads)
 
-# The same client as a shared library for integrators: libfima-client.so.1 in the Debian packages
-# libfima-client1 (the library) and libfima-client-dev (headers, CMake config, pkg-config), built
+# The same client as a shared library for integrators: libfima-client.so.2 in the Debian packages
+# libfima-client2 (the library) and libfima-client-dev (headers, CMake config, pkg-config), built
 # from the same sources with position-independent code. Only fima:: symbols are exported
 # (fima_client.map): Boost.Asio, zlib's use and the standard library's instantiations stay inside.
 # SOVERSION is the ABI: bump it (and VERSION) with any change of a public struct's layout or a
@@ -19,8 +19,8 @@ add_library(fima_client SHARED stream_client.cpp ${PROJECT_SOURCE_DIR}/protocol/
 add_library(FimaClient::fima_client ALIAS fima_client)
 set_target_properties(fima_client PROPERTIES
   OUTPUT_NAME fima-client
-  VERSION 1.0.0
-  SOVERSION 1
+  VERSION 2.0.0
+  SOVERSION 2
   FIMA_PUBLIC_HEADERS
     "client/stream_client.hpp;protocol/stream_messages.hpp;protocol/stream_frame.hpp;protocol/reader_result.hpp"
   CXX_VISIBILITY_PRESET default

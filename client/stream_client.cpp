@@ -1,5 +1,7 @@
 #include "client/stream_client.hpp"
 
+#include <algorithm>
+
 #include <array>
 #include <random>
 #include <span>
@@ -134,9 +136,7 @@ struct StreamClient::Impl {
                 if (runUntil(read_done, until)) break;
                 if (Clock::now() >= deadline)
                     return fail(ClientFailure::Timeout, "no frame from the server within the timeout");
-                if (auto e =
-                        write(MessageType::Heartbeat, encodePayload(Heartbeat{wallMs(), 0, std::nullopt}), deadline))
-                    return *e;
+                if (auto e = write(MessageType::Heartbeat, encodePayload(Heartbeat{wallMs(), 0}), deadline)) return *e;
             }
             read_in_flight = false;
             if (read_ec) {
@@ -217,6 +217,7 @@ std::optional<ClientError> StreamClient::connect(const std::string& host, std::u
     d.socket.set_option(tcp::no_delay(true), ec);
 
     Hello hello;
+    hello.max_version = std::clamp(d.options.max_version, kMinVersion, kVersion);
     hello.idle_timeout_ms = static_cast<std::uint32_t>(d.options.receive_timeout.count());
     hello.name = d.options.name;
     if (auto e = d.write(MessageType::Hello, encodePayload(hello), deadline)) return e;
@@ -233,13 +234,15 @@ std::optional<ClientError> StreamClient::connect(const std::string& host, std::u
     if (f.type != static_cast<std::uint8_t>(MessageType::Hello))
         return d.protocolError(ErrorCode::UnexpectedMessage,
                                std::string("expected HELLO, got ") + std::string(messageTypeName(f.type)));
-    auto server = decodeHello(f.payload);
-    if (!server) return d.protocolError(ErrorCode::MalformedFrame, server.error().message);
-    const auto agreed = negotiateVersion(hello, *server);
+    auto plain = decodeHello(f.payload);
+    if (!plain) return d.protocolError(ErrorCode::MalformedFrame, plain.error().message);
+    const auto agreed = negotiateVersion(hello, *plain);
     if (!agreed || *agreed != f.version)
         return d.protocolError(ErrorCode::UnsupportedVersion,
                                "the server chose version " + std::to_string(f.version) + ", this client speaks " +
-                                   std::to_string(kMinVersion) + "-" + std::to_string(kVersion));
+                                   std::to_string(kMinVersion) + "-" + std::to_string(hello.max_version));
+    auto server = decodeServerHello(f.payload, *agreed); // version 2: with its camera list
+    if (!server) return d.protocolError(ErrorCode::MalformedFrame, server.error().message);
     d.server_hello = std::move(server).value();
     d.version = *agreed;
     // A third of the server's idle timeout leaves room for two late heartbeats.
@@ -252,8 +255,18 @@ std::optional<ClientError> StreamClient::subscribe(const Subscribe& subscription
     if (!d.open || d.version == 0) return ClientError{ClientFailure::Usage, 0, "subscribe before connect"};
     if (subscription.min_interval_ms > kMaxMinIntervalMs)
         return ClientError{ClientFailure::Usage, 0, "min_interval_ms above 3600000"};
+    Subscribe sent = subscription;
+    if (d.version < 2) { // version 1 has no camera: its results are camera 1's
+        if ((sent.cameras & ~1U) != 0)
+            return ClientError{ClientFailure::Usage, 0,
+                               "cameras other than camera 1 need protocol version 2 (this session is version 1)"};
+        sent.cameras = 0;
+    } else if (const std::size_t n = d.server_hello.cameras.size(); n < 32 && (sent.cameras & ~((1U << n) - 1)) != 0) {
+        return ClientError{ClientFailure::Usage, 0,
+                           "the reader runs " + std::to_string(n) + " camera(s): no camera above " + std::to_string(n)};
+    }
     d.subscription = subscription;
-    return d.write(MessageType::Subscribe, encodePayload(subscription), Clock::now() + d.options.receive_timeout);
+    return d.write(MessageType::Subscribe, encodePayload(sent), Clock::now() + d.options.receive_timeout);
 }
 
 StreamClient::Event StreamClient::receive() {

@@ -44,6 +44,9 @@ struct StreamClientOptions {
     bool reconnect = false;
     std::chrono::milliseconds reconnect_min{200};
     std::chrono::milliseconds reconnect_max{5000};
+    // The newest protocol version asked for (docs/protocol.md §7): 2 names the cameras of a
+    // reader of several; 1 behaves as a client from before them (camera 1's results).
+    std::uint8_t max_version = kVersion;
 };
 
 enum class ClientFailure : std::uint8_t {
@@ -72,7 +75,8 @@ class StreamClient {
 
     // Connects and exchanges HELLOs. Nothing on success.
     [[nodiscard]] std::optional<ClientError> connect(const std::string& host, std::uint16_t port);
-    // Starts (or changes) the subscription. RESULTs follow.
+    // Starts (or changes) the subscription. RESULTs follow. Subscribe::cameras chooses cameras in
+    // a version 2 session (serverHello().cameras names them); in version 1 only camera 1 can be.
     [[nodiscard]] std::optional<ClientError> subscribe(const Subscribe& subscription);
 
     using Event = std::variant<ResultMessage, Heartbeat, ClientError>;
@@ -83,7 +87,7 @@ class StreamClient {
 
     void close();
     [[nodiscard]] bool connected() const;
-    [[nodiscard]] const Hello& serverHello() const; // valid after connect()
+    [[nodiscard]] const Hello& serverHello() const; // valid after connect(); version 2: with the cameras
     [[nodiscard]] std::uint8_t version() const;     // the session's version, after connect()
     [[nodiscard]] std::uint64_t resultsReceived() const;
     [[nodiscard]] std::uint64_t droppedTotal() const; // sum of RESULT.dropped since connect()

@@ -1,6 +1,6 @@
 # What the client packages hold (docs/protocol.md §8, tests/packaging): included by
 # FimaPackaging.cmake. Three components beside the reader's own (`reader`):
-#   client_lib     libfima-client1     /usr/lib/<multiarch>/libfima-client.so.1 (client/CMakeLists.txt)
+#   client_lib     libfima-client2     /usr/lib/<multiarch>/libfima-client.so.2 (client/CMakeLists.txt)
 #   client_dev     libfima-client-dev  the headers under /usr/include/fima, the .so link, the CMake
 #                                      package FimaClient (target FimaClient::fima_client), fima-client.pc
 #   python_client  python3-fima-client the module fima_client (client/python), the standard library only
@@ -25,9 +25,6 @@ foreach(h ${FIMA_CLIENT_PUBLIC_HEADERS})
   get_filename_component(dir ${h} DIRECTORY)
   install(FILES ${PROJECT_SOURCE_DIR}/${h} DESTINATION include/fima/${dir} COMPONENT client_dev)
 endforeach()
-# 0.1's path of the client's header, kept for code written against it: it includes the new one.
-install(FILES ${PROJECT_SOURCE_DIR}/client/compat/stream_client.hpp DESTINATION include/fima/protocol
-        COMPONENT client_dev)
 install(FILES ${PROJECT_SOURCE_DIR}/core/common/expected.hpp DESTINATION include/fima/core/common
         COMPONENT client_dev)
 install(EXPORT FimaClientTargets NAMESPACE FimaClient:: DESTINATION ${FIMA_CLIENT_CMAKE_DIR}
@@ -49,7 +46,7 @@ install(FILES ${PROJECT_SOURCE_DIR}/client/python/fima_client/__init__.py
 
 # Each package's /usr/share/doc/<package>: the copyright and the source's changelog (Debian wants
 # both in every binary package), and the protocol for the two client packages.
-foreach(pair client_lib:libfima-client1 client_dev:libfima-client-dev python_client:python3-fima-client)
+foreach(pair client_lib:libfima-client2 client_dev:libfima-client-dev python_client:python3-fima-client)
   string(REPLACE ":" ";" pair ${pair})
   list(GET pair 0 component)
   list(GET pair 1 package)

@@ -1,7 +1,7 @@
 # The Debian packages (docs/deploy.md): `make package` runs cpack with this setup and writes four
 # into build/packages, one per install component:
 #   fima-reader_<version>_<arch>.deb          (component reader) the appliance
-#   libfima-client1_<version>_<arch>.deb      (client_lib) the stream client's shared library
+#   libfima-client2_<version>_<arch>.deb      (client_lib) the stream client's shared library
 #   libfima-client-dev_<version>_<arch>.deb   (client_dev) its headers, CMake package, pkg-config
 #   python3-fima-client_<version>_all.deb     (python_client) the Python client
 # fima-reader holds what the rules below install (with CPACK_PACKAGING_INSTALL_PREFIX /usr): the
@@ -113,15 +113,15 @@ set(CPACK_DEBIAN_READER_PACKAGE_CONTROL_EXTRA
     ${FIMA_PKG_SRC}/debian/postinst ${FIMA_PKG_SRC}/debian/prerm ${FIMA_PKG_SRC}/debian/postrm
     ${FIMA_PKG_SRC}/debian/conffiles)
 
-# libfima-client1: the shared library, its shlibs file (what dpkg-shlibdeps of a program linked
+# libfima-client2: the shared library, its shlibs file (what dpkg-shlibdeps of a program linked
 # to it reads) and the ldconfig trigger.
 set(CPACK_DEBIAN_CLIENT_LIB_PACKAGE_NAME libfima-client${FIMA_CLIENT_SOVERSION})
 set(CPACK_DEBIAN_CLIENT_LIB_PACKAGE_SECTION libs)
 # (GENERATE_SHLIBS has no per-package form: only a package with a shared library gets the file.)
 set(CPACK_DEBIAN_PACKAGE_GENERATE_SHLIBS ON)
 set(CPACK_DEBIAN_PACKAGE_GENERATE_SHLIBS_POLICY ">=")
-set(CPACK_DEBIAN_CLIENT_LIB_PACKAGE_CONTROL_EXTRA ${FIMA_PKG_SRC}/client/libfima-client1/triggers
-    ${FIMA_PKG_SRC}/client/libfima-client1/postinst ${FIMA_PKG_SRC}/client/libfima-client1/postrm)
+set(CPACK_DEBIAN_CLIENT_LIB_PACKAGE_CONTROL_EXTRA ${FIMA_PKG_SRC}/client/libfima-client2/triggers
+    ${FIMA_PKG_SRC}/client/libfima-client2/postinst ${FIMA_PKG_SRC}/client/libfima-client2/postrm)
 fima_deb_description(CLIENT_LIB
     "FiMa-Reader stream client library\n"
     "The shared library of the client of FiMa-Reader's binary TCP stream, which\n"

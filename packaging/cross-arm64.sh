@@ -52,12 +52,13 @@ elapsed() { echo "$(( $(date +%s) - step_start )) s"; }
 ARM64_DEV=(
   libboost1.81-dev libopencv-dev libopencv-contrib-dev libzxing-dev libmodbus-dev libsqlite3-dev
   libssl-dev zlib1g-dev libcairo2-dev libfec-dev libspdlog-dev libfmt-dev libgpiod-dev libsystemd-dev
-  libgtest-dev libgmock-dev libapriltag-dev libdmtx-dev
+  libgtest-dev libgmock-dev libapriltag-dev libdmtx-dev libmosquitto-dev libprotobuf-dev
 )
 ALL_ARCH=(libeigen3-dev libcli11-dev nlohmann-json3-dev googletest)
 # Build-machine programs of the build and of the tests (pdftoppm and the PDF font: tests/app).
 HOST_TOOLS=(crossbuild-essential-arm64 cmake pkg-config qemu-user-static help2man dpkg-dev file
-            ca-certificates git python3 poppler-utils fonts-dejavu-core)
+            ca-certificates git python3 poppler-utils fonts-dejavu-core
+            protobuf-compiler) # protoc runs on the build machine (server/fleet/sparkplug_b.proto)
 
 # 1. The chroot: Debian 12 amd64, minimal.
 if [ ! -e "$CHROOT/.fima-chroot-ready" ]; then

@@ -23,6 +23,8 @@ PACKAGES=(
   nlohmann-json3-dev
   libgpiod-dev
   libsystemd-dev          # sd_notify: the service's readiness and watchdog pings (server/supervision)
+  libmosquitto-dev        # the MQTT publisher's client library (server/fleet: Sparkplug B and JSON)
+  libprotobuf-dev protobuf-compiler  # the Sparkplug B payloads: protoc generates them from server/fleet/sparkplug_b.proto
   # tests and benchmarks
   googletest libgtest-dev libgmock-dev
   clang libclang-rt-14-dev  # make fuzz: clang's libFuzzer and its sanitizer runtimes (tests/fuzz)
@@ -32,8 +34,15 @@ PACKAGES=(
   # real clients of the end-to-end tests (tests/e2e), run by Debian's /usr/bin/python3;
   # pymodbus 3.0 imports serial_asyncio even for TCP (only a Recommends of its package)
   python3 mbpoll python3-pymodbus python3-serial-asyncio
+  # the MQTT tests (tests/e2e/mqtt_e2e.py, fima_sparkplug_publisher_tests): Debian's broker started on a
+  # loopback port, its clients, and a Sparkplug B decoder in Python (protoc --python_out at test time)
+  mosquitto mosquitto-clients python3-protobuf
   # the web UI's browser test (tests/e2e/web): Debian's chromium, driven by playwright-core from npm
   chromium nodejs
+  # GET /metrics' test (tests/e2e/metrics_e2e.py): promtool check metrics, and a Prometheus the
+  # test starts itself on a loopback port (the package's own service is not used: in a container its
+  # postinst is denied starting it, which leaves the install done)
+  prometheus
   # the Debian package and its tests (make package, ctest -L packaging): cpack's dpkg-shlibdeps,
   # the man page from --help, lintian, systemd-analyze and systemd-sysusers, deb-systemd-helper,
   # userdel, and man and groff to render the page

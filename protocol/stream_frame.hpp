@@ -23,7 +23,7 @@
 
 namespace fima::protocol::stream {
 
-inline constexpr std::uint8_t kVersion = 1;               // the newest version this code speaks
+inline constexpr std::uint8_t kVersion = 2;               // the newest version this code speaks (2: cameras)
 inline constexpr std::uint8_t kMinVersion = 1;            // the oldest
 inline constexpr std::size_t kHeaderSize = 16;            // bytes before the payload
 inline constexpr std::size_t kTrailerSize = 4;            // the CRC after it

@@ -1,5 +1,6 @@
 #include "protocol/stream_messages.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <initializer_list>
 #include <limits>
@@ -59,6 +60,22 @@ bool getString(ByteReader& r, std::size_t length, std::size_t max, std::string& 
 }
 
 double finiteOr0(double v) { return std::isfinite(v) ? v : 0.0; }
+
+// A camera's name: 1..kMaxCameraName bytes of letters, digits, '_' and '-' (server/camera/camera_list.hpp).
+bool validCameraName(std::string_view s) {
+    if (s.empty() || s.size() > kMaxCameraName) return false;
+    return std::all_of(s.begin(), s.end(), [](char c) {
+        return (c >= 'a' && c <= 'z') || (c >= 'A' && c <= 'Z') || (c >= '0' && c <= '9') || c == '_' || c == '-';
+    });
+}
+
+// What goes on the wire for a name: invalid bytes as '_', cut to the limit, never empty.
+std::string wireCameraName(std::string_view s) {
+    std::string out;
+    for (char c : s.substr(0, kMaxCameraName))
+        out.push_back(validCameraName(std::string_view(&c, 1)) ? c : '_');
+    return out.empty() ? std::string("camera") : out;
+}
 
 bool allFinite(std::initializer_list<double> values) {
     for (double v : values)
@@ -150,11 +167,17 @@ std::vector<std::uint8_t> encodePayload(const Hello& m) {
     w.u32(m.idle_timeout_ms);
     w.u32(m.heartbeat_interval_ms);
     putString8(w, sanitizeUtf8(m.name, kMaxNameLength));
+    if (!m.cameras.empty()) { // version 2, the server's: the camera list
+        const std::size_t n = std::min(m.cameras.size(), kMaxCameras);
+        w.u8(static_cast<std::uint8_t>(n));
+        for (std::size_t k = 0; k < n; ++k)
+            putString8(w, wireCameraName(m.cameras[k]));
+    }
     return out;
 }
 
-Expected<Hello> decodeHello(std::span<const std::uint8_t> payload) {
-    ByteReader r(payload);
+namespace {
+Expected<Hello> decodeHelloFields(ByteReader& r) {
     Hello m;
     std::uint8_t name_length = 0;
     if (!r.u8(m.min_version) || !r.u8(m.max_version) || !r.u32(m.capabilities) || !r.u32(m.idle_timeout_ms) ||
@@ -167,6 +190,30 @@ Expected<Hello> decodeHello(std::span<const std::uint8_t> payload) {
         return malformed("HELLO", "name longer than its payload, than 64 bytes, or not UTF-8");
     return m;
 }
+} // namespace
+
+Expected<Hello> decodeHello(std::span<const std::uint8_t> payload) {
+    ByteReader r(payload);
+    return decodeHelloFields(r); // what follows the name is a newer version's (or a server's camera list)
+}
+
+Expected<Hello> decodeServerHello(std::span<const std::uint8_t> payload, std::uint8_t version) {
+    ByteReader r(payload);
+    auto m = decodeHelloFields(r);
+    if (!m || version < 2) return m;
+    std::uint8_t count = 0;
+    if (!r.u8(count)) return malformed("HELLO", "a version 2 server's HELLO without its camera list");
+    if (count == 0 || count > kMaxCameras) return malformed("HELLO", std::to_string(count) + " cameras: 1 to 32");
+    for (std::uint8_t k = 0; k < count; ++k) {
+        std::uint8_t length = 0;
+        std::string name;
+        if (!r.u8(length) || !getString(r, length, kMaxCameraName, name) || !validCameraName(name))
+            return malformed("HELLO", "camera " + std::to_string(k + 1) +
+                                          "'s name cut short, longer than 32 bytes, or not letters, digits, _ and -");
+        m->cameras.push_back(std::move(name));
+    }
+    return m;
+}
 
 // SUBSCRIBE: min_interval_ms u32, groups u32.
 std::vector<std::uint8_t> encodePayload(const Subscribe& m) {
@@ -174,15 +221,18 @@ std::vector<std::uint8_t> encodePayload(const Subscribe& m) {
     ByteWriter w(out);
     w.u32(m.min_interval_ms);
     w.u32(m.groups);
+    if (m.cameras != 0) w.u32(m.cameras); // version 2; absent: every camera
     return out;
 }
 
-Expected<Subscribe> decodeSubscribe(std::span<const std::uint8_t> payload) {
+Expected<Subscribe> decodeSubscribe(std::span<const std::uint8_t> payload, std::uint8_t version) {
     ByteReader r(payload);
     Subscribe m;
     if (!r.u32(m.min_interval_ms) || !r.u32(m.groups)) return malformed("SUBSCRIBE", "payload shorter than its fields");
     if (m.min_interval_ms > kMaxMinIntervalMs)
         return malformed("SUBSCRIBE", "min_interval_ms " + std::to_string(m.min_interval_ms) + " above 3600000");
+    if (version >= 2 && r.remaining() > 0 && !r.u32(m.cameras))
+        return malformed("SUBSCRIBE", "cameras field cut short");
     return m;
 }
 
@@ -252,10 +302,14 @@ std::vector<std::uint8_t> encodePayload(const ResultMessage& m) {
         w.u32(t.age_ms);
         w.u64(t.sent_mono_ms);
     }
+    if (m.camera) { // version 2: after the groups
+        w.u8(m.camera->number);
+        putString8(w, wireCameraName(m.camera->name));
+    }
     return out;
 }
 
-Expected<ResultMessage> decodeResult(std::span<const std::uint8_t> payload) {
+Expected<ResultMessage> decodeResult(std::span<const std::uint8_t> payload, std::uint8_t version) {
     ByteReader r(payload);
     ResultMessage m;
     ReaderResult& res = m.result;
@@ -301,8 +355,10 @@ Expected<ResultMessage> decodeResult(std::span<const std::uint8_t> payload) {
             !r.f64(c.latency_ms_p50) || !r.f64(c.latency_ms_p99))
             return malformed("RESULT", "counters group cut short");
         if (!allFinite({c.fps, c.latency_ms_p50, c.latency_ms_p99})) return malformed("RESULT", "counters not finite");
-        // skipped_frames came later: a 40-byte group at the end (an earlier reader's) leaves it 0.
-        if (r.remaining() > 0 && !r.u32(c.skipped_frames)) return malformed("RESULT", "counters group cut short");
+        // skipped_frames came later: a 40-byte group at the end (an earlier reader's) leaves it 0;
+        // in version 2 the group is always whole (the camera fields follow it).
+        if ((version >= 2 || r.remaining() > 0) && !r.u32(c.skipped_frames))
+            return malformed("RESULT", "counters group cut short");
         m.counters = c;
     }
     if ((m.groups & kGroupValidity) != 0) {
@@ -326,6 +382,15 @@ Expected<ResultMessage> decodeResult(std::span<const std::uint8_t> payload) {
         t.clock = clock <= 2 ? static_cast<ClockSync>(clock) : ClockSync::Unknown; // a newer state: unknown
         m.timing = t;
     }
+    if (version >= 2) {
+        ResultCamera camera;
+        std::uint8_t length = 0;
+        if (!r.u8(camera.number) || !r.u8(length)) return malformed("RESULT", "version 2 camera fields missing");
+        if (camera.number == 0) return malformed("RESULT", "camera 0");
+        if (!getString(r, length, kMaxCameraName, camera.name) || !validCameraName(camera.name))
+            return malformed("RESULT", "camera name cut short, longer than 32 bytes, or not letters, digits, _ and -");
+        m.camera = std::move(camera);
+    }
     // Group bits above kAllGroups belong to a newer version: their bytes follow and are ignored.
     return m;
 }
@@ -341,12 +406,18 @@ std::vector<std::uint8_t> encodePayload(const Heartbeat& m) {
         if (m.clock && m.sent_mono_ms) {
             w.u8(static_cast<std::uint8_t>(*m.clock));
             w.u64(*m.sent_mono_ms);
+            if (!m.camera_states.empty()) { // version 2, the server's
+                const std::size_t n = std::min(m.camera_states.size(), kMaxCameras);
+                w.u8(static_cast<std::uint8_t>(n));
+                for (std::size_t k = 0; k < n; ++k)
+                    w.u16(m.camera_states[k]);
+            }
         }
     }
     return out;
 }
 
-Expected<Heartbeat> decodeHeartbeat(std::span<const std::uint8_t> payload) {
+Expected<Heartbeat> decodeHeartbeat(std::span<const std::uint8_t> payload, std::uint8_t version) {
     ByteReader r(payload);
     Heartbeat m;
     if (!r.u64(m.time_ms) || !r.u64(m.dropped_total)) return malformed("HEARTBEAT", "payload shorter than its fields");
@@ -359,6 +430,16 @@ Expected<Heartbeat> decodeHeartbeat(std::span<const std::uint8_t> payload) {
         if (r.remaining() >= 9 && r.u8(clock) && r.u64(sent)) { // the clocks, appended after it
             m.clock = clock <= 2 ? static_cast<ClockSync>(clock) : ClockSync::Unknown;
             m.sent_mono_ms = sent;
+            std::uint8_t count = 0;
+            if (version >= 2 && r.remaining() > 0 && r.u8(count)) { // version 2: each camera's state
+                if (count == 0 || count > kMaxCameras)
+                    return malformed("HEARTBEAT", std::to_string(count) + " camera states: 1 to 32");
+                for (std::uint8_t k = 0; k < count; ++k) {
+                    std::uint16_t st = 0;
+                    if (!r.u16(st)) return malformed("HEARTBEAT", "camera states cut short");
+                    m.camera_states.push_back(st);
+                }
+            }
         }
     }
     return m;
@@ -396,11 +477,11 @@ Expected<Message> decodeMessage(const Frame& frame) {
     case static_cast<std::uint8_t>(MessageType::Hello):
         return widen(decodeHello(frame.payload));
     case static_cast<std::uint8_t>(MessageType::Subscribe):
-        return widen(decodeSubscribe(frame.payload));
+        return widen(decodeSubscribe(frame.payload, frame.version));
     case static_cast<std::uint8_t>(MessageType::Result):
-        return widen(decodeResult(frame.payload));
+        return widen(decodeResult(frame.payload, frame.version));
     case static_cast<std::uint8_t>(MessageType::Heartbeat):
-        return widen(decodeHeartbeat(frame.payload));
+        return widen(decodeHeartbeat(frame.payload, frame.version));
     case static_cast<std::uint8_t>(MessageType::Error):
         return widen(decodeError(frame.payload));
     default:

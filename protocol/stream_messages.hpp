@@ -22,6 +22,8 @@ inline constexpr std::size_t kMaxNameLength = 64;             // HELLO's softwar
 inline constexpr std::size_t kMaxResultPayload = 1024;        // RESULT's marker payload, bytes
 inline constexpr std::size_t kMaxErrorMessage = 1024;         // ERROR's text, bytes
 inline constexpr std::uint32_t kMaxMinIntervalMs = 3'600'000; // SUBSCRIBE: at most one result an hour
+inline constexpr std::size_t kMaxCameraName = 32;             // version 2: a camera's name, bytes
+inline constexpr std::size_t kMaxCameras = 32;                // version 2: cameras a HELLO lists (SUBSCRIBE's u32 mask)
 
 // HELLO capability bits (the server's; a client sends 0). Unknown bits are ignored.
 enum Capability : std::uint32_t {
@@ -30,6 +32,7 @@ enum Capability : std::uint32_t {
     kCapRateLimit = 1U << 2, // SUBSCRIBE's min_interval_ms is honoured
     kCapValidity = 1U << 3,  // RESULT can carry the validity group (kGroupValidity), HEARTBEAT the reader's state
     kCapTiming = 1U << 4,    // RESULT can carry the timing group (kGroupTiming), HEARTBEAT the clocks
+    kCapCameras = 1U << 5,   // version 2: HELLO lists the cameras, SUBSCRIBE chooses, RESULT names its camera
 };
 
 // RESULT's optional groups, in the order they follow the fixed part; SUBSCRIBE asks for them.
@@ -59,12 +62,17 @@ struct Hello {
     std::uint32_t idle_timeout_ms = 0;       // the sender closes a connection silent this long (0: never)
     std::uint32_t heartbeat_interval_ms = 0; // the sender sends HEARTBEAT after this long without sending (0: never)
     std::string name;                        // software and version, UTF-8, at most kMaxNameLength bytes
+    // Version 2, the server's HELLO only: each camera's name, camera 1 first (encoded when not
+    // empty; decodeServerHello reads it).
+    std::vector<std::string> cameras = {};
     bool operator==(const Hello&) const = default;
 };
 
 struct Subscribe {
     std::uint32_t min_interval_ms = 0; // at most one RESULT per this interval (0: every result)
     std::uint32_t groups = kAllGroups; // Group bits wanted (bits this version does not define: ignored)
+    // Version 2: bit k-1 asks for camera k; 0: every camera (then not encoded: an 8-byte SUBSCRIBE).
+    std::uint32_t cameras = 0;
     bool operator==(const Subscribe&) const = default;
 };
 
@@ -84,6 +92,13 @@ struct ResultTiming {
     }
 };
 
+// Version 2: which camera a RESULT is of (after its groups).
+struct ResultCamera {
+    std::uint8_t number = 1; // 1..the HELLO's camera count
+    std::string name;        // 1..kMaxCameraName bytes
+    bool operator==(const ResultCamera&) const = default;
+};
+
 struct ResultMessage {
     ReaderResult result;                    // fields of groups not present keep their defaults
     std::optional<ReaderCounters> counters; // present with kGroupCounters
@@ -91,6 +106,7 @@ struct ResultMessage {
     std::uint8_t groups = 0;                // which groups this RESULT carries
     std::uint32_t dropped = 0; // results this subscriber lost (its queue was full) since the previous RESULT
     std::uint32_t skipped = 0; // results not sent because of min_interval_ms since the previous RESULT
+    std::optional<ResultCamera> camera = std::nullopt; // version 2 (always there); none in version 1: camera 1
 };
 
 // HEARTBEAT's reader state bits (a server's, with kCapValidity; docs/protocol.md §4.4).
@@ -111,6 +127,9 @@ struct Heartbeat {
     // monotonic clock; sent only with reader_state.
     std::optional<ClockSync> clock = std::nullopt;
     std::optional<MonotonicMs> sent_mono_ms = std::nullopt;
+    // Version 2, the server's, after sent_mono_ms: each camera's reader state, camera 1 first
+    // (reader_state is camera 1's); sent only with the clocks.
+    std::vector<std::uint16_t> camera_states = {};
     bool operator==(const Heartbeat&) const = default;
 };
 
@@ -147,10 +166,19 @@ struct ErrorMessage {
 
 // Payload decoders: the message, or an error saying which field is wrong (answer it with ERROR
 // MalformedFrame, or InvalidRequest for SUBSCRIBE's values).
+// decodeHello reads the fields every HELLO has (a client's, or a server's before the version is
+// known) and ignores the rest; decodeServerHello also the camera list a server's HELLO of
+// `version` 2 or more must carry.
 [[nodiscard]] Expected<Hello> decodeHello(std::span<const std::uint8_t> payload);
-[[nodiscard]] Expected<Subscribe> decodeSubscribe(std::span<const std::uint8_t> payload);
-[[nodiscard]] Expected<ResultMessage> decodeResult(std::span<const std::uint8_t> payload);
-[[nodiscard]] Expected<Heartbeat> decodeHeartbeat(std::span<const std::uint8_t> payload);
+[[nodiscard]] Expected<Hello> decodeServerHello(std::span<const std::uint8_t> payload, std::uint8_t version);
+// `version`: the session's; a version 1 decoder ignores what follows its fields, as version 1 did.
+[[nodiscard]] Expected<Subscribe> decodeSubscribe(std::span<const std::uint8_t> payload,
+                                                  std::uint8_t version = kMinVersion);
+// `version`: the session's (a version 2 RESULT carries its camera after the groups).
+[[nodiscard]] Expected<ResultMessage> decodeResult(std::span<const std::uint8_t> payload,
+                                                   std::uint8_t version = kMinVersion);
+[[nodiscard]] Expected<Heartbeat> decodeHeartbeat(std::span<const std::uint8_t> payload,
+                                                  std::uint8_t version = kMinVersion);
 [[nodiscard]] Expected<ErrorMessage> decodeError(std::span<const std::uint8_t> payload);
 
 // An extension frame (type 0x80-0xFF): skipped by this version.
@@ -159,7 +187,8 @@ struct Extension {
 };
 using Message = std::variant<Hello, Subscribe, ResultMessage, Heartbeat, ErrorMessage, Extension>;
 
-// The message of a frame from FrameDecoder (its type is a core or extension type).
+// The message of a frame from FrameDecoder (its type is a core or extension type), decoded for the
+// version in its header. A HELLO is decoded as decodeHello does (its camera list is not read).
 [[nodiscard]] Expected<Message> decodeMessage(const Frame& frame);
 
 // The version two HELLOs agree on: the highest both speak, or nothing when their ranges do not meet.

@@ -1,6 +1,7 @@
 # fima::server: the appliance process's parts. It owns every thread and all mutable state
 # (../shared/ARCHITECTURE.md): camera and light drivers, the frame pipeline, the result bus.
 add_library(fima_server
+  camera/camera_list.cpp
   camera/pixel_format.cpp
   camera/replay_source.cpp
   camera/simulated_camera.cpp
@@ -18,6 +19,7 @@ add_library(fima_server
   pipeline/frame_pipeline.cpp
   pipeline/frame_recorder.cpp
   pipeline/frame_result_json.cpp
+  pipeline/no_read_buffer.cpp
   pipeline/result_bus.cpp
   pipeline/degraded_image.cpp
   pipeline/rolling_stats.cpp
@@ -36,6 +38,7 @@ add_library(fima_server
   store/store.cpp
   store/store_backup.cpp
   store/store_events.cpp
+  store/store_fleet.cpp
   store/store_internal.cpp
   store/store_registry.cpp
   store/store_users.cpp
@@ -53,3 +56,6 @@ target_link_libraries(fima_server
 # The SQLite store (store/): Debian's libsqlite3-dev, with its built-in JSON functions.
 find_package(SQLite3 REQUIRED)
 target_link_libraries(fima_server PRIVATE SQLite::SQLite3)
+
+# The fleet's parts (server/fleet/): the registry a fleet's document gives, the MQTT publisher.
+add_subdirectory(fleet)

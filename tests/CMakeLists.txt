@@ -71,7 +71,7 @@ fima_test(fima_alloc_tests SOURCES core/detect/test_detector_alloc.cpp support/a
 # through their seams, the pipeline, the listeners, the store, the web API through a real socket.
 fima_test(fima_camera_tests
   SOURCES server/test_pixel_format.cpp server/test_replay_source.cpp server/test_simulated_camera.cpp
-          server/test_v4l2_camera.cpp
+          server/test_v4l2_camera.cpp server/test_camera_list.cpp
   LIBS fima::server opencv_imgcodecs opencv_imgproc opencv_videoio)
 fima_test(fima_light_tests CONCURRENT
   SOURCES server/test_capture_control.cpp server/test_exposure_controller.cpp server/test_lights.cpp
@@ -88,6 +88,19 @@ fima_test(fima_store_tests CONCURRENT
           server/test_store_settings.cpp server/test_store_users.cpp server/test_registry_watcher.cpp
           server/test_housekeeping.cpp
   LIBS fima::server)
+# The fleet's registry (server/fleet/fleet_registry.hpp): the document's rules, its application to a
+# store file, the detector following it, and the web API refusing edits while the fleet manages it.
+fima_test(fima_fleet_registry_tests CONCURRENT
+  SOURCES server/test_fleet_registry.cpp web/test_fleet_registry_api.cpp
+  LIBS fima::fleet_registry fima::web fima::server spdlog::spdlog)
+# The MQTT publisher (server/fleet/): Sparkplug B topics, ids, payloads decoded back with the
+# generated classes, the sequence, aliases, NCMD decoding, broker URLs, the rate limit, the JSON
+# mode (test_sparkplug.cpp, pure); the connection and the publisher against Debian's mosquitto on a
+# free loopback port (test_sparkplug_publisher.cpp, threads).
+fima_test(fima_sparkplug_tests SOURCES server/test_sparkplug.cpp LIBS fima::fleet fima_sparkplug_proto fima::server)
+fima_test(fima_sparkplug_publisher_tests CONCURRENT
+  SOURCES server/test_sparkplug_publisher.cpp
+  LIBS fima::fleet fima_sparkplug_proto fima::server)
 fima_test(fima_supervision_tests CONCURRENT
   SOURCES server/test_liveness_monitor.cpp server/test_systemd_notifier.cpp server/test_watchdog.cpp
   LIBS fima::server)
@@ -96,9 +109,36 @@ fima_test(fima_service_tests CONCURRENT
   SOURCES server/test_capture_loop.cpp server/test_intrinsics.cpp server/test_camera_selection.cpp
           server/test_reader_health.cpp
   LIBS fima::server)
+# The store's sessions, roles and event pages (test_store_sessions.cpp); the web API's markers, event
+# pages, roles and sessions (test_admin_api.cpp).
+fima_test(fima_admin_store_tests CONCURRENT SOURCES server/test_store_sessions.cpp LIBS fima::server)
+fima_test(fima_admin_api_tests CONCURRENT
+  SOURCES web/test_admin_api.cpp
+  LIBS fima::web fima::server spdlog::spdlog)
 fima_test(fima_web_tests CONCURRENT
   SOURCES web/test_web_api.cpp web/test_http_admission.cpp web/test_authenticator.cpp web/test_calibration_wizard.cpp
+          web/test_live_view.cpp
   LIBS fima::web fima::server opencv_calib3d opencv_imgcodecs opencv_imgproc spdlog::spdlog)
+# HTTPS on the web port (its TLS client is OpenSSL's, as the server's).
+find_package(OpenSSL REQUIRED)
+fima_test(fima_https_tests CONCURRENT
+  SOURCES web/test_https.cpp
+  LIBS fima::web fima::server OpenSSL::SSL OpenSSL::Crypto spdlog::spdlog)
+
+# The settings as the service runs them, its restart, the warnings of a change that hurts reading
+# (tests/web/test_settings_api.cpp through a socket; test_read_rate.cpp the pure rules).
+fima_test(fima_settings_api_tests CONCURRENT
+  SOURCES web/test_settings_api.cpp web/test_read_rate.cpp
+  LIBS fima::web fima::server spdlog::spdlog)
+# GET /metrics: the Prometheus exposition writer, the reader's metrics on it, and the route
+# (web/metrics_exposition.hpp, web/reader_metrics.hpp, web/api/metrics.hpp).
+fima_test(fima_metrics_tests CONCURRENT
+  SOURCES web/test_metrics_exposition.cpp web/test_metrics_api.cpp
+  LIBS fima::web fima::server spdlog::spdlog)
+# The no-read image buffer (server/pipeline/no_read_buffer.hpp) and its HTTP API.
+fima_test(fima_no_read_tests CONCURRENT
+  SOURCES server/test_no_read_buffer.cpp web/test_no_reads_api.cpp
+  LIBS fima::web fima::server opencv_imgcodecs opencv_imgproc spdlog::spdlog)
 
 # Conformance tests of protocol/ (register map, stream frames).
 fima_test(fima_protocol_tests
@@ -171,10 +211,21 @@ endforeach()
 # markers changed by `fima config` while serving.
 foreach(suite StoreRemoved FullDiskAtStart
               CameraVanishes StoreUnwritable KillDuringWrites HostileClients SigtermUnderLoad SigtermDrains
-              ReplayEmpties ReplayFinishes CorruptFrames DarkCamera PoseRule LiveRegistry)
+              ReplayEmpties ReplayFinishes CorruptFrames DarkCamera PoseRule LiveRegistry TwoCameras)
   add_test(NAME e2e.Faults.${suite}
     COMMAND ${FIMA_SYSTEM_PYTHON3} ${CMAKE_CURRENT_SOURCE_DIR}/e2e/faults_e2e.py --fima $<TARGET_FILE:fima> ${suite})
   set_tests_properties(e2e.Faults.${suite} PROPERTIES TIMEOUT 600 LABELS "e2e;faults")
+endforeach()
+
+# MQTT to a broker (tests/e2e/mqtt_e2e.py, issue 27, docs/fleet.md): Debian's mosquitto on a free
+# loopback port, `fima serve --camera sim --mqtt ...`, mosquitto_sub and a Sparkplug B decoder in
+# python3-protobuf (its module generated by protoc from server/fleet/sparkplug_b.proto at test
+# time): births, data, NCMD rebirth, the broker stopped and started again (Modbus and the stream
+# timed meanwhile), SIGTERM's deaths, SIGKILL's will; the JSON mode.
+foreach(suite Sparkplug Json)
+  add_test(NAME e2e.Mqtt.${suite}
+    COMMAND ${FIMA_SYSTEM_PYTHON3} ${CMAKE_CURRENT_SOURCE_DIR}/e2e/mqtt_e2e.py --fima $<TARGET_FILE:fima> ${suite})
+  set_tests_properties(e2e.Mqtt.${suite} PROPERTIES TIMEOUT 300 LABELS "e2e;mqtt")
 endforeach()
 
 # Hostile clients against `fima serve` (tests/e2e/hostile_e2e.py, issue 19, docs/security.md): deep
@@ -188,6 +239,15 @@ foreach(suite JsonBodies UnauthenticatedBodies Logins HttpConnections FirstStart
   set_tests_properties(e2e.Hostile.${suite} PROPERTIES TIMEOUT 300 LABELS "e2e;hostile")
 endforeach()
 
+# GET /metrics scraped by Debian's Prometheus (tests/e2e/metrics_e2e.py, issue 27, docs/fleet.md
+# "Prometheus"): promtool check metrics on the body and a scrape's CPU cost (Scrape), Prometheus'
+# query API giving the simulated camera's read rate (PrometheusScrapes), the bearer token (Token).
+foreach(suite Scrape PrometheusScrapes Token)
+  add_test(NAME e2e.Metrics.${suite}
+    COMMAND ${FIMA_SYSTEM_PYTHON3} ${CMAKE_CURRENT_SOURCE_DIR}/e2e/metrics_e2e.py --fima $<TARGET_FILE:fima> ${suite})
+  set_tests_properties(e2e.Metrics.${suite} PROPERTIES TIMEOUT 120 LABELS "e2e;metrics")
+endforeach()
+
 # End-to-end in a real browser: Debian's chromium driven by playwright-core (npm ci from the
 # committed package-lock.json into the build tree) against `fima serve` on the simulated camera
 # (tests/e2e/web). Screenshots stay in the build tree (web-e2e-artifacts/). Without node, npm or
@@ -196,9 +256,15 @@ add_executable(fima_board_views support/board_views_tool.cpp)
 target_include_directories(fima_board_views PRIVATE ${PROJECT_SOURCE_DIR})
 target_link_libraries(fima_board_views PRIVATE fima::core fima_compile_options GTest::gtest opencv_imgcodecs)
 set(FIMA_WEB_E2E_DIR ${CMAKE_CURRENT_BINARY_DIR}/web-e2e)
-foreach(f package.json package-lock.json web_e2e.mjs)
+# The browser tests: web_e2e.mjs (e2e.WebBrowser) and each other *_e2e.mjs beside it, one ctest each
+# (e2e.WebBrowser.<Name> for <name>_e2e.mjs), over the shared harness.mjs.
+file(GLOB FIMA_WEB_E2E_FLOWS RELATIVE ${CMAKE_CURRENT_SOURCE_DIR}/e2e/web CONFIGURE_DEPENDS
+     ${CMAKE_CURRENT_SOURCE_DIR}/e2e/web/*_e2e.mjs)
+list(SORT FIMA_WEB_E2E_FLOWS)
+foreach(f package.json package-lock.json web_e2e.mjs harness.mjs ${FIMA_WEB_E2E_FLOWS})
   configure_file(e2e/web/${f} ${FIMA_WEB_E2E_DIR}/${f} COPYONLY)
 endforeach()
+list(REMOVE_ITEM FIMA_WEB_E2E_FLOWS web_e2e.mjs)
 find_program(FIMA_NODE node)
 find_program(FIMA_NPM npm)
 find_program(FIMA_CHROMIUM chromium PATHS /usr/bin)
@@ -210,6 +276,18 @@ if(FIMA_NODE AND FIMA_NPM AND FIMA_CHROMIUM)
             --board-views $<TARGET_FILE:fima_board_views> --chromium ${FIMA_CHROMIUM}
             --artifacts ${CMAKE_BINARY_DIR}/web-e2e-artifacts)
   set_tests_properties(e2e.WebBrowser PROPERTIES FIXTURES_REQUIRED fima_web_npm LABELS "e2e;browser" TIMEOUT 300)
+  foreach(f ${FIMA_WEB_E2E_FLOWS})
+    string(REGEX REPLACE "_e2e\\.mjs$" "" flow ${f})
+    string(SUBSTRING ${flow} 0 1 first)
+    string(TOUPPER ${first} first)
+    string(SUBSTRING ${flow} 1 -1 rest)
+    set(flow ${first}${rest})
+    add_test(NAME e2e.WebBrowser.${flow}
+      COMMAND ${FIMA_NODE} ${FIMA_WEB_E2E_DIR}/${f} --fima $<TARGET_FILE:fima>
+              --board-views $<TARGET_FILE:fima_board_views> --chromium ${FIMA_CHROMIUM}
+              --artifacts ${CMAKE_BINARY_DIR}/web-e2e-artifacts)
+    set_tests_properties(e2e.WebBrowser.${flow} PROPERTIES FIXTURES_REQUIRED fima_web_npm LABELS "e2e;browser" TIMEOUT 300)
+  endforeach()
 else()
   add_test(NAME e2e.WebBrowser COMMAND sh -c
     "echo 'e2e.WebBrowser: node, npm or chromium is missing (found: node=${FIMA_NODE} npm=${FIMA_NPM} chromium=${FIMA_CHROMIUM}): run packaging/install-deps.sh' >&2; exit 1")

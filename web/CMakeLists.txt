@@ -11,7 +11,8 @@ add_custom_command(OUTPUT ${FIMA_WEB_ASSETS_CPP}
   DEPENDS ${FIMA_WEB_ASSET_PATHS} ${PROJECT_SOURCE_DIR}/cmake/EmbedFiles.cmake
   COMMENT "Embedding the web UI's pages" VERBATIM)
 
-find_package(OpenSSL REQUIRED) # PBKDF2, the CSPRNG and SHA-256 (libssl-dev)
+find_package(fmt REQUIRED) # libfmt-dev (spdlog's): the settings API's messages
+find_package(OpenSSL REQUIRED) # PBKDF2, the CSPRNG and SHA-256; TLS on the web port (libssl-dev)
 add_library(fima_web
   api/access.cpp
   api/api_context.cpp
@@ -21,6 +22,8 @@ add_library(fima_web
   api/camera.cpp
   api/events.cpp
   api/markers.cpp
+  api/metrics.cpp
+  api/no_reads.cpp
   api/settings.cpp
   api/status.cpp
   authenticator.cpp
@@ -28,9 +31,14 @@ add_library(fima_web
   http_message.cpp
   http_server.cpp
   live_view.cpp
+  metrics_exposition.cpp
   password_hash.cpp
+  read_rate.cpp
+  reader_metrics.cpp
   router.cpp
+  running_settings.cpp
   static_assets.cpp
+  tls_certificate.cpp
   web_api.cpp
   ${FIMA_WEB_ASSETS_CPP}
 )
@@ -38,4 +46,5 @@ add_library(fima::web ALIAS fima_web)
 target_include_directories(fima_web PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(fima_web
   PUBLIC fima::server Boost::headers nlohmann_json::nlohmann_json
-  PRIVATE fima::core fima_compile_options OpenSSL::Crypto opencv_imgcodecs opencv_imgproc)
+  PRIVATE fima::core fima_compile_options OpenSSL::SSL OpenSSL::Crypto opencv_imgcodecs opencv_imgproc
+          fmt::fmt)

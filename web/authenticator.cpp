@@ -66,7 +66,8 @@ Status Authenticator::checkPassword(std::string_view password) const {
     return Done{};
 }
 
-Expected<LoginGrant> Authenticator::grant(const std::string& user, server::UserRole role) {
+Expected<LoginGrant> Authenticator::grant(const std::string& user, server::UserRole role, std::string_view client,
+                                          std::string_view user_agent) {
     LoginGrant g;
     g.session_token = randomToken();
     g.principal.user = user;
@@ -75,8 +76,10 @@ Expected<LoginGrant> Authenticator::grant(const std::string& user, server::UserR
     g.principal.token_hash = sha256Hex(g.session_token);
     const std::int64_t now = sessionNowMs();
     const auto lifetime_ms = std::chrono::duration_cast<std::chrono::milliseconds>(options_.session_lifetime).count();
-    if (auto s = store_.addSession({g.principal.token_hash, user, g.principal.csrf_token, now, now + lifetime_ms}); !s)
-        return s.error();
+    server::SessionRecord session{g.principal.token_hash, user, g.principal.csrf_token, now, now + lifetime_ms};
+    session.client = std::string(client);
+    session.user_agent = std::string(user_agent);
+    if (auto s = store_.addSession(session); !s) return s.error();
     // Expired sessions go now and then; a failure here changes nothing for this login.
     static_cast<void>(store_.pruneSessions(now));
     return g;
@@ -84,7 +87,7 @@ Expected<LoginGrant> Authenticator::grant(const std::string& user, server::UserR
 
 std::variant<LoginGrant, LoginRefusal> Authenticator::setup(std::string_view user, std::string_view password,
                                                             std::string_view code, std::string_view client,
-                                                            Clock::time_point now) {
+                                                            Clock::time_point now, std::string_view user_agent) {
     const std::string client_key = "client:" + std::string(client);
     {
         const std::lock_guard lock(mutex_);
@@ -115,7 +118,7 @@ std::variant<LoginGrant, LoginRefusal> Authenticator::setup(std::string_view use
         setup_code_.clear();
         failures_.erase(client_key);
     }
-    auto g = grant(record.name, record.role);
+    auto g = grant(record.name, record.role, client, user_agent);
     if (!g) return LoginRefusal{http::status::internal_server_error, "the store failed; see the event log", 0};
     return std::move(*g);
 }
@@ -189,11 +192,12 @@ std::variant<server::UserRecord, LoginRefusal> Authenticator::checkCredentials(s
 }
 
 std::variant<LoginGrant, LoginRefusal> Authenticator::login(std::string_view user, std::string_view password,
-                                                            std::string_view client, Clock::time_point now) {
+                                                            std::string_view client, Clock::time_point now,
+                                                            std::string_view user_agent) {
     auto checked = checkCredentials(user, password, client, now);
     if (auto* refusal = std::get_if<LoginRefusal>(&checked)) return *refusal;
     const auto& record = std::get<server::UserRecord>(checked);
-    auto g = grant(record.name, record.role);
+    auto g = grant(record.name, record.role, client, user_agent);
     if (!g) return LoginRefusal{http::status::internal_server_error, "the store failed; see the event log", 0};
     return std::move(*g);
 }
@@ -218,7 +222,12 @@ std::optional<Principal> Authenticator::authenticate(const Request& request) con
         static_cast<void>(store_.deleteSession(hash));
         return std::nullopt;
     }
-    return Principal{(*found)->first.user_name, (*found)->second, (*found)->first.csrf_token, hash};
+    const server::SessionRecord& session = (*found)->first;
+    if (now - session.last_seen_ms >= kLastSeenResolution) {
+        // A store that cannot write keeps the older time: the session is still good.
+        static_cast<void>(store_.touchSession(hash, now));
+    }
+    return Principal{session.user_name, (*found)->second, session.csrf_token, hash, session.id};
 }
 
 void Authenticator::logout(const Principal& principal) {

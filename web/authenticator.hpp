@@ -64,7 +64,8 @@ struct Principal {
     std::string user;
     server::UserRole role = server::UserRole::Viewer;
     std::string csrf_token;
-    std::string token_hash;
+    std::string token_hash; // the store's key of the session; never in an answer
+    std::string session_id; // what names the session in answers (server::SessionRecord::id)
 };
 
 // A successful login or first-run setup: the cookies to set and who is now logged in.
@@ -94,12 +95,14 @@ class Authenticator {
     // Creates the first admin and logs it in, given the setup code (subject to the back-off of
     // `client`, as a login). Refusals: accounts exist already (409), a wrong code (403), a bad
     // name or password (400), the store refusing (500).
+    // `user_agent` (the request's User-Agent) is kept with the session for its list, as `client` is.
     [[nodiscard]] std::variant<LoginGrant, LoginRefusal> setup(std::string_view user, std::string_view password,
                                                                std::string_view code, std::string_view client,
-                                                               Clock::time_point now);
+                                                               Clock::time_point now, std::string_view user_agent = {});
     // Checks the password, subject to the back-off for `client` (its address) and `user`.
     [[nodiscard]] std::variant<LoginGrant, LoginRefusal> login(std::string_view user, std::string_view password,
-                                                               std::string_view client, Clock::time_point now);
+                                                               std::string_view client, Clock::time_point now,
+                                                               std::string_view user_agent = {});
     // The same check without a session granted (a user changing their own password proves the
     // current one): nothing on success; the refusals of login(), under the same back-off.
     [[nodiscard]] std::optional<LoginRefusal> verify(std::string_view user, std::string_view password,
@@ -107,8 +110,11 @@ class Authenticator {
     // The session the request's cookie names, if it is valid and not expired. Expiry is judged on
     // sessionNowMs(), so that a step of the system clock neither ends nor stretches a session; a
     // stored session that would last longer than session_lifetime from now (written while the
-    // clock was behind) is refused and deleted.
+    // clock was behind) is refused and deleted. The session's last use is noted in the store when
+    // the one noted is kLastSeenResolution old or older: a write a minute per active session, not
+    // one per request.
     [[nodiscard]] std::optional<Principal> authenticate(const Request& request) const;
+    static constexpr std::int64_t kLastSeenResolution = 60'000; // ms
     // Ends the session.
     void logout(const Principal& principal);
     // Adds a user (an admin's action). Errors: as Store::addUser, a bad password.
@@ -134,7 +140,8 @@ class Authenticator {
     // login() and verify(): the user's record, or the refusal.
     [[nodiscard]] std::variant<server::UserRecord, LoginRefusal>
     checkCredentials(std::string_view user, std::string_view password, std::string_view client, Clock::time_point now);
-    [[nodiscard]] Expected<LoginGrant> grant(const std::string& user, server::UserRole role);
+    [[nodiscard]] Expected<LoginGrant> grant(const std::string& user, server::UserRole role, std::string_view client,
+                                             std::string_view user_agent);
     // The 429 for a client or (user, client) pair that is blocked now, else null. Caller holds mutex_.
     [[nodiscard]] std::optional<LoginRefusal> blockedLocked(const std::string& client_key, const std::string& user_key,
                                                             Clock::time_point now) const;

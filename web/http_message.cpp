@@ -1,5 +1,8 @@
 #include "web/http_message.hpp"
 
+#include <algorithm>
+#include <cctype>
+
 #include <boost/beast/http/field.hpp>
 
 namespace fima::web {
@@ -88,6 +91,20 @@ std::string cookieValue(const Request& request, std::string_view name) {
         }
     }
     return {};
+}
+
+std::string_view trimOws(std::string_view v) {
+    while (!v.empty() && (v.front() == ' ' || v.front() == '\t'))
+        v.remove_prefix(1);
+    while (!v.empty() && (v.back() == ' ' || v.back() == '\t'))
+        v.remove_suffix(1);
+    return v;
+}
+
+bool equalsFolded(std::string_view a, std::string_view b) {
+    return a.size() == b.size() && std::equal(a.begin(), a.end(), b.begin(), [](char x, char y) {
+               return std::tolower(static_cast<unsigned char>(x)) == std::tolower(static_cast<unsigned char>(y));
+           });
 }
 
 } // namespace fima::web

@@ -31,5 +31,9 @@ using Response = http::response<http::string_body>;
 [[nodiscard]] std::optional<std::map<std::string, std::string, std::less<>>> parseQuery(std::string_view query);
 // The value of cookie `name` in the request's Cookie headers, or empty.
 [[nodiscard]] std::string cookieValue(const Request& request, std::string_view name);
+// `v` without the spaces and tabs at its ends (HTTP's optional whitespace around a header value).
+[[nodiscard]] std::string_view trimOws(std::string_view v);
+// Whether `a` and `b` are equal but for ASCII case (header tokens, host names, auth schemes).
+[[nodiscard]] bool equalsFolded(std::string_view a, std::string_view b);
 
 } // namespace fima::web

@@ -15,8 +15,12 @@
 #include <boost/asio/strand.hpp>
 #include <boost/asio/thread_pool.hpp>
 #include <boost/beast/core.hpp>
+#include <boost/beast/core/detect_ssl.hpp>
 #include <boost/beast/http.hpp>
+#include <boost/beast/ssl.hpp>
 #include <boost/beast/websocket.hpp>
+
+#include "web/http_message.hpp"
 
 namespace fima::web {
 
@@ -26,6 +30,11 @@ namespace websocket = beast::websocket;
 using tcp = asio::ip::tcp;
 
 namespace detail {
+
+using PlainStream = beast::tcp_stream;
+using TlsStream = beast::ssl_stream<beast::tcp_stream>;
+template <typename Stream>
+constexpr bool kOverTls = std::is_same_v<Stream, TlsStream>;
 
 // The reader's own loopback address: a TLS proxy on the reader itself (docs/security.md) connects
 // from there for every client it serves, and limits its clients itself. Other loopback addresses
@@ -124,8 +133,10 @@ struct HttpServerState : std::enable_shared_from_this<HttpServerState> {
 
     std::atomic<std::uint64_t> connections{0}, refused{0}, requests{0}, too_large{0}, rejected{0}, timeouts{0};
     std::atomic<std::uint64_t> frames_sent{0}, frames_dropped{0};
-    std::atomic<std::size_t> active{0}, viewers{0}; // changed under mutex, read without
-    std::atomic<std::size_t> body_reserved{0};      // of body_budget
+    std::atomic<std::uint64_t> tls_failed{0}, redirected{0}; // HTTPS: failed handshakes, plain requests redirected
+    std::atomic<unsigned short> port{0};                     // the bound port (the redirects name it)
+    std::atomic<std::size_t> active{0}, viewers{0};          // changed under mutex, read without
+    std::atomic<std::size_t> body_reserved{0};               // of body_budget
 };
 
 // A connection's place in max_connections and max_per_address, from admission to its end (an
@@ -238,20 +249,72 @@ Answer answerRequest(const Router& router, const Request& req, const std::string
     return a;
 }
 
-// Every response, just before it is written.
-void finishResponse(Response& res, bool close, bool prepare) {
+// Whether a Set-Cookie value has the Secure attribute already.
+bool hasSecureAttribute(std::string_view cookie) {
+    for (std::size_t at = cookie.find(';'); at != std::string_view::npos; at = cookie.find(';', at + 1)) {
+        std::string_view attribute = cookie.substr(at + 1);
+        attribute = attribute.substr(0, attribute.find(';'));
+        while (!attribute.empty() && attribute.front() == ' ')
+            attribute.remove_prefix(1);
+        while (!attribute.empty() && attribute.back() == ' ')
+            attribute.remove_suffix(1);
+        if (attribute.size() == 6 && std::equal(attribute.begin(), attribute.end(), "secure", [](char a, char b) {
+                return std::tolower(static_cast<unsigned char>(a)) == b;
+            }))
+            return true;
+    }
+    return false;
+}
+
+// A response over TLS: the browser is to come back by HTTPS only for a year (HSTS; it ignores the
+// header over plain HTTP, so it is sent only here), and its cookies never go out in clear text
+// (Secure): handlers set cookies without knowing the transport, the session adds what it implies.
+void overTls(Response& res) {
+    res.set("Strict-Transport-Security", "max-age=31536000");
+    std::vector<std::string> cookies;
+    for (auto [it, end] = res.equal_range(http::field::set_cookie); it != end; ++it) {
+        std::string c(it->value());
+        if (!hasSecureAttribute(c)) c += "; Secure";
+        cookies.push_back(std::move(c));
+    }
+    if (cookies.empty()) return;
+    res.erase(http::field::set_cookie);
+    for (auto& c : cookies)
+        res.insert(http::field::set_cookie, c);
+}
+
+// Every response, just before it is written; `tls`: it goes over TLS.
+void finishResponse(Response& res, bool close, bool prepare, bool tls = false) {
     secure(res);
+    if (tls) overTls(res);
     if (close) res.keep_alive(false);
     if (prepare) res.prepare_payload();
 }
 
-// One WebSocket viewer of the live view, on the strand of the HTTP session it came from.
-class WebSocketSession : public LiveViewer, public Closable, public std::enable_shared_from_this<WebSocketSession> {
+// What a live view's target asks for (its camera, size, rate and region: parseLiveViewQuery), or
+// the 400 that refuses it before the upgrade.
+std::variant<LiveViewRequest, Response> liveViewRequest(std::string_view target, std::size_t cameras) {
+    const auto q = target.find('?');
+    const auto query = parseQuery(q == std::string_view::npos ? std::string_view{} : target.substr(q + 1));
+    if (!query) return errorResponse(http::status::bad_request, "malformed query");
+    auto asked = parseLiveViewQuery(*query, cameras);
+    if (!asked) return errorResponse(http::status::bad_request, asked.error().message);
+    return *asked;
+}
+
+// One WebSocket viewer of the live view, on the strand of the HTTP session it came from, over
+// that session's stream (TCP, or TLS: wss).
+template <typename Stream>
+class WebSocketSession : public LiveViewer,
+                         public Closable,
+                         public std::enable_shared_from_this<WebSocketSession<Stream>> {
   public:
     // Admitted already: `slot` its connection's, `session` the login session it counts against.
-    WebSocketSession(tcp::socket&& socket, std::shared_ptr<HttpServerState> state, std::unique_ptr<ConnectionSlot> slot,
-                     std::string session)
-        : ws_(std::move(socket)), state_(std::move(state)), slot_(std::move(slot)), session_(std::move(session)) {}
+    // `request`: the camera it watches, at what size, rate and region (checked: liveViewRequest).
+    WebSocketSession(Stream&& stream, std::shared_ptr<HttpServerState> state, std::unique_ptr<ConnectionSlot> slot,
+                     std::string session, LiveViewRequest request)
+        : ws_(std::move(stream)), state_(std::move(state)), slot_(std::move(slot)), session_(std::move(session)),
+          request_(request) {}
     ~WebSocketSession() override { state_->releaseViewer(session_); }
     WebSocketSession(const WebSocketSession&) = delete;
     WebSocketSession& operator=(const WebSocketSession&) = delete;
@@ -269,7 +332,7 @@ class WebSocketSession : public LiveViewer, public Closable, public std::enable_
         ws_.binary(true);
         ws_.set_option(websocket::stream_base::decorator(
             [](websocket::response_type& res) { res.set(http::field::server, "fima-reader"); }));
-        ws_.async_accept(request, beast::bind_front_handler(&WebSocketSession::onAccept, shared_from_this()));
+        ws_.async_accept(request, beast::bind_front_handler(&WebSocketSession::onAccept, this->shared_from_this()));
     }
 
     // From the live view's thread: queue (dropping the oldest when full) and wake the writer, unless
@@ -285,11 +348,12 @@ class WebSocketSession : public LiveViewer, public Closable, public std::enable_
             queue_.push_back(std::move(message));
             if (!startWritingLocked()) return;
         }
-        asio::post(ws_.get_executor(), beast::bind_front_handler(&WebSocketSession::writeNext, shared_from_this()));
+        asio::post(ws_.get_executor(),
+                   beast::bind_front_handler(&WebSocketSession::writeNext, this->shared_from_this()));
     }
 
     void close() override {
-        asio::post(ws_.get_executor(), [self = shared_from_this()] {
+        asio::post(ws_.get_executor(), [self = this->shared_from_this()] {
             beast::error_code ec;
             beast::get_lowest_layer(self->ws_).socket().close(ec);
         });
@@ -303,14 +367,16 @@ class WebSocketSession : public LiveViewer, public Closable, public std::enable_
             open_ = true;
             if (startWritingLocked()) {
                 asio::post(ws_.get_executor(),
-                           beast::bind_front_handler(&WebSocketSession::writeNext, shared_from_this()));
+                           beast::bind_front_handler(&WebSocketSession::writeNext, this->shared_from_this()));
             }
         }
-        if (state_->live) state_->live->addViewer(shared_from_this());
+        if (state_->live) state_->live->addViewer(this->shared_from_this(), request_);
         read();
     }
 
-    void read() { ws_.async_read(buffer_, beast::bind_front_handler(&WebSocketSession::onRead, shared_from_this())); }
+    void read() {
+        ws_.async_read(buffer_, beast::bind_front_handler(&WebSocketSession::onRead, this->shared_from_this()));
+    }
 
     void onRead(beast::error_code ec, std::size_t) {
         if (ec) {
@@ -361,7 +427,7 @@ class WebSocketSession : public LiveViewer, public Closable, public std::enable_
         }
         current_ = std::move(next);
         ws_.async_write(asio::buffer(*current_),
-                        beast::bind_front_handler(&WebSocketSession::onWrite, shared_from_this()));
+                        beast::bind_front_handler(&WebSocketSession::onWrite, this->shared_from_this()));
     }
 
     void onWrite(beast::error_code ec, std::size_t) {
@@ -377,10 +443,11 @@ class WebSocketSession : public LiveViewer, public Closable, public std::enable_
         writeNext();
     }
 
-    websocket::stream<beast::tcp_stream> ws_;
+    websocket::stream<Stream> ws_;
     std::shared_ptr<HttpServerState> state_;
     std::unique_ptr<ConnectionSlot> slot_;
     std::string session_;
+    const LiveViewRequest request_;
     beast::flat_buffer buffer_;
     std::shared_ptr<const std::string> current_; // being written (strand only)
     std::mutex mutex_;                           // guards the fields below (deliver runs off the strand)
@@ -391,13 +458,26 @@ class WebSocketSession : public LiveViewer, public Closable, public std::enable_
     bool closed_ = false;
 };
 
-class HttpSession : public Closable, public std::enable_shared_from_this<HttpSession> {
+// What an HTTP session does with each request: serve it, or (plain HTTP on a port that serves
+// HTTPS) only redirect it to HTTPS.
+enum class SessionRole { Serve, RedirectToHttps };
+
+// One connection's HTTP/1.1 requests, over TCP or TLS (its handshake first, from the bytes the
+// TlsDetector read already).
+template <typename Stream>
+class HttpSession : public Closable, public std::enable_shared_from_this<HttpSession<Stream>> {
   public:
     // `slot`: its admission; null with `refusal` (why it was not admitted) to answer 503 and close.
     HttpSession(tcp::socket&& socket, std::shared_ptr<HttpServerState> state, ConnectionInfo where,
                 std::unique_ptr<ConnectionSlot> slot, std::string refusal)
         : stream_(std::move(socket)), state_(std::move(state)), where_(std::move(where)), slot_(std::move(slot)),
           refusal_(std::move(refusal)) {}
+    // From a TlsDetector: `stream` with the deadline of its first header (or handshake) running
+    // already, `buffer` the bytes read from it so far.
+    HttpSession(Stream&& stream, beast::flat_buffer&& buffer, std::shared_ptr<HttpServerState> state,
+                ConnectionInfo where, std::unique_ptr<ConnectionSlot> slot, SessionRole role)
+        : stream_(std::move(stream)), state_(std::move(state)), where_(std::move(where)), slot_(std::move(slot)),
+          buffer_(std::move(buffer)), role_(role), deadline_running_(true) {}
     HttpSession(const HttpSession&) = delete;
     HttpSession& operator=(const HttpSession&) = delete;
     HttpSession(HttpSession&&) = delete;
@@ -405,13 +485,14 @@ class HttpSession : public Closable, public std::enable_shared_from_this<HttpSes
 
     void run() {
         // Onto the session's strand before touching the stream.
-        asio::dispatch(stream_.get_executor(), beast::bind_front_handler(&HttpSession::start, shared_from_this()));
+        asio::dispatch(stream_.get_executor(),
+                       beast::bind_front_handler(&HttpSession<Stream>::start, this->shared_from_this()));
     }
 
     void close() override {
-        asio::post(stream_.get_executor(), [self = shared_from_this()] {
+        asio::post(stream_.get_executor(), [self = this->shared_from_this()] {
             beast::error_code ec;
-            self->stream_.socket().close(ec);
+            if (!self->released_) beast::get_lowest_layer(self->stream_).socket().close(ec);
         });
     }
 
@@ -423,7 +504,25 @@ class HttpSession : public Closable, public std::enable_shared_from_this<HttpSes
             send(std::move(res), true);
             return;
         }
-        readHeader();
+        if constexpr (kOverTls<Stream>) {
+            // Within the deadline the connection began with (header_timeout): a client that opens
+            // the connection and never completes a handshake is closed then, its slot free.
+            stream_.async_handshake(asio::ssl::stream_base::server, buffer_.data(),
+                                    // The default argument: Boost 1.81's ssl_stream checks the
+                                    // handler against void(error_code), then calls it with the
+                                    // bytes used too.
+                                    [self = this->shared_from_this()](beast::error_code ec, std::size_t used = 0) {
+                                        if (ec) {
+                                            self->state_->tls_failed += 1;
+                                            if (ec == beast::error::timeout) self->state_->timeouts += 1;
+                                            return self->closeSocket();
+                                        }
+                                        self->buffer_.consume(used);
+                                        self->readHeader();
+                                    });
+        } else {
+            readHeader();
+        }
     }
 
     void readHeader() {
@@ -432,14 +531,23 @@ class HttpSession : public Closable, public std::enable_shared_from_this<HttpSes
         // No body limit while the header is read (Beast's default, 1 MiB, would refuse a longer
         // Content-Length there): the route's limit is set once the header says which route.
         parser_->body_limit(boost::none);
-        stream_.expires_after(state_->options.header_timeout);
+        // The first header's deadline runs from the connection, through the TLS detection and
+        // handshake; every later one's from the end of the previous response.
+        if (!std::exchange(deadline_running_, false))
+            beast::get_lowest_layer(stream_).expires_after(state_->options.header_timeout);
         http::async_read_header(stream_, buffer_, *parser_,
-                                beast::bind_front_handler(&HttpSession::onHeader, shared_from_this()));
+                                beast::bind_front_handler(&HttpSession<Stream>::onHeader, this->shared_from_this()));
     }
 
     void onHeader(beast::error_code ec, std::size_t) {
         if (ec == http::error::end_of_stream) return shutdown();
         if (ec) return fail(ec);
+        if (role_ == SessionRole::RedirectToHttps) {
+            // Its Host checked before it is echoed (never an arbitrary one); the body is not read.
+            Response res = httpsRedirect(parser_->get(), where_, state_->options.host_names, state_->port);
+            (res.result() == http::status::permanent_redirect ? state_->redirected : state_->rejected) += 1;
+            return send(std::move(res), true);
+        }
         std::size_t limit = kDefaultBodyLimit;
         bool too_large = false;
         if (auto refusal =
@@ -460,9 +568,9 @@ class HttpSession : public Closable, public std::enable_shared_from_this<HttpSes
             body_share_ = std::make_shared<BodyShare>(state_, share);
         }
         parser_->body_limit(limit);
-        stream_.expires_after(state_->options.read_timeout);
+        beast::get_lowest_layer(stream_).expires_after(state_->options.read_timeout);
         http::async_read(stream_, buffer_, *parser_,
-                         beast::bind_front_handler(&HttpSession::onRead, shared_from_this()));
+                         beast::bind_front_handler(&HttpSession<Stream>::onRead, this->shared_from_this()));
     }
 
     void onRead(beast::error_code ec, std::size_t) {
@@ -475,7 +583,7 @@ class HttpSession : public Closable, public std::enable_shared_from_this<HttpSes
         Request req = parser_->release();
         if (websocket::is_upgrade(req)) return upgrade(req);
         // The handler runs on the worker pool; its response comes back to this strand.
-        asio::post(state_->pool, [self = shared_from_this(), req = std::move(req), share = std::move(share),
+        asio::post(state_->pool, [self = this->shared_from_this(), req = std::move(req), share = std::move(share),
                                   who = std::move(principal_)]() mutable {
             Answer a = answerRequest(self->state_->router, req, self->where_.client, who);
             share.reset();
@@ -488,27 +596,33 @@ class HttpSession : public Closable, public std::enable_shared_from_this<HttpSes
         if (state_->live == nullptr) return send(errorResponse(http::status::not_found, "no live view here"), true);
         auto decision = state_->router.authorizeUpgrade(req);
         if (auto* refusal = std::get_if<Response>(&decision)) return send(std::move(*refusal), true);
+        auto asked = liveViewRequest(req.target(), state_->live->cameraCount());
+        if (auto* refusal = std::get_if<Response>(&asked)) return send(std::move(*refusal), true);
         const std::string session = std::get<Principal>(decision).token_hash;
         if (auto refusal = state_->admitViewer(session)) return send(std::move(*refusal), true);
-        stream_.expires_never(); // the WebSocket keeps its own timeouts
-        auto ws = std::make_shared<WebSocketSession>(stream_.release_socket(), state_, std::move(slot_), session);
+        beast::get_lowest_layer(stream_).expires_never(); // the WebSocket keeps its own timeouts
+        released_ = true;                                 // the stream is the WebSocket's from here
+        auto ws = std::make_shared<WebSocketSession<Stream>>(std::move(stream_), state_, std::move(slot_), session,
+                                                             std::get<LiveViewRequest>(std::move(asked)));
         state_->track(ws);
         ws->run(req);
     }
 
     void send(Response res, bool close, bool prepare = true) {
         state_->requests += 1;
-        finishResponse(res, close, prepare);
+        finishResponse(res, close, prepare, kOverTls<Stream>);
         response_ = std::make_shared<Response>(std::move(res));
         // A refused connection holds no slot, but its answer gets only a short while to leave.
-        stream_.expires_after(slot_ ? state_->options.write_timeout
-                                    : std::min(state_->options.write_timeout, std::chrono::milliseconds(2000)));
-        http::async_write(stream_, *response_, [self = shared_from_this(), close](beast::error_code ec, std::size_t) {
-            self->response_.reset();
-            if (ec) return self->fail(ec);
-            if (close) return self->shutdown();
-            self->readHeader();
-        });
+        beast::get_lowest_layer(stream_).expires_after(
+            slot_ ? state_->options.write_timeout
+                  : std::min(state_->options.write_timeout, std::chrono::milliseconds(2000)));
+        http::async_write(stream_, *response_,
+                          [self = this->shared_from_this(), close](beast::error_code ec, std::size_t) {
+                              self->response_.reset();
+                              if (ec) return self->fail(ec);
+                              if (close) return self->shutdown();
+                              self->readHeader();
+                          });
     }
 
     void fail(beast::error_code ec) {
@@ -522,12 +636,24 @@ class HttpSession : public Closable, public std::enable_shared_from_this<HttpSes
     }
 
     void shutdown() {
-        beast::error_code ec;
-        stream_.socket().shutdown(tcp::socket::shutdown_send, ec);
-        stream_.socket().close(ec);
+        if constexpr (kOverTls<Stream>) {
+            // TLS's close_notify, within a short while (a peer that does not answer it is closed
+            // all the same), so the client can tell the end from a truncation.
+            beast::get_lowest_layer(stream_).expires_after(std::chrono::milliseconds(1000));
+            stream_.async_shutdown([self = this->shared_from_this()](beast::error_code) { self->closeSocket(); });
+        } else {
+            beast::error_code ec;
+            stream_.socket().shutdown(tcp::socket::shutdown_send, ec);
+            closeSocket();
+        }
     }
 
-    beast::tcp_stream stream_;
+    void closeSocket() {
+        beast::error_code ec;
+        beast::get_lowest_layer(stream_).socket().close(ec);
+    }
+
+    Stream stream_;
     std::shared_ptr<HttpServerState> state_;
     const ConnectionInfo where_;
     std::unique_ptr<ConnectionSlot> slot_; // null: refused at admission (or handed to a WebSocket)
@@ -537,6 +663,65 @@ class HttpSession : public Closable, public std::enable_shared_from_this<HttpSes
     std::shared_ptr<BodyShare> body_share_; // of the request being read
     std::optional<Principal> principal_;    // its session, from its header
     std::shared_ptr<Response> response_;    // being written
+    SessionRole role_ = SessionRole::Serve;
+    bool deadline_running_ = false; // the first header's deadline was set before this session
+    bool released_ = false;         // stream_ was moved to a WebSocketSession (strand only)
+};
+
+// A new connection to a port that serves HTTPS, until its first bytes say what it speaks: a TLS
+// ClientHello (its first byte 0x16) goes on as an HTTPS session, anything else as a plain one that
+// only redirects to HTTPS (or refuses what does not parse). Within header_timeout of the connection,
+// like every first header: a client that sends nothing is closed then.
+class TlsDetector : public Closable, public std::enable_shared_from_this<TlsDetector> {
+  public:
+    TlsDetector(tcp::socket&& socket, std::shared_ptr<HttpServerState> state, ConnectionInfo where,
+                std::unique_ptr<ConnectionSlot> slot)
+        : stream_(std::move(socket)), state_(std::move(state)), where_(std::move(where)), slot_(std::move(slot)) {}
+
+    void run() {
+        asio::dispatch(stream_.get_executor(), [self = shared_from_this()] {
+            self->stream_.expires_after(self->state_->options.header_timeout);
+            beast::async_detect_ssl(self->stream_, self->buffer_,
+                                    beast::bind_front_handler(&TlsDetector::onDetect, self));
+        });
+    }
+
+    void close() override {
+        asio::post(stream_.get_executor(), [self = shared_from_this()] {
+            beast::error_code ec;
+            if (!self->released_) self->stream_.socket().close(ec);
+        });
+    }
+
+  private:
+    void onDetect(beast::error_code ec, bool tls) {
+        if (ec) {
+            if (ec == beast::error::timeout) state_->timeouts += 1;
+            beast::error_code ignored;
+            stream_.socket().close(ignored);
+            return;
+        }
+        released_ = true;
+        if (tls) {
+            auto session = std::make_shared<HttpSession<TlsStream>>(TlsStream(std::move(stream_), *state_->options.tls),
+                                                                    std::move(buffer_), state_, where_,
+                                                                    std::move(slot_), SessionRole::Serve);
+            state_->track(session);
+            session->run();
+        } else {
+            auto session = std::make_shared<HttpSession<PlainStream>>(
+                std::move(stream_), std::move(buffer_), state_, where_, std::move(slot_), SessionRole::RedirectToHttps);
+            state_->track(session);
+            session->run();
+        }
+    }
+
+    PlainStream stream_;
+    std::shared_ptr<HttpServerState> state_;
+    const ConnectionInfo where_;
+    std::unique_ptr<ConnectionSlot> slot_;
+    beast::flat_buffer buffer_;
+    bool released_ = false; // stream_ went on to an HttpSession (strand only)
 };
 
 ConnectionInfo connectionInfo(const tcp::socket& socket) {
@@ -575,10 +760,21 @@ void HttpServerState::accept() {
         } else {
             slot = std::make_unique<ConnectionSlot>(self, where.client);
         }
-        auto session = std::make_shared<HttpSession>(std::move(socket), self, std::move(where), std::move(slot),
-                                                     std::move(refusal));
-        self->track(session);
-        session->run();
+        if (self->options.tls && !slot) {
+            // A 503 in clear text would be noise to a TLS client, and a handshake to say it costs
+            // the CPU the refusal saves: the connection is closed at once.
+            beast::error_code ignored;
+            socket.close(ignored);
+        } else if (self->options.tls) {
+            auto detector = std::make_shared<TlsDetector>(std::move(socket), self, std::move(where), std::move(slot));
+            self->track(detector);
+            detector->run();
+        } else {
+            auto session = std::make_shared<HttpSession<PlainStream>>(std::move(socket), self, std::move(where),
+                                                                      std::move(slot), std::move(refusal));
+            self->track(session);
+            session->run();
+        }
         self->accept();
     });
 }
@@ -586,20 +782,6 @@ void HttpServerState::accept() {
 } // namespace detail
 
 namespace {
-
-std::string_view trim(std::string_view v) {
-    while (!v.empty() && (v.front() == ' ' || v.front() == '\t'))
-        v.remove_prefix(1);
-    while (!v.empty() && (v.back() == ' ' || v.back() == '\t'))
-        v.remove_suffix(1);
-    return v;
-}
-
-bool equalsFolded(std::string_view a, std::string_view b) {
-    return a.size() == b.size() && std::equal(a.begin(), a.end(), b.begin(), [](char x, char y) {
-               return std::tolower(static_cast<unsigned char>(x)) == std::tolower(static_cast<unsigned char>(y));
-           });
-}
 
 // The name part of a Host header ("name", "name:port", "[v6]:port"); null when it is malformed.
 std::optional<std::string_view> hostName(std::string_view host) {
@@ -635,7 +817,7 @@ std::optional<Response> checkRequestHeader(const Request& header, const Connecti
     const auto te = header.equal_range(http::field::transfer_encoding);
     const auto te_count = std::distance(te.first, te.second);
     if (te_count > 0) {
-        if (te_count > 1 || !equalsFolded(trim(te.first->value()), "chunked"))
+        if (te_count > 1 || !equalsFolded(trimOws(te.first->value()), "chunked"))
             return badRequest("unsupported Transfer-Encoding (only 'chunked' is taken)");
         if (header.count(http::field::content_length) > 0)
             return badRequest("both Transfer-Encoding and Content-Length: the request's length is ambiguous");
@@ -643,7 +825,7 @@ std::optional<Response> checkRequestHeader(const Request& header, const Connecti
     // Host (RFC 9112 3.2): exactly one, naming this reader.
     const auto hosts = header.equal_range(http::field::host);
     if (std::distance(hosts.first, hosts.second) != 1) return badRequest("exactly one Host header is required");
-    const auto name = hostName(trim(hosts.first->value()));
+    const auto name = hostName(trimOws(hosts.first->value()));
     if (!name) return badRequest("malformed Host header");
     const bool known = equalsFolded(*name, where.local_address) ||
                        (where.local_is_loopback && equalsFolded(*name, "localhost")) ||
@@ -654,6 +836,22 @@ std::optional<Response> checkRequestHeader(const Request& header, const Connecti
                           "web.host_names)");
     }
     return std::nullopt;
+}
+
+Response httpsRedirect(const Request& header, const ConnectionInfo& where, const std::vector<std::string>& host_names,
+                       unsigned short port) {
+    if (auto refusal = checkRequestHeader(header, where, host_names)) return std::move(*refusal);
+    // The name as checked above (this reader's address or one of its names), the port this
+    // listener's, whatever port the Host said: nothing the client chose beyond that reaches Location.
+    const std::string_view name = *hostName(trimOws(header[http::field::host]));
+    const bool v6 = name.find(':') != std::string_view::npos;
+    std::string target(header.target());
+    if (target.empty() || target.front() != '/') target = "/"; // absolute-form or '*': to the start page
+    const std::string location = "https://" + std::string(v6 ? "[" : "") + std::string(name) + (v6 ? "]" : "") + ":" +
+                                 std::to_string(port) + target;
+    Response res = errorResponse(http::status::permanent_redirect, "this reader serves HTTPS: " + location);
+    res.set(http::field::location, location);
+    return res;
 }
 
 namespace {
@@ -680,8 +878,14 @@ beast::error_code feed(http::request_parser<http::string_body>& parser, std::str
 
 } // namespace
 
+std::variant<int, Response> liveViewCamera(std::string_view target, std::size_t cameras) {
+    auto asked = detail::liveViewRequest(target, cameras);
+    if (auto* refusal = std::get_if<Response>(&asked)) return std::move(*refusal);
+    return std::get<LiveViewRequest>(asked).camera;
+}
+
 std::vector<HttpExchange> answerBytes(const Router& router, std::string_view bytes, const HttpServerOptions& options,
-                                      bool live, const ConnectionInfo& where) {
+                                      bool live, const ConnectionInfo& where, std::size_t live_cameras) {
     std::vector<HttpExchange> out;
     const auto send = [&](Response res, bool close, bool prepare, bool head) {
         detail::finishResponse(res, close, prepare);
@@ -718,7 +922,12 @@ std::vector<HttpExchange> answerBytes(const Router& router, std::string_view byt
                 return out;
             }
             auto decision = router.authorizeUpgrade(req);
-            if (auto* refusal = std::get_if<Response>(&decision)) send(std::move(*refusal), true, true, false);
+            if (auto* refusal = std::get_if<Response>(&decision)) {
+                send(std::move(*refusal), true, true, false);
+            } else if (auto camera = liveViewCamera(req.target(), live_cameras);
+                       auto* bad = std::get_if<Response>(&camera)) {
+                send(std::move(*bad), true, true, false);
+            }
             return out; // refused, or a viewer from here on
         }
         auto a = detail::answerRequest(router, req, where.client, who);
@@ -756,6 +965,7 @@ Status HttpServer::start() {
     {
         const std::lock_guard lock(s.mutex);
         s.local = s.acceptor.local_endpoint(ec);
+        s.port = s.local.port();
     }
     asio::dispatch(s.acceptor.get_executor(), [state = state_] { state->accept(); });
     return Done{};
@@ -798,6 +1008,8 @@ HttpServerStats HttpServer::stats() const {
     out.frames_dropped = s.frames_dropped;
     out.active = s.active;
     out.viewers = s.viewers;
+    out.tls_failed = s.tls_failed;
+    out.redirected = s.redirected;
     return out;
 }
 

@@ -6,10 +6,15 @@
 //       Host) -> the route's access (Router::admit: session, CSRF, Origin) -> the route's body
 //       limit (413 past it) -> a share of body_budget (503 when the server holds that much
 //       already) -> read body (read_timeout)
-//       -> a WebSocket upgrade of a live route: WebSocketSession (same strand, same connection
-//          slot), a LiveView viewer (max_viewers overall, max_viewers_per_session)
+//       -> a WebSocket upgrade of a live route: its camera (?camera=K, 1..N: 400 else,
+//          liveViewCamera), then WebSocketSession (same strand, same connection slot), a LiveView
+//          viewer of that camera (max_viewers overall, max_viewers_per_session)
 //       -> else the Router on the worker pool (handlers may touch the store, render a PDF or run
 //          a calibration: never on the io_context's thread), the response back on the strand
+// With HTTPS (options.tls), a TlsDetector comes between admission and the session: the first bytes
+// (within header_timeout) say a TLS ClientHello, then the same HttpSession runs over
+// beast::ssl_stream after its handshake (the live view's WebSocket too: wss), or plain HTTP, then
+// an HttpSession that only answers httpsRedirect.
 // Every refusal before the body is read closes the connection with the body unread, so no client
 // makes the server hold a body it will not use: an unauthenticated client never gets more than
 // the header limit of memory, and every client together never more than body_budget of bodies.
@@ -35,10 +40,15 @@
 #include <optional>
 #include <string>
 #include <string_view>
+#include <variant>
 #include <vector>
 
 #include <boost/asio/io_context.hpp>
 #include <boost/asio/ip/tcp.hpp>
+
+namespace boost::asio::ssl {
+class context;
+}
 
 #include "core/common/expected.hpp"
 #include "web/live_view.hpp"
@@ -76,6 +86,12 @@ struct HttpServerOptions {
     // by themselves) came for this long is closed; it is pinged at half of it.
     std::chrono::milliseconds websocket_idle_timeout{20'000};
     int worker_threads = 2;
+    // HTTPS (docs/security.md "HTTPS"; web/tls_certificate.hpp makes it): null, plain HTTP. Else
+    // each connection's first bytes decide: a TLS ClientHello is served over TLS (its handshake
+    // within header_timeout of the connection, every limit above as over TCP, each response with
+    // HSTS and its cookies Secure), anything else gets httpsRedirect. A connection past
+    // max_connections or max_per_address is closed without a word (no 503 a TLS client could read).
+    std::shared_ptr<boost::asio::ssl::context> tls;
 };
 
 struct HttpServerStats {
@@ -89,6 +105,8 @@ struct HttpServerStats {
     std::uint64_t frames_dropped = 0; // live-view messages a slow viewer skipped
     std::size_t active = 0;           // open HTTP and WebSocket sessions
     std::size_t viewers = 0;          // open WebSocket sessions
+    std::uint64_t tls_failed = 0;     // HTTPS: handshakes that failed or timed out
+    std::uint64_t redirected = 0;     // HTTPS: plain-HTTP requests redirected to HTTPS
 };
 
 namespace detail {
@@ -117,17 +135,28 @@ struct ConnectionInfo {
 [[nodiscard]] std::optional<Response> checkRequestHeader(const Request& header, const ConnectionInfo& where,
                                                          const std::vector<std::string>& host_names);
 
+// The answer to a plain-HTTP request on a port that serves HTTPS: checkRequestHeader's 400 when
+// it fails (so an arbitrary Host is never echoed), else 308 (the method kept) to
+// https://<the Host's name>:<port><the target> (a target that is not a path: "/").
+[[nodiscard]] Response httpsRedirect(const Request& header, const ConnectionInfo& where,
+                                     const std::vector<std::string>& host_names, unsigned short port);
+
+// The camera a live-view upgrade of `target` asks for (docs/http-api.md "Live view"): its query's
+// camera=K, a whole number 1..`cameras` (1 without the parameter); else the 400 to answer instead
+// of upgrading, saying what is taken.
+[[nodiscard]] std::variant<int, Response> liveViewCamera(std::string_view target, std::size_t cameras);
+
 // What the server answers a connection that sends `bytes` and then closes its side, with the
 // session's steps as functions of bytes: each request's header parsed with options.header_limit
 // and checked (checkRequestHeader, Router::admit, its route's body limit), refused (400, 401,
 // 403, 413, 415, 431) or its body read and answered by the router (inline), until a response
 // closes the connection, the bytes end, or a WebSocket upgrade is granted (`live`: there is a
-// live view) or refused. No response for a request cut short (the session closes then too). For
-// the unit tests and the fuzzer (tests/fuzz/fuzz_http_request.cpp); HttpServer runs the same
-// steps asynchronously.
+// live view of `live_cameras` cameras: its camera checked too) or refused. No response for a
+// request cut short (the session closes then too). For the unit tests and the fuzzer
+// (tests/fuzz/fuzz_http_request.cpp); HttpServer runs the same steps asynchronously.
 [[nodiscard]] std::vector<HttpExchange> answerBytes(const Router& router, std::string_view bytes,
                                                     const HttpServerOptions& options = {}, bool live = true,
-                                                    const ConnectionInfo& where = {});
+                                                    const ConnectionInfo& where = {}, std::size_t live_cameras = 1);
 
 class HttpServer {
   public:

@@ -8,6 +8,7 @@
 #include <utility>
 
 #include "core/common/length.hpp"
+#include "core/common/trim.hpp"
 #include "core/marker/marker_render.hpp"
 #include "core/marker/print_page.hpp"
 
@@ -51,14 +52,6 @@ const NamedDictionary* findDictionary(const std::string& name) {
         if (name == d.name) return &d;
     }
     return nullptr;
-}
-
-std::string_view trim(std::string_view s) {
-    while (!s.empty() && s.front() == ' ')
-        s.remove_prefix(1);
-    while (!s.empty() && s.back() == ' ')
-        s.remove_suffix(1);
-    return s;
 }
 
 bool parseInt(std::string_view s, int& out) {
@@ -137,7 +130,7 @@ Expected<BoardSpec> parseBoardSpec(std::string_view text) {
         return invalidArgument("board spec '" + original + "': " + why + " (write e.g. " +
                                formatBoardSpec(BoardSpec{}) + ")");
     };
-    std::string_view rest = trim(text);
+    std::string_view rest = trimSpaces(text);
     constexpr std::string_view kPrefix = "charuco";
     if (rest.substr(0, kPrefix.size()) != kPrefix) return bad("it must start with 'charuco:'");
     rest.remove_prefix(kPrefix.size());
@@ -149,7 +142,7 @@ Expected<BoardSpec> parseBoardSpec(std::string_view text) {
         bool first = true;
         while (true) {
             const std::size_t comma = rest.find(',');
-            const std::string_view item = trim(rest.substr(0, comma));
+            const std::string_view item = trimSpaces(rest.substr(0, comma));
             if (item.empty()) return bad("empty field");
             const std::size_t eq = item.find('=');
             if (eq == std::string_view::npos) {
@@ -159,8 +152,8 @@ Expected<BoardSpec> parseBoardSpec(std::string_view text) {
                     return bad("'" + std::string(item) + "' is not COLSxROWS (squares across x down, e.g. 9x6)");
                 }
             } else {
-                const std::string key(trim(item.substr(0, eq)));
-                const std::string_view value = trim(item.substr(eq + 1));
+                const std::string key(trimSpaces(item.substr(0, eq)));
+                const std::string_view value = trimSpaces(item.substr(eq + 1));
                 if (!seen.insert(key).second) return bad("'" + key + "' is given twice");
                 if (key == "square" || key == "marker") {
                     auto length = parseLengthMm(value);

@@ -98,8 +98,9 @@ Status ReplaySource::openFolder() {
     if (files.empty())
         return invalidArgument("replay: no images (.png, .jpg, .bmp, .pgm, .tif) in " + options_.path.string());
     entries_.clear();
+    kept_bytes_ = 0;
     for (auto& f : files)
-        entries_.push_back({std::move(f), std::nullopt, nlohmann::json::object()});
+        entries_.push_back({std::move(f), std::nullopt, nlohmann::json::object(), {}});
     const fs::path meta = options_.path / kReplayMetadataFile;
     if (fs::exists(meta, ec)) return readMetadata(meta);
     return Done{};
@@ -160,6 +161,7 @@ void ReplaySource::close() {
     open_ = false;
     video_.reset();
     entries_.clear();
+    kept_bytes_ = 0;
     pending_.reset();
 }
 
@@ -191,7 +193,15 @@ std::optional<cv::Mat> ReplaySource::nextImage(SkippedFrames& skipped, nlohmann:
         return gray;
     }
     while (next_ < entries_.size()) {
-        const Entry& e = entries_[next_];
+        Entry& e = entries_[next_];
+        if (!e.kept.empty()) { // decoded in an earlier pass (cache_bytes)
+            ++next_;
+            metadata = e.metadata;
+            metadata["file"] = e.file.filename().string();
+            time_ms = e.time_ms;
+            if (e.time_ms) metadata["time_ms"] = *e.time_ms;
+            return e.kept;
+        }
         auto image = readImageFile(e.file.string(), cv::IMREAD_UNCHANGED);
         if (!image) {
             // Removed since open(): the folder changed, no corrupt frame.
@@ -214,6 +224,11 @@ std::optional<cv::Mat> ReplaySource::nextImage(SkippedFrames& skipped, nlohmann:
         metadata["file"] = e.file.filename().string();
         time_ms = e.time_ms;
         if (e.time_ms) metadata["time_ms"] = *e.time_ms;
+        const auto bytes = static_cast<std::uint64_t>(gray.total() * gray.elemSize());
+        if (kept_bytes_ + bytes <= options_.cache_bytes) { // never written after: safe to give again
+            e.kept = gray;
+            kept_bytes_ += bytes;
+        }
         return gray;
     }
     return std::nullopt;

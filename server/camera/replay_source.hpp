@@ -35,6 +35,11 @@ struct ReplayOptions {
     bool real_time = true;      // false: as fast as grab() is called
     double fps = 30;            // pace of frames without a time (images without time_ms); a video's own rate wins
     bool loop = false;          // start again at the end instead of EndOfStream
+    // A folder's decoded frames kept, up to this many bytes in all, and given again by each later
+    // pass of a loop without reading their files (0: every pass decodes every file). A kept frame
+    // whose file is removed is still given (the folder's removal is still a lost camera): for
+    // demonstrations and benchmarks, where decoding would cost more than reading the frame.
+    std::uint64_t cache_bytes = 0;
 };
 
 // The metadata file's name inside a replay folder.
@@ -79,6 +84,7 @@ class ReplaySource final : public FrameSource {
         std::filesystem::path file;
         std::optional<double> time_ms;
         nlohmann::json metadata; // the line's other fields
+        cv::Mat kept;            // its decoded frame, with cache_bytes
     };
     Status openFolder();
     Status readMetadata(const std::filesystem::path& file);
@@ -102,6 +108,7 @@ class ReplaySource final : public FrameSource {
     std::optional<GrabResult> pending_;    // read, waiting for its time
     SteadyClock::time_point pending_due_{};
     Counters counters_;
+    std::uint64_t kept_bytes_ = 0; // of the entries' kept frames
 };
 
 } // namespace fima::server

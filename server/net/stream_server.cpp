@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <array>
 #include <atomic>
+#include <bit>
 #include <deque>
 #include <limits>
 #include <map>
@@ -162,6 +163,7 @@ class StreamSession : public std::enable_shared_from_this<StreamSession> {
             const std::lock_guard lock(info_mutex_);
             i.client_name = client_name_;
             if (info_subscription_) i.results_dropped = info_subscription_->dropped();
+            i.cameras = info_cameras_;
         }
         i.peer = peer_;
         i.subscribed = subscribed_.load();
@@ -228,9 +230,13 @@ class StreamSession : public std::enable_shared_from_this<StreamSession> {
         if (!writing_ && control_.empty() && Clock::now() - last_sent_ >= heartbeat_) {
             const std::uint64_t lost = subscription_ ? subscription_->dropped() + aged_ : 0;
             ps::Heartbeat h{wallMs(), lost};
-            h.reader_state = readerState();
+            h.reader_state = readerState(1);
             h.clock = clockSync();
             h.sent_mono_ms = protocol::monotonicMs();
+            if (version_ >= 2) { // each camera's state
+                for (int k = 1; k <= cameraCount(); ++k)
+                    h.camera_states.push_back(readerState(k));
+            }
             control_.push_back(encoder_.encode(ps::MessageType::Heartbeat, ps::encodePayload(h), version_));
             doWrite();
         }
@@ -312,7 +318,7 @@ class StreamSession : public std::enable_shared_from_this<StreamSession> {
         case ps::MessageType::Subscribe:
             return onSubscribe(f);
         case ps::MessageType::Heartbeat: {
-            auto h = ps::decodeHeartbeat(f.payload);
+            auto h = ps::decodeHeartbeat(f.payload, version_);
             if (!h) protocolError(ps::ErrorCode::MalformedFrame, h.error().message);
             return;
         }
@@ -336,6 +342,7 @@ class StreamSession : public std::enable_shared_from_this<StreamSession> {
         ps::Hello ours;
         ours.capabilities = ps::kCapResults | ps::kCapRateLimit | ps::kCapValidity | ps::kCapTiming |
                             (state_->options.counters ? ps::kCapCounters : 0U);
+        ours.max_version = ps::kVersion;
         heartbeat_ = heartbeatFor(hello->idle_timeout_ms);
         ours.idle_timeout_ms = clampMs(state_->options.idle_timeout);
         ours.heartbeat_interval_ms = clampMs(heartbeat_);
@@ -348,6 +355,11 @@ class StreamSession : public std::enable_shared_from_this<StreamSession> {
                                      std::to_string(ps::kMinVersion) + "-" + std::to_string(ps::kVersion));
         if (!state_->identify(slot_)) return evicted(); // its slot went to a newer connection meanwhile
         version_ = *version;
+        if (version_ >= 2) { // the cameras, and the capability that says so
+            ours.capabilities |= ps::kCapCameras;
+            for (int k = 1; k <= cameraCount(); ++k)
+                ours.cameras.push_back(cameraName(k));
+        }
         phase_ = Phase::Ready;
         control_.push_back(encoder_.encode(ps::MessageType::Hello, ps::encodePayload(ours), version_));
         doWrite();
@@ -355,13 +367,28 @@ class StreamSession : public std::enable_shared_from_this<StreamSession> {
     }
 
     void onSubscribe(const ps::Frame& f) {
-        auto sub = ps::decodeSubscribe(f.payload);
-        if (!sub)
-            return protocolError(f.payload.size() < 8 ? ps::ErrorCode::MalformedFrame : ps::ErrorCode::InvalidRequest,
+        auto sub = ps::decodeSubscribe(f.payload, version_);
+        if (!sub) // a value out of range is an invalid request; fields cut short, a malformed frame
+            return protocolError(f.payload.size() < 8 ||
+                                         (version_ >= 2 && f.payload.size() < 12 && f.payload.size() > 8)
+                                     ? ps::ErrorCode::MalformedFrame
+                                     : ps::ErrorCode::InvalidRequest,
                                  sub.error().message);
         if (phase_ == Phase::Draining) return; // the queue is going out as it was asked for
+        // Version 1 has no camera: camera 1's results. Version 2: those asked for (0: every one).
+        CameraSet cameras = CameraSet::only(1);
+        if (version_ >= 2) {
+            const std::uint32_t have = cameraCount() >= 32 ? 0xFFFFFFFFU : (1U << cameraCount()) - 1;
+            if (const std::uint32_t unknown = sub->cameras & ~have; unknown != 0)
+                return protocolError(ps::ErrorCode::InvalidRequest, "SUBSCRIBE asks for camera " +
+                                                                        std::to_string(std::countr_zero(unknown) + 1) +
+                                                                        ", which the reader does not run (it runs " +
+                                                                        std::to_string(cameraCount()) + ")");
+            cameras = sub->cameras == 0 ? CameraSet::all() : CameraSet::fromBits(sub->cameras);
+        }
         min_interval_ = std::chrono::milliseconds(sub->min_interval_ms);
         groups_ = static_cast<std::uint8_t>(sub->groups & ps::kAllGroups);
+        if (subscription_) subscription_->setCameras(cameras);
         if (!subscription_) {
             gate_ = std::make_shared<NotifyGate>();
             gate_->session = weak_from_this();
@@ -376,11 +403,12 @@ class StreamSession : public std::enable_shared_from_this<StreamSession> {
                         if (auto s = weak.lock()) s->onQueued();
                     });
                 },
-                Pixels::Drop);
+                Pixels::Drop, cameras);
         }
         {
             const std::lock_guard lock(info_mutex_);
             info_subscription_ = subscription_;
+            info_cameras_ = cameras.bits();
         }
         phase_ = Phase::Streaming;
         subscribed_ = true;
@@ -415,10 +443,12 @@ class StreamSession : public std::enable_shared_from_this<StreamSession> {
             m.result = readerResultFromFrame(*r);
             m.groups = groups_;
             if ((groups_ & ps::kGroupCounters) != 0 && state_->options.counters)
-                m.counters = state_->options.counters();
+                m.counters = state_->options.counters(r->camera_number);
+            if (version_ >= 2)
+                m.camera = ps::ResultCamera{static_cast<std::uint8_t>(r->camera_number), cameraName(r->camera_number)};
             if ((groups_ & ps::kGroupTiming) != 0) {
                 ps::ResultTiming t;
-                t.reader_state = readerState();
+                t.reader_state = readerState(r->camera_number);
                 t.clock = clockSync();
                 t.sent_mono_ms = protocol::monotonicMs();
                 t.age_ms = protocol::resultAgeMs(m.result.capture_mono_ms, t.sent_mono_ms);
@@ -562,8 +592,17 @@ class StreamSession : public std::enable_shared_from_this<StreamSession> {
         if (subscription_) subscription_->close();
     }
 
-    [[nodiscard]] std::uint16_t readerState() const {
-        return state_->options.reader_state ? state_->options.reader_state() : std::uint16_t{0};
+    [[nodiscard]] std::uint16_t readerState(int camera) const {
+        return state_->options.reader_state ? state_->options.reader_state(camera) : std::uint16_t{0};
+    }
+    [[nodiscard]] int cameraCount() const {
+        return std::max(1, static_cast<int>(std::min(state_->options.cameras.size(), ps::kMaxCameras)));
+    }
+    [[nodiscard]] std::string cameraName(int camera) const {
+        const auto& names = state_->options.cameras;
+        return camera >= 1 && static_cast<std::size_t>(camera) <= names.size()
+                   ? names[static_cast<std::size_t>(camera - 1)]
+                   : "camera" + std::to_string(camera);
     }
     [[nodiscard]] protocol::ClockSync clockSync() const {
         return state_->options.clock_sync ? state_->options.clock_sync() : protocol::ClockSync::Unknown;
@@ -610,9 +649,10 @@ class StreamSession : public std::enable_shared_from_this<StreamSession> {
     std::uint32_t skipped_since_last_ = 0;
 
     std::string peer_;
-    mutable std::mutex info_mutex_; // guards client_name_ and info_subscription_
+    mutable std::mutex info_mutex_; // guards client_name_, info_subscription_ and info_cameras_
     std::string client_name_;
     std::shared_ptr<Subscription> info_subscription_;
+    std::uint32_t info_cameras_ = 0;
     std::atomic<bool> subscribed_{false};
     std::atomic<std::uint64_t> sent_{0}, skipped_{0};
 };

@@ -67,11 +67,15 @@ struct StreamServerOptions {
     std::chrono::milliseconds write_timeout{10000};     // longest a frame may take to leave
     // At stop(), how long a subscriber's queued results may take to leave before ShuttingDown.
     std::chrono::milliseconds shutdown_drain{2000};
-    std::string name = "fima-reader";                   // sent in HELLO
-    std::function<protocol::ReaderCounters()> counters; // optional: RESULT's counters group (thread-safe, quick)
-    // Optional: the reader's state for HEARTBEAT (protocol::stream::ReaderState bits; thread-safe,
-    // quick). A subscriber whose results stop (a camera lost) has it within heartbeat_interval.
-    std::function<std::uint16_t()> reader_state;
+    std::string name = "fima-reader"; // sent in HELLO
+    // The reader's cameras by name, camera 1 first (docs/protocol.md, version 2); empty: one, "camera1".
+    std::vector<std::string> cameras;
+    // Optional: camera k's counters, RESULT's counters group (thread-safe, quick).
+    std::function<protocol::ReaderCounters(int camera)> counters;
+    // Optional: camera k's state for HEARTBEAT and RESULT's timing group (protocol::stream::
+    // ReaderState bits; thread-safe, quick). A subscriber whose results stop (a camera lost) has
+    // it within heartbeat_interval.
+    std::function<std::uint16_t(int camera)> reader_state;
     // Optional: whether the wall clock is synchronised (RESULT's timing group, HEARTBEAT; thread-safe, quick).
     std::function<protocol::ClockSync()> clock_sync;
     // SO_SNDBUF per connection (0: the system's, which Linux grows to megabytes for a reader that
@@ -106,6 +110,7 @@ struct StreamSessionInfo {
     std::uint64_t results_sent = 0;
     std::uint64_t results_dropped = 0;
     std::uint64_t results_skipped = 0; // by the subscription's min_interval_ms
+    std::uint32_t cameras = 0;         // the cameras it takes (bit k-1: camera k), once subscribed
 };
 
 namespace detail {

@@ -84,11 +84,17 @@ void FramePipeline::workerLoop() {
     std::uint64_t generation = registry_generation_;
     if (!detect_) own.emplace(detector);
     while (true) {
-        // The stream whose oldest waiting frame was captured first goes next.
+        // Of the streams with a frame waiting, the one served longest ago goes next (round robin):
+        // under overload each camera gets its share of the workers. Picking the oldest frame
+        // instead starved a camera whose frames reach the reader sooner after their exposure
+        // (another driver, exposure or transfer delay): the other's always looked older. Among
+        // streams never served, the oldest frame first.
         Stream* next = nullptr;
         for (auto& s : streams_) {
             if (s->waiting.empty()) continue;
-            if (!next || s->waiting.front().frame.capture_time < next->waiting.front().frame.capture_time)
+            if (!next || s->last_served < next->last_served ||
+                (s->last_served == next->last_served &&
+                 s->waiting.front().frame.capture_time < next->waiting.front().frame.capture_time))
                 next = s.get();
         }
         if (!next) {
@@ -99,6 +105,7 @@ void FramePipeline::workerLoop() {
         Waiting job = std::move(next->waiting.front());
         next->waiting.pop_front();
         ++next->in_flight;
+        next->last_served = ++dispatched_;
         const bool new_registry = generation != registry_generation_;
         if (new_registry) {
             generation = registry_generation_;
@@ -109,6 +116,7 @@ void FramePipeline::workerLoop() {
 
         auto result = std::make_shared<FrameResult>();
         result->stream = next->config.name;
+        result->camera_number = next->config.camera_number;
         result->sequence = job.sequence;
         result->submitted = job.submitted;
         result->detect_start = SteadyClock::now();

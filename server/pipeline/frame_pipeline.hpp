@@ -7,6 +7,8 @@
 // - Frame k+1 may be detected while frame k still is; results leave each stream in frame order.
 // - Bounded: when a stream's waiting queue is full, its oldest waiting frame is dropped and
 //   counted; memory never grows with load. A dropped frame leaves a gap in the sequence numbers.
+// - Fair: a free worker takes a frame of the stream served longest ago (round robin over the
+//   streams with a frame waiting), so an overloaded reader shares its workers evenly among cameras.
 // - Pose tracking (which uses the previous frame's pose) and the tracked read (which continues a
 //   pattern read earlier through frames that show only part of it) run in order, on whichever
 //   thread completes the next frame in order, never two at once for one stream.
@@ -56,7 +58,8 @@ struct PoseConfig {
 };
 
 struct StreamConfig {
-    std::string name;
+    std::string name;               // the camera's name (FrameResult::stream)
+    int camera_number = 1;          // its number, 1.. (FrameResult::camera_number)
     std::size_t queue_capacity = 2; // frames waiting for a worker; more only adds latency
     PoseConfig pose;
 };
@@ -134,7 +137,8 @@ class FramePipeline {
         std::uint64_t next_emit = 0;
         bool emitting = false;
         std::size_t in_flight = 0;
-        pose::PoseStage poser; // touched only by the thread emitting (emitting == true)
+        std::uint64_t last_served = 0; // dispatched_ when a worker last took this stream's frame
+        pose::PoseStage poser;         // touched only by the thread emitting (emitting == true)
         StreamStats counts;
         RollingStats input{1024}, output{1024}, latency{1024}, detect_time{1024};
     };
@@ -147,6 +151,7 @@ class FramePipeline {
 
     PipelineOptions options_;
     std::uint64_t registry_generation_ = 0; // counts setRegistry() calls; guarded by mutex_
+    std::uint64_t dispatched_ = 0;          // frames handed to workers; guarded by mutex_
     ResultSink& sink_;
     DetectFn detect_;
     mutable std::mutex mutex_;

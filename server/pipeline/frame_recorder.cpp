@@ -102,7 +102,7 @@ Expected<std::unique_ptr<FrameRecorder>> FrameRecorder::create(RecorderOptions o
             highest = std::max(highest, *seq);
         }
     }
-    auto sub = bus.subscribe(std::max<std::size_t>(options.capacity, 64));
+    auto sub = bus.subscribe(std::max<std::size_t>(options.capacity, 64), {}, Pixels::Keep, options.cameras);
     std::unique_ptr<FrameRecorder> recorder(new FrameRecorder(std::move(options), std::move(sub)));
     const std::lock_guard writing(recorder->write_mutex_);
     recorder->next_sequence_ = highest + 1;

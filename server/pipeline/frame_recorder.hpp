@@ -59,6 +59,9 @@ struct RecorderOptions {
     // The camera's calibration file (fima-calibration/1), written as calibration.json into each
     // recording: a replay of it then gives the same poses (docs/server.md).
     std::optional<nlohmann::json> calibration;
+    // The cameras recorded: one recorder per camera (each its own folder and calibration) when a
+    // reader has several, since a replay plays one camera.
+    CameraSet cameras = CameraSet::all();
 };
 
 struct RecorderStats {

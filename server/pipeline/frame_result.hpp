@@ -12,6 +12,7 @@
 #include "core/detect/detection.hpp"
 #include "core/detect/image_quality.hpp"
 #include "core/pose/pose_stage.hpp"
+#include "server/camera/camera_list.hpp"
 #include "server/camera/frame.hpp"
 
 namespace fima::server {
@@ -25,8 +26,29 @@ enum class FrameState {
 
 using PatternPose = pose::PatternPose; // one per pattern read (core/pose/pose_stage.hpp)
 
+// Which cameras a consumer takes, by number (1..kMaxCameras, docs/server.md "Several cameras").
+class CameraSet {
+  public:
+    [[nodiscard]] static constexpr CameraSet all() { return CameraSet((1U << kMaxCameras) - 1); }
+    [[nodiscard]] static constexpr CameraSet only(int camera) {
+        return CameraSet(camera >= 1 && camera <= kMaxCameras ? 1U << (camera - 1) : 0U);
+    }
+    [[nodiscard]] static constexpr CameraSet fromBits(std::uint32_t bits) { return CameraSet(bits & all().bits_); }
+    [[nodiscard]] constexpr bool contains(int camera) const {
+        return camera >= 1 && camera <= kMaxCameras && (bits_ & (1U << (camera - 1))) != 0;
+    }
+    [[nodiscard]] constexpr bool empty() const { return bits_ == 0; }
+    [[nodiscard]] constexpr std::uint32_t bits() const { return bits_; }
+    constexpr bool operator==(const CameraSet&) const = default;
+
+  private:
+    constexpr explicit CameraSet(std::uint32_t bits) : bits_(bits) {}
+    std::uint32_t bits_;
+};
+
 struct FrameResult {
-    std::string stream;         // the pipeline stream (one per camera)
+    std::string stream;         // the pipeline stream: the camera's name
+    int camera_number = 1;      // 1..kMaxCameras (the stream's StreamConfig::camera_number)
     std::uint64_t sequence = 0; // position in the stream (dropped frames leave gaps)
     Frame frame;                // the frame itself (pixels shared, read-only)
     detect::DetectionResult detection;

@@ -4,8 +4,11 @@
 
 namespace fima::server {
 
-Subscription::Subscription(std::size_t capacity, std::function<void()> notify, Pixels pixels)
-    : capacity_(std::max<std::size_t>(capacity, 1)), notify_(std::move(notify)), pixels_(pixels) {}
+Subscription::Subscription(std::size_t capacity, std::function<void()> notify, Pixels pixels, CameraSet cameras)
+    : capacity_(std::max<std::size_t>(capacity, 1)), notify_(std::move(notify)), pixels_(pixels),
+      cameras_(cameras.bits()) {}
+
+void Subscription::setCameras(CameraSet cameras) { cameras_ = cameras.bits(); }
 
 void Subscription::push(const ResultPtr& r) {
     {
@@ -85,6 +88,7 @@ void ResultBus::onResult(const ResultPtr& result) {
     // Outside the bus lock: a consumer's notify may call back into the bus.
     ResultPtr without_pixels;
     for (const auto& s : targets) {
+        if (!CameraSet::fromBits(s->cameras_.load()).contains(result->camera_number)) continue;
         if (s->pixels_ == Pixels::Keep || result->frame.gray.empty()) {
             s->push(result);
             continue;
@@ -98,8 +102,9 @@ void ResultBus::onResult(const ResultPtr& result) {
     }
 }
 
-std::shared_ptr<Subscription> ResultBus::subscribe(std::size_t capacity, std::function<void()> notify, Pixels pixels) {
-    auto s = std::make_shared<Subscription>(capacity, std::move(notify), pixels);
+std::shared_ptr<Subscription> ResultBus::subscribe(std::size_t capacity, std::function<void()> notify, Pixels pixels,
+                                                   CameraSet cameras) {
+    auto s = std::make_shared<Subscription>(capacity, std::move(notify), pixels, cameras);
     const std::lock_guard lock(mutex_);
     subscribers_.push_back(s);
     return s;

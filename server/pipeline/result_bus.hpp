@@ -8,6 +8,7 @@
 // Thread-safety: thread-safe (ResultBus and Subscription both).
 #pragma once
 
+#include <atomic>
 #include <condition_variable>
 #include <cstdint>
 #include <deque>
@@ -30,7 +31,8 @@ enum class Pixels { Keep, Drop };
 class Subscription {
   public:
     // Not for direct use: ResultBus::subscribe makes them.
-    Subscription(std::size_t capacity, std::function<void()> notify, Pixels pixels = Pixels::Keep);
+    Subscription(std::size_t capacity, std::function<void()> notify, Pixels pixels = Pixels::Keep,
+                 CameraSet cameras = CameraSet::all());
 
     // The oldest queued result, or null when none.
     [[nodiscard]] ResultPtr tryPop();
@@ -39,6 +41,8 @@ class Subscription {
     [[nodiscard]] std::uint64_t dropped() const;   // results lost because this queue was full
     [[nodiscard]] std::uint64_t delivered() const; // results handed out by tryPop/pop
     [[nodiscard]] std::size_t queued() const;
+    // The cameras it gets from the next publish on (results queued before stay).
+    void setCameras(CameraSet cameras);
     // Stops delivery; the bus forgets the subscription at its next publish.
     void close();
     [[nodiscard]] bool closed() const;
@@ -56,6 +60,7 @@ class Subscription {
     std::uint64_t delivered_ = 0;
     bool closed_ = false;
     Pixels pixels_;
+    std::atomic<std::uint32_t> cameras_; // CameraSet bits
 };
 
 class ResultBus final : public ResultSink {
@@ -65,9 +70,10 @@ class ResultBus final : public ResultSink {
     // A new consumer with a queue of `capacity` results. `notify`, if given, is called after each
     // push (from the publishing thread: it must be quick and must not block, e.g. an asio::post).
     // With Pixels::Drop its results are a copy without the frame's pixels (one copy per result,
-    // shared by every such subscriber).
+    // shared by every such subscriber). It gets the results of `cameras` only (FrameResult::camera_number).
     [[nodiscard]] std::shared_ptr<Subscription> subscribe(std::size_t capacity, std::function<void()> notify = {},
-                                                          Pixels pixels = Pixels::Keep);
+                                                          Pixels pixels = Pixels::Keep,
+                                                          CameraSet cameras = CameraSet::all());
 
     // The latest result of `stream` (null before the first).
     [[nodiscard]] ResultPtr latest(const std::string& stream) const;

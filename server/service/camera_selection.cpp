@@ -41,7 +41,7 @@ Expected<CameraSetup> selectCamera(const CameraRequest& request, const Store& st
     CameraSetup setup;
     const std::string& camera = request.camera;
     const bool simulated = camera == "sim" || camera.empty();
-    auto stored = store.settings();
+    auto stored = store.settings(request.number);
     auto driver = stored ? lightDriverFrom(*stored) : Expected<LightDriverOptions>(stored.error());
     if (!driver) {
         log(EventLevel::Warning, "light", "stored light settings unusable: " + driver.error().message);
@@ -65,25 +65,28 @@ Expected<CameraSetup> selectCamera(const CameraRequest& request, const Store& st
     if (simulated) {
         auto light = simulated_light ? std::make_unique<SimulatedLight>() : nullptr;
         SimulatedCameraOptions o;
-        o.fps = store.get(setting::kCameraFps);
-        o.exposure_us = store.get(setting::kCameraExposureUs);
+        o.fps = store.get(setting::kCameraFps, request.number);
+        o.exposure_us = store.get(setting::kCameraExposureUs, request.number);
         auto cam = std::make_unique<SimulatedCamera>(o, light.get());
         CameraSettings size; // its model scaled to the stored size, before anything is rendered
-        size.width = store.get(setting::kCameraWidth);
-        size.height = store.get(setting::kCameraHeight);
+        size.width = store.get(setting::kCameraWidth, request.number);
+        size.height = store.get(setting::kCameraHeight, request.number);
         if (auto s = cam->apply(size); !s)
             log(EventLevel::Warning, "camera", "the stored size is not applied: " + s.error().message);
         setup.simulated = cam.get();
         if (light) setup.light = std::move(light);
         setup.source = std::move(cam);
-    } else if (std::filesystem::is_directory(camera, ec) ||
+    } else if (camera.starts_with("replay:") || std::filesystem::is_directory(camera, ec) ||
                (std::filesystem::is_regular_file(camera, ec) && camera.rfind("/dev/", 0) != 0)) {
+        // A stored camera.device names a replay replay:<path>; the command line may give the path.
+        const std::string path = camera.starts_with("replay:") ? camera.substr(7) : camera;
         ReplayOptions o;
-        o.path = camera;
+        o.path = path;
         o.real_time = request.replay_real_time;
         o.loop = request.replay_loop;
+        o.cache_bytes = request.replay_cache_bytes;
         if (auto s = validate(o); !s) return s.error();
-        auto calibration = readReplayCalibration(camera);
+        auto calibration = readReplayCalibration(path);
         if (!calibration) return calibration.error();
         setup.replay_calibration = std::move(*calibration);
         setup.source = std::make_unique<ReplaySource>(o);
@@ -91,11 +94,11 @@ Expected<CameraSetup> selectCamera(const CameraRequest& request, const Store& st
     } else {
         V4l2Options o;
         o.device = camera;
-        o.width = store.get(setting::kCameraWidth);
-        o.height = store.get(setting::kCameraHeight);
-        o.fps = store.get(setting::kCameraFps);
-        o.exposure_us = store.get(setting::kCameraExposureUs);
-        o.gain_db = store.get(setting::kCameraGainDb);
+        o.width = store.get(setting::kCameraWidth, request.number);
+        o.height = store.get(setting::kCameraHeight, request.number);
+        o.fps = store.get(setting::kCameraFps, request.number);
+        o.exposure_us = store.get(setting::kCameraExposureUs, request.number);
+        o.gain_db = store.get(setting::kCameraGainDb, request.number);
         // A GPIO light strobes at each exposure start where the driver sends frame-sync events.
         if (driver->driver == LightDriver::Gpio) o.frame_sync_light = setup.light.get();
         setup.source = std::make_unique<V4l2Camera>(o);

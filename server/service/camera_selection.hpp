@@ -1,5 +1,5 @@
-// Which camera and fill light the service runs with (docs/deploy.md §3, docs/store.md §3): the
-// camera named on the command line or in camera.device ("sim" or empty: the simulated IR camera
+// Which camera and fill light the service runs with, for each of its cameras (docs/deploy.md §3,
+// docs/store.md §3): the camera named on the command line or in camera.device ("sim" or empty: the simulated IR camera
 // at the stored size and rate; a folder or a file outside /dev: a replay, with the folder's own
 // calibration.json when it holds one; anything else: a V4L2 device at the stored format), and the
 // light light.driver names. A GPIO or PWM light that cannot be opened is no reason to stop: the
@@ -7,6 +7,7 @@
 // Thread-safety: a function (it opens the light, not the camera).
 #pragma once
 
+#include <cstdint>
 #include <functional>
 #include <memory>
 #include <optional>
@@ -23,9 +24,11 @@
 namespace fima::server {
 
 struct CameraRequest {
-    std::string camera; // "sim" or empty, a V4L2 device, a replay folder or video file
+    std::string camera; // "sim" or empty, a V4L2 device, a replay folder or video file (replay:<path> too)
     bool replay_real_time = true;
     bool replay_loop = false;
+    std::uint64_t replay_cache_bytes = 0; // ReplayOptions::cache_bytes
+    int number = 1; // which camera: whose settings (camera.*, light.*: each camera has its own, docs/store.md)
 };
 
 struct CameraSetup {

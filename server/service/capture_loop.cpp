@@ -47,6 +47,7 @@ void CaptureLoop::open(const CaptureSettings& settings) {
         for (const auto& problem : control_->start(settings))
             log(EventLevel::Warning, "a stored setting is not applied: " + problem);
         exposure_us_ = control_->exposure().exposure_us;
+        if (light_ != nullptr) brightness_ = control_->exposure().brightness;
     }
     recordFormat();
 }
@@ -145,6 +146,7 @@ void CaptureLoop::run() {
         }
         applyLiveSettings();
         if (control_) exposure_us_ = control_->exposure().exposure_us;
+        if (control_ && light_ != nullptr) brightness_ = control_->exposure().brightness;
         GrabResult g = source_->grab(options_.grab_timeout);
         if (g.skipped > 0) noteSkipped(g);
         switch (g.status) {

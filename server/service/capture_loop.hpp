@@ -108,6 +108,11 @@ class CaptureLoop {
     // evidence that a dark image is not the exposure's to fix.
     [[nodiscard]] bool exposureAtLimit() const { return !controlled_ || exposure_at_limit_; }
     [[nodiscard]] double exposureUs() const { return exposure_us_; }
+    // The fill light's brightness last applied, 0..1; none without a light it drives (a replay).
+    [[nodiscard]] std::optional<double> lightBrightness() const {
+        const double b = brightness_;
+        return b >= 0 ? std::optional<double>(b) : std::nullopt;
+    }
     [[nodiscard]] CaptureFormat format() const; // the camera's format (the last one it took)
     [[nodiscard]] cv::Size frameSize() const;   // the last frame's
     [[nodiscard]] std::uint64_t skippedFrames() const { return skipped_frames_; }
@@ -151,6 +156,7 @@ class CaptureLoop {
     std::atomic<bool> light_on_{true};
     std::atomic<bool> exposure_at_limit_{true};
     std::atomic<double> exposure_us_{0};
+    std::atomic<double> brightness_{-1}; // -1: none
     std::atomic<int> format_width_{0}, format_height_{0}, frame_width_{0}, frame_height_{0};
     std::atomic<double> format_fps_{0};
     std::atomic<std::int64_t> heartbeat_ns_{0}, last_frame_ns_{0}; // steady clock

@@ -16,7 +16,16 @@ Watchdog::Watchdog(LivenessMonitor monitor, Sample sample, Ping ping, Log log)
     : monitor_(monitor), sample_(std::move(sample)), ping_(std::move(ping)), log_(std::move(log)) {}
 
 bool Watchdog::tick() {
-    const LivenessVerdict verdict = monitor_.check(sample_());
+    const std::vector<LivenessSample> samples = sample_();
+    while (cameras_.size() < samples.size())
+        cameras_.push_back(monitor_);
+    LivenessVerdict verdict;
+    for (std::size_t k = 0; k < samples.size(); ++k) { // every monitor sees every sample: each keeps its own progress
+        LivenessVerdict v = cameras_[k].check(samples[k]);
+        if (v.alive || !verdict.alive) continue;
+        verdict = std::move(v);
+        if (samples.size() > 1) verdict.reason = "camera " + std::to_string(k + 1) + ": " + verdict.reason;
+    }
     if (verdict.alive) {
         if (!alive_) log_(EventLevel::Info, "the reader makes progress again: pinging", true);
         const bool sent = ping_();

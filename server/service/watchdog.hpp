@@ -1,7 +1,8 @@
 // The service's side of systemd's watchdog (docs/deploy.md §2.2): from the unit's WatchdogSec, a
 // stall limit (half the timeout, at most 10 s) and a check period (a quarter, at most 1 s); at
-// each check, a ping while the LivenessMonitor says the capture loop and the pipeline make
-// progress, none once it says they do not (systemd then restarts the service). Each change of
+// each check, a ping while a LivenessMonitor for each camera says its capture loop and its
+// pipeline stream make progress, none once one says they do not (systemd then restarts the
+// service). Each change of
 // the verdict is logged once, and a ping that cannot be sent once per run of failures. The timer
 // that calls tick() is the caller's (the service's io_context).
 // Threads: tick() on the caller's; `sample` and `ping` are called on it.
@@ -11,6 +12,7 @@
 #include <chrono>
 #include <functional>
 #include <string>
+#include <vector>
 
 #include "server/store/store.hpp"
 #include "server/supervision/liveness_monitor.hpp"
@@ -27,8 +29,8 @@ struct WatchdogTiming {
 
 class Watchdog {
   public:
-    using Sample = std::function<LivenessSample()>;
-    using Ping = std::function<bool()>; // WATCHDOG=1 sent?
+    using Sample = std::function<std::vector<LivenessSample>()>; // one per camera, in camera order
+    using Ping = std::function<bool()>;                          // WATCHDOG=1 sent?
     // `keep`: also an event in the store's event log (a change of the verdict); else the log only.
     using Log = std::function<void(EventLevel, const std::string& message, bool keep)>;
 
@@ -38,7 +40,8 @@ class Watchdog {
     bool tick();
 
   private:
-    LivenessMonitor monitor_;
+    LivenessMonitor monitor_;              // as made; copied for each camera
+    std::vector<LivenessMonitor> cameras_; // one per sample, made at its first
     Sample sample_;
     Ping ping_;
     Log log_;

@@ -77,10 +77,55 @@ CREATE INDEX sessions_by_expiry ON sessions (expires_ms);
 CREATE INDEX sessions_by_user ON sessions (user_name);
 )sql";
 
+// v4: several cameras (docs/server.md "Several cameras"): the settings of cameras 2-4 of the
+// keys each camera has (camera 1's stay in `settings`), and each calibration's camera, with one
+// active calibration per camera.
+constexpr const char* kV4 = R"sql(
+CREATE TABLE camera_settings (
+  camera     INTEGER NOT NULL CHECK (camera BETWEEN 2 AND 4),
+  key        TEXT NOT NULL,
+  value      TEXT NOT NULL CHECK (json_valid(value)),
+  updated_ms INTEGER NOT NULL,
+  PRIMARY KEY (camera, key)
+) WITHOUT ROWID;
+ALTER TABLE calibrations ADD COLUMN camera INTEGER NOT NULL DEFAULT 1 CHECK (camera BETWEEN 1 AND 4);
+DROP INDEX calibrations_one_active;
+CREATE UNIQUE INDEX calibrations_one_active ON calibrations (camera, active) WHERE active = 1;
+)sql";
+
+// v5: the sessions a user or an admin lists and ends (docs/http-api.md "Sessions"): a random id
+// that names a session without its token's hash, when it was last used, and where it logged in
+// from. The sessions from before get an id each and their login time as last seen.
+constexpr const char* kV5 = R"sql(
+ALTER TABLE sessions ADD COLUMN id TEXT;
+UPDATE sessions SET id = lower(hex(randomblob(12)));
+CREATE UNIQUE INDEX sessions_by_id ON sessions (id);
+ALTER TABLE sessions ADD COLUMN last_seen_ms INTEGER NOT NULL DEFAULT 0;
+UPDATE sessions SET last_seen_ms = created_ms;
+ALTER TABLE sessions ADD COLUMN client TEXT NOT NULL DEFAULT '';
+ALTER TABLE sessions ADD COLUMN user_agent TEXT NOT NULL DEFAULT '';
+)sql";
+
+// v6: the marker registry a fleet's document gave (server/fleet/fleet_registry.hpp, docs/fleet.md
+// "Fleet registry"): which document was applied last, from where and when, so that a reader
+// started without its broker still says which version it holds. One row at most.
+constexpr const char* kV6 = R"sql(
+CREATE TABLE fleet_registry (
+  id         INTEGER PRIMARY KEY CHECK (id = 1),
+  source     TEXT NOT NULL,
+  version    TEXT NOT NULL,
+  applied_ms INTEGER NOT NULL,
+  markers    INTEGER NOT NULL CHECK (markers >= 0)
+);
+)sql";
+
 constexpr std::array kMigrations{
     Migration{1, "settings, calibrations, marker registry, event log", kV1},
     Migration{2, "event data and source index, counters, markers.updated_ms, one active calibration", kV2},
     Migration{3, "web UI users and login sessions", kV3},
+    Migration{4, "each camera's settings and calibrations", kV4},
+    Migration{5, "session ids, last use and origin", kV5},
+    Migration{6, "the fleet registry's version applied", kV6},
 };
 static_assert(kMigrations.size() == kSchemaVersion);
 

@@ -11,7 +11,7 @@
 namespace fima::server {
 
 // The schema version this build writes. A file with a higher user_version is refused.
-inline constexpr int kSchemaVersion = 3;
+inline constexpr int kSchemaVersion = 6;
 
 struct Migration {
     int to_version;          // user_version after this step; steps run in order 1, 2, ...

@@ -9,6 +9,8 @@
 
 #include "core/marker/marker_ids.hpp"
 #include "core/pose/docking.hpp"
+#include "server/camera/camera_list.hpp"
+#include "server/fleet/mqtt_names.hpp"
 #include "server/store/store_internal.hpp"
 
 namespace fima::server {
@@ -16,12 +18,11 @@ namespace {
 
 using nlohmann::json;
 
+// One camera or several, `[NAME=]SPEC` separated by ';' (server/camera/camera_list.hpp).
 Expected<json> checkCameraDevice(const json& value) {
     const auto& s = value.get_ref<const std::string&>();
-    if (s == "sim") return value;
-    if (s.rfind("replay:", 0) == 0 && s.size() > 7) return value;
-    if (s.rfind("/dev/", 0) == 0 && s.size() > 5) return value;
-    return invalidArgument("'" + s + "' is not a camera");
+    if (auto list = parseCameraList({s}, CameraSpecForm::Stored); !list) return list.error();
+    return value;
 }
 
 // A GPIO chip as libgpiod names it: gpiochipN, /dev/gpiochipN, a number or a label.
@@ -60,6 +61,69 @@ Expected<json> checkHostNames(const json& value) {
         start = end + 1;
     }
     if (names > 16) return invalidArgument("at most 16 names");
+    return value;
+}
+
+// A TLS file of the plant's: empty (the self-signed pair), or an absolute path (the service's
+// working folder is no place a plant would look for it).
+Expected<json> checkTlsFile(const json& value) {
+    const auto& s = value.get_ref<const std::string&>();
+    if (!s.empty() && s.front() != '/') return invalidArgument("'" + s.substr(0, 64) + "' is not an absolute path");
+    return value;
+}
+
+// The MQTT topic of the fleet's registry (server/fleet/fleet_registry.hpp): empty (the reader's
+// own registry), or a topic name a broker delivers one retained document on: no wildcard (a
+// filter with + or # would mix several lists), not one of the broker's own $ topics.
+Expected<json> checkRegistryTopic(const json& value) {
+    const auto& s = value.get_ref<const std::string&>();
+    if (s.empty()) return value;
+    if (s.find_first_of("+#") != std::string::npos)
+        return invalidArgument("'" + s.substr(0, 64) + "' holds a wildcard (+ or #): name one topic");
+    if (s.front() == '$') return invalidArgument("'" + s.substr(0, 64) + "' is one of the broker's own ($) topics");
+    return value;
+}
+
+// A bearer token (RFC 6750 b64token): 16 to 128 of A-Z a-z 0-9 - . _ ~ + /, then any '='; or empty.
+Expected<json> checkMetricsToken(const json& value) {
+    const auto& s = value.get_ref<const std::string&>();
+    if (s.empty()) return value;
+    const auto end = s.find_last_not_of('=');
+    const bool chars = end != std::string::npos &&
+                       std::all_of(s.begin(), s.begin() + static_cast<std::ptrdiff_t>(end) + 1, [](char c) {
+                           return std::isalnum(static_cast<unsigned char>(c)) != 0 || c == '-' || c == '.' ||
+                                  c == '_' || c == '~' || c == '+' || c == '/';
+                       });
+    if (s.size() < 16 || s.size() > 128 || !chars)
+        return invalidArgument("a token is 16 to 128 letters, digits and - . _ ~ + / (then any =), or empty");
+    return value;
+}
+
+// The MQTT broker (server/fleet/mqtt_names.hpp): empty (MQTT off), or mqtt[s]://host[:port].
+Expected<json> checkMqttBroker(const json& value) {
+    const auto& s = value.get_ref<const std::string&>();
+    if (s.empty()) return value;
+    if (auto url = fleet::parseBrokerUrl(s); !url) return url.error();
+    return value;
+}
+
+Expected<json> checkMqttClientId(const json& value) {
+    const auto& s = value.get_ref<const std::string&>();
+    if (s.empty()) return value;
+    if (auto ok = fleet::checkClientId(s); !ok) return ok.error();
+    return value;
+}
+
+// A Sparkplug id (group, node): none of + / # or spaces; the node id may be empty (the host name).
+Expected<json> checkMqttGroupId(const json& value) {
+    if (auto ok = fleet::checkSparkplugId(value.get_ref<const std::string&>(), "the group id"); !ok) return ok.error();
+    return value;
+}
+
+Expected<json> checkMqttNodeId(const json& value) {
+    const auto& s = value.get_ref<const std::string&>();
+    if (s.empty()) return value;
+    if (auto ok = fleet::checkSparkplugId(s, "the node id"); !ok) return ok.error();
     return value;
 }
 
@@ -132,9 +196,12 @@ SettingSpec stringSetting(SettingKey<std::string> key, std::string label, Settin
 std::vector<SettingSpec> makeSpecs() {
     const char* kIp = "an IPv4 or IPv6 address (0.0.0.0 or :: for every interface)";
     std::vector<SettingSpec> v;
-    v.push_back(stringSetting(setting::kCameraDevice, "Camera", SettingApply::Restart, "sim", checkCameraDevice,
-                              "sim, replay:<folder or file>, or a V4L2 device /dev/...",
-                              "frame source: the simulated IR camera, replayed images, or a V4L2 camera"));
+    v.push_back(stringSetting(setting::kCameraDevice, "Cameras", SettingApply::Restart, "sim", checkCameraDevice,
+                              "sim, replay:<folder or file>, or a V4L2 device /dev/...; several as "
+                              "[NAME=]SPEC;[NAME=]SPEC (at most 4)",
+                              "frame sources, numbered 1.. in this order: the simulated IR camera, replayed images, "
+                              "or V4L2 cameras"));
+    v.back().max_length = 4 * (32 + 1 + 255) + 3; // four named cameras of the longest SPEC
     v.push_back(intSetting(setting::kCameraWidth, "Image width", SettingApply::Live, 1280, 160, 4096, "px",
                            "capture width; applied live (the camera restarts streaming; a size it cannot take is "
                            "refused and the old one kept)"));
@@ -247,6 +314,24 @@ std::vector<SettingSpec> makeSpecs() {
                            "live view image width (height in proportion; frames are never enlarged)"));
     v.push_back(intSetting(setting::kWebJpegQuality, "Live view JPEG quality", SettingApply::Live, 75, 10, 95, "",
                            "live view JPEG quality"));
+    v.push_back(boolSetting(setting::kWebHttps, "HTTPS", SettingApply::Restart, false,
+                            "serve the web UI over TLS only (plain HTTP on the port is redirected; browsers are told "
+                            "to keep to HTTPS for a year)"));
+    v.push_back(stringSetting(setting::kWebTlsCertificate, "TLS certificate", SettingApply::Restart, "", checkTlsFile,
+                              "empty, or an absolute path",
+                              "PEM certificate (chain) of the web port; empty: the "
+                              "self-signed one made beside the store (tls/cert.pem)"));
+    v.push_back(stringSetting(setting::kWebTlsKey, "TLS key", SettingApply::Restart, "", checkTlsFile,
+                              "empty, or an absolute path",
+                              "PEM private key of web.tls_certificate (unencrypted, "
+                              "readable by the service only); empty: the self-signed pair's (tls/key.pem)"));
+    v.push_back(boolSetting(setting::kMetricsEnabled, "Prometheus metrics", SettingApply::Live, true,
+                            "serve GET /metrics on the web port (Prometheus text format; off: 404)"));
+    v.push_back(stringSetting(setting::kMetricsToken, "Metrics token", SettingApply::Live, "", checkMetricsToken,
+                              "empty, or 16 to 128 letters, digits and - . _ ~ + / (then any =)",
+                              "the bearer token a scrape of /metrics must send (Authorization: Bearer ...); "
+                              "empty: none asked; the web UI never shows it, only whether it is set"));
+    v.back().secret = true;
     v.push_back(stringSetting(setting::kModbusBind, "Modbus address", SettingApply::Restart, "127.0.0.1",
                               checkBindAddress, kIp, "address of the Modbus TCP server"));
     v.push_back(intSetting(setting::kModbusPort, "Modbus port", SettingApply::Restart, 1502, 1, 65535, "",
@@ -271,6 +356,62 @@ std::vector<SettingSpec> makeSpecs() {
                            "MB",
                            "free space a recording must leave on its disk, for the store; the oldest go first, and "
                            "one that cannot fit is not saved (at the next start)"));
+    v.push_back(intSetting(setting::kRecordingsNoReadFrames, "No-read images kept", SettingApply::Live, 20, 0, 100,
+                           "frames",
+                           "last frames of each camera that gave no read or no valid pose, kept to be seen on the "
+                           "No-reads page (and in --record-dir's no-reads folder); 0: none"));
+    v.push_back(intSetting(setting::kRecordingsNoReadIntervalMs, "No-read image interval", SettingApply::Live, 1000, 0,
+                           3600000, "ms",
+                           "of a run of failures with the same reason, the first frame is kept, then at most one "
+                           "per this interval; 0: every frame"));
+    // MQTT to the plant's broker (docs/fleet.md "MQTT (Sparkplug B and JSON)"): all at the next start.
+    v.push_back(stringSetting(setting::kMqttBroker, "MQTT broker", SettingApply::Restart, "", checkMqttBroker,
+                              "empty, or mqtt://host[:port] or mqtts://host[:port]",
+                              "the plant's MQTT broker the reader publishes its results and health to; empty: MQTT "
+                              "off (fima serve --mqtt URL sets it for one run)"));
+    v.push_back(enumSetting(setting::kMqttMode, "MQTT payloads", SettingApply::Restart, "sparkplug",
+                            {"sparkplug", "json"},
+                            "sparkplug: Eclipse Sparkplug B 3.0 (births, deaths, aliases; Ignition and other SCADA "
+                            "read it); json: plain JSON under fima/<node>/"));
+    v.push_back(stringSetting(setting::kMqttClientId, "MQTT client id", SettingApply::Restart, "", checkMqttClientId,
+                              "empty, or 1-64 printable ASCII characters without spaces",
+                              "the MQTT client id, unique on the broker; empty: fima-<node id>"));
+    v.push_back(stringSetting(setting::kMqttUsername, "MQTT user name", SettingApply::Restart, "", nullptr, "",
+                              "the user name given to the broker; empty: none"));
+    v.push_back(stringSetting(setting::kMqttPasswordFile, "MQTT password file", SettingApply::Restart, "", checkTlsFile,
+                              "empty, or an absolute path",
+                              "a file (readable by the service only) holding the broker password on one line; the "
+                              "password itself is never stored here"));
+    v.push_back(stringSetting(setting::kMqttTlsCaFile, "MQTT CA file", SettingApply::Restart, "", checkTlsFile,
+                              "empty, or an absolute path",
+                              "mqtts://: the PEM CA certificate(s) the broker's certificate must chain to; empty: "
+                              "the system's CA certificates"));
+    v.push_back(stringSetting(setting::kMqttGroupId, "Sparkplug group id", SettingApply::Restart, "FiMa",
+                              checkMqttGroupId, "1-64 bytes, no spaces, none of + / #",
+                              "the Sparkplug group the reader belongs to (spBv1.0/<group>/...)"));
+    v.push_back(stringSetting(setting::kMqttNodeId, "Sparkplug node id", SettingApply::Restart, "", checkMqttNodeId,
+                              "empty, or 1-64 bytes, no spaces, none of + / #",
+                              "the reader's edge node id (and its JSON topics' fima/<node>/); empty: the host name, "
+                              "those characters replaced by _"));
+    v.push_back(doubleSetting(setting::kMqttMaxRateHz, "MQTT rate per camera", SettingApply::Restart, 10, 0.1, 60,
+                              "1/s",
+                              "a camera's results go out when they change, at most this often (its counters every "
+                              "5 s): 40 readers at 60 fps then send 400 messages a second, not 2400"));
+    v.push_back(intSetting(setting::kMqttKeepaliveS, "MQTT keepalive", SettingApply::Restart, 30, 5, 600, "s",
+                           "MQTT keepalive: the broker sends the reader's last will (NDEATH) about 1.5 times this "
+                           "after the reader falls silent"));
+    v.push_back(stringSetting(setting::kFleetRegistryTopic, "Fleet registry topic", SettingApply::Restart, "",
+                              checkRegistryTopic,
+                              "empty, or an MQTT topic without wildcards (+, #) nor a leading $, at most 200 bytes",
+                              "the MQTT topic whose retained document is the marker registry (docs/fleet.md); empty: "
+                              "the reader's own registry. While set, the registry is the fleet's: editing it here is "
+                              "refused (subscribed at the next start)"));
+    v.back().max_length = 200;
+    for (SettingSpec& spec : v) {
+        const std::string_view key = spec.key;
+        spec.per_camera = (key.starts_with("camera.") && key != setting::kCameraDevice.name) ||
+                          key.starts_with("light.") || key == setting::kDockingGeometry.name;
+    }
     return v;
 }
 
@@ -298,7 +439,7 @@ const char* settingApplyName(SettingApply apply) { return apply == SettingApply:
 std::string_view settingGroup(std::string_view key) { return key.substr(0, key.find('.')); }
 
 std::string_view settingGroupLabel(std::string_view group) {
-    static constexpr std::array<std::pair<std::string_view, std::string_view>, 12> kGroups{{
+    static constexpr std::array<std::pair<std::string_view, std::string_view>, 15> kGroups{{
         {"camera", "Camera"},
         {"light", "Fill light"},
         {"detector", "Detector"},
@@ -306,11 +447,14 @@ std::string_view settingGroupLabel(std::string_view group) {
         {"pose", "Pose validity"},
         {"docking", "Docking"},
         {"web", "Web UI"},
+        {"metrics", "Metrics"},
         {"modbus", "Modbus TCP"},
         {"stream", "Result stream"},
         {"log", "Event log"},
         {"counters", "Counters"},
         {"recordings", "Recordings"},
+        {"mqtt", "MQTT"},
+        {"fleet", "Fleet"},
     }};
     for (const auto& [name, label] : kGroups)
         if (name == group) return label;

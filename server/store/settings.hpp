@@ -97,6 +97,12 @@ inline constexpr SettingKey<std::string> kWebHostNames{"web.host_names"};
 inline constexpr SettingKey<std::int64_t> kWebStreamFps{"web.stream_fps"};
 inline constexpr SettingKey<std::int64_t> kWebStreamWidth{"web.stream_width"};
 inline constexpr SettingKey<std::int64_t> kWebJpegQuality{"web.jpeg_quality"};
+inline constexpr SettingKey<bool> kWebHttps{"web.https"};
+inline constexpr SettingKey<std::string> kWebTlsCertificate{"web.tls_certificate"};
+inline constexpr SettingKey<std::string> kWebTlsKey{"web.tls_key"};
+
+inline constexpr SettingKey<bool> kMetricsEnabled{"metrics.enabled"};
+inline constexpr SettingKey<std::string> kMetricsToken{"metrics.token"};
 
 inline constexpr SettingKey<std::string> kModbusBind{"modbus.bind"};
 inline constexpr SettingKey<std::int64_t> kModbusPort{"modbus.port"};
@@ -112,6 +118,21 @@ inline constexpr SettingKey<std::int64_t> kCountersFlushIntervalS{"counters.flus
 
 inline constexpr SettingKey<std::int64_t> kRecordingsMaxMb{"recordings.max_mb"};
 inline constexpr SettingKey<std::int64_t> kRecordingsKeepFreeMb{"recordings.keep_free_mb"};
+inline constexpr SettingKey<std::int64_t> kRecordingsNoReadFrames{"recordings.no_read_frames"};
+inline constexpr SettingKey<std::int64_t> kRecordingsNoReadIntervalMs{"recordings.no_read_interval_ms"};
+
+inline constexpr SettingKey<std::string> kMqttBroker{"mqtt.broker"};
+inline constexpr SettingKey<std::string> kMqttMode{"mqtt.mode"};
+inline constexpr SettingKey<std::string> kMqttClientId{"mqtt.client_id"};
+inline constexpr SettingKey<std::string> kMqttUsername{"mqtt.username"};
+inline constexpr SettingKey<std::string> kMqttPasswordFile{"mqtt.password_file"};
+inline constexpr SettingKey<std::string> kMqttTlsCaFile{"mqtt.tls_ca_file"};
+inline constexpr SettingKey<std::string> kMqttGroupId{"mqtt.group_id"};
+inline constexpr SettingKey<std::string> kMqttNodeId{"mqtt.node_id"};
+inline constexpr SettingKey<double> kMqttMaxRateHz{"mqtt.max_rate_hz"};
+inline constexpr SettingKey<std::int64_t> kMqttKeepaliveS{"mqtt.keepalive_s"};
+
+inline constexpr SettingKey<std::string> kFleetRegistryTopic{"fleet.registry_topic"};
 
 // All of them, for the tests that check each against its spec.
 inline constexpr std::tuple kAll{kCameraDevice,
@@ -154,6 +175,11 @@ inline constexpr std::tuple kAll{kCameraDevice,
                                  kWebStreamFps,
                                  kWebStreamWidth,
                                  kWebJpegQuality,
+                                 kWebHttps,
+                                 kWebTlsCertificate,
+                                 kWebTlsKey,
+                                 kMetricsEnabled,
+                                 kMetricsToken,
                                  kModbusBind,
                                  kModbusPort,
                                  kStreamBind,
@@ -163,7 +189,20 @@ inline constexpr std::tuple kAll{kCameraDevice,
                                  kLogMaxRows,
                                  kCountersFlushIntervalS,
                                  kRecordingsMaxMb,
-                                 kRecordingsKeepFreeMb};
+                                 kRecordingsKeepFreeMb,
+                                 kRecordingsNoReadFrames,
+                                 kRecordingsNoReadIntervalMs,
+                                 kMqttBroker,
+                                 kMqttMode,
+                                 kMqttClientId,
+                                 kMqttUsername,
+                                 kMqttPasswordFile,
+                                 kMqttTlsCaFile,
+                                 kMqttGroupId,
+                                 kMqttNodeId,
+                                 kMqttMaxRateHz,
+                                 kMqttKeepaliveS,
+                                 kFleetRegistryTopic};
 } // namespace setting
 
 using SettingMap = std::map<std::string, nlohmann::json, std::less<>>;
@@ -185,6 +224,12 @@ struct SettingSpec {
     std::string rule;
     std::string unit;
     std::string description;
+    // Each camera has its own value (docs/store.md "Several cameras"): the camera.* keys but
+    // camera.device, the light.* keys and docking.geometry. The others are the reader's.
+    bool per_camera = false;
+    // A credential (metrics.token): the web API never shows its value, only whether it is set
+    // (docs/security.md); the store, `fima config` on the reader and backups hold it.
+    bool secret = false;
 };
 
 // Every setting, in the order the UI and docs/store.md show them.

@@ -9,6 +9,7 @@
 #include <system_error>
 
 #include "core/common/bounded_json.hpp"
+#include "server/camera/camera_list.hpp"
 #include "server/store/schema.hpp"
 #include "server/store/store_internal.hpp"
 
@@ -338,8 +339,26 @@ Status Store::refuseIfCannotWrite(std::string_view what) {
 
 // ---- settings ----
 
-Expected<json> Store::settingLocked(const SettingSpec& spec) const {
-    auto st = db_.prepare("SELECT value FROM settings WHERE key = ?", spec.key);
+namespace {
+
+// Cameras are numbered 1..kMaxCameras; the store holds a value of each camera's keys for each.
+Status checkCamera(int camera) {
+    if (camera < 1 || camera > kMaxCameras)
+        return invalidArgument("camera " + std::to_string(camera) + ": cameras are numbered 1 to " +
+                               std::to_string(kMaxCameras));
+    return Done{};
+}
+
+// Where `spec`'s value for `camera` lives: camera 1's and the reader's keys in `settings`.
+bool inCameraTable(const SettingSpec& spec, int camera) { return camera > 1 && spec.per_camera; }
+
+} // namespace
+
+Expected<json> Store::settingLocked(const SettingSpec& spec, int camera) const {
+    auto st = inCameraTable(spec, camera)
+                  ? db_.prepare("SELECT value FROM camera_settings WHERE camera = ? AND key = ?",
+                                static_cast<std::int64_t>(camera), spec.key)
+                  : db_.prepare("SELECT value FROM settings WHERE key = ?", spec.key);
     if (!st) return st.error();
     auto row = st->step();
     if (!row) return row.error();
@@ -350,13 +369,25 @@ Expected<json> Store::settingLocked(const SettingSpec& spec) const {
     return std::move(*valid);
 }
 
-Expected<SettingMap> Store::settingsLocked() const {
+Expected<SettingMap> Store::settingsLocked(int camera) const {
     SettingMap values = defaultSettings();
     auto st = db_.prepare("SELECT key, value FROM settings");
     if (!st) return st.error();
     auto rows = st->forEachRow([&](const SqliteStatement& row) {
         const SettingSpec* spec = findSetting(row.columnText(0));
-        if (spec == nullptr) return; // a key this build does not know (written by another version)
+        if (spec == nullptr) return;              // a key this build does not know (written by another version)
+        if (inCameraTable(*spec, camera)) return; // camera 1's: another camera has its own
+        auto valid = validateSetting(*spec, store_detail::parseStoredJson(row.columnText(1)));
+        if (valid) values[spec->key] = std::move(*valid);
+    });
+    if (!rows) return rows.error();
+    if (camera == 1) return values;
+    auto own =
+        db_.prepare("SELECT key, value FROM camera_settings WHERE camera = ?", static_cast<std::int64_t>(camera));
+    if (!own) return own.error();
+    rows = own->forEachRow([&](const SqliteStatement& row) {
+        const SettingSpec* spec = findSetting(row.columnText(0));
+        if (spec == nullptr || !spec->per_camera) return;
         auto valid = validateSetting(*spec, store_detail::parseStoredJson(row.columnText(1)));
         if (valid) values[spec->key] = std::move(*valid);
     });
@@ -364,25 +395,30 @@ Expected<SettingMap> Store::settingsLocked() const {
     return values;
 }
 
-Expected<json> Store::setting(std::string_view key) const {
+Expected<json> Store::setting(std::string_view key, int camera) const {
+    if (auto s = checkCamera(camera); !s) return s.error();
     const SettingSpec* spec = findSetting(key);
     if (spec == nullptr)
         return invalidArgument("unknown setting '" + std::string(key) + "' (docs/store.md lists them)");
     const std::lock_guard lock(mutex_);
-    return settingLocked(*spec);
+    return settingLocked(*spec, camera);
 }
 
-Expected<SettingMap> Store::settings() const {
+Expected<SettingMap> Store::settings(int camera) const {
+    if (auto s = checkCamera(camera); !s) return s.error();
     const std::lock_guard lock(mutex_);
-    return settingsLocked();
+    return settingsLocked(camera);
 }
 
-Expected<std::vector<SettingState>> Store::listSettings() const {
+Expected<std::vector<SettingState>> Store::listSettings(int camera) const {
+    if (auto s = checkCamera(camera); !s) return s.error();
     const std::lock_guard lock(mutex_);
     std::vector<SettingState> out;
     for (const SettingSpec& spec : settingSpecs())
-        out.push_back({&spec, spec.default_value, true, 0, {}});
-    auto st = db_.prepare("SELECT key, value, updated_ms FROM settings");
+        if (camera == 1 || spec.per_camera) out.push_back({&spec, spec.default_value, true, 0, {}});
+    auto st = camera == 1 ? db_.prepare("SELECT key, value, updated_ms FROM settings")
+                          : db_.prepare("SELECT key, value, updated_ms FROM camera_settings WHERE camera = ?",
+                                        static_cast<std::int64_t>(camera));
     if (!st) return st.error();
     auto rows = st->forEachRow([&](const SqliteStatement& row) {
         const std::string key = row.columnText(0);
@@ -402,55 +438,71 @@ Expected<std::vector<SettingState>> Store::listSettings() const {
     return out;
 }
 
-Status Store::setSetting(std::string_view key, const json& value) {
+Status Store::setSetting(std::string_view key, const json& value, int camera) {
     SettingMap one;
     one.emplace(std::string(key), value);
-    return setSettings(one);
+    return setSettings(one, camera);
 }
 
-Status Store::writeSettingsLocked(const SettingMap& values) {
+Status Store::writeSettingsLocked(const SettingMap& values, int camera) {
     auto tx = SqliteTransaction::begin(db_);
     if (!tx) return tx.error();
-    auto st = db_.prepare("INSERT INTO settings (key, value, updated_ms) VALUES (?, ?, ?) "
-                          "ON CONFLICT (key) DO UPDATE SET value = excluded.value, updated_ms = excluded.updated_ms");
+    auto st = camera == 1
+                  ? db_.prepare("INSERT INTO settings (key, value, updated_ms) VALUES (?, ?, ?) "
+                                "ON CONFLICT (key) DO UPDATE SET value = excluded.value, "
+                                "updated_ms = excluded.updated_ms")
+                  : db_.prepare("INSERT INTO camera_settings (camera, key, value, updated_ms) VALUES (?, ?, ?, ?) "
+                                "ON CONFLICT (camera, key) DO UPDATE SET value = excluded.value, "
+                                "updated_ms = excluded.updated_ms");
     if (!st) return st.error();
     const std::int64_t now = nowMs();
     for (const auto& [key, value] : values) {
         st->reset();
-        if (auto s = st->bindAll(key, value.dump(), now); !s) return s;
+        auto bound = camera == 1 ? st->bindAll(key, value.dump(), now)
+                                 : st->bindAll(static_cast<std::int64_t>(camera), key, value.dump(), now);
+        if (!bound) return bound;
         if (auto s = st->run(); !s) return s;
     }
     return tx->commit();
 }
 
-Status Store::setSettings(const SettingMap& values) {
+Status Store::setSettings(const SettingMap& values, int camera) {
+    if (auto s = checkCamera(camera); !s) return s;
     if (auto s = refuseIfCannotWrite("changing settings"); !s) return s;
     SettingMap checked;
     for (const auto& [key, value] : values) {
         if (auto s = checkJsonLimits(value); !s) return invalidArgument(key + ": " + s.error().message);
         auto valid = validateSetting(key, value);
         if (!valid) return valid.error();
+        if (camera > 1 && !findSetting(key)->per_camera)
+            return invalidArgument(key + " is the reader's, the same for every camera: set it for camera 1");
         checked.emplace(key, std::move(*valid));
     }
     const std::lock_guard lock(mutex_);
-    auto effective = settingsLocked();
+    auto effective = settingsLocked(camera);
     if (!effective) return effective.error();
     for (const auto& [key, value] : checked)
         (*effective)[key] = value;
     if (auto s = validateSettings(*effective); !s) return s;
-    return writeSettingsLocked(checked);
+    return writeSettingsLocked(checked, camera);
 }
 
-Status Store::resetSetting(std::string_view key) {
+Status Store::resetSetting(std::string_view key, int camera) {
+    if (auto s = checkCamera(camera); !s) return s;
     if (auto s = refuseIfCannotWrite("resetting a setting"); !s) return s;
     const SettingSpec* spec = findSetting(key);
     if (spec == nullptr)
         return invalidArgument("unknown setting '" + std::string(key) + "' (docs/store.md lists them)");
+    if (camera > 1 && !spec->per_camera)
+        return invalidArgument(spec->key + " is the reader's, the same for every camera: reset it for camera 1");
     const std::lock_guard lock(mutex_);
-    auto effective = settingsLocked();
+    auto effective = settingsLocked(camera);
     if (!effective) return effective.error();
     (*effective)[spec->key] = spec->default_value;
     if (auto s = validateSettings(*effective); !s) return s;
+    if (camera > 1)
+        return db_.run("DELETE FROM camera_settings WHERE camera = ? AND key = ?", static_cast<std::int64_t>(camera),
+                       spec->key);
     return db_.run("DELETE FROM settings WHERE key = ?", spec->key);
 }
 

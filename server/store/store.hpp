@@ -92,6 +92,7 @@ struct CalibrationRecord {
     nlohmann::json calibration; // "fima-calibration/1"
     bool active = false;
     std::int64_t created_ms = 0;
+    int camera = 1; // the camera it is of (1..kMaxCameras): each camera has at most one active
 };
 
 struct MarkerEntry {
@@ -105,6 +106,32 @@ struct MarkerEntry {
 struct MarkerImportReport {
     int added = 0;
     int updated = 0;
+};
+
+// A station's fields as the registry accepts them (what addMarker checks): the payload
+// (marker::validatePayload, at most 255 bytes, no control character), the name (at most 200
+// bytes) and the note (at most 2000, line breaks allowed), each valid UTF-8. Errors name the field
+// ("payload: ...", "name: longer than 200 bytes"). Thread-safety: pure function; reentrant.
+[[nodiscard]] Status validateMarkerEntry(const MarkerEntry& entry);
+
+// The registry a fleet's document gave (schema v6, table fleet_registry; docs/fleet.md "Fleet
+// registry"): where it came from, the plant's version string, when it was applied and how many
+// stations it held. Written by replaceRegistry, kept across restarts; not part of a backup.
+struct FleetRegistryRecord {
+    std::string source;          // e.g. "mqtt topic fima/fleet/registry" (at most 300 bytes)
+    std::string version;         // the document's version (1 to 64 bytes)
+    std::int64_t applied_ms = 0; // set by the store when the record is written
+    std::int64_t markers = 0;    // set by the store: the stations applied
+};
+
+// What replaceRegistry changed: stations added, removed, and given another name or note;
+// `written`: whether anything (the registry or the record) was written at all.
+struct RegistryReplaceReport {
+    int added = 0;
+    int removed = 0;
+    int updated = 0;
+    bool written = false;
+    [[nodiscard]] bool registryChanged() const { return added + removed + updated > 0; }
 };
 
 enum class EventLevel { Debug = 0, Info = 1, Warning = 2, Error = 3 };
@@ -123,12 +150,23 @@ struct LogEvent {
     std::optional<nlohmann::json> data; // structured detail
 };
 
+// A place in the event log for keyset paging: the events sort by (time_ms, id), so a page's
+// first or last event says where the next page starts, whatever was appended meanwhile.
+struct EventCursor {
+    std::int64_t time_ms = 0;
+    std::int64_t id = 0;
+};
+
 struct EventFilter {
     std::optional<std::int64_t> from_ms; // inclusive
     std::optional<std::int64_t> to_ms;   // inclusive
     EventLevel min_level = EventLevel::Debug;
     std::string source; // empty: every source
-    int limit = 1000;   // 1..1000000
+    // Empty: any; else a text the message or the source holds, ASCII letters case-folded.
+    std::string text;
+    std::optional<EventCursor> before; // only the events sorting before it (older)
+    std::optional<EventCursor> after;  // only the events sorting after it (newer)
+    int limit = 1000;                  // 1..1000000
     bool oldest_first = false;
 };
 
@@ -149,12 +187,18 @@ struct UserRecord {
 };
 
 // A login session: the token's hash (the cookie's token itself is never stored) and its CSRF token.
+// Only `id` names a session outside the store and the authenticator (the web API's session list):
+// the hash and the CSRF token never leave them.
 struct SessionRecord {
     std::string token_hash; // 1..128 printable bytes
     std::string user_name;
     std::string csrf_token; // 1..128 printable bytes
     std::int64_t created_ms = 0;
     std::int64_t expires_ms = 0;
+    std::string id{};              // random, 24 hex digits; made by addSession (v5)
+    std::int64_t last_seen_ms = 0; // the last request, to a minute (touchSession); created_ms at first
+    std::string client{};          // the address it logged in from, at most 64 bytes
+    std::string user_agent{};      // the browser's User-Agent at login, cut to 256 bytes
 };
 
 struct RetentionReport {
@@ -209,47 +253,57 @@ class Store {
     Status integrityCheck() const;
 
     // ---- settings ----
+    // `camera` (1..kMaxCameras, docs/store.md "Several cameras"): whose values. The keys each
+    // camera has (SettingSpec::per_camera: camera.*, light.*, docking.geometry) are camera 1's in
+    // `settings` and the others' in `camera_settings`, each camera's own (a camera without a
+    // stored value has the default, not camera 1's); the other keys are the reader's, the same
+    // for every camera. A camera out of range is an error in every call.
     // The effective value of `key` (stored, or the default). Errors: an unknown key.
-    [[nodiscard]] Expected<nlohmann::json> setting(std::string_view key) const;
+    [[nodiscard]] Expected<nlohmann::json> setting(std::string_view key, int camera = 1) const;
     // `key`'s value, typed (the stored one or its default); an error when the store cannot be read.
     template <typename T>
-    [[nodiscard]] Expected<T> setting(SettingKey<T> key) const {
-        auto v = setting(key.name);
+    [[nodiscard]] Expected<T> setting(SettingKey<T> key, int camera = 1) const {
+        auto v = setting(key.name, camera);
         if (!v) return v.error();
         return v->template get<T>();
     }
     // The same, with the default when the store cannot be read (health() reports that): for the
     // running service, which goes on with defaults rather than stop.
     template <typename T>
-    [[nodiscard]] T get(SettingKey<T> key) const {
-        auto v = setting(key);
+    [[nodiscard]] T get(SettingKey<T> key, int camera = 1) const {
+        auto v = setting(key, camera);
         return v ? *v : defaultOf(key);
     }
-    // Every key's effective value.
-    [[nodiscard]] Expected<SettingMap> settings() const;
-    // Every key, in registry order, with its spec, value and whether it is the default.
-    [[nodiscard]] Expected<std::vector<SettingState>> listSettings() const;
+    // Every key's effective value, for `camera`.
+    [[nodiscard]] Expected<SettingMap> settings(int camera = 1) const;
+    // Every key, in registry order, with its spec, value and whether it is the default; for a
+    // camera other than 1, its own keys only (the reader's are camera 1's listing).
+    [[nodiscard]] Expected<std::vector<SettingState>> listSettings(int camera = 1) const;
     // Validates and stores one value. Errors: unknown key, a value breaking its rule or a rule
-    // across keys (the error names the key and the rule), the database refusing the write.
-    Status setSetting(std::string_view key, const nlohmann::json& value);
+    // across keys (the error names the key and the rule), a reader's key for a camera other than
+    // 1, the database refusing the write.
+    Status setSetting(std::string_view key, const nlohmann::json& value, int camera = 1);
     // All or nothing: every value is validated, then the rules across keys over the result, then
     // one transaction stores them all. The first failure is returned and nothing is changed.
-    Status setSettings(const SettingMap& values);
+    Status setSettings(const SettingMap& values, int camera = 1);
     // Forgets the stored value of `key` (the default applies again).
-    Status resetSetting(std::string_view key);
+    Status resetSetting(std::string_view key, int camera = 1);
 
     // ---- camera calibrations ----
+    // Every calibration, of every camera (CalibrationRecord::camera), by id.
     [[nodiscard]] Expected<std::vector<CalibrationRecord>> calibrations() const;
     [[nodiscard]] Expected<CalibrationRecord> calibration(std::int64_t id) const;
-    [[nodiscard]] Expected<std::optional<CalibrationRecord>> activeCalibration() const;
-    // Validates (validateCalibrationJson) and stores a calibration under a unique name (1..100
-    // printable bytes); returns its id. It becomes active when `activate`.
+    // `camera`'s active calibration (none: the camera has no pose until one is activated).
+    [[nodiscard]] Expected<std::optional<CalibrationRecord>> activeCalibration(int camera = 1) const;
+    // Validates (validateCalibrationJson) and stores a calibration of `camera` under a unique
+    // name (1..100 printable bytes, unique across cameras); returns its id. It becomes the
+    // camera's active one when `activate`.
     [[nodiscard]] Expected<std::int64_t> addCalibration(std::string_view name, const nlohmann::json& calibration,
-                                                        bool activate = false);
+                                                        bool activate = false, int camera = 1);
     // The same from a calibration file's text. Errors: not JSON, as above.
     [[nodiscard]] Expected<std::int64_t> addCalibrationText(std::string_view name, std::string_view text,
-                                                            bool activate = false);
-    // Makes `id` the one active calibration. Errors: no such id.
+                                                            bool activate = false, int camera = 1);
+    // Makes `id` the active calibration of its camera. Errors: no such id.
     Status activateCalibration(std::int64_t id);
     // Deletes `id`. Errors: no such id, or it is the active one (activate another first).
     Status deleteCalibration(std::int64_t id);
@@ -281,14 +335,27 @@ class Store {
     // never for this store's own commits, which registryGeneration() counts. Errors: the file
     // cannot be read.
     [[nodiscard]] Expected<std::int64_t> dataVersion() const;
+    // Makes the registry `markers` (payload, name, note; each validated as addMarker validates
+    // them, no payload twice) and records `applied` (its source and version) in one transaction:
+    // the stations absent from `markers` are removed, the new ones added, the others given the
+    // name and note of `markers` (created_ms kept). Nothing is written, and the store may even be
+    // read-only, when the registry already equals `markers` and the record has that source and
+    // version; only the record is written when only the version or source differs (the registry
+    // is then unchanged, registryGeneration too). On any error nothing changes.
+    [[nodiscard]] Expected<RegistryReplaceReport> replaceRegistry(const std::vector<MarkerEntry>& markers,
+                                                                  const FleetRegistryRecord& applied);
+    // The record replaceRegistry wrote last, or none (the registry has never come from a fleet).
+    [[nodiscard]] Expected<std::optional<FleetRegistryRecord>> fleetRegistryRecord() const;
 
     // ---- event log ----
     // Appends events in one transaction. Errors: an empty source or message, data not JSON-able,
     // the database refusing the write.
     Status appendEvent(const LogEvent& event);
     Status appendEvents(const std::vector<LogEvent>& events);
-    // Newest first (or oldest first), at most filter.limit.
+    // Newest first (or oldest first), at most filter.limit. Errors: a limit out of range.
     [[nodiscard]] Expected<std::vector<LogEvent>> events(const EventFilter& filter) const;
+    // How many events match `filter`, its cursors and limit aside.
+    [[nodiscard]] Expected<std::int64_t> countEvents(const EventFilter& filter) const;
     // Deletes events older than `retention_days` before `now_ms`, then the oldest beyond
     // `max_rows` (in the order of appending), in one transaction.
     [[nodiscard]] Expected<RetentionReport> pruneEvents(std::int64_t now_ms, int retention_days, std::int64_t max_rows);
@@ -318,12 +385,24 @@ class Store {
     Status setUserPassword(std::string_view name, std::string_view password_hash);
     // Deletes the user and its sessions. Errors: no such user, or it is the last admin.
     Status deleteUser(std::string_view name);
+    // Gives the user `role`; their sessions have it from their next request (the role is read
+    // with the session each time). Errors: no such user, demoting the last admin.
+    Status setUserRole(std::string_view name, UserRole role);
     // Stores a session. Errors: a bad field, no such user.
     Status addSession(const SessionRecord& session);
     // The session with this token hash if it has not expired at `now_ms`, with its user's role.
     [[nodiscard]] Expected<std::optional<std::pair<SessionRecord, UserRole>>> session(std::string_view token_hash,
                                                                                       std::int64_t now_ms) const;
     Status deleteSession(std::string_view token_hash);
+    // The sessions not expired at `now_ms`, of `user` (empty: everyone's), newest login first.
+    [[nodiscard]] Expected<std::vector<SessionRecord>> sessions(std::string_view user, std::int64_t now_ms) const;
+    // Ends the session `id` names (SessionRecord::id). Errors: no such session.
+    Status deleteSessionById(std::string_view id);
+    // Ends every session of `user` but the one with `keep_token_hash`; returns how many.
+    [[nodiscard]] Expected<std::int64_t> deleteOtherSessions(std::string_view user, std::string_view keep_token_hash);
+    // Notes a request of the session at `now_ms` (its last_seen_ms). A store that cannot write
+    // answers the refusal and forgets nothing.
+    Status touchSession(std::string_view token_hash, std::int64_t now_ms);
     // Deletes the sessions expired at `now_ms`; returns how many.
     [[nodiscard]] Expected<std::int64_t> pruneSessions(std::int64_t now_ms);
 
@@ -352,10 +431,11 @@ class Store {
     [[nodiscard]] std::string fileProblem() const;
     void installCommitGuard();
     void rememberSession(const SessionRecord& session); // a login kept in memory (mutex_ held)
-    [[nodiscard]] Expected<nlohmann::json> settingLocked(const SettingSpec& spec) const;
-    [[nodiscard]] Expected<SettingMap> settingsLocked() const;
-    Status writeSettingsLocked(const SettingMap& values);
+    [[nodiscard]] Expected<nlohmann::json> settingLocked(const SettingSpec& spec, int camera = 1) const;
+    [[nodiscard]] Expected<SettingMap> settingsLocked(int camera = 1) const;
+    Status writeSettingsLocked(const SettingMap& values, int camera = 1);
     [[nodiscard]] Expected<std::vector<MarkerEntry>> markersLocked() const;
+    [[nodiscard]] Expected<std::optional<FleetRegistryRecord>> fleetRecordLocked() const;
     [[nodiscard]] Expected<std::vector<CalibrationRecord>> calibrationsLocked(std::optional<std::int64_t> id) const;
     [[nodiscard]] Expected<std::vector<LogEvent>> eventsLocked(const EventFilter& filter) const;
     [[nodiscard]] Expected<RetentionReport> pruneLocked(const EventAgeLimit& age, std::int64_t max_rows);

@@ -2,10 +2,12 @@
 #include <sqlite3.h>
 
 #include <filesystem>
+#include <map>
 #include <set>
 
 #include "core/common/bounded_json.hpp"
 #include "core/marker/marker_ids.hpp"
+#include "server/camera/camera_list.hpp"
 #include "server/store/calibration_json.hpp"
 #include "server/store/schema.hpp"
 #include "server/store/store.hpp"
@@ -26,10 +28,12 @@ struct RestoredCalibration {
     json calibration;
     bool active = false;
     std::int64_t created_ms = 0;
+    int camera = 1;
 };
 
 struct Restored {
     SettingMap settings;
+    std::map<int, SettingMap> camera_settings; // cameras 2..kMaxCameras
     std::vector<RestoredCalibration> calibrations;
     std::vector<MarkerEntry> markers;
 };
@@ -73,10 +77,33 @@ Expected<Restored> parseConfiguration(const json& doc) {
         r.settings.emplace(key, std::move(*valid));
     }
     if (auto s = validateSettings(effective); !s) return invalidArgument("settings: " + s.error().message);
+    // Cameras 2-4's own values (schema v4; a backup from before has none).
+    if (const auto it = doc.find("camera_settings"); it != doc.end()) {
+        if (!it->is_object()) return invalidArgument("camera_settings: expected an object of camera: {key: value}");
+        for (const auto& [number, values] : it->items()) {
+            const std::string where = "camera_settings." + number;
+            const int camera =
+                number.size() == 1 && number[0] >= '2' && number[0] <= '0' + kMaxCameras ? number[0] - '0' : 0;
+            if (camera == 0)
+                return invalidArgument(where + ": cameras 2 to " + std::to_string(kMaxCameras) +
+                                       " have their own settings");
+            if (!values.is_object()) return invalidArgument(where + ": expected an object of key: value");
+            SettingMap own = effective;
+            for (const auto& [key, value] : values.items()) {
+                auto valid = validateSetting(key, value);
+                if (!valid) return invalidArgument(where + ": " + valid.error().message);
+                if (!findSetting(key)->per_camera)
+                    return invalidArgument(where + ": " + key + " is the reader's, not a camera's");
+                own[key] = *valid;
+                r.camera_settings[camera].emplace(key, std::move(*valid));
+            }
+            if (auto s = validateSettings(own); !s) return invalidArgument(where + ": " + s.error().message);
+        }
+    }
 
     const json& calibrations = doc["calibrations"];
     if (!calibrations.is_array()) return invalidArgument("calibrations: expected an array");
-    int active = 0;
+    std::map<int, int> active; // per camera
     for (std::size_t i = 0; i < calibrations.size(); ++i) {
         const std::string where = "calibrations[" + std::to_string(i) + "]";
         const json& c = calibrations[i];
@@ -95,14 +122,23 @@ Expected<Restored> parseConfiguration(const json& doc) {
             if (!c["active"].is_boolean()) return invalidArgument(where + ".active: expected true or false");
             rc.active = c["active"].get<bool>();
         }
-        active += rc.active ? 1 : 0;
+        if (c.contains("camera")) {
+            if (!c["camera"].is_number_integer() || c["camera"].get<std::int64_t>() < 1 ||
+                c["camera"].get<std::int64_t>() > kMaxCameras)
+                return invalidArgument(where + ".camera: expected 1 to " + std::to_string(kMaxCameras));
+            rc.camera = c["camera"].get<int>();
+        }
+        active[rc.camera] += rc.active ? 1 : 0;
         auto created = optionalTime(c, "created_ms", where, nowMs());
         if (!created) return created.error();
         rc.created_ms = *created;
         r.calibrations.push_back(std::move(rc));
     }
-    if (active > 1)
-        return invalidArgument("calibrations: " + std::to_string(active) + " are active; at most one may be");
+    for (const auto& [camera, n] : active) {
+        if (n > 1)
+            return invalidArgument("calibrations: " + std::to_string(n) + " of camera " + std::to_string(camera) +
+                                   " are active; at most one of each camera may be");
+    }
 
     const json& markers = doc["markers"];
     if (!markers.is_array()) return invalidArgument("markers: expected an array");
@@ -147,12 +183,24 @@ Expected<json> Store::exportConfiguration() const {
     });
     if (!rows) return rows.error();
     doc["settings"] = std::move(settings);
+    json camera_settings = json::object();
+    auto own = db_.prepare("SELECT camera, key, value FROM camera_settings ORDER BY camera, key");
+    if (!own) return own.error();
+    rows = own->forEachRow([&](const SqliteStatement& row) {
+        auto valid = validateSetting(row.columnText(1), store_detail::parseStoredJson(row.columnText(2)));
+        if (valid) camera_settings[std::to_string(row.columnInt(0))][row.columnText(1)] = std::move(*valid);
+    });
+    if (!rows) return rows.error();
+    doc["camera_settings"] = std::move(camera_settings);
     auto calibrations = calibrationsLocked(std::nullopt);
     if (!calibrations) return calibrations.error();
     json cal = json::array();
     for (const auto& c : *calibrations) {
-        cal.push_back(
-            {{"name", c.name}, {"active", c.active}, {"created_ms", c.created_ms}, {"calibration", c.calibration}});
+        cal.push_back({{"name", c.name},
+                       {"camera", c.camera},
+                       {"active", c.active},
+                       {"created_ms", c.created_ms},
+                       {"calibration", c.calibration}});
     }
     doc["calibrations"] = std::move(cal);
     auto markers = markersLocked();
@@ -174,7 +222,9 @@ Status Store::importConfiguration(const json& document) {
     auto tx = SqliteTransaction::begin(db_);
     if (!tx) return tx.error();
     const auto fail = [](const Error& e) { return Error{e.code, "restore failed, nothing changed: " + e.message}; };
-    if (auto s = db_.exec("DELETE FROM settings; DELETE FROM calibrations; DELETE FROM markers"); !s)
+    if (auto s = db_.exec("DELETE FROM settings; DELETE FROM camera_settings; DELETE FROM calibrations; "
+                          "DELETE FROM markers");
+        !s)
         return fail(s.error());
     const std::int64_t now = nowMs();
     for (const auto& [key, value] : restored->settings) {
@@ -183,9 +233,20 @@ Status Store::importConfiguration(const json& document) {
             return fail(s.error());
         }
     }
+    for (const auto& [camera, values] : restored->camera_settings) {
+        for (const auto& [key, value] : values) {
+            if (auto s = db_.run("INSERT INTO camera_settings (camera, key, value, updated_ms) VALUES (?, ?, ?, ?)",
+                                 static_cast<std::int64_t>(camera), key, value.dump(), now);
+                !s) {
+                return fail(s.error());
+            }
+        }
+    }
     for (const auto& c : restored->calibrations) {
-        if (auto s = db_.run("INSERT INTO calibrations (name, calibration, active, created_ms) VALUES (?, ?, ?, ?)",
-                             c.name, c.calibration.dump(), c.active ? 1 : 0, c.created_ms);
+        if (auto s = db_.run("INSERT INTO calibrations (name, calibration, active, created_ms, camera) "
+                             "VALUES (?, ?, ?, ?, ?)",
+                             c.name, c.calibration.dump(), c.active ? 1 : 0, c.created_ms,
+                             static_cast<std::int64_t>(c.camera));
             !s) {
             return fail(s.error());
         }

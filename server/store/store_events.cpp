@@ -1,5 +1,7 @@
 // The store's event log: append, filter, retention, export.
+#include <cctype>
 #include <ctime>
+#include <variant>
 
 #include "core/common/csv.hpp"
 #include "server/store/store.hpp"
@@ -18,6 +20,67 @@ EventAgeLimit ageBefore(std::int64_t now_ms, int retention_days) {
     EventAgeLimit age;
     age.before_ms = now_ms - retention_days * kMsPerDay;
     return age;
+}
+
+// The WHERE clause of `f` (its cursors with `with_cursors`) and the values of its parameters, in
+// order. Only the conditions the filter has are in it, so that SQLite can take each as a range of
+// events_by_time (or events_by_source_time): an "?1 IS NULL OR ..." condition would make it scan
+// from the newest event to the cursor, which keyset paging is there to avoid.
+struct EventWhere {
+    std::string sql;
+    std::vector<std::variant<std::int64_t, std::string>> values;
+};
+
+EventWhere eventWhere(const EventFilter& f, bool with_cursors) {
+    EventWhere w;
+    const auto add = [&w](const char* condition) {
+        w.sql += (w.sql.empty() ? " WHERE " : " AND ") + std::string(condition);
+    };
+    if (f.from_ms) {
+        add("time_ms >= ?");
+        w.values.emplace_back(*f.from_ms);
+    }
+    if (f.to_ms) {
+        add("time_ms <= ?");
+        w.values.emplace_back(*f.to_ms);
+    }
+    if (f.min_level != EventLevel::Debug) {
+        add("level >= ?");
+        w.values.emplace_back(static_cast<std::int64_t>(f.min_level));
+    }
+    if (!f.source.empty()) {
+        add("source = ?");
+        w.values.emplace_back(f.source);
+    }
+    if (!f.text.empty()) {
+        // SQLite's lower() folds ASCII letters only; the text is folded the same way here.
+        std::string folded = f.text;
+        for (char& c : folded)
+            c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
+        add("(instr(lower(message), ?) > 0 OR instr(lower(source), ?) > 0)");
+        w.values.emplace_back(folded);
+        w.values.emplace_back(folded);
+    }
+    if (with_cursors && f.before) {
+        add("(time_ms, id) < (?, ?)");
+        w.values.emplace_back(f.before->time_ms);
+        w.values.emplace_back(f.before->id);
+    }
+    if (with_cursors && f.after) {
+        add("(time_ms, id) > (?, ?)");
+        w.values.emplace_back(f.after->time_ms);
+        w.values.emplace_back(f.after->id);
+    }
+    return w;
+}
+
+Status bindWhere(SqliteStatement& st, const EventWhere& w) {
+    int index = 0;
+    for (const auto& v : w.values) {
+        auto s = std::visit([&](const auto& value) { return st.bind(++index, value); }, v);
+        if (!s) return s;
+    }
+    return Done{};
 }
 
 } // namespace
@@ -81,15 +144,13 @@ Status Store::appendEvents(const std::vector<LogEvent>& events) {
 
 Expected<std::vector<LogEvent>> Store::eventsLocked(const EventFilter& f) const {
     if (f.limit < 1 || f.limit > 1'000'000) return invalidArgument("event filter: limit must be 1 to 1000000");
-    const char* sql_newest = "SELECT id, time_ms, level, source, message, data FROM events "
-                             "WHERE (?1 IS NULL OR time_ms >= ?1) AND (?2 IS NULL OR time_ms <= ?2) AND level >= ?3 "
-                             "AND (?4 = '' OR source = ?4) ORDER BY time_ms DESC, id DESC LIMIT ?5";
-    const char* sql_oldest = "SELECT id, time_ms, level, source, message, data FROM events "
-                             "WHERE (?1 IS NULL OR time_ms >= ?1) AND (?2 IS NULL OR time_ms <= ?2) AND level >= ?3 "
-                             "AND (?4 = '' OR source = ?4) ORDER BY time_ms ASC, id ASC LIMIT ?5";
-    auto st = db_.prepare(f.oldest_first ? sql_oldest : sql_newest, f.from_ms, f.to_ms, static_cast<int>(f.min_level),
-                          f.source, f.limit);
+    const EventWhere where = eventWhere(f, true);
+    auto st = db_.prepare("SELECT id, time_ms, level, source, message, data FROM events" + where.sql +
+                          (f.oldest_first ? " ORDER BY time_ms ASC, id ASC" : " ORDER BY time_ms DESC, id DESC") +
+                          " LIMIT ?");
     if (!st) return st.error();
+    if (auto s = bindWhere(*st, where); !s) return s.error();
+    if (auto s = st->bind(static_cast<int>(where.values.size()) + 1, f.limit); !s) return s.error();
     std::vector<LogEvent> out;
     auto rows = st->forEachRow([&](const SqliteStatement& row) {
         LogEvent e;
@@ -108,6 +169,17 @@ Expected<std::vector<LogEvent>> Store::eventsLocked(const EventFilter& f) const 
 Expected<std::vector<LogEvent>> Store::events(const EventFilter& filter) const {
     const std::lock_guard lock(mutex_);
     return eventsLocked(filter);
+}
+
+Expected<std::int64_t> Store::countEvents(const EventFilter& filter) const {
+    const EventWhere where = eventWhere(filter, false);
+    const std::lock_guard lock(mutex_);
+    auto st = db_.prepare("SELECT count(*) FROM events" + where.sql);
+    if (!st) return st.error();
+    if (auto s = bindWhere(*st, where); !s) return s.error();
+    auto row = st->step();
+    if (!row) return row.error();
+    return st->columnInt(0);
 }
 
 Expected<RetentionReport> Store::pruneLocked(const EventAgeLimit& age, std::int64_t max_rows) {

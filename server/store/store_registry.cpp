@@ -5,6 +5,7 @@
 #include "core/common/bounded_json.hpp"
 #include "core/common/csv.hpp"
 #include "core/marker/marker_ids.hpp"
+#include "server/camera/camera_list.hpp"
 #include "server/store/calibration_json.hpp"
 #include "server/store/store.hpp"
 #include "server/store/store_internal.hpp"
@@ -23,27 +24,28 @@ Status checkCalibrationName(std::string_view name) {
     return checkText("calibration name", name, 100);
 }
 
-// The entry's fields as the registry accepts them (errors name the field).
-Status checkMarker(const MarkerEntry& e) {
+Status checkMarker(const MarkerEntry& e) { return validateMarkerEntry(e); }
+
+} // namespace
+
+Status validateMarkerEntry(const MarkerEntry& e) {
     if (auto s = marker::validatePayload(e.payload); !s) return invalidArgument("payload: " + s.error().message);
     if (auto s = checkText("payload", e.payload, kMaxPayloadBytes); !s) return s;
     if (auto s = checkText("name", e.name, 200); !s) return s;
     return checkText("note", e.note, 2000, true);
 }
 
-} // namespace
-
 // ---- calibrations ----
 
 Expected<std::vector<CalibrationRecord>> Store::calibrationsLocked(std::optional<std::int64_t> id) const {
-    auto st = db_.prepare("SELECT id, name, calibration, active, created_ms FROM calibrations "
+    auto st = db_.prepare("SELECT id, name, calibration, active, created_ms, camera FROM calibrations "
                           "WHERE ?1 IS NULL OR id = ?1 ORDER BY id",
                           id);
     if (!st) return st.error();
     std::vector<CalibrationRecord> out;
     auto rows = st->forEachRow([&](const SqliteStatement& row) {
         out.push_back({row.columnInt(0), row.columnText(1), store_detail::parseStoredJson(row.columnText(2)),
-                       row.columnInt(3) != 0, row.columnInt(4)});
+                       row.columnInt(3) != 0, row.columnInt(4), static_cast<int>(row.columnInt(5))});
     });
     if (!rows) return rows.error();
     return out;
@@ -62,16 +64,23 @@ Expected<CalibrationRecord> Store::calibration(std::int64_t id) const {
     return std::move(list->front());
 }
 
-Expected<std::optional<CalibrationRecord>> Store::activeCalibration() const {
+Expected<std::optional<CalibrationRecord>> Store::activeCalibration(int camera) const {
+    if (camera < 1 || camera > kMaxCameras)
+        return invalidArgument("camera " + std::to_string(camera) + ": cameras are numbered 1 to " +
+                               std::to_string(kMaxCameras));
     auto list = calibrations();
     if (!list) return list.error();
     for (auto& c : *list) {
-        if (c.active) return std::optional<CalibrationRecord>(std::move(c));
+        if (c.active && c.camera == camera) return std::optional<CalibrationRecord>(std::move(c));
     }
     return std::optional<CalibrationRecord>();
 }
 
-Expected<std::int64_t> Store::addCalibration(std::string_view name, const json& calibration, bool activate) {
+Expected<std::int64_t> Store::addCalibration(std::string_view name, const json& calibration, bool activate,
+                                             int camera) {
+    if (camera < 1 || camera > kMaxCameras)
+        return invalidArgument("camera " + std::to_string(camera) + ": cameras are numbered 1 to " +
+                               std::to_string(kMaxCameras));
     if (auto s = refuseIfCannotWrite("adding a calibration"); !s) return s.error();
     if (auto s = checkCalibrationName(name); !s) return s.error();
     // Whoever built it, what is stored must be safe to dump when it is read back.
@@ -84,10 +93,14 @@ Expected<std::int64_t> Store::addCalibration(std::string_view name, const json& 
     auto tx = SqliteTransaction::begin(db_);
     if (!tx) return tx.error();
     if (activate) {
-        if (auto s = db_.run("UPDATE calibrations SET active = 0 WHERE active = 1"); !s) return s.error();
+        if (auto s = db_.run("UPDATE calibrations SET active = 0 WHERE active = 1 AND camera = ?",
+                             static_cast<std::int64_t>(camera));
+            !s)
+            return s.error();
     }
-    if (auto s = db_.run("INSERT INTO calibrations (name, calibration, active, created_ms) VALUES (?, ?, ?, ?)", name,
-                         calibration.dump(), activate ? 1 : 0, nowMs());
+    if (auto s =
+            db_.run("INSERT INTO calibrations (name, calibration, active, created_ms, camera) VALUES (?, ?, ?, ?, ?)",
+                    name, calibration.dump(), activate ? 1 : 0, nowMs(), static_cast<std::int64_t>(camera));
         !s) {
         return s.error();
     }
@@ -96,13 +109,14 @@ Expected<std::int64_t> Store::addCalibration(std::string_view name, const json& 
     return id;
 }
 
-Expected<std::int64_t> Store::addCalibrationText(std::string_view name, std::string_view text, bool activate) {
+Expected<std::int64_t> Store::addCalibrationText(std::string_view name, std::string_view text, bool activate,
+                                                 int camera) {
     auto parsed = parseBoundedJson(text);
     if (!parsed) {
         const std::string& why = parsed.error().message;
         return invalidArgument("calibration: " + (isJsonLimitError(why) ? why : "the file is not JSON (" + why + ")"));
     }
-    return addCalibration(name, *parsed, activate);
+    return addCalibration(name, *parsed, activate, camera);
 }
 
 Status Store::activateCalibration(std::int64_t id) {
@@ -110,7 +124,12 @@ Status Store::activateCalibration(std::int64_t id) {
     const std::lock_guard lock(mutex_);
     auto tx = SqliteTransaction::begin(db_);
     if (!tx) return tx.error();
-    if (auto s = db_.run("UPDATE calibrations SET active = 0 WHERE active = 1 AND id <> ?", id); !s) return s;
+    // The others of its camera give way.
+    if (auto s = db_.run("UPDATE calibrations SET active = 0 WHERE active = 1 AND id <> ?1 AND "
+                         "camera = (SELECT camera FROM calibrations WHERE id = ?1)",
+                         id);
+        !s)
+        return s;
     if (auto s = db_.run("UPDATE calibrations SET active = 1 WHERE id = ?", id); !s) return s;
     if (db_.changes() == 0) return invalidArgument("no calibration with id " + std::to_string(id));
     return tx->commit();

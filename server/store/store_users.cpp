@@ -25,6 +25,30 @@ Status checkToken(std::string_view field, std::string_view value, std::size_t ma
     return checkText(field, value, max_bytes);
 }
 
+// A session's columns, in this order, in every query that reads sessions.
+constexpr const char* kSessionColumns =
+    "s.token_hash, s.user_name, s.csrf_token, s.created_ms, s.expires_ms, s.id, s.last_seen_ms, s.client, s.user_agent";
+
+SessionRecord sessionFromRow(const SqliteStatement& row) {
+    SessionRecord r{row.columnText(0), row.columnText(1), row.columnText(2), row.columnInt(3), row.columnInt(4)};
+    r.id = row.columnText(5);
+    r.last_seen_ms = row.columnInt(6);
+    r.client = row.columnText(7);
+    r.user_agent = row.columnText(8);
+    return r;
+}
+
+// Text from a request kept for people to read (the client's address, its User-Agent): at most
+// `max_bytes`, control characters and bytes past ASCII as '?', so that it is always storable.
+std::string printableCut(std::string_view text, std::size_t max_bytes) {
+    std::string out(text.substr(0, max_bytes));
+    for (char& c : out) {
+        const auto u = static_cast<unsigned char>(c);
+        if (u < 0x20 || u >= 0x7f) c = '?';
+    }
+    return out;
+}
+
 UserRecord userFromRow(const SqliteStatement& row) {
     return {row.columnText(0), row.columnText(1), parseUserRole(row.columnText(2)).value_or(UserRole::Viewer),
             row.columnInt(3), row.columnInt(4)};
@@ -103,6 +127,26 @@ Status Store::setUserPassword(std::string_view name, std::string_view password_h
     return Done{};
 }
 
+Status Store::setUserRole(std::string_view name, UserRole role) {
+    if (auto s = refuseIfCannotWrite("changing a role"); !s) return s;
+    const std::lock_guard lock(mutex_);
+    auto tx = SqliteTransaction::begin(db_);
+    if (!tx) return tx.error();
+    auto current = db_.queryText("SELECT role FROM users WHERE name = ?", name);
+    if (!current) return invalidArgument("no user '" + std::string(name) + "'");
+    if (*current == "admin" && role != UserRole::Admin) {
+        // Checked in the same transaction: two admins demoting each other cannot both succeed.
+        auto admins = db_.queryInt("SELECT count(*) FROM users WHERE role = 'admin'");
+        if (!admins) return admins.error();
+        if (*admins <= 1)
+            return invalidArgument("'" + std::string(name) + "' is the last admin: make another user admin first");
+    }
+    if (auto s = db_.run("UPDATE users SET role = ?, updated_ms = ? WHERE name = ?", userRoleName(role), nowMs(), name);
+        !s)
+        return s;
+    return tx->commit();
+}
+
 Status Store::deleteUser(std::string_view name) {
     if (auto s = refuseIfCannotWrite("deleting a user"); !s) return s;
     const std::lock_guard lock(mutex_);
@@ -136,19 +180,28 @@ void Store::rememberSession(const SessionRecord& session) {
 
 // A store that cannot take the session (read-only, degraded, its file gone, or a write the disk
 // refuses) keeps it in memory: the login lasts until it expires or the process ends.
-Status Store::addSession(const SessionRecord& session) {
-    if (auto s = checkToken("session token hash", session.token_hash, 128); !s) return s;
-    if (auto s = checkToken("CSRF token", session.csrf_token, 128); !s) return s;
+Status Store::addSession(const SessionRecord& given) {
+    if (auto s = checkToken("session token hash", given.token_hash, 128); !s) return s;
+    if (auto s = checkToken("CSRF token", given.csrf_token, 128); !s) return s;
+    SessionRecord session = given;
+    session.last_seen_ms = session.created_ms;
+    session.client = printableCut(session.client, 64);
+    session.user_agent = printableCut(session.user_agent, 256);
     const bool writable = static_cast<bool>(refuseIfCannotWrite("logging in"));
     const std::lock_guard lock(mutex_);
     auto known = db_.queryInt("SELECT count(*) FROM users WHERE name = ?", session.user_name);
     if (!known) return known.error();
     if (*known == 0) return invalidArgument("no user '" + session.user_name + "'");
+    // The id is the store's own (SQLite's randomness, on a read-only connection too): nothing a
+    // caller gives can collide with another session's on purpose.
+    auto id = db_.queryText("SELECT lower(hex(randomblob(12)))");
+    if (!id) return id.error();
+    session.id = std::move(*id);
     if (writable) {
-        auto stored =
-            db_.run("INSERT INTO sessions (token_hash, user_name, csrf_token, created_ms, expires_ms) "
-                    "VALUES (?, ?, ?, ?, ?)",
-                    session.token_hash, session.user_name, session.csrf_token, session.created_ms, session.expires_ms);
+        auto stored = db_.run("INSERT INTO sessions (token_hash, user_name, csrf_token, created_ms, expires_ms, id, "
+                              "last_seen_ms, client, user_agent) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                              session.token_hash, session.user_name, session.csrf_token, session.created_ms,
+                              session.expires_ms, session.id, session.last_seen_ms, session.client, session.user_agent);
         const SqliteFailure why = db_.lastFailure();
         if (stored || (why != SqliteFailure::Full && why != SqliteFailure::Io && why != SqliteFailure::ReadOnly &&
                        why != SqliteFailure::Refused))
@@ -168,16 +221,79 @@ Expected<std::optional<std::pair<SessionRecord, UserRole>>> Store::session(std::
         if (!role) return Found{}; // the user is gone
         return Found{std::pair{kept->second, parseUserRole(*role).value_or(UserRole::Viewer)}};
     }
-    auto st = db_.prepare("SELECT s.token_hash, s.user_name, s.csrf_token, s.created_ms, s.expires_ms, u.role "
-                          "FROM sessions s JOIN users u ON u.name = s.user_name "
-                          "WHERE s.token_hash = ? AND s.expires_ms > ?",
+    auto st = db_.prepare(std::string("SELECT ") + kSessionColumns +
+                              ", u.role FROM sessions s JOIN users u ON u.name = s.user_name "
+                              "WHERE s.token_hash = ? AND s.expires_ms > ?",
                           token_hash, now_ms);
     if (!st) return st.error();
     auto row = st->step();
     if (!row) return row.error();
     if (!*row) return Found{};
-    SessionRecord r{st->columnText(0), st->columnText(1), st->columnText(2), st->columnInt(3), st->columnInt(4)};
-    return Found{std::pair{std::move(r), parseUserRole(st->columnText(5)).value_or(UserRole::Viewer)}};
+    return Found{std::pair{sessionFromRow(*st), parseUserRole(st->columnText(9)).value_or(UserRole::Viewer)}};
+}
+
+Expected<std::vector<SessionRecord>> Store::sessions(std::string_view user, std::int64_t now_ms) const {
+    const std::lock_guard lock(mutex_);
+    auto st = db_.prepare(std::string("SELECT ") + kSessionColumns +
+                              " FROM sessions s WHERE (?1 = '' OR s.user_name = ?1) AND s.expires_ms > ?2",
+                          user, now_ms);
+    if (!st) return st.error();
+    std::vector<SessionRecord> out;
+    auto rows = st->forEachRow([&](const SqliteStatement& row) { out.push_back(sessionFromRow(row)); });
+    if (!rows) return rows.error();
+    for (const auto& [hash, kept] : memory_sessions_) {
+        if (kept.expires_ms > now_ms && (user.empty() || kept.user_name == user)) out.push_back(kept);
+    }
+    std::sort(out.begin(), out.end(), [](const SessionRecord& a, const SessionRecord& b) {
+        return a.created_ms != b.created_ms ? a.created_ms > b.created_ms : a.id < b.id;
+    });
+    return out;
+}
+
+Status Store::deleteSessionById(std::string_view id) {
+    {
+        const std::lock_guard lock(mutex_);
+        const auto kept = std::find_if(memory_sessions_.begin(), memory_sessions_.end(),
+                                       [&](const auto& kv) { return kv.second.id == id; });
+        if (kept != memory_sessions_.end()) {
+            memory_sessions_.erase(kept);
+            return Done{};
+        }
+    }
+    if (auto s = refuseIfCannotWrite("ending a session"); !s) return s;
+    const std::lock_guard lock(mutex_);
+    if (auto s = db_.run("DELETE FROM sessions WHERE id = ?", id); !s) return s;
+    if (db_.changes() == 0) return invalidArgument("no such session");
+    return Done{};
+}
+
+Expected<std::int64_t> Store::deleteOtherSessions(std::string_view user, std::string_view keep_token_hash) {
+    std::int64_t ended = 0;
+    {
+        const std::lock_guard lock(mutex_);
+        ended += static_cast<std::int64_t>(std::erase_if(memory_sessions_, [&](const auto& kv) {
+            return kv.second.user_name == user && kv.first != keep_token_hash;
+        }));
+    }
+    if (auto s = refuseIfCannotWrite("ending sessions"); !s) return s.error();
+    const std::lock_guard lock(mutex_);
+    if (auto s = db_.run("DELETE FROM sessions WHERE user_name = ? AND token_hash <> ?", user, keep_token_hash); !s)
+        return s.error();
+    return ended + db_.changes();
+}
+
+Status Store::touchSession(std::string_view token_hash, std::int64_t now_ms) {
+    {
+        const std::lock_guard lock(mutex_);
+        if (const auto kept = memory_sessions_.find(token_hash); kept != memory_sessions_.end()) {
+            kept->second.last_seen_ms = std::max(kept->second.last_seen_ms, now_ms);
+            return Done{};
+        }
+    }
+    if (auto s = refuseIfCannotWrite("noting a session's use"); !s) return s;
+    const std::lock_guard lock(mutex_);
+    return db_.run("UPDATE sessions SET last_seen_ms = ?2 WHERE token_hash = ?1 AND last_seen_ms < ?2", token_hash,
+                   now_ms);
 }
 
 Status Store::deleteSession(std::string_view token_hash) {

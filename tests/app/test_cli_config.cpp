@@ -23,6 +23,7 @@
 #include "tests/support/cli_runner.hpp"
 #include "tests/support/id_collisions.hpp"
 #include "tests/support/store_test_support.hpp"
+#include "tests/support/strings.hpp"
 
 namespace fs = std::filesystem;
 using fima::server::Store;
@@ -32,7 +33,7 @@ using nlohmann::json;
 
 namespace {
 
-bool contains(const std::string& text, const std::string& part) { return text.find(part) != std::string::npos; }
+using fima::testing::contains;
 
 class CliConfig : public fima::test::Cli {
   protected:
@@ -255,9 +256,9 @@ TEST_F(CliConfig, ACalibrationIsAddedActivatedListedAndShown) {
     EXPECT_TRUE(contains(out, "active")) << out;
 
     out = ok({"calibration", "list"});
-    EXPECT_TRUE(contains(out, "ID  ACTIVE  NAME")) << out;
-    EXPECT_TRUE(contains(out, "1           lab ")) << out;
-    EXPECT_TRUE(contains(out, "2   *       bay 2, 2024")) << out;
+    EXPECT_TRUE(contains(out, "ID  CAMERA  ACTIVE  NAME")) << out;
+    EXPECT_TRUE(contains(out, "1   1               lab ")) << out;
+    EXPECT_TRUE(contains(out, "2   1       *       bay 2, 2024")) << out;
 
     out = ok({"calibration", "activate", "1"});
     EXPECT_TRUE(contains(out, "calibration 1 'lab' is the active one")) << out;
@@ -279,6 +280,41 @@ TEST_F(CliConfig, ACalibrationIsAddedActivatedListedAndShown) {
     expectConfigRefused({"calibration", "show", "one"}, "one");
     EXPECT_TRUE(contains(ok({"calibration", "remove", "2"}), "removed calibration 2 'bay 2, 2024'"));
     EXPECT_EQ(json::parse(ok({"calibration", "list", "--json"})).size(), 1u);
+}
+
+// Several cameras (docs/store.md "Several cameras"): --camera K sets, gets, lists and resets
+// camera K's own values; the reader's keys are refused for another camera; calibrations by camera.
+TEST_F(CliConfig, EachCameraHasItsOwnValuesAndCalibrations) {
+    std::string out = ok({"set", "camera.exposure_us", "4000", "--camera", "2"});
+    EXPECT_TRUE(contains(out, "camera.exposure_us = 4000 (was 2000)")) << out;
+    EXPECT_EQ(ok({"get", "camera.exposure_us", "--camera", "2"}), "4000\n");
+    EXPECT_EQ(ok({"get", "camera.exposure_us"}), "2000\n");         // camera 1's: not changed
+    EXPECT_EQ(ok({"get", "log.level", "--camera", "2"}), "info\n"); // the reader's, read for any camera
+    expectConfigRefused({"set", "log.level", "debug", "--camera", "2"}, "log.level is the reader's");
+    expectConfigRefused({"set", "camera.fps", "30", "--camera", "5"}, "--camera");
+    const auto listed = json::parse(ok({"list", "--camera", "2", "--json"}));
+    bool exposure = false;
+    for (const auto& row : listed) {
+        EXPECT_TRUE(row["key"].get<std::string>().rfind("camera.", 0) == 0 ||
+                    row["key"].get<std::string>().rfind("light.", 0) == 0 || row["key"] == "docking.geometry")
+            << row["key"];
+        if (row["key"] == "camera.exposure_us") exposure = row["value"] == 4000 && row["set"] == true;
+    }
+    EXPECT_TRUE(exposure) << listed.dump();
+    ok({"reset", "camera.exposure_us", "--camera", "2"});
+    EXPECT_EQ(ok({"get", "camera.exposure_us", "--camera", "2"}), "2000\n");
+
+    writeText("front.json", fima::server::testing::sampleCalibration(1000).dump());
+    writeText("rear.json", fima::server::testing::sampleCalibration(1100).dump());
+    ok({"calibration", "add", path("front.json"), "--activate"});
+    out = ok({"calibration", "add", path("rear.json"), "--activate", "--camera", "2"});
+    EXPECT_TRUE(contains(out, "added calibration 2 'rear'")) << out;
+    const auto cals = json::parse(ok({"calibration", "list", "--json"}));
+    ASSERT_EQ(cals.size(), 2u);
+    EXPECT_EQ(cals[0]["camera"], 1);
+    EXPECT_EQ(cals[1]["camera"], 2);
+    EXPECT_EQ(cals[0]["active"], true); // each camera's own active one
+    EXPECT_EQ(cals[1]["active"], true);
 }
 
 TEST_F(CliConfig, BadCalibrationFilesAreRefused) {

@@ -37,6 +37,7 @@ Usage: faults_e2e.py --fima PATH [unittest arguments, e.g. a test class name]
 """
 
 import argparse
+import json
 import os
 import signal
 import socket
@@ -48,6 +49,7 @@ import tempfile
 import threading
 import time
 import unittest
+import zlib
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "soak"))
 import soakload as sl  # noqa: E402
@@ -1087,6 +1089,124 @@ class FullDiskAtStart(ServerCase):
             self.assertEqual(c.execute("PRAGMA integrity_check").fetchone()[0], "ok")
             self.assertEqual(dict(c.execute("SELECT key, value FROM settings"))["web.jpeg_quality"], "42")
 
+def camera_block(c, unit):
+    """Camera `unit`'s status word, sequence, ids and payload, as a PLC addressing it reads them."""
+    rr = c.read_input_registers(0, 66, slave=unit)
+    if rr.isError():
+        raise AssertionError(f"Modbus read of unit {unit}: {rr}")
+    regs = rr.registers
+    raw = b"".join(r.to_bytes(2, "big") for r in regs[34:66])[:regs[33]]
+    return {"status": regs[0], "sequence": (regs[2] << 16) | regs[3], "ids": (regs[30], regs[31]),
+            "payload": raw.decode("utf-8")}
+
+
+def marker_ids(payload, count=2023):
+    """The pattern's two ArUco ids (docs/marker-spec.md): CRC32 of the payload mod K and K-1."""
+    n = zlib.crc32(payload.encode("utf-8"))
+    return n % count, n % (count - 1)
+
+
+def v1_identities(port, count):
+    """(sequence, payload) of `count` RESULTs as a version 1 client (one from before several cameras)
+    receives them: its HELLO says 1-1, its SUBSCRIBE has no cameras field."""
+    conn = sl.StreamConnection(port)
+    try:
+        conn.hello()
+        mtype, payload = conn.receive()
+        if mtype != sl.wire.HELLO or len(payload) != 15 + payload[14]:  # no camera list after the name
+            raise AssertionError(f"not a version 1 HELLO: type {mtype}, {payload.hex()}")
+        conn.subscribe(groups=0x01)
+        got = []
+        while len(got) < count:
+            mtype, payload = conn.receive()
+            if mtype != sl.wire.RESULT:
+                continue
+            seq, groups = struct.unpack_from("<I", payload, 0)[0], payload[19]
+            if not groups & 0x01:
+                raise AssertionError("no identity group")
+            (length,) = struct.unpack_from("<H", payload, 28 + 9)
+            end = 28 + 11 + length
+            got.append((seq, payload[28 + 11:end].decode("utf-8")))
+            if len(payload) != end:
+                raise AssertionError(f"a version 1 RESULT with {len(payload) - end} bytes after its groups")
+        return got
+    finally:
+        conn.close()
+
+
+class TwoCameras(ServerCase):
+    """Issue 24: two replayed cameras with their own payloads on one reader. Modbus unit id k is
+    camera k (any other, camera 1); the stream's version 2 names each result's camera, a version 1
+    client gets camera 1's; one camera unplugged (its replay folder gone) faults that camera only."""
+
+    def test_each_camera_on_its_unit_id_and_stream_and_one_unplugged(self):
+        front, rear = os.path.join(self.dir, "front"), os.path.join(self.dir, "rear")
+        for folder, args in ((front, ["--payload", "BAY-A"]),
+                             (rear, ["--payload", "BAY-B", "--offset-mm", "-30,5", "--yaw-deg", "-15"])):
+            subprocess.run([FIMA, "simulate", "--out-dir", folder, "--frames", "12", *args], check=True,
+                           capture_output=True)
+        s = self.start("--loop", "--camera", "front=" + front, "--camera", "rear=" + rear)
+        mb = modbus_client(s.ports["modbus"])
+        self.addCleanup(mb.close)
+        want = {1: "BAY-A", 2: "BAY-B"}
+        for unit, payload in want.items():
+            self.wait(lambda unit=unit: camera_block(mb, unit)["status"] & POSE_VALID, f"unit {unit}: a valid pose")
+            block = camera_block(mb, unit)
+            self.assertEqual(block["payload"], payload, f"unit {unit}")
+            self.assertEqual(block["ids"], marker_ids(payload), f"unit {unit}")
+            self.assertFalse(block["status"] & FAULT, hex(block["status"]))
+        for other in (0, 7, 255):  # a PLC's default unit id: camera 1, as a reader of one camera answers
+            self.assertEqual(camera_block(mb, other)["payload"], "BAY-A", f"unit {other}")
+        # mbpoll, Debian's Modbus client, addressing camera 2: the payload's first bytes.
+        out = subprocess.run(["mbpoll", "-m", "tcp", "-p", str(s.ports["modbus"]), "-a", "2", "-t", "3", "-r", "34",
+                              "-c", "2", "-1", "-0", "127.0.0.1"], capture_output=True, text=True, timeout=30)
+        self.assertEqual(out.returncode, 0, out.stdout + out.stderr)
+        words = [int(line.split(":")[1]) for line in out.stdout.splitlines() if line.startswith("[3")]
+        self.assertEqual(b"".join(w.to_bytes(2, "big") for w in words), b"BAY-", out.stdout)
+
+        # The stream, version 2: both cameras, each named, each in its own order.
+        out = subprocess.run([FIMA, "client", f"127.0.0.1:{s.ports['stream']}", "--json", "--count", "40"],
+                             capture_output=True, text=True, timeout=60)
+        self.assertEqual(out.returncode, 0, out.stderr)
+        results = [json.loads(line) for line in out.stdout.splitlines()]
+        last = {}
+        for r in results:
+            self.assertEqual(r["camera_name"], {1: "front", 2: "rear"}[r["camera"]], r)
+            self.assertEqual(r["payload"], want[r["camera"]], r)
+            self.assertGreater(r["sequence"], last.get(r["camera"], -1), "each camera's results in order")
+            last[r["camera"]] = r["sequence"]
+        self.assertEqual(set(last), {1, 2}, "both cameras' results")
+        out = subprocess.run([FIMA, "client", f"127.0.0.1:{s.ports['stream']}", "--json", "--count", "10",
+                              "--camera", "2"], capture_output=True, text=True, timeout=60)
+        self.assertEqual(out.returncode, 0, out.stderr)
+        self.assertEqual({(json.loads(line)["camera"], json.loads(line)["payload"]) for line in out.stdout.splitlines()},
+                         {(2, "BAY-B")})
+        # A version 1 client: camera 1's results, and RESULTs exactly as before version 2.
+        got = v1_identities(s.ports["stream"], 10)
+        self.assertEqual({p for _, p in got}, {"BAY-A"})
+        self.assertEqual([q for q, _ in got], sorted(q for q, _ in got))
+
+        # Camera 2 unplugged: its fault, and camera 1 reads on.
+        away = rear + ".away"
+        os.rename(rear, away)
+        self.wait(lambda: camera_block(mb, 2)["status"] & FAULT and not camera_block(mb, 2)["status"] & READY,
+                  "unit 2: fault, not ready")
+        self.assertFalse(camera_block(mb, 2)["status"] & POSE_VALID, "no pose shown from a camera that is gone")
+        first = camera_block(mb, 1)
+        self.assertTrue(first["status"] & READY and not first["status"] & FAULT, hex(first["status"]))
+        self.wait(lambda: camera_block(mb, 1)["sequence"] > first["sequence"] + 10, "camera 1's sequence moves on")
+        api = sl.Api(s.ports["web"]).setup_admin(code=s.setup_code)
+        cameras = api.get("/api/status")[1]["service"]["cameras"]
+        self.assertEqual([(c["number"], c["name"], c["camera_ok"], c["fault"]) for c in cameras],
+                         [(1, "front", True, False), (2, "rear", False, True)])
+        self.assertIn("camera 2: ", s.log_text(), "the log names the camera")
+        # Back: camera 2 reads again.
+        os.rename(away, rear)
+        self.wait(lambda: camera_block(mb, 2)["status"] & READY and not camera_block(mb, 2)["status"] & FAULT,
+                  "unit 2: ready again")
+        self.stop(s)
+
+
 def main():
     global FIMA
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -1099,12 +1219,7 @@ def main():
         print(f"faults_e2e: python3-pymodbus is missing or broken ({e}); packaging/install-deps.sh installs it",
               file=sys.stderr)
         return 1
-    program = unittest.main(argv=[sys.argv[0], "-v", *rest], exit=False)
-    result = program.result
-    if result.testsRun == 0:
-        print("faults_e2e: no test ran", file=sys.stderr)
-        return 1
-    return 0 if result.wasSuccessful() else 1
+    return sl.run_unittests("faults_e2e", rest)
 
 
 if __name__ == "__main__":

@@ -962,12 +962,7 @@ def main():
         print(f"serve_e2e: python3-pymodbus is missing or broken ({e}); packaging/install-deps.sh installs it",
               file=sys.stderr)
         return 1
-    program = unittest.main(argv=[sys.argv[0], "-v", *rest], exit=False)
-    result = program.result
-    if result.testsRun == 0:
-        print("serve_e2e: no test ran", file=sys.stderr)
-        return 1
-    return 0 if result.wasSuccessful() else 1
+    return sl.run_unittests("serve_e2e", rest)
 
 
 if __name__ == "__main__":

@@ -29,19 +29,25 @@ void roundTrip(const T& m, Decode decode) {
     check(ps::encodePayload(*again) == ps::encodePayload(m));
 }
 
+// Each message decoded as the version in its frame's header says (version 2 adds fields).
 void checkMessage(const ps::Frame& frame) {
+    const std::uint8_t v = frame.version;
     const auto message = ps::decodeMessage(frame);
     if (!message) return;
-    if (const auto* m = std::get_if<ps::Hello>(&*message))
-        roundTrip(*m, ps::decodeHello);
-    else if (const auto* s = std::get_if<ps::Subscribe>(&*message))
-        roundTrip(*s, ps::decodeSubscribe);
-    else if (const auto* r = std::get_if<ps::ResultMessage>(&*message))
-        roundTrip(*r, ps::decodeResult);
-    else if (const auto* h = std::get_if<ps::Heartbeat>(&*message))
-        roundTrip(*h, ps::decodeHeartbeat);
-    else if (const auto* e = std::get_if<ps::ErrorMessage>(&*message))
-        roundTrip(*e, ps::decodeError);
+    if (const auto* m = std::get_if<ps::Hello>(&*message)) {
+        roundTrip(*m, [](std::span<const std::uint8_t> p) { return ps::decodeHello(p); });
+        // As a server's HELLO of that version: with the camera list of version 2.
+        if (const auto server = ps::decodeServerHello(frame.payload, v))
+            roundTrip(*server, [v](std::span<const std::uint8_t> p) { return ps::decodeServerHello(p, v); });
+    } else if (const auto* s = std::get_if<ps::Subscribe>(&*message)) {
+        roundTrip(*s, [v](std::span<const std::uint8_t> p) { return ps::decodeSubscribe(p, v); });
+    } else if (const auto* r = std::get_if<ps::ResultMessage>(&*message)) {
+        roundTrip(*r, [v](std::span<const std::uint8_t> p) { return ps::decodeResult(p, v); });
+    } else if (const auto* h = std::get_if<ps::Heartbeat>(&*message)) {
+        roundTrip(*h, [v](std::span<const std::uint8_t> p) { return ps::decodeHeartbeat(p, v); });
+    } else if (const auto* e = std::get_if<ps::ErrorMessage>(&*message)) {
+        roundTrip(*e, [](std::span<const std::uint8_t> p) { return ps::decodeError(p); });
+    }
 }
 
 struct Outcome {

@@ -1,5 +1,6 @@
 #!/usr/bin/env python3
-"""Writes the hand-made seeds of the Modbus, HTTP and settings fuzz targets into OUT/<target>/.
+"""Writes the hand-made seeds of the Modbus, HTTP, settings, bounded JSON and fleet registry fuzz targets into
+OUT/<target>/.
 
 The checked-in corpus (tests/fuzz/corpus/) is these seeds plus what the fuzzer found, minimised with
 libFuzzer's -merge=1 (tests/fuzz/README.md). The stream decoder's seeds are tests/data/protocol's
@@ -164,3 +165,43 @@ bounded = {
 }
 for name, data in bounded.items():
     write("fuzz_bounded_json", name, data)
+
+# ---- the fleet's registry document (server/fleet/fleet_registry.hpp, docs/fleet.md "Fleet registry")
+def fleet_doc(version, markers, fmt="fima-fleet-registry/1"):
+    doc = {"version": version, "markers": markers}
+    if fmt is not None:
+        doc["format"] = fmt
+    return json.dumps(doc)
+
+
+stations = [{"payload": "ST-001", "name": "Press line 3, bay 1", "note": ""},
+            {"payload": "ST-002", "name": "Charger 2", "note": "left of the door\nsecond line"},
+            {"payload": "DAH-pattern"}]
+fleet = {
+    "good": fleet_doc("2024-05-01.2", stations),
+    "empty_list": fleet_doc("cleared", []),
+    "no_format": fleet_doc("v1", stations[:1], None),
+    "backup": json.dumps(dict(config, version="from reader 7")),
+    "markers_list": json.dumps({"version": "v3", "markers": [dict(stations[0], created_ms=1, updated_ms=2,
+                                                                  ids=[134, 479])],
+                                "id_count": 2023, "collisions": [], "size_mm": 50}),
+    "utf8": fleet_doc("v\u00e9", [{"payload": "Station \u00e9\ud83d\ude00", "name": "\u00fcber"}]),
+    "duplicate": fleet_doc("v1", [stations[0], stations[1], stations[0]]),
+    "no_version": json.dumps({"markers": stations}),
+    "version_number": json.dumps({"version": 7, "markers": stations}),
+    "version_long": fleet_doc("v" * 65, stations),
+    "bad_format": fleet_doc("v1", stations, "fima-calibration/1"),
+    "unknown_field": fleet_doc("v1", [{"payload": "ST-1", "nmae": "typo"}]),
+    "payload_number": fleet_doc("v1", [{"payload": 42}]),
+    "payload_empty": fleet_doc("v1", [{"payload": ""}]),
+    "payload_nul": fleet_doc("v1", [{"payload": "ST\u0000"}]),
+    "payload_long": fleet_doc("v1", [{"payload": "p" * 256}]),
+    "name_long": fleet_doc("v1", [{"payload": "ST-1", "name": "n" * 201}]),
+    "too_deep": '{"version": "1", "markers": [], "x": ' + "[" * 9 + "]" * 9 + "}",
+    "many": fleet_doc("many", [{"payload": f"S{i}"} for i in range(300)]),
+    "malformed": '{"version": "1", "markers": [',
+    "not_object": "[1, 2]",
+    "empty": "",
+}
+for name, data in fleet.items():
+    write("fuzz_fleet_registry", name, data)

@@ -37,11 +37,13 @@ limits() {
     fuzz_settings_json) echo "-max_len=8192 -timeout=10 -rss_limit_mb=1024" ;;
     fuzz_image_decode) echo "-max_len=65536 -timeout=20 -rss_limit_mb=2048" ;;
     fuzz_bounded_json) echo "-max_len=131072 -timeout=10 -rss_limit_mb=1024" ;;
+    fuzz_sparkplug_ncmd) echo "-max_len=66000 -timeout=10 -rss_limit_mb=1024" ;; # past the 64 KiB limit
+    fuzz_fleet_registry) echo "-max_len=65536 -timeout=10 -rss_limit_mb=1024" ;;
     *) echo "-max_len=4096 -timeout=10 -rss_limit_mb=1024" ;;
   esac
 }
 
-# The HTTP and settings targets make a store per input: in memory when /dev/shm is there.
+# The HTTP, settings and fleet registry targets write a store per input: in memory when /dev/shm is there.
 if [ -d /dev/shm ] && [ -w /dev/shm ]; then export TMPDIR=/dev/shm; fi
 export ASAN_OPTIONS="detect_leaks=1:allocator_may_return_null=1:${ASAN_OPTIONS:-}"
 export LSAN_OPTIONS="suppressions=$src/../lsan.supp:print_suppressions=0"

@@ -1,5 +1,5 @@
 #!/usr/bin/python3
-"""Tests of the Debian packages: fima-reader, libfima-client1, libfima-client-dev and
+"""Tests of the Debian packages: fima-reader, libfima-client2, libfima-client-dev and
 python3-fima-client (packaging/, cmake/FimaPackaging.cmake, cmake/FimaClientInstall.cmake,
 docs/deploy.md, docs/protocol.md §8).
 
@@ -44,7 +44,7 @@ TOOLS = ("cpack", "dpkg", "dpkg-deb", "lintian", "systemd-analyze", "groff", "ma
          "deb-systemd-helper", "userdel", "groupdel", "sqlite3", "cmake", "pkg-config", "c++", "readelf",
          "dpkg-architecture")
 # The packages cpack writes: name -> architecture ("all" or the machine's: None).
-PACKAGES = {"fima-reader": None, "libfima-client1": None, "libfima-client-dev": None, "python3-fima-client": "all"}
+PACKAGES = {"fima-reader": None, "libfima-client2": None, "libfima-client-dev": None, "python3-fima-client": "all"}
 
 # lintian warnings (and infos) the packages have on purpose: tag -> the packages, and why (above each).
 # Anything else fails.
@@ -55,16 +55,16 @@ LINTIAN_ALLOWED = {
     # I: the build's compile flags are the project's (cmake/FimaCompileOptions.cmake), not
     # dpkg-buildflags': -D_FORTIFY_SOURCE=2 would recompile every target with -Werror and clash
     # with the sanitizer builds; left for a change of the compile options of its own.
-    "hardening-no-fortify-functions": ("fima-reader", "libfima-client1"),
-    # W: libfima-client1's postinst and postrm do nothing: the ldconfig trigger refreshes the
+    "hardening-no-fortify-functions": ("fima-reader", "libfima-client2"),
+    # W: libfima-client2's postinst and postrm do nothing: the ldconfig trigger refreshes the
     # library cache, as Debian wants, but CPack 3.25 writes scripts calling ldconfig itself
     # (maintscript-calls-ldconfig, and a failure in an installation into another root) for any
     # package with a library under /usr/lib unless the package brings its own.
-    "maintainer-script-empty": ("libfima-client1",),
-    # I: no symbols file, the shlibs file instead (libfima-client1 (>= version)): a C++ library's
+    "maintainer-script-empty": ("libfima-client2",),
+    # I: no symbols file, the shlibs file instead (libfima-client2 (>= version)): a C++ library's
     # symbols file lists mangled names that change with the compiler; the ABI is the SONAME, bumped
     # with any change of a public struct (client/CMakeLists.txt).
-    "no-symbols-control-file": ("libfima-client1",),
+    "no-symbols-control-file": ("libfima-client2",),
 }
 
 
@@ -270,7 +270,7 @@ class Contents(unittest.TestCase):
 
 
 class ClientContents(unittest.TestCase):
-    """libfima-client1, libfima-client-dev, python3-fima-client: files, fields, links, the library."""
+    """libfima-client2, libfima-client-dev, python3-fima-client: files, fields, links, the library."""
 
     def setUp(self):
         self.multiarch = run("dpkg-architecture", "-qDEB_HOST_MULTIARCH").stdout.strip()
@@ -284,11 +284,11 @@ class ClientContents(unittest.TestCase):
         return run("dpkg-deb", "-f", deb, name).stdout.strip()
 
     def test_the_library_package(self):
-        deb = require_deb(self, "libfima-client1")
+        deb = require_deb(self, "libfima-client2")
         self.assertEqual(listing(deb), {
-            f"{self.libdir}/libfima-client.so.1.0.0": "-rw-r--r--",
-            f"{self.libdir}/libfima-client.so.1": "-> libfima-client.so.1.0.0",
-            **self.docs("libfima-client1")})
+            f"{self.libdir}/libfima-client.so.2.0.0": "-rw-r--r--",
+            f"{self.libdir}/libfima-client.so.2": "-> libfima-client.so.2.0.0",
+            **self.docs("libfima-client2")})
         self.assertEqual(self.field(deb, "Section"), "libs")
         self.assertEqual(self.field(deb, "Source"), "fima-reader")
         depends = [d.split(" ")[0] for d in self.field(deb, "Depends").split(", ")]
@@ -297,16 +297,16 @@ class ClientContents(unittest.TestCase):
                                                 "shlibs": "-rw-r--r--", "triggers": "-rw-r--r--",
                                                 "postinst": "-rwxr-xr-x", "postrm": "-rwxr-xr-x"})
         self.assertEqual(run("dpkg-deb", "-I", deb, "shlibs").stdout.strip(),
-                         f"libfima-client 1 libfima-client1 (>= {VERSION})")
+                         f"libfima-client 2 libfima-client2 (>= {VERSION})")
         self.assertEqual(run("dpkg-deb", "-I", deb, "triggers").stdout.strip(), "activate-noawait ldconfig")
 
     def test_the_library_exports_its_api_only(self):
         tree = tempfile.mkdtemp(prefix="fima-lib-")
         self.addCleanup(shutil.rmtree, tree)
-        run("dpkg-deb", "-x", require_deb(self, "libfima-client1"), tree)
-        lib = os.path.join(tree, self.libdir.lstrip("/"), "libfima-client.so.1.0.0")
+        run("dpkg-deb", "-x", require_deb(self, "libfima-client2"), tree)
+        lib = os.path.join(tree, self.libdir.lstrip("/"), "libfima-client.so.2.0.0")
         dynamic = run("readelf", "-d", lib).stdout
-        self.assertIn("Library soname: [libfima-client.so.1]", dynamic)
+        self.assertIn("Library soname: [libfima-client.so.2]", dynamic)
         self.assertNotIn("RPATH", dynamic)
         self.assertNotIn("RUNPATH", dynamic)
         self.assertIn("BIND_NOW", dynamic)
@@ -314,28 +314,27 @@ class ClientContents(unittest.TestCase):
         names = [line.split(" ", 2)[2].split("@@")[0] for line in symbols if len(line.split(" ", 2)) == 3]
         self.assertIn("fima::protocol::stream::StreamClient::receive()", names)
         foreign = [n for n in names if not n.startswith(("fima::", "typeinfo for fima::", "typeinfo name for fima::",
-                                                         "vtable for fima::", "FIMA_CLIENT_1"))]
+                                                         "vtable for fima::", "FIMA_CLIENT_2"))]
         self.assertEqual(foreign, [], "only the fima:: API is exported (client/fima_client.map)")
 
     def test_the_development_package(self):
         deb = require_deb(self, "libfima-client-dev")
         cmake = f"{self.libdir}/cmake/FimaClient"
         headers = ("client/stream_client.hpp", "protocol/stream_messages.hpp", "protocol/stream_frame.hpp",
-                   "protocol/reader_result.hpp", "core/common/expected.hpp",
-                   "protocol/stream_client.hpp")  # the last: 0.1's path, including the new one
+                   "protocol/reader_result.hpp", "core/common/expected.hpp")
         files = listing(deb)
         targets = [p for p in files if re.fullmatch(re.escape(cmake) + r"/FimaClientTargets-[a-z]+\.cmake", p)]
         self.assertEqual(len(targets), 1, files)
         self.assertEqual(files, {
             **{f"/usr/include/fima/{h}": "-rw-r--r--" for h in headers},
-            f"{self.libdir}/libfima-client.so": "-> libfima-client.so.1",
+            f"{self.libdir}/libfima-client.so": "-> libfima-client.so.2",
             f"{self.libdir}/pkgconfig/fima-client.pc": "-rw-r--r--",
             **{f"{cmake}/{name}": "-rw-r--r--" for name in ("FimaClientConfig.cmake", "FimaClientConfigVersion.cmake",
                                                            "FimaClientTargets.cmake")},
             targets[0]: "-rw-r--r--",
             **self.docs("libfima-client-dev", "protocol.md")})
         self.assertEqual(self.field(deb, "Section"), "libdevel")
-        self.assertEqual(self.field(deb, "Depends"), f"libfima-client1 (= {VERSION})")
+        self.assertEqual(self.field(deb, "Depends"), f"libfima-client2 (= {VERSION})")
         # Every header the installed ones include is installed too (or the standard library's).
         for h in headers:
             text = package_file(deb, f"/usr/include/fima/{h}").decode()
@@ -568,8 +567,8 @@ class Clients(unittest.TestCase):
         self.check_output(out.stdout.splitlines())
 
     def test_the_cpp_example_builds_with_cmake_and_pkg_config_and_runs(self):
-        self.dpkg("-i", require_deb(self, "libfima-client1"), require_deb(self, "libfima-client-dev"))
-        self.assertEqual(self.installed(), {"libfima-client1": "install ok installed",
+        self.dpkg("-i", require_deb(self, "libfima-client2"), require_deb(self, "libfima-client-dev"))
+        self.assertEqual(self.installed(), {"libfima-client2": "install ok installed",
                                             "libfima-client-dev": "install ok installed"})
         example = os.path.join(SOURCE, "client/examples/cpp")
         env = dict(os.environ, LD_LIBRARY_PATH=self.libdir)
@@ -583,7 +582,7 @@ class Clients(unittest.TestCase):
         run("cmake", "--build", build)
         program = os.path.join(build, "dock_client")
         resolved = run("ldd", program, env=env).stdout
-        self.assertRegex(resolved, rf"libfima-client\.so\.1 => {re.escape(self.libdir)}/libfima-client\.so\.1 ")
+        self.assertRegex(resolved, rf"libfima-client\.so\.2 => {re.escape(self.libdir)}/libfima-client\.so\.2 ")
         self.run_example(program, "127.0.0.1", env=env)
 
         # pkg-config: the flags of fima-client.pc, relocated into the root.
@@ -594,13 +593,6 @@ class Clients(unittest.TestCase):
         program = os.path.join(self.root, "dock_client_pc")
         run("c++", "-std=c++20", "-O1", os.path.join(example, "dock_client.cpp"), *flags, "-o", program)
         self.run_example(program, "127.0.0.1", env=env)
-        # Code written against 0.1's header path still builds (client/compat/stream_client.hpp).
-        old_path = os.path.join(self.root, "old_path.cpp")
-        with open(old_path, "w") as f:
-            f.write('#include "protocol/stream_client.hpp"\n'
-                    "int main() { fima::protocol::stream::StreamClient client; return client.connected() ? 1 : 0; }\n")
-        run("c++", "-std=c++20", "-O1", old_path, *flags, "-o", os.path.join(self.root, "old_path"))
-        self.assertEqual(run(os.path.join(self.root, "old_path"), env=env, check=False).returncode, 0)
 
         # An unreachable reader: one line, exit 1; bad arguments: exit 2.
         out = run(program, "127.0.0.1", str(soakload.free_port()), "1", env=env, check=False)
@@ -608,8 +600,8 @@ class Clients(unittest.TestCase):
         self.assertIn("refused", out.stderr)
         self.assertEqual(run(program, "127.0.0.1", "70000", env=env, check=False).returncode, 2)
 
-        self.dpkg("-r", "libfima-client-dev", "libfima-client1")
-        self.assertFalse(os.path.lexists(os.path.join(self.libdir, "libfima-client.so.1")))
+        self.dpkg("-r", "libfima-client-dev", "libfima-client2")
+        self.assertFalse(os.path.lexists(os.path.join(self.libdir, "libfima-client.so.2")))
         self.assertFalse(os.path.exists(os.path.join(self.root, "usr/include/fima")))
 
     def test_the_python_example_runs_with_the_installed_module(self):

@@ -28,14 +28,15 @@ std::vector<std::uint8_t> session() {
     FrameEncoder enc;
     std::vector<std::uint8_t> out;
     auto add = [&](const std::vector<std::uint8_t>& f) { out.insert(out.end(), f.begin(), f.end()); };
-    add(enc.encode(MessageType::Hello, encodePayload(Hello{1, 1, kCapResults, 15000, 1000, "fima-reader"})));
+    add(enc.encode(MessageType::Hello, encodePayload(Hello{1, 1, kCapResults, 15000, 1000, "fima-reader", {}})));
     ResultMessage r;
     r.result.sequence = 9;
     r.result.payload = "ST-042";
     r.result.pattern_seen = true;
     r.groups = kAllGroups;
     add(enc.encode(MessageType::Result, encodePayload(r)));
-    add(enc.encode(MessageType::Heartbeat, encodePayload(Heartbeat{5, 6})));
+    add(enc.encode(MessageType::Heartbeat,
+                   encodePayload(Heartbeat{5, 6, std::nullopt, std::nullopt, std::nullopt, {}})));
     add(encodeFrame(0x90, enc.next(), {}));
     return out;
 }
@@ -52,7 +53,7 @@ TEST(StreamFrame, HeaderLayoutIsLittleEndian) {
     const auto f = encodeFrame(0x04, 0x01020304, payload);
     ASSERT_EQ(f.size(), kHeaderSize + 2 + kTrailerSize);
     EXPECT_EQ(std::string(f.begin(), f.begin() + 4), "FIMA");
-    EXPECT_EQ(f[4], 1);
+    EXPECT_EQ(f[4], kVersion); // the newest, unless told
     EXPECT_EQ(f[5], 0x04);
     EXPECT_EQ(f[6], 0);
     EXPECT_EQ(f[7], 0);
@@ -142,7 +143,8 @@ TEST(StreamFrame, GarbageIsRefusedAtItsFirstByte) {
 }
 
 TEST(StreamFrame, EveryCorruptedByteIsCaught) {
-    const auto good = encodeFrame(0x04, 0, encodePayload(Heartbeat{1, 2}));
+    const auto good =
+        encodeFrame(0x04, 0, encodePayload(Heartbeat{1, 2, std::nullopt, std::nullopt, std::nullopt, {}}));
     for (std::size_t i = 0; i < good.size(); ++i) {
         auto bad = good;
         bad[i] ^= 0x10;
@@ -157,11 +159,11 @@ TEST(StreamFrame, EveryCorruptedByteIsCaught) {
 }
 
 TEST(StreamMessages, RoundTrips) {
-    const Hello h{1, 4, 0xFFFFFFFF, 1, 2, "name \xE2\x9C\x93"};
+    const Hello h{1, 4, 0xFFFFFFFF, 1, 2, "name \xE2\x9C\x93", {}};
     EXPECT_EQ(decodeHello(encodePayload(h)).value(), h);
     const Subscribe s{3'600'000, 0};
     EXPECT_EQ(decodeSubscribe(encodePayload(s)).value(), s);
-    const Heartbeat b{std::numeric_limits<std::uint64_t>::max(), 1};
+    const Heartbeat b{std::numeric_limits<std::uint64_t>::max(), 1, std::nullopt, std::nullopt, std::nullopt, {}};
     EXPECT_EQ(decodeHeartbeat(encodePayload(b)).value(), b);
     const ErrorMessage e{999, std::string(kMaxErrorMessage, 'e')};
     EXPECT_EQ(decodeError(encodePayload(e)).value(), e);

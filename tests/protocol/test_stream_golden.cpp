@@ -24,8 +24,9 @@ std::vector<std::uint8_t> golden(const std::string& name) {
     return {std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>()};
 }
 
+// The golden frames are of version 1 unless named _v2.
 std::vector<std::uint8_t> encoded(MessageType type, const std::vector<std::uint8_t>& payload, Sequence seq = 0,
-                                  std::uint8_t version = kVersion) {
+                                  std::uint8_t version = 1) {
     return encodeFrame(static_cast<std::uint8_t>(type), seq, payload, version);
 }
 
@@ -83,7 +84,7 @@ ResultMessage fullResult() {
     return m;
 }
 
-Hello serverHello() { return Hello{1, 1, kCapResults | kCapCounters | kCapRateLimit, 15000, 1000, "fima-reader"}; }
+Hello serverHello() { return Hello{1, 1, kCapResults | kCapCounters | kCapRateLimit, 15000, 1000, "fima-reader", {}}; }
 
 void expectSameResult(const ResultMessage& a, const ResultMessage& b) {
     EXPECT_EQ(encodePayload(a), encodePayload(b)); // every field, as the wire carries it
@@ -97,7 +98,7 @@ void expectSameResult(const ResultMessage& a, const ResultMessage& b) {
 } // namespace
 
 TEST(StreamGolden, HelloBothWays) {
-    const Hello client{1, 1, 0, 5000, 0, "fima-stream-client"};
+    const Hello client{1, 1, 0, 5000, 0, "fima-stream-client", {}};
     EXPECT_EQ(encoded(MessageType::Hello, encodePayload(client)), golden("hello_client_v1.bin"));
     EXPECT_EQ(decodeOnly<Hello>("hello_client_v1.bin"), client);
     EXPECT_EQ(encoded(MessageType::Hello, encodePayload(serverHello())), golden("hello_server_v1.bin"));
@@ -246,16 +247,17 @@ TEST(StreamGolden, ANewerGroupAndTrailingBytesAreIgnored) {
 }
 
 TEST(StreamGolden, HeartbeatErrorAndExtensions) {
-    const Heartbeat h{1'700'000'001'000, 17, std::nullopt};
+    const Heartbeat h{1'700'000'001'000, 17, std::nullopt, std::nullopt, std::nullopt, {}};
     EXPECT_EQ(encoded(MessageType::Heartbeat, encodePayload(h)), golden("heartbeat.bin"));
     EXPECT_EQ(decodeOnly<Heartbeat>("heartbeat.bin"), h);
     // The reader state appended later in version 1; a HEARTBEAT without it (a client's, an older
     // server's) reads as none.
-    const Heartbeat state{1'700'000'002'000, 0, std::uint16_t{kStateFault | kStateImageDegraded}};
+    const Heartbeat state{1'700'000'002'000, 0, std::uint16_t{kStateFault | kStateImageDegraded}, std::nullopt,
+                          std::nullopt,      {}};
     EXPECT_EQ(encoded(MessageType::Heartbeat, encodePayload(state)), golden("heartbeat_reader_state.bin"));
     EXPECT_EQ(decodeOnly<Heartbeat>("heartbeat_reader_state.bin"), state);
     // The clocks after it.
-    Heartbeat clocks{1'700'000'003'000, 4, std::uint16_t{kStateReady}};
+    Heartbeat clocks{1'700'000'003'000, 4, std::uint16_t{kStateReady}, std::nullopt, std::nullopt, {}};
     clocks.clock = ClockSync::NotSynchronised;
     clocks.sent_mono_ms = 86'400'500;
     EXPECT_EQ(encoded(MessageType::Heartbeat, encodePayload(clocks)), golden("heartbeat_clocks.bin"));
@@ -264,7 +266,7 @@ TEST(StreamGolden, HeartbeatErrorAndExtensions) {
     EXPECT_EQ(encoded(MessageType::Error, encodePayload(e)), golden("error_malformed_frame.bin"));
     EXPECT_EQ(decodeOnly<ErrorMessage>("error_malformed_frame.bin"), e);
     const std::string vendor = "vendor data";
-    EXPECT_EQ(encodeFrame(0x80, 0, std::span(reinterpret_cast<const std::uint8_t*>(vendor.data()), vendor.size())),
+    EXPECT_EQ(encodeFrame(0x80, 0, std::span(reinterpret_cast<const std::uint8_t*>(vendor.data()), vendor.size()), 1),
               golden("extension_type_0x80_skipped.bin"));
     EXPECT_EQ(decodeOnly<Extension>("extension_type_0x80_skipped.bin").type, 0x80);
     EXPECT_EQ(decodeOnly<Extension>("empty_payload_extension_0xff.bin").type, 0xFF);
@@ -272,9 +274,11 @@ TEST(StreamGolden, HeartbeatErrorAndExtensions) {
 
 TEST(StreamGolden, AServerSessionInSequence) {
     FrameEncoder enc;
-    std::vector<std::uint8_t> session = enc.encode(MessageType::Hello, encodePayload(serverHello()));
-    for (const auto& f : {enc.encode(MessageType::Result, encodePayload(fullResult())),
-                          enc.encode(MessageType::Heartbeat, encodePayload(Heartbeat{1'700'000'001'000, 17}))})
+    std::vector<std::uint8_t> session = enc.encode(MessageType::Hello, encodePayload(serverHello()), 1);
+    for (const auto& f :
+         {enc.encode(MessageType::Result, encodePayload(fullResult()), 1),
+          enc.encode(MessageType::Heartbeat,
+                     encodePayload(Heartbeat{1'700'000'001'000, 17, std::nullopt, std::nullopt, std::nullopt, {}}), 1)})
         session.insert(session.end(), f.begin(), f.end());
     EXPECT_EQ(session, golden("stream_server_session.bin"));
     const auto frames = decodeAll(session);
@@ -321,10 +325,76 @@ TEST(StreamGolden, TruncatedFramesWaitForMore) {
 TEST(StreamGolden, PayloadsThatDoNotDecodeAreRefused) {
     for (const char* name : {"bad_payload_result_too_short.bin", "bad_payload_result_nan_pose.bin",
                              "bad_payload_result_payload_overruns.bin", "bad_payload_result_invalid_utf8.bin",
-                             "bad_payload_hello_version_range.bin", "bad_payload_subscribe_interval.bin"}) {
+                             "bad_payload_hello_version_range.bin", "bad_payload_subscribe_interval.bin",
+                             "bad_payload_result_v2_camera_zero.bin", "bad_payload_result_v2_no_camera.bin"}) {
         const auto frames = decodeAll(golden(name));
         ASSERT_EQ(frames.size(), 1U) << name;
         const auto m = decodeMessage(frames[0]);
         EXPECT_FALSE(m.ok()) << name;
     }
+}
+
+// Version 2 (several cameras): the frames make_golden.py writes from docs/protocol.md, the
+// same bytes from this encoder, and the fields back from this decoder.
+TEST(StreamGolden, VersionTwoHellosListTheServersCameras) {
+    Hello server{1, 2, 0x3F, 15000, 1000, "fima-reader", {"front", "rear"}};
+    EXPECT_EQ(encoded(MessageType::Hello, encodePayload(server), 0, 2), golden("hello_server_v2.bin"));
+    const auto frames = decodeAll(golden("hello_server_v2.bin"));
+    ASSERT_EQ(frames.size(), 1U);
+    EXPECT_EQ(decodeServerHello(frames[0].payload, 2).value(), server);
+    Hello without = server;
+    without.cameras.clear();
+    EXPECT_EQ(decodeHello(frames[0].payload).value(), without); // a HELLO's v1 fields; the list not read
+    // A version 2 server's HELLO without its list is malformed; a version 1 one is what it was.
+    const auto v1 = decodeAll(golden("hello_server_v1.bin"));
+    EXPECT_FALSE(decodeServerHello(v1[0].payload, 2).ok());
+    EXPECT_EQ(decodeServerHello(v1[0].payload, 1).value(), serverHello());
+
+    const Hello client{1, 2, 0, 5000, 0, "amr-7", {}};
+    EXPECT_EQ(encoded(MessageType::Hello, encodePayload(client), 0, 2), golden("hello_client_v2.bin"));
+    EXPECT_EQ(decodeOnly<Hello>("hello_client_v2.bin"), client);
+}
+
+TEST(StreamGolden, VersionTwoSubscribeChoosesCameras) {
+    const Subscribe s{0, 0x7F, 0x2};
+    EXPECT_EQ(encoded(MessageType::Subscribe, encodePayload(s), 0, 2), golden("subscribe_cameras_v2.bin"));
+    EXPECT_EQ(decodeOnly<Subscribe>("subscribe_cameras_v2.bin"), s);
+    // Version 1 ignores the field, as a version 1 reader does.
+    const auto frames = decodeAll(golden("subscribe_cameras_v2.bin"));
+    EXPECT_EQ(decodeSubscribe(frames[0].payload, 1).value().cameras, 0U);
+    // Every camera is the 8-byte SUBSCRIBE of version 1.
+    EXPECT_EQ(encodePayload(Subscribe{0, 0x7F, 0}).size(), 8U);
+}
+
+TEST(StreamGolden, VersionTwoResultNamesItsCamera) {
+    ResultMessage m;
+    ReaderResult& r = m.result;
+    r.sequence = 7;
+    r.capture_time_ms = 1'700'000'000'500;
+    r.frame_number = 77;
+    r.pattern_seen = r.pose_valid = r.docking_valid = true;
+    r.read_by = ReadBy::DataMatrix;
+    r.submarker_mask = 0x0F;
+    r.id_top_right = 134;
+    r.id_bottom_left = 479;
+    r.payload = "DAH-pattern";
+    m.groups = kGroupIdentity | kGroupCounters;
+    m.counters = ReaderCounters{7, 1, 0, 60.0, 5.5, 9.25, 3, 2};
+    m.camera = ResultCamera{2, "rear"};
+    EXPECT_EQ(encoded(MessageType::Result, encodePayload(m), 0, 2), golden("result_v2_camera.bin"));
+    const auto d = decodeOnly<ResultMessage>("result_v2_camera.bin");
+    expectSameResult(d, m);
+    ASSERT_TRUE(d.camera.has_value());
+    EXPECT_EQ(*d.camera, (ResultCamera{2, "rear"}));
+    ASSERT_TRUE(d.counters.has_value());
+    EXPECT_EQ(d.counters->skipped_frames, 2U);
+    EXPECT_EQ(d.counters->uptime_s, 3U);
+    // A version 1 RESULT has no camera (its results are camera 1's).
+    EXPECT_FALSE(decodeOnly<ResultMessage>("result_all_groups.bin").camera.has_value());
+}
+
+TEST(StreamGolden, VersionTwoHeartbeatGivesEachCamerasState) {
+    Heartbeat h{1'700'000'001'000, 0, std::uint16_t{kStateReady}, ClockSync::Synchronised, 123456, {0x0001, 0x0002}};
+    EXPECT_EQ(encoded(MessageType::Heartbeat, encodePayload(h), 0, 2), golden("heartbeat_v2_camera_states.bin"));
+    EXPECT_EQ(decodeOnly<Heartbeat>("heartbeat_v2_camera_states.bin"), h);
 }

@@ -42,6 +42,18 @@ class CameraSelection : public ::testing::Test {
     Logged logged;
 };
 
+TEST_F(CameraSelection, EachCameraAtItsOwnStoredSize) {
+    ASSERT_TRUE(store->setSettings({{"camera.width", 640}, {"camera.height", 360}}, 2).ok());
+    CameraRequest second{"sim"};
+    second.number = 2;
+    auto two = selectCamera(second, *store, logged.log());
+    ASSERT_TRUE(two.ok());
+    EXPECT_EQ(two->simulated->model().width, 640);
+    auto one = selectCamera({"sim"}, *store, logged.log());
+    ASSERT_TRUE(one.ok());
+    EXPECT_EQ(one->simulated->model().width, 1280); // camera 1's: the default
+}
+
 TEST_F(CameraSelection, TheSimulatedCameraAtTheStoredSizeWithItsLight) {
     ASSERT_TRUE(store->setSettings({{"camera.width", 640}, {"camera.height", 360}}).ok());
     auto setup = selectCamera({"sim"}, *store, logged.log());
@@ -75,6 +87,13 @@ TEST_F(CameraSelection, AFolderIsAReplayWithItsOwnCalibration) {
     ASSERT_TRUE(calibrated.ok()) << calibrated.error().message;
     ASSERT_TRUE(calibrated->replay_calibration.has_value());
     EXPECT_EQ(*calibrated->replay_calibration, sampleCalibration(900));
+
+    // As the stored camera.device names it (docs/store.md): replay:<path>, the same replay.
+    auto stored = selectCamera({"replay:" + folder}, *store, logged.log());
+    ASSERT_TRUE(stored.ok()) << stored.error().message;
+    EXPECT_TRUE(stored->replay);
+    ASSERT_TRUE(stored->replay_calibration.has_value());
+    EXPECT_EQ(*stored->replay_calibration, sampleCalibration(900));
 }
 
 TEST_F(CameraSelection, AReplaysBadCalibrationIsRefusedWithTheReason) {
@@ -111,6 +130,18 @@ TEST_F(CameraSelection, AHardwareLightThatCannotOpenIsAProblemNotAStop) {
     EXPECT_NE(setup->light_problem.find("the reader runs without a fill light"), std::string::npos);
     ASSERT_EQ(logged.lines.size(), 1U);
     EXPECT_EQ(logged.lines[0], "light: " + setup->light_problem);
+
+    // A second camera has its own light settings (docs/store.md): by default none to open, so its
+    // simulated camera has the simulated light, and no fault.
+    CameraRequest second{"sim"};
+    second.number = 2;
+    auto other = selectCamera(second, *store, logged.log());
+    ASSERT_TRUE(other.ok());
+    ASSERT_NE(other->light, nullptr);
+    EXPECT_EQ(other->light->id(), "simulated-light");
+    EXPECT_EQ(other->light_driver, "auto");
+    EXPECT_TRUE(other->light_problem.empty());
+    EXPECT_EQ(logged.lines.size(), 1U);
 }
 
 TEST_F(CameraSelection, ASimulatedLightWithARealCameraIsWarnedAbout) {

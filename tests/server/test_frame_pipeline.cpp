@@ -2,6 +2,7 @@
 #include <gtest/gtest.h>
 
 #include <atomic>
+#include <condition_variable>
 #include <mutex>
 #include <random>
 #include <thread>
@@ -209,6 +210,67 @@ TEST(FramePipeline, StreamsAreOrderedEachOnTheirOwn) {
     pipeline.drain();
     EXPECT_EQ(sink.sequences("left").size(), 150U);
     EXPECT_EQ(sink.sequences("right").size(), 150U);
+    EXPECT_EQ(sink.outOfOrder(), 0);
+    EXPECT_EQ(sink.mismatched(), 0);
+}
+
+// Two cameras under overload, one worker: each tick brings a frame of each and the worker detects
+// one. Camera "late"'s frames reach the reader 50 ms after their exposure, camera "prompt"'s at
+// once, so late's always look older: picking the oldest frame gave late every detection and prompt
+// none. Round robin gives each half. The detector is gated so that every tick is the same.
+TEST(FramePipeline, AnOverloadedWorkerServesEveryCameraInTurn) {
+    struct Gate {
+        std::mutex m;
+        std::condition_variable cv;
+        int started = 0, permits = 0;
+        bool open = false;
+    };
+    auto gate = std::make_shared<Gate>();
+    auto detect = [gate](const cv::Mat& gray, const detect::DetectorOptions&) {
+        std::unique_lock lock(gate->m);
+        ++gate->started;
+        gate->cv.notify_all();
+        gate->cv.wait(lock, [&] { return gate->open || gate->permits > 0; });
+        if (!gate->open) --gate->permits;
+        detect::DetectionResult r;
+        r.candidates_aruco = gray.at<uchar>(0, 0);
+        return r;
+    };
+    RecordingSink sink;
+    PipelineOptions o;
+    o.workers = 1;
+    FramePipeline pipeline(o, sink, detect);
+    StreamConfig late, prompt;
+    late.name = "late";
+    prompt.name = "prompt";
+    late.queue_capacity = prompt.queue_capacity = 2;
+    const auto il = pipeline.addStream(late), ip = pipeline.addStream(prompt);
+    auto frameOf = [](std::uint64_t k, std::chrono::milliseconds delay) {
+        Frame f = makeFrame(k % 256);
+        f.capture_time = SteadyClock::now() - delay;
+        return f;
+    };
+    constexpr int kTicks = 100;
+    for (int k = 0; k < kTicks; ++k) {
+        pipeline.submit(il, frameOf(k, 50ms));
+        pipeline.submit(ip, frameOf(k, 0ms));
+        std::unique_lock lock(gate->m);
+        if (k > 0) ++gate->permits; // the frame being detected finishes; the worker takes the next
+        gate->cv.notify_all();
+        ASSERT_TRUE(gate->cv.wait_for(lock, 10s, [&] { return gate->started == k + 1; })) << "tick " << k;
+    }
+    {
+        const std::lock_guard lock(gate->m);
+        gate->open = true;
+    }
+    gate->cv.notify_all();
+    pipeline.drain();
+    const auto sl = pipeline.stats(il), sp = pipeline.stats(ip);
+    EXPECT_EQ(sl.emitted + sl.dropped, static_cast<std::uint64_t>(kTicks));
+    EXPECT_EQ(sp.emitted + sp.dropped, static_cast<std::uint64_t>(kTicks));
+    // kTicks detections and the last frames waiting, shared: each camera about half.
+    EXPECT_GE(sl.emitted, 45U);
+    EXPECT_GE(sp.emitted, 45U);
     EXPECT_EQ(sink.outOfOrder(), 0);
     EXPECT_EQ(sink.mismatched(), 0);
 }

@@ -14,7 +14,7 @@ using fima::server::Store;
 
 namespace {
 
-struct Rig {
+struct HousekeepingRig {
     fima::server::testing::TempDir dir;
     std::unique_ptr<Store> store;
     std::optional<Housekeeping::Counts> counts;
@@ -22,7 +22,7 @@ struct Rig {
     std::vector<std::string> kept; // the events it asked to keep
     std::unique_ptr<Housekeeping> hk;
 
-    Rig() {
+    HousekeepingRig() {
         store = fima::server::testing::openTestStore(dir);
         hk = std::make_unique<Housekeeping>(
             *store, "fima.db", Housekeeping::Clock::now(), [this] { return counts; }, [this] { ++fault_changes; },
@@ -48,7 +48,7 @@ struct Rig {
 } // namespace
 
 TEST(Housekeeping, FlushesTheCountsSinceTheLastFlushAndTheRunOnce) {
-    Rig rig;
+    HousekeepingRig rig;
     rig.hk->flushCounters(); // nothing counted yet (no pipeline): nothing written
     EXPECT_EQ(rig.counter("starts"), 0U);
     rig.count(10, 8, 1);
@@ -67,7 +67,7 @@ TEST(Housekeeping, FlushesTheCountsSinceTheLastFlushAndTheRunOnce) {
 }
 
 TEST(Housekeeping, AStoreFileRemovedIsTheFaultLoggedOnce) {
-    Rig rig;
+    HousekeepingRig rig;
     rig.count(5, 5, 0);
     std::filesystem::remove(rig.dir.file("fima.db"));
     rig.hk->checkStore();
@@ -83,7 +83,7 @@ TEST(Housekeeping, AStoreFileRemovedIsTheFaultLoggedOnce) {
 }
 
 TEST(Housekeeping, TheRetentionRunsAtStartThenHourly) {
-    Rig rig;
+    HousekeepingRig rig;
     const auto t0 = Housekeeping::Clock::now();
     EXPECT_TRUE(rig.hk->pruneIfDue(t0));
     EXPECT_FALSE(rig.hk->pruneIfDue(t0 + std::chrono::minutes(59)));

@@ -16,6 +16,7 @@
 #include <vector>
 
 #include "server/net/modbus_server.hpp"
+#include "tests/support/wait_for.hpp"
 
 using namespace fima;
 using namespace fima::server;
@@ -118,16 +119,7 @@ struct ClientFrom {
     }
 };
 
-// Polls `done` until it holds or 10 s pass; false then.
-template <typename F>
-bool waitFor(F done) {
-    const auto until = std::chrono::steady_clock::now() + 10s;
-    while (!done()) {
-        if (std::chrono::steady_clock::now() > until) return false;
-        std::this_thread::sleep_for(2ms);
-    }
-    return true;
-}
+using fima::testing::waitFor;
 
 // Connections the listener has taken from the kernel so far.
 std::uint64_t taken(const ModbusServer& server) {

@@ -15,13 +15,13 @@ using fima::server::Store;
 
 namespace {
 
-struct Rig {
+struct WatcherRig {
     fima::server::testing::TempDir dir;
     std::unique_ptr<Store> store;
     std::vector<std::shared_ptr<const fima::detect::MarkerRegistry>> published;
     std::vector<std::pair<EventLevel, std::string>> logged;
 
-    Rig() { store = fima::server::testing::openTestStore(dir); }
+    WatcherRig() { store = fima::server::testing::openTestStore(dir); }
     RegistryWatcher watcher(bool identify_by_ids) {
         return RegistryWatcher(
             *store, identify_by_ids, fima::marker::kDefaultIdCount,
@@ -37,7 +37,7 @@ struct Rig {
 } // namespace
 
 TEST(RegistryWatcher, LoadsReloadsOnAChangeOnlyAndSaysTheCollisions) {
-    Rig rig;
+    WatcherRig rig;
     rig.add("ST-A");
     rig.add("ST-B");
     RegistryWatcher w = rig.watcher(true);
@@ -68,7 +68,7 @@ TEST(RegistryWatcher, LoadsReloadsOnAChangeOnlyAndSaysTheCollisions) {
 }
 
 TEST(RegistryWatcher, OffPublishesNoRegistry) {
-    Rig rig;
+    WatcherRig rig;
     rig.add("ST-A");
     RegistryWatcher w = rig.watcher(false);
     w.load();
@@ -82,7 +82,7 @@ TEST(RegistryWatcher, OffPublishesNoRegistry) {
 // connection to the same file, as that process has. Its markers are picked up at the next poll;
 // its settings and events are not a registry change.
 TEST(RegistryWatcher, AChangeMadeByAnotherProcessIsPickedUp) {
-    Rig rig;
+    WatcherRig rig;
     rig.add("ST-A");
     RegistryWatcher w = rig.watcher(true);
     ASSERT_TRUE(w.poll());
@@ -114,7 +114,7 @@ TEST(RegistryWatcher, AChangeMadeByAnotherProcessIsPickedUp) {
 }
 
 TEST(RegistryWatcher, WithTheReadOffAnotherProcessesMarkersPublishNothingNew) {
-    Rig rig;
+    WatcherRig rig;
     RegistryWatcher w = rig.watcher(false);
     ASSERT_TRUE(w.poll());
     auto other = Store::open(rig.dir.file("fima.db"));

@@ -8,6 +8,7 @@
 #include <opencv2/videoio.hpp>
 
 #include "server/camera/replay_source.hpp"
+#include "tests/server/fake_pacing_clock.hpp"
 #include "tests/support/image_bytes.hpp"
 #include "tests/support/temp_dir.hpp"
 
@@ -19,18 +20,7 @@ namespace {
 
 using fima::testing::TempDir;
 
-// A clock that only moves when told to, and remembers every wait.
-struct FakeClock {
-    SteadyClock::time_point now = SteadyClock::time_point(100s);
-    std::vector<SteadyClock::time_point> sleeps;
-    PacingClock pacing() {
-        return {[this] { return now; },
-                [this](SteadyClock::time_point t) {
-                    sleeps.push_back(t);
-                    now = std::max(now, t);
-                }};
-    }
-};
+using fima::server::testing::FakeClock;
 
 void writeFrames(const TempDir& dir, int n) {
     for (int i = 0; i < n; ++i) {
@@ -115,6 +105,46 @@ TEST(ReplaySource, AFolderEmptiedWhileLoopingIsLostUntilItsFilesAreBack) {
     ASSERT_TRUE(replay.open().ok());
     for (int i = 0; i < 3; ++i)
         EXPECT_EQ(replay.grab(10ms).status, GrabStatus::Ok) << i;
+}
+
+// cache_bytes: a loop's later passes give the frames decoded before, without reading their files,
+// as far as the budget goes; the folder's removal is still a lost camera.
+TEST(ReplaySource, ALoopKeepsItsDecodedFramesWithinItsBudget) {
+    TempDir dir;
+    writeFrames(dir, 3);
+    ReplayOptions o{dir.folder(), false, 30, true};
+    o.cache_bytes = std::uint64_t{2} * 24 * 32; // two of the three frames
+    ReplaySource replay(o);
+    ASSERT_TRUE(replay.open().ok());
+    std::vector<cv::Mat> first;
+    for (int i = 0; i < 3; ++i) {
+        GrabResult r = replay.grab(10ms);
+        ASSERT_EQ(r.status, GrabStatus::Ok) << i;
+        first.push_back(r.frame.gray);
+    }
+    // The kept ones are given again, the same pixels (shared, never written), with their metadata.
+    GrabResult again = replay.grab(10ms);
+    ASSERT_EQ(again.status, GrabStatus::Ok);
+    EXPECT_EQ(again.frame.gray.data, first[0].data);
+    EXPECT_EQ(again.frame.metadata["file"], "frame-000000.png");
+    fs::remove(dir.folder() / "frame-000001.png"); // kept: not noticed
+    ASSERT_EQ(replay.grab(10ms).status, GrabStatus::Ok);
+    fs::remove(dir.folder() / "frame-000002.png"); // beyond the budget: read again, and gone
+    const GrabResult third = replay.grab(10ms);
+    EXPECT_EQ(third.status, GrabStatus::Lost);
+    EXPECT_NE(third.error.find("frame-000002.png is gone"), std::string::npos) << third.error;
+    replay.close();
+    // Without a budget every pass reads its files.
+    TempDir plain;
+    writeFrames(plain, 2);
+    ReplaySource uncached({plain.folder(), false, 30, true});
+    ASSERT_TRUE(uncached.open().ok());
+    GrabResult a = uncached.grab(10ms);
+    ASSERT_EQ(uncached.grab(10ms).status, GrabStatus::Ok);
+    GrabResult b = uncached.grab(10ms);
+    ASSERT_EQ(b.status, GrabStatus::Ok);
+    EXPECT_NE(a.frame.gray.data, b.frame.gray.data);
+    EXPECT_EQ(cv::norm(a.frame.gray, b.frame.gray, cv::NORM_INF), 0.0);
 }
 
 // Every file corrupt, from the start or from a later pass of a loop: no EndOfStream (which would

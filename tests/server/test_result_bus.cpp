@@ -9,10 +9,11 @@ using namespace fima::server;
 using namespace std::chrono_literals;
 
 namespace {
-ResultPtr result(const std::string& stream, std::uint64_t seq) {
+ResultPtr result(const std::string& stream, std::uint64_t seq, int camera = 1) {
     auto r = std::make_shared<FrameResult>();
     r->stream = stream;
     r->sequence = seq;
+    r->camera_number = camera;
     return r;
 }
 } // namespace
@@ -43,6 +44,29 @@ TEST(ResultBus, ASlowSubscriberLosesItsOwnOldestOnly) {
         EXPECT_EQ(fast->tryPop()->sequence, i);
     EXPECT_EQ(fast->tryPop(), nullptr);
     EXPECT_EQ(fast->delivered(), 50U);
+}
+
+TEST(ResultBus, ASubscriberGetsItsCamerasOnly) {
+    ResultBus bus;
+    auto every = bus.subscribe(16);
+    auto second = bus.subscribe(16, {}, Pixels::Keep, CameraSet::only(2));
+    auto first_and_third =
+        bus.subscribe(16, {}, Pixels::Drop, CameraSet::fromBits(CameraSet::only(1).bits() | CameraSet::only(3).bits()));
+    for (int camera = 1; camera <= 3; ++camera)
+        for (std::uint64_t i = 0; i < 3; ++i)
+            bus.onResult(result("cam" + std::to_string(camera), i, camera));
+    EXPECT_EQ(every->queued(), 9U);
+    EXPECT_EQ(second->queued(), 3U);
+    while (auto r = second->tryPop())
+        EXPECT_EQ(r->camera_number, 2);
+    EXPECT_EQ(first_and_third->queued(), 6U);
+    while (auto r = first_and_third->tryPop())
+        EXPECT_NE(r->camera_number, 2);
+    EXPECT_EQ(second->dropped(), 0U); // results of other cameras are not losses
+    EXPECT_FALSE(CameraSet::only(0).contains(0));
+    EXPECT_TRUE(CameraSet::only(kMaxCameras + 1).empty());
+    EXPECT_TRUE(CameraSet::all().contains(kMaxCameras));
+    EXPECT_FALSE(CameraSet::all().contains(kMaxCameras + 1));
 }
 
 TEST(ResultBus, SubscribersThatDropPixelsQueueNoImage) {

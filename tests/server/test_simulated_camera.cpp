@@ -7,6 +7,7 @@
 
 #include "core/detect/detector.hpp"
 #include "server/camera/simulated_camera.hpp"
+#include "tests/server/fake_pacing_clock.hpp"
 
 using namespace fima::server;
 using namespace std::chrono_literals;
@@ -21,12 +22,7 @@ SimulatedCameraOptions unpaced() {
 
 double meanLevel(const cv::Mat& m) { return cv::mean(m)[0]; }
 
-struct FakeClock {
-    SteadyClock::time_point now = SteadyClock::time_point(50s);
-    PacingClock pacing() {
-        return {[this] { return now; }, [this](SteadyClock::time_point t) { now = std::max(now, t); }};
-    }
-};
+using fima::server::testing::FakeClock;
 
 } // namespace
 
@@ -99,6 +95,7 @@ TEST(SimulatedCamera, TheDetectorReadsTheApproach) {
 
 TEST(SimulatedCamera, PacedAtItsRate) {
     FakeClock clock;
+    clock.now = SteadyClock::time_point(50s);
     SimulatedCameraOptions o;
     o.camera.width = 320;
     o.camera.height = 180;

@@ -1,6 +1,8 @@
 // Calibrations, marker registry, event log, counters, backup and restore.
 #include <gtest/gtest.h>
 
+#include <algorithm>
+
 #include <chrono>
 #include <cstdio>
 #include <filesystem>
@@ -14,6 +16,7 @@
 #include "server/store/store.hpp"
 #include "tests/support/id_collisions.hpp"
 #include "tests/support/store_test_support.hpp"
+#include "tests/support/strings.hpp"
 
 using fima::server::CounterBatch;
 using fima::server::EventExportFormat;
@@ -28,7 +31,7 @@ using nlohmann::json;
 
 namespace {
 
-bool contains(const std::string& text, const std::string& part) { return text.find(part) != std::string::npos; }
+using fima::testing::contains;
 
 class StoreData : public ::testing::Test {
   protected:
@@ -49,10 +52,7 @@ EventFilter oldestFirst() {
     return f;
 }
 
-IdPair idsOf(const std::string& payload) {
-    auto ids = fima::marker::markerIds(payload, kK);
-    return {ids->top_right, ids->bottom_left};
-}
+using fima::test::idsOf;
 
 // Two payloads whose id pairs for K collide, and one whose pair differs from theirs.
 struct Collision {
@@ -124,6 +124,82 @@ TEST_F(StoreData, CalibrationsAddActivateDelete) {
     bad.erase("rms_px");
     EXPECT_TRUE(contains(store_->addCalibration("x", bad).error().message, "rms_px"));
     EXPECT_EQ(store_->calibrations()->size(), 1U);
+}
+
+// Several cameras (schema v4, docs/store.md "Several cameras"): each camera's own camera, light
+// and docking values and its own active calibration; the reader's keys are shared.
+TEST_F(StoreData, EachCameraHasItsOwnSettingsAndCalibrations) {
+    namespace setting = fima::server::setting;
+    ASSERT_TRUE(store_->setSettings({{"camera.exposure_us", 1500}, {"pose.max_rms_px", 1.5}}));
+    ASSERT_TRUE(store_->setSettings({{"camera.exposure_us", 4000}, {"light.driver", "simulated"}}, 2));
+    EXPECT_EQ(store_->get(setting::kCameraExposureUs), 1500);
+    EXPECT_EQ(store_->get(setting::kCameraExposureUs, 2), 4000);
+    EXPECT_EQ(store_->get(setting::kCameraExposureUs, 3), 2000); // its default, not camera 1's
+    EXPECT_EQ(store_->get(setting::kLightDriver, 2), "simulated");
+    EXPECT_EQ(store_->get(setting::kLightDriver), "auto");
+    EXPECT_EQ(store_->get(setting::kPoseMaxRmsPx, 2), 1.5); // the reader's: camera 1's value for all
+    EXPECT_EQ(store_->settings(2)->at("camera.exposure_us"), 4000);
+    EXPECT_EQ(store_->settings(2)->at("pose.max_rms_px"), 1.5);
+    // Camera 2's listing is its own keys only.
+    const auto listed = store_->listSettings(2);
+    ASSERT_TRUE(listed);
+    for (const auto& st : *listed)
+        EXPECT_TRUE(st.spec->per_camera) << st.spec->key;
+    const auto exposure = std::find_if(listed->begin(), listed->end(),
+                                       [](const auto& st) { return st.spec->key == "camera.exposure_us"; });
+    ASSERT_NE(exposure, listed->end());
+    EXPECT_FALSE(exposure->is_default);
+    // Refused: the reader's keys for another camera, cameras out of range; nothing stored then.
+    auto shared = store_->setSettings({{"camera.exposure_us", 5000}, {"pose.max_rms_px", 2.0}}, 2);
+    ASSERT_FALSE(shared);
+    EXPECT_TRUE(contains(shared.error().message, "pose.max_rms_px is the reader's")) << shared.error().message;
+    EXPECT_EQ(store_->get(setting::kCameraExposureUs, 2), 4000);
+    for (int bad : {0, 5, -1}) {
+        EXPECT_FALSE(store_->setSetting("camera.exposure_us", 3000, bad));
+        EXPECT_FALSE(store_->setting("camera.exposure_us", bad));
+        EXPECT_FALSE(store_->activeCalibration(bad));
+        EXPECT_FALSE(store_->addCalibration("bad camera", sampleCalibration(), false, bad));
+    }
+    ASSERT_TRUE(store_->resetSetting("camera.exposure_us", 2));
+    EXPECT_EQ(store_->get(setting::kCameraExposureUs, 2), 2000);
+    EXPECT_EQ(store_->get(setting::kCameraExposureUs), 1500);
+
+    // Calibrations: one active per camera; activating one leaves the other cameras' alone.
+    auto front = store_->addCalibration("front lens", sampleCalibration(1000), true);
+    auto rear = store_->addCalibration("rear lens", sampleCalibration(1100), true, 2);
+    auto rear2 = store_->addCalibration("rear lens 2", sampleCalibration(1200), false, 2);
+    ASSERT_TRUE(front && rear && rear2);
+    EXPECT_EQ((*store_->activeCalibration())->name, "front lens");
+    EXPECT_EQ((*store_->activeCalibration(2))->name, "rear lens");
+    EXPECT_FALSE(store_->activeCalibration(3)->has_value());
+    ASSERT_TRUE(store_->activateCalibration(*rear2));
+    EXPECT_EQ((*store_->activeCalibration(2))->name, "rear lens 2");
+    EXPECT_EQ((*store_->activeCalibration())->name, "front lens");
+    EXPECT_EQ(store_->calibration(*rear2)->camera, 2);
+    // A name is unique across cameras.
+    EXPECT_FALSE(store_->addCalibration("front lens", sampleCalibration(), false, 2));
+
+    // A backup carries both, and restores them.
+    auto exported = store_->exportConfiguration();
+    ASSERT_TRUE(exported);
+    ASSERT_TRUE(store_->setSetting("camera.exposure_us", 7000, 2));
+    ASSERT_TRUE(store_->importConfiguration(*exported));
+    EXPECT_EQ(store_->get(setting::kLightDriver, 2), "simulated");
+    EXPECT_EQ(store_->get(setting::kCameraExposureUs, 2), 2000);
+    EXPECT_EQ((*store_->activeCalibration(2))->name, "rear lens 2");
+    json doc = *exported;
+    doc["camera_settings"]["5"] = json::object();
+    EXPECT_TRUE(contains(store_->importConfiguration(doc).error().message, "camera_settings.5"));
+    doc = *exported;
+    doc["camera_settings"]["2"]["log.level"] = "debug";
+    EXPECT_TRUE(contains(store_->importConfiguration(doc).error().message, "log.level is the reader's"));
+    doc = *exported;
+    doc.erase("camera_settings"); // a backup from before several cameras
+    for (auto& c : doc["calibrations"])
+        c.erase("camera");
+    auto old = store_->importConfiguration(doc);
+    ASSERT_FALSE(old); // every calibration is camera 1's then: two active
+    EXPECT_TRUE(contains(old.error().message, "2 of camera 1 are active")) << old.error().message;
 }
 
 TEST_F(StoreData, MarkerRegistryCrud) {
@@ -286,6 +362,7 @@ constexpr std::chrono::milliseconds kThirtyDays{30 * kDayMs};
 
 std::vector<LogEvent> eventsAt(std::int64_t from_ms, std::int64_t step_ms, int n, const std::string& source) {
     std::vector<LogEvent> out;
+    out.reserve(static_cast<std::size_t>(n));
     for (int i = 0; i < n; ++i)
         out.push_back({0, from_ms + i * step_ms, EventLevel::Info, source, "event " + std::to_string(i), {}});
     return out;
@@ -452,7 +529,7 @@ TEST_F(StoreData, BackupRestoreRoundTripAndAFailedRestoreChangesNothing) {
     expectRefused(doc, "settings: camera.fps");
     doc = before;
     doc["calibrations"][1]["active"] = true;
-    expectRefused(doc, "2 are active");
+    expectRefused(doc, "2 of camera 1 are active");
     doc = before;
     doc["format"] = "something-else";
     expectRefused(doc, "format");

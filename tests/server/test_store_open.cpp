@@ -17,6 +17,7 @@
 #include "server/store/sqlite.hpp"
 #include "server/store/store.hpp"
 #include "tests/support/store_test_support.hpp"
+#include "tests/support/strings.hpp"
 
 using fima::server::EventFilter;
 using fima::server::EventLevel;
@@ -48,7 +49,7 @@ StoreOptions readOnlyStore() {
     return o;
 }
 
-bool contains(const std::string& text, const std::string& part) { return text.find(part) != std::string::npos; }
+using fima::testing::contains;
 
 // A file as the v1 code left it: the v1 SQL, user_version 1, and rows in every v1 table.
 void createV1File(const std::string& path, const std::string& extra_sql = "") {

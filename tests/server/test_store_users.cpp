@@ -16,11 +16,7 @@ namespace {
 
 UserRecord admin(const std::string& name = "admin") { return {name, "pbkdf2-sha256$1$c2FsdA$aGFzaA", UserRole::Admin}; }
 
-std::unique_ptr<Store> openStore(const TempDir& dir) {
-    auto store = Store::open(dir.file("fima.db"));
-    EXPECT_TRUE(store) << store.error().message;
-    return store ? std::move(*store) : nullptr;
-}
+using fima::server::testing::openTestStore;
 
 } // namespace
 
@@ -53,7 +49,7 @@ TEST(StoreUsers, MigratesAVersion2FileAndKeepsItsData) {
 
 TEST(StoreUsers, TheFirstUserOnlyOnceAndNamesChecked) {
     TempDir dir;
-    auto store = openStore(dir);
+    auto store = openTestStore(dir);
     ASSERT_TRUE(store);
     ASSERT_TRUE(store->addUser(admin(), true));
     auto second = store->addUser(admin("other"), true);
@@ -72,7 +68,7 @@ TEST(StoreUsers, TheFirstUserOnlyOnceAndNamesChecked) {
 
 TEST(StoreUsers, SessionsExpireEndWithTheirUserAndWithAPasswordChange) {
     TempDir dir;
-    auto store = openStore(dir);
+    auto store = openTestStore(dir);
     ASSERT_TRUE(store);
     ASSERT_TRUE(store->addUser(admin()));
     ASSERT_TRUE(store->addUser(admin("second")));

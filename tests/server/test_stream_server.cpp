@@ -3,6 +3,8 @@
 // only so that a bug fails the test instead of hanging it.
 #include <gtest/gtest.h>
 
+#include <map>
+
 #include <sys/socket.h>
 #include <sys/time.h>
 
@@ -19,6 +21,7 @@
 
 #include "client/stream_client.hpp"
 #include "server/net/stream_server.hpp"
+#include "tests/support/wait_for.hpp"
 
 using namespace fima;
 using namespace fima::server;
@@ -29,16 +32,7 @@ using tcp = asio::ip::tcp;
 
 namespace {
 
-// Polls `done` until it holds or `limit` passes; false then.
-template <typename F>
-bool waitFor(F done, std::chrono::milliseconds limit = 10s) {
-    const auto until = std::chrono::steady_clock::now() + limit;
-    while (!done()) {
-        if (std::chrono::steady_clock::now() > until) return false;
-        std::this_thread::sleep_for(2ms);
-    }
-    return true;
-}
+using fima::testing::waitFor;
 
 ResultPtr makeResult(std::uint64_t sequence) {
     auto r = std::make_shared<FrameResult>();
@@ -563,7 +557,7 @@ TEST_F(StreamServerTest, BadFirstFramesGetTheirErrorAndTheServerKeepsServing) {
         {encodeFrame(0x42, 0, {}), ErrorCode::UnknownMessageType},
         {encodeFrame(static_cast<std::uint8_t>(MessageType::Subscribe), 0, encodePayload(Subscribe{})),
          ErrorCode::UnexpectedMessage},
-        {hello(2, 3), ErrorCode::UnsupportedVersion},
+        {hello(3, 4), ErrorCode::UnsupportedVersion},
         {encodeFrame(static_cast<std::uint8_t>(MessageType::Hello), 0, std::vector<std::uint8_t>{1}),
          ErrorCode::MalformedFrame},
     };
@@ -698,7 +692,7 @@ TEST_F(StreamServerTest, HeartbeatsComeOneIntervalAfterTheLastFrameAndAsOftenAsT
 
 TEST_F(StreamServerTest, SubscriptionRateAndGroupsAreHonoured) {
     StreamServerOptions options;
-    options.counters = [] { return protocol::ReaderCounters{5, 6, 7, 30.0, 10.0, 20.0, 99}; };
+    options.counters = [](int) { return protocol::ReaderCounters{5, 6, 7, 30.0, 10.0, 20.0, 99}; };
     startServer(options);
     StreamClient client;
     ASSERT_FALSE(client.connect("127.0.0.1", port_).has_value());
@@ -723,6 +717,124 @@ TEST_F(StreamServerTest, SubscriptionRateAndGroupsAreHonoured) {
         const auto s = server_->sessions();
         return !s.empty() && s[0].results_skipped == 4;
     }));
+}
+
+// Version 2 (several cameras, docs/protocol.md): HELLO names them, RESULT says which, SUBSCRIBE
+// chooses, HEARTBEAT gives each one's state; a version 1 client gets camera 1's results only.
+TEST_F(StreamServerTest, VersionTwoNamesTheCamerasAndVersionOneGetsCameraOne) {
+    StreamServerOptions options;
+    options.cameras = {"front", "rear"};
+    options.counters = [](int camera) {
+        protocol::ReaderCounters c;
+        c.reads = static_cast<std::uint32_t>(100 * camera); // each camera's own
+        return c;
+    };
+    options.reader_state = [](int camera) {
+        return static_cast<std::uint16_t>(camera == 1 ? kStateReady : kStateFault);
+    };
+    options.heartbeat_interval = 100ms;
+    startServer(options);
+    auto cameraResult = [](int camera, std::uint64_t sequence) {
+        auto r = std::const_pointer_cast<FrameResult>(makeResult(sequence));
+        r->camera_number = camera;
+        r->stream = camera == 1 ? "front" : "rear";
+        r->detection.patterns[0].payload = camera == 1 ? "BAY-A" : "BAY-B";
+        return ResultPtr(r);
+    };
+
+    StreamClient every;  // version 2, every camera
+    StreamClient second; // version 2, camera 2
+    StreamClient old({.name = "v1", .max_version = 1});
+    ASSERT_FALSE(every.connect("127.0.0.1", port_).has_value());
+    ASSERT_FALSE(second.connect("127.0.0.1", port_).has_value());
+    ASSERT_FALSE(old.connect("127.0.0.1", port_).has_value());
+    EXPECT_EQ(every.version(), 2);
+    EXPECT_EQ(every.serverHello().cameras, (std::vector<std::string>{"front", "rear"}));
+    EXPECT_NE(every.serverHello().capabilities & kCapCameras, 0U);
+    EXPECT_EQ(old.version(), 1);
+    EXPECT_TRUE(old.serverHello().cameras.empty());
+    EXPECT_EQ(old.serverHello().capabilities & kCapCameras, 0U);
+    ASSERT_FALSE(every.subscribe(Subscribe{0, kAllGroups}).has_value());
+    ASSERT_FALSE(second.subscribe(Subscribe{0, kAllGroups, 0x2}).has_value());
+    ASSERT_FALSE(old.subscribe(Subscribe{0, kAllGroups}).has_value());
+    ASSERT_TRUE(waitFor([&] { return subscribedSessions() == 3; }));
+    for (std::uint64_t i = 0; i < 3; ++i) {
+        bus_.onResult(cameraResult(1, i));
+        bus_.onResult(cameraResult(2, i));
+    }
+    auto results = [](StreamClient& c, std::size_t n) {
+        std::vector<ResultMessage> got;
+        while (got.size() < n) {
+            auto e = c.receive();
+            if (auto* r = std::get_if<ResultMessage>(&e)) got.push_back(*r);
+            if (auto* err = std::get_if<ClientError>(&e)) {
+                ADD_FAILURE() << err->message;
+                break;
+            }
+        }
+        return got;
+    };
+    std::map<int, std::vector<std::uint32_t>> by_camera;
+    for (const auto& r : results(every, 6)) {
+        ASSERT_TRUE(r.camera.has_value());
+        by_camera[r.camera->number].push_back(r.result.sequence);
+        EXPECT_EQ(r.camera->name, r.camera->number == 1 ? "front" : "rear");
+        EXPECT_EQ(r.result.payload, r.camera->number == 1 ? "BAY-A" : "BAY-B");
+        ASSERT_TRUE(r.counters.has_value());
+        EXPECT_EQ(r.counters->reads, 100U * r.camera->number);
+        ASSERT_TRUE(r.timing.has_value());
+        EXPECT_EQ(r.timing->reader_state, r.camera->number == 1 ? kStateReady : kStateFault);
+    }
+    EXPECT_EQ(by_camera[1], (std::vector<std::uint32_t>{0, 1, 2})); // each camera in its own order
+    EXPECT_EQ(by_camera[2], (std::vector<std::uint32_t>{0, 1, 2}));
+    for (const auto& r : results(second, 3)) {
+        ASSERT_TRUE(r.camera.has_value());
+        EXPECT_EQ(r.camera->number, 2);
+        EXPECT_EQ(r.result.payload, "BAY-B");
+    }
+    for (const auto& r : results(old, 3)) {
+        EXPECT_FALSE(r.camera.has_value()); // a version 1 RESULT
+        EXPECT_EQ(r.result.payload, "BAY-A");
+        EXPECT_EQ(r.counters->reads, 100U);
+    }
+    // Each camera's state in a version 2 HEARTBEAT; none in version 1.
+    auto heartbeat = [](StreamClient& c) {
+        for (int i = 0; i < 50; ++i) {
+            auto e = c.receive();
+            if (auto* h = std::get_if<Heartbeat>(&e)) return *h;
+        }
+        return Heartbeat{};
+    };
+    const Heartbeat h2 = heartbeat(every);
+    EXPECT_EQ(h2.reader_state, std::optional<std::uint16_t>(kStateReady));
+    EXPECT_EQ(h2.camera_states, (std::vector<std::uint16_t>{kStateReady, kStateFault}));
+    EXPECT_TRUE(heartbeat(old).camera_states.empty());
+
+    // A second SUBSCRIBE changes the cameras for the results published from then on.
+    ASSERT_FALSE(second.subscribe(Subscribe{0, kAllGroups, 0x1}).has_value());
+    ASSERT_TRUE(waitFor([&] { // both version 2 clients on camera 1 now: the SUBSCRIBE was read
+        int on_first = 0;
+        for (const auto& s : server_->sessions())
+            on_first += s.client_name == "fima-stream-client" && s.cameras == 0x1 ? 1 : 0;
+        return on_first == 1;
+    }));
+    bus_.onResult(cameraResult(2, 3));
+    bus_.onResult(cameraResult(1, 3));
+    const auto switched = results(second, 1);
+    ASSERT_EQ(switched.size(), 1U);
+    EXPECT_EQ(switched[0].camera->number, 1);
+    EXPECT_EQ(switched[0].result.sequence, 3U);
+
+    // The client library refuses what the session cannot serve; the server refuses it too.
+    EXPECT_TRUE(old.subscribe(Subscribe{0, kAllGroups, 0x2}).has_value());
+    EXPECT_TRUE(every.subscribe(Subscribe{0, kAllGroups, 0x4}).has_value());
+    RawClient raw(port_);
+    Hello hello;
+    raw.send(raw.encoder().encode(MessageType::Hello, encodePayload(hello)));
+    raw.send(raw.encoder().encode(MessageType::Subscribe, encodePayload(Subscribe{0, kAllGroups, 0x4})));
+    const ErrorMessage e = raw.expectErrorThenClose();
+    EXPECT_EQ(e.code, static_cast<std::uint16_t>(ErrorCode::InvalidRequest)) << e.message;
+    EXPECT_NE(e.message.find("camera 3, which the reader does not run (it runs 2)"), std::string::npos) << e.message;
 }
 
 TEST_F(StreamServerTest, ConnectionsBeyondTheCapAreRefusedWithTheProtocolsError) {

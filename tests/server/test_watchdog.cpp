@@ -40,7 +40,7 @@ TEST(Watchdog, PingsWhileAliveStopsInAStallAndSaysEachChangeOnce) {
             s.capture_heartbeat = stalled ? t0 : now; // the capture loop stopped coming round at t0
             s.last_frame = s.capture_heartbeat;
             s.emitted = stalled ? emitted : ++emitted;
-            return s;
+            return std::vector<LivenessSample>{s};
         },
         [&] {
             ++pings;
@@ -70,4 +70,40 @@ TEST(Watchdog, PingsWhileAliveStopsInAStallAndSaysEachChangeOnce) {
     EXPECT_EQ(logged[1].first, "the reader makes progress again: pinging");
     EXPECT_EQ(logged[2].first, "cannot send WATCHDOG=1 to NOTIFY_SOCKET");
     EXPECT_FALSE(logged[2].second);
+}
+
+TEST(Watchdog, OneCameraStalledStopsThePingsAndIsNamed) {
+    auto monitor = fima::server::LivenessMonitor::create(milliseconds(500));
+    ASSERT_TRUE(monitor.ok());
+    const auto t0 = std::chrono::steady_clock::now();
+    auto now = t0;
+    bool second_stalled = false;
+    std::uint64_t emitted = 0;
+    int pings = 0;
+    std::vector<std::string> logged;
+    Watchdog w(
+        *monitor,
+        [&] {
+            std::vector<LivenessSample> cameras(2);
+            for (std::size_t k = 0; k < cameras.size(); ++k) {
+                LivenessSample& s = cameras[k];
+                s.now = now;
+                s.capture_heartbeat = now;
+                s.last_frame = k == 1 && second_stalled ? t0 : now; // camera 2 says it reads and gives nothing
+                s.emitted = ++emitted;
+            }
+            return cameras;
+        },
+        [&] {
+            ++pings;
+            return true;
+        },
+        [&](EventLevel, const std::string& message, bool) { logged.push_back(message); });
+    EXPECT_TRUE(w.tick());
+    second_stalled = true;
+    now = t0 + milliseconds(2000);
+    EXPECT_FALSE(w.tick());
+    EXPECT_EQ(pings, 1);
+    ASSERT_EQ(logged.size(), 1U);
+    EXPECT_EQ(logged[0].rfind("camera 2: the camera is said to deliver", 0), 0U) << logged[0];
 }

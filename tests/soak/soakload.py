@@ -178,6 +178,20 @@ class Server:
     def fds(self):
         return len(os.listdir(f"/proc/{self.pid}/fd"))
 
+    def fd_kinds(self):
+        """The open descriptors by kind ("socket", "pipe", "anon_inode:[eventfd]", a file's path),
+        as counts: what a descriptor count that moved was made of."""
+        kinds = {}
+        base = f"/proc/{self.pid}/fd"
+        for fd in os.listdir(base):
+            try:
+                target = os.readlink(f"{base}/{fd}")
+            except OSError:
+                continue  # closed meanwhile
+            kind = target.split(":[")[0] if target.startswith(("socket:", "pipe:")) else target
+            kinds[kind] = kinds.get(kind, 0) + 1
+        return kinds
+
     def stop(self, sig=signal.SIGTERM, timeout=30.0):
         """Sends sig; returns (exit code, seconds until it exited). Kills it after timeout."""
         t0 = time.monotonic()
@@ -196,6 +210,17 @@ class Server:
             self.proc.kill()
             self.proc.wait()
         self.log.close()
+
+
+def run_unittests(name, argv):
+    """unittest's main on this module's tests with `argv` (a class or test name, unittest's options),
+    verbose; the exit code: 1 when a test failed or none ran (a mistyped name must not pass)."""
+    import unittest
+    program = unittest.main(module="__main__", argv=[sys.argv[0], "-v", *argv], exit=False)
+    if program.result.testsRun == 0:
+        print(f"{name}: no test ran", file=sys.stderr)
+        return 1
+    return 0 if program.result.wasSuccessful() else 1
 
 
 def problem_lines(log):

@@ -14,6 +14,7 @@
 #include "core/common/log_text.hpp"
 #include "server/store/store.hpp"
 #include "tests/support/store_test_support.hpp"
+#include "tests/support/strings.hpp"
 #include "tests/web/web_test_client.hpp"
 #include "web/authenticator.hpp"
 #include "web/event_throttle.hpp"
@@ -27,6 +28,7 @@ namespace asio = boost::asio;
 namespace beast = boost::beast;
 namespace http = beast::http;
 namespace websocket = beast::websocket;
+using fima::web::testing::readUntilClosed;
 namespace web = fima::web;
 using asio::ip::tcp;
 using fima::server::Store;
@@ -34,10 +36,10 @@ using fima::server::testing::TempDir;
 using fima::web::testing::WebClient;
 using nlohmann::json;
 
-constexpr const char* kPassword = "correct horse";
+using fima::web::testing::kPassword;
 constexpr std::size_t kBigLimit = std::size_t{16} * 1024 * 1024;
 
-bool contains(std::string_view text, std::string_view part) { return text.find(part) != std::string_view::npos; }
+using fima::testing::contains;
 
 web::Request header(std::initializer_list<std::pair<std::string, std::string>> fields) {
     web::Request r{http::verb::get, "/", 11};
@@ -124,7 +126,7 @@ class AdmissionTest : public ::testing::Test {
         admin_ = std::get<web::LoginGrant>(grant);
     }
 
-    void startServer(web::HttpServerOptions options) {
+    void startServer(const web::HttpServerOptions& options) {
         server_ = std::make_unique<web::HttpServer>(io_, *router_, live_.get(),
                                                     tcp::endpoint(asio::ip::make_address("127.0.0.1"), 0), options);
         ASSERT_TRUE(server_->start());
@@ -147,21 +149,6 @@ class AdmissionTest : public ::testing::Test {
         s.bind(tcp::endpoint(asio::ip::make_address(from), 0));
         s.connect(tcp::endpoint(asio::ip::make_address("127.0.0.1"), port()));
         return s;
-    }
-
-    // What comes back on `s` until the server closes it or `timeout`.
-    static std::string readAll(tcp::socket& s, std::chrono::milliseconds timeout) {
-        timeval tv{static_cast<time_t>(timeout.count() / 1000),
-                   static_cast<suseconds_t>((timeout.count() % 1000) * 1000)};
-        ::setsockopt(s.native_handle(), SOL_SOCKET, SO_RCVTIMEO, &tv, sizeof tv);
-        std::string out;
-        std::array<char, 4096> chunk{};
-        for (;;) {
-            const ssize_t n = ::recv(s.native_handle(), chunk.data(), chunk.size(), 0);
-            if (n <= 0) break;
-            out.append(chunk.data(), static_cast<std::size_t>(n));
-        }
-        return out;
     }
 
     std::string adminHeaders() const {
@@ -234,7 +221,7 @@ TEST_F(AdmissionTest, ARequestThatWillBeRefusedIsAnsweredFromItsHeaderItsBodyUnr
     startServer({});
     auto s = connectFrom("127.0.0.1");
     asio::write(s, asio::buffer(unauthenticated));
-    const std::string reply = readAll(s, std::chrono::seconds(5));
+    const std::string reply = readUntilClosed(s, std::chrono::seconds(5));
     EXPECT_TRUE(contains(reply, "HTTP/1.1 401")) << reply;
     EXPECT_EQ(handled_, 0);
 }
@@ -246,7 +233,7 @@ TEST_F(AdmissionTest, SmugglingPrimitivesAre400AndClose) {
         const std::string inner = "GET /api/ping HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\n";
         asio::write(s, asio::buffer("POST /api/ping HTTP/1.1\r\nHost: 127.0.0.1\r\nTransfer-Encoding: " + te +
                                     "\r\n\r\n" + inner));
-        const std::string reply = readAll(s, std::chrono::seconds(5));
+        const std::string reply = readUntilClosed(s, std::chrono::seconds(5));
         EXPECT_TRUE(contains(reply, "HTTP/1.1 400")) << te << "\n" << reply;
         EXPECT_EQ(reply.find("HTTP/1.1", 1), std::string::npos) << "a second response: " << reply;
     }
@@ -255,7 +242,7 @@ TEST_F(AdmissionTest, SmugglingPrimitivesAre400AndClose) {
                                     std::string("GET /api/ping HTTP/1.1\r\nHost: reader.attacker.example\r\n\r\n")}) {
         auto s = connectFrom("127.0.0.1");
         asio::write(s, asio::buffer(head));
-        const std::string reply = readAll(s, std::chrono::seconds(5));
+        const std::string reply = readUntilClosed(s, std::chrono::seconds(5));
         EXPECT_TRUE(contains(reply, "HTTP/1.1 400")) << head << "\n" << reply;
     }
     EXPECT_GE(server_->stats().rejected, 5U);
@@ -268,28 +255,29 @@ TEST_F(AdmissionTest, OneAddressGetsItsShareOfConnectionsAndSilentOnesMeetTheHea
     o.header_timeout = std::chrono::milliseconds(600);
     startServer(o);
     std::vector<tcp::socket> silent;
+    silent.reserve(4);
     for (int i = 0; i < 4; ++i)
         silent.push_back(connectFrom("127.0.0.2"));
     // The fifth from that address is answered 503 at once.
     auto fifth = connectFrom("127.0.0.2");
-    const std::string refused = readAll(fifth, std::chrono::seconds(3));
+    const std::string refused = readUntilClosed(fifth, std::chrono::seconds(3));
     EXPECT_TRUE(contains(refused, "HTTP/1.1 503")) << refused;
     EXPECT_TRUE(contains(refused, "from this address")) << refused;
     // Another address is served meanwhile.
     auto other = connectFrom("127.0.0.1");
     asio::write(other,
                 asio::buffer(std::string("GET /api/ping HTTP/1.1\r\nHost: 127.0.0.1\r\nConnection: close\r\n\r\n")));
-    EXPECT_TRUE(contains(readAll(other, std::chrono::seconds(3)), "HTTP/1.1 200"));
+    EXPECT_TRUE(contains(readUntilClosed(other, std::chrono::seconds(3)), "HTTP/1.1 200"));
     // The silent ones are closed at the header deadline (a read returns end of file).
     const auto t0 = std::chrono::steady_clock::now();
     for (auto& s : silent)
-        EXPECT_EQ(readAll(s, std::chrono::seconds(5)), "");
+        EXPECT_EQ(readUntilClosed(s, std::chrono::seconds(5)), "");
     EXPECT_LT(std::chrono::steady_clock::now() - t0, std::chrono::seconds(4));
     // Their slots are free again.
     auto again = connectFrom("127.0.0.2");
     asio::write(again,
                 asio::buffer(std::string("GET /api/ping HTTP/1.1\r\nHost: 127.0.0.1\r\nConnection: close\r\n\r\n")));
-    EXPECT_TRUE(contains(readAll(again, std::chrono::seconds(3)), "HTTP/1.1 200"));
+    EXPECT_TRUE(contains(readUntilClosed(again, std::chrono::seconds(3)), "HTTP/1.1 200"));
 }
 
 TEST_F(AdmissionTest, BodiesBeyondTheBudgetWaitTheirTurn) {
@@ -305,12 +293,12 @@ TEST_F(AdmissionTest, BodiesBeyondTheBudgetWaitTheirTurn) {
     auto second = connectFrom("127.0.0.1");
     asio::write(second, asio::buffer("POST /api/upload HTTP/1.1\r\nHost: 127.0.0.1\r\n" + adminHeaders() +
                                      "Content-Length: 400\r\n\r\n"));
-    const std::string busy = readAll(second, std::chrono::seconds(3));
+    const std::string busy = readUntilClosed(second, std::chrono::seconds(3));
     EXPECT_TRUE(contains(busy, "HTTP/1.1 503")) << busy;
     EXPECT_TRUE(contains(busy, "Retry-After: 1")) << busy;
     // The first completes; then the budget is free again.
     asio::write(first, asio::buffer(std::string(800, 'a')));
-    const std::string done = readAll(first, std::chrono::seconds(1));
+    const std::string done = readUntilClosed(first, std::chrono::seconds(1));
     EXPECT_TRUE(contains(done, "\"bytes\":800")) << done;
     first.close();
     WebClient c(port());

@@ -6,10 +6,12 @@
 #include <gtest/gtest.h>
 
 #include <atomic>
+#include <map>
 #include <mutex>
 #include <set>
 #include <thread>
 #include <tuple>
+#include <vector>
 
 #include <spdlog/sinks/ringbuffer_sink.h>
 #include <spdlog/spdlog.h>
@@ -30,6 +32,8 @@
 #include "tests/support/image_bytes.hpp"
 #include "tests/support/sanitizers.hpp"
 #include "tests/support/store_test_support.hpp"
+#include "tests/support/strings.hpp"
+#include "tests/web/live_view_message.hpp"
 #include "tests/web/web_test_client.hpp"
 #include "web/authenticator.hpp"
 #include "web/http_server.hpp"
@@ -52,21 +56,10 @@ namespace websocket = boost::beast::websocket;
 
 namespace {
 
-constexpr const char* kPassword = "correct horse";
+using fima::web::testing::kPassword;
 
-// A live-view message: 4 bytes big-endian length N, N bytes of JSON, the JPEG. N, and the JSON.
-std::size_t liveMetaSize(const std::string& message) {
-    if (message.size() < 4) return 0;
-    return (std::size_t{static_cast<unsigned char>(message[0])} << 24) |
-           (std::size_t{static_cast<unsigned char>(message[1])} << 16) |
-           (std::size_t{static_cast<unsigned char>(message[2])} << 8) |
-           std::size_t{static_cast<unsigned char>(message[3])};
-}
-json liveMeta(const std::string& message) {
-    const std::size_t n = liveMetaSize(message);
-    if (n == 0 || 4 + n > message.size()) return json();
-    return json::parse(message.substr(4, n));
-}
+using fima::web::testing::liveMeta;
+using fima::web::testing::liveMetaSize;
 
 class WebApiTest : public ::testing::Test {
   protected:
@@ -87,27 +80,33 @@ class WebApiTest : public ::testing::Test {
         web::LiveViewOptions lo;
         lo.stream_fps = 30;
         lo.stream_width = 320;
-        live_ = std::make_unique<web::LiveView>(bus_, lo);
+        live_ = std::make_unique<web::LiveView>(bus_, lo, cameras_);
         web::WebBackend b;
         b.store = store_.get();
         b.bus = &bus_;
-        b.stream = "sim";
+        b.stream = cameras_.empty() ? "sim" : cameras_.front();
+        b.cameras = cameras_;
         b.live = live_.get();
         b.version = "test";
         b.status = [] { return json{{"fps", 60.0}}; };
-        b.apply_settings = [this](const SettingMap& changed) {
+        b.apply_settings = [this](int camera, const SettingMap& changed) {
             const std::lock_guard lock(applied_mutex_);
             for (const auto& [k, v] : changed)
-                applied_[k] = v;
+                applied_[camera][k] = v;
             if (control_ != nullptr) problems_ = control_->apply(changed);
         };
-        b.change_camera_format = [this](int width, int height, double fps) -> fima::Expected<std::string> {
+        b.change_camera_format = [this](int camera, int width, int height, double fps) -> fima::Expected<std::string> {
             const std::lock_guard lock(applied_mutex_);
             ++format_calls_;
+            format_cameras_.push_back(camera);
             if (!format_hook_) return std::string();
             return format_hook_(width, height, fps);
         };
-        b.calibration_changed = [this] { ++calibration_changes_; };
+        b.calibration_changed = [this](int camera) {
+            const std::lock_guard lock(applied_mutex_);
+            calibration_cameras_.push_back(camera);
+            ++calibration_changes_;
+        };
         api_ = std::make_unique<web::WebApi>(std::move(b), *auth_);
         router_ = std::make_unique<web::Router>(*auth_);
         api_->addRoutes(*router_);
@@ -136,24 +135,29 @@ class WebApiTest : public ::testing::Test {
     WebClient client() const { return WebClient(server_->localEndpoint().port()); }
 
     std::chrono::milliseconds websocket_idle_timeout_{60'000}; // a derived fixture sets it before SetUp
+    // The cameras' names, camera 1 first (a derived fixture sets them before SetUp); empty: one, "sim".
+    std::vector<std::string> cameras_;
 
     // The live view's WebSocket with viewer v's session.
-    static void connectLive(websocket::stream<boost::asio::ip::tcp::socket>& ws, WebClient& v) {
+    static void connectLive(websocket::stream<boost::asio::ip::tcp::socket>& ws, WebClient& v,
+                            const std::string& target = "/api/live") {
         ws.next_layer().connect({boost::asio::ip::make_address("127.0.0.1"), v.port()});
         const std::string cookie = "fima_session=" + v.cookie("fima_session");
         ws.set_option(websocket::stream_base::decorator(
             [cookie](websocket::request_type& req) { req.set(boost::beast::http::field::cookie, cookie); }));
-        ws.handshake("127.0.0.1", "/api/live");
+        ws.handshake("127.0.0.1", target);
     }
 
-    // Reads one live-view message and, with `ack`, acknowledges it as the page does; its frame's
-    // sequence number.
-    static std::uint64_t readLive(websocket::stream<boost::asio::ip::tcp::socket>& ws, bool ack) {
+    // Reads one live-view message and, with `ack`, acknowledges it as the page does; the message.
+    static std::string readLiveMessage(websocket::stream<boost::asio::ip::tcp::socket>& ws, bool ack) {
         boost::beast::flat_buffer buffer;
         ws.read(buffer);
-        const json meta = liveMeta(boost::beast::buffers_to_string(buffer.data()));
         if (ack) ws.write(boost::asio::buffer(std::string_view("ack")));
-        return meta.value("sequence", std::uint64_t{0});
+        return boost::beast::buffers_to_string(buffer.data());
+    }
+    // The same; its frame's sequence number.
+    static std::uint64_t readLive(websocket::stream<boost::asio::ip::tcp::socket>& ws, bool ack) {
+        return liveMeta(readLiveMessage(ws, ack)).value("sequence", std::uint64_t{0});
     }
 
     // A client logged in as the first admin (set up on first use).
@@ -179,9 +183,11 @@ class WebApiTest : public ::testing::Test {
         return v;
     }
 
-    void publish(const cv::Mat& gray, std::uint64_t sequence) {
+    // A result of camera `camera` (its stream the camera's name).
+    void publish(const cv::Mat& gray, std::uint64_t sequence, int camera = 1) {
         auto r = std::make_shared<FrameResult>();
-        r->stream = "sim";
+        r->stream = cameras_.empty() ? "sim" : cameras_.at(static_cast<std::size_t>(camera - 1));
+        r->camera_number = camera;
         r->sequence = sequence;
         r->frame.source_id = "sim";
         r->frame.gray = gray;
@@ -192,12 +198,18 @@ class WebApiTest : public ::testing::Test {
 
     // Publishes `gray` every `period` on a thread until stopPublishing(); the longest onResult call.
     void startPublishing(const cv::Mat& gray, std::chrono::milliseconds period) {
+        startPublishing(std::vector<cv::Mat>{gray}, period);
+    }
+    // The same for cameras 1..grays.size(), camera k's frame grays[k - 1], one after the other.
+    void startPublishing(const std::vector<cv::Mat>& grays, std::chrono::milliseconds period) {
         publishing_ = true;
-        publisher_ = std::thread([this, gray, period] {
+        publisher_ = std::thread([this, grays, period] {
             std::uint64_t seq = 0;
             while (publishing_) {
                 const auto t0 = std::chrono::steady_clock::now();
-                publish(gray, ++seq);
+                ++seq;
+                for (std::size_t k = 0; k < grays.size(); ++k)
+                    publish(grays[k], seq, static_cast<int>(k + 1));
                 const auto took = std::chrono::steady_clock::now() - t0;
                 longest_publish_us_ = std::max<std::int64_t>(
                     longest_publish_us_, std::chrono::duration_cast<std::chrono::microseconds>(took).count());
@@ -210,9 +222,21 @@ class WebApiTest : public ::testing::Test {
         if (publisher_.joinable()) publisher_.join();
     }
 
-    json appliedSetting(const std::string& key) {
+    // The value the service was last told to apply live for `key` on camera `camera`, or null.
+    json appliedSetting(const std::string& key, int camera = 1) {
         const std::lock_guard lock(applied_mutex_);
-        return applied_.count(key) != 0U ? applied_[key] : json();
+        const auto& values = applied_[camera];
+        const auto it = values.find(key);
+        return it != values.end() ? it->second : json();
+    }
+    // The cameras the format hook and the calibration hook were called for, in order.
+    std::vector<int> formatCameras() {
+        const std::lock_guard lock(applied_mutex_);
+        return format_cameras_;
+    }
+    std::vector<int> calibrationCameras() {
+        const std::lock_guard lock(applied_mutex_);
+        return calibration_cameras_;
     }
 
     TempDir dir_;
@@ -231,17 +255,19 @@ class WebApiTest : public ::testing::Test {
     std::atomic<std::int64_t> longest_publish_us_{0};
     bool admin_ready_ = false;
     std::mutex applied_mutex_;
-    SettingMap applied_;
+    std::map<int, SettingMap> applied_;               // by camera
     fima::server::CaptureControl* control_ = nullptr; // guarded by applied_mutex_: settings go on to it
     std::vector<std::string> problems_;
     // The service's camera format hook (guarded by applied_mutex_), how often it was called, and
     // how often the calibration hook was.
     std::function<fima::Expected<std::string>(int, int, double)> format_hook_;
     int format_calls_ = 0;
+    std::vector<int> format_cameras_;      // guarded by applied_mutex_
+    std::vector<int> calibration_cameras_; // guarded by applied_mutex_
     std::atomic<int> calibration_changes_{0};
 };
 
-bool contains(const std::string& text, const std::string& part) { return text.find(part) != std::string::npos; }
+using fima::testing::contains;
 
 std::string setCookieHeaders(const Reply& r) {
     std::string out;
@@ -799,6 +825,12 @@ TEST_F(WebApiTest, StatusAndLatestResult) {
     EXPECT_EQ(status["counters"]["reads"], 7);
     EXPECT_EQ(status["counters"]["no_reads"], 2);
     EXPECT_EQ(a.get("/api/live").status, 426); // a plain GET of the WebSocket
+    // One camera: the list holds it; no other camera's latest result.
+    EXPECT_EQ(a.get("/api/cameras").json(), json::parse(R"({"cameras": [{"number": 1, "name": "sim"}]})"));
+    EXPECT_EQ(a.get("/api/result/latest?camera=1").json()["result"]["sequence"], 41);
+    const Reply second = a.get("/api/result/latest?camera=2");
+    EXPECT_EQ(second.status, 400);
+    EXPECT_EQ(second.error(), "no camera 2 (this reader runs camera 1 only)");
 }
 
 TEST_F(WebApiTest, CalibrationsUploadListDownloadActivateDelete) {
@@ -980,6 +1012,8 @@ TEST_F(WebApiTest, LiveViewSendsJpegFramesWithTheResultToLoggedInViewersOnly) {
     ASSERT_LT(4 + n, message.size());
     const json meta = liveMeta(message);
     EXPECT_EQ(meta["stream"], "sim");
+    EXPECT_EQ(meta["camera_number"], 1); // which camera: its number and name
+    EXPECT_EQ(meta["camera_name"], "sim");
     EXPECT_EQ(meta["image"]["width"], 640);
     EXPECT_EQ(meta["image"]["jpeg_width"], 320); // the stream's width, apart from the camera's
     const std::string jpeg = message.substr(4 + n);
@@ -1095,6 +1129,401 @@ TEST_F(WebApiShortIdleTest, AViewerThatNeverReadsIsClosedAtTheIdleTimeout) {
     EXPECT_EQ(server_->stats().viewers, 1U);
     EXPECT_GT(readLive(reader, true), 0U); // the reader is still served
     stopPublishing();
+}
+
+class WebApiTwoCamerasTest : public WebApiTest {
+  protected:
+    WebApiTwoCamerasTest() { cameras_ = {"front", "rear"}; }
+};
+
+// Issue 24: each live view shows the one camera it asked for (?camera=K); the broadcaster's bus
+// subscription takes the cameras watched, and no other.
+TEST_F(WebApiTwoCamerasTest, TheLiveViewOfCamera2CarriesOnlyCamera2sResults) {
+    WebClient v = viewer();
+    EXPECT_EQ(v.get("/api/cameras").json(),
+              json::parse(R"({"cameras": [{"number": 1, "name": "front"}, {"number": 2, "name": "rear"}]})"));
+    namespace asio = boost::asio;
+    asio::io_context io;
+    websocket::stream<asio::ip::tcp::socket> rear(io);
+    websocket::stream<asio::ip::tcp::socket> front(io);
+    connectLive(rear, v, "/api/live?camera=2");
+    connectLive(front, v); // no parameter: camera 1
+    // Camera 1 dark, camera 2 bright, published one after the other.
+    startPublishing(
+        std::vector<cv::Mat>{cv::Mat(360, 640, CV_8UC1, cv::Scalar(30)), cv::Mat(360, 640, CV_8UC1, cv::Scalar(220))},
+        std::chrono::milliseconds(5));
+    const auto brightness = [](const std::string& message) {
+        const std::size_t n = liveMetaSize(message);
+        const std::string jpeg = message.substr(4 + n);
+        const cv::Mat decoded = cv::imdecode(std::vector<uchar>(jpeg.begin(), jpeg.end()), cv::IMREAD_GRAYSCALE);
+        return decoded.empty() ? -1 : static_cast<int>(decoded.at<uchar>(decoded.rows / 2, decoded.cols / 2));
+    };
+    for (int i = 0; i < 8; ++i) {
+        const std::string message = readLiveMessage(rear, true);
+        const json meta = liveMeta(message);
+        EXPECT_EQ(meta["camera_number"], 2) << meta.dump().substr(0, 200);
+        EXPECT_EQ(meta["camera_name"], "rear");
+        EXPECT_EQ(meta["stream"], "rear");
+        EXPECT_GT(brightness(message), 180);
+        const std::string other = readLiveMessage(front, true);
+        EXPECT_EQ(liveMeta(other)["camera_number"], 1);
+        EXPECT_EQ(liveMeta(other)["camera_name"], "front");
+        EXPECT_LT(brightness(other), 80);
+    }
+    EXPECT_EQ(live_->stats().watched, fima::server::CameraSet::fromBits(3));
+    // Camera 1's viewer gone, the subscription takes camera 2's results only.
+    front.close(websocket::close_code::normal);
+    const auto until = std::chrono::steady_clock::now() + std::chrono::seconds(5);
+    while (live_->stats().watched != fima::server::CameraSet::only(2) && std::chrono::steady_clock::now() < until)
+        readLive(rear, true);
+    EXPECT_EQ(live_->stats().watched, fima::server::CameraSet::only(2));
+    EXPECT_EQ(live_->stats().viewers, 1U);
+    for (int i = 0; i < 3; ++i)
+        EXPECT_EQ(liveMeta(readLiveMessage(rear, true))["camera_number"], 2);
+    // Nobody watching: nothing is taken.
+    rear.close(websocket::close_code::normal);
+    stopPublishing();
+    publish(cv::Mat(360, 640, CV_8UC1, cv::Scalar(30)), 1000, 2); // the result that finds no viewer
+    const auto gone = std::chrono::steady_clock::now() + std::chrono::seconds(5);
+    while (!live_->stats().watched.empty() && std::chrono::steady_clock::now() < gone) {
+        std::this_thread::sleep_for(std::chrono::milliseconds(20));
+        publish(cv::Mat(360, 640, CV_8UC1, cv::Scalar(30)), 1001, 2);
+    }
+    EXPECT_TRUE(live_->stats().watched.empty());
+    // Each camera's latest result.
+    EXPECT_EQ(v.get("/api/result/latest?camera=2").json()["result"]["stream"], "rear");
+    EXPECT_EQ(v.get("/api/result/latest").json()["result"]["stream"], "front");
+}
+
+// A camera the reader does not run, or anything but a camera number, is refused with 400 before
+// the upgrade (after the session's check: no session is 401 whatever it asks); the server goes on.
+TEST_F(WebApiTwoCamerasTest, ABadCameraParameterIsRefusedBeforeTheUpgrade) {
+    WebClient v = viewer();
+    const std::map<std::string, std::string> upgrade{{"Connection", "Upgrade"},
+                                                     {"Upgrade", "websocket"},
+                                                     {"Sec-WebSocket-Version", "13"},
+                                                     {"Sec-WebSocket-Key", "dGhlIHNhbXBsZSBub25jZQ=="}};
+    const std::vector<std::pair<std::string, std::string>> refused{
+        {"3", "no camera 3 (1 to 2)"},
+        {"0", "no camera 0 (1 to 2)"},
+        {"99", "no camera 99 (1 to 2)"},
+        {"-1", "camera must be a camera number (1 to 2)"},
+        {"%2B1", "camera must be a camera number (1 to 2)"}, // +1
+        {"1.5", "camera must be a camera number (1 to 2)"},
+        {"1e0", "camera must be a camera number (1 to 2)"},
+        {"%201", "camera must be a camera number (1 to 2)"}, // " 1"
+        {"", "camera must be a camera number (1 to 2)"},
+        {"rear", "camera must be a camera number (1 to 2)"},
+        {"99999999999999999999999", "camera must be a camera number (1 to 2)"},
+        {std::string(3000, '1'), "camera must be a camera number (1 to 2)"},
+        {"2&camera=x", "camera must be a camera number (1 to 2)"}, // the last one counts
+    };
+    for (const auto& [value, error] : refused) {
+        const Reply r = v.request(boost::beast::http::verb::get, "/api/live?camera=" + value, "", "", upgrade);
+        EXPECT_EQ(r.status, 400) << value.substr(0, 40);
+        EXPECT_EQ(r.error(), error) << value.substr(0, 40);
+    }
+    // The same through a WebSocket client.
+    namespace asio = boost::asio;
+    asio::io_context io;
+    websocket::stream<asio::ip::tcp::socket> bad(io);
+    bad.next_layer().connect({asio::ip::make_address("127.0.0.1"), v.port()});
+    bad.set_option(websocket::stream_base::decorator([&](websocket::request_type& req) {
+        req.set(boost::beast::http::field::cookie, "fima_session=" + v.cookie("fima_session"));
+    }));
+    websocket::response_type refusal;
+    boost::beast::error_code ec;
+    bad.handshake(refusal, "127.0.0.1", "/api/live?camera=5", ec);
+    EXPECT_TRUE(ec);
+    EXPECT_EQ(refusal.result_int(), 400U);
+    // Without a session: 401, whatever the camera.
+    WebClient nobody = client();
+    EXPECT_EQ(nobody.request(boost::beast::http::verb::get, "/api/live?camera=9", "", "", upgrade).status, 401);
+    // Not one of them became a viewer, and a good one is served.
+    EXPECT_EQ(server_->stats().viewers, 0U);
+    EXPECT_EQ(live_->stats().viewers, 0U);
+    websocket::stream<asio::ip::tcp::socket> good(io);
+    connectLive(good, v, "/api/live?camera=02");
+    startPublishing(
+        std::vector<cv::Mat>{cv::Mat(120, 160, CV_8UC1, cv::Scalar(30)), cv::Mat(120, 160, CV_8UC1, cv::Scalar(220))},
+        std::chrono::milliseconds(10));
+    EXPECT_EQ(liveMeta(readLiveMessage(good, true))["camera_number"], 2);
+    stopPublishing();
+    // The latest result's camera is checked alike.
+    EXPECT_EQ(v.get("/api/result/latest?camera=3").status, 400);
+    EXPECT_EQ(v.get("/api/result/latest?camera=x").error(), "camera must be a camera number (1 to 2)");
+    // answerBytes (the fuzzer's view of a session) refuses it alike, and upgrades a good one.
+    const std::string head = "GET /api/live?camera=";
+    const std::string rest = " HTTP/1.1\r\nHost: 127.0.0.1\r\nCookie: fima_session=" + v.cookie("fima_session") +
+                             "\r\nConnection: Upgrade\r\nUpgrade: websocket\r\nSec-WebSocket-Version: "
+                             "13\r\nSec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\n\r\n";
+    const auto refused_bytes = web::answerBytes(*router_, head + "3" + rest, {}, true, {}, 2);
+    ASSERT_EQ(refused_bytes.size(), 1U);
+    EXPECT_EQ(refused_bytes[0].response.result_int(), 400U);
+    EXPECT_TRUE(web::answerBytes(*router_, head + "2" + rest, {}, true, {}, 2).empty()); // a viewer from here on
+    EXPECT_EQ(web::answerBytes(*router_, head + "2" + rest).size(), 1U);                 // one camera: 400
+}
+
+// ---- the settings, the camera format and the calibrations by camera (issue 24) ----
+
+namespace {
+
+// The value of `key` in a GET /api/settings answer, or null when it lists no such key.
+json listedValue(const json& list, const std::string& key) {
+    for (const auto& s : list["settings"])
+        if (s["key"] == key) return s["value"];
+    return json();
+}
+
+// The events of source "web", one message a line.
+std::string webEvents(WebClient& c) {
+    const json events = c.get("/api/events?source=web&limit=200").json()["events"];
+    std::string all;
+    for (const auto& e : events)
+        all += e["message"].get<std::string>() + "\n";
+    return all;
+}
+
+} // namespace
+
+// ?camera=K on the settings: camera K's own values listed, stored and applied live to camera K;
+// the reader's keys are camera 1's (refused for camera 2, nothing stored); a camera the reader
+// does not run is 400 on every settings route.
+TEST_F(WebApiTwoCamerasTest, SettingsAreListedStoredAndAppliedForTheCameraAsked) {
+    using namespace fima::server;
+    WebClient a = admin();
+    const json rear = a.get("/api/settings?camera=2").json();
+    EXPECT_EQ(rear["camera"], 2);
+    ASSERT_FALSE(rear["settings"].empty());
+    for (const auto& s : rear["settings"]) {
+        EXPECT_TRUE(s["per_camera"].get<bool>()) << s["key"];
+    }
+    EXPECT_EQ(listedValue(rear, "camera.exposure_us"), 2000);
+    EXPECT_FALSE(listedValue(rear, "docking.geometry").is_null());
+    EXPECT_FALSE(listedValue(rear, "light.mode").is_null());
+    EXPECT_TRUE(listedValue(rear, "log.level").is_null()); // the reader's
+    EXPECT_TRUE(listedValue(rear, "camera.device").is_null());
+    const json front = a.get("/api/settings").json();
+    EXPECT_EQ(front["camera"], 1);
+    EXPECT_FALSE(listedValue(front, "log.level").is_null());
+    EXPECT_EQ(a.get("/api/settings?camera=1").json(), front);
+
+    // Camera 2's exposure: stored as its own, applied to it, camera 1's unchanged.
+    auto set = a.put("/api/settings?camera=2", {{"camera.exposure_mode", "manual"}, {"camera.exposure_us", 3100}});
+    ASSERT_EQ(set.status, 200) << set.body;
+    EXPECT_EQ(set.json()["camera"], 2);
+    EXPECT_EQ(set.json()["applies"]["camera.exposure_us"], "live");
+    EXPECT_EQ(*store_->setting(setting::kCameraExposureUs, 2), 3100);
+    EXPECT_EQ(*store_->setting(setting::kCameraExposureUs, 1), 2000);
+    EXPECT_EQ(appliedSetting("camera.exposure_us", 2), 3100);
+    EXPECT_TRUE(appliedSetting("camera.exposure_us", 1).is_null());
+    EXPECT_EQ(listedValue(a.get("/api/settings?camera=2").json(), "camera.exposure_us"), 3100);
+    EXPECT_EQ(listedValue(a.get("/api/settings").json(), "camera.exposure_us"), 2000);
+    // Camera 2's docking geometry (where it sits on the robot) is its own too.
+    json geometry = listedValue(rear, "docking.geometry");
+    geometry["camera"]["position_mm"] = {-300, 0, 150};
+    ASSERT_EQ(a.put("/api/settings?camera=2", {{"docking.geometry", geometry}}).status, 200);
+    EXPECT_EQ((*store_->setting(setting::kDockingGeometry, 2))["camera"]["position_mm"][0], -300.0);
+    EXPECT_EQ((*store_->setting(setting::kDockingGeometry, 1))["camera"]["position_mm"][0], 0.0);
+
+    // A reader's key for camera 2: 400 saying so, nothing of the request stored or applied.
+    auto reader = a.put("/api/settings?camera=2", {{"camera.gain_db", 3}, {"log.level", "warning"}});
+    EXPECT_EQ(reader.status, 400);
+    EXPECT_TRUE(contains(reader.error(), "log.level is the reader's")) << reader.body;
+    EXPECT_DOUBLE_EQ(*store_->setting(setting::kCameraGainDb, 2), 0.0);
+    EXPECT_EQ(*store_->setting(setting::kLogLevel), "info");
+    EXPECT_TRUE(appliedSetting("camera.gain_db", 2).is_null());
+    EXPECT_EQ(a.del("/api/settings/log.level?camera=2").status, 400);
+    // Camera 1's: the reader's keys with it, as before.
+    ASSERT_EQ(a.put("/api/settings", {{"log.level", "warning"}}).status, 200);
+    EXPECT_EQ(appliedSetting("log.level", 1), "warning");
+
+    // Back to the default, camera 2's alone.
+    ASSERT_EQ(a.put("/api/settings", {{"camera.exposure_us", 2500}}).status, 200);
+    ASSERT_EQ(a.del("/api/settings/camera.exposure_us?camera=2").status, 200);
+    EXPECT_EQ(*store_->setting(setting::kCameraExposureUs, 2), 2000);
+    EXPECT_EQ(*store_->setting(setting::kCameraExposureUs, 1), 2500);
+    EXPECT_EQ(appliedSetting("camera.exposure_us", 2), 2000);
+
+    // A camera the reader does not run, on every settings route: 400 naming the range.
+    for (const auto& [method, target] : std::vector<std::pair<boost::beast::http::verb, std::string>>{
+             {boost::beast::http::verb::get, "/api/settings?camera=3"},
+             {boost::beast::http::verb::put, "/api/settings?camera=3"},
+             {boost::beast::http::verb::delete_, "/api/settings/camera.exposure_us?camera=3"}}) {
+        const Reply r = a.request(method, target, R"({"camera.exposure_us": 999})");
+        EXPECT_EQ(r.status, 400) << target;
+        EXPECT_EQ(r.error(), "no camera 3 (1 to 2)") << target;
+    }
+    EXPECT_EQ(a.put("/api/settings?camera=x", {{"camera.exposure_us", 999}}).error(),
+              "camera must be a camera number (1 to 2)");
+    EXPECT_EQ(a.put("/api/settings?camera=0", {{"camera.exposure_us", 999}}).status, 400);
+    EXPECT_EQ(*store_->setting(setting::kCameraExposureUs, 1), 2500);
+    EXPECT_EQ(*store_->setting(setting::kCameraExposureUs, 2), 2000);
+    // A viewer reads camera 2's, and may not change them.
+    WebClient v = viewer();
+    EXPECT_EQ(v.get("/api/settings?camera=2").status, 200);
+    EXPECT_EQ(v.put("/api/settings?camera=2", {{"camera.exposure_us", 999}}).status, 403);
+
+    const std::string all = webEvents(a);
+    for (const char* line : {"'admin' changed settings of camera 2 (rear): camera.exposure_mode, camera.exposure_us",
+                             "'admin' reset setting camera.exposure_us of camera 2 (rear) to its default",
+                             "'admin' changed settings: log.level"})
+        EXPECT_TRUE(contains(all, line)) << line << "\n" << all;
+    EXPECT_FALSE(contains(all, "camera 3")) << all;
+}
+
+// A new resolution or rate for camera K goes to camera K's capture (the service's hook is told
+// which camera), worked out over camera K's stored format; refused, nothing of it is stored.
+TEST_F(WebApiTwoCamerasTest, ACameraFormatGoesToTheCameraAsked) {
+    using namespace fima::server;
+    WebClient a = admin();
+    ASSERT_EQ(a.put("/api/settings?camera=2", {{"camera.width", 640}, {"camera.height", 360}}).status, 200);
+    EXPECT_EQ(formatCameras(), std::vector<int>{2});
+    EXPECT_EQ(*store_->setting(setting::kCameraWidth, 2), 640);
+    EXPECT_EQ(*store_->setting(setting::kCameraWidth, 1), 1280);
+    ASSERT_EQ(a.put("/api/settings", {{"camera.fps", 30}}).status, 200);
+    EXPECT_EQ(formatCameras(), (std::vector<int>{2, 1}));
+    // Camera 2's own format again: not a change, the camera is not asked.
+    ASSERT_EQ(a.put("/api/settings?camera=2", {{"camera.width", 640}}).status, 200);
+    EXPECT_EQ(formatCameras().size(), 2U);
+
+    {
+        const std::lock_guard lock(applied_mutex_);
+        format_hook_ = [](int w, int h, double) -> fima::Expected<std::string> {
+            return fima::invalidArgument("the rear camera cannot capture " + std::to_string(w) + "x" +
+                                         std::to_string(h));
+        };
+    }
+    auto refused = a.put("/api/settings?camera=2", {{"camera.width", 1920}, {"camera.height", 1080}});
+    EXPECT_EQ(refused.status, 422) << refused.body;
+    EXPECT_EQ(formatCameras(), (std::vector<int>{2, 1, 2}));
+    EXPECT_EQ(*store_->setting(setting::kCameraWidth, 2), 640);
+    // A reader's key beside a format for camera 2: 400 before the camera is asked.
+    EXPECT_EQ(a.put("/api/settings?camera=2", {{"camera.width", 800}, {"web.port", 9000}}).status, 400);
+    EXPECT_EQ(formatCameras().size(), 3U);
+    {
+        const std::lock_guard lock(applied_mutex_);
+        format_hook_ = nullptr;
+    }
+    // Camera 2's width back to its default: through camera 2.
+    ASSERT_EQ(a.del("/api/settings/camera.width?camera=2").status, 200);
+    EXPECT_EQ(formatCameras().back(), 2);
+    EXPECT_EQ(*store_->setting(setting::kCameraWidth, 2), 1280);
+    EXPECT_TRUE(contains(webEvents(a), "for camera 2 (rear), refused: the rear camera cannot capture 1920x1080"));
+}
+
+// Calibrations by camera: uploaded for camera 2 (?camera=2), listed with their camera (all, or
+// one camera's), activated within their camera; the service told which camera's pose to update.
+TEST_F(WebApiTwoCamerasTest, CalibrationsAreEachOfOneCamera) {
+    WebClient a = admin();
+    auto rear = a.post("/api/calibrations?camera=2", {{"name", "rear-bench"}, {"calibration", sampleCalibration(960)}});
+    ASSERT_EQ(rear.status, 201) << rear.body;
+    EXPECT_EQ(rear.json()["camera"], 2);
+    const std::string rear_id = std::to_string(rear.json()["id"].get<int>());
+    auto front = a.post("/api/calibrations",
+                        {{"name", "front-bench"}, {"calibration", sampleCalibration(940)}, {"activate", true}});
+    ASSERT_EQ(front.status, 201) << front.body;
+    EXPECT_EQ(front.json()["camera"], 1);
+    EXPECT_EQ(calibrationCameras(), std::vector<int>{1});
+
+    const json all = a.get("/api/calibrations").json()["calibrations"];
+    ASSERT_EQ(all.size(), 2U);
+    for (const auto& c : all) {
+        EXPECT_EQ(c["camera"], c["name"] == "rear-bench" ? 2 : 1) << c.dump();
+    }
+    const json only_rear = a.get("/api/calibrations?camera=2").json()["calibrations"];
+    ASSERT_EQ(only_rear.size(), 1U);
+    EXPECT_EQ(only_rear[0]["name"], "rear-bench");
+    EXPECT_EQ(a.get("/api/calibrations?camera=1").json()["calibrations"].size(), 1U);
+    EXPECT_EQ(a.get("/api/calibrations?camera=5").status, 400);
+
+    // Activated: camera 2's active one, camera 1's stays.
+    auto activated = a.post("/api/calibrations/" + rear_id + "/activate", json::object());
+    ASSERT_EQ(activated.status, 200) << activated.body;
+    EXPECT_EQ(activated.json()["camera"], 2);
+    EXPECT_EQ(calibrationCameras(), (std::vector<int>{1, 2}));
+    auto active2 = store_->activeCalibration(2);
+    ASSERT_TRUE(active2 && active2->has_value());
+    EXPECT_EQ((*active2)->name, "rear-bench");
+    auto active1 = store_->activeCalibration(1);
+    ASSERT_TRUE(active1 && active1->has_value());
+    EXPECT_EQ((*active1)->name, "front-bench");
+
+    // A camera the reader does not run: 400, nothing stored.
+    EXPECT_EQ(a.post("/api/calibrations?camera=3", {{"name", "third"}, {"calibration", sampleCalibration()}}).error(),
+              "no camera 3 (1 to 2)");
+    EXPECT_EQ(store_->calibrations()->size(), 2U);
+    // Camera 2's uploaded active, then the first deleted: camera 2's pose told each time.
+    ASSERT_EQ(a.post("/api/calibrations?camera=2",
+                     {{"name", "rear-new"}, {"calibration", sampleCalibration(970)}, {"activate", true}})
+                  .status,
+              201);
+    EXPECT_EQ(calibrationCameras().back(), 2);
+    ASSERT_EQ(a.del("/api/calibrations/" + rear_id).status, 200);
+    EXPECT_EQ(calibrationCameras(), (std::vector<int>{1, 2, 2, 2}));
+    EXPECT_EQ((*store_->activeCalibration(1))->name, "front-bench");
+
+    const std::string events = webEvents(a);
+    for (const std::string& line : {"'admin' added calibration " + rear_id + " 'rear-bench' for camera 2 (rear)",
+                                    "'admin' activated calibration " + rear_id + " 'rear-bench' of camera 2 (rear)",
+                                    "'admin' deleted calibration " + rear_id + " 'rear-bench' of camera 2 (rear)",
+                                    std::string("'admin' added calibration 2 'front-bench' as the active one")})
+        EXPECT_TRUE(contains(events, line)) << line << "\n" << events;
+}
+
+// Each camera has its own wizard: camera 2's captures camera 2's latest frame and its result is
+// stored as camera 2's calibration; camera 1's wizard sees none of it.
+TEST_F(WebApiTwoCamerasTest, TheWizardOfCamera2CapturesCamera2sFramesAndCalibratesCamera2) {
+    WebClient a = admin();
+    const auto spec = fima::calib::BoardSpec{};
+    auto views = fima::testing::syntheticViews(spec, fima::testing::trueCamera(), 6, 5);
+    ASSERT_EQ(views.views.size(), 6U);
+    auto started = a.post("/api/calibration/wizard/start?camera=2", {{"board", fima::calib::formatBoardSpec(spec)}});
+    ASSERT_EQ(started.status, 200);
+    EXPECT_EQ(started.json()["camera"], 2);
+    // Camera 1 sees a blank wall, camera 2 the board.
+    publish(cv::Mat(views.views[0].image.size(), CV_8UC1, cv::Scalar(128)), 1, 1);
+    publish(views.views[0].image, 1, 2);
+    auto captured = a.post("/api/calibration/wizard/capture?camera=2", json::object());
+    ASSERT_EQ(captured.status, 201) << captured.body;
+    EXPECT_EQ(captured.json()["camera"], 2);
+    EXPECT_EQ(captured.json()["views"].size(), 1U);
+    auto blank = a.post("/api/calibration/wizard/capture", json::object()); // camera 1's frame: no board
+    EXPECT_EQ(blank.status, 400);
+    EXPECT_TRUE(contains(blank.error(), "not in view")) << blank.body;
+    EXPECT_TRUE(a.get("/api/calibration/wizard").json()["views"].empty());
+    for (std::size_t i = 1; i < views.views.size(); ++i) {
+        std::vector<uchar> png;
+        ASSERT_TRUE(cv::imencode(".png", views.views[i].image, png));
+        auto up = a.request(boost::beast::http::verb::post,
+                            "/api/calibration/wizard/upload?name=" + views.views[i].name + "&camera=2",
+                            std::string(png.begin(), png.end()), "image/png");
+        ASSERT_EQ(up.status, 201) << up.body;
+    }
+    EXPECT_EQ(a.get("/api/calibration/wizard?camera=2").json()["views"].size(), 6U);
+    EXPECT_EQ(a.post("/api/calibration/wizard/compute", json::object()).status, 400); // camera 1's: no views
+    auto computed = a.post("/api/calibration/wizard/compute?camera=2", json::object());
+    ASSERT_EQ(computed.status, 200) << computed.body;
+    EXPECT_EQ(a.get("/api/calibration/wizard/result").status, 404);
+    auto file = a.get("/api/calibration/wizard/result?camera=2");
+    ASSERT_EQ(file.status, 200);
+    EXPECT_TRUE(
+        contains(std::string(file.message[boost::beast::http::field::content_disposition]), "calibration-rear.json"));
+    EXPECT_EQ(a.post("/api/calibration/wizard/accept", {{"name", "wizard-front"}}).status, 409);
+    auto accepted = a.post("/api/calibration/wizard/accept?camera=2", {{"name", "wizard-rear"}});
+    ASSERT_EQ(accepted.status, 201) << accepted.body;
+    EXPECT_EQ(accepted.json()["camera"], 2);
+    auto active2 = store_->activeCalibration(2);
+    ASSERT_TRUE(active2 && active2->has_value());
+    EXPECT_EQ((*active2)->name, "wizard-rear");
+    EXPECT_FALSE(store_->activeCalibration(1)->has_value());
+    EXPECT_EQ(calibrationCameras(), std::vector<int>{2});
+    EXPECT_TRUE(contains(webEvents(a), "as " + std::to_string(accepted.json()["id"].get<int>()) +
+                                           " 'wizard-rear' for camera 2 (rear), the active one"));
+    // A camera the reader does not run, on the wizard's routes.
+    EXPECT_EQ(a.get("/api/calibration/wizard?camera=3").status, 400);
+    EXPECT_EQ(a.post("/api/calibration/wizard/capture?camera=3", json::object()).status, 400);
+    EXPECT_EQ(a.del("/api/calibration/wizard/views/1?camera=3").status, 400);
 }
 
 TEST_F(WebApiTest, CalibrationWizardOnSyntheticBoardViews) {
@@ -1406,6 +1835,7 @@ TEST_F(WebApiTest, EveryRouteThatChangesStateIsForAdminsOnly) {
     const std::set<std::string> public_writes = {"/api/auth/setup", "/api/auth/login"};
     int admin_writes = 0;
     int admin_reads = 0;
+    std::set<std::string> viewer_reads;
     for (const auto& r : router_->routes()) {
         const bool writes = r.method != boost::beast::http::verb::get && r.method != boost::beast::http::verb::head;
         if (writes && public_writes.count(r.pattern) != 0U) {
@@ -1413,15 +1843,16 @@ TEST_F(WebApiTest, EveryRouteThatChangesStateIsForAdminsOnly) {
             continue;
         }
         // A user's own session and password: theirs to end or change (the password only with the
-        // current one: AUserChangesTheirOwnPasswordWithTheCurrentOne).
-        if (writes && (r.pattern == "/api/auth/logout" || r.pattern == "/api/auth/password")) {
+        // current one: AUserChangesTheirOwnPasswordWithTheCurrentOne); their own sessions ended
+        // (another user's only by an admin: test_admin_api.cpp).
+        if (writes && (r.pattern == "/api/auth/logout" || r.pattern == "/api/auth/password" ||
+                       r.pattern == "/api/sessions/{id}" || r.pattern == "/api/auth/sessions/end-others")) {
             EXPECT_EQ(r.access, web::Access::Viewer) << r.pattern;
             continue;
         }
         if (writes) {
             EXPECT_EQ(r.access, web::Access::Admin) << boost::beast::http::to_string(r.method) << " " << r.pattern;
         }
-        if (r.access != web::Access::Admin) continue;
         std::string target;
         for (std::size_t start = 1; start <= r.pattern.size();) {
             const auto end = std::min(r.pattern.find('/', start), r.pattern.size());
@@ -1430,12 +1861,20 @@ TEST_F(WebApiTest, EveryRouteThatChangesStateIsForAdminsOnly) {
             start = end + 1;
         }
         const std::string what = std::string(boost::beast::http::to_string(r.method)) + " " + target;
+        // What a viewer reads needs a session too (the status, the camera list, the live view, ...).
+        if (r.access == web::Access::Viewer) {
+            viewer_reads.insert(what);
+            if (!writes) { EXPECT_EQ(nobody.request(r.method, target).status, 401) << what; }
+        }
+        if (r.access != web::Access::Admin) continue;
         EXPECT_EQ(nobody.request(r.method, target, "{}").status, 401) << what;
         EXPECT_EQ(v.request(r.method, target, "{}").status, 403) << what;
         (writes ? admin_writes : admin_reads) += 1;
     }
     EXPECT_GE(admin_writes, 15); // the table is the API's, not an empty one
     EXPECT_GE(admin_reads, 2);   // users, backup
+    for (const char* read : {"GET /api/status", "GET /api/cameras", "GET /api/result/latest", "GET /api/live"})
+        EXPECT_EQ(viewer_reads.count(read), 1U) << read;
     EXPECT_EQ(snapshot(), before);
 }
 

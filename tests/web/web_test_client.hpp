@@ -2,6 +2,9 @@
 // jar for the session and CSRF cookies, raw requests for what a browser would never send.
 #pragma once
 
+#include <sys/socket.h>
+
+#include <array>
 #include <chrono>
 #include <map>
 #include <optional>
@@ -21,6 +24,9 @@ namespace beast = boost::beast;
 namespace http = beast::http;
 namespace asio = boost::asio;
 using tcp = asio::ip::tcp;
+
+// The administrator's password the web tests set up and log in with.
+inline constexpr const char* kPassword = "correct horse";
 
 // Beast's header fields may allocate when moved between allocators (never here: one allocator), so
 // their move assignment is not noexcept and clang-tidy says Reply's could throw.
@@ -130,5 +136,20 @@ class WebClient {
     unsigned short port_;
     std::map<std::string, std::string> cookies_;
 };
+
+// What comes back on a raw connection `s` until the server closes it or `timeout` passes with
+// nothing (a refusal, a redirect, a close without a word).
+inline std::string readUntilClosed(tcp::socket& s, std::chrono::milliseconds timeout) {
+    timeval tv{static_cast<time_t>(timeout.count() / 1000), static_cast<suseconds_t>((timeout.count() % 1000) * 1000)};
+    ::setsockopt(s.native_handle(), SOL_SOCKET, SO_RCVTIMEO, &tv, sizeof tv);
+    std::string out;
+    std::array<char, 4096> chunk{};
+    for (;;) {
+        const ssize_t n = ::recv(s.native_handle(), chunk.data(), chunk.size(), 0);
+        if (n <= 0) break;
+        out.append(chunk.data(), static_cast<std::size_t>(n));
+    }
+    return out;
+}
 
 } // namespace fima::web::testing

@@ -1,5 +1,7 @@
 #include "web/api/access.hpp"
 
+#include <algorithm>
+
 #include "core/common/log_text.hpp"
 
 namespace fima::web {
@@ -17,6 +19,20 @@ Expected<std::pair<std::string, std::string>> userAndPassword(const json& body) 
     return std::pair{std::move(*user), std::move(*password)};
 }
 
+std::string userAgent(const RequestContext& ctx) { return std::string(ctx.request[http::field::user_agent]); }
+
+// A session as its list shows it: never its token's hash or its CSRF token.
+json sessionJson(const server::SessionRecord& s, const Principal& asking) {
+    return {{"id", s.id},
+            {"user", s.user_name},
+            {"created_ms", s.created_ms},
+            {"last_seen_ms", s.last_seen_ms},
+            {"expires_ms", s.expires_ms},
+            {"client", s.client},
+            {"user_agent", s.user_agent},
+            {"current", s.token_hash == asking.token_hash}};
+}
+
 } // namespace
 
 void AccessApi::addRoutes(Router& r) {
@@ -30,6 +46,11 @@ void AccessApi::addRoutes(Router& r) {
     r.add(V::delete_, "/api/users/{name}", Access::Admin, ctx_.handler(*this, &AccessApi::deleteUser));
     r.add(V::put, "/api/users/{name}/password", Access::Admin, ctx_.handler(*this, &AccessApi::setPassword));
     r.add(V::put, "/api/auth/password", Access::Viewer, ctx_.handler(*this, &AccessApi::changeOwnPassword));
+    r.add(V::put, "/api/users/{name}/role", Access::Admin, ctx_.handler(*this, &AccessApi::setRole));
+    r.add(V::get, "/api/sessions", Access::Admin, ctx_.handler(*this, &AccessApi::listSessions));
+    r.add(V::get, "/api/auth/sessions", Access::Viewer, ctx_.handler(*this, &AccessApi::listOwnSessions));
+    r.add(V::delete_, "/api/sessions/{id}", Access::Viewer, ctx_.handler(*this, &AccessApi::endSession));
+    r.add(V::post, "/api/auth/sessions/end-others", Access::Viewer, ctx_.handler(*this, &AccessApi::endOtherSessions));
 }
 
 Response AccessApi::granted(const LoginGrant& grant, http::status status) const {
@@ -64,7 +85,7 @@ Response AccessApi::authSetup(RequestContext& ctx) {
     const auto& [user, password] = *credentials;
     const auto code_field = body->find("code");
     const std::string code = code_field != body->end() && code_field->is_string() ? code_field->get<std::string>() : "";
-    auto outcome = ctx_.auth().setup(user, password, code, ctx.client, Authenticator::Clock::now());
+    auto outcome = ctx_.auth().setup(user, password, code, ctx.client, Authenticator::Clock::now(), userAgent(ctx));
     if (auto* refusal = std::get_if<LoginRefusal>(&outcome)) {
         if (refusal->status == http::status::forbidden || refusal->status == http::status::too_many_requests)
             auditRefusal("first-run setup refused from " + ctx.client, ctx.client, refusal->status);
@@ -81,7 +102,7 @@ Response AccessApi::authLogin(RequestContext& ctx) {
     auto credentials = userAndPassword(*body);
     if (!credentials) return ctx_.fromError(credentials.error());
     const auto& [user, password] = *credentials;
-    auto outcome = ctx_.auth().login(user, password, ctx.client, Authenticator::Clock::now());
+    auto outcome = ctx_.auth().login(user, password, ctx.client, Authenticator::Clock::now(), userAgent(ctx));
     if (auto* refusal = std::get_if<LoginRefusal>(&outcome)) {
         auditRefusal("login refused for '" + logText(user, 64) + "' from " + ctx.client, ctx.client, refusal->status);
         return refusalResponse(*refusal);
@@ -120,8 +141,85 @@ Response AccessApi::listUsers(RequestContext& /*ctx*/) {
     if (!users) return ctx_.fromError(users.error());
     json list = json::array();
     for (const auto& u : *users)
-        list.push_back({{"user", u.name}, {"role", server::userRoleName(u.role)}, {"created_ms", u.created_ms}});
+        list.push_back({{"user", u.name},
+                        {"role", server::userRoleName(u.role)},
+                        {"created_ms", u.created_ms},
+                        {"updated_ms", u.updated_ms}});
     return jsonResponse({{"users", list}});
+}
+
+Response AccessApi::setRole(RequestContext& ctx) {
+    auto body = ctx.json();
+    if (!body) return ctx_.fromError(body.error());
+    auto role_name = stringField(*body, "role");
+    if (!role_name) return ctx_.fromError(role_name.error());
+    const auto role = server::parseUserRole(*role_name);
+    if (!role) return errorResponse(http::status::bad_request, "role: admin or viewer");
+    const std::string& name = ctx.param("name");
+    auto existing = ctx_.backend().store->user(name);
+    if (!existing) return ctx_.fromError(existing.error());
+    if (!*existing) return errorResponse(http::status::not_found, "no user '" + logText(name, 64) + "'");
+    if ((*existing)->role == *role) return ok({{"ok", true}, {"role", *role_name}, {"changed", false}});
+    if (auto s = ctx_.backend().store->setUserRole(name, *role); !s) {
+        if (s.error().message.find("last admin") != std::string::npos)
+            return errorResponse(http::status::conflict, s.error().message);
+        return ctx_.fromError(s.error());
+    }
+    ctx_.audit(server::EventLevel::Info, "'" + ctx.principal->user + "' made '" + name + "' " + *role_name + " (was " +
+                                             server::userRoleName((*existing)->role) + ")");
+    return ok({{"ok", true}, {"role", *role_name}, {"changed", true}});
+}
+
+Response AccessApi::listSessions(RequestContext& ctx) {
+    const auto* user = ctx.queryValue("user");
+    auto list = ctx_.backend().store->sessions(user ? *user : "", ctx_.auth().sessionNowMs());
+    if (!list) return ctx_.fromError(list.error());
+    json out = json::array();
+    for (const auto& s : *list)
+        out.push_back(sessionJson(s, *ctx.principal));
+    return jsonResponse({{"sessions", out}});
+}
+
+Response AccessApi::listOwnSessions(RequestContext& ctx) {
+    auto list = ctx_.backend().store->sessions(ctx.principal->user, ctx_.auth().sessionNowMs());
+    if (!list) return ctx_.fromError(list.error());
+    json out = json::array();
+    for (const auto& s : *list)
+        out.push_back(sessionJson(s, *ctx.principal));
+    return jsonResponse({{"sessions", out}});
+}
+
+// An admin ends any session, anyone else only their own: another user's id is answered as an
+// unknown one (404), so that a viewer learns nothing of other sessions.
+Response AccessApi::endSession(RequestContext& ctx) {
+    const Principal& me = *ctx.principal;
+    const bool admin = me.role == server::UserRole::Admin;
+    auto list = ctx_.backend().store->sessions(admin ? "" : me.user, ctx_.auth().sessionNowMs());
+    if (!list) return ctx_.fromError(list.error());
+    const std::string& id = ctx.param("id");
+    const auto found = std::find_if(list->begin(), list->end(), [&](const auto& s) { return s.id == id; });
+    if (found == list->end()) return errorResponse(http::status::not_found, "no such session (it may have ended)");
+    if (auto s = ctx_.backend().store->deleteSessionById(id); !s) {
+        if (s.error().code == Error::Code::InvalidArgument)
+            return errorResponse(http::status::not_found, "no such session (it may have ended)");
+        return ctx_.fromError(s.error());
+    }
+    const bool current = found->token_hash == me.token_hash;
+    const std::string whose =
+        found->user_name == me.user ? "their own session" : "a session of '" + found->user_name + "'";
+    ctx_.audit(server::EventLevel::Info, "'" + me.user + "' ended " + whose + (current ? " (this one)" : "") +
+                                             " logged in from " +
+                                             (found->client.empty() ? "an address not recorded" : found->client));
+    return ok({{"ok", true}, {"current", current}});
+}
+
+Response AccessApi::endOtherSessions(RequestContext& ctx) {
+    const Principal& me = *ctx.principal;
+    auto ended = ctx_.backend().store->deleteOtherSessions(me.user, me.token_hash);
+    if (!ended) return ctx_.fromError(ended.error());
+    ctx_.audit(server::EventLevel::Info,
+               "'" + me.user + "' ended their other sessions (" + std::to_string(*ended) + ") from " + ctx.client);
+    return ok({{"ok", true}, {"ended", *ended}});
 }
 
 Response AccessApi::addUser(RequestContext& ctx) {

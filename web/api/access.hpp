@@ -1,4 +1,5 @@
-// Accounts and sessions: first-run setup, login, logout, users and passwords (docs/http-api.md "Access",
+// Accounts and sessions: first-run setup, login, logout, users, roles, passwords, the sessions
+// listed and ended (docs/http-api.md "Access",
 // docs/security.md). Thread-safety: thread-safe; handlers run on the HTTP server's worker threads.
 #pragma once
 
@@ -24,6 +25,11 @@ class AccessApi {
     Response deleteUser(RequestContext& ctx);
     Response setPassword(RequestContext& ctx);
     Response changeOwnPassword(RequestContext& ctx);
+    Response setRole(RequestContext& ctx);
+    Response listSessions(RequestContext& ctx);
+    Response listOwnSessions(RequestContext& ctx);
+    Response endSession(RequestContext& ctx);
+    Response endOtherSessions(RequestContext& ctx);
 
     // Grants a login: the cookies and the body.
     [[nodiscard]] Response granted(const LoginGrant& grant, http::status status) const;

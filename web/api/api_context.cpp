@@ -49,7 +49,9 @@ LiveViewOptions liveViewOptions(const server::Store& store, LiveViewOptions base
     return base;
 }
 
-ApiContext::ApiContext(WebBackend backend, Authenticator& auth) : backend_(std::move(backend)), auth_(auth) {}
+ApiContext::ApiContext(WebBackend backend, Authenticator& auth)
+    : backend_(std::move(backend)), auth_(auth),
+      cameras_(backend_.cameras.empty() ? std::vector<std::string>{backend_.stream} : backend_.cameras) {}
 
 // 400 for what the caller can fix, with its message (the store's rules: a key and its rule, a
 // line of a CSV; no path, no SQL). 500 for the store or a library failing: the detail to the log.
@@ -84,13 +86,30 @@ void ApiContext::audit(server::EventLevel level, const std::string& message) con
     static_cast<void>(backend_.store->appendEvent(e)); // an audit line lost is no reason to refuse the request
 }
 
-void ApiContext::notifySettings(const SettingMap& changed) const {
-    if (backend_.live) backend_.live->setOptions(liveViewOptions(*backend_.store, backend_.live->options()));
-    if (backend_.apply_settings) backend_.apply_settings(changed);
+Expected<int> ApiContext::requestCamera(const RequestContext& ctx) const {
+    return parseCameraNumber(ctx.queryValue("camera"), cameras_.size());
 }
 
-void ApiContext::notifyCalibration() const {
-    if (backend_.calibration_changed) backend_.calibration_changed();
+std::string ApiContext::cameraSuffix(int camera, const char* with) const {
+    if (camera == 1 || camera < 1 || static_cast<std::size_t>(camera) > cameras_.size()) return "";
+    return std::string(" ") + with + " camera " + std::to_string(camera) + " (" +
+           cameras_[static_cast<std::size_t>(camera - 1)] + ")";
+}
+
+void ApiContext::notifySettings(const SettingMap& changed, int camera) const {
+    if (backend_.live) backend_.live->setOptions(liveViewOptions(*backend_.store, backend_.live->options()));
+    // Only what applies live goes to the service: a restart setting handed on was logged as
+    // "applied live" while it waited for the restart (the banner said so).
+    SettingMap live;
+    for (const auto& [key, value] : changed) {
+        const server::SettingSpec* spec = server::findSetting(key);
+        if (spec != nullptr && spec->apply == server::SettingApply::Live) live.emplace(key, value);
+    }
+    if (backend_.apply_settings && !live.empty()) backend_.apply_settings(camera, live);
+}
+
+void ApiContext::notifyCalibration(int camera) const {
+    if (backend_.calibration_changed) backend_.calibration_changed(camera);
 }
 
 namespace api {

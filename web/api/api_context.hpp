@@ -11,6 +11,7 @@
 #include <optional>
 #include <string>
 #include <string_view>
+#include <vector>
 
 #include <nlohmann/json.hpp>
 
@@ -18,37 +19,50 @@
 #include "server/store/store.hpp"
 #include "web/authenticator.hpp"
 #include "web/live_view.hpp"
+#include "web/reader_metrics.hpp"
 #include "web/router.hpp"
+#include "web/running_settings.hpp"
 
 namespace fima::web {
 
 struct WebBackend {
     server::Store* store = nullptr;   // required
     server::ResultBus* bus = nullptr; // may be null: no latest result, no capture
-    std::string stream;               // the pipeline stream shown (the camera's id)
-    LiveView* live = nullptr;         // may be null; told of web.stream_* changes
-    std::string version;              // shown in /api/status
+    std::string stream;               // camera 1's pipeline stream (its name)
+    // Every camera's name, camera 1 first (docs/server.md "Several cameras"): camera k's results
+    // are those of stream cameras[k - 1]. Empty: one camera, `stream`.
+    std::vector<std::string> cameras;
+    LiveView* live = nullptr; // may be null; told of web.stream_* changes
+    std::string version;      // shown in /api/status
     // The running service's status as JSON (fps, latency, camera state, listeners); may be empty.
     // Called from worker threads: thread-safe and quick.
     std::function<nlohmann::json()> status;
-    // Called after settings were stored, with the changed keys and their new values, so that those
-    // that apply live do (exposure, gain, light). Thread-safe and quick; may be empty.
-    std::function<void(const server::SettingMap& changed)> apply_settings;
-    // Called before settings that change the camera's format (camera.width, camera.height,
-    // camera.fps) are stored, with the format they make: the running camera restarts streaming
+    // Called after settings were stored for camera `camera` (1..N), with the changed keys and
+    // their new values, so that those that apply live do (exposure, gain, light): that camera
+    // takes them all, the others the reader's keys among them (docs/server.md "Several cameras").
+    // Thread-safe and quick; may be empty.
+    std::function<void(int camera, const server::SettingMap& changed)> apply_settings;
+    // Called before settings that change camera `camera`'s format (camera.width, camera.height,
+    // camera.fps) are stored, with the format they make: that running camera restarts streaming
     // with it, or refuses it (PUT /api/settings answers 422 with the message and nothing is
     // stored). Returns a note for the answer ("a replay keeps its recorded size"), or empty.
     // Thread-safe; blocks until the camera answers (seconds at most). Empty: the format is only
     // stored, and applies at the next start.
-    std::function<Expected<std::string>(int width, int height, double fps)> change_camera_format;
-    // Called after the active calibration may have changed (activated, accepted from the wizard,
-    // uploaded active, deleted, restored), so that the pose takes it up. Thread-safe and quick.
-    std::function<void()> calibration_changed;
+    std::function<Expected<std::string>(int camera, int width, int height, double fps)> change_camera_format;
+    // Called after camera `camera`'s active calibration may have changed (activated, accepted
+    // from the wizard, uploaded active, deleted), or every camera's (`camera` 0: a restore), so
+    // that its pose takes it up. Thread-safe and quick.
+    std::function<void(int camera)> calibration_changed;
     // The service's log (a log line and a stored event); thread-safe. Empty: events go to the
     // store alone.
     std::function<void(server::EventLevel, const std::string& source, const std::string& message)> log_event;
     // Called once the first admin is set up (the service removes the setup code's file). May be empty.
     std::function<void()> setup_done;
+    // The settings as the service runs them, its restart and its read-rate watch (web/running_settings.hpp).
+    ServiceSettingsHooks service_settings;
+    // The reader's metrics for GET /metrics (web/reader_metrics.hpp); thread-safe and quick (a
+    // scrape a second). Empty: /metrics is 404.
+    std::function<Expected<ReaderMetrics>()> metrics;
 };
 
 // The live view's options from the store's web.stream_fps, web.stream_width and web.jpeg_quality
@@ -62,6 +76,14 @@ class ApiContext {
     [[nodiscard]] const WebBackend& backend() const { return backend_; }
     [[nodiscard]] server::Store& store() const { return *backend_.store; }
     [[nodiscard]] Authenticator& auth() const { return auth_; }
+    // Every camera's name, camera 1 first (at least one: `stream` when the backend lists none).
+    [[nodiscard]] const std::vector<std::string>& cameras() const { return cameras_; }
+    // The camera a request names with its `camera` query parameter (1..N; camera 1 without it;
+    // parseCameraNumber's rule). Errors (invalid argument: fromError answers 400): anything else.
+    [[nodiscard]] Expected<int> requestCamera(const RequestContext& ctx) const;
+    // How the audit trail names camera `camera`: "" for camera 1 (its lines read as with one
+    // camera), else " of camera 2 (rear)" (`with` instead of "of": " for camera 2 (rear)").
+    [[nodiscard]] std::string cameraSuffix(int camera, const char* with = "of") const;
 
     // The audit trail: a line in the log and an event (source "web") for each security-relevant
     // action and each write: accounts set up, logins and refused logins, logouts, user changes,
@@ -72,10 +94,10 @@ class ApiContext {
     // An Error as the answer: 400 with its message, or (Io, Internal) 500 with a fixed text, the
     // message to the log and the event log (it names the store's file, may quote SQL).
     [[nodiscard]] Response fromError(const Error& e) const;
-    // Settings were stored: the live view and the service take those that apply live.
-    void notifySettings(const server::SettingMap& changed) const;
-    // The active calibration may have changed: the pose takes it up.
-    void notifyCalibration() const;
+    // Settings were stored for `camera`: the live view and the service take those that apply live.
+    void notifySettings(const server::SettingMap& changed, int camera = 1) const;
+    // `camera`'s active calibration may have changed (0: every camera's): its pose takes it up.
+    void notifyCalibration(int camera) const;
 
     // `resource`'s handler `f` as the router takes it, run in the guard: an exception other than a
     // JSON type error in the body (which the router answers 400) is audited with the route and
@@ -90,6 +112,7 @@ class ApiContext {
 
     WebBackend backend_;
     Authenticator& auth_;
+    std::vector<std::string> cameras_;
 };
 
 namespace api {

@@ -1,5 +1,7 @@
 #include "web/api/backup.hpp"
 
+#include "server/store/settings.hpp"
+
 namespace fima::web {
 namespace {
 
@@ -25,9 +27,20 @@ Response BackupApi::restore(RequestContext& ctx) {
     if (!body) return ctx_.fromError(body.error());
     if (auto s = ctx_.backend().store->importConfiguration(*body); !s) return ctx_.fromError(s.error());
     ctx_.audit(server::EventLevel::Warning, "'" + ctx.principal->user + "' restored a configuration backup");
-    auto settings = ctx_.backend().store->settings();
-    if (settings) ctx_.notifySettings(*settings);
-    ctx_.notifyCalibration();
+    // Every camera's values: camera 1's (the reader's keys with them, for every camera), then each
+    // other camera's own keys.
+    for (int camera = 1; static_cast<std::size_t>(camera) <= ctx_.cameras().size(); ++camera) {
+        auto settings = ctx_.backend().store->settings(camera);
+        if (!settings) continue;
+        if (camera > 1) {
+            std::erase_if(*settings, [](const auto& kv) {
+                const server::SettingSpec* spec = server::findSetting(kv.first);
+                return spec == nullptr || !spec->per_camera;
+            });
+        }
+        ctx_.notifySettings(*settings, camera);
+    }
+    ctx_.notifyCalibration(0);
     return jsonResponse({{"ok", true}, {"applies", "restart"}});
 }
 

@@ -1,7 +1,7 @@
-// A change of the camera's format (camera.width, camera.height, camera.fps) made through the
-// settings: worked out over the stored settings and handed to the running camera before anything
-// is stored, so that a format the camera refuses leaves the store as it was (docs/http-api.md
-// "The camera's format").
+// A change of a camera's format (camera.width, camera.height, camera.fps) made through the
+// settings: worked out over that camera's stored settings and handed to that running camera
+// before anything is stored, so that a format the camera refuses leaves the store as it was
+// (docs/http-api.md "The camera's format"; each camera has its own format).
 // Thread-safety: thread-safe (const; the service's hook is thread-safe).
 #pragma once
 
@@ -21,13 +21,15 @@ class CameraFormats {
         int height = 0;
         double fps = 0;
     };
-    // The camera's format that `changed` makes over the stored settings, if it differs from the
-    // stored one (and the service takes formats live). Errors: a value the store would refuse.
-    [[nodiscard]] Expected<std::optional<CameraFormat>> formatChange(const server::SettingMap& changed) const;
-    // That format, handed to the camera before anything is stored: the error response (400 for a
-    // bad value, 422 for a format the camera refuses), or nothing (`note`: the service's note).
-    [[nodiscard]] std::optional<Response> applyFormatFirst(const server::SettingMap& changed, const std::string& user,
-                                                           std::string& note) const;
+    // Camera `camera`'s format that `changed` makes over its stored settings, if it differs from
+    // the stored one (and the service takes formats live). Errors: a value the store would refuse
+    // (a reader's key for a camera other than 1 among them).
+    [[nodiscard]] Expected<std::optional<CameraFormat>> formatChange(const server::SettingMap& changed,
+                                                                     int camera = 1) const;
+    // That format, handed to camera `camera` before anything is stored: the error response (400
+    // for a bad value, 422 for a format the camera refuses), or nothing (`note`: the service's).
+    [[nodiscard]] std::optional<Response> applyFormatFirst(const server::SettingMap& changed, int camera,
+                                                           const std::string& user, std::string& note) const;
 
   private:
     ApiContext& ctx_;

@@ -1,9 +1,12 @@
 #include "web/api/markers.hpp"
 
+#include <optional>
+
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
 #include "core/calib/board.hpp"
+#include "core/common/log_text.hpp"
 #include "core/marker/marker.hpp"
 #include "core/marker/marker_ids.hpp"
 #include "core/marker/marker_render.hpp"
@@ -19,6 +22,28 @@ namespace setting = server::setting;
 constexpr int kMaxWebRasterSide = 8192; // a marker PNG: 64 MB of gray pixels at most
 
 std::string bytesToString(const std::vector<std::uint8_t>& bytes) { return {bytes.begin(), bytes.end()}; }
+
+// While fleet.registry_topic is set, the registry is the fleet's (docs/fleet.md "Fleet registry"):
+// its topic and the version applied last, or none when the registry is the reader's own.
+std::optional<json> fleetManagement(const server::Store& store) {
+    const std::string topic = store.get(setting::kFleetRegistryTopic);
+    if (topic.empty()) return std::nullopt;
+    auto record = store.fleetRegistryRecord();
+    const bool applied = record && *record;
+    const std::string version = applied ? "version " + (*record)->version : "no version applied yet";
+    return json{{"topic", topic},
+                {"version", applied ? json((*record)->version) : json(nullptr)},
+                {"applied_at", applied ? json(server::utcTime((*record)->applied_ms)) : json(nullptr)},
+                {"message", "the marker registry is managed by the fleet (topic " + topic + ", " + version +
+                                "): edit the fleet's list"}};
+}
+
+// A change of the registry while the fleet manages it: 409 with the sentence, or none.
+std::optional<Response> refuseWhileFleetManaged(const server::Store& store) {
+    auto fleet = fleetManagement(store);
+    if (!fleet) return std::nullopt;
+    return errorResponse(http::status::conflict, (*fleet)["message"].get<std::string>());
+}
 
 } // namespace
 
@@ -52,7 +77,14 @@ Response MarkersApi::listMarkers(RequestContext& /*ctx*/) {
         for (const auto& col : *c)
             collisions.push_back({{"ids", {col.ids.top_right, col.ids.bottom_left}}, {"payloads", col.payloads}});
     }
-    return jsonResponse({{"markers", out}, {"id_count", k}, {"collisions", collisions}});
+    // Every station's marker is printed at the one size the pose assumes (pattern.size_mm): the
+    // registry's downloads and print views use it.
+    auto fleet = fleetManagement(*ctx_.backend().store);
+    return jsonResponse({{"markers", out},
+                         {"id_count", k},
+                         {"collisions", collisions},
+                         {"size_mm", ctx_.backend().store->get(setting::kPatternSizeMm)},
+                         {"fleet", fleet ? std::move(*fleet) : json(nullptr)}});
 }
 
 namespace {
@@ -70,6 +102,7 @@ Expected<server::MarkerEntry> markerFrom(const json& body, std::string payload) 
 } // namespace
 
 Response MarkersApi::addMarker(RequestContext& ctx) {
+    if (auto refused = refuseWhileFleetManaged(*ctx_.backend().store)) return std::move(*refused);
     auto body = ctx.json();
     if (!body) return ctx_.fromError(body.error());
     auto payload = stringField(*body, "payload");
@@ -86,8 +119,24 @@ Response MarkersApi::addMarker(RequestContext& ctx) {
 }
 
 Response MarkersApi::updateMarker(RequestContext& ctx) {
+    if (auto refused = refuseWhileFleetManaged(*ctx_.backend().store)) return std::move(*refused);
     auto body = ctx.json();
     if (!body) return ctx_.fromError(body.error());
+    if (!body->is_object()) return errorResponse(http::status::bad_request, "the body must be a JSON object");
+    for (const auto& [field, value] : body->items()) {
+        if (field == "payload") {
+            if (value.is_string() && value.get<std::string>() == ctx.param("payload")) continue;
+            // The robot's controller knows the station by its payload (its ids follow from it):
+            // another payload is another station, not an edit of this one.
+            return errorResponse(http::status::bad_request,
+                                 "payload: a marker's identity, not changed by an edit: delete the station and "
+                                 "add the new payload (and print its marker)");
+        }
+        if (field != "name" && field != "note")
+            return errorResponse(http::status::bad_request, "'" + logText(field, 64) +
+                                                                "': not a field of a station "
+                                                                "(name, note)");
+    }
     auto existing = ctx_.backend().store->marker(ctx.param("payload"));
     if (!existing) return ctx_.fromError(existing.error());
     if (!*existing) return errorResponse(http::status::not_found, "no marker '" + ctx.param("payload") + "'");
@@ -96,11 +145,17 @@ Response MarkersApi::updateMarker(RequestContext& ctx) {
     if (!body->contains("name")) entry->name = (*existing)->name;
     if (!body->contains("note")) entry->note = (*existing)->note;
     if (auto s = ctx_.backend().store->updateMarker(*entry); !s) return ctx_.fromError(s.error());
-    ctx_.audit(server::EventLevel::Info, "'" + ctx.principal->user + "' changed marker '" + entry->payload + "'");
+    std::string what;
+    if (entry->name != (*existing)->name)
+        what += ": name '" + logText((*existing)->name, 64) + "' -> '" + logText(entry->name, 64) + "'";
+    if (entry->note != (*existing)->note) what += what.empty() ? ": note changed" : ", note changed";
+    ctx_.audit(server::EventLevel::Info, "'" + ctx.principal->user + "' changed marker '" + entry->payload + "'" +
+                                             (what.empty() ? ": nothing" : what));
     return ok();
 }
 
 Response MarkersApi::deleteMarker(RequestContext& ctx) {
+    if (auto refused = refuseWhileFleetManaged(*ctx_.backend().store)) return std::move(*refused);
     auto existing = ctx_.backend().store->marker(ctx.param("payload"));
     if (!existing) return ctx_.fromError(existing.error());
     if (!*existing) return errorResponse(http::status::not_found, "no marker '" + ctx.param("payload") + "'");
@@ -110,6 +165,7 @@ Response MarkersApi::deleteMarker(RequestContext& ctx) {
 }
 
 Response MarkersApi::importMarkers(RequestContext& ctx) {
+    if (auto refused = refuseWhileFleetManaged(*ctx_.backend().store)) return std::move(*refused);
     const auto* update = ctx.queryValue("update");
     const bool update_existing = update && (*update == "1" || *update == "true");
     auto report = ctx_.backend().store->importMarkersCsv(ctx.request.body(), update_existing);

@@ -12,6 +12,7 @@ using nlohmann::json;
 void StatusApi::addRoutes(Router& r) {
     using V = http::verb;
     r.add(V::get, "/api/status", Access::Viewer, ctx_.handler(*this, &StatusApi::status));
+    r.add(V::get, "/api/cameras", Access::Viewer, ctx_.handler(*this, &StatusApi::cameras));
     r.add(V::get, "/api/result/latest", Access::Viewer, ctx_.handler(*this, &StatusApi::latestResult));
     r.add(V::get, "/api/live", Access::Viewer, ctx_.handler(*this, &StatusApi::liveSocket));
 }
@@ -29,8 +30,21 @@ Response StatusApi::status(RequestContext& /*ctx*/) {
     return jsonResponse(j);
 }
 
-Response StatusApi::latestResult(RequestContext& /*ctx*/) {
-    const server::ResultPtr r = ctx_.backend().bus ? ctx_.backend().bus->latest(ctx_.backend().stream) : nullptr;
+// Every camera the reader runs, by number and name (the live view's camera selector).
+Response StatusApi::cameras(RequestContext& /*ctx*/) {
+    json list = json::array();
+    const auto& names = ctx_.cameras();
+    for (std::size_t i = 0; i < names.size(); ++i)
+        list.push_back({{"number", i + 1}, {"name", names[i]}});
+    return jsonResponse({{"cameras", std::move(list)}});
+}
+
+// ?camera=K (1..N, camera 1 without it): that camera's latest result.
+Response StatusApi::latestResult(RequestContext& ctx) {
+    const auto camera = parseCameraNumber(ctx.queryValue("camera"), ctx_.cameras().size());
+    if (!camera) return ctx_.fromError(camera.error());
+    const std::string& stream = ctx_.cameras()[static_cast<std::size_t>(*camera - 1)];
+    const server::ResultPtr r = ctx_.backend().bus ? ctx_.backend().bus->latest(stream) : nullptr;
     return jsonResponse({{"result", r ? server::frameResultJson(*r) : json(nullptr)}});
 }
 

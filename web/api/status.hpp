@@ -1,4 +1,5 @@
-// The service's status, the latest result and the live view's socket path (docs/http-api.md "Status").
+// The service's status, the camera list, the latest result of each camera and the live view's
+// socket path (docs/http-api.md "Status, results, live view").
 // Thread-safety: thread-safe; handlers run on the HTTP server's worker threads.
 #pragma once
 
@@ -15,6 +16,7 @@ class StatusApi {
 
   private:
     Response status(RequestContext& ctx);
+    Response cameras(RequestContext& ctx);
     Response latestResult(RequestContext& ctx);
     Response liveSocket(RequestContext& ctx);
 

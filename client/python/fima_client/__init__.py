@@ -10,7 +10,11 @@ connect() does the TCP connect, the HELLO exchange and SUBSCRIBE; results() yiel
 RESULT frame (HEARTBEATs are handled inside: they are what keeps the connection alive both ways)
 and raises one of the documented exceptions (FimaError and its subclasses) when the connection
 ends, unless reconnect is on: then it connects again with back-off and goes on. The API has the
-shape of the C++ library (protocol/stream_client.hpp): the same options, the same errors.
+shape of the C++ library (client/stream_client.hpp): the same options, the same errors.
+
+It speaks protocol versions 1 and 2. In version 2 a reader of several cameras names them (the
+client's `cameras`), connect(cameras=[...]) chooses among them and each Result says its `camera`;
+max_version=1 makes it a version 1 client (camera 1's results).
 
 Thread-safety: a Client is used by one thread at a time.
 """
@@ -23,13 +27,17 @@ import time
 import zlib
 
 __all__ = [
-    "connect", "Client", "Result", "Heartbeat", "Pose", "Docking", "Validity", "Timing", "Counters",
-    "FimaError", "ConnectError", "ReceiveTimeout", "ConnectionClosed", "ServerError", "ProtocolError",
-    "ALL_GROUPS", "GROUP_IDENTITY", "GROUP_POSE", "GROUP_DOCKING", "GROUP_QUALITY", "GROUP_COUNTERS",
-    "GROUP_VALIDITY", "GROUP_TIMING", "DEFAULT_PORT", "PROTOCOL_VERSION",
+    "connect", "Client", "Result", "Heartbeat", "Hello", "Pose", "Docking", "Validity", "Timing",
+    "Counters", "FimaError", "ConnectError", "ReceiveTimeout", "ConnectionClosed", "ServerError",
+    "ProtocolError", "ALL_GROUPS", "GROUP_IDENTITY", "GROUP_POSE", "GROUP_DOCKING", "GROUP_QUALITY",
+    "GROUP_COUNTERS", "GROUP_VALIDITY", "GROUP_TIMING", "DEFAULT_PORT", "PROTOCOL_VERSION",
+    "MIN_PROTOCOL_VERSION", "MAX_CAMERAS",
 ]
 
-PROTOCOL_VERSION = 1
+MIN_PROTOCOL_VERSION, PROTOCOL_VERSION = 1, 2  # the versions this library speaks; the newest
+MAX_CAMERAS = 32  # version 2: cameras are numbered 1 to at most 32 (a reader runs up to 4)
+MAX_CAMERA_NAME = 32  # bytes (1-32)
+MAX_HELLO_NAME = 64
 DEFAULT_PORT = 5020
 MAGIC = b"FIMA"
 MAX_PAYLOAD = 65536
@@ -78,7 +86,8 @@ class ServerError(FimaError):
 
 
 class ProtocolError(FimaError):
-    """The server sent something this client cannot accept; it was told with ERROR `code`."""
+    """The server sent something this client cannot accept, or cannot serve what it was asked for
+    (code 8: a camera it does not run in this session); it was told with ERROR `code`."""
 
     def __init__(self, code, message):
         super().__init__(message)
@@ -109,23 +118,39 @@ class Timing(collections.namedtuple("Timing", "reader_state clock age_ms sent_mo
 
 class Result:
     """One RESULT. Groups not asked for (or not sent) are None: pose, docking, validity, timing,
-    counters; quality's rms_px and latency_ms likewise."""
+    counters; quality's rms_px and latency_ms likewise. `camera` is the camera it is of (1 in a
+    version 1 session), `camera_name` its name (None in a version 1 session); `sequence` counts
+    that camera's results."""
 
     __slots__ = ("sequence", "capture_time_ms", "frame_number", "pattern_seen", "pose_valid", "docking_valid",
                  "pose_ambiguous", "read_by", "groups", "dropped", "skipped", "submarker_mask", "id_top_right",
                  "id_bottom_left", "payload", "pose", "docking", "rms_px", "latency_ms", "counters", "validity",
-                 "timing")
+                 "timing", "camera", "camera_name")
 
     def __init__(self):
         for name in self.__slots__:
             setattr(self, name, None)
 
     def __repr__(self):
-        return (f"Result(sequence={self.sequence}, payload={self.payload!r}, pose_valid={self.pose_valid}, "
-                f"pose={self.pose}, docking={self.docking})")
+        return (f"Result(camera={self.camera}, sequence={self.sequence}, payload={self.payload!r}, "
+                f"pose_valid={self.pose_valid}, pose={self.pose}, docking={self.docking})")
 
 
-Heartbeat = collections.namedtuple("Heartbeat", "time_ms dropped_total reader_state clock sent_mono_ms")
+class Heartbeat(collections.namedtuple("Heartbeat",
+                                       "time_ms dropped_total reader_state clock sent_mono_ms camera_states")):
+    """One HEARTBEAT. reader_state, clock and sent_mono_ms are None when the server did not send
+    them; camera_states (version 2) is each camera's reader state, camera 1 first: camera k's is
+    camera_states[k - 1] (empty when absent; reader_state is camera 1's)."""
+
+    __slots__ = ()
+
+    def __new__(cls, time_ms, dropped_total, reader_state=None, clock=None, sent_mono_ms=None, camera_states=None):
+        return super().__new__(cls, time_ms, dropped_total, reader_state, clock, sent_mono_ms,
+                               [] if camera_states is None else list(camera_states))
+
+
+Hello = collections.namedtuple(
+    "Hello", "min_version max_version capabilities idle_timeout_ms heartbeat_interval_ms name cameras")
 
 
 class _Reader:
@@ -149,6 +174,13 @@ class _Reader:
         self.at += n
         return raw.decode("utf-8")  # UnicodeDecodeError is a ValueError
 
+    def camera_name(self):
+        """A str8 of 1-32 bytes (version 2's camera names)."""
+        n = self.take("<B")[0]
+        if n == 0:
+            raise ValueError("an empty camera name")
+        return self.text(n, MAX_CAMERA_NAME)
+
     def remaining(self):
         return len(self.data) - self.at
 
@@ -157,8 +189,31 @@ def _finite(values):
     return all(v == v and v not in (float("inf"), float("-inf")) for v in values)
 
 
-def decode_result(payload):
-    """A RESULT payload to a Result (ValueError: malformed, as docs/protocol.md §4.3 says)."""
+def decode_hello(payload, version=1, server=True):
+    """A HELLO payload to a Hello (ValueError: malformed, docs/protocol.md §4.1). `version` is the
+    frame's (the session's); from version 2 a server's HELLO carries the camera list after the name
+    (`cameras`, a list of names, camera 1 first; None otherwise). Bytes after the fields of the
+    version are a newer version's: ignored (so a client's HELLO is read up to its name)."""
+    rd = _Reader(payload)
+    lo, hi, caps, idle, heartbeat, n = rd.take("<BBIIIB")
+    if lo == 0 or lo > hi:
+        raise ValueError(f"version range {lo}-{hi}")
+    name = rd.text(n, MAX_HELLO_NAME)
+    cameras = None
+    if server and version >= 2:
+        if rd.remaining() == 0:
+            raise ValueError("a version 2 server's HELLO without its camera list")
+        count = rd.take("<B")[0]
+        if not 1 <= count <= MAX_CAMERAS:
+            raise ValueError(f"{count} cameras (1 to {MAX_CAMERAS})")
+        cameras = [rd.camera_name() for _ in range(count)]
+    return Hello(lo, hi, caps, idle, heartbeat, name, cameras)
+
+
+def decode_result(payload, version=1):
+    """A RESULT payload to a Result (ValueError: malformed, as docs/protocol.md §4.3 says), read as
+    a frame of `version` (the session's): from version 2 the counters group is always 44 bytes and
+    the camera fields follow the groups."""
     rd = _Reader(payload)
     r = Result()
     (r.sequence, r.capture_time_ms, r.frame_number, flags, read_by, r.groups, r.dropped,
@@ -186,7 +241,10 @@ def decode_result(payload):
         r.rms_px, r.latency_ms = rd.take("<2d")
     if g & GROUP_COUNTERS:
         reads, no_reads, dropped, uptime, fps, p50, p99 = rd.take("<IIIIddd")
-        skipped = rd.take("<I")[0] if rd.remaining() > 0 else 0  # appended later: a 40-byte group reads 0
+        if version >= 2:  # always whole: the camera fields come after it
+            skipped = rd.take("<I")[0]
+        else:
+            skipped = rd.take("<I")[0] if rd.remaining() > 0 else 0  # appended later: a 40-byte group reads 0
         r.counters = Counters(reads, no_reads, dropped, uptime, fps, p50, p99, skipped)
     if g & GROUP_VALIDITY:
         status, corners, *v = rd.take("<BB11d")
@@ -197,19 +255,34 @@ def decode_result(payload):
     if g & GROUP_TIMING:
         state, clock, age, sent = rd.take("<HBIQ")
         r.timing = Timing(state, CLOCK_NAMES.get(clock, "unknown"), None if age == AGE_UNKNOWN else age, sent, None)
+    if version >= 2:  # after the groups this version knows: the camera (0 is invalid)
+        r.camera = rd.take("<B")[0]
+        if not 1 <= r.camera <= MAX_CAMERAS:
+            raise ValueError(f"camera {r.camera} (1 to {MAX_CAMERAS})")
+        r.camera_name = rd.camera_name()
+    else:
+        r.camera = 1  # a version 1 session is camera 1's
     return r  # bits above the groups known: a later version's, their bytes ignored
 
 
-def decode_heartbeat(payload):
+def decode_heartbeat(payload, version=1):
+    """A HEARTBEAT payload to a Heartbeat (ValueError: malformed), read as a frame of `version`:
+    from version 2 the camera states may follow sent_mono_ms."""
     rd = _Reader(payload)
     time_ms, dropped_total = rd.take("<QQ")
     state = clock = sent = None
+    states = []
     if rd.remaining() >= 2:
         state = rd.take("<H")[0]
         if rd.remaining() >= 9:
             c, sent = rd.take("<BQ")
             clock = CLOCK_NAMES.get(c, "unknown")
-    return Heartbeat(time_ms, dropped_total, state, clock, sent)
+            if version >= 2 and rd.remaining() > 0:
+                count = rd.take("<B")[0]
+                if not 1 <= count <= MAX_CAMERAS:
+                    raise ValueError(f"{count} camera states (1 to {MAX_CAMERAS})")
+                states = list(rd.take(f"<{count}H"))
+    return Heartbeat(time_ms, dropped_total, state, clock, sent, states)
 
 
 class _ArrivalDelay:
@@ -231,28 +304,41 @@ class _ArrivalDelay:
         return offset - self.min_offset
 
 
-def _frame(msg_type, sequence, payload):
-    head = MAGIC + struct.pack("<BBHII", PROTOCOL_VERSION, msg_type, 0, len(payload), sequence)
+def _frame(msg_type, sequence, payload, version=MIN_PROTOCOL_VERSION):
+    head = MAGIC + struct.pack("<BBHII", version, msg_type, 0, len(payload), sequence)
     body = head + payload
     return body + struct.pack("<I", zlib.crc32(body) & 0xFFFFFFFF)
 
 
 class Client:
-    """A session with the reader. Use connect() to make one."""
+    """A session with the reader. Use connect() to make one. Once connected, `version` is the
+    agreed protocol version and `cameras` the reader's camera names, camera 1 first (version 2;
+    None in a version 1 session)."""
 
     def __init__(self, host, port=DEFAULT_PORT, *, min_interval_ms=0, groups=ALL_GROUPS, timeout=5.0,
                  max_age_ms=0, name="fima-python-client", receive_buffer=8192, reconnect=False,
-                 reconnect_max_delay=5.0):
+                 reconnect_max_delay=5.0, cameras=None, max_version=PROTOCOL_VERSION):
         if not 0 <= min_interval_ms <= 3_600_000:
             raise ValueError("min_interval_ms must be 0-3600000")
         if timeout <= 0:
             raise ValueError("timeout must be above 0 s")
+        if max_version not in range(MIN_PROTOCOL_VERSION, PROTOCOL_VERSION + 1):
+            raise ValueError(f"max_version must be {MIN_PROTOCOL_VERSION}-{PROTOCOL_VERSION}")
+        if cameras is not None:
+            wanted = list(cameras)
+            if not wanted or not all(type(k) is int and 1 <= k <= MAX_CAMERAS for k in wanted):
+                raise ValueError(f"cameras must be camera numbers 1-{MAX_CAMERAS} (None: every camera)")
+            cameras = tuple(sorted(set(wanted)))
+            if max_version < 2 and cameras != (1,):
+                raise ValueError("a version 1 session serves camera 1 only")
         self.host, self.port = host, port
         self.min_interval_ms, self.groups = min_interval_ms, groups
         self.timeout, self.max_age_ms, self.name = timeout, max_age_ms, name
         self.receive_buffer, self.reconnect = receive_buffer, reconnect
         self.reconnect_max_delay = reconnect_max_delay
+        self.subscribed_cameras, self.max_version = cameras, max_version
         self.server_hello = None
+        self.version = self.cameras = None  # the session's, from the server's HELLO
         self.results_received = self.dropped_total = self.stale_dropped = self.reconnects = 0
         self._sock = None
 
@@ -260,28 +346,54 @@ class Client:
     def open(self):
         """Connects, exchanges HELLOs and subscribes (ConnectError, ReceiveTimeout, ServerError...)."""
         self.close()
+        self.version = self.cameras = None  # until the server's HELLO
         self._sock = self._connect()
         self._buffer = bytearray()
         self._send_seq = self._recv_seq = 0
         self._heartbeat_every = None  # until the server's HELLO says its idle timeout
         self._delay = _ArrivalDelay()
         idle_ms = int(self.timeout * 1000)
-        name = self.name.encode("utf-8")[:64]
-        self._send(HELLO, struct.pack("<BBIII", 1, PROTOCOL_VERSION, 0, idle_ms, 0) + bytes([len(name)]) + name)
+        name = self.name.encode("utf-8")[:MAX_HELLO_NAME]
+        # The header carries this client's newest version, the payload its range (docs/protocol.md §5).
+        self._send(HELLO, struct.pack("<BBIII", MIN_PROTOCOL_VERSION, self.max_version, 0, idle_ms, 0)
+                   + bytes([len(name)]) + name, version=self.max_version)
         msg_type, version, payload = self._read_frame(time.monotonic() + self.timeout)
         if msg_type == ERROR:
             raise self._server_error(payload, closing=True)
         if msg_type != HELLO:
             self._protocol_error(6, f"expected HELLO, got type {msg_type}")
         try:
-            lo, hi, caps, idle, heartbeat = struct.unpack_from("<BBIII", payload)
-        except struct.error:
-            self._protocol_error(1, "HELLO shorter than its fields")
-        if version != PROTOCOL_VERSION or not lo <= PROTOCOL_VERSION <= hi:
-            self._protocol_error(5, f"the server chose version {version}, this client speaks 1")
-        self.server_hello = {"capabilities": caps, "idle_timeout_ms": idle, "heartbeat_interval_ms": heartbeat}
-        self._heartbeat_every = idle / 3000.0 if idle else None
-        self._send(SUBSCRIBE, struct.pack("<II", self.min_interval_ms, self.groups))
+            hello = decode_hello(payload)  # the fields of every version, to agree on one
+        except ValueError as e:
+            self._protocol_error(1, f"HELLO: {e}")
+        agreed = min(self.max_version, hello.max_version)
+        if agreed < max(MIN_PROTOCOL_VERSION, hello.min_version) or version != agreed:
+            self._protocol_error(5, f"the server chose version {version} of its {hello.min_version}-"
+                                    f"{hello.max_version}, this client speaks "
+                                    f"{MIN_PROTOCOL_VERSION}-{self.max_version}")
+        if agreed >= 2:
+            try:
+                hello = decode_hello(payload, agreed)  # with the camera list
+            except ValueError as e:
+                self._protocol_error(1, f"HELLO: {e}")
+        self.version, self.cameras = agreed, hello.cameras
+        self.server_hello = {"capabilities": hello.capabilities, "idle_timeout_ms": hello.idle_timeout_ms,
+                             "heartbeat_interval_ms": hello.heartbeat_interval_ms, "name": hello.name,
+                             "min_version": hello.min_version, "max_version": hello.max_version,
+                             "cameras": None if hello.cameras is None else list(hello.cameras)}
+        self._heartbeat_every = hello.idle_timeout_ms / 3000.0 if hello.idle_timeout_ms else None
+        subscribe = struct.pack("<II", self.min_interval_ms, self.groups)
+        if self.subscribed_cameras is not None:
+            # A version 1 session serves camera 1 only (and does not know the field); version 2 the
+            # HELLO's. A camera beyond them is refused here, as a version 2 server would (ERROR 8).
+            served = len(self.cameras) if self.version >= 2 else 1
+            beyond = [k for k in self.subscribed_cameras if k > served]
+            if beyond:
+                self._protocol_error(8, f"camera {beyond[0]} asked for, this version {self.version} session "
+                                        f"serves {served} camera{'s' if served > 1 else ''}")
+            if self.version >= 2:
+                subscribe += struct.pack("<I", sum(1 << (k - 1) for k in self.subscribed_cameras))
+        self._send(SUBSCRIBE, subscribe)
         return self
 
     def _connect(self):
@@ -340,11 +452,13 @@ class Client:
                     raise ReceiveTimeout(f"no result younger than max_age within the timeout "
                                          f"({self.stale_dropped - stale_before} older or of unknown age dropped)") from e
                 raise
-            if version != PROTOCOL_VERSION:
-                self._protocol_error(5, f"frame of version {version} in a version 1 session")
+            if version != self.version:
+                self._protocol_error(5, f"frame of version {version} in a version {self.version} session")
             if msg_type == RESULT:
                 try:
-                    r = decode_result(payload)
+                    r = decode_result(payload, self.version)
+                    if self.cameras is not None and r.camera > len(self.cameras):
+                        raise ValueError(f"camera {r.camera} of a reader of {len(self.cameras)}")
                 except (ValueError, struct.error) as e:
                     self._protocol_error(1, f"RESULT: {e}")
                 self.results_received += 1
@@ -362,7 +476,9 @@ class Client:
                 return r
             if msg_type == HEARTBEAT:
                 try:
-                    h = decode_heartbeat(payload)
+                    h = decode_heartbeat(payload, self.version)
+                    if h.camera_states and self.cameras is not None and len(h.camera_states) != len(self.cameras):
+                        raise ValueError(f"{len(h.camera_states)} camera states from a reader of {len(self.cameras)}")
                 except ValueError as e:
                     self._protocol_error(1, f"HEARTBEAT: {e}")
                 if h.sent_mono_ms is not None:
@@ -397,9 +513,9 @@ class Client:
             delay = min(delay * 2, self.reconnect_max_delay)
 
     # -- frames ----------------------------------------------------------------------------
-    def _send(self, msg_type, payload):
+    def _send(self, msg_type, payload, version=None):
         try:
-            self._sock.sendall(_frame(msg_type, self._send_seq, payload))
+            self._sock.sendall(_frame(msg_type, self._send_seq, payload, version or self._wire_version()))
         except OSError as e:
             self.close()
             raise ConnectionClosed(f"connection lost while sending: {e}") from e
@@ -436,6 +552,11 @@ class Client:
                 raise ConnectionClosed("the server closed the connection" +
                                        (" in the middle of a frame" if cut else ""))
             self._buffer += chunk
+
+    def _wire_version(self):
+        """The version of this client's frames: the session's, or 1 (every server reads it) before
+        the versions are agreed."""
+        return self.version or MIN_PROTOCOL_VERSION
 
     def _take_frame(self):
         b = self._buffer
@@ -478,7 +599,8 @@ class Client:
             try:
                 text = message.encode("utf-8")[:1024]
                 self._sock.settimeout(0.5)
-                self._sock.sendall(_frame(ERROR, self._send_seq, struct.pack("<HH", code, len(text)) + text))
+                self._sock.sendall(_frame(ERROR, self._send_seq, struct.pack("<HH", code, len(text)) + text,
+                                          self._wire_version()))
             except OSError:
                 pass
         self.close()
@@ -487,8 +609,10 @@ class Client:
 
 def connect(host, port=DEFAULT_PORT, **options):
     """A Client connected and subscribed: see Client for the options (min_interval_ms, groups,
-    timeout, max_age_ms, name, receive_buffer, reconnect, reconnect_max_delay). With reconnect,
-    a first connection that fails is retried by results() instead of raising here."""
+    timeout, max_age_ms, name, receive_buffer, reconnect, reconnect_max_delay, cameras: the camera
+    numbers 1-32 to subscribe to, None for every camera; max_version: 2, or 1 for a version 1
+    client). With reconnect, a first connection that fails is retried by results() instead of
+    raising here."""
     c = Client(host, port, **options)
     try:
         c.open()

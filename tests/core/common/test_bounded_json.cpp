@@ -9,6 +9,7 @@
 #include <string>
 
 #include "core/common/bounded_json.hpp"
+#include "tests/support/strings.hpp"
 
 using fima::checkJsonLimits;
 using fima::isJsonLimitError;
@@ -18,7 +19,7 @@ using nlohmann::json;
 
 namespace {
 
-bool contains(const std::string& text, const std::string& part) { return text.find(part) != std::string::npos; }
+using fima::testing::contains;
 
 // `depth` arrays inside one another around a 1: "[[[1]]]" for 3.
 std::string nestedArrays(std::size_t depth) { return std::string(depth, '[') + "1" + std::string(depth, ']'); }

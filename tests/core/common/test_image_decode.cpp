@@ -12,6 +12,7 @@
 
 #include "core/common/image_decode.hpp"
 #include "tests/support/image_bytes.hpp"
+#include "tests/support/strings.hpp"
 #include "tests/support/temp_dir.hpp"
 
 namespace {
@@ -33,7 +34,7 @@ cv::Mat pattern(int width, int height) {
     return m;
 }
 
-bool contains(const std::string& text, const std::string& part) { return text.find(part) != std::string::npos; }
+using fima::testing::contains;
 
 } // namespace
 

@@ -13,6 +13,7 @@
 #include "core/pose/pattern_tracks.hpp"
 #include "core/pose/pose_stage.hpp"
 #include "core/sim/scene.hpp"
+#include "tests/support/dah_marker.hpp"
 
 using namespace fima;
 using detect::ReadBy;
@@ -22,11 +23,7 @@ namespace {
 constexpr int kK = marker::kDefaultIdCount;
 const std::vector<std::string> kBothBoxes{"box_top_left", "box_bottom_right"};
 
-marker::Marker dah(const std::string& payload) {
-    marker::MarkerRequest r;
-    r.payload = payload;
-    return marker::buildMarker(r).value();
-}
+using test::dahMarker;
 
 pose::CameraIntrinsics intrinsics() {
     pose::CameraIntrinsics c;
@@ -109,7 +106,7 @@ TEST(PatternTracks, PredictionExtrapolatesAtConstantVelocity) {
 }
 
 TEST(PatternTracks, ContinuesThroughFramesThatShowOneArucoWherePredicted) {
-    const auto m = dah("ST-042/DOCK");
+    const auto m = dahMarker("ST-042/DOCK");
     Sequence seq;
     for (int f = 0; f < 4; ++f) { // lock: read by the detector itself
         const auto r = seq.step(f, frameOf(m, approach(f), 10 + f));
@@ -134,7 +131,7 @@ TEST(PatternTracks, ContinuesThroughFramesThatShowOneArucoWherePredicted) {
 // Under the reader's own rule, the same frames (one ArUco of the pattern in view) give no valid
 // pose, so no tracked read; the frames before, with the whole pattern, do.
 TEST(PatternTracks, ByDefaultOneArucoGivesNoValidPose) {
-    const auto m = dah("ST-042/DOCK");
+    const auto m = dahMarker("ST-042/DOCK");
     Sequence seq({}, false);
     for (int f = 0; f < 4; ++f)
         ASSERT_EQ(seq.step(f, frameOf(m, approach(f), 10 + f)).size(), 1U) << f;
@@ -145,7 +142,7 @@ TEST(PatternTracks, ByDefaultOneArucoGivesNoValidPose) {
 }
 
 TEST(PatternTracks, EndsAfterMaxFramesWithoutARealRead) {
-    const auto m = dah("ST-042/DOCK");
+    const auto m = dahMarker("ST-042/DOCK");
     pose::TrackOptions o;
     o.max_frames = 10;
     Sequence seq(o);
@@ -157,7 +154,7 @@ TEST(PatternTracks, EndsAfterMaxFramesWithoutARealRead) {
 }
 
 TEST(PatternTracks, APrintElsewhereOrAFrameWithoutThePrintIsNoRead) {
-    const auto m = dah("ST-042/DOCK");
+    const auto m = dahMarker("ST-042/DOCK");
     Sequence seq;
     ASSERT_EQ(seq.step(0, frameOf(m, approach(0), 1)).size(), 1U);
     ASSERT_EQ(seq.step(1, frameOf(m, approach(1), 2)).size(), 1U);
@@ -183,9 +180,9 @@ TEST(PatternTracks, APrintElsewhereOrAFrameWithoutThePrintIsNoRead) {
 }
 
 TEST(PatternTracks, ASwappedPrintEndsTheTrackOnceItsOwnDataMatrixReads) {
-    const auto a = dah("ST-042/DOCK");
+    const auto a = dahMarker("ST-042/DOCK");
     // Another print, its ids unlike the track's: never continued.
-    const auto other = dah("ST-043/DOCK");
+    const auto other = dahMarker("ST-043/DOCK");
     {
         Sequence seq;
         ASSERT_EQ(seq.step(0, frameOf(a, approach(0), 1)).size(), 1U);
@@ -195,7 +192,7 @@ TEST(PatternTracks, ASwappedPrintEndsTheTrackOnceItsOwnDataMatrixReads) {
     // A print whose top-right id is the track's (the documented risk, 1 in K): continued while
     // its Data Matrix is hidden, and the track ends at the first frame that reads it.
     const std::string swapped_payload = sameTopRightId("ST-042/DOCK");
-    const auto swapped = dah(swapped_payload);
+    const auto swapped = dahMarker(swapped_payload);
     Sequence seq;
     ASSERT_EQ(seq.step(0, frameOf(a, approach(0), 1)).size(), 1U);
     ASSERT_EQ(seq.step(1, frameOf(a, approach(1), 2)).size(), 1U);
@@ -216,7 +213,7 @@ TEST(PatternTracks, ASwappedPrintEndsTheTrackOnceItsOwnDataMatrixReads) {
 }
 
 TEST(PatternTracks, OffOrWithoutALockNothingIsContinued) {
-    const auto m = dah("ST-042/DOCK");
+    const auto m = dahMarker("ST-042/DOCK");
     pose::TrackOptions off;
     off.enabled = false;
     Sequence seq(off);

@@ -28,12 +28,15 @@ def s16(text):
     return struct.pack("<H", len(b)) + b
 
 
-def hello(min_v, max_v, caps, idle_ms, hb_ms, name):
-    return struct.pack("<BBIII", min_v, max_v, caps, idle_ms, hb_ms) + s8(name)
+def hello(min_v, max_v, caps, idle_ms, hb_ms, name, cameras=None):
+    p = struct.pack("<BBIII", min_v, max_v, caps, idle_ms, hb_ms) + s8(name)
+    if cameras is not None:  # version 2, the server's HELLO only: the camera count, then each name
+        p += struct.pack("<B", len(cameras)) + b"".join(s8(c) for c in cameras)
+    return p
 
 
 def result(seq, t_ms, frame_no, flags, read_by, groups, dropped, skipped, identity=None, pose=None, docking=None,
-           quality=None, counters=None, validity=None, timing=None):
+           quality=None, counters=None, validity=None, timing=None, camera=None):
     p = struct.pack("<IQIHBBII", seq, t_ms, frame_no, flags, read_by, groups, dropped, skipped)
     if identity is not None:
         mask, id_tr, id_bl, text = identity
@@ -54,6 +57,9 @@ def result(seq, t_ms, frame_no, flags, read_by, groups, dropped, skipped, identi
         p += struct.pack("<BB11d", status, corners, *values)
     if timing is not None:  # group bit 6, added later in version 1: state, clock, age, send time
         p += struct.pack("<HBIQ", *timing)
+    if camera is not None:  # version 2: after the groups, the camera's number and name
+        number, camera_name = camera
+        p += struct.pack("<B", number) + s8(camera_name)
     return p
 
 
@@ -63,6 +69,11 @@ FULL_RESULT = result(41, 1_700_000_000_123, 1234, 0x0F, 1, 0x1F, 3, 0,
                      docking=(400.0, -15.0, 2.5),
                      quality=(0.42, 12.5),
                      counters=(1000, 20, 2, 3600, 59.5, 14.25, 22.75, 7))
+
+# Version 2 (several cameras): a RESULT of camera 2 of two, its counters group whole (44 bytes)
+V2_COUNTERS = (7, 1, 0, 3, 60.0, 5.5, 9.25, 2)
+V2_RESULT_FIELDS = dict(identity=(0x0F, 134, 479, "DAH-pattern"), counters=V2_COUNTERS)
+V2_RESULT = result(7, 1_700_000_000_500, 77, 0x07, 1, 0x11, 0, 0, **V2_RESULT_FIELDS, camera=(2, "rear"))
 
 GOLDEN = {
     # valid frames
@@ -95,6 +106,15 @@ GOLDEN = {
     "error_malformed_frame.bin": frame(ERROR, 0, struct.pack("<H", 1) + s16("bad magic (not a FIMA frame)")),
     "extension_type_0x80_skipped.bin": frame(0x80, 0, b"vendor data"),
     "empty_payload_extension_0xff.bin": frame(0xFF, 0, b""),
+    # version 2 (several cameras): the header's version is 2, the payloads carry the camera fields
+    "hello_server_v2.bin": frame(HELLO, 0, hello(1, 2, 0x3F, 15000, 1000, "fima-reader", cameras=("front", "rear")),
+                                 version=2),
+    "hello_client_v2.bin": frame(HELLO, 0, hello(1, 2, 0, 5000, 0, "amr-7"), version=2),  # a client's: no list
+    "subscribe_cameras_v2.bin": frame(SUBSCRIBE, 0, struct.pack("<III", 0, 0x7F, 0x00000002), version=2),
+    "result_v2_camera.bin": frame(RESULT, 0, V2_RESULT, version=2),
+    # reader state ready, clock synchronised, sent at 123 456 ms; then 2 cameras: 1 ready, 2 faulted
+    "heartbeat_v2_camera_states.bin": frame(HEARTBEAT, 0, struct.pack("<QQHBQ", 1_700_000_001_000, 0, 0x0001, 1, 123456)
+                                            + struct.pack("<BHH", 2, 0x0001, 0x0002), version=2),
     # a whole session from the server's side: HELLO, RESULT, HEARTBEAT, in sequence
     "stream_server_session.bin": frame(HELLO, 0, hello(1, 1, 0x07, 15000, 1000, "fima-reader"))
     + frame(RESULT, 1, FULL_RESULT) + frame(HEARTBEAT, 2, struct.pack("<QQ", 1_700_000_001_000, 17)),
@@ -121,6 +141,11 @@ GOLDEN = {
                                                  + struct.pack("<BiiH", 0, 1, 2, 2) + b"\xC3\x28"),
     "bad_payload_hello_version_range.bin": frame(HELLO, 0, hello(2, 1, 0, 0, 0, "x")),
     "bad_payload_subscribe_interval.bin": frame(SUBSCRIBE, 0, struct.pack("<II", 3_600_001, 0x1F)),
+    # version 2: a RESULT of camera 0 (cameras are numbered from 1), and one without its camera fields
+    "bad_payload_result_v2_camera_zero.bin": frame(RESULT, 0, result(7, 1_700_000_000_500, 77, 0x07, 1, 0x11, 0, 0,
+                                                                     **V2_RESULT_FIELDS, camera=(0, "rear")),
+                                                   version=2),
+    "bad_payload_result_v2_no_camera.bin": frame(RESULT, 0, result(8, 1_700_000_000_517, 78, 0, 0, 0, 0, 0), version=2),
 }
 
 if __name__ == "__main__":

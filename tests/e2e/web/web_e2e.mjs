@@ -3,107 +3,31 @@
 // first-run password, login, the live view showing frames and the simulated pattern's payload,
 // an exposure change that survives a restart, a resolution change applied live (frames of the new
 // size, the status, a restart), the calibration wizard on simulated board views (and a calibration
-// of another size than the camera's: no pose, said so), the event log's filter, and user
-// management (a viewer added sees but cannot change settings). Screenshots go to --artifacts. Exit code 0 only when every step
-// passed; the closing line says "N passed, N failed".
-import { spawn, spawnSync } from 'node:child_process';
+// of another size than the camera's: no pose, said so), the event log's filter, user
+// management (a viewer added sees but cannot change settings), and, restarted with two simulated
+// cameras, the live view's camera selector and the status of each camera, then the camera page's
+// and the calibration page's selector (the same choice): an exposure set for camera 2 alone, camera
+// 2's calibrations. The other browser tests are the *_e2e.mjs files beside it (harness.mjs: the
+// shared parts). Screenshots go to --artifacts. Exit code 0 only when every step passed.
+import { spawnSync } from 'node:child_process';
 import fs from 'node:fs';
-import net from 'node:net';
-import os from 'node:os';
 import path from 'node:path';
-import { chromium } from 'playwright-core';
+import { args, launchBrowser, PASSWORD, Reader, Steps } from './harness.mjs';
 
-const args = Object.fromEntries(process.argv.slice(2).reduce((acc, a, i, all) => {
-  if (a.startsWith('--')) acc.push([a.slice(2), all[i + 1]]);
-  return acc;
-}, []));
-for (const required of ['fima', 'board-views', 'chromium', 'artifacts']) {
-  if (!args[required]) { console.error(`usage: web_e2e.mjs --fima F --board-views B --chromium C --artifacts DIR (missing --${required})`); process.exit(2); }
-}
-if (!fs.existsSync(args.chromium)) { console.error(`chromium not found at ${args.chromium}: run packaging/install-deps.sh`); process.exit(1); }
-fs.mkdirSync(args.artifacts, { recursive: true });
-const work = fs.mkdtempSync(path.join(os.tmpdir(), 'fima-web-e2e-'));
-const db = path.join(work, 'fima.db');
-const PASSWORD = 'e2e-admin-pass';
-
-function freePort() {
-  return new Promise((resolve, reject) => {
-    const s = net.createServer();
-    s.unref();
-    s.on('error', reject);
-    s.listen(0, '127.0.0.1', () => { const { port } = s.address(); s.close(() => resolve(port)); });
-  });
-}
-
-const ports = { web: await freePort(), modbus: await freePort(), stream: await freePort() };
-const base = `http://127.0.0.1:${ports.web}`;
-let server = null;
-let serverLog = '';
-
-async function startServer() {
-  server = spawn(args.fima, ['serve', '--db', db, '--web-port', String(ports.web), '--modbus-port', String(ports.modbus),
-    '--stream-port', String(ports.stream), '--run-for', '150'], { stdio: ['ignore', 'pipe', 'pipe'] });
-  server.stdout.on('data', (d) => { serverLog += d; });
-  server.stderr.on('data', (d) => { serverLog += d; });
-  const until = Date.now() + 15000;
-  while (Date.now() < until) {
-    try {
-      const r = await fetch(`${base}/api/auth/state`);
-      if (r.ok) return;
-    } catch { /* not listening yet */ }
-    if (server.exitCode !== null) throw new Error(`fima serve exited with ${server.exitCode}:\n${serverLog}`);
-    await new Promise((r) => setTimeout(r, 100));
-  }
-  throw new Error(`fima serve did not answer on ${base}:\n${serverLog}`);
-}
-
-// The first start's one-time setup code (docs/http-api.md, "First start"): the server's log line
-// `setup code: XXXX-XXXX`, or the file `setup-code` beside its store. null when neither has one
-// within 5 s (a server that asks for none: the field is then left as it is).
-async function setupCode() {
-  const until = Date.now() + 5000;
-  while (true) {
-    const m = /setup code: ([A-Z2-9]{4}-[A-Z2-9]{4})/.exec(serverLog);
-    if (m) return m[1];
-    try {
-      const f = /[A-Z2-9]{4}-[A-Z2-9]{4}/.exec(fs.readFileSync(path.join(path.dirname(db), 'setup-code'), 'utf8'));
-      if (f) return f[0];
-    } catch { /* not written (yet) */ }
-    if (Date.now() > until) return null;
-    await new Promise((r) => setTimeout(r, 100));
-  }
-}
-
-async function stopServer() {
-  if (!server || server.exitCode !== null) return;
-  const exited = new Promise((r) => server.once('exit', r));
-  server.kill('SIGTERM');
-  await exited;
-}
-
-const results = [];
-async function step(name, body) {
-  const t0 = Date.now();
-  try {
-    await body();
-    results.push([name, true]);
-    console.log(`ok   ${name} (${Date.now() - t0} ms)`);
-  } catch (e) {
-    results.push([name, false]);
-    console.log(`FAIL ${name}: ${e.message}`);
-  }
-}
-
-function expect(cond, message) { if (!cond) throw new Error(message); }
-const shot = (page, name) => page.screenshot({ path: path.join(args.artifacts, `${name}.png`), fullPage: true });
-
+const reader = await Reader.make('main');
+const { work, base } = reader;
+const startServer = (extra) => reader.start(extra);
+const stopServer = () => reader.stop();
+const setupCode = () => reader.setupCode();
+const steps = new Steps();
+const step = (name, body) => steps.step(name, body);
+const expect = (cond, message) => steps.expect(cond, message);
+const shot = (page, name) => steps.shot(page, name);
 let browser;
 try {
   await startServer();
-  browser = await chromium.launch({ executablePath: args.chromium, headless: true, args: ['--no-sandbox'] });
-  let context = await browser.newContext({ viewport: { width: 1280, height: 900 } });
-  let page = await context.newPage();
-  page.on('pageerror', (e) => console.log(`page error: ${e.message}`));
+  let context, page;
+  ({ browser, context, page } = await launchBrowser());
 
   await step('first start asks for the admin password and logs in', async () => {
     await page.goto(base + '/');
@@ -136,6 +60,7 @@ try {
       return hi - lo;
     });
     expect(spread > 50, `the live image has a grey spread of ${spread} only`);
+    expect(await page.isHidden('#live-camera-choice'), 'one camera, yet a camera selector');
     await page.waitForFunction(() => document.getElementById('live-xyz').textContent.includes('mm'), null, { timeout: 10000 });
     await shot(page, '02-live-view');
   });
@@ -337,7 +262,8 @@ try {
     await page.selectOption('#log-level', 'info');
     await page.waitForFunction(() => document.querySelectorAll('#log-table tbody tr').length > 2, null, { timeout: 5000 });
     const reads = await page.textContent('#counters');
-    expect(reads.includes('Read rate'), 'no read statistics');
+    expect(reads.includes('Read rate') && reads.includes('Reader fps'), 'no read statistics');
+    expect(await page.isHidden('#cameras-status-box'), 'one camera, yet a table of cameras');
     // Times in the browser's own time zone, the UTC stamp on hover.
     const time = await page.evaluate(() => { const td = document.querySelector('#log-table tbody tr td'); return [td.textContent, td.title]; });
     expect(/ UTC$/.test(time[1]) && !time[0].includes('UTC') && time[0].length > 8, `the time cell: ${time}`);
@@ -442,7 +368,7 @@ try {
     await page.selectOption('#user-add-role', 'viewer');
     await page.click('#user-add-submit');
     await page.waitForSelector('#users-table tbody tr[data-user="operator"]', { timeout: 5000 });
-    const role = await page.textContent('#users-table tbody tr[data-user="operator"] td:nth-child(2)');
+    const role = await page.inputValue('#user-role-operator');
     expect(role === 'viewer', `operator's role is ${role}`);
     await page.fill('#user-password-operator', 'viewer-pass-2');
     await page.click('#user-password-set-operator');
@@ -514,17 +440,95 @@ try {
     await page.click('#user-delete-operator');
     await page.waitForFunction(() => !document.querySelector('#users-table tbody tr[data-user="operator"]'), null, { timeout: 5000 });
   });
+
+  await step('two cameras: the live view switches to camera 2 (a reload keeps it), the status lists both', async () => {
+    // The same store (the session stays), two simulated cameras.
+    await stopServer();
+    await startServer(['--camera', 'front=sim', '--camera', 'rear=sim']);
+    await page.goto(base + '/#live');
+    await page.waitForSelector('#live-camera-choice:not([hidden])', { timeout: 10000 });
+    const options = await page.$$eval('#live-camera option', (os) => os.map((o) => `${o.value}=${o.textContent}`));
+    expect(options.join(',') === '1=1: front,2=2: rear', `the camera selector: ${options}`);
+    await page.waitForFunction(() => live.meta && live.meta.camera_number === 1 && live.meta.camera_name === 'front', null, { timeout: 10000 });
+    await page.selectOption('#live-camera', '2');
+    await page.waitForFunction(() => live.meta && live.meta.camera_number === 2 && live.meta.camera_name === 'rear' &&
+      document.getElementById('live-camera-name').textContent === '2 rear', null, { timeout: 10000 });
+    // Camera 2's frames keep coming, and no frame of camera 1 among them.
+    const start = await page.evaluate(() => live.frames);
+    const seen = await page.evaluate((n) => new Promise((resolve) => {
+      const cameras = new Set();
+      const t = setInterval(() => {
+        if (live.meta) cameras.add(live.meta.camera_number);
+        if (live.frames >= n + 3) { clearInterval(t); resolve([...cameras]); }
+      }, 20);
+    }), start);
+    expect(seen.length === 1 && seen[0] === 2, `cameras shown after the switch: ${seen}`);
+    await page.waitForFunction(() => document.getElementById('live-payload').textContent === 'DAH-pattern', null, { timeout: 10000 });
+    await shot(page, '10-live-camera-2');
+    await page.reload();
+    await page.waitForFunction(() => live.meta && live.meta.camera_number === 2 && document.getElementById('live-camera').value === '2', null, { timeout: 10000 });
+    // A camera the reader does not run: no WebSocket (400 before the upgrade).
+    const third = await page.evaluate(() => new Promise((resolve) => {
+      const w = new WebSocket(`ws://${location.host}/api/live?camera=3`);
+      w.onopen = () => { w.close(); resolve('opened'); };
+      w.onclose = () => resolve('refused');
+    }));
+    expect(third === 'refused', `a live view of camera 3: ${third}`);
+    await page.goto(base + '/#logs');
+    await page.waitForSelector('#cameras-status tbody tr[data-camera="2"]', { timeout: 5000 });
+    const rows = await page.$$eval('#cameras-status tbody tr', (trs) => trs.map((tr) => [...tr.cells].map((td) => td.textContent)));
+    expect(rows.length === 2 && rows[0][0] === '1: front' && rows[1][0] === '2: rear', `the cameras' rows: ${JSON.stringify(rows)}`);
+    for (const r of rows) {
+      expect(r[2].startsWith('reading') && Number(r[3]) > 0 && /ms$/.test(r[4]) && r[8] === 'none', `a camera's row: ${JSON.stringify(r)}`);
+    }
+    expect(!(await page.textContent('#counters')).includes('Reader fps'), 'camera 1\'s figures are still shown as the reader\'s');
+    await shot(page, '11-status-two-cameras');
+  });
+
+  await step('two cameras: the camera page sets camera 2\'s exposure alone; the calibration page is camera 2\'s', async () => {
+    const settingOf = (k, key) => page.evaluate(async ([k, key]) =>
+      (await (await fetch(`/api/settings?camera=${k}`)).json()).settings.find((x) => x.key === key).value, [k, key]);
+    const front = await settingOf(1, 'camera.exposure_us');
+    await page.goto(base + '/#camera');
+    await page.waitForSelector('#settings-camera-choice:not([hidden])', { timeout: 5000 });
+    // The live view's choice (camera 2, the step before) is this page's too.
+    await page.waitForFunction(() => document.getElementById('settings-camera').value === '2' &&
+      document.getElementById('settings-camera-note').textContent.startsWith('camera 2 (rear)\'s own'), null, { timeout: 5000 });
+    const options = await page.$$eval('#settings-camera option', (os) => os.map((o) => o.textContent));
+    expect(options.join(',') === '1: front,2: rear', `the camera page's selector: ${options}`);
+    await page.selectOption('#settings-camera', '1');
+    await page.waitForFunction(() => document.getElementById('settings-camera-note').textContent.startsWith('camera 1 (front)') &&
+      document.getElementById('set-web-stream_fps'), null, { timeout: 5000 });
+    await page.selectOption('#settings-camera', '2');
+    await page.waitForFunction(() => document.getElementById('settings-camera-note').textContent.startsWith('camera 2 (rear)') &&
+      document.getElementById('set-camera-exposure_us') && !document.getElementById('set-web-stream_fps'), null, { timeout: 5000 });
+    await page.selectOption('#set-camera-exposure_mode', 'manual');
+    await page.fill('#set-camera-exposure_us', '2345');
+    await page.click('#camera-save');
+    await page.waitForFunction(() => /Stored for camera 2 \(rear\)\. Applied now: .*Exposure time/.test(document.getElementById('message').textContent), null, { timeout: 5000 });
+    const rear = await settingOf(2, 'camera.exposure_us');
+    const frontAfter = await settingOf(1, 'camera.exposure_us');
+    expect(rear === 2345 && frontAfter === front && front !== 2345, `camera.exposure_us: camera 2 ${rear}, camera 1 ${frontAfter} (was ${front})`);
+    // Applied to camera 2's capture (manual: the loop keeps it), not to camera 1's.
+    await page.waitForFunction(async () => {
+      const c = (await (await fetch('/api/status')).json()).service.cameras;
+      return c[1].exposure_us === 2345 && c[0].exposure_us !== 2345;
+    }, null, { timeout: 5000, polling: 200 });
+    await shot(page, '12-camera-2-settings');
+    // The calibration page: the same selector and choice; camera 2 has no calibration, camera 1
+    // the wizard's of the steps before.
+    await page.goto(base + '/#calibration');
+    await page.waitForSelector('#calibration-camera-choice:not([hidden])', { timeout: 5000 });
+    await page.waitForFunction(() => document.getElementById('calibration-camera').value === '2' &&
+      document.getElementById('calibrations-heading').textContent === 'Stored calibrations of camera 2 (rear)' &&
+      document.getElementById('wizard-capture').textContent === 'Capture from camera 2 (rear)', null, { timeout: 5000 });
+    expect(await page.$$eval('#calibrations tbody tr', (trs) => trs.length) === 0, 'camera 2 lists calibrations of its own');
+    await shot(page, '13-calibration-camera-2');
+    await page.selectOption('#calibration-camera', '1');
+    await page.waitForFunction(() => [...document.querySelectorAll('#calibrations tbody tr')].some((tr) =>
+      tr.dataset.camera === '1' && tr.textContent.includes('active')), null, { timeout: 5000 });
+  });
 } catch (e) {
-  results.push(['setup', false]);
-  console.log(`FAIL setup: ${e.message}`);
-} finally {
-  if (browser) await browser.close();
-  await stopServer();
-  fs.writeFileSync(path.join(args.artifacts, 'fima-serve.log'), serverLog);
-  fs.rmSync(work, { recursive: true, force: true });
+  steps.failed('setup', e);
 }
-const passed = results.filter(([, ok]) => ok).length;
-const failed = results.length - passed;
-console.log(`screenshots: ${args.artifacts}`);
-console.log(`${passed} passed, ${failed} failed`);
-process.exit(failed === 0 && passed > 0 ? 0 : 1);
+await steps.finish([browser], [reader]);

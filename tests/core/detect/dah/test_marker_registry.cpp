@@ -13,10 +13,7 @@ using detect::MarkerRegistry;
 
 namespace {
 
-IdPair idsOf(const std::string& payload, int k = marker::kDefaultIdCount) {
-    const auto ids = marker::markerIds(payload, k).value();
-    return {ids.top_right, ids.bottom_left};
-}
+using test::idsOf;
 
 } // namespace
 

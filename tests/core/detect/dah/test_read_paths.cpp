@@ -21,6 +21,7 @@
 #include "core/pose/pattern_points.hpp"
 #include "core/pose/pose.hpp"
 #include "core/sim/scene.hpp"
+#include "tests/support/dah_marker.hpp"
 #include "tests/support/id_collisions.hpp"
 #include "tests/support/read_path_eval.hpp"
 #include "tests/support/test_data.hpp"
@@ -41,12 +42,9 @@ marker::Marker buildKind(marker::MarkerKind kind, const std::string& payload, do
     r.size_mm = size_mm;
     return marker::buildMarker(r).value();
 }
-marker::Marker dah(const std::string& payload) { return buildKind(marker::MarkerKind::Dah, payload); }
+using test::dahMarker;
 
-detect::IdPair idsOf(const std::string& payload, int k = kK) {
-    const auto ids = marker::markerIds(payload, k).value();
-    return {ids.top_right, ids.bottom_left};
-}
+using test::idsOf;
 
 // `extra` and 2000 random payloads: a plant's list in which the payloads under test must be found.
 std::shared_ptr<const detect::MarkerRegistry> registryWith(const std::vector<std::string>& extra, int k = kK) {
@@ -153,7 +151,7 @@ TEST(ReadPaths, ABoxedDahDataMatrixAloneReadsAsDmBoxWithItsPose) {
 }
 
 TEST(ReadPaths, ADahPatternWithBothArucosHiddenReadsAsDmBox) {
-    const marker::Marker m = dah("ST-042/DOCK");
+    const marker::Marker m = dahMarker("ST-042/DOCK");
     int read = 0;
     for (std::uint32_t i = 0; i < 10; ++i) {
         const cv::Mat img = render(m, sim::facingPose(200, 20, -10, 36.0 * i), plainScene(i, kBothArucos));
@@ -198,7 +196,7 @@ TEST(ReadPaths, AnUnprefixedBoxedDataMatrixIsNotADahRead) {
 TEST(ReadPaths, AWrongIdCountVetoesTheDmBoxRead) {
     // Printed with K = 2023, read with K = 1000: the ArUco markers in the pattern's cells carry
     // ids the payload does not map to, so the Data Matrix is not taken alone either.
-    const marker::Marker m = dah("ST-042/DOCK");
+    const marker::Marker m = dahMarker("ST-042/DOCK");
     const cv::Mat img = render(m, sim::facingPose(200, 15, 5, 10), plainScene(3));
     auto opt = withPaths(true, nullptr);
     ASSERT_EQ(detect::detect(img, opt).patterns.size(), 1U);
@@ -212,7 +210,7 @@ TEST(ReadPaths, AWrongIdCountVetoesTheDmBoxRead) {
 // ---- ids+registry ----
 
 TEST(ReadPaths, BothIdsOfARegisteredPayloadReadWithTheDataMatricesHidden) {
-    const marker::Marker m = dah("ST-042/DOCK");
+    const marker::Marker m = dahMarker("ST-042/DOCK");
     const auto registry = registryWith({"ST-042/DOCK"}), others = registryWith({});
     ASSERT_EQ(others->find(idsOf("ST-042/DOCK")).match, detect::MarkerRegistry::Match::None);
     int read = 0;
@@ -256,7 +254,7 @@ TEST(ReadPaths, TwoRegisteredPatternsInOneFrameAreNeverMixed) {
         if (b.empty() && ids.bottom_left == want.bottom_left && ids.top_right != want.top_right) b = p;
     }
     const auto registry = registryWith({a, b, mix});
-    const marker::Marker ma = dah(a), mb = dah(b);
+    const marker::Marker ma = dahMarker(a), mb = dahMarker(b);
     const sim::CameraModel cam;
     int frames = 0;
     for (std::uint32_t i = 0; i < 8; ++i) {
@@ -280,7 +278,7 @@ TEST(ReadPaths, TwoRegisteredPatternsInOneFrameAreNeverMixed) {
 }
 
 TEST(ReadPaths, ALoneArucoOfARegisteredPairIsNotARead) {
-    const marker::Marker m = dah("ST-042/DOCK");
+    const marker::Marker m = dahMarker("ST-042/DOCK");
     const auto registry = registryWith({"ST-042/DOCK"});
     for (const char* left_visible : {"aruco_top_right", "aruco_bottom_left"}) {
         std::vector<std::string> covered = kBothBoxes;
@@ -307,7 +305,7 @@ TEST(ReadPaths, ALoneArucoOfARegisteredPairIsNotARead) {
 TEST(ReadPaths, CollidingIdPairsRefuseTheIdsRead) {
     const auto c = test::findIdCollision("ST-", kK);
     ASSERT_TRUE(c) << "no colliding payloads found";
-    const marker::Marker m = dah(c->first);
+    const marker::Marker m = dahMarker(c->first);
     const cv::Mat hidden = render(m, sim::facingPose(220, 15, 5, 30), plainScene(4, kBothBoxes));
     const cv::Mat visible = render(m, sim::facingPose(220, 15, 5, 30), plainScene(4));
     // Positive twin: with only one of the two registered, the ids name it.
@@ -329,7 +327,7 @@ TEST(ReadPaths, CollidingIdPairsRefuseTheIdsRead) {
 }
 
 TEST(ReadPaths, WithEveryPathOnAFullPatternReadsByThePapersRule) {
-    const marker::Marker m = dah("ST-042/DOCK");
+    const marker::Marker m = dahMarker("ST-042/DOCK");
     const auto r = detect::detect(render(m, sim::facingPose(200, 15, 5, 30), plainScene(2)),
                                   withPaths(true, registryWith({"ST-042/DOCK"})));
     ASSERT_EQ(r.patterns.size(), 1U);
