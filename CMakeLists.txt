@@ -55,6 +55,9 @@ if(FIMA_BUILD_BENCH)
 endif()
 if(FIMA_BUILD_FUZZ)
   add_subdirectory(tests/fuzz)
+else()
+  # Not built: the fuzz targets' compile commands, for clang-tidy (tests/fuzz/CMakeLists.txt).
+  add_subdirectory(tests/fuzz EXCLUDE_FROM_ALL)
 endif()
 
 # Generated sources stay out of the unity batches: protoc's .pb.cc files are not written to share
