@@ -94,6 +94,32 @@ std::vector<Frame> makeFrames(cv::Size size, bool with_pattern, int count) {
     return frames;
 }
 
+// Where fima dah's time goes: the median over the frames of each stage's median time
+// (DetectionResult::times), on the same frames as the rows above.
+void printStages(const std::vector<Frame>& frames, detect::Detector& detector, detect::DetectionResult& result,
+                 int repeats) {
+    using T = detect::StageTimes;
+    const std::vector<std::pair<const char*, double T::*>> stages = {
+        {"preprocess", &T::preprocess_ms}, {"contours", &T::contours_ms}, {"refine", &T::refine_ms},
+        {"decode", &T::decode_ms},         {"guided", &T::guided_ms},     {"outline", &T::outline_ms},
+        {"combine", &T::combine_ms}};
+    std::vector<std::vector<double>> per_frame(stages.size());
+    for (const auto& f : frames) {
+        std::vector<std::vector<double>> runs(stages.size());
+        for (int i = 0; i < repeats; ++i) {
+            detector.detect(f.gray, result);
+            for (std::size_t s = 0; s < stages.size(); ++s)
+                runs[s].push_back(result.times.*stages[s].second);
+        }
+        for (std::size_t s = 0; s < stages.size(); ++s)
+            per_frame[s].push_back(medianOf(runs[s]));
+    }
+    std::printf("%-10s %-8s %-24s", "", "", "  fima dah stages, ms:");
+    for (std::size_t s = 0; s < stages.size(); ++s)
+        std::printf(" %s %.3f", stages[s].first, medianOf(per_frame[s]));
+    std::printf(" | candidates: %d ArUco, %d DM (last frame)\n", result.candidates_aruco, result.candidates_dm);
+}
+
 } // namespace
 
 int main(int argc, char** argv) {
@@ -201,6 +227,7 @@ int main(int argc, char** argv) {
                             static_cast<unsigned long long>(medianOf(allocations)),
                             static_cast<unsigned long long>(medianOf(bytes)), found, frames.size());
             }
+            printStages(frames, dah_detector, result, repeats);
         }
     }
     apriltag_detector_destroy(at);

@@ -28,6 +28,7 @@ add_library(fima_core
   detect/detection_json.cpp
   detect/detector.cpp
   detect/image_quality.cpp
+  geometry/line_fit.cpp
   geometry/polygon.cpp
   geometry/warp.cpp
   marker/datamatrix_writer.cpp

@@ -11,6 +11,7 @@
 
 #include "core/detect/contours.hpp"
 #include "core/detect/workspace.hpp"
+#include "core/geometry/line_fit.hpp"
 #include "core/geometry/polygon.hpp"
 
 namespace fima::detect {
@@ -405,7 +406,7 @@ std::optional<Quad> refinePass(const cv::Mat& gray, const Quad& quad, double sea
             points.push_back(base + out * ((crossing - static_cast<float>(half)) * step));
         }
         if (points.size() < 4) return std::nullopt;
-        cv::fitLine(points, lines[i], cv::DIST_HUBER, 0, 0.01, 0.01);
+        lines[i] = geometry::fitLineHuber(points, scratch.weights);
         // Edge points an occluder displaced (a disc across the edge moves the step by up to its
         // size) still pull a Huber fit, the more the nearer the corner: points farther than 1 px
         // and 3 times the median distance from the line are dropped and the line fitted again.
@@ -422,7 +423,7 @@ std::optional<Quad> refinePass(const cv::Mat& gray, const Quad& quad, double sea
             std::remove_if(points.begin(), points.end(), [&](const cv::Point2f& p) { return distanceOf(p) > cut; });
         if (kept != points.end() && kept - points.begin() >= 4) {
             points.erase(kept, points.end());
-            cv::fitLine(points, lines[i], cv::DIST_HUBER, 0, 0.01, 0.01);
+            lines[i] = geometry::fitLineHuber(points, scratch.weights);
         }
     }
     Quad refined;

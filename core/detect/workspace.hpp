@@ -54,6 +54,7 @@ struct FilterScratch {
 struct RefineScratch {
     std::vector<cv::Point2f> points;
     std::vector<float> profile;
+    std::vector<float> weights; // the Huber line fit's
 };
 
 // Stage 5: which detections are bound, and pattern records kept for their strings' capacity.

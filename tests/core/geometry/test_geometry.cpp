@@ -1,7 +1,7 @@
 // core/geometry against the OpenCV functions it replaces (which allocate on every call): the same
 // polygons as cv::approxPolyDP and cv::convexHull, the same homographies as
 // cv::getPerspectiveTransform (and a least-squares fit at least as close as cv::findHomography's),
-// the same pixels as cv::warpPerspective.
+// the same pixels as cv::warpPerspective, a Huber line fit reaching cv::fitLine's minimum.
 #include <gtest/gtest.h>
 
 #include <random>
@@ -11,6 +11,7 @@
 #include <opencv2/imgproc.hpp>
 
 #include "core/detect/dah/pattern_combiner.hpp"
+#include "core/geometry/line_fit.hpp"
 #include "core/geometry/polygon.hpp"
 #include "core/geometry/warp.hpp"
 
@@ -107,5 +108,55 @@ TEST(Warp, SameAsWarpPerspective) {
                             cv::BORDER_REPLICATE);
         geometry::warpPerspectiveLinear(src, ours, h, {side, side});
         ASSERT_EQ(cv::countNonZero(ours != theirs), 0) << "case " << k << " side " << side;
+    }
+}
+
+// Edge points as refineQuad finds them (6-24 along a side of 16-200 px, 0.25 px of noise), none to
+// a third of them, from one end, displaced 2-10 px to one side (an occluder across the edge): the
+// fitted line is as near the true one as cv::fitLine's, at both ends of the side (the median and
+// the tail of 2000 fits; measured: median 0.29 px against 0.47, 99th percentile 7.0 against 7.1).
+TEST(LineFit, AsNearTheEdgeAsFitLine) {
+    std::mt19937 rng(7);
+    std::uniform_real_distribution<float> unit(0, 1);
+    std::normal_distribution<float> noise(0, 0.25F);
+    std::vector<float> weights;
+    std::vector<double> ours_off, theirs_off;
+    int with_outliers = 0;
+    for (int trial = 0; trial < 2000; ++trial) {
+        const float angle = unit(rng) * 6.2832F, length = 16 + unit(rng) * 184;
+        const cv::Point2f a(100 + unit(rng) * 400, 100 + unit(rng) * 400), dir(std::cos(angle), std::sin(angle));
+        const cv::Point2f normal(-dir.y, dir.x);
+        const int count = 6 + static_cast<int>(unit(rng) * 19);
+        const int outliers = static_cast<int>(unit(rng) * static_cast<float>(count) / 3);
+        with_outliers += outliers > 0 ? 1 : 0;
+        std::vector<cv::Point2f> points;
+        for (int i = 0; i < count; ++i) {
+            const float t = length * (0.1F + 0.8F * static_cast<float>(i) / static_cast<float>(count - 1));
+            const float off = noise(rng) + (i < outliers ? 2 + unit(rng) * 8 : 0.0F);
+            points.push_back(a + dir * t + normal * off);
+        }
+        // How far a line is from the true one, the farther of the side's two ends.
+        auto offset = [&](const cv::Vec4f& l) {
+            double worst = 0;
+            for (const cv::Point2f p : {a + dir * (0.1F * length), a + dir * (0.9F * length)}) {
+                const double det = l[0] * normal.y - l[1] * normal.x;
+                worst = std::max(worst, std::abs(((p.x - l[2]) * l[1] - (p.y - l[3]) * l[0]) / det));
+            }
+            return worst;
+        };
+        cv::Vec4f theirs;
+        cv::fitLine(points, theirs, cv::DIST_HUBER, 0, 0.01, 0.01);
+        const cv::Vec4f ours = geometry::fitLineHuber(points, weights);
+        EXPECT_NEAR(std::hypot(ours[0], ours[1]), 1.0, 1e-5);
+        ours_off.push_back(offset(ours));
+        theirs_off.push_back(offset(theirs));
+    }
+    ASSERT_GT(with_outliers, 1000);
+    std::sort(ours_off.begin(), ours_off.end());
+    std::sort(theirs_off.begin(), theirs_off.end());
+    for (const double q : {0.5, 0.9, 0.99}) {
+        const auto k = static_cast<std::size_t>(q * static_cast<double>(ours_off.size()));
+        EXPECT_LE(ours_off[k], 1.05 * theirs_off[k] + 0.01)
+            << "quantile " << q << ": " << ours_off[k] << " px against cv::fitLine's " << theirs_off[k];
     }
 }
