@@ -50,6 +50,11 @@ add_library(fima_core
   sim/scene.cpp
 )
 add_library(fima::core ALIAS fima_core)
+# The detector's pixel loops (pyramid, threshold, border following) at -O3 where the build
+# optimises: GCC's -O2 vectorises a loop only where its count is a known multiple of the vector
+# width (docs/detector.md, "Speed").
+set_source_files_properties(detect/candidates.cpp detect/contours.cpp
+  PROPERTIES COMPILE_OPTIONS "$<$<CONFIG:Release,RelWithDebInfo>:-O3>")
 target_include_directories(fima_core PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(fima_core
   PUBLIC opencv_core opencv_imgproc opencv_calib3d opencv_aruco nlohmann_json::nlohmann_json

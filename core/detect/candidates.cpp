@@ -4,6 +4,8 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdint>
+#include <cstring>
 #include <optional>
 #include <span>
 
@@ -165,11 +167,25 @@ void halve(const cv::Mat& src, cv::Mat& dst) {
         cv::resize(src, dst, dst.size(), 0, 0, cv::INTER_AREA);
         return;
     }
+    // Eight output pixels at a time: 16 source bytes of each row read as eight 16-bit lanes, a
+    // lane's low byte plus its high byte is a pixel pair's sum (GCC's and clang's vector
+    // extensions: SSE2 or NEON, whichever the target has).
+    using U16x8 = std::uint16_t __attribute__((vector_size(16)));
+    using U8x8 = std::uint8_t __attribute__((vector_size(8)));
+    const int wide = dst.cols / 8 * 8;
     for (int y = 0; y < dst.rows; ++y) {
         const uchar* a = src.ptr<uchar>(2 * y);
         const uchar* b = src.ptr<uchar>(2 * y + 1);
         uchar* d = dst.ptr<uchar>(y);
-        for (int x = 0; x < dst.cols; ++x) {
+        for (int x = 0; x < wide; x += 8) {
+            U16x8 va, vb;
+            std::memcpy(&va, a + 2 * x, sizeof va);
+            std::memcpy(&vb, b + 2 * x, sizeof vb);
+            const U16x8 sum = (va & 0xFF) + (va >> 8) + (vb & 0xFF) + (vb >> 8) + 2;
+            const U8x8 out = __builtin_convertvector(sum >> 2, U8x8);
+            std::memcpy(d + x, &out, sizeof out);
+        }
+        for (int x = wide; x < dst.cols; ++x) {
             const auto i = static_cast<std::size_t>(2 * x);
             d[x] = static_cast<uchar>((a[i] + a[i + 1] + b[i] + b[i + 1] + 2) >> 2);
         }
@@ -210,37 +226,45 @@ void binarize(const cv::Mat& level_image, const DetectorOptions& options, cv::Ma
     const int window = std::max(3, options.threshold_window | 1), r = window / 2;
     // cv::adaptiveThreshold (THRESH_BINARY_INV): ink where src - mean <= -floor(C), with the mean
     // rounded to an integer. mean >= t <=> 2 * sum >= area * (2t - 1) (an odd area never rounds
-    // a half), so no division.
+    // a half), so no division: with t = src + floor(C), ink where 2 * sum + bias >= 2 * area * src,
+    // bias = area * (1 - 2 floor(C)).
     const int area = window * window;
-    const int offset = static_cast<int>(std::floor(options.threshold_offset));
+    const int bias = area * (1 - 2 * static_cast<int>(std::floor(options.threshold_offset)));
     auto& cols = scratch.column_sums;
     auto& prefix = scratch.row_prefix;
     cols.assign(static_cast<std::size_t>(w), 0);
     prefix.resize(static_cast<std::size_t>(w + 2 * r + 1));
     auto row = [&](int y) { return level_image.ptr<uchar>(std::clamp(y, 0, h - 1)); };
+    int* const c = cols.data();
+    int* const pre = prefix.data();
     for (int k = -r; k <= r; ++k) {
         const uchar* src = row(k);
         for (int x = 0; x < w; ++x)
-            cols[static_cast<std::size_t>(x)] += src[x];
+            c[x] += src[x];
     }
     for (int y = 0; y < h; ++y) {
-        // Box sums along the row over the column sums, replicated at both ends.
-        prefix[0] = 0;
-        for (int i = 0; i < w + 2 * r; ++i) {
-            prefix[static_cast<std::size_t>(i + 1)] =
-                prefix[static_cast<std::size_t>(i)] + cols[static_cast<std::size_t>(std::clamp(i - r, 0, w - 1))];
-        }
+        // Prefix sums of the column sums, replicated r columns beyond both ends; the loops are
+        // split so that no index is clamped inside them.
+        int sum = 0;
+        pre[0] = 0;
+        int i = 1;
+        for (int k = 0; k < r; ++k, ++i)
+            pre[i] = sum += c[0];
+        for (int x = 0; x < w; ++x, ++i)
+            pre[i] = sum += c[x];
+        for (int k = 0; k < r; ++k, ++i)
+            pre[i] = sum += c[w - 1];
+        // The box sum of x is pre[x + 2r + 1] - pre[x] (straight loops the compiler vectorises).
         const uchar* src = level_image.ptr<uchar>(y);
         uchar* dst = binary.ptr<uchar>(y);
-        for (int x = 0; x < w; ++x) {
-            const int sum = prefix[static_cast<std::size_t>(x + 2 * r + 1)] - prefix[static_cast<std::size_t>(x)];
-            dst[x] = 2 * sum >= area * (2 * (src[x] + offset) - 1) ? 255 : 0;
-        }
+        const int* hi = pre + 2 * r + 1;
+        for (int x = 0; x < w; ++x)
+            dst[x] = 2 * (hi[x] - pre[x]) + bias >= 2 * area * src[x] ? 255 : 0;
         if (y + 1 < h) {
             const uchar* add = row(y + 1 + r);
             const uchar* sub = row(y - r);
             for (int x = 0; x < w; ++x)
-                cols[static_cast<std::size_t>(x)] += add[x] - sub[x];
+                c[x] += add[x] - sub[x];
         }
     }
 }

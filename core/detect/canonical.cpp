@@ -6,7 +6,7 @@
 namespace fima::detect {
 
 void warpToCanonical(const ImagePyramid& pyramid, const Quad& quad, int side, double inset, double min_px_per_side,
-                     CanonicalView& view) {
+                     CanonicalView& view, geometry::WarpCells cells) {
     const double quad_side = geometry::quadMeanSide(quad);
     int level = 0;
     while (level + 1 < static_cast<int>(pyramid.levels.size()) &&
@@ -24,7 +24,8 @@ void warpToCanonical(const ImagePyramid& pyramid, const Quad& quad, int side, do
     const cv::Matx33d h = geometry::perspectiveTransform(dst, src);
     view.level = level;
     view.inset = inset;
-    geometry::warpPerspectiveLinear(pyramid.levels[static_cast<std::size_t>(level)], view.image, h, {side, side});
+    geometry::warpPerspectiveLinear(pyramid.levels[static_cast<std::size_t>(level)], view.image, h, {side, side},
+                                    cells);
 }
 
 } // namespace fima::detect

@@ -6,6 +6,7 @@
 #include <opencv2/core.hpp>
 
 #include "core/detect/candidates.hpp"
+#include "core/geometry/warp.hpp"
 
 namespace fima::detect {
 
@@ -18,8 +19,9 @@ struct CanonicalView {
 
 // Stage 3: warps `quad` (full-resolution px) to a square of `side` px whose border lies `inset`
 // px outside the quad, sampling the coarsest pyramid level that still has at least
-// `min_px_per_side` px across the quad. `view.image` is reused.
+// `min_px_per_side` px across the quad. `view.image` is reused; with `cells`, only those pixels
+// are sampled (geometry::WarpCells).
 void warpToCanonical(const ImagePyramid& pyramid, const Quad& quad, int side, double inset, double min_px_per_side,
-                     CanonicalView& view);
+                     CanonicalView& view, geometry::WarpCells cells = {});
 
 } // namespace fima::detect

@@ -1,7 +1,9 @@
 #include "core/detect/contours.hpp"
 
 #include <array>
+#include <cstdint>
 #include <cstdlib>
+#include <cstring>
 
 namespace fima::detect {
 namespace {
@@ -81,6 +83,26 @@ void followBorder(std::vector<int>& lab, int stride, int start, bool hole, int l
     }
 }
 
+// The first x in [x, end) where row[x] != value, or end: eight labels at a time (GCC's and
+// clang's vector extensions: SSE2 or NEON), as most of a binary image is long runs.
+int nextDifferent(const int* row, int x, int end, int value) {
+    using I32x4 = std::int32_t __attribute__((vector_size(16)));
+    const I32x4 v = I32x4{} + value;
+    while (x + 8 <= end) {
+        I32x4 a, b;
+        std::memcpy(&a, row + x, sizeof a);
+        std::memcpy(&b, row + x + 4, sizeof b);
+        const I32x4 differs = (a != v) | (b != v);
+        std::array<std::uint64_t, 2> any{};
+        std::memcpy(any.data(), &differs, sizeof differs);
+        if ((any[0] | any[1]) != 0) break;
+        x += 8;
+    }
+    while (x < end && row[x] == value)
+        ++x;
+    return x;
+}
+
 } // namespace
 
 void findContourTree(const cv::Mat& binary, ContourTree& tree) {
@@ -106,9 +128,10 @@ void findContourTree(const cv::Mat& binary, ContourTree& tree) {
         int lnbd = row; // column 0: the frame
         int prev = 0;
         for (int x = 1; x <= w; ++x) {
+            x = nextDifferent(lab.data() + row, x, w + 1, prev); // lab[row + x - 1] == prev
+            if (x > w) break;
             const int at = row + x;
             const int p = lab[static_cast<std::size_t>(at)];
-            if (p == prev) continue;
             const bool outer = prev == 0 && p == 1;
             const bool hole = !outer && p == 0 && prev >= 1;
             if (!outer && !hole) {

@@ -26,12 +26,18 @@ cv::Matx33d perspectiveTransform(const std::array<cv::Point2f, 4>& from, const s
     return {h(0), h(1), h(2), h(3), h(4), h(5), h(6), h(7), 1.0};
 }
 
-void warpPerspectiveLinear(const cv::Mat& src, cv::Mat& dst, const cv::Matx33d& to_src, cv::Size size) {
+void warpPerspectiveLinear(const cv::Mat& src, cv::Mat& dst, const cv::Matx33d& to_src, cv::Size size,
+                           WarpCells cells) {
     CV_Assert(src.type() == CV_8UC1 && !src.empty());
     dst.create(size, CV_8UC1);
     constexpr int kBits = 5, kTab = 1 << kBits; // INTER_BITS: 1/32 px
     constexpr int kBlock = 32;
     const double* m = to_src.val;
+    CV_Assert(cells.period >= 1 && cells.from >= 0 && cells.from < cells.to && cells.to <= cells.period);
+    const auto wanted = [&](int v) {
+        const int r = v % cells.period;
+        return r >= cells.from && r < cells.to;
+    };
     const int w = src.cols, h = src.rows;
     // OpenCV's blocks: their origin enters the floating-point sums.
     int bh = std::min(kBlock / 2, size.height);
@@ -41,11 +47,13 @@ void warpPerspectiveLinear(const cv::Mat& src, cv::Mat& dst, const cv::Matx33d& 
         for (int x = 0; x < size.width; x += bw) {
             const int rows = std::min(bh, size.height - y), cols = std::min(bw, size.width - x);
             for (int y1 = 0; y1 < rows; ++y1) {
+                if (!wanted(y + y1)) continue;
                 uchar* out = dst.ptr<uchar>(y + y1) + x;
                 const double x0 = m[0] * x + m[1] * (y + y1) + m[2];
                 const double yy0 = m[3] * x + m[4] * (y + y1) + m[5];
                 const double w0 = m[6] * x + m[7] * (y + y1) + m[8];
                 for (int x1 = 0; x1 < cols; ++x1) {
+                    if (!wanted(x + x1)) continue;
                     double wd = w0 + m[6] * x1;
                     wd = wd != 0 ? kTab / wd : 0;
                     const double fx = std::max(static_cast<double>(INT_MIN),

@@ -18,11 +18,17 @@ double median(float* first, float* last) {
     return *mid;
 }
 
-// Mean of a cell's central half in a canonical image with `px` px per cell.
+// Mean of a cell's central half in a canonical image with `px` px per cell (cv::mean's value:
+// the sum over the count, in double).
 float cellMean(const cv::Mat& canon, int row, int col, int px) {
     const int q = px / 4;
-    const cv::Rect r(col * px + q, row * px + q, px - 2 * q, px - 2 * q);
-    return static_cast<float>(cv::mean(canon(r))[0]);
+    int sum = 0;
+    for (int y = row * px + q; y < (row + 1) * px - q; ++y) {
+        const uchar* p = canon.ptr<uchar>(y);
+        for (int x = col * px + q; x < (col + 1) * px - q; ++x)
+            sum += p[x];
+    }
+    return static_cast<float>(static_cast<double>(sum) / ((px - 2 * q) * (px - 2 * q)));
 }
 
 } // namespace
@@ -33,7 +39,8 @@ std::optional<ArucoDetection> decodeAruco(const ImagePyramid& pyramid, const Qua
     const int bits = dict.bits(), cells = bits + 2, px = 8;
     // One white ring cell around the marker.
     CanonicalView& view = scratch.view;
-    warpToCanonical(pyramid, quad, (cells + 2) * px, px, cells * 4.0, view);
+    // Only the cells' central halves, which cellMean reads, are sampled.
+    warpToCanonical(pyramid, quad, (cells + 2) * px, px, cells * 4.0, view, {px, px / 4, px - px / 4});
     std::array<float, 64> border{}, ring{}, data{};
     std::size_t n_border = 0, n_ring = 0;
     for (int r = 0; r < cells + 2; ++r) {

@@ -108,6 +108,17 @@ TEST(Warp, SameAsWarpPerspective) {
                             cv::BORDER_REPLICATE);
         geometry::warpPerspectiveLinear(src, ours, h, {side, side});
         ASSERT_EQ(cv::countNonZero(ours != theirs), 0) << "case " << k << " side " << side;
+        // Only the cells' middles: those pixels the same, the others as they were.
+        const geometry::WarpCells cells{8, 2, 6};
+        cv::Mat part(side, side, CV_8UC1, cv::Scalar(7));
+        geometry::warpPerspectiveLinear(src, part, h, {side, side}, cells);
+        for (int y = 0; y < side; ++y) {
+            for (int x = 0; x < side; ++x) {
+                const bool wanted = x % 8 >= 2 && x % 8 < 6 && y % 8 >= 2 && y % 8 < 6;
+                ASSERT_EQ(part.at<uchar>(y, x), wanted ? theirs.at<uchar>(y, x) : 7)
+                    << "case " << k << " at " << x << "," << y;
+            }
+        }
     }
 }
 
