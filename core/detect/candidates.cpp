@@ -375,6 +375,34 @@ void filterContours(const std::vector<ContourTree>& trees, const std::vector<int
 
 namespace {
 
+// profile[k + half] = the bilinear grey value at base + k * step, k in [-half, half]; where the
+// whole segment lies inside the image (both ends: it is straight), without the clamping of
+// geometry::bilinearAt, in float (the same values within 1e-4 grey levels).
+void sampleProfile(const cv::Mat& gray, cv::Point2f base, cv::Point2f step, int half, float* profile) {
+    const cv::Point2f first = base - step * static_cast<float>(half), last = base + step * static_cast<float>(half);
+    const float max_x = static_cast<float>(gray.cols) - 1.001F, max_y = static_cast<float>(gray.rows) - 1.001F;
+    const auto inside = [&](cv::Point2f p) { return p.x >= 0 && p.y >= 0 && p.x <= max_x && p.y <= max_y; };
+    if (!inside(first) || !inside(last)) {
+        for (int k = -half; k <= half; ++k) {
+            const cv::Point2f p = base + step * static_cast<float>(k);
+            profile[k + half] = geometry::bilinearAt(gray, p.x, p.y);
+        }
+        return;
+    }
+    const uchar* data = gray.data;
+    const auto row_step = static_cast<std::ptrdiff_t>(gray.step);
+    for (int k = 0; k <= 2 * half; ++k) {
+        const float x = first.x + step.x * static_cast<float>(k), y = first.y + step.y * static_cast<float>(k);
+        const int x0 = static_cast<int>(x), y0 = static_cast<int>(y);
+        const float fx = x - static_cast<float>(x0), fy = y - static_cast<float>(y0);
+        const uchar* r0 = data + y0 * row_step + x0;
+        const uchar* r1 = r0 + row_step;
+        const float top = static_cast<float>(r0[0]) + (static_cast<float>(r0[1]) - static_cast<float>(r0[0])) * fx;
+        const float bottom = static_cast<float>(r1[0]) + (static_cast<float>(r1[1]) - static_cast<float>(r1[0])) * fx;
+        profile[k] = top + (bottom - top) * fy;
+    }
+}
+
 // One pass of refineQuad: each side's edge searched within `search_px` of where `quad` puts it.
 // Nothing where a side has too few edge points or two sides do not cross near a corner.
 std::optional<Quad> refinePass(const cv::Mat& gray, const Quad& quad, double search_px, RefineScratch& scratch) {
@@ -398,10 +426,7 @@ std::optional<Quad> refinePass(const cv::Mat& gray, const Quad& quad, double sea
         for (int s = 0; s < samples; ++s) {
             const float t = 0.1F + 0.8F * static_cast<float>(s) / static_cast<float>(samples - 1);
             const cv::Point2f base = a + d * t;
-            for (int k = -half; k <= half; ++k) {
-                const cv::Point2f p = base + out * (static_cast<float>(k) * step);
-                profile[static_cast<std::size_t>(k + half)] = geometry::bilinearAt(gray, p.x, p.y);
-            }
+            sampleProfile(gray, base, out * step, half, profile.data());
             // Strongest dark-to-light step going outward.
             int best = -1;
             float best_grad = 4.0F; // grey levels per half pixel: below this there is no edge

@@ -1,6 +1,7 @@
 #include "core/detect/contours.hpp"
 
 #include <array>
+#include <bit>
 #include <cstdint>
 #include <cstdlib>
 #include <cstring>
@@ -83,24 +84,35 @@ void followBorder(std::vector<int>& lab, int stride, int start, bool hole, int l
     }
 }
 
-// The first x in [x, end) where row[x] != value, or end: eight labels at a time (GCC's and
-// clang's vector extensions: SSE2 or NEON), as most of a binary image is long runs.
-int nextDifferent(const int* row, int x, int end, int value) {
-    using I32x4 = std::int32_t __attribute__((vector_size(16)));
-    const I32x4 v = I32x4{} + value;
-    while (x + 8 <= end) {
-        I32x4 a, b;
-        std::memcpy(&a, row + x, sizeof a);
-        std::memcpy(&b, row + x + 4, sizeof b);
-        const I32x4 differs = (a != v) | (b != v);
-        std::array<std::uint64_t, 2> any{};
-        std::memcpy(any.data(), &differs, sizeof differs);
-        if ((any[0] | any[1]) != 0) break;
-        x += 8;
+// The high bit of each byte of `v` that is not zero.
+constexpr std::uint64_t nonZeroBytes(std::uint64_t v) {
+    constexpr std::uint64_t low7 = 0x7F7F7F7F7F7F7F7FULL;
+    return (((v & low7) + low7) | v) & ~low7;
+}
+
+// The first x in [x, w) where the binary row turns from background to foreground or back
+// (bin[x] != 0 and bin[x - 1] != 0 differ; left of the row is background), or w: eight pixels
+// at a time.
+int nextTransition(const uchar* bin, int x, int w) {
+    if (x == 0) {
+        if (w > 0 && bin[0] != 0) return 0;
+        x = 1;
     }
-    while (x < end && row[x] == value)
-        ++x;
-    return x;
+    for (; x + 8 <= w; x += 8) {
+        std::uint64_t here = 0, left = 0;
+        std::memcpy(&here, bin + x, sizeof here);
+        std::memcpy(&left, bin + x - 1, sizeof left);
+        const std::uint64_t differ = nonZeroBytes(here) ^ nonZeroBytes(left);
+        if (differ != 0) {
+            const int byte = std::endian::native == std::endian::little ? std::countr_zero(differ) / 8
+                                                                        : std::countl_zero(differ) / 8;
+            return x + byte;
+        }
+    }
+    for (; x < w; ++x) {
+        if ((bin[x] != 0) != (bin[x - 1] != 0)) return x;
+    }
+    return w;
 }
 
 } // namespace
@@ -122,25 +134,39 @@ void findContourTree(const cv::Mat& binary, ContourTree& tree) {
     tree.traced_first.clear();
     tree.traced_count.clear();
 
-    // Raster scan (Suzuki's step 1); `lnbd` is where the last border met on this row lies.
+    // Raster scan (Suzuki's step 1). A border starts only where the binary row turns (background
+    // to an unlabelled foreground pixel: an outer border; a foreground pixel not yet left as
+    // background on its east, to background: a hole), so the scan jumps from turn to turn. The
+    // border last met on the row (Suzuki's LNBD) is then the foreground run's end before a
+    // background run, or, for a hole that starts at a run's end, the nearest labelled pixel of
+    // that run (its first pixel always is: it met background on its west).
     for (int y = 1; y <= h; ++y) {
         const int row = y * stride;
-        int lnbd = row; // column 0: the frame
-        int prev = 0;
-        for (int x = 1; x <= w; ++x) {
-            x = nextDifferent(lab.data() + row, x, w + 1, prev); // lab[row + x - 1] == prev
-            if (x > w) break;
-            const int at = row + x;
+        const uchar* bin = binary.ptr<uchar>(y - 1);
+        int run_end = row;   // the last foreground run's end (column 0: the frame)
+        int run_begin = row; // the current foreground run's first pixel
+        for (int bx = nextTransition(bin, 0, w); bx < w; bx = nextTransition(bin, bx + 1, w)) {
+            const int at = row + bx + 1;
             const int p = lab[static_cast<std::size_t>(at)];
-            const bool outer = prev == 0 && p == 1;
-            const bool hole = !outer && p == 0 && prev >= 1;
-            if (!outer && !hole) {
-                prev = p;
-                if (p != 0 && p != 1) lnbd = at;
-                continue;
+            const int left = lab[static_cast<std::size_t>(at - 1)];
+            int start = 0, lnbd = 0;
+            bool hole = false;
+            if (p != 0) { // into a foreground run
+                run_begin = at;
+                if (p != 1) continue; // its border is traced already
+                start = at;
+                lnbd = run_end;
+            } else { // out of one into background
+                run_end = at - 1;
+                if (left < 1) continue; // its east was examined as background already
+                hole = true;
+                start = at - 1;
+                lnbd = start;
+                if (left == 1) {
+                    while (lnbd > run_begin && std::abs(lab[static_cast<std::size_t>(lnbd)]) < 2)
+                        --lnbd;
+                }
             }
-            const int start = hole ? at - 1 : at;
-            if (hole && prev >= 2) lnbd = start;
             // Step 2: the parent from the border last met (Suzuki's Table 1; the frame is a hole).
             int parent = -1;
             if (lnbd % stride != 0) {
@@ -154,8 +180,6 @@ void findContourTree(const cv::Mat& binary, ContourTree& tree) {
             tree.traced_first.push_back(static_cast<int>(tree.points.size()));
             followBorder(lab, stride, start, hole, labelOf(id), tree.points);
             tree.traced_count.push_back(static_cast<int>(tree.points.size()) - tree.traced_first.back());
-            lnbd = start;
-            prev = lab[static_cast<std::size_t>(at)];
         }
     }
 

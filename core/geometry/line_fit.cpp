@@ -25,8 +25,22 @@ cv::Vec4d weightedLine(std::span<const cv::Point2f> points, const std::vector<fl
         sxy += w[i] * dx * dy;
         syy += w[i] * dy * dy;
     }
-    const double angle = 0.5 * std::atan2(2 * sxy, sxx - syy);
-    return {std::cos(angle), std::sin(angle), cx, cy};
+    // The eigenvector of the larger eigenvalue, from whichever of its two forms is the longer
+    // (the angle atan2(2 sxy, sxx - syy) / 2, without the trigonometry), pointing to +x.
+    const double half_gap = 0.5 * (sxx - syy);
+    const double larger = 0.5 * (sxx + syy) + std::sqrt(half_gap * half_gap + sxy * sxy);
+    double vx = larger - syy, vy = sxy;
+    if (std::abs(vx) + std::abs(vy) < std::abs(sxy) + std::abs(larger - sxx)) {
+        vx = sxy;
+        vy = larger - sxx;
+    }
+    const double norm = std::hypot(vx, vy);
+    if (norm == 0) return {1, 0, cx, cy}; // every point the same
+    if (vx < 0 || (vx == 0 && vy < 0)) {
+        vx = -vx;
+        vy = -vy;
+    }
+    return {vx / norm, vy / norm, cx, cy};
 }
 
 double distance(const cv::Point2f& p, const cv::Vec4d& line) {
