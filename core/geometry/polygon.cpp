@@ -13,6 +13,52 @@ void reserveFor(Vector& v, std::size_t n) {
     if (v.capacity() < n) v.reserve(2 * n + 64);
 }
 
+// scratch.sorted: the indices of `points` ordered by x, then y, then index. Short lists by
+// comparison; longer ones by two stable counting sorts, by y and then by x, over the points'
+// bounding box (a contour's points span a few hundred pixels at most, so the counts are short).
+void sortByXThenY(std::span<const cv::Point> points, HullScratch& scratch) {
+    const int n = static_cast<int>(points.size());
+    auto& sorted = scratch.sorted;
+    sorted.resize(static_cast<std::size_t>(n));
+    for (int i = 0; i < n; ++i)
+        sorted[static_cast<std::size_t>(i)] = i;
+    int min_x = points[0].x, max_x = min_x, min_y = points[0].y, max_y = min_y;
+    for (const cv::Point& p : points) {
+        min_x = std::min(min_x, p.x);
+        max_x = std::max(max_x, p.x);
+        min_y = std::min(min_y, p.y);
+        max_y = std::max(max_y, p.y);
+    }
+    const auto span_x = static_cast<std::int64_t>(max_x) - min_x, span_y = static_cast<std::int64_t>(max_y) - min_y;
+    if (n < 64 || span_x > 4 * static_cast<std::int64_t>(n) || span_y > 4 * static_cast<std::int64_t>(n)) {
+        std::sort(sorted.begin(), sorted.end(), [&](int a, int b) {
+            const cv::Point pa = points[static_cast<std::size_t>(a)], pb = points[static_cast<std::size_t>(b)];
+            if (pa.x != pb.x) return pa.x < pb.x;
+            if (pa.y != pb.y) return pa.y < pb.y;
+            return a < b;
+        });
+        return;
+    }
+    auto& counts = scratch.counts;
+    auto& by_y = scratch.by_y;
+    reserveFor(by_y, points.size());
+    by_y.resize(static_cast<std::size_t>(n));
+    // One stable counting pass: `to` is `from` ordered by key(point) in [0, span], ties kept.
+    const auto pass = [&](const std::vector<int>& from, std::vector<int>& to, std::int64_t span, auto key) {
+        reserveFor(counts, static_cast<std::size_t>(span) + 2);
+        counts.assign(static_cast<std::size_t>(span) + 2, 0);
+        for (const int i : from)
+            ++counts[static_cast<std::size_t>(key(points[static_cast<std::size_t>(i)])) + 1];
+        for (std::size_t k = 1; k < counts.size(); ++k)
+            counts[k] += counts[k - 1];
+        for (const int i : from)
+            to[static_cast<std::size_t>(counts[static_cast<std::size_t>(key(points[static_cast<std::size_t>(i)]))]++)] =
+                i;
+    };
+    pass(sorted, by_y, span_y, [&](const cv::Point& p) { return p.y - min_y; });
+    pass(by_y, sorted, span_x, [&](const cv::Point& p) { return p.x - min_x; });
+}
+
 } // namespace
 
 void approxClosedPolygon(std::span<const cv::Point> curve, double epsilon, std::vector<cv::Point>& out,
@@ -178,15 +224,7 @@ void convexHullOf(std::span<const cv::Point> points, std::vector<cv::Point>& out
     reserveFor(hull, points.size());
     reserveFor(out, points.size());
     reserveFor(scratch.stack, 2 * points.size() + 8);
-    sorted.resize(static_cast<std::size_t>(n));
-    for (int i = 0; i < n; ++i)
-        sorted[static_cast<std::size_t>(i)] = i;
-    std::sort(sorted.begin(), sorted.end(), [&](int a, int b) {
-        const cv::Point pa = points[static_cast<std::size_t>(a)], pb = points[static_cast<std::size_t>(b)];
-        if (pa.x != pb.x) return pa.x < pb.x;
-        if (pa.y != pb.y) return pa.y < pb.y;
-        return a < b;
-    });
+    sortByXThenY(points, scratch);
     auto pt = [&](int i) { return points[static_cast<std::size_t>(sorted[static_cast<std::size_t>(i)])]; };
     int min_y = 0, max_y = 0;
     for (int i = 1; i < n; ++i) {

@@ -21,6 +21,7 @@ void approxClosedPolygon(std::span<const cv::Point> curve, double epsilon, std::
 // Scratch of `convexHullOf`.
 struct HullScratch {
     std::vector<int> sorted, stack, hull;
+    std::vector<int> counts, by_y; // the counting sorts'
 };
 
 // The convex hull (Sklansky's scan over the points sorted by x, as OpenCV does it), in OpenCV's
