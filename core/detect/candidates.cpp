@@ -242,29 +242,63 @@ void binarize(const cv::Mat& level_image, const DetectorOptions& options, cv::Ma
         for (int x = 0; x < w; ++x)
             c[x] += src[x];
     }
-    for (int y = 0; y < h; ++y) {
-        // Prefix sums of the column sums, replicated r columns beyond both ends; the loops are
-        // split so that no index is clamped inside them.
-        int sum = 0;
-        pre[0] = 0;
-        int i = 1;
-        for (int k = 0; k < r; ++k, ++i)
-            pre[i] = sum += c[0];
-        for (int x = 0; x < w; ++x, ++i)
-            pre[i] = sum += c[x];
-        for (int k = 0; k < r; ++k, ++i)
-            pre[i] = sum += c[w - 1];
-        // The box sum of x is pre[x + 2r + 1] - pre[x] (straight loops the compiler vectorises).
+    // Two rows at a time: the prefix sums of row y's column sums and of row y + 1's (row y's
+    // plus the row entering the window, minus the one leaving it) in one loop, two independent
+    // running sums, so the second costs the processor little beyond the first.
+    auto& next = scratch.next_column_sums;
+    auto& next_prefix = scratch.next_row_prefix;
+    next.resize(static_cast<std::size_t>(w));
+    next_prefix.resize(prefix.size());
+    int* const c1 = next.data();
+    int* const pre1 = next_prefix.data();
+    const auto compare = [&](int y, const int* p) {
+        // The box sum of x is p[x + 2r + 1] - p[x] (a straight loop the compiler vectorises).
         const uchar* src = level_image.ptr<uchar>(y);
         uchar* dst = binary.ptr<uchar>(y);
-        const int* hi = pre + 2 * r + 1;
+        const int* hi = p + 2 * r + 1;
         for (int x = 0; x < w; ++x)
-            dst[x] = 2 * (hi[x] - pre[x]) + bias >= 2 * area * src[x] ? 255 : 0;
-        if (y + 1 < h) {
-            const uchar* add = row(y + 1 + r);
-            const uchar* sub = row(y - r);
+            dst[x] = 2 * (hi[x] - p[x]) + bias >= 2 * area * src[x] ? 255 : 0;
+    };
+    for (int y = 0; y < h; y += 2) {
+        const bool pair = y + 1 < h;
+        // Row y + 1's column sums; the prefix sums replicated r columns beyond both ends, in
+        // loops split so that no index is clamped inside them.
+        const uchar* add = row(y + 1 + r);
+        const uchar* sub = row(y - r);
+        int s0 = 0, s1 = 0;
+        pre[0] = pre1[0] = 0;
+        int i = 1;
+        if (pair) {
             for (int x = 0; x < w; ++x)
-                c[x] += add[x] - sub[x];
+                c1[x] = c[x] + add[x] - sub[x];
+            for (int k = 0; k < r; ++k, ++i) {
+                pre[i] = s0 += c[0];
+                pre1[i] = s1 += c1[0];
+            }
+            for (int x = 0; x < w; ++x, ++i) {
+                pre[i] = s0 += c[x];
+                pre1[i] = s1 += c1[x];
+            }
+            for (int k = 0; k < r; ++k, ++i) {
+                pre[i] = s0 += c[w - 1];
+                pre1[i] = s1 += c1[w - 1];
+            }
+            compare(y, pre);
+            compare(y + 1, pre1);
+            if (y + 2 < h) {
+                const uchar* add2 = row(y + 2 + r);
+                const uchar* sub2 = row(y + 1 - r);
+                for (int x = 0; x < w; ++x)
+                    c[x] = c1[x] + add2[x] - sub2[x];
+            }
+        } else {
+            for (int k = 0; k < r; ++k, ++i)
+                pre[i] = s0 += c[0];
+            for (int x = 0; x < w; ++x, ++i)
+                pre[i] = s0 += c[x];
+            for (int k = 0; k < r; ++k, ++i)
+                pre[i] = s0 += c[w - 1];
+            compare(y, pre);
         }
     }
 }

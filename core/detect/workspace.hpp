@@ -23,6 +23,7 @@ namespace fima::detect {
 // Stage 1: the adaptive threshold's running column sums and row prefix sums.
 struct ThresholdScratch {
     std::vector<int> column_sums, row_prefix;
+    std::vector<int> next_column_sums, next_row_prefix; // the second row of each pair
 };
 
 // Stage 2: one contour's polygon work, and the filter's lists.

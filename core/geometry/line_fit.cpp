@@ -93,7 +93,7 @@ cv::Vec4f fitLineHuber(std::span<const cv::Point2f> points, std::vector<float>& 
             const double cross = std::abs(next[0] * line[1] - next[1] * line[0]);
             const double shift = std::abs((next[2] - line[2]) * line[1] - (next[3] - line[3]) * line[0]);
             line = next;
-            if (cross < 1e-4 && shift < 1e-3) {
+            if (cross < 1e-3 && shift < 1e-2) {
                 const double last = sumOfDistances(points, line);
                 if (last < best_sum) {
                     best_sum = last;

@@ -13,7 +13,7 @@ namespace fima::geometry {
 // A line through edge points as cv::fitLine(DIST_HUBER, param 0) finds it, deterministically and
 // in a sixth of its time or less (1-3.5 us against 21-23 us for 6-24 points): from least-squares
 // starts, rounds of total least squares reweighted by the Huber function of each point's distance
-// (constant 1.345 px) until the line moves less than 1e-3 px and 1e-4 rad (at most 50 rounds),
+// (constant 1.345 px) until the line moves less than 0.01 px and 1e-3 rad (at most 50 rounds),
 // the answer the line of the smallest sum of distances seen (cv::fitLine's choice among its
 // rounds). cv::fitLine starts from 20 random subsets of 10 points (all of them, up to 10); this
 // starts from all the points and, beyond 10, from two thirds of them at either end and in the
