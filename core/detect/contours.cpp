@@ -1,5 +1,6 @@
 #include "core/detect/contours.hpp"
 
+#include <algorithm>
 #include <array>
 #include <bit>
 #include <cstdint>
@@ -121,12 +122,18 @@ void findContourTree(const cv::Mat& binary, ContourTree& tree) {
     CV_Assert(binary.type() == CV_8UC1);
     const int w = binary.cols, h = binary.rows, stride = w + 2;
     auto& lab = tree.labels;
-    lab.assign(static_cast<std::size_t>(stride) * static_cast<std::size_t>(h + 2), 0);
+    // Every label written once: the zero frame and each row (resize keeps the old values, which
+    // are all overwritten).
+    lab.resize(static_cast<std::size_t>(stride) * static_cast<std::size_t>(h + 2));
+    std::fill_n(lab.begin(), stride, 0);
+    std::fill_n(lab.end() - stride, stride, 0);
     for (int y = 0; y < h; ++y) {
         const uchar* src = binary.ptr<uchar>(y);
-        int* dst = lab.data() + static_cast<std::size_t>(y + 1) * static_cast<std::size_t>(stride) + 1;
+        int* dst = lab.data() + static_cast<std::size_t>(y + 1) * static_cast<std::size_t>(stride);
+        dst[0] = 0;
+        dst[w + 1] = 0;
         for (int x = 0; x < w; ++x)
-            dst[x] = src[x] != 0 ? 1 : 0;
+            dst[x + 1] = src[x] != 0 ? 1 : 0;
     }
     tree.points.clear();
     tree.parent.clear();
