@@ -52,8 +52,9 @@ void warpPerspectiveLinear(const cv::Mat& src, cv::Mat& dst, const cv::Matx33d& 
                 const double x0 = m[0] * x + m[1] * (y + y1) + m[2];
                 const double yy0 = m[3] * x + m[4] * (y + y1) + m[5];
                 const double w0 = m[6] * x + m[7] * (y + y1) + m[8];
-                for (int x1 = 0; x1 < cols; ++x1) {
-                    if (!wanted(x + x1)) continue;
+                int phase = x % cells.period; // (x + x1) % period, kept without a division per pixel
+                for (int x1 = 0; x1 < cols; ++x1, phase = phase + 1 == cells.period ? 0 : phase + 1) {
+                    if (phase < cells.from || phase >= cells.to) continue;
                     double wd = w0 + m[6] * x1;
                     wd = wd != 0 ? kTab / wd : 0;
                     const double fx = std::max(static_cast<double>(INT_MIN),
