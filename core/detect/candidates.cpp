@@ -179,8 +179,9 @@ void halve(const cv::Mat& src, cv::Mat& dst) {
         uchar* d = dst.ptr<uchar>(y);
         for (int x = 0; x < wide; x += 8) {
             U16x8 va, vb;
-            std::memcpy(&va, a + 2 * x, sizeof va);
-            std::memcpy(&vb, b + 2 * x, sizeof vb);
+            const auto i = static_cast<std::ptrdiff_t>(2) * x;
+            std::memcpy(&va, a + i, sizeof va);
+            std::memcpy(&vb, b + i, sizeof vb);
             const U16x8 sum = (va & 0xFF) + (va >> 8) + (vb & 0xFF) + (vb >> 8) + 2;
             const U8x8 out = __builtin_convertvector(sum >> 2, U8x8);
             std::memcpy(d + x, &out, sizeof out);
@@ -255,7 +256,7 @@ void binarize(const cv::Mat& level_image, const DetectorOptions& options, cv::Ma
         // The box sum of x is p[x + 2r + 1] - p[x] (a straight loop the compiler vectorises).
         const uchar* src = level_image.ptr<uchar>(y);
         uchar* dst = binary.ptr<uchar>(y);
-        const int* hi = p + 2 * r + 1;
+        const int* hi = p + (static_cast<std::ptrdiff_t>(2) * r + 1);
         for (int x = 0; x < w; ++x)
             dst[x] = 2 * (hi[x] - p[x]) + bias >= 2 * area * src[x] ? 255 : 0;
     };
