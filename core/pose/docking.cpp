@@ -10,7 +10,6 @@
 namespace fima::pose {
 namespace {
 
-constexpr double kDeg = 180.0 / CV_PI;
 constexpr double kMaxPositionMm = 100000;
 
 // Columns: the camera's x, y, z axes in the robot base frame, for the nominal forward-looking camera.

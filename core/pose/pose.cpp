@@ -12,8 +12,6 @@
 namespace fima::pose {
 namespace {
 
-constexpr double kDeg = 180.0 / CV_PI;
-
 // Two refined solutions closer than this are the same branch.
 constexpr double kSameBranchDeg = 1.0;
 

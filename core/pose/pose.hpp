@@ -15,6 +15,9 @@
 
 namespace fima::pose {
 
+// Degrees in a radian.
+inline constexpr double kDeg = 180.0 / CV_PI;
+
 // A rigid transform: a point p of the source frame is R * p + t in the target frame (mm).
 struct RigidTransform {
     cv::Matx33d rotation = cv::Matx33d::eye();
