@@ -10,6 +10,7 @@
 #include "server/store/store.hpp"
 #include "tests/support/store_test_support.hpp"
 #include "tests/support/strings.hpp"
+#include "tests/web/web_api_rig.hpp"
 #include "tests/web/web_test_client.hpp"
 #include "web/authenticator.hpp"
 #include "web/http_server.hpp"
@@ -34,44 +35,9 @@ using fima::web::testing::kPassword;
 
 using fima::testing::contains;
 
-class AdminApiTest : public ::testing::Test {
+class AdminApiTest : public fima::web::testing::WebApiRig {
   protected:
-    void SetUp() override {
-        auto opened = Store::open(dir_.file("fima.db"));
-        ASSERT_TRUE(opened) << opened.error().message;
-        store_ = std::move(*opened);
-        web::AuthOptions ao;
-        ao.pbkdf2_iterations = 1000;
-        auth_ = std::make_unique<web::Authenticator>(*store_, ao);
-        live_ = std::make_unique<web::LiveView>(bus_, web::LiveViewOptions{});
-        web::WebBackend b;
-        b.store = store_.get();
-        b.bus = &bus_;
-        b.stream = "sim";
-        b.live = live_.get();
-        b.version = "test";
-        api_ = std::make_unique<web::WebApi>(std::move(b), *auth_);
-        router_ = std::make_unique<web::Router>(*auth_);
-        api_->addRoutes(*router_);
-        server_ = std::make_unique<web::HttpServer>(
-            io_, *router_, live_.get(), boost::asio::ip::tcp::endpoint(boost::asio::ip::make_address("127.0.0.1"), 0),
-            web::HttpServerOptions{});
-        ASSERT_TRUE(server_->start());
-        io_thread_ = std::thread([this] { io_.run(); });
-        WebClient c = client();
-        ASSERT_EQ(c.post("/api/auth/setup", {{"user", "admin"}, {"password", kPassword}, {"code", auth_->setupCode()}})
-                      .status,
-                  201);
-    }
-
-    void TearDown() override {
-        if (server_) server_->stop();
-        work_.reset();
-        io_.stop();
-        if (io_thread_.joinable()) io_thread_.join();
-    }
-
-    WebClient client() const { return WebClient(server_->localEndpoint().port()); }
+    AdminApiTest() { with_live_view_ = true; }
 
     // A client logged in as `user`, its browser named `agent`.
     WebClient login(const std::string& user, const std::string& password, const std::string& agent = "TestBrowser/1") {
@@ -87,18 +53,6 @@ class AdminApiTest : public ::testing::Test {
         WebClient a = admin();
         ASSERT_EQ(a.post("/api/users", {{"user", name}, {"password", "viewer-pass"}, {"role", role}}).status, 201);
     }
-
-    TempDir dir_;
-    std::unique_ptr<Store> store_;
-    fima::server::ResultBus bus_;
-    std::unique_ptr<web::Authenticator> auth_;
-    std::unique_ptr<web::LiveView> live_;
-    std::unique_ptr<web::WebApi> api_;
-    std::unique_ptr<web::Router> router_;
-    boost::asio::io_context io_;
-    boost::asio::executor_work_guard<boost::asio::io_context::executor_type> work_{io_.get_executor()};
-    std::unique_ptr<web::HttpServer> server_;
-    std::thread io_thread_;
 };
 
 std::vector<std::string> messages(const json& page) {

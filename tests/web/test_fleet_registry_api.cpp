@@ -9,6 +9,7 @@
 #include "server/pipeline/result_bus.hpp"
 #include "server/store/store.hpp"
 #include "tests/support/store_test_support.hpp"
+#include "tests/web/web_api_rig.hpp"
 #include "tests/web/web_test_client.hpp"
 #include "web/authenticator.hpp"
 #include "web/http_server.hpp"
@@ -28,62 +29,9 @@ namespace {
 
 using fima::web::testing::kPassword;
 
-class FleetRegistryApiTest : public ::testing::Test {
+class FleetRegistryApiTest : public fima::web::testing::WebApiRig {
   protected:
-    void SetUp() override {
-        auto opened = Store::open(dir_.file("fima.db"));
-        ASSERT_TRUE(opened) << opened.error().message;
-        store_ = std::move(*opened);
-        web::AuthOptions ao;
-        ao.pbkdf2_iterations = 1000;
-        auth_ = std::make_unique<web::Authenticator>(*store_, ao);
-        live_ = std::make_unique<web::LiveView>(bus_, web::LiveViewOptions{});
-        web::WebBackend b;
-        b.store = store_.get();
-        b.bus = &bus_;
-        b.stream = "sim";
-        b.live = live_.get();
-        b.version = "test";
-        api_ = std::make_unique<web::WebApi>(std::move(b), *auth_);
-        router_ = std::make_unique<web::Router>(*auth_);
-        api_->addRoutes(*router_);
-        server_ = std::make_unique<web::HttpServer>(
-            io_, *router_, live_.get(), boost::asio::ip::tcp::endpoint(boost::asio::ip::make_address("127.0.0.1"), 0),
-            web::HttpServerOptions{});
-        ASSERT_TRUE(server_->start());
-        io_thread_ = std::thread([this] { io_.run(); });
-        WebClient c = client();
-        ASSERT_EQ(c.post("/api/auth/setup", {{"user", "admin"}, {"password", kPassword}, {"code", auth_->setupCode()}})
-                      .status,
-                  201);
-    }
-
-    void TearDown() override {
-        if (server_) server_->stop();
-        work_.reset();
-        io_.stop();
-        if (io_thread_.joinable()) io_thread_.join();
-    }
-
-    [[nodiscard]] WebClient client() const { return WebClient(server_->localEndpoint().port()); }
-    WebClient admin() {
-        WebClient c = client();
-        const Reply r = c.post("/api/auth/login", {{"user", "admin"}, {"password", kPassword}});
-        EXPECT_EQ(r.status, 200) << r.body;
-        return c;
-    }
-
-    TempDir dir_;
-    std::unique_ptr<Store> store_;
-    fima::server::ResultBus bus_;
-    std::unique_ptr<web::Authenticator> auth_;
-    std::unique_ptr<web::LiveView> live_;
-    std::unique_ptr<web::WebApi> api_;
-    std::unique_ptr<web::Router> router_;
-    boost::asio::io_context io_;
-    boost::asio::executor_work_guard<boost::asio::io_context::executor_type> work_{io_.get_executor()};
-    std::unique_ptr<web::HttpServer> server_;
-    std::thread io_thread_;
+    FleetRegistryApiTest() { with_live_view_ = true; }
 };
 
 } // namespace

@@ -15,6 +15,7 @@
 
 #include "server/store/store.hpp"
 #include "tests/support/store_test_support.hpp"
+#include "tests/web/web_api_rig.hpp"
 #include "tests/web/web_test_client.hpp"
 #include "web/authenticator.hpp"
 #include "web/http_server.hpp"
@@ -35,20 +36,14 @@ namespace {
 using fima::web::testing::kPassword;
 constexpr const char* kToken = "s3cr3t-Metrics.Token_0123";
 
-class MetricsApiTest : public ::testing::Test {
+class MetricsApiTest : public fima::web::testing::WebApiRig {
   protected:
-    void SetUp() override {
-        auto opened = Store::open(dir_.file("fima.db"));
-        ASSERT_TRUE(opened) << opened.error().message;
-        store_ = std::move(*opened);
+    MetricsApiTest() { admin_at_start_ = false; }
+    void beforeApi() override {
         if (!stored_token_.empty()) { ASSERT_TRUE(store_->setSetting("metrics.token", stored_token_)); }
-        web::AuthOptions ao;
-        ao.pbkdf2_iterations = 1000;
-        auth_ = std::make_unique<web::Authenticator>(*store_, ao);
-        web::WebBackend b;
-        b.store = store_.get();
+    }
+    void configure(web::WebBackend& b) override {
         b.stream = "camera1";
-        b.version = "test";
         b.apply_settings = [this](int /*camera*/, const SettingMap& changed) {
             const std::lock_guard lock(mutex_);
             for (const auto& [key, value] : changed)
@@ -68,33 +63,10 @@ class MetricsApiTest : public ::testing::Test {
             c.results = web::ResultMetrics().snapshot();
             return m;
         };
-        api_ = std::make_unique<web::WebApi>(std::move(b), *auth_);
-        router_ = std::make_unique<web::Router>(*auth_);
-        api_->addRoutes(*router_);
-        server_ = std::make_unique<web::HttpServer>(
-            io_, *router_, nullptr, boost::asio::ip::tcp::endpoint(boost::asio::ip::make_address("127.0.0.1"), 0),
-            web::HttpServerOptions{});
-        ASSERT_TRUE(server_->start());
-        io_thread_ = std::thread([this] { io_.run(); });
     }
 
-    void TearDown() override {
-        if (server_) server_->stop();
-        work_.reset();
-        io_.stop();
-        if (io_thread_.joinable()) io_thread_.join();
-    }
-
-    [[nodiscard]] WebClient client() const { return WebClient(server_->localEndpoint().port()); }
     Reply scrape(const std::map<std::string, std::string>& headers = {}, const std::string& target = "/metrics") {
         return client().request(http::verb::get, target, "", "", headers);
-    }
-    WebClient admin() {
-        WebClient c = client();
-        EXPECT_EQ(c.post("/api/auth/setup", {{"user", "admin"}, {"password", kPassword}, {"code", auth_->setupCode()}})
-                      .status,
-                  201);
-        return c;
     }
     std::vector<std::string> log() {
         const std::lock_guard lock(mutex_);
@@ -103,18 +75,9 @@ class MetricsApiTest : public ::testing::Test {
 
     std::string stored_token_; // a derived fixture's: stored before the API reads it
     std::atomic<bool> fail_{false};
-    TempDir dir_;
-    std::unique_ptr<Store> store_;
-    std::unique_ptr<web::Authenticator> auth_;
     std::mutex mutex_;
     std::vector<std::string> applied_; // keys the service was handed
     std::vector<std::string> log_;
-    boost::asio::io_context io_;
-    boost::asio::executor_work_guard<boost::asio::io_context::executor_type> work_ = boost::asio::make_work_guard(io_);
-    std::unique_ptr<web::WebApi> api_;
-    std::unique_ptr<web::Router> router_;
-    std::unique_ptr<web::HttpServer> server_;
-    std::thread io_thread_;
 };
 
 class MetricsTokenTest : public MetricsApiTest {

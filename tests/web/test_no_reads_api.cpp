@@ -10,6 +10,7 @@
 #include "server/store/store.hpp"
 #include "tests/support/sanitizers.hpp"
 #include "tests/support/store_test_support.hpp"
+#include "tests/web/web_api_rig.hpp"
 #include "tests/web/web_test_client.hpp"
 #include "web/authenticator.hpp"
 #include "web/http_server.hpp"
@@ -34,54 +35,27 @@ cv::Mat decode(const std::string& bytes, int flags = cv::IMREAD_UNCHANGED) {
     return cv::imdecode(cv::Mat(1, static_cast<int>(bytes.size()), CV_8U, const_cast<char*>(bytes.data())), flags);
 }
 
-class NoReadsApiTest : public ::testing::Test {
+class NoReadsApiTest : public fima::web::testing::WebApiRig {
   protected:
+    NoReadsApiTest() { admin_at_start_ = false; }
     void SetUp() override {
 #if FIMA_TEST_TSAN
         cv::setNumThreads(0); // OpenCV's parallel_for_ (the overlay's drawing): see test_web_api.cpp
 #endif
-        auto opened = Store::open(dir_.file("fima.db"));
-        ASSERT_TRUE(opened) << opened.error().message;
-        store_ = std::move(*opened);
-        web::AuthOptions ao;
-        ao.pbkdf2_iterations = 1000;
-        auth_ = std::make_unique<web::Authenticator>(*store_, ao);
+        WebApiRig::SetUp();
+    }
+    void beforeApi() override {
         server::NoReadOptions no;
         no.cameras = {"front", "rear"};
         buffer_ = std::make_unique<server::NoReadBuffer>(no);
-        web::WebBackend b;
-        b.store = store_.get();
+        no_reads_ = buffer_.get();
+        server_options_.read_timeout = std::chrono::milliseconds(500);
+        server_options_.header_timeout = std::chrono::milliseconds(500);
+    }
+    void configure(web::WebBackend& b) override {
         b.bus = &bus_;
         b.stream = "front";
         b.cameras = {"front", "rear"};
-        b.version = "test";
-        api_ = std::make_unique<web::WebApi>(std::move(b), *auth_, buffer_.get());
-        router_ = std::make_unique<web::Router>(*auth_);
-        api_->addRoutes(*router_);
-        web::HttpServerOptions so;
-        so.read_timeout = std::chrono::milliseconds(500);
-        so.header_timeout = std::chrono::milliseconds(500);
-        server_ = std::make_unique<web::HttpServer>(
-            io_, *router_, nullptr, boost::asio::ip::tcp::endpoint(boost::asio::ip::make_address("127.0.0.1"), 0), so);
-        ASSERT_TRUE(server_->start());
-        io_thread_ = std::thread([this] { io_.run(); });
-    }
-
-    void TearDown() override {
-        if (server_) server_->stop();
-        work_.reset();
-        io_.stop();
-        if (io_thread_.joinable()) io_thread_.join();
-    }
-
-    WebClient client() const { return WebClient(server_->localEndpoint().port()); }
-
-    WebClient admin() {
-        WebClient c = client();
-        EXPECT_EQ(c.post("/api/auth/setup", {{"user", "admin"}, {"password", kPassword}, {"code", auth_->setupCode()}})
-                      .status,
-                  201);
-        return c;
     }
 
     WebClient viewer(WebClient& admin) {
@@ -108,17 +82,7 @@ class NoReadsApiTest : public ::testing::Test {
         ASSERT_TRUE(buffer_->offer(r));
     }
 
-    TempDir dir_;
-    std::unique_ptr<Store> store_;
-    server::ResultBus bus_;
     std::unique_ptr<server::NoReadBuffer> buffer_;
-    std::unique_ptr<web::Authenticator> auth_;
-    std::unique_ptr<web::WebApi> api_;
-    std::unique_ptr<web::Router> router_;
-    boost::asio::io_context io_;
-    boost::asio::executor_work_guard<boost::asio::io_context::executor_type> work_{io_.get_executor()};
-    std::unique_ptr<web::HttpServer> server_;
-    std::thread io_thread_;
 };
 
 } // namespace

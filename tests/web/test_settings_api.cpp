@@ -15,6 +15,7 @@
 
 #include "server/store/store.hpp"
 #include "tests/support/store_test_support.hpp"
+#include "tests/web/web_api_rig.hpp"
 #include "tests/web/web_test_client.hpp"
 #include "web/authenticator.hpp"
 #include "web/http_server.hpp"
@@ -34,70 +35,31 @@ namespace {
 
 constexpr const char* kPassword = "correct horse";
 
-class SettingsApiTest : public ::testing::Test {
+class SettingsApiTest : public fima::web::testing::WebApiRig {
   protected:
-    void SetUp() override {
-        auto opened = Store::open(dir_.file("fima.db"));
-        ASSERT_TRUE(opened) << opened.error().message;
-        store_ = std::move(*opened);
-        web::AuthOptions ao;
-        ao.pbkdf2_iterations = 1000;
-        auth_ = std::make_unique<web::Authenticator>(*store_, ao);
+    SettingsApiTest() { admin_at_start_ = false; }
+    void beforeApi() override {
         // As `fima serve --web-port 28080` started: the store's values, web.port the command line's.
         auto stored = store_->settings();
         ASSERT_TRUE(stored);
         started_ = *stored;
         started_["web.port"] = 28080;
-        web::WebBackend b;
-        b.store = store_.get();
-        b.stream = "sim";
-        b.version = "test";
-        if (with_service_) {
-            b.service_settings.running = [this](int /*camera*/) -> std::optional<web::RunningSettings> {
-                return web::RunningSettings{started_, {{"web.port", "--web-port 28080 on the command line"}}};
-            };
-            b.service_settings.restart = [this] { ++restarts_; };
-            b.service_settings.watch_read_rate = [this](int camera, const SettingMap& previous,
-                                                        const SettingMap& changed) {
-                const std::lock_guard lock(mutex_);
-                watched_.push_back({camera, previous, changed});
-            };
-            b.service_settings.read_rate_warnings = [] {
-                return json::array(
-                    {{{"camera", 1}, {"text", "read rate fell from 100% to 27% after camera.width 640"}}});
-            };
-        }
-        api_ = std::make_unique<web::WebApi>(std::move(b), *auth_);
-        router_ = std::make_unique<web::Router>(*auth_);
-        api_->addRoutes(*router_);
-        server_ = std::make_unique<web::HttpServer>(
-            io_, *router_, nullptr, boost::asio::ip::tcp::endpoint(boost::asio::ip::make_address("127.0.0.1"), 0),
-            web::HttpServerOptions{});
-        ASSERT_TRUE(server_->start());
-        io_thread_ = std::thread([this] { io_.run(); });
+    }
+    void configure(web::WebBackend& b) override {
+        if (!with_service_) return;
+        b.service_settings.running = [this](int /*camera*/) -> std::optional<web::RunningSettings> {
+            return web::RunningSettings{started_, {{"web.port", "--web-port 28080 on the command line"}}};
+        };
+        b.service_settings.restart = [this] { ++restarts_; };
+        b.service_settings.watch_read_rate = [this](int camera, const SettingMap& previous, const SettingMap& changed) {
+            const std::lock_guard lock(mutex_);
+            watched_.push_back({camera, previous, changed});
+        };
+        b.service_settings.read_rate_warnings = [] {
+            return json::array({{{"camera", 1}, {"text", "read rate fell from 100% to 27% after camera.width 640"}}});
+        };
     }
 
-    void TearDown() override {
-        if (server_) server_->stop();
-        work_.reset();
-        io_.stop();
-        if (io_thread_.joinable()) io_thread_.join();
-    }
-
-    WebClient client() const { return WebClient(server_->localEndpoint().port()); }
-    WebClient admin() {
-        WebClient c = client();
-        if (!admin_ready_) {
-            EXPECT_EQ(
-                c.post("/api/auth/setup", {{"user", "admin"}, {"password", kPassword}, {"code", auth_->setupCode()}})
-                    .status,
-                201);
-            admin_ready_ = true;
-        } else {
-            EXPECT_EQ(c.post("/api/auth/login", {{"user", "admin"}, {"password", kPassword}}).status, 200);
-        }
-        return c;
-    }
     WebClient viewer() {
         WebClient a = admin();
         EXPECT_EQ(a.post("/api/users", {{"user", "op"}, {"password", "viewer-pass"}, {"role", "viewer"}}).status, 201);
@@ -119,20 +81,10 @@ class SettingsApiTest : public ::testing::Test {
     };
 
     bool with_service_ = true; // a derived fixture clears it before SetUp: a reader without the hooks
-    TempDir dir_;
-    std::unique_ptr<Store> store_;
-    std::unique_ptr<web::Authenticator> auth_;
     SettingMap started_;
     std::atomic<int> restarts_{0};
     std::mutex mutex_;
     std::vector<Watched> watched_;
-    boost::asio::io_context io_;
-    boost::asio::executor_work_guard<boost::asio::io_context::executor_type> work_ = boost::asio::make_work_guard(io_);
-    std::unique_ptr<web::WebApi> api_;
-    std::unique_ptr<web::Router> router_;
-    std::unique_ptr<web::HttpServer> server_;
-    std::thread io_thread_;
-    bool admin_ready_ = false;
 };
 
 TEST_F(SettingsApiTest, ACommandLineOverrideShowsTheValueInEffectAndWhy) {
