@@ -25,6 +25,12 @@ add_executable(fima_read_paths_eval read_paths_eval.cpp)
 target_include_directories(fima_read_paths_eval PRIVATE ${PROJECT_SOURCE_DIR})
 target_link_libraries(fima_read_paths_eval PRIVATE fima::core fima_compile_options)
 
+# Registry-less reads per payload kind on the evaluation's infrared views (issue 26's set): rates
+# and wrong reads, not times.
+add_executable(fima_registryless_eval registryless_eval.cpp)
+target_include_directories(fima_registryless_eval PRIVATE ${PROJECT_SOURCE_DIR})
+target_link_libraries(fima_registryless_eval PRIVATE fima::eval fima_compile_options)
+
 # Docking approaches through the frame pipeline: valid poses after the first lock per read-path
 # set (paper + dmbox, + ids+registry, + tracked), clean and occluded; rates, not times.
 add_executable(fima_sequence_eval sequence_eval.cpp)
@@ -40,4 +46,4 @@ target_link_libraries(fima_render_bench PRIVATE fima::eval fima_compile_options 
 
 # What `make bench` builds.
 add_custom_target(fima_benchmarks DEPENDS fima_bench fima_pose_bench fima_pipeline_bench fima_server_bench
-  fima_read_paths_eval fima_sequence_eval fima_render_bench)
+  fima_read_paths_eval fima_registryless_eval fima_sequence_eval fima_render_bench)

@@ -24,6 +24,7 @@ add_library(fima_core
   detect/datamatrix/dm_joint.cpp
   detect/datamatrix/dm_registry.cpp
   detect/datamatrix/dm_sampling.cpp
+  detect/datamatrix/dm_soft.cpp
   detect/datamatrix/dm_symbol.cpp
   detect/detection_json.cpp
   detect/detector.cpp

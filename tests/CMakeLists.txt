@@ -46,6 +46,7 @@ fima_test(fima_unit_tests
   core/detect/datamatrix/test_dm_decoder.cpp
   core/detect/datamatrix/test_dm_joint.cpp
   core/detect/datamatrix/test_dm_registry.cpp
+  core/detect/datamatrix/test_dm_soft.cpp
   core/detect/test_detector_real.cpp
   core/detect/test_detector_scenes.cpp
   core/detect/test_detector_stages.cpp

@@ -3,9 +3,11 @@
 // Thread-safety: thread-bound (one per Detector).
 #pragma once
 
+#include <array>
 #include <cstddef>
 #include <cstdint>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include <opencv2/core.hpp>
@@ -35,6 +37,21 @@ struct DecodeScratch {
     double registry_ms = 0; // time in the registry symbol match, summed (the detector resets it per frame)
     std::string text;
     DmDecodeCache cache;
+    // The soft re-read's (dm_soft.hpp): samples, estimates and residuals over the symbol and its
+    // quiet zone, which modules are known, the kernel fit's rows, codeword order and erasures.
+    struct Soft {
+        std::vector<float> y, x, r, u, v, span;
+        std::vector<std::uint8_t> known;
+        std::vector<std::array<double, 11>> rows; // 10 features and the sample
+        std::vector<double> residuals;
+        std::vector<std::pair<float, int>> order;
+        std::vector<std::uint8_t> codewords, work;
+        std::vector<int> erasures;
+        SampledSymbol grid, probe, read;
+        std::vector<SoftLevels> candidates; // the sizes and orientations tried, best fit first
+        SoftLevels aligned;
+        std::array<cv::Point2f, 4> aligned_box{}; // the box alignAndEqualise last ended with
+    } soft;
 };
 
 } // namespace fima::detect

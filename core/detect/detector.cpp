@@ -157,6 +157,8 @@ void Detector::detect(const cv::Mat& gray, DetectionResult& result, DebugImages*
                 f.symbols[i].rotation = s.rotation;
                 f.symbols[i].finder_score = s.finder_score;
                 f.symbols[i].contrast = s.contrast;
+                f.symbols[i].black_plane = s.black_plane;
+                f.symbols[i].white_plane = s.white_plane;
                 f.symbols[i].modules.assign(s.modules.begin(), s.modules.end());
             }
         }

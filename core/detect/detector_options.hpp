@@ -99,6 +99,14 @@ struct DetectorOptions {
     // also match the other symbol's error-correction codewords and be a valid payload.
     bool read_dm_jointly = true;
 
+    // Soft Data Matrix re-read (dm_soft.hpp): a finder box whose hard-sampled symbol did not decode
+    // is sampled again as grey levels, the blur measured on its known modules is undone, and the
+    // least reliable codewords go to Reed-Solomon as erasures. Buys far and blurred symbols
+    // (modules of ~2 px) and slightly more damaged ones. Costs ~0.05 ms per failed finder box
+    // (nothing where every symbol decodes). Risks: a Reed-Solomon miscorrection within the radius
+    // left after two spare codewords, whose text must still decode and bind by the usual rules.
+    bool read_dm_soft = true;
+
     // ids+registry: where no Data Matrix of a pattern decodes (long range, occlusion), its two ArUco
     // markers in the top-right and bottom-left cells of one layout name the payload, if exactly one
     // payload of this registry maps to their ordered id pair. Null: off. Used only when its

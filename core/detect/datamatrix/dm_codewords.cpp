@@ -1,5 +1,6 @@
 #include "core/detect/datamatrix/dm_codewords.hpp"
 
+#include <algorithm>
 #include <array>
 #include <map>
 #include <memory>
@@ -174,6 +175,12 @@ std::optional<DmSquareLayout> dmSquareLayout(int size) {
     return l;
 }
 
+std::span<const std::array<int, 8>> dmCodewordModules(int size) {
+    const Placement* p = placementOf(size);
+    if (p == nullptr) return {};
+    return p->bits;
+}
+
 bool readDmCodewords(std::span<const std::uint8_t> modules, int size, std::vector<std::uint8_t>& out) {
     const Placement* p = placementOf(size);
     if (p == nullptr || modules.size() != static_cast<std::size_t>(size * size)) return false;
@@ -232,19 +239,22 @@ std::optional<RsCorrection> correctDmCodewords(std::vector<std::uint8_t>& codewo
     }
     void* rs = codecOf(layout);
     if (rs == nullptr) return std::nullopt;
-    std::vector<int> positions(static_cast<std::size_t>(layout.error_codewords), 0);
+    // On the stack (a single-block symbol has at most 255 codewords): the soft re-read calls this
+    // for every failed box, and a frame that reads allocates nothing.
+    std::array<int, 256> positions{};
     for (std::size_t i = 0; i < erasures.size(); ++i) {
         if (erasures[i] < 0 || erasures[i] >= total) return std::nullopt;
         positions[i] = erasures[i];
     }
-    std::vector<std::uint8_t> work(codewords.begin(), codewords.end());
+    std::array<std::uint8_t, 256> work{};
+    std::copy(codewords.begin(), codewords.end(), work.begin());
     const int corrected = decode_rs_char(rs, work.data(), positions.data(), static_cast<int>(erasures.size()));
     if (corrected < 0) return std::nullopt;
     RsCorrection c;
     c.erasures = static_cast<int>(erasures.size());
     c.errors = std::max(0, corrected - c.erasures);
     if (2 * c.errors + c.erasures > layout.error_codewords - spare) return std::nullopt;
-    codewords = std::move(work);
+    std::copy(work.begin(), work.begin() + total, codewords.begin());
     return c;
 }
 

@@ -7,6 +7,7 @@
 // Thread-safety: reentrant (the tables are built once, thread-safely, on first use).
 #pragma once
 
+#include <array>
 #include <cstdint>
 #include <optional>
 #include <span>
@@ -34,6 +35,11 @@ struct DmSquareLayout {
 bool readDmCodewords(std::span<const std::uint8_t> modules, int size, std::vector<std::uint8_t>& out);
 // The same for a symbol as the generator makes it (marker::encodeDataMatrix).
 bool readDmCodewords(const marker::ModuleGrid& symbol, std::vector<std::uint8_t>& out);
+
+// Where each codeword's eight bits lie in the upright n x n symbol (module index row * n + col,
+// the most significant bit first), data codewords first; empty for a size that is not one.
+// Modules no codeword covers are the finder patterns' (and the fixed corner's of some sizes).
+[[nodiscard]] std::span<const std::array<int, 8>> dmCodewordModules(int size);
 
 // The modules of the upright n x n symbol holding `codewords` (finder patterns included), into
 // `out`; the inverse of readDmCodewords. False for a bad size or codeword count.

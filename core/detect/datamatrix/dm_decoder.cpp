@@ -1,6 +1,7 @@
 #include "core/detect/datamatrix/dm_decoder.hpp"
 
 #include "core/detect/datamatrix/dm_sampling.hpp"
+#include "core/detect/datamatrix/dm_soft.hpp"
 #include "core/detect/datamatrix/zxing_read.hpp"
 
 namespace fima::detect {
@@ -39,7 +40,12 @@ bool decodeBoxedDataMatrix(const ImagePyramid& pyramid, const Quad& box, const D
         describeBoxedSymbol(box, sym, out);
         return true;
     }
-    return false;
+    if (!options.read_dm_soft) return false;
+    const std::string& text = readSoftBoxedSymbol(pyramid.levels.front(), box, options, ws, ws.soft.read);
+    if (text.empty()) return false;
+    out.text.assign(text);
+    describeBoxedSymbol(box, ws.soft.read, out);
+    return true;
 }
 
 } // namespace fima::detect

@@ -61,19 +61,6 @@ int finderExpectation(int r, int c, int n) {
     return -1;
 }
 
-// Index into an n x n grid sampled in the quad's frame of the upright module (r, c) when the
-// sampled grid must turn `rot` quarter turns clockwise to be upright.
-std::size_t sampledIndex(int r, int c, int n, int rot) {
-    int sr = r, sc = c;
-    for (int k = 0; k < rot; ++k) {
-        // Undo one clockwise turn: upright (r, c) came from (n-1-c, r) before it.
-        const int pr = n - 1 - sc, pc = sr;
-        sr = pr;
-        sc = pc;
-    }
-    return static_cast<std::size_t>(sr * n + sc);
-}
-
 } // namespace
 
 void sampleBoxedSymbol(const ImagePyramid& pyramid, const Quad& box, const DetectorOptions& options,
@@ -155,7 +142,7 @@ void sampleBoxedSymbol(const ImagePyramid& pyramid, const Quad& box, const Detec
                 for (const auto& [r, c] :
                      {std::pair{0, i}, std::pair{n - 1, i}, std::pair{i, 0}, std::pair{i, n - 1}}) {
                     const int e = finderExpectation(r, c, n);
-                    const std::size_t idx = sampledIndex(r, c, n, rot);
+                    const std::size_t idx = sampledModuleIndex(r, c, n, rot);
                     ++total;
                     hits += sampled(static_cast<int>(idx) / n, static_cast<int>(idx) % n) == e ? 1 : 0;
                 }
@@ -183,13 +170,26 @@ void sampleBoxedSymbol(const ImagePyramid& pyramid, const Quad& box, const Detec
         sym.rotation = sc.rot;
         sym.finder_score = sc.score;
         sym.contrast = contrast;
+        sym.black_plane = {pb.a, pb.b, pb.c};
+        sym.white_plane = {pw.a, pw.b, pw.c};
         sym.modules.resize(grid.size());
         for (int r = 0; r < n; ++r) {
             for (int c = 0; c < n; ++c) {
-                sym.modules[static_cast<std::size_t>(r * n + c)] = grid[sampledIndex(r, c, n, sc.rot)];
+                sym.modules[static_cast<std::size_t>(r * n + c)] = grid[sampledModuleIndex(r, c, n, sc.rot)];
             }
         }
     }
+}
+
+std::size_t sampledModuleIndex(int r, int c, int n, int rotation) {
+    int sr = r, sc = c;
+    for (int k = 0; k < rotation; ++k) {
+        // Undo one clockwise turn: upright (r, c) came from (n-1-c, r) before it.
+        const int pr = n - 1 - sc, pc = sr;
+        sr = pr;
+        sc = pc;
+    }
+    return static_cast<std::size_t>(sr * n + sc);
 }
 
 Corners orientedBox(const Quad& box, const SampledSymbol& symbol) {

@@ -18,6 +18,10 @@ namespace fima::detect {
 void sampleBoxedSymbol(const ImagePyramid& pyramid, const Quad& box, const DetectorOptions& options,
                        DecodeScratch& scratch);
 
+// Index into an n x n grid sampled in the quad's frame of the upright module (r, c), for a grid
+// that must turn `rotation` quarter turns clockwise to be upright.
+[[nodiscard]] std::size_t sampledModuleIndex(int r, int c, int n, int rotation);
+
 // The box's corners in the symbol's upright order (top-left first, L finder at left and bottom).
 [[nodiscard]] Corners orientedBox(const Quad& box, const SampledSymbol& symbol);
 

@@ -3,6 +3,7 @@
 // Thread-safety: value types; a DmDecodeCache is thread-bound.
 #pragma once
 
+#include <array>
 #include <cstddef>
 #include <cstdint>
 #include <string>
@@ -18,6 +19,20 @@ struct SampledSymbol {
     double finder_score = 0;
     double contrast = 0;
     std::vector<std::uint8_t> modules; // upright, row-major, 1 = black
+    // The grey levels of black and of white across the box, a + b u + c v in the box's unit square
+    // as it was sampled (u, v in [0, 1] from the quad's first corner): what a soft re-read
+    // (dm_soft.hpp) normalises its samples with.
+    std::array<double, 3> black_plane{}, white_plane{};
+};
+
+// A symbol's modules as soft levels (dm_soft.hpp): upright n x n, row-major, 0 white .. 1 black
+// after equalisation.
+struct SoftLevels {
+    int size = 0;
+    std::vector<float> level;
+    int rotation = 0;         // of the sampled grid, as SampledSymbol::rotation
+    double kernel_centre = 0; // fitted weight of a module on its own sample (1: no blur)
+    double fit_rms = 0;       // RMS of the known modules' samples against the fitted kernel
 };
 
 // What ZXing made of module grids seen lately: the same bits give the same text, so a grid

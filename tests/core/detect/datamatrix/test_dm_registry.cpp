@@ -190,7 +190,11 @@ TEST(DmRegistry, APatternWhoseSymbolsAnOccluderBrokeReadsByTheRegistry) {
         band(scene.image, *scene.quad("dm_top_left"), 0.3, 0.62, 120);
         band(scene.image, *scene.quad("dm_bottom_right"), 0.3, 0.62, 120);
 
+        // The soft re-read (dm_soft.hpp) reads most symbols damaged this way (a third of their
+        // codewords as erasures; tests/core/detect/datamatrix/test_dm_soft.cpp): off, so that the
+        // registry match is what is tested here.
         detect::DetectorOptions opts;
+        opts.read_dm_soft = false;
         EXPECT_TRUE(detect::detect(scene.image, opts).patterns.empty()) << "unreadable without a registry";
         opts.registry = near_miss;
         EXPECT_TRUE(detect::detect(scene.image, opts).patterns.empty()) << "only payloads one character off";
