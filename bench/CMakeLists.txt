@@ -40,4 +40,11 @@ target_link_libraries(fima_render_bench PRIVATE fima::eval fima_compile_options 
 
 # What `make bench` builds.
 add_custom_target(fima_benchmarks DEPENDS fima_bench fima_pose_bench fima_pipeline_bench fima_server_bench
-  fima_read_paths_eval fima_sequence_eval fima_render_bench)
+  fima_read_paths_eval fima_sequence_eval fima_render_bench fima_dm_photos_eval)
+
+# dm mode against stock ZXing 1.4 on synthetic hard photos of bare Data Matrix symbols and on the
+# shared sample folders: reads and wrong reads, not times.
+add_executable(fima_dm_photos_eval dm_photos_eval.cpp)
+target_include_directories(fima_dm_photos_eval PRIVATE ${PROJECT_SOURCE_DIR})
+target_compile_definitions(fima_dm_photos_eval PRIVATE FIMA_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+target_link_libraries(fima_dm_photos_eval PRIVATE fima::core fima_compile_options ZXing::ZXing)
