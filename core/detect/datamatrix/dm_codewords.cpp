@@ -174,6 +174,12 @@ std::optional<DmSquareLayout> dmSquareLayout(int size) {
     return l;
 }
 
+std::span<const std::array<int, 8>> dmCodewordModules(int size) {
+    const Placement* p = placementOf(size);
+    if (p == nullptr) return {};
+    return p->bits;
+}
+
 bool readDmCodewords(std::span<const std::uint8_t> modules, int size, std::vector<std::uint8_t>& out) {
     const Placement* p = placementOf(size);
     if (p == nullptr || modules.size() != static_cast<std::size_t>(size * size)) return false;

@@ -7,6 +7,7 @@
 // Thread-safety: reentrant (the tables are built once, thread-safely, on first use).
 #pragma once
 
+#include <array>
 #include <cstdint>
 #include <optional>
 #include <span>
@@ -38,6 +39,10 @@ bool readDmCodewords(const marker::ModuleGrid& symbol, std::vector<std::uint8_t>
 // The modules of the upright n x n symbol holding `codewords` (finder patterns included), into
 // `out`; the inverse of readDmCodewords. False for a bad size or codeword count.
 bool writeDmCodewords(std::span<const std::uint8_t> codewords, int size, std::vector<std::uint8_t>& out);
+
+// Where each codeword's bits lie in an upright n x n symbol: module index (row * n + col), most
+// significant bit first; empty for a size that is not a square ECC200 size.
+[[nodiscard]] std::span<const std::array<int, 8>> dmCodewordModules(int size);
 
 struct RsCorrection {
     int erasures = 0; // positions given as erasures
