@@ -19,6 +19,7 @@ add_library(fima_core
   detect/dah/marker_registry.cpp
   detect/dah/pattern_combiner.cpp
   detect/datamatrix/dm_bare.cpp
+  detect/datamatrix/dm_clock_grid.cpp
   detect/datamatrix/dm_codewords.cpp
   detect/datamatrix/dm_decoder.cpp
   detect/datamatrix/dm_joint.cpp

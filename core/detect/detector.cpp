@@ -10,6 +10,7 @@
 #include "core/detect/dah/guided_search.hpp"
 #include "core/detect/dah/pattern_combiner.hpp"
 #include "core/detect/datamatrix/dm_bare.hpp"
+#include "core/detect/datamatrix/dm_clock_grid.hpp"
 #include "core/detect/datamatrix/dm_registry.hpp"
 #include "core/detect/datamatrix/dm_sampling.hpp"
 #include "core/detect/workspace.hpp"
@@ -182,11 +183,29 @@ void Detector::detect(const cv::Mat& gray, DetectionResult& result, DebugImages*
         if (want_dm) addBoxedDm(c.quad);
     }
     if (options.mode == DetectMode::DataMatrix) {
-        // Bare symbols: every quad of ink is a candidate outline (DM regions included).
+        // Bare symbols: every quad of ink is a candidate outline (DM regions included); where
+        // ZXing's detector reads nothing in it, the symbol's own finder patterns may.
+        auto readBare = [&](const Quad& q) {
+            auto d = decodeBareDataMatrix(pyramid, q);
+            if (!d && options.read_bare_by_finder) d = readBareByFinder(gray, q);
+            addOptionalDm(d);
+        };
         for (const auto& c : candidates.arucos)
-            addOptionalDm(decodeBareDataMatrix(pyramid, c.quad));
+            readBare(c.quad);
         for (const auto& r : candidates.dm_regions)
-            addOptionalDm(decodeBareDataMatrix(pyramid, r.box));
+            readBare(r.box);
+        // Blobs of ink the quad filter did not keep (a bare symbol's ragged outline).
+        if (options.read_bare_by_finder) {
+            bareSymbolOutlines(ws.trees, levels, options.min_marker_side_px, ws.bare_outlines);
+            for (const auto& q : ws.bare_outlines) {
+                const cv::Point2f c = geometry::quadCentre(q);
+                const bool read =
+                    std::any_of(result.data_matrices.begin(), result.data_matrices.end(), [&](const auto& d) {
+                        return cv::norm(geometry::quadCentre(d.box) - c) < 0.3 * geometry::quadMeanSide(d.box);
+                    });
+                if (!read) addOptionalDm(readBareByFinder(gray, q));
+            }
+        }
         if (result.data_matrices.empty()) addOptionalDm(decodeWholeFrameDataMatrix(gray));
     }
     ws.joint.clear();

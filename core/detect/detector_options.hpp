@@ -129,6 +129,12 @@ struct DetectorOptions {
     // be each other's partner in the layout and name exactly one registered payload.
     bool ids_drop_one_corner = true;
 
+    // dm mode: where ZXing's detector reads nothing in a candidate outline, read the bare symbol
+    // by its own L finder and clock tracks (datamatrix/dm_clock_grid.hpp): perspective, modules of
+    // uneven width, low contrast, damage. Costs a warp and the finder search per candidate (most
+    // stop there: no L finder), more where one is found.
+    bool read_bare_by_finder = true;
+
     // Refine corners on the full-resolution image by fitting lines to the edges (sub-pixel,
     // robust to a hidden corner). Costs ~20 us per quad.
     bool refine_corners = true;

@@ -78,6 +78,7 @@ struct DetectorWorkspace {
     DataMatrixDetection dm;                   // the latest decoded Data Matrix, before it is appended
     std::vector<DataMatrixDetection> dm_pool; // records of earlier frames, for their strings
     CombinerScratch combiner;
+    std::vector<Quad> bare_outlines;        // dm mode: blobs of ink tried as bare symbols
     std::vector<FailedBox> failed_boxes;    // finder boxes whose symbol did not decode alone; the first
     std::size_t failed_count = 0;           // failed_count are this frame's
     std::vector<DataMatrixDetection> joint; // what the joint read made of them
