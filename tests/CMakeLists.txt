@@ -45,6 +45,7 @@ fima_test(fima_unit_tests
   core/detect/dah/test_read_paths.cpp
   core/detect/datamatrix/test_dm_decoder.cpp
   core/detect/datamatrix/test_dm_joint.cpp
+  core/detect/datamatrix/test_dm_photos.cpp
   core/detect/datamatrix/test_dm_registry.cpp
   core/detect/test_detector_real.cpp
   core/detect/test_detector_scenes.cpp

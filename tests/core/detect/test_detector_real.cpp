@@ -155,6 +155,27 @@ TEST(Negatives, NothingIsDetectedInPhotosWithoutCodes) {
     EXPECT_EQ(images, 27);
 }
 
+// The same photos in dm mode (bare symbols: ZXing on every candidate, the finder-pattern read,
+// the whole frame): nothing.
+TEST(Negatives, NothingIsReadInDmMode) {
+    FIMA_REQUIRE_SHARED_DATA(data);
+    const fs::path dir = data / "realworld" / "negatives" / "falsepositives-1";
+    detect::DetectorOptions options;
+    options.mode = detect::DetectMode::DataMatrix;
+    options.min_marker_side_px = 8;
+    int images = 0;
+    for (const auto& entry : fs::directory_iterator(dir)) {
+        const auto ext = entry.path().extension().string();
+        if (ext != ".png" && ext != ".jpg" && ext != ".jpeg") continue;
+        const cv::Mat gray = cv::imread(entry.path().string(), cv::IMREAD_GRAYSCALE);
+        ASSERT_FALSE(gray.empty()) << entry.path();
+        ++images;
+        const auto result = detect::detect(gray, options);
+        EXPECT_TRUE(result.data_matrices.empty()) << entry.path() << ": " << result.data_matrices.front().text;
+    }
+    EXPECT_EQ(images, 27);
+}
+
 namespace {
 
 std::string slurpBinary(const fs::path& p) {
