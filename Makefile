@@ -55,7 +55,8 @@ package-arm64:
 
 # The detector against OpenCV, libapriltag and ZXing on the same frames (ratios), the pose against
 # a single ArUco, the pipeline's throughput and latency, the service's capture-to-client latency,
-# the read paths' detection rates, and what a simulated frame costs beside its detection (see bench/).
+# the read paths' detection rates (with and without a registry), dm mode against stock ZXing on
+# hard photos, and what a simulated frame costs beside its detection (see bench/).
 bench: build
 	cmake --build $(BUILD) -j$(JOBS) --target fima_benchmarks
 	$(BUILD)/bench/fima_bench
@@ -64,6 +65,8 @@ bench: build
 	$(BUILD)/bench/fima_pipeline_bench
 	$(BUILD)/bench/fima_server_bench
 	$(BUILD)/bench/fima_read_paths_eval
+	$(BUILD)/bench/fima_registryless_eval
+	$(BUILD)/bench/fima_dm_photos_eval
 	$(BUILD)/bench/fima_sequence_eval
 
 # The paper's experiments on synthetic data (docs/evaluation.md): Table 1 on the default dataset
