@@ -40,7 +40,7 @@ struct DecodeScratch {
     // The soft re-read's (dm_soft.hpp): samples, estimates and residuals over the symbol and its
     // quiet zone, which modules are known, the kernel fit's rows, codeword order and erasures.
     struct Soft {
-        std::vector<float> y, x, r, u, v, span;
+        std::vector<float> y, x, r, u, v, span, certainty;
         std::vector<std::uint8_t> known;
         std::vector<std::array<double, 11>> rows; // 10 features and the sample
         std::vector<double> residuals;

@@ -27,14 +27,16 @@ inline std::array<cv::Point2f, 4> startingAt(const std::array<cv::Point2f, 4>& q
     return c;
 }
 
-// Bilinear grey value of an 8-bit image at (x, y) in OpenCV's pixel convention, clamped to it.
+// Bilinear value of a one-channel image (8-bit by default, or of `Pixel`) at (x, y) in OpenCV's
+// pixel convention, clamped to it.
+template <class Pixel = uchar>
 inline float bilinearAt(const cv::Mat& img, double x, double y) {
     x = std::clamp(x, 0.0, img.cols - 1.001);
     y = std::clamp(y, 0.0, img.rows - 1.001);
     const int x0 = static_cast<int>(x), y0 = static_cast<int>(y);
     const double fx = x - x0, fy = y - y0;
-    const uchar* r0 = img.ptr<uchar>(y0);
-    const uchar* r1 = img.ptr<uchar>(y0 + 1);
+    const Pixel* r0 = img.ptr<Pixel>(y0);
+    const Pixel* r1 = img.ptr<Pixel>(y0 + 1);
     return static_cast<float>((r0[x0] * (1 - fx) + r0[x0 + 1] * fx) * (1 - fy) +
                               (r1[x0] * (1 - fx) + r1[x0 + 1] * fx) * fy);
 }

@@ -141,16 +141,7 @@ Quad cornersOf(const Crop& c, const std::array<SideFit, 4>& s) {
 }
 
 // A float image sampled bilinearly, clamped.
-float at(const cv::Mat& f, double x, double y) {
-    x = std::clamp(x, 0.0, f.cols - 1.001);
-    y = std::clamp(y, 0.0, f.rows - 1.001);
-    const int x0 = static_cast<int>(x), y0 = static_cast<int>(y);
-    const double fx = x - x0, fy = y - y0;
-    const float* r0 = f.ptr<float>(y0);
-    const float* r1 = f.ptr<float>(y0 + 1);
-    return static_cast<float>((r0[x0] * (1 - fx) + r0[x0 + 1] * fx) * (1 - fy) +
-                              (r1[x0] * (1 - fx) + r1[x0 + 1] * fx) * fy);
-}
+float at(const cv::Mat& f, double x, double y) { return geometry::bilinearAt<float>(f, x, y); }
 
 // Module centres along a clock track from its grey profile `p` (one value per crop px from the
 // symbol's edge `lo`, over `extent` px), `n` modules of which the first is dark: the dark runs
@@ -382,17 +373,11 @@ ZXing::Result decodeGrid(const std::vector<std::uint8_t>& modules, int rows, int
 std::optional<std::vector<std::uint8_t>> correctedGrid(const Sampled& s, int size) {
     const auto layout = dmSquareLayout(size);
     if (!layout || layout->blocks != 1) return std::nullopt;
-    const auto bits = dmCodewordModules(size);
     std::vector<std::uint8_t> codewords;
-    if (!readDmCodewords(s.modules, size, codewords) || codewords.size() != bits.size()) return std::nullopt;
     std::vector<std::pair<float, int>> order;
-    for (std::size_t k = 0; k < bits.size(); ++k) {
-        float c = 1;
-        for (const int m : bits[k])
-            c = std::min(c, s.certainty[static_cast<std::size_t>(m)]);
-        order.emplace_back(c, static_cast<int>(k));
-    }
-    std::sort(order.begin(), order.end());
+    if (!readDmCodewords(s.modules, size, codewords)) return std::nullopt;
+    codewordsByCertainty(s.certainty, size, order);
+    if (order.size() != codewords.size()) return std::nullopt;
     // Two codewords of the correction power kept back as a check against miscorrection.
     constexpr int kSpare = 2;
     const int most = layout->error_codewords - kSpare;

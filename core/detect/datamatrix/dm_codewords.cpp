@@ -181,6 +181,19 @@ std::span<const std::array<int, 8>> dmCodewordModules(int size) {
     return p->bits;
 }
 
+void codewordsByCertainty(std::span<const float> certainty, int size, std::vector<std::pair<float, int>>& order) {
+    order.clear();
+    const Placement* p = placementOf(size);
+    if (p == nullptr || certainty.size() != static_cast<std::size_t>(size * size)) return;
+    for (std::size_t k = 0; k < p->bits.size(); ++k) {
+        float least = 1;
+        for (const int m : p->bits[k])
+            least = std::min(least, certainty[static_cast<std::size_t>(m)]);
+        order.emplace_back(least, static_cast<int>(k));
+    }
+    std::sort(order.begin(), order.end());
+}
+
 bool readDmCodewords(std::span<const std::uint8_t> modules, int size, std::vector<std::uint8_t>& out) {
     const Placement* p = placementOf(size);
     if (p == nullptr || modules.size() != static_cast<std::size_t>(size * size)) return false;

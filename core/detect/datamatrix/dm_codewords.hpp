@@ -11,6 +11,7 @@
 #include <cstdint>
 #include <optional>
 #include <span>
+#include <utility>
 #include <vector>
 
 #include "core/marker/module_grid.hpp"
@@ -40,6 +41,11 @@ bool readDmCodewords(const marker::ModuleGrid& symbol, std::vector<std::uint8_t>
 // the most significant bit first), data codewords first; empty for a size that is not one.
 // Modules no codeword covers are the finder patterns' (and the fixed corner's of some sizes).
 [[nodiscard]] std::span<const std::array<int, 8>> dmCodewordModules(int size);
+
+// The codewords of the n x n symbol ordered by how certain their modules are, least first: each
+// (certainty, index) scored by the least `certainty` (per module, row-major) of its eight
+// modules. What erasure decoding gives Reed-Solomon first. Into `order`.
+void codewordsByCertainty(std::span<const float> certainty, int size, std::vector<std::pair<float, int>>& order);
 
 // The modules of the upright n x n symbol holding `codewords` (finder patterns included), into
 // `out`; the inverse of readDmCodewords. False for a bad size or codeword count.

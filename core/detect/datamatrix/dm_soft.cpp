@@ -338,18 +338,28 @@ void copyLevels(const SoftGrid& g, const Kernel& k, double rms, const DecodeScra
 
 } // namespace
 
-bool equaliseBoxedSymbol(const cv::Mat& image, const Quad& box, const SampledSymbol& symbol, DecodeScratch& scratch,
-                         SoftLevels& out) {
-    auto& ws = scratch.soft;
-    const SoftGrid g = gridOf(symbol);
+namespace {
+
+// Steps 1-3 (twice) through `box`; false where the kernel cannot be fitted.
+bool equaliseThrough(const cv::Mat& image, const Quad& box, const SampledSymbol& symbol, const SoftGrid& g,
+                     DecodeScratch& scratch, Kernel& k, double& rms) {
     if (dmCodewordModules(g.n).empty()) return false;
-    sampleGrid(image, box, symbol, g, ws);
-    if (!initialiseModules(g, ws)) return false;
-    Kernel k;
-    double rms = 0;
+    sampleGrid(image, box, symbol, g, scratch.soft);
+    if (!initialiseModules(g, scratch.soft)) return false;
     for (int round = 0; round < 2; ++round)
         if (!fitAndEqualise(g, scratch, k, rms)) return false;
-    copyLevels(g, k, rms, ws, out);
+    return true;
+}
+
+} // namespace
+
+bool equaliseBoxedSymbol(const cv::Mat& image, const Quad& box, const SampledSymbol& symbol, DecodeScratch& scratch,
+                         SoftLevels& out) {
+    const SoftGrid g = gridOf(symbol);
+    Kernel k;
+    double rms = 0;
+    if (!equaliseThrough(image, box, symbol, g, scratch, k, rms)) return false;
+    copyLevels(g, k, rms, scratch.soft, out);
     return true;
 }
 
@@ -357,14 +367,10 @@ bool alignAndEqualise(const cv::Mat& image, const Quad& box, const SampledSymbol
                       SoftLevels& out) {
     auto& ws = scratch.soft;
     const SoftGrid g = gridOf(symbol);
-    if (dmCodewordModules(g.n).empty()) return false;
-    Quad aligned = box;
-    sampleGrid(image, aligned, symbol, g, ws);
-    if (!initialiseModules(g, ws)) return false;
     Kernel k;
     double rms = 0;
-    for (int round = 0; round < 2; ++round)
-        if (!fitAndEqualise(g, scratch, k, rms)) return false;
+    Quad aligned = box;
+    if (!equaliseThrough(image, aligned, symbol, g, scratch, k, rms)) return false;
     for (int it = 0; it < kAlignSteps; ++it) {
         const double moved = alignStep(image, aligned, g, k, scratch);
         if (moved < 0) break;
@@ -392,14 +398,11 @@ const std::string& decodeSoftLevels(const SoftLevels& levels, DecodeScratch& scr
         ws.grid.modules[i] = levels.level[i] > 0.5F ? 1 : 0;
     if (!readDmCodewords(ws.grid.modules, n, ws.codewords)) return none;
     // Codewords by reliability, least first: the smallest |level - 1/2| of their modules.
-    ws.order.clear();
-    for (std::size_t k = 0; k < cw_modules.size(); ++k) {
-        float least = 1;
-        for (const int mod : cw_modules[k])
-            least = std::min(least, std::abs(levels.level[static_cast<std::size_t>(mod)] - 0.5F));
-        ws.order.emplace_back(least, static_cast<int>(k));
-    }
-    std::sort(ws.order.begin(), ws.order.end());
+    ws.certainty.resize(levels.level.size());
+    for (std::size_t i = 0; i < levels.level.size(); ++i)
+        ws.certainty[i] = std::abs(levels.level[i] - 0.5F);
+    codewordsByCertainty(ws.certainty, n, ws.order);
+    if (ws.order.size() != ws.codewords.size()) return none;
     for (int e = 0; e <= layout->error_codewords - kSpare; e += 2) {
         ws.erasures.clear();
         for (int i = 0; i < e; ++i)

@@ -5,6 +5,8 @@
 #include <fstream>
 #include <map>
 #include <sstream>
+#include <utility>
+#include <vector>
 
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
@@ -131,49 +133,54 @@ TEST(CanonicalTag36h10, EveryIdDecodes) {
     EXPECT_EQ(checked, 2320);
 }
 
+namespace {
+
+// zxing-cpp's photos without any code (../shared/data/realworld/negatives/falsepositives-1), grey.
+std::vector<std::pair<fs::path, cv::Mat>> negativePhotos(const fs::path& data) {
+    std::vector<std::pair<fs::path, cv::Mat>> photos;
+    for (const auto& entry : fs::directory_iterator(data / "realworld" / "negatives" / "falsepositives-1")) {
+        const auto ext = entry.path().extension().string();
+        if (ext != ".png" && ext != ".jpg" && ext != ".jpeg") continue;
+        photos.emplace_back(entry.path(), cv::imread(entry.path().string(), cv::IMREAD_GRAYSCALE));
+    }
+    return photos;
+}
+
+} // namespace
+
 // Photos without any code: nothing in any mode.
 TEST(Negatives, NothingIsDetectedInPhotosWithoutCodes) {
     FIMA_REQUIRE_SHARED_DATA(data);
-    const fs::path dir = data / "realworld" / "negatives" / "falsepositives-1";
-    int images = 0;
-    for (const auto& entry : fs::directory_iterator(dir)) {
-        const auto ext = entry.path().extension().string();
-        if (ext != ".png" && ext != ".jpg" && ext != ".jpeg") continue;
-        const cv::Mat gray = cv::imread(entry.path().string(), cv::IMREAD_GRAYSCALE);
-        ASSERT_FALSE(gray.empty()) << entry.path();
-        ++images;
+    const auto photos = negativePhotos(data);
+    for (const auto& [path, gray] : photos) {
+        ASSERT_FALSE(gray.empty()) << path;
         for (auto mode : {detect::DetectMode::Dah, detect::DetectMode::Aruco, detect::DetectMode::DataMatrixBox}) {
             detect::DetectorOptions options;
             options.mode = mode;
             options.min_marker_side_px = 16;
             const auto result = detect::detect(gray, options);
-            EXPECT_TRUE(result.patterns.empty()) << entry.path();
-            EXPECT_TRUE(result.arucos.empty()) << entry.path() << ": id " << result.arucos.front().id;
-            EXPECT_TRUE(result.data_matrices.empty()) << entry.path();
+            EXPECT_TRUE(result.patterns.empty()) << path;
+            EXPECT_TRUE(result.arucos.empty()) << path << ": id " << result.arucos.front().id;
+            EXPECT_TRUE(result.data_matrices.empty()) << path;
         }
     }
-    EXPECT_EQ(images, 27);
+    EXPECT_EQ(photos.size(), 27U);
 }
 
 // The same photos in dm mode (bare symbols: ZXing on every candidate, the finder-pattern read,
 // the whole frame): nothing.
 TEST(Negatives, NothingIsReadInDmMode) {
     FIMA_REQUIRE_SHARED_DATA(data);
-    const fs::path dir = data / "realworld" / "negatives" / "falsepositives-1";
     detect::DetectorOptions options;
     options.mode = detect::DetectMode::DataMatrix;
     options.min_marker_side_px = 8;
-    int images = 0;
-    for (const auto& entry : fs::directory_iterator(dir)) {
-        const auto ext = entry.path().extension().string();
-        if (ext != ".png" && ext != ".jpg" && ext != ".jpeg") continue;
-        const cv::Mat gray = cv::imread(entry.path().string(), cv::IMREAD_GRAYSCALE);
-        ASSERT_FALSE(gray.empty()) << entry.path();
-        ++images;
+    const auto photos = negativePhotos(data);
+    for (const auto& [path, gray] : photos) {
+        ASSERT_FALSE(gray.empty()) << path;
         const auto result = detect::detect(gray, options);
-        EXPECT_TRUE(result.data_matrices.empty()) << entry.path() << ": " << result.data_matrices.front().text;
+        EXPECT_TRUE(result.data_matrices.empty()) << path << ": " << result.data_matrices.front().text;
     }
-    EXPECT_EQ(images, 27);
+    EXPECT_EQ(photos.size(), 27U);
 }
 
 namespace {
