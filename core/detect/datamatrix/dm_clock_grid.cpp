@@ -379,15 +379,14 @@ std::optional<std::vector<std::uint8_t>> correctedGrid(const Sampled& s, int siz
     codewordsByCertainty(s.certainty, size, order);
     if (order.size() != codewords.size()) return std::nullopt;
     // Two codewords of the correction power kept back as a check against miscorrection.
-    constexpr int kSpare = 2;
-    const int most = layout->error_codewords - kSpare;
+    const int most = layout->error_codewords - kDmSpareCodewords;
     for (const int e : {most / 2, most}) {
         if (e <= 0) continue;
         std::vector<int> erasures(static_cast<std::size_t>(e));
         for (std::size_t k = 0; k < erasures.size(); ++k)
             erasures[k] = order[k].second;
         std::vector<std::uint8_t> fixed = codewords;
-        if (!correctDmCodewords(fixed, *layout, erasures, kSpare)) continue;
+        if (!correctDmCodewords(fixed, *layout, erasures, kDmSpareCodewords)) continue;
         std::vector<std::uint8_t> modules;
         if (writeDmCodewords(fixed, size, modules)) return modules;
     }

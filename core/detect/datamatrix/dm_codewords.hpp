@@ -51,6 +51,10 @@ void codewordsByCertainty(std::span<const float> certainty, int size, std::vecto
 // `out`; the inverse of readDmCodewords. False for a bad size or codeword count.
 bool writeDmCodewords(std::span<const std::uint8_t> codewords, int size, std::vector<std::uint8_t>& out);
 
+// Reed-Solomon correction power (codewords) that every read with erasures keeps back as a check
+// against a miscorrection (the joint, soft and finder-pattern reads).
+inline constexpr int kDmSpareCodewords = 2;
+
 struct RsCorrection {
     int erasures = 0; // positions given as erasures
     int errors = 0;   // further positions corrected

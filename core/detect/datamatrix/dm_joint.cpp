@@ -14,8 +14,6 @@
 namespace fima::detect {
 namespace {
 
-constexpr int kSpare = 2;
-
 // The other symbol encoded afresh agrees with its samples in at least a quarter of its error
 // correction codewords (which differ completely between payloads that differ in one character).
 bool otherAgrees(const std::string& text, int size, int data_codewords, const std::vector<std::uint8_t>& sampled) {
@@ -42,7 +40,7 @@ std::optional<JointDmRead> readDataMatrixPair(const SampledSymbol& top_left, con
     std::vector<int> erasures;
     for (int i = 0; i < layout->data_codewords; ++i)
         if (a[static_cast<std::size_t>(i)] != b[static_cast<std::size_t>(i)]) erasures.push_back(i);
-    if (static_cast<int>(erasures.size()) > layout->error_codewords - kSpare) return std::nullopt;
+    if (static_cast<int>(erasures.size()) > layout->error_codewords - kDmSpareCodewords) return std::nullopt;
 
     struct Side {
         const std::vector<std::uint8_t>* codewords;
@@ -53,7 +51,7 @@ std::optional<JointDmRead> readDataMatrixPair(const SampledSymbol& top_left, con
     };
     for (const Side& side : {Side{&a, '%', &b, '&', true}, Side{&b, '&', &a, '%', false}}) {
         std::vector<std::uint8_t> work = *side.codewords;
-        const auto fixed = correctDmCodewords(work, *layout, erasures, kSpare);
+        const auto fixed = correctDmCodewords(work, *layout, erasures, kDmSpareCodewords);
         if (!fixed) continue;
         SampledSymbol corrected;
         corrected.size = n;

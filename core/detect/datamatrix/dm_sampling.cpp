@@ -42,8 +42,9 @@ Plane fitPlane(const std::vector<cv::Point3d>& samples, DecodeScratch& ws) {
         res.push_back(std::abs(s.z - p.at(s.x, s.y)));
     auto& sorted = ws.sorted;
     sorted.assign(res.begin(), res.end());
-    std::sort(sorted.begin(), sorted.end());
-    const double cut = sorted[sorted.size() * 3 / 4] * 1.5 + 1.0;
+    const auto quartile = sorted.begin() + static_cast<std::ptrdiff_t>(sorted.size() * 3 / 4);
+    std::nth_element(sorted.begin(), quartile, sorted.end()); // the same element a sort puts there
+    const double cut = *quartile * 1.5 + 1.0;
     auto& kept = ws.kept;
     kept.clear();
     for (std::size_t i = 0; i < samples.size(); ++i) {

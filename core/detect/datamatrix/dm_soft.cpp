@@ -16,11 +16,13 @@ namespace {
 
 // The sampled grid: the symbol, its two-module quiet zone and one ring of the finder box's band.
 constexpr int kRing = 3;
-// Reed-Solomon correction power kept back against a miscorrection.
-constexpr int kSpare = 2;
 constexpr int kSweeps = 10;
-// Gauss-Newton steps of the grid's alignment at most.
+// Gauss-Newton steps of the grid's alignment at most, and the module (px) above which it is
+// not tried (a corner a fraction of a pixel off does not move the grid off its modules).
 constexpr int kAlignSteps = 4;
+constexpr double kMaxAlignedModulePx = 5;
+// The largest RMS of the known modules' samples against the fitted kernel of a symbol worth decoding.
+constexpr double kMaxFitRms = 0.6;
 
 // The 3x3 kernel at module spacing: weights by offset (dr + 1, dc + 1) and the offset a. Not
 // symmetric: a grid a fraction of a module off (corners a little wrong) shifts the weights.
@@ -71,11 +73,14 @@ bool solveKernel(const std::vector<Row>& rows, std::vector<double>& residuals, s
             const Row& f = rows[i];
             for (int p = 0; p < kFeatures; ++p) {
                 atb[p] += f[static_cast<std::size_t>(p)] * f[kFeatures];
-                for (int q = 0; q < kFeatures; ++q)
+                for (int q = p; q < kFeatures; ++q)
                     ata(p, q) += f[static_cast<std::size_t>(p)] * f[static_cast<std::size_t>(q)];
             }
             ++used;
         }
+        for (int p = 0; p < kFeatures; ++p)
+            for (int q = 0; q < p; ++q)
+                ata(p, q) = ata(q, p);
         return used >= 4 * kFeatures && cv::solve(ata, atb, x, cv::DECOMP_CHOLESKY);
     };
     residuals.clear();
@@ -112,16 +117,17 @@ struct SoftGrid {
     [[nodiscard]] std::size_t cells() const { return static_cast<std::size_t>(big_n * big_n); }
 };
 
-SoftGrid gridOf(const SampledSymbol& symbol) {
+SoftGrid gridOf(int size, int rotation = 0) {
     SoftGrid g;
-    g.n = symbol.size;
+    g.n = size;
     g.big_n = g.n + 2 * kRing;
-    g.rotation = symbol.rotation;
+    g.rotation = rotation;
     constexpr double band = marker::dah::kBoxThicknessUnits / marker::dah::kCellUnits;
     g.m = (1.0 - 2 * band) / (g.n + 2 * marker::dah::kDmQuietModules);
     g.origin = band + (marker::dah::kDmQuietModules - kRing) * g.m;
     return g;
 }
+SoftGrid gridOf(const SampledSymbol& symbol) { return gridOf(symbol.size, symbol.rotation); }
 
 cv::Point2d mapUnit(const cv::Matx33d& h, double u, double v) {
     const double w = h(2, 0) * u + h(2, 1) * v + h(2, 2);
@@ -346,9 +352,9 @@ bool equaliseThrough(const cv::Mat& image, const Quad& box, const SampledSymbol&
     if (dmCodewordModules(g.n).empty()) return false;
     sampleGrid(image, box, symbol, g, scratch.soft);
     if (!initialiseModules(g, scratch.soft)) return false;
-    for (int round = 0; round < 2; ++round)
-        if (!fitAndEqualise(g, scratch, k, rms)) return false;
-    return true;
+    // A first fit far off the known modules: no symbol of this size here; not worth a second.
+    if (!fitAndEqualise(g, scratch, k, rms) || rms > 2 * kMaxFitRms) return false;
+    return fitAndEqualise(g, scratch, k, rms);
 }
 
 } // namespace
@@ -403,13 +409,13 @@ const std::string& decodeSoftLevels(const SoftLevels& levels, DecodeScratch& scr
         ws.certainty[i] = std::abs(levels.level[i] - 0.5F);
     codewordsByCertainty(ws.certainty, n, ws.order);
     if (ws.order.size() != ws.codewords.size()) return none;
-    for (int e = 0; e <= layout->error_codewords - kSpare; e += 2) {
+    for (int e = 0; e <= layout->error_codewords - kDmSpareCodewords; e += 2) {
         ws.erasures.clear();
         for (int i = 0; i < e; ++i)
             ws.erasures.push_back(ws.order[static_cast<std::size_t>(i)].second);
         ws.work.assign(ws.codewords.begin(), ws.codewords.end());
         // Errors alone (no erasure) may use every codeword of correction, as ZXing would.
-        if (!correctDmCodewords(ws.work, *layout, ws.erasures, e == 0 ? 0 : kSpare)) continue;
+        if (!correctDmCodewords(ws.work, *layout, ws.erasures, e == 0 ? 0 : kDmSpareCodewords)) continue;
         if (!writeDmCodewords(ws.work, n, ws.grid.modules)) return none;
         const std::string& text = decodeModules(ws.grid, scratch);
         if (!text.empty()) return text;
@@ -446,11 +452,19 @@ const std::string& readSoftBoxedSymbol(const cv::Mat& image, const Quad& box, co
         read.modules.assign(ws.soft.grid.modules.begin(), ws.soft.grid.modules.end()); // as decoded
         return text;
     };
+    // A candidate whose known modules the kernel cannot explain is no symbol of that size (in
+    // the evaluation's frames every soft read fitted within 0.5; quads that are no finder box, such
+    // as a whole pattern's outline, fit at 0.8 and more): neither decoded nor aligned.
+    while (count > 0 && tried[count - 1].fit_rms > kMaxFitRms)
+        --count;
     for (std::size_t i = 0; i < count; ++i) {
         if (const std::string& text = decoded(tried[i]); !text.empty()) return text;
     }
-    // The two that fit best again, their grid aligned to the samples (the box's corners a little off).
+    // The two that fit best again, their grid aligned to the samples (the box's corners a little
+    // off), where modules are small enough for a fraction of a pixel to matter.
+    const double side = geometry::quadMeanSide(box);
     for (std::size_t i = 0; i < std::min<std::size_t>(count, 2); ++i) {
+        if (gridOf(tried[i].size).m * side > kMaxAlignedModulePx) continue;
         probe.size = tried[i].size;
         probe.rotation = tried[i].rotation;
         probe.modules.resize(static_cast<std::size_t>(probe.size * probe.size));

@@ -4,6 +4,7 @@
 // no symbol (valid finder patterns around random codewords) never decode.
 #include <gtest/gtest.h>
 
+#include <cstdio>
 #include <random>
 #include <string>
 #include <vector>
@@ -149,6 +150,8 @@ TEST(DmSoft, EqualisationRecoversTheModules) {
         hard_wrong += sym.modules[i] != modules[i] ? 1 : 0;
         soft_wrong += (levels.level[i] > 0.5F ? 1 : 0) != modules[i] ? 1 : 0;
     }
+    std::printf("modules wrong of %zu: %d hard, %d equalised (kernel centre %.2f)\n", modules.size(), hard_wrong,
+                soft_wrong, levels.kernel_centre);
     EXPECT_LE(soft_wrong, 2) << "hard " << hard_wrong;
     EXPECT_GE(hard_wrong, 3 * soft_wrong + 10);
     EXPECT_LT(levels.kernel_centre, 0.6); // the blur was measured
