@@ -28,7 +28,7 @@ endfunction()
 
 # The targets and what each links; the seed corpus of each is tests/fuzz/corpus/<target>/.
 set(FIMA_FUZZ_TARGETS fuzz_stream_decoder fuzz_modbus_request fuzz_http_request fuzz_settings_json fuzz_image_decode
-    fuzz_bounded_json fuzz_fleet_registry fuzz_sparkplug_ncmd)
+    fuzz_bounded_json fuzz_fleet_registry fuzz_sparkplug_ncmd fuzz_dm_box)
 # What the fuzz-run target runs: every target.
 set(FIMA_FUZZ_RUN ${FIMA_FUZZ_TARGETS})
 fima_fuzz_target(fuzz_stream_decoder fima::protocol)
@@ -37,6 +37,7 @@ fima_fuzz_target(fuzz_http_request fima::web fima::server)
 fima_fuzz_target(fuzz_settings_json fima::server)
 fima_fuzz_target(fuzz_image_decode fima::core opencv_imgcodecs)
 fima_fuzz_target(fuzz_bounded_json fima::core)
+fima_fuzz_target(fuzz_dm_box fima::core)
 fima_fuzz_target(fuzz_fleet_registry fima::fleet_registry fima::server)
 fima_fuzz_target(fuzz_sparkplug_ncmd fima::fleet fima_sparkplug_proto)
 if(NOT FIMA_BUILD_FUZZ)
