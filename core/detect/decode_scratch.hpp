@@ -35,6 +35,11 @@ struct DecodeScratch {
     std::size_t symbol_count = 0;
     cv::Mat zxing_image;
     double registry_ms = 0; // time in the registry symbol match, summed (the detector resets it per frame)
+    // Soft re-reads (dm_soft.hpp) left in this frame: the detector sets kSoftReadsPerFrame per
+    // frame, so that a scene of many boxes that do not decode (a sheet of failed prints, a hostile
+    // pattern) costs at most that many; -1 (a caller outside the detector): no limit.
+    int soft_reads_left = -1;
+    int soft_reads = 0; // soft re-reads run (the detector resets it per frame)
     std::string text;
     DmDecodeCache cache;
     // The soft re-read's (dm_soft.hpp): samples, estimates and residuals over the symbol and its

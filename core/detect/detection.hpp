@@ -126,6 +126,9 @@ struct DetectionResult {
     int guided_decodes = 0;
     // Decodes the merged-outline search tried (dah mode, frames that read nothing otherwise).
     int outline_decodes = 0;
+    // Finder boxes re-read softly after their hard read failed (dm_soft.hpp; at most
+    // kSoftReadsPerFrame a frame).
+    int soft_reads = 0;
 };
 
 } // namespace fima::detect

@@ -13,6 +13,7 @@
 #include "core/detect/datamatrix/dm_clock_grid.hpp"
 #include "core/detect/datamatrix/dm_registry.hpp"
 #include "core/detect/datamatrix/dm_sampling.hpp"
+#include "core/detect/datamatrix/dm_soft.hpp"
 #include "core/detect/workspace.hpp"
 #include "core/geometry/quad.hpp"
 
@@ -76,8 +77,10 @@ void Detector::detect(const cv::Mat& gray, DetectionResult& result, DebugImages*
     result.arucos.clear();
     result.times = {};
     result.candidates_aruco = result.candidates_dm = result.zxing_grid_reads = result.guided_decodes = 0;
-    result.outline_decodes = 0;
+    result.outline_decodes = result.soft_reads = 0;
     ws.decode.registry_ms = 0;
+    ws.decode.soft_reads_left = kSoftReadsPerFrame;
+    ws.decode.soft_reads = 0;
     ws.guided_tried.clear();
     ws.outline_tried.clear();
     const std::uint64_t misses_before = ws.decode.cache.misses();
@@ -248,6 +251,7 @@ void Detector::detect(const cv::Mat& gray, DetectionResult& result, DebugImages*
         result.times.decode_ms += result.times.outline_ms;
     }
     result.times.registry_ms = ws.decode.registry_ms;
+    result.soft_reads = ws.decode.soft_reads;
     result.zxing_grid_reads = static_cast<int>(ws.decode.cache.misses() - misses_before);
     result.times.total_ms = msSince(t_start);
 

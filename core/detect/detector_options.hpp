@@ -103,8 +103,9 @@ struct DetectorOptions {
     // is sampled again as grey levels, the blur measured on its known modules is undone, and the
     // least reliable codewords go to Reed-Solomon as erasures. Buys far and blurred symbols
     // (modules of ~2 px) and slightly more damaged ones. Costs ~0.05 ms per failed finder box
-    // (nothing where every symbol decodes). Risks: a Reed-Solomon miscorrection within the radius
-    // left after two spare codewords, whose text must still decode and bind by the usual rules.
+    // (nothing where every symbol decodes), at most kSoftReadsPerFrame (8) boxes a frame. Risks: a
+    // Reed-Solomon miscorrection within the radius left after two spare codewords, whose text must
+    // still decode and bind by the usual rules.
     bool read_dm_soft = true;
 
     // ids+registry: where no Data Matrix of a pattern decodes (long range, occlusion), its two ArUco

@@ -40,7 +40,9 @@ bool decodeBoxedDataMatrix(const ImagePyramid& pyramid, const Quad& box, const D
         describeBoxedSymbol(box, sym, out);
         return true;
     }
-    if (!options.read_dm_soft) return false;
+    if (!options.read_dm_soft || ws.soft_reads_left == 0) return false;
+    if (ws.soft_reads_left > 0) --ws.soft_reads_left;
+    ++ws.soft_reads;
     const std::string& text = readSoftBoxedSymbol(pyramid.levels.front(), box, options, ws, ws.soft.read);
     if (text.empty()) return false;
     out.text.assign(text);

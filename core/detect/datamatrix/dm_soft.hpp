@@ -41,6 +41,11 @@
 
 namespace fima::detect {
 
+// Boxes a frame may re-read softly (DecodeScratch::soft_reads_left): a docking view holds one
+// pattern, two finder boxes; the rest is room for a second print and for boxes the guided search
+// predicts. At ~0.1-0.5 ms each, at most ~4 ms a frame.
+inline constexpr int kSoftReadsPerFrame = 8;
+
 // Steps 1-3: the equalised levels of `symbol` (sampled in `box` of `image`, full resolution; its
 // size, rotation and the box's planes are used), into `out`; false where the kernel cannot be
 // fitted (too few known modules, or a kernel no lens makes).

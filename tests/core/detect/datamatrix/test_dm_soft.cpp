@@ -15,6 +15,7 @@
 #include "core/detect/datamatrix/dm_decoder.hpp"
 #include "core/detect/datamatrix/dm_sampling.hpp"
 #include "core/detect/datamatrix/dm_soft.hpp"
+#include "core/detect/detector.hpp"
 #include "core/marker/datamatrix_writer.hpp"
 #include "core/marker/marker.hpp"
 
@@ -214,4 +215,28 @@ TEST(DmSoft, RandomCodewordsNeverDecode) {
     }
     EXPECT_GE(sampled, 250); // the finder patterns passed: the soft path was tried
     EXPECT_EQ(decoded, 0);
+}
+
+// A frame of twenty finder boxes around random codewords (a sheet of failed prints, or a hostile
+// scene): the detector re-reads at most kSoftReadsPerFrame of them softly, and reads none.
+TEST(DmSoft, AFrameOfManyFailingBoxesReReadsAtMostABudget) {
+    std::mt19937 rng(99);
+    cv::Mat frame(4 * 128, 5 * 128, CV_8UC1, cv::Scalar(210));
+    for (int t = 0; t < 20; ++t) {
+        const int n = 18;
+        const auto layout = detect::dmSquareLayout(n).value();
+        std::vector<std::uint8_t> cw(static_cast<std::size_t>(layout.data_codewords + layout.error_codewords));
+        for (auto& c : cw)
+            c = static_cast<std::uint8_t>(rng());
+        std::vector<std::uint8_t> modules;
+        ASSERT_TRUE(detect::writeDmCodewords(cw, n, modules));
+        cv::theRNG().state = static_cast<std::uint64_t>(t + 1);
+        const BoxedImage b = renderBoxed(modules, n, 64, 0.8, 2, rng);
+        b.image.copyTo(frame(cv::Rect((t % 5) * 128, (t / 5) * 128, 128, 128)));
+    }
+    detect::DetectorOptions options;
+    options.mode = detect::DetectMode::DataMatrixBox;
+    const auto result = detect::detect(frame, options);
+    EXPECT_TRUE(result.data_matrices.empty());
+    EXPECT_EQ(result.soft_reads, detect::kSoftReadsPerFrame) << result.candidates_dm << " boxes found";
 }
