@@ -80,6 +80,19 @@ struct Reads {
     int hard = 0, soft = 0, wrong = 0;
 };
 
+// The modules of an n x n symbol holding random codewords (no Reed-Solomon codeword) inside valid
+// finder patterns; empty for a bad size.
+std::vector<std::uint8_t> randomCodewordModules(int n, std::mt19937& rng) {
+    const auto layout = detect::dmSquareLayout(n);
+    if (!layout) return {};
+    std::vector<std::uint8_t> cw(static_cast<std::size_t>(layout->data_codewords + layout->error_codewords));
+    for (auto& c : cw)
+        c = static_cast<std::uint8_t>(rng());
+    std::vector<std::uint8_t> modules;
+    if (!detect::writeDmCodewords(cw, n, modules)) return {};
+    return modules;
+}
+
 // Reads `trials` renderings of `text` with the hard sampler alone and with the soft re-read.
 Reads readRenderings(const std::string& text, double side, double blur, double noise, int trials) {
     int n = 0;
@@ -199,12 +212,8 @@ TEST(DmSoft, RandomCodewordsNeverDecode) {
     int sampled = 0, decoded = 0;
     for (int t = 0; t < 300; ++t) {
         const int n = t % 3 == 0 ? 12 : (t % 3 == 1 ? 16 : 18);
-        const auto layout = detect::dmSquareLayout(n).value();
-        std::vector<std::uint8_t> cw(static_cast<std::size_t>(layout.data_codewords + layout.error_codewords));
-        for (auto& c : cw)
-            c = static_cast<std::uint8_t>(rng());
-        std::vector<std::uint8_t> modules;
-        ASSERT_TRUE(detect::writeDmCodewords(cw, n, modules));
+        const auto modules = randomCodewordModules(n, rng);
+        ASSERT_FALSE(modules.empty());
         cv::theRNG().state = static_cast<std::uint64_t>(t + 1);
         const BoxedImage b = renderBoxed(modules, n, 40.0 + t % 50, 0.5 + 0.003 * t, 2.5, rng);
         detect::ImagePyramid pyramid;
@@ -224,12 +233,8 @@ TEST(DmSoft, AFrameOfManyFailingBoxesReReadsAtMostABudget) {
     cv::Mat frame(4 * 128, 5 * 128, CV_8UC1, cv::Scalar(210));
     for (int t = 0; t < 20; ++t) {
         const int n = 18;
-        const auto layout = detect::dmSquareLayout(n).value();
-        std::vector<std::uint8_t> cw(static_cast<std::size_t>(layout.data_codewords + layout.error_codewords));
-        for (auto& c : cw)
-            c = static_cast<std::uint8_t>(rng());
-        std::vector<std::uint8_t> modules;
-        ASSERT_TRUE(detect::writeDmCodewords(cw, n, modules));
+        const auto modules = randomCodewordModules(n, rng);
+        ASSERT_FALSE(modules.empty());
         cv::theRNG().state = static_cast<std::uint64_t>(t + 1);
         const BoxedImage b = renderBoxed(modules, n, 64, 0.8, 2, rng);
         b.image.copyTo(frame(cv::Rect((t % 5) * 128, (t / 5) * 128, 128, 128)));
