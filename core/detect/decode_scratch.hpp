@@ -55,7 +55,6 @@ struct DecodeScratch {
         SampledSymbol grid, probe, read;
         std::vector<SoftLevels> candidates; // the sizes and orientations tried, best fit first
         SoftLevels aligned;
-        std::array<cv::Point2f, 4> aligned_box{}; // the box alignAndEqualise last ended with
     } soft;
 };
 

@@ -543,6 +543,7 @@ void bareSymbolOutlines(const std::vector<ContourTree>& trees, const std::vector
                 return cv::norm(geometry::quadCentre(o) - centre) < 0.15 * os && std::abs(os - side) < 0.2 * os;
             });
             if (!seen) out.push_back(q);
+            if (out.size() >= kMaxBareOutlines) return; // a frame of many inky blobs: no more work
         }
     }
 }

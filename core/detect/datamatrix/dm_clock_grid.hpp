@@ -10,6 +10,7 @@
 // Thread-safety: functions of their arguments; reentrant.
 #pragma once
 
+#include <cstddef>
 #include <optional>
 #include <vector>
 
@@ -30,7 +31,10 @@ namespace fima::detect {
 // Outlines of bare symbols that the quad filter may miss (a symbol's contour is ragged, its
 // clock-track sides not straight): every blob of ink with at least three holes on the candidate
 // levels (`trees[i]` traced on pyramid level `levels[i]`), as the quad of its convex hull in frame
-// px, at least `min_side_px` a side; one per blob where levels repeat it. Into `out`.
+// px, at least `min_side_px` a side; one per blob where levels repeat it. Into `out`, at most
+// kMaxBareOutlines of them (the first found, finest level first): each costs a finder search, and
+// a textured or hostile frame may hold hundreds of such blobs.
+inline constexpr std::size_t kMaxBareOutlines = 32;
 void bareSymbolOutlines(const std::vector<ContourTree>& trees, const std::vector<int>& levels, double min_side_px,
                         std::vector<Quad>& out);
 

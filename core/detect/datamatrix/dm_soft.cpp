@@ -273,22 +273,25 @@ double alignStep(const cv::Mat& image, Quad& box, const SoftGrid& g, const Kerne
         (j % 2 == 0 ? moved[j / 2].x : moved[j / 2].y) += static_cast<float>(kEps);
         hk[j] = geometry::perspectiveTransform(kUnit, moved);
     }
-    // Residuals of every sample with a whole neighbourhood, and their trimming cut.
+    // Residuals of every sample with a whole neighbourhood (row-major over them), and their
+    // trimming cut.
     ws.residuals.clear();
     for (int r = 1; r < big_n - 1; ++r)
         for (int c = 1; c < big_n - 1; ++c)
-            ws.residuals.push_back(
-                std::abs(ws.y[static_cast<std::size_t>(r * big_n + c)] - prediction(k, ws, big_n, r, c)));
-    scratch.sorted.assign(ws.residuals.begin(), ws.residuals.end());
+            ws.residuals.push_back(ws.y[static_cast<std::size_t>(r * big_n + c)] - prediction(k, ws, big_n, r, c));
+    scratch.sorted.resize(ws.residuals.size());
+    std::transform(ws.residuals.begin(), ws.residuals.end(), scratch.sorted.begin(),
+                   [](double e) { return std::abs(e); });
     const auto mid = scratch.sorted.begin() + static_cast<std::ptrdiff_t>(scratch.sorted.size() / 2);
     std::nth_element(scratch.sorted.begin(), mid, scratch.sorted.end());
     const double cut = 3 * *mid + 0.02;
     cv::Matx<double, 8, 8> jtj = cv::Matx<double, 8, 8>::zeros();
     cv::Vec<double, 8> jte = cv::Vec<double, 8>::all(0);
+    std::size_t row = 0;
     for (int r = 1; r < big_n - 1; ++r) {
         for (int c = 1; c < big_n - 1; ++c) {
             const auto i = static_cast<std::size_t>(r * big_n + c);
-            const double e = ws.y[i] - prediction(k, ws, big_n, r, c);
+            const double e = ws.residuals[row++];
             if (std::abs(e) > cut) continue;
             const double u = ws.u[i], v = ws.v[i];
             const cv::Point2d p = mapUnit(h, u, v);
@@ -385,7 +388,6 @@ bool alignAndEqualise(const cv::Mat& image, const Quad& box, const SampledSymbol
         if (moved < 0.03) break;
     }
     if (!fitAndEqualise(g, scratch, k, rms)) return false;
-    ws.aligned_box = aligned;
     copyLevels(g, k, rms, ws, out);
     return true;
 }

@@ -5,6 +5,10 @@
 
 #include <cstdio>
 
+#include <opencv2/imgproc.hpp>
+
+#include "core/detect/contours.hpp"
+#include "core/detect/datamatrix/dm_clock_grid.hpp"
 #include "core/detect/detector.hpp"
 #include "tests/support/dm_photos.hpp"
 
@@ -57,4 +61,22 @@ TEST(DmPhotos, TheFinderReadAddsReads) {
     const int with = count(true), without = count(false);
     std::printf("with the finder read %d, without %d\n", with, without);
     EXPECT_GE(with, without + 5);
+}
+
+// A frame of a hundred blobs of ink with three holes each (a textured or hostile scene): at most
+// kMaxBareOutlines of them become outlines for the finder search.
+TEST(DmPhotos, BareOutlinesAreCappedPerFrame) {
+    cv::Mat binary(10 * 64, 10 * 64, CV_8UC1, cv::Scalar(0));
+    for (int k = 0; k < 100; ++k) {
+        const int x = (k % 10) * 64 + 8, y = (k / 10) * 64 + 8;
+        // Round, so that its border is not four points of a straight-run chain.
+        cv::circle(binary, cv::Point(x + 24, y + 24), 24, cv::Scalar(255), cv::FILLED);
+        for (int h = 0; h < 3; ++h)
+            cv::circle(binary, cv::Point(x + 11 + 13 * h, y + 24), 5, cv::Scalar(0), cv::FILLED);
+    }
+    std::vector<detect::ContourTree> trees(1);
+    detect::findContourTree(binary, trees[0]);
+    std::vector<detect::Quad> outlines;
+    detect::bareSymbolOutlines(trees, {0}, 16, outlines);
+    EXPECT_EQ(outlines.size(), detect::kMaxBareOutlines);
 }
