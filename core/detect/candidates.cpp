@@ -6,6 +6,7 @@
 #include <cmath>
 #include <cstdint>
 #include <cstring>
+#include <limits>
 #include <optional>
 #include <span>
 
@@ -22,6 +23,9 @@ namespace {
 // Finder box: inner side / outer side = 7/8 (docs/dah-pattern.md §2.3), so area ratio 0.766.
 constexpr double kBoxAreaRatioMin = 0.62;
 constexpr double kBoxAreaRatioMax = 0.90;
+// A quad candidate's contour is at most this many times as long as its bounding box's perimeter
+// (convex quads: up to ~1.1; with an occluder's bite, up to ~1.5).
+constexpr double kMaxPerimeterToBox = 2.5;
 
 double quadArea(const Quad& q) {
     double a = 0;
@@ -103,6 +107,17 @@ bool toQuad(std::span<const cv::Point> contour, int level, double min_side, Quad
     const cv::Mat contour_mat = pointsMat(contour);
     const double perimeter = cv::arcLength(contour_mat, true);
     if (perimeter < 4 * min_side) return false;
+    // A convex quad's perimeter is at most its bounding box's (an occluder's bite or the chain's
+    // staircase add a little): a contour far longer is a ragged blob of texture, often of
+    // thousands of points, not worth approximating.
+    int min_x = contour[0].x, max_x = min_x, min_y = contour[0].y, max_y = min_y;
+    for (const cv::Point& p : contour) {
+        min_x = std::min(min_x, p.x);
+        max_x = std::max(max_x, p.x);
+        min_y = std::min(min_y, p.y);
+        max_y = std::max(max_y, p.y);
+    }
+    if (perimeter > kMaxPerimeterToBox * 2.0 * (max_x - min_x + max_y - min_y + 2)) return false;
     auto& poly = ws.poly;
     auto& hull = ws.hull;
     auto& reduced = ws.reduced;
@@ -252,13 +267,25 @@ void binarize(const cv::Mat& level_image, const DetectorOptions& options, cv::Ma
     next_prefix.resize(prefix.size());
     int* const c1 = next.data();
     int* const pre1 = next_prefix.data();
+    // 2 * area * src as a 16-bit by 16-bit product into 32 bits where 2 * area fits 16 bits
+    // (windows up to 181 px): SSE2 and NEON multiply so, where a 32-bit product costs several
+    // instructions on SSE2.
+    const bool narrow = 2 * area <= std::numeric_limits<std::uint16_t>::max();
+    const auto twice_area = static_cast<std::uint16_t>(narrow ? 2 * area : 0);
     const auto compare = [&](int y, const int* p) {
         // The box sum of x is p[x + 2r + 1] - p[x] (a straight loop the compiler vectorises).
         const uchar* src = level_image.ptr<uchar>(y);
         uchar* dst = binary.ptr<uchar>(y);
         const int* hi = p + (static_cast<std::ptrdiff_t>(2) * r + 1);
-        for (int x = 0; x < w; ++x)
-            dst[x] = 2 * (hi[x] - p[x]) + bias >= 2 * area * src[x] ? 255 : 0;
+        if (narrow) {
+            for (int x = 0; x < w; ++x) {
+                const auto product = static_cast<int>(static_cast<std::uint32_t>(std::uint16_t{src[x]}) * twice_area);
+                dst[x] = 2 * (hi[x] - p[x]) + bias >= product ? 255 : 0;
+            }
+        } else {
+            for (int x = 0; x < w; ++x)
+                dst[x] = 2 * (hi[x] - p[x]) + bias >= 2 * area * src[x] ? 255 : 0;
+        }
     };
     for (int y = 0; y < h; y += 2) {
         const bool pair = y + 1 < h;
@@ -532,9 +559,13 @@ Quad refineQuad(const cv::Mat& gray, const Quad& quad, double search_px, RefineS
     // band of both its sides, so that the edge near it lies outside the band: one pass moves it
     // part of the way. Passes are repeated while a corner still moves by more than 1 px (at most
     // three), and the result stays within the first pass's reach of `quad`.
+    // A later pass searches only as far as the last one moved a corner, plus room for both of
+    // the blurred edge's plateaus (kPlateauPx, which the edge's mid level is taken between).
+    constexpr double kPlateauPx = 2.5, kMinSearchPx = 3.5;
     Quad current = quad;
+    double search = search_px;
     for (int pass = 0; pass < 3; ++pass) {
-        const auto refined = refinePass(gray, current, search_px, scratch);
+        const auto refined = refinePass(gray, current, search, scratch);
         if (!refined) break;
         double moved = 0, drift = 0;
         for (std::size_t i = 0; i < 4; ++i) {
@@ -544,6 +575,7 @@ Quad refineQuad(const cv::Mat& gray, const Quad& quad, double search_px, RefineS
         if (drift > 3 * search_px + 2) break;
         current = *refined;
         if (moved <= 1.0) break;
+        search = std::min(search_px, std::max(kMinSearchPx, moved + kPlateauPx));
     }
     return current;
 }

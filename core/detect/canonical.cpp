@@ -5,8 +5,10 @@
 
 namespace fima::detect {
 
-void warpToCanonical(const ImagePyramid& pyramid, const Quad& quad, int side, double inset, double min_px_per_side,
-                     CanonicalView& view, geometry::WarpCells cells) {
+int canonicalCellMeans(const ImagePyramid& pyramid, const Quad& quad, CanonicalGrid grid, double min_px_per_side,
+                       std::span<float> means) {
+    CV_Assert(grid.grid > 2 * grid.ring && grid.ring >= 0 && grid.px >= 4 &&
+              means.size() >= static_cast<std::size_t>(grid.grid) * static_cast<std::size_t>(grid.grid));
     const double quad_side = geometry::quadMeanSide(quad);
     int level = 0;
     while (level + 1 < static_cast<int>(pyramid.levels.size()) &&
@@ -14,6 +16,8 @@ void warpToCanonical(const ImagePyramid& pyramid, const Quad& quad, int side, do
         ++level;
     }
     const double s = pyramid.scale(level);
+    const int side = grid.grid * grid.px;
+    const double inset = grid.ring * grid.px;
     std::array<cv::Point2f, 4> src, dst;
     const auto lo = static_cast<float>(inset - 0.5), hi = static_cast<float>(side - inset - 0.5);
     dst = {cv::Point2f(lo, lo), cv::Point2f(hi, lo), cv::Point2f(hi, hi), cv::Point2f(lo, hi)};
@@ -22,10 +26,26 @@ void warpToCanonical(const ImagePyramid& pyramid, const Quad& quad, int side, do
                              static_cast<float>((quad[i].y + 0.5) / s - 0.5));
     }
     const cv::Matx33d h = geometry::perspectiveTransform(dst, src);
-    view.level = level;
-    view.inset = inset;
-    geometry::warpPerspectiveLinear(pyramid.levels[static_cast<std::size_t>(level)], view.image, h, {side, side},
-                                    cells);
+    const cv::Mat& img = pyramid.levels[static_cast<std::size_t>(level)];
+    const int q = grid.px / 4, span = grid.px - 2 * q;
+    const double per_cell = 1.0 / (span * span);
+    for (int r = 0; r < grid.grid; ++r) {
+        for (int c = 0; c < grid.grid; ++c) {
+            double sum = 0;
+            for (int y = r * grid.px + q; y < r * grid.px + q + span; ++y) {
+                const double x0 = c * grid.px + q;
+                // Homogeneous source coordinates of (x0, y), stepped along the row.
+                double u = h(0, 0) * x0 + h(0, 1) * y + h(0, 2), v = h(1, 0) * x0 + h(1, 1) * y + h(1, 2),
+                       w = h(2, 0) * x0 + h(2, 1) * y + h(2, 2);
+                for (int x = 0; x < span; ++x, u += h(0, 0), v += h(1, 0), w += h(2, 0)) {
+                    const double inv = w != 0 ? 1 / w : 0;
+                    sum += geometry::bilinearAt(img, u * inv, v * inv);
+                }
+            }
+            means[static_cast<std::size_t>(r * grid.grid + c)] = static_cast<float>(sum * per_cell);
+        }
+    }
+    return level;
 }
 
 } // namespace fima::detect

@@ -1,27 +1,30 @@
-// Stage 3 of the detector: a candidate quad warped to a canonical square image, from the pyramid
-// level that matches its size.
+// Stage 3 of the detector: a candidate quad seen as a canonical square grid of cells, sampled from
+// the pyramid level that matches its size.
 // Thread-safety: a function of its arguments; reentrant.
 #pragma once
+
+#include <span>
 
 #include <opencv2/core.hpp>
 
 #include "core/detect/candidates.hpp"
-#include "core/geometry/warp.hpp"
 
 namespace fima::detect {
 
-// A canonical view of a quad.
-struct CanonicalView {
-    cv::Mat image;    // side x side, CV_8UC1
-    int level = 0;    // pyramid level it was sampled from
-    double inset = 0; // px between the canonical border and the quad's edge
+// The canonical square: `grid` x `grid` cells of `px` px, the quad's edges `ring` cells inside
+// its border (a ring of cells around the quad, for the quiet zone).
+struct CanonicalGrid {
+    int grid = 10;
+    int ring = 1;
+    int px = 8;
 };
 
-// Stage 3: warps `quad` (full-resolution px) to a square of `side` px whose border lies `inset`
-// px outside the quad, sampling the coarsest pyramid level that still has at least
-// `min_px_per_side` px across the quad. `view.image` is reused; with `cells`, only those pixels
-// are sampled (geometry::WarpCells).
-void warpToCanonical(const ImagePyramid& pyramid, const Quad& quad, int side, double inset, double min_px_per_side,
-                     CanonicalView& view, geometry::WarpCells cells = {});
+// Stage 3: the mean grey level of each cell's central half (the pixels from px/4 to px - px/4 of
+// the cell on both axes), row-major into `means` (grid * grid values), in the canonical image
+// cv::warpPerspective would make of `quad` (full-resolution px) from the coarsest pyramid level
+// that still has at least `min_px_per_side` px across the quad. Only those pixels are sampled,
+// bilinearly in floating point (no image is made). Returns the level sampled.
+int canonicalCellMeans(const ImagePyramid& pyramid, const Quad& quad, CanonicalGrid grid, double min_px_per_side,
+                       std::span<float> means);
 
 } // namespace fima::detect

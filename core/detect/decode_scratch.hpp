@@ -12,14 +12,13 @@
 
 #include <opencv2/core.hpp>
 
-#include "core/detect/canonical.hpp"
+#include "core/detect/candidates.hpp"
 #include "core/detect/datamatrix/dm_symbol.hpp"
 
 namespace fima::detect {
 
 // Everything the decoders write per candidate, kept between candidates and frames.
 struct DecodeScratch {
-    CanonicalView view;
     std::vector<int> sizes;
     std::vector<cv::Point3d> blacks, whites, kept;
     std::vector<double> residuals, sorted;

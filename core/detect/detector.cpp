@@ -174,11 +174,11 @@ void Detector::detect(const cv::Mat& gray, DetectionResult& result, DebugImages*
     for (const auto& region : candidates.dm_regions) {
         if (want_dm && addBoxedDm(region.box)) continue;
         // A large ArUco can look like a box to the threshold (a hollowed border): try it as one.
-        if (want_aruco) addAruco(decodeAruco(pyramid, region.box, options, ws.decode));
+        if (want_aruco) addAruco(decodeAruco(pyramid, region.box, options));
     }
     for (const auto& c : candidates.arucos) {
         if (want_aruco) {
-            auto a = decodeAruco(pyramid, c.quad, options, ws.decode);
+            auto a = decodeAruco(pyramid, c.quad, options);
             if (a) {
                 addAruco(a);
                 continue;

@@ -102,6 +102,14 @@ cv::Vec4f fitLineHuber(std::span<const cv::Point2f> points, std::vector<float>& 
                 break;
             }
         }
+        // Every point within a quarter pixel of the first start's line: no point is displaced
+        // (an occluder's edge) that a start on a subset could leave out, and the other starts
+        // come back to this line.
+        constexpr double kClean = 0.25;
+        if (s == 0 && std::all_of(points.begin(), points.end(),
+                                  [&](const cv::Point2f& p) { return distance(p, best) <= kClean; })) {
+            break;
+        }
     }
     return {static_cast<float>(best[0]), static_cast<float>(best[1]), static_cast<float>(best[2]),
             static_cast<float>(best[3])};

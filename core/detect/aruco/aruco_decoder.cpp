@@ -5,6 +5,7 @@
 #include <cmath>
 
 #include "core/detect/aruco/aruco_dictionary.hpp"
+#include "core/detect/canonical.hpp"
 #include "core/geometry/quad.hpp"
 
 namespace fima::detect {
@@ -18,34 +19,21 @@ double median(float* first, float* last) {
     return *mid;
 }
 
-// Mean of a cell's central half in a canonical image with `px` px per cell (cv::mean's value:
-// the sum over the count, in double).
-float cellMean(const cv::Mat& canon, int row, int col, int px) {
-    const int q = px / 4;
-    int sum = 0;
-    for (int y = row * px + q; y < (row + 1) * px - q; ++y) {
-        const uchar* p = canon.ptr<uchar>(y);
-        for (int x = col * px + q; x < (col + 1) * px - q; ++x)
-            sum += p[x];
-    }
-    return static_cast<float>(static_cast<double>(sum) / ((px - 2 * q) * (px - 2 * q)));
-}
-
 } // namespace
 
-std::optional<ArucoDetection> decodeAruco(const ImagePyramid& pyramid, const Quad& quad, const DetectorOptions& options,
-                                          DecodeScratch& scratch) {
+std::optional<ArucoDetection> decodeAruco(const ImagePyramid& pyramid, const Quad& quad,
+                                          const DetectorOptions& options) {
     const ArucoDictionary& dict = *options.dictionary;
-    const int bits = dict.bits(), cells = bits + 2, px = 8;
-    // One white ring cell around the marker.
-    CanonicalView& view = scratch.view;
-    // Only the cells' central halves, which cellMean reads, are sampled.
-    warpToCanonical(pyramid, quad, (cells + 2) * px, px, cells * 4.0, view, {px, px / 4, px - px / 4});
+    const int bits = dict.bits(), cells = bits + 2;
+    // One white ring cell around the marker; 8 px cells, 4x4 samples in each one's middle.
+    const CanonicalGrid grid{cells + 2, 1, 8};
+    std::array<float, 144> means{}; // up to 8 bits per side: 12 x 12 cells
+    canonicalCellMeans(pyramid, quad, grid, cells * 4.0, means);
     std::array<float, 64> border{}, ring{}, data{};
     std::size_t n_border = 0, n_ring = 0;
     for (int r = 0; r < cells + 2; ++r) {
         for (int c = 0; c < cells + 2; ++c) {
-            const float v = cellMean(view.image, r, c, px);
+            const float v = means[static_cast<std::size_t>(r * (cells + 2) + c)];
             const bool is_ring = r == 0 || c == 0 || r == cells + 1 || c == cells + 1;
             const bool is_border = !is_ring && (r == 1 || c == 1 || r == cells || c == cells);
             if (is_ring) {
@@ -72,9 +60,10 @@ std::optional<ArucoDetection> decodeAruco(const ImagePyramid& pyramid, const Qua
         if (v > threshold) word |= std::uint64_t{1} << k;
         margin = std::min(margin, std::abs(v - threshold) / contrast);
     }
-    const ArucoMatch m = dict.match(word);
     const int correctable = std::min(options.max_hamming, (dict.minDistance() - 1) / 2);
-    if (m.id < 0 || m.hamming > correctable) return std::nullopt;
+    const auto found = dict.matchWithin(word, correctable);
+    if (!found) return std::nullopt;
+    const ArucoMatch& m = *found;
     ArucoDetection det;
     det.id = m.id;
     det.hamming = m.hamming;

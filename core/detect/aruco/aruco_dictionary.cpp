@@ -75,6 +75,64 @@ ArucoDictionary::ArucoDictionary(std::string name, const cv::aruco::Dictionary& 
         codes_.push_back(rot);
     }
     min_distance_ = leastDistance(codes_, bits_);
+    buildChunkIndex();
+}
+
+void ArucoDictionary::buildChunkIndex() {
+    const int word_bits = bits_ * bits_;
+    const int distance = std::max(0, (min_distance_ - 1) / 2);
+    const int chunks = distance + 1;
+    if ((word_bits + chunks - 1) / chunks > 16) return; // tables too large: match() alone
+    index_distance_ = distance;
+    chunk_first_.resize(static_cast<std::size_t>(chunks) + 1);
+    for (int k = 0; k <= chunks; ++k)
+        chunk_first_[static_cast<std::size_t>(k)] = k * word_bits / chunks;
+    chunk_starts_.assign(static_cast<std::size_t>(chunks), {});
+    chunk_entries_.assign(static_cast<std::size_t>(chunks), {});
+    for (std::size_t k = 0; k < static_cast<std::size_t>(chunks); ++k) {
+        const int first = chunk_first_[k], width = chunk_first_[k + 1] - first;
+        const std::uint64_t mask = (std::uint64_t{1} << width) - 1;
+        auto& starts = chunk_starts_[k];
+        auto& entries = chunk_entries_[k];
+        starts.assign((std::size_t{1} << width) + 1, 0);
+        for (const auto& rotations : codes_) {
+            for (const std::uint64_t w : rotations)
+                ++starts[static_cast<std::size_t>((w >> first) & mask) + 1];
+        }
+        for (std::size_t v = 1; v < starts.size(); ++v)
+            starts[v] += starts[v - 1];
+        entries.resize(codes_.size() * 4);
+        std::vector<std::uint32_t> next(starts.begin(), starts.end() - 1);
+        for (std::size_t id = 0; id < codes_.size(); ++id) {
+            for (std::size_t r = 0; r < 4; ++r) {
+                const auto v = static_cast<std::size_t>((codes_[id][r] >> first) & mask);
+                entries[next[v]++] = static_cast<std::uint32_t>(id * 4 + r);
+            }
+        }
+    }
+}
+
+std::optional<ArucoMatch> ArucoDictionary::matchWithin(std::uint64_t observed, int max_hamming) const {
+    if (max_hamming < 0) return std::nullopt;
+    if (max_hamming <= index_distance_) {
+        bool near = false;
+        for (std::size_t k = 0; k < chunk_entries_.size() && !near; ++k) {
+            const int first = chunk_first_[k], width = chunk_first_[k + 1] - first;
+            const auto v = static_cast<std::size_t>((observed >> first) & ((std::uint64_t{1} << width) - 1));
+            const auto& entries = chunk_entries_[k];
+            for (std::uint32_t e = chunk_starts_[k][v]; e < chunk_starts_[k][v + 1]; ++e) {
+                const std::uint32_t entry = entries[e];
+                if (std::popcount(observed ^ codes_[entry / 4][entry % 4]) <= max_hamming) {
+                    near = true;
+                    break;
+                }
+            }
+        }
+        if (!near) return std::nullopt;
+    }
+    const ArucoMatch m = match(observed);
+    if (m.id < 0 || m.hamming > max_hamming) return std::nullopt;
+    return m;
 }
 
 std::shared_ptr<const ArucoDictionary> ArucoDictionary::tag36h10() {

@@ -41,6 +41,11 @@ class ArucoDictionary {
 
     // The nearest code to `observed` (row-major, bit (r,c) at position r*bits+c, 1 = white).
     [[nodiscard]] ArucoMatch match(std::uint64_t observed) const;
+    // match(observed) where a code lies within `max_hamming` bits of it, else nothing. Where
+    // `max_hamming` is within the dictionary's correction power, a word near no code (what most
+    // candidate quads show) is told apart from the codes' chunk index in a few hundred
+    // comparisons instead of one per code and rotation.
+    [[nodiscard]] std::optional<ArucoMatch> matchWithin(std::uint64_t observed, int max_hamming) const;
     // The observed word of code `id` (rotation 0).
     [[nodiscard]] std::uint64_t code(int id) const { return codes_[static_cast<std::size_t>(id)][0]; }
 
@@ -49,6 +54,15 @@ class ArucoDictionary {
     int bits_ = 0;
     int min_distance_ = 0;
     std::vector<std::array<std::uint64_t, 4>> codes_;
+    // The chunk index (multi-index hashing): the word's bits cut into index_distance_ + 1
+    // chunks; a word within index_distance_ bits of a code equals it in at least one chunk.
+    // Chunk k spans bits [chunk_first_[k], chunk_first_[k + 1]); the (id, rotation) entries,
+    // as id * 4 + rotation, whose chunk k has value v are chunk_entries_[k][chunk_starts_[k][v]
+    // .. chunk_starts_[k][v + 1]). Empty where a chunk would span more than 16 bits.
+    int index_distance_ = -1;
+    std::vector<int> chunk_first_;
+    std::vector<std::vector<std::uint32_t>> chunk_starts_, chunk_entries_;
+    void buildChunkIndex();
 };
 
 // Rotates a bits x bits word clockwise by a quarter turn.

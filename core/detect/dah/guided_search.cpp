@@ -70,7 +70,7 @@ struct CellDecoder {
         if (!inFrame(q, pyramid.levels.front()) || alreadyRead(arucos, q, arucoCorners)) return std::nullopt;
         ++tried;
         tried_at.push_back(q);
-        return decodeAruco(pyramid, refined(q), options, ws.decode);
+        return decodeAruco(pyramid, refined(q), options);
     }
     // Both decoders on a cell whose kind is not known; whether either read something (appended).
     bool tryEither(const Quad& q) {

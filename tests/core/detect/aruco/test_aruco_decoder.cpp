@@ -1,11 +1,14 @@
 // core/detect/aruco/aruco_decoder: a tag36h10 marker's cells against the dictionary, whatever
 // corner its quad starts at; bits corrected up to the dictionary's capability and no further; no
-// marker where there is no contrast.
+// marker where there is no contrast. The dictionary's indexed search against its full scan.
 #include <gtest/gtest.h>
+
+#include <random>
 
 #include <opencv2/imgproc.hpp>
 
 #include "core/detect/aruco/aruco_decoder.hpp"
+#include "core/detect/aruco/aruco_dictionary.hpp"
 #include "core/marker/tag36h10.hpp"
 
 using namespace fima;
@@ -44,8 +47,7 @@ detect::Quad outline(const cv::Mat& img) {
 std::optional<detect::ArucoDetection> decode(const cv::Mat& img, const detect::Quad& quad) {
     detect::ImagePyramid pyramid;
     detect::buildPyramid(img, 3, pyramid);
-    detect::DecodeScratch scratch;
-    return detect::decodeAruco(pyramid, quad, detect::DetectorOptions{}, scratch);
+    return detect::decodeAruco(pyramid, quad, detect::DetectorOptions{});
 }
 
 } // namespace
@@ -94,4 +96,43 @@ TEST(ArucoDecoder, BitsAreCorrectedUpToTheCapabilityAndNoFurther) {
 TEST(ArucoDecoder, NoMarkerWithoutContrast) {
     const cv::Mat grey(200, 200, CV_8UC1, cv::Scalar(128));
     EXPECT_FALSE(decode(grey, outline(grey)).has_value());
+}
+
+// The chunk index answers as the full scan does: a word within the distance gets match()'s
+// answer (the same id, rotation and next-nearest distance), any other word nothing; for words
+// at every distance from a code, in every rotation, and for random words.
+TEST(ArucoDictionary, MatchWithinAnswersAsTheFullScan) {
+    std::mt19937_64 rng(5);
+    for (const std::string name : {"tag36h10", "DICT_4X4_50", "DICT_6X6_250", "tag36h11"}) {
+        const auto dict = detect::ArucoDictionary::byName(name).value();
+        const int words_bits = dict->bits() * dict->bits();
+        const int correctable = (dict->minDistance() - 1) / 2;
+        int near = 0;
+        for (int trial = 0; trial < 4000; ++trial) {
+            std::uint64_t word = 0;
+            if (trial % 4 == 3) {
+                word = rng() & ((std::uint64_t{1} << words_bits) - 1);
+            } else {
+                const auto id = static_cast<int>(rng() % static_cast<std::uint64_t>(dict->size()));
+                word = dict->code(id);
+                for (int k = static_cast<int>(rng() % 4); k > 0; --k)
+                    word = detect::rotateBitsClockwise(word, dict->bits());
+                for (int flips = static_cast<int>(rng() % static_cast<std::uint64_t>(correctable + 3)); flips > 0;
+                     --flips)
+                    word ^= std::uint64_t{1} << (rng() % static_cast<std::uint64_t>(words_bits));
+            }
+            for (int within = 0; within <= correctable + 1; ++within) {
+                const detect::ArucoMatch full = dict->match(word);
+                const auto got = dict->matchWithin(word, within);
+                ASSERT_EQ(got.has_value(), full.hamming <= within) << name << " word " << word << " within " << within;
+                if (!got) continue;
+                ++near;
+                EXPECT_EQ(got->id, full.id);
+                EXPECT_EQ(got->rotation, full.rotation);
+                EXPECT_EQ(got->hamming, full.hamming);
+                EXPECT_EQ(got->next_hamming, full.next_hamming);
+            }
+        }
+        EXPECT_GT(near, 2000) << name;
+    }
 }
