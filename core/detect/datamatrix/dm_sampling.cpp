@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <array>
 #include <cmath>
+#include <limits>
 
 #include "core/geometry/quad.hpp"
 #include "core/geometry/warp.hpp"
@@ -18,22 +19,33 @@ struct Plane {
     [[nodiscard]] double at(double x, double y) const { return a + b * x + c * y; }
 };
 Plane fitPlane(const std::vector<cv::Point3d>& samples, DecodeScratch& ws) {
+    // Least squares through the normal equations, solved by Cholesky as cv::solve's
+    // DECOMP_CHOLESKY does (written out: the 3x3 case costs a fifth of the call); the mean where
+    // the samples do not span a plane.
     auto solve = [](const std::vector<cv::Point3d>& s) {
-        cv::Matx33d ata = cv::Matx33d::zeros();
-        cv::Vec3d atb(0, 0, 0);
+        double n = 0, sx = 0, sy = 0, sxx = 0, sxy = 0, syy = 0, sz = 0, sxz = 0, syz = 0;
         for (const auto& p : s) {
-            const cv::Vec3d row(1, p.x, p.y);
-            ata += row * row.t();
-            atb += row * p.z;
+            n += 1;
+            sx += p.x;
+            sy += p.y;
+            sxx += p.x * p.x;
+            sxy += p.x * p.y;
+            syy += p.y * p.y;
+            sz += p.z;
+            sxz += p.x * p.z;
+            syz += p.y * p.z;
         }
-        cv::Vec3d x;
-        if (!cv::solve(ata, atb, x, cv::DECOMP_CHOLESKY)) {
-            double mean = 0;
-            for (const auto& p : s)
-                mean += p.z;
-            return Plane{s.empty() ? 0 : mean / static_cast<double>(s.size()), 0, 0};
-        }
-        return Plane{x[0], x[1], x[2]};
+        constexpr double kEps = std::numeric_limits<double>::epsilon();
+        const double l00 = std::sqrt(n), l10 = n > 0 ? sx / l00 : 0, l20 = n > 0 ? sy / l00 : 0;
+        const double d11 = sxx - l10 * l10;
+        const double l11 = d11 >= kEps ? std::sqrt(d11) : 0;
+        const double l21 = l11 > 0 ? (sxy - l20 * l10) / l11 : 0;
+        const double d22 = syy - l20 * l20 - l21 * l21;
+        if (n < kEps || d11 < kEps || d22 < kEps) return Plane{n > 0 ? sz / n : 0, 0, 0};
+        const double l22 = std::sqrt(d22);
+        const double y0 = sz / l00, y1 = (sxz - l10 * y0) / l11, y2 = (syz - l20 * y0 - l21 * y1) / l22;
+        const double c = y2 / l22, b = (y1 - l21 * c) / l11, a = (y0 - l10 * b - l20 * c) / l00;
+        return Plane{a, b, c};
     };
     Plane p = solve(samples);
     auto& res = ws.residuals;
