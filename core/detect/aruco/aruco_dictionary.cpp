@@ -177,23 +177,26 @@ ArucoMatch nearestCode(const std::vector<std::array<std::uint64_t, 4>>& codes, s
     ArucoMatch best;
     best.hamming = bits * bits + 1;
     best.next_hamming = best.hamming;
+    // Each code's least distance over its rotations without a branch (a new best or second best
+    // is rare); the best code's rotation, the first at its distance, afterwards.
     for (std::size_t id = 0; id < codes.size(); ++id) {
-        int id_best = bits * bits + 1, id_rot = 0;
-        for (int k = 0; k < 4; ++k) {
-            const int d = popcount(observed ^ codes[id][static_cast<std::size_t>(k)]);
-            if (d < id_best) {
-                id_best = d;
-                id_rot = k;
+        const auto& c = codes[id];
+        const int d = std::min(std::min(popcount(observed ^ c[0]), popcount(observed ^ c[1])),
+                               std::min(popcount(observed ^ c[2]), popcount(observed ^ c[3])));
+        if (d < best.next_hamming) {
+            if (d < best.hamming) {
+                best.next_hamming = best.hamming;
+                best.hamming = d;
+                best.id = static_cast<int>(id);
+            } else {
+                best.next_hamming = d;
             }
         }
-        if (id_best < best.hamming) {
-            best.next_hamming = best.hamming;
-            best.hamming = id_best;
-            best.id = static_cast<int>(id);
-            best.rotation = id_rot;
-        } else if (id_best < best.next_hamming) {
-            best.next_hamming = id_best;
-        }
+    }
+    if (best.id >= 0) {
+        const auto& c = codes[static_cast<std::size_t>(best.id)];
+        while (popcount(observed ^ c[static_cast<std::size_t>(best.rotation)]) != best.hamming)
+            ++best.rotation;
     }
     return best;
 }

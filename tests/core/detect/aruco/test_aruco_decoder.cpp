@@ -3,7 +3,10 @@
 // marker where there is no contrast. The dictionary's indexed search against its full scan.
 #include <gtest/gtest.h>
 
+#include <array>
+#include <bit>
 #include <random>
+#include <vector>
 
 #include <opencv2/imgproc.hpp>
 
@@ -98,17 +101,25 @@ TEST(ArucoDecoder, NoMarkerWithoutContrast) {
     EXPECT_FALSE(decode(grey, outline(grey)).has_value());
 }
 
-// The chunk index answers as the full scan does: a word within the distance gets match()'s
-// answer (the same id, rotation and next-nearest distance), any other word nothing; for words
-// at every distance from a code, in every rotation, and for random words.
+// The full scan answers as a brute force does, and the chunk index as the full scan: a word
+// within the distance gets match()'s answer (the same id, rotation and next-nearest distance),
+// any other word nothing; for words at every distance from a code, in every rotation, and for
+// random words.
 TEST(ArucoDictionary, MatchWithinAnswersAsTheFullScan) {
     std::mt19937_64 rng(5);
     for (const std::string name : {"tag36h10", "DICT_4X4_50", "DICT_6X6_250", "tag36h11"}) {
         const auto dict = detect::ArucoDictionary::byName(name).value();
         const int words_bits = dict->bits() * dict->bits();
         const int correctable = (dict->minDistance() - 1) / 2;
+        std::vector<std::array<std::uint64_t, 4>> rotations(static_cast<std::size_t>(dict->size()));
+        for (int id = 0; id < dict->size(); ++id) {
+            auto& r = rotations[static_cast<std::size_t>(id)];
+            r[0] = dict->code(id);
+            for (std::size_t k = 1; k < 4; ++k)
+                r[k] = detect::rotateBitsClockwise(r[k - 1], dict->bits());
+        }
         int near = 0;
-        for (int trial = 0; trial < 4000; ++trial) {
+        for (int trial = 0; trial < 1500; ++trial) {
             std::uint64_t word = 0;
             if (trial % 4 == 3) {
                 word = rng() & ((std::uint64_t{1} << words_bits) - 1);
@@ -121,8 +132,34 @@ TEST(ArucoDictionary, MatchWithinAnswersAsTheFullScan) {
                      --flips)
                     word ^= std::uint64_t{1} << (rng() % static_cast<std::uint64_t>(words_bits));
             }
+            // The full scan against a brute force written here: the nearest code (the first
+            // rotation at its distance), and the nearest other code.
+            const detect::ArucoMatch full = dict->match(word);
+            int best = words_bits + 1, next = words_bits + 1, best_id = -1, best_rot = 0;
+            for (int id = 0; id < dict->size(); ++id) {
+                int least = words_bits + 1, rot = 0;
+                for (int k = 0; k < 4; ++k) {
+                    const int d =
+                        std::popcount(word ^ rotations[static_cast<std::size_t>(id)][static_cast<std::size_t>(k)]);
+                    if (d < least) {
+                        least = d;
+                        rot = k;
+                    }
+                }
+                if (least < best) {
+                    next = best;
+                    best = least;
+                    best_id = id;
+                    best_rot = rot;
+                } else if (least < next) {
+                    next = least;
+                }
+            }
+            ASSERT_EQ(full.id, best_id) << name << " word " << word;
+            ASSERT_EQ(full.rotation, best_rot) << name << " word " << word;
+            ASSERT_EQ(full.hamming, best);
+            ASSERT_EQ(full.next_hamming, next);
             for (int within = 0; within <= correctable + 1; ++within) {
-                const detect::ArucoMatch full = dict->match(word);
                 const auto got = dict->matchWithin(word, within);
                 ASSERT_EQ(got.has_value(), full.hamming <= within) << name << " word " << word << " within " << within;
                 if (!got) continue;
@@ -133,6 +170,6 @@ TEST(ArucoDictionary, MatchWithinAnswersAsTheFullScan) {
                 EXPECT_EQ(got->next_hamming, full.next_hamming);
             }
         }
-        EXPECT_GT(near, 2000) << name;
+        EXPECT_GT(near, 800) << name;
     }
 }
