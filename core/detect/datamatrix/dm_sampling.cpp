@@ -195,12 +195,21 @@ void sampleBoxedSymbol(const ImagePyramid& pyramid, const Quad& box, const Detec
 }
 
 std::size_t sampledModuleIndex(int r, int c, int n, int rotation) {
+    // Undoing one clockwise turn takes upright (r, c) back to (n-1-c, r); `rotation` turns in
+    // closed form.
     int sr = r, sc = c;
-    for (int k = 0; k < rotation; ++k) {
-        // Undo one clockwise turn: upright (r, c) came from (n-1-c, r) before it.
-        const int pr = n - 1 - sc, pc = sr;
-        sr = pr;
-        sc = pc;
+    switch (rotation & 3) {
+    case 1:
+        sr = n - 1 - c, sc = r;
+        break;
+    case 2:
+        sr = n - 1 - r, sc = n - 1 - c;
+        break;
+    case 3:
+        sr = c, sc = n - 1 - r;
+        break;
+    default:
+        break;
     }
     return static_cast<std::size_t>(sr * n + sc);
 }

@@ -245,3 +245,24 @@ TEST(DmSoft, AFrameOfManyFailingBoxesReReadsAtMostABudget) {
     EXPECT_TRUE(result.data_matrices.empty());
     EXPECT_EQ(result.soft_reads, detect::kSoftReadsPerFrame) << result.candidates_dm << " boxes found";
 }
+
+// The sampled grid's index of an upright module: `rotation` clockwise turns undone one at a
+// time (upright (r, c) came from (n-1-c, r)) give the same module as the closed form.
+TEST(DmSampling, ModuleIndexUndoesEachTurn) {
+    for (const int n : {10, 12, 18, 25}) {
+        for (int rotation = 0; rotation < 4; ++rotation) {
+            for (int r = 0; r < n; ++r) {
+                for (int c = 0; c < n; ++c) {
+                    int sr = r, sc = c;
+                    for (int k = 0; k < rotation; ++k) {
+                        const int pr = n - 1 - sc, pc = sr;
+                        sr = pr;
+                        sc = pc;
+                    }
+                    ASSERT_EQ(detect::sampledModuleIndex(r, c, n, rotation), static_cast<std::size_t>(sr * n + sc))
+                        << n << " " << rotation << " " << r << " " << c;
+                }
+            }
+        }
+    }
+}
