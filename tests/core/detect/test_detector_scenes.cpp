@@ -98,8 +98,8 @@ TEST(DetectorScenes, CleanFramesAreReadWithSubPixelCorners) {
 
 // Up to 60° of tilt, 1.4 px of blur, 100 px patterns: DM modules down to ~2 px along the
 // foreshortened axis. Measured when this test was written: 92% (110/120); 93% (112/120) before
-// the soft Data Matrix re-read (dm_soft.hpp), 98% (118/120) with it. The floor guards against
-// regressions.
+// the soft Data Matrix re-read (dm_soft.hpp), 98% (118/120) with it when first measured, 97.5%
+// (117/120) at f9ca085 and since. The floor guards against regressions.
 TEST(DetectorScenes, HarshFramesAreMostlyRead) {
     const Tally t = run("DAH-pattern", 120, 0, 7, kHarsh);
     report("clean, harsh views", t);
@@ -112,7 +112,8 @@ TEST(DetectorScenes, OccludedFramesBeatThePapersFloor) {
     report("occluded", t);
     EXPECT_EQ(t.wrong, 0);
     EXPECT_GE(t.read * 1000, t.frames * 673) << "the paper's floor is 67.3% under occlusion";
-    // 80% (96/120) before the soft Data Matrix re-read, 100% with it (without a registry).
+    // 80% (96/120) before the soft Data Matrix re-read, 100% with it (without a registry) when first
+    // measured, 98.3% (118/120) at f9ca085 and since.
     EXPECT_GE(t.read * 100, t.frames * 95);
     // Corners an occluder touches stay on the print (refineQuad drops the edge points the
     // occluder displaced and refits each side): 5 of 1236 were over 0.5 px when this was

@@ -1,17 +1,24 @@
-// The detector's stages 1 and 2 against the OpenCV functions they replace (which allocate on every
+// The detector's stages 1-3 against the OpenCV functions they replace (which allocate on every
 // call): the same contours and hierarchy as cv::findContours, the same binaries as
-// cv::adaptiveThreshold, the same pyramid levels as cv::resize(INTER_AREA). The geometry's own
-// (polygons, homographies, warps) are in tests/core/geometry.
+// cv::adaptiveThreshold, the same pyramid levels as cv::resize(INTER_AREA), the canonical cells'
+// means of cv::warpPerspective's canonical image. The geometry's own (polygons, homographies) are
+// in tests/core/geometry.
 #include <gtest/gtest.h>
 
+#include <algorithm>
+#include <array>
+#include <cmath>
+#include <cstdio>
 #include <random>
 
 #include <opencv2/calib3d.hpp>
 #include <opencv2/imgproc.hpp>
 
 #include "core/detect/candidates.hpp"
+#include "core/detect/canonical.hpp"
 #include "core/detect/contours.hpp"
 #include "core/detect/workspace.hpp"
+#include "core/geometry/warp.hpp"
 #include "core/marker/marker.hpp"
 #include "core/sim/scene.hpp"
 
@@ -71,4 +78,60 @@ TEST(Preprocess, ThresholdAndPyramidAsOpenCV) {
             ASSERT_EQ(cv::countNonZero(pyramid.levels[l] != theirs), 0) << prev.size();
         }
     }
+}
+
+// canonicalCellMeans samples only the cells' middles, in floating point: each mean within 0.75
+// grey levels of the same pixels' mean in cv::warpPerspective's canonical image of the level it
+// chose (OpenCV rounds each pixel, up to 0.5, and its coordinates to 1/32 px; 0.45 at worst
+// here), for quads of every size on every level, the image's border included.
+TEST(Canonical, CellMeansAsWarpPerspectivesCanonicalImage) {
+    std::mt19937 rng(11);
+    std::uniform_real_distribution<float> u(-1, 1);
+    cv::Mat frame(360, 640, CV_8UC1);
+    cv::randu(frame, 0, 256);
+    cv::GaussianBlur(frame, frame, {0, 0}, 2.0);
+    detect::ImagePyramid pyramid;
+    detect::buildPyramid(frame, 5, pyramid);
+    const detect::CanonicalGrid grid{10, 1, 8};
+    std::array<float, 100> means{};
+    double worst = 0;
+    std::array<int, 5> levels{};
+    for (int k = 0; k < 300; ++k) {
+        const cv::Point2f c(320 + 330 * u(rng), 180 + 190 * u(rng)); // some quads over the border
+        const float s = 10 + 150 * std::abs(u(rng));
+        detect::Quad quad;
+        for (std::size_t i = 0; i < 4; ++i) {
+            quad[i] =
+                c + cv::Point2f((i == 1 || i == 2 ? s : -s) + 0.2F * s * u(rng), (i >= 2 ? s : -s) + 0.2F * s * u(rng));
+        }
+        const int level = detect::canonicalCellMeans(pyramid, quad, grid, 32, means);
+        ++levels[static_cast<std::size_t>(level)];
+        // The reference: the whole canonical image as cv::warpPerspective makes it.
+        const double scale = pyramid.scale(level);
+        const int side = grid.grid * grid.px;
+        const auto lo = static_cast<float>(grid.px - 0.5), hi = static_cast<float>(side - grid.px - 0.5);
+        std::array<cv::Point2f, 4> dst{cv::Point2f(lo, lo), cv::Point2f(hi, lo), cv::Point2f(hi, hi),
+                                       cv::Point2f(lo, hi)};
+        std::array<cv::Point2f, 4> src;
+        for (std::size_t i = 0; i < 4; ++i) {
+            src[i] = cv::Point2f(static_cast<float>((quad[i].x + 0.5) / scale - 0.5),
+                                 static_cast<float>((quad[i].y + 0.5) / scale - 0.5));
+        }
+        cv::Mat canonical;
+        cv::warpPerspective(pyramid.levels[static_cast<std::size_t>(level)], canonical,
+                            geometry::perspectiveTransform(dst, src), {side, side},
+                            cv::INTER_LINEAR | cv::WARP_INVERSE_MAP, cv::BORDER_REPLICATE);
+        for (int r = 0; r < grid.grid; ++r) {
+            for (int col = 0; col < grid.grid; ++col) {
+                const cv::Rect middle(col * grid.px + 2, r * grid.px + 2, 4, 4);
+                const double expected = cv::mean(canonical(middle))[0];
+                const double got = means[static_cast<std::size_t>(r * grid.grid + col)];
+                worst = std::max(worst, std::abs(got - expected));
+                ASSERT_NEAR(got, expected, 0.75) << "quad " << k << " cell " << r << "," << col << " level " << level;
+            }
+        }
+    }
+    EXPECT_GT(levels[0] + levels[1], 30);
+    EXPECT_GT(levels[2] + levels[3], 30);
+    std::printf("canonical cell means: worst %.3f grey levels from warpPerspective's\n", worst);
 }

@@ -1,7 +1,7 @@
 // core/geometry against the OpenCV functions it replaces (which allocate on every call): the same
 // polygons as cv::approxPolyDP and cv::convexHull, the same homographies as
 // cv::getPerspectiveTransform (and a least-squares fit at least as close as cv::findHomography's),
-// the same pixels as cv::warpPerspective, a Huber line fit reaching cv::fitLine's minimum.
+// a Huber line fit reaching cv::fitLine's minimum.
 #include <gtest/gtest.h>
 
 #include <random>
@@ -84,41 +84,6 @@ TEST(Homography, AsGetPerspectiveTransformAndFindHomography) {
             sq_theirs += std::pow(cv::norm(pb - cv::Point2d(image[i])), 2);
         }
         EXPECT_LE(sq_ours, sq_theirs * (1 + 1e-6) + 1e-12);
-    }
-}
-
-TEST(Warp, SameAsWarpPerspective) {
-    std::mt19937 rng(11);
-    std::uniform_real_distribution<float> u(-1, 1);
-    cv::Mat src(90, 160, CV_8UC1), ours;
-    cv::randu(src, 0, 256);
-    cv::GaussianBlur(src, src, {0, 0}, 1.5);
-    for (int k = 0; k < 300; ++k) {
-        const int side = k % 3 == 0 ? 96 : k % 3 == 1 ? 80 : 33 + k % 50;
-        std::array<cv::Point2f, 4> dst{cv::Point2f(8, 8), cv::Point2f(side - 9.F, 8),
-                                       cv::Point2f(side - 9.F, side - 9.F), cv::Point2f(8, side - 9.F)};
-        std::array<cv::Point2f, 4> quad;
-        const cv::Point2f c(80 + 60 * u(rng), 45 + 40 * u(rng));
-        const float s = 10 + 30 * std::abs(u(rng));
-        for (std::size_t i = 0; i < 4; ++i)
-            quad[i] = c + cv::Point2f((i == 1 || i == 2 ? s : -s) + 4 * u(rng), (i >= 2 ? s : -s) + 4 * u(rng));
-        const cv::Matx33d h = geometry::perspectiveTransform(dst, quad);
-        cv::Mat theirs;
-        cv::warpPerspective(src, theirs, h, {side, side}, cv::INTER_LINEAR | cv::WARP_INVERSE_MAP,
-                            cv::BORDER_REPLICATE);
-        geometry::warpPerspectiveLinear(src, ours, h, {side, side});
-        ASSERT_EQ(cv::countNonZero(ours != theirs), 0) << "case " << k << " side " << side;
-        // Only the cells' middles: those pixels the same, the others as they were.
-        const geometry::WarpCells cells{8, 2, 6};
-        cv::Mat part(side, side, CV_8UC1, cv::Scalar(7));
-        geometry::warpPerspectiveLinear(src, part, h, {side, side}, cells);
-        for (int y = 0; y < side; ++y) {
-            for (int x = 0; x < side; ++x) {
-                const bool wanted = x % 8 >= 2 && x % 8 < 6 && y % 8 >= 2 && y % 8 < 6;
-                ASSERT_EQ(part.at<uchar>(y, x), wanted ? theirs.at<uchar>(y, x) : 7)
-                    << "case " << k << " at " << x << "," << y;
-            }
-        }
     }
 }
 
