@@ -235,10 +235,13 @@ void candidateLevels(const DetectorOptions& options, cv::Size frame, std::vector
         levels.push_back(level + k);
 }
 
-void binarize(const cv::Mat& level_image, const DetectorOptions& options, cv::Mat& binary, ThresholdScratch& scratch) {
-    CV_Assert(level_image.type() == CV_8UC1);
+namespace {
+
+// binarize's rows with column sums of type Col (16 bits where the window's column of 255s fits).
+template <typename Col>
+void thresholdRows(const cv::Mat& level_image, const DetectorOptions& options, cv::Mat& binary,
+                   ThresholdScratch& scratch, std::vector<Col>& cols, std::vector<Col>& next) {
     const int w = level_image.cols, h = level_image.rows;
-    binary.create(h, w, CV_8UC1);
     const int window = std::max(3, options.threshold_window | 1), r = window / 2;
     // cv::adaptiveThreshold (THRESH_BINARY_INV): ink where src - mean <= -floor(C), with the mean
     // rounded to an integer. mean >= t <=> 2 * sum >= area * (2t - 1) (an odd area never rounds
@@ -246,26 +249,24 @@ void binarize(const cv::Mat& level_image, const DetectorOptions& options, cv::Ma
     // bias = area * (1 - 2 floor(C)).
     const int area = window * window;
     const int bias = area * (1 - 2 * static_cast<int>(std::floor(options.threshold_offset)));
-    auto& cols = scratch.column_sums;
     auto& prefix = scratch.row_prefix;
     cols.assign(static_cast<std::size_t>(w), 0);
     prefix.resize(static_cast<std::size_t>(w + 2 * r + 1));
     auto row = [&](int y) { return level_image.ptr<uchar>(std::clamp(y, 0, h - 1)); };
-    int* const c = cols.data();
+    Col* const c = cols.data();
     int* const pre = prefix.data();
     for (int k = -r; k <= r; ++k) {
         const uchar* src = row(k);
         for (int x = 0; x < w; ++x)
-            c[x] += src[x];
+            c[x] = static_cast<Col>(c[x] + src[x]);
     }
     // Two rows at a time: the prefix sums of row y's column sums and of row y + 1's (row y's
     // plus the row entering the window, minus the one leaving it) in one loop, two independent
     // running sums, so the second costs the processor little beyond the first.
-    auto& next = scratch.next_column_sums;
     auto& next_prefix = scratch.next_row_prefix;
     next.resize(static_cast<std::size_t>(w));
     next_prefix.resize(prefix.size());
-    int* const c1 = next.data();
+    Col* const c1 = next.data();
     int* const pre1 = next_prefix.data();
     // 2 * area * src as a 16-bit by 16-bit product into 32 bits where 2 * area fits 16 bits
     // (windows up to 181 px): SSE2 and NEON multiply so, where a 32-bit product costs several
@@ -298,7 +299,7 @@ void binarize(const cv::Mat& level_image, const DetectorOptions& options, cv::Ma
         int i = 1;
         if (pair) {
             for (int x = 0; x < w; ++x)
-                c1[x] = c[x] + add[x] - sub[x];
+                c1[x] = static_cast<Col>(c[x] + add[x] - sub[x]);
             for (int k = 0; k < r; ++k, ++i) {
                 pre[i] = s0 += c[0];
                 pre1[i] = s1 += c1[0];
@@ -317,7 +318,7 @@ void binarize(const cv::Mat& level_image, const DetectorOptions& options, cv::Ma
                 const uchar* add2 = row(y + 2 + r);
                 const uchar* sub2 = row(y + 1 - r);
                 for (int x = 0; x < w; ++x)
-                    c[x] = c1[x] + add2[x] - sub2[x];
+                    c[x] = static_cast<Col>(c1[x] + add2[x] - sub2[x]);
             }
         } else {
             for (int k = 0; k < r; ++k, ++i)
@@ -328,6 +329,21 @@ void binarize(const cv::Mat& level_image, const DetectorOptions& options, cv::Ma
                 pre[i] = s0 += c[w - 1];
             compare(y, pre);
         }
+    }
+}
+
+} // namespace
+
+void binarize(const cv::Mat& level_image, const DetectorOptions& options, cv::Mat& binary, ThresholdScratch& scratch) {
+    CV_Assert(level_image.type() == CV_8UC1);
+    binary.create(level_image.rows, level_image.cols, CV_8UC1);
+    // A column of the window sums at most window * 255: 16 bits up to a 257-row window (twice
+    // the lanes of 32-bit sums in the column updates).
+    const int window = std::max(3, options.threshold_window | 1);
+    if (window * 255 <= std::numeric_limits<std::uint16_t>::max()) {
+        thresholdRows(level_image, options, binary, scratch, scratch.column_sums16, scratch.next_column_sums16);
+    } else {
+        thresholdRows(level_image, options, binary, scratch, scratch.column_sums, scratch.next_column_sums);
     }
 }
 

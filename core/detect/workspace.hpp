@@ -22,8 +22,9 @@ namespace fima::detect {
 
 // Stage 1: the adaptive threshold's running column sums and row prefix sums.
 struct ThresholdScratch {
-    std::vector<int> column_sums, row_prefix;
-    std::vector<int> next_column_sums, next_row_prefix; // the second row of each pair
+    std::vector<std::uint16_t> column_sums16, next_column_sums16; // windows up to 257 rows
+    std::vector<int> column_sums, next_column_sums;               // wider ones
+    std::vector<int> row_prefix, next_row_prefix;                 // the second row of each pair
 };
 
 // Stage 2: one contour's polygon work, and the filter's lists.

@@ -57,7 +57,7 @@ TEST(Preprocess, ThresholdAndPyramidAsOpenCV) {
         cv::Mat img(h, w, CV_8UC1);
         cv::randu(img, 0, 256);
         if (k % 2 == 0) cv::GaussianBlur(img, img, {0, 0}, 3);
-        for (int window : {3, 15, 25, 41, 201}) {
+        for (int window : {3, 15, 25, 41, 201, 301}) {
             for (double offset : {7.0, 0.0, -3.5, 2.5}) {
                 detect::DetectorOptions o;
                 o.threshold_window = window;
