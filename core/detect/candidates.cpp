@@ -110,14 +110,8 @@ bool toQuad(std::span<const cv::Point> contour, int level, double min_side, Quad
     // A convex quad's perimeter is at most its bounding box's (an occluder's bite or the chain's
     // staircase add a little): a contour far longer is a ragged blob of texture, often of
     // thousands of points, not worth approximating.
-    int min_x = contour[0].x, max_x = min_x, min_y = contour[0].y, max_y = min_y;
-    for (const cv::Point& p : contour) {
-        min_x = std::min(min_x, p.x);
-        max_x = std::max(max_x, p.x);
-        min_y = std::min(min_y, p.y);
-        max_y = std::max(max_y, p.y);
-    }
-    if (perimeter > kMaxPerimeterToBox * 2.0 * (max_x - min_x + max_y - min_y + 2)) return false;
+    const geometry::PointBounds b = geometry::boundsOf(contour);
+    if (perimeter > kMaxPerimeterToBox * 2.0 * (b.max_x - b.min_x + b.max_y - b.min_y + 2)) return false;
     auto& poly = ws.poly;
     auto& hull = ws.hull;
     auto& reduced = ws.reduced;

@@ -22,13 +22,7 @@ void sortByXThenY(std::span<const cv::Point> points, HullScratch& scratch) {
     sorted.resize(static_cast<std::size_t>(n));
     for (int i = 0; i < n; ++i)
         sorted[static_cast<std::size_t>(i)] = i;
-    int min_x = points[0].x, max_x = min_x, min_y = points[0].y, max_y = min_y;
-    for (const cv::Point& p : points) {
-        min_x = std::min(min_x, p.x);
-        max_x = std::max(max_x, p.x);
-        min_y = std::min(min_y, p.y);
-        max_y = std::max(max_y, p.y);
-    }
+    const auto [min_x, max_x, min_y, max_y] = boundsOf(points);
     const auto span_x = static_cast<std::int64_t>(max_x) - min_x, span_y = static_cast<std::int64_t>(max_y) - min_y;
     if (n < 64 || span_x > 4 * static_cast<std::int64_t>(n) || span_y > 4 * static_cast<std::int64_t>(n)) {
         std::sort(sorted.begin(), sorted.end(), [&](int a, int b) {
@@ -213,6 +207,17 @@ int sklansky(std::span<const cv::Point> pts, const std::vector<int>& sorted, int
 }
 
 } // namespace
+
+PointBounds boundsOf(std::span<const cv::Point> points) {
+    PointBounds b{points[0].x, points[0].x, points[0].y, points[0].y};
+    for (const cv::Point& p : points) {
+        b.min_x = std::min(b.min_x, p.x);
+        b.max_x = std::max(b.max_x, p.x);
+        b.min_y = std::min(b.min_y, p.y);
+        b.max_y = std::max(b.max_y, p.y);
+    }
+    return b;
+}
 
 void convexHullOf(std::span<const cv::Point> points, std::vector<cv::Point>& out, HullScratch& scratch) {
     out.clear();

@@ -19,6 +19,12 @@ void approxClosedPolygon(std::span<const cv::Point> curve, double epsilon, std::
                          std::vector<cv::Vec2i>& stack);
 
 // Scratch of `convexHullOf`.
+// The smallest and largest x and y of `points` (not empty).
+struct PointBounds {
+    int min_x = 0, max_x = 0, min_y = 0, max_y = 0;
+};
+[[nodiscard]] PointBounds boundsOf(std::span<const cv::Point> points);
+
 struct HullScratch {
     std::vector<int> sorted, stack, hull;
     std::vector<int> counts, by_y; // the counting sorts'
