@@ -22,8 +22,9 @@ void sortByXThenY(std::span<const cv::Point> points, HullScratch& scratch) {
     sorted.resize(static_cast<std::size_t>(n));
     for (int i = 0; i < n; ++i)
         sorted[static_cast<std::size_t>(i)] = i;
-    const auto [min_x, max_x, min_y, max_y] = boundsOf(points);
-    const auto span_x = static_cast<std::int64_t>(max_x) - min_x, span_y = static_cast<std::int64_t>(max_y) - min_y;
+    const PointBounds box = boundsOf(points); // not a structured binding: lambdas capture it
+    const auto span_x = static_cast<std::int64_t>(box.max_x) - box.min_x;
+    const auto span_y = static_cast<std::int64_t>(box.max_y) - box.min_y;
     if (n < 64 || span_x > 4 * static_cast<std::int64_t>(n) || span_y > 4 * static_cast<std::int64_t>(n)) {
         std::sort(sorted.begin(), sorted.end(), [&](int a, int b) {
             const cv::Point pa = points[static_cast<std::size_t>(a)], pb = points[static_cast<std::size_t>(b)];
@@ -49,8 +50,8 @@ void sortByXThenY(std::span<const cv::Point> points, HullScratch& scratch) {
             to[static_cast<std::size_t>(counts[static_cast<std::size_t>(key(points[static_cast<std::size_t>(i)]))]++)] =
                 i;
     };
-    pass(sorted, by_y, span_y, [&](const cv::Point& p) { return p.y - min_y; });
-    pass(by_y, sorted, span_x, [&](const cv::Point& p) { return p.x - min_x; });
+    pass(sorted, by_y, span_y, [&](const cv::Point& p) { return p.y - box.min_y; });
+    pass(by_y, sorted, span_x, [&](const cv::Point& p) { return p.x - box.min_x; });
 }
 
 } // namespace
