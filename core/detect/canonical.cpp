@@ -18,17 +18,30 @@ int canonicalCellMeans(const ImagePyramid& pyramid, const Quad& quad, CanonicalG
     const double s = pyramid.scale(level);
     const int side = grid.grid * grid.px;
     const double inset = grid.ring * grid.px;
-    std::array<cv::Point2f, 4> src, dst;
-    const auto lo = static_cast<float>(inset - 0.5), hi = static_cast<float>(side - inset - 0.5);
-    dst = {cv::Point2f(lo, lo), cv::Point2f(hi, lo), cv::Point2f(hi, hi), cv::Point2f(lo, hi)};
+    std::array<cv::Point2f, 4> src;
     for (std::size_t i = 0; i < 4; ++i) {
         src[i] = cv::Point2f(static_cast<float>((quad[i].x + 0.5) / s - 0.5),
                              static_cast<float>((quad[i].y + 0.5) / s - 0.5));
     }
-    const cv::Matx33d h = geometry::perspectiveTransform(dst, src);
+    // Canonical px -> the unit square (the quad's corners sit at inset - 0.5 and side - inset -
+    // 0.5, pixel centres) -> the level's px.
+    const double lo = inset - 0.5, extent = side - 2 * inset;
+    const cv::Matx33d to_unit(1 / extent, 0, -lo / extent, 0, 1 / extent, -lo / extent, 0, 0, 1);
+    const cv::Matx33d h = geometry::unitSquareTo(src) * to_unit;
     const cv::Mat& img = pyramid.levels[static_cast<std::size_t>(level)];
     const int q = grid.px / 4, span = grid.px - 2 * q;
     const double per_cell = 1.0 / (span * span);
+    // Where the whole canonical square maps inside the image (its corners do, with w > 0: the
+    // map of a convex square is convex), the samples need no clamping.
+    const auto mapsInside = [&](double x, double y) {
+        const double w = h(2, 0) * x + h(2, 1) * y + h(2, 2);
+        if (!(w > 0)) return false;
+        const double sx = (h(0, 0) * x + h(0, 1) * y + h(0, 2)) / w, sy = (h(1, 0) * x + h(1, 1) * y + h(1, 2)) / w;
+        return sx >= 0 && sy >= 0 && sx <= img.cols - 1.001 && sy <= img.rows - 1.001;
+    };
+    const bool inside = mapsInside(0, 0) && mapsInside(side, 0) && mapsInside(side, side) && mapsInside(0, side);
+    const uchar* const data = img.data;
+    const auto row_step = static_cast<std::ptrdiff_t>(img.step);
     for (int r = 0; r < grid.grid; ++r) {
         for (int c = 0; c < grid.grid; ++c) {
             double sum = 0;
@@ -39,7 +52,20 @@ int canonicalCellMeans(const ImagePyramid& pyramid, const Quad& quad, CanonicalG
                        w = h(2, 0) * x0 + h(2, 1) * y + h(2, 2);
                 for (int x = 0; x < span; ++x, u += h(0, 0), v += h(1, 0), w += h(2, 0)) {
                     const double inv = w != 0 ? 1 / w : 0;
-                    sum += geometry::bilinearAt(img, u * inv, v * inv);
+                    if (!inside) {
+                        sum += geometry::bilinearAt(img, u * inv, v * inv);
+                        continue;
+                    }
+                    const double sx = u * inv, sy = v * inv;
+                    const int ix = static_cast<int>(sx), iy = static_cast<int>(sy);
+                    const auto fx = static_cast<float>(sx - ix), fy = static_cast<float>(sy - iy);
+                    const uchar* r0 = data + iy * row_step + ix;
+                    const uchar* r1 = r0 + row_step;
+                    const float top =
+                        static_cast<float>(r0[0]) + (static_cast<float>(r0[1]) - static_cast<float>(r0[0])) * fx;
+                    const float bottom =
+                        static_cast<float>(r1[0]) + (static_cast<float>(r1[1]) - static_cast<float>(r1[0])) * fx;
+                    sum += top + (bottom - top) * fy;
                 }
             }
             means[static_cast<std::size_t>(r * grid.grid + c)] = static_cast<float>(sum * per_cell);

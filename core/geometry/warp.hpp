@@ -14,4 +14,9 @@ namespace fima::geometry {
 [[nodiscard]] cv::Matx33d perspectiveTransform(const std::array<cv::Point2f, 4>& from,
                                                const std::array<cv::Point2f, 4>& to);
 
+// The homography taking the unit square (0,0), (1,0), (1,1), (0,1) to `quad`, in closed form
+// (Heckbert's square-to-quad: no linear system to solve, a tenth of perspectiveTransform's cost);
+// the same matrix as perspectiveTransform(unit square, quad) within rounding.
+[[nodiscard]] cv::Matx33d unitSquareTo(const std::array<cv::Point2f, 4>& quad);
+
 } // namespace fima::geometry

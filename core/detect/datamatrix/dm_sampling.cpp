@@ -82,8 +82,7 @@ void sampleBoxedSymbol(const ImagePyramid& pyramid, const Quad& box, const Detec
     // The canonical frame is the box's unit square (u, v in [0, 1], v down as printed); modules
     // are sampled straight through its homography from full resolution (DM modules are small).
     const cv::Mat& img = pyramid.levels.front();
-    const std::array<cv::Point2f, 4> unit{cv::Point2f(0, 0), cv::Point2f(1, 0), cv::Point2f(1, 1), cv::Point2f(0, 1)};
-    const cv::Matx33d h = geometry::perspectiveTransform(unit, box);
+    const cv::Matx33d h = geometry::unitSquareTo(box);
     auto at = [&](double u, double v) {
         const double w = h(2, 0) * u + h(2, 1) * v + h(2, 2);
         return geometry::bilinearAt(img, (h(0, 0) * u + h(0, 1) * v + h(0, 2)) / w,

@@ -49,6 +49,28 @@ TEST(Polygon, SameAsApproxPolyDPAndConvexHull) {
     EXPECT_GT(compared, 4000);
 }
 
+// The closed-form square-to-quad homography as the linear system's: perspective quads and
+// parallelograms (no projective part), each matrix within 1e-9 of getPerspectiveTransform's.
+TEST(Homography, UnitSquareToAsGetPerspectiveTransform) {
+    std::mt19937 rng(6);
+    std::uniform_real_distribution<float> u(-1, 1);
+    const std::array<cv::Point2f, 4> unit{cv::Point2f(0, 0), cv::Point2f(1, 0), cv::Point2f(1, 1), cv::Point2f(0, 1)};
+    for (int k = 0; k < 300; ++k) {
+        std::array<cv::Point2f, 4> quad;
+        const cv::Point2f c(640 * std::abs(u(rng)), 360 * std::abs(u(rng)));
+        const float s = 5 + 200 * std::abs(u(rng));
+        for (std::size_t i = 0; i < 4; ++i)
+            quad[i] = c + cv::Point2f(i == 1 || i == 2 ? s : -s, i >= 2 ? s : -s) * 0.5F;
+        if (k % 3 != 0) { // a perspective quad (every third stays a square: a parallelogram)
+            for (auto& p : quad)
+                p += cv::Point2f(0.3F * s * u(rng), 0.3F * s * u(rng));
+        }
+        const cv::Matx33d theirs(cv::getPerspectiveTransform(unit.data(), quad.data()));
+        const cv::Matx33d ours = geometry::unitSquareTo(quad);
+        EXPECT_LE(cv::norm(ours - theirs), 1e-9 * cv::norm(theirs)) << "quad " << k;
+    }
+}
+
 TEST(Homography, AsGetPerspectiveTransformAndFindHomography) {
     std::mt19937 rng(5);
     std::uniform_real_distribution<float> u(-1, 1);
