@@ -134,13 +134,11 @@ cv::Point2d mapUnit(const cv::Matx33d& h, double u, double v) {
     return {(h(0, 0) * u + h(0, 1) * v + h(0, 2)) / w, (h(1, 0) * u + h(1, 1) * v + h(1, 2)) / w};
 }
 
-const std::array<cv::Point2f, 4> kUnit{cv::Point2f(0, 0), cv::Point2f(1, 0), cv::Point2f(1, 1), cv::Point2f(0, 1)};
-
 // Step 1: samples through `box`, upright, normalised (0 white, 1 black) by the box's planes; the
 // unit-square position and the black-to-white span of each kept for the alignment.
 void sampleGrid(const cv::Mat& image, const Quad& box, const SampledSymbol& symbol, const SoftGrid& g,
                 DecodeScratch::Soft& ws) {
-    const cv::Matx33d h = geometry::perspectiveTransform(kUnit, box);
+    const cv::Matx33d h = geometry::unitSquareTo(box);
     const auto& bp = symbol.black_plane;
     const auto& wp = symbol.white_plane;
     ws.y.resize(g.cells());
@@ -265,13 +263,13 @@ bool fitAndEqualise(const SoftGrid& g, DecodeScratch& scratch, Kernel& k, double
 double alignStep(const cv::Mat& image, Quad& box, const SoftGrid& g, const Kernel& k, DecodeScratch& scratch) {
     auto& ws = scratch.soft;
     const int big_n = g.big_n;
-    const cv::Matx33d h = geometry::perspectiveTransform(kUnit, box);
+    const cv::Matx33d h = geometry::unitSquareTo(box);
     constexpr double kEps = 0.05;
     std::array<cv::Matx33d, 8> hk;
     for (std::size_t j = 0; j < 8; ++j) {
         Quad moved = box;
         (j % 2 == 0 ? moved[j / 2].x : moved[j / 2].y) += static_cast<float>(kEps);
-        hk[j] = geometry::perspectiveTransform(kUnit, moved);
+        hk[j] = geometry::unitSquareTo(moved);
     }
     // Residuals of every sample with a whole neighbourhood (row-major over them), and their
     // trimming cut.
