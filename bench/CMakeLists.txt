@@ -31,6 +31,11 @@ add_executable(fima_registryless_eval registryless_eval.cpp)
 target_include_directories(fima_registryless_eval PRIVATE ${PROJECT_SOURCE_DIR})
 target_link_libraries(fima_registryless_eval PRIVATE fima::eval fima_compile_options)
 
+# The detector against OpenCV's ArUco on the evaluation's kind of infrared views: time ratios.
+add_executable(fima_eval_frames_bench eval_frames_bench.cpp)
+target_include_directories(fima_eval_frames_bench PRIVATE ${PROJECT_SOURCE_DIR})
+target_link_libraries(fima_eval_frames_bench PRIVATE fima::eval fima_compile_options opencv_aruco)
+
 # Docking approaches through the frame pipeline: valid poses after the first lock per read-path
 # set (paper + dmbox, + ids+registry, + tracked), clean and occluded; rates, not times.
 add_executable(fima_sequence_eval sequence_eval.cpp)
@@ -46,7 +51,8 @@ target_link_libraries(fima_render_bench PRIVATE fima::eval fima_compile_options 
 
 # What `make bench` builds.
 add_custom_target(fima_benchmarks DEPENDS fima_bench fima_pose_bench fima_pipeline_bench fima_server_bench
-  fima_read_paths_eval fima_registryless_eval fima_sequence_eval fima_render_bench fima_dm_photos_eval)
+  fima_read_paths_eval fima_registryless_eval fima_sequence_eval fima_render_bench fima_dm_photos_eval
+  fima_eval_frames_bench)
 
 # dm mode against stock ZXing 1.4 on synthetic hard photos of bare Data Matrix symbols and on the
 # shared sample folders: reads and wrong reads, not times.
