@@ -82,7 +82,7 @@ TEST(Preprocess, ThresholdAndPyramidAsOpenCV) {
 
 // canonicalCellMeans samples only the cells' middles, in floating point: each mean within 0.75
 // grey levels of the same pixels' mean in cv::warpPerspective's canonical image of the level it
-// chose (OpenCV rounds each pixel, up to 0.5, and its coordinates to 1/32 px; 0.45 at worst
+// chose (OpenCV rounds each pixel, up to 0.5, and its coordinates to 1/32 px; under 0.5 at worst
 // here), for quads of every size on every level, the image's border included.
 TEST(Canonical, CellMeansAsWarpPerspectivesCanonicalImage) {
     std::mt19937 rng(11);
