@@ -1,6 +1,6 @@
 // fima-eval-frames-bench: the detector against OpenCV's detectMarkers on the evaluation's kind of
-// infrared frames (eval/dataset.hpp: 50 mm DAH prints at 60-250 mm, tilt up to 45°, defocus
-// 0.3-1.4 px as in fima_registryless_eval, some views with 10 occluding circles), one thread: per
+// infrared frames (the registry-less set's views, bench/registryless_views.hpp: 50 mm DAH prints
+// at 60-250 mm, tilt up to 45°, defocus 0.3-1.4 px, some with 10 occluding circles), one thread: per
 // frame the median of RUNS runs of each, OpenCV right after the detector on the same frame (warm,
 // as a camera loop runs). Prints the median times, the ratio of the medians and the median of the
 // per-frame ratios, and the detector's stage medians. Times move with a shared machine's load:
@@ -12,12 +12,12 @@
 #include <cstdio>
 #include <exception>
 #include <functional>
-#include <random>
 #include <vector>
 
 #include <opencv2/aruco.hpp>
 
 #include "bench/bench_support.hpp"
+#include "bench/registryless_views.hpp"
 #include "core/detect/detector.hpp"
 #include "eval/dataset.hpp"
 #include "eval/readers.hpp"
@@ -50,14 +50,10 @@ static int run(int argc, char** argv) {
     const int views = argc > 1 ? bench::positiveArg(argv[1], 120) : 120;
     const int runs = argc > 2 ? bench::positiveArg(argv[2], 7) : 7;
     cv::setNumThreads(1);
-    eval::DatasetSpec spec;
-    spec.views = (views + 3) / 4; // per background
-    spec.occluded = views / 6;
-    spec.min_distance_mm = 60;
-    spec.seed = 26;
-    auto plan = eval::planDataset(spec);
-    if (!plan) {
-        std::fprintf(stderr, "fima_eval_frames_bench: %s\n", plan.error().message.c_str());
+    const eval::DatasetSpec spec = bench::registrylessSpec((views + 3) / 4, views / 6);
+    auto dah = bench::registrylessViews(spec);
+    if (!dah) {
+        std::fprintf(stderr, "fima_eval_frames_bench: %s\n", dah.error().message.c_str());
         return 2;
     }
     const sim::CameraModel cam = spec.camera.geometry;
@@ -67,10 +63,7 @@ static int run(int argc, char** argv) {
     const auto params = cv::aruco::DetectorParameters::create();
     std::vector<double> ours, theirs, ratios, pre, contours, refine, decode;
     int read = 0;
-    for (auto v : *plan) {
-        if (v.kind != marker::MarkerKind::Dah) continue;
-        std::mt19937 rng(v.imaging.seed);
-        v.imaging.blur_sigma_px = 0.3 + 1.1 * std::uniform_real_distribution<double>(0, 1)(rng);
+    for (auto v : *dah) { // a copy: renderView fills in its truth
         auto m = eval::markerOf(v, spec.size_mm);
         if (!m) continue;
         auto image = eval::renderView(v, *m, cam);

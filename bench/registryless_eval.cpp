@@ -17,12 +17,12 @@
 #include <cstdio>
 #include <cstdlib>
 #include <exception>
-#include <random>
 #include <string>
 #include <string_view>
 #include <vector>
 
 #include "bench/bench_support.hpp"
+#include "bench/registryless_views.hpp"
 #include "core/detect/candidates.hpp"
 #include "core/detect/contours.hpp"
 #include "core/detect/datamatrix/dm_decoder.hpp"
@@ -145,23 +145,13 @@ void diagnose(const cv::Mat& image, const eval::ViewTruth& view, const detect::D
 static int run(int argc, char** argv) {
     const int views = argc > 1 ? bench::positiveArg(argv[1], 200) : 200;
     const int occluded = argc > 2 ? bench::positiveArg(argv[2], 200) : 200;
-    eval::DatasetSpec spec;
-    spec.views = (views + 3) / 4;
-    spec.occluded = occluded;
-    spec.min_distance_mm = 60;
-    spec.seed = 26;
-    auto plan = eval::planDataset(spec);
-    if (!plan) {
-        std::fprintf(stderr, "fima_registryless_eval: %s\n", plan.error().message.c_str());
+    const eval::DatasetSpec spec = bench::registrylessSpec((views + 3) / 4, occluded);
+    auto views_or = bench::registrylessViews(spec);
+    if (!views_or) {
+        std::fprintf(stderr, "fima_registryless_eval: %s\n", views_or.error().message.c_str());
         return 2;
     }
-    std::vector<eval::ViewTruth> dah;
-    for (auto& v : *plan) {
-        if (v.kind != marker::MarkerKind::Dah) continue;
-        std::mt19937 rng(v.imaging.seed);
-        v.imaging.blur_sigma_px = 0.3 + 1.1 * std::uniform_real_distribution<double>(0, 1)(rng);
-        dah.push_back(v);
-    }
+    const std::vector<eval::ViewTruth>& dah = *views_or;
     std::vector<std::string> texts;
     for (const auto& p : payloads())
         texts.push_back(p.text);

@@ -465,13 +465,7 @@ void sampleProfile(const cv::Mat& gray, cv::Point2f base, cv::Point2f step, int 
     const auto row_step = static_cast<std::ptrdiff_t>(gray.step);
     for (int k = 0; k <= 2 * half; ++k) {
         const float x = first.x + step.x * static_cast<float>(k), y = first.y + step.y * static_cast<float>(k);
-        const int x0 = static_cast<int>(x), y0 = static_cast<int>(y);
-        const float fx = x - static_cast<float>(x0), fy = y - static_cast<float>(y0);
-        const uchar* r0 = data + y0 * row_step + x0;
-        const uchar* r1 = r0 + row_step;
-        const float top = static_cast<float>(r0[0]) + (static_cast<float>(r0[1]) - static_cast<float>(r0[0])) * fx;
-        const float bottom = static_cast<float>(r1[0]) + (static_cast<float>(r1[1]) - static_cast<float>(r1[0])) * fx;
-        profile[k] = top + (bottom - top) * fy;
+        profile[k] = geometry::bilinearInside(data, row_step, x, y);
     }
 }
 

@@ -56,16 +56,7 @@ int canonicalCellMeans(const ImagePyramid& pyramid, const Quad& quad, CanonicalG
                         sum += geometry::bilinearAt(img, u * inv, v * inv);
                         continue;
                     }
-                    const double sx = u * inv, sy = v * inv;
-                    const int ix = static_cast<int>(sx), iy = static_cast<int>(sy);
-                    const auto fx = static_cast<float>(sx - ix), fy = static_cast<float>(sy - iy);
-                    const uchar* r0 = data + iy * row_step + ix;
-                    const uchar* r1 = r0 + row_step;
-                    const float top =
-                        static_cast<float>(r0[0]) + (static_cast<float>(r0[1]) - static_cast<float>(r0[0])) * fx;
-                    const float bottom =
-                        static_cast<float>(r1[0]) + (static_cast<float>(r1[1]) - static_cast<float>(r1[0])) * fx;
-                    sum += top + (bottom - top) * fy;
+                    sum += geometry::bilinearInside(data, row_step, u * inv, v * inv);
                 }
             }
             means[static_cast<std::size_t>(r * grid.grid + c)] = static_cast<float>(sum * per_cell);

@@ -5,6 +5,7 @@
 
 #include <algorithm>
 #include <array>
+#include <cstddef>
 
 #include <opencv2/core.hpp>
 
@@ -29,16 +30,32 @@ inline std::array<cv::Point2f, 4> startingAt(const std::array<cv::Point2f, 4>& q
 
 // Bilinear value of a one-channel image (8-bit by default, or of `Pixel`) at (x, y) in OpenCV's
 // pixel convention, clamped to it.
+// A coordinate that is not a number (a degenerate homography's) clamps to 0, not to an index.
 template <class Pixel = uchar>
 inline float bilinearAt(const cv::Mat& img, double x, double y) {
-    x = std::clamp(x, 0.0, img.cols - 1.001);
-    y = std::clamp(y, 0.0, img.rows - 1.001);
+    const auto clampTo = [](double v, double hi) { return v > 0 ? (v < hi ? v : hi) : 0.0; };
+    x = clampTo(x, img.cols - 1.001);
+    y = clampTo(y, img.rows - 1.001);
     const int x0 = static_cast<int>(x), y0 = static_cast<int>(y);
     const double fx = x - x0, fy = y - y0;
     const Pixel* r0 = img.ptr<Pixel>(y0);
     const Pixel* r1 = img.ptr<Pixel>(y0 + 1);
     return static_cast<float>((r0[x0] * (1 - fx) + r0[x0 + 1] * fx) * (1 - fy) +
                               (r1[x0] * (1 - fx) + r1[x0 + 1] * fx) * fy);
+}
+
+// Bilinear value of an 8-bit image at (x, y), with (x, y) known to lie in [0, cols - 1.001] x
+// [0, rows - 1.001] (no clamping: for loops that checked their whole span once); the weights in
+// float, the fractions in the coordinates' own type.
+template <class T>
+inline float bilinearInside(const uchar* data, std::ptrdiff_t row_step, T x, T y) {
+    const int x0 = static_cast<int>(x), y0 = static_cast<int>(y);
+    const auto fx = static_cast<float>(x - static_cast<T>(x0)), fy = static_cast<float>(y - static_cast<T>(y0));
+    const uchar* r0 = data + y0 * row_step + x0;
+    const uchar* r1 = r0 + row_step;
+    const float top = static_cast<float>(r0[0]) + (static_cast<float>(r0[1]) - static_cast<float>(r0[0])) * fx;
+    const float bottom = static_cast<float>(r1[0]) + (static_cast<float>(r1[1]) - static_cast<float>(r1[0])) * fx;
+    return top + (bottom - top) * fy;
 }
 
 } // namespace fima::geometry

@@ -4,6 +4,7 @@
 // a Huber line fit reaching cv::fitLine's minimum.
 #include <gtest/gtest.h>
 
+#include <limits>
 #include <random>
 #include <span>
 
@@ -13,6 +14,7 @@
 #include "core/detect/dah/pattern_combiner.hpp"
 #include "core/geometry/line_fit.hpp"
 #include "core/geometry/polygon.hpp"
+#include "core/geometry/quad.hpp"
 #include "core/geometry/warp.hpp"
 
 #include "tests/support/binary_images.hpp"
@@ -157,4 +159,20 @@ TEST(LineFit, AsNearTheEdgeAsFitLine) {
         EXPECT_LE(ours_off[k], 1.05 * theirs_off[k] + 0.01)
             << "quantile " << q << ": " << ours_off[k] << " px against cv::fitLine's " << theirs_off[k];
     }
+}
+
+// bilinearAt clamps to the image, a coordinate that is not a number (a degenerate homography's)
+// included: to the first column or row, never to an index computed from NaN.
+TEST(Bilinear, ClampsOutsideAndNotANumber) {
+    cv::Mat img(4, 5, CV_8UC1);
+    for (int y = 0; y < img.rows; ++y) {
+        for (int x = 0; x < img.cols; ++x)
+            img.at<uchar>(y, x) = static_cast<uchar>(10 * y + x);
+    }
+    const double nan = std::numeric_limits<double>::quiet_NaN(), inf = std::numeric_limits<double>::infinity();
+    EXPECT_FLOAT_EQ(geometry::bilinearAt(img, nan, nan), 0);
+    EXPECT_FLOAT_EQ(geometry::bilinearAt(img, -inf, 1), 10);
+    EXPECT_NEAR(geometry::bilinearAt(img, inf, nan), 4, 0.02);     // the last column, first row
+    EXPECT_NEAR(geometry::bilinearAt(img, 1.5, 2.25), 24.0, 1e-4); // 10 * 2.25 + 1.5
+    EXPECT_NEAR(geometry::bilinearInside(img.data, static_cast<std::ptrdiff_t>(img.step), 1.5F, 2.25F), 24.0F, 1e-4);
 }
