@@ -121,8 +121,25 @@ Expected<ImageHeader> pnm(Bytes b) {
         return v;
     };
     if (b[1] != '7') {
-        const auto w = number(token());
-        const auto h = number(token());
+        // As OpenCV's PxM reader reads them: comments and whitespace before a number, its digits,
+        // and the one byte after them taken with it (so a '#' right after a number starts no
+        // comment: "65535#65535" is a width and a height to OpenCV, not a width and a comment).
+        const auto readNumber = [&]() -> std::optional<std::uint64_t> {
+            while (at < end && (b[at] == '#' || std::isspace(b[at]) != 0)) {
+                if (b[at] == '#') {
+                    while (at < end && b[at] != '\n' && b[at] != '\r')
+                        ++at;
+                }
+                ++at;
+            }
+            std::string digits;
+            while (at < end && std::isdigit(b[at]) != 0 && digits.size() < 13)
+                digits.push_back(static_cast<char>(b[at++]));
+            ++at; // the byte that ended it
+            return number(digits);
+        };
+        const auto w = readNumber();
+        const auto h = readNumber();
         if (!w || !h) return invalidArgument("PNM image: the header has no width and height");
         return sized("PNM", *w, *h);
     }

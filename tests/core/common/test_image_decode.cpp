@@ -109,6 +109,38 @@ TEST(ImageDecode, EachFormatsHeaderGivesItsSizeAndTheImageDecodes) {
     }
 }
 
+// OpenCV's PxM reader takes the byte that ends a number with it, so a '#' right after a number
+// starts no comment: "30000#30000" is a width and a height. The header is read the same way:
+// read as a width and a comment, this 85-byte file passed the size check as 30000 x 1 px, and
+// OpenCV would go on to allocate 30000 x 30000 (900 MB, under its own limit of 2^30 pixels). A
+// comment after whitespace is still one.
+// (Found by fuzz_image_decode: a header read as 1 x 255 that decoded as 1 x 6.)
+TEST(ImageDecode, APnmNumberEndsWhereOpenCvEndsIt) {
+    const auto pgm = [](const std::string& header) {
+        std::string text = header;
+        text.append(64, '\x7d');
+        return Bytes(text.begin(), text.end());
+    };
+    // The header's size, and the image decodes at it (or is refused for it).
+    const auto expectSize = [](const Bytes& bytes, int width, int height) {
+        const auto header = fima::readImageHeader(bytes);
+        ASSERT_TRUE(header) << header.error().message;
+        EXPECT_EQ(header->width, width);
+        EXPECT_EQ(header->height, height);
+        const auto image = fima::decodeImage(bytes, cv::IMREAD_GRAYSCALE);
+        if (static_cast<std::int64_t>(width) * height > fima::ImageLimits{}.max_pixels) {
+            ASSERT_FALSE(image);
+            EXPECT_TRUE(contains(image.error().message, "larger than")) << image.error().message;
+        } else {
+            ASSERT_TRUE(image) << image.error().message;
+            EXPECT_EQ(image->size(), cv::Size(width, height));
+        }
+    };
+    expectSize(pgm("P5\n30000#30000\n1 255\n"), 30000, 30000);
+    expectSize(pgm("P5\n1#6 12\n255\n"), 1, 6);
+    expectSize(pgm("P5\n# a comment 99999 99999\n4 # another\n3\n255\n"), 4, 3);
+}
+
 TEST(ImageDecode, WhatIsNotAnImageOrIsCutShortIsRefusedWithAMessage) {
     EXPECT_FALSE(fima::decodeImage(Bytes{}, cv::IMREAD_GRAYSCALE));
     const std::string text = "GIF89a not a format this reader takes";
