@@ -441,8 +441,15 @@ const std::string& readSoftBoxedSymbol(const cv::Mat& image, const Quad& box, co
         if (tried.size() <= count) tried.emplace_back();
         if (equaliseBoxedSymbol(image, box, probe, ws, tried[count])) ++count;
     }
-    std::sort(tried.begin(), tried.begin() + static_cast<std::ptrdiff_t>(count),
-              [](const SoftLevels& a, const SoftLevels& b) { return a.fit_rms < b.fit_rms; });
+    // Best fit first, by index: sorting the records themselves would swap their buffers between
+    // slots, and a slot handed a smaller buffer than its next symbol needs would allocate in a
+    // steady stream of frames.
+    std::array<std::size_t, kCandidates> order{};
+    for (std::size_t i = 0; i < count; ++i)
+        order[i] = i;
+    std::sort(order.begin(), order.begin() + static_cast<std::ptrdiff_t>(count),
+              [&](std::size_t a, std::size_t b) { return tried[a].fit_rms < tried[b].fit_rms; });
+    const auto best = [&](std::size_t i) -> const SoftLevels& { return tried[order[i]]; };
     auto decoded = [&](const SoftLevels& levels) -> const std::string& {
         const std::string& text = decodeSoftLevels(levels, ws);
         if (text.empty()) return text;
@@ -455,18 +462,18 @@ const std::string& readSoftBoxedSymbol(const cv::Mat& image, const Quad& box, co
     // A candidate whose known modules the kernel cannot explain is no symbol of that size (in
     // the evaluation's frames every soft read fitted within 0.5; quads that are no finder box, such
     // as a whole pattern's outline, fit at 0.8 and more): neither decoded nor aligned.
-    while (count > 0 && tried[count - 1].fit_rms > kMaxFitRms)
+    while (count > 0 && best(count - 1).fit_rms > kMaxFitRms)
         --count;
     for (std::size_t i = 0; i < count; ++i) {
-        if (const std::string& text = decoded(tried[i]); !text.empty()) return text;
+        if (const std::string& text = decoded(best(i)); !text.empty()) return text;
     }
     // The two that fit best again, their grid aligned to the samples (the box's corners a little
     // off), where modules are small enough for a fraction of a pixel to matter.
     const double side = geometry::quadMeanSide(box);
     for (std::size_t i = 0; i < std::min<std::size_t>(count, 2); ++i) {
-        if (gridOf(tried[i].size).m * side > kMaxAlignedModulePx) continue;
-        probe.size = tried[i].size;
-        probe.rotation = tried[i].rotation;
+        if (gridOf(best(i).size).m * side > kMaxAlignedModulePx) continue;
+        probe.size = best(i).size;
+        probe.rotation = best(i).rotation;
         probe.modules.resize(static_cast<std::size_t>(probe.size * probe.size));
         if (!alignAndEqualise(image, box, probe, ws, ws.soft.aligned)) continue;
         if (const std::string& text = decoded(ws.soft.aligned); !text.empty()) return text;
