@@ -41,6 +41,36 @@ cv::Matx33d normalising(const cv::Point2f* p, int n) {
 
 } // namespace
 
+namespace {
+
+using Vec8 = cv::Matx<double, 8, 1>;
+using Mat8 = cv::Matx<double, 8, 8>;
+
+// The normal equations' terms of one point's two rows, r_u = (a0, a1, a2, 0, 0, 0, a3, a4) with
+// residual e_u and r_v = (0, 0, 0, b0, b1, b2, b3, b4) with e_v: r r^T into the upper triangle of
+// `ata` (the zeros skipped), r e into `atb`.
+void addRows(Mat8& ata, Vec8& atb, const std::array<double, 5>& a, double eu, const std::array<double, 5>& b,
+             double ev) {
+    constexpr std::array<int, 5> cols_u{0, 1, 2, 6, 7}, cols_v{3, 4, 5, 6, 7};
+    for (std::size_t i = 0; i < 5; ++i) {
+        for (std::size_t j = i; j < 5; ++j) {
+            ata(cols_u[i], cols_u[j]) += a[i] * a[j];
+            ata(cols_v[i], cols_v[j]) += b[i] * b[j];
+        }
+        atb(cols_u[i]) += a[i] * eu;
+        atb(cols_v[i]) += b[i] * ev;
+    }
+}
+
+// The lower triangle from the upper.
+void mirrorUpper(Mat8& m) {
+    for (int i = 1; i < 8; ++i)
+        for (int j = 0; j < i; ++j)
+            m(i, j) = m(j, i);
+}
+
+} // namespace
+
 cv::Matx33d fitHomography(const cv::Point2f* world, const cv::Point2f* image, int n) {
     if (n == 4) {
         return geometry::perspectiveTransform({world[0], world[1], world[2], world[3]},
@@ -56,17 +86,14 @@ cv::Matx33d fitHomography(const cv::Point2f* world, const cv::Point2f* image, in
         m[static_cast<std::size_t>(i)] = {ti(0, 0) * image[i].x + ti(0, 2), ti(1, 1) * image[i].y + ti(1, 2)};
     }
     // Linear fit with h8 = 1 (normal equations), then Gauss-Newton on the reprojection error.
-    using Vec8 = cv::Matx<double, 8, 1>;
-    using Mat8 = cv::Matx<double, 8, 8>;
     Mat8 ata = Mat8::zeros();
     Vec8 atb = Vec8::zeros();
     for (int i = 0; i < n; ++i) {
         const double x = w[static_cast<std::size_t>(i)][0], y = w[static_cast<std::size_t>(i)][1];
         const double u = m[static_cast<std::size_t>(i)][0], v = m[static_cast<std::size_t>(i)][1];
-        const Vec8 ru(x, y, 1, 0, 0, 0, -x * u, -y * u), rv(0, 0, 0, x, y, 1, -x * v, -y * v);
-        ata += ru * ru.t() + rv * rv.t();
-        atb += ru * u + rv * v;
+        addRows(ata, atb, {x, y, 1, -x * u, -y * u}, u, {x, y, 1, -x * v, -y * v}, v);
     }
+    mirrorUpper(ata);
     Vec8 h;
     if (!cv::solve(ata, atb, h, cv::DECOMP_LU)) return cv::Matx33d::eye();
     for (int iter = 0; iter < 10; ++iter) {
@@ -77,12 +104,11 @@ cv::Matx33d fitHomography(const cv::Point2f* world, const cv::Point2f* image, in
             const double d = h(6) * x + h(7) * y + 1;
             if (std::abs(d) < 1e-12) return cv::Matx33d::eye();
             const double u = (h(0) * x + h(1) * y + h(2)) / d, v = (h(3) * x + h(4) * y + h(5)) / d;
-            const Vec8 ju(x / d, y / d, 1 / d, 0, 0, 0, -u * x / d, -u * y / d);
-            const Vec8 jv(0, 0, 0, x / d, y / d, 1 / d, -v * x / d, -v * y / d);
             const double eu = u - m[static_cast<std::size_t>(i)][0], ev = v - m[static_cast<std::size_t>(i)][1];
-            jtj += ju * ju.t() + jv * jv.t();
-            jtr += ju * eu + jv * ev;
+            addRows(jtj, jtr, {x / d, y / d, 1 / d, -u * x / d, -u * y / d}, eu,
+                    {x / d, y / d, 1 / d, -v * x / d, -v * y / d}, ev);
         }
+        mirrorUpper(jtj);
         Vec8 step;
         if (!cv::solve(jtj, jtr, step, cv::DECOMP_LU)) break;
         h -= step;
