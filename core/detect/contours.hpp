@@ -7,6 +7,7 @@
 // Thread-safety: a ContourTree is a value; one call per tree at a time.
 #pragma once
 
+#include <cstdint>
 #include <span>
 #include <vector>
 
@@ -27,9 +28,11 @@ struct ContourTree {
     }
 
     // Scratch of the tracer (a labelled copy of the image with a zero frame, per-border records).
+    std::vector<std::int16_t> labels16; // while the borders fit 16-bit labels
     std::vector<int> labels;
     std::vector<int> parent, first_child, next_sibling, prev_sibling, order, rank, traced_first, traced_count;
     std::vector<char> is_hole;
+    std::vector<std::uint64_t> row_turns; // the raster scan's row: where it turns, a bit a pixel
 };
 
 // Traces every border of `binary` (CV_8UC1; nonzero is foreground) into `tree`.

@@ -27,25 +27,69 @@
 using namespace fima;
 using fima::testing::binaryImages;
 
+namespace {
+
+// findContourTree on `img` into `tree` gives cv::findContours' contours (RETR_TREE,
+// CHAIN_APPROX_SIMPLE) in its order with its hierarchy.
+void expectContoursAsOpenCV(const cv::Mat& img, detect::ContourTree& tree) {
+    std::vector<std::vector<cv::Point>> contours;
+    std::vector<cv::Vec4i> hierarchy;
+    cv::findContours(img, contours, hierarchy, cv::RETR_TREE, cv::CHAIN_APPROX_SIMPLE);
+    detect::findContourTree(img, tree);
+    ASSERT_EQ(tree.size(), static_cast<int>(contours.size())) << img.size();
+    for (int i = 0; i < tree.size(); ++i) {
+        const auto c = tree.contour(i);
+        ASSERT_EQ(std::vector<cv::Point>(c.begin(), c.end()), contours[static_cast<std::size_t>(i)])
+            << "contour " << i << " of " << img.size();
+        ASSERT_EQ(tree.hierarchy[static_cast<std::size_t>(i)], hierarchy[static_cast<std::size_t>(i)])
+            << "contour " << i << " of " << img.size();
+    }
+}
+
+} // namespace
+
 TEST(ContourTree, SameContoursAndHierarchyAsOpenCV) {
     detect::ContourTree tree;
     int total = 0;
-    for (const cv::Mat& img : binaryImages()) {
-        std::vector<std::vector<cv::Point>> contours;
-        std::vector<cv::Vec4i> hierarchy;
-        cv::findContours(img, contours, hierarchy, cv::RETR_TREE, cv::CHAIN_APPROX_SIMPLE);
-        detect::findContourTree(img, tree);
-        ASSERT_EQ(tree.size(), static_cast<int>(contours.size())) << img.size();
-        for (int i = 0; i < tree.size(); ++i) {
-            const auto c = tree.contour(i);
-            ASSERT_EQ(std::vector<cv::Point>(c.begin(), c.end()), contours[static_cast<std::size_t>(i)])
-                << "contour " << i << " of " << img.size();
-            ASSERT_EQ(tree.hierarchy[static_cast<std::size_t>(i)], hierarchy[static_cast<std::size_t>(i)])
-                << "contour " << i << " of " << img.size();
-        }
+    std::vector<cv::Mat> images = binaryImages();
+    // Rows of every length around the raster scan's 64-pixel words (and its 8-pixel steps).
+    std::mt19937 rng(3);
+    for (const int w : {1, 2, 7, 8, 9, 63, 64, 65, 127, 128, 129, 200}) {
+        cv::Mat noise(23, w, CV_8UC1);
+        cv::randu(noise, 0, 256);
+        cv::Mat img;
+        cv::threshold(noise, img, 100 + static_cast<double>(rng() % 60), 255, cv::THRESH_BINARY);
+        images.push_back(img);
+    }
+    for (const cv::Mat& img : images) {
+        expectContoursAsOpenCV(img, tree);
+        if (::testing::Test::HasFatalFailure()) return;
         total += tree.size();
     }
     EXPECT_GT(total, 4000); // the images exercise the tracer
+}
+
+// The tracer labels with 16 bits while the borders fit them (32,765) and traces again with 32 bits
+// where they do not: 40,000 specks and rings (a speck in every other ring) are traced as
+// cv::findContours traces them, and the next small image with 16 bits again.
+TEST(ContourTree, MoreBordersThanSixteenBitLabelsHoldAsOpenCV) {
+    cv::Mat specks = cv::Mat::zeros(400, 400, CV_8UC1);
+    for (int y = 0; y < specks.rows; y += 2)
+        for (int x = 0; x < specks.cols; x += 2)
+            specks.at<std::uint8_t>(y, x) = 255;
+    cv::Mat rings = cv::Mat::zeros(420, 420, CV_8UC1);
+    for (int y = 1; y + 4 < rings.rows; y += 5) {
+        for (int x = 1; x + 4 < rings.cols; x += 5) {
+            cv::rectangle(rings, cv::Rect(x, y, 4, 4), cv::Scalar(255), 1);
+            if ((x + y) % 2 == 0) rings.at<std::uint8_t>(y + 1, x + 1) = 255;
+        }
+    }
+    detect::ContourTree tree;
+    for (const cv::Mat& img : {specks, rings, binaryImages().front()}) {
+        expectContoursAsOpenCV(img, tree);
+        if (::testing::Test::HasFatalFailure()) return;
+    }
+    EXPECT_FALSE(tree.labels.empty()); // the 32-bit labels were needed
 }
 
 TEST(Preprocess, ThresholdAndPyramidAsOpenCV) {
