@@ -3,12 +3,14 @@
 #include "core/geometry/quad.hpp"
 
 #include <algorithm>
+#include <bit>
 #include <cmath>
 #include <cstdint>
 #include <cstring>
 #include <limits>
 #include <optional>
 #include <span>
+#include <utility>
 
 #include <opencv2/imgproc.hpp>
 
@@ -26,24 +28,6 @@ constexpr double kBoxAreaRatioMax = 0.90;
 // A quad candidate's contour is at most this many times as long as its bounding box's perimeter
 // (convex quads: up to ~1.1; with an occluder's bite, up to ~1.5).
 constexpr double kMaxPerimeterToBox = 2.5;
-
-double quadArea(const Quad& q) {
-    double a = 0;
-    for (std::size_t i = 0; i < 4; ++i) {
-        const auto& p = q[i];
-        const auto& n = q[(i + 1) % 4];
-        a += static_cast<double>(p.x) * n.y - static_cast<double>(n.x) * p.y;
-    }
-    return a / 2; // positive when clockwise in image coordinates (y down)
-}
-
-bool inside(const Quad& q, cv::Point2f p) {
-    for (std::size_t i = 0; i < 4; ++i) {
-        const cv::Point2f e = q[(i + 1) % 4] - q[i], v = p - q[i];
-        if (e.x * v.y - e.y * v.x < 0) return false; // right of a clockwise edge
-    }
-    return true;
-}
 
 // A non-owning view of points for OpenCV's shape functions (a Mat header: no allocation).
 cv::Mat pointsMat(std::span<const cv::Point> pts) {
@@ -149,7 +133,7 @@ bool toQuad(std::span<const cv::Point> contour, int level, double min_side, Quad
                              static_cast<float>((corners[i].y + 0.5) * s - 0.5));
         if (cv::norm(corners[i] - corners[(i + 1) % 4]) < min_side) return false;
     }
-    if (quadArea(out) < 0) std::reverse(out.begin(), out.end());
+    if (geometry::quadArea(out) < 0) std::reverse(out.begin(), out.end());
     return true;
 }
 
@@ -231,6 +215,65 @@ void candidateLevels(const DetectorOptions& options, cv::Size frame, std::vector
 
 namespace {
 
+using I32x4 = std::int32_t __attribute__((vector_size(16)));
+using U16x8 = std::uint16_t __attribute__((vector_size(16)));
+
+// Four running sums from `carry` (its lanes all the sum before them) over the four lanes of v.
+inline I32x4 scanFour(I32x4 v, I32x4 carry) {
+    const I32x4 zero{};
+    v += __builtin_shufflevector(zero, v, 0, 4, 5, 6);
+    v += __builtin_shufflevector(zero, v, 0, 1, 4, 5);
+    return v + carry;
+}
+
+inline I32x4 lastLane(I32x4 v) { return __builtin_shufflevector(v, v, 3, 3, 3, 3); }
+
+// Columns x .. x + 7 of 16-bit sums widened to two vectors of 32 bits (interleaved with zeros:
+// the low half of each 32-bit lane on a little-endian machine).
+inline std::pair<I32x4, I32x4> widenEight(const std::uint16_t* c, int x) {
+    U16x8 raw;
+    std::memcpy(&raw, c + x, sizeof raw);
+    const U16x8 zero{};
+    return {reinterpret_cast<I32x4>(__builtin_shufflevector(raw, zero, 0, 8, 1, 9, 2, 10, 3, 11)),
+            reinterpret_cast<I32x4>(__builtin_shufflevector(raw, zero, 4, 12, 5, 13, 6, 14, 7, 15))};
+}
+inline std::pair<I32x4, I32x4> widenEight(const int* c, int x) {
+    std::pair<I32x4, I32x4> v;
+    std::memcpy(&v.first, c + x, sizeof v.first);
+    std::memcpy(&v.second, c + x + 4, sizeof v.second);
+    return v;
+}
+
+// out[x] = s + c[0] + ... + c[x] for x < w, and s advanced to the last, for two rows at once (c0
+// into out0 from s0, c1 into out1 from s1): eight columns a step, each four's running sums in two
+// shifted additions and the carry of the four before (a serial sum costs a load, an add and a
+// store a column and row); the scalar loop for the tail and for big-endian targets.
+template <typename Col>
+void prefixSums(const Col* c0, const Col* c1, int w, int* out0, int* out1, int& s0, int& s1) {
+    int x = 0;
+    if constexpr (std::endian::native == std::endian::little) {
+        I32x4 carry0 = {s0, s0, s0, s0}, carry1 = {s1, s1, s1, s1};
+        for (; x + 8 <= w; x += 8) {
+            const auto [a0, b0] = widenEight(c0, x);
+            const auto [a1, b1] = widenEight(c1, x);
+            const I32x4 lo0 = scanFour(a0, carry0), lo1 = scanFour(a1, carry1);
+            const I32x4 hi0 = scanFour(b0, lastLane(lo0)), hi1 = scanFour(b1, lastLane(lo1));
+            std::memcpy(out0 + x, &lo0, sizeof lo0);
+            std::memcpy(out0 + x + 4, &hi0, sizeof hi0);
+            std::memcpy(out1 + x, &lo1, sizeof lo1);
+            std::memcpy(out1 + x + 4, &hi1, sizeof hi1);
+            carry0 = lastLane(hi0);
+            carry1 = lastLane(hi1);
+        }
+        s0 = carry0[0];
+        s1 = carry1[0];
+    }
+    for (; x < w; ++x) {
+        out0[x] = s0 += c0[x];
+        out1[x] = s1 += c1[x];
+    }
+}
+
 // binarize's rows with column sums of type Col (16 bits where the window's column of 255s fits).
 template <typename Col>
 void thresholdRows(const cv::Mat& level_image, const DetectorOptions& options, cv::Mat& binary,
@@ -298,10 +341,8 @@ void thresholdRows(const cv::Mat& level_image, const DetectorOptions& options, c
                 pre[i] = s0 += c[0];
                 pre1[i] = s1 += c1[0];
             }
-            for (int x = 0; x < w; ++x, ++i) {
-                pre[i] = s0 += c[x];
-                pre1[i] = s1 += c1[x];
-            }
+            prefixSums(c, c1, w, pre + i, pre1 + i, s0, s1);
+            i += w;
             for (int k = 0; k < r; ++k, ++i) {
                 pre[i] = s0 += c[w - 1];
                 pre1[i] = s1 += c1[w - 1];
@@ -370,12 +411,15 @@ void filterContours(const std::vector<ContourTree>& trees, const std::vector<int
     auto& found = scratch.found;
     found.clear();
     for (const auto& q : quads) {
-        if (!q.ink || nearBorder(q.quad, frame, options.border_margin_px)) continue;
+        // The margin counts from the centre of the level's outermost pixels: a contour along the
+        // image's edge (a dark corner of the frame) is dropped on every level.
+        const double margin = options.border_margin_px + ((1 << q.level) - 1) / 2.0;
+        if (!q.ink || nearBorder(q.quad, frame, margin)) continue;
         bool dm = false;
-        const double area = quadArea(q.quad);
+        const double area = geometry::quadArea(q.quad);
         for (const auto& hole : quads) {
             if (hole.ink || hole.level != q.level || hole.parent != q.contour) continue;
-            const double ratio = quadArea(hole.quad) / area;
+            const double ratio = geometry::quadArea(hole.quad) / area;
             if (ratio > kBoxAreaRatioMin && ratio < kBoxAreaRatioMax &&
                 cv::norm(geometry::quadCentre(hole.quad) - geometry::quadCentre(q.quad)) <
                     0.08 * geometry::quadMeanSide(q.quad)) {
@@ -402,12 +446,12 @@ void filterContours(const std::vector<ContourTree>& trees, const std::vector<int
     out.nested.clear();
     for (std::size_t i = 0; i < found.size(); ++i) {
         const cv::Point2f c = geometry::quadCentre(found[i].quad);
-        const double a = quadArea(found[i].quad);
+        const double a = geometry::quadArea(found[i].quad);
         bool contained = false;
         for (std::size_t j = 0; j < found.size() && !contained; ++j) {
-            const double aj = quadArea(found[j].quad);
+            const double aj = geometry::quadArea(found[j].quad);
             contained =
-                j != i && aj > 1.3 * a && aj < 2.8 * a && inside(found[j].quad, c) &&
+                j != i && aj > 1.3 * a && aj < 2.8 * a && geometry::insideConvexQuad(found[j].quad, c) &&
                 cv::norm(geometry::quadCentre(found[j].quad) - c) < 0.15 * geometry::quadMeanSide(found[j].quad);
         }
         if (contained) {

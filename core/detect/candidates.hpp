@@ -28,11 +28,13 @@ struct DmRegion {
     Quad box;              // outer edge of the finder box
     int friend_index = -1; // the other DM region of the same pattern, if one is found
     int level = 0;         // pyramid level it was found on
+    bool refined = false;  // `box` refined on the full-resolution image
 };
 
 struct ArucoCandidate {
     Quad quad;
     int level = 0;
+    bool refined = false; // `quad` refined on the full-resolution image
 };
 
 struct Candidates {

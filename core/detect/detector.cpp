@@ -33,6 +33,21 @@ bool sameAruco(const ArucoDetection& a, const ArucoDetection& b) {
     return a.id == b.id && cv::norm(ca - cb) < 0.2 * cv::norm(a.corners[0] - a.corners[1]);
 }
 
+// Whether `outer` holds the centre of `inner` and `inner` covers at most half its area. Markers
+// do not nest: a candidate that holds a marker read already is not one (the whole pattern's
+// outline, two cells merged on a coarse level, a card around a pattern).
+bool holds(const Quad& outer, const Quad& inner) {
+    return std::abs(geometry::quadArea(inner)) <= 0.5 * std::abs(geometry::quadArea(outer)) &&
+           geometry::insideConvexQuad(outer, geometry::quadCentre(inner));
+}
+
+bool holdsReadMarker(const Quad& q, const DetectionResult& result) {
+    return std::any_of(result.arucos.begin(), result.arucos.end(),
+                       [&](const auto& a) { return holds(q, a.corners); }) ||
+           std::any_of(result.data_matrices.begin(), result.data_matrices.end(),
+                       [&](const auto& d) { return holds(q, d.box); });
+}
+
 void drawQuad(cv::Mat& img, const std::array<cv::Point2f, 4>& q, const cv::Scalar& colour) {
     for (std::size_t i = 0; i < 4; ++i)
         cv::line(img, q[i], q[(i + 1) % 4], colour, 1, cv::LINE_AA);
@@ -111,17 +126,6 @@ void Detector::detect(const cv::Mat& gray, DetectionResult& result, DebugImages*
     result.candidates_dm = static_cast<int>(candidates.dm_regions.size());
     result.times.contours_ms = msSince(t);
 
-    // Full-resolution corner refinement.
-    t = Clock::now();
-    // (Not in dm mode: a bare symbol's clock-track sides are not edges to fit lines to.)
-    if (options.refine_corners && options.mode != DetectMode::DataMatrix) {
-        for (auto& c : candidates.arucos)
-            c.quad = refineQuad(gray, c.quad, searchPx(c.quad, c.level), ws.refine);
-        for (auto& r : candidates.dm_regions)
-            r.box = refineQuad(gray, r.box, searchPx(r.box, r.level), ws.refine);
-    }
-    result.times.refine_ms = msSince(t);
-
     // 3-4. Warp to canonical views and decode.
     t = Clock::now();
     const bool want_dm = options.mode == DetectMode::Dah || options.mode == DetectMode::DataMatrixBox;
@@ -171,12 +175,39 @@ void Detector::detect(const cv::Mat& gray, DetectionResult& result, DebugImages*
     auto addOptionalDm = [&](const std::optional<DataMatrixDetection>& d) {
         if (d) addDm(*d);
     };
-    for (const auto& region : candidates.dm_regions) {
+    // Each candidate's corners are refined on the full-resolution image just before it is decoded
+    // (not in dm mode: a bare symbol's clock-track sides are not edges to fit lines to), unless
+    // it holds a marker read already. A DM region that holds a smaller one's centre (a dark card
+    // around a pattern) comes after the others, so that what it holds is read first.
+    const bool refine = options.refine_corners && options.mode != DetectMode::DataMatrix;
+    auto refined = [&](Quad& q, int level, bool& done) {
+        if (!refine || done) return;
+        const auto t_refine = Clock::now();
+        q = refineQuad(gray, q, searchPx(q, level), ws.refine);
+        done = true;
+        result.times.refine_ms += msSince(t_refine);
+    };
+    auto& dm_order = ws.dm_order;
+    dm_order.clear();
+    for (const bool holding : {false, true}) {
+        for (std::size_t i = 0; i < candidates.dm_regions.size(); ++i) {
+            const Quad& box = candidates.dm_regions[i].box;
+            const bool holds_one = std::any_of(candidates.dm_regions.begin(), candidates.dm_regions.end(),
+                                               [&](const DmRegion& r) { return holds(box, r.box); });
+            if (holds_one == holding) dm_order.push_back(i);
+        }
+    }
+    for (const std::size_t i : dm_order) {
+        auto& region = candidates.dm_regions[i];
+        if (holdsReadMarker(region.box, result)) continue; // neither refined nor decoded
+        refined(region.box, region.level, region.refined);
         if (want_dm && addBoxedDm(region.box)) continue;
         // A large ArUco can look like a box to the threshold (a hollowed border): try it as one.
         if (want_aruco) addAruco(decodeAruco(pyramid, region.box, options));
     }
-    for (const auto& c : candidates.arucos) {
+    for (auto& c : candidates.arucos) {
+        if (holdsReadMarker(c.quad, result)) continue;
+        refined(c.quad, c.level, c.refined);
         if (want_aruco) {
             auto a = decodeAruco(pyramid, c.quad, options);
             if (a) {
@@ -226,7 +257,7 @@ void Detector::detect(const cv::Mat& gray, DetectionResult& result, DebugImages*
         result.guided_decodes = searchPredictedCells(pyramid, options, ws, result.data_matrices, result.arucos);
         result.times.guided_ms = msSince(t_guided);
     }
-    result.times.decode_ms = msSince(t);
+    result.times.decode_ms = msSince(t) - result.times.refine_ms; // the refinement timed apart
 
     // 5. Combine into patterns.
     t = Clock::now();
@@ -238,6 +269,10 @@ void Detector::detect(const cv::Mat& gray, DetectionResult& result, DebugImages*
     if (options.mode == DetectMode::Dah && options.merged_outline_search && result.patterns.empty()) {
         t = Clock::now();
         const std::size_t dms_before = result.data_matrices.size(), arucos_before = result.arucos.size();
+        // The outlines of merged cells are what holdsReadMarker skipped.
+        const double refine_before = result.times.refine_ms;
+        for (auto& c : candidates.arucos)
+            refined(c.quad, c.level, c.refined);
         result.outline_decodes =
             searchMergedOutlines(pyramid, candidates, options, ws, result.data_matrices, result.arucos);
         if (result.data_matrices.size() > dms_before || result.arucos.size() > arucos_before) {
@@ -247,7 +282,7 @@ void Detector::detect(const cv::Mat& gray, DetectionResult& result, DebugImages*
             }
             combinePatterns(result.data_matrices, result.arucos, options, ws.combiner, result.patterns);
         }
-        result.times.outline_ms = msSince(t);
+        result.times.outline_ms = msSince(t) - (result.times.refine_ms - refine_before);
         result.times.decode_ms += result.times.outline_ms;
     }
     result.times.registry_ms = ws.decode.registry_ms;

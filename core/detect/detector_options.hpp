@@ -41,7 +41,8 @@ struct DetectorOptions {
     int threshold_window = 25;
     double threshold_offset = 7;
 
-    // Candidates closer than this to the image border (px, full resolution) are dropped: their
+    // Candidates closer than this to the image border (px, full resolution, counted from the
+    // centre of the outermost pixels of the level a candidate was found on) are dropped: their
     // quiet zone is not in view.
     double border_margin_px = 2;
 

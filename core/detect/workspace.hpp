@@ -75,6 +75,7 @@ struct DetectorWorkspace {
     FilterScratch filter;
     Candidates candidates;
     RefineScratch refine;
+    std::vector<std::size_t> dm_order; // the DM regions in the order they are decoded
     DecodeScratch decode;
     DataMatrixDetection dm;                   // the latest decoded Data Matrix, before it is appended
     std::vector<DataMatrixDetection> dm_pool; // records of earlier frames, for their strings

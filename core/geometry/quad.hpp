@@ -20,6 +20,31 @@ inline double quadMeanSide(const std::array<cv::Point2f, 4>& q) {
     return s / 4;
 }
 
+// The quad's area, signed: positive when its corners run clockwise in the image (y down).
+inline double quadArea(const std::array<cv::Point2f, 4>& q) {
+    double a = 0;
+    for (std::size_t i = 0; i < 4; ++i) {
+        const auto& p = q[i];
+        const auto& n = q[(i + 1) % 4];
+        a += static_cast<double>(p.x) * n.y - static_cast<double>(n.x) * p.y;
+    }
+    return a / 2;
+}
+
+// Whether `p` lies inside the convex quad `q` or on its border, whichever way its corners run.
+inline bool insideConvexQuad(const std::array<cv::Point2f, 4>& q, cv::Point2f p) {
+    int turn = 0; // the side of the edges `p` was seen on: 1 left, -1 right, 0 none yet
+    for (std::size_t i = 0; i < 4; ++i) {
+        const cv::Point2f e = q[(i + 1) % 4] - q[i], v = p - q[i];
+        const float cross = e.x * v.y - e.y * v.x;
+        const int side = cross > 0 ? 1 : (cross < 0 ? -1 : 0);
+        if (side == 0) continue;
+        if (turn != 0 && side != turn) return false;
+        turn = side;
+    }
+    return true;
+}
+
 // The quad's corners starting at corner `first` (0..3), in the same turning order.
 inline std::array<cv::Point2f, 4> startingAt(const std::array<cv::Point2f, 4>& q, int first) {
     std::array<cv::Point2f, 4> c;

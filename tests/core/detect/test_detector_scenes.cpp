@@ -9,6 +9,7 @@
 #include <random>
 
 #include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
 
 #include "core/detect/detector.hpp"
 #include "core/marker/marker.hpp"
@@ -135,6 +136,39 @@ TEST(DetectorScenes, OtherPatternsInViewAreNotConfused) {
         payloads.push_back(p.payload);
     std::sort(payloads.begin(), payloads.end());
     EXPECT_EQ(payloads, (std::vector<std::string>{"ST-001", "ST-002"}));
+}
+
+// A dark card around the print (its frame a finder box's proportions: a DM region to the
+// contour filter) holds both Data Matrix regions. It is read after them, and then not at all:
+// it holds markers read already, so no soft re-read of the frame's budget goes to it. Each of
+// the card's frames tried: of the pattern's size (the card's band as thin as a finder box's,
+// read as a region) and larger (its band three times as thick).
+TEST(DetectorScenes, ACardAroundThePatternSpendsNoReadOnIt) {
+    const marker::Marker m = dahMarker("DAH-pattern");
+    const sim::CameraModel cam;
+    for (const double scale : {1.6, 2.2}) {
+        auto scene = sim::renderScene(m, cam, sim::facingPose(300, 0, 0, 0)).value();
+        const sim::ImageQuad* tl = scene.quad("box_top_left");
+        const sim::ImageQuad* br = scene.quad("box_bottom_right");
+        ASSERT_TRUE(tl && br);
+        const cv::Point2d centre = (tl->corners[0] + br->corners[2]) * 0.5;
+        const double half = scale * cv::norm(tl->corners[0] - br->corners[2]) / std::sqrt(2.0) / 2;
+        const double band = half * (1 - std::sqrt(0.77)); // the hole covers 0.77 of the card
+        const auto corner = [&](double d) { return cv::Point(cvRound(centre.x + d), cvRound(centre.y + d)); };
+        cv::rectangle(scene.image, corner(-half), corner(half), cv::Scalar(25), -1);
+        cv::rectangle(scene.image, corner(-half + band), corner(half - band), cv::Scalar(235), -1);
+        const auto clean = sim::renderScene(m, cam, sim::facingPose(300, 0, 0, 0)).value();
+        // The print back on the card's white middle.
+        const double print = half - band - 4;
+        const cv::Rect middle(corner(-print), corner(print));
+        clean.image(middle).copyTo(scene.image(middle));
+
+        const auto result = detect::detect(scene.image);
+        ASSERT_EQ(result.patterns.size(), 1U) << scale;
+        EXPECT_EQ(result.patterns[0].payload, "DAH-pattern");
+        EXPECT_GE(result.candidates_dm, 3) << scale << ": the card is a DM region";
+        EXPECT_EQ(result.soft_reads, 0) << scale;
+    }
 }
 
 // aruco mode: single tag36h10 markers from 30 to 400 px, tilted up to 60°, blurred and noisy.

@@ -179,3 +179,27 @@ TEST(Canonical, CellMeansAsWarpPerspectivesCanonicalImage) {
     EXPECT_GT(levels[2] + levels[3], 30);
     std::printf("canonical cell means: worst %.3f grey levels from warpPerspective's\n", worst);
 }
+
+// A dark frame corner's contour runs along the image's edge: a quad with a side there has no
+// quiet zone in view, so the filter drops it on every level (the margin counts from the centre
+// of the level's outermost pixels, 3.5 px in from the frame's edge on level 3), and keeps the
+// same quad a few level pixels in.
+TEST(Filter, DropsQuadsAlongTheImageEdgeOnEveryLevel) {
+    const cv::Size frame(1280, 720);
+    const detect::DetectorOptions options;
+    for (const int level : {1, 2, 3}) {
+        for (const int x0 : {0, 3}) {
+            cv::Mat binary = cv::Mat::zeros(frame.height >> level, frame.width >> level, CV_8UC1);
+            const int side = 40;
+            cv::rectangle(binary, cv::Rect(x0, 20, side, side), cv::Scalar(255), -1);
+            cv::rectangle(binary, cv::Rect(x0 + 10, 30, side - 20, side - 20), cv::Scalar(0), -1);
+            std::vector<detect::ContourTree> trees(1);
+            detect::findContourTree(binary, trees[0]);
+            detect::FilterScratch scratch;
+            detect::Candidates out;
+            detect::filterContours(trees, {level}, frame, options, scratch, out);
+            EXPECT_EQ(out.arucos.size() + out.dm_regions.size(), x0 == 0 ? 0U : 1U)
+                << "level " << level << ", square at x = " << x0;
+        }
+    }
+}
