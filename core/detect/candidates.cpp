@@ -153,13 +153,13 @@ bool nearBorder(const Quad& q, cv::Size frame, double margin) {
 
 namespace {
 
-// The 2x2 mean, rounded: what cv::resize(INTER_AREA) computes for an exact half.
+// The 2x2 mean, rounded: what cv::resize(INTER_AREA) computes for an exact half. An odd last
+// row or column is left out, so that pixel (x, y) of level k is the mean of the frame's pixels
+// [x 2^k, (x + 1) 2^k) x [y 2^k, (y + 1) 2^k) on every level, the scale the candidates' corners are
+// mapped back with (cv::resize would stretch 135 rows into 67, up to a level pixel off at the
+// far edge, and allocate a buffer every frame).
 void halve(const cv::Mat& src, cv::Mat& dst) {
     dst.create(src.rows / 2, src.cols / 2, CV_8UC1);
-    if (src.cols != 2 * dst.cols || src.rows != 2 * dst.rows) {
-        cv::resize(src, dst, dst.size(), 0, 0, cv::INTER_AREA);
-        return;
-    }
     // Eight output pixels at a time: 16 source bytes of each row read as eight 16-bit lanes, a
     // lane's low byte plus its high byte is a pixel pair's sum (GCC's and clang's vector
     // extensions: SSE2 or NEON, whichever the target has).
@@ -412,9 +412,11 @@ void filterContours(const std::vector<ContourTree>& trees, const std::vector<int
     found.clear();
     for (const auto& q : quads) {
         // The margin counts from the centre of the level's outermost pixels: a contour along the
-        // image's edge (a dark corner of the frame) is dropped on every level.
+        // image's edge (a dark corner of the frame) is dropped on every level. A level covers the
+        // frame's first (side >> level) << level pixels of each side (an odd last row is left out).
         const double margin = options.border_margin_px + ((1 << q.level) - 1) / 2.0;
-        if (!q.ink || nearBorder(q.quad, frame, margin)) continue;
+        const cv::Size covered((frame.width >> q.level) << q.level, (frame.height >> q.level) << q.level);
+        if (!q.ink || nearBorder(q.quad, covered, margin)) continue;
         bool dm = false;
         const double area = geometry::quadArea(q.quad);
         for (const auto& hole : quads) {

@@ -118,7 +118,9 @@ TEST(Preprocess, ThresholdAndPyramidAsOpenCV) {
         for (std::size_t l = 1; l < pyramid.levels.size(); ++l) {
             cv::Mat theirs;
             const cv::Mat& prev = pyramid.levels[l - 1];
-            cv::resize(prev, theirs, {prev.cols / 2, prev.rows / 2}, 0, 0, cv::INTER_AREA);
+            // An odd last row or column left out: each level an exact half of the one before.
+            const cv::Mat even = prev(cv::Rect(0, 0, prev.cols / 2 * 2, prev.rows / 2 * 2));
+            cv::resize(even, theirs, {prev.cols / 2, prev.rows / 2}, 0, 0, cv::INTER_AREA);
             ASSERT_EQ(cv::countNonZero(pyramid.levels[l] != theirs), 0) << prev.size();
         }
     }
@@ -184,22 +186,30 @@ TEST(Canonical, CellMeansAsWarpPerspectivesCanonicalImage) {
 // quiet zone in view, so the filter drops it on every level (the margin counts from the centre
 // of the level's outermost pixels, 3.5 px in from the frame's edge on level 3), and keeps the
 // same quad a few level pixels in.
+// The same along the far edges, where a level's side is odd on the way down (1080 rows: 135 at
+// level 3, so level 4's 67 rows cover the frame's first 1072).
 TEST(Filter, DropsQuadsAlongTheImageEdgeOnEveryLevel) {
-    const cv::Size frame(1280, 720);
     const detect::DetectorOptions options;
-    for (const int level : {1, 2, 3}) {
-        for (const int x0 : {0, 3}) {
-            cv::Mat binary = cv::Mat::zeros(frame.height >> level, frame.width >> level, CV_8UC1);
+    for (const cv::Size frame : {cv::Size(1280, 720), cv::Size(1920, 1080)}) {
+        for (int level = 1; (frame.height >> level) >= 60; ++level) {
+            const cv::Size size(frame.width >> level, frame.height >> level);
             const int side = 40;
-            cv::rectangle(binary, cv::Rect(x0, 20, side, side), cv::Scalar(255), -1);
-            cv::rectangle(binary, cv::Rect(x0 + 10, 30, side - 20, side - 20), cv::Scalar(0), -1);
-            std::vector<detect::ContourTree> trees(1);
-            detect::findContourTree(binary, trees[0]);
-            detect::FilterScratch scratch;
-            detect::Candidates out;
-            detect::filterContours(trees, {level}, frame, options, scratch, out);
-            EXPECT_EQ(out.arucos.size() + out.dm_regions.size(), x0 == 0 ? 0U : 1U)
-                << "level " << level << ", square at x = " << x0;
+            for (const int in : {0, 3}) {
+                for (const bool far : {false, true}) { // the left edge, or the bottom one
+                    const int x0 = far ? 20 : in, y0 = far ? size.height - side - in : 20;
+                    cv::Mat binary = cv::Mat::zeros(size, CV_8UC1);
+                    cv::rectangle(binary, cv::Rect(x0, y0, side, side), cv::Scalar(255), -1);
+                    cv::rectangle(binary, cv::Rect(x0 + 10, y0 + 10, side - 20, side - 20), cv::Scalar(0), -1);
+                    std::vector<detect::ContourTree> trees(1);
+                    detect::findContourTree(binary, trees[0]);
+                    detect::FilterScratch scratch;
+                    detect::Candidates out;
+                    detect::filterContours(trees, {level}, frame, options, scratch, out);
+                    EXPECT_EQ(out.arucos.size() + out.dm_regions.size(), in == 0 ? 0U : 1U)
+                        << frame << " level " << level << ", square " << in << " px from the "
+                        << (far ? "bottom" : "left") << " edge";
+                }
+            }
         }
     }
 }
