@@ -1,8 +1,10 @@
 #include "core/common/image_decode.hpp"
 
+#include <algorithm>
 #include <array>
 #include <cctype>
 #include <fstream>
+#include <limits>
 #include <string_view>
 #include <vector>
 
@@ -89,28 +91,101 @@ Expected<ImageHeader> bmp(Bytes b) {
     return sized("BMP", magnitude(width), magnitude(height));
 }
 
+// PAM (P7), read line by line as OpenCV 4.6's PAM reader reads it: after "P7" and a line break,
+// each line is blank, a comment ('#' first), or an identifier of up to 8 characters (ENDHDR,
+// HEIGHT, WIDTH, DEPTH, MAXVAL or TUPLTYPE; any other is refused) and its value, the rest of the
+// line (the whitespace before it skipped, line breaks too; at most 255 characters; trailing
+// whitespace dropped), until ENDHDR. A number is decimal digits and nothing after them, each
+// given once; a TUPLTYPE one of the five OpenCV knows. Only what OpenCV 4.6 decodes right as
+// grey is taken: DEPTH 1 (grey) or DEPTH 3 (RGB), MAXVAL 2-65535, without a TUPLTYPE or with the
+// one of that DEPTH (GRAYSCALE, RGB). Its DEPTH 2 (grey and alpha) decoded as grey writes a row
+// and a half a row, past the image's end (a heap overflow, seen under valgrind); DEPTH 4 decodes
+// a quarter of each row; MAXVAL 1 reads one-byte samples as packed bits; a TUPLTYPE against
+// DEPTH garbles the image or reads past its row.
+Expected<ImageHeader> pam(Bytes b) {
+    constexpr std::size_t kScan = 4096;
+    const std::size_t end = std::min(b.size(), kScan);
+    const auto bad = [](const std::string& why) { return invalidArgument("PAM image: " + why); };
+    const auto space = [](std::uint8_t c) { return std::isspace(c) != 0; };
+    const auto lineBreak = [](std::uint8_t c) { return c == '\n' || c == '\r'; };
+    if (!lineBreak(b[2])) return bad("no line break after P7");
+    std::size_t at = 3;
+    std::optional<long> width, height, depth, maxval;
+    std::string tupltype;
+    const auto number = [](const std::string& value, std::optional<long>& field) -> bool {
+        if (field || value.empty() || value.size() > 10) return false; // given twice: OpenCV refuses it
+        long v = 0;
+        for (const char c : value) {
+            if (c < '0' || c > '9') return false;
+            v = v * 10 + (c - '0');
+        }
+        if (v >= std::numeric_limits<int>::max()) return false;
+        field = v;
+        return true;
+    };
+    for (;;) {
+        while (at < end && space(b[at]))
+            ++at;
+        if (at >= end) return cutShort("PAM");
+        if (b[at] == '#') {
+            while (at < end && !lineBreak(b[at]))
+                ++at;
+            ++at;
+            continue;
+        }
+        std::string ident;
+        while (at < end && !space(b[at]) && ident.size() < 8)
+            ident.push_back(static_cast<char>(b[at++]));
+        if (at >= end) return cutShort("PAM");
+        if (!space(b[at])) return bad("a header identifier longer than 8 characters");
+        std::string value;
+        if (!lineBreak(b[at])) {
+            while (at < end && space(b[at]))
+                ++at;
+            while (at < end && !lineBreak(b[at]) && value.size() < 255)
+                value.push_back(static_cast<char>(b[at++]));
+            if (at >= end) return cutShort("PAM");
+            if (!lineBreak(b[at])) return bad("a header value longer than 255 characters");
+            while (!value.empty() && space(static_cast<std::uint8_t>(value.back())))
+                value.pop_back();
+        }
+        ++at; // the line break
+        if (ident == "ENDHDR") break;
+        bool ok = true;
+        if (ident == "WIDTH") {
+            ok = number(value, width);
+        } else if (ident == "HEIGHT") {
+            ok = number(value, height);
+        } else if (ident == "DEPTH") {
+            ok = number(value, depth);
+        } else if (ident == "MAXVAL") {
+            ok = number(value, maxval);
+        } else if (ident == "TUPLTYPE") {
+            constexpr std::array<std::string_view, 5> kKnown{"BLACKANDWHITE", "GRAYSCALE", "GRAYSCALE_ALPHA", "RGB",
+                                                             "RGB_ALPHA"};
+            if (std::find(kKnown.begin(), kKnown.end(), value) == kKnown.end()) return bad("an unknown TUPLTYPE");
+            tupltype = value;
+        } else {
+            return bad("an unknown header field");
+        }
+        if (!ok) return bad("a header number that is not one, out of range, or given twice");
+    }
+    if (!width || !height || !depth || !maxval) return bad("the header lacks WIDTH, HEIGHT, DEPTH or MAXVAL");
+    if (*maxval < 2 || *maxval > 65535) return bad("MAXVAL outside 2-65535 (black-and-white PAM is not taken)");
+    // Without a TUPLTYPE OpenCV infers one only for 8-bit samples.
+    const bool grey = *depth == 1 && (tupltype == "GRAYSCALE" || (tupltype.empty() && *maxval < 256));
+    const bool rgb = *depth == 3 && (tupltype == "RGB" || (tupltype.empty() && *maxval < 256));
+    if (!grey && !rgb) return bad("only DEPTH 1 (GRAYSCALE) and DEPTH 3 (RGB) images are taken");
+    return sized("PAM", static_cast<std::uint64_t>(*width), static_cast<std::uint64_t>(*height));
+}
+
 // PBM/PGM/PPM (P1..P6): whitespace- and comment-separated width and height after the magic;
-// PAM (P7): "WIDTH n" and "HEIGHT n" lines before ENDHDR.
+// PAM (P7): see pam().
 Expected<ImageHeader> pnm(Bytes b) {
+    if (b[1] == '7') return pam(b);
     constexpr std::size_t kScan = 4096; // OpenCV's own header reads stop long before this
     std::size_t at = 2;
     const std::size_t end = std::min(b.size(), kScan);
-    const auto token = [&]() -> std::string {
-        while (at < end) {
-            if (b[at] == '#') {
-                while (at < end && b[at] != '\n' && b[at] != '\r')
-                    ++at;
-            } else if (std::isspace(b[at]) != 0) {
-                ++at;
-            } else {
-                break;
-            }
-        }
-        std::string t;
-        while (at < end && std::isspace(b[at]) == 0 && b[at] != '#' && t.size() < 32)
-            t.push_back(static_cast<char>(b[at++]));
-        return t;
-    };
     const auto number = [](const std::string& t) -> std::optional<std::uint64_t> {
         if (t.empty() || t.size() > 12) return std::nullopt;
         std::uint64_t v = 0;
@@ -120,36 +195,27 @@ Expected<ImageHeader> pnm(Bytes b) {
         }
         return v;
     };
-    if (b[1] != '7') {
-        // As OpenCV's PxM reader reads them: comments and whitespace before a number, its digits,
-        // and the one byte after them taken with it (so a '#' right after a number starts no
-        // comment: "65535#65535" is a width and a height to OpenCV, not a width and a comment).
-        const auto readNumber = [&]() -> std::optional<std::uint64_t> {
-            while (at < end && (b[at] == '#' || std::isspace(b[at]) != 0)) {
-                if (b[at] == '#') {
-                    while (at < end && b[at] != '\n' && b[at] != '\r')
-                        ++at;
-                }
-                ++at;
+    // As OpenCV's PxM reader reads them: comments and whitespace before a number, its digits,
+    // and the one byte after them taken with it (so a '#' right after a number starts no
+    // comment: "65535#65535" is a width and a height to OpenCV, not a width and a comment).
+    const auto readNumber = [&]() -> std::optional<std::uint64_t> {
+        while (at < end && (b[at] == '#' || std::isspace(b[at]) != 0)) {
+            if (b[at] == '#') {
+                while (at < end && b[at] != '\n' && b[at] != '\r')
+                    ++at;
             }
-            std::string digits;
-            while (at < end && std::isdigit(b[at]) != 0 && digits.size() < 13)
-                digits.push_back(static_cast<char>(b[at++]));
-            ++at; // the byte that ended it
-            return number(digits);
-        };
-        const auto w = readNumber();
-        const auto h = readNumber();
-        if (!w || !h) return invalidArgument("PNM image: the header has no width and height");
-        return sized("PNM", *w, *h);
-    }
-    std::optional<std::uint64_t> w, h;
-    for (std::string t = token(); !t.empty() && t != "ENDHDR"; t = token()) {
-        if (t == "WIDTH") w = number(token());
-        if (t == "HEIGHT") h = number(token());
-    }
-    if (!w || !h) return invalidArgument("PAM image: the header has no WIDTH and HEIGHT");
-    return sized("PAM", *w, *h);
+            ++at;
+        }
+        std::string digits;
+        while (at < end && std::isdigit(b[at]) != 0 && digits.size() < 13)
+            digits.push_back(static_cast<char>(b[at++]));
+        ++at; // the byte that ended it
+        return number(digits);
+    };
+    const auto w = readNumber();
+    const auto h = readNumber();
+    if (!w || !h) return invalidArgument("PNM image: the header has no width and height");
+    return sized("PNM", *w, *h);
 }
 
 Expected<ImageHeader> tiff(Bytes b) {
@@ -229,7 +295,8 @@ Expected<cv::Mat> decodeImage(Bytes bytes, int flags, const ImageLimits& limits)
         const cv::Mat view(1, static_cast<int>(bytes.size()), CV_8UC1, const_cast<std::uint8_t*>(bytes.data()));
         image = cv::imdecode(view, flags);
     } catch (const cv::Exception& e) {
-        return invalidArgument(std::string(header->format) + " image does not decode: " + e.msg);
+        // e.err, not e.msg: the message would name OpenCV's source file and line.
+        return invalidArgument(std::string(header->format) + " image does not decode: " + e.err);
     }
     if (image.empty()) return invalidArgument(std::string(header->format) + " image does not decode (corrupt)");
     return image;

@@ -5,6 +5,7 @@
 
 #include <cstdint>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include <opencv2/imgcodecs.hpp>
@@ -139,6 +140,53 @@ TEST(ImageDecode, APnmNumberEndsWhereOpenCvEndsIt) {
     expectSize(pgm("P5\n30000#30000\n1 255\n"), 30000, 30000);
     expectSize(pgm("P5\n1#6 12\n255\n"), 1, 6);
     expectSize(pgm("P5\n# a comment 99999 99999\n4 # another\n3\n255\n"), 4, 3);
+}
+
+// A PAM header is read line by line as OpenCV 4.6 reads it (a field only at a line's start, its
+// value the rest of the line, decimal, each number once), and only the layouts it decodes right
+// as grey are taken: its DEPTH 2 (grey and alpha) decoded as grey writes past the image's end (a
+// heap overflow under valgrind), DEPTH 4 decodes a quarter of each row, MAXVAL 1 reads bytes as
+// packed bits, a TUPLTYPE against DEPTH garbles it.
+TEST(ImageDecode, APamHeaderIsReadAsOpenCvReadsItAndOnlyLayoutsItDecodesRightAreTaken) {
+    const auto pam = [](const std::string& fields, std::size_t samples) {
+        std::string text = "P7\n" + fields + "ENDHDR\n";
+        text.append(samples, '\x7d');
+        return Bytes(text.begin(), text.end());
+    };
+    const auto expectRefused = [](const Bytes& bytes, const std::string& why) {
+        const auto image = fima::decodeImage(bytes, cv::IMREAD_GRAYSCALE);
+        ASSERT_FALSE(image) << why;
+        EXPECT_TRUE(contains(image.error().message, why)) << image.error().message;
+    };
+    for (const auto& [fields, samples] : std::vector<std::pair<std::string, std::size_t>>{
+             {"# a comment\nWIDTH 37\nHEIGHT \n\n 23   \nDEPTH 1\nMAXVAL 255\nTUPLTYPE GRAYSCALE\n", 37 * 23},
+             {"WIDTH 37\nHEIGHT 23\nDEPTH 1\nMAXVAL 65535\nTUPLTYPE GRAYSCALE\n", 37 * 23 * 2},
+             {"WIDTH 37\nHEIGHT 23\nDEPTH 3\nMAXVAL 255\n", 37 * 23 * 3},
+             {"WIDTH 37\nHEIGHT 23\nDEPTH 3\nMAXVAL 65535\nTUPLTYPE RGB\n", 37 * 23 * 6},
+         }) {
+        const auto image = fima::decodeImage(pam(fields, samples), cv::IMREAD_GRAYSCALE);
+        ASSERT_TRUE(image) << fields << ": " << image.error().message;
+        EXPECT_EQ(image->size(), cv::Size(37, 23)) << fields;
+        EXPECT_EQ(image->at<std::uint8_t>(22, 36), 0x7d) << fields; // each sample 0x7d (0x7d7d in 16 bits)
+    }
+    expectRefused(pam("WIDTH 30000\nHEIGHT 30000\nDEPTH 1\nMAXVAL 255\n", 64), "larger than");
+    const std::string size = "WIDTH 37\nHEIGHT 23\nMAXVAL 255\n";
+    expectRefused(pam(size + "DEPTH 2\nTUPLTYPE GRAYSCALE_ALPHA\n", 37 * 23 * 2), "only DEPTH 1");
+    expectRefused(pam(size + "DEPTH 4\nTUPLTYPE RGB_ALPHA\n", 37 * 23 * 4), "only DEPTH 1");
+    expectRefused(pam(size + "DEPTH 3\nTUPLTYPE GRAYSCALE\n", 37 * 23 * 3), "only DEPTH 1");
+    expectRefused(pam(size + "DEPTH 1\nTUPLTYPE RGB\n", 37 * 23), "only DEPTH 1");
+    expectRefused(pam("WIDTH 37\nHEIGHT 23\nDEPTH 1\nMAXVAL 65535\n", 37 * 23 * 2), "only DEPTH 1");
+    expectRefused(pam("WIDTH 37\nHEIGHT 23\nDEPTH 1\nMAXVAL 1\nTUPLTYPE BLACKANDWHITE\n", 37 * 23), "MAXVAL outside");
+    expectRefused(pam(size + "DEPTH 1\nTUPLTYPE GREY\n", 37 * 23), "unknown TUPLTYPE");
+    expectRefused(pam(size + "DEPTH 1\nWIDTH 37\n", 37 * 23), "given twice");
+    expectRefused(pam(size + "DEPTH 1\nCOLOUR 1\n", 37 * 23), "unknown header field");
+    for (const std::string width : {"-37", "0x25", "37 # a comment", "4294967333", ""})
+        expectRefused(pam("WIDTH " + width + "\nHEIGHT 23\nDEPTH 1\nMAXVAL 255\n", 37 * 23), "not one");
+    expectRefused(pam("WIDTH 37\nHEIGHT 23\nDEPTH 1\n", 37 * 23), "lacks");
+    expectRefused(pam("WIDTH 37\nHEIGHT 23\nDEPTH 1\nMAXVAL 255\nTUPLTYPE" + std::string(300, 'X') + "\n", 0),
+                  "longer than 8");
+    expectRefused(pam(size + "DEPTH 1\nTUPLTYPE " + std::string(300, 'X') + "\n", 0), "longer than 255");
+    expectRefused(Bytes{'P', '7', ' ', 'W'}, "no line break after P7");
 }
 
 TEST(ImageDecode, WhatIsNotAnImageOrIsCutShortIsRefusedWithAMessage) {
