@@ -15,7 +15,9 @@
 
 namespace fima::detect {
 
-// Image pyramid: level 0 is the frame, level k is 2^k times smaller (INTER_AREA).
+// Image pyramid: level 0 is the frame, level k the 2x2 means of level k - 1 (INTER_AREA's result
+// for an exact half; an odd last row or column left out), so that its pixel (x, y) covers the
+// frame's pixels [x 2^k, (x + 1) 2^k) x [y 2^k, (y + 1) 2^k).
 struct ImagePyramid {
     std::vector<cv::Mat> levels;
     [[nodiscard]] double scale(int level) const { return static_cast<double>(1 << level); }
