@@ -171,7 +171,7 @@ Expected<ImageHeader> pam(Bytes b) {
         if (!ok) return bad("a header number that is not one, out of range, or given twice");
     }
     if (!width || !height || !depth || !maxval) return bad("the header lacks WIDTH, HEIGHT, DEPTH or MAXVAL");
-    if (*maxval < 2 || *maxval > 65535) return bad("MAXVAL outside 2-65535 (black-and-white PAM is not taken)");
+    if (*maxval < 2 || *maxval > 65535) return bad("MAXVAL outside 2-65535 (one-bit samples are refused)");
     // Without a TUPLTYPE OpenCV infers one only for 8-bit samples.
     const bool grey = *depth == 1 && (tupltype == "GRAYSCALE" || (tupltype.empty() && *maxval < 256));
     const bool rgb = *depth == 3 && (tupltype == "RGB" || (tupltype.empty() && *maxval < 256));
