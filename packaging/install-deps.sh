@@ -28,7 +28,7 @@ PACKAGES=(
   # tests and benchmarks
   googletest libgtest-dev libgmock-dev
   clang libclang-rt-14-dev  # make fuzz: clang's libFuzzer and its sanitizer runtimes (tests/fuzz)
-  valgrind                # valgrind.ImageDecodeCorpus: writes inside OpenCV's decoders, which ASan does not see
+  valgrind                # the valgrind.* tests: writes inside OpenCV, ZXing, libmodbus, protobuf (tests/fuzz)
   libbenchmark-dev
   poppler-utils           # pdftoppm: tests rasterise the generated PDFs
   fonts-dejavu-core       # the PDF captions' font

@@ -194,21 +194,6 @@ if(FIMA_SANITIZE)
   set_tests_properties(e2e.Smoke PROPERTIES TIMEOUT 300 LABELS e2e)
   return()
 endif()
-# Once, in the normal build: fuzz_image_decode's corpus through fima::decodeImage under valgrind,
-# which sees writes past an image's end inside OpenCV's decoders (not instrumented for ASan).
-add_executable(fima_image_decode_replay fuzz/image_decode_replay.cpp)
-target_include_directories(fima_image_decode_replay PRIVATE ${PROJECT_SOURCE_DIR})
-target_link_libraries(fima_image_decode_replay PRIVATE fima::core opencv_imgcodecs fima_compile_options)
-find_program(FIMA_VALGRIND valgrind)
-if(FIMA_VALGRIND)
-  add_test(NAME valgrind.ImageDecodeCorpus
-    COMMAND ${FIMA_VALGRIND} -q --error-exitcode=9 $<TARGET_FILE:fima_image_decode_replay>
-            ${CMAKE_CURRENT_SOURCE_DIR}/fuzz/corpus/fuzz_image_decode)
-else()
-  add_test(NAME valgrind.ImageDecodeCorpus COMMAND sh -c
-    "echo 'valgrind.ImageDecodeCorpus: valgrind is missing: run packaging/install-deps.sh' >&2; exit 1")
-endif()
-set_tests_properties(valgrind.ImageDecodeCorpus PROPERTIES TIMEOUT 300)
 # Once, in the normal build (pure Python: nothing for a sanitizer). The Python client library (client/python/fima_client) against the golden frames: its decoder
 # agrees field by field with the C++ one (tests/protocol/test_stream_golden.cpp).
 add_test(NAME client.PythonGolden COMMAND ${FIMA_SYSTEM_PYTHON3} ${CMAKE_CURRENT_SOURCE_DIR}/client/test_fima_client_golden.py)

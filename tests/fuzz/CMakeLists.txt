@@ -13,6 +13,13 @@ if(FIMA_BUILD_FUZZ)
   endforeach()
 endif()
 
+# The targets that call into libraries the sanitizer build does not instrument (OpenCV's decoders,
+# ZXing, libmodbus, protobuf): in the normal build each is also NAME_replay (replay_main.cpp, built
+# with the rest), and the test valgrind.NAME replays its checked-in corpus under valgrind, which
+# sees a write past a buffer inside those libraries where ASan does not (docs/ci.md).
+set(FIMA_FUZZ_REPLAYED fuzz_image_decode fuzz_dm_box fuzz_modbus_request fuzz_sparkplug_ncmd)
+find_program(FIMA_VALGRIND valgrind)
+
 # fima_fuzz_target(NAME LIBS...): the target NAME from NAME.cpp, linking LIBS.
 function(fima_fuzz_target name)
   if(FIMA_BUILD_FUZZ)
@@ -24,6 +31,20 @@ function(fima_fuzz_target name)
   endif()
   target_include_directories(${name} PRIVATE ${PROJECT_SOURCE_DIR})
   target_link_libraries(${name} PRIVATE fima_compile_options ${ARGN})
+  if(NOT FIMA_BUILD_FUZZ AND NOT FIMA_SANITIZE AND NOT FIMA_TSAN AND FIMA_BUILD_TESTS AND name IN_LIST FIMA_FUZZ_REPLAYED)
+    add_executable(${name}_replay ${name}.cpp replay_main.cpp)
+    set_target_properties(${name}_replay PROPERTIES EXCLUDE_FROM_ALL OFF)
+    target_include_directories(${name}_replay PRIVATE ${PROJECT_SOURCE_DIR})
+    target_link_libraries(${name}_replay PRIVATE fima_compile_options ${ARGN})
+    if(FIMA_VALGRIND)
+      add_test(NAME valgrind.${name}
+        COMMAND ${FIMA_VALGRIND} -q --error-exitcode=9 $<TARGET_FILE:${name}_replay> ${CMAKE_CURRENT_SOURCE_DIR}/corpus/${name})
+    else()
+      add_test(NAME valgrind.${name} COMMAND sh -c
+        "echo 'valgrind.${name}: valgrind is missing: run packaging/install-deps.sh' >&2; exit 1")
+    endif()
+    set_tests_properties(valgrind.${name} PROPERTIES TIMEOUT 600 LABELS valgrind)
+  endif()
 endfunction()
 
 # The targets and what each links; the seed corpus of each is tests/fuzz/corpus/<target>/.
