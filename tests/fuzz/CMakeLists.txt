@@ -16,7 +16,8 @@ endif()
 # The targets that call into libraries the sanitizer build does not instrument (OpenCV's decoders,
 # ZXing, libmodbus, protobuf): in the normal build each is also NAME_replay (replay_main.cpp, built
 # with the rest), and the test valgrind.NAME replays its checked-in corpus under valgrind, which
-# sees a write past a buffer inside those libraries where ASan does not (docs/ci.md).
+# sees a write past a buffer inside those libraries where ASan does not (docs/ci.md). Not in a cross
+# build: valgrind runs host programs.
 set(FIMA_FUZZ_REPLAYED fuzz_image_decode fuzz_dm_box fuzz_modbus_request fuzz_sparkplug_ncmd)
 find_program(FIMA_VALGRIND valgrind)
 
@@ -31,7 +32,8 @@ function(fima_fuzz_target name)
   endif()
   target_include_directories(${name} PRIVATE ${PROJECT_SOURCE_DIR})
   target_link_libraries(${name} PRIVATE fima_compile_options ${ARGN})
-  if(NOT FIMA_BUILD_FUZZ AND NOT FIMA_SANITIZE AND NOT FIMA_TSAN AND FIMA_BUILD_TESTS AND name IN_LIST FIMA_FUZZ_REPLAYED)
+  if(NOT FIMA_BUILD_FUZZ AND NOT FIMA_SANITIZE AND NOT FIMA_TSAN AND NOT CMAKE_CROSSCOMPILING AND FIMA_BUILD_TESTS
+     AND name IN_LIST FIMA_FUZZ_REPLAYED)
     add_executable(${name}_replay ${name}.cpp replay_main.cpp)
     set_target_properties(${name}_replay PROPERTIES EXCLUDE_FROM_ALL OFF)
     target_include_directories(${name}_replay PRIVATE ${PROJECT_SOURCE_DIR})
