@@ -10,6 +10,7 @@
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include "core/common/image_decode.hpp"
 #include "core/detect/detection_json.hpp"
 #include "server/pipeline/frame_result_json.hpp"
 
@@ -358,8 +359,11 @@ void NoReadBuffer::load() {
         nlohmann::json j = text ? nlohmann::json::parse(*text, nullptr, false) : nlohmann::json();
         cv::Mat gray;
         if (png && !png->empty()) {
-            const cv::Mat bytes(1, static_cast<int>(png->size()), CV_8U, const_cast<char*>(png->data()));
-            gray = cv::imdecode(bytes, cv::IMREAD_GRAYSCALE);
+            // Through decodeImage as every image from outside: a file in the folder may be
+            // anything (its size checked before OpenCV allocates; only the formats it reads right).
+            auto decoded = decodeImage(std::span(reinterpret_cast<const std::uint8_t*>(png->data()), png->size()),
+                                       cv::IMREAD_GRAYSCALE);
+            if (decoded) gray = std::move(*decoded);
         }
         const auto& image = j.is_object() ? j.value("image", nlohmann::json::object()) : nlohmann::json();
         if (!j.is_object() || gray.empty() || !image.is_object()) {

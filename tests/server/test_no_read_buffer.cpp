@@ -10,6 +10,7 @@
 #include <opencv2/imgcodecs.hpp>
 
 #include "server/pipeline/no_read_buffer.hpp"
+#include "tests/support/image_bytes.hpp"
 #include "tests/support/sanitizers.hpp"
 #include "tests/support/temp_dir.hpp"
 
@@ -227,6 +228,11 @@ TEST(NoReadBuffer, WritesItsFramesToTheFolderAndStartsFromThem) {
     EXPECT_EQ(names, (std::vector<std::string>{"00000003.json", "00000003.png", "00000004.json", "00000004.png",
                                                "00000005.json", "00000005.png"}));
     dir.write("no-reads/00000009.png.tmp", "half"); // a write a crash interrupted
+    // A frame whose image declares 32000 x 32000 pixels (236 bytes, 1 GB to decode): refused
+    // before OpenCV allocates, and its files go as an unreadable frame's do.
+    fs::copy_file(o.directory / "00000005.json", o.directory / "00000008.json");
+    const auto huge = fima::testing::declaredJpeg(32000, 32000);
+    dir.write("no-reads/00000008.png", std::string(huge.begin(), huge.end()));
     dir.write("no-reads/notes.txt", "the integrator's");
 
     NoReadBuffer again(o);
@@ -239,12 +245,15 @@ TEST(NoReadBuffer, WritesItsFramesToTheFolderAndStartsFromThem) {
     EXPECT_EQ(again.list(1).front()->why.reason, "no_marker");
     EXPECT_FALSE(again.list(1).front()->thumbnail.empty());
     EXPECT_FALSE(fs::exists(o.directory / "00000009.png.tmp"));
+    EXPECT_FALSE(fs::exists(o.directory / "00000008.png"));
+    EXPECT_FALSE(fs::exists(o.directory / "00000008.json"));
     EXPECT_TRUE(fs::exists(o.directory / "notes.txt")); // not its own: left alone
-    // Ids go on after the highest found; clearing removes the files.
+    // Ids go on after the highest found (the refused frame's 8 among them: no id is given twice);
+    // clearing removes the files.
     ASSERT_TRUE(again.offer(frame(9, 100)));
-    EXPECT_EQ(again.list(1).front()->id, 6U);
+    EXPECT_EQ(again.list(1).front()->id, 9U);
     EXPECT_EQ(again.clear(1), 3U);
-    EXPECT_FALSE(fs::exists(o.directory / "00000006.png"));
+    EXPECT_FALSE(fs::exists(o.directory / "00000009.png"));
     EXPECT_FALSE(fs::exists(o.directory / "00000004.json"));
 }
 

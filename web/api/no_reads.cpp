@@ -7,6 +7,8 @@
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include "core/common/image_decode.hpp"
+
 namespace fima::web {
 namespace {
 
@@ -97,9 +99,11 @@ std::string text(const json& j, const char* key) {
 } // namespace
 
 Expected<std::string> noReadOverlayPng(const server::NoReadFrame& f) {
-    const cv::Mat bytes(1, static_cast<int>(f.png.size()), CV_8U, const_cast<char*>(f.png.data()));
-    cv::Mat gray = f.png.empty() ? cv::Mat() : cv::imdecode(bytes, cv::IMREAD_GRAYSCALE);
-    if (gray.empty()) return invalidArgument("no-read frame " + std::to_string(f.id) + ": its image does not decode");
+    // The buffer's own PNG, decoded as every image is (core/common/image_decode.hpp).
+    auto decoded =
+        decodeImage(std::span(reinterpret_cast<const std::uint8_t*>(f.png.data()), f.png.size()), cv::IMREAD_GRAYSCALE);
+    if (!decoded) return invalidArgument("no-read frame " + std::to_string(f.id) + ": its image does not decode");
+    const cv::Mat gray = std::move(*decoded);
     cv::Mat image;
     cv::cvtColor(gray, image, cv::COLOR_GRAY2BGR);
     // The live view's colours (web/static/live.js), in BGR.
